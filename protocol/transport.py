@@ -1,0 +1,258 @@
+"""ZeroMQ transport: the only module that touches sockets.
+
+- `Publisher`: one PUB socket per sender; frames carry their topic (see codec).
+- `Subscriber`: per followed site, one CONFLATE socket per state kind (gaze, head), so the
+  receiver only ever sees the newest state; plus one event socket (hello, blink) with a bounded
+  queue, so blink events are never conflated away. All sockets connect to every endpoint, which
+  works for direct peers and for a `zmq.proxy` (XSUB/XPUB) alike.
+- `ClockServer` / `ClockClient`: ROUTER/DEALER request-response for clock-offset probes
+  (DEALER, not REQ: a lost reply must not wedge the socket).
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass
+
+import zmq
+
+from protocol import codec
+from protocol.clock import ClockSample
+from protocol.messages import ClockRequest, ClockResponse, MessageType
+
+log = logging.getLogger(__name__)
+
+Clock = Callable[[], int]
+STATE_KINDS = (MessageType.GAZE, MessageType.HEAD)
+EVENT_KINDS = (MessageType.HELLO, MessageType.BLINK)
+#: Per-subscriber queue at a publisher; state is tiny and 60 Hz, so this is seconds of events,
+#: yet bounded.
+PUB_HWM = 256
+EVENT_HWM = 1024
+#: Guard against a peer sending huge frames; protocol-level size checks happen in the codec.
+MAX_ZMQ_MESSAGE = 64 * 1024
+
+
+@dataclass(frozen=True, slots=True)
+class Received:
+    data: bytes
+    recv_ns: int
+
+
+def _linger(sock: zmq.Socket) -> None:
+    sock.setsockopt(zmq.LINGER, 0)
+
+
+class Publisher:
+    def __init__(self, endpoint: str, *, bind: bool = True, context: zmq.Context | None = None) -> None:
+        self._ctx = context or zmq.Context.instance()
+        self._sock = self._ctx.socket(zmq.PUB)
+        _linger(self._sock)
+        self._sock.setsockopt(zmq.SNDHWM, PUB_HWM)
+        (self._sock.bind if bind else self._sock.connect)(endpoint)
+        self.endpoint = self._sock.getsockopt_string(zmq.LAST_ENDPOINT) if bind else endpoint
+
+    def send(self, frame: bytes) -> None:
+        # PUB never blocks: at the high-water mark it drops, which is what state wants.
+        self._sock.send(frame, copy=len(frame) > 256)
+
+    def close(self) -> None:
+        self._sock.close()
+
+
+class Subscriber:
+    """Receives frames of the followed sites. Sites can be added while running."""
+
+    def __init__(
+        self,
+        endpoints: Iterable[str],
+        *,
+        clock: Clock = time.monotonic_ns,
+        context: zmq.Context | None = None,
+        follow_all_events: bool = True,
+    ) -> None:
+        self._ctx = context or zmq.Context.instance()
+        self._endpoints = list(endpoints)
+        self._clock = clock
+        self._poller = zmq.Poller()
+        self._sockets: list[zmq.Socket] = []
+        self.sites: set[str] = set()
+        self._events = self._new_socket(conflate=False)
+        if follow_all_events:
+            # Hello and blink from anyone: that is how new sites are discovered.
+            for kind in EVENT_KINDS:
+                self._events.setsockopt(zmq.SUBSCRIBE, codec.TOPIC_KIND_PREFIX[kind])
+
+    def _new_socket(self, *, conflate: bool) -> zmq.Socket:
+        sock = self._ctx.socket(zmq.SUB)
+        _linger(sock)
+        sock.setsockopt(zmq.MAXMSGSIZE, MAX_ZMQ_MESSAGE)
+        if conflate:
+            sock.setsockopt(zmq.CONFLATE, 1)  # must precede connect
+        else:
+            sock.setsockopt(zmq.RCVHWM, EVENT_HWM)
+        for endpoint in self._endpoints:
+            sock.connect(endpoint)
+        self._poller.register(sock, zmq.POLLIN)
+        self._sockets.append(sock)
+        return sock
+
+    def follow(self, site_id: str) -> None:
+        if site_id in self.sites:
+            return
+        self.sites.add(site_id)
+        for kind in STATE_KINDS:
+            sock = self._new_socket(conflate=True)
+            sock.setsockopt(zmq.SUBSCRIBE, codec.topic(kind, site_id))
+
+    def poll(self, timeout_ms: int = 0) -> list[Received]:
+        """Everything that has arrived, waiting at most `timeout_ms` for the first frame."""
+        out: list[Received] = []
+        ready = dict(self._poller.poll(timeout_ms))
+        for sock in self._sockets:
+            if sock not in ready:
+                continue
+            while True:
+                try:
+                    data = sock.recv(zmq.NOBLOCK)
+                except zmq.Again:
+                    break
+                out.append(Received(data, self._clock()))
+        return out
+
+    def close(self) -> None:
+        for sock in self._sockets:
+            sock.close()
+
+
+class Tap:
+    """Every frame on the endpoints, unconflated (for recording). Bounded queue."""
+
+    def __init__(self, endpoints: Iterable[str], *, clock: Clock = time.monotonic_ns,
+                 context: zmq.Context | None = None) -> None:
+        self._ctx = context or zmq.Context.instance()
+        self._clock = clock
+        self._sock = self._ctx.socket(zmq.SUB)
+        _linger(self._sock)
+        self._sock.setsockopt(zmq.RCVHWM, 100_000)
+        self._sock.setsockopt(zmq.MAXMSGSIZE, MAX_ZMQ_MESSAGE)
+        self._sock.setsockopt(zmq.SUBSCRIBE, b"")
+        for endpoint in endpoints:
+            self._sock.connect(endpoint)
+
+    def poll(self, timeout_ms: int = 0) -> list[Received]:
+        out: list[Received] = []
+        if not self._sock.poll(timeout_ms, zmq.POLLIN):
+            return out
+        while True:
+            try:
+                out.append(Received(self._sock.recv(zmq.NOBLOCK), self._clock()))
+            except zmq.Again:
+                return out
+
+    def close(self) -> None:
+        self._sock.close()
+
+
+class ClockServer:
+    """Answers clock probes from any number of receivers; call `serve()` from the send loop."""
+
+    def __init__(self, endpoint: str, *, clock: Clock = time.monotonic_ns,
+                 context: zmq.Context | None = None) -> None:
+        self._ctx = context or zmq.Context.instance()
+        self._clock = clock
+        self._sock = self._ctx.socket(zmq.ROUTER)
+        _linger(self._sock)
+        self._sock.setsockopt(zmq.MAXMSGSIZE, MAX_ZMQ_MESSAGE)
+        self._sock.setsockopt(zmq.RCVHWM, 64)
+        self._sock.bind(endpoint)
+        self.endpoint = self._sock.getsockopt_string(zmq.LAST_ENDPOINT)
+        self.answered = 0
+        self.rejected = 0
+
+    def serve(self, timeout_ms: int = 0) -> int:
+        """Answer every pending probe; returns how many were answered."""
+        answered = 0
+        if not self._sock.poll(timeout_ms, zmq.POLLIN):
+            return 0
+        while True:
+            try:
+                parts = self._sock.recv_multipart(zmq.NOBLOCK)
+            except zmq.Again:
+                break
+            t2 = self._clock()
+            try:
+                if len(parts) != 2:
+                    raise codec.DecodeError("truncated", f"{len(parts)} frames")
+                packet = codec.decode_message(parts[1])
+                if not isinstance(packet.body, ClockRequest):
+                    raise codec.DecodeError("unknown_type", packet.type.name)
+            except codec.DecodeError as exc:
+                self.rejected += 1
+                if self.rejected == 1 or self.rejected % 1000 == 0:
+                    log.warning("clock server: dropped bad probe (%s; %d so far)", exc, self.rejected)
+                continue
+            reply = ClockResponse(packet.body.request_id, packet.capture_ns, t2, self._clock())
+            self._sock.send_multipart([parts[0], codec.encode_message(reply, packet.seq, reply.t3_ns)])
+            answered += 1
+        self.answered += answered
+        return answered
+
+    def close(self) -> None:
+        self._sock.close()
+
+
+class ClockClient:
+    """Sends probes to one sender's ClockServer and turns answers into ClockSamples."""
+
+    def __init__(self, endpoint: str, client_id: str, *, clock: Clock = time.monotonic_ns,
+                 context: zmq.Context | None = None) -> None:
+        self._ctx = context or zmq.Context.instance()
+        self._clock = clock
+        self._client_id = client_id
+        self._sock = self._ctx.socket(zmq.DEALER)
+        _linger(self._sock)
+        self._sock.setsockopt(zmq.SNDHWM, 4)
+        self._sock.setsockopt(zmq.MAXMSGSIZE, MAX_ZMQ_MESSAGE)
+        self._sock.connect(endpoint)
+        self._next_id = 0
+        self._outstanding: dict[int, int] = {}  # request id -> t1
+        self.rejected = 0
+
+    def probe(self) -> None:
+        self._next_id = (self._next_id + 1) % 2**32
+        t1 = self._clock()
+        msg = codec.encode_message(ClockRequest(self._client_id, self._next_id), self._next_id, t1)
+        try:
+            self._sock.send(msg, zmq.NOBLOCK)
+        except zmq.Again:
+            return  # server unreachable for now; try again next time
+        self._outstanding[self._next_id] = t1
+        if len(self._outstanding) > 64:  # answers that never came
+            self._outstanding.pop(next(iter(self._outstanding)))
+
+    def collect(self, timeout_ms: int = 0) -> list[ClockSample]:
+        samples: list[ClockSample] = []
+        if not self._sock.poll(timeout_ms, zmq.POLLIN):
+            return samples
+        while True:
+            try:
+                data = self._sock.recv(zmq.NOBLOCK)
+            except zmq.Again:
+                return samples
+            t4 = self._clock()
+            try:
+                packet = codec.decode_message(data)
+            except codec.DecodeError:
+                self.rejected += 1
+                continue
+            body = packet.body
+            if not isinstance(body, ClockResponse) or self._outstanding.pop(body.request_id, None) != body.t1_ns:
+                self.rejected += 1
+                continue
+            samples.append(ClockSample(body.t1_ns, body.t2_ns, body.t3_ns, t4))
+
+    def close(self) -> None:
+        self._sock.close()

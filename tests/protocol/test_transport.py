@@ -1,0 +1,88 @@
+import time
+
+import zmq
+
+from protocol import codec
+from protocol.messages import BlinkEvent, Eyes, GazeState, Hello, TrackingState
+from protocol.transport import Publisher, Subscriber, Tap
+
+
+def gaze(i: int) -> GazeState:
+    return GazeState((0.0, 1.0, float(i) / 100), 1.0, 1.0, 1.0, TrackingState.TRACKING, "", 0)
+
+
+def _wait_joined(pub, sub, site):
+    """PUB/SUB joins asynchronously: publish hellos until one arrives."""
+    for _ in range(200):
+        pub.send(codec.encode_frame(site, Hello(site, "x", 1, "south"), 0, 0))
+        if any(codec.decode_frame(r.data).packet.type.name == "HELLO" for r in sub.poll(10)):
+            return
+    raise AssertionError("subscriber never joined")
+
+
+def test_state_is_conflated_and_blinks_are_not():
+    pub = Publisher("tcp://127.0.0.1:*")
+    sub = Subscriber([pub.endpoint])
+    sub.follow("a")
+    try:
+        _wait_joined(pub, sub, "a")
+        time.sleep(0.05)  # the state sockets' subscriptions reach the publisher
+        for i in range(50):
+            pub.send(codec.encode_frame("a", gaze(i), i, i))
+            if i % 10 == 0:
+                pub.send(codec.encode_frame("a", BlinkEvent(i, 200, Eyes.BOTH, i // 10 + 1), i, i))
+        time.sleep(0.2)
+        frames = [codec.decode_frame(r.data) for r in sub.poll(100)]
+    finally:
+        sub.close()
+        pub.close()
+    gazes = [f.packet for f in frames if f.packet.type.name == "GAZE"]
+    blinks = [f.packet.body.blink_count for f in frames if f.packet.type.name == "BLINK"]
+    assert len(gazes) == 1 and gazes[0].seq == 49  # only the newest state
+    assert blinks == [1, 2, 3, 4, 5]  # every event, in order
+
+
+def test_subscriber_ignores_sites_it_does_not_follow_for_state():
+    pub = Publisher("tcp://127.0.0.1:*")
+    sub = Subscriber([pub.endpoint])
+    sub.follow("a")
+    try:
+        _wait_joined(pub, sub, "a")
+        time.sleep(0.05)
+        pub.send(codec.encode_frame("c", gaze(1), 1, 1))
+        pub.send(codec.encode_frame("a", gaze(2), 2, 2))
+        time.sleep(0.1)
+        sites = {codec.decode_frame(r.data).site_id for r in sub.poll(50)}
+    finally:
+        sub.close()
+        pub.close()
+    assert sites == {"a"}
+
+
+def test_works_through_a_zmq_proxy():
+    ctx = zmq.Context.instance()
+    xsub, xpub = ctx.socket(zmq.XSUB), ctx.socket(zmq.XPUB)
+    xsub.bind("tcp://127.0.0.1:*")
+    xpub.bind("tcp://127.0.0.1:*")
+    poller = zmq.Poller()
+    poller.register(xsub, zmq.POLLIN)
+    poller.register(xpub, zmq.POLLIN)
+    pub = Publisher(xsub.getsockopt_string(zmq.LAST_ENDPOINT), bind=False)
+    tap = Tap([xpub.getsockopt_string(zmq.LAST_ENDPOINT)])
+    got = []
+    try:
+        for i in range(400):
+            pub.send(codec.encode_frame("a", gaze(i % 50), i, i))
+            for sock, _ in poller.poll(5):  # a hand-driven proxy so the test stays single-threaded
+                other = xpub if sock is xsub else xsub
+                other.send_multipart(sock.recv_multipart())
+            got += tap.poll(0)
+            if len(got) > 5:
+                break
+    finally:
+        for s in (pub, tap):
+            s.close()
+        xsub.close(0)
+        xpub.close(0)
+    assert len(got) > 5
+    assert codec.decode_frame(got[-1].data).site_id == "a"
