@@ -1,0 +1,113 @@
+"""Triangle meshes as plain numpy arrays, and the primitives the avatar and room are built of."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+Color = tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class Mesh:
+    """Indexed triangles. `deltas`/`normal_deltas` form one morph target (zero if none).
+
+    Vertex i at morph weight w is `positions[i] + w * deltas[i]`: with `positions` the closed
+    keyframe I and `deltas` the difference W (open - closed), that is the paper's V = w·W + I.
+    """
+
+    positions: np.ndarray  # (n, 3) float32
+    normals: np.ndarray  # (n, 3) float32
+    colors: np.ndarray  # (n, 3) float32, linear 0..1
+    indices: np.ndarray  # (m, 3) uint32
+    deltas: np.ndarray  # (n, 3) float32
+    normal_deltas: np.ndarray  # (n, 3) float32
+
+    @staticmethod
+    def build(positions: np.ndarray, normals: np.ndarray, colors: np.ndarray | Color,
+              indices: np.ndarray, deltas: np.ndarray | None = None,
+              normal_deltas: np.ndarray | None = None) -> Mesh:
+        p = np.asarray(positions, np.float32).reshape(-1, 3)
+        c = np.broadcast_to(np.asarray(colors, np.float32), p.shape).copy()
+        zero = np.zeros_like(p)
+        return Mesh(p, np.asarray(normals, np.float32).reshape(-1, 3), c,
+                    np.asarray(indices, np.uint32).reshape(-1, 3),
+                    zero if deltas is None else np.asarray(deltas, np.float32).reshape(-1, 3),
+                    zero if normal_deltas is None else np.asarray(normal_deltas, np.float32).reshape(-1, 3))
+
+    def transformed(self, matrix: np.ndarray) -> Mesh:
+        """The mesh with a 4x4 affine transform applied (normals by the inverse transpose)."""
+        m = np.asarray(matrix, np.float64)
+        lin = m[:3, :3]
+        nmat = np.linalg.inv(lin).T
+        pos = self.positions @ lin.T + m[:3, 3]
+        nrm = self.normals @ nmat.T
+        nrm /= np.linalg.norm(nrm, axis=1, keepdims=True) + 1e-12
+        return Mesh.build(pos, nrm, self.colors, self.indices, self.deltas @ lin.T,
+                          self.normal_deltas @ nmat.T)
+
+    def with_color(self, color: Color) -> Mesh:
+        return Mesh.build(self.positions, self.normals, color, self.indices, self.deltas, self.normal_deltas)
+
+    @property
+    def has_morph(self) -> bool:
+        return bool(np.any(self.deltas))
+
+
+def merge(meshes: list[Mesh]) -> Mesh:
+    offset = 0
+    idx = []
+    for m in meshes:
+        idx.append(m.indices + offset)
+        offset += len(m.positions)
+    return Mesh.build(
+        np.concatenate([m.positions for m in meshes]),
+        np.concatenate([m.normals for m in meshes]),
+        np.concatenate([m.colors for m in meshes]),
+        np.concatenate(idx),
+        np.concatenate([m.deltas for m in meshes]),
+        np.concatenate([m.normal_deltas for m in meshes]),
+    )
+
+
+def grid_indices(rows: int, cols: int) -> np.ndarray:
+    """Two triangles per cell of a (rows+1) x (cols+1) vertex grid, counter-clockwise."""
+    r, c = np.meshgrid(np.arange(rows), np.arange(cols), indexing="ij")
+    a = (r * (cols + 1) + c).ravel()
+    b = a + 1
+    d = a + cols + 1
+    e = d + 1
+    return np.stack([np.stack([a, d, b], 1), np.stack([b, d, e], 1)], 1).reshape(-1, 3)
+
+
+def uv_sphere(radius: float = 1.0, rows: int = 24, cols: int = 32, color: Color = (1, 1, 1)) -> Mesh:
+    """A sphere around the origin whose poles are on ±y; +z is 'forward'."""
+    theta = np.linspace(np.pi / 2, -np.pi / 2, rows + 1)[:, None]  # elevation, top first
+    phi = np.linspace(-np.pi, np.pi, cols + 1)[None, :]
+    n = np.stack(np.broadcast_arrays(np.cos(theta) * np.sin(phi), np.sin(theta) + 0 * phi,
+                                     np.cos(theta) * np.cos(phi)), -1).reshape(-1, 3)
+    return Mesh.build(n * radius, n, color, grid_indices(rows, cols))
+
+
+def ellipsoid(centre: tuple[float, float, float], radii: tuple[float, float, float],
+              color: Color, rows: int = 24, cols: int = 32) -> Mesh:
+    m = np.diag([*radii, 1.0])
+    m[:3, 3] = centre
+    return uv_sphere(1.0, rows, cols, color).transformed(m)
+
+
+def box(centre: tuple[float, float, float], size: tuple[float, float, float], color: Color) -> Mesh:
+    """An axis-aligned box with flat-shaded faces."""
+    faces = []
+    for axis in range(3):
+        for sign in (-1.0, 1.0):
+            n = np.zeros(3)
+            n[axis] = sign
+            u = np.zeros(3)
+            u[(axis + 1) % 3] = 1.0
+            v = np.cross(n, u)
+            corners = np.array([n + s * u + t * v for s, t in ((-1, -1), (1, -1), (1, 1), (-1, 1))])
+            faces.append(Mesh.build(corners * 0.5 * np.asarray(size) + centre, np.tile(n, (4, 1)),
+                                    color, np.array([[0, 1, 2], [0, 2, 3]])))
+    return merge(faces)

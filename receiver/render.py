@@ -1,0 +1,175 @@
+"""The render layer: the only module that touches moderngl.
+
+Draws a list of `DrawItem`s with one shader. Lids morph on the GPU exactly as the paper
+interpolates: V = w·W + I with w = (m/n)·D. Eyeballs are shaded procedurally from the angle
+to their local +z (the line of sight): pupil, iris with radial fibres, a darker limbal ring,
+sclera, and a sharp corneal highlight.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable
+
+import moderngl
+import numpy as np
+
+from models.avatar import EyeSpec
+from models.geometry import Mesh
+from receiver.scene import DrawItem
+
+VERTEX_SHADER = """
+#version 330
+uniform mat4 u_mvp;
+uniform mat4 u_model;
+uniform float u_morph;
+in vec3 in_pos;
+in vec3 in_normal;
+in vec3 in_color;
+in vec3 in_delta;
+in vec3 in_ndelta;
+out vec3 v_world;
+out vec3 v_normal;
+out vec3 v_color;
+out vec3 v_local;
+void main() {
+    vec3 p = in_pos + u_morph * in_delta;       // V = (m/n)·D·W + I
+    vec3 n = in_normal + u_morph * in_ndelta;
+    v_world = (u_model * vec4(p, 1.0)).xyz;
+    v_normal = mat3(u_model) * n;
+    v_color = in_color;
+    v_local = p;
+    gl_Position = u_mvp * vec4(p, 1.0);
+}
+"""
+
+FRAGMENT_SHADER = """
+#version 330
+uniform vec3 u_eye;
+uniform vec3 u_light;
+uniform int u_material;
+uniform vec3 u_iris_color;
+uniform float u_iris_angle;
+uniform float u_pupil_angle;
+in vec3 v_world;
+in vec3 v_normal;
+in vec3 v_color;
+in vec3 v_local;
+out vec4 f_color;
+void main() {
+    vec3 n = normalize(v_normal);
+    vec3 view = normalize(u_eye - v_world);
+    if (dot(n, view) < 0.0) n = -n;
+    vec3 base = v_color;
+    float spec = 0.06;
+    float shininess = 12.0;
+    if (u_material == 1) {
+        vec3 d = normalize(v_local);
+        float a = acos(clamp(d.z, -1.0, 1.0));
+        if (a < u_pupil_angle) {
+            base = vec3(0.02, 0.02, 0.025);
+        } else if (a < u_iris_angle) {
+            float r = (a - u_pupil_angle) / (u_iris_angle - u_pupil_angle);
+            float phi = atan(d.y, d.x);
+            float fibres = 0.82 + 0.18 * sin(phi * 37.0) * sin(phi * 11.0 + r * 9.0);
+            float ring = smoothstep(0.70, 1.0, r);          // limbal ring
+            float collarette = 1.0 - 0.25 * smoothstep(0.0, 0.25, r) * (1.0 - smoothstep(0.25, 0.5, r));
+            base = u_iris_color * fibres * collarette * (1.0 - 0.65 * ring);
+        } else {
+            float edge = smoothstep(1.2, 1.9, a);
+            base = mix(vec3(0.93, 0.91, 0.88), vec3(0.85, 0.70, 0.66), edge);
+        }
+        spec = 0.9;
+        shininess = 180.0;
+    }
+    vec3 l = normalize(u_light - v_world);
+    vec3 h = normalize(l + view);
+    float diffuse = max(dot(n, l), 0.0);
+    float fill = 0.5 + 0.5 * n.y;
+    vec3 color = base * (0.30 + 0.18 * fill + 0.62 * diffuse)
+               + vec3(spec * pow(max(dot(n, h), 0.0), shininess));
+    f_color = vec4(clamp(color, 0.0, 1.0), 1.0);
+}
+"""
+
+EGL_PACKAGES = "libegl1 libgl1 libgl1-mesa-dri"
+
+
+class RenderUnavailable(RuntimeError):
+    pass
+
+
+def create_headless_context() -> moderngl.Context:
+    """An EGL context with no display (Mesa llvmpipe on a machine without a GPU)."""
+    try:
+        return moderngl.create_standalone_context(backend="egl", require=330)
+    except Exception as exc:  # moderngl/glcontext raise plain Exceptions
+        raise RenderUnavailable(
+            f"headless OpenGL (EGL) is not available ({exc}); on Debian/Ubuntu: "
+            f"sudo apt-get install {EGL_PACKAGES}") from None
+
+
+def _pack(mesh: Mesh) -> np.ndarray:
+    return np.hstack([mesh.positions, mesh.normals, mesh.colors, mesh.deltas,
+                      mesh.normal_deltas]).astype("f4")
+
+
+class Renderer:
+    def __init__(self, width: int, height: int, meshes: dict[str, Mesh], *, samples: int = 0,
+                 eye: EyeSpec | None = None, iris_color: tuple[float, float, float] = (0.33, 0.22, 0.13),
+                 ctx: moderngl.Context | None = None) -> None:
+        self.width, self.height = width, height
+        self.ctx = ctx or create_headless_context()
+        self.prog = self.ctx.program(vertex_shader=VERTEX_SHADER, fragment_shader=FRAGMENT_SHADER)
+        eye = eye or EyeSpec()
+        self.prog["u_iris_angle"].value = math.radians(eye.iris_angle_deg)
+        self.prog["u_pupil_angle"].value = math.radians(eye.pupil_angle_deg)
+        self.prog["u_iris_color"].value = iris_color
+        self._vaos: dict[str, moderngl.VertexArray] = {}
+        for name, mesh in meshes.items():
+            vbo = self.ctx.buffer(_pack(mesh).tobytes())
+            ibo = self.ctx.buffer(mesh.indices.astype("u4").tobytes())
+            self._vaos[name] = self.ctx.vertex_array(
+                self.prog, [(vbo, "3f 3f 3f 3f 3f", "in_pos", "in_normal", "in_color", "in_delta", "in_ndelta")],
+                index_buffer=ibo, index_element_size=4)
+        self._target = self.ctx.framebuffer(
+            color_attachments=[self.ctx.renderbuffer((width, height))],
+            depth_attachment=self.ctx.depth_renderbuffer((width, height)))
+        self._msaa = None
+        if samples > 0:
+            self._msaa = self.ctx.framebuffer(
+                color_attachments=[self.ctx.renderbuffer((width, height), samples=samples)],
+                depth_attachment=self.ctx.depth_renderbuffer((width, height), samples=samples))
+
+    def render(self, items: Iterable[DrawItem], proj: np.ndarray, view: np.ndarray, eye_room: np.ndarray,
+               viewport: tuple[int, int, int, int] | None = None, clear: bool = True) -> None:
+        """Draw one view into the frame (a viewport of it, for side-by-side stereo)."""
+        fbo = self._msaa or self._target
+        fbo.use()
+        self.ctx.viewport = viewport or (0, 0, self.width, self.height)
+        self.ctx.scissor = self.ctx.viewport
+        if clear:
+            fbo.clear(0.1, 0.1, 0.12, 1.0)
+        self.ctx.scissor = None
+        self.ctx.enable(moderngl.DEPTH_TEST)
+        self.ctx.disable(moderngl.CULL_FACE)
+        eye = np.asarray(eye_room, np.float64)
+        self.prog["u_eye"].value = tuple(eye)
+        self.prog["u_light"].value = tuple(eye + np.array([0.35, 0.9, 0.0]))
+        vp = proj @ view
+        for item in items:
+            self.prog["u_mvp"].write((vp @ item.model).T.astype("f4").tobytes())
+            self.prog["u_model"].write(item.model.T.astype("f4").tobytes())
+            self.prog["u_morph"].value = float(item.morph)
+            self.prog["u_material"].value = int(item.material)
+            self._vaos[item.mesh].render(moderngl.TRIANGLES)
+
+    def read(self) -> np.ndarray:
+        """The finished frame, RGB, top row first (H, W, 3) uint8."""
+        if self._msaa is not None:
+            self.ctx.copy_framebuffer(self._target, self._msaa)
+        data = self._target.read(components=3, alignment=1)
+        return np.frombuffer(data, np.uint8).reshape(self.height, self.width, 3)[::-1]
+
+    def release(self) -> None:
+        self.ctx.release()
