@@ -41,6 +41,14 @@ class Received:
     recv_ns: int
 
 
+def clock_endpoint_for(endpoint: str) -> str:
+    """By convention a sender's clock server listens on its publish port + 1."""
+    head, sep, port = endpoint.rpartition(":")
+    if not sep or not port.isdigit():
+        raise ValueError(f"cannot derive a clock endpoint from {endpoint!r}; name it explicitly")
+    return f"{head}:{int(port) + 1}"
+
+
 def _linger(sock: zmq.Socket) -> None:
     sock.setsockopt(zmq.LINGER, 0)
 
@@ -253,6 +261,16 @@ class ClockClient:
                 self.rejected += 1
                 continue
             samples.append(ClockSample(body.t1_ns, body.t2_ns, body.t3_ns, t4))
+
+    def exchange(self, timeout_ms: int = 5) -> list[ClockSample]:
+        """One probe, waiting at most `timeout_ms` for answers: t4 is stamped on arrival, not
+        whenever the caller next looks, which is what keeps the measured delay honest."""
+        self.probe()
+        deadline = self._clock() + timeout_ms * 1_000_000
+        samples: list[ClockSample] = []
+        while not samples and (left := deadline - self._clock()) > 0:
+            samples += self.collect(timeout_ms=max(1, left // 1_000_000))
+        return samples
 
     def close(self) -> None:
         self._sock.close()

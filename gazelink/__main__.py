@@ -1,0 +1,5 @@
+import sys
+
+from gazelink.cli import main
+
+sys.exit(main())

@@ -1,0 +1,214 @@
+"""`gazelink demo`: a two-site session on loopback, end to end.
+
+Starts, as separate processes with real ZeroMQ sockets: a sender and a receiver per site
+(the scripted participants look at each other's eyes, look away and blink) and a recorder.
+Writes into the output folder an MP4 of what each viewer sees, a PNG contact sheet, the
+session recording, and summary.json (messages sent/received/dropped per site, one-way latency).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import socket
+import subprocess
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from protocol.layout import LayoutError, load_layout
+from protocol.settings import Fatal, run_command
+
+SITES = ("a", "b")
+
+
+def free_port_pair() -> int:
+    """A port p such that p and p + 1 (publish, clock) are both free on loopback."""
+    for _ in range(100):
+        with socket.socket() as s:
+            s.bind(("127.0.0.1", 0))
+            port = s.getsockname()[1]
+        try:
+            with socket.socket() as s2:
+                s2.bind(("127.0.0.1", port + 1))
+            return port
+        except OSError:
+            continue
+    raise Fatal("no free loopback ports")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="gazelink demo", description=__doc__)
+    p.add_argument("--out", default="gazelink-out/demo", help="output folder (default: gazelink-out/demo)")
+    p.add_argument("--duration", type=float, default=10.0, help="seconds of session (default 10)")
+    p.add_argument("--width", type=int, default=640)
+    p.add_argument("--height", type=int, default=360)
+    p.add_argument("--fps", type=float, default=30.0)
+    p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--layout", default=None, help="session layout TOML (default: bundled)")
+    p.add_argument("--force", action="store_true", help="replace the outputs of an earlier demo in --out")
+    return p
+
+
+def _label(img: np.ndarray, text: str, color: tuple[int, int, int]) -> np.ndarray:
+    out = img.copy()
+    cv2.rectangle(out, (0, 0), (out.shape[1], 22), (0, 0, 0), -1)
+    cv2.putText(out, text, (6, 16), cv2.FONT_HERSHEY_SIMPLEX, 0.48, color, 1, cv2.LINE_AA)
+    return out
+
+
+def classify(entry: dict) -> str:
+    """'contact', 'away' or 'blink' for one timeline entry's (only) avatar."""
+    av = next(iter(entry["avatars"].values()), None)
+    if av is None:
+        return "none"
+    if max(av["lids"]) < 0.35:
+        return "blink"
+    if max(av["gaze_to_viewer_deg"]) < 1.0:
+        return "contact"
+    if min(av["gaze_to_viewer_deg"]) > 5.0:
+        return "away"
+    return "moving"
+
+
+def pick_moments(timeline: list[dict], count: int = 6) -> list[tuple[dict, str]]:
+    """One eye-contact, one look-away and one blink moment (if any), then evenly spaced ones."""
+    chosen: list[tuple[dict, str]] = []
+    for wanted in ("contact", "away", "blink"):
+        for entry in timeline[len(timeline) // 10:]:
+            if classify(entry) == wanted:
+                chosen.append((entry, wanted))
+                break
+    step = max(1, len(timeline) // (count - len(chosen) + 1))
+    for entry in timeline[step::step][: count - len(chosen)]:
+        chosen.append((entry, classify(entry)))
+    return sorted(chosen, key=lambda c: c[0]["t"])
+
+
+def contact_sheet(out: Path, fps: float, names: dict[str, str]) -> Path:
+    colors = {"contact": (80, 220, 80), "away": (255, 180, 80), "blink": (80, 200, 255)}  # BGR
+    rows = []
+    for site in SITES:
+        timeline = [json.loads(line) for line in (out / f"timeline-{site}.jsonl").read_text().splitlines()]
+        cap = cv2.VideoCapture(str(out / f"site-{site}.mp4"))
+        total = int(cap.get(cv2.CAP_PROP_FRAME_COUNT))
+        tiles = []
+        for entry, kind in pick_moments(timeline):
+            cap.set(cv2.CAP_PROP_POS_FRAMES, min(total - 1, round(entry["t"] * fps)))
+            ok, frame = cap.read()
+            if not ok:
+                continue
+            frame = cv2.resize(frame, (320, 180), interpolation=cv2.INTER_AREA)
+            remote = next(iter(entry["avatars"]), "?")
+            text = f"{site} sees {names.get(remote, remote)} t={entry['t']:.1f}s {kind}"
+            tiles.append(_label(frame, text, colors.get(kind, (220, 220, 220))))
+        cap.release()
+        if tiles:
+            rows.append(np.hstack(tiles + [np.zeros_like(tiles[0])] * (6 - len(tiles))))
+    if not rows:
+        raise Fatal(f"the videos in {out} could not be read back")
+    path = out / "contact_sheet.png"
+    cv2.imwrite(str(path), np.vstack(rows))
+    return path
+
+
+def _run(argv: Sequence[str] | None) -> int:
+    args = build_parser().parse_args(argv)
+    layout = load_layout(args.layout)
+    for site in SITES:
+        layout.site(site)
+    if not 2 <= args.duration <= 600:
+        raise Fatal("--duration must be 2..600 seconds")
+    out = Path(args.out)
+    outputs = [out / f"site-{s}.mp4" for s in SITES] + [out / "summary.json", out / "session.gzr"]
+    existing = [str(p) for p in outputs if p.exists()]
+    if existing and not args.force:
+        raise Fatal(f"{out} already holds a demo ({existing[0]}); pass --force or choose --out")
+    out.mkdir(parents=True, exist_ok=True)
+    for p in outputs:
+        p.unlink(missing_ok=True)
+    ports = {s: free_port_pair() for s in SITES}
+    py = [sys.executable, "-m", "gazelink"]
+    layout_args = ["--layout", args.layout] if args.layout else []
+    procs: dict[str, subprocess.Popen[bytes]] = {}
+    logs = {}
+
+    def start(name: str, cmd: list[str]) -> None:
+        logs[name] = open(out / f"{name}.log", "wb")  # noqa: SIM115
+        procs[name] = subprocess.Popen(cmd, stdout=logs[name], stderr=subprocess.STDOUT)
+
+    print(f"demo: two sites on loopback for {args.duration:.0f} s -> {out}/", flush=True)
+    for s in SITES:
+        start(f"send-{s}", py + ["send", "--site", s, "--bind", f"tcp://127.0.0.1:{ports[s]}",
+                                 "--duration", str(args.duration + 2.0), "--seed", str(args.seed + ord(s)),
+                                 "--stats", str(out / f"send-{s}.json")] + layout_args)
+    start("record", py + ["record", str(out / "session.gzr"), "--duration", str(args.duration + 1.0), "--force"]
+          + [x for s in SITES for x in ("--connect", f"tcp://127.0.0.1:{ports[s]}")] + layout_args)
+    time.sleep(0.3)
+    for s in SITES:
+        other = next(o for o in SITES if o != s)
+        start(f"receive-{s}", py + ["receive", "--site", s, "--peer", f"{other}=tcp://127.0.0.1:{ports[other]}",
+                                    "--duration", str(args.duration), "--width", str(args.width),
+                                    "--height", str(args.height), "--fps", str(args.fps), "--samples", "0",
+                                    "--video", str(out / f"site-{s}.mp4"), "--stats", str(out / f"receive-{s}.json"),
+                                    "--timeline", str(out / f"timeline-{s}.jsonl"), "--force"] + layout_args)
+    t0 = time.monotonic()
+    try:
+        while any(p.poll() is None for p in procs.values()):
+            elapsed = time.monotonic() - t0
+            if sys.stdout.isatty():
+                print(f"\rdemo: {min(elapsed, args.duration):4.1f} / {args.duration:.0f} s", end="", flush=True)
+            elif int(elapsed * 2) % 4 == 0:
+                print(f"demo: {min(elapsed, args.duration):4.1f} / {args.duration:.0f} s", flush=True)
+            time.sleep(0.5)
+            if elapsed > args.duration + 60:
+                raise Fatal("the session did not finish in time; see the logs in " + str(out))
+    finally:
+        for p in procs.values():
+            if p.poll() is None:
+                p.kill()
+        for f in logs.values():
+            f.close()
+    if sys.stdout.isatty():
+        print()
+    failed = {n: p.returncode for n, p in procs.items() if p.returncode != 0}
+    if failed:
+        name = next(iter(failed))
+        tail = (out / f"{name}.log").read_text(errors="replace").strip().splitlines()[-1:]
+        raise Fatal(f"{name} exited with {failed[name]}: {tail[0] if tail else ''} (logs in {out})")
+    sites = {}
+    for s in SITES:
+        sent = json.loads((out / f"send-{s}.json").read_text())
+        recv = json.loads((out / f"receive-{s}.json").read_text())
+        sites[s] = {"sent_by_this_site": sent["sent"], "received_from_others": recv["received"], "dropped": recv["dropped"],
+                    "decode_errors": recv["dropped_total"], "blink_events_received": recv["blink_events"],
+                    "missed_blinks": recv["missed_blinks"], "one_way_latency_ms": recv["one_way_latency_ms"],
+                    "clock_offset_ns": recv["clock_offset_ns"], "render_ms": recv["render_ms"],
+                    "frames": recv["frames"], "late_frames": recv["late_frames"],
+                    "video": str(out / f"site-{s}.mp4")}
+    names = {s.id: s.display_name for s in layout.sites}
+    sheet = contact_sheet(out, args.fps, names)
+    summary = {"duration_s": args.duration, "sites": sites, "contact_sheet": str(sheet),
+               "recording": str(out / "session.gzr"),
+               "notes": "one_way_latency_ms: sender capture -> receiver loop takes the message "
+                        "(clock offset estimated NTP-style; includes waiting while a frame renders)"}
+    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    for s, info in sites.items():
+        lat = info["one_way_latency_ms"] or {}
+        print(f"site {s}: sent {sum(info['sent_by_this_site'].values())} "
+              f"received {sum(info['received_from_others'].values())} "
+              f"dropped {info['decode_errors']} latency p50 {lat.get('p50', float('nan')):.2f} ms "
+              f"p99 {lat.get('p99', float('nan')):.2f} ms")
+    print(f"videos:        {out / 'site-a.mp4'}  {out / 'site-b.mp4'}")
+    print(f"contact sheet: {sheet}")
+    print(f"summary:       {out / 'summary.json'}")
+    print(f"recording:     {out / 'session.gzr'}")
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    return run_command(_run, argv, (LayoutError,))

@@ -1,0 +1,58 @@
+"""`gazelink record`: join a live session and write every frame, byte for byte, to a recording."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import time
+from collections.abc import Sequence
+
+from protocol.layout import LayoutError, default_layout_text, load_layout
+from protocol.recording import RecordingError, RecordingWriter
+from protocol.settings import Fatal, StopFlag, configure_logging, env_default, log_effective, run_command
+from protocol.transport import Tap
+
+log = logging.getLogger("gazelink.record")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="gazelink record", description=__doc__)
+    p.add_argument("output", help="recording file to create (.gzr)")
+    p.add_argument("--connect", action="append", default=[x for x in [env_default("RECORD_CONNECT", None)] if x],
+                   help="a sender's or proxy's publish endpoint (repeatable)")
+    p.add_argument("--layout", default=env_default("LAYOUT", None), help="session layout stored in the header")
+    p.add_argument("--duration", type=float, default=0.0, help="seconds to record (0: until interrupted)")
+    p.add_argument("--force", action="store_true", help="overwrite an existing recording")
+    p.add_argument("-v", "--verbose", action="store_true")
+    return p
+
+
+def _run(argv: Sequence[str] | None) -> int:
+    args = build_parser().parse_args(argv)
+    configure_logging(args.verbose)
+    if not args.connect:
+        raise Fatal("nothing to record: give --connect ENDPOINT")
+    layout = load_layout(args.layout)
+    layout_text = default_layout_text() if args.layout is None else open(args.layout, encoding="utf-8").read()
+    log_effective("record", {"output": args.output, "connect": args.connect, "duration": args.duration or "until stopped"})
+    clock = time.monotonic_ns
+    meta = {"tool": "gazelink record", "created_unix": time.time(), "layout_source": layout.source,
+            "layout_toml": layout_text, "endpoints": args.connect, "clock": "CLOCK_MONOTONIC ns"}
+    writer = RecordingWriter(args.output, meta, force=args.force, clock=clock)
+    tap = Tap(args.connect, clock=clock)
+    stop = StopFlag().install()
+    end = clock() + int(args.duration * 1e9) if args.duration > 0 else None
+    try:
+        while not stop.stopped and (end is None or clock() < end):
+            for r in tap.poll(timeout_ms=20):
+                writer.write(r.data, r.recv_ns)
+            writer.flush()  # at most 20 ms of data is ever only in our buffers
+    finally:
+        tap.close()
+        writer.close()
+    log.info("recorded %d frames to %s", writer.records, args.output)
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    return run_command(_run, argv, (LayoutError, RecordingError, FileExistsError))

@@ -1,0 +1,206 @@
+"""`gazelink receive`: show every remote participant from this viewer's own viewpoint."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import math
+import os
+import time
+from collections import deque
+from collections.abc import Sequence
+from pathlib import Path
+from typing import TextIO
+
+import numpy as np
+
+from models.avatar import build_default_avatar
+from models.room import build_room
+from protocol.layout import LayoutError, load_layout
+from protocol.settings import Fatal, StopFlag, configure_logging, env_default, log_effective, run_command
+from protocol.transport import ClockClient, Subscriber, clock_endpoint_for
+from receiver import animation, scene
+from receiver.outputs import FrameSink, PngSink, VideoSink
+from receiver.session import Percentiles, Session
+from receiver.viewpoint import Screen, off_axis_projection
+
+log = logging.getLogger("gazelink.receive")
+CLOCK_PROBE_NS = 250_000_000
+
+
+def parse_site_map(items: Sequence[str], what: str) -> dict[str, str]:
+    out: dict[str, str] = {}
+    for item in items:
+        for part in filter(None, item.split(",")):
+            site, sep, endpoint = part.partition("=")
+            if not sep or not site or not endpoint:
+                raise Fatal(f"{what}: expected SITE=ENDPOINT, got {part!r}")
+            out[site.strip()] = endpoint.strip()
+    return out
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="gazelink receive", description=__doc__)
+    p.add_argument("--site", default=env_default("SITE", "b"), help="this (viewing) site's id")
+    p.add_argument("--layout", default=env_default("LAYOUT", None), help="session layout TOML (default: bundled)")
+    p.add_argument("--peer", action="append", default=[x for x in [env_default("PEERS", None)] if x],
+                   help="SITE=ENDPOINT of a sender to subscribe to (repeatable; env GAZELINK_PEERS, comma-separated)")
+    p.add_argument("--connect", action="append", default=[],
+                   help="a proxy's XPUB endpoint carrying many sites")
+    p.add_argument("--clock", action="append", default=[x for x in [env_default("CLOCK_PEERS", None)] if x],
+                   help="SITE=ENDPOINT of a sender's clock server (default: peer port + 1)")
+    p.add_argument("--width", type=int, default=int(env_default("WIDTH", 640)))
+    p.add_argument("--height", type=int, default=int(env_default("HEIGHT", 360)))
+    p.add_argument("--fps", type=float, default=float(env_default("FPS", 30.0)))
+    p.add_argument("--samples", type=int, default=4, help="MSAA samples (0 = off)")
+    p.add_argument("--duration", type=float, default=float(env_default("DURATION", 0.0)),
+                   help="seconds to run (0: until interrupted)")
+    p.add_argument("--video", default=env_default("VIDEO", None), help="write an MP4 here")
+    p.add_argument("--frames", default=None, help="write every frame as PNG into this folder")
+    p.add_argument("--stats", default=env_default("STATS", None), help="write a JSON summary here at exit")
+    p.add_argument("--timeline", default=None, help="write per-frame avatar state (JSON lines) here")
+    p.add_argument("--force", action="store_true", help="overwrite existing output files")
+    p.add_argument("-v", "--verbose", action="store_true")
+    return p
+
+
+def _check_new(path: str | None, force: bool) -> None:
+    if path and not force and Path(path).exists():
+        raise Fatal(f"{path} exists; pass --force to overwrite it")
+
+
+def _angle_deg(a: np.ndarray, b: np.ndarray) -> float:
+    c = float(a @ b / (np.linalg.norm(a) * np.linalg.norm(b)))
+    return math.degrees(math.acos(max(-1.0, min(1.0, c))))
+
+
+def timeline_entry(session: Session, t_s: float, now_ns: int, viewer: np.ndarray) -> dict[str, object]:
+    out: dict[str, object] = {}
+    for site, st in session.avatars.items():
+        dirs = animation.eye_directions(st, session.model.eye_centres)
+        centres = scene.eye_centres_room(st, session.model)
+        err = [_angle_deg(d, viewer - c) for d, c in zip(dirs, centres, strict=True)]
+        out[site] = {"target": st.gaze.target if st.gaze else None,
+                     "gaze_to_viewer_deg": [round(e, 3) for e in err],
+                     "lids": [round(w, 3) for w in animation.lid_weights(st, now_ns)],
+                     "stale": animation.is_stale(st, now_ns)}
+    return {"t": round(t_s, 4), "avatars": out}
+
+
+def _run(argv: Sequence[str] | None) -> int:
+    args = build_parser().parse_args(argv)
+    configure_logging(args.verbose)
+    layout = load_layout(args.layout)
+    local = layout.site(args.site)
+    peers = parse_site_map(args.peer, "--peer")
+    clocks = {site: clock_endpoint_for(ep) for site, ep in peers.items()} | parse_site_map(args.clock, "--clock")
+    endpoints = list(peers.values()) + args.connect
+    if not endpoints:
+        raise Fatal("nothing to receive from: give --peer SITE=ENDPOINT or --connect ENDPOINT")
+    if not (16 <= args.width <= 7680 and 16 <= args.height <= 4320):
+        raise Fatal(f"--width/--height {args.width}x{args.height} out of range")
+    if not 1 <= args.fps <= 240:
+        raise Fatal("--fps must be 1..240")
+    if args.video is None and args.frames is None:
+        args.video = f"gazelink-out/receive-{local.id}.mp4"
+    for path in (args.video, args.stats, args.timeline):
+        _check_new(path, args.force)
+    log_effective("receive", {"site": local.id, "layout": layout.source, "peers": endpoints, "clock": clocks,
+                              "size": f"{args.width}x{args.height}", "fps": args.fps, "video": args.video,
+                              "frames": args.frames, "duration": args.duration or "until stopped"})
+
+    from receiver.render import Renderer  # GL only once the arguments are known good
+
+    model = build_default_avatar()
+    room = layout.room
+    meshes = {"room": build_room(room.width, room.depth, room.height, room.table_height),
+              "face": model.face, "eyeball": model.eyeball, "lid_left": model.lid_left,
+              "lid_right": model.lid_right}
+    renderer = Renderer(args.width, args.height, meshes, samples=args.samples, eye=model.eye)
+    centre, rot = local.display_pose()
+    screen = Screen(local.display.width, local.display.height, centre, rot)
+    viewer_display = local.default_viewer_eye()
+    viewer_room = centre + rot @ viewer_display
+    proj, view = off_axis_projection(screen, viewer_display)
+
+    session = Session(layout, local.id, model)
+    clock = time.monotonic_ns
+    sub = Subscriber(endpoints, clock=clock)
+    for site in session.remote_sites():
+        sub.follow(site)
+    clients = {site: ClockClient(ep, local.id, clock=clock) for site, ep in clocks.items()}
+    sinks: list[FrameSink] = []
+    if args.video:
+        sinks.append(VideoSink(args.video, args.width, args.height, args.fps))
+    if args.frames:
+        sinks.append(PngSink(args.frames))
+    timeline: TextIO | None = None
+    if args.timeline:
+        os.makedirs(Path(args.timeline).parent or ".", exist_ok=True)
+        timeline = open(args.timeline, "w", encoding="utf-8")  # noqa: SIM115
+
+    stop = StopFlag().install()
+    start = clock()
+    period = int(1e9 / args.fps)
+    end = start + int(args.duration * 1e9) if args.duration > 0 else None
+    tick = 0
+    next_probe = start
+    render_ms: deque[float] = deque(maxlen=100_000)
+    late_frames = 0
+    try:
+        while not stop.stopped:
+            due = start + tick * period
+            if end is not None and due >= end:
+                break
+            while (remaining := due - clock()) > 0:
+                for r in sub.poll(timeout_ms=max(0, min(50, remaining // 1_000_000))):
+                    session.handle(r.data, r.recv_ns)
+            for r in sub.poll(0):
+                session.handle(r.data, r.recv_ns)
+            now = clock()
+            if now >= next_probe:
+                for site, client in clients.items():
+                    for sample in client.exchange(timeout_ms=5):
+                        session.add_clock_sample(site, sample)
+                next_probe = now + CLOCK_PROBE_NS
+            t0 = clock()
+            items = session.step(now, viewer_room)
+            renderer.render(items, proj, view, viewer_room)
+            image = renderer.read()
+            render_ms.append((clock() - t0) / 1e6)
+            # a frame per tick keeps the video's duration true even when rendering falls behind
+            frames_due = max(1, (clock() - start) // period + 1 - tick)
+            late_frames += frames_due - 1
+            for _ in range(frames_due):
+                for sink in sinks:
+                    sink.write(image)
+            if timeline is not None:
+                entry = timeline_entry(session, (now - start) / 1e9, now, viewer_room)
+                timeline.write(json.dumps(entry) + "\n")
+            tick += frames_due
+            if tick % int(args.fps * 2) == 0:
+                log.debug("t=%.1fs received=%s", (now - start) / 1e9, dict(session.received))
+    finally:
+        for sink in sinks:
+            sink.close()
+        if timeline is not None:
+            timeline.close()
+        sub.close()
+        for client in clients.values():
+            client.close()
+        renderer.release()
+    summary = session.summary()
+    rms = Percentiles.of(render_ms)
+    summary |= {"frames": tick, "late_frames": late_frames, "render_ms": None if rms is None else rms.__dict__,
+                "video": args.video, "seconds": (clock() - start) / 1e9}
+    log.info("received %s, dropped %s", summary["received"], summary["dropped"])
+    if args.stats:
+        Path(args.stats).write_text(json.dumps(summary, indent=2))
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    from receiver.render import RenderUnavailable
+
+    return run_command(_run, argv, (LayoutError, RenderUnavailable))

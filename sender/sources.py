@@ -1,0 +1,115 @@
+"""Where a sender's messages come from. Each source says when it next has something
+(`next_time`) and hands over what is due (`take`); the send loop owns the clock."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Protocol
+
+from protocol import codec
+from protocol.messages import BlinkEvent, Body, GazeState, HeadPose
+from protocol.recording import RecordingError, RecordingReader
+from sender.synthetic import ScriptedParticipant
+
+
+class Source(Protocol):
+    def next_time(self) -> int | None:
+        """Monotonic ns at which the next message is due; None when the source is finished."""
+
+    def take(self, now_ns: int) -> list[Body]:
+        """The messages due by `now_ns`."""
+
+
+class SyntheticSource:
+    """The scripted participant, sampled at `rate_hz`."""
+
+    def __init__(self, participant: ScriptedParticipant, start_ns: int, rate_hz: float) -> None:
+        if not 1 <= rate_hz <= 1000:
+            raise ValueError("rate must be 1..1000 Hz")
+        self._p = participant
+        self._start = start_ns
+        self._period = int(1e9 / rate_hz)
+        self._tick = 0
+        self._last_t = -1
+
+    def next_time(self) -> int:
+        return self._start + self._tick * self._period
+
+    def take(self, now_ns: int) -> list[Body]:
+        t = now_ns - self._start
+        # skip ticks we were too late for instead of bursting to catch up
+        self._tick = max(self._tick + 1, t // self._period + 1)
+        out: list[Body] = list(self._p.blink_events(self._last_t + 1, t + 1, self._start))
+        self._last_t = t
+        out += [self._p.gaze(t), self._p.head(t)]
+        return out
+
+
+@dataclass(frozen=True)
+class _Timed:
+    at_ns: int  # recording time of the original capture
+    body: Body
+
+
+class ReplaySource:
+    """Replays one site's gaze, blink and head messages from a recording, keeping their
+    original spacing (scaled by `speed`). Blink start times keep their offset from capture."""
+
+    def __init__(self, path: str | Path, start_ns: int, *, site_id: str | None = None,
+                 speed: float = 1.0, loop: bool = False) -> None:
+        if speed <= 0:
+            raise ValueError("speed must be > 0")
+        reader = RecordingReader(path)
+        items: list[_Timed] = []
+        sites: dict[str, int] = {}
+        self.stopped_early: RecordingError | None = None
+        try:
+            for rec in reader:
+                try:
+                    frame = codec.decode_frame(rec.payload)
+                except codec.DecodeError:
+                    continue  # recorded as received, including garbage; not ours to replay
+                sites[frame.site_id] = sites.get(frame.site_id, 0) + 1
+                if site_id is None or frame.site_id == site_id:
+                    body = frame.packet.body
+                    if isinstance(body, GazeState | HeadPose | BlinkEvent):
+                        items.append(_Timed(frame.packet.capture_ns, body))
+        except RecordingError as exc:
+            self.stopped_early = exc  # replay what was good; the caller reports where it stopped
+        if site_id is None and len(sites) > 1:
+            raise ValueError(f"{path}: holds sites {', '.join(sorted(sites))}; choose one with --replay-site")
+        if not items:
+            raise ValueError(f"{path}: no gaze messages" + (f" from site {site_id!r}" if site_id else ""))
+        items.sort(key=lambda it: it.at_ns)
+        self._items = items
+        self._origin = items[0].at_ns
+        self._span = items[-1].at_ns - self._origin + 1
+        self._start = start_ns
+        self._speed = speed
+        self._loop = loop
+        self._i = 0
+        self._lap = 0
+
+    def _due_at(self, i: int) -> int:
+        rel = self._items[i].at_ns - self._origin + self._lap * self._span
+        return self._start + int(rel / self._speed)
+
+    def next_time(self) -> int | None:
+        if self._i >= len(self._items):
+            if not self._loop:
+                return None
+            self._i, self._lap = 0, self._lap + 1
+        return self._due_at(self._i)
+
+    def take(self, now_ns: int) -> list[Body]:
+        out: list[Body] = []
+        while self.next_time() is not None and self._due_at(self._i) <= now_ns:
+            item = self._items[self._i]
+            body = item.body
+            if isinstance(body, BlinkEvent):
+                shift = self._due_at(self._i) - item.at_ns
+                body = replace(body, start_ns=max(0, body.start_ns + shift))
+            out.append(body)
+            self._i += 1
+        return out
