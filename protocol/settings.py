@@ -10,8 +10,6 @@ import sys
 from collections.abc import Callable, Sequence
 from typing import Any
 
-import zmq
-
 log = logging.getLogger("gazelink")
 
 
@@ -60,7 +58,7 @@ def run_command(fn: Callable[[Sequence[str] | None], int], argv: Sequence[str] |
     except Fatal as exc:
         print(f"gazelink: error: {exc}", file=sys.stderr)
         return exc.code
-    except (*user_errors, OSError, ValueError, zmq.ZMQError) as exc:
+    except (*user_errors, OSError, ValueError) as exc:
         print(f"gazelink: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

@@ -35,6 +35,18 @@ EVENT_HWM = 1024
 MAX_ZMQ_MESSAGE = 64 * 1024
 
 
+class TransportError(OSError):
+    """An endpoint that cannot be bound or connected (in use, malformed, unreachable)."""
+
+
+def _attach(sock: zmq.Socket, endpoint: str, *, bind: bool) -> None:
+    try:
+        (sock.bind if bind else sock.connect)(endpoint)
+    except zmq.ZMQError as exc:
+        sock.close()
+        raise TransportError(f"cannot {'bind' if bind else 'connect'} {endpoint!r}: {exc}") from None
+
+
 @dataclass(frozen=True, slots=True)
 class Received:
     data: bytes
@@ -59,7 +71,7 @@ class Publisher:
         self._sock = self._ctx.socket(zmq.PUB)
         _linger(self._sock)
         self._sock.setsockopt(zmq.SNDHWM, PUB_HWM)
-        (self._sock.bind if bind else self._sock.connect)(endpoint)
+        _attach(self._sock, endpoint, bind=bind)
         self.endpoint = self._sock.getsockopt_string(zmq.LAST_ENDPOINT) if bind else endpoint
 
     def send(self, frame: bytes) -> None:
@@ -102,7 +114,7 @@ class Subscriber:
         else:
             sock.setsockopt(zmq.RCVHWM, EVENT_HWM)
         for endpoint in self._endpoints:
-            sock.connect(endpoint)
+            _attach(sock, endpoint, bind=False)
         self._poller.register(sock, zmq.POLLIN)
         self._sockets.append(sock)
         return sock
@@ -148,7 +160,7 @@ class Tap:
         self._sock.setsockopt(zmq.MAXMSGSIZE, MAX_ZMQ_MESSAGE)
         self._sock.setsockopt(zmq.SUBSCRIBE, b"")
         for endpoint in endpoints:
-            self._sock.connect(endpoint)
+            _attach(self._sock, endpoint, bind=False)
 
     def poll(self, timeout_ms: int = 0) -> list[Received]:
         out: list[Received] = []
@@ -175,7 +187,7 @@ class ClockServer:
         _linger(self._sock)
         self._sock.setsockopt(zmq.MAXMSGSIZE, MAX_ZMQ_MESSAGE)
         self._sock.setsockopt(zmq.RCVHWM, 64)
-        self._sock.bind(endpoint)
+        _attach(self._sock, endpoint, bind=True)
         self.endpoint = self._sock.getsockopt_string(zmq.LAST_ENDPOINT)
         self.answered = 0
         self.rejected = 0
@@ -224,7 +236,7 @@ class ClockClient:
         _linger(self._sock)
         self._sock.setsockopt(zmq.SNDHWM, 4)
         self._sock.setsockopt(zmq.MAXMSGSIZE, MAX_ZMQ_MESSAGE)
-        self._sock.connect(endpoint)
+        _attach(self._sock, endpoint, bind=False)
         self._next_id = 0
         self._outstanding: dict[int, int] = {}  # request id -> t1
         self.rejected = 0

@@ -163,16 +163,17 @@ def advance(state: AvatarState, now_ns: int, goal: np.ndarray | None) -> AvatarS
     goal = np.asarray(goal, np.float64)
     origin = state.head_position
     sac = state.saccade
+    current = state.fixation
     if sac is not None and now_ns >= sac.t0_ns + sac.duration_ns:
-        sac = None
+        current, sac = sac.end, None  # landed
     if sac is not None:
         # A goal that drifts during a saccade (a tracked viewer moving) retargets its end.
         if _angle_deg(sac.end - origin, goal - origin) >= p.saccade_threshold_deg:
-            sac = _start_saccade(state.fixation, goal, origin, now_ns)
+            sac = _start_saccade(current, goal, origin, now_ns)
         else:
             sac = replace(sac, end=goal)
-    elif _angle_deg(state.fixation - origin, goal - origin) >= p.saccade_threshold_deg:
-        sac = _start_saccade(state.fixation, goal, origin, now_ns)
+    elif _angle_deg(current - origin, goal - origin) >= p.saccade_threshold_deg:
+        sac = _start_saccade(current, goal, origin, now_ns)
     if sac is None:
         fixation = goal
     else:

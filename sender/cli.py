@@ -105,6 +105,8 @@ def _run(argv: Sequence[str] | None) -> int:
     log.info("sent %s", stats["sent"])
     if args.stats:
         Path(args.stats).write_text(json.dumps(stats, indent=2))
+    if args.replay and replay.stopped_early and not stop.stopped:
+        raise Fatal(f"replayed up to the last good record, then stopped: {replay.stopped_early}")
     return 0
 
 

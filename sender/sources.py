@@ -3,9 +3,11 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Protocol
+
+import msgspec
 
 from protocol import codec
 from protocol.messages import BlinkEvent, Body, GazeState, HeadPose
@@ -109,7 +111,7 @@ class ReplaySource:
             body = item.body
             if isinstance(body, BlinkEvent):
                 shift = self._due_at(self._i) - item.at_ns
-                body = replace(body, start_ns=max(0, body.start_ns + shift))
+                body = msgspec.structs.replace(body, start_ns=max(0, body.start_ns + shift))
             out.append(body)
             self._i += 1
         return out

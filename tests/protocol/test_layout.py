@@ -35,8 +35,8 @@ def test_head_rotation_maps_forward_to_facing_and_x_to_the_left():
     ('id = "a"', 'id = "A site"', "site[0].id"),
     ('seat = "north"', 'seat = "nowhere"', "site[1].seat"),
     ('seat = "north"', 'seat = "south"', "site[1].seat"),
-    ("eyes = [0.0, 1.20, 0.80]", "eyes = [0.0, 1.20]", "seat[0].eyes"),
-    ("distance = 0.60, drop", "distance = nan, drop", "site[0].display.distance"),
+    ("eyes = [0.0, 1.20, 0.35]", "eyes = [0.0, 1.20]", "seat[0].eyes"),
+    ("distance = 0.65, drop", "distance = nan, drop", "site[0].display.distance"),
 ])
 def test_bad_values_name_their_key_and_file(old, new, key):
     text = default_layout_text().replace(old, new, 1)

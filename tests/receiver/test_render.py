@@ -1,0 +1,89 @@
+"""Headless rendering on EGL (llvmpipe): pixels, with tolerances."""
+
+import numpy as np
+import pytest
+
+from models.avatar import build_default_avatar
+from models.room import build_room
+from protocol.layout import load_layout
+from protocol.messages import GazeState, TrackingState
+from receiver import animation, scene
+from receiver.viewpoint import Screen, off_axis_projection, project
+
+LAYOUT = load_layout()
+MODEL = build_default_avatar()
+W, H = 640, 360
+
+
+@pytest.fixture(scope="module")
+def renderer():
+    from receiver.render import Renderer
+
+    room = LAYOUT.room
+    meshes = {"room": build_room(room.width, room.depth, room.height, room.table_height), "face": MODEL.face,
+              "eyeball": MODEL.eyeball, "lid_left": MODEL.lid_left, "lid_right": MODEL.lid_right}
+    r = Renderer(W, H, meshes, samples=0)
+    yield r
+    r.release()
+
+
+def view_of_a():
+    site = LAYOUT.site("a")
+    centre, rot = site.display_pose()
+    eye = site.default_viewer_eye()
+    proj, view = off_axis_projection(Screen(site.display.width, site.display.height, centre, rot), eye)
+    return proj, view, centre + rot @ eye
+
+
+def render_b_looking_at(renderer, goal, lid=1.0):
+    proj, view, eye_room = view_of_a()
+    state = scene.seat_state(LAYOUT, "b")
+    state = animation.on_gaze(state, GazeState(tuple(goal), lid, lid, 1.0, TrackingState.FIXATION, "", 0), 0)
+    for t in range(0, 400_000_000, 20_000_000):
+        state = animation.advance(state, t, np.asarray(goal))
+    renderer.render(scene.room_items() + scene.avatar_items(state, MODEL, 400_000_000), proj, view, eye_room)
+    return renderer.read(), state
+
+
+def pupil_centroids(img, state):
+    """Centroid (pixels) of the darkest pixels around each projected eye centre."""
+    proj, view, _ = view_of_a()
+    out = []
+    for c in scene.eye_centres_room(state, MODEL):
+        px, py = project(proj, view, c, W, H).round().astype(int)
+        patch = img[py - 12:py + 13, px - 14:px + 15].astype(float).sum(axis=2)
+        ys, xs = np.nonzero(patch < 30)  # the pupil is near black; lashes are not
+        assert len(xs) >= 3, "no pupil pixels found"
+        out.append((px - 14 + xs.mean(), py - 12 + ys.mean()))
+    return np.array(out)
+
+
+def test_frame_shows_the_avatar_in_front_of_the_room(renderer):
+    img, state = render_b_looking_at(renderer, LAYOUT.site("a").seat.eyes)
+    assert img.shape == (H, W, 3)
+    proj, view, _ = view_of_a()
+    head_px = project(proj, view, state.head_position + np.array([0, -0.03, 0.0]), W, H).astype(int)
+    skin = img[head_px[1], head_px[0]].astype(int)
+    assert skin[0] > skin[2] + 40  # skin is reddish, the walls are bluish grey
+    wall = img[20, 20].astype(int)
+    assert abs(wall[0] - wall[2]) < 40
+
+
+def test_pupils_move_with_the_fixation(renderer):
+    eyes_a = np.asarray(LAYOUT.site("a").seat.eyes)
+    centre_img, centre_state = render_b_looking_at(renderer, eyes_a)
+    # b faces +z; its left (+x in the room) is the viewer's right in a's image
+    left_img, left_state = render_b_looking_at(renderer, eyes_a + np.array([0.35, 0.0, 0.0]))
+    right_img, right_state = render_b_looking_at(renderer, eyes_a + np.array([-0.35, 0.0, 0.0]))
+    c = pupil_centroids(centre_img, centre_state)
+    lft = pupil_centroids(left_img, left_state)
+    rgt = pupil_centroids(right_img, right_state)
+    assert np.all(lft[:, 0] - c[:, 0] > 1.5) and np.all(c[:, 0] - rgt[:, 0] > 1.5)
+    assert np.all(np.abs(lft[:, 1] - c[:, 1]) < 1.5)  # a horizontal move stays horizontal
+
+
+def test_closed_lids_hide_the_pupils(renderer):
+    eyes_a = LAYOUT.site("a").seat.eyes
+    img, state = render_b_looking_at(renderer, eyes_a, lid=0.0)
+    with pytest.raises(AssertionError, match="no pupil"):
+        pupil_centroids(img, state)

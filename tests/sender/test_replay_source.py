@@ -1,0 +1,59 @@
+import pytest
+
+from protocol import codec
+from protocol.messages import BlinkEvent, Eyes, GazeState, TrackingState
+from protocol.recording import RecordingWriter
+from sender.sources import ReplaySource
+
+MS = 1_000_000
+
+
+def gaze(i):
+    return GazeState((0.0, 1.2, 0.01 * i), 1.0, 1.0, 1.0, TrackingState.FIXATION, "", 0)
+
+
+def write(path, site="a", n=10):
+    w = RecordingWriter(path, {})
+    for i in range(n):
+        t = 5_000 * MS + i * 20 * MS
+        w.write(codec.encode_frame(site, gaze(i), i, t), t + MS)
+    w.write(codec.encode_frame(site, BlinkEvent(5_000 * MS + 50 * MS, 200 * MS, Eyes.BOTH, 1), 0, 5_000 * MS + 50 * MS),
+            5_051 * MS)
+    w.write(b"not a frame", 5_052 * MS)
+    w.close()
+
+
+def test_replay_keeps_original_timing_and_retimes_blinks(tmp_path):
+    path = tmp_path / "r.gzr"
+    write(path)
+    src = ReplaySource(path, start_ns=100 * MS)
+    times, bodies = [], []
+    while (t := src.next_time()) is not None:
+        got = src.take(t)
+        times += [t] * len(got)
+        bodies += got
+    gazes = [b for b in bodies if isinstance(b, GazeState)]
+    assert gazes == [gaze(i) for i in range(10)]
+    assert [t - times[0] for t, b in zip(times, bodies) if isinstance(b, GazeState)] == [i * 20 * MS for i in range(10)]
+    blink = next(b for b in bodies if isinstance(b, BlinkEvent))
+    assert blink.start_ns == 150 * MS
+
+
+def test_speed_and_site_selection(tmp_path):
+    path = tmp_path / "r.gzr"
+    write(path)
+    src = ReplaySource(path, start_ns=0, speed=2.0, site_id="a")
+    first = src.next_time()
+    src.take(first)
+    assert src.next_time() - first == 10 * MS
+    with pytest.raises(ValueError, match="no gaze messages from site 'b'"):
+        ReplaySource(path, 0, site_id="b")
+
+
+def test_truncated_recording_replays_what_is_good(tmp_path):
+    path = tmp_path / "r.gzr"
+    write(path)
+    path.write_bytes(path.read_bytes()[:-20])
+    src = ReplaySource(path, 0)
+    assert src.stopped_early is not None and "byte" in str(src.stopped_early)
+    assert src.next_time() is not None
