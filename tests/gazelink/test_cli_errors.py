@@ -1,0 +1,105 @@
+"""Bad input: one clear line on stderr, a non-zero exit code, never a traceback."""
+
+import subprocess
+import sys
+
+import pytest
+
+from protocol import codec
+from protocol.messages import GazeState, TrackingState
+from protocol.recording import RecordingWriter
+
+
+def gazelink(*args, cwd=None):
+    run = subprocess.run([sys.executable, "-m", "gazelink", *args], capture_output=True, text=True,
+                         timeout=60, cwd=cwd)
+    assert "Traceback" not in run.stderr, run.stderr
+    return run
+
+
+def error_lines(run):
+    return [line for line in run.stderr.splitlines() if "error" in line]
+
+
+def recording(path, n=20):
+    w = RecordingWriter(path, {})
+    for i in range(n):
+        t = 1_000_000_000 + i * 10_000_000
+        g = GazeState((0.0, 1.2, -0.35), 1.0, 1.0, 1.0, TrackingState.FIXATION, "b", 0)
+        w.write(codec.encode_frame("a", g, i, t), t)
+    w.close()
+    return path
+
+
+SEND = ["send", "--bind", "tcp://127.0.0.1:*", "--clock-bind", "tcp://127.0.0.1:*"]
+
+
+def test_truncated_recording_names_file_and_offset(tmp_path):
+    path = recording(tmp_path / "cut.gzr")
+    data = path.read_bytes()
+    path.write_bytes(data[:-7])
+    run = gazelink(*SEND, "--replay", str(path))
+    assert run.returncode == 2
+    (line,) = error_lines(run)
+    assert str(path) in line and "truncated record at byte" in line
+
+
+def test_corrupt_recording_names_file_and_offset(tmp_path):
+    path = recording(tmp_path / "bad.gzr")
+    data = bytearray(path.read_bytes())
+    data[len(data) // 2] ^= 0x55
+    path.write_bytes(bytes(data))
+    run = gazelink(*SEND, "--replay", str(path))
+    assert run.returncode == 2
+    (line,) = error_lines(run)
+    assert str(path) in line and "at byte" in line
+
+
+@pytest.mark.parametrize("content,reason", [(b"hello world, not a recording", "bad magic"), (b"", "too short")])
+def test_not_a_recording(tmp_path, content, reason):
+    path = tmp_path / "x.gzr"
+    path.write_bytes(content)
+    run = gazelink(*SEND, "--replay", str(path))
+    assert run.returncode == 2 and reason in run.stderr and str(path) in run.stderr
+
+
+def test_missing_recording(tmp_path):
+    run = gazelink(*SEND, "--replay", str(tmp_path / "nope.gzr"))
+    assert run.returncode == 2 and "cannot read" in run.stderr
+
+
+def test_bad_layout_names_key_and_file(tmp_path):
+    bad = tmp_path / "room.toml"
+    bad.write_text("[room]\nwidth = 'wide'\n")
+    run = gazelink(*SEND, "--layout", str(bad))
+    assert run.returncode == 2 and "room.width" in run.stderr and str(bad) in run.stderr
+
+
+def test_unknown_site_and_bad_endpoint():
+    assert "no site 'zz'" in gazelink(*SEND, "--site", "zz").stderr
+    run = gazelink("send", "--bind", "tcp://nowhere:notaport", "--clock-bind", "tcp://127.0.0.1:*")
+    assert run.returncode == 2 and "cannot bind" in run.stderr
+
+
+def test_receive_argument_errors(tmp_path):
+    run = gazelink("receive", "--site", "a")
+    assert run.returncode == 2 and "--peer" in run.stderr
+    run = gazelink("receive", "--site", "a", "--peer", "b:tcp://x")
+    assert run.returncode == 2 and "SITE=ENDPOINT" in run.stderr
+    (tmp_path / "v.mp4").write_bytes(b"keep me")
+    run = gazelink("receive", "--site", "a", "--peer", "b=tcp://127.0.0.1:5999", "--video", str(tmp_path / "v.mp4"))
+    assert run.returncode == 2 and "--force" in run.stderr
+    assert (tmp_path / "v.mp4").read_bytes() == b"keep me"
+
+
+def test_unknown_command():
+    run = gazelink("fly")
+    assert run.returncode == 2 and "unknown command" in run.stderr
+
+
+def test_record_refuses_to_overwrite(tmp_path):
+    path = recording(tmp_path / "keep.gzr")
+    before = path.read_bytes()
+    run = gazelink("record", str(path), "--connect", "tcp://127.0.0.1:5999", "--duration", "0.2")
+    assert run.returncode == 2 and "--force" in run.stderr
+    assert path.read_bytes() == before

@@ -1,0 +1,80 @@
+"""The whole product on one machine: `gazelink demo` as a user runs it."""
+
+import json
+import subprocess
+import sys
+
+import cv2
+import numpy as np
+import pytest
+
+from gazelink.demo import classify
+
+
+@pytest.fixture(scope="module")
+def demo(tmp_path_factory):
+    out = tmp_path_factory.mktemp("demo")
+    run = subprocess.run([sys.executable, "-m", "gazelink", "demo", "--out", str(out), "--duration", "6"],
+                         capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0, run.stdout + run.stderr
+    return out, run.stdout
+
+
+def test_demo_prints_progress_and_where_the_outputs_are(demo):
+    out, stdout = demo
+    assert "demo:" in stdout and str(out / "summary.json") in stdout and "contact_sheet.png" in stdout
+
+
+def test_summary_has_no_decode_errors_and_latency_figures(demo):
+    out, _ = demo
+    summary = json.loads((out / "summary.json").read_text())
+    for site in ("a", "b"):
+        info = summary["sites"][site]
+        assert info["decode_errors"] == 0
+        assert info["received_from_others"]["gaze"] > 100
+        assert info["blink_events_received"] >= 1 and info["missed_blinks"] == 0
+        lat = info["one_way_latency_ms"]
+        assert lat["n"] > 100 and 0 <= lat["p50"] <= lat["p99"]
+
+
+def test_videos_play_and_show_contact_looking_away_and_blinks(demo):
+    out, _ = demo
+    for site in ("a", "b"):
+        cap = cv2.VideoCapture(str(out / f"site-{site}.mp4"))
+        frames = int(cap.get(cv2.CAP_PROP_FRAME_COUNT))
+        assert abs(frames - 6 * 30) <= 3
+        timeline = [json.loads(line) for line in (out / f"timeline-{site}.jsonl").read_text().splitlines()]
+        kinds = [classify(e) for e in timeline]
+        assert {"contact", "away", "blink"} <= set(kinds)
+        contact = next(e for e, k in zip(timeline, kinds) if k == "contact")
+        away = next(e for e, k in zip(timeline[timeline.index(contact):], kinds[timeline.index(contact):])
+                    if k == "away")
+        images = []
+        for entry in (contact, away):
+            cap.set(cv2.CAP_PROP_POS_FRAMES, round(entry["t"] * 30))
+            ok, img = cap.read()
+            assert ok
+            images.append(img.astype(float))
+        cap.release()
+        diff = np.abs(images[0] - images[1]).sum(axis=2)
+        h, w = diff.shape
+        eyes_band = diff[int(h * 0.25):int(h * 0.55), int(w * 0.35):int(w * 0.65)]
+        assert eyes_band.max() > 60  # the eyes moved ...
+        assert np.median(diff) < 10  # ... while the room stayed put
+
+
+def test_contact_sheet_and_recording_are_written(demo):
+    out, _ = demo
+    sheet = cv2.imread(str(out / "contact_sheet.png"))
+    assert sheet is not None and sheet.shape[0] >= 360
+    from protocol.recording import RecordingReader
+
+    frames = list(RecordingReader(out / "session.gzr"))
+    assert len(frames) > 500
+
+
+def test_demo_refuses_to_overwrite_without_force(demo):
+    out, _ = demo
+    run = subprocess.run([sys.executable, "-m", "gazelink", "demo", "--out", str(out), "--duration", "2"],
+                         capture_output=True, text=True, timeout=60)
+    assert run.returncode == 2 and "--force" in run.stderr and "Traceback" not in run.stderr
