@@ -1,0 +1,63 @@
+#!/usr/bin/env bash
+# gazelink's one set-up script:  ./run.sh demo [options]   |   ./run.sh test [pytest options]
+# Creates .venv (Python >= 3.11), installs gazelink with its test extra, makes sure Mesa's
+# EGL/GL libraries are present for headless rendering, then runs the demo or the tests.
+set -euo pipefail
+cd "$(dirname "$0")"
+
+die() { echo "run.sh: $*" >&2; exit 1; }
+
+find_python() {
+  for py in python3.13 python3.12 python3.11 python3; do
+    if command -v "$py" >/dev/null 2>&1 && "$py" -c 'import sys; sys.exit(sys.version_info < (3, 11))'; then
+      echo "$py"; return 0
+    fi
+  done
+  return 1
+}
+
+have_mesa() {
+  # libEGL/libGL (glvnd) plus Mesa's EGL vendor library and software rasteriser
+  ldconfig -p 2>/dev/null | grep -q 'libEGL.so.1' &&
+  ldconfig -p 2>/dev/null | grep -q 'libGL.so.1' &&
+  ldconfig -p 2>/dev/null | grep -q 'libEGL_mesa.so.0' &&
+  { ls /usr/lib/*/dri/swrast_dri.so /usr/lib/dri/swrast_dri.so 2>/dev/null | grep -q .; }
+}
+
+ensure_mesa() {
+  have_mesa && return 0
+  local pkgs="libegl1 libgl1 libgl1-mesa-dri"
+  if command -v apt-get >/dev/null 2>&1 && [ "$(id -u)" = 0 ]; then
+    echo "run.sh: installing Mesa EGL for headless rendering: $pkgs"
+    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq $pkgs >/dev/null
+  elif command -v apt-get >/dev/null 2>&1 && command -v sudo >/dev/null 2>&1; then
+    echo "run.sh: installing Mesa EGL for headless rendering (sudo): $pkgs"
+    sudo apt-get update -qq && sudo DEBIAN_FRONTEND=noninteractive apt-get install -y -qq $pkgs >/dev/null
+  else
+    die "headless OpenGL needs Mesa's EGL. Install it, e.g. on Debian/Ubuntu: sudo apt-get install $pkgs"
+  fi
+  have_mesa || die "Mesa's EGL is still missing after installing $pkgs"
+}
+
+ensure_venv() {
+  local py stamp want
+  py=$(find_python) || die "gazelink needs Python >= 3.11 (none found on PATH)"
+  [ -x .venv/bin/python ] || "$py" -m venv .venv || die "cannot create .venv (on Debian: apt-get install python3-venv)"
+  stamp=.venv/.gazelink-installed
+  want=$(cat pyproject.toml | sha256sum | cut -d' ' -f1)
+  if [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ]; then
+    echo "run.sh: installing gazelink and its dependencies into .venv"
+    .venv/bin/python -m pip install -q --upgrade pip
+    .venv/bin/python -m pip install -q -e ".[test]"
+    echo "$want" > "$stamp"
+  fi
+}
+
+cmd=${1:-}
+[ -n "$cmd" ] && shift || true
+case "$cmd" in
+  demo) ensure_mesa; ensure_venv; exec .venv/bin/gazelink demo "$@" ;;
+  test) ensure_mesa; ensure_venv; exec .venv/bin/python -m pytest "$@" ;;
+  setup) ensure_mesa; ensure_venv; echo "run.sh: ready (.venv/bin/gazelink)" ;;
+  *) echo "usage: ./run.sh demo [gazelink demo options] | ./run.sh test [pytest options] | ./run.sh setup" >&2; exit 2 ;;
+esac
