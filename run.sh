@@ -21,7 +21,7 @@ have_mesa() {
   ldconfig -p 2>/dev/null | grep -q 'libEGL.so.1' &&
   ldconfig -p 2>/dev/null | grep -q 'libGL.so.1' &&
   ldconfig -p 2>/dev/null | grep -q 'libEGL_mesa.so.0' &&
-  { ls /usr/lib/*/dri/swrast_dri.so /usr/lib/dri/swrast_dri.so 2>/dev/null | grep -q .; }
+  compgen -G '/usr/lib/*/dri/swrast_dri.so' >/dev/null || compgen -G '/usr/lib*/dri/swrast_dri.so' >/dev/null
 }
 
 ensure_mesa() {
