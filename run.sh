@@ -39,6 +39,18 @@ ensure_mesa() {
   have_mesa || die "Mesa's EGL is still missing after installing $pkgs"
 }
 
+ensure_test_display() {
+  # Xvfb + xwd let the tests open and screenshot a real window; without them those tests skip.
+  command -v Xvfb >/dev/null 2>&1 && command -v xwd >/dev/null 2>&1 && return 0
+  if command -v apt-get >/dev/null 2>&1 && [ "$(id -u)" = 0 ]; then
+    echo "run.sh: installing Xvfb and xwd for the window tests"
+    { apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq xvfb x11-apps >/dev/null; } ||
+      echo "run.sh: could not install xvfb x11-apps; the window tests will be skipped" >&2
+  else
+    echo "run.sh: Xvfb/xwd missing (apt-get install xvfb x11-apps); the window tests will be skipped" >&2
+  fi
+}
+
 ensure_venv() {
   local py stamp want
   py=$(find_python) || die "gazelink needs Python >= 3.11 (none found on PATH)"
@@ -48,7 +60,7 @@ ensure_venv() {
   if [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ]; then
     echo "run.sh: installing gazelink and its dependencies into .venv"
     .venv/bin/python -m pip install -q --upgrade pip
-    .venv/bin/python -m pip install -q -e ".[test]"
+    .venv/bin/python -m pip install -q -e ".[test,window]"
     echo "$want" > "$stamp"
   fi
 }
@@ -57,7 +69,7 @@ cmd=${1:-}
 [ -n "$cmd" ] && shift || true
 case "$cmd" in
   demo) ensure_mesa; ensure_venv; exec .venv/bin/gazelink demo "$@" ;;
-  test) ensure_mesa; ensure_venv; exec .venv/bin/python -m pytest "$@" ;;
+  test) ensure_mesa; ensure_test_display; ensure_venv; exec .venv/bin/python -m pytest "$@" ;;
   setup) ensure_mesa; ensure_venv; echo "run.sh: ready (.venv/bin/gazelink)" ;;
   *) echo "usage: ./run.sh demo [gazelink demo options] | ./run.sh test [pytest options] | ./run.sh setup" >&2; exit 2 ;;
 esac

@@ -23,6 +23,7 @@ from protocol.transport import ClockClient, Subscriber, clock_endpoint_for
 from receiver import animation, scene
 from receiver.outputs import FrameSink, PngSink, VideoSink
 from receiver.session import Percentiles, Session
+from receiver.window import Window, WindowUnavailable, display_present, glfw_installed
 from receiver.viewpoint import Screen, off_axis_projection
 
 log = logging.getLogger("gazelink.receive")
@@ -56,6 +57,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--samples", type=int, default=4, help="MSAA samples (0 = off)")
     p.add_argument("--duration", type=float, default=float(env_default("DURATION", 0.0)),
                    help="seconds to run (0: until interrupted)")
+    p.add_argument("--window", choices=("auto", "on", "off"), default=env_default("WINDOW", "auto"),
+                   help="show a live window: auto = when a display is there and no file output is asked for")
     p.add_argument("--video", default=env_default("VIDEO", None), help="write an MP4 here")
     p.add_argument("--frames", default=None, help="write every frame as PNG into this folder")
     p.add_argument("--stats", default=env_default("STATS", None), help="write a JSON summary here at exit")
@@ -102,22 +105,27 @@ def _run(argv: Sequence[str] | None) -> int:
         raise Fatal(f"--width/--height {args.width}x{args.height} out of range")
     if not 1 <= args.fps <= 240:
         raise Fatal("--fps must be 1..240")
-    if args.video is None and args.frames is None:
+    files_asked = args.video is not None or args.frames is not None
+    use_window = args.window == "on" or (args.window == "auto" and not files_asked
+                                          and display_present() and glfw_installed())
+    if not use_window and not files_asked:
         args.video = f"gazelink-out/receive-{local.id}.mp4"
     for path in (args.video, args.stats, args.timeline):
         _check_new(path, args.force)
     log_effective("receive", {"site": local.id, "layout": layout.source, "peers": endpoints, "clock": clocks,
                               "size": f"{args.width}x{args.height}", "fps": args.fps, "video": args.video,
-                              "frames": args.frames, "duration": args.duration or "until stopped"})
+                              "frames": args.frames, "window": use_window, "duration": args.duration or "until stopped"})
 
-    from receiver.render import Renderer  # GL only once the arguments are known good
+    from receiver.render import Renderer, create_current_context  # GL once the arguments are good
 
     model = build_default_avatar()
     room = layout.room
     meshes = {"room": build_room(room.width, room.depth, room.height, room.table_height),
               "face": model.face, "eyeball": model.eyeball, "lid_left": model.lid_left,
               "lid_right": model.lid_right}
-    renderer = Renderer(args.width, args.height, meshes, samples=args.samples, eye=model.eye)
+    window = Window(args.width, args.height, f"gazelink — {local.display_name}") if use_window else None
+    ctx = create_current_context() if window is not None else None
+    renderer = Renderer(args.width, args.height, meshes, samples=args.samples, eye=model.eye, ctx=ctx)
     centre, rot = local.display_pose()
     screen = Screen(local.display.width, local.display.height, centre, rot)
     viewer_display = local.default_viewer_eye()
@@ -149,7 +157,7 @@ def _run(argv: Sequence[str] | None) -> int:
     render_ms: deque[float] = deque(maxlen=100_000)
     late_frames = 0
     try:
-        while not stop.stopped:
+        while not stop.stopped and not (window is not None and window.closed):
             due = start + tick * period
             if end is not None and due >= end:
                 break
@@ -167,14 +175,17 @@ def _run(argv: Sequence[str] | None) -> int:
             t0 = clock()
             items = session.step(now, viewer_room)
             renderer.render(items, proj, view, viewer_room)
-            image = renderer.read()
+            image = renderer.read() if sinks else None  # a window alone needs no read-back
+            if window is not None:
+                renderer.blit_to_screen()
+                window.present()
             render_ms.append((clock() - t0) / 1e6)
             # a frame per tick keeps the video's duration true even when rendering falls behind
             frames_due = max(1, (clock() - start) // period + 1 - tick)
             late_frames += frames_due - 1
             for _ in range(frames_due):
                 for sink in sinks:
-                    sink.write(image)
+                    sink.write(image)  # type: ignore[arg-type]
             if timeline is not None:
                 entry = timeline_entry(session, (now - start) / 1e9, now, viewer_room)
                 timeline.write(json.dumps(entry) + "\n")
@@ -190,6 +201,8 @@ def _run(argv: Sequence[str] | None) -> int:
         for client in clients.values():
             client.close()
         renderer.release()
+        if window is not None:
+            window.close()
     summary = session.summary()
     rms = Percentiles.of(render_ms)
     summary |= {"frames": tick, "late_frames": late_frames, "render_ms": None if rms is None else rms.__dict__,
@@ -203,4 +216,4 @@ def _run(argv: Sequence[str] | None) -> int:
 def main(argv: Sequence[str] | None = None) -> int:
     from receiver.render import RenderUnavailable
 
-    return run_command(_run, argv, (LayoutError, RenderUnavailable))
+    return run_command(_run, argv, (LayoutError, RenderUnavailable, WindowUnavailable))

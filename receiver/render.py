@@ -109,6 +109,11 @@ def create_headless_context() -> moderngl.Context:
             f"sudo apt-get install {EGL_PACKAGES}") from None
 
 
+def create_current_context() -> moderngl.Context:
+    """Wrap the GL context a window made current (see receiver.window)."""
+    return moderngl.create_context(require=330)
+
+
 def _pack(mesh: Mesh) -> np.ndarray:
     return np.hstack([mesh.positions, mesh.normals, mesh.colors, mesh.deltas,
                       mesh.normal_deltas]).astype("f4")
@@ -170,6 +175,12 @@ class Renderer:
             self.ctx.copy_framebuffer(self._target, self._msaa)
         data = self._target.read(components=3, alignment=1)
         return np.frombuffer(data, np.uint8).reshape(self.height, self.width, 3)[::-1]
+
+    def blit_to_screen(self) -> None:
+        """Copy the finished frame into the window's default framebuffer."""
+        if self._msaa is not None:
+            self.ctx.copy_framebuffer(self._target, self._msaa)
+        self.ctx.copy_framebuffer(self.ctx.screen, self._target)
 
     def release(self) -> None:
         self.ctx.release()

@@ -1,0 +1,64 @@
+"""A live window on the viewer's display (glfw, the optional `window` extra).
+
+The window only owns the OS window and its GL context; drawing stays in `render`."""
+
+from __future__ import annotations
+
+import os
+
+
+class WindowUnavailable(RuntimeError):
+    pass
+
+
+def display_present() -> bool:
+    return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+
+
+def glfw_installed() -> bool:
+    try:
+        import glfw  # noqa: F401
+    except (ImportError, OSError):
+        return False
+    return True
+
+
+class Window:
+    """A fixed-size window whose GL context is current after construction. Esc or q closes it."""
+
+    def __init__(self, width: int, height: int, title: str) -> None:
+        try:
+            import glfw
+        except (ImportError, OSError) as exc:
+            raise WindowUnavailable(f"no window support ({exc}); pip install 'gazelink[window]'") from None
+        self._glfw = glfw
+        if not glfw.init():
+            raise WindowUnavailable("cannot open a window: glfw found no usable display")
+        glfw.window_hint(glfw.CONTEXT_VERSION_MAJOR, 3)
+        glfw.window_hint(glfw.CONTEXT_VERSION_MINOR, 3)
+        glfw.window_hint(glfw.OPENGL_PROFILE, glfw.OPENGL_CORE_PROFILE)
+        glfw.window_hint(glfw.RESIZABLE, False)
+        self._win = glfw.create_window(width, height, title, None, None)
+        if not self._win:
+            glfw.terminate()
+            raise WindowUnavailable("cannot open a window: no OpenGL 3.3 context on this display")
+        glfw.make_context_current(self._win)
+        glfw.swap_interval(0)  # the receive loop paces itself; vsync would add a frame of latency
+        glfw.set_key_callback(self._win, self._on_key)
+
+    def _on_key(self, win: object, key: int, scancode: int, action: int, mods: int) -> None:
+        g = self._glfw
+        if action == g.PRESS and key in (g.KEY_ESCAPE, g.KEY_Q):
+            g.set_window_should_close(self._win, True)
+
+    @property
+    def closed(self) -> bool:
+        return bool(self._glfw.window_should_close(self._win))
+
+    def present(self) -> None:
+        self._glfw.swap_buffers(self._win)
+        self._glfw.poll_events()
+
+    def close(self) -> None:
+        self._glfw.destroy_window(self._win)
+        self._glfw.terminate()

@@ -1,0 +1,73 @@
+"""The live window, on a real X server (Xvfb) with llvmpipe: the window is the display edge."""
+
+import os
+import shutil
+import subprocess
+import sys
+import time
+
+import pytest
+
+pytestmark = pytest.mark.skipif(shutil.which("Xvfb") is None, reason="Xvfb not installed (apt-get install xvfb)")
+
+
+@pytest.fixture
+def xvfb():
+    display = f":{90 + os.getpid() % 50}"
+    proc = subprocess.Popen(["Xvfb", display, "-screen", "0", "800x600x24", "-nolisten", "tcp"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    for _ in range(100):
+        if os.path.exists(f"/tmp/.X11-unix/X{display[1:]}"):
+            break
+        time.sleep(0.05)
+    yield display
+    proc.terminate()
+    proc.wait(timeout=10)
+
+
+def test_receive_opens_a_window_when_a_display_is_there(xvfb, tmp_path):
+    env = os.environ | {"DISPLAY": xvfb}
+    env.pop("WAYLAND_DISPLAY", None)
+    stats = tmp_path / "stats.json"
+    run = subprocess.run([sys.executable, "-m", "gazelink", "receive", "--site", "a", "--peer",
+                          "b=tcp://127.0.0.1:5999", "--duration", "1.5", "--stats", str(stats), "--samples", "0"],
+                         env=env, capture_output=True, text=True, timeout=60, cwd=tmp_path)
+    assert run.returncode == 0, run.stderr
+    assert "window=True" in run.stderr
+    assert not (tmp_path / "gazelink-out").exists()  # no files when the window is the output
+    import json
+
+    assert json.loads(stats.read_text())["frames"] >= 30
+
+
+def test_window_shows_the_rendered_frame(xvfb, tmp_path):
+    """Screenshot the X server while a receiver draws, and find the avatar's skin in it."""
+    if shutil.which("xwd") is None:
+        pytest.skip("xwd not installed (apt-get install x11-apps)")
+    env = os.environ | {"DISPLAY": xvfb}
+    sender = subprocess.Popen([sys.executable, "-m", "gazelink", "send", "--site", "b", "--bind",
+                               "tcp://127.0.0.1:5997", "--duration", "6"], env=env,
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    proc = subprocess.Popen([sys.executable, "-m", "gazelink", "receive", "--site", "a", "--peer",
+                             "b=tcp://127.0.0.1:5997", "--duration", "4", "--samples", "0", "--width", "320",
+                             "--height", "180"], env=env, cwd=tmp_path,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    time.sleep(3.0)
+    shot = subprocess.run(["xwd", "-root", "-silent"], env=env, capture_output=True, timeout=20).stdout
+    proc.wait(timeout=30)
+    sender.wait(timeout=30)
+    assert proc.returncode == 0
+    import numpy as np
+
+    # XWD: a big-endian header (bits_per_pixel is field 11, bytes_per_line field 12), colormap,
+    # then the pixels (BGRX on little-endian X servers)
+    fields = np.frombuffer(shot[:100], ">u4")
+    header_size, width, height = int(fields[0]), int(fields[4]), int(fields[5])
+    bpp, stride, ncolors = int(fields[11]), int(fields[12]), int(fields[19])
+    assert bpp in (24, 32)
+    start = header_size + 12 * ncolors
+    rows = np.frombuffer(shot[start:start + stride * height], np.uint8).reshape(height, stride)
+    pixels = rows[:, : width * (bpp // 8)].reshape(height, width, bpp // 8)
+    b, g, r = (pixels[..., i].astype(int) for i in range(3))
+    skin = (r > 150) & (r > b + 50) & (g > 80)
+    assert skin.sum() > 200
