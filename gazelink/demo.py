@@ -152,6 +152,7 @@ def _run(argv: Sequence[str] | None) -> int:
     for s in SITES:
         other = next(o for o in SITES if o != s)
         start(f"receive-{s}", py + ["receive", "--site", s, "--peer", f"{other}=tcp://127.0.0.1:{ports[other]}",
+                                    "--track-head", f"tcp://127.0.0.1:{ports[s]}",
                                     "--duration", str(args.duration), "--width", str(args.width),
                                     "--height", str(args.height), "--fps", str(args.fps), "--samples", "0",
                                     "--video", str(out / f"site-{s}.mp4"), "--stats", str(out / f"receive-{s}.json"),

@@ -24,7 +24,8 @@ from receiver import animation, scene
 from receiver.outputs import FrameSink, PngSink, VideoSink
 from receiver.session import Percentiles, Session
 from receiver.window import Window, WindowUnavailable, display_present, glfw_installed
-from receiver.viewpoint import Screen, off_axis_projection
+from receiver.stereo import DEFAULT_IPD, MODES, eye_to_room, views_for
+from receiver.viewpoint import Screen
 
 log = logging.getLogger("gazelink.receive")
 CLOCK_PROBE_NS = 250_000_000
@@ -51,6 +52,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="a proxy's XPUB endpoint carrying many sites")
     p.add_argument("--clock", action="append", default=[x for x in [env_default("CLOCK_PEERS", None)] if x],
                    help="SITE=ENDPOINT of a sender's clock server (default: peer port + 1)")
+    p.add_argument("--track-head", metavar="ENDPOINT", default=env_default("TRACK_HEAD", None),
+                   help="the local sender's publish endpoint: render from the participant's tracked eyes")
+    p.add_argument("--stereo", choices=MODES, default=env_default("STEREO", "mono"),
+                   help="output mode: mono, sbs, tb, anaglyph, frame-sequential")
+    p.add_argument("--ipd", type=float, default=float(env_default("IPD", DEFAULT_IPD)),
+                   help="viewer's interpupillary distance in metres (stereo)")
     p.add_argument("--width", type=int, default=int(env_default("WIDTH", 640)))
     p.add_argument("--height", type=int, default=int(env_default("HEIGHT", 360)))
     p.add_argument("--fps", type=float, default=float(env_default("FPS", 30.0)))
@@ -91,6 +98,15 @@ def timeline_entry(session: Session, t_s: float, now_ns: int, viewer: np.ndarray
     return {"t": round(t_s, 4), "avatars": out}
 
 
+def viewer_eye_display(screen: Screen, tracked_room: np.ndarray | None, seated: np.ndarray) -> np.ndarray:
+    """The viewer's eye midpoint in the display frame: tracked if we have it and it is in front
+    of the screen, else the seated default."""
+    if tracked_room is None:
+        return seated
+    eye = screen.rotation.T @ (tracked_room - screen.centre)
+    return eye if eye[2] > 0.05 else seated
+
+
 def _run(argv: Sequence[str] | None) -> int:
     args = build_parser().parse_args(argv)
     configure_logging(args.verbose)
@@ -98,13 +114,15 @@ def _run(argv: Sequence[str] | None) -> int:
     local = layout.site(args.site)
     peers = parse_site_map(args.peer, "--peer")
     clocks = {site: clock_endpoint_for(ep) for site, ep in peers.items()} | parse_site_map(args.clock, "--clock")
-    endpoints = list(peers.values()) + args.connect
+    endpoints = list(peers.values()) + args.connect + ([args.track_head] if args.track_head else [])
     if not endpoints:
         raise Fatal("nothing to receive from: give --peer SITE=ENDPOINT or --connect ENDPOINT")
     if not (16 <= args.width <= 7680 and 16 <= args.height <= 4320):
         raise Fatal(f"--width/--height {args.width}x{args.height} out of range")
     if not 1 <= args.fps <= 240:
         raise Fatal("--fps must be 1..240")
+    if not 0.04 <= args.ipd <= 0.08:
+        raise Fatal(f"--ipd {args.ipd} m is not a human interpupillary distance (0.04 .. 0.08)")
     files_asked = args.video is not None or args.frames is not None
     use_window = args.window == "on" or (args.window == "auto" and not files_asked
                                           and display_present() and glfw_installed())
@@ -113,7 +131,7 @@ def _run(argv: Sequence[str] | None) -> int:
     for path in (args.video, args.stats, args.timeline):
         _check_new(path, args.force)
     log_effective("receive", {"site": local.id, "layout": layout.source, "peers": endpoints, "clock": clocks,
-                              "size": f"{args.width}x{args.height}", "fps": args.fps, "video": args.video,
+                              "size": f"{args.width}x{args.height}", "fps": args.fps, "stereo": args.stereo, "track_head": args.track_head, "video": args.video,
                               "frames": args.frames, "window": use_window, "duration": args.duration or "until stopped"})
 
     from receiver.render import Renderer, create_current_context  # GL once the arguments are good
@@ -128,15 +146,15 @@ def _run(argv: Sequence[str] | None) -> int:
     renderer = Renderer(args.width, args.height, meshes, samples=args.samples, eye=model.eye, ctx=ctx)
     centre, rot = local.display_pose()
     screen = Screen(local.display.width, local.display.height, centre, rot)
-    viewer_display = local.default_viewer_eye()
-    viewer_room = centre + rot @ viewer_display
-    proj, view = off_axis_projection(screen, viewer_display)
+    seated_eye = local.default_viewer_eye()
 
     session = Session(layout, local.id, model)
     clock = time.monotonic_ns
     sub = Subscriber(endpoints, clock=clock)
     for site in session.remote_sites():
         sub.follow(site)
+    if args.track_head:
+        sub.follow(local.id)
     clients = {site: ClockClient(ep, local.id, clock=clock) for site, ep in clocks.items()}
     sinks: list[FrameSink] = []
     if args.video:
@@ -173,8 +191,11 @@ def _run(argv: Sequence[str] | None) -> int:
                         session.add_clock_sample(site, sample)
                 next_probe = now + CLOCK_PROBE_NS
             t0 = clock()
+            viewer_display = viewer_eye_display(screen, session.viewer_eyes, seated_eye)
+            views = views_for(args.stereo, screen, viewer_display, args.width, args.height, tick, args.ipd)
+            viewer_room = eye_to_room(screen, viewer_display)
             items = session.step(now, viewer_room)
-            renderer.render(items, proj, view, viewer_room)
+            renderer.render_views(items, views)
             image = renderer.read() if sinks else None  # a window alone needs no read-back
             if window is not None:
                 renderer.blit_to_screen()

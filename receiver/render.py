@@ -1,6 +1,6 @@
 """The render layer: the only module that touches moderngl.
 
-Draws a list of `DrawItem`s with one shader. Lids morph on the GPU exactly as the paper
+Draws a list of `DrawItem`s with two shaders (lit surfaces, eyeballs). Lids morph on the GPU exactly as the paper
 interpolates: V = w·W + I with w = (m/n)·D. Eyeballs are shaded procedurally from the angle
 to their local +z (the line of sight): pupil, iris with radial fibres, a darker limbal ring,
 sclera, and a sharp corneal highlight.
@@ -9,85 +9,113 @@ sclera, and a sharp corneal highlight.
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 
 import moderngl
 import numpy as np
 
 from models.avatar import EyeSpec
 from models.geometry import Mesh
-from receiver.scene import DrawItem
+from receiver.scene import MATERIAL_EYE, MATERIAL_LIT, DrawItem
+from receiver.stereo import View
 
-VERTEX_SHADER = """
+_VERTEX_COMMON = """
 #version 330
 uniform mat4 u_mvp;
 uniform mat4 u_model;
 uniform float u_morph;
+uniform vec3 u_eye;
+uniform vec3 u_light;
 in vec3 in_pos;
 in vec3 in_normal;
 in vec3 in_color;
 in vec3 in_delta;
 in vec3 in_ndelta;
-out vec3 v_world;
-out vec3 v_normal;
-out vec3 v_color;
-out vec3 v_local;
+
+vec3 shade(vec3 base, vec3 n, vec3 world, float spec, float shininess) {
+    vec3 view = normalize(u_eye - world);
+    if (dot(n, view) < 0.0) n = -n;
+    vec3 l = normalize(u_light - world);
+    vec3 h = normalize(l + view);
+    float diffuse = max(dot(n, l), 0.0);
+    float fill = 0.5 + 0.5 * n.y;
+    return base * (0.30 + 0.18 * fill + 0.62 * diffuse) + vec3(spec * pow(max(dot(n, h), 0.0), shininess));
+}
+"""
+
+#: Everything but the eyes: lit per vertex (the meshes are dense where it matters), so a
+#: full-screen wall costs the software rasteriser next to nothing per pixel.
+LIT_VERTEX_SHADER = _VERTEX_COMMON + """
+out vec3 v_rgb;
 void main() {
     vec3 p = in_pos + u_morph * in_delta;       // V = (m/n)·D·W + I
-    vec3 n = in_normal + u_morph * in_ndelta;
-    v_world = (u_model * vec4(p, 1.0)).xyz;
-    v_normal = mat3(u_model) * n;
-    v_color = in_color;
-    v_local = p;
+    vec3 n = normalize(mat3(u_model) * (in_normal + u_morph * in_ndelta));
+    vec3 world = (u_model * vec4(p, 1.0)).xyz;
+    v_rgb = clamp(shade(in_color, n, world, 0.06, 12.0), 0.0, 1.0);
     gl_Position = u_mvp * vec4(p, 1.0);
 }
 """
 
-FRAGMENT_SHADER = """
+LIT_FRAGMENT_SHADER = """
+#version 330
+in vec3 v_rgb;
+out vec4 f_color;
+void main() { f_color = vec4(v_rgb, 1.0); }
+"""
+
+EYE_VERTEX_SHADER = """
+#version 330
+uniform mat4 u_mvp;
+uniform mat4 u_model;
+in vec3 in_pos;
+in vec3 in_normal;
+out vec3 v_world;
+out vec3 v_normal;
+out vec3 v_local;
+void main() {
+    v_world = (u_model * vec4(in_pos, 1.0)).xyz;
+    v_normal = mat3(u_model) * in_normal;
+    v_local = in_pos;
+    gl_Position = u_mvp * vec4(in_pos, 1.0);
+}
+"""
+
+#: The eyeball, per pixel: pupil, iris with radial fibres, limbal ring, sclera, and a sharp
+#: corneal highlight, all from the angle to the eye's local +z (its line of sight).
+EYE_FRAGMENT_SHADER = """
 #version 330
 uniform vec3 u_eye;
 uniform vec3 u_light;
-uniform int u_material;
 uniform vec3 u_iris_color;
 uniform float u_iris_angle;
 uniform float u_pupil_angle;
 in vec3 v_world;
 in vec3 v_normal;
-in vec3 v_color;
 in vec3 v_local;
 out vec4 f_color;
 void main() {
+    vec3 d = normalize(v_local);
+    float a = acos(clamp(d.z, -1.0, 1.0));
+    vec3 base;
+    if (a < u_pupil_angle) {
+        base = vec3(0.02, 0.02, 0.025);
+    } else if (a < u_iris_angle) {
+        float r = (a - u_pupil_angle) / (u_iris_angle - u_pupil_angle);
+        float phi = atan(d.y, d.x);
+        float fibres = 0.82 + 0.18 * sin(phi * 37.0) * sin(phi * 11.0 + r * 9.0);
+        float ring = smoothstep(0.70, 1.0, r);
+        float collarette = 1.0 - 0.25 * smoothstep(0.0, 0.25, r) * (1.0 - smoothstep(0.25, 0.5, r));
+        base = u_iris_color * fibres * collarette * (1.0 - 0.65 * ring);
+    } else {
+        base = mix(vec3(0.93, 0.91, 0.88), vec3(0.85, 0.70, 0.66), smoothstep(1.2, 1.9, a));
+    }
     vec3 n = normalize(v_normal);
     vec3 view = normalize(u_eye - v_world);
-    if (dot(n, view) < 0.0) n = -n;
-    vec3 base = v_color;
-    float spec = 0.06;
-    float shininess = 12.0;
-    if (u_material == 1) {
-        vec3 d = normalize(v_local);
-        float a = acos(clamp(d.z, -1.0, 1.0));
-        if (a < u_pupil_angle) {
-            base = vec3(0.02, 0.02, 0.025);
-        } else if (a < u_iris_angle) {
-            float r = (a - u_pupil_angle) / (u_iris_angle - u_pupil_angle);
-            float phi = atan(d.y, d.x);
-            float fibres = 0.82 + 0.18 * sin(phi * 37.0) * sin(phi * 11.0 + r * 9.0);
-            float ring = smoothstep(0.70, 1.0, r);          // limbal ring
-            float collarette = 1.0 - 0.25 * smoothstep(0.0, 0.25, r) * (1.0 - smoothstep(0.25, 0.5, r));
-            base = u_iris_color * fibres * collarette * (1.0 - 0.65 * ring);
-        } else {
-            float edge = smoothstep(1.2, 1.9, a);
-            base = mix(vec3(0.93, 0.91, 0.88), vec3(0.85, 0.70, 0.66), edge);
-        }
-        spec = 0.9;
-        shininess = 180.0;
-    }
     vec3 l = normalize(u_light - v_world);
     vec3 h = normalize(l + view);
     float diffuse = max(dot(n, l), 0.0);
     float fill = 0.5 + 0.5 * n.y;
-    vec3 color = base * (0.30 + 0.18 * fill + 0.62 * diffuse)
-               + vec3(spec * pow(max(dot(n, h), 0.0), shininess));
+    vec3 color = base * (0.30 + 0.18 * fill + 0.62 * diffuse) + vec3(0.9 * pow(max(dot(n, h), 0.0), 180.0));
     f_color = vec4(clamp(color, 0.0, 1.0), 1.0);
 }
 """
@@ -125,17 +153,21 @@ class Renderer:
                  ctx: moderngl.Context | None = None) -> None:
         self.width, self.height = width, height
         self.ctx = ctx or create_headless_context()
-        self.prog = self.ctx.program(vertex_shader=VERTEX_SHADER, fragment_shader=FRAGMENT_SHADER)
+        self._lit = self.ctx.program(vertex_shader=LIT_VERTEX_SHADER, fragment_shader=LIT_FRAGMENT_SHADER)
+        self._eye = self.ctx.program(vertex_shader=EYE_VERTEX_SHADER, fragment_shader=EYE_FRAGMENT_SHADER)
         eye = eye or EyeSpec()
-        self.prog["u_iris_angle"].value = math.radians(eye.iris_angle_deg)
-        self.prog["u_pupil_angle"].value = math.radians(eye.pupil_angle_deg)
-        self.prog["u_iris_color"].value = iris_color
-        self._vaos: dict[str, moderngl.VertexArray] = {}
+        self._eye["u_iris_angle"].value = math.radians(eye.iris_angle_deg)
+        self._eye["u_pupil_angle"].value = math.radians(eye.pupil_angle_deg)
+        self._eye["u_iris_color"].value = iris_color
+        self._vaos: dict[tuple[str, int], moderngl.VertexArray] = {}
         for name, mesh in meshes.items():
             vbo = self.ctx.buffer(_pack(mesh).tobytes())
             ibo = self.ctx.buffer(mesh.indices.astype("u4").tobytes())
-            self._vaos[name] = self.ctx.vertex_array(
-                self.prog, [(vbo, "3f 3f 3f 3f 3f", "in_pos", "in_normal", "in_color", "in_delta", "in_ndelta")],
+            self._vaos[(name, MATERIAL_LIT)] = self.ctx.vertex_array(
+                self._lit, [(vbo, "3f 3f 3f 3f 3f", "in_pos", "in_normal", "in_color", "in_delta", "in_ndelta")],
+                index_buffer=ibo, index_element_size=4)
+            self._vaos[(name, MATERIAL_EYE)] = self.ctx.vertex_array(
+                self._eye, [(vbo, "3f 3f 12x 12x 12x", "in_pos", "in_normal")],
                 index_buffer=ibo, index_element_size=4)
         self._target = self.ctx.framebuffer(
             color_attachments=[self.ctx.renderbuffer((width, height))],
@@ -147,27 +179,38 @@ class Renderer:
                 depth_attachment=self.ctx.depth_renderbuffer((width, height), samples=samples))
 
     def render(self, items: Iterable[DrawItem], proj: np.ndarray, view: np.ndarray, eye_room: np.ndarray,
-               viewport: tuple[int, int, int, int] | None = None, clear: bool = True) -> None:
-        """Draw one view into the frame (a viewport of it, for side-by-side stereo)."""
+               viewport: tuple[int, int, int, int] | None = None,
+               color_mask: tuple[bool, bool, bool] = (True, True, True)) -> None:
+        """Draw one view into its viewport of the frame (colour channels limited by `color_mask`,
+        for anaglyph); the viewport's colour (masked) and depth are cleared first."""
         fbo = self._msaa or self._target
         fbo.use()
         self.ctx.viewport = viewport or (0, 0, self.width, self.height)
         self.ctx.scissor = self.ctx.viewport
-        if clear:
-            fbo.clear(0.1, 0.1, 0.12, 1.0)
+        fbo.color_mask = (*color_mask, True)
+        fbo.clear(0.1, 0.1, 0.12, 1.0, depth=1.0, viewport=self.ctx.viewport)
         self.ctx.scissor = None
         self.ctx.enable(moderngl.DEPTH_TEST)
         self.ctx.disable(moderngl.CULL_FACE)
-        eye = np.asarray(eye_room, np.float64)
-        self.prog["u_eye"].value = tuple(eye)
-        self.prog["u_light"].value = tuple(eye + np.array([0.35, 0.9, 0.0]))
+        eye = tuple(np.asarray(eye_room, np.float64))
+        light = tuple(np.asarray(eye_room, np.float64) + np.array([0.35, 0.9, 0.0]))
+        for prog in (self._lit, self._eye):
+            prog["u_eye"].value = eye
+            prog["u_light"].value = light
         vp = proj @ view
         for item in items:
-            self.prog["u_mvp"].write((vp @ item.model).T.astype("f4").tobytes())
-            self.prog["u_model"].write(item.model.T.astype("f4").tobytes())
-            self.prog["u_morph"].value = float(item.morph)
-            self.prog["u_material"].value = int(item.material)
-            self._vaos[item.mesh].render(moderngl.TRIANGLES)
+            prog = self._eye if item.material == MATERIAL_EYE else self._lit
+            prog["u_mvp"].write((vp @ item.model).T.astype("f4").tobytes())
+            prog["u_model"].write(item.model.T.astype("f4").tobytes())
+            if item.material != MATERIAL_EYE:
+                prog["u_morph"].value = float(item.morph)
+            self._vaos[(item.mesh, item.material)].render(moderngl.TRIANGLES)
+        fbo.color_mask = (True, True, True, True)
+
+    def render_views(self, items: Sequence[DrawItem], views: Iterable[View]) -> None:
+        """One output frame: each view (mono, or the eyes of a stereo mode) into its viewport."""
+        for v in views:
+            self.render(items, v.proj, v.view, v.eye_room, v.viewport, v.color_mask)
 
     def read(self) -> np.ndarray:
         """The finished frame, RGB, top row first (H, W, 3) uint8."""

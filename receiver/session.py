@@ -51,6 +51,9 @@ class Session:
         self._last_seq: dict[tuple[str, int], int] = {}
         self.seq_gaps = 0
         self.names: dict[str, str] = {}
+        #: The local participant's tracked eye midpoint (room frame), from our own sender's head
+        #: pose; None until one arrives (the viewer then sits at the seat's default).
+        self.viewer_eyes: np.ndarray | None = None
 
     def remote_sites(self) -> list[str]:
         return [s.id for s in self.layout.sites if s.id != self.local.id]
@@ -80,10 +83,13 @@ class Session:
             self.drops.drop(exc.code, exc.detail)
             return
         site, packet = frame.site_id, frame.packet
+        if site == self.local.id:
+            if isinstance(packet.body, HeadPose):
+                self.viewer_eyes = np.asarray(packet.body.position, np.float64)
+            return
         state = self._avatar(site)
         if state is None:
-            if site != self.local.id:
-                self.drops.drop("unknown_site", f"site {site!r} has no seat in {self.layout.source}")
+            self.drops.drop("unknown_site", f"site {site!r} has no seat in {self.layout.source}")
             return
         key = (site, int(packet.type))
         last = self._last_seq.get(key)
