@@ -47,6 +47,8 @@ def test_blink_closes_faster_than_it_opens():
 
 def test_blink_event_and_openness_combine_per_eye():
     s = animation.on_gaze(state0(), gaze((0, 1.2, 1), count=0), 0)
+    for t in range(0, 200, 10):  # settle on a level gaze, so the lids do not follow the eyes down
+        s = animation.advance(s, t * MS, np.array([0.0, 1.2, 1.0]))
     s = animation.on_blink(s, BlinkEvent(0, 200 * MS, Eyes.LEFT, 1), 0)
     left, right = animation.lid_weights(s, 80 * MS)
     assert left < 0.05 and right == 1.0  # a wink
@@ -71,9 +73,100 @@ def test_stale_stream_goes_idle_and_resumes_by_saccade():
     for t in range(300, 1500, 10):  # no messages for 1.2 s
         s = animation.advance(s, t * MS, goal)
     idle = animation.idle_point(s.head_position, s.head_rotation, s.params)
-    assert np.allclose(s.fixation, idle)
+    assert angle(s.fixation - s.head_position, idle - s.head_position) < 2.5  # near idle, not frozen
+    assert not np.allclose(s.fixation, goal)
     s = animation.on_gaze(s, gaze(goal), 1500 * MS)
     prev = s.fixation
     step = animation.advance(s, 1501 * MS, goal)
     assert angle(step.fixation - s.head_position, prev - s.head_position) < 2.0  # no jump
     assert step.saccade is not None
+
+
+def simulate_saccade(amplitude_deg):
+    """Settle straight ahead, then jump to a goal `amplitude_deg` away; 1 ms steps."""
+    ahead = np.array([0.0, 1.2, 1.0])
+    s = animation.on_gaze(state0(), gaze(ahead), 0)
+    for t in range(0, 300, 5):
+        s = animation.advance(s, t * MS, ahead)
+    goal = np.array([np.sin(np.radians(amplitude_deg)), 1.2, np.cos(np.radians(amplitude_deg))])
+    s = animation.on_gaze(s, gaze(goal), 300 * MS)
+    angles, times = [], []
+    for t in range(300, 600):
+        s = animation.advance(s, t * MS, goal)
+        angles.append(angle(s.fixation - s.head_position, ahead - s.head_position))
+        times.append(t)
+    angles = np.array(angles)
+    velocity = np.diff(angles) * 1000.0  # deg/s at 1 ms steps
+    moving = np.nonzero(angles < amplitude_deg - 1e-6)[0]
+    duration_ms = moving[-1] + 1 if len(moving) else 0
+    return duration_ms, velocity.max(), angles
+
+
+@pytest.mark.parametrize("amplitude", [5.0, 10.0, 20.0, 40.0])
+def test_saccades_follow_the_main_sequence(amplitude):
+    duration_ms, peak, angles = simulate_saccade(amplitude)
+    assert duration_ms == pytest.approx(2.2 * amplitude + 21, rel=0.10)
+    assert peak == pytest.approx(animation.main_sequence_peak_velocity(amplitude), rel=0.10)
+    assert np.all(np.diff(angles) >= -1e-9)  # no overshoot or reversal
+    assert peak <= 720.0
+
+
+def test_peak_velocity_saturates():
+    v = [animation.main_sequence_peak_velocity(a) for a in (10, 20, 40, 80)]
+    assert v[1] - v[0] > v[3] - v[2] and 500 <= v[2] <= 700 and v[3] <= 700
+
+
+def test_slow_targets_are_pursued_smoothly():
+    s = animation.on_gaze(state0(), gaze((0.0, 1.2, 1.0)), 0)
+    for t in range(0, 300, 10):
+        s = animation.advance(s, t * MS, np.array([0.0, 1.2, 1.0]))
+    steps = []
+    for i, t in enumerate(range(300, 1300, 10)):  # target moving at ~10 deg/s
+        goal = np.array([np.sin(np.radians(0.1 * (i + 1))), 1.2, np.cos(np.radians(0.1 * (i + 1)))])
+        s = animation.on_gaze(s, gaze(goal), t * MS)
+        prev = s.fixation
+        s = animation.advance(s, t * MS, goal)
+        steps.append(angle(s.fixation - s.head_position, prev - s.head_position))
+        assert s.saccade is None
+    assert max(steps) < 0.5  # no jumps: 10 ms steps of ~0.1 degrees
+
+
+def test_upper_lid_follows_vertical_gaze():
+    down, level = (animation.on_gaze(state0(), gaze(p), 0) for p in ((0.0, 0.7, 0.8), (0.0, 1.2, 1.0)))
+    for t in range(0, 400, 10):
+        down = animation.advance(down, t * MS, np.array([0.0, 0.7, 0.8]))
+        level = animation.advance(level, t * MS, np.array([0.0, 1.2, 1.0]))
+    assert animation.lid_weights(down, 400 * MS)[0] < animation.lid_weights(level, 400 * MS)[0] - 0.3
+
+
+def test_idle_avatar_blinks_spontaneously_and_moves_its_eyes_a_little():
+    s = state0()
+    blinks, positions = 0, []
+    for t in range(0, 30_000, 10):  # 30 s with no stream
+        s = animation.advance(s, t * MS, None)
+        if any(b.start_ns == t * MS for b in s.blinks):
+            blinks += 1
+        positions.append(s.fixation)
+    assert 7 <= blinks <= 13  # about every 3 s
+    spread = [angle(p - s.head_position, positions[0] - s.head_position) for p in positions]
+    assert 0.2 < max(spread) < 4.0
+
+
+def test_conversational_blink_rate_is_a_setting():
+    s = animation.initial_state(np.array([0.0, 1.2, 0.0]), np.eye(3),
+                                animation.MotionParams(**animation.CONVERSATION_BLINKS))
+    blinks = 0
+    for t in range(0, 60_000, 10):
+        s = animation.advance(s, t * MS, None)
+        blinks += any(b.start_ns == t * MS for b in s.blinks)
+    assert 20 <= blinks <= 32
+
+
+def test_extrapolation_hides_the_age_of_a_moving_fixation():
+    s = state0()
+    s = animation.on_gaze(s, gaze((0.00, 1.2, 1.0)), 0)
+    s = animation.on_gaze(s, gaze((0.01, 1.2, 1.0)), 33 * MS)  # moving 0.3 m/s at 1 m: ~17 deg/s
+    ahead = animation.extrapolate(s, np.array([0.01, 1.2, 1.0]), 33 * MS + 30 * MS)
+    assert ahead[0] == pytest.approx(0.01 + 0.3 * 0.030, abs=1e-3)
+    capped = animation.extrapolate(s, np.array([0.01, 1.2, 1.0]), 33 * MS + 500 * MS)
+    assert capped[0] == pytest.approx(0.01 + 0.3 * 0.060, abs=1e-3)
