@@ -3,15 +3,23 @@
     file    = header || record*
     header  = magic "GZREC\\0\\r\\n" | version u16 | flags u16 | meta_len u32 | meta (JSON) | crc32 u32
     record  = body_len u32 | crc32(body) u32 | body
-    body    = recv_ns i64 | kind u8 | payload           kind 1: a PUB/SUB frame as received
+    body    = recv_ns i64 | kind u8 | payload
+    kind 1  = a PUB/SUB frame as received
+    kind 2  = an index record (version 2): where the records since the previous index start,
+              how many there are, their first and latest receive time, and the offset of the
+              previous index record (a backward chain, so a file cut short by a crash is indexed
+              up to its last index record)
 
-Append-only and flushed at least every `FLUSH_INTERVAL_NS`, so a killed recorder loses at
-most that much. A reader yields every good record, then stops at the first bad one with a
-`RecordingError` that names the file, the byte offset and the reason. See docs/recording.md.
+Append-only and flushed at least every `FLUSH_INTERVAL_NS`, so a killed recorder loses at most
+that much. A reader yields every good frame, then stops at the first bad record with a
+`RecordingError` that names the file, the byte offset and the reason. `seek()` uses the index to
+start at a time without reading what lies before it. Version 1 files (no index records) are read
+too. See docs/recording.md.
 """
 
 from __future__ import annotations
 
+import bisect
 import json
 import struct
 import time
@@ -22,16 +30,29 @@ from pathlib import Path
 from typing import Any, BinaryIO
 
 MAGIC = b"GZREC\x00\r\n"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+READABLE_VERSIONS = (1, 2)
 FILE_HEADER = struct.Struct("<8sHHI")
 RECORD_HEADER = struct.Struct("<II")
 BODY_PREFIX = struct.Struct("<qB")
 KIND_FRAME = 1
-KNOWN_KINDS = frozenset({KIND_FRAME})
+KIND_INDEX = 2
+KNOWN_KINDS = {1: frozenset({KIND_FRAME}), 2: frozenset({KIND_FRAME, KIND_INDEX})}
 MAX_META = 1 << 20
 MAX_RECORD = 1 << 16
 FLUSH_INTERVAL_NS = 50_000_000
 SUFFIX = ".gzr"
+
+#: index payload = marker | own offset | previous index offset (0: none) | span start offset |
+#: span record count | span first recv_ns | span max recv_ns | flags
+INDEX_MARKER = b"GZIX"
+INDEX_PAYLOAD = struct.Struct("<4sQQQIqqB")
+INDEX_FLAG_CLOSING = 1
+#: A new index record starts once a span holds this much receive time or this many records.
+INDEX_INTERVAL_NS = 1_000_000_000
+INDEX_MAX_RECORDS = 1024
+_INDEX_BODY_SIZE = BODY_PREFIX.size + INDEX_PAYLOAD.size
+_HEADER_AND_PREFIX = RECORD_HEADER.size + BODY_PREFIX.size
 
 
 class RecordingError(ValueError):
@@ -52,6 +73,26 @@ class Record:
     payload: bytes
 
 
+@dataclass(frozen=True, slots=True)
+class IndexSpan:
+    """The records between two index records: where they start, how many, their times."""
+
+    start: int
+    count: int
+    first_ns: int
+    max_ns: int
+
+
+@dataclass(frozen=True, slots=True)
+class Index:
+    """What the index records of a file say. `tail_start` is where the unindexed records after
+    the last index record begin; `closed` is true when the writer closed the file cleanly."""
+
+    spans: tuple[IndexSpan, ...]
+    tail_start: int
+    closed: bool
+
+
 class RecordingWriter:
     """Writes a new recording; refuses to replace an existing file unless `force`."""
 
@@ -59,28 +100,61 @@ class RecordingWriter:
                  clock: Callable[[], int] = time.monotonic_ns) -> None:
         self.path = Path(path)
         self._clock = clock
+        meta_bytes = json.dumps(meta, sort_keys=True).encode("utf-8")
+        if len(meta_bytes) > MAX_META:
+            raise ValueError("recording metadata too large")
         try:
             self._file: BinaryIO = open(self.path, "wb" if force else "xb")  # noqa: SIM115
         except FileExistsError:
             raise FileExistsError(f"{self.path} exists; pass --force to overwrite it") from None
-        meta_bytes = json.dumps(meta, sort_keys=True).encode("utf-8")
-        if len(meta_bytes) > MAX_META:
-            raise ValueError("recording metadata too large")
         head = FILE_HEADER.pack(MAGIC, FORMAT_VERSION, 0, len(meta_bytes)) + meta_bytes
         self._file.write(head + struct.pack("<I", zlib.crc32(head)))
         self._file.flush()
+        self._pos = len(head) + 4
         self._last_flush = clock()
+        self._prev_index = 0
+        self._span_start = self._pos
+        self._span_count = 0
+        self._span_first = 0
+        self._span_max = 0
+        #: frames written (index records not counted)
         self.records = 0
 
     def write(self, payload: bytes, recv_ns: int, kind: int = KIND_FRAME) -> None:
-        body = BODY_PREFIX.pack(recv_ns, kind) + payload
-        if len(body) > MAX_RECORD:
-            raise ValueError(f"record of {len(body)} bytes exceeds {MAX_RECORD}")
-        self._file.write(RECORD_HEADER.pack(len(body), zlib.crc32(body)) + body)
+        if kind != KIND_FRAME:
+            raise ValueError(f"record kind {kind} is not a frame; index records are the writer's own")
+        if self._span_count and (self._span_count >= INDEX_MAX_RECORDS
+                                 or recv_ns - self._span_first >= INDEX_INTERVAL_NS):
+            self._write_index(0)
+        if not self._span_count:
+            self._span_first = self._span_max = recv_ns
+        self._append(payload, recv_ns, kind)
+        self._span_count += 1
+        self._span_max = max(self._span_max, recv_ns)
         self.records += 1
         now = self._clock()
         if now - self._last_flush >= FLUSH_INTERVAL_NS:
             self.flush()
+
+    def _append(self, payload: bytes, recv_ns: int, kind: int) -> int:
+        body = BODY_PREFIX.pack(recv_ns, kind) + payload
+        if len(body) > MAX_RECORD:
+            raise ValueError(f"record of {len(body)} bytes exceeds {MAX_RECORD}")
+        at = self._pos
+        self._file.write(RECORD_HEADER.pack(len(body), zlib.crc32(body)) + body)
+        self._pos += RECORD_HEADER.size + len(body)
+        return at
+
+    def _write_index(self, flags: int) -> None:
+        at = self._pos
+        if not self._span_count:  # only the closing index can be empty
+            self._span_first = self._span_max
+        payload = INDEX_PAYLOAD.pack(INDEX_MARKER, at, self._prev_index, self._span_start,
+                                     self._span_count, self._span_first, self._span_max, flags)
+        self._append(payload, self._span_max, KIND_INDEX)
+        self._prev_index = at
+        self._span_start = self._pos
+        self._span_count = 0
 
     def flush(self) -> None:
         # Reaching the kernel is enough to survive kill -9; fsync would only guard power loss.
@@ -88,13 +162,15 @@ class RecordingWriter:
         self._last_flush = self._clock()
 
     def close(self) -> None:
+        """Writes the closing index record (so readers know the file is complete) and closes."""
         if not self._file.closed:
+            self._write_index(INDEX_FLAG_CLOSING)
             self._file.flush()
             self._file.close()
 
 
 class RecordingReader:
-    """Opens a recording and checks its header; iterate it for the records."""
+    """Opens a recording and checks its header; iterate it for the frames (kind 1 records)."""
 
     def __init__(self, path: str | Path) -> None:
         self.path = Path(path)
@@ -108,9 +184,10 @@ class RecordingReader:
         magic, version, _flags, meta_len = FILE_HEADER.unpack_from(data)
         if magic != MAGIC:
             raise RecordingError(self.path, 0, "not a gazelink recording (bad magic)")
-        if version != FORMAT_VERSION:
+        if version not in READABLE_VERSIONS:
+            readable = " and ".join(str(v) for v in READABLE_VERSIONS)
             raise RecordingError(self.path, 8, f"unknown recording format version {version} "
-                                               f"(this build reads {FORMAT_VERSION})")
+                                               f"(this build reads versions {readable})")
         end = FILE_HEADER.size + meta_len
         if meta_len > MAX_META or end + 4 > len(data):
             raise RecordingError(self.path, FILE_HEADER.size, "truncated header")
@@ -121,12 +198,25 @@ class RecordingReader:
             self.meta: dict[str, Any] = json.loads(data[FILE_HEADER.size:end])
         except (UnicodeDecodeError, json.JSONDecodeError):
             raise RecordingError(self.path, FILE_HEADER.size, "header metadata is not JSON") from None
+        self.version: int = version
         self.first_record_offset = end + 4
+        self._kinds = KNOWN_KINDS[version]
+        self._index: Index | None = None
+
+    @property
+    def size(self) -> int:
+        return len(self._data)
 
     def __iter__(self) -> Iterator[Record]:
-        return self.records()
+        return self.frames()
+
+    def frames(self, start: int | None = None) -> Iterator[Record]:
+        """The frames from byte `start` (a record boundary) on; index records are checked, not
+        yielded."""
+        return (rec for rec in self.records(start) if rec.kind == KIND_FRAME)
 
     def records(self, start: int | None = None) -> Iterator[Record]:
+        """Every record (frames and index records) from byte `start` on, each checked."""
         data = self._data
         pos = self.first_record_offset if start is None else start
         while pos < len(data):
@@ -142,7 +232,118 @@ class RecordingReader:
             if zlib.crc32(body) != crc:
                 raise RecordingError(self.path, pos, "record checksum mismatch")
             recv_ns, kind = BODY_PREFIX.unpack_from(body)
-            if kind not in KNOWN_KINDS:
+            if kind not in self._kinds:
                 raise RecordingError(self.path, pos, f"unknown record kind {kind}")
-            yield Record(pos, recv_ns, kind, body[BODY_PREFIX.size:])
+            payload = body[BODY_PREFIX.size:]
+            if kind == KIND_INDEX and _parse_index(payload, pos) is None:
+                raise RecordingError(self.path, pos, "corrupt index record")
+            yield Record(pos, recv_ns, kind, payload)
             pos = body_at + length
+
+    # -- seeking ---------------------------------------------------------------------------
+
+    def index(self) -> Index:
+        """The file's index, found from its end: the last good index record and the chain of
+        earlier ones it points back to. A file without one (version 1, or cut before its first
+        index record) has no spans, and everything is tail."""
+        if self._index is None:
+            self._index = self._find_index()
+        return self._index
+
+    def first_ns(self) -> int | None:
+        """Receive time of the first frame (None for an empty recording)."""
+        for rec in self.frames():
+            return rec.recv_ns
+        return None
+
+    def seek(self, recv_ns: int) -> Iterator[Record]:
+        """The frames in file order from the first one received at or after `recv_ns`.
+
+        Records before the chosen index span are neither read nor checked (that is the point);
+        from there on every record is checked as in plain iteration."""
+        idx = self.index()
+        # a running maximum keeps the search right even if receive times ever went backwards
+        reach: list[int] = []
+        for span in idx.spans:
+            reach.append(max(reach[-1], span.max_ns) if reach else span.max_ns)
+        i = bisect.bisect_left(reach, recv_ns)
+        start = idx.spans[i].start if i < len(idx.spans) else idx.tail_start
+        return self._from_time(self._skip_headers(start, recv_ns), recv_ns)
+
+    def _from_time(self, start: int, recv_ns: int) -> Iterator[Record]:
+        frames = self.frames(start)
+        for rec in frames:
+            if rec.recv_ns >= recv_ns:
+                yield rec
+                break
+        yield from frames
+
+    def _skip_headers(self, pos: int, recv_ns: int) -> int:
+        """Hops over records received before `recv_ns` reading only their headers (no checksum,
+        no payload). Stops early at anything odd, leaving it to the checked scan to report."""
+        data = self._data
+        while pos + _HEADER_AND_PREFIX <= len(data):
+            (length,) = struct.unpack_from("<I", data, pos)
+            if length < BODY_PREFIX.size or length > MAX_RECORD or pos + RECORD_HEADER.size + length > len(data):
+                return pos
+            at, kind = BODY_PREFIX.unpack_from(data, pos + RECORD_HEADER.size)
+            if kind not in self._kinds or (kind == KIND_FRAME and at >= recv_ns):
+                return pos
+            pos += RECORD_HEADER.size + length
+        return pos
+
+    def _index_at(self, pos: int) -> tuple[int, IndexSpan, int] | None:
+        """(previous index offset, span, flags) of a good index record at `pos`, else None."""
+        data = self._data
+        if pos < self.first_record_offset or pos + RECORD_HEADER.size + _INDEX_BODY_SIZE > len(data):
+            return None
+        length, crc = RECORD_HEADER.unpack_from(data, pos)
+        if length != _INDEX_BODY_SIZE:
+            return None
+        body = data[pos + RECORD_HEADER.size:pos + RECORD_HEADER.size + length]
+        if zlib.crc32(body) != crc or body[BODY_PREFIX.size - 1] != KIND_INDEX:
+            return None
+        return _parse_index(body[BODY_PREFIX.size:], pos)
+
+    def _find_index(self) -> Index:
+        empty = Index((), self.first_record_offset, False)
+        if self.version < 2:
+            return empty
+        data = self._data
+        # The last index record lies within the last second or so of data; its marker sits at
+        # a fixed distance into its record. A marker inside some frame's payload fails the checks.
+        hi = len(data)
+        last = None
+        while last is None:
+            at = data.rfind(INDEX_MARKER, self.first_record_offset, hi)
+            if at < 0:
+                return empty
+            pos = at - _HEADER_AND_PREFIX
+            found = self._index_at(pos)
+            if found is not None:
+                last = (pos, found)
+            hi = at + len(INDEX_MARKER) - 1
+        pos, (prev, span, flags) = last
+        tail_start = pos + RECORD_HEADER.size + _INDEX_BODY_SIZE
+        spans = [span]
+        while prev:
+            found = self._index_at(prev)
+            # each span starts right after the index record before it; anything else is a
+            # broken chain, and reading from the start is always right
+            if found is None or spans[-1].start != prev + RECORD_HEADER.size + _INDEX_BODY_SIZE:
+                return empty
+            prev, span, _ = found
+            spans.append(span)
+        spans.reverse()
+        if spans[0].start != self.first_record_offset:
+            return empty
+        return Index(tuple(spans), tail_start, bool(flags & INDEX_FLAG_CLOSING))
+
+
+def _parse_index(payload: bytes, pos: int) -> tuple[int, IndexSpan, int] | None:
+    if len(payload) != INDEX_PAYLOAD.size:
+        return None
+    marker, own, prev, start, count, first_ns, max_ns, flags = INDEX_PAYLOAD.unpack(payload)
+    if marker != INDEX_MARKER or own != pos or prev >= pos or start > pos or max_ns < first_ns:
+        return None
+    return prev, IndexSpan(start, count, first_ns, max_ns), flags
