@@ -41,12 +41,16 @@ class EyeSpec:
 
 @dataclass(frozen=True)
 class AvatarModel:
-    face: Mesh  # everything rigid with the head
-    eyeball: Mesh  # one eyeball around its own centre; +z is the line of sight
-    lid_left: Mesh  # upper lid in the head frame; morph weight 0 closed, 1 open
-    lid_right: Mesh
+    """An avatar in its head frame: one head mesh whose morph slots 0/1 open the left/right upper
+    lid (weight 0 closed, 1 open), and an eyeball per eye around its own centre (+z = line of
+    sight)."""
+
+    head: Mesh
+    eyeball_left: Mesh
+    eyeball_right: Mesh
     eye_centres: np.ndarray  # (2, 3): left, right in the head frame
     eye: EyeSpec
+    name: str = "default"
 
 
 def _shell(radius: float, phi_max: float, theta_rows: np.ndarray, cols: int) -> np.ndarray:
@@ -61,7 +65,10 @@ def _lid_edge(phi: np.ndarray, centre_deg: float, droop_deg: float) -> np.ndarra
     return np.radians(centre_deg - droop_deg * (phi / (math.pi / 2)) ** 2)
 
 
-def upper_lid(eye: EyeSpec, rows: int = 10, cols: int = 24) -> Mesh:
+LID_ROWS, LID_COLS = 10, 24
+
+
+def upper_lid(eye: EyeSpec, slot: int = 0, rows: int = LID_ROWS, cols: int = LID_COLS) -> Mesh:
     """The upper lid around an eye centre at the origin; positions closed, deltas to open."""
     radius = eye.radius * 1.12
     phi_max = math.pi / 2
@@ -78,7 +85,7 @@ def upper_lid(eye: EyeSpec, rows: int = 10, cols: int = 24) -> Mesh:
     colors[-1] = LASH  # the lash line: a dark lid margin
     colors[-2] = SKIN_SHADOW
     return Mesh.build(closed, n_closed, colors.reshape(-1, 3), grid_indices(rows, cols),
-                      deltas=opened - closed, normal_deltas=n_open - n_closed)
+                      deltas=opened - closed, normal_deltas=n_open - n_closed, slot=slot)
 
 
 def lower_lid(eye: EyeSpec, rows: int = 6, cols: int = 24) -> Mesh:
@@ -122,12 +129,8 @@ def _face(eye: EyeSpec, eye_centres: np.ndarray) -> Mesh:
 def build_default_avatar(eye: EyeSpec | None = None) -> AvatarModel:
     eye = eye or EyeSpec()
     centres = np.array([[eye.half_ipd, 0.0, 0.0], [-eye.half_ipd, 0.0, 0.0]])
-    lid = upper_lid(eye)
-    return AvatarModel(
-        face=_face(eye, centres),
-        eyeball=uv_sphere(eye.radius, 32, 48),
-        lid_left=lid.transformed(_translate(centres[0])),
-        lid_right=lid.transformed(_translate(centres[1])),
-        eye_centres=centres,
-        eye=eye,
-    )
+    head = merge([_face(eye, centres),
+                  upper_lid(eye, slot=0).transformed(_translate(centres[0])),
+                  upper_lid(eye, slot=1).transformed(_translate(centres[1]))])
+    eyeball = uv_sphere(eye.radius, 24, 32)
+    return AvatarModel(head=head, eyeball_left=eyeball, eyeball_right=eyeball, eye_centres=centres, eye=eye)

@@ -9,32 +9,46 @@ import numpy as np
 Color = tuple[float, float, float]
 
 
+#: Morph-target slots: the left and the right eye's lid.
+MORPH_SLOTS = 2
+
+
 @dataclass(frozen=True)
 class Mesh:
-    """Indexed triangles. `deltas`/`normal_deltas` form one morph target (zero if none).
+    """Indexed triangles with up to two morph targets (slot 0: left lid, slot 1: right lid).
 
-    Vertex i at morph weight w is `positions[i] + w * deltas[i]`: with `positions` the closed
-    keyframe I and `deltas` the difference W (open - closed), that is the paper's V = w·W + I.
+    Vertex i at weights (w0, w1) is `positions[i] + w0·deltas[0, i] + w1·deltas[1, i]`. For the
+    lids, `positions` is the closed keyframe I and `deltas[k]` the difference W (open − closed),
+    so each eye's lid is the paper's V = w·W + I with w = (m/n)·D.
     """
 
     positions: np.ndarray  # (n, 3) float32
     normals: np.ndarray  # (n, 3) float32
     colors: np.ndarray  # (n, 3) float32, linear 0..1
     indices: np.ndarray  # (m, 3) uint32
-    deltas: np.ndarray  # (n, 3) float32
-    normal_deltas: np.ndarray  # (n, 3) float32
+    deltas: np.ndarray  # (2, n, 3) float32
+    normal_deltas: np.ndarray  # (2, n, 3) float32
 
     @staticmethod
     def build(positions: np.ndarray, normals: np.ndarray, colors: np.ndarray | Color,
               indices: np.ndarray, deltas: np.ndarray | None = None,
-              normal_deltas: np.ndarray | None = None) -> Mesh:
+              normal_deltas: np.ndarray | None = None, slot: int = 0) -> Mesh:
+        """`deltas` is (2, n, 3), or (n, 3) for a single target placed in `slot`."""
         p = np.asarray(positions, np.float32).reshape(-1, 3)
         c = np.broadcast_to(np.asarray(colors, np.float32), p.shape).copy()
-        zero = np.zeros_like(p)
+
+        def slots(d: np.ndarray | None) -> np.ndarray:
+            out = np.zeros((MORPH_SLOTS, *p.shape), np.float32)
+            if d is None:
+                return out
+            d = np.asarray(d, np.float32)
+            if d.ndim == 3:
+                return d.reshape(MORPH_SLOTS, -1, 3).copy()
+            out[slot] = d.reshape(-1, 3)
+            return out
+
         return Mesh(p, np.asarray(normals, np.float32).reshape(-1, 3), c,
-                    np.asarray(indices, np.uint32).reshape(-1, 3),
-                    zero if deltas is None else np.asarray(deltas, np.float32).reshape(-1, 3),
-                    zero if normal_deltas is None else np.asarray(normal_deltas, np.float32).reshape(-1, 3))
+                    np.asarray(indices, np.uint32).reshape(-1, 3), slots(deltas), slots(normal_deltas))
 
     def transformed(self, matrix: np.ndarray) -> Mesh:
         """The mesh with a 4x4 affine transform applied (normals by the inverse transpose)."""
@@ -50,9 +64,8 @@ class Mesh:
     def with_color(self, color: Color) -> Mesh:
         return Mesh.build(self.positions, self.normals, color, self.indices, self.deltas, self.normal_deltas)
 
-    @property
-    def has_morph(self) -> bool:
-        return bool(np.any(self.deltas))
+    def has_morph(self, slot: int) -> bool:
+        return bool(np.any(self.deltas[slot]))
 
 
 def merge(meshes: list[Mesh]) -> Mesh:
@@ -66,8 +79,8 @@ def merge(meshes: list[Mesh]) -> Mesh:
         np.concatenate([m.normals for m in meshes]),
         np.concatenate([m.colors for m in meshes]),
         np.concatenate(idx),
-        np.concatenate([m.deltas for m in meshes]),
-        np.concatenate([m.normal_deltas for m in meshes]),
+        np.concatenate([m.deltas for m in meshes], axis=1),
+        np.concatenate([m.normal_deltas for m in meshes], axis=1),
     )
 
 

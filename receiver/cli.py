@@ -16,7 +16,6 @@ from typing import TextIO
 import numpy as np
 
 from models.avatar import build_default_avatar
-from models.room import build_room
 from protocol.layout import LayoutError, load_layout
 from protocol.settings import Fatal, StopFlag, configure_logging, env_default, log_effective, run_command
 from protocol.transport import ClockClient, Subscriber, clock_endpoint_for
@@ -137,10 +136,7 @@ def _run(argv: Sequence[str] | None) -> int:
     from receiver.render import Renderer, create_current_context  # GL once the arguments are good
 
     model = build_default_avatar()
-    room = layout.room
-    meshes = {"room": build_room(room.width, room.depth, room.height, room.table_height),
-              "face": model.face, "eyeball": model.eyeball, "lid_left": model.lid_left,
-              "lid_right": model.lid_right}
+    meshes = scene.scene_meshes(layout, model)
     window = Window(args.width, args.height, f"gazelink — {local.display_name}") if use_window else None
     ctx = create_current_context() if window is not None else None
     renderer = Renderer(args.width, args.height, meshes, samples=args.samples, eye=model.eye, ctx=ctx)

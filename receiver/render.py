@@ -23,14 +23,16 @@ _VERTEX_COMMON = """
 #version 330
 uniform mat4 u_mvp;
 uniform mat4 u_model;
-uniform float u_morph;
+uniform vec2 u_morph;
 uniform vec3 u_eye;
 uniform vec3 u_light;
 in vec3 in_pos;
 in vec3 in_normal;
 in vec3 in_color;
-in vec3 in_delta;
-in vec3 in_ndelta;
+in vec3 in_delta0;
+in vec3 in_ndelta0;
+in vec3 in_delta1;
+in vec3 in_ndelta1;
 
 vec3 shade(vec3 base, vec3 n, vec3 world, float spec, float shininess) {
     vec3 view = normalize(u_eye - world);
@@ -48,8 +50,9 @@ vec3 shade(vec3 base, vec3 n, vec3 world, float spec, float shininess) {
 LIT_VERTEX_SHADER = _VERTEX_COMMON + """
 out vec3 v_rgb;
 void main() {
-    vec3 p = in_pos + u_morph * in_delta;       // V = (m/n)·D·W + I
-    vec3 n = normalize(mat3(u_model) * (in_normal + u_morph * in_ndelta));
+    // each lid: V = (m/n)·D·W + I, with w = (m/n)·D per eye in u_morph
+    vec3 p = in_pos + u_morph.x * in_delta0 + u_morph.y * in_delta1;
+    vec3 n = normalize(mat3(u_model) * (in_normal + u_morph.x * in_ndelta0 + u_morph.y * in_ndelta1));
     vec3 world = (u_model * vec4(p, 1.0)).xyz;
     v_rgb = clamp(shade(in_color, n, world, 0.06, 12.0), 0.0, 1.0);
     gl_Position = u_mvp * vec4(p, 1.0);
@@ -143,8 +146,8 @@ def create_current_context() -> moderngl.Context:
 
 
 def _pack(mesh: Mesh) -> np.ndarray:
-    return np.hstack([mesh.positions, mesh.normals, mesh.colors, mesh.deltas,
-                      mesh.normal_deltas]).astype("f4")
+    return np.hstack([mesh.positions, mesh.normals, mesh.colors, mesh.deltas[0], mesh.normal_deltas[0],
+                      mesh.deltas[1], mesh.normal_deltas[1]]).astype("f4")
 
 
 class Renderer:
@@ -164,10 +167,11 @@ class Renderer:
             vbo = self.ctx.buffer(_pack(mesh).tobytes())
             ibo = self.ctx.buffer(mesh.indices.astype("u4").tobytes())
             self._vaos[(name, MATERIAL_LIT)] = self.ctx.vertex_array(
-                self._lit, [(vbo, "3f 3f 3f 3f 3f", "in_pos", "in_normal", "in_color", "in_delta", "in_ndelta")],
+                self._lit, [(vbo, "3f 3f 3f 3f 3f 3f 3f", "in_pos", "in_normal", "in_color", "in_delta0",
+                             "in_ndelta0", "in_delta1", "in_ndelta1")],
                 index_buffer=ibo, index_element_size=4)
             self._vaos[(name, MATERIAL_EYE)] = self.ctx.vertex_array(
-                self._eye, [(vbo, "3f 3f 12x 12x 12x", "in_pos", "in_normal")],
+                self._eye, [(vbo, "3f 3f 60x", "in_pos", "in_normal")],
                 index_buffer=ibo, index_element_size=4)
         self._target = self.ctx.framebuffer(
             color_attachments=[self.ctx.renderbuffer((width, height))],
@@ -203,7 +207,7 @@ class Renderer:
             prog["u_mvp"].write((vp @ item.model).T.astype("f4").tobytes())
             prog["u_model"].write(item.model.T.astype("f4").tobytes())
             if item.material != MATERIAL_EYE:
-                prog["u_morph"].value = float(item.morph)
+                prog["u_morph"].value = (float(item.morph[0]), float(item.morph[1]))
             self._vaos[(item.mesh, item.material)].render(moderngl.TRIANGLES)
         fbo.color_mask = (True, True, True, True)
 

@@ -12,6 +12,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from models.avatar import AvatarModel
+from models.geometry import Mesh
+from models.room import build_room
 from protocol.layout import SessionLayout
 from receiver import animation
 from receiver.animation import AvatarState
@@ -24,8 +26,15 @@ MATERIAL_EYE = 1
 class DrawItem:
     mesh: str
     model: np.ndarray  # 4x4, mesh -> room
-    morph: float = 0.0
+    morph: tuple[float, float] = (0.0, 0.0)  # weights of morph slots 0 and 1 (left, right lid)
     material: int = MATERIAL_LIT
+
+
+def scene_meshes(layout: SessionLayout, model: AvatarModel) -> dict[str, Mesh]:
+    """Every mesh a frame may draw, by the names DrawItems use."""
+    room = layout.room
+    return {"room": build_room(room.width, room.depth, room.height, room.table_height),
+            "head": model.head, "eyeball_left": model.eyeball_left, "eyeball_right": model.eyeball_right}
 
 
 def rigid(rotation: np.ndarray, translation: np.ndarray) -> np.ndarray:
@@ -61,11 +70,9 @@ def avatar_items(state: AvatarState, model: AvatarModel, now_ns: int) -> list[Dr
     w_left, w_right = animation.lid_weights(state, now_ns)
     left_eye, right_eye = eye_models(state, model)
     return [
-        DrawItem("face", head),
-        DrawItem("eyeball", left_eye, material=MATERIAL_EYE),
-        DrawItem("eyeball", right_eye, material=MATERIAL_EYE),
-        DrawItem("lid_left", head, morph=w_left),
-        DrawItem("lid_right", head, morph=w_right),
+        DrawItem("head", head, morph=(w_left, w_right)),
+        DrawItem("eyeball_left", left_eye, material=MATERIAL_EYE),
+        DrawItem("eyeball_right", right_eye, material=MATERIAL_EYE),
     ]
 
 

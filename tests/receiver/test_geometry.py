@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from models.avatar import build_default_avatar
+from models.avatar import LID_COLS, LID_ROWS, build_default_avatar, upper_lid
 from protocol.messages import GazeState, TrackingState
 from receiver import animation, scene
 from receiver.animation import AvatarState
@@ -70,13 +70,22 @@ def test_lid_formula_at_the_keyframes_and_between():
 
 
 def test_avatar_lid_keyframes_share_vertices_and_open_above_the_pupil():
-    lid = MODEL.lid_left
-    closed, opened = lid.positions, lid.positions + lid.deltas
-    assert closed.shape == opened.shape and lid.has_morph
-    centre = MODEL.eye_centres[0]
-    rows, cols = 11, 25
+    lid = upper_lid(MODEL.eye, slot=0)
+    closed, opened = lid.positions, lid.positions + lid.deltas[0]
+    assert closed.shape == opened.shape and lid.has_morph(0) and not lid.has_morph(1)
+    centre = np.zeros(3)
+    rows, cols = LID_ROWS + 1, LID_COLS + 1
     edge_closed = (closed.reshape(rows, cols, 3)[-1] - centre)[cols // 2]
     edge_open = (opened.reshape(rows, cols, 3)[-1] - centre)[cols // 2]
     pupil_top = MODEL.eye.radius * math.sin(math.radians(MODEL.eye.pupil_angle_deg))
     assert edge_open[1] > pupil_top  # open: the pupil is uncovered
     assert edge_closed[1] < -pupil_top  # closed: it is covered
+
+
+def test_head_mesh_morph_slots_move_only_their_own_eye():
+    head = MODEL.head
+    for slot, centre in enumerate(MODEL.eye_centres):
+        moving = np.linalg.norm(head.deltas[slot], axis=1) > 1e-6
+        assert moving.any()
+        dist = np.linalg.norm(head.positions[moving] - centre, axis=1)
+        assert dist.max() < MODEL.eye.radius * 1.2  # only that eye's lid vertices

@@ -4,7 +4,6 @@ import numpy as np
 import pytest
 
 from models.avatar import build_default_avatar
-from models.room import build_room
 from protocol.layout import load_layout
 from protocol.messages import GazeState, TrackingState
 from receiver import animation, scene
@@ -19,9 +18,7 @@ W, H = 640, 360
 def renderer():
     from receiver.render import Renderer
 
-    room = LAYOUT.room
-    meshes = {"room": build_room(room.width, room.depth, room.height, room.table_height), "face": MODEL.face,
-              "eyeball": MODEL.eyeball, "lid_left": MODEL.lid_left, "lid_right": MODEL.lid_right}
+    meshes = scene.scene_meshes(LAYOUT, MODEL)
     r = Renderer(W, H, meshes, samples=0)
     yield r
     r.release()

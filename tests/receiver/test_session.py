@@ -27,7 +27,7 @@ def test_malformed_frames_are_dropped_counted_and_the_session_goes_on():
     assert set(s.drops.counts) <= set(codec.DECODE_ERROR_CODES)
     assert s.received["gaze"] == 1 and s.avatars["b"].gaze.target == "a"
     items = s.step(3_000, np.asarray(LAYOUT.site("a").seat.eyes))
-    assert {i.mesh for i in items} == {"room", "face", "eyeball", "lid_left", "lid_right"}
+    assert {i.mesh for i in items} == {"room", "head", "eyeball_left", "eyeball_right"}
 
 
 def test_unknown_sites_and_our_own_echo_are_not_drawn():
