@@ -1,0 +1,177 @@
+"""Lid openness per eye, 0 (closed) .. 1 (this user's normal open eye), from eye-contour landmarks.
+
+The raw measure is an eye aspect ratio: the mean gap between matching upper- and lower-lid points,
+measured across the corner-to-corner axis, divided by the eye's width (corner to corner). Dividing
+by the width makes it independent of the face's distance from the camera.
+
+People's eyes differ in shape, so the raw ratio is normalised per user: 1.0 is a running robust
+estimate of this user's fully-open ratio (a high percentile of the recent ratios while the eye
+was open), 0.0 is `closed_ratio` (upper and lower lid meet).
+
+Inputs are pixel coordinates in the image (x right, y down). Which landmarks to use:
+
+- MediaPipe face mesh (468 points), per eye of the participant (not of the image):
+  `FACE_MESH_EYES["right"]` = outer corner 33, inner corner 133, upper lid 246 161 160 159 158 157
+  173, lower lid 7 163 144 145 153 154 155 (the two lists pair up point by point, outer to inner);
+  `FACE_MESH_EYES["left"]` = corners 263 / 362, upper 466 388 387 386 385 384 398, lower 249 390
+  373 374 380 381 382.
+- MediaPipe iris landmark model (71 eye-contour points + 5 iris points per eye crop): its first
+  16 points are those same face-mesh points in the order 33 7 163 144 145 153 154 155 133 246 161
+  160 159 158 157 173, so corners = points 0 and 8, lower lid = 1..7, upper lid = 9..15
+  (`IRIS_CONTOUR`). The model is run on a mirrored crop for one eye; un-mirror the points first.
+
+Known limit: head yaw shortens the eye's width in the image while its height stays, so the raw
+ratio grows with yaw (about 1/cos(yaw)); the per-user reference adapts slowly over its window.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+
+EyeSide = Literal["left", "right"]
+
+
+@dataclass(frozen=True)
+class EyeIndices:
+    """Landmark indices of one eye: corners and the paired upper/lower lid points."""
+
+    outer: int
+    inner: int
+    upper: tuple[int, ...]
+    lower: tuple[int, ...]
+
+
+FACE_MESH_EYES: dict[EyeSide, EyeIndices] = {
+    "right": EyeIndices(33, 133, (246, 161, 160, 159, 158, 157, 173), (7, 163, 144, 145, 153, 154, 155)),
+    "left": EyeIndices(263, 362, (466, 388, 387, 386, 385, 384, 398), (249, 390, 373, 374, 380, 381, 382)),
+}
+
+#: Indices into the iris model's 71 eye-contour points (the same for both eyes once un-mirrored).
+IRIS_CONTOUR = EyeIndices(0, 8, (9, 10, 11, 12, 13, 14, 15), (1, 2, 3, 4, 5, 6, 7))
+
+
+@dataclass(frozen=True)
+class EyeContour:
+    """One eye's landmarks in pixels: `upper` and `lower` are (N, 2) arrays of lid points that pair
+    up row by row; `outer` and `inner` are the corners (2,)."""
+
+    upper: np.ndarray
+    lower: np.ndarray
+    outer: np.ndarray
+    inner: np.ndarray
+
+
+def contour_from_landmarks(points: np.ndarray, indices: EyeIndices) -> EyeContour:
+    """Pick one eye's contour out of a landmark array (K, 2 or 3); a third column (depth) is dropped."""
+    pts = np.asarray(points, np.float64)[:, :2]
+    return EyeContour(upper=pts[list(indices.upper)], lower=pts[list(indices.lower)],
+                      outer=pts[indices.outer], inner=pts[indices.inner])
+
+
+def aspect_ratio(eye: EyeContour) -> float:
+    """Mean lid gap across the corner axis / eye width; 0 when the lids meet (or cross).
+
+    NaN when the contour is degenerate (corners on top of each other, non-finite points)."""
+    upper = np.asarray(eye.upper, np.float64).reshape(-1, 2)
+    lower = np.asarray(eye.lower, np.float64).reshape(-1, 2)
+    axis = np.asarray(eye.inner, np.float64) - np.asarray(eye.outer, np.float64)
+    width = float(np.hypot(*axis))
+    if upper.shape != lower.shape or len(upper) == 0 or not np.isfinite(width) or width < 1e-9:
+        return float("nan")
+    normal = np.array([axis[1], -axis[0]]) / width
+    if normal[1] > 0:  # point the normal up the image (y grows downwards) whichever corner is left
+        normal = -normal
+    gap = float(np.mean((upper - lower) @ normal))
+    if not np.isfinite(gap):
+        return float("nan")
+    return max(gap, 0.0) / width
+
+
+@dataclass(frozen=True)
+class LidParams:
+    #: Window of the running open-eye estimate.
+    window_ns: int = 10_000_000_000
+    #: Which percentile of the window's ratios counts as "fully open" (robust to blinks, which
+    #: take well under 10 % of the time).
+    open_percentile: float = 90.0
+    #: Until this many samples are in the window, `prior_open_ratio` is the reference.
+    min_samples: int = 15
+    #: A typical open-eye ratio for the contour above, used before the user's own is known.
+    prior_open_ratio: float = 0.25
+    #: The ratio of a closed eye (the lids meet).
+    closed_ratio: float = 0.0
+    #: After warm-up a sample enters the window only if it is at least this fraction of the current
+    #: reference, so a long closure (eyes shut for seconds) cannot drag "open" down to "closed".
+    accept_fraction: float = 0.5
+    #: The reference never drops below this (keeps openness defined on a degenerate stream).
+    min_open_ratio: float = 0.05
+
+    def __post_init__(self) -> None:
+        if self.window_ns <= 0 or self.min_samples < 1:
+            raise ValueError("window_ns and min_samples must be positive")
+        if not 50.0 <= self.open_percentile <= 100.0:
+            raise ValueError("open_percentile must be within 50 .. 100")
+        if not 0.0 <= self.closed_ratio < self.min_open_ratio <= self.prior_open_ratio:
+            raise ValueError("need 0 <= closed_ratio < min_open_ratio <= prior_open_ratio")
+        if not 0.0 <= self.accept_fraction < 1.0:
+            raise ValueError("accept_fraction must be within 0 .. 1")
+
+
+class LidNormaliser:
+    """One eye's per-user normalisation: raw aspect ratio in, openness 0..1 out."""
+
+    def __init__(self, params: LidParams | None = None) -> None:
+        self.params = params or LidParams()
+        self._window: deque[tuple[int, float]] = deque()
+        self._seen = 0
+        self._reference = self.params.prior_open_ratio
+
+    @property
+    def open_ratio(self) -> float:
+        """The current estimate of this user's fully-open raw ratio."""
+        return self._reference
+
+    def update(self, t_ns: int, ratio: float) -> float:
+        """Openness for a raw ratio measured at `t_ns`; NaN in gives NaN out and changes nothing."""
+        p = self.params
+        if not np.isfinite(ratio):
+            return float("nan")
+        while self._window and self._window[0][0] <= t_ns - p.window_ns:
+            self._window.popleft()
+        warming = self._seen < p.min_samples
+        if warming or ratio >= p.accept_fraction * self._reference:
+            self._window.append((t_ns, ratio))
+            self._seen += 1
+            if self._seen >= p.min_samples and self._window:
+                values = np.fromiter((r for _, r in self._window), np.float64, len(self._window))
+                self._reference = max(float(np.percentile(values, p.open_percentile)), p.min_open_ratio)
+        span = self._reference - p.closed_ratio
+        return float(np.clip((ratio - p.closed_ratio) / span, 0.0, 1.0))
+
+
+@dataclass(frozen=True)
+class LidSample:
+    """Openness per eye (NaN where that eye's landmarks were missing) and the raw ratios."""
+
+    openness_left: float
+    openness_right: float
+    ratio_left: float
+    ratio_right: float
+
+
+class LidEstimator:
+    """Both eyes: contours in, normalised openness out. Left/right are the participant's own."""
+
+    def __init__(self, params: LidParams | None = None) -> None:
+        self.params = params or LidParams()
+        self.left = LidNormaliser(self.params)
+        self.right = LidNormaliser(self.params)
+
+    def update(self, t_ns: int, left: EyeContour | None, right: EyeContour | None) -> LidSample:
+        r_left = aspect_ratio(left) if left is not None else float("nan")
+        r_right = aspect_ratio(right) if right is not None else float("nan")
+        return LidSample(self.left.update(t_ns, r_left), self.right.update(t_ns, r_right), r_left, r_right)
