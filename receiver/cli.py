@@ -15,7 +15,7 @@ from typing import TextIO
 
 import numpy as np
 
-from models.avatar import build_default_avatar
+from models.gltf import AvatarError, load_avatar, load_default_avatar
 from protocol.layout import LayoutError, load_layout
 from protocol.settings import Fatal, StopFlag, configure_logging, env_default, log_effective, run_command
 from protocol.transport import ClockClient, Subscriber, clock_endpoint_for
@@ -57,6 +57,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="output mode: mono, sbs, tb, anaglyph, frame-sequential")
     p.add_argument("--ipd", type=float, default=float(env_default("IPD", DEFAULT_IPD)),
                    help="viewer's interpupillary distance in metres (stereo)")
+    p.add_argument("--avatar", default=env_default("AVATAR", None),
+                   help="a glTF 2.0 (.glb) avatar for the remote participants (default: the bundled one)")
     p.add_argument("--width", type=int, default=int(env_default("WIDTH", 640)))
     p.add_argument("--height", type=int, default=int(env_default("HEIGHT", 360)))
     p.add_argument("--fps", type=float, default=float(env_default("FPS", 30.0)))
@@ -135,7 +137,7 @@ def _run(argv: Sequence[str] | None) -> int:
 
     from receiver.render import Renderer, create_current_context  # GL once the arguments are good
 
-    model = build_default_avatar()
+    model = load_avatar(args.avatar) if args.avatar else load_default_avatar()
     meshes = scene.scene_meshes(layout, model)
     window = Window(args.width, args.height, f"gazelink — {local.display_name}") if use_window else None
     ctx = create_current_context() if window is not None else None
@@ -233,4 +235,4 @@ def _run(argv: Sequence[str] | None) -> int:
 def main(argv: Sequence[str] | None = None) -> int:
     from receiver.render import RenderUnavailable
 
-    return run_command(_run, argv, (LayoutError, RenderUnavailable, WindowUnavailable))
+    return run_command(_run, argv, (LayoutError, RenderUnavailable, WindowUnavailable, AvatarError))
