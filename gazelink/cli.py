@@ -12,6 +12,9 @@ commands:
   send      publish a participant's gaze and blinks (scripted, or replayed from a recording)
   receive   show the remote participants from this viewer's viewpoint (MP4/PNG)
   record    write every message of a live session to a recording file
+  replay    republish a recording's frames, byte for byte, with their original timing
+  export    write a recording's gaze, blink and head samples to a CSV file
+  import    turn such a CSV file (e.g. from another eye tracker) into a recording
 
 gazelink COMMAND --help tells more."""
 
@@ -34,7 +37,20 @@ def _commands() -> dict[str, Callable[[Sequence[str] | None], int]]:
         from gazelink.record import main as run
         return run(argv)
 
-    return {"demo": demo, "send": send, "receive": receive, "record": record}
+    def replay(argv: Sequence[str] | None) -> int:
+        from gazelink.replay import main as run
+        return run(argv)
+
+    def export(argv: Sequence[str] | None) -> int:
+        from gazelink.csv_export import main as run
+        return run(argv)
+
+    def import_(argv: Sequence[str] | None) -> int:
+        from gazelink.csv_import import main as run
+        return run(argv)
+
+    return {"demo": demo, "send": send, "receive": receive, "record": record, "replay": replay,
+            "export": export, "import": import_}
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -1,0 +1,281 @@
+"""`gazelink replay FILE`: republish a recording's frames, byte for byte, with their original timing.
+
+A frame received `d` ns after the first replayed frame is published `d / speed` ns after the
+replay starts. The timing is computed by `schedule()` (a pure function of the recording) and
+kept by `run()` with an injected clock, so a test can check it exactly. The replayed frames are
+the recorded bytes: their sequence numbers and capture times are the original ones. (To make a
+live participant out of a recording, with fresh sequence numbers and times, use
+`gazelink send --replay`.)
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import time
+from collections.abc import Callable, Iterable, Iterator, Sequence
+from dataclasses import dataclass
+
+from protocol import codec
+from protocol.recording import Record, RecordingError, RecordingReader
+from protocol.settings import Fatal, StopFlag, configure_logging, env_default, log_effective, run_command
+from protocol.transport import ClockServer, Publisher, TransportError, clock_endpoint_for
+
+log = logging.getLogger("gazelink.replay")
+
+Clock = Callable[[], int]
+S = 1_000_000_000
+#: The last stretch before a frame is due is spent spinning: waking from a sleep or a poll
+#: comes a few tenths of a millisecond late, spinning does not.
+SPIN_NS = 300_000
+#: A loop starts its next lap this long after the last frame when the recording has one frame.
+SINGLE_FRAME_LAP_NS = S
+
+
+@dataclass(frozen=True, slots=True)
+class Due:
+    """A frame and the clock time it is due at; `lap_start_ns` is when its lap's first frame
+    is due and `origin_ns` that frame's receive time (together they map clock to recording time)."""
+
+    at_ns: int
+    record: Record
+    lap: int
+    lap_start_ns: int
+    origin_ns: int
+
+
+def scaled(delta_ns: int, speed: float) -> int:
+    return delta_ns if speed == 1.0 else round(delta_ns / speed)
+
+
+def schedule(lap: Callable[[], Iterable[Record]], start_ns: int, *, speed: float = 1.0,
+             loop: bool = False) -> Iterator[Due]:
+    """When each frame is due. `lap()` gives the frames of one pass in file order; with `loop`
+    the next pass starts one mean frame spacing (scaled) after the previous pass's last frame,
+    so the rhythm carries on across the seam."""
+    if speed <= 0:
+        raise ValueError("speed must be > 0")
+    lap_start = start_ns
+    n = 0
+    while True:
+        first = last = 0
+        count = 0
+        for rec in lap():
+            if not count:
+                first = last = rec.recv_ns
+            last = max(last, rec.recv_ns)
+            count += 1
+            yield Due(lap_start + scaled(rec.recv_ns - first, speed), rec, n, lap_start, first)
+        if not loop or not count:
+            return
+        span = last - first
+        gap = max(1, span // (count - 1)) if count > 1 else SINGLE_FRAME_LAP_NS
+        lap_start += scaled(span + gap, speed)
+        n += 1
+
+
+@dataclass
+class ReplayStats:
+    sent: int = 0
+    laps: int = 0
+    #: how late frames were handed to the socket (clock just before sending, minus due time)
+    late_max_ns: int = 0
+    late_sum_ns: int = 0
+    stopped_by: RecordingError | None = None
+
+
+def run(items: Iterable[Due], send: Callable[[bytes], None], clock: Clock,
+        wait_until: Callable[[int], None], *, end_ns: int | None = None,
+        stopped: Callable[[], bool] = lambda: False,
+        on_due: Callable[[Due], None] = lambda due: None) -> ReplayStats:
+    """Sends each frame at its due time. A bad record ends the replay; it is returned in
+    `stopped_by`, after everything before it was sent."""
+    stats = ReplayStats()
+    it = iter(items)
+    while not stopped():
+        try:
+            due = next(it)
+        except StopIteration:
+            break
+        except RecordingError as exc:
+            stats.stopped_by = exc
+            break
+        if end_ns is not None and due.at_ns >= end_ns:
+            break
+        on_due(due)
+        wait_until(due.at_ns)
+        if stopped():
+            break
+        late = clock() - due.at_ns
+        send(due.record.payload)
+        stats.sent += 1
+        stats.laps = due.lap + 1
+        stats.late_max_ns = max(stats.late_max_ns, late)
+        stats.late_sum_ns += late
+    return stats
+
+
+class Waiter:
+    """Waits until a clock time: idles (`idle(ns)`, e.g. sleeping or serving clock probes) until
+    `spin_ns` before it, then spins."""
+
+    def __init__(self, clock: Clock, idle: Callable[[int], None], *, spin_ns: int = SPIN_NS,
+                 stopped: Callable[[], bool] = lambda: False, max_idle_ns: int = 20_000_000) -> None:
+        self._clock = clock
+        self._idle = idle
+        self._spin = spin_ns
+        self._stopped = stopped
+        self._max_idle = max_idle_ns
+
+    def __call__(self, t_ns: int) -> None:
+        while (left := t_ns - self._clock()) > self._spin:
+            if self._stopped():
+                return
+            self._idle(min(left - self._spin, self._max_idle))
+        while self._clock() < t_ns:
+            pass
+
+
+class RecordingClock:
+    """The recording's own time as replayed now (for the clock server, so receivers can map
+    the replayed capture and blink times onto their own clock)."""
+
+    def __init__(self, clock: Clock, speed: float) -> None:
+        self._clock = clock
+        self._speed = speed
+        self._lap_start = clock()
+        self._origin = 0
+
+    def follow(self, due: Due) -> None:
+        self._lap_start, self._origin = due.lap_start_ns, due.origin_ns
+
+    def __call__(self) -> int:
+        return max(0, self._origin + round((self._clock() - self._lap_start) * self._speed))
+
+
+def site_of(payload: bytes) -> str | None:
+    """The site a frame's topic names ("<kind>.<site>" NUL ...), without decoding the message."""
+    end = payload.find(b"\x00", 0, codec.MAX_TOPIC_SIZE + 1)
+    if end < 0:
+        return None
+    _kind, dot, site = payload[:end].partition(b".")
+    return site.decode("ascii", "replace") if dot and site else None
+
+
+def frames_from(reader: RecordingReader, start_ns: int | None, site: str | None,
+                seen: set[str]) -> Iterator[Record]:
+    """One pass: the frames from `start_ns` (None: the first) of `site` (None: all sites)."""
+    for rec in reader.frames() if start_ns is None else reader.seek(start_ns):
+        name = site_of(rec.payload)
+        if name is not None:
+            seen.add(name)
+        if site is None or name == site:
+            yield rec
+
+
+def last_ns(reader: RecordingReader) -> int | None:
+    """Receive time of the last readable frame, from the index plus the tail after it."""
+    idx = reader.index()
+    last = max((s.max_ns for s in idx.spans if s.count), default=None)
+    try:
+        for rec in reader.frames(idx.tail_start):
+            last = rec.recv_ns if last is None else max(last, rec.recv_ns)
+    except RecordingError:
+        pass
+    return last
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="gazelink replay", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("file", help="recording to replay (.gzr)")
+    where = p.add_mutually_exclusive_group()
+    where.add_argument("--bind", default=env_default("BIND", "tcp://127.0.0.1:5551"),
+                       help="endpoint to publish on (env GAZELINK_BIND; default tcp://127.0.0.1:5551)")
+    where.add_argument("--connect", default=None, help="publish into a proxy's XSUB endpoint instead")
+    p.add_argument("--clock-bind", default=None,
+                   help="clock-probe endpoint, answered in recording time (default: publish port + 1)")
+    p.add_argument("--no-clock", action="store_true", help="do not answer clock probes")
+    p.add_argument("--speed", type=float, default=1.0, help="speed factor (default 1)")
+    p.add_argument("--loop", action="store_true", help="start again after the last frame")
+    p.add_argument("--seek", type=float, default=0.0, metavar="SECONDS",
+                   help="start at this many seconds after the recording's first frame")
+    p.add_argument("--site", default=None, help="replay only this site's frames (default: all sites)")
+    p.add_argument("--duration", type=float, default=0.0, help="seconds to replay for (0: to the end)")
+    p.add_argument("--wait", type=float, default=1.0,
+                   help="seconds between binding and the first frame, for subscribers to join (default 1)")
+    p.add_argument("-v", "--verbose", action="store_true")
+    return p
+
+
+def _run(argv: Sequence[str] | None) -> int:
+    args = build_parser().parse_args(argv)
+    configure_logging(args.verbose)
+    if not 0 < args.speed <= 1000:
+        raise Fatal("--speed must be in (0, 1000]")
+    for name in ("seek", "duration", "wait"):
+        if not 0 <= getattr(args, name) < 1e7:
+            raise Fatal(f"--{name} must be a number of seconds >= 0")
+    site = None if args.site in (None, "all") else args.site
+    reader = RecordingReader(args.file)
+    first = reader.first_ns()
+    if first is None:
+        raise Fatal(f"{args.file} holds no frames")
+    start_at = first + round(args.seek * S) if args.seek > 0 else None
+    clock: Clock = time.monotonic_ns
+    pub_endpoint = args.connect or args.bind
+    clock_bind = None
+    if not args.no_clock:
+        try:
+            clock_bind = args.clock_bind or (None if args.connect else clock_endpoint_for(args.bind))
+        except ValueError as exc:
+            raise Fatal(f"{exc} (or pass --no-clock)") from None
+    log_effective("replay", {"file": args.file, "version": reader.version, "publish": pub_endpoint,
+                             "clock": clock_bind or "off", "speed": args.speed, "loop": args.loop,
+                             "seek_s": args.seek, "site": site or "all",
+                             "duration": args.duration or "to the end"})
+    if not reader.index().closed:
+        log.info("%s was not closed cleanly (recorder stopped abruptly?); replaying what is readable",
+                 args.file)
+    publisher = Publisher(pub_endpoint, bind=args.connect is None)
+    rec_clock = RecordingClock(clock, args.speed)
+    server = None
+    try:
+        if clock_bind:
+            server = ClockServer(clock_bind, clock=rec_clock)
+        stop = StopFlag().install()
+        idle: Callable[[int], None] = (
+            (lambda ns: server.serve(timeout_ms=ns // 1_000_000)) if server  # type: ignore[union-attr]
+            else (lambda ns: time.sleep(ns / S)))
+        wait_until = Waiter(clock, idle, stopped=lambda: stop.stopped)
+        seen: set[str] = set()
+        start = clock() + round(args.wait * S)
+        items = schedule(lambda: frames_from(reader, start_at, site, seen), start, speed=args.speed,
+                         loop=args.loop)
+        end = start + round(args.duration * S) if args.duration > 0 else None
+        stats = run(items, publisher.send, clock, wait_until, end_ns=end,
+                    stopped=lambda: stop.stopped, on_due=rec_clock.follow)
+    finally:
+        publisher.close()
+        if server:
+            server.close()
+    if stats.sent:
+        log.info("replayed %d frames in %d lap(s); handed to the socket late by at most %.3f ms "
+                 "(mean %.3f ms)", stats.sent, stats.laps, stats.late_max_ns / 1e6,
+                 stats.late_sum_ns / stats.sent / 1e6)
+    if stats.stopped_by is not None:
+        raise Fatal(f"replayed {stats.sent} frames up to the last good record, then stopped: {stats.stopped_by}")
+    if not stats.sent and not stop.stopped:
+        if start_at is not None and not seen:
+            end_s = ((last_ns(reader) or first) - first) / S
+            raise Fatal(f"--seek {args.seek:g} s is past the end of {args.file} ({end_s:.3f} s long)")
+        if site is not None and site not in seen:
+            held = ", ".join(sorted(seen)) or "no decodable topics"
+            after = f" after {args.seek:g} s" if start_at is not None else ""
+            raise Fatal(f"no frames from site {site!r} in {args.file}{after} (it holds {held})")
+        raise Fatal(f"nothing to replay in {args.file}")
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    return run_command(_run, argv, (RecordingError, TransportError))
