@@ -65,7 +65,7 @@ def _lid_edge(phi: np.ndarray, centre_deg: float, droop_deg: float) -> np.ndarra
     return np.radians(centre_deg - droop_deg * (phi / (math.pi / 2)) ** 2)
 
 
-LID_ROWS, LID_COLS = 10, 24
+LID_ROWS, LID_COLS = 8, 18
 
 
 def upper_lid(eye: EyeSpec, slot: int = 0, rows: int = LID_ROWS, cols: int = LID_COLS) -> Mesh:
@@ -88,7 +88,7 @@ def upper_lid(eye: EyeSpec, slot: int = 0, rows: int = LID_ROWS, cols: int = LID
                       deltas=opened - closed, normal_deltas=n_open - n_closed, slot=slot)
 
 
-def lower_lid(eye: EyeSpec, rows: int = 6, cols: int = 24) -> Mesh:
+def lower_lid(eye: EyeSpec, rows: int = 4, cols: int = 18) -> Mesh:
     radius = eye.radius * 1.10
     phi = np.linspace(-math.pi / 2, math.pi / 2, cols + 1)[None, :]
     v = np.linspace(0.0, 1.0, rows + 1)[:, None]
@@ -109,19 +109,19 @@ def _translate(t: np.ndarray) -> np.ndarray:
 def _face(eye: EyeSpec, eye_centres: np.ndarray) -> Mesh:
     parts = [
         # cranium and face: the front surface sits just behind the eyeball centres
-        ellipsoid((0.0, 0.005, -0.083), (0.074, 0.108, 0.094), SKIN, 40, 48),
-        ellipsoid((0.0, -0.060, -0.045), (0.052, 0.042, 0.055), SKIN, 20, 32),  # jaw and chin
-        ellipsoid((0.0, 0.040, -0.100), (0.080, 0.092, 0.094), HAIR, 24, 32),  # hair, set back
-        ellipsoid((0.0, -0.032, 0.018), (0.011, 0.024, 0.020), SKIN, 16, 16),  # nose
-        ellipsoid((0.0, -0.050, 0.022), (0.016, 0.008, 0.012), SKIN_SHADOW, 12, 16),  # nostrils
-        ellipsoid((0.0, -0.074, 0.006), (0.022, 0.006, 0.010), LIPS, 12, 24),  # mouth
-        ellipsoid((0.076, -0.005, -0.085), (0.010, 0.025, 0.014), SKIN, 12, 12),  # ears
-        ellipsoid((-0.076, -0.005, -0.085), (0.010, 0.025, 0.014), SKIN, 12, 12),
-        ellipsoid((0.0, -0.140, -0.075), (0.046, 0.060, 0.044), SKIN, 12, 16),  # neck
-        ellipsoid((0.0, -0.340, -0.090), (0.210, 0.160, 0.110), SHIRT, 20, 32),  # torso
+        ellipsoid((0.0, 0.005, -0.083), (0.074, 0.108, 0.094), SKIN, 26, 32),
+        ellipsoid((0.0, -0.060, -0.045), (0.052, 0.042, 0.055), SKIN, 12, 20),  # jaw and chin
+        ellipsoid((0.0, 0.040, -0.100), (0.080, 0.092, 0.094), HAIR, 14, 20),  # hair, set back
+        ellipsoid((0.0, -0.032, 0.018), (0.011, 0.024, 0.020), SKIN, 10, 12),  # nose
+        ellipsoid((0.0, -0.050, 0.022), (0.016, 0.008, 0.012), SKIN_SHADOW, 6, 10),  # nostrils
+        ellipsoid((0.0, -0.074, 0.006), (0.022, 0.006, 0.010), LIPS, 6, 14),  # mouth
+        ellipsoid((0.076, -0.005, -0.085), (0.010, 0.025, 0.014), SKIN, 6, 8),  # ears
+        ellipsoid((-0.076, -0.005, -0.085), (0.010, 0.025, 0.014), SKIN, 6, 8),
+        ellipsoid((0.0, -0.140, -0.075), (0.046, 0.060, 0.044), SKIN, 8, 12),  # neck
+        ellipsoid((0.0, -0.340, -0.090), (0.210, 0.160, 0.110), SHIRT, 10, 16),  # torso
     ]
     for c in eye_centres:
-        parts.append(ellipsoid((c[0], 0.024, 0.010), (0.017, 0.0035, 0.006), HAIR, 8, 16))  # brow
+        parts.append(ellipsoid((c[0], 0.024, 0.010), (0.017, 0.0035, 0.006), HAIR, 4, 10))  # brow
         parts.append(lower_lid(eye).transformed(_translate(c)))
     return merge(parts)
 
@@ -132,5 +132,5 @@ def build_default_avatar(eye: EyeSpec | None = None) -> AvatarModel:
     head = merge([_face(eye, centres),
                   upper_lid(eye, slot=0).transformed(_translate(centres[0])),
                   upper_lid(eye, slot=1).transformed(_translate(centres[1]))])
-    eyeball = uv_sphere(eye.radius, 24, 32)
+    eyeball = uv_sphere(eye.radius, 16, 24)
     return AvatarModel(head=head, eyeball_left=eyeball, eyeball_right=eyeball, eye_centres=centres, eye=eye)
