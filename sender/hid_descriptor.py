@@ -13,6 +13,7 @@ import enum
 import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field, replace
+from functools import cached_property
 
 # the limits Linux's HID core uses too; a descriptor beyond them is broken, not big
 MAX_REPORT_SIZE_BITS = 256
@@ -190,10 +191,17 @@ class DecodedReport:
     layout: ReportLayout
     values: tuple[FieldValue, ...]
 
+    @cached_property
+    def _by_usage(self) -> dict[int, list[FieldValue]]:
+        index: dict[int, list[FieldValue]] = {}
+        for v in self.values:
+            index.setdefault(v.usage, []).append(v)
+        return index
+
     def find_all(self, usage: int, within: int | None = None) -> list[FieldValue]:
         """Values with this usage, optionally only those inside a collection with usage `within`."""
-        return [v for v in self.values
-                if v.usage == usage and (within is None or within in v.field.collections)]
+        hits = self._by_usage.get(usage, [])
+        return hits if within is None else [v for v in hits if within in v.field.collections]
 
     def find(self, usage: int, within: int | None = None) -> FieldValue | None:
         hits = self.find_all(usage, within)
