@@ -1,0 +1,313 @@
+"""Blinks, winks and "eyes closed" from per-eye lid openness samples; which eyes to trust for gaze.
+
+Feed `BlinkDetector.update(t_ns, openness_left, openness_right)` once per frame (openness 0..1 as
+from `sender.lids`, NaN for an eye whose landmarks are missing). Each eye has a hysteresis state:
+it *closes* when its openness drops below `close_threshold` and *reopens* when it rises to
+`open_threshold` or more. A closure *episode* runs from the first eye closing to the last one
+reopening. Its measured span is from the moment the openness fell through `open_threshold` on the
+way down to the moment it came back up through it (both interpolated between samples).
+
+Events (`LidEvent`), at most one onset and one end per episode:
+
+- **Blink onset**: both eyes are closed and one of them has been for `confirm_samples` samples
+  (default 2, so the event comes one frame after the closing crosses the threshold; 1 gives zero
+  frames but lets a one-frame landmark glitch through). Its `duration_ns` is the expected duration
+  (the running median of this user's measured blinks, `nominal_duration_ns` until there are some).
+- **Wink onset**: one eye has been closed for `wink_confirm_ns` while the other stayed open
+  (never below `wink_other_open` in the episode). Winks need that wait to tell them from a blink
+  whose second eye lags; the open eye's gaze is trusted throughout, so the wait costs no gaze.
+- **Eyes closed**: the episode outlasted `max_duration_ns`; it is not a blink (the receiver sees the
+  closure through the lid openness in the gaze state).
+- **End**: when the episode is over, with the measured duration and the final kind: BLINK (both
+  eyes closed together, `min_duration_ns` .. `max_duration_ns`), WINK (one eye, the other open),
+  CLOSED (too long) or GLITCH (too short: noise, not a blink).
+
+The protocol's BlinkEvent is sent at onset with the expected duration (protocol/messages.py), so
+`LidEvent.publish` marks the events to send: blink and wink onsets, and the end of a blink or wink
+whose onset never fired (an asymmetric blink where one eye only half closed). So each episode is
+published at most once; `blink_message` turns one into a `BlinkEvent`.
+
+Gaze trust (`BlinkStep.trusted`): as a lid comes down over the iris, that eye's iris estimate
+sinks with it, so an eye is trusted only while its openness is finite and at least
+`trust_threshold`, it is not in a closure (nor within `reopen_guard_ns` of reopening), its lid has
+not fallen by more than `drop_margin` within `drop_window_ns` (a closing that has not crossed a
+threshold yet), and it is not more than `asymmetry_margin` less open than the other eye (a wink
+beginning). Wrongly distrusting an eye costs little — the other eye's gaze is used alone, or the
+last gaze is held for a frame — while trusting a covered one drags the gaze. Averaging only
+trusted eyes (`combine_eyes`) keeps a winking eye from dragging the open eye's gaze.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from collections import deque
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from protocol.messages import MAX_BLINK_NS, BlinkEvent, Eyes
+
+MS = 1_000_000
+
+
+class Kind(enum.Enum):
+    BLINK = "blink"
+    WINK = "wink"
+    CLOSED = "closed"
+    GLITCH = "glitch"
+
+
+class Phase(enum.Enum):
+    ONSET = "onset"
+    END = "end"
+
+
+@dataclass(frozen=True)
+class LidEvent:
+    phase: Phase
+    kind: Kind
+    eyes: Eyes
+    #: Estimated start of the closure (openness fell through `open_threshold`).
+    start_ns: int
+    #: ONSET: the expected duration; END: the measured one.
+    duration_ns: int
+    #: Timestamp of the sample that produced the event.
+    at_ns: int
+    #: Send a protocol BlinkEvent for this one.
+    publish: bool
+
+
+@dataclass(frozen=True)
+class BlinkParams:
+    close_threshold: float = 0.35
+    open_threshold: float = 0.6
+    confirm_samples: int = 2
+    min_duration_ns: int = 50 * MS
+    #: Closures longer than this are "eyes closed", not blinks.
+    max_duration_ns: int = 1000 * MS
+    wink_confirm_ns: int = 100 * MS
+    #: In a wink the other eye's openness stays at or above this.
+    wink_other_open: float = 0.6
+    #: Expected blink duration until this user's own are measured (DESIGN.md: about 0.2 s).
+    nominal_duration_ns: int = 200 * MS
+    #: How many recent blink durations the expected duration is the median of.
+    duration_history: int = 9
+    #: An eye's gaze is trusted only at or above this openness.
+    trust_threshold: float = 0.6
+    #: ... and only this long after it reopened (the lid is still coming up over the iris).
+    reopen_guard_ns: int = 40 * MS
+    #: ... and not if its openness fell by more than this within `drop_window_ns` (closing).
+    drop_margin: float = 0.2
+    drop_window_ns: int = 70 * MS
+    #: ... and not if it is this much less open than the other eye.
+    asymmetry_margin: float = 0.15
+
+    def __post_init__(self) -> None:
+        if not 0.0 < self.close_threshold < self.open_threshold <= 1.0:
+            raise ValueError("need 0 < close_threshold < open_threshold <= 1")
+        if self.confirm_samples < 1 or self.duration_history < 1:
+            raise ValueError("confirm_samples and duration_history must be at least 1")
+        if not 0 <= self.min_duration_ns < self.max_duration_ns <= MAX_BLINK_NS:
+            raise ValueError(f"need 0 <= min_duration_ns < max_duration_ns <= {MAX_BLINK_NS}")
+        if not self.min_duration_ns <= self.nominal_duration_ns <= self.max_duration_ns:
+            raise ValueError("nominal_duration_ns must be within min .. max duration")
+        if min(self.wink_confirm_ns, self.reopen_guard_ns, self.drop_window_ns) < 0:
+            raise ValueError("wink_confirm_ns, reopen_guard_ns and drop_window_ns must not be negative")
+        if self.drop_margin <= 0 or self.asymmetry_margin <= 0:
+            raise ValueError("drop_margin and asymmetry_margin must be positive")
+
+
+@dataclass(frozen=True)
+class BlinkStep:
+    events: tuple[LidEvent, ...]
+    #: Per eye (left, right): may this sample's gaze from that eye be used?
+    trusted: tuple[bool, bool]
+    #: Per eye: in a closure (hysteresis state).
+    closed: tuple[bool, bool]
+
+
+def _crossing(t0: int, o0: float, t1: int, o1: float, level: float) -> int:
+    """When the line from (t0, o0) to (t1, o1) passes `level` (clamped to the interval)."""
+    if o0 == o1:
+        return t1
+    f = min(max((o0 - level) / (o0 - o1), 0.0), 1.0)
+    return int(round(t0 + f * (t1 - t0)))
+
+
+@dataclass
+class _Eye:
+    closed: bool = False
+    n_closed: int = 0
+    closed_at_ns: int = 0
+    start_ns: int = 0  # estimated start of the current closure
+    down_ns: int | None = None  # when openness last fell through open_threshold (None: above it)
+    reopen_ns: int | None = None
+    prev: tuple[int, float] | None = None
+    recent: deque[tuple[int, float]] = field(default_factory=deque)  # for the drop rule
+
+    def update(self, t: int, o: float, p: BlinkParams) -> None:
+        prev = self.prev
+        self.recent.append((t, o))
+        while self.recent and self.recent[0][0] < t - p.drop_window_ns:
+            self.recent.popleft()
+        if o < p.open_threshold:
+            if self.down_ns is None:
+                above_before = prev is not None and prev[1] >= p.open_threshold
+                self.down_ns = _crossing(prev[0], prev[1], t, o, p.open_threshold) if above_before else t
+        if not self.closed and o < p.close_threshold:
+            self.closed, self.n_closed, self.closed_at_ns = True, 1, t
+            self.start_ns = self.down_ns if self.down_ns is not None else t
+        elif self.closed and o >= p.open_threshold:
+            self.closed, self.n_closed = False, 0
+            self.reopen_ns = _crossing(prev[0], prev[1], t, o, p.open_threshold) if prev else t
+        elif self.closed:
+            self.n_closed += 1
+        if o >= p.open_threshold:
+            self.down_ns = None
+        self.prev = (t, o)
+
+
+@dataclass
+class _Episode:
+    start_ns: int
+    eyes_closed: set[int] = field(default_factory=set)  # 0 left, 1 right
+    both_closed: bool = False
+    min_open: list[float] = field(default_factory=lambda: [1.0, 1.0])
+    onset: LidEvent | None = None
+    closed_reported: bool = False
+
+
+_EYES = (Eyes.LEFT, Eyes.RIGHT)
+
+
+class BlinkDetector:
+    def __init__(self, params: BlinkParams | None = None) -> None:
+        self.params = params or BlinkParams()
+        self._eyes = (_Eye(), _Eye())
+        self._episode: _Episode | None = None
+        self._durations: deque[int] = deque(maxlen=self.params.duration_history)
+
+    @property
+    def expected_duration_ns(self) -> int:
+        """The duration a new blink's onset event announces."""
+        if not self._durations:
+            return self.params.nominal_duration_ns
+        return int(np.median(np.fromiter(self._durations, np.int64)))
+
+    def reset(self) -> None:
+        """Forget the lid state (face lost); measured blink durations are kept."""
+        self._eyes = (_Eye(), _Eye())
+        self._episode = None
+
+    def update(self, t_ns: int, openness_left: float, openness_right: float) -> BlinkStep:
+        p = self.params
+        values = (float(openness_left), float(openness_right))
+        for eye, o in zip(self._eyes, values):
+            if math.isfinite(o):
+                eye.update(t_ns, o, p)
+            else:
+                eye.prev = None  # don't interpolate across a gap
+                eye.recent.clear()
+        events: list[LidEvent] = []
+        closed = tuple(e.closed for e in self._eyes)
+        if self._episode is None and any(closed):
+            self._episode = _Episode(start_ns=min(e.start_ns for e in self._eyes if e.closed))
+        ep = self._episode
+        if ep is not None:
+            for i, o in enumerate(values):
+                if math.isfinite(o):
+                    ep.min_open[i] = min(ep.min_open[i], o)
+            ep.eyes_closed |= {i for i in (0, 1) if closed[i]}
+            # a second eye may have started down earlier than the first crossed close_threshold
+            ep.start_ns = min([ep.start_ns] + [e.start_ns for e in self._eyes if e.closed])
+            ep.both_closed |= all(closed)
+            if ep.onset is None:
+                onset = self._onset(t_ns, ep, closed)
+                if onset is not None:
+                    ep.onset = onset
+                    events.append(onset)
+            if not ep.closed_reported and t_ns - ep.start_ns > p.max_duration_ns:
+                ep.closed_reported = True
+                events.append(LidEvent(Phase.ONSET, Kind.CLOSED, self._episode_eyes(ep), ep.start_ns,
+                                       t_ns - ep.start_ns, t_ns, publish=False))
+            if not any(closed):
+                events.append(self._end(t_ns, ep))
+                self._episode = None
+        trusted = (self._trusted(0, values, t_ns), self._trusted(1, values, t_ns))
+        return BlinkStep(tuple(events), trusted, (closed[0], closed[1]))
+
+    def _trusted(self, i: int, values: tuple[float, float], t_ns: int) -> bool:
+        p, eye, o, other = self.params, self._eyes[i], values[i], values[1 - i]
+        if not math.isfinite(o) or eye.closed or o < p.trust_threshold:
+            return False
+        if eye.reopen_ns is not None and t_ns - eye.reopen_ns < p.reopen_guard_ns:
+            return False
+        if max(r for _, r in eye.recent) - o > p.drop_margin:
+            return False
+        return not (math.isfinite(other) and other - o > p.asymmetry_margin)
+
+    @staticmethod
+    def _episode_eyes(ep: _Episode) -> Eyes:
+        if ep.both_closed or len(ep.eyes_closed) != 1:
+            return Eyes.BOTH
+        return _EYES[next(iter(ep.eyes_closed))]
+
+    def _onset(self, t_ns: int, ep: _Episode, closed: tuple[bool, ...]) -> LidEvent | None:
+        p = self.params
+        left, right = self._eyes
+        if all(closed) and max(left.n_closed, right.n_closed) >= p.confirm_samples:
+            expected = min(max(self.expected_duration_ns, t_ns - ep.start_ns), p.max_duration_ns)
+            return LidEvent(Phase.ONSET, Kind.BLINK, Eyes.BOTH, ep.start_ns, expected, t_ns, publish=True)
+        if closed.count(True) == 1:
+            i = closed.index(True)
+            eye, other = self._eyes[i], 1 - i
+            if (eye.n_closed >= p.confirm_samples and t_ns - eye.closed_at_ns >= p.wink_confirm_ns
+                    and ep.min_open[other] >= p.wink_other_open and not ep.both_closed):
+                expected = min(max(self.expected_duration_ns, t_ns - ep.start_ns), p.max_duration_ns)
+                return LidEvent(Phase.ONSET, Kind.WINK, _EYES[i], ep.start_ns, expected, t_ns, publish=True)
+        return None
+
+    def _end(self, t_ns: int, ep: _Episode) -> LidEvent:
+        p = self.params
+        reopened = [self._eyes[i].reopen_ns for i in ep.eyes_closed]
+        end_ns = max(r for r in reopened if r is not None) if any(r is not None for r in reopened) else t_ns
+        duration = max(end_ns - ep.start_ns, 0)
+        eyes = self._episode_eyes(ep)
+        if duration > p.max_duration_ns:
+            kind = Kind.CLOSED
+        elif ep.both_closed:
+            kind = Kind.BLINK if duration >= p.min_duration_ns else Kind.GLITCH
+        elif len(ep.eyes_closed) == 1 and ep.min_open[1 - next(iter(ep.eyes_closed))] >= p.wink_other_open:
+            kind = Kind.WINK if duration >= max(p.min_duration_ns, p.wink_confirm_ns) else Kind.GLITCH
+        else:  # one eye closed, the other half-way: an asymmetric blink
+            kind = Kind.BLINK if duration >= p.min_duration_ns else Kind.GLITCH
+            eyes = Eyes.BOTH
+        if kind is Kind.BLINK:
+            self._durations.append(duration)
+        publish = ep.onset is None and kind in (Kind.BLINK, Kind.WINK)
+        return LidEvent(Phase.END, kind, eyes, ep.start_ns, duration, t_ns, publish=publish)
+
+
+def blink_message(event: LidEvent, blink_count: int) -> BlinkEvent:
+    """The protocol message for a published event; `blink_count` is the count this blink makes."""
+    if not event.publish:
+        raise ValueError(f"a {event.kind.value} {event.phase.value} event is not published")
+    return BlinkEvent(start_ns=max(event.start_ns, 0), duration_ns=min(event.duration_ns, MAX_BLINK_NS),
+                      eyes=event.eyes, blink_count=blink_count)
+
+
+def trusted_eyes(openness_left: float, openness_right: float, threshold: float = 0.6) -> tuple[bool, bool]:
+    """Stateless trust per eye from openness alone (the detector's `trusted` adds the hysteresis)."""
+    return (math.isfinite(openness_left) and openness_left >= threshold,
+            math.isfinite(openness_right) and openness_right >= threshold)
+
+
+def combine_eyes(left: np.ndarray | None, right: np.ndarray | None,
+                 trusted: tuple[bool, bool]) -> np.ndarray | None:
+    """Mean of the trusted eyes' gaze (directions or points); None when no eye is trusted."""
+    use = [np.asarray(v, np.float64) for v, ok in zip((left, right), trusted) if ok and v is not None]
+    use = [v for v in use if np.all(np.isfinite(v))]
+    if not use:
+        return None
+    return np.mean(use, axis=0)

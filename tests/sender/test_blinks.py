@@ -1,0 +1,290 @@
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import pytest
+
+from protocol.messages import MAX_BLINK_NS, BlinkEvent, Eyes
+from sender.blinks import (BlinkDetector, BlinkParams, Kind, LidEvent, Phase, blink_message, combine_eyes,
+                           trusted_eyes)
+from sender.fixation import FixationTracker, Movement
+
+S = 1_000_000_000
+MS = 1_000_000
+
+
+@dataclass(frozen=True)
+class Truth:
+    kind: Kind  # BLINK, WINK or CLOSED
+    eyes: Eyes
+    start_s: float
+    duration_s: float
+    lag_s: float = 0.0  # the right eye lags the left by this much (real blinks are not in lock-step)
+
+
+def closure(t: np.ndarray, start: float, duration: float, depth: float = 0.0) -> np.ndarray:
+    """Openness through one closure: a fast cosine close over the first third, a slower reopening."""
+    out = np.ones_like(t)
+    close = duration / 3.0
+    x = t - start
+    c = (x >= 0) & (x < close)
+    out[c] = depth + (1 - depth) * 0.5 * (1 + np.cos(np.pi * x[c] / close))
+    r = (x >= close) & (x < duration)
+    out[r] = depth + (1 - depth) * 0.5 * (1 - np.cos(np.pi * (x[r] - close) / (duration - close)))
+    return out
+
+
+def render(truths: list[Truth], seconds: float, fps: float, noise: float, rng: np.random.Generator,
+           glitches: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(t_ns, noisy left, noisy right, clean left, clean right) openness at `fps`."""
+    t = np.arange(int(seconds * fps)) / fps
+    left, right = np.ones_like(t), np.ones_like(t)
+    for tr in truths:
+        if tr.eyes in (Eyes.LEFT, Eyes.BOTH):
+            left = np.minimum(left, closure(t, tr.start_s, tr.duration_s))
+        if tr.eyes in (Eyes.RIGHT, Eyes.BOTH):
+            right = np.minimum(right, closure(t, tr.start_s + tr.lag_s, tr.duration_s))
+    nl = np.clip(left + rng.normal(0, noise, len(t)), 0, 1)
+    nr = np.clip(right + rng.normal(0, noise, len(t)), 0, 1)
+    # landmark glitches: single frames where one eye (or both) reads nearly shut
+    busy = np.zeros(len(t), bool)
+    for tr in truths:
+        busy |= (t > tr.start_s - 0.3) & (t < tr.start_s + tr.duration_s + 0.3)
+    free = np.flatnonzero(~busy)
+    for i in rng.choice(free, glitches, replace=False):
+        which = rng.integers(3)
+        if which in (0, 2):
+            nl[i] = 0.05
+        if which in (1, 2):
+            nr[i] = 0.05
+    return (t * S).astype(np.int64), nl, nr, left, right
+
+
+def script(rng: np.random.Generator, seconds: float) -> list[Truth]:
+    """Conversation-like lids: a blink every 2–4 s lasting 0.12–0.4 s, some winks, one long closure."""
+    truths, t = [], 1.0
+    while t < seconds - 3.0:
+        u = rng.random()
+        if u < 0.1:
+            truths.append(Truth(Kind.WINK, Eyes.LEFT if rng.random() < 0.5 else Eyes.RIGHT, t,
+                                rng.uniform(0.3, 0.6)))
+        elif u < 0.13:
+            truths.append(Truth(Kind.CLOSED, Eyes.BOTH, t, rng.uniform(1.5, 3.0)))
+        else:
+            truths.append(Truth(Kind.BLINK, Eyes.BOTH, t, rng.uniform(0.12, 0.4), lag_s=rng.uniform(-0.01, 0.01)))
+        t += truths[-1].duration_s + rng.uniform(1.5, 3.5)
+    return truths
+
+
+def run(detector: BlinkDetector, t, left, right):
+    events: list[LidEvent] = []
+    steps = []
+    for ti, ol, o_r in zip(t, left, right):
+        step = detector.update(int(ti), float(ol), float(o_r))
+        events.extend(step.events)
+        steps.append(step)
+    return events, steps
+
+
+def score(truths: list[Truth], published: list[LidEvent]) -> tuple[float, float, float]:
+    """Precision, recall, F1 of published events against the true blinks and winks: a match has the
+    same eyes and is sent while that closure is under way."""
+    wanted = [tr for tr in truths if tr.kind in (Kind.BLINK, Kind.WINK)]
+    matched: set[int] = set()
+    tp = 0
+    for ev in published:
+        for k, tr in enumerate(wanted):
+            if k in matched or ev.eyes != tr.eyes:
+                continue
+            if tr.start_s * S <= ev.at_ns <= (tr.start_s + tr.duration_s + 0.05) * S:
+                matched.add(k)
+                tp += 1
+                break
+    precision = tp / len(published) if published else 1.0
+    recall = tp / len(wanted) if wanted else 1.0
+    f1 = 2 * precision * recall / (precision + recall) if precision + recall else 0.0
+    return precision, recall, f1
+
+
+@pytest.mark.parametrize("fps", [30.0, 60.0])
+def test_blink_f1_and_onset_delay_on_a_noisy_sequence(fps):
+    rng = np.random.default_rng(7)
+    truths = script(rng, 180.0)
+    t, left, right, _, _ = render(truths, 180.0, fps, noise=0.05, rng=rng, glitches=20)
+    events, _ = run(BlinkDetector(), t, left, right)
+    published = [e for e in events if e.publish]
+    precision, recall, f1 = score(truths, published)
+    n_blinks = sum(tr.kind is Kind.BLINK for tr in truths)
+    assert n_blinks >= 40 and any(tr.kind is Kind.WINK for tr in truths)
+    assert any(tr.kind is Kind.CLOSED for tr in truths)
+    assert f1 >= 0.95, (precision, recall)
+    # the only false positives are long closures, which look like any blink at their onset
+    long = [tr for tr in truths if tr.kind is Kind.CLOSED]
+    wrong = [e for e in published if score(truths, [e])[0] < 1.0]
+    assert all(any(tr.start_s * S <= e.at_ns <= (tr.start_s + tr.duration_s) * S for tr in long) for e in wrong)
+    # once each closure is over, the end events classify them all correctly
+    ends = [e for e in events if e.phase is Phase.END and e.kind in (Kind.BLINK, Kind.WINK)]
+    assert score(truths, ends) == (1.0, 1.0, 1.0)
+    assert sum(e.kind is Kind.CLOSED and e.phase is Phase.END for e in events) == len(long)
+    # onset delay: frames from the frame where the closing has crossed the close threshold in both
+    # eyes (the later eye's first frame below it) to the onset event
+    close = BlinkParams().close_threshold
+    frame_ns = S / fps
+    delays = []
+    for ev in published:
+        if ev.kind is not Kind.BLINK or ev.phase is not Phase.ONSET:
+            continue
+        i_event = int(round(ev.at_ns / frame_ns))
+        i0 = int(round(ev.start_ns / frame_ns)) - 2
+        crossed = max(i0 + np.flatnonzero(o[i0:i_event + 1] < close)[0] for o in (left, right))
+        delays.append(i_event - crossed)
+    assert len(delays) >= 0.95 * n_blinks
+    assert max(delays) <= 1
+
+
+def test_measured_durations_and_the_end_events():
+    rng = np.random.default_rng(3)
+    truths = [Truth(Kind.BLINK, Eyes.BOTH, 1.0 + 2.0 * k, d) for k, d in enumerate((0.15, 0.25, 0.35, 0.3, 0.3))]
+    t, left, right, _, _ = render(truths, 12.0, 30.0, noise=0.0, rng=rng)
+    detector = BlinkDetector()
+    events, _ = run(detector, t, left, right)
+    ends = [e for e in events if e.phase is Phase.END]
+    assert [e.kind for e in ends] == [Kind.BLINK] * 5 and not any(e.publish for e in ends)
+    for ev, tr in zip(ends, truths):
+        # the span below the open threshold (0.6) of this closure shape is ~0.6 of its duration
+        assert ev.duration_ns / S == pytest.approx(0.6 * tr.duration_s, abs=0.02)
+        assert ev.start_ns / S == pytest.approx(tr.start_s + 0.2 * tr.duration_s / 3 * 1.4, abs=0.03)
+    # each onset announces the median of the blinks measured before it
+    onsets = [e for e in events if e.phase is Phase.ONSET]
+    assert onsets[0].duration_ns == BlinkParams().nominal_duration_ns
+    assert onsets[-1].duration_ns == pytest.approx(np.median([e.duration_ns for e in ends[:4]]), abs=1)
+
+
+def sunk_gaze(openness: float, rng: np.random.Generator) -> np.ndarray:
+    """One eye's gaze estimate while looking straight at the screen (-z): as the lid covers the
+    iris the estimate sinks, 12° when shut, plus 0.3° of noise."""
+    down = math.radians(12.0 * (1.0 - openness)) + rng.normal(0, math.radians(0.3))
+    return np.array([0.0, -math.sin(down), -math.cos(down)])
+
+
+@pytest.mark.parametrize("seed", [5, 6, 7])
+def test_winks_are_the_closing_eye_and_lids_do_not_drag_the_gaze(seed):
+    rng = np.random.default_rng(seed)
+    truths = [Truth(Kind.WINK, Eyes.RIGHT, 1.0, 0.5), Truth(Kind.WINK, Eyes.LEFT, 3.0, 0.4),
+              Truth(Kind.BLINK, Eyes.BOTH, 4.5, 0.25)]
+    t, left, right, clean_l, clean_r = render(truths, 6.0, 30.0, noise=0.03, rng=rng)
+    detector = BlinkDetector()
+    tracker = FixationTracker()
+    events, steps = [], []
+    err_trusted, err_naive, movements = [], [], []
+    true_dir = np.array([0.0, 0.0, -1.0])
+    for ti, ol, o_r, cl, cr in zip(t, left, right, clean_l, clean_r):
+        step = detector.update(int(ti), float(ol), float(o_r))
+        events.extend(step.events)
+        steps.append(step)
+        gl, gr = sunk_gaze(cl, rng), sunk_gaze(cr, rng)
+        sample = tracker.update(int(ti), combine_eyes(gl, gr, step.trusted))
+        naive = (gl + gr) / 2
+        movements.append(sample.movement)
+        err_trusted.append(math.degrees(math.acos(np.clip(sample.direction @ true_dir, -1, 1))))
+        err_naive.append(math.degrees(math.acos(np.clip(naive @ true_dir / np.linalg.norm(naive), -1, 1))))
+    published = [(e.kind, e.eyes) for e in events if e.publish]
+    assert published == [(Kind.WINK, Eyes.RIGHT), (Kind.WINK, Eyes.LEFT), (Kind.BLINK, Eyes.BOTH)]
+    ends = [(e.kind, e.eyes) for e in events if e.phase is Phase.END]
+    assert ends == published
+    # during each wink the open eye is trusted all along and the winking one not while it is down
+    for tr in truths[:2]:
+        span = (t >= tr.start_s * S) & (t < (tr.start_s + tr.duration_s) * S)
+        i_open, i_wink = (0, 1) if tr.eyes is Eyes.RIGHT else (1, 0)
+        wink_o = (left, right)[i_wink]
+        assert all(steps[i].trusted[i_open] for i in np.flatnonzero(span))
+        assert not any(steps[i].trusted[i_wink] for i in np.flatnonzero(span & (wink_o < 0.6)))
+    assert max(err_naive) > 5.0  # what averaging both eyes would do
+    assert max(err_trusted[5:]) < 1.0
+    assert Movement.SACCADE not in movements
+
+
+def test_glitches_and_squints_publish_nothing():
+    rng = np.random.default_rng(11)
+    truths = [Truth(Kind.CLOSED, Eyes.BOTH, 1.0, 2.5)]
+    t, left, right, _, _ = render(truths, 10.0, 30.0, noise=0.03, rng=rng, glitches=15)
+    # and a squint: both eyes half closed (never below the close threshold)
+    squint = (t > 6 * S) & (t < 7 * S)
+    left[squint] = right[squint] = 0.45
+    events, steps = run(BlinkDetector(), t, left, right)
+    # only the long closure's onset is published (at onset it looks like any blink)
+    assert [e.at_ns / S for e in events if e.publish] == [pytest.approx(1.5, abs=0.1)]
+    kinds = [(e.phase, e.kind) for e in events if e.kind is not Kind.GLITCH]
+    assert kinds == [(Phase.ONSET, Kind.BLINK), (Phase.ONSET, Kind.CLOSED), (Phase.END, Kind.CLOSED)]
+    glitch_frames = ((left < 0.35) | (right < 0.35)) & ~((t > 0.9 * S) & (t < 3.6 * S))
+    assert sum(e.kind is Kind.GLITCH for e in events) == np.count_nonzero(glitch_frames) >= 10
+    # the squint is no blink, and its samples are not trusted for gaze
+    assert not any(steps[i].trusted[0] or steps[i].trusted[1] for i in np.flatnonzero(squint))
+
+
+def test_the_long_closure_announces_a_blink_at_onset_then_says_eyes_closed():
+    rng = np.random.default_rng(2)
+    t, left, right, _, _ = render([Truth(Kind.CLOSED, Eyes.BOTH, 1.0, 2.0)], 4.0, 30.0, 0.0, rng)
+    events, _ = run(BlinkDetector(), t, left, right)
+    assert [(e.phase, e.kind, e.publish) for e in events] == [
+        (Phase.ONSET, Kind.BLINK, True), (Phase.ONSET, Kind.CLOSED, False), (Phase.END, Kind.CLOSED, False)]
+    closed_onset = events[1]
+    assert closed_onset.at_ns - closed_onset.start_ns > BlinkParams().max_duration_ns
+
+
+def test_confirm_samples_one_fires_on_the_crossing_frame():
+    t = np.arange(20) * (S // 30)
+    o = np.array([1.0] * 5 + [0.5, 0.2, 0.05, 0.05, 0.3, 0.7] + [1.0] * 9)
+    for confirm, frame in ((1, 6), (2, 7)):
+        events, _ = run(BlinkDetector(BlinkParams(confirm_samples=confirm)), t, o, o)
+        onset = next(e for e in events if e.phase is Phase.ONSET)
+        assert onset.at_ns == t[frame] and onset.eyes is Eyes.BOTH
+        # the closure started when openness fell through 0.6, between frames 4 and 5
+        assert t[4] < onset.start_ns < t[5]
+
+
+def test_an_asymmetric_blink_whose_second_eye_half_closes_is_published_at_its_end():
+    t = np.arange(20) * (S // 30)
+    left = np.array([1.0] * 5 + [0.5, 0.2, 0.05, 0.1, 0.4, 0.7] + [1.0] * 9)
+    right = np.array([1.0] * 5 + [0.7, 0.5, 0.4, 0.45, 0.6, 0.9] + [1.0] * 9)
+    events, _ = run(BlinkDetector(), t, left, right)
+    assert [(e.phase, e.kind, e.eyes, e.publish) for e in events] == [(Phase.END, Kind.BLINK, Eyes.BOTH, True)]
+
+
+def test_nan_openness_is_not_trusted_and_does_not_break_a_blink():
+    t = np.arange(20) * (S // 30)
+    o = np.array([1.0] * 5 + [0.5, 0.2, 0.05, 0.05, 0.3, 0.7] + [1.0] * 9)
+    left = o.copy()
+    left[2] = np.nan
+    events, steps = run(BlinkDetector(), t, left, o)
+    assert steps[2].trusted == (False, True)
+    assert [e.kind for e in events if e.publish] == [Kind.BLINK]
+    assert trusted_eyes(float("nan"), 0.9) == (False, True)
+    assert trusted_eyes(0.3, 0.59) == (False, False)
+
+
+def test_combine_eyes_uses_only_trusted_eyes():
+    a, b = np.array([1.0, 0.0, 0.0]), np.array([0.0, 1.0, 0.0])
+    np.testing.assert_allclose(combine_eyes(a, b, (True, True)), [0.5, 0.5, 0.0])
+    np.testing.assert_allclose(combine_eyes(a, b, (False, True)), b)
+    assert combine_eyes(a, b, (False, False)) is None
+    assert combine_eyes(a, None, (True, True)) is not None
+
+
+def test_blink_message_is_the_protocol_event():
+    ev = LidEvent(Phase.ONSET, Kind.BLINK, Eyes.BOTH, 5 * S, 200 * MS, 5 * S + 60 * MS, publish=True)
+    msg = blink_message(ev, 7)
+    assert msg == BlinkEvent(start_ns=5 * S, duration_ns=200 * MS, eyes=Eyes.BOTH, blink_count=7)
+    long = LidEvent(Phase.END, Kind.BLINK, Eyes.LEFT, 0, 2 * MAX_BLINK_NS, 0, publish=True)
+    assert blink_message(long, 1).duration_ns == MAX_BLINK_NS
+    with pytest.raises(ValueError):
+        blink_message(LidEvent(Phase.END, Kind.GLITCH, Eyes.BOTH, 0, 1, 0, publish=False), 1)
+
+
+def test_bad_params_are_refused():
+    with pytest.raises(ValueError):
+        BlinkParams(close_threshold=0.7, open_threshold=0.6)
+    with pytest.raises(ValueError):
+        BlinkParams(max_duration_ns=MAX_BLINK_NS + 1)
+    with pytest.raises(ValueError):
+        BlinkParams(confirm_samples=0)
