@@ -1,0 +1,127 @@
+"""One small interface over the inference engines that run the landmark models.
+
+`load_model(path)` gives a callable `InferenceModel`: a float32 NCHW batch in, the model's
+outputs (in the graph's output order) out. Two backends sit behind it:
+
+- "onnxruntime": always installed; CPU provider, one intra-op thread, sequential execution,
+  full graph optimisation ("all": constant folding, fusions and the NCHWc layout transform).
+- "openvino": used when the optional `openvino` package is installed. It reads the same .onnx
+  files and runs these depthwise-heavy mobile nets about 2.4x faster on one core here
+  (bench/bench_landmarks.py), so "auto" prefers it.
+
+Both run in float32 unless `precision="bf16"` is asked of OpenVINO (faster still on CPUs with
+AVX-512 BF16, at ~0.2 px of landmark noise in the model's crop).
+"""
+
+from __future__ import annotations
+
+import importlib.util
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Protocol
+
+import numpy as np
+
+BACKENDS = ("onnxruntime", "openvino")
+ORT_LEVELS = ("disable", "basic", "extended", "all")
+PRECISIONS = ("f32", "bf16")
+
+
+class InferenceModel(Protocol):
+    backend: str
+    input_shape: tuple[int, ...]
+
+    def __call__(self, x: np.ndarray) -> tuple[np.ndarray, ...]:
+        """Run on one float32 batch shaped like `input_shape`; outputs in graph order."""
+
+
+def available_backends() -> tuple[str, ...]:
+    """The backends installed here, onnxruntime first."""
+    have_ov = importlib.util.find_spec("openvino") is not None
+    return ("onnxruntime", "openvino") if have_ov else ("onnxruntime",)
+
+
+def resolve_backend(backend: str) -> str:
+    """"auto" → the fastest installed backend (openvino if present); a named one is checked."""
+    if backend == "auto":
+        return "openvino" if "openvino" in available_backends() else "onnxruntime"
+    if backend not in BACKENDS:
+        raise ValueError(f"unknown inference backend {backend!r}; choose auto, "
+                         + ", ".join(BACKENDS))
+    if backend not in available_backends():
+        raise ValueError(f"inference backend {backend!r} is not installed "
+                         "(pip install openvino, or use onnxruntime)")
+    return backend
+
+
+class OrtModel:
+    """onnxruntime, CPU execution provider."""
+
+    backend = "onnxruntime"
+
+    def __init__(self, path: Path, threads: int = 1, optimization: str = "all") -> None:
+        import onnxruntime as ort
+
+        if optimization not in ORT_LEVELS:
+            raise ValueError(f"optimization must be one of {', '.join(ORT_LEVELS)}")
+        opts = ort.SessionOptions()
+        opts.intra_op_num_threads = threads
+        opts.inter_op_num_threads = 1
+        opts.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
+        opts.graph_optimization_level = {
+            "disable": ort.GraphOptimizationLevel.ORT_DISABLE_ALL,
+            "basic": ort.GraphOptimizationLevel.ORT_ENABLE_BASIC,
+            "extended": ort.GraphOptimizationLevel.ORT_ENABLE_EXTENDED,
+            "all": ort.GraphOptimizationLevel.ORT_ENABLE_ALL,
+        }[optimization]
+        self._session = ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
+        inp = self._session.get_inputs()[0]
+        self._input = inp.name
+        self.input_shape = tuple(int(d) for d in inp.shape)
+
+    def __call__(self, x: np.ndarray) -> tuple[np.ndarray, ...]:
+        return tuple(self._session.run(None, {self._input: x}))
+
+
+class OpenVinoModel:
+    """OpenVINO CPU plugin, latency mode: one stream, `threads` inference threads."""
+
+    backend = "openvino"
+
+    def __init__(self, path: Path, threads: int = 1, precision: str = "f32") -> None:
+        import openvino as ov
+
+        if precision not in PRECISIONS:
+            raise ValueError(f"precision must be one of {', '.join(PRECISIONS)}")
+        core = ov.Core()
+        compiled = core.compile_model(str(path), "CPU", {
+            "INFERENCE_NUM_THREADS": threads,
+            "NUM_STREAMS": 1,
+            "PERFORMANCE_HINT": "LATENCY",
+            # explicit: on CPUs with BF16 support OpenVINO might otherwise pick bf16 itself
+            "INFERENCE_PRECISION_HINT": precision,
+        })
+        self._request = compiled.create_infer_request()
+        self._outputs = list(compiled.outputs)
+        self.input_shape = tuple(int(d) for d in compiled.inputs[0].get_shape())
+
+    def __call__(self, x: np.ndarray) -> tuple[np.ndarray, ...]:
+        result = self._request.infer({0: x}, share_inputs=True)  # outputs are copies
+        return tuple(result[o] for o in self._outputs)
+
+
+def load_model(path: Path, backend: str = "auto", *, threads: int = 1,
+               optimization: str = "all", precision: str = "f32") -> InferenceModel:
+    """Load an .onnx file for inference. `optimization` applies to onnxruntime, `precision`
+    to OpenVINO (onnxruntime always runs float32)."""
+    chosen = resolve_backend(backend)
+    if chosen == "openvino":
+        return OpenVinoModel(path, threads, precision)
+    if precision != "f32":
+        raise ValueError("onnxruntime runs these models in f32 only")
+    return OrtModel(path, threads, optimization)
+
+
+def describe(models: Sequence[InferenceModel]) -> str:
+    """e.g. "openvino" or "onnxruntime+openvino" — for logs and benchmark tables."""
+    return "+".join(sorted({m.backend for m in models}))

@@ -1,0 +1,433 @@
+"""Face, eye and iris landmarks in a camera frame — pure estimation: frame in, estimate out.
+
+The MediaPipe recipe, with the three shipped ONNX models (models/NOTICE.md):
+
+1. **Detect** (only when there is no face to track): the short-range face detector on the whole
+   frame, letterboxed to 128×128; 896 anchors decoded to boxes with six keypoints, weighted
+   non-maximum suppression, best face kept.
+2. **Face mesh**: 468 landmarks (x, y, z) from a 192×192 crop of a square region rotated so the
+   eyes are level (from the detection's eye keypoints, or from the previous frame's landmarks
+   when tracking), plus a face-presence score. A score below `min_face_score` means the face was
+   lost: the detector runs again on the same frame.
+3. **Iris**, per eye: 71 eye-contour points and 5 iris points from a 64×64 crop around the eye
+   corners; the eye on the image's right is mirrored first, as MediaPipe does, because the
+   model was trained on one eye side.
+
+Conventions (the ones the later stages rely on):
+
+- Frames are OpenCV BGR, uint8, H×W×3, as `cv2.VideoCapture` gives them, not mirrored.
+- Image coordinates are pixels with OpenCV's convention: pixel (i, j) has its centre at
+  x = i, y = j; x right, y down. `z` is the mesh model's relative depth, scaled to pixels like x
+  (smaller = nearer the camera; its origin is roughly the face's centre plane).
+- "right" and "left" eye are the *subject's*: in an unmirrored camera image the right eye is on
+  the image's left (mesh landmarks 33 outer corner, 133 inner corner), the left eye on the image's
+  right (263 outer, 362 inner).
+- `Eye.contour` follows the iris model's order; its first 16 points are the lid contour:
+  0 the outer corner, 1–7 the lower lid going inwards, 8 the inner corner, 9–15 the upper lid
+  going outwards (for the right eye, mesh landmarks 33, 7, 163, 144, 145, 153, 154, 155, 133,
+  246, 161, 160, 159, 158, 157, 173; mirrored for the left). The remaining 55 points are rings
+  around the eye and the brow.
+- `Eye.iris`: point 0 is the iris centre, 1–4 lie on the iris boundary.
+
+Usage:
+
+    landmarker = load_landmarker()            # verifies the models' sha256, picks a backend
+    estimate = None
+    for frame in frames:
+        estimate = landmarker.estimate(frame, estimate)   # tracks from the previous estimate
+        if estimate.face is None: ...                      # no face in view
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from models import registry
+from sender.inference import InferenceModel, load_model
+
+DETECTOR_SIZE = 128
+MESH_SIZE = 192
+IRIS_SIZE = 64
+N_LANDMARKS = 468
+N_CONTOUR = 71
+N_IRIS = 5
+
+# Mesh landmark indices used to place the crops (see the module docstring for the naming).
+RIGHT_EYE_CORNERS = (33, 133)   # outer, inner — on the image's left
+LEFT_EYE_CORNERS = (362, 263)   # inner, outer — on the image's right, so left-to-right too
+RIGHT_EYE_LIDS = (159, 145)     # upper, lower lid middle
+LEFT_EYE_LIDS = (386, 374)
+ROLL_POINTS = (33, 263)         # outer eye corners: the face's roll for the next crop
+
+# Detector keypoints (subject's side).
+KP_RIGHT_EYE, KP_LEFT_EYE, KP_NOSE, KP_MOUTH, KP_RIGHT_EAR, KP_LEFT_EAR = range(6)
+
+
+class Stage(enum.Enum):
+    """Which path produced an estimate."""
+
+    DETECT = "detect"  # the face detector ran on this frame (first frame, or the face was lost)
+    TRACK = "track"    # the crop came from the previous frame's landmarks
+
+
+@dataclass(frozen=True)
+class LandmarkConfig:
+    min_detection_score: float = 0.5   # detector anchors below this are ignored
+    nms_iou: float = 0.3               # detections overlapping more are merged (weighted)
+    min_face_score: float = 0.5        # mesh face presence below this: face lost
+    face_roi_scale: float = 1.5        # crop side / face size (detector box or landmark extent)
+    eye_roi_scale: float = 2.3         # crop side / eye corner distance
+    iris: bool = True                  # run the iris model at all
+    # Skip the iris model for an eye whose mesh lid gap / eye width is below this (a closed
+    # eye has no iris to find). 0 never skips: the iris model's lid contour is then there for
+    # blink measurement even while the lids close.
+    iris_skip_openness: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name in ("min_detection_score", "min_face_score", "nms_iou"):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise ValueError(f"{name} must be in 0..1")
+        if self.face_roi_scale <= 0 or self.eye_roi_scale <= 0:
+            raise ValueError("ROI scales must be positive")
+
+
+def _frozen(a: np.ndarray) -> np.ndarray:
+    a = np.ascontiguousarray(a, dtype=np.float32)
+    a.setflags(write=False)
+    return a
+
+
+@dataclass(frozen=True)
+class Roi:
+    """A square image region, rotated by `angle` (radians; the region's x axis is
+    (cos a, sin a) in image coordinates, so positive is clockwise on screen)."""
+
+    center: tuple[float, float]  # pixels
+    size: float                  # side, pixels
+    angle: float = 0.0
+
+    def axes(self) -> tuple[np.ndarray, np.ndarray]:
+        c, s = math.cos(self.angle), math.sin(self.angle)
+        return np.array([c, s]), np.array([-s, c])
+
+    def to_image(self, unit: np.ndarray) -> np.ndarray:
+        """Points in the region's unit square ((0, 0) its top-left edge, (1, 1) bottom-right)
+        → image pixels."""
+        ax, ay = self.axes()
+        u = np.asarray(unit, dtype=np.float64)
+        return (np.asarray(self.center) + (u[..., :1] - 0.5) * self.size * ax
+                + (u[..., 1:2] - 0.5) * self.size * ay)
+
+    def crop(self, frame: np.ndarray, n: int, mirror: bool = False) -> np.ndarray:
+        """The region resampled to n×n pixels (edge pixels repeated outside the frame);
+        `mirror` flips it left-right."""
+        ax, ay = self.axes()
+        step = self.size / n
+        # crop pixel (u, v) has its centre at unit ((u + .5) / n, (v + .5) / n)
+        origin = np.asarray(self.center) + (0.5 / n - 0.5) * self.size * (ax + ay)
+        forward = np.array([[step * ax[0], step * ay[0], origin[0]],
+                            [step * ax[1], step * ay[1], origin[1]]])
+        out = cv2.warpAffine(frame, forward, (n, n), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+                             borderMode=cv2.BORDER_REPLICATE)
+        return np.ascontiguousarray(out[:, ::-1]) if mirror else out
+
+
+@dataclass(frozen=True)
+class Detection:
+    """A face found by the detector (image pixels)."""
+
+    score: float
+    box: tuple[float, float, float, float]  # x0, y0, x1, y1
+    keypoints: np.ndarray  # (6, 2): right eye, left eye, nose tip, mouth, right ear, left ear
+
+    def roi(self, scale: float = 1.5) -> Roi:
+        """The face mesh crop for this detection: box centre, eyes level, square."""
+        x0, y0, x1, y1 = self.box
+        eye = self.keypoints[KP_LEFT_EYE] - self.keypoints[KP_RIGHT_EYE]
+        return Roi(((x0 + x1) / 2, (y0 + y1) / 2), max(x1 - x0, y1 - y0) * scale,
+                   math.atan2(eye[1], eye[0]))
+
+
+@dataclass(frozen=True)
+class Eye:
+    """One eye from the iris model, image pixels (x, y, z)."""
+
+    contour: np.ndarray  # (71, 3); 0..15 the lids (module docstring)
+    iris: np.ndarray     # (5, 3); 0 the centre, 1..4 on the boundary
+    roi: Roi             # the crop it came from
+
+    @property
+    def iris_center(self) -> np.ndarray:
+        """(x, y) of the iris centre."""
+        return self.iris[0, :2]
+
+    @property
+    def iris_radius(self) -> float:
+        """Mean distance of the four boundary points from the centre, pixels."""
+        return float(np.linalg.norm(self.iris[1:, :2] - self.iris[0, :2], axis=1).mean())
+
+    @property
+    def lid_contour(self) -> np.ndarray:
+        """(16, 3): outer corner, lower lid, inner corner, upper lid."""
+        return self.contour[:16]
+
+
+@dataclass(frozen=True)
+class Face:
+    """One tracked face in one frame."""
+
+    landmarks: np.ndarray  # (468, 3) image pixels, MediaPipe face mesh order
+    score: float           # face presence from the mesh model, 0..1
+    roi: Roi               # the crop the landmarks came from
+    next_roi: Roi          # where to look in the next frame (from these landmarks)
+    right_eye: Eye | None  # subject's right eye (image left); None if the iris model did not run
+    left_eye: Eye | None
+
+    def eye_openness(self) -> tuple[float, float]:
+        """(right, left) lid gap / eye width from the mesh, ~0.25–0.35 open, < 0.1 closed."""
+        return (_openness(self.landmarks, RIGHT_EYE_CORNERS, RIGHT_EYE_LIDS),
+                _openness(self.landmarks, LEFT_EYE_CORNERS, LEFT_EYE_LIDS))
+
+
+@dataclass(frozen=True)
+class LandmarkEstimate:
+    """What the landmark stage says about one frame."""
+
+    face: Face | None          # None: no face in view
+    stage: Stage               # what ran for this frame
+    detection: Detection | None = field(default=None)  # the detector's face, on DETECT frames
+
+    @property
+    def found(self) -> bool:
+        return self.face is not None
+
+
+def _openness(lm: np.ndarray, corners: tuple[int, int], lids: tuple[int, int]) -> float:
+    width = np.linalg.norm(lm[corners[1], :2] - lm[corners[0], :2])
+    gap = np.linalg.norm(lm[lids[0], :2] - lm[lids[1], :2])
+    return float(gap / width) if width > 0 else 0.0
+
+
+def check_frame(frame: np.ndarray) -> None:
+    """Raise ValueError unless `frame` is an H×W×3 uint8 image."""
+    if not isinstance(frame, np.ndarray) or frame.dtype != np.uint8 or frame.ndim != 3 \
+            or frame.shape[2] != 3 or frame.shape[0] < 8 or frame.shape[1] < 8:
+        shape = getattr(frame, "shape", None)
+        dtype = getattr(frame, "dtype", type(frame).__name__)
+        raise ValueError(f"a frame must be an H×W×3 uint8 BGR image, got shape {shape} {dtype}")
+
+
+def _blob(crop_bgr: np.ndarray, lo: float, hi: float) -> np.ndarray:
+    """BGR uint8 crop → 1×3×n×n float32 RGB in [lo, hi] (the layout and range the converted
+    models take)."""
+    scale = (hi - lo) / 255.0
+    return cv2.dnn.blobFromImage(crop_bgr, scalefactor=scale, mean=(-lo / scale,) * 3,
+                                 swapRB=True)
+
+
+def _sigmoid(x: np.ndarray | float) -> np.ndarray:
+    return 1.0 / (1.0 + np.exp(-np.clip(x, -80.0, 80.0)))
+
+
+def ssd_anchors() -> np.ndarray:
+    """(896, 2) anchor centres of the short-range detector, in its input's unit square:
+    a 16×16 grid with 2 anchors per cell (stride 8), then 8×8 with 6 (three stride-16 layers)."""
+    centres = []
+    for grid, per_cell in ((16, 2), (8, 6)):
+        c = (np.arange(grid) + 0.5) / grid
+        yy, xx = np.meshgrid(c, c, indexing="ij")
+        centres.append(np.repeat(np.stack([xx.ravel(), yy.ravel()], axis=1), per_cell, axis=0))
+    return np.concatenate(centres).astype(np.float32)
+
+
+def weighted_nms(boxes: np.ndarray, scores: np.ndarray, values: np.ndarray,
+                 iou: float) -> list[tuple[float, np.ndarray]]:
+    """MediaPipe's weighted suppression: each cluster of boxes overlapping the best remaining
+    one by more than `iou` becomes one result, its `values` (box + keypoints) the
+    score-weighted mean and its score the best one's. boxes: (N, 4) x0 y0 x1 y1."""
+    order = np.argsort(-scores)
+    boxes, scores, values = boxes[order], scores[order], values[order]
+    area = np.maximum(boxes[:, 2] - boxes[:, 0], 0) * np.maximum(boxes[:, 3] - boxes[:, 1], 0)
+    out = []
+    remaining = np.arange(len(scores))
+    while remaining.size:
+        top = remaining[0]
+        b = boxes[remaining]
+        iw = np.clip(np.minimum(b[:, 2], boxes[top, 2]) - np.maximum(b[:, 0], boxes[top, 0]), 0, None)
+        ih = np.clip(np.minimum(b[:, 3], boxes[top, 3]) - np.maximum(b[:, 1], boxes[top, 1]), 0, None)
+        inter = iw * ih
+        overlap = inter / np.maximum(area[remaining] + area[top] - inter, 1e-12)
+        cluster = remaining[overlap > iou]
+        if cluster.size == 0:  # degenerate top box: keep it alone
+            cluster = remaining[:1]
+        w = scores[cluster][:, None]
+        out.append((float(scores[top]), (values[cluster] * w).sum(0) / w.sum()))
+        # setdiff1d sorts the indices, which keeps them in descending score order
+        remaining = np.setdiff1d(remaining, cluster, assume_unique=True)
+    return out
+
+
+class FaceDetector:
+    """The short-range face detector (faces within ~2 m) on a whole frame."""
+
+    def __init__(self, model: InferenceModel, config: LandmarkConfig = LandmarkConfig()) -> None:
+        self._model = model
+        self._config = config
+        self._anchors = ssd_anchors()
+
+    def detect(self, frame: np.ndarray) -> list[Detection]:
+        """Faces in the BGR frame, best first."""
+        h, w = frame.shape[:2]
+        k = DETECTOR_SIZE / max(w, h)
+        rw, rh = max(1, round(w * k)), max(1, round(h * k))
+        ox, oy = (DETECTOR_SIZE - rw) // 2, (DETECTOR_SIZE - rh) // 2
+        canvas = np.zeros((DETECTOR_SIZE, DETECTOR_SIZE, 3), np.uint8)  # letterbox: black bars
+        canvas[oy:oy + rh, ox:ox + rw] = cv2.resize(frame, (rw, rh), interpolation=cv2.INTER_AREA)
+        raw_boxes, raw_scores = self._model(_blob(canvas, -1.0, 1.0))
+        scores = _sigmoid(raw_scores.reshape(-1))
+        keep = np.flatnonzero(scores >= self._config.min_detection_score)
+        if keep.size == 0:
+            return []
+        raw = raw_boxes.reshape(-1, 16)[keep].astype(np.float64) / DETECTOR_SIZE
+        anchors = self._anchors[keep]
+        centre = raw[:, 0:2] + anchors
+        half = raw[:, 2:4] / 2
+        kps = raw[:, 4:16].reshape(-1, 6, 2) + anchors[:, None, :]
+        boxes = np.concatenate([centre - half, centre + half], axis=1)
+        values = np.concatenate([boxes, kps.reshape(-1, 12)], axis=1)
+        faces = []
+        for score, v in weighted_nms(boxes, scores[keep], values, self._config.nms_iou):
+            # letterboxed unit square → frame pixels (pixel centres at integers)
+            pts = v.reshape(-1, 2) * DETECTOR_SIZE - (ox, oy)
+            pts = pts * (w / rw, h / rh) - 0.5
+            faces.append(Detection(score, tuple(float(c) for c in pts[:2].ravel()),
+                                   _frozen(pts[2:])))
+        return faces
+
+
+class FaceMesh:
+    """The 468-point face mesh on a rotated square crop."""
+
+    def __init__(self, model: InferenceModel) -> None:
+        self._model = model
+
+    def landmarks(self, frame: np.ndarray, roi: Roi) -> tuple[np.ndarray, float]:
+        """(468, 3) landmarks in image pixels and the face-presence score (0..1)."""
+        raw, flag = self._model(_blob(roi.crop(frame, MESH_SIZE), 0.0, 1.0))
+        lm = raw.reshape(N_LANDMARKS, 3).astype(np.float64) / MESH_SIZE
+        out = np.empty((N_LANDMARKS, 3))
+        out[:, :2] = roi.to_image(lm[:, :2])
+        out[:, 2] = lm[:, 2] * roi.size
+        return out, float(_sigmoid(float(flag.reshape(-1)[0])))
+
+
+class IrisModel:
+    """Eye contour and iris from a 64×64 eye crop."""
+
+    def __init__(self, model: InferenceModel) -> None:
+        self._model = model
+
+    def eye(self, frame: np.ndarray, roi: Roi, mirror: bool) -> Eye:
+        contour, iris = self._model(_blob(roi.crop(frame, IRIS_SIZE, mirror), 0.0, 1.0))
+        return Eye(self._to_image(contour, N_CONTOUR, roi, mirror),
+                   self._to_image(iris, N_IRIS, roi, mirror), roi)
+
+    @staticmethod
+    def _to_image(raw: np.ndarray, n: int, roi: Roi, mirror: bool) -> np.ndarray:
+        p = raw.reshape(n, 3).astype(np.float64) / IRIS_SIZE
+        if mirror:
+            p[:, 0] = 1.0 - p[:, 0]
+        out = np.empty((n, 3))
+        out[:, :2] = roi.to_image(p[:, :2])
+        out[:, 2] = p[:, 2] * roi.size
+        return _frozen(out)
+
+
+def landmarks_roi(lm: np.ndarray, scale: float) -> Roi:
+    """The face crop for the next frame: level with the outer eye corners, around the
+    landmarks' extent in that rotated frame, enlarged by `scale`."""
+    d = lm[ROLL_POINTS[1], :2] - lm[ROLL_POINTS[0], :2]
+    angle = math.atan2(d[1], d[0])
+    c, s = math.cos(angle), math.sin(angle)
+    rot = lm[:, :2] @ np.array([[c, -s], [s, c]])  # coordinates along the rotated axes
+    lo, hi = rot.min(0), rot.max(0)
+    mid = (lo + hi) / 2
+    centre = mid @ np.array([[c, s], [-s, c]])
+    return Roi((float(centre[0]), float(centre[1])), float((hi - lo).max() * scale), angle)
+
+
+def eye_roi(lm: np.ndarray, corners: tuple[int, int], scale: float) -> Roi:
+    """The iris crop: centred between the two corners, level with them, `scale` × their
+    distance wide."""
+    a, b = lm[corners[0], :2], lm[corners[1], :2]
+    d = b - a
+    centre = (a + b) / 2
+    return Roi((float(centre[0]), float(centre[1])), float(np.hypot(*d) * scale),
+               math.atan2(d[1], d[0]))
+
+
+class Landmarker:
+    """Detector + face mesh + iris, with tracking from the previous estimate."""
+
+    def __init__(self, detector: FaceDetector, mesh: FaceMesh, iris: IrisModel,
+                 config: LandmarkConfig = LandmarkConfig()) -> None:
+        self.detector = detector
+        self.mesh = mesh
+        self.iris = iris
+        self.config = config
+
+    def estimate(self, frame: np.ndarray,
+                 previous: LandmarkEstimate | None = None) -> LandmarkEstimate:
+        """Landmarks for one BGR frame. With a `previous` estimate that had a face, the face is
+        tracked from its landmarks (no detector); when that fails, or without one, the
+        detector runs on this frame."""
+        check_frame(frame)
+        if previous is not None and previous.face is not None:
+            face = self._face(frame, previous.face.next_roi)
+            if face is not None:
+                return LandmarkEstimate(face, Stage.TRACK)
+        detections = self.detector.detect(frame)
+        if not detections:
+            return LandmarkEstimate(None, Stage.DETECT)
+        best = detections[0]
+        return LandmarkEstimate(self._face(frame, best.roi(self.config.face_roi_scale)),
+                                Stage.DETECT, best)
+
+    def _face(self, frame: np.ndarray, roi: Roi) -> Face | None:
+        lm, score = self.mesh.landmarks(frame, roi)
+        if score < self.config.min_face_score:
+            return None
+        cfg = self.config
+        eyes: list[Eye | None] = [None, None]
+        if cfg.iris:
+            for i, (corners, lids, mirror) in enumerate(
+                    ((RIGHT_EYE_CORNERS, RIGHT_EYE_LIDS, False),
+                     (LEFT_EYE_CORNERS, LEFT_EYE_LIDS, True))):
+                if cfg.iris_skip_openness > 0 and \
+                        _openness(lm, corners, lids) < cfg.iris_skip_openness:
+                    continue
+                eyes[i] = self.iris.eye(frame, eye_roi(lm, corners, cfg.eye_roi_scale), mirror)
+        return Face(_frozen(lm), score, roi, landmarks_roi(lm, cfg.face_roi_scale),
+                    eyes[0], eyes[1])
+
+
+def load_landmarker(backend: str = "auto", config: LandmarkConfig = LandmarkConfig(), *,
+                    model_dir: Path | None = None, threads: int = 1,
+                    optimization: str = "all", precision: str = "f32") -> Landmarker:
+    """The landmark stage with the shipped models (sha256-verified; `model_dir` overrides
+    where they are read from). Raises models.registry.ModelError for a missing or corrupt file,
+    ValueError for an unknown or uninstalled backend."""
+
+    def load(name: str) -> InferenceModel:
+        return load_model(registry.model_path(name, model_dir), backend, threads=threads,
+                          optimization=optimization, precision=precision)
+
+    return Landmarker(FaceDetector(load(registry.FACE_DETECTOR), config),
+                      FaceMesh(load(registry.FACE_LANDMARKS)),
+                      IrisModel(load(registry.IRIS_LANDMARKS)), config)
