@@ -140,11 +140,11 @@ class RecordingClock:
     """The recording's own time as replayed now (for the clock server, so receivers can map
     the replayed capture and blink times onto their own clock)."""
 
-    def __init__(self, clock: Clock, speed: float) -> None:
+    def __init__(self, clock: Clock, speed: float, start_ns: int, origin_ns: int) -> None:
         self._clock = clock
         self._speed = speed
-        self._lap_start = clock()
-        self._origin = 0
+        self._lap_start = start_ns
+        self._origin = origin_ns
 
     def follow(self, due: Due) -> None:
         self._lap_start, self._origin = due.lap_start_ns, due.origin_ns
@@ -238,8 +238,9 @@ def _run(argv: Sequence[str] | None) -> int:
         log.info("%s was not closed cleanly (recorder stopped abruptly?); replaying what is readable",
                  args.file)
     publisher = Publisher(pub_endpoint, bind=args.connect is None)
-    rec_clock = RecordingClock(clock, args.speed)
     server = None
+    start = clock() + round(args.wait * S)
+    rec_clock = RecordingClock(clock, args.speed, start, first if start_at is None else start_at)
     try:
         if clock_bind:
             server = ClockServer(clock_bind, clock=rec_clock)
@@ -249,7 +250,6 @@ def _run(argv: Sequence[str] | None) -> int:
             else (lambda ns: time.sleep(ns / S)))
         wait_until = Waiter(clock, idle, stopped=lambda: stop.stopped)
         seen: set[str] = set()
-        start = clock() + round(args.wait * S)
         items = schedule(lambda: frames_from(reader, start_at, site, seen), start, speed=args.speed,
                          loop=args.loop)
         end = start + round(args.duration * S) if args.duration > 0 else None
