@@ -1,0 +1,187 @@
+import math
+
+import numpy as np
+import pytest
+
+from protocol.layout import load_layout
+from sender.calibration import (CalibrationError, CalibrationTarget, Correction, Model, Profile, ProfileError,
+                                TargetList, TargetListError, fit_correction, identity, load_profile, load_targets,
+                                metres_to_degrees, pairs_from_samples, parse_profile, profile_to_text,
+                                save_profile, save_targets, standard_grid, targets_to_text)
+
+DISPLAY = load_layout().site("a").display
+W, H, D = DISPLAY.width, DISPLAY.height, DISPLAY.distance
+SCALE = (W / 2, H / 2)
+S = 1_000_000_000
+
+
+def dense_grid(n: int = 15, m: int = 9) -> np.ndarray:
+    xs, ys = np.meshgrid(np.linspace(-0.45 * W, 0.45 * W, n), np.linspace(-0.45 * H, 0.45 * H, m))
+    return np.column_stack([xs.ravel(), ys.ravel()])
+
+
+A = np.array([[1.08, 0.05], [-0.03, 0.93]])
+B = np.array([0.02, -0.015])
+
+
+def affine_distortion(true: np.ndarray) -> np.ndarray:
+    """What an uncalibrated estimator reports for gaze at `true` (scaled, sheared, offset)."""
+    return true @ A.T + B
+
+
+def errors_deg(correction: Correction, distort) -> np.ndarray:
+    truth = dense_grid()
+    corrected = correction.apply(distort(truth))
+    return metres_to_degrees(np.linalg.norm(corrected - truth, axis=1), D)
+
+
+def test_the_standard_grid_is_nine_targets_inside_the_display():
+    grid = standard_grid(W, H)
+    pts = grid.points()
+    assert pts.shape == (9, 2)
+    np.testing.assert_allclose(pts[4], [0.0, 0.0])
+    np.testing.assert_allclose(pts[0], [-0.4 * W, 0.4 * H])  # reading order: top left first
+    assert np.all(np.abs(pts[:, 0]) < W / 2) and np.all(np.abs(pts[:, 1]) < H / 2)
+    assert sorted(set(np.round(pts[:, 0], 9))) == pytest.approx([-0.4 * W, 0.0, 0.4 * W])
+    starts = [t.start_s for t in grid.targets]
+    assert starts == sorted(starts) and all(t.end_s - t.start_s == 2.0 for t in grid.targets)
+    with pytest.raises(ValueError):
+        standard_grid(W, H, margin=0.6)
+
+
+def test_an_affine_distortion_is_recovered_to_well_under_a_tenth_of_a_degree():
+    grid = standard_grid(W, H).points()
+    clean = fit_correction(affine_distortion(grid), grid, SCALE)
+    assert clean.model is Model.AFFINE
+    assert errors_deg(clean, affine_distortion).max() < 1e-6
+    # with the estimator's residual noise on each target's median (0.3 mm) it still holds
+    rng = np.random.default_rng(2)
+    noisy_est = affine_distortion(grid) + rng.normal(0, 0.0003, grid.shape)
+    noisy = fit_correction(noisy_est, grid, SCALE)
+    err = errors_deg(noisy, affine_distortion)
+    assert err.max() < 0.1
+    before = metres_to_degrees(np.linalg.norm(affine_distortion(dense_grid()) - dense_grid(), axis=1), D)
+    assert before.mean() > 2.0  # the distortion was worth correcting
+    assert noisy.loo_rms_m < 0.001 and noisy.n_points == 9
+
+
+def test_a_quadratic_distortion_picks_the_quadratic_model():
+    def bowl(p: np.ndarray) -> np.ndarray:
+        u, v = p[:, 0] / SCALE[0], p[:, 1] / SCALE[1]
+        return p + np.column_stack([0.02 * u * u - 0.01 * u * v, 0.015 * v * v + 0.01 * u * u]) + [0.005, 0.0]
+
+    xs, ys = np.meshgrid(np.linspace(-0.4 * W, 0.4 * W, 5), np.linspace(-0.4 * H, 0.4 * H, 5))
+    targets = np.column_stack([xs.ravel(), ys.ravel()])
+    rng = np.random.default_rng(3)
+    est = bowl(targets) + rng.normal(0, 0.0003, targets.shape)
+    correction = fit_correction(est, targets, SCALE)
+    assert correction.model is Model.POLY2
+    # the inverse of a quadratic warp is only nearly quadratic: small residuals, largest at the corners
+    err = errors_deg(correction, bowl)
+    assert err.mean() < 0.1 and err.max() < 0.25
+    affine_only = fit_correction(est, targets, SCALE, models=(Model.AFFINE,))
+    assert errors_deg(affine_only, bowl).max() > 0.5
+
+
+def test_a_pure_offset_with_noise_does_not_buy_a_bigger_model():
+    grid = standard_grid(W, H).points()
+    rng = np.random.default_rng(4)
+    est = grid + [0.03, 0.01] + rng.normal(0, 0.002, grid.shape)
+    correction = fit_correction(est, grid, SCALE)
+    assert correction.model is Model.OFFSET
+    np.testing.assert_allclose(correction.coefficients[0], [-0.03, -0.01], atol=0.002)
+
+
+def test_too_few_or_bad_points_are_refused():
+    with pytest.raises(CalibrationError):
+        fit_correction(np.zeros((1, 2)), np.zeros((1, 2)), SCALE)
+    with pytest.raises(CalibrationError):
+        fit_correction(np.zeros((3, 2)), np.zeros((4, 2)), SCALE)
+    with pytest.raises(CalibrationError):
+        fit_correction(np.array([[0.0, np.nan], [0.1, 0.1], [0.0, 0.1]]), np.zeros((3, 2)), SCALE)
+    # three points: only the offset model can be checked by leave-one-out
+    three = np.array([[0.0, 0.0], [0.1, 0.0], [0.0, 0.1]])
+    assert fit_correction(three + 0.01, three, SCALE).model is Model.OFFSET
+
+
+def test_pairs_from_samples_take_each_targets_median_after_it_settles():
+    targets = standard_grid(W, H, dwell_s=1.0, settle_s=0.3)
+    t = np.arange(0, 9.0, 1 / 30)
+    truth = np.array([(targets.targets[min(int(ti), 8)].x, targets.targets[min(int(ti), 8)].y) for ti in t])
+    est = affine_distortion(truth)
+    est[(t % 1.0) < 0.2] = [0.2, -0.1]  # the saccade to the next target, still on the last one
+    est[(t > 4.5) & (t < 4.7)] = np.nan  # a blink on the centre target
+    est[(t > 7.0) & (t < 8.0)] = np.nan  # target 8 lost completely
+    origin = 5 * S
+    e, tr = pairs_from_samples(targets, origin + (t * S).astype(np.int64), est, origin_ns=origin)
+    assert len(e) == 8
+    np.testing.assert_allclose(tr, np.delete(targets.points(), 7, axis=0))
+    np.testing.assert_allclose(e, affine_distortion(tr), atol=1e-12)
+
+
+def test_profiles_round_trip(tmp_path):
+    grid = standard_grid(W, H).points()
+    correction = fit_correction(affine_distortion(grid), grid, SCALE)
+    profile = Profile('Zoë "the tester" 🙂', correction, W, H, D)
+    path = tmp_path / "zoe.toml"
+    save_profile(path, profile)
+    loaded = load_profile(path)
+    assert loaded == profile
+    probe = np.array([[0.1, -0.05], [-0.2, 0.1]])
+    np.testing.assert_array_equal(loaded.apply(probe), profile.apply(probe))
+    assert identity(SCALE).apply(probe) == pytest.approx(probe)
+
+
+def test_target_lists_round_trip_and_are_checked(tmp_path):
+    targets = standard_grid(W, H, dwell_s=1.5, settle_s=0.4)
+    path = tmp_path / "targets.toml"
+    save_targets(path, targets)
+    assert load_targets(path) == targets
+    text = targets_to_text(TargetList(W, H, (CalibrationTarget(0.5, 0.0, 0.0, 1.0),)))  # off the screen
+    bad = tmp_path / "bad.toml"
+    bad.write_text(text)
+    with pytest.raises(TargetListError, match=r"bad\.toml: target\[0\]\.x"):
+        load_targets(bad)
+    bad.write_text(targets_to_text(targets).replace("end_s = 1.5", "end_s = -1.0", 1))
+    with pytest.raises(TargetListError, match=r"bad\.toml: target\[0\]\.end_s"):
+        load_targets(bad)
+    with pytest.raises(TargetListError, match=r"missing\.toml: no such file"):
+        load_targets(tmp_path / "missing.toml")
+
+
+GOOD = profile_to_text(Profile("ann", fit_correction(affine_distortion(standard_grid(W, H).points()),
+                                                     standard_grid(W, H).points(), SCALE), W, H, D))
+
+
+@pytest.mark.parametrize("damage, message", [
+    (lambda s: s[: len(s) // 2] + "[[[", "not valid TOML"),
+    (lambda s: s.replace('"gazelink-calibration"', '"something-else"'), "format"),
+    (lambda s: s.replace("version = 1", "version = 2"), "version 2 is not supported"),
+    (lambda s: s.replace('model = "affine"', 'model = "spline"'), "correction.model"),
+    (lambda s: s.replace('model = "affine"', 'model = "poly2"'), "correction.coefficients"),
+    (lambda s: s.replace("display_width = ", "display_width = nan #"), "display_width"),
+    (lambda s: s.replace('user = "ann"', 'user = ""'), "user"),
+    (lambda s: s.split("[correction]")[0], "correction: missing table"),
+])
+def test_damaged_profiles_raise_profile_error_naming_the_file(tmp_path, damage, message):
+    path = tmp_path / "ann.toml"
+    path.write_text(damage(GOOD), encoding="utf-8")
+    with pytest.raises(ProfileError) as err:
+        load_profile(path)
+    assert str(err.value).startswith(f"{path}: ") and message in str(err.value)
+
+
+def test_unreadable_profiles_raise_profile_error(tmp_path):
+    with pytest.raises(ProfileError, match="no such file"):
+        load_profile(tmp_path / "nobody.toml")
+    binary = tmp_path / "binary.toml"
+    binary.write_bytes(b"\xff\xfe\x00garbage")
+    with pytest.raises(ProfileError, match=r"binary\.toml: not UTF-8"):
+        load_profile(binary)
+    with pytest.raises(ProfileError, match="is a directory"):
+        load_profile(tmp_path)
+    assert parse_profile(GOOD, "x.toml").user == "ann"
+
+
+def test_degrees_and_metres():
+    assert metres_to_degrees(D * math.tan(math.radians(1.0)), D) == pytest.approx(1.0)
