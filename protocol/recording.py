@@ -123,12 +123,13 @@ class RecordingWriter:
     def write(self, payload: bytes, recv_ns: int, kind: int = KIND_FRAME) -> None:
         if kind != KIND_FRAME:
             raise ValueError(f"record kind {kind} is not a frame; index records are the writer's own")
+        body = _body(recv_ns, kind, payload)  # checked before anything changes
         if self._span_count and (self._span_count >= INDEX_MAX_RECORDS
                                  or recv_ns - self._span_first >= INDEX_INTERVAL_NS):
             self._write_index(0)
         if not self._span_count:
             self._span_first = self._span_max = recv_ns
-        self._append(payload, recv_ns, kind)
+        self._append(body)
         self._span_count += 1
         self._span_max = max(self._span_max, recv_ns)
         self.records += 1
@@ -136,14 +137,9 @@ class RecordingWriter:
         if now - self._last_flush >= FLUSH_INTERVAL_NS:
             self.flush()
 
-    def _append(self, payload: bytes, recv_ns: int, kind: int) -> int:
-        body = BODY_PREFIX.pack(recv_ns, kind) + payload
-        if len(body) > MAX_RECORD:
-            raise ValueError(f"record of {len(body)} bytes exceeds {MAX_RECORD}")
-        at = self._pos
+    def _append(self, body: bytes) -> None:
         self._file.write(RECORD_HEADER.pack(len(body), zlib.crc32(body)) + body)
         self._pos += RECORD_HEADER.size + len(body)
-        return at
 
     def _write_index(self, flags: int) -> None:
         at = self._pos
@@ -151,7 +147,7 @@ class RecordingWriter:
             self._span_first = self._span_max
         payload = INDEX_PAYLOAD.pack(INDEX_MARKER, at, self._prev_index, self._span_start,
                                      self._span_count, self._span_first, self._span_max, flags)
-        self._append(payload, self._span_max, KIND_INDEX)
+        self._append(_body(self._span_max, KIND_INDEX, payload))
         self._prev_index = at
         self._span_start = self._pos
         self._span_count = 0
@@ -338,6 +334,15 @@ class RecordingReader:
         if spans[0].start != self.first_record_offset:
             return empty
         return Index(tuple(spans), tail_start, bool(flags & INDEX_FLAG_CLOSING))
+
+
+def _body(recv_ns: int, kind: int, payload: bytes) -> bytes:
+    if not isinstance(recv_ns, int) or not -2**63 <= recv_ns < 2**63:
+        raise ValueError(f"recv_ns must be a 64-bit integer of nanoseconds, not {recv_ns!r}")
+    body = BODY_PREFIX.pack(recv_ns, kind) + payload
+    if len(body) > MAX_RECORD:
+        raise ValueError(f"record of {len(body)} bytes exceeds {MAX_RECORD}")
+    return body
 
 
 def _parse_index(payload: bytes, pos: int) -> tuple[int, IndexSpan, int] | None:

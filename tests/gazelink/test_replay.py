@@ -187,7 +187,7 @@ def capture(endpoint, proc, timeout=60):
 
 def error_lines(stderr):
     assert "Traceback" not in stderr, stderr
-    return [line for line in stderr.splitlines() if "error" in line]
+    return [line for line in stderr.splitlines() if line.startswith("gazelink: error:")]
 
 
 def test_record_then_replay_is_byte_identical(tmp_path):

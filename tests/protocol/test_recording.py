@@ -254,6 +254,8 @@ def test_writer_owns_the_index_kind_and_checks_sizes(tmp_path):
         w.write(b"x", 0, kind=KIND_INDEX)
     with pytest.raises(ValueError, match="exceeds"):
         w.write(b"x" * recording.MAX_RECORD, 0)
+    with pytest.raises(ValueError, match="64-bit integer"):
+        w.write(b"x", 1.5)
     w.close()
     w.close()  # closing twice is harmless
     reader = RecordingReader(tmp_path / "r.gzr")
