@@ -14,7 +14,8 @@ Events (`LidEvent`), at most one onset and one end per episode:
   frames but lets a one-frame landmark glitch through). Its `duration_ns` is the expected duration
   (the running median of this user's measured blinks, `nominal_duration_ns` until there are some).
 - **Wink onset**: one eye has been closed for `wink_confirm_ns` while the other stayed open
-  (never below `wink_other_open` in the episode). Winks need that wait to tell them from a blink
+  (never below `wink_other_open` in the episode). While the other eye is not seen at all (NaN:
+  turned away, occluded) a one-eye closure counts as a blink of both. Winks need that wait to tell them from a blink
   whose second eye lags; the open eye's gaze is trusted throughout, so the wait costs no gaze.
 - **Eyes closed**: the episode outlasted `max_duration_ns`; it is not a blink (the receiver sees the
   closure through the lid openness in the gaze state).
@@ -174,6 +175,7 @@ class _Episode:
     eyes_closed: set[int] = field(default_factory=set)  # 0 left, 1 right
     both_closed: bool = False
     min_open: list[float] = field(default_factory=lambda: [1.0, 1.0])
+    unseen: list[bool] = field(default_factory=lambda: [False, False])  # an eye read NaN in it
     onset: LidEvent | None = None
     closed_reported: bool = False
 
@@ -218,6 +220,8 @@ class BlinkDetector:
             for i, o in enumerate(values):
                 if math.isfinite(o):
                     ep.min_open[i] = min(ep.min_open[i], o)
+                else:
+                    ep.unseen[i] = True
             ep.eyes_closed |= {i for i in (0, 1) if closed[i]}
             # a second eye may have started down earlier than the first crossed close_threshold
             ep.start_ns = min([ep.start_ns] + [e.start_ns for e in self._eyes if e.closed])
@@ -256,15 +260,17 @@ class BlinkDetector:
     def _onset(self, t_ns: int, ep: _Episode, closed: tuple[bool, ...]) -> LidEvent | None:
         p = self.params
         left, right = self._eyes
+        expected = min(max(self.expected_duration_ns, t_ns - ep.start_ns), p.max_duration_ns)
         if all(closed) and max(left.n_closed, right.n_closed) >= p.confirm_samples:
-            expected = min(max(self.expected_duration_ns, t_ns - ep.start_ns), p.max_duration_ns)
             return LidEvent(Phase.ONSET, Kind.BLINK, Eyes.BOTH, ep.start_ns, expected, t_ns, publish=True)
         if closed.count(True) == 1:
             i = closed.index(True)
             eye, other = self._eyes[i], 1 - i
+            if ep.unseen[other] and eye.n_closed >= p.confirm_samples:
+                # the other eye is not visible (turned away, occluded): a wink can't be told apart
+                return LidEvent(Phase.ONSET, Kind.BLINK, Eyes.BOTH, ep.start_ns, expected, t_ns, publish=True)
             if (eye.n_closed >= p.confirm_samples and t_ns - eye.closed_at_ns >= p.wink_confirm_ns
                     and ep.min_open[other] >= p.wink_other_open and not ep.both_closed):
-                expected = min(max(self.expected_duration_ns, t_ns - ep.start_ns), p.max_duration_ns)
                 return LidEvent(Phase.ONSET, Kind.WINK, _EYES[i], ep.start_ns, expected, t_ns, publish=True)
         return None
 
@@ -276,8 +282,9 @@ class BlinkDetector:
         eyes = self._episode_eyes(ep)
         if duration > p.max_duration_ns:
             kind = Kind.CLOSED
-        elif ep.both_closed:
+        elif ep.both_closed or (len(ep.eyes_closed) == 1 and ep.unseen[1 - next(iter(ep.eyes_closed))]):
             kind = Kind.BLINK if duration >= p.min_duration_ns else Kind.GLITCH
+            eyes = Eyes.BOTH
         elif len(ep.eyes_closed) == 1 and ep.min_open[1 - next(iter(ep.eyes_closed))] >= p.wink_other_open:
             kind = Kind.WINK if duration >= max(p.min_duration_ns, p.wink_confirm_ns) else Kind.GLITCH
         else:  # one eye closed, the other half-way: an asymmetric blink

@@ -263,6 +263,16 @@ def test_nan_openness_is_not_trusted_and_does_not_break_a_blink():
     assert trusted_eyes(0.3, 0.59) == (False, False)
 
 
+def test_with_one_eye_out_of_view_the_other_eyes_closure_is_a_blink():
+    t = np.arange(20) * (S // 30)
+    o = np.array([1.0] * 5 + [0.5, 0.2, 0.05, 0.05, 0.3, 0.7] + [1.0] * 9)
+    unseen = np.full(20, np.nan)
+    events, steps = run(BlinkDetector(), t, o, unseen)
+    assert [(e.phase, e.kind, e.eyes, e.publish, e.at_ns) for e in events] == [
+        (Phase.ONSET, Kind.BLINK, Eyes.BOTH, True, t[7]), (Phase.END, Kind.BLINK, Eyes.BOTH, False, t[10])]
+    assert all(not s.trusted[1] for s in steps)
+
+
 def test_combine_eyes_uses_only_trusted_eyes():
     a, b = np.array([1.0, 0.0, 0.0]), np.array([0.0, 1.0, 0.0])
     np.testing.assert_allclose(combine_eyes(a, b, (True, True)), [0.5, 0.5, 0.0])
