@@ -109,10 +109,13 @@ class LidParams:
     accept_fraction: float = 0.5
     #: The reference never drops below this (keeps openness defined on a degenerate stream).
     min_open_ratio: float = 0.05
+    #: The percentile is recomputed every this many accepted samples (it moves slowly; this
+    #: keeps the cost per frame to a few microseconds).
+    refresh_samples: int = 10
 
     def __post_init__(self) -> None:
-        if self.window_ns <= 0 or self.min_samples < 1:
-            raise ValueError("window_ns and min_samples must be positive")
+        if self.window_ns <= 0 or self.min_samples < 1 or self.refresh_samples < 1:
+            raise ValueError("window_ns, min_samples and refresh_samples must be positive")
         if not 50.0 <= self.open_percentile <= 100.0:
             raise ValueError("open_percentile must be within 50 .. 100")
         if not 0.0 <= self.closed_ratio < self.min_open_ratio <= self.prior_open_ratio:
@@ -146,11 +149,12 @@ class LidNormaliser:
         if warming or ratio >= p.accept_fraction * self._reference:
             self._window.append((t_ns, ratio))
             self._seen += 1
-            if self._seen >= p.min_samples and self._window:
+            due = self._seen == p.min_samples or (self._seen - p.min_samples) % p.refresh_samples == 0
+            if self._seen >= p.min_samples and due:
                 values = np.fromiter((r for _, r in self._window), np.float64, len(self._window))
                 self._reference = max(float(np.percentile(values, p.open_percentile)), p.min_open_ratio)
         span = self._reference - p.closed_ratio
-        return float(np.clip((ratio - p.closed_ratio) / span, 0.0, 1.0))
+        return min(max((ratio - p.closed_ratio) / span, 0.0), 1.0)
 
 
 @dataclass(frozen=True)
