@@ -9,8 +9,10 @@ outputs (in the graph's output order) out. Two backends sit behind it:
   files and runs these depthwise-heavy mobile nets about 2.4x faster on one core here
   (bench/bench_landmarks.py), so "auto" prefers it.
 
-Both run in float32 unless `precision="bf16"` is asked of OpenVINO (faster still on CPUs with
-AVX-512 BF16, at ~0.2 px of landmark noise in the model's crop).
+Precision: onnxruntime runs float32. OpenVINO takes `precision`: "f32" (the default), "bf16",
+or "auto" (bf16 where the CPU computes it natively — AVX-512 BF16 or AMX — else f32). On this
+project's machines bf16 makes the tracking pipeline ~1.6x faster but moves the iris centres by
+0.07 px median, 0.18 px p99 at a 17 px eye width (≈0.6° / 1.5° of gaze), so it is opt-in.
 """
 
 from __future__ import annotations
@@ -24,11 +26,12 @@ import numpy as np
 
 BACKENDS = ("onnxruntime", "openvino")
 ORT_LEVELS = ("disable", "basic", "extended", "all")
-PRECISIONS = ("f32", "bf16")
+PRECISIONS = ("auto", "f32", "bf16")
 
 
 class InferenceModel(Protocol):
     backend: str
+    precision: str  # "f32" or "bf16": what it actually computes in
     input_shape: tuple[int, ...]
 
     def __call__(self, x: np.ndarray) -> tuple[np.ndarray, ...]:
@@ -58,6 +61,7 @@ class OrtModel:
     """onnxruntime, CPU execution provider."""
 
     backend = "onnxruntime"
+    precision = "f32"
 
     def __init__(self, path: Path, threads: int = 1, optimization: str = "all") -> None:
         import onnxruntime as ort
@@ -94,11 +98,15 @@ class OpenVinoModel:
         if precision not in PRECISIONS:
             raise ValueError(f"precision must be one of {', '.join(PRECISIONS)}")
         core = ov.Core()
+        if precision == "auto":
+            native = "BF16" in core.get_property("CPU", "OPTIMIZATION_CAPABILITIES")
+            precision = "bf16" if native else "f32"
+        self.precision = precision
         compiled = core.compile_model(str(path), "CPU", {
             "INFERENCE_NUM_THREADS": threads,
             "NUM_STREAMS": 1,
             "PERFORMANCE_HINT": "LATENCY",
-            # explicit: on CPUs with BF16 support OpenVINO might otherwise pick bf16 itself
+            # always explicit: left alone, OpenVINO picks bf16 by itself on BF16 CPUs
             "INFERENCE_PRECISION_HINT": precision,
         })
         self._request = compiled.create_infer_request()
@@ -113,12 +121,14 @@ class OpenVinoModel:
 def load_model(path: Path, backend: str = "auto", *, threads: int = 1,
                optimization: str = "all", precision: str = "f32") -> InferenceModel:
     """Load an .onnx file for inference. `optimization` applies to onnxruntime, `precision`
-    to OpenVINO (onnxruntime always runs float32)."""
+    to OpenVINO (onnxruntime always runs float32, so "f32" and "auto" are what it takes)."""
     chosen = resolve_backend(backend)
+    if precision not in PRECISIONS:
+        raise ValueError(f"precision must be one of {', '.join(PRECISIONS)}")
     if chosen == "openvino":
         return OpenVinoModel(path, threads, precision)
-    if precision != "f32":
-        raise ValueError("onnxruntime runs these models in f32 only")
+    if precision == "bf16":
+        raise ValueError("onnxruntime runs these models in f32 only (bf16 needs openvino)")
     return OrtModel(path, threads, optimization)
 
 

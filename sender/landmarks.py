@@ -421,8 +421,10 @@ def load_landmarker(backend: str = "auto", config: LandmarkConfig = LandmarkConf
                     model_dir: Path | None = None, threads: int = 1,
                     optimization: str = "all", precision: str = "f32") -> Landmarker:
     """The landmark stage with the shipped models (sha256-verified; `model_dir` overrides
-    where they are read from). Raises models.registry.ModelError for a missing or corrupt file,
-    ValueError for an unknown or uninstalled backend."""
+    where they are read from). `backend` "auto" takes OpenVINO when it is installed, else
+    onnxruntime; `threads`, `optimization` and `precision` go to sender.inference.load_model.
+    Raises models.registry.ModelError for a missing or corrupt file, ValueError for an unknown
+    or uninstalled backend."""
 
     def load(name: str) -> InferenceModel:
         return load_model(registry.model_path(name, model_dir), backend, threads=threads,

@@ -62,11 +62,12 @@ def near(p, q, tol: float) -> bool:
     return float(np.hypot(*(np.asarray(p)[:2] - np.asarray(q)))) <= tol
 
 
-@pytest.mark.parametrize("backend", inference.BACKENDS)
-def test_astronaut_face_eyes_and_irises_where_they_are(backend, astronaut):
+@pytest.mark.parametrize("backend,precision", [("onnxruntime", "f32"), ("openvino", "f32"),
+                                               ("openvino", "bf16")])
+def test_astronaut_face_eyes_and_irises_where_they_are(backend, precision, astronaut):
     if backend not in inference.available_backends():
         pytest.skip(f"{backend} is not installed")
-    lmk = load_landmarker(backend)
+    lmk = load_landmarker(backend, precision=precision)
     first, second = run(lmk, [astronaut, astronaut])
     assert first.stage is Stage.DETECT and second.stage is Stage.TRACK
     det = first.detection
@@ -274,9 +275,12 @@ def test_backend_choice_is_checked():
     assert inference.resolve_backend("auto") in inference.available_backends()
     with pytest.raises(ValueError, match="unknown inference backend"):
         inference.resolve_backend("tensorrt")
+    iris = registry.model_path(registry.IRIS_LANDMARKS)
     with pytest.raises(ValueError, match="optimization"):
-        inference.load_model(registry.model_path(registry.IRIS_LANDMARKS), "onnxruntime",
-                             optimization="max")
+        inference.load_model(iris, "onnxruntime", optimization="max")
+    with pytest.raises(ValueError, match="bf16 needs openvino"):
+        inference.load_model(iris, "onnxruntime", precision="bf16")
+    assert inference.load_model(iris, "onnxruntime").precision == "f32"
 
 
 @pytest.mark.parametrize("level", inference.ORT_LEVELS)
