@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib
 import sys
 from collections.abc import Callable, Sequence
 
@@ -15,42 +16,27 @@ commands:
   replay    republish a recording's frames, byte for byte, with their original timing
   export    write a recording's gaze, blink and head samples to a CSV file
   import    turn such a CSV file (e.g. from another eye tracker) into a recording
+  bench     benchmarks: `gazelink bench latency` (per-stage latency across processes)
 
 gazelink COMMAND --help tells more."""
 
 
-def _commands() -> dict[str, Callable[[Sequence[str] | None], int]]:
-    # imported lazily: `gazelink send` must not pay for (or need) the GL stack
-    def demo(argv: Sequence[str] | None) -> int:
-        from gazelink.demo import main as run
-        return run(argv)
+#: command -> the module whose main(argv) runs it; imported lazily, so `gazelink send` neither
+#: pays for nor needs the GL stack. Add a command here and to USAGE.
+COMMANDS: dict[str, str] = {
+    "demo": "gazelink.demo",
+    "send": "sender.cli",
+    "receive": "receiver.cli",
+    "record": "gazelink.record",
+    "replay": "gazelink.replay",
+    "export": "gazelink.csv_export",
+    "import": "gazelink.csv_import",
+    "bench": "gazelink.bench",
+}
 
-    def send(argv: Sequence[str] | None) -> int:
-        from sender.cli import main as run
-        return run(argv)
 
-    def receive(argv: Sequence[str] | None) -> int:
-        from receiver.cli import main as run
-        return run(argv)
-
-    def record(argv: Sequence[str] | None) -> int:
-        from gazelink.record import main as run
-        return run(argv)
-
-    def replay(argv: Sequence[str] | None) -> int:
-        from gazelink.replay import main as run
-        return run(argv)
-
-    def export(argv: Sequence[str] | None) -> int:
-        from gazelink.csv_export import main as run
-        return run(argv)
-
-    def import_(argv: Sequence[str] | None) -> int:
-        from gazelink.csv_import import main as run
-        return run(argv)
-
-    return {"demo": demo, "send": send, "receive": receive, "record": record, "replay": replay,
-            "export": export, "import": import_}
+def _command(name: str) -> Callable[[Sequence[str] | None], int]:
+    return importlib.import_module(COMMANDS[name]).main
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -58,8 +44,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if not args or args[0] in ("-h", "--help", "help"):
         print(USAGE)
         return 0 if args else 2
-    commands = _commands()
-    if args[0] not in commands:
+    if args[0] not in COMMANDS:
         print(f"gazelink: error: unknown command {args[0]!r}\n\n{USAGE}", file=sys.stderr)
         return 2
-    return commands[args[0]](args[1:])
+    return _command(args[0])(args[1:])

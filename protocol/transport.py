@@ -53,6 +53,34 @@ class Received:
     recv_ns: int
 
 
+@dataclass(frozen=True, slots=True)
+class CurveKeys:
+    """A CURVE key pair (Z85 text, as zmq.curve_keypair gives)."""
+
+    public: bytes
+    secret: bytes
+
+
+def curve_keypair() -> CurveKeys:
+    public, secret = zmq.curve_keypair()
+    return CurveKeys(public, secret)
+
+
+def _curve_server(sock: zmq.Socket, keys: CurveKeys | None) -> None:
+    if keys is not None:
+        sock.curve_secretkey = keys.secret
+        sock.curve_publickey = keys.public
+        sock.curve_server = True
+
+
+def _curve_client(sock: zmq.Socket, server_public: bytes | None, keys: CurveKeys | None) -> None:
+    if server_public is not None:
+        own = keys or curve_keypair()
+        sock.curve_serverkey = server_public
+        sock.curve_publickey = own.public
+        sock.curve_secretkey = own.secret
+
+
 def clock_endpoint_for(endpoint: str) -> str:
     """By convention a sender's clock server listens on its publish port + 1."""
     head, sep, port = endpoint.rpartition(":")
@@ -66,11 +94,15 @@ def _linger(sock: zmq.Socket) -> None:
 
 
 class Publisher:
-    def __init__(self, endpoint: str, *, bind: bool = True, context: zmq.Context | None = None) -> None:
+    """`curve`: encrypt and authenticate with CURVE (this publisher is the CURVE server)."""
+
+    def __init__(self, endpoint: str, *, bind: bool = True, context: zmq.Context | None = None,
+                 curve: CurveKeys | None = None) -> None:
         self._ctx = context or zmq.Context.instance()
         self._sock = self._ctx.socket(zmq.PUB)
         _linger(self._sock)
         self._sock.setsockopt(zmq.SNDHWM, PUB_HWM)
+        _curve_server(self._sock, curve)
         _attach(self._sock, endpoint, bind=bind)
         self.endpoint = self._sock.getsockopt_string(zmq.LAST_ENDPOINT) if bind else endpoint
 
@@ -92,8 +124,11 @@ class Subscriber:
         clock: Clock = time.monotonic_ns,
         context: zmq.Context | None = None,
         follow_all_events: bool = True,
+        curve_server_key: bytes | None = None,
     ) -> None:
         self._ctx = context or zmq.Context.instance()
+        self._curve_server_key = curve_server_key
+        self._curve_keys = curve_keypair() if curve_server_key is not None else None
         self._endpoints = list(endpoints)
         self._clock = clock
         self._poller = zmq.Poller()
@@ -109,6 +144,7 @@ class Subscriber:
         sock = self._ctx.socket(zmq.SUB)
         _linger(sock)
         sock.setsockopt(zmq.MAXMSGSIZE, MAX_ZMQ_MESSAGE)
+        _curve_client(sock, self._curve_server_key, self._curve_keys)
         if conflate:
             sock.setsockopt(zmq.CONFLATE, 1)  # must precede connect
         else:
@@ -275,14 +311,18 @@ class ClockClient:
             samples.append(ClockSample(body.t1_ns, body.t2_ns, body.t3_ns, t4))
 
     def exchange(self, timeout_ms: int = 5) -> list[ClockSample]:
-        """One probe, waiting at most `timeout_ms` for answers: t4 is stamped on arrival, not
-        whenever the caller next looks, which is what keeps the measured delay honest."""
+        """One probe, waiting at most `timeout_ms` for its answer: t4 is stamped on arrival, not
+        whenever the caller next looks, which is what keeps the measured delay honest. Answers
+        that come late (to earlier probes) are discarded: their t4 would be stamped late."""
+        self.collect(0)  # drop late answers first
         self.probe()
+        t1 = self._outstanding.get(self._next_id)
         deadline = self._clock() + timeout_ms * 1_000_000
-        samples: list[ClockSample] = []
-        while not samples and (left := deadline - self._clock()) > 0:
-            samples += self.collect(timeout_ms=max(1, left // 1_000_000))
-        return samples
+        while (left := deadline - self._clock()) > 0:
+            fresh = [s for s in self.collect(timeout_ms=max(1, left // 1_000_000)) if s.t1_ns == t1]
+            if fresh:
+                return fresh
+        return []
 
     def close(self) -> None:
         self._sock.close()

@@ -75,22 +75,23 @@ class Session:
             log.info("site %s joined", site_id)
         return self.avatars[site_id]
 
-    def handle(self, data: bytes, recv_ns: int) -> None:
-        """Apply one received frame; a bad one is dropped and counted, never raised."""
+    def handle(self, data: bytes, recv_ns: int) -> codec.Frame | None:
+        """Apply one received frame and return it decoded; a bad one is dropped and counted
+        (None), never raised."""
         try:
             frame = codec.decode_frame(data)
         except codec.DecodeError as exc:
             self.drops.drop(exc.code, exc.detail)
-            return
+            return None
         site, packet = frame.site_id, frame.packet
         if site == self.local.id:
             if isinstance(packet.body, HeadPose):
                 self.viewer_eyes = np.asarray(packet.body.position, np.float64)
-            return
+            return frame
         state = self._avatar(site)
         if state is None:
             self.drops.drop("unknown_site", f"site {site!r} has no seat in {self.layout.source}")
-            return
+            return None
         key = (site, int(packet.type))
         last = self._last_seq.get(key)
         if last is not None and packet.seq != (last + 1) % 2**32 and packet.seq > last:
@@ -110,6 +111,7 @@ class Session:
         elif isinstance(body, Hello):
             self.names[site] = body.display_name
         self.avatars[site] = state
+        return frame
 
     def step(self, now_ns: int, viewer_eyes_room: np.ndarray) -> list[scene.DrawItem]:
         """Advance every avatar to `now_ns` and return what to draw."""

@@ -1,0 +1,515 @@
+"""`gazelink bench latency`: software-added latency, per stage, across real processes.
+
+A sender process reads a 640×480 video (decoded up front: a camera hands over a frame already
+in memory), runs the estimator on each frame at the given rate, encodes and publishes; a receiver
+process (another process) receives, animates, renders 1280×720 headless and reads the frame back.
+Every sample is stamped at each stage on CLOCK_MONOTONIC:
+
+    frame available → estimate done → encoded → published → received → animated → rendered
+
+The receiver renders as soon as a sample arrives (latency mode), so nothing waits for a frame
+tick. The clock offset between the processes is estimated NTP-style like any receiver does and
+applied (it is ~0 on one machine). Results: JSON and a PNG (latency histogram, per-stage bars).
+
+Network impairment (delay, jitter, loss) would use netem in a network namespace; where the
+kernel has no netem (as on these machines) the bench says so and impairs in user space instead:
+a relay process between sender and receiver that delays, jitters and drops frames.
+"""
+
+from __future__ import annotations
+
+import argparse
+import heapq
+import json
+import os
+import platform
+import random
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from protocol.settings import Fatal, StopFlag, run_command
+
+STAGES = ("estimate", "encode", "publish", "transport", "animate", "render")
+S = 1_000_000_000
+
+
+# ------------------------------------------------------------------ the test clip
+
+def make_clip(path: Path, frames: int = 90, size: tuple[int, int] = (640, 480)) -> Path:
+    """A 640×480 lossless clip of our avatar as a webcam 60 cm in front of it would see it,
+    looking around and blinking (so the estimator does its full work)."""
+    import cv2
+
+    from models.gltf import load_default_avatar
+    from protocol.layout import load_layout
+    from protocol.messages import BlinkEvent, Eyes, GazeState, TrackingState
+    from receiver import animation, scene
+    from receiver.render import Renderer
+    from receiver.viewpoint import Screen, off_axis_projection
+
+    layout = load_layout()
+    model = load_default_avatar()
+    w, h = size
+    r = Renderer(w, h, scene.scene_meshes(layout, model), samples=4, eye=model.eye)
+    state = scene.seat_state(layout, "b")
+    face = np.asarray(layout.site("b").seat.eyes)
+    facing = layout.site("b").seat.facing
+    cam = face + facing * 0.6
+    right = np.cross(-facing, [0.0, 1.0, 0.0])  # the camera's right, looking back at the face
+    rot = np.column_stack([right, [0.0, 1.0, 0.0], facing])
+    half_w = 0.1 * np.tan(np.radians(30))  # a 60° horizontal field of view
+    screen = Screen(2 * half_w, 2 * half_w * h / w, cam - facing * 0.1, rot)
+    proj, view = off_axis_projection(screen, np.array([0.0, 0.0, 0.1]))
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"FFV1"), 30, (w, h))
+    if not writer.isOpened():
+        raise Fatal(f"cannot write {path} (FFV1)")
+    for i in range(frames):
+        t = i * S // 30
+        target = cam + right * 0.15 * np.sin(i / 9) + np.array([0, 0.05 * np.cos(i / 13), 0])
+        state = animation.on_gaze(state, GazeState(tuple(target), 1.0, 1.0, 1.0, TrackingState.FIXATION, "", 0), t)
+        if i % 45 == 20:
+            state = animation.on_blink(state, BlinkEvent(t, 200_000_000, Eyes.BOTH, i // 45 + 1), t)
+        state = animation.advance(state, t, target)
+        r.render(scene.room_items() + scene.avatar_items(state, model, t), proj, view, cam)
+        writer.write(cv2.cvtColor(r.read(), cv2.COLOR_RGB2BGR))
+    writer.release()
+    r.release()
+    return path
+
+
+# ------------------------------------------------------------------ the estimator stand-in
+
+class LandmarkGaze:
+    """The landmark stage (detector, face mesh, both irises) turned into a gaze state. Until the
+    full estimator lands this is what runs inside the measurement; its cost dominates."""
+
+    def __init__(self, site_fixation: tuple[float, float, float], target: str) -> None:
+        from sender.landmarks import load_landmarker
+
+        self._landmarker = load_landmarker()
+        self._previous = None
+        self._fixation = site_fixation
+        self._target = target
+
+    def __call__(self, frame: np.ndarray):  # -> GazeState
+        from protocol.messages import GazeState, TrackingState
+
+        est = self._landmarker.estimate(frame, self._previous)
+        self._previous = est
+        if est.face is None:
+            return GazeState(self._fixation, 1.0, 1.0, 0.0, TrackingState.LOST, "", 0)
+        left, right = est.face.eye_openness()
+        clip = lambda v: float(min(max(v, 0.0), 1.0))  # noqa: E731
+        return GazeState(self._fixation, clip(left), clip(right), clip(est.face.score), TrackingState.TRACKING,
+                         self._target, 0)
+
+
+# ------------------------------------------------------------------ roles
+
+def _cpu_s() -> float:
+    ru = resource.getrusage(resource.RUSAGE_SELF)
+    return ru.ru_utime + ru.ru_stime
+
+
+def _rss_mb() -> float:
+    with open("/proc/self/statm") as f:
+        return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 1e6
+
+
+def run_sender(args: argparse.Namespace) -> int:
+    import cv2
+
+    from protocol.layout import load_layout
+    from protocol.transport import ClockServer, Publisher
+    from sender.encoder import Encoder
+
+    cap = cv2.VideoCapture(args.video)
+    frames = []
+    while True:
+        ok, frame = cap.read()
+        if not ok:
+            break
+        frames.append(frame)
+    if not frames:
+        raise Fatal(f"{args.video}: no frames could be read")
+    layout = load_layout()
+    estimator = LandmarkGaze(layout.site("a").seat.eyes, "a")
+    curve = _keys(args) if args.curve else None
+    pub = Publisher(args.endpoint, curve=curve)
+    server = ClockServer(args.clock_endpoint)
+    enc = Encoder("b")
+    clock = time.monotonic_ns
+    stop = StopFlag().install()
+    period = int(S / args.rate)
+    rows, rss = [], []
+    cpu0, start = _cpu_s(), clock()
+    end = start + int(args.duration * S)
+    i = 0
+    while not stop.stopped and clock() < end:
+        due = start + i * period
+        while (left := due - clock()) > 0:
+            server.serve(timeout_ms=max(0, min(5, left // 1_000_000)))
+        t_frame = clock()
+        gaze = estimator(frames[i % len(frames)])
+        t_est = clock()
+        data = enc.encode(gaze, t_frame)
+        t_enc = clock()
+        pub.send(data)
+        t_pub = clock()
+        rows.append((i, t_frame, t_est, t_enc, t_pub))
+        if i % int(args.rate) == 0:
+            rss.append(((t_frame - start) / S, _rss_mb()))
+        i += 1
+        server.serve(timeout_ms=0)
+    wall = (clock() - start) / S
+    pub.close()
+    server.close()
+    Path(args.stamps).write_text(json.dumps({"rows": rows, "cpu_fraction": (_cpu_s() - cpu0) / wall,
+                                             "rss_mb": rss, "frames": len(frames)}))
+    return 0
+
+
+def run_receiver(args: argparse.Namespace) -> int:
+    from models.gltf import load_default_avatar
+    from protocol.layout import load_layout
+    from protocol.messages import GazeState
+    from protocol.transport import ClockClient, Subscriber
+    from receiver import scene
+    from receiver.render import Renderer
+    from receiver.session import Session
+    from receiver.stereo import eye_to_room, views_for
+    from receiver.viewpoint import Screen
+
+    layout = load_layout()
+    model = load_default_avatar()
+    local = layout.site("a")
+    centre, rot = local.display_pose()
+    screen = Screen(local.display.width, local.display.height, centre, rot)
+    eye = local.default_viewer_eye()
+    viewer = eye_to_room(screen, eye)
+    views = views_for("mono", screen, eye, args.width, args.height)
+    renderer = Renderer(args.width, args.height, scene.scene_meshes(layout, model), samples=0, eye=model.eye)
+    session = Session(layout, "a", model)
+    server_key = _keys(args).public if args.curve else None
+    sub = Subscriber([args.connect], curve_server_key=server_key)
+    sub.follow("b")
+    clocks = ClockClient(args.clock_connect, "a")
+    clock = time.monotonic_ns
+    stop = StopFlag().install()
+    rows, rss = [], []
+    cpu0, start = _cpu_s(), clock()
+    next_probe, next_rss = start, start
+    while not stop.stopped and clock() - start < (args.duration + 3) * S:
+        got = sub.poll(timeout_ms=5)
+        latest = None
+        for r in got:
+            frame = session.handle(r.data, r.recv_ns)
+            if frame is not None and isinstance(frame.packet.body, GazeState):
+                latest = (frame.packet.seq, r.recv_ns)
+        now = clock()
+        if latest is not None:
+            items = session.step(now, viewer)
+            t_anim = clock()
+            renderer.render_views(items, views)
+            renderer.read()
+            rows.append((latest[0], latest[1], t_anim, clock()))
+        if now >= next_probe:
+            for sample in clocks.exchange(timeout_ms=5):
+                session.add_clock_sample("b", sample)
+            next_probe = now + S // 4
+        if now >= next_rss:
+            rss.append(((now - start) / S, _rss_mb()))
+            next_rss = now + S
+    wall = (clock() - start) / S
+    summary = session.summary()
+    Path(args.stamps).write_text(json.dumps({
+        "rows": rows, "cpu_fraction": (_cpu_s() - cpu0) / wall, "rss_mb": rss,
+        "offset_ns": session.clocks["b"].offset_ns if "b" in session.clocks else 0.0,
+        "uncertainty_ns": session.clocks["b"].uncertainty_ns if "b" in session.clocks else None,
+        "dropped": summary["dropped"], "renderer": renderer.ctx.info["GL_RENDERER"]}))
+    sub.close()
+    clocks.close()
+    renderer.release()
+    return 0
+
+
+def run_relay(args: argparse.Namespace) -> int:
+    """User-space impairment: SUB from the sender, delay + jitter + loss, PUB to the receiver."""
+    from protocol.transport import Publisher, Tap
+
+    tap = Tap([args.connect])
+    pub = Publisher(args.endpoint)
+    rng = random.Random(7)
+    queue: list[tuple[int, int, bytes]] = []
+    stop = StopFlag().install()
+    clock = time.monotonic_ns
+    n = 0
+    start = clock()
+    while not stop.stopped and clock() - start < (args.duration + 4) * S:
+        for r in tap.poll(timeout_ms=1):
+            if rng.random() < args.loss:
+                continue
+            delay = max(0.0, rng.gauss(args.delay_ms, args.jitter_ms)) * 1e6
+            heapq.heappush(queue, (r.recv_ns + int(delay), n, r.data))
+            n += 1
+        now = clock()
+        while queue and queue[0][0] <= now:
+            pub.send(heapq.heappop(queue)[2])
+    tap.close()
+    pub.close()
+    return 0
+
+
+def _keys(args: argparse.Namespace):
+    from protocol.transport import CurveKeys
+
+    data = json.loads(Path(args.keys).read_text())
+    return CurveKeys(data["public"].encode(), data["secret"].encode())
+
+
+# ------------------------------------------------------------------ the parent
+
+def _percentiles(values: np.ndarray) -> dict[str, float]:
+    if len(values) == 0:
+        return {}
+    return {k: round(float(np.percentile(values, q)), 3) for k, q in
+            (("p50", 50), ("p95", 95), ("p99", 99))} | {"max": round(float(values.max()), 3), "n": int(len(values))}
+
+
+def analyse(sender: dict, receiver: dict) -> dict:
+    """Join the two processes' stamps by sequence number; durations in ms."""
+    sent = {row[0]: row[1:] for row in sender["rows"]}
+    offset = receiver.get("offset_ns", 0.0)  # sender clock minus receiver clock
+    stages: dict[str, list[float]] = {k: [] for k in (*STAGES, "end_to_end")}
+    for seq, t_recv, t_anim, t_done in receiver["rows"]:
+        if seq not in sent:
+            continue
+        t_frame, t_est, t_enc, t_pub = (t - offset for t in sent[seq])
+        for name, a, b in (("estimate", t_frame, t_est), ("encode", t_est, t_enc), ("publish", t_enc, t_pub),
+                           ("transport", t_pub, t_recv), ("animate", t_recv, t_anim), ("render", t_anim, t_done),
+                           ("end_to_end", t_frame, t_done)):
+            stages[name].append((b - a) / 1e6)
+    return {name: _percentiles(np.asarray(v)) for name, v in stages.items()} | {
+        "samples_sent": len(sent), "samples_rendered": len(stages["end_to_end"])}
+
+
+def soak_summary(joined: list[tuple[int, float]], rss_sender: list, rss_receiver: list) -> dict:
+    """End-to-end p99 per minute and resident memory at start and end, for the soak verdict."""
+    t0 = joined[0][0]
+    minutes: dict[int, list[float]] = {}
+    for t, v in joined:
+        minutes.setdefault(int((t - t0) // (60 * S)), []).append(v)
+    p99 = {m: float(np.percentile(v, 99)) for m, v in sorted(minutes.items()) if len(v) > 100}
+    first, last = min(p99), max(p99)
+
+    def growth(samples: list) -> dict[str, float]:
+        later = [m for t, m in samples if t >= 30]  # after warm-up
+        return {"after_30s": round(later[0], 1), "end": round(later[-1], 1)} if later else {}
+
+    return {"p99_by_minute_ms": {str(k): round(v, 3) for k, v in p99.items()},
+            "p99_first_minute_ms": round(p99[first], 3), "p99_last_minute_ms": round(p99[last], 3),
+            "rss_mb": {"sender": growth(rss_sender), "receiver": growth(rss_receiver)}}
+
+
+def plot(result: dict, e2e: np.ndarray, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(12, 4.5))
+    ax1.hist(e2e, bins=60, color="#3b6ea5")
+    for q, style in ((50, "--"), (99, ":")):
+        ax1.axvline(np.percentile(e2e, q), color="k", linestyle=style, label=f"p{q} {np.percentile(e2e, q):.2f} ms")
+    ax1.axvline(15, color="#c0392b", label="goal p99 15 ms")
+    ax1.set_xlabel("frame available → frame rendered (ms)")
+    ax1.set_ylabel("samples")
+    ax1.set_title("software-added latency")
+    ax1.legend()
+    bottoms = {"p50": 0.0, "p99": 0.0}
+    colors = ["#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b"]
+    for stage, color in zip(STAGES, colors, strict=True):
+        vals = [result["stages"][stage].get(q, 0.0) for q in ("p50", "p99")]
+        ax2.bar(["p50", "p99"], vals, bottom=[bottoms["p50"], bottoms["p99"]], label=stage, color=color)
+        bottoms = {"p50": bottoms["p50"] + vals[0], "p99": bottoms["p99"] + vals[1]}
+    ax2.set_ylabel("ms (stages stacked; p99 bar stacks per-stage p99s)")
+    ax2.set_title("per stage")
+    ax2.legend(fontsize=8)
+    fig.suptitle(f"gazelink latency — {result['settings']}", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _free_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _netem_available() -> str | None:
+    """None if netem can be used, else why not."""
+    try:
+        run = subprocess.run(["tc", "qdisc", "add", "dev", "lo", "root", "netem", "delay", "0ms"],
+                             capture_output=True, text=True, timeout=10)
+    except (OSError, subprocess.TimeoutExpired) as exc:
+        return f"tc is not usable ({exc})"
+    if run.returncode == 0:
+        subprocess.run(["tc", "qdisc", "del", "dev", "lo", "root"], capture_output=True, timeout=10)
+        return None
+    return run.stderr.strip() or "tc qdisc add netem failed"
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="gazelink bench latency", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--role", choices=("parent", "sender", "receiver", "relay"), default="parent",
+                   help=argparse.SUPPRESS)
+    p.add_argument("--video", default=None, help="640×480 input video (default: a rendered avatar clip)")
+    p.add_argument("--transport", choices=("tcp", "ipc"), default="tcp")
+    p.add_argument("--rate", type=float, default=30.0, help="input frames per second")
+    p.add_argument("--duration", type=float, default=20.0, help="seconds")
+    p.add_argument("--curve", action="store_true", help="encrypt with ZeroMQ CURVE")
+    p.add_argument("--delay-ms", type=float, default=0.0, help="network delay to add")
+    p.add_argument("--jitter-ms", type=float, default=0.0)
+    p.add_argument("--loss", type=float, default=0.0, help="fraction of messages to drop (0..1)")
+    p.add_argument("--soak", type=float, default=0.0, metavar="MINUTES",
+                   help="soak mode: run this many minutes at 60 Hz and compare the first and last minute")
+    p.add_argument("--width", type=int, default=1280)
+    p.add_argument("--height", type=int, default=720)
+    p.add_argument("--out", default="bench/results/latency", help="folder for JSON and PNG")
+    p.add_argument("--endpoint", help=argparse.SUPPRESS)
+    p.add_argument("--connect", help=argparse.SUPPRESS)
+    p.add_argument("--clock-endpoint", help=argparse.SUPPRESS)
+    p.add_argument("--clock-connect", help=argparse.SUPPRESS)
+    p.add_argument("--stamps", help=argparse.SUPPRESS)
+    p.add_argument("--keys", help=argparse.SUPPRESS)
+    return p
+
+
+def _run(argv: Sequence[str] | None) -> int:
+    args = build_parser().parse_args(argv)
+    if args.role == "sender":
+        return run_sender(args)
+    if args.role == "receiver":
+        return run_receiver(args)
+    if args.role == "relay":
+        return run_relay(args)
+    if args.soak:
+        args.rate, args.duration = 60.0, args.soak * 60.0
+    if not 1 <= args.rate <= 240 or not 1 <= args.duration <= 3600 or not 0 <= args.loss < 1:
+        raise Fatal("--rate 1..240, --duration 1..3600 s (--soak up to 60 min), --loss 0..1")
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    work = Path(tempfile.mkdtemp(prefix="gazelink-bench-"))
+    video = Path(args.video) if args.video else None
+    if video is None:
+        print("bench: rendering a 640×480 test clip of the avatar ...", flush=True)
+        video = make_clip(work / "clip.mkv")
+    elif not video.exists():
+        raise Fatal(f"{video}: no such video")
+    impaired = args.delay_ms > 0 or args.jitter_ms > 0 or args.loss > 0
+    impairment = None
+    if impaired:
+        why = _netem_available()
+        impairment = "netem" if why is None else "user-space relay"
+        if why is not None:
+            print(f"bench: netem is not available here ({why}); impairing in a user-space relay instead",
+                  flush=True)
+    if args.transport == "ipc":
+        pub, recv_side = f"ipc://{work}/gaze.sock", f"ipc://{work}/gaze-relay.sock"
+    else:
+        port = _free_port()
+        pub, recv_side = f"tcp://127.0.0.1:{port}", f"tcp://127.0.0.1:{_free_port()}"
+    clock_ep = f"tcp://127.0.0.1:{_free_port()}"
+    keys_file = work / "keys.json"
+    if args.curve:
+        from protocol.transport import curve_keypair
+
+        k = curve_keypair()
+        keys_file.write_text(json.dumps({"public": k.public.decode(), "secret": k.secret.decode()}))
+    py = [sys.executable, "-m", "gazelink", "bench", "latency"]
+    common = ["--duration", str(args.duration), "--keys", str(keys_file)] + (["--curve"] if args.curve else [])
+    procs = []
+    receiver_connect = recv_side if impaired else pub
+    procs.append(subprocess.Popen(py + ["--role", "receiver", "--connect", receiver_connect, "--clock-connect", clock_ep,
+                                        "--stamps", str(work / "receiver.json"), "--width", str(args.width),
+                                        "--height", str(args.height)] + common))
+    if impaired:
+        procs.append(subprocess.Popen(py + ["--role", "relay", "--connect", pub, "--endpoint", recv_side,
+                                            "--delay-ms", str(args.delay_ms), "--jitter-ms", str(args.jitter_ms),
+                                            "--loss", str(args.loss), "--duration", str(args.duration)]))
+    time.sleep(1.5)
+    procs.append(subprocess.Popen(py + ["--role", "sender", "--video", str(video), "--endpoint", pub,
+                                        "--clock-endpoint", clock_ep, "--rate", str(args.rate),
+                                        "--stamps", str(work / "sender.json")] + common))
+    t0 = time.monotonic()
+    while any(p.poll() is None for p in procs):
+        time.sleep(1.0)
+        print(f"bench: {min(time.monotonic() - t0, args.duration):5.0f} / {args.duration:.0f} s", flush=True)
+        if time.monotonic() - t0 > args.duration + 120:
+            for p in procs:
+                p.kill()
+            raise Fatal("the benchmark processes did not finish")
+    if any(p.returncode != 0 for p in procs):
+        raise Fatal("a benchmark process failed (see its output above)")
+    sender = json.loads((work / "sender.json").read_text())
+    receiver = json.loads((work / "receiver.json").read_text())
+    stages = analyse(sender, receiver)
+    sample = bytes(0)
+    from protocol import codec
+    from protocol.messages import GazeState, TrackingState
+
+    sample = codec.encode_frame("b", GazeState((0.1, 1.2, -0.35), 1.0, 1.0, 0.9, TrackingState.FIXATION, "a", 7), 1, 1)
+    settings = (f"{args.transport}, {args.rate:g} Hz, {args.width}×{args.height}, curve {'on' if args.curve else 'off'}"
+                + (f", {impairment}: delay {args.delay_ms} ms jitter {args.jitter_ms} ms loss {args.loss}"
+                   if impaired else ""))
+    result = {
+        "settings": settings,
+        "machine": f"{platform.node()} {platform.machine()}, {os.cpu_count()} cores",
+        "renderer": receiver.get("renderer"),
+        "stages": {k: v for k, v in stages.items() if isinstance(v, dict)},
+        "samples_sent": stages["samples_sent"], "samples_rendered": stages["samples_rendered"],
+        "cpu_fraction": {"sender": round(sender["cpu_fraction"], 3), "receiver": round(receiver["cpu_fraction"], 3)},
+        "rss_mb": {"sender": sender["rss_mb"], "receiver": receiver["rss_mb"]},
+        "clock_offset_ns": receiver.get("offset_ns"), "clock_uncertainty_ns": receiver.get("uncertainty_ns"),
+        "wire_bytes_per_gaze_sample": len(sample),
+        "bytes_per_second_per_participant": round(len(sample) * args.rate),
+        "dropped": receiver.get("dropped"),
+    }
+    sent = {row[0]: row[1] for row in sender["rows"]}
+    joined = [(sent[r[0]], (r[3] - (sent[r[0]] - receiver.get("offset_ns", 0.0))) / 1e6)
+              for r in receiver["rows"] if r[0] in sent]
+    e2e = np.asarray([v for _, v in joined])
+    if args.duration >= 120 and joined:
+        result["soak"] = soak_summary(joined, sender["rss_mb"], receiver["rss_mb"])
+    (out / "latency.json").write_text(json.dumps(result, indent=2))
+    if len(e2e):
+        plot(result, e2e, out / "latency.png")
+    print(f"bench latency ({settings}):")
+    for stage in (*STAGES, "end_to_end"):
+        st = result["stages"].get(stage) or {}
+        print(f"  {stage:11s} p50 {st.get('p50', float('nan')):7.3f}  p95 {st.get('p95', float('nan')):7.3f}  "
+              f"p99 {st.get('p99', float('nan')):7.3f}  max {st.get('max', float('nan')):7.3f} ms")
+    print(f"  rendered {result['samples_rendered']} of {result['samples_sent']} samples; "
+          f"CPU sender {result['cpu_fraction']['sender']:.0%} receiver {result['cpu_fraction']['receiver']:.0%}; "
+          f"{result['wire_bytes_per_gaze_sample']} B per gaze sample")
+    if "soak" in result:
+        sk = result["soak"]
+        print(f"  soak: p99 first minute {sk['p99_first_minute_ms']:.2f} ms, last minute "
+              f"{sk['p99_last_minute_ms']:.2f} ms; RSS sender {sk['rss_mb']['sender']} receiver {sk['rss_mb']['receiver']}")
+    print(f"  wrote {out / 'latency.json'} and {out / 'latency.png'}")
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    return run_command(_run, argv)

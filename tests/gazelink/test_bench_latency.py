@@ -1,0 +1,53 @@
+import json
+import subprocess
+import sys
+
+import pytest
+
+from gazelink.bench_latency import STAGES, analyse, soak_summary
+
+MS = 1_000_000
+
+
+def test_stages_are_joined_by_sequence_and_corrected_for_the_clock_offset():
+    offset = 5_000 * MS  # the sender's clock is 5 s ahead of the receiver's
+    sender = {"rows": [(i, offset + i * 33 * MS, offset + i * 33 * MS + 4 * MS, offset + i * 33 * MS + 4 * MS + 50_000,
+                        offset + i * 33 * MS + 4 * MS + 100_000) for i in range(10)]}
+    receiver = {"offset_ns": offset, "rows": [(i, i * 33 * MS + 4 * MS + 400_000, i * 33 * MS + 5 * MS,
+                                               i * 33 * MS + 11 * MS) for i in range(0, 10, 2)]}
+    result = analyse(sender, receiver)
+    assert result["samples_sent"] == 10 and result["samples_rendered"] == 5
+    assert result["estimate"]["p50"] == pytest.approx(4.0)
+    assert result["encode"]["p50"] == pytest.approx(0.05)
+    assert result["transport"]["p50"] == pytest.approx(0.3)
+    assert result["render"]["p50"] == pytest.approx(6.0)
+    assert result["end_to_end"]["p50"] == pytest.approx(11.0)
+
+
+def test_soak_summary_compares_first_and_last_minute():
+    joined = [(t * 16 * MS, 5.0 + (t * 16 * MS) / (60_000 * MS)) for t in range(3 * 3750)]
+    summary = soak_summary(joined, [(0, 100.0), (40, 101.0), (170, 101.5)], [(40, 200.0), (170, 200.0)])
+    assert summary["p99_first_minute_ms"] < summary["p99_last_minute_ms"]
+    assert summary["rss_mb"]["sender"] == {"after_30s": 101.0, "end": 101.5}
+
+
+def test_a_short_real_run_measures_every_stage(tmp_path):
+    run = subprocess.run([sys.executable, "-m", "gazelink", "bench", "latency", "--duration", "3", "--width", "320",
+                          "--height", "180", "--out", str(tmp_path)], capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0, run.stdout[-2000:] + run.stderr[-2000:]
+    result = json.loads((tmp_path / "latency.json").read_text())
+    for stage in (*STAGES, "end_to_end"):
+        assert result["stages"][stage]["n"] > 10
+        assert result["stages"][stage]["p50"] >= 0
+    assert result["wire_bytes_per_gaze_sample"] < 120
+    assert (tmp_path / "latency.png").stat().st_size > 10_000
+
+
+def test_impairment_says_how_it_is_done(tmp_path):
+    run = subprocess.run([sys.executable, "-m", "gazelink", "bench", "latency", "--duration", "3", "--width", "320",
+                          "--height", "180", "--delay-ms", "20", "--out", str(tmp_path)],
+                         capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0, run.stderr[-2000:]
+    assert "netem" in run.stdout
+    result = json.loads((tmp_path / "latency.json").read_text())
+    assert result["stages"]["transport"]["p50"] >= 18.0  # the added delay shows up in transport
