@@ -86,3 +86,21 @@ def test_works_through_a_zmq_proxy():
         xpub.close(0)
     assert len(got) > 5
     assert codec.decode_frame(got[-1].data).site_id == "a"
+
+
+def test_curve_encrypted_stream_needs_the_server_key():
+    from protocol.transport import curve_keypair
+
+    keys = curve_keypair()
+    pub = Publisher("tcp://127.0.0.1:*", curve=keys)
+    good = Subscriber([pub.endpoint], curve_server_key=keys.public)
+    plain = Subscriber([pub.endpoint])
+    try:
+        _wait_joined(pub, good, "a")
+        for _ in range(20):
+            pub.send(codec.encode_frame("a", Hello("a", "x", 1, "south"), 0, 0))
+        time.sleep(0.1)
+        assert plain.poll(50) == []  # a subscriber without the key gets nothing
+    finally:
+        for s in (good, plain, pub):
+            s.close()
