@@ -52,7 +52,7 @@ def make_clip(path: Path, frames: int = 90, size: tuple[int, int] = (640, 480)) 
     from protocol.messages import BlinkEvent, Eyes, GazeState, TrackingState
     from receiver import animation, scene
     from receiver.render import Renderer
-    from receiver.viewpoint import Screen, off_axis_projection
+    from receiver.viewpoint import camera_view
 
     layout = load_layout()
     model = load_default_avatar()
@@ -63,10 +63,7 @@ def make_clip(path: Path, frames: int = 90, size: tuple[int, int] = (640, 480)) 
     facing = layout.site("b").seat.facing
     cam = face + facing * 0.6
     right = np.cross(-facing, [0.0, 1.0, 0.0])  # the camera's right, looking back at the face
-    rot = np.column_stack([right, [0.0, 1.0, 0.0], facing])
-    half_w = 0.1 * np.tan(np.radians(30))  # a 60° horizontal field of view
-    screen = Screen(2 * half_w, 2 * half_w * h / w, cam - facing * 0.1, rot)
-    proj, view = off_axis_projection(screen, np.array([0.0, 0.0, 0.1]))
+    proj, view = camera_view(cam, np.column_stack([right, [0.0, 1.0, 0.0], facing]), 60.0, w, h)
     writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"FFV1"), 30, (w, h))
     if not writer.isOpened():
         raise Fatal(f"cannot write {path} (FFV1)")

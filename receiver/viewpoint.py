@@ -66,3 +66,16 @@ def project(proj: np.ndarray, view: np.ndarray, point_room: np.ndarray, width: i
     clip = proj @ view @ np.append(point_room, 1.0)
     ndc = clip[:3] / clip[3]
     return np.array([(ndc[0] + 1) / 2 * width, (1 - ndc[1]) / 2 * height])
+
+
+def camera_view(position: np.ndarray, rotation: np.ndarray, hfov_deg: float, width: int,
+                height: int, near: float = 0.05, far: float = 30.0) -> tuple[np.ndarray, np.ndarray]:
+    """(projection, view) of a pinhole camera (a webcam) at `position` whose rotation columns are
+    its x right, y up and z backwards (it looks along −z), with a horizontal field of view."""
+    half_w = near * np.tan(np.radians(hfov_deg) / 2)
+    half_h = half_w * height / width
+    proj = frustum(-half_w, half_w, -half_h, half_h, near, far)
+    view = np.eye(4)
+    view[:3, :3] = np.asarray(rotation).T
+    view[:3, 3] = -np.asarray(rotation).T @ np.asarray(position)
+    return proj, view
