@@ -103,3 +103,16 @@ def test_record_refuses_to_overwrite(tmp_path):
     run = gazelink("record", str(path), "--connect", "tcp://127.0.0.1:5999", "--duration", "0.2")
     assert run.returncode == 2 and "--force" in run.stderr
     assert path.read_bytes() == before
+
+
+def test_receive_refuses_an_impossible_display(tmp_path):
+    from protocol.layout import default_layout_text
+
+    bad = tmp_path / "layout.toml"
+    bad.write_text(default_layout_text().replace("distance = 0.65", "distance = -0.2", 1))
+    run = gazelink("receive", "--site", "a", "--peer", "b=tcp://127.0.0.1:5999", "--layout", str(bad),
+                   "--video", str(tmp_path / "x.mp4"))
+    assert run.returncode == 2 and "site[0].display.distance" in run.stderr and str(bad) in run.stderr
+    run = gazelink("receive", "--site", "a", "--peer", "b=tcp://127.0.0.1:5999", "--ipd", "0.5",
+                   "--video", str(tmp_path / "y.mp4"))
+    assert run.returncode == 2 and "interpupillary" in run.stderr

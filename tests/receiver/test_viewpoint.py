@@ -57,3 +57,27 @@ def test_stereo_layouts():
     assert np.linalg.norm(left.eye_room - right.eye_room) == pytest.approx(0.06)
     with pytest.raises(ValueError, match="unknown stereo mode"):
         views_for("hologram", SCREEN, eye, W, H)
+
+
+def test_life_size_when_the_avatar_eyes_are_in_the_screen_plane():
+    """The paper's set-up: the remote face life-size, its eyes in the screen plane. With the
+    seats as far apart as the display is from the viewer, the pupils' separation drawn on the
+    physical screen equals the real interpupillary distance."""
+    from models.gltf import load_default_avatar
+    from protocol.layout import default_layout_text, parse_layout
+    from receiver import scene
+
+    text = default_layout_text().replace("eyes = [0.0, 1.20, -0.35]", "eyes = [0.0, 1.20, -0.30]")
+    layout = parse_layout(text, "life-size")
+    site = layout.site("a")
+    centre, rot = site.display_pose()
+    screen = Screen(site.display.width, site.display.height, centre, rot)
+    model = load_default_avatar()
+    state = scene.seat_state(layout, "b")
+    eyes = scene.eye_centres_room(state, model)
+    depth = (np.asarray(site.seat.eyes) - eyes[0])[2]
+    assert depth == pytest.approx(site.display.distance)  # the avatar's eyes lie in the screen plane
+    proj, view = off_axis_projection(screen, site.default_viewer_eye())
+    px = [project(proj, view, e, W, H) for e in eyes]
+    on_screen_m = abs(px[0][0] - px[1][0]) / W * screen.width
+    assert on_screen_m == pytest.approx(np.linalg.norm(eyes[0] - eyes[1]), rel=1e-6)
