@@ -4,27 +4,15 @@ on loopback, with the file's own environment, hostnames mapped to 127.0.0.1."""
 import json
 import os
 import re
-import socket
 import subprocess
 import sys
 from pathlib import Path
 
 import yaml
 
+from gazelink.demo import free_port_pair as free_pair
+
 ROOT = Path(__file__).resolve().parents[1]
-
-
-def free_pair() -> int:
-    while True:
-        with socket.socket() as s:
-            s.bind(("127.0.0.1", 0))
-            port = s.getsockname()[1]
-        try:
-            with socket.socket() as s2:
-                s2.bind(("127.0.0.1", port + 1))
-            return port
-        except OSError:
-            continue
 
 
 def interpolate(value: str, variables: dict[str, str]) -> str:

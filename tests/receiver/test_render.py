@@ -15,13 +15,8 @@ W, H = 640, 360
 
 
 @pytest.fixture(scope="module")
-def renderer():
-    from receiver.render import Renderer
-
-    meshes = scene.scene_meshes(LAYOUT, MODEL)
-    r = Renderer(W, H, meshes, samples=0)
-    yield r
-    r.release()
+def renderer(make_renderer):
+    return make_renderer(W, H)
 
 
 def view_of_a():
