@@ -173,27 +173,30 @@ class Renderer:
             self._vaos[(name, MATERIAL_EYE)] = self.ctx.vertex_array(
                 self._eye, [(vbo, "3f 3f 60x", "in_pos", "in_normal")],
                 index_buffer=ibo, index_element_size=4)
-        self._target = self.ctx.framebuffer(
-            color_attachments=[self.ctx.renderbuffer((width, height))],
-            depth_attachment=self.ctx.depth_renderbuffer((width, height)))
-        self._msaa = None
-        if samples > 0:
-            self._msaa = self.ctx.framebuffer(
-                color_attachments=[self.ctx.renderbuffer((width, height), samples=samples)],
-                depth_attachment=self.ctx.depth_renderbuffer((width, height), samples=samples))
+        self._samples = samples
+        self._target = self._new_framebuffer(0)
+        self._msaa = self._new_framebuffer(samples) if samples > 0 else None
+        self._background: moderngl.Framebuffer | None = None
+        self._background_key: object = None
+
+    def _new_framebuffer(self, samples: int) -> moderngl.Framebuffer:
+        size = (self.width, self.height)
+        return self.ctx.framebuffer(color_attachments=[self.ctx.renderbuffer(size, samples=samples)],
+                                    depth_attachment=self.ctx.depth_renderbuffer(size, samples=samples))
 
     def render(self, items: Iterable[DrawItem], proj: np.ndarray, view: np.ndarray, eye_room: np.ndarray,
                viewport: tuple[int, int, int, int] | None = None,
-               color_mask: tuple[bool, bool, bool] = (True, True, True)) -> None:
+               color_mask: tuple[bool, bool, bool] = (True, True, True), *, clear: bool = True,
+               fbo: moderngl.Framebuffer | None = None) -> None:
         """Draw one view into its viewport of the frame (colour channels limited by `color_mask`,
-        for anaglyph); the viewport's colour (masked) and depth are cleared first."""
-        fbo = self._msaa or self._target
+        for anaglyph); unless `clear` is False the viewport's colour (masked) and depth are
+        cleared first."""
+        fbo = fbo or self._msaa or self._target
         fbo.use()
         self.ctx.viewport = viewport or (0, 0, self.width, self.height)
-        self.ctx.scissor = self.ctx.viewport
         fbo.color_mask = (*color_mask, True)
-        fbo.clear(0.1, 0.1, 0.12, 1.0, depth=1.0, viewport=self.ctx.viewport)
-        self.ctx.scissor = None
+        if clear:
+            fbo.clear(0.1, 0.1, 0.12, 1.0, depth=1.0, viewport=self.ctx.viewport)
         self.ctx.enable(moderngl.DEPTH_TEST)
         self.ctx.disable(moderngl.CULL_FACE)
         eye = tuple(np.asarray(eye_room, np.float64))
@@ -211,10 +214,32 @@ class Renderer:
             self._vaos[(item.mesh, item.material)].render(moderngl.TRIANGLES)
         fbo.color_mask = (True, True, True, True)
 
-    def render_views(self, items: Sequence[DrawItem], views: Iterable[View]) -> None:
-        """One output frame: each view (mono, or the eyes of a stereo mode) into its viewport."""
+    def render_views(self, items: Sequence[DrawItem], views: Sequence[View]) -> None:
+        """One output frame: each view (mono, or the eyes of a stereo mode) into its viewport.
+
+        Static items (the room) are drawn once per viewpoint into a background buffer and then
+        copied (colour and depth) into each frame; only the avatars are drawn every frame. With
+        head tracking the viewpoint moves and the background is redrawn. Views that share pixels
+        (anaglyph) need their own depth per eye, so they draw everything every frame."""
+        overlapping = len({v.viewport for v in views}) < len(views)
+        static = [i for i in items if i.static]
+        if overlapping or not static:
+            for v in views:
+                self.render(items, v.proj, v.view, v.eye_room, v.viewport, v.color_mask)
+            return
+        key = (tuple((v.proj.tobytes(), v.view.tobytes(), v.viewport) for v in views),
+               tuple((i.mesh, i.model.tobytes()) for i in static))
+        target = self._msaa or self._target
+        if key != self._background_key:
+            if self._background is None:
+                self._background = self._new_framebuffer(self._samples)
+            for v in views:
+                self.render(static, v.proj, v.view, v.eye_room, v.viewport, v.color_mask, fbo=self._background)
+            self._background_key = key
+        self.ctx.copy_framebuffer(target, self._background)
+        dynamic = [i for i in items if not i.static]
         for v in views:
-            self.render(items, v.proj, v.view, v.eye_room, v.viewport, v.color_mask)
+            self.render(dynamic, v.proj, v.view, v.eye_room, v.viewport, v.color_mask, clear=False)
 
     def read(self) -> np.ndarray:
         """The finished frame, RGB, top row first (H, W, 3) uint8."""

@@ -28,6 +28,7 @@ class DrawItem:
     model: np.ndarray  # 4x4, mesh -> room
     morph: tuple[float, float] = (0.0, 0.0)  # weights of morph slots 0 and 1 (left, right lid)
     material: int = MATERIAL_LIT
+    static: bool = False  # never changes while the viewpoint stays (a renderer may cache it)
 
 
 def scene_meshes(layout: SessionLayout, model: AvatarModel) -> dict[str, Mesh]:
@@ -90,7 +91,7 @@ def resolve_goal(state: AvatarState, local_site: str, viewer_eyes_room: np.ndarr
 
 
 def room_items() -> list[DrawItem]:
-    return [DrawItem("room", np.eye(4))]
+    return [DrawItem("room", np.eye(4), static=True)]
 
 
 def seat_state(layout: SessionLayout, site_id: str) -> AvatarState:
