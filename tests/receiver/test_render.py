@@ -79,3 +79,20 @@ def test_closed_lids_hide_the_pupils(renderer):
     img, state = render_b_looking_at(renderer, eyes_a, lid=0.0)
     with pytest.raises(AssertionError, match="no pupil"):
         pupil_centroids(img, state)
+
+
+def test_cached_room_gives_the_same_frame_and_follows_the_viewpoint(make_renderer):
+    from receiver.stereo import views_for
+
+    cached, plain = make_renderer(W, H), make_renderer(W, H)
+    site = LAYOUT.site("a")
+    centre, rot = site.display_pose()
+    screen = Screen(site.display.width, site.display.height, centre, rot)
+    state = scene.seat_state(LAYOUT, "b")
+    items = scene.room_items() + scene.avatar_items(state, MODEL, 0)
+    for eye in (site.default_viewer_eye(), site.default_viewer_eye(), site.default_viewer_eye() + [0.1, 0.0, 0.0]):
+        views = views_for("mono", screen, eye, W, H)
+        cached.render_views(items, views)
+        v = views[0]
+        plain.render(items, v.proj, v.view, v.eye_room)
+        assert np.abs(cached.read().astype(int) - plain.read().astype(int)).max() <= 1
