@@ -1,8 +1,8 @@
 """Landmark-stage speed on one core: face mesh + two irises per frame while tracking, on a
 640×480 clip made from skimage.data.astronaut() moving a little (in memory, lossless).
 
-    OMP_NUM_THREADS=1 .venv/bin/python bench/bench_landmarks.py [--frames 300] [--cpu N]
-        [--out bench/results/landmarks.json]
+    OMP_NUM_THREADS=1 .venv/bin/python bench/bench_landmarks.py [--frames 300] [--repeats 3]
+        [--cpu N] [--only NAME] [--out bench/results/landmarks.json]
 
 The process is pinned to one CPU and every engine runs one thread. For each lever (onnxruntime
 graph-optimisation level, OpenVINO f32/bf16 when installed, iris off) it prints the per-frame
@@ -90,8 +90,14 @@ def measure(lever: Lever, frames: list[np.ndarray], transforms: list[np.ndarray]
             passes: int) -> dict:
     from models import registry
     from sender.inference import load_model
-    from sender.landmarks import FaceDetector, FaceMesh, IrisModel, LandmarkConfig, Landmarker
-    from sender.landmarks import Stage
+    from sender.landmarks import (
+        FaceDetector,
+        FaceMesh,
+        IrisModel,
+        LandmarkConfig,
+        Landmarker,
+        Stage,
+    )
 
     def load(name: str) -> Timed:
         return Timed(load_model(registry.model_path(name), lever.backend,
@@ -172,7 +178,10 @@ def table(rows: list[dict], out: Callable[[str], None] = print) -> None:
 def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=300)
-    ap.add_argument("--passes", type=int, default=2)
+    ap.add_argument("--passes", type=int, default=1, help="passes over the clip per run")
+    ap.add_argument("--repeats", type=int, default=3,
+                    help="runs of every lever, interleaved; each lever keeps its lowest-p50 run "
+                         "(other processes on a shared machine only ever add time)")
     ap.add_argument("--cpu", type=int, default=None, help="CPU to pin to (default: the last)")
     ap.add_argument("--only", default=None, help="run only levers whose name contains this")
     ap.add_argument("--out", type=Path, default=Path("bench/results/landmarks.json"))
@@ -188,12 +197,18 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     available = inference.available_backends()
     frames, transforms = make_clip(args.frames)
-    rows = []
-    for lever in levers(available):
-        if args.only and args.only not in lever.name:
-            continue
-        rows.append(measure(lever, frames, transforms, args.passes))
-        print(f"done: {lever.name}", flush=True)
+    chosen = [lv for lv in levers(available) if not args.only or args.only in lv.name]
+    best: dict[str, dict] = {}
+    for r in range(args.repeats):
+        for lever in chosen:
+            row = measure(lever, frames, transforms, args.passes)
+            row["load_average_1min"] = round(os.getloadavg()[0], 2)
+            kept = best.get(lever.name)
+            if kept is None or row["tracking"]["p50_ms"] < kept["tracking"]["p50_ms"]:
+                best[lever.name] = row
+            print(f"run {r + 1}/{args.repeats}: {lever.name}: "
+                  f"p50 {row['tracking']['p50_ms']:.2f} ms", flush=True)
+    rows = [best[lv.name] for lv in chosen]
     versions = {"onnxruntime": onnxruntime.__version__, "opencv": cv2.__version__}
     if "openvino" in available:
         import openvino
@@ -205,7 +220,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     result = {"what": "landmark stage, tracking mode (face mesh + 2 irises), 640x480 clip "
                       "from skimage.data.astronaut(), one thread pinned to one CPU",
               "machine": f"{cpu_name}, {os.cpu_count()} CPUs, pinned to CPU {cpu}",
-              "load_average_at_end": [round(x, 2) for x in os.getloadavg()],
+              "repeats": args.repeats, "clip_frames": args.frames,
               "versions": versions, "default_backend": inference.resolve_backend("auto"),
               "results": rows}
     print()

@@ -259,9 +259,9 @@ def weighted_nms(boxes: np.ndarray, scores: np.ndarray, values: np.ndarray,
     while remaining.size:
         top = remaining[0]
         b = boxes[remaining]
-        iw = np.clip(np.minimum(b[:, 2], boxes[top, 2]) - np.maximum(b[:, 0], boxes[top, 0]), 0, None)
-        ih = np.clip(np.minimum(b[:, 3], boxes[top, 3]) - np.maximum(b[:, 1], boxes[top, 1]), 0, None)
-        inter = iw * ih
+        lo = np.maximum(b[:, :2], boxes[top, :2])
+        hi = np.minimum(b[:, 2:], boxes[top, 2:])
+        inter = np.prod(np.clip(hi - lo, 0, None), axis=1)
         overlap = inter / np.maximum(area[remaining] + area[top] - inter, 1e-12)
         cluster = remaining[overlap > iou]
         if cluster.size == 0:  # degenerate top box: keep it alone
@@ -373,7 +373,9 @@ def eye_roi(lm: np.ndarray, corners: tuple[int, int], scale: float) -> Roi:
 
 
 class Landmarker:
-    """Detector + face mesh + iris, with tracking from the previous estimate."""
+    """Detector + face mesh + iris, with tracking from the previous estimate. It keeps no
+    state between frames (the caller hands back the previous estimate), but its models'
+    inference requests are not shareable: use one Landmarker per thread."""
 
     def __init__(self, detector: FaceDetector, mesh: FaceMesh, iris: IrisModel,
                  config: LandmarkConfig = LandmarkConfig()) -> None:

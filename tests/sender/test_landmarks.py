@@ -20,8 +20,8 @@ from models import registry
 from sender import inference
 from sender.landmarks import (
     LandmarkConfig,
-    LandmarkEstimate,
     Landmarker,
+    LandmarkEstimate,
     Roi,
     Stage,
     load_landmarker,
