@@ -1,4 +1,8 @@
-"""`gazelink record`: join a live session and write every frame, byte for byte, to a recording."""
+"""`gazelink record`: join a live session and write every frame, byte for byte, to a recording.
+
+Crash-safe: what was received is handed to the kernel after every poll of the socket (at most
+20 ms apart), so after `kill -9` only the frames of that last poll can be missing; the file stays
+a readable recording (docs/recording.md). SIGINT/SIGTERM or --duration close it cleanly."""
 
 from __future__ import annotations
 
@@ -8,7 +12,7 @@ import time
 from collections.abc import Sequence
 
 from protocol.layout import LayoutError, default_layout_text, load_layout
-from protocol.recording import RecordingError, RecordingWriter
+from protocol.recording import FORMAT_VERSION, RecordingError, RecordingWriter
 from protocol.settings import Fatal, StopFlag, configure_logging, env_default, log_effective, run_command
 from protocol.transport import Tap
 
@@ -32,6 +36,8 @@ def _run(argv: Sequence[str] | None) -> int:
     configure_logging(args.verbose)
     if not args.connect:
         raise Fatal("nothing to record: give --connect ENDPOINT")
+    if not 0 <= args.duration < 1e7:
+        raise Fatal("--duration must be a number of seconds >= 0")
     layout = load_layout(args.layout)
     layout_text = default_layout_text() if args.layout is None else open(args.layout, encoding="utf-8").read()
     log_effective("record", {"output": args.output, "connect": args.connect, "duration": args.duration or "until stopped"})
@@ -50,7 +56,7 @@ def _run(argv: Sequence[str] | None) -> int:
     finally:
         tap.close()
         writer.close()
-    log.info("recorded %d frames to %s", writer.records, args.output)
+    log.info("recorded %d frames to %s (format version %d)", writer.records, args.output, FORMAT_VERSION)
     return 0
 
 

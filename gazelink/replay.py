@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import os
 import time
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass
@@ -28,6 +29,8 @@ S = 1_000_000_000
 #: The last stretch before a frame is due is spent spinning: waking from a sleep or a poll
 #: comes a few tenths of a millisecond late, spinning does not.
 SPIN_NS = 300_000
+#: Low among real-time priorities: above every normal process, below the kernel's own threads.
+REALTIME_PRIORITY = 10
 #: A loop starts its next lap this long after the last frame when the recording has one frame.
 SINGLE_FRAME_LAP_NS = S
 
@@ -204,8 +207,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--duration", type=float, default=0.0, help="seconds to replay for (0: to the end)")
     p.add_argument("--wait", type=float, default=1.0,
                    help="seconds between binding and the first frame, for subscribers to join (default 1)")
+    p.add_argument("--realtime", action="store_true",
+                   help="run with real-time priority (SCHED_FIFO; needs CAP_SYS_NICE): keeps the timing "
+                        "when other processes compete for the CPU")
     p.add_argument("-v", "--verbose", action="store_true")
     return p
+
+
+def raise_priority() -> None:
+    """SCHED_FIFO for this thread and the threads it starts later (ZeroMQ's I/O thread)."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(REALTIME_PRIORITY))
+    except (PermissionError, AttributeError, OSError) as exc:
+        raise Fatal(f"--realtime: cannot take real-time priority here ({exc}); run without it") from None
 
 
 def _run(argv: Sequence[str] | None) -> int:
@@ -233,10 +247,12 @@ def _run(argv: Sequence[str] | None) -> int:
     log_effective("replay", {"file": args.file, "version": reader.version, "publish": pub_endpoint,
                              "clock": clock_bind or "off", "speed": args.speed, "loop": args.loop,
                              "seek_s": args.seek, "site": site or "all",
-                             "duration": args.duration or "to the end"})
+                             "duration": args.duration or "to the end", "realtime": args.realtime})
     if not reader.index().closed:
         log.info("%s was not closed cleanly (recorder stopped abruptly?); replaying what is readable",
                  args.file)
+    if args.realtime:
+        raise_priority()  # before the socket exists, so ZeroMQ's I/O thread inherits it
     publisher = Publisher(pub_endpoint, bind=args.connect is None)
     server = None
     start = clock() + round(args.wait * S)
