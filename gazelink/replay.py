@@ -29,6 +29,8 @@ S = 1_000_000_000
 #: The last stretch before a frame is due is spent spinning: waking from a sleep or a poll
 #: comes a few tenths of a millisecond late, spinning does not.
 SPIN_NS = 300_000
+#: How many distinct site names a replay remembers (for its error messages).
+MAX_SITES_NAMED = 64
 #: Low among real-time priorities: above every normal process, below the kernel's own threads.
 REALTIME_PRIORITY = 10
 #: A loop starts its next lap this long after the last frame when the recording has one frame.
@@ -170,7 +172,7 @@ def frames_from(reader: RecordingReader, start_ns: int | None, site: str | None,
     """One pass: the frames from `start_ns` (None: the first) of `site` (None: all sites)."""
     for rec in reader.frames() if start_ns is None else reader.seek(start_ns):
         name = site_of(rec.payload)
-        if name is not None:
+        if name is not None and len(seen) < MAX_SITES_NAMED:  # garbage topics must not grow it
             seen.add(name)
         if site is None or name == site:
             yield rec
