@@ -18,7 +18,6 @@ project's machines bf16 makes the tracking pipeline ~1.6x faster but moves the i
 from __future__ import annotations
 
 import importlib.util
-from collections.abc import Sequence
 from pathlib import Path
 from typing import Protocol
 
@@ -130,8 +129,3 @@ def load_model(path: Path, backend: str = "auto", *, threads: int = 1,
     if precision == "bf16":
         raise ValueError("onnxruntime runs these models in f32 only (bf16 needs openvino)")
     return OrtModel(path, threads, optimization)
-
-
-def describe(models: Sequence[InferenceModel]) -> str:
-    """e.g. "openvino" or "onnxruntime+openvino" — for logs and benchmark tables."""
-    return "+".join(sorted({m.backend for m in models}))

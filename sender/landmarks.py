@@ -78,6 +78,8 @@ class Stage(enum.Enum):
 
 @dataclass(frozen=True)
 class LandmarkConfig:
+    """Thresholds and crop sizes; the defaults are MediaPipe's."""
+
     min_detection_score: float = 0.5   # detector anchors below this are ignored
     nms_iou: float = 0.3               # detections overlapping more are merged (weighted)
     min_face_score: float = 0.5        # mesh face presence below this: face lost
