@@ -6,17 +6,17 @@ import argparse
 import json
 import logging
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 from protocol import codec
-from protocol.layout import LayoutError, load_layout
+from protocol.layout import LayoutError, SessionLayout, load_layout
 from protocol.messages import PROTOCOL_VERSION, Hello, MessageType
 from protocol.recording import RecordingError
 from protocol.settings import Fatal, StopFlag, configure_logging, env_default, log_effective, run_command
 from protocol.transport import ClockServer, Publisher, clock_endpoint_for
 from sender.encoder import Encoder
-from sender.sources import ReplaySource, Source, SyntheticSource
+from sender.sources import EstimatorSource, HidSource, ReplaySource, Source, Stamped, SyntheticSource
 from sender.synthetic import ScriptedParticipant
 
 log = logging.getLogger("gazelink.send")
@@ -36,6 +36,26 @@ def build_parser() -> argparse.ArgumentParser:
     src = p.add_mutually_exclusive_group()
     src.add_argument("--synthetic", action="store_true", help="a scripted participant (default)")
     src.add_argument("--replay", metavar="FILE", help="replay gaze from a recording, original timing")
+    src.add_argument("--camera", metavar="INDEX|PATH", help="estimate gaze live from a webcam")
+    src.add_argument("--video", metavar="FILE", help="estimate gaze from a video file (frame-exact)")
+    src.add_argument("--hid", nargs="?", const="auto", metavar="SELECTOR",
+                     help="a HID eye tracker (usage page 0x12): auto, VVVV:PPPP or a device path")
+    pace = p.add_mutually_exclusive_group()
+    pace.add_argument("--realtime", dest="fast", action="store_false", default=False,
+                      help="play --video at its own frame rate (default)")
+    pace.add_argument("--fast", dest="fast", action="store_true",
+                      help="process --video as fast as possible (frames keep the video's timeline)")
+    p.add_argument("--profile", default=env_default("PROFILE", None),
+                   help="a calibration profile from `gazelink calibrate` (env GAZELINK_PROFILE)")
+    p.add_argument("--backend", default=env_default("BACKEND", "auto"),
+                   help="inference engine for the face models: auto, onnxruntime or openvino")
+    p.add_argument("--camera-size", default=None, metavar="WxH",
+                   help="camera resolution to ask for (default: the layout's [camera], else 640x480)")
+    p.add_argument("--camera-fps", type=float, default=None, help="camera frame rate to ask for")
+    p.add_argument("--camera-fov", type=float, default=None, metavar="DEG",
+                   help="the camera's horizontal field of view (default: the layout's, else 60)")
+    p.add_argument("--gaze-error-deg", type=float, default=None,
+                   help="gaze error to allow for when snapping to a face, without a profile (default 4)")
     p.add_argument("--replay-site", default=None, help="which recorded site to replay")
     p.add_argument("--speed", type=float, default=1.0, help="replay speed factor")
     p.add_argument("--loop", action="store_true", help="replay in a loop")
@@ -56,12 +76,19 @@ def _run(argv: Sequence[str] | None) -> int:
     clock = time.monotonic_ns
     pub_endpoint = args.connect or args.bind
     clock_bind = args.clock_bind or clock_endpoint_for(args.bind)
+    source_name = (args.replay or (f"camera {args.camera}" if args.camera is not None else None)
+                   or (f"video {args.video}" + (" (fast)" if args.fast else "") if args.video else None)
+                   or (f"hid {args.hid}" if args.hid else None) or "synthetic")
     log_effective("send", {"site": site.id, "layout": layout.source, "publish": pub_endpoint,
-                           "clock": clock_bind, "source": args.replay or "synthetic",
+                           "clock": clock_bind, "source": source_name, "profile": args.profile or "none",
                            "rate": args.rate, "duration": args.duration or "until stopped"})
     start = clock()
     source: Source
-    if args.replay:
+    live: EstimatorSource | HidSource | None = None
+    if args.camera is not None or args.video or args.hid:
+        live = build_live_source(args, layout, site.id, clock, start)
+        source = live
+    elif args.replay:
         replay = ReplaySource(args.replay, start, site_id=args.replay_site, speed=args.speed, loop=args.loop)
         if replay.stopped_early:
             log.warning("recording is damaged; replaying up to the last good record (%s)", replay.stopped_early)
@@ -93,21 +120,82 @@ def _run(argv: Sequence[str] | None) -> int:
                 publisher.send(encoder.encode(hello, now))
                 next_hello = now + HELLO_PERIOD_NS
             if now >= due:
-                for body in source.take(now):
+                for item in source.take(now):
+                    body, captured = (item.body, item.capture_ns) if isinstance(item, Stamped) else (item, now)
                     blinks += body.TYPE == MessageType.BLINK
-                    publisher.send(encoder.encode(body, now))
+                    publisher.send(encoder.encode(body, captured))
             server.serve(timeout_ms=0)
     finally:
         publisher.close()
         server.close()
+        if live is not None:
+            live.close()
     stats = {"site": site.id, "sent": encoder.sent, "blink_events": blinks,
              "clock_probes_answered": server.answered, "seconds": (clock() - start) / 1e9}
+    if live is not None:
+        stats |= {"frames": live.frames, "lost_frames": live.lost}
     log.info("sent %s", stats["sent"])
     if args.stats:
         Path(args.stats).write_text(json.dumps(stats, indent=2))
     if args.replay and replay.stopped_early and not stop.stopped:
         raise Fatal(f"replayed up to the last good record, then stopped: {replay.stopped_early}")
     return 0
+
+
+def _size(text: str, what: str) -> tuple[int, int]:
+    try:
+        w, h = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise Fatal(f"{what}: expected WIDTHxHEIGHT, e.g. 640x480, got {text!r}") from None
+    return w, h
+
+
+def build_live_source(args: argparse.Namespace, layout: SessionLayout, site_id: str,
+                      clock: Callable[[], int], start_ns: int) -> EstimatorSource | HidSource:
+    """The camera, video or HID pipeline the command line asks for (imported here: the
+    synthetic and replay sources need none of it)."""
+    from dataclasses import replace
+
+    from sender.calibration import load_profile
+    from sender.camera_config import load_camera_config
+    from sender.capture import CameraCapture, HidGazeCapture, VideoCapture, parse_camera
+    from sender.estimator import EstimatorConfig, GazeEstimator, HidEstimator
+
+    profile = load_profile(args.profile) if args.profile else None
+    config = EstimatorConfig() if args.gaze_error_deg is None else \
+        EstimatorConfig(gaze_error_deg=args.gaze_error_deg)
+    if args.hid:
+        from sender.hid_tracker import ScreenSize
+
+        d = layout.site(site_id).display
+        capture = HidGazeCapture.open(args.hid, default_screen=ScreenSize(d.width, d.height), clock=clock)
+        return HidSource(capture, HidEstimator(layout, site_id, profile, config), clock)
+    camera = load_camera_config(args.layout, site_id)
+    changes: dict[str, object] = {}
+    if args.camera_size:
+        changes["width"], changes["height"] = _size(args.camera_size, "--camera-size")
+    if args.camera_fps:
+        changes["fps"] = args.camera_fps
+    if args.camera_fov:
+        changes["hfov_deg"] = args.camera_fov
+    if changes:
+        camera = replace(camera, **changes)
+    from sender.landmarks import load_landmarker
+
+    frames: CameraCapture | VideoCapture
+    if args.video:
+        frames = VideoCapture(args.video, realtime=not args.fast, start_ns=start_ns, clock=clock)
+    else:
+        frames = CameraCapture(parse_camera(args.camera), camera.width, camera.height, camera.fps, clock=clock)
+    try:
+        landmarker = load_landmarker(args.backend)
+    except BaseException:
+        frames.close()
+        raise
+    camera = camera.for_frame(frames.width, frames.height)
+    log.info("camera: %d×%d, f = %.1f px, %s", camera.width, camera.height, camera.focal_px()[0],
+             "calibrated" if camera.calibrated else f"{camera.hfov_deg:g}° field of view")
+    return EstimatorSource(frames, GazeEstimator(landmarker, camera, layout, site_id, profile, config), clock)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

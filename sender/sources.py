@@ -3,24 +3,29 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Protocol
+from typing import TYPE_CHECKING, Protocol
 
 import msgspec
 
 from protocol import codec
-from protocol.messages import BlinkEvent, Body, GazeState, HeadPose
+from protocol.messages import BlinkEvent, Body, GazeState, HeadPose, TrackingState
 from protocol.recording import RecordingError, RecordingReader
 from sender.synthetic import ScriptedParticipant
+
+if TYPE_CHECKING:  # the camera and HID pipelines; --synthetic and --replay don't load them
+    from sender.capture import FrameSource, HidGazeCapture
+    from sender.estimator import FrameResult, GazeEstimator, HidEstimator
 
 
 class Source(Protocol):
     def next_time(self) -> int | None:
         """Monotonic ns at which the next message is due; None when the source is finished."""
 
-    def take(self, now_ns: int) -> list[Body]:
-        """The messages due by `now_ns`."""
+    def take(self, now_ns: int) -> list[Body | Stamped]:
+        """The messages due by `now_ns` (a `Stamped` one carries its own capture time)."""
 
 
 class SyntheticSource:
@@ -115,3 +120,78 @@ class ReplaySource:
             out.append(body)
             self._i += 1
         return out
+
+
+@dataclass(frozen=True)
+class Stamped:
+    """A message with its own capture time (a camera frame's), not the send time."""
+
+    body: Body
+    capture_ns: int
+
+
+class EstimatorSource:
+    """Frames from a capture source through the estimator: every frame gives the gaze state
+    (LOST too, so receivers see the participant idle), its blink events and the head pose,
+    stamped with the frame's capture time.
+
+    `capture` is a sender.capture FrameSource; a video file in real time says when its next
+    frame is due (the send loop waits for it, answering clock probes); a camera's `read` blocks
+    until the next frame arrives."""
+
+    def __init__(self, capture: FrameSource, estimator: GazeEstimator, clock: Callable[[], int]) -> None:
+        self.capture = capture
+        self.estimator = estimator
+        self._clock = clock
+        self._ended = False
+        self.frames = 0
+        self.lost = 0
+        self.last: FrameResult | None = None
+
+    def next_time(self) -> int | None:
+        if self._ended:
+            return None
+        due = getattr(self.capture, "due_ns", None)
+        if due is not None and getattr(self.capture, "realtime", False):
+            return int(due())
+        return self._clock()
+
+    def take(self, now_ns: int) -> list[Body | Stamped]:
+        got = self.capture.read()
+        if got is None:
+            self._ended = True
+            return []
+        result = self.estimator.process(got.frame, got.t_ns)
+        self.frames += 1
+        self.lost += result.gaze.tracking == TrackingState.LOST
+        self.last = result
+        return [Stamped(m, got.t_ns) for m in result.messages]
+
+    def close(self) -> None:
+        self.capture.close()
+
+
+class HidSource:
+    """A HID eye tracker's samples through the HID estimator; a silent tracker gives LOST states
+    (at the read timeout's pace), so the stream never stops."""
+
+    def __init__(self, capture: HidGazeCapture, estimator: HidEstimator, clock: Callable[[], int]) -> None:
+        self.capture = capture
+        self.estimator = estimator
+        self._clock = clock
+        self.frames = 0
+        self.lost = 0
+
+    def next_time(self) -> int:
+        return self._clock()
+
+    def take(self, now_ns: int) -> list[Body | Stamped]:
+        sample = self.capture.read()
+        t = sample.t_ns if sample is not None else self._clock()
+        result = self.estimator.process(sample, t)
+        self.frames += 1
+        self.lost += result.gaze.tracking == TrackingState.LOST
+        return [Stamped(m, t) for m in result.messages]
+
+    def close(self) -> None:
+        self.capture.close()

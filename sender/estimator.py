@@ -1,0 +1,400 @@
+"""The estimator: one camera frame and its capture time in, the participant's protocol messages out.
+
+    frame ─ landmarks (detect, then track) ─ head pose ─ lids ─ blinks ─ gaze rays (trusted eyes)
+          ─ screen point (+ the user's calibration) ─ fixation filter ─ room: snapping or ray cast
+          ─ GazeState + BlinkEvents + HeadPose
+
+Pure estimation: no I/O, no clock of its own (capture times come with the frames; a stage timer
+may be injected for the latency benchmark). State between frames: the tracked face, the previous
+head pose, the lid normalisers, the blink detector, the fixation filter and the target snapper.
+
+Frames of reference: landmarks are image pixels; the head pose and the eye rays are solved in
+the camera frame and mapped to the display frame by the camera's configured pose
+(sender.camera_config); the calibration correction works on the screen plane (display frame);
+the fixation is published in the room frame (protocol.layout).
+
+With no face in view the gaze state says LOST (the last fixation and lids, confidence 0), and it
+is still produced every frame, so receivers see the participant idle rather than a silence.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from protocol.layout import SessionLayout
+from protocol.messages import BlinkEvent, GazeState, HeadPose, TrackingState
+from sender.blinks import BlinkDetector, BlinkParams, blink_message
+from sender.calibration import Profile, metres_to_degrees
+from sender.camera_config import CameraConfig
+from sender.capture import HidSample
+from sender.fixation import FixationParams, FixationTracker
+from sender.gaze import EyeModel, Ray, combined_ray, eye_rays, ray_through, screen_hit
+from sender.head_pose import HeadEstimate, HeadPoseEstimator, PoseParams
+from sender.landmarks import Detection, Eye, Face, Landmarker, LandmarkEstimate, Stage
+from sender.lids import FACE_MESH_EYES, IRIS_CONTOUR, EyeContour, LidEstimator, LidParams, contour_from_landmarks
+from sender.room_hit import Hit, cast, on_screen_point, room_scene, seat_poses
+from sender.snapping import SnapParams, SnapResult, TargetSnapper, degrees_to_metres
+
+#: Stage names of `FrameResult.timings`, in order (each the stage's end; "start" first).
+STAGES = ("start", "landmarks", "head_pose", "lids", "blinks", "gaze", "fixation", "resolve", "end")
+
+
+@dataclass(frozen=True)
+class EstimatorConfig:
+    eye: EyeModel = field(default_factory=EyeModel)
+    pose: PoseParams = field(default_factory=PoseParams)
+    lids: LidParams = field(default_factory=LidParams)
+    blinks: BlinkParams = field(default_factory=BlinkParams)
+    fixation: FixationParams = field(default_factory=FixationParams)
+    snap: SnapParams = field(default_factory=SnapParams)
+    #: The gaze error (degrees) snapping allows for when no calibration profile measured one.
+    gaze_error_deg: float = 4.0
+    #: Never assume the error smaller than this (a profile's leave-one-out error on nine points
+    #: can be optimistic).
+    min_error_deg: float = 1.5
+    #: When the detector finds no face on the whole frame, look again on overlapping half-size
+    #: tiles (a face beyond ~1.3 m is too small for the detector's 128×128 input otherwise).
+    tiled_redetect: bool = True
+
+    def __post_init__(self) -> None:
+        if not 0 < self.gaze_error_deg <= 45 or not 0 < self.min_error_deg <= 45:
+            raise ValueError("gaze_error_deg and min_error_deg must be within 0 .. 45")
+
+
+@dataclass(frozen=True)
+class FrameResult:
+    """Everything the estimator concluded from one frame."""
+
+    t_ns: int
+    gaze: GazeState
+    blinks: tuple[BlinkEvent, ...]
+    head: HeadPose | None
+    landmarks: LandmarkEstimate
+    head_estimate: HeadEstimate | None = None
+    #: The combined gaze on the screen plane (display frame, metres) before calibration, and
+    #: after calibration and the fixation filter.
+    screen_raw: tuple[float, float] | None = None
+    screen_point: tuple[float, float] | None = None
+    #: The filtered gaze ray in the room frame (from the eye midpoint).
+    ray_room: Ray | None = None
+    hit: Hit | None = None
+    snap: SnapResult | None = None
+    trusted: tuple[bool, bool] = (False, False)
+    #: Lid openness as measured this frame (left, right; NaN where unmeasured).
+    openness: tuple[float, float] = (math.nan, math.nan)
+    #: perf-counter ns at the end of each stage (`STAGES`); a skipped stage repeats the last.
+    timings: dict[str, int] = field(default_factory=dict)
+
+    @property
+    def messages(self) -> list[GazeState | BlinkEvent | HeadPose]:
+        """What to publish for this frame: blink events first, then the state and head pose."""
+        out: list[GazeState | BlinkEvent | HeadPose] = list(self.blinks)
+        out.append(self.gaze)
+        if self.head is not None:
+            out.append(self.head)
+        return out
+
+
+def _tiles(width: int, height: int) -> list[tuple[int, int, int, int]]:
+    """Half-size tiles at quarter strides (3 × 3), the centre first: any face smaller than a
+    quarter of the frame lies wholly inside one."""
+    tw, th = width // 2, height // 2
+    xs, ys = (0, width // 4, width - tw), (0, height // 4, height - th)
+    tiles = [(x, y, tw, th) for y in ys for x in xs]
+    tiles.sort(key=lambda t: (t[0] != xs[1] or t[1] != ys[1]))
+    return tiles
+
+
+def _shifted(det: Detection, dx: float, dy: float) -> Detection:
+    x0, y0, x1, y1 = det.box
+    kp = np.asarray(det.keypoints, np.float64) + (dx, dy)
+    return Detection(det.score, (x0 + dx, y0 + dy, x1 + dx, y1 + dy), kp)
+
+
+class RoomResolver:
+    """The last step, shared by the camera and HID pipelines: a gaze ray from the eye midpoint
+    (display frame) → the on-screen point → snapping to a remote participant's eyes, else the
+    first thing in the room behind the screen."""
+
+    def __init__(self, layout: SessionLayout, site_id: str, snap: SnapParams | None = None) -> None:
+        self.layout = layout
+        self.site = layout.site(site_id)
+        self.snapper = TargetSnapper(snap)
+        self.centre, self.rotation = self.site.display_pose()
+        self.set_remote_heads(seat_poses(layout, site_id))
+
+    def set_remote_heads(self, heads: Mapping[str, tuple[np.ndarray, np.ndarray]]) -> None:
+        self.heads = {k: (np.asarray(p, np.float64), np.asarray(r, np.float64)) for k, (p, r) in heads.items()}
+        self.scene = room_scene(self.layout, self.heads)
+
+    def screen_targets(self, eye_display: np.ndarray) -> dict[str, tuple[float, float]]:
+        """Where each remote participant's eye midpoint is drawn on this site's screen (those
+        that are on it), for a viewer whose eyes are at `eye_display`."""
+        d = self.site.display
+        out = {}
+        for site_id, (pos, _) in self.heads.items():
+            s = on_screen_point(eye_display, self.rotation.T @ (pos - self.centre))
+            if s is not None and abs(s[0]) <= d.width / 2 and abs(s[1]) <= d.height / 2:
+                out[site_id] = s
+        return out
+
+    def resolve(self, eye_display: np.ndarray, direction_display: np.ndarray, error_deg: float
+                ) -> tuple[tuple[float, float] | None, Ray, Hit | None, SnapResult]:
+        """(on-screen point, room ray, room hit (None when snapped), snap result)."""
+        ray_d = Ray(np.asarray(eye_display, np.float64), np.asarray(direction_display, np.float64))
+        screen = screen_hit(ray_d)
+        ray_room = ray_d.transformed(self.centre, self.rotation)
+        radius = degrees_to_metres(error_deg, max(float(eye_display[2]), 0.05))
+        snap = self.snapper.update(screen, self.screen_targets(eye_display), radius)
+        if snap.target:
+            return screen, ray_room, None, snap
+        # the screen plane is where the room begins for this viewer
+        dz = float(ray_d.direction[2])
+        t_screen = -float(eye_display[2]) / dz if dz < -1e-6 else 0.0
+        return screen, ray_room, cast(self.scene, ray_room, max(t_screen, 0.0)), snap
+
+
+class GazeEstimator:
+    """One participant's estimator. `layout`/`site_id` place the camera, screen and room;
+    `profile` is the user's calibration (None: uncalibrated); `timer` stamps the stages."""
+
+    def __init__(self, landmarker: Landmarker, camera: CameraConfig, layout: SessionLayout, site_id: str,
+                 profile: Profile | None = None, config: EstimatorConfig | None = None,
+                 timer: Callable[[], int] = time.perf_counter_ns) -> None:
+        self.config = config or EstimatorConfig()
+        self.landmarker = landmarker
+        self.layout = layout
+        self.site = layout.site(site_id)
+        self.camera = camera
+        self.profile = profile
+        self.pose = HeadPoseEstimator(camera, self.site, self.config.pose)
+        self.lids = LidEstimator(self.config.lids)
+        self.blink_detector = BlinkDetector(self.config.blinks)
+        self.fixation = FixationTracker(self.config.fixation)
+        self.room = RoomResolver(layout, site_id, self.config.snap)
+        self._timer = timer
+        self._previous: LandmarkEstimate | None = None
+        self.blink_count = 0
+        self._openness = (1.0, 1.0)
+        self._fixation = np.asarray(self.site.seat.eyes, np.float64) + self.site.seat.facing * 1.0
+        self.frames = 0
+        self.lost_frames = 0
+
+    # --- configuration that may change while running -----------------------------------------
+
+    def set_remote_heads(self, heads: Mapping[str, tuple[np.ndarray, np.ndarray]]) -> None:
+        """The remote participants' eye midpoints and head rotations (room frame), e.g. from their
+        latest HeadPose messages; by default their seats."""
+        self.room.set_remote_heads(heads)
+
+    def set_camera(self, camera: CameraConfig) -> None:
+        """The camera delivers frames of another size than configured: rescale its intrinsics."""
+        self.camera = camera
+        self.pose.set_camera(camera)
+
+    def error_deg(self) -> float:
+        """The gaze error snapping allows for: the profile's leave-one-out error (or the
+        configured guess), combined with the filter's current jitter."""
+        base = self.config.gaze_error_deg
+        if self.profile is not None and self.profile.correction.loo_rms_m > 0:
+            base = float(metres_to_degrees(self.profile.correction.loo_rms_m, self.profile.viewer_distance))
+        return max(math.hypot(base, self.fixation.jitter_deg), self.config.min_error_deg)
+
+    # --- the pipeline ------------------------------------------------------------------------
+
+    def process(self, frame: np.ndarray, t_ns: int) -> FrameResult:
+        """One BGR frame captured at `t_ns` (monotonic ns)."""
+        stamps = {"start": self._timer()}
+        self.frames += 1
+        if self.camera.width != frame.shape[1] or self.camera.height != frame.shape[0]:
+            self.set_camera(self.camera.for_frame(frame.shape[1], frame.shape[0]))
+        if self.camera.mirrored:
+            frame = np.ascontiguousarray(frame[:, ::-1])
+        estimate = self._landmarks(frame)
+        self._previous = estimate
+        stamps["landmarks"] = self._timer()
+        face = estimate.face
+        if face is None:
+            return self._lost(t_ns, estimate, stamps)
+        head = self.pose.estimate(face.landmarks)
+        stamps["head_pose"] = self._timer()
+        left_contour, right_contour = self._contours(face)
+        lid = self.lids.update(t_ns, left_contour, right_contour)
+        openness = (lid.openness_left, lid.openness_right)
+        stamps["lids"] = self._timer()
+        step = self.blink_detector.update(t_ns, *openness)
+        events = []
+        for event in step.events:
+            if event.publish:
+                self.blink_count = (self.blink_count + 1) % 2**32
+                events.append(blink_message(event, self.blink_count))
+        stamps["blinks"] = self._timer()
+        self._openness = tuple(o if math.isfinite(o) else prev  # type: ignore[assignment]
+                               for o, prev in zip(openness, self._openness, strict=True))
+        direction, raw, eye_display = None, None, None
+        if head is not None:
+            eye_display = head.display.position
+            le, re_ = face.left_eye, face.right_eye
+            rays = eye_rays(head.camera, self.camera,
+                            None if le is None else le.iris_center, None if re_ is None else re_.iris_center,
+                            self.config.eye,
+                            corners_left_px=None if le is None else _corners(le),
+                            corners_right_px=None if re_ is None else _corners(re_))
+            ray_cam = combined_ray(rays, head.camera, step.trusted)
+            if ray_cam is not None:
+                c_pos, c_rot = self.pose.cam_in_display
+                raw = screen_hit(ray_cam.transformed(c_pos, c_rot))
+            if raw is not None:
+                point = np.asarray(raw) if self.profile is None else self.profile.apply(np.asarray(raw))
+                direction = ray_through(eye_display, np.array([point[0], point[1], 0.0])).direction
+        stamps["gaze"] = self._timer()
+        sample = self.fixation.update(t_ns, direction, quality=face.score, face_found=True)
+        stamps["fixation"] = self._timer()
+        screen, ray_room, hit, snap, target = None, None, None, None, ""
+        if sample.direction is not None and eye_display is not None:
+            screen, ray_room, hit, snap = self.room.resolve(np.asarray(eye_display), sample.direction,
+                                                            self.error_deg())
+            target = snap.target
+            self._fixation = self.room.heads[target][0].copy() if target else hit.point  # type: ignore[union-attr]
+        stamps["resolve"] = self._timer()
+        confidence = sample.confidence if sample.direction is not None else 0.0
+        gaze = GazeState(tuple(float(v) for v in np.clip(self._fixation, -99.0, 99.0)),
+                         _unit(self._openness[0]), _unit(self._openness[1]), _unit(confidence),
+                         sample.state, target, self.blink_count)
+        head_msg = head.message() if head is not None else None
+        stamps["end"] = self._timer()
+        return FrameResult(t_ns, gaze, tuple(events), head_msg, estimate, head, raw, screen, ray_room, hit,
+                           snap, step.trusted, openness, _fill(stamps))
+
+    def _landmarks(self, frame: np.ndarray) -> LandmarkEstimate:
+        estimate = self.landmarker.estimate(frame, self._previous)
+        if estimate.face is not None or not self.config.tiled_redetect:
+            return estimate
+        h, w = frame.shape[:2]
+        for x, y, tw, th in _tiles(w, h):
+            found = self.landmarker.detector.detect(np.ascontiguousarray(frame[y:y + th, x:x + tw]))
+            if not found:
+                continue
+            det = _shifted(found[0], x, y)
+            roi = det.roi(self.landmarker.config.face_roi_scale)
+            # seed tracking with the tile's detection: the landmarker tracks from `next_roi`
+            seed = Face(np.zeros((468, 3), np.float32), det.score, roi, roi, None, None)
+            tracked = self.landmarker.estimate(frame, LandmarkEstimate(seed, Stage.DETECT, det))
+            if tracked.face is not None:
+                return LandmarkEstimate(tracked.face, Stage.DETECT, det)
+            break  # the mesh rejected the detector's face: nothing better on the other tiles
+        return estimate
+
+    @staticmethod
+    def _contours(face: Face) -> tuple[EyeContour, EyeContour]:
+        """Per eye (left, right): the iris model's finer lid contour, or the face mesh's."""
+        out = []
+        for eye, side in ((face.left_eye, "left"), (face.right_eye, "right")):
+            if eye is not None:
+                out.append(contour_from_landmarks(eye.contour, IRIS_CONTOUR))
+            else:
+                out.append(contour_from_landmarks(face.landmarks, FACE_MESH_EYES[side]))  # type: ignore[index]
+        return out[0], out[1]
+
+    def _lost(self, t_ns: int, estimate: LandmarkEstimate, stamps: dict[str, int]) -> FrameResult:
+        self.lost_frames += 1
+        self.pose.reset()
+        self.blink_detector.reset()
+        sample = self.fixation.update(t_ns, None, face_found=False)
+        snap = self.room.snapper.update(None, {}, math.inf)
+        gaze = GazeState(tuple(float(v) for v in np.clip(self._fixation, -99.0, 99.0)),
+                         _unit(self._openness[0]), _unit(self._openness[1]), 0.0,
+                         TrackingState.LOST, "", self.blink_count)
+        del sample
+        stamps["end"] = self._timer()
+        return FrameResult(t_ns, gaze, (), None, estimate, snap=snap, timings=_fill(stamps))
+
+
+def _corners(eye: Eye) -> np.ndarray:
+    """The eye's two corners (outer, inner) from the iris model's lid contour, pixels."""
+    return np.asarray(eye.contour[(0, 8), :2], np.float64)
+
+
+def _unit(x: float) -> float:
+    return float(min(max(x, 0.0), 1.0)) if math.isfinite(x) else 0.0
+
+
+def _fill(stamps: dict[str, int]) -> dict[str, int]:
+    out, last = {}, stamps["start"]
+    for name in STAGES:
+        last = stamps.get(name, last)
+        out[name] = last
+    out["end"] = stamps.get("end", last)
+    return out
+
+
+class HidEstimator:
+    """The HID eye tracker's samples (sender.capture.HidSample: gaze point on the screen, eye
+    positions, blinks — all in the display frame already) through the same fixation filter and
+    room resolution as the camera pipeline."""
+
+    def __init__(self, layout: SessionLayout, site_id: str, profile: Profile | None = None,
+                 config: EstimatorConfig | None = None,
+                 timer: Callable[[], int] = time.perf_counter_ns) -> None:
+        self.config = config or EstimatorConfig()
+        self.site = layout.site(site_id)
+        self.profile = profile
+        self.fixation = FixationTracker(self.config.fixation)
+        self.room = RoomResolver(layout, site_id, self.config.snap)
+        self._timer = timer
+        self.blink_count = 0
+        self._fixation = np.asarray(self.site.seat.eyes, np.float64) + self.site.seat.facing * 1.0
+        self._eye = self.site.default_viewer_eye()
+
+    def error_deg(self) -> float:
+        base = self.config.gaze_error_deg
+        if self.profile is not None and self.profile.correction.loo_rms_m > 0:
+            base = float(metres_to_degrees(self.profile.correction.loo_rms_m, self.profile.viewer_distance))
+        return max(math.hypot(base, self.fixation.jitter_deg), self.config.min_error_deg)
+
+    def process(self, sample: HidSample | None, t_ns: int) -> FrameResult:
+        """One HidSample (None: the tracker sent nothing in time — LOST)."""
+        stamps = {"start": self._timer()}
+        events = []
+        if sample is None:
+            self.fixation.update(t_ns, None, face_found=False)
+            self.room.snapper.update(None, {}, math.inf)
+            gaze = GazeState(tuple(float(v) for v in self._fixation), 1.0, 1.0, 0.0, TrackingState.LOST, "",
+                             self.blink_count)
+            stamps["end"] = self._timer()
+            return FrameResult(t_ns, gaze, (), None, LandmarkEstimate(None, Stage.DETECT), timings=_fill(stamps))
+        s = sample
+        for eyes, start, duration in s.blinks:
+            self.blink_count = (self.blink_count + 1) % 2**32
+            events.append(BlinkEvent(max(int(start), 0), min(int(duration), 5_000_000_000), eyes, self.blink_count))
+        present = [np.asarray(e, np.float64) for e in (s.left_eye, s.right_eye) if e is not None]
+        if present:
+            self._eye = np.mean(present, axis=0)
+        elif s.head is not None:
+            self._eye = np.asarray(s.head, np.float64)
+        openness = (1.0 if s.left_eye is not None else 0.0, 1.0 if s.right_eye is not None else 0.0)
+        direction, raw = None, s.gaze
+        if raw is not None and present and self._eye[2] > 0.05:
+            point = np.asarray(raw) if self.profile is None else self.profile.apply(np.asarray(raw))
+            direction = ray_through(self._eye, np.array([point[0], point[1], 0.0])).direction
+        stamps["gaze"] = self._timer()
+        fs = self.fixation.update(t_ns, direction, quality=1.0, face_found=True)
+        stamps["fixation"] = self._timer()
+        screen, ray_room, hit, snap, target = None, None, None, None, ""
+        if fs.direction is not None:
+            screen, ray_room, hit, snap = self.room.resolve(self._eye, fs.direction, self.error_deg())
+            target = snap.target
+            self._fixation = self.room.heads[target][0].copy() if target else hit.point  # type: ignore[union-attr]
+        stamps["resolve"] = self._timer()
+        confidence = fs.confidence if fs.direction is not None else 0.0
+        gaze = GazeState(tuple(float(v) for v in np.clip(self._fixation, -99.0, 99.0)), openness[0], openness[1],
+                         _unit(confidence), fs.state, target, self.blink_count)
+        stamps["end"] = self._timer()
+        return FrameResult(t_ns, gaze, tuple(events), None, LandmarkEstimate(None, Stage.DETECT), None,
+                           None if raw is None else (float(raw[0]), float(raw[1])), screen, ray_room, hit, snap,
+                           (s.left_eye is not None, s.right_eye is not None), openness, _fill(stamps))

@@ -1,0 +1,202 @@
+"""Per-eye gaze rays from an eyeball model, and where the combined gaze meets the screen. Pure.
+
+Eyeball model: each eye is a sphere whose centre is fixed in the head frame (`EyeModel.centres`,
+x = the person's left, so the left eye at +x), placed in the camera frame by the head pose. The
+iris centre the landmark model finds is the centre of the limbus — the circle where iris meets
+sclera — which lies `iris_depth` in front of the eyeball centre along the eye's optical axis
+(about 10.5 mm in an adult eye of 12 mm radius whose iris has a 6 mm radius, and so on our
+avatar: 12 mm · cos 29°). So the iris pixel's camera ray is intersected with the sphere of radius
+`iris_depth` around the eyeball centre (the nearer intersection: the iris faces the camera);
+the gaze ray runs from the eyeball centre through that point. If the ray misses the sphere (noise
+at a steep angle) the closest point on the ray, pushed onto the sphere, stands in.
+
+Where the eyeball centre is: the head pose places the model's centres, but a rigid fit to the
+whole face lets the eye region move by a few millimetres (a pitch error of a few degrees swings
+the eyes about the nose and mouth), and a millimetre is ~6° of gaze at this radius. So each
+centre is anchored on its own eye instead: the midpoint of the eye's two corners (from the iris
+model's contour — the same crop as the iris, so the crop's placement errors cancel) is
+back-projected to the depth the head pose gives it, and the centre lies `corner_offset` from it
+in the head frame (rotated by the head pose: ~3.5 mm behind the corners and 1 mm above their
+midpoint — the canthi lie in front of the eyeball's equator). `anchor_weight` blends the
+anchored centre (1) with the head-pose centre (0).
+
+Only directions travel between frames: rays are mapped camera → display with the camera's
+configured pose. Two eyes are combined by averaging the *trusted* eyes' directions
+(sender.blinks decides which are trusted: a closing lid drags that eye's iris estimate down),
+from the midpoint of the eyeball centres (the head frame origin) — a webcam cannot measure the
+angle between the two eyes at 70–150 cm, so depth comes from the scene, not from vergence.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from sender.blinks import combine_eyes
+from sender.camera_config import CameraConfig
+from sender.head_pose import CameraPose
+
+
+@dataclass(frozen=True)
+class EyeModel:
+    #: Eyeball centres in the head frame (left eye at +x), metres.
+    centres: tuple[tuple[float, float, float], tuple[float, float, float]] = (
+        (0.0315, 0.0, 0.0), (-0.0315, 0.0, 0.0))
+    #: Distance from the eyeball centre to the plane of the limbus (the iris centre), metres.
+    iris_depth: float = 0.0105
+    #: The eyeball centre relative to the midpoint of that eye's corners, head frame, metres;
+    #: for the left eye (the right eye's is mirrored in x).
+    corner_offset: tuple[float, float, float] = (0.0, 0.001, -0.0035)
+    #: 1: the centre anchored on the eye corners; 0: from the head pose alone.
+    anchor_weight: float = 1.0
+
+    def __post_init__(self) -> None:
+        if not 0.003 <= self.iris_depth <= 0.02:
+            raise ValueError("iris_depth must be within 3 .. 20 mm")
+        if not 0.0 <= self.anchor_weight <= 1.0:
+            raise ValueError("anchor_weight must be within 0 .. 1")
+        if max(abs(v) for v in self.corner_offset) > 0.02:
+            raise ValueError("corner_offset: at most 20 mm in each axis")
+
+    def centres_array(self) -> np.ndarray:
+        return np.asarray(self.centres, np.float64)
+
+
+@dataclass(frozen=True)
+class Ray:
+    origin: np.ndarray     # (3,)
+    direction: np.ndarray  # (3,) unit
+
+    def at(self, t: float) -> np.ndarray:
+        return self.origin + t * self.direction
+
+    def transformed(self, position: np.ndarray, rotation: np.ndarray) -> Ray:
+        """This ray in another frame, given that frame's pose of this one (X' = R X + p)."""
+        return Ray(position + rotation @ self.origin, rotation @ self.direction)
+
+
+def pixel_rays(camera: CameraConfig, pixels: np.ndarray) -> np.ndarray:
+    """Unit camera-frame directions (N, 3) through image pixels (N, 2) (lens distortion removed)."""
+    px = np.asarray(pixels, np.float64).reshape(-1, 1, 2)
+    if camera.distortion:
+        norm = cv2.undistortPoints(px, camera.matrix(), camera.dist_coeffs()).reshape(-1, 2)
+    else:
+        (fx, fy), (cx, cy) = camera.focal_px(), camera.principal_point()
+        flat = px.reshape(-1, 2)
+        norm = np.column_stack([(flat[:, 0] - cx) / fx, (flat[:, 1] - cy) / fy])
+    d = np.column_stack([norm, np.ones(len(norm))])
+    return d / np.linalg.norm(d, axis=1, keepdims=True)
+
+
+def sphere_point(direction: np.ndarray, centre: np.ndarray, radius: float) -> tuple[np.ndarray, bool]:
+    """Where the camera ray (from the origin along unit `direction`) first meets the sphere; when
+    it misses, the ray's closest point to the centre pushed out onto the sphere. (point, hit)."""
+    d = np.asarray(direction, np.float64)
+    c = np.asarray(centre, np.float64)
+    b = float(d @ c)                       # ray parameter of the closest approach
+    closest = b * d
+    gap2 = float(np.dot(c - closest, c - closest))
+    if gap2 <= radius * radius:
+        return (b - math.sqrt(radius * radius - gap2)) * d, True
+    off = closest - c
+    return c + off * (radius / math.sqrt(gap2)), False
+
+
+@dataclass(frozen=True)
+class EyeRays:
+    """Per eye (left, right; the person's own) gaze rays in the camera frame (None: no iris)."""
+
+    left: Ray | None
+    right: Ray | None
+    #: How many of the two back-projections missed their sphere (a sign of a poor fit).
+    misses: int = 0
+
+
+def eyeball_centres(pose: CameraPose, camera: CameraConfig, model: EyeModel,
+                    corners_left_px: np.ndarray | None = None,
+                    corners_right_px: np.ndarray | None = None) -> np.ndarray:
+    """(2, 3) eyeball centres (left, right) in the camera frame: from the head pose, anchored on
+    each eye's corner midpoint where its corners are given ((2, 2) pixels: the two corners)."""
+    centres = pose.to_camera(model.centres_array())
+    if model.anchor_weight == 0.0:
+        return centres
+    offset = np.asarray(model.corner_offset, np.float64)
+    for i, corners in enumerate((corners_left_px, corners_right_px)):
+        if corners is None:
+            continue
+        off = offset * (1.0 if i == 0 else -1.0, 1.0, 1.0)
+        mid_model = model.centres_array()[i] - off
+        depth = float(pose.to_camera(mid_model[None])[0, 2])
+        d = pixel_rays(camera, np.asarray(corners, np.float64).reshape(-1, 2).mean(axis=0)[None])[0]
+        anchored = d * (depth / d[2]) + pose.rotation @ off
+        centres[i] = model.anchor_weight * anchored + (1.0 - model.anchor_weight) * centres[i]
+    return centres
+
+
+def eye_rays(pose: CameraPose, camera: CameraConfig, iris_left_px: np.ndarray | None,
+             iris_right_px: np.ndarray | None, model: EyeModel = EyeModel(), *,
+             corners_left_px: np.ndarray | None = None,
+             corners_right_px: np.ndarray | None = None) -> EyeRays:
+    """Each eye's gaze ray from its eyeball centre through its back-projected iris centre."""
+    centres = eyeball_centres(pose, camera, model, corners_left_px, corners_right_px)
+    rays: list[Ray | None] = []
+    misses = 0
+    pixels = [p for p in (iris_left_px, iris_right_px) if p is not None]
+    dirs = iter(pixel_rays(camera, np.asarray(pixels)) if pixels else ())
+    for px, centre in zip((iris_left_px, iris_right_px), centres, strict=True):
+        if px is None:
+            rays.append(None)
+            continue
+        point, hit = sphere_point(next(dirs), centre, model.iris_depth)
+        misses += not hit
+        v = point - centre
+        rays.append(Ray(centre, v / np.linalg.norm(v)))
+    return EyeRays(rays[0], rays[1], misses)
+
+
+def combined_ray(rays: EyeRays, pose: CameraPose, trusted: tuple[bool, bool]) -> Ray | None:
+    """The gaze of the trusted eyes (left, right) from the eye midpoint: None when none is."""
+    left = rays.left.direction if rays.left is not None else None
+    right = rays.right.direction if rays.right is not None else None
+    d = combine_eyes(left, right, trusted)
+    if d is None:
+        return None
+    n = float(np.linalg.norm(d))
+    if n < 1e-9:
+        return None
+    return Ray(np.asarray(pose.translation, np.float64), d / n)
+
+
+def screen_hit(ray_display: Ray) -> tuple[float, float] | None:
+    """(x, y) where a display-frame ray meets the screen plane z = 0 in front of it; None when
+    the ray points away from the screen."""
+    dz = float(ray_display.direction[2])
+    if dz > -1e-6:
+        return None
+    t = -float(ray_display.origin[2]) / dz
+    if t <= 0:
+        return None
+    p = ray_display.at(t)
+    return (float(p[0]), float(p[1]))
+
+
+def on_screen(point: tuple[float, float], width: float, height: float, margin: float = 0.0) -> bool:
+    return abs(point[0]) <= width / 2 + margin and abs(point[1]) <= height / 2 + margin
+
+
+def ray_through(origin: np.ndarray, point: np.ndarray) -> Ray:
+    """The ray from `origin` through `point` (same frame)."""
+    v = np.asarray(point, np.float64) - np.asarray(origin, np.float64)
+    n = float(np.linalg.norm(v))
+    if n < 1e-12:
+        raise ValueError("a ray needs two distinct points")
+    return Ray(np.asarray(origin, np.float64), v / n)
+
+
+def angle_between_deg(a: np.ndarray, b: np.ndarray) -> float:
+    ua = np.asarray(a, np.float64) / np.linalg.norm(a)
+    ub = np.asarray(b, np.float64) / np.linalg.norm(b)
+    return math.degrees(2.0 * math.atan2(float(np.linalg.norm(ua - ub)), float(np.linalg.norm(ua + ub))))
