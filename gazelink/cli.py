@@ -16,6 +16,7 @@ commands:
   replay    republish a recording's frames, byte for byte, with their original timing
   export    write a recording's gaze, blink and head samples to a CSV file
   import    turn such a CSV file (e.g. from another eye tracker) into a recording
+  proxy     where N sites meet (ZeroMQ XSUB/XPUB forwarding)
   bench     benchmarks: `gazelink bench latency` (per-stage latency across processes)
 
 gazelink COMMAND --help tells more."""
@@ -32,6 +33,7 @@ COMMANDS: dict[str, str] = {
     "export": "gazelink.csv_export",
     "import": "gazelink.csv_import",
     "bench": "gazelink.bench",
+    "proxy": "gazelink.proxy",
 }
 
 

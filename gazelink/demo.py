@@ -14,7 +14,7 @@ import socket
 import subprocess
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import cv2
@@ -23,7 +23,6 @@ import numpy as np
 from protocol.layout import LayoutError, load_layout
 from protocol.settings import Fatal, run_command
 
-SITES = ("a", "b")
 
 
 def free_port_pair() -> int:
@@ -49,6 +48,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--height", type=int, default=360)
     p.add_argument("--fps", type=float, default=30.0)
     p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--sites", type=int, choices=(2, 3), default=2,
+                   help="2: peer to peer (bundled default layout); 3: three sites meeting at a proxy "
+                        "(bundled three-sites layout)")
     p.add_argument("--layout", default=None, help="session layout TOML (default: bundled)")
     p.add_argument("--force", action="store_true", help="replace the outputs of an earlier demo in --out")
     return p
@@ -62,17 +64,26 @@ def _label(img: np.ndarray, text: str, color: tuple[int, int, int]) -> np.ndarra
 
 
 def classify(entry: dict) -> str:
-    """'contact', 'away' or 'blink' for one timeline entry's (only) avatar."""
-    av = next(iter(entry["avatars"].values()), None)
-    if av is None:
+    """'blink', 'contact' (an avatar meets the viewer's eyes), 'away' (none does) or 'moving'."""
+    avatars = list(entry["avatars"].values())
+    if not avatars:
         return "none"
-    if max(av["lids"]) < 0.35:
+    if any(max(av["lids"]) < 0.35 for av in avatars):
         return "blink"
-    if max(av["gaze_to_viewer_deg"]) < 1.0:
+    if any(max(av["gaze_to_viewer_deg"]) < 1.0 for av in avatars):
         return "contact"
-    if min(av["gaze_to_viewer_deg"]) > 5.0:
+    if all(min(av["gaze_to_viewer_deg"]) > 5.0 for av in avatars):
         return "away"
     return "moving"
+
+
+def describe(entry: dict, names: dict[str, str]) -> str:
+    """Who looks at whom: 'B->you', 'B->C', 'B->-' (at neither); ASCII, for OpenCV's font."""
+    parts = []
+    for site, av in entry["avatars"].items():
+        seen = av.get("looking_at", "")
+        parts.append(f"{site.upper()}->{'you' if seen == 'you' else (seen.upper() or '-')}")
+    return " ".join(parts)
 
 
 def pick_moments(timeline: list[dict], count: int = 6) -> list[tuple[dict, str]]:
@@ -89,10 +100,10 @@ def pick_moments(timeline: list[dict], count: int = 6) -> list[tuple[dict, str]]
     return sorted(chosen, key=lambda c: c[0]["t"])
 
 
-def contact_sheet(out: Path, fps: float, names: dict[str, str]) -> Path:
+def contact_sheet(out: Path, fps: float, names: dict[str, str], sites: list[str]) -> Path:
     colors = {"contact": (80, 220, 80), "away": (255, 180, 80), "blink": (80, 200, 255)}  # BGR
     rows = []
-    for site in SITES:
+    for site in sites:
         timeline = [json.loads(line) for line in (out / f"timeline-{site}.jsonl").read_text().splitlines()]
         cap = cv2.VideoCapture(str(out / f"site-{site}.mp4"))
         total = int(cap.get(cv2.CAP_PROP_FRAME_COUNT))
@@ -103,8 +114,7 @@ def contact_sheet(out: Path, fps: float, names: dict[str, str]) -> Path:
             if not ok:
                 continue
             frame = cv2.resize(frame, (320, 180), interpolation=cv2.INTER_AREA)
-            remote = next(iter(entry["avatars"]), "?")
-            text = f"{site} sees {names.get(remote, remote)} t={entry['t']:.1f}s {kind}"
+            text = f"at {site.upper()} t={entry['t']:.1f}s {kind}: {describe(entry, names)}"
             tiles.append(_label(frame, text, colors.get(kind, (220, 220, 220))))
         cap.release()
         if tiles:
@@ -116,24 +126,61 @@ def contact_sheet(out: Path, fps: float, names: dict[str, str]) -> Path:
     return path
 
 
+def _launch_session(args: argparse.Namespace, sites: list[str], out: Path,
+                    start: Callable[[str, list[str]], None]) -> None:
+    """Start every process of the session: per site a sender and a receiver, a recorder, and —
+    for more than two sites — the proxy they meet at."""
+    py = [sys.executable, "-m", "gazelink"]
+    layout_args = ["--layout", args.layout] if args.layout else []
+    ports = {s: free_port_pair() for s in sites}
+    proxy = None
+    if len(sites) > 2:
+        proxy = (f"tcp://127.0.0.1:{free_port_pair()}", f"tcp://127.0.0.1:{free_port_pair()}")
+        start("proxy", py + ["proxy", "--xsub", proxy[0], "--xpub", proxy[1], "--duration", str(args.duration + 4.0)])
+        time.sleep(0.3)
+    for s in sites:
+        publish = ["--connect", proxy[0], "--clock-bind", f"tcp://127.0.0.1:{ports[s] + 1}"] if proxy else \
+            ["--bind", f"tcp://127.0.0.1:{ports[s]}"]
+        start(f"send-{s}", py + ["send", "--site", s, *publish, "--duration", str(args.duration + 2.0),
+                                 "--seed", str(args.seed + ord(s)), "--stats", str(out / f"send-{s}.json")]
+              + layout_args)
+    taps = [proxy[1]] if proxy else [f"tcp://127.0.0.1:{ports[s]}" for s in sites]
+    start("record", py + ["record", str(out / "session.gzr"), "--duration", str(args.duration + 1.0), "--force"]
+          + [x for ep in taps for x in ("--connect", ep)] + layout_args)
+    time.sleep(0.3)
+    for s in sites:
+        others = [o for o in sites if o != s]
+        if proxy:
+            inputs = ["--connect", proxy[1]] + [x for o in others for x in ("--clock", f"{o}=tcp://127.0.0.1:{ports[o] + 1}")]
+            head = []  # the viewer's own head pose reaches the receiver through the proxy too
+        else:
+            inputs = [x for o in others for x in ("--peer", f"{o}=tcp://127.0.0.1:{ports[o]}")]
+            head = ["--track-head", f"tcp://127.0.0.1:{ports[s]}"]
+        start(f"receive-{s}", py + ["receive", "--site", s, *inputs, *head, "--duration", str(args.duration),
+                                    "--width", str(args.width), "--height", str(args.height), "--fps", str(args.fps),
+                                    "--samples", "0", "--video", str(out / f"site-{s}.mp4"),
+                                    "--stats", str(out / f"receive-{s}.json"),
+                                    "--timeline", str(out / f"timeline-{s}.jsonl"), "--force"] + layout_args)
+
+
 def _run(argv: Sequence[str] | None) -> int:
     args = build_parser().parse_args(argv)
+    if args.sites == 3 and args.layout is None:
+        args.layout = "three-sites"
     layout = load_layout(args.layout)
-    for site in SITES:
-        layout.site(site)
+    sites = layout.site_ids()[: args.sites]
+    if len(sites) < args.sites:
+        raise Fatal(f"{layout.source} has {len(layout.sites)} sites; --sites {args.sites} needs as many")
     if not 2 <= args.duration <= 600:
         raise Fatal("--duration must be 2..600 seconds")
     out = Path(args.out)
-    outputs = [out / f"site-{s}.mp4" for s in SITES] + [out / "summary.json", out / "session.gzr"]
+    outputs = [out / f"site-{s}.mp4" for s in sites] + [out / "summary.json", out / "session.gzr"]
     existing = [str(p) for p in outputs if p.exists()]
     if existing and not args.force:
         raise Fatal(f"{out} already holds a demo ({existing[0]}); pass --force or choose --out")
     out.mkdir(parents=True, exist_ok=True)
     for p in outputs:
         p.unlink(missing_ok=True)
-    ports = {s: free_port_pair() for s in SITES}
-    py = [sys.executable, "-m", "gazelink"]
-    layout_args = ["--layout", args.layout] if args.layout else []
     procs: dict[str, subprocess.Popen[bytes]] = {}
     logs = {}
 
@@ -141,24 +188,11 @@ def _run(argv: Sequence[str] | None) -> int:
         logs[name] = open(out / f"{name}.log", "wb")  # noqa: SIM115
         procs[name] = subprocess.Popen(cmd, stdout=logs[name], stderr=subprocess.STDOUT)
 
-    print(f"demo: two sites on loopback for {args.duration:.0f} s -> {out}/", flush=True)
-    for s in SITES:
-        start(f"send-{s}", py + ["send", "--site", s, "--bind", f"tcp://127.0.0.1:{ports[s]}",
-                                 "--duration", str(args.duration + 2.0), "--seed", str(args.seed + ord(s)),
-                                 "--stats", str(out / f"send-{s}.json")] + layout_args)
-    start("record", py + ["record", str(out / "session.gzr"), "--duration", str(args.duration + 1.0), "--force"]
-          + [x for s in SITES for x in ("--connect", f"tcp://127.0.0.1:{ports[s]}")] + layout_args)
-    time.sleep(0.3)
-    for s in SITES:
-        other = next(o for o in SITES if o != s)
-        start(f"receive-{s}", py + ["receive", "--site", s, "--peer", f"{other}=tcp://127.0.0.1:{ports[other]}",
-                                    "--track-head", f"tcp://127.0.0.1:{ports[s]}",
-                                    "--duration", str(args.duration), "--width", str(args.width),
-                                    "--height", str(args.height), "--fps", str(args.fps), "--samples", "0",
-                                    "--video", str(out / f"site-{s}.mp4"), "--stats", str(out / f"receive-{s}.json"),
-                                    "--timeline", str(out / f"timeline-{s}.jsonl"), "--force"] + layout_args)
+    how = "through a proxy" if len(sites) > 2 else "peer to peer"
+    print(f"demo: {len(sites)} sites on loopback ({how}) for {args.duration:.0f} s -> {out}/", flush=True)
     t0 = time.monotonic()
     try:
+        _launch_session(args, sites, out, start)
         while any(p.poll() is None for p in procs.values()):
             elapsed = time.monotonic() - t0
             if sys.stdout.isatty():
@@ -181,30 +215,30 @@ def _run(argv: Sequence[str] | None) -> int:
         name = next(iter(failed))
         tail = (out / f"{name}.log").read_text(errors="replace").strip().splitlines()[-1:]
         raise Fatal(f"{name} exited with {failed[name]}: {tail[0] if tail else ''} (logs in {out})")
-    sites = {}
-    for s in SITES:
+    summary_sites = {}
+    for s in sites:
         sent = json.loads((out / f"send-{s}.json").read_text())
         recv = json.loads((out / f"receive-{s}.json").read_text())
-        sites[s] = {"sent_by_this_site": sent["sent"], "received_from_others": recv["received"], "dropped": recv["dropped"],
-                    "decode_errors": recv["dropped_total"], "blink_events_received": recv["blink_events"],
-                    "missed_blinks": recv["missed_blinks"], "one_way_latency_ms": recv["one_way_latency_ms"],
-                    "clock_offset_ns": recv["clock_offset_ns"], "render_ms": recv["render_ms"],
-                    "frames": recv["frames"], "late_frames": recv["late_frames"],
-                    "video": str(out / f"site-{s}.mp4")}
+        summary_sites[s] = {
+            "sent_by_this_site": sent["sent"], "received_from_others": recv["received"], "dropped": recv["dropped"],
+            "decode_errors": recv["dropped_total"], "blink_events_received": recv["blink_events"],
+            "missed_blinks": recv["missed_blinks"], "one_way_latency_ms": recv["one_way_latency_ms"],
+            "clock_offset_ns": recv["clock_offset_ns"], "render_ms": recv["render_ms"],
+            "frames": recv["frames"], "late_frames": recv["late_frames"], "video": str(out / f"site-{s}.mp4")}
     names = {s.id: s.display_name for s in layout.sites}
-    sheet = contact_sheet(out, args.fps, names)
-    summary = {"duration_s": args.duration, "sites": sites, "contact_sheet": str(sheet),
-               "recording": str(out / "session.gzr"),
+    sheet = contact_sheet(out, args.fps, names, sites)
+    summary = {"duration_s": args.duration, "sites": summary_sites, "contact_sheet": str(sheet),
+               "recording": str(out / "session.gzr"), "layout": layout.source,
                "notes": "one_way_latency_ms: sender capture -> receiver loop takes the message "
                         "(clock offset estimated NTP-style; includes waiting while a frame renders)"}
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
-    for s, info in sites.items():
+    for s, info in summary_sites.items():
         lat = info["one_way_latency_ms"] or {}
         print(f"site {s}: sent {sum(info['sent_by_this_site'].values())} "
               f"received {sum(info['received_from_others'].values())} "
               f"dropped {info['decode_errors']} latency p50 {lat.get('p50', float('nan')):.2f} ms "
               f"p99 {lat.get('p99', float('nan')):.2f} ms")
-    print(f"videos:        {out / 'site-a.mp4'}  {out / 'site-b.mp4'}")
+    print(f"videos:        {'  '.join(str(out / f'site-{s}.mp4') for s in sites)}")
     print(f"contact sheet: {sheet}")
     print(f"summary:       {out / 'summary.json'}")
     print(f"recording:     {out / 'session.gzr'}")

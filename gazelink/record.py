@@ -11,7 +11,7 @@ import logging
 import time
 from collections.abc import Sequence
 
-from protocol.layout import LayoutError, default_layout_text, load_layout
+from protocol.layout import LayoutError, load_layout
 from protocol.recording import FORMAT_VERSION, RecordingError, RecordingWriter
 from protocol.settings import Fatal, StopFlag, configure_logging, env_default, log_effective, run_command
 from protocol.transport import Tap
@@ -39,11 +39,10 @@ def _run(argv: Sequence[str] | None) -> int:
     if not 0 <= args.duration < 1e7:
         raise Fatal("--duration must be a number of seconds >= 0")
     layout = load_layout(args.layout)
-    layout_text = default_layout_text() if args.layout is None else open(args.layout, encoding="utf-8").read()
     log_effective("record", {"output": args.output, "connect": args.connect, "duration": args.duration or "until stopped"})
     clock = time.monotonic_ns
     meta = {"tool": "gazelink record", "created_unix": time.time(), "layout_source": layout.source,
-            "layout_toml": layout_text, "endpoints": args.connect, "clock": "CLOCK_MONOTONIC ns"}
+            "layout_toml": layout.text, "endpoints": args.connect, "clock": "CLOCK_MONOTONIC ns"}
     writer = RecordingWriter(args.output, meta, force=args.force, clock=clock)
     tap = Tap(args.connect, clock=clock)
     stop = StopFlag().install()

@@ -9,7 +9,7 @@ from __future__ import annotations
 import math
 import re
 import tomllib
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -86,6 +86,7 @@ class SessionLayout:
     seats: tuple[Seat, ...]
     sites: tuple[Site, ...]
     source: str
+    text: str = ""  # the TOML it was read from (recordings store it)
 
     def site(self, site_id: str) -> Site:
         for site in self.sites:
@@ -130,7 +131,7 @@ def parse_layout(text: str, source: str = "<layout>") -> SessionLayout:
     except tomllib.TOMLDecodeError as exc:
         raise LayoutError(f"{source}: not valid TOML: {exc}") from None
     try:
-        return _layout_from(doc, source)
+        return replace(_layout_from(doc, source), text=text)
     except LayoutError as exc:
         raise LayoutError(f"{source}: {exc}") from None
 
@@ -181,13 +182,23 @@ def _layout_from(doc: dict[str, Any], source: str) -> SessionLayout:
 
 
 def default_layout_text() -> str:
-    return resources.files("protocol").joinpath("default_session.toml").read_text(encoding="utf-8")
+    return bundled_layout_text("default")
+
+
+#: Layouts that ship with gazelink, by the name `--layout` accepts instead of a path.
+BUNDLED_LAYOUTS = {"default": "default_session.toml", "three-sites": "three_sites.toml"}
+
+
+def bundled_layout_text(name: str) -> str:
+    return resources.files("protocol").joinpath(BUNDLED_LAYOUTS[name]).read_text(encoding="utf-8")
 
 
 def load_layout(path: str | Path | None = None) -> SessionLayout:
-    """The layout from `path`, or the bundled default when `path` is None."""
+    """The layout from `path`, a bundled one by name (see BUNDLED_LAYOUTS), or the default."""
     if path is None:
         return parse_layout(default_layout_text(), "default_session.toml")
+    if str(path) in BUNDLED_LAYOUTS and not Path(path).exists():
+        return parse_layout(bundled_layout_text(str(path)), BUNDLED_LAYOUTS[str(path)])
     p = Path(path)
     try:
         text = p.read_text(encoding="utf-8")

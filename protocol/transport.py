@@ -326,3 +326,41 @@ class ClockClient:
 
     def close(self) -> None:
         self._sock.close()
+
+
+class Proxy:
+    """ZeroMQ's own XSUB/XPUB forwarding for N sites: senders connect their PUB to `xsub`,
+    receivers their SUBs to `xpub`; subscriptions flow upstream, frames downstream, untouched.
+    `run()` is zmq.proxy driven by a poll loop so that it can stop."""
+
+    def __init__(self, xsub: str, xpub: str, *, context: zmq.Context | None = None) -> None:
+        self._ctx = context or zmq.Context.instance()
+        self._front = self._ctx.socket(zmq.XSUB)
+        self._back = self._ctx.socket(zmq.XPUB)
+        for sock in (self._front, self._back):
+            _linger(sock)
+        self._back.setsockopt(zmq.SNDHWM, PUB_HWM)
+        _attach(self._front, xsub, bind=True)
+        _attach(self._back, xpub, bind=True)
+        self.xsub = self._front.getsockopt_string(zmq.LAST_ENDPOINT)
+        self.xpub = self._back.getsockopt_string(zmq.LAST_ENDPOINT)
+        self.forwarded = 0
+
+    def run(self, should_stop: Callable[[], bool], poll_ms: int = 50) -> None:
+        poller = zmq.Poller()
+        poller.register(self._front, zmq.POLLIN)
+        poller.register(self._back, zmq.POLLIN)
+        while not should_stop():
+            for sock, _ in poller.poll(poll_ms):
+                other = self._back if sock is self._front else self._front
+                while True:
+                    try:
+                        parts = sock.recv_multipart(zmq.NOBLOCK)
+                    except zmq.Again:
+                        break
+                    other.send_multipart(parts)
+                    self.forwarded += sock is self._front
+
+    def close(self) -> None:
+        self._front.close()
+        self._back.close()

@@ -86,14 +86,24 @@ def _angle_deg(a: np.ndarray, b: np.ndarray) -> float:
     return math.degrees(math.acos(max(-1.0, min(1.0, c))))
 
 
+LOOKING_AT_DEG = 3.0
+
+
 def timeline_entry(session: Session, t_s: float, now_ns: int, viewer: np.ndarray) -> dict[str, object]:
+    """Per avatar: its gaze target, both eyes' angle to the viewer's eyes, the lids, and whom
+    its lines of sight actually meet ("you", another site, or "")."""
     out: dict[str, object] = {}
+    others = {site: scene.eye_centres_room(st, session.model).mean(axis=0) for site, st in session.avatars.items()}
     for site, st in session.avatars.items():
         dirs = animation.eye_directions(st, session.model.eye_centres)
         centres = scene.eye_centres_room(st, session.model)
-        err = [_angle_deg(d, viewer - c) for d, c in zip(dirs, centres, strict=True)]
+        candidates = {"you": viewer} | {k: v for k, v in others.items() if k != site}
+        worst = {name: max(_angle_deg(d, point - c) for d, c in zip(dirs, centres, strict=True))
+                 for name, point in candidates.items()}
+        best = min(worst, key=worst.__getitem__)
         out[site] = {"target": st.gaze.target if st.gaze else None,
-                     "gaze_to_viewer_deg": [round(e, 3) for e in err],
+                     "gaze_to_viewer_deg": [round(_angle_deg(d, viewer - c), 3) for d, c in zip(dirs, centres, strict=True)],
+                     "looking_at": best if worst[best] < LOOKING_AT_DEG else "",
                      "lids": [round(w, 3) for w in animation.lid_weights(st, now_ns)],
                      "stale": animation.is_stale(st, now_ns)}
     return {"t": round(t_s, 4), "avatars": out}

@@ -78,3 +78,23 @@ def test_demo_refuses_to_overwrite_without_force(demo):
     run = subprocess.run([sys.executable, "-m", "gazelink", "demo", "--out", str(out), "--duration", "2"],
                          capture_output=True, text=True, timeout=60)
     assert run.returncode == 2 and "--force" in run.stderr and "Traceback" not in run.stderr
+
+
+def test_three_sites_meet_at_a_proxy_and_see_whom_the_others_look_at(tmp_path):
+    run = subprocess.run([sys.executable, "-m", "gazelink", "demo", "--sites", "3", "--out", str(tmp_path),
+                          "--duration", "6"], capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0, run.stdout + run.stderr
+    assert "through a proxy" in run.stdout
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert set(summary["sites"]) == {"a", "b", "c"}
+    seen_pairs = set()
+    for site in ("a", "b", "c"):
+        info = summary["sites"][site]
+        assert info["decode_errors"] == 0 and info["received_from_others"]["gaze"] > 200  # from two sites
+        for line in (tmp_path / f"timeline-{site}.jsonl").read_text().splitlines():
+            for other, av in json.loads(line)["avatars"].items():
+                if av["looking_at"]:
+                    seen_pairs.add((site, other, av["looking_at"]))
+    # at each site someone looks at the viewer, and a third party's gaze at another is visible
+    assert {s for s, _, who in seen_pairs if who == "you"} == {"a", "b", "c"}
+    assert any(who not in ("you", "") for _, _, who in seen_pairs)

@@ -104,3 +104,33 @@ def test_curve_encrypted_stream_needs_the_server_key():
     finally:
         for s in (good, plain, pub):
             s.close()
+
+
+def test_proxy_forwards_subscriptions_up_and_frames_down():
+    import threading
+
+    from protocol.transport import Proxy
+
+    proxy = Proxy("tcp://127.0.0.1:*", "tcp://127.0.0.1:*")
+    stop = threading.Event()
+    thread = threading.Thread(target=proxy.run, args=(stop.is_set,), daemon=True)
+    thread.start()
+    pub_a = Publisher(proxy.xsub, bind=False)
+    pub_b = Publisher(proxy.xsub, bind=False)
+    sub = Subscriber([proxy.xpub])
+    sub.follow("a")
+    sub.follow("b")
+    try:
+        sites = set()
+        for i in range(200):
+            pub_a.send(codec.encode_frame("a", gaze(i % 50), i, i))
+            pub_b.send(codec.encode_frame("b", gaze(i % 50), i, i))
+            sites |= {codec.decode_frame(r.data).site_id for r in sub.poll(5)}
+            if sites == {"a", "b"}:
+                break
+    finally:
+        stop.set()
+        thread.join(timeout=5)
+        for s in (pub_a, pub_b, sub, proxy):
+            s.close()
+    assert sites == {"a", "b"} and proxy.forwarded > 0
