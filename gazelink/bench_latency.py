@@ -1,7 +1,8 @@
 """`gazelink bench latency`: software-added latency, per stage, across real processes.
 
 A sender process reads a 640×480 video (decoded up front: a camera hands over a frame already
-in memory), runs the estimator on each frame at the given rate, encodes and publishes; a receiver
+in memory), runs the sender's whole estimator (landmarks, head pose, lids, blinks, gaze rays,
+fixation filter, room resolution) on each frame at the given rate, encodes and publishes; a receiver
 process (another process) receives, animates, renders 1280×720 headless and reads the frame back.
 Every sample is stamped at each stage on CLOCK_MONOTONIC:
 
@@ -42,70 +43,33 @@ S = 1_000_000_000
 
 # ------------------------------------------------------------------ the test clip
 
-def make_clip(path: Path, frames: int = 90, size: tuple[int, int] = (640, 480)) -> Path:
-    """A 640×480 lossless clip of our avatar as a webcam 60 cm in front of it would see it,
-    looking around and blinking (so the estimator does its full work)."""
+def make_clip(path: Path, frames: int = 90) -> Path:
+    """A 640×480 lossless clip of site b's participant as its webcam sees them (the avatar,
+    rendered through the simulated camera), looking around the room and blinking, so that the
+    estimator does all of its work on every frame."""
     import cv2
 
+    from gazelink.camera_sim import WebcamSimulator
     from models.gltf import load_default_avatar
     from protocol.layout import load_layout
-    from protocol.messages import BlinkEvent, Eyes, GazeState, TrackingState
-    from receiver import animation, scene
-    from receiver.render import Renderer
-    from receiver.viewpoint import camera_view
+    from sender.camera_config import CameraConfig
 
     layout = load_layout()
-    model = load_default_avatar()
-    w, h = size
-    r = Renderer(w, h, scene.scene_meshes(layout, model), samples=4, eye=model.eye)
-    state = scene.seat_state(layout, "b")
-    face = np.asarray(layout.site("b").seat.eyes)
-    facing = layout.site("b").seat.facing
-    cam = face + facing * 0.6
-    right = np.cross(-facing, [0.0, 1.0, 0.0])  # the camera's right, looking back at the face
-    proj, view = camera_view(cam, np.column_stack([right, [0.0, 1.0, 0.0], facing]), 60.0, w, h)
-    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"FFV1"), 30, (w, h))
+    site = layout.site("b")
+    sim = WebcamSimulator(layout, "b", load_default_avatar(), CameraConfig())
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"FFV1"), 30, (640, 480))
     if not writer.isOpened():
         raise Fatal(f"cannot write {path} (FFV1)")
+    eyes = np.asarray(site.seat.eyes)
+    right = np.cross(site.seat.facing, [0.0, 1.0, 0.0])
     for i in range(frames):
-        t = i * S // 30
-        target = cam + right * 0.15 * np.sin(i / 9) + np.array([0, 0.05 * np.cos(i / 13), 0])
-        state = animation.on_gaze(state, GazeState(tuple(target), 1.0, 1.0, 1.0, TrackingState.FIXATION, "", 0), t)
-        if i % 45 == 20:
-            state = animation.on_blink(state, BlinkEvent(t, 200_000_000, Eyes.BOTH, i // 45 + 1), t)
-        state = animation.advance(state, t, target)
-        r.render(scene.room_items() + scene.avatar_items(state, model, t), proj, view, cam)
-        writer.write(cv2.cvtColor(r.read(), cv2.COLOR_RGB2BGR))
+        target = eyes + site.seat.facing * 0.7 + right * 0.2 * np.sin(i / 9) + np.array([0, 0.06 * np.cos(i / 13), 0])
+        lid = 0.05 if i % 45 in (20, 21, 22) else 1.0
+        frame, _ = sim.render(eyes, site.seat.head_rotation, target, (lid, lid))
+        writer.write(frame)
     writer.release()
-    r.release()
+    sim.release()
     return path
-
-
-# ------------------------------------------------------------------ the estimator stand-in
-
-class LandmarkGaze:
-    """The landmark stage (detector, face mesh, both irises) turned into a gaze state. Until the
-    full estimator lands this is what runs inside the measurement; its cost dominates."""
-
-    def __init__(self, site_fixation: tuple[float, float, float], target: str) -> None:
-        from sender.landmarks import load_landmarker
-
-        self._landmarker = load_landmarker()
-        self._previous = None
-        self._fixation = site_fixation
-        self._target = target
-
-    def __call__(self, frame: np.ndarray):  # -> GazeState
-        from protocol.messages import GazeState, TrackingState
-
-        est = self._landmarker.estimate(frame, self._previous)
-        self._previous = est
-        if est.face is None:
-            return GazeState(self._fixation, 1.0, 1.0, 0.0, TrackingState.LOST, "", 0)
-        left, right = est.face.eye_openness()
-        clip = lambda v: float(min(max(v, 0.0), 1.0))  # noqa: E731
-        return GazeState(self._fixation, clip(left), clip(right), clip(est.face.score), TrackingState.TRACKING,
-                         self._target, 0)
 
 
 # ------------------------------------------------------------------ roles
@@ -124,8 +88,12 @@ def run_sender(args: argparse.Namespace) -> int:
     import cv2
 
     from protocol.layout import load_layout
+    from protocol.messages import GazeState
     from protocol.transport import ClockServer, Publisher
+    from sender.camera_config import CameraConfig
     from sender.encoder import Encoder
+    from sender.estimator import GazeEstimator
+    from sender.landmarks import load_landmarker
 
     cap = cv2.VideoCapture(args.video)
     frames = []
@@ -137,7 +105,7 @@ def run_sender(args: argparse.Namespace) -> int:
     if not frames:
         raise Fatal(f"{args.video}: no frames could be read")
     layout = load_layout()
-    estimator = LandmarkGaze(layout.site("a").seat.eyes, "a")
+    estimator = GazeEstimator(load_landmarker(), CameraConfig(), layout, "b")
     curve = _keys(args) if args.curve else None
     pub = Publisher(args.endpoint, curve=curve)
     server = ClockServer(args.clock_endpoint)
@@ -154,13 +122,14 @@ def run_sender(args: argparse.Namespace) -> int:
         while (left := due - clock()) > 0:
             server.serve(timeout_ms=max(0, min(5, left // 1_000_000)))
         t_frame = clock()
-        gaze = estimator(frames[i % len(frames)])
+        result = estimator.process(frames[i % len(frames)], t_frame)
         t_est = clock()
-        data = enc.encode(gaze, t_frame)
+        data = [enc.encode(m, t_frame) for m in result.messages]  # blinks, gaze, head
         t_enc = clock()
-        pub.send(data)
+        for d in data:
+            pub.send(d)
         t_pub = clock()
-        rows.append((i, t_frame, t_est, t_enc, t_pub))
+        rows.append((enc.sequence(GazeState) - 1, t_frame, t_est, t_enc, t_pub))
         if i % int(args.rate) == 0:
             rss.append(((t_frame - start) / S, _rss_mb()))
         i += 1

@@ -19,6 +19,10 @@ class Encoder:
         self._seq[body.TYPE] = (seq + 1) % 2**32
         return codec.encode_frame(self.site_id, body, seq, capture_ns)
 
+    def sequence(self, body_type: type[Body]) -> int:
+        """The next sequence number of this message type (how many were sent, mod 2**32)."""
+        return self._seq[body_type.TYPE]
+
     @property
     def sent(self) -> dict[str, int]:
         return {t.name.lower(): n for t, n in sorted(self._seq.items())}
