@@ -61,6 +61,9 @@ ensure_venv() {
     echo "run.sh: installing gazelink and its dependencies into .venv"
     .venv/bin/python -m pip install -q --upgrade pip
     .venv/bin/python -m pip install -q -e ".[test,window]"
+    # the fast inference backend is optional: without it the sender runs on onnxruntime
+    .venv/bin/python -m pip install -q -e ".[fast]" ||
+      echo "run.sh: OpenVINO is not installable here; the sender will use onnxruntime (slower)" >&2
     echo "$want" > "$stamp"
   fi
 }
