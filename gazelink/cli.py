@@ -18,6 +18,7 @@ commands:
   import    turn such a CSV file (e.g. from another eye tracker) into a recording
   proxy     where N sites meet (ZeroMQ XSUB/XPUB forwarding)
   bench     benchmarks: `gazelink bench latency` (per-stage latency across processes)
+  study     the paper's eye-contact experiment: people in a window, or the model observer
 
 gazelink COMMAND --help tells more."""
 
@@ -34,6 +35,7 @@ COMMANDS: dict[str, str] = {
     "import": "gazelink.csv_import",
     "bench": "gazelink.bench",
     "proxy": "gazelink.proxy",
+    "study": "gazelink.study",
 }
 
 
