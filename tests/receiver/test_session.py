@@ -54,3 +54,24 @@ def test_head_pose_and_blinks_reach_the_avatar():
     av = s.avatars["b"]
     assert np.allclose(av.head_position, (0.1, 1.25, -0.35)) and len(av.blinks) == 1
     assert s.summary()["blink_events"] == 1
+
+
+def test_gaze_at_the_viewer_lands_on_the_viewers_tracked_eyes():
+    from receiver import scene
+    from receiver.cli import viewer_eye_display
+    from receiver.stereo import eye_to_room
+    from receiver.viewpoint import Screen
+
+    s = Session(LAYOUT, "a", MODEL)
+    site = LAYOUT.site("a")
+    centre, rot = site.display_pose()
+    screen = Screen(site.display.width, site.display.height, centre, rot)
+    tracked = np.asarray(site.seat.eyes) + np.array([0.08, -0.03, 0.05])  # the viewer leaned
+    s.handle(frame(HeadPose(tuple(tracked), (0.0, 0.0, 1.0, 0.0)), site="a"), 0)  # our own sender
+    s.handle(frame(GazeState((0.0, 1.2, 0.35), 1.0, 1.0, 1.0, TrackingState.FIXATION, "a", 0)), 0)
+    viewer = eye_to_room(screen, viewer_eye_display(screen, s.viewer_eyes, site.default_viewer_eye()))
+    assert np.allclose(viewer, tracked)
+    goal = scene.resolve_goal(s.avatars["b"], "a", viewer, {}, MODEL)
+    assert np.allclose(goal, tracked)  # not the seat, not the message's fixation: the live eyes
+    behind = np.asarray(centre) - rot[:, 2] * 0.1  # a bogus pose behind the screen is ignored
+    assert np.allclose(viewer_eye_display(screen, behind, site.default_viewer_eye()), site.default_viewer_eye())
