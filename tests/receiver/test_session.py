@@ -67,7 +67,7 @@ def test_gaze_at_the_viewer_lands_on_the_viewers_tracked_eyes():
     centre, rot = site.display_pose()
     screen = Screen(site.display.width, site.display.height, centre, rot)
     tracked = np.asarray(site.seat.eyes) + np.array([0.08, -0.03, 0.05])  # the viewer leaned
-    s.handle(frame(HeadPose(tuple(tracked), (0.0, 0.0, 1.0, 0.0)), site="a"), 0)  # our own sender
+    s.handle(frame(HeadPose(tuple(map(float, tracked)), (0.0, 0.0, 1.0, 0.0)), site="a"), 0)  # our own sender
     s.handle(frame(GazeState((0.0, 1.2, 0.35), 1.0, 1.0, 1.0, TrackingState.FIXATION, "a", 0)), 0)
     viewer = eye_to_room(screen, viewer_eye_display(screen, s.viewer_eyes, site.default_viewer_eye()))
     assert np.allclose(viewer, tracked)
