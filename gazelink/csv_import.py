@@ -32,7 +32,7 @@ def _run(argv: Sequence[str] | None) -> int:
     args = build_parser().parse_args(argv)
     configure_logging(args.verbose)
     layout = load_layout(args.layout)
-    layout_text = load_layout(args.layout).text
+    layout_text = layout.text
     try:
         with open(args.csv, newline="", encoding="utf-8") as f:
             reader = csv.reader(f)
