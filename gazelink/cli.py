@@ -16,6 +16,7 @@ commands:
   replay    republish a recording's frames, byte for byte, with their original timing
   export    write a recording's gaze, blink and head samples to a CSV file
   import    turn such a CSV file (e.g. from another eye tracker) into a recording
+  calibrate fit a per-user gaze correction (targets in a window, or a recorded video)
   proxy     where N sites meet (ZeroMQ XSUB/XPUB forwarding)
   bench     benchmarks: `gazelink bench latency` (per-stage latency across processes)
   study     the paper's eye-contact experiment: people in a window, or the model observer
@@ -33,6 +34,7 @@ COMMANDS: dict[str, str] = {
     "replay": "gazelink.replay",
     "export": "gazelink.csv_export",
     "import": "gazelink.csv_import",
+    "calibrate": "gazelink.calibrate",
     "bench": "gazelink.bench",
     "proxy": "gazelink.proxy",
     "study": "gazelink.study",

@@ -33,9 +33,9 @@ from sender.calibration import Profile, metres_to_degrees
 from sender.camera_config import CameraConfig
 from sender.capture import HidSample
 from sender.fixation import FixationParams, FixationTracker
-from sender.gaze import EyeModel, Ray, combined_ray, eye_rays, ray_through, screen_hit
+from sender.gaze import EyeModel, Ray, combined_ray, eye_rays, plausible_eye, ray_through, screen_hit
 from sender.head_pose import HeadEstimate, HeadPoseEstimator, PoseParams
-from sender.landmarks import Detection, Eye, Face, Landmarker, LandmarkEstimate, Stage
+from sender.landmarks import Detection, Face, Landmarker, LandmarkEstimate, Stage
 from sender.lids import FACE_MESH_EYES, IRIS_CONTOUR, EyeContour, LidEstimator, LidParams, contour_from_landmarks
 from sender.room_hit import Hit, cast, on_screen_point, room_scene, seat_poses
 from sender.snapping import SnapParams, SnapResult, TargetSnapper, degrees_to_metres
@@ -243,9 +243,11 @@ class GazeEstimator:
             rays = eye_rays(head.camera, self.camera,
                             None if le is None else le.iris_center, None if re_ is None else re_.iris_center,
                             self.config.eye,
-                            corners_left_px=None if le is None else _corners(le),
-                            corners_right_px=None if re_ is None else _corners(re_))
-            ray_cam = combined_ray(rays, head.camera, step.trusted)
+                            aperture_left_px=None if le is None else le.lid_contour[:, :2],
+                            aperture_right_px=None if re_ is None else re_.lid_contour[:, :2])
+            usable = (step.trusted[0] and le is not None and plausible_eye(le.lid_contour, le.iris_center),
+                      step.trusted[1] and re_ is not None and plausible_eye(re_.lid_contour, re_.iris_center))
+            ray_cam = combined_ray(rays, head.camera, usable)
             if ray_cam is not None:
                 c_pos, c_rot = self.pose.cam_in_display
                 raw = screen_hit(ray_cam.transformed(c_pos, c_rot))
@@ -313,11 +315,6 @@ class GazeEstimator:
         del sample
         stamps["end"] = self._timer()
         return FrameResult(t_ns, gaze, (), None, estimate, snap=snap, timings=_fill(stamps))
-
-
-def _corners(eye: Eye) -> np.ndarray:
-    """The eye's two corners (outer, inner) from the iris model's lid contour, pixels."""
-    return np.asarray(eye.contour[(0, 8), :2], np.float64)
 
 
 def _unit(x: float) -> float:

@@ -13,12 +13,14 @@ at a steep angle) the closest point on the ray, pushed onto the sphere, stands i
 Where the eyeball centre is: the head pose places the model's centres, but a rigid fit to the
 whole face lets the eye region move by a few millimetres (a pitch error of a few degrees swings
 the eyes about the nose and mouth), and a millimetre is ~6° of gaze at this radius. So each
-centre is anchored on its own eye instead: the midpoint of the eye's two corners (from the iris
-model's contour — the same crop as the iris, so the crop's placement errors cancel) is
-back-projected to the depth the head pose gives it, and the centre lies `corner_offset` from it
-in the head frame (rotated by the head pose: ~3.5 mm behind the corners and 1 mm above their
-midpoint — the canthi lie in front of the eyeball's equator). `anchor_weight` blends the
-anchored centre (1) with the head-pose centre (0).
+centre is anchored on its own eye instead: the centroid of the eye's 16 lid-contour points
+(from the iris model — the same crop as the iris, so the crop's placement errors cancel; the
+centroid of 16 points is steadier than the two corners) is back-projected to the depth the head
+pose gives it, and the centre lies `aperture_offset` from it in the head frame (rotated by the
+head pose): the lid aperture sits in front of the eyeball's equator, about 4 mm ahead of the
+centre and 1.5 mm below it. On our rendered avatar this halves the per-eye error of the
+head-pose centre (bench/bench_accuracy.py). `anchor_weight` blends the anchored centre (1) with
+the head-pose centre (0).
 
 Only directions travel between frames: rays are mapped camera → display with the camera's
 configured pose. Two eyes are combined by averaging the *trusted* eyes' directions
@@ -47,19 +49,19 @@ class EyeModel:
         (0.0315, 0.0, 0.0), (-0.0315, 0.0, 0.0))
     #: Distance from the eyeball centre to the plane of the limbus (the iris centre), metres.
     iris_depth: float = 0.0105
-    #: The eyeball centre relative to the midpoint of that eye's corners, head frame, metres;
-    #: for the left eye (the right eye's is mirrored in x).
-    corner_offset: tuple[float, float, float] = (0.0, 0.001, -0.0035)
+    #: The eyeball centre relative to the centroid of that eye's lid contour, head frame,
+    #: metres; for the left eye (the right eye's is mirrored in x).
+    aperture_offset: tuple[float, float, float] = (0.0, 0.0015, -0.004)
     #: 1: the centre anchored on the eye corners; 0: from the head pose alone.
-    anchor_weight: float = 1.0
+    anchor_weight: float = 0.5
 
     def __post_init__(self) -> None:
         if not 0.003 <= self.iris_depth <= 0.02:
             raise ValueError("iris_depth must be within 3 .. 20 mm")
         if not 0.0 <= self.anchor_weight <= 1.0:
             raise ValueError("anchor_weight must be within 0 .. 1")
-        if max(abs(v) for v in self.corner_offset) > 0.02:
-            raise ValueError("corner_offset: at most 20 mm in each axis")
+        if max(abs(v) for v in self.aperture_offset) > 0.02:
+            raise ValueError("aperture_offset: at most 20 mm in each axis")
 
     def centres_array(self) -> np.ndarray:
         return np.asarray(self.centres, np.float64)
@@ -116,15 +118,15 @@ class EyeRays:
 
 
 def eyeball_centres(pose: CameraPose, camera: CameraConfig, model: EyeModel,
-                    corners_left_px: np.ndarray | None = None,
-                    corners_right_px: np.ndarray | None = None) -> np.ndarray:
+                    aperture_left_px: np.ndarray | None = None,
+                    aperture_right_px: np.ndarray | None = None) -> np.ndarray:
     """(2, 3) eyeball centres (left, right) in the camera frame: from the head pose, anchored on
-    each eye's corner midpoint where its corners are given ((2, 2) pixels: the two corners)."""
+    each eye's lid aperture where its lid contour is given ((N, 2) pixels)."""
     centres = pose.to_camera(model.centres_array())
     if model.anchor_weight == 0.0:
         return centres
-    offset = np.asarray(model.corner_offset, np.float64)
-    for i, corners in enumerate((corners_left_px, corners_right_px)):
+    offset = np.asarray(model.aperture_offset, np.float64)
+    for i, corners in enumerate((aperture_left_px, aperture_right_px)):
         if corners is None:
             continue
         off = offset * (1.0 if i == 0 else -1.0, 1.0, 1.0)
@@ -138,10 +140,11 @@ def eyeball_centres(pose: CameraPose, camera: CameraConfig, model: EyeModel,
 
 def eye_rays(pose: CameraPose, camera: CameraConfig, iris_left_px: np.ndarray | None,
              iris_right_px: np.ndarray | None, model: EyeModel = EyeModel(), *,
-             corners_left_px: np.ndarray | None = None,
-             corners_right_px: np.ndarray | None = None) -> EyeRays:
-    """Each eye's gaze ray from its eyeball centre through its back-projected iris centre."""
-    centres = eyeball_centres(pose, camera, model, corners_left_px, corners_right_px)
+             aperture_left_px: np.ndarray | None = None,
+             aperture_right_px: np.ndarray | None = None) -> EyeRays:
+    """Each eye's gaze ray from its eyeball centre through its back-projected iris centre
+    (`aperture_*_px`: that eye's lid contour, to anchor its centre on)."""
+    centres = eyeball_centres(pose, camera, model, aperture_left_px, aperture_right_px)
     rays: list[Ray | None] = []
     misses = 0
     pixels = [p for p in (iris_left_px, iris_right_px) if p is not None]
@@ -155,6 +158,19 @@ def eye_rays(pose: CameraPose, camera: CameraConfig, iris_left_px: np.ndarray | 
         v = point - centre
         rays.append(Ray(centre, v / np.linalg.norm(v)))
     return EyeRays(rays[0], rays[1], misses)
+
+
+def plausible_eye(lid_contour_px: np.ndarray, iris_px: np.ndarray) -> bool:
+    """A sanity check on one eye's landmarks: the iris centre lies within the eye's lid contour
+    widened by half its height, and the contour is wider than it is tall (the iris model
+    sometimes settles on the brow in a small, far face)."""
+    c = np.asarray(lid_contour_px, np.float64)[:, :2]
+    lo, hi = c.min(axis=0), c.max(axis=0)
+    w, h = hi - lo
+    if not (np.all(np.isfinite(c)) and w > 1.0 and h < w):
+        return False
+    margin = np.array([0.1 * w, 0.5 * h + 1.0])
+    return bool(np.all(iris_px >= lo - margin) and np.all(iris_px <= hi + margin))
 
 
 def combined_ray(rays: EyeRays, pose: CameraPose, trusted: tuple[bool, bool]) -> Ray | None:

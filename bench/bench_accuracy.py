@@ -1,0 +1,221 @@
+"""Accuracy of the estimator on ground truth: our receiver renders our avatar with known head poses,
+fixations and blinks as site a's webcam would see it (bench/make_test_clips.py), and the frames
+go through the full estimator as if from a camera.
+
+    .venv/bin/python bench/bench_accuracy.py [--quick] [--out bench/results/accuracy.json]
+
+Reports (and writes as JSON):
+- gaze: the angular error per frame, seen from the true eye midpoint, between the estimated and
+  the true on-screen gaze point — median and p90, before calibration, after it (the user's
+  profile, fitted by gazelink.calibrate's code on the nine-target clip at the rest pose, applied
+  to every condition), and after calibration and the fixation filter (the first frame of each
+  fixation, the saccade's, left out); per head yaw, distance and lighting too; frames without an
+  estimate are counted;
+- head pose: rotation error (degrees) and eye-midpoint position error (mm);
+- blinks: precision, recall and F1 of the published blink events against the rendered blinks,
+  and the onset delay in frames (event frame − the first frame the rendered lid is half shut);
+- snapping: with the profile, the share of frames whose published target is the remote
+  participant while looking at their eyes on screen, and while looking 10–15 cm away (the first
+  two frames after each change of gaze left out: the eyes are in flight).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import platform
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import make_test_clips as sets  # noqa: E402
+
+from gazelink import clips  # noqa: E402
+from gazelink.calibrate import Collector, fit_profile  # noqa: E402
+from gazelink.camera_sim import head_rotation  # noqa: E402
+from sender.estimator import GazeEstimator  # noqa: E402
+from sender.head_pose import rotation_angle_deg  # noqa: E402
+from sender.landmarks import load_landmarker  # noqa: E402
+
+
+def angle_error_deg(eye: np.ndarray, est: tuple[float, float] | None, true: tuple[float, float]) -> float:
+    if est is None:
+        return math.nan
+    a = np.array([est[0], est[1], 0.0]) - eye
+    b = np.array([true[0], true[1], 0.0]) - eye
+    c = float(a @ b / (np.linalg.norm(a) * np.linalg.norm(b)))
+    return math.degrees(math.acos(max(-1.0, min(1.0, c))))
+
+
+def stats(values: list[float]) -> dict[str, float]:
+    v = np.asarray([x for x in values if math.isfinite(x)], np.float64)
+    missing = len(values) - len(v)
+    if len(v) == 0:
+        return {"n": 0, "missing": missing}
+    return {"n": int(len(v)), "missing": int(missing), "median": float(np.median(v)),
+            "p90": float(np.percentile(v, 90)), "mean": float(v.mean())}
+
+
+def run_clip(estimator: GazeEstimator, sim, clip: sets.Clip) -> list:
+    results = []
+    for i, (frame, _) in enumerate(clips.render(sim, clip.shots)):
+        results.append(estimator.process(frame, int(i * 1e9 / sets.FPS)))
+    return results
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--quick", action="store_true", help="a smaller set (for a quick look)")
+    ap.add_argument("--backend", default="auto")
+    ap.add_argument("--out", type=Path, default=Path("bench/results/accuracy.json"))
+    args = ap.parse_args(argv)
+    t_start = time.time()
+    layout, sim = sets.layout_and_sim()
+    site = layout.site(sets.SITE)
+    landmarker = load_landmarker(args.backend)
+
+    def estimator(profile=None) -> GazeEstimator:
+        return GazeEstimator(landmarker, sets.CAMERA, layout, sets.SITE, profile)
+
+    # --- calibration, at the rest pose, through gazelink calibrate's own code
+    cal = sets.calibration_clip(layout)
+    samples = Collector()
+    for i, r in enumerate(run_clip(estimator(), sim, cal)):
+        samples.add(int(i * 1e9 / sets.FPS), r)
+    profile, cal_report = fit_profile(sets.calibration_targets(), samples, 0, "avatar", site)
+    print(f"calibration: {profile.correction.model.value}, LOO {cal_report['loo_rms_deg']:.2f}° RMS, "
+          f"{cal_report['targets_used']} targets")
+
+    # --- gaze and head pose
+    groups: dict[str, dict[str, list[float]]] = {}
+    every = {"before": [], "after": [], "filtered": [], "head_rot": [], "head_pos_mm": []}
+
+    def add(key: str, name: str, value: float) -> None:
+        groups.setdefault(key, {"before": [], "after": [], "filtered": [], "head_rot": [], "head_pos_mm": []})
+        groups[key][name].append(value)
+        if key == "all":
+            every[name].append(value)
+
+    for clip in sets.accuracy_clips(layout, args.quick):
+        results = run_clip(estimator(profile), sim, clip)
+        keys = ("all", f"yaw {clip.meta['yaw']:+.1f}", f"distance {clip.meta['distance']:.2f}",
+                f"lighting {clip.meta['lighting']}")
+        for i, (shot, r) in enumerate(zip(clip.shots, results)):
+            eye = np.asarray(shot.eye_display)
+            true = shot.screen_target
+            before = angle_error_deg(eye, r.screen_raw, true)
+            after = angle_error_deg(eye, None if r.screen_raw is None else tuple(profile.apply(np.asarray(r.screen_raw))),
+                                    true)
+            first = i % int(clip.meta["frames_each"]) == 0
+            filtered = math.nan if first else angle_error_deg(eye, r.screen_point, true)
+            for key in keys:
+                add(key, "before", before)
+                add(key, "after", after)
+                if not first:
+                    add(key, "filtered", filtered)
+            if r.head_estimate is not None:
+                true_rot = head_rotation(site, shot.yaw_deg, shot.pitch_deg)
+                true_pos = clips.to_room(site, shot.eye_display)
+                for key in keys:
+                    add(key, "head_rot", rotation_angle_deg(r.head_estimate.room.rotation, true_rot))
+                    add(key, "head_pos_mm", float(np.linalg.norm(r.head_estimate.room.position - true_pos) * 1000))
+    gaze = {key: {name: stats(v) for name, v in g.items()} for key, g in groups.items()}
+
+    # --- blinks
+    tp = fp = fn = 0
+    delays: list[int] = []
+    for clip in sets.blink_clips(layout, args.quick):
+        results = run_clip(estimator(profile), sim, clip)
+        events = [i for i, r in enumerate(results) for _ in r.blinks]
+        truth = [tuple(b) for b in clip.meta["blinks"]]
+        half_shut = []
+        for first, last in truth:
+            below = [i for i in range(first, last + 1) if min(clip.shots[i].openness) < 0.5]
+            half_shut.append(below[0] if below else first)
+        used = set()
+        for (first, last), onset in zip(truth, half_shut):
+            match = next((e for e in events if e not in used and first <= e <= last + 2), None)
+            if match is None:
+                fn += 1
+                continue
+            used.add(match)
+            tp += 1
+            delays.append(match - onset)
+        fp += len([e for e in events if e not in used])
+    precision = tp / (tp + fp) if tp + fp else math.nan
+    recall = tp / (tp + fn) if tp + fn else math.nan
+    f1 = 2 * precision * recall / (precision + recall) if precision + recall else math.nan
+    blinks = {"true": tp + fn, "events": tp + fp, "tp": tp, "fp": fp, "fn": fn, "precision": precision,
+              "recall": recall, "f1": f1, "onset_delay_frames": {
+                  "median": float(np.median(delays)) if delays else math.nan,
+                  "max": int(max(delays)) if delays else None,
+                  "histogram": {str(k): delays.count(k) for k in sorted(set(delays))}}}
+
+    # --- snapping
+    at_hits = at_n = away_hits = away_n = 0
+    per_clip = {}
+    for clip in sets.snapping_clips(layout, args.quick):
+        results = run_clip(estimator(profile), sim, clip)
+        n_each = int(clip.meta["frames_each"])
+        a_h = a_n = w_h = w_n = 0
+        for i, (shot, r) in enumerate(zip(clip.shots, results)):
+            if i % n_each < 2:
+                continue
+            hit = r.gaze.target == sets.REMOTE
+            if shot.label == "at":
+                a_n += 1
+                a_h += hit
+            else:
+                w_n += 1
+                w_h += hit
+        per_clip[clip.name] = {"at": a_h / max(a_n, 1), "away": w_h / max(w_n, 1)}
+        at_hits, at_n, away_hits, away_n = at_hits + a_h, at_n + a_n, away_hits + w_h, away_n + w_n
+    snapping = {"looking_at_remote_eyes": at_hits / max(at_n, 1), "frames_at": at_n,
+                "looking_10_to_15cm_away": away_hits / max(away_n, 1), "frames_away": away_n,
+                "per_clip": per_clip, "error_radius_deg": estimator(profile).error_deg()}
+    sim.release()
+
+    doc = {
+        "machine": {"platform": platform.platform(), "processor": platform.processor() or platform.machine(),
+                    "cpus": os.cpu_count(), "python": platform.python_version()},
+        "backend": landmarker.mesh._model.backend if hasattr(landmarker.mesh, "_model") else args.backend,
+        "quick": args.quick, "seconds": time.time() - t_start,
+        "camera": {"size": [sets.CAMERA.width, sets.CAMERA.height], "hfov_deg": sets.CAMERA.hfov_deg,
+                   "pitch_deg": sets.CAMERA.pitch_deg},
+        "calibration": {k: v for k, v in cal_report.items() if k not in ("estimated", "true")},
+        "gaze_error_deg": gaze, "blinks": blinks, "snapping": snapping,
+    }
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(doc, indent=2))
+    g = gaze["all"]
+    print(f"gaze error, all frames ({g['before']['n']} with an estimate, {g['before']['missing']} without):")
+    for name in ("before", "after", "filtered"):
+        s = g[name]
+        print(f"  {name:9s} median {s['median']:.2f}°  p90 {s['p90']:.2f}°")
+    for key in sorted(gaze):
+        if key == "all":
+            continue
+        s, a = gaze[key]["before"], gaze[key]["after"]
+        print(f"  {key:28s} before {s.get('median', math.nan):5.2f}° / {s.get('p90', math.nan):5.2f}°   "
+              f"after {a.get('median', math.nan):5.2f}° / {a.get('p90', math.nan):5.2f}°   "
+              f"(missing {s['missing']})")
+    hr, hp = g["head_rot"], g["head_pos_mm"]
+    print(f"head pose: rotation median {hr['median']:.2f}° p90 {hr['p90']:.2f}°; position median "
+          f"{hp['median']:.1f} mm p90 {hp['p90']:.1f} mm")
+    print(f"blinks: {blinks['true']} rendered, {blinks['events']} events; precision {precision:.3f} recall "
+          f"{recall:.3f} F1 {f1:.3f}; onset delay {blinks['onset_delay_frames']}")
+    print(f"snapping: at the remote eyes {snapping['looking_at_remote_eyes']:.1%} of {at_n} frames; "
+          f"10-15 cm away {snapping['looking_10_to_15cm_away']:.1%} of {away_n} frames")
+    print(f"wrote {args.out} ({doc['seconds']:.0f} s)")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,198 @@
+"""The estimator pipeline on our rendered avatar (the closed loop), and `gazelink send --video` over a
+real socket: LOST without a face (and still publishing), tracking with one, blinks, snapping, the
+far face found by the tiled re-detection, and a corrupt model file as one clear line."""
+
+from __future__ import annotations
+
+import shutil
+import socket
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from gazelink import clips
+from protocol import codec
+from protocol.messages import BlinkEvent, GazeState, HeadPose, TrackingState
+from protocol.transport import Tap
+from sender.estimator import STAGES, EstimatorConfig, GazeEstimator, RoomResolver
+from sender.gaze import ray_through
+from sender.room_hit import on_screen_point, to_display
+from tests.sender.closed_loop import (  # noqa: F401
+    CAMERA,
+    REMOTE,
+    REST,
+    SITE,
+    landmarker,
+    layout,
+    layout_file,
+    quiet,
+    render_shots,
+    sim,
+)
+
+MS = 1_000_000
+PERIOD = 33 * MS
+
+
+def estimator(landmarker, layout, **config) -> GazeEstimator:
+    return GazeEstimator(landmarker, CAMERA, layout, SITE, config=EstimatorConfig(**config))
+
+
+def test_no_face_means_lost_and_a_state_every_frame(landmarker, layout):
+    est = estimator(landmarker, layout)
+    grey = np.full((480, 640, 3), 90, np.uint8)
+    results = [est.process(grey, i * PERIOD) for i in range(3)]
+    for r in results:
+        assert r.gaze.tracking == TrackingState.LOST and r.gaze.confidence == 0.0
+        assert r.head is None and r.blinks == () and r.messages == [r.gaze]
+        assert list(r.timings) == list(STAGES)
+        assert all(r.timings[a] <= r.timings[b] for a, b in zip(STAGES, STAGES[1:]))
+
+
+def test_a_rendered_face_is_tracked_and_its_gaze_follows_the_eyes(sim, landmarker, layout):
+    site = layout.site(SITE)
+    points = [(-0.22, 0.0), (0.22, 0.0), (0.0, 0.12), (0.0, -0.12)]
+    shots = clips.fixations(site, REST, points, 3, lighting=quiet(), noise_seed=1)
+    est = estimator(landmarker, layout)
+    results = [est.process(f, i * PERIOD) for i, f in enumerate(render_shots(sim, shots))]
+    assert all(r.gaze.tracking != TrackingState.LOST for r in results)
+    assert all(isinstance(r.head, HeadPose) for r in results)
+    assert all(r.head_estimate is not None and abs(r.head_estimate.display.position[2] - REST[2]) < 0.06
+               for r in results)
+    raw = np.array([r.screen_raw for r in results]).reshape(4, 3, 2).mean(axis=1)
+    # uncalibrated, so not exact; but the gaze moves the way the eyes do, by much of the way
+    assert raw[1, 0] - raw[0, 0] > 0.15 and raw[2, 1] - raw[3, 1] > 0.06
+    assert results[-1].gaze.tracking in (TrackingState.FIXATION, TrackingState.TRACKING)
+    assert results[-1].gaze.confidence > 0
+    # each fixation is a point in the room behind the screen: on something, or the remote eyes
+    for r in results:
+        assert to_display(site, np.asarray(r.gaze.fixation))[2] < 0
+        if r.gaze.target:
+            assert r.gaze.target == REMOTE and r.hit is None
+            assert np.allclose(r.gaze.fixation, layout.site(REMOTE).seat.eyes)
+        else:
+            assert r.hit is not None and r.hit.name in ("wall", "floor", "table", "head", "torso", "rail")
+            assert np.allclose(r.gaze.fixation, r.hit.point)
+
+
+def test_a_blink_is_one_event_and_counts(sim, landmarker, layout):
+    site = layout.site(SITE)
+    lids = [1.0] * 20 + [0.6, 0.2, 0.0, 0.0, 0.0, 0.0, 0.3, 0.6, 0.85] + [1.0] * 8  # ~0.3 s
+    shots = [clips.look_at_screen(site, REST, (0.05, 0.02), openness=(o, o), lighting=quiet(i))
+             for i, o in enumerate(lids)]
+    est = estimator(landmarker, layout)
+    results = [est.process(f, i * PERIOD) for i, f in enumerate(render_shots(sim, shots))]
+    events = [(i, b) for i, r in enumerate(results) for b in r.blinks]
+    assert len(events) == 1
+    i, blink = events[0]
+    assert isinstance(blink, BlinkEvent) and blink.blink_count == 1
+    # while the lids are down, or at the latest as they reopen: seen from this camera our avatar's
+    # shut right eye still measures ~0.4 of its open ratio (above the 0.35 close threshold), so
+    # the detector may only know it for an (asymmetric) blink when the lids come back up
+    assert 21 <= i <= 28
+    assert results[-1].gaze.blink_count == 1
+    assert min(r.gaze.openness_left for r in results[20:28]) < 0.35 < 0.8 < results[10].gaze.openness_left
+
+
+def test_snapping_to_the_remote_eyes_and_the_room_behind_the_screen(layout):
+    room = RoomResolver(layout, SITE)
+    site = layout.site(SITE)
+    eye = np.asarray(REST)
+    b_eyes = np.asarray(layout.site(REMOTE).seat.eyes)
+    drawn = on_screen_point(eye, to_display(site, b_eyes))
+    assert drawn is not None and room.screen_targets(eye) == {REMOTE: drawn}
+    at = ray_through(eye, np.array([drawn[0] + 0.01, drawn[1], 0.0])).direction  # 1 cm off
+    screen, ray, hit, snap = room.resolve(eye, at, error_deg=3.0)
+    assert snap.target == REMOTE and hit is None
+    assert np.allclose(room.heads[REMOTE][0], b_eyes)
+    away = ray_through(eye, np.array([drawn[0] + 0.15, drawn[1] - 0.05, 0.0])).direction
+    for _ in range(5):  # past the release hysteresis
+        screen, ray, hit, snap = room.resolve(eye, away, error_deg=3.0)
+    assert snap.target == "" and hit is not None and hit.name != "head"
+    assert screen == pytest.approx((drawn[0] + 0.15, drawn[1] - 0.05))
+
+
+def test_a_far_face_is_found_by_the_tiled_detection(sim, landmarker, layout):
+    site = layout.site(SITE)
+    frame = render_shots(sim, [clips.look_at_screen(site, (0.0, 0.03, 1.5), (0.0, 0.0), lighting=quiet())])[0]
+    assert estimator(landmarker, layout, tiled_redetect=False).process(frame, 0).gaze.tracking == TrackingState.LOST
+    found = estimator(landmarker, layout).process(frame, 0)
+    assert found.gaze.tracking != TrackingState.LOST
+    assert abs(found.head_estimate.display.position[2] - 1.5) < 0.15
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture(scope="module")
+def clip_with_a_gap(sim, layout, tmp_path_factory):
+    """A video: 10 frames without anyone (a grey frame), then 20 of the avatar."""
+    import cv2
+
+    site = layout.site(SITE)
+    path = tmp_path_factory.mktemp("clip") / "gap.mkv"
+    frames = [np.full((480, 640, 3), 90, np.uint8)] * 10
+    frames += render_shots(sim, clips.fixations(site, REST, [(0.1, 0.0), (-0.1, 0.05)], 10, lighting=quiet(),
+                                                noise_seed=5))
+    out = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"FFV1"), 30.0, (640, 480))
+    for f in frames:
+        out.write(f)
+    out.release()
+    return path
+
+
+def test_send_video_publishes_lost_then_tracking_with_capture_times(clip_with_a_gap, layout_file):
+    endpoint = f"tcp://127.0.0.1:{free_port()}"
+    tap = Tap([endpoint])
+    proc = subprocess.Popen([sys.executable, "-m", "gazelink", "send", "--site", SITE, "--layout", str(layout_file),
+                             "--bind", endpoint, "--clock-bind", f"tcp://127.0.0.1:{free_port()}",
+                             "--video", str(clip_with_a_gap)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    got = []
+    deadline = time.monotonic() + 60
+    try:
+        while proc.poll() is None and time.monotonic() < deadline:
+            got += tap.poll(timeout_ms=50)
+        got += tap.poll(timeout_ms=200)
+    finally:
+        tap.close()
+    _, err = proc.communicate(timeout=10)
+    assert proc.returncode == 0, err
+    frames = [codec.decode_frame(r.data) for r in got]
+    gaze = [(f.packet.capture_ns, f.packet.body) for f in frames if isinstance(f.packet.body, GazeState)]
+    heads = [f.packet.body for f in frames if isinstance(f.packet.body, HeadPose)]
+    # a slow joiner may miss the first few; the rest are all there, in order, one per frame
+    assert len(gaze) >= 24
+    states = [g.tracking for _, g in gaze]
+    lost = states.count(TrackingState.LOST)
+    assert 1 <= lost <= 10 and all(s == TrackingState.LOST for s in states[:lost])
+    assert all(s != TrackingState.LOST for s in states[lost:])
+    assert len(heads) == len(gaze) - lost
+    stamps = np.diff([t for t, _ in gaze])
+    assert np.all(np.abs(stamps - 1e9 / 30) < 2e6)  # the video's own frame times
+
+
+def test_a_corrupt_or_missing_model_file_is_one_line(clip_with_a_gap, tmp_path):
+    from models import registry
+
+    for name in registry.MODELS:
+        shutil.copy(registry.MODEL_DIR / name, tmp_path / name)
+    damaged = tmp_path / registry.FACE_LANDMARKS
+    data = bytearray(damaged.read_bytes())
+    data[len(data) // 2] ^= 0xFF
+    damaged.write_bytes(bytes(data))
+    for expect in ("sha256 mismatch", "missing"):
+        run = subprocess.run([sys.executable, "-m", "gazelink", "send", "--video", str(clip_with_a_gap), "--fast",
+                              "--model-dir", str(tmp_path), "--bind", f"tcp://127.0.0.1:{free_port()}"],
+                             capture_output=True, text=True, timeout=60)
+        assert run.returncode == 2 and "Traceback" not in run.stderr, run.stderr
+        errors = [line for line in run.stderr.splitlines() if line.startswith("gazelink: error:")]
+        assert len(errors) == 1 and expect in errors[0] and registry.FACE_LANDMARKS in errors[0], run.stderr
+        if damaged.exists():
+            damaged.unlink()

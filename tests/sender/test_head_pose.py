@@ -1,0 +1,113 @@
+"""Head pose: exact on projected model points, close on our avatar rendered at known poses, and the
+camera → display → room chain of frames."""
+
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+import pytest
+
+from gazelink import clips
+from gazelink.camera_sim import head_rotation
+from receiver.animation import quat_to_matrix
+from sender.camera_config import CameraConfig, camera_pose_in_display, camera_pose_in_room
+from sender.head_pose import (
+    MODEL_INDICES,
+    MODEL_POINTS_M,
+    CameraPose,
+    HeadPoseEstimator,
+    matrix_to_quaternion,
+    rotation_angle_deg,
+    yaw_pitch_roll_deg,
+)
+from tests.sender.closed_loop import CAMERA, REST, landmarker, layout, sim  # noqa: F401
+
+
+def project_model(pose: CameraPose, camera: CameraConfig) -> np.ndarray:
+    """(468, 3) landmarks where only the model's points are set (the rest NaN, unused)."""
+    rvec, _ = cv2.Rodrigues(pose.rotation)
+    px, _ = cv2.projectPoints(MODEL_POINTS_M, rvec, pose.translation, camera.matrix(), camera.dist_coeffs())
+    lm = np.full((468, 3), np.nan)
+    lm[:, :2] = 0.0
+    lm[MODEL_INDICES, :2] = px.reshape(-1, 2)
+    return lm
+
+
+def test_quaternion_round_trip_matches_the_receivers_convention():
+    rng = np.random.default_rng(0)
+    for _ in range(50):
+        rot, _ = cv2.Rodrigues(rng.normal(0, 1.5, 3))
+        q = matrix_to_quaternion(rot)
+        assert abs(np.linalg.norm(q) - 1) < 1e-9 and q[0] >= 0
+        assert np.allclose(quat_to_matrix(q), rot, atol=1e-9)
+
+
+def test_yaw_pitch_roll_inverts_the_simulators_head_rotation(layout):
+    site = layout.site("a")
+    for yaw, pitch, roll in ((0, 0, 0), (30, -10, 5), (-35, 12, -8)):
+        rel = site.seat.head_rotation.T @ head_rotation(site, yaw, pitch, roll)
+        assert np.allclose(yaw_pitch_roll_deg(rel), (yaw, pitch, roll), atol=1e-9)
+
+
+def test_default_camera_sits_above_the_screen_and_looks_at_the_viewer(layout):
+    site = layout.site("a")
+    pos, rot = camera_pose_in_display(CameraConfig(), site.display)
+    assert np.allclose(pos, (0.0, site.display.height / 2 + 0.01, 0.0))
+    assert np.allclose(rot[:, 2], (0, 0, 1)) and np.allclose(rot[:, 0], (-1, 0, 0))  # unmirrored
+    _, tilted = camera_pose_in_display(CameraConfig(pitch_deg=12.0), site.display)
+    assert tilted[1, 2] < 0  # tilted down towards the seated eyes
+    room_pos, room_rot = camera_pose_in_room(CameraConfig(), site)
+    centre, d_rot = site.display_pose()
+    assert np.allclose(room_pos, centre + d_rot @ pos) and np.allclose(room_rot, d_rot @ rot)
+
+
+def test_pose_is_exact_on_projected_model_points(layout):
+    site = layout.site("a")
+    est = HeadPoseEstimator(CAMERA, site)
+    rng = np.random.default_rng(1)
+    for _ in range(10):
+        rot, _ = cv2.Rodrigues(rng.normal(0, 0.3, 3))
+        facing = np.diag([1.0, -1.0, -1.0]) @ rot  # upright, facing the camera, turned a little
+        truth = CameraPose(facing, np.array([rng.uniform(-0.1, 0.1), rng.uniform(-0.1, 0.1),
+                                             rng.uniform(0.5, 1.5)]), 0.0)
+        got = est.camera_pose(project_model(truth, CAMERA))
+        assert got is not None
+        assert rotation_angle_deg(got.rotation, truth.rotation) < 0.05
+        assert np.linalg.norm(got.translation - truth.translation) < 1e-4
+        assert got.reprojection_px < 0.01
+
+
+def test_bad_landmarks_give_no_pose(layout):
+    est = HeadPoseEstimator(CAMERA, layout.site("a"))
+    assert est.camera_pose(np.full((468, 3), np.nan)) is None
+    # a face seen from behind (the model mirrored in depth) is not a pose to publish
+    truth = CameraPose(np.diag([1.0, -1.0, -1.0]), np.array([0.0, 0.0, 0.7]), 0.0)
+    lm = project_model(truth, CAMERA)
+    scrambled = lm.copy()
+    scrambled[MODEL_INDICES, :2] = lm[MODEL_INDICES[::-1], :2]
+    assert est.camera_pose(scrambled) is None
+
+
+@pytest.mark.parametrize("yaw", [-30.0, 0.0, 30.0])
+def test_pose_is_recovered_on_rendered_frames(sim, landmarker, layout, yaw):
+    """Our avatar rendered at a known pose: the head's yaw within 6°, the eye midpoint within
+    1.5 cm across and 8 % in distance (the face mesh on a CG face is good, not perfect)."""
+    site = layout.site("a")
+    eye_display = (0.03, 0.05, 0.70)
+    shot = clips.look_at_screen(site, eye_display, (0.05, 0.0), yaw_deg=yaw)
+    frame = next(clips.render(sim, [shot]))[0]
+    face = landmarker.estimate(frame).face
+    assert face is not None
+    head = HeadPoseEstimator(CAMERA, site).estimate(face.landmarks)
+    assert head is not None
+    rel = site.seat.head_rotation.T @ head.room.rotation
+    got_yaw, got_pitch, got_roll = yaw_pitch_roll_deg(rel)
+    assert abs(got_yaw - yaw) < 6.0 and abs(got_pitch) < 8.0 and abs(got_roll) < 4.0
+    err = head.display.position - np.asarray(eye_display)
+    assert math.hypot(err[0], err[1]) < 0.015
+    assert abs(err[2]) < 0.08 * eye_display[2]
+    msg = head.message()
+    assert np.allclose(quat_to_matrix(msg.orientation), head.room.rotation, atol=1e-6)
+    assert np.allclose(msg.position, head.room.position)
