@@ -36,6 +36,7 @@ import cv2
 import numpy as np
 
 from protocol.messages import Eyes
+from sender.video_log import load_frame_times
 
 log = logging.getLogger("gazelink.send.capture")
 
@@ -196,6 +197,8 @@ class VideoCapture:
         self._start = clock() if start_ns is None else start_ns
         self.index = 0  # frames handed over
         self._ended = False
+        # a video logged beside a recording keeps its frames' original capture times
+        self.frame_times = load_frame_times(p)
 
     @property
     def period_ns(self) -> int:
@@ -204,6 +207,9 @@ class VideoCapture:
     def due_ns(self, index: int | None = None) -> int:
         """When frame `index` (default: the next) was captured on this source's timeline."""
         i = self.index if index is None else index
+        times = self.frame_times
+        if times and i < len(times):
+            return self._start + times[i] - times[0]
         return self._start + round(i * 1e9 / self.fps)
 
     def read(self) -> Captured | None:
