@@ -66,6 +66,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--duration", type=float, default=float(env_default("DURATION", 0.0)),
                    help="seconds to run (0: until interrupted)")
     p.add_argument("--stats", default=env_default("STATS", None), help="write a JSON summary here at exit")
+    p.add_argument("--record-video", metavar="FILE.mkv", default=None,
+                   help="log the camera's frames (lossless FFV1) with their capture times, to re-run "
+                        "the estimator offline: `gazelink send --video FILE.mkv` replays them in their timing")
+    p.add_argument("--force", action="store_true", help="overwrite an existing --record-video file")
     p.add_argument("-v", "--verbose", action="store_true")
     return p
 
@@ -195,6 +199,12 @@ def build_live_source(args: argparse.Namespace, layout: SessionLayout, site_id: 
         frames.close()
         raise
     camera = camera.for_frame(frames.width, frames.height)
+    if args.record_video:
+        from sender.video_log import LoggedCapture, VideoLog
+
+        frames = LoggedCapture(frames, VideoLog(args.record_video, frames.width, frames.height,  # type: ignore[assignment]
+                                                camera.fps, force=args.force))
+        log.info("logging the camera's frames to %s (FFV1) with their capture times", args.record_video)
     log.info("camera: %d×%d, f = %.1f px, %s", camera.width, camera.height, camera.focal_px()[0],
              "calibrated" if camera.calibrated else f"{camera.hfov_deg:g}° field of view")
     return EstimatorSource(frames, GazeEstimator(landmarker, camera, layout, site_id, profile, config), clock)

@@ -84,3 +84,22 @@ def load_frame_times(video: str | Path) -> list[int] | None:
             raise VideoLogError(f"{path}: line {n}: frame {parts[0] if parts else '?'} {what}")
         times.append(int(parts[1]))
     return times
+
+
+class LoggedCapture:
+    """A frame source that also logs every frame it hands over (what the estimator saw)."""
+
+    def __init__(self, source, log: VideoLog) -> None:  # source: sender.capture.FrameSource
+        self._source = source
+        self.log = log
+        self.width, self.height = source.width, source.height
+
+    def read(self):
+        got = self._source.read()
+        if got is not None:
+            self.log.write(got[0], got[1])
+        return got
+
+    def close(self) -> None:
+        self._source.close()
+        self.log.close()
