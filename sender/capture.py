@@ -11,7 +11,8 @@ releases the device. Three kinds:
 - `VideoCapture`: a video file, frame-exact (every frame in order, none dropped or repeated).
   Real time (`realtime=True`): frame i is handed over at start + i / fps and stamped then;
   as fast as possible: frames are stamped on the video's own timeline (start + i / fps), so the
-  estimator's filters see the recorded motion whatever the processing speed.
+  estimator's filters see the recorded motion whatever the processing speed. `start` is the
+  clock when the first frame is read, unless given.
 - `HidGazeCapture`: a HID eye tracker (sender/hid_tracker.py) — not frames but gaze samples:
   `read()` gives `HidSample`s with the gaze point already on the screen plane in the display
   frame (metres), the eye positions and the tracker's blinks.
@@ -194,7 +195,7 @@ class VideoCapture:
         self.realtime = realtime
         self._clock = clock
         self._sleep = sleep
-        self._start = clock() if start_ns is None else start_ns
+        self._start = start_ns  # None: the timeline starts when the first frame is read
         self.index = 0  # frames handed over
         self._ended = False
         # a video logged beside a recording keeps its frames' original capture times
@@ -206,6 +207,8 @@ class VideoCapture:
 
     def due_ns(self, index: int | None = None) -> int:
         """When frame `index` (default: the next) was captured on this source's timeline."""
+        if self._start is None:
+            self._start = self._clock()
         i = self.index if index is None else index
         times = self.frame_times
         if times and i < len(times):

@@ -92,7 +92,7 @@ def _run(argv: Sequence[str] | None) -> int:
     source: Source
     live: EstimatorSource | HidSource | None = None
     if args.camera is not None or args.video or args.hid:
-        live = build_live_source(args, layout, site.id, clock, start)
+        live = build_live_source(args, layout, site.id, clock)
         source = live
     elif args.replay:
         replay = ReplaySource(args.replay, start, site_id=args.replay_site, speed=args.speed, loop=args.loop)
@@ -157,7 +157,7 @@ def _size(text: str, what: str) -> tuple[int, int]:
 
 
 def build_live_source(args: argparse.Namespace, layout: SessionLayout, site_id: str,
-                      clock: Callable[[], int], start_ns: int) -> EstimatorSource | HidSource:
+                      clock: Callable[[], int]) -> EstimatorSource | HidSource:
     """The camera, video or HID pipeline the command line asks for (imported here: the
     synthetic and replay sources need none of it)."""
     from dataclasses import replace
@@ -190,7 +190,7 @@ def build_live_source(args: argparse.Namespace, layout: SessionLayout, site_id: 
 
     frames: CameraCapture | VideoCapture
     if args.video:
-        frames = VideoCapture(args.video, realtime=not args.fast, start_ns=start_ns, clock=clock)
+        frames = VideoCapture(args.video, realtime=not args.fast, clock=clock)
     else:
         frames = CameraCapture(parse_camera(args.camera), camera.width, camera.height, camera.fps, clock=clock)
     try:

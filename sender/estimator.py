@@ -58,12 +58,17 @@ class EstimatorConfig:
     #: can be optimistic).
     min_error_deg: float = 1.5
     #: When the detector finds no face on the whole frame, look again on overlapping half-size
-    #: tiles (a face beyond ~1.3 m is too small for the detector's 128×128 input otherwise).
+    #: tiles (a face beyond ~1.3 m is too small for the detector's 128×128 input otherwise):
+    #: this many tiles per frame, taking turns over the nine (so a frame with nobody in view
+    #: costs at most this many more detector runs, and a far face is found within 9 / n frames).
+    redetect_tiles_per_frame: int = 1
     tiled_redetect: bool = True
 
     def __post_init__(self) -> None:
         if not 0 < self.gaze_error_deg <= 45 or not 0 < self.min_error_deg <= 45:
             raise ValueError("gaze_error_deg and min_error_deg must be within 0 .. 45")
+        if not 1 <= self.redetect_tiles_per_frame <= 9:
+            raise ValueError("redetect_tiles_per_frame must be within 1 .. 9")
 
 
 @dataclass(frozen=True)
@@ -179,6 +184,7 @@ class GazeEstimator:
         self.room = RoomResolver(layout, site_id, self.config.snap)
         self._timer = timer
         self._previous: LandmarkEstimate | None = None
+        self._tile_turn = 0
         self.blink_count = 0
         self._openness = (1.0, 1.0)
         self._fixation = np.asarray(self.site.seat.eyes, np.float64) + self.site.seat.facing * 1.0
@@ -278,7 +284,10 @@ class GazeEstimator:
         if estimate.face is not None or not self.config.tiled_redetect:
             return estimate
         h, w = frame.shape[:2]
-        for x, y, tw, th in _tiles(w, h):
+        tiles = _tiles(w, h)
+        turn = [tiles[(self._tile_turn + k) % len(tiles)] for k in range(self.config.redetect_tiles_per_frame)]
+        self._tile_turn = (self._tile_turn + len(turn)) % len(tiles)
+        for x, y, tw, th in turn:
             found = self.landmarker.detector.detect(np.ascontiguousarray(frame[y:y + th, x:x + tw]))
             if not found:
                 continue
@@ -288,6 +297,7 @@ class GazeEstimator:
             seed = Face(np.zeros((468, 3), np.float32), det.score, roi, roi, None, None)
             tracked = self.landmarker.estimate(frame, LandmarkEstimate(seed, Stage.DETECT, det))
             if tracked.face is not None:
+                self._tile_turn = 0  # next time, the centre first again
                 return LandmarkEstimate(tracked.face, Stage.DETECT, det)
             break  # the mesh rejected the detector's face: nothing better on the other tiles
         return estimate

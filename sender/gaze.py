@@ -82,15 +82,15 @@ class Ray:
 
 def pixel_rays(camera: CameraConfig, pixels: np.ndarray) -> np.ndarray:
     """Unit camera-frame directions (N, 3) through image pixels (N, 2) (lens distortion removed)."""
-    px = np.asarray(pixels, np.float64).reshape(-1, 1, 2)
+    px = np.asarray(pixels, np.float64).reshape(-1, 2)
+    d = np.ones((len(px), 3))
     if camera.distortion:
-        norm = cv2.undistortPoints(px, camera.matrix(), camera.dist_coeffs()).reshape(-1, 2)
+        d[:, :2] = cv2.undistortPoints(px.reshape(-1, 1, 2), camera.matrix(), camera.dist_coeffs()).reshape(-1, 2)
     else:
         (fx, fy), (cx, cy) = camera.focal_px(), camera.principal_point()
-        flat = px.reshape(-1, 2)
-        norm = np.column_stack([(flat[:, 0] - cx) / fx, (flat[:, 1] - cy) / fy])
-    d = np.column_stack([norm, np.ones(len(norm))])
-    return d / np.linalg.norm(d, axis=1, keepdims=True)
+        d[:, 0] = (px[:, 0] - cx) / fx
+        d[:, 1] = (px[:, 1] - cy) / fy
+    return d / np.sqrt(np.einsum("ij,ij->i", d, d))[:, None]
 
 
 def sphere_point(direction: np.ndarray, centre: np.ndarray, radius: float) -> tuple[np.ndarray, bool]:
@@ -122,20 +122,38 @@ def eyeball_centres(pose: CameraPose, camera: CameraConfig, model: EyeModel,
                     aperture_right_px: np.ndarray | None = None) -> np.ndarray:
     """(2, 3) eyeball centres (left, right) in the camera frame: from the head pose, anchored on
     each eye's lid aperture where its lid contour is given ((N, 2) pixels)."""
+    return _centres(pose, camera, model, (aperture_left_px, aperture_right_px), None)[0]
+
+
+_MIRROR = np.array([[1.0, 1.0, 1.0], [-1.0, 1.0, 1.0]])  # left eye's offset as is, right mirrored in x
+
+
+def _centres(pose: CameraPose, camera: CameraConfig, model: EyeModel,
+             apertures: tuple[np.ndarray | None, np.ndarray | None],
+             irises: tuple[np.ndarray | None, np.ndarray | None] | None
+             ) -> tuple[np.ndarray, list[np.ndarray | None]]:
+    """The eyeball centres, and the camera rays through the given iris pixels — one
+    back-projection for all the pixels of a frame."""
     centres = pose.to_camera(model.centres_array())
-    if model.anchor_weight == 0.0:
-        return centres
-    offset = np.asarray(model.aperture_offset, np.float64)
-    for i, corners in enumerate((aperture_left_px, aperture_right_px)):
-        if corners is None:
-            continue
-        off = offset * (1.0 if i == 0 else -1.0, 1.0, 1.0)
-        mid_model = model.centres_array()[i] - off
-        depth = float(pose.to_camera(mid_model[None])[0, 2])
-        d = pixel_rays(camera, np.asarray(corners, np.float64).reshape(-1, 2).mean(axis=0)[None])[0]
-        anchored = d * (depth / d[2]) + pose.rotation @ off
-        centres[i] = model.anchor_weight * anchored + (1.0 - model.anchor_weight) * centres[i]
-    return centres
+    anchored = [i for i, a in enumerate(apertures) if a is not None] if model.anchor_weight > 0 else []
+    pixels = [np.asarray(apertures[i], np.float64).reshape(-1, 2).mean(axis=0) for i in anchored]
+    iris_at = []
+    for i, p in enumerate(irises or (None, None)):
+        if p is not None:
+            iris_at.append(i)
+            pixels.append(np.asarray(p, np.float64).reshape(2))
+    rays = pixel_rays(camera, np.asarray(pixels)) if pixels else np.empty((0, 3))
+    if anchored:
+        offsets = np.asarray(model.aperture_offset, np.float64) * _MIRROR[anchored]
+        mids = pose.to_camera(model.centres_array()[anchored] - offsets)
+        d = rays[:len(anchored)]
+        moved = d * (mids[:, 2] / d[:, 2])[:, None] + offsets @ pose.rotation.T
+        w = model.anchor_weight
+        centres[anchored] = w * moved + (1.0 - w) * centres[anchored]
+    out: list[np.ndarray | None] = [None, None]
+    for k, i in enumerate(iris_at):
+        out[i] = rays[len(anchored) + k]
+    return centres, out
 
 
 def eye_rays(pose: CameraPose, camera: CameraConfig, iris_left_px: np.ndarray | None,
@@ -144,19 +162,18 @@ def eye_rays(pose: CameraPose, camera: CameraConfig, iris_left_px: np.ndarray | 
              aperture_right_px: np.ndarray | None = None) -> EyeRays:
     """Each eye's gaze ray from its eyeball centre through its back-projected iris centre
     (`aperture_*_px`: that eye's lid contour, to anchor its centre on)."""
-    centres = eyeball_centres(pose, camera, model, aperture_left_px, aperture_right_px)
+    centres, dirs = _centres(pose, camera, model, (aperture_left_px, aperture_right_px),
+                             (iris_left_px, iris_right_px))
     rays: list[Ray | None] = []
     misses = 0
-    pixels = [p for p in (iris_left_px, iris_right_px) if p is not None]
-    dirs = iter(pixel_rays(camera, np.asarray(pixels)) if pixels else ())
-    for px, centre in zip((iris_left_px, iris_right_px), centres, strict=True):
-        if px is None:
+    for d, centre in zip(dirs, centres, strict=True):
+        if d is None:
             rays.append(None)
             continue
-        point, hit = sphere_point(next(dirs), centre, model.iris_depth)
+        point, hit = sphere_point(d, centre, model.iris_depth)
         misses += not hit
         v = point - centre
-        rays.append(Ray(centre, v / np.linalg.norm(v)))
+        rays.append(Ray(centre, v / math.sqrt(float(v @ v))))
     return EyeRays(rays[0], rays[1], misses)
 
 

@@ -13,11 +13,11 @@ recovers the rendered poses). Points on the jaw (chin) are left out: they move w
 talks. The eye corners sit near the eyeballs' equator plane (z ≈ 0): the canthi are about 10 mm
 behind the cornea, whose apex is 12 mm in front of the eyeball centre.
 
-PnP: the first frame (or after a rejected one) uses SQPnP, which needs no initial guess; after
-that the Levenberg–Marquardt refinement starts from the previous pose, which is faster and keeps
-the pose from jumping between the two mirror solutions a flat face allows. A solution is rejected
-(None) when the face would be behind the camera or its reprojection error exceeds
-`max_reprojection` × the face's size in the image.
+PnP: SQPnP (Terzakis & Lourakis 2020) — globally optimal for these ten points, needs no initial
+guess, and at ~20 µs it is faster here than OpenCV's iterative solver refining the previous
+frame's pose (~90 µs). A solution is rejected (None) when the face would be behind the camera,
+turned away from it, or its reprojection error exceeds `max_reprojection` × the face's size in
+the image.
 """
 
 from __future__ import annotations
@@ -55,8 +55,6 @@ class PoseParams:
     #: Reject a pose whose RMS reprojection error exceeds this fraction of the face's width in
     #: the image (outer eye corner to outer eye corner).
     max_reprojection: float = 0.15
-    #: Track from the previous pose (LM refinement) instead of solving afresh each frame.
-    use_previous: bool = True
 
     def __post_init__(self) -> None:
         if not self.max_reprojection > 0:
@@ -147,49 +145,48 @@ class HeadPoseEstimator:
         self.params = params or PoseParams()
         self.site = site
         self.set_camera(camera)
-        self._rvec: np.ndarray | None = None
-        self._tvec: np.ndarray | None = None
+        self.rejected = 0
 
     def set_camera(self, camera: CameraConfig) -> None:
         self.camera = camera
         self._k = camera.matrix()
         self._dist = camera.dist_coeffs()
+        self._focal = np.asarray(camera.focal_px())
+        self._centre = np.asarray(camera.principal_point())
         self.cam_in_display = camera_pose_in_display(camera, self.site.display)
         centre, rot = self.site.display_pose()
         self._display_in_room = (centre, rot)
 
     def reset(self) -> None:
-        self._rvec = self._tvec = None
+        """Nothing carried between frames (kept for symmetry with the stateful stages)."""
 
     def camera_pose(self, landmarks: np.ndarray) -> CameraPose | None:
         """The head in the camera frame from (468, 2+) image landmarks; None if no sound pose."""
         pts = np.ascontiguousarray(np.asarray(landmarks, np.float64)[MODEL_INDICES, :2])
         if not np.all(np.isfinite(pts)):
-            self.reset()
+            self.rejected += 1
             return None
-        ok = False
-        if self.params.use_previous and self._rvec is not None and self._tvec is not None:
-            rvec, tvec = self._rvec.copy(), self._tvec.copy()
-            ok, rvec, tvec = cv2.solvePnP(MODEL_POINTS_M, pts, self._k, self._dist, rvec, tvec,
-                                          useExtrinsicGuess=True, flags=cv2.SOLVEPNP_ITERATIVE)
+        ok, rvec, tvec = cv2.solvePnP(MODEL_POINTS_M, pts, self._k, self._dist, flags=cv2.SOLVEPNP_SQPNP)
         if not ok:
-            ok, rvec, tvec = cv2.solvePnP(MODEL_POINTS_M, pts, self._k, self._dist,
-                                          flags=cv2.SOLVEPNP_SQPNP)
-            if not ok:
-                self.reset()
-                return None
+            self.rejected += 1
+            return None
         rot, _ = cv2.Rodrigues(rvec)
         t = tvec.reshape(3)
-        proj, _ = cv2.projectPoints(MODEL_POINTS_M, rvec, tvec, self._k, self._dist)
-        rms = float(np.sqrt(np.mean(np.sum((proj.reshape(-1, 2) - pts) ** 2, axis=1))))
-        width = float(np.linalg.norm(pts[0] - pts[3]))
-        depths = MODEL_POINTS_M @ rot.T[:, 2] + t[2]
-        forward_cam = rot[:, 2]  # the face's forward axis must point back at the camera
-        if (not np.all(depths > 0.05) or rms > self.params.max_reprojection * max(width, 1.0)
-                or float(forward_cam @ (-t / np.linalg.norm(t))) < 0.0):
-            self.reset()
+        in_cam = MODEL_POINTS_M @ rot.T + t
+        depth = in_cam[:, 2]
+        if depth.min() <= 0.05 or float(rot[:, 2] @ t) >= 0.0:  # behind the camera, or facing away
+            self.rejected += 1
             return None
-        self._rvec, self._tvec = rvec, tvec
+        if self.camera.distortion:
+            proj = cv2.projectPoints(MODEL_POINTS_M, rvec, tvec, self._k, self._dist)[0].reshape(-1, 2)
+        else:
+            proj = in_cam[:, :2] / depth[:, None] * self._focal + self._centre
+        d = proj - pts
+        rms = math.sqrt(float(np.einsum("ij,ij->", d, d)) / len(d))
+        width = math.hypot(*(pts[0] - pts[3]))
+        if rms > self.params.max_reprojection * max(width, 1.0):
+            self.rejected += 1
+            return None
         return CameraPose(rot, t, rms)
 
     def estimate(self, landmarks: np.ndarray) -> HeadEstimate | None:

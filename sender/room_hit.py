@@ -109,16 +109,18 @@ def room_scene(layout: SessionLayout, heads: Mapping[str, tuple[np.ndarray, np.n
 
 
 def _slab(ray: Ray, box: Box) -> tuple[float, float]:
-    """Entry and exit parameters of the ray through an axis-aligned box (entry > exit: a miss)."""
-    o, d = ray.origin, ray.direction
-    with np.errstate(divide="ignore", invalid="ignore"):
-        inv = 1.0 / d
-        t1 = (box.lo - o) * inv
-        t2 = (box.hi - o) * inv
-    t1 = np.where(np.isnan(t1), -np.inf, t1)
-    t2 = np.where(np.isnan(t2), np.inf, t2)
-    near = float(np.max(np.minimum(t1, t2)))
-    far = float(np.min(np.maximum(t1, t2)))
+    """Entry and exit parameters of the ray through an axis-aligned box (entry > exit: a miss).
+    Plain floats: a handful of boxes per frame, where numpy's per-call cost would dominate."""
+    near, far = -math.inf, math.inf
+    for o, d, lo, hi in zip(ray.origin.tolist(), ray.direction.tolist(), box.lo.tolist(), box.hi.tolist()):
+        if abs(d) < 1e-15:
+            if o < lo or o > hi:
+                return math.inf, -math.inf  # parallel to this slab and outside it
+            continue
+        t1, t2 = (lo - o) / d, (hi - o) / d
+        if t1 > t2:
+            t1, t2 = t2, t1
+        near, far = max(near, t1), min(far, t2)
     return near, far
 
 

@@ -102,7 +102,17 @@ def test_live_calibration_shows_targets_in_a_window(recording, layout_file, tmp_
     """The live mode on a real X server: a window, the camera (a video file given as the device),
     a profile at the end. The video's gaze does not follow these targets' timing, so only the
     mechanics are checked, not the fit."""
-    video, _ = recording
+    recorded, _ = recording
+    video = tmp_path / "camera.mkv"  # the recording three times over: a camera that outlasts the targets
+    frames = []
+    cap = cv2.VideoCapture(str(recorded))
+    while (got := cap.read())[0]:
+        frames.append(got[1])
+    cap.release()
+    out = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"FFV1"), FPS, (640, 480))
+    for frame in frames * 3:
+        out.write(frame)
+    out.release()
     display = f":{140 + os.getpid() % 50}"
     xvfb = subprocess.Popen(["Xvfb", display, "-screen", "0", "800x600x24", "-nolisten", "tcp"],
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
@@ -115,7 +125,7 @@ def test_live_calibration_shows_targets_in_a_window(recording, layout_file, tmp_
         env.pop("WAYLAND_DISPLAY", None)
         profile = tmp_path / "live.toml"
         run = gazelink("calibrate", "--layout", str(layout_file), "--camera", str(video), "--out", str(profile),
-                       "--dwell", "0.35", "--settle", "0.0", "--window-size", "320x180", env=env)
+                       "--dwell", "0.3", "--settle", "0.0", "--window-size", "320x180", env=env)
     finally:
         xvfb.terminate()
         xvfb.wait(timeout=10)

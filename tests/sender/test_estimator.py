@@ -119,9 +119,14 @@ def test_a_far_face_is_found_by_the_tiled_detection(sim, landmarker, layout):
     site = layout.site(SITE)
     frame = render_shots(sim, [clips.look_at_screen(site, (0.0, 0.03, 1.5), (0.0, 0.0), lighting=quiet())])[0]
     assert estimator(landmarker, layout, tiled_redetect=False).process(frame, 0).gaze.tracking == TrackingState.LOST
-    found = estimator(landmarker, layout).process(frame, 0)
+    found = estimator(landmarker, layout, redetect_tiles_per_frame=9).process(frame, 0)  # all tiles at once
     assert found.gaze.tracking != TrackingState.LOST
     assert abs(found.head_estimate.display.position[2] - 1.5) < 0.15
+    # one tile per frame (the default): found within nine frames, then tracked
+    est = estimator(landmarker, layout)
+    states = [est.process(frame, i * PERIOD).gaze.tracking for i in range(9)]
+    first = next(i for i, s in enumerate(states) if s != TrackingState.LOST)
+    assert all(s != TrackingState.LOST for s in states[first:])
 
 
 def free_port() -> int:
@@ -132,12 +137,12 @@ def free_port() -> int:
 
 @pytest.fixture(scope="module")
 def clip_with_a_gap(sim, layout, tmp_path_factory):
-    """A video: 10 frames without anyone (a grey frame), then 20 of the avatar."""
+    """A video: 20 frames without anyone (a grey frame), then 20 of the avatar."""
     import cv2
 
     site = layout.site(SITE)
     path = tmp_path_factory.mktemp("clip") / "gap.mkv"
-    frames = [np.full((480, 640, 3), 90, np.uint8)] * 10
+    frames = [np.full((480, 640, 3), 90, np.uint8)] * 20
     frames += render_shots(sim, clips.fixations(site, REST, [(0.1, 0.0), (-0.1, 0.05)], 10, lighting=quiet(),
                                                 noise_seed=5))
     out = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"FFV1"), 30.0, (640, 480))
@@ -168,12 +173,11 @@ def test_send_video_publishes_lost_then_tracking_with_capture_times(clip_with_a_
     gaze = [(f.packet.capture_ns, f.packet.body) for f in frames if isinstance(f.packet.body, GazeState)]
     heads = [f.packet.body for f in frames if isinstance(f.packet.body, HeadPose)]
     # a slow joiner may miss the first few; the rest are all there, in order, one per frame
-    assert len(gaze) >= 24
     states = [g.tracking for _, g in gaze]
     lost = states.count(TrackingState.LOST)
-    assert 1 <= lost <= 10 and all(s == TrackingState.LOST for s in states[:lost])
-    assert all(s != TrackingState.LOST for s in states[lost:])
-    assert len(heads) == len(gaze) - lost
+    assert 1 <= lost <= 20 and all(s == TrackingState.LOST for s in states[:lost])
+    assert len(states) - lost == 20 and all(s != TrackingState.LOST for s in states[lost:])
+    assert len(heads) == 20
     stamps = np.diff([t for t, _ in gaze])
     assert np.all(np.abs(stamps - 1e9 / 30) < 2e6)  # the video's own frame times
 

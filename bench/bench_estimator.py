@@ -1,0 +1,174 @@
+"""Throughput of the full estimator (sender/estimator.py) on 640×480 video, one thread on one core:
+landmarks (face mesh + two irises, tracking) + head pose + lids + blinks + gaze rays + fixation
+filter + room resolution/snapping + messages.
+
+    OMP_NUM_THREADS=1 .venv/bin/python bench/bench_estimator.py [--frames 300] [--cpu N]
+        [--out bench/results/estimator.json]
+
+The clip is our avatar rendered by the receiver as site a's webcam sees it (gazelink/camera_sim.py),
+its head turning ±15° and swaying, its gaze moving over the screen and blinking, made once in
+memory (lossless). For each inference backend installed (onnxruntime; OpenVINO f32 and bf16) it
+prints and writes the per-frame p50/p99 and fps of the whole pipeline, each stage's p50/p99, and
+what the stages after the landmarks add — also measured alone, on the landmark results replayed
+from memory, so the models' time does not blur it. Re-acquisition: the detector alone on a whole
+frame; a frame with no face to track (detector + mesh + irises); and a frame with nobody at all,
+which runs the detector on the whole frame and then on nine half-size tiles (the worst case).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import platform
+import sys
+import time
+from pathlib import Path
+
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import numpy as np  # noqa: E402
+
+import make_test_clips as sets  # noqa: E402
+from gazelink import clips  # noqa: E402
+from gazelink.camera_sim import Lighting  # noqa: E402
+from protocol.messages import TrackingState  # noqa: E402
+from sender.estimator import STAGES, GazeEstimator  # noqa: E402
+from sender.inference import available_backends  # noqa: E402
+from sender.landmarks import LandmarkEstimate, load_landmarker  # noqa: E402
+
+
+def moving_clip(layout, n: int) -> list[clips.Shot]:
+    site = layout.site(sets.SITE)
+    rng = np.random.default_rng(1)
+    shots, point, t_next = [], (0.0, 0.0), 0.0
+    blinks = {int(s): None for s in np.arange(40, n, 75)}
+    for i in range(n):
+        t = i / sets.FPS
+        if t >= t_next:
+            point, t_next = (rng.uniform(-0.25, 0.25), rng.uniform(-0.14, 0.14)), t + rng.uniform(0.3, 0.8)
+        k = next((b for b in blinks if 0 <= i - b < 7), None)
+        lid = 1.0 if k is None else (1.0, 0.5, 0.1, 0.0, 0.2, 0.6, 0.9)[i - k]
+        eye = (0.03 * math.sin(2 * math.pi * t / 5), 0.03 + 0.01 * math.sin(2 * math.pi * t / 3), 0.65 + 0.05 * math.sin(t))
+        shots.append(clips.look_at_screen(site, eye, point, yaw_deg=15 * math.sin(2 * math.pi * t / 6),
+                                          pitch_deg=4 * math.sin(2 * math.pi * t / 4), openness=(lid, lid),
+                                          lighting=Lighting(noise=1.0, seed=i)))
+    return shots
+
+
+def pct(ns: list[int] | np.ndarray) -> dict[str, float]:
+    v = np.asarray(ns, np.float64) / 1e6
+    return {"p50_ms": round(float(np.median(v)), 3), "p99_ms": round(float(np.percentile(v, 99)), 3),
+            "mean_ms": round(float(v.mean()), 3), "fps": round(1000.0 / float(v.mean()), 1)}
+
+
+class Replayed:
+    """A landmarker that hands back recorded estimates: the later stages timed on their own."""
+
+    def __init__(self, estimates: list[LandmarkEstimate], real) -> None:
+        self.estimates, self.i = estimates, 0
+        self.config, self.detector = real.config, real.detector
+
+    def estimate(self, frame, previous=None):
+        e = self.estimates[self.i % len(self.estimates)]
+        self.i += 1
+        return e
+
+
+def run(estimator: GazeEstimator, frames: list[np.ndarray], repeats: int, t0: int = 0) -> tuple[list, list, int]:
+    """Per-frame wall time, each frame's stage stamps, and how many frames were LOST."""
+    totals, timings, lost, t = [], [], 0, t0
+    period = int(1e9 / sets.FPS)
+    for _ in range(repeats):
+        for f in frames:
+            a = time.perf_counter_ns()
+            r = estimator.process(f, t)
+            totals.append(time.perf_counter_ns() - a)
+            timings.append(r.timings)
+            lost += r.gaze.tracking == TrackingState.LOST
+            t += period
+    return totals, timings, lost
+
+
+def stage_stats(timings: list[dict[str, int]]) -> dict[str, dict[str, float]]:
+    out = {}
+    for a, b in zip(STAGES, STAGES[1:]):
+        out[b] = pct([t[b] - t[a] for t in timings])
+    out["after_landmarks"] = pct([t["end"] - t["landmarks"] for t in timings])
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--frames", type=int, default=300)
+    ap.add_argument("--repeats", type=int, default=2)
+    ap.add_argument("--cpu", type=int, default=None, help="pin to this CPU (default: the last one)")
+    ap.add_argument("--out", type=Path, default=Path("bench/results/estimator.json"))
+    args = ap.parse_args(argv)
+    layout, sim = sets.layout_and_sim()
+    print(f"rendering {args.frames} frames ...", flush=True)
+    frames = [f for f, _ in clips.render(sim, moving_clip(layout, args.frames))]
+    nobody = [f for f, _ in clips.render(sim, [clips.Shot((3.0, 0.03, 0.65))])]  # behind the side wall: empty
+    sim.release()
+    cpu = args.cpu if args.cpu is not None else max(os.sched_getaffinity(0))
+    os.sched_setaffinity(0, {cpu})
+    levers = [("onnxruntime", "f32")]
+    if "openvino" in available_backends():
+        levers += [("openvino", "f32"), ("openvino", "bf16")]
+    results = []
+    for backend, precision in levers:
+        lm = load_landmarker(backend, precision=precision)
+        est = GazeEstimator(lm, sets.CAMERA, layout, sets.SITE)
+        run(est, frames[:30], 1)  # warm up
+        totals, timings, lost = run(est, frames, args.repeats, 10**10)
+        recorded, prev = [], None
+        for f in frames:
+            prev = lm.estimate(f, prev)
+            recorded.append(prev)
+        alone_est = GazeEstimator(Replayed(recorded, lm), sets.CAMERA, layout, sets.SITE)
+        alone, _, _ = run(alone_est, frames, args.repeats, 10**12)
+        detector = []
+        reacquire = []
+        for f in frames[::10]:
+            a = time.perf_counter_ns()
+            lm.detector.detect(f)
+            detector.append(time.perf_counter_ns() - a)
+            a = time.perf_counter_ns()
+            lm.estimate(f, None)
+            reacquire.append(time.perf_counter_ns() - a)
+        empty_est = GazeEstimator(lm, sets.CAMERA, layout, sets.SITE)
+        empty, _, empty_lost = run(empty_est, nobody * 20, 1)
+        assert empty_lost == 20, "the empty frame was expected to have nobody in it"
+        row = {"backend": backend, "precision": precision, "frames": len(totals), "frames_lost": lost,
+               "pipeline": pct(totals), "stages": stage_stats(timings), "stages_after_landmarks_alone": pct(alone),
+               "detector_only": pct(detector), "reacquire_frame": pct(reacquire),
+               "nobody_in_view_frame": pct(empty), "load_average_1min": os.getloadavg()[0]}
+        results.append(row)
+        s = row["stages"]
+        print(f"{backend} {precision}: pipeline p50 {row['pipeline']['p50_ms']:.2f} ms p99 "
+              f"{row['pipeline']['p99_ms']:.2f} ms → {row['pipeline']['fps']:.0f} fps | landmarks p50 "
+              f"{s['landmarks']['p50_ms']:.2f} ms | after landmarks p50 {s['after_landmarks']['p50_ms']:.3f} ms "
+              f"(alone {row['stages_after_landmarks_alone']['p50_ms']:.3f} / p99 "
+              f"{row['stages_after_landmarks_alone']['p99_ms']:.3f} ms)", flush=True)
+        print("   stages p50 ms: " + ", ".join(f"{k} {v['p50_ms']:.3f}" for k, v in s.items()))
+        print(f"   re-acquisition: detector alone p50 {row['detector_only']['p50_ms']:.2f} ms; detect+mesh+iris "
+              f"p50 {row['reacquire_frame']['p50_ms']:.2f} ms; nobody in view (whole frame + 9 tiles) p50 "
+              f"{row['nobody_in_view_frame']['p50_ms']:.2f} ms")
+    doc = {"what": "full estimator on a 640x480 rendered clip (our avatar moving, looking around, blinking), "
+                   "one thread pinned to one CPU", "cpu": cpu,
+           "machine": {"platform": platform.platform(), "processor": platform.processor() or platform.machine(),
+                       "cpus": os.cpu_count()},
+           "clip_frames": len(frames), "repeats": args.repeats, "results": results}
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(doc, indent=1))
+    print(f"wrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
