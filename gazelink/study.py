@@ -64,7 +64,8 @@ def add_design_arguments(p: argparse.ArgumentParser) -> None:
 def add_display_arguments(p: argparse.ArgumentParser, width: int, height: int) -> None:
     p.add_argument("--layout", default=None, help="session layout TOML whose display size is used (default: bundled)")
     p.add_argument("--site", default="a", help="the layout site whose display shows the avatar (default a)")
-    p.add_argument("--display-width", type=float, default=None, help="physical display width in metres (overrides the layout)")
+    p.add_argument("--display-width", type=float, default=None,
+                   help="physical display width in metres (overrides the layout)")
     p.add_argument("--display-height", type=float, default=None, help="physical display height in metres")
     p.add_argument("--width", type=int, default=width, help=f"pixels across the display (default {width})")
     p.add_argument("--height", type=int, default=height, help=f"pixels down the display (default {height})")

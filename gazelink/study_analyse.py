@@ -117,7 +117,7 @@ def contact_range(offsets_cm: Sequence[float], means: Sequence[float],
         hi += 1
     low = x[0] if lo == 0 else _crossing(x[lo], y[lo], x[lo - 1], y[lo - 1], level)
     high = x[-1] if hi == len(x) - 1 else _crossing(x[hi], y[hi], x[hi + 1], y[hi + 1], level)
-    return ContactRange(float(low), float(high), open_low=lo == 0, open_high=hi == len(x) - 1)
+    return ContactRange(float(low), float(high), open_low=bool(lo == 0), open_high=bool(hi == len(x) - 1))
 
 
 def _condition_order(name: str) -> tuple[int, str]:
@@ -188,10 +188,16 @@ def write_tables(results: Sequence[ConditionResult], out: Path) -> tuple[Path, P
 
 
 COLORS = {"70cm": "#1f77b4", "150cm": "#d62728", "70cm-35deg": "#2ca02c"}
+STYLES = [("o", "-"), ("s", "--"), ("^", ":"), ("D", "-.")]
 
 
 def _color(name: str, i: int) -> str:
     return COLORS.get(name, ["#9467bd", "#8c564b", "#e377c2", "#7f7f7f"][i % 4])
+
+
+def _style(i: int) -> dict[str, object]:
+    marker, ls = STYLES[i % len(STYLES)]
+    return {"marker": marker, "ls": ls, "ms": 5 - i % 2, "lw": 1.6, "alpha": 0.9}
 
 
 def plot(results: Sequence[ConditionResult], out: Path, title: str = "") -> list[Path]:
@@ -213,8 +219,8 @@ def plot(results: Sequence[ConditionResult], out: Path, title: str = "") -> list
     for i, r in enumerate(results):
         col = _color(r.condition, i)
         lbl = f"{r.condition}: " + (f"width {r.width_cm:.1f} cm, bias {r.bias_cm:+.1f}" if r.contact else "no contact")
-        ax.errorbar(r.offsets_cm, r.mean, yerr=r.sd if r.participants > 1 else None, color=col, marker="o", ms=4,
-                    lw=1.6, capsize=2, label=lbl)
+        ax.errorbar(r.offsets_cm, r.mean, yerr=r.sd if r.participants > 1 else None, color=col, capsize=2,
+                    label=lbl, **_style(i))
         cone = cone_width_cm(r.distance_m) / 2
         for s in (-1, 1):
             ax.axvline(s * cone, color=col, lw=0.9, ls="--", alpha=0.7)
@@ -227,7 +233,7 @@ def plot(results: Sequence[ConditionResult], out: Path, title: str = "") -> list
     ax.set_ylim(0.8, 5.2)
     ax.set_title("Eye contact vs. gaze offset" + suffix)
     ax.grid(alpha=0.25)
-    ax.legend(fontsize=8, loc="lower center")
+    ax.legend(fontsize=8, loc="upper left", framealpha=0.9)
     fig.tight_layout()
     paths.append(out / "rating_vs_offset_cm.png")
     fig.savefig(paths[-1])
@@ -242,7 +248,7 @@ def plot(results: Sequence[ConditionResult], out: Path, title: str = "") -> list
         col = _color(r.condition, i)
         ang = visual_angle_deg(np.asarray(r.offsets_cm), r.distance_m)
         lbl = f"{r.condition}: " + (f"width {r.width_deg:.1f}°" if r.contact else "no contact")
-        ax.plot(ang, r.mean, color=col, marker="o", ms=4, lw=1.6, label=lbl)
+        ax.plot(ang, r.mean, color=col, label=lbl, **_style(i))
         real = float(visual_angle_deg(REAL_PERSON_WIDTH_CM / 2, r.distance_m))
         for s in (-1, 1):
             ax.axvline(s * real, color=col, lw=0.9, ls="--", alpha=0.7)
@@ -252,7 +258,7 @@ def plot(results: Sequence[ConditionResult], out: Path, title: str = "") -> list
     ax.set_ylim(0.8, 5.2)
     ax.set_title("Eye contact vs. gaze angle" + suffix)
     ax.grid(alpha=0.25)
-    ax.legend(fontsize=8, loc="lower center")
+    ax.legend(fontsize=8, loc="upper left", framealpha=0.9)
     fig.tight_layout()
     paths.append(out / "rating_vs_angle_deg.png")
     fig.savefig(paths[-1])
@@ -262,18 +268,27 @@ def plot(results: Sequence[ConditionResult], out: Path, title: str = "") -> list
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(9.0, 4.0), dpi=110)
     names = [r.condition for r in results]
     xs = np.arange(len(results))
-    a1.bar(xs - 0.2, [r.width_cm for r in results], 0.4, color=[_color(n, i) for i, n in enumerate(names)],
-           label="measured")
+    a1.axhspan(REAL_PERSON_WIDTH_CM - 1, REAL_PERSON_WIDTH_CM + 1, color="#f2c14e", alpha=0.25, lw=0,
+               label="aim: 8 ± 1 cm", zorder=0)
+    bars = a1.bar(xs - 0.2, [r.width_cm for r in results], 0.4, color=[_color(n, i) for i, n in enumerate(names)],
+                  label="measured", zorder=2)
     a1.bar(xs + 0.2, [cone_width_cm(r.distance_m) for r in results], 0.4, color="#9ecae1",
-           label=f"{GAZE_CONE_DEG:g}° cone")
-    a1.axhline(REAL_PERSON_WIDTH_CM, color="#e0a000", lw=2, label=f"real person {REAL_PERSON_WIDTH_CM:g} cm")
-    a1.axhspan(REAL_PERSON_WIDTH_CM - 1, REAL_PERSON_WIDTH_CM + 1, color="#f2c14e", alpha=0.2, lw=0)
+           label=f"{GAZE_CONE_DEG:g}° cone", zorder=2)
+    a1.axhline(REAL_PERSON_WIDTH_CM, color="#e0a000", lw=2, label=f"real person {REAL_PERSON_WIDTH_CM:g} cm", zorder=3)
+    for b, r in zip(bars, results, strict=True):
+        a1.annotate(f"{r.width_cm:.1f}", (b.get_x() + b.get_width() / 2, b.get_height()), ha="center",
+                    va="bottom", fontsize=8, xytext=(0, 2), textcoords="offset points")
     a1.set_xticks(xs, names)
     a1.set_ylabel("eye-contact width (cm)")
     a1.legend(fontsize=8)
     a1.grid(axis="y", alpha=0.25)
     biases = [r.bias_cm if r.contact else 0.0 for r in results]
-    a2.bar(xs, biases, 0.5, color=[_color(n, i) for i, n in enumerate(names)])
+    a2.bar(xs, biases, 0.5, color=[_color(n, i) for i, n in enumerate(names)], zorder=2)
+    for x, b in zip(xs, biases, strict=True):
+        a2.annotate(f"{b:+.1f}", (x, b), ha="center", va="bottom" if b >= 0 else "top", fontsize=8,
+                    xytext=(0, 2 if b >= 0 else -2), textcoords="offset points")
+    lim = max(2.0, max((abs(b) for b in biases), default=0.0) * 1.3)
+    a2.set_ylim(-lim, lim)
     a2.axhspan(-1, 1, color="#f2c14e", alpha=0.25, lw=0, label="aim |bias| ≤ 1 cm")
     a2.axhline(0, color="0.3", lw=0.8)
     a2.set_xticks(xs, names)

@@ -132,7 +132,8 @@ def _install_keys(queue: KeyQueue) -> None:
     import glfw
 
     handle = glfw.get_current_context()
-    digits = {getattr(glfw, f"KEY_{d}"): d for d in RATING_KEYS} | {getattr(glfw, f"KEY_KP_{d}"): d for d in RATING_KEYS}
+    digits = {getattr(glfw, f"KEY_{d}"): d for d in RATING_KEYS}
+    digits |= {getattr(glfw, f"KEY_KP_{d}"): d for d in RATING_KEYS}
 
     def on_key(win: object, key: int, scancode: int, action: int, mods: int) -> None:
         if action != glfw.PRESS:
@@ -193,7 +194,8 @@ def _run(argv: Sequence[str] | None) -> int:
     out = Path(args.out or f"gazelink-out/study/{args.participant}.csv")
     _check_new(out, args.force)
     log_effective("study run", {"participant": args.participant, "trials": len(trials), "out": out,
-                                "display": f"{display.width_m}x{display.height_m}m@{display.width_px}x{display.height_px}",
+                                "display": f"{display.width_m}x{display.height_m} m, {display.width_px}x"
+                                           f"{display.height_px} px",
                                 "stereo": args.stereo, "seed": args.seed, "rest_s": timing.rest_s})
 
     from gazelink.study_scene import Stimulus, blink_schedule, study_meshes, viewer_eye
