@@ -9,8 +9,9 @@ Reports (and writes as JSON):
   the true on-screen gaze point — median and p90, before calibration, after it (the user's
   profile, fitted by gazelink.calibrate's code on the nine-target clip at the rest pose, applied
   to every condition), and after calibration and the fixation filter (the first frame of each
-  fixation, the saccade's, left out); per head yaw, distance and lighting too; frames without an
-  estimate are counted;
+  fixation, the saccade's, left out); over the whole set ("all": yaw −35..35°, 0.5–1.5 m, three
+  lightings), per yaw, distance and lighting, and at the calibration pose itself (16 other
+  targets); frames without an estimate are counted;
 - head pose: rotation error (degrees) and eye-midpoint position error (mm);
 - blinks: precision, recall and F1 of the published blink events against the rendered blinks,
   and the onset delay in frames (event frame − the first frame the rendered lid is half shut);
@@ -40,6 +41,7 @@ import make_test_clips as sets  # noqa: E402
 from gazelink import clips  # noqa: E402
 from gazelink.calibrate import Collector, fit_profile  # noqa: E402
 from gazelink.camera_sim import head_rotation  # noqa: E402
+from sender.calibration import Model  # noqa: E402
 from sender.estimator import GazeEstimator  # noqa: E402
 from sender.head_pose import rotation_angle_deg  # noqa: E402
 from sender.landmarks import load_landmarker  # noqa: E402
@@ -74,6 +76,8 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--quick", action="store_true", help="a smaller set (for a quick look)")
     ap.add_argument("--backend", default="auto")
+    ap.add_argument("--models", default="offset,affine,poly2",
+                    help="the correction models the calibration may choose from")
     ap.add_argument("--out", type=Path, default=Path("bench/results/accuracy.json"))
     args = ap.parse_args(argv)
     t_start = time.time()
@@ -89,7 +93,8 @@ def main(argv: list[str] | None = None) -> int:
     samples = Collector()
     for i, r in enumerate(run_clip(estimator(), sim, cal)):
         samples.add(int(i * 1e9 / sets.FPS), r)
-    profile, cal_report = fit_profile(sets.calibration_targets(), samples, 0, "avatar", site)
+    models = tuple(Model(m) for m in args.models.split(","))
+    profile, cal_report = fit_profile(sets.calibration_targets(), samples, 0, "avatar", site, models)
     print(f"calibration: {profile.correction.model.value}, LOO {cal_report['loo_rms_deg']:.2f}° RMS, "
           f"{cal_report['targets_used']} targets")
 
@@ -103,16 +108,20 @@ def main(argv: list[str] | None = None) -> int:
         if key == "all":
             every[name].append(value)
 
-    for clip in sets.accuracy_clips(layout, args.quick):
+    for clip in sets.rest_clips(layout) + sets.accuracy_clips(layout, args.quick):
         results = run_clip(estimator(profile), sim, clip)
-        keys = ("all", f"yaw {clip.meta['yaw']:+.1f}", f"distance {clip.meta['distance']:.2f}",
-                f"lighting {clip.meta['lighting']}")
+        if clip.kind == "rest":
+            keys: tuple[str, ...] = ("at the calibration pose",)
+        else:
+            keys = ("all", f"yaw {clip.meta['yaw']:+.1f}", f"distance {clip.meta['distance']:.2f}",
+                    f"lighting {clip.meta['lighting']}")
         for i, (shot, r) in enumerate(zip(clip.shots, results)):
             eye = np.asarray(shot.eye_display)
             true = shot.screen_target
             before = angle_error_deg(eye, r.screen_raw, true)
-            after = angle_error_deg(eye, None if r.screen_raw is None else tuple(profile.apply(np.asarray(r.screen_raw))),
-                                    true)
+            after = math.nan
+            if r.screen_raw is not None:
+                after = angle_error_deg(eye, tuple(profile.apply(np.asarray(r.screen_raw))), true)
             first = i % int(clip.meta["frames_each"]) == 0
             filtered = math.nan if first else angle_error_deg(eye, r.screen_point, true)
             for key in keys:

@@ -12,7 +12,7 @@ prints and writes the per-frame p50/p99 and fps of the whole pipeline, each stag
 what the stages after the landmarks add — also measured alone, on the landmark results replayed
 from memory, so the models' time does not blur it. Re-acquisition: the detector alone on a whole
 frame; a frame with no face to track (detector + mesh + irises); and a frame with nobody at all,
-which runs the detector on the whole frame and then on nine half-size tiles (the worst case).
+which runs the detector on the whole frame and on one of the nine half-size tiles in turn.
 """
 
 from __future__ import annotations
@@ -157,7 +157,7 @@ def main(argv: list[str] | None = None) -> int:
               f"{row['stages_after_landmarks_alone']['p99_ms']:.3f} ms)", flush=True)
         print("   stages p50 ms: " + ", ".join(f"{k} {v['p50_ms']:.3f}" for k, v in s.items()))
         print(f"   re-acquisition: detector alone p50 {row['detector_only']['p50_ms']:.2f} ms; detect+mesh+iris "
-              f"p50 {row['reacquire_frame']['p50_ms']:.2f} ms; nobody in view (whole frame + 9 tiles) p50 "
+              f"p50 {row['reacquire_frame']['p50_ms']:.2f} ms; nobody in view (whole frame + one tile) p50 "
               f"{row['nobody_in_view_frame']['p50_ms']:.2f} ms")
     doc = {"what": "full estimator on a 640x480 rendered clip (our avatar moving, looking around, blinking), "
                    "one thread pinned to one CPU", "cpu": cpu,

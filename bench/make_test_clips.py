@@ -10,6 +10,7 @@ bench/bench_accuracy.py renders the same sets on the fly when given no directory
   default key light; dim, warm and from the left; bright, cool and from the right, with sensor
   noise); 8 on-screen targets per condition, a few frames each;
 - calibration: the standard nine targets at the rest pose (yaw 0, 0.65 m);
+- rest: 16 other targets at that same pose, per lighting (a calibrated user sitting still);
 - blinks: blinks (0.15–0.35 s, 1–2.5 s apart) while the gaze wanders, at three poses;
 - snapping: looking at the remote participant's eyes as drawn on this screen, and at points
   10–15 cm away from them, alternating, at five poses.
@@ -84,6 +85,21 @@ def accuracy_clips(layout: SessionLayout, quick: bool = False, frames_each: int 
     return out
 
 
+def rest_clips(layout: SessionLayout) -> list[Clip]:
+    """At the pose the user calibrated in (the seated rest pose), 16 new targets per lighting:
+    the accuracy a calibrated user has while sitting as they sat for the calibration."""
+    site = layout.site(SITE)
+    rng = np.random.default_rng(17)
+    out = []
+    for light in LIGHTINGS:
+        points = np.column_stack([rng.uniform(-0.27, 0.27, 16), rng.uniform(-0.15, 0.15, 16)])
+        shots = clips.fixations(site, REST, points, 3, lighting=LIGHTINGS[light], label=light,
+                                noise_seed=int(rng.integers(1 << 30)))
+        out.append(Clip(f"rest_{light}", "rest", shots, {"yaw": 0.0, "distance": REST[2], "lighting": light,
+                                                         "frames_each": 3}))
+    return out
+
+
 def calibration_clip(layout: SessionLayout) -> Clip:
     site = layout.site(SITE)
     shots = clips.calibration_clip(site, calibration_targets(), FPS, REST, lighting=LIGHTINGS["default"])
@@ -143,8 +159,8 @@ def snapping_clips(layout: SessionLayout, quick: bool = False, frames_each: int 
 
 
 def all_clips(layout: SessionLayout, quick: bool = False) -> list[Clip]:
-    return ([calibration_clip(layout)] + accuracy_clips(layout, quick) + blink_clips(layout, quick)
-            + snapping_clips(layout, quick))
+    return ([calibration_clip(layout)] + rest_clips(layout) + accuracy_clips(layout, quick)
+            + blink_clips(layout, quick) + snapping_clips(layout, quick))
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -34,6 +34,7 @@ from protocol.settings import Fatal, configure_logging, env_default, log_effecti
 from sender.calibration import (
     CalibrationError,
     CalibrationFileError,
+    Model,
     Profile,
     TargetList,
     fit_correction,
@@ -97,28 +98,27 @@ class Collector:
         self.frames += 1
         raw = getattr(result, "screen_raw", None)
         head = getattr(result, "head_estimate", None)
+        self.t_ns.append(t_ns)
         if raw is None or head is None:
             self.lost += 1
-            self.t_ns.append(t_ns)
             self.points.append((math.nan, math.nan))
             return
-        self.t_ns.append(t_ns)
         self.points.append((float(raw[0]), float(raw[1])))
         self.distances.append(float(head.display.position[2]))
 
 
-def fit_profile(targets: TargetList, samples: Collector, origin_ns: int, user: str,
-                site: Site) -> tuple[Profile, dict[str, object]]:
+def fit_profile(targets: TargetList, samples: Collector, origin_ns: int, user: str, site: Site,
+                models: tuple[Model, ...] = tuple(Model)) -> tuple[Profile, dict[str, object]]:
     """The profile from the collected samples, and a report of the fit."""
+    distance = float(np.median(samples.distances)) if samples.distances else site.display.distance
+    distance = min(max(distance, 0.1), 10.0)
     est, true = pairs_from_samples(targets, np.asarray(samples.t_ns, np.int64), np.asarray(samples.points),
                                    origin_ns=origin_ns)
     if len(est) < 3:
         raise CalibrationError(f"only {len(est)} of {len(targets.targets)} targets had enough gaze samples "
                                f"({samples.lost} of {samples.frames} frames without a face or gaze); "
                                "look at each target until it moves, and keep your face in view")
-    correction = fit_correction(est, true, targets.scale)
-    distance = float(np.median(samples.distances)) if samples.distances else site.display.distance
-    distance = min(max(distance, 0.1), 10.0)
+    correction = fit_correction(est, true, targets.scale, models=models)
     profile = Profile(user, correction, targets.display_width, targets.display_height, distance)
     before = np.linalg.norm(est - true, axis=1)
     after = np.linalg.norm(correction.apply(est) - true, axis=1)

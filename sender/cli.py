@@ -49,6 +49,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="a calibration profile from `gazelink calibrate` (env GAZELINK_PROFILE)")
     p.add_argument("--backend", default=env_default("BACKEND", "auto"),
                    help="inference engine for the face models: auto, onnxruntime or openvino")
+    p.add_argument("--precision", default=env_default("PRECISION", "f32"), choices=("f32", "bf16"),
+                   help="OpenVINO inference precision (bf16: faster on CPUs with AVX-512 BF16)")
     p.add_argument("--model-dir", default=env_default("MODEL_DIR", None),
                    help="read the face model files from this folder (default: the installed ones)")
     p.add_argument("--camera-size", default=None, metavar="WxH",
@@ -194,7 +196,8 @@ def build_live_source(args: argparse.Namespace, layout: SessionLayout, site_id: 
     else:
         frames = CameraCapture(parse_camera(args.camera), camera.width, camera.height, camera.fps, clock=clock)
     try:
-        landmarker = load_landmarker(args.backend, model_dir=Path(args.model_dir) if args.model_dir else None)
+        landmarker = load_landmarker(args.backend, model_dir=Path(args.model_dir) if args.model_dir else None,
+                                     precision=args.precision)
     except BaseException:
         frames.close()
         raise

@@ -85,6 +85,8 @@ class FrameResult:
     #: after calibration and the fixation filter.
     screen_raw: tuple[float, float] | None = None
     screen_point: tuple[float, float] | None = None
+    #: The combined gaze direction (display frame, unit) before calibration.
+    direction_raw: np.ndarray | None = None
     #: The filtered gaze ray in the room frame (from the eye midpoint).
     ray_room: Ray | None = None
     hit: Hit | None = None
@@ -103,6 +105,14 @@ class FrameResult:
         if self.head is not None:
             out.append(self.head)
         return out
+
+
+def calibrated_direction(profile: Profile | None, eye_display: np.ndarray, raw_point: tuple[float, float]
+                         ) -> np.ndarray:
+    """The gaze direction from the eyes (display frame) through the user's calibration-corrected
+    on-screen point (through the raw point without a profile)."""
+    p = np.asarray(raw_point, np.float64) if profile is None else profile.apply(np.asarray(raw_point, np.float64))
+    return ray_through(eye_display, np.array([p[0], p[1], 0.0])).direction
 
 
 def _tiles(width: int, height: int) -> list[tuple[int, int, int, int]]:
@@ -242,7 +252,7 @@ class GazeEstimator:
         stamps["blinks"] = self._timer()
         self._openness = tuple(o if math.isfinite(o) else prev  # type: ignore[assignment]
                                for o, prev in zip(openness, self._openness, strict=True))
-        direction, raw, eye_display = None, None, None
+        direction, direction_raw, raw, eye_display = None, None, None, None
         if head is not None:
             eye_display = head.display.position
             le, re_ = face.left_eye, face.right_eye
@@ -256,10 +266,11 @@ class GazeEstimator:
             ray_cam = combined_ray(rays, head.camera, usable)
             if ray_cam is not None:
                 c_pos, c_rot = self.pose.cam_in_display
-                raw = screen_hit(ray_cam.transformed(c_pos, c_rot))
-            if raw is not None:
-                point = np.asarray(raw) if self.profile is None else self.profile.apply(np.asarray(raw))
-                direction = ray_through(eye_display, np.array([point[0], point[1], 0.0])).direction
+                ray_d = ray_cam.transformed(c_pos, c_rot)
+                raw = screen_hit(ray_d)
+                if raw is not None:
+                    direction_raw = ray_d.direction
+                    direction = calibrated_direction(self.profile, eye_display, raw)
         stamps["gaze"] = self._timer()
         sample = self.fixation.update(t_ns, direction, quality=face.score, face_found=True)
         stamps["fixation"] = self._timer()
@@ -276,8 +287,8 @@ class GazeEstimator:
                          sample.state, target, self.blink_count)
         head_msg = head.message() if head is not None else None
         stamps["end"] = self._timer()
-        return FrameResult(t_ns, gaze, tuple(events), head_msg, estimate, head, raw, screen, ray_room, hit,
-                           snap, step.trusted, openness, _fill(stamps))
+        return FrameResult(t_ns, gaze, tuple(events), head_msg, estimate, head, raw, screen, direction_raw,
+                           ray_room, hit, snap, step.trusted, openness, _fill(stamps))
 
     def _landmarks(self, frame: np.ndarray) -> LandmarkEstimate:
         estimate = self.landmarker.estimate(frame, self._previous)
@@ -385,10 +396,10 @@ class HidEstimator:
         elif s.head is not None:
             self._eye = np.asarray(s.head, np.float64)
         openness = (1.0 if s.left_eye is not None else 0.0, 1.0 if s.right_eye is not None else 0.0)
-        direction, raw = None, s.gaze
+        direction, direction_raw, raw = None, None, s.gaze
         if raw is not None and present and self._eye[2] > 0.05:
-            point = np.asarray(raw) if self.profile is None else self.profile.apply(np.asarray(raw))
-            direction = ray_through(self._eye, np.array([point[0], point[1], 0.0])).direction
+            direction_raw = ray_through(self._eye, np.array([raw[0], raw[1], 0.0])).direction
+            direction = calibrated_direction(self.profile, self._eye, raw)
         stamps["gaze"] = self._timer()
         fs = self.fixation.update(t_ns, direction, quality=1.0, face_found=True)
         stamps["fixation"] = self._timer()
@@ -403,5 +414,6 @@ class HidEstimator:
                          _unit(confidence), fs.state, target, self.blink_count)
         stamps["end"] = self._timer()
         return FrameResult(t_ns, gaze, tuple(events), None, LandmarkEstimate(None, Stage.DETECT), None,
-                           None if raw is None else (float(raw[0]), float(raw[1])), screen, ray_room, hit, snap,
+                           None if raw is None else (float(raw[0]), float(raw[1])), screen, direction_raw,
+                           ray_room, hit, snap,
                            (s.left_eye is not None, s.right_eye is not None), openness, _fill(stamps))

@@ -200,3 +200,25 @@ def test_a_corrupt_or_missing_model_file_is_one_line(clip_with_a_gap, tmp_path):
         assert len(errors) == 1 and expect in errors[0] and registry.FACE_LANDMARKS in errors[0], run.stderr
         if damaged.exists():
             damaged.unlink()
+
+
+def test_hid_samples_go_through_the_same_room_resolution(layout):
+    from protocol.messages import Eyes
+    from sender.capture import HidSample
+    from sender.estimator import HidEstimator
+
+    site = layout.site(SITE)
+    est = HidEstimator(layout, SITE)
+    eyes_l, eyes_r = (0.03, 0.03, 0.65), (-0.03, 0.03, 0.65)
+    drawn = on_screen_point(np.array([0.0, 0.03, 0.65]), to_display(site, np.asarray(layout.site(REMOTE).seat.eyes)))
+    at = [est.process(HidSample(i * 8 * MS, drawn, eyes_l, eyes_r, None), i * 8 * MS) for i in range(5)]
+    assert all(r.gaze.target == REMOTE for r in at)
+    assert np.allclose(at[-1].gaze.fixation, layout.site(REMOTE).seat.eyes)
+    away = [est.process(HidSample((10 + i) * 8 * MS, (0.2, -0.1), eyes_l, eyes_r, None), (10 + i) * 8 * MS)
+            for i in range(8)]
+    assert away[-1].gaze.target == "" and away[-1].hit is not None
+    blink = est.process(HidSample(200 * MS, (0.2, -0.1), eyes_l, eyes_r, None, ((Eyes.BOTH, 100 * MS, 120 * MS),)),
+                        200 * MS)
+    assert [b.blink_count for b in blink.blinks] == [1] and blink.gaze.blink_count == 1
+    lost = est.process(None, 300 * MS)
+    assert lost.gaze.tracking == TrackingState.LOST and lost.gaze.confidence == 0.0
