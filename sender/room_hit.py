@@ -21,12 +21,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from models.room import furniture
 from protocol.layout import Room, SessionLayout, Site
 from sender.gaze import Ray
 
-#: The table of models/room.py: top (width × depth) 4 cm thick, its top face at table_height,
-#: an 8 cm square leg; the picture rails 6 cm high at 1.6 m, 2 cm deep.
-TABLE_SIZE = (1.4, 0.45)
 #: The avatar as ellipsoids in its head frame: (centre, radii), metres (models/avatar.py's
 #: cranium with face and hair, and its torso).
 HEAD_ELLIPSOID = ((0.0, 0.0, -0.075), (0.080, 0.110, 0.100))
@@ -72,14 +70,8 @@ def _box(centre: tuple[float, float, float], size: tuple[float, float, float], n
 
 
 def room_solids(room: Room) -> tuple[Box, ...]:
-    """The solid furniture inside the room, as models/room.py places it."""
-    hd = room.depth / 2
-    return (
-        _box((0.0, room.table_height - 0.02, 0.0), (TABLE_SIZE[0], 0.04, TABLE_SIZE[1]), "table"),
-        _box((0.0, (room.table_height - 0.04) / 2, 0.0), (0.08, room.table_height - 0.04, 0.08), "table"),
-        _box((0.0, 1.6, -hd + 0.01), (room.width, 0.06, 0.02), "rail"),
-        _box((0.0, 1.6, hd - 0.01), (room.width, 0.06, 0.02), "rail"),
-    )
+    """The solid furniture inside the room: the very boxes models/room.py draws."""
+    return tuple(_box(centre, size, name) for name, centre, size in furniture(room.width, room.depth, room.table_height))
 
 
 def participant_bodies(site_id: str, position: np.ndarray, rotation: np.ndarray) -> tuple[Ellipsoid, Ellipsoid]:
