@@ -406,3 +406,45 @@ def calibrate(samples: Sequence[CalibrationSample]) -> FaceModel:
         eyes.append(replace(p, sigma_theta_deg=tuple(centres), sigma_deg=tuple(sig)))
     return FaceModel(yaw_offset, yaw_gain, face_size, (eyes[0], eyes[1]), (residuals[0], residuals[1]), len(samples),
                      (kept[0], kept[1]))
+
+
+# ---------------------------------------------------------------- the sender's own gaze stage, for comparison
+
+class SenderEyes:
+    """The sender's estimator as it runs on a webcam frame (sender.head_pose: PnP on a generic metric
+    face; sender.gaze: eyeball centres anchored on the lid aperture, iris-model iris centres on a
+    generic eyeball), here fed the observer's view. Nothing is fitted to the avatar."""
+
+    def __init__(self, landmarker: Landmarker, k: np.ndarray, width: int, height: int) -> None:
+        from protocol.layout import load_layout
+        from sender.camera_config import CameraConfig
+        from sender.head_pose import HeadPoseEstimator
+
+        self.landmarker = landmarker
+        self.camera = CameraConfig(width=width, height=height, fx=float(k[0, 0]), fy=float(k[1, 1]),
+                                   cx=float(k[0, 2]), cy=float(k[1, 2]))
+        # only the camera-frame pose is used; the site merely completes the estimator's set-up
+        self.heads = HeadPoseEstimator(self.camera, load_layout().site("a"))
+
+    def hit(self, frame: np.ndarray) -> np.ndarray | None:
+        """The mean of the two eyes' face-plane points (x right, y up, m), None if none is seen."""
+        from sender.gaze import eye_rays, plausible_eye
+
+        est = self.landmarker.estimate(frame)
+        face = est.face
+        if face is None or face.left_eye is None or face.right_eye is None:
+            return None
+        pose = self.heads.camera_pose(face.landmarks)
+        if pose is None:
+            return None
+        eyes = {"left": face.left_eye, "right": face.right_eye}
+        right_open, left_open = face.eye_openness()  # a closing lid drags the iris estimate down
+        ok = {k: plausible_eye(e.lid_contour, e.iris_center) and o > 0.12
+              for (k, e), o in zip(eyes.items(), (left_open, right_open), strict=True)}
+        rays = eye_rays(pose, self.camera, eyes["left"].iris_center if ok["left"] else None,
+                        eyes["right"].iris_center if ok["right"] else None,
+                        aperture_left_px=eyes["left"].lid_contour[:, :2],
+                        aperture_right_px=eyes["right"].lid_contour[:, :2])
+        hits = [face_plane_hit(r.origin, r.direction) for r in (rays.left, rays.right) if r is not None]
+        hits = [h for h in hits if h is not None]
+        return np.mean(hits, axis=0) if hits else None

@@ -70,12 +70,12 @@ def rating_for(distance_cm: float | None, thresholds: Sequence[float] = THRESHOL
 
 @dataclass(frozen=True)
 class ObserverConfig:
-    looks: int = 6
+    looks: int = 4
     first_look_s: float = 0.35
     look_spacing_s: float = 0.3
     give_up_s: float = 3.0
     jitter_px: float = 1.0
-    estimator: str = "eyes"  # or "truth"
+    estimator: str = "eyes"  # or "sender" (the sender's gaze stage as is), "truth" (the rendered gaze)
 
 
 @dataclass(frozen=True)
@@ -109,7 +109,8 @@ class ModelObserver:
         self.face_model = None
         self.landmarker = None
         self.frames = 0
-        if config.estimator == "eyes":
+        self._sender: dict[str, object] = {}
+        if config.estimator in ("eyes", "sender"):
             from sender.landmarks import load_landmarker
 
             self.landmarker = load_landmarker()
@@ -140,13 +141,25 @@ class ModelObserver:
                      for e in look.eyes)
         return replace(look, centre_px=look.centre_px - back, eyes=eyes)
 
+    def _jittered(self, frame: np.ndarray) -> np.ndarray:
+        j = self.config.jitter_px
+        dx, dy = self.rng.uniform(-j, j, 2)
+        return shifted(frame, float(dx), float(dy))  # sub-pixel: the face moves, the geometry hardly
+
+    def _sender_eyes(self, cond: Condition, k: np.ndarray):
+        from gazelink.study_eyes import SenderEyes
+
+        if cond.name not in self._sender:
+            self._sender[cond.name] = SenderEyes(self.landmarker, k, self.display.width_px, self.display.height_px)
+        return self._sender[cond.name]
+
     # -- calibration
     def calibrate(self):
         """Learn this avatar's eyes from frames with known gaze (none of them a trial)."""
         from gazelink.study_eyes import CalibrationSample, calibrate
 
         if self.config.estimator != "eyes":
-            return None
+            return None  # the sender's stage comes calibrated for people; truth needs none
         cond = Condition("calibration", CALIBRATION_DISTANCE_M)
         eye = viewer_eye(cond)
         k = camera_matrix(self.display, eye)
@@ -195,6 +208,12 @@ class ModelObserver:
                 if not stim.eyes_closed(t):
                     points.append(np.nanmean(hits, axis=0))
                     used = t
+            elif cfg.estimator == "sender":
+                point = self._sender_eyes(cond, k).hit(self._jittered(self.render(stim.items(t, None, self.display),
+                                                                                   eye)))
+                if point is not None:
+                    points.append(point)
+                    used = t
             else:
                 look = self._look(self.render(stim.items(t, None, self.display), eye))
                 if look is not None:
@@ -227,14 +246,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="gazelink-out/study/observer", help="output folder (CSV, plots, tables)")
     p.add_argument("--participant", default="model",
                    help="participant id written to the CSV (default model; numbered when --participants > 1)")
-    p.add_argument("--participants", type=int, default=1,
-                   help="model participants, each with its own trial order and fixational jitter (seed, seed+1, …)")
+    p.add_argument("--participants", type=int, default=4,
+                   help="model participants, each with its own trial order and fixational jitter (seed, seed+1, …); "
+                        "default 4, as in the paper")
     p.add_argument("--force", action="store_true", help="replace an earlier run's files in --out")
     add_design_arguments(p)
     add_display_arguments(p, 1920, 1080)
-    p.add_argument("--looks", type=int, default=6, help="looks per trial (default 6)")
-    p.add_argument("--estimator", choices=("eyes", "truth"), default="eyes",
-                   help="eyes: judge from the pixels (default); truth: the perfect observer (reference)")
+    p.add_argument("--looks", type=int, default=4, help="looks per trial (default 4)")
+    p.add_argument("--estimator", choices=("eyes", "sender", "truth"), default="eyes",
+                   help="eyes: the observer's own eyes on the pixels (default); sender: the sender's gaze stage "
+                        "as it is (generic face and eyeball); truth: the perfect observer (reference)")
     p.add_argument("--samples", type=int, default=4, help="MSAA samples of the rendered frames (default 4)")
     p.add_argument("--avatar", default=None, help="a glTF 2.0 (.glb) avatar (default: the bundled one)")
     p.add_argument("--example-frames", action="store_true", help="also write one PNG per condition (offset 0)")
@@ -306,7 +327,8 @@ def _run(argv: Sequence[str] | None) -> int:
     _write_details(out / "observer_trials.csv", details)
     results = analyse([r for path in csvs for r in _read_back(path)])
     write_tables(results, out)
-    title = "model observer" + (" (perfect: true gaze)" if args.estimator == "truth" else "")
+    title = "model observer" + {"truth": " (perfect: true gaze)", "sender": " (the sender's estimator)"}.get(
+        args.estimator, "")
     if len(names) > 1:
         title += f", {len(names)} participants"
     paths = plot(results, out, title)
@@ -358,7 +380,9 @@ def plot_accuracy(details: list[tuple[Trial, Judgement]], path: Path, title: str
 
     from gazelink.study_analyse import _color
 
-    names = list(dict.fromkeys(t.condition.name for t, _ in details))
+    from gazelink.study_analyse import _condition_order
+
+    names = sorted(dict.fromkeys(t.condition.name for t, _ in details), key=_condition_order)
     fig, axes = plt.subplots(1, len(names), figsize=(4.0 * len(names), 4.2), dpi=110, squeeze=False)
     for i, (ax, name) in enumerate(zip(axes[0], names, strict=True)):
         rows = [(j.truth[0] * 100, j.estimate[0] * 100, j.estimate[1] * 100) for t, j in details

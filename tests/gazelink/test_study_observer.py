@@ -70,3 +70,16 @@ def test_observe_command_perfect_observer_writes_the_csvs_and_plots(tmp_path, ca
     # a second run does not overwrite the first one's CSVs unless told to
     assert main(["observe", "--estimator", "truth", "--participants", "2", "--out", str(out)]) == 2
     assert "exists; pass --force" in capsys.readouterr().err
+
+
+def test_the_senders_own_estimator_can_stand_in_for_the_observers_eyes():
+    """Wiring only: the sender's gaze stage, fed the observer's view, finds a gaze point on the face
+    plane (its accuracy on this avatar is a reported figure, not a test: docs/study.md)."""
+    obs = ModelObserver(StudyDisplay(0.60, 0.34, 1280, 720), ObserverConfig(looks=2, estimator="sender"), seed=2)
+    try:
+        assert obs.calibrate() is None
+        j = obs.judge(Trial(0, condition_named("70cm"), 0.0, 1), blinks_s=())
+    finally:
+        obs.close()
+    assert j.looks == 2 and j.estimate is not None
+    assert abs(j.estimate[0]) < 0.25 and abs(j.estimate[1]) < 0.25
