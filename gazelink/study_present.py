@@ -193,6 +193,11 @@ def _run(argv: Sequence[str] | None) -> int:
     display = study_display(args)
     out = Path(args.out or f"gazelink-out/study/{args.participant}.csv")
     _check_new(out, args.force)
+    from receiver.window import display_present
+
+    if not display_present():
+        raise Fatal("study run needs a window and there is no display (DISPLAY / WAYLAND_DISPLAY); "
+                    "for a run without people: gazelink study observe")
     log_effective("study run", {"participant": args.participant, "trials": len(trials), "out": out,
                                 "display": f"{display.width_m}x{display.height_m} m, {display.width_px}x"
                                            f"{display.height_px} px",

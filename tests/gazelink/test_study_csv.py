@@ -63,3 +63,16 @@ def test_the_real_command_prints_no_traceback(tmp_path):
     missing = subprocess.run([sys.executable, "-m", "gazelink", "study", "analyse", str(tmp_path / "nope.csv")],
                              capture_output=True, text=True, timeout=60)
     assert missing.returncode == 2 and "nope.csv: cannot read" in missing.stderr and "Traceback" not in missing.stderr
+
+
+def test_run_without_a_display_says_so_in_one_line(tmp_path):
+    import os
+
+    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
+    run = subprocess.run([sys.executable, "-m", "gazelink", "study", "run", "--participant", "P1", "--out",
+                          str(tmp_path / "p.csv")], capture_output=True, text=True, timeout=60, env=env)
+    assert run.returncode == 2
+    assert run.stderr.strip().splitlines() == [
+        "gazelink: error: study run needs a window and there is no display (DISPLAY / WAYLAND_DISPLAY); "
+        "for a run without people: gazelink study observe"]
+    assert not (tmp_path / "p.csv").exists()
