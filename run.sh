@@ -40,14 +40,15 @@ ensure_mesa() {
 }
 
 ensure_test_display() {
-  # Xvfb + xwd let the tests open and screenshot a real window; without them those tests skip.
-  command -v Xvfb >/dev/null 2>&1 && command -v xwd >/dev/null 2>&1 && return 0
+  # Xvfb + xwd + xdotool let the tests open, screenshot and type into a real window; without
+  # them those tests skip.
+  command -v Xvfb >/dev/null 2>&1 && command -v xwd >/dev/null 2>&1 && command -v xdotool >/dev/null 2>&1 && return 0
   if command -v apt-get >/dev/null 2>&1 && [ "$(id -u)" = 0 ]; then
-    echo "run.sh: installing Xvfb and xwd for the window tests"
-    { apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq xvfb x11-apps >/dev/null; } ||
-      echo "run.sh: could not install xvfb x11-apps; the window tests will be skipped" >&2
+    echo "run.sh: installing Xvfb, xwd and xdotool for the window tests"
+    { apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq xvfb x11-apps xdotool >/dev/null; } ||
+      echo "run.sh: could not install xvfb x11-apps xdotool; the window tests will be skipped" >&2
   else
-    echo "run.sh: Xvfb/xwd missing (apt-get install xvfb x11-apps); the window tests will be skipped" >&2
+    echo "run.sh: Xvfb/xwd/xdotool missing (apt-get install xvfb x11-apps xdotool); the window tests will be skipped" >&2
   fi
 }
 

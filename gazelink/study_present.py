@@ -120,33 +120,15 @@ class KeyQueue:
     def __init__(self, clock: Callable[[], float]) -> None:
         self.clock = clock
         self.pending: list[tuple[str, float]] = []
-        self.quit = False
+
+    def press(self, key: str) -> None:
+        """A key from the window: ratings and space are kept, with the time it was seen."""
+        if key in RATING_KEYS or key == " ":
+            self.pending.append((key, self.clock()))
 
     def drain(self) -> list[tuple[str, float]]:
         out, self.pending = self.pending, []
         return out
-
-
-def _install_keys(queue: KeyQueue) -> None:
-    """Route the current glfw window's keys to `queue` (digits, keypad digits, space; Esc/q quit)."""
-    import glfw
-
-    handle = glfw.get_current_context()
-    digits = {getattr(glfw, f"KEY_{d}"): d for d in RATING_KEYS}
-    digits |= {getattr(glfw, f"KEY_KP_{d}"): d for d in RATING_KEYS}
-
-    def on_key(win: object, key: int, scancode: int, action: int, mods: int) -> None:
-        if action != glfw.PRESS:
-            return
-        if key in (glfw.KEY_ESCAPE, glfw.KEY_Q):
-            queue.quit = True
-            glfw.set_window_should_close(handle, True)
-        elif key in digits:
-            queue.pending.append((digits[key], queue.clock()))
-        elif key == glfw.KEY_SPACE:
-            queue.pending.append((" ", queue.clock()))
-
-    glfw.set_key_callback(handle, on_key)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -210,11 +192,11 @@ def _run(argv: Sequence[str] | None) -> int:
     from receiver.window import Window
 
     model = load_avatar(args.avatar) if args.avatar else load_default_avatar()
-    window = Window(display.width_px, display.height_px, f"gazelink study — {args.participant}")
     t0 = time.monotonic()
     clock = lambda: time.monotonic() - t0  # noqa: E731
     keys = KeyQueue(clock)
-    _install_keys(keys)
+    window = Window(display.width_px, display.height_px, f"gazelink study — {args.participant}",
+                    on_key=keys.press)
     renderer = Renderer(display.width_px, display.height_px, study_meshes(model), samples=args.samples,
                         eye=model.eye, ctx=create_current_context())
     screen = display.screen()

@@ -5,6 +5,7 @@ The window only owns the OS window and its GL context; drawing stays in `render`
 from __future__ import annotations
 
 import os
+from collections.abc import Callable
 
 
 class WindowUnavailable(RuntimeError):
@@ -24,9 +25,14 @@ def glfw_installed() -> bool:
 
 
 class Window:
-    """A fixed-size window whose GL context is current after construction. Esc or q closes it."""
+    """A fixed-size window whose GL context is current after construction. Esc or q closes it.
 
-    def __init__(self, width: int, height: int, title: str) -> None:
+    `on_key` receives the other key presses as text: "0"–"9" (top row and keypad) and " " (space).
+    `fullscreen` puts it on the primary monitor at that monitor's mode (for life-size sessions,
+    give width/height equal to the monitor's resolution)."""
+
+    def __init__(self, width: int, height: int, title: str, *, fullscreen: bool = False,
+                 on_key: Callable[[str], None] | None = None) -> None:
         try:
             import glfw
         except (ImportError, OSError) as exc:
@@ -38,18 +44,30 @@ class Window:
         glfw.window_hint(glfw.CONTEXT_VERSION_MINOR, 3)
         glfw.window_hint(glfw.OPENGL_PROFILE, glfw.OPENGL_CORE_PROFILE)
         glfw.window_hint(glfw.RESIZABLE, False)
-        self._win = glfw.create_window(width, height, title, None, None)
+        monitor = glfw.get_primary_monitor() if fullscreen else None
+        if fullscreen and not monitor:
+            glfw.terminate()
+            raise WindowUnavailable("cannot go full screen: no monitor found")
+        self._win = glfw.create_window(width, height, title, monitor, None)
         if not self._win:
             glfw.terminate()
             raise WindowUnavailable("cannot open a window: no OpenGL 3.3 context on this display")
         glfw.make_context_current(self._win)
         glfw.swap_interval(0)  # the receive loop paces itself; vsync would add a frame of latency
+        self._keys = {getattr(glfw, f"KEY_{d}"): str(d) for d in range(10)}
+        self._keys |= {getattr(glfw, f"KEY_KP_{d}"): str(d) for d in range(10)}
+        self._keys[glfw.KEY_SPACE] = " "
+        self._user_key = on_key
         glfw.set_key_callback(self._win, self._on_key)
 
     def _on_key(self, win: object, key: int, scancode: int, action: int, mods: int) -> None:
         g = self._glfw
-        if action == g.PRESS and key in (g.KEY_ESCAPE, g.KEY_Q):
+        if action != g.PRESS:
+            return
+        if key in (g.KEY_ESCAPE, g.KEY_Q):
             g.set_window_should_close(self._win, True)
+        elif self._user_key is not None and key in self._keys:
+            self._user_key(self._keys[key])
 
     @property
     def closed(self) -> bool:

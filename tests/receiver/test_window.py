@@ -71,3 +71,14 @@ def test_window_shows_the_rendered_frame(xvfb, tmp_path):
     b, g, r = (pixels[..., i].astype(int) for i in range(3))
     skin = (r > 150) & (r > b + 50) & (g > 80)
     assert skin.sum() > 200
+
+
+def test_full_screen_window_takes_the_monitor(xvfb):
+    code = ("from receiver.window import Window; import glfw\n"
+            "w = Window(800, 600, 't', fullscreen=True)\n"
+            "print(glfw.get_window_monitor(w._win) is not None, glfw.get_framebuffer_size(w._win))\n"
+            "w.close()\n")
+    run = subprocess.run([sys.executable, "-c", code], env=os.environ | {"DISPLAY": xvfb},
+                         capture_output=True, text=True, timeout=60)
+    assert run.returncode == 0, run.stderr
+    assert run.stdout.split()[0] == "True" and "800" in run.stdout
