@@ -105,7 +105,7 @@ def run_sender(args: argparse.Namespace) -> int:
     if not frames:
         raise Fatal(f"{args.video}: no frames could be read")
     layout = load_layout()
-    estimator = GazeEstimator(load_landmarker(), CameraConfig(), layout, "b")
+    estimator = GazeEstimator(load_landmarker(args.backend, precision=args.precision), CameraConfig(), layout, "b")
     curve = _keys(args) if args.curve else None
     pub = Publisher(args.endpoint, curve=curve)
     server = ClockServer(args.clock_endpoint)
@@ -342,6 +342,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help=argparse.SUPPRESS)
     p.add_argument("--video", default=None, help="640×480 input video (default: a rendered avatar clip)")
     p.add_argument("--transport", choices=("tcp", "ipc"), default="tcp")
+    p.add_argument("--backend", default="auto", help="the sender's inference engine: auto, onnxruntime, openvino")
+    p.add_argument("--precision", choices=("f32", "bf16"), default="f32",
+                   help="OpenVINO inference precision (bf16: faster, slightly noisier irises)")
     p.add_argument("--rate", type=float, default=30.0, help="input frames per second")
     p.add_argument("--duration", type=float, default=20.0, help="seconds")
     p.add_argument("--curve", action="store_true", help="encrypt with ZeroMQ CURVE")
@@ -404,7 +407,8 @@ def _run(argv: Sequence[str] | None) -> int:
         k = curve_keypair()
         keys_file.write_text(json.dumps({"public": k.public.decode(), "secret": k.secret.decode()}))
     py = [sys.executable, "-m", "gazelink", "bench", "latency"]
-    common = ["--duration", str(args.duration), "--keys", str(keys_file)] + (["--curve"] if args.curve else [])
+    common = ["--duration", str(args.duration), "--keys", str(keys_file), "--backend", args.backend,
+              "--precision", args.precision] + (["--curve"] if args.curve else [])
     procs = []
     receiver_connect = recv_side if impaired else pub
     procs.append(subprocess.Popen(py + ["--role", "receiver", "--connect", receiver_connect, "--clock-connect", clock_ep,
@@ -436,7 +440,8 @@ def _run(argv: Sequence[str] | None) -> int:
     from protocol.messages import GazeState, TrackingState
 
     sample = codec.encode_frame("b", GazeState((0.1, 1.2, -0.35), 1.0, 1.0, 0.9, TrackingState.FIXATION, "a", 7), 1, 1)
-    settings = (f"{args.transport}, {args.rate:g} Hz, {args.width}×{args.height}, curve {'on' if args.curve else 'off'}"
+    settings = (f"{args.transport}, {args.rate:g} Hz, {args.width}×{args.height}, curve {'on' if args.curve else 'off'}, "
+                f"estimator {args.backend}/{args.precision}"
                 + (f", {impairment}: delay {args.delay_ms} ms jitter {args.jitter_ms} ms loss {args.loss}"
                    if impaired else ""))
     result = {
