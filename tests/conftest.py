@@ -22,3 +22,22 @@ def golden_bytes():
         assert data == path.read_bytes(), f"{name} differs from its golden file"
 
     return check
+
+
+@pytest.fixture
+def xvfb():
+    """A private X server (Xvfb) for window tests; yields its DISPLAY."""
+    import os
+    import subprocess
+    import time
+
+    display = f":{90 + os.getpid() % 100}"
+    proc = subprocess.Popen(["Xvfb", display, "-screen", "0", "800x600x24", "-nolisten", "tcp"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    for _ in range(100):
+        if os.path.exists(f"/tmp/.X11-unix/X{display[1:]}"):
+            break
+        time.sleep(0.05)
+    yield display
+    proc.terminate()
+    proc.wait(timeout=10)

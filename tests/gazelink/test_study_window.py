@@ -18,20 +18,6 @@ pytestmark = pytest.mark.skipif(shutil.which("Xvfb") is None or shutil.which("xd
                                 reason="needs Xvfb and xdotool (apt-get install xvfb xdotool)")
 
 
-@pytest.fixture
-def xvfb():
-    display = f":{150 + os.getpid() % 50}"
-    proc = subprocess.Popen(["Xvfb", display, "-screen", "0", "800x600x24", "-nolisten", "tcp"],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    for _ in range(100):
-        if os.path.exists(f"/tmp/.X11-unix/X{display[1:]}"):
-            break
-        time.sleep(0.05)
-    yield display
-    proc.terminate()
-    proc.wait(timeout=10)
-
-
 def _lines(proc):
     q: queue.Queue[str] = queue.Queue()
 

@@ -11,20 +11,6 @@ import pytest
 pytestmark = pytest.mark.skipif(shutil.which("Xvfb") is None, reason="Xvfb not installed (apt-get install xvfb)")
 
 
-@pytest.fixture
-def xvfb():
-    display = f":{90 + os.getpid() % 50}"
-    proc = subprocess.Popen(["Xvfb", display, "-screen", "0", "800x600x24", "-nolisten", "tcp"],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    for _ in range(100):
-        if os.path.exists(f"/tmp/.X11-unix/X{display[1:]}"):
-            break
-        time.sleep(0.05)
-    yield display
-    proc.terminate()
-    proc.wait(timeout=10)
-
-
 def test_receive_opens_a_window_when_a_display_is_there(xvfb, tmp_path):
     env = os.environ | {"DISPLAY": xvfb}
     env.pop("WAYLAND_DISPLAY", None)
