@@ -26,10 +26,11 @@ from receiver.viewpoint import Screen
 
 
 def four_avatars(layout, model, viewer_room):
-    """Four remote participants across the table, each looking at the viewer."""
+    """Four remote participants side by side across the table, all in view, each looking at the
+    viewer."""
     states = []
-    for i, x in enumerate((-0.75, -0.25, 0.25, 0.75)):
-        pos = np.array([x, 1.2, -0.45 - 0.15 * abs(x)])
+    for i, x in enumerate((-0.36, -0.12, 0.12, 0.36)):
+        pos = np.array([x, 1.2, -0.65 - 0.1 * abs(x)])
         to_viewer = viewer_room - pos
         yaw = math.atan2(to_viewer[0], to_viewer[2])
         rot = np.array([[math.cos(yaw), 0, math.sin(yaw)], [0, 1, 0], [-math.sin(yaw), 0, math.cos(yaw)]])

@@ -198,7 +198,6 @@ class Renderer:
         if clear:
             fbo.clear(0.1, 0.1, 0.12, 1.0, depth=1.0, viewport=self.ctx.viewport)
         self.ctx.enable(moderngl.DEPTH_TEST)
-        self.ctx.disable(moderngl.CULL_FACE)
         eye = tuple(np.asarray(eye_room, np.float64))
         light = tuple(np.asarray(eye_room, np.float64) + np.array([0.35, 0.9, 0.0]))
         for prog in (self._lit, self._eye):
@@ -206,6 +205,12 @@ class Renderer:
             prog["u_light"].value = light
         vp = proj @ view
         for item in items:
+            # Avatars are closed, outward-wound meshes: culling their back faces halves the
+            # pixels the software rasteriser shades. The room is seen from inside: no culling.
+            if item.static:
+                self.ctx.disable(moderngl.CULL_FACE)
+            else:
+                self.ctx.enable(moderngl.CULL_FACE)
             prog = self._eye if item.material == MATERIAL_EYE else self._lit
             prog["u_mvp"].write((vp @ item.model).T.astype("f4").tobytes())
             prog["u_model"].write(item.model.T.astype("f4").tobytes())
