@@ -8,7 +8,8 @@ Reports (and writes as JSON):
 - gaze: the angular error per frame, seen from the true eye midpoint, between the estimated and
   the true on-screen gaze point — median and p90, before calibration, after it (the user's
   profile, fitted by gazelink.calibrate's code on the nine-target clip at the rest pose, applied
-  to every condition), and after calibration and the fixation filter (the first frame of each
+  to every condition as the estimator applies it: in full at the calibration pose, fading with the
+  head's distance and turn from it — sender.calibration.Profile.pose_weight), and after calibration and the fixation filter (the first frame of each
   fixation, the saccade's, left out); over the whole set ("all": yaw −35..35°, 0.5–1.5 m, three
   lightings), per yaw, distance and lighting, and at the calibration pose itself (16 other
   targets); frames without an estimate are counted;
@@ -120,8 +121,8 @@ def main(argv: list[str] | None = None) -> int:
             true = shot.screen_target
             before = angle_error_deg(eye, r.screen_raw, true)
             after = math.nan
-            if r.screen_raw is not None:
-                after = angle_error_deg(eye, tuple(profile.apply(np.asarray(r.screen_raw))), true)
+            if r.screen_calibrated is not None:
+                after = angle_error_deg(eye, r.screen_calibrated, true)
             first = i % int(clip.meta["frames_each"]) == 0
             filtered = math.nan if first else angle_error_deg(eye, r.screen_point, true)
             for key in keys:

@@ -55,6 +55,14 @@ TARGETS_VERSION = 1
 SIMPLER_MARGIN = 0.8
 DEFAULT_RIDGES = (0.0, 1e-4, 1e-3, 1e-2, 1e-1)
 USER_PATTERN = re.compile(r"[^\x00-\x1f\x7f]{1,64}")
+#: A correction is fitted at one head pose (the viewer's distance and facing the screen) and
+#: does not carry to others: the estimator's errors depend on the pose (at ±35° yaw or twice the
+#: distance its gains differ by up to 2×), and a correction applied there made the gaze ~50 %
+#: worse (bench/bench_accuracy.py). So it is applied in full at the calibration pose and fades
+#: with a Gaussian in the distance change (this many metres) and the head's turn away from
+#: facing the screen (this many degrees).
+POSE_FADE_DISTANCE_M = 0.3
+POSE_FADE_TURN_DEG = 20.0
 
 
 class CalibrationError(ValueError):
@@ -368,6 +376,18 @@ class Profile:
 
     def apply(self, points: np.ndarray) -> np.ndarray:
         return self.correction.apply(points)
+
+    def pose_weight(self, distance_m: float, turn_deg: float) -> float:
+        """How much of the correction applies with the eyes `distance_m` from the screen and the
+        head turned `turn_deg` away from facing it: 1 at the calibration pose, fading away."""
+        dd = (distance_m - self.viewer_distance) / POSE_FADE_DISTANCE_M
+        dt = turn_deg / POSE_FADE_TURN_DEG
+        return math.exp(-(dd * dd + dt * dt))
+
+    def apply_at(self, points: np.ndarray, distance_m: float, turn_deg: float) -> np.ndarray:
+        """Corrected point(s), the correction weighted by `pose_weight`."""
+        p = np.asarray(points, np.float64)
+        return p + self.pose_weight(distance_m, turn_deg) * (self.correction.apply(p) - p)
 
 
 def profile_to_text(profile: Profile) -> str:

@@ -96,6 +96,9 @@ class FrameResult:
     openness: tuple[float, float] = (math.nan, math.nan)
     #: perf-counter ns at the end of each stage (`STAGES`); a skipped stage repeats the last.
     timings: dict[str, int] = field(default_factory=dict)
+    #: The combined gaze on the screen plane after the user's calibration (weighted by the head's
+    #: nearness to the calibration pose), before the fixation filter; the raw point without one.
+    screen_calibrated: tuple[float, float] | None = None
 
     @property
     def messages(self) -> list[GazeState | BlinkEvent | HeadPose]:
@@ -107,12 +110,31 @@ class FrameResult:
         return out
 
 
-def calibrated_direction(profile: Profile | None, eye_display: np.ndarray, raw_point: tuple[float, float]
-                         ) -> np.ndarray:
+def calibrated_direction(profile: Profile | None, eye_display: np.ndarray, raw_point: tuple[float, float],
+                         head_rotation_display: np.ndarray | None = None) -> np.ndarray:
     """The gaze direction from the eyes (display frame) through the user's calibration-corrected
-    on-screen point (through the raw point without a profile)."""
-    p = np.asarray(raw_point, np.float64) if profile is None else profile.apply(np.asarray(raw_point, np.float64))
+    on-screen point (through the raw point without a profile). Given the head's rotation in the
+    display frame, the correction is weighted by how near the head is to the calibration pose
+    (`Profile.pose_weight`: the eyes' distance from the screen, the head's turn from facing it)."""
+    p = corrected_point(profile, eye_display, raw_point, head_rotation_display)
     return ray_through(eye_display, np.array([p[0], p[1], 0.0])).direction
+
+
+def head_turn_deg(head_rotation_display: np.ndarray) -> float:
+    """The angle between the head's forward (+z) and facing the screen (−z of the display)."""
+    c = -float(np.asarray(head_rotation_display, np.float64)[2, 2])
+    return math.degrees(math.acos(max(-1.0, min(1.0, c))))
+
+
+def corrected_point(profile: Profile | None, eye_display: np.ndarray, raw_point: tuple[float, float],
+                    head_rotation_display: np.ndarray | None = None) -> np.ndarray:
+    """The on-screen point after the user's calibration (see `calibrated_direction`)."""
+    p = np.asarray(raw_point, np.float64)
+    if profile is None:
+        return p
+    if head_rotation_display is None:
+        return profile.apply(p)
+    return profile.apply_at(p, float(np.asarray(eye_display)[2]), head_turn_deg(head_rotation_display))
 
 
 def _tiles(width: int, height: int) -> list[tuple[int, int, int, int]]:
@@ -253,6 +275,7 @@ class GazeEstimator:
         self._openness = tuple(o if math.isfinite(o) else prev  # type: ignore[assignment]
                                for o, prev in zip(openness, self._openness, strict=True))
         direction, direction_raw, raw, eye_display = None, None, None, None
+        screen_calibrated = None
         if head is not None:
             eye_display = head.display.position
             le, re_ = face.left_eye, face.right_eye
@@ -270,7 +293,9 @@ class GazeEstimator:
                 raw = screen_hit(ray_d)
                 if raw is not None:
                     direction_raw = ray_d.direction
-                    direction = calibrated_direction(self.profile, eye_display, raw)
+                    corrected = corrected_point(self.profile, eye_display, raw, head.display.rotation)
+                    screen_calibrated = (float(corrected[0]), float(corrected[1]))
+                    direction = ray_through(eye_display, np.array([corrected[0], corrected[1], 0.0])).direction
         stamps["gaze"] = self._timer()
         sample = self.fixation.update(t_ns, direction, quality=face.score, face_found=True)
         stamps["fixation"] = self._timer()
@@ -288,7 +313,8 @@ class GazeEstimator:
         head_msg = head.message() if head is not None else None
         stamps["end"] = self._timer()
         return FrameResult(t_ns, gaze, tuple(events), head_msg, estimate, head, raw, screen, direction_raw,
-                           ray_room, hit, snap, step.trusted, openness, _fill(stamps))
+                           ray_room, hit, snap, step.trusted, openness, _fill(stamps),
+                           screen_calibrated if screen_calibrated is not None else raw)
 
     def _landmarks(self, frame: np.ndarray) -> LandmarkEstimate:
         estimate = self.landmarker.estimate(frame, self._previous)

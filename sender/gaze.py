@@ -52,14 +52,19 @@ class EyeModel:
     #: The eyeball centre relative to the centroid of that eye's lid contour, head frame,
     #: metres; for the left eye (the right eye's is mirrored in x).
     aperture_offset: tuple[float, float, float] = (0.0, 0.0015, -0.004)
-    #: 1: the centre anchored on the eye corners; 0: from the head pose alone.
+    #: 1: the centre anchored on the eye's lid aperture; 0: from the head pose alone — across
+    #: the face (head-frame x).
     anchor_weight: float = 0.5
+    #: The same, up-down and in depth (head-frame y, z): the aperture centroid is steadier than
+    #: the head pose's pitch, so it is trusted more here (bench/bench_accuracy.py: median error
+    #: at the calibration pose 7.3° → 6.5° with 0.75 against 0.5).
+    anchor_weight_vertical: float = 0.75
 
     def __post_init__(self) -> None:
         if not 0.003 <= self.iris_depth <= 0.02:
             raise ValueError("iris_depth must be within 3 .. 20 mm")
-        if not 0.0 <= self.anchor_weight <= 1.0:
-            raise ValueError("anchor_weight must be within 0 .. 1")
+        if not (0.0 <= self.anchor_weight <= 1.0 and 0.0 <= self.anchor_weight_vertical <= 1.0):
+            raise ValueError("anchor weights must be within 0 .. 1")
         if max(abs(v) for v in self.aperture_offset) > 0.02:
             raise ValueError("aperture_offset: at most 20 mm in each axis")
 
@@ -135,7 +140,8 @@ def _centres(pose: CameraPose, camera: CameraConfig, model: EyeModel,
     """The eyeball centres, and the camera rays through the given iris pixels — one
     back-projection for all the pixels of a frame."""
     centres = pose.to_camera(model.centres_array())
-    anchored = [i for i, a in enumerate(apertures) if a is not None] if model.anchor_weight > 0 else []
+    weights = np.array([model.anchor_weight, model.anchor_weight_vertical, model.anchor_weight_vertical])
+    anchored = [i for i, a in enumerate(apertures) if a is not None] if weights.any() else []
     pixels = [np.asarray(apertures[i], np.float64).reshape(-1, 2).mean(axis=0) for i in anchored]
     iris_at = []
     for i, p in enumerate(irises or (None, None)):
@@ -148,8 +154,9 @@ def _centres(pose: CameraPose, camera: CameraConfig, model: EyeModel,
         mids = pose.to_camera(model.centres_array()[anchored] - offsets)
         d = rays[:len(anchored)]
         moved = d * (mids[:, 2] / d[:, 2])[:, None] + offsets @ pose.rotation.T
-        w = model.anchor_weight
-        centres[anchored] = w * moved + (1.0 - w) * centres[anchored]
+        # blend per head-frame axis: the shift from the head-pose centre, weighted in the head frame
+        shift_head = (moved - centres[anchored]) @ pose.rotation
+        centres[anchored] = centres[anchored] + (shift_head * weights) @ pose.rotation.T
     out: list[np.ndarray | None] = [None, None]
     for k, i in enumerate(iris_at):
         out[i] = rays[len(anchored) + k]

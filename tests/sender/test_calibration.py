@@ -185,3 +185,19 @@ def test_unreadable_profiles_raise_profile_error(tmp_path):
 
 def test_degrees_and_metres():
     assert metres_to_degrees(D * math.tan(math.radians(1.0)), D) == pytest.approx(1.0)
+
+
+def test_the_correction_applies_in_full_at_the_calibration_pose_and_fades_away_from_it():
+    grid = standard_grid(W, H).points()
+    profile = Profile("ann", fit_correction(affine_distortion(grid), grid, SCALE), W, H, D)
+    probe = affine_distortion(np.array([[0.1, -0.05], [-0.2, 0.1]]))
+    assert profile.pose_weight(D, 0.0) == 1.0
+    np.testing.assert_allclose(profile.apply_at(probe, D, 0.0), profile.apply(probe))
+    # nearer or farther, turned either way: less of the correction, the more the farther off
+    weights = [profile.pose_weight(D + dd, turn) for dd, turn in ((0.1, 0.0), (0.0, 10.0), (0.3, 20.0), (0.8, 40.0))]
+    assert all(0.0 < w < 1.0 for w in weights) and weights[2] < min(weights[:2]) and weights[3] < 0.01
+    assert profile.pose_weight(D - 0.1, 0.0) == pytest.approx(weights[0])
+    half_way = profile.apply_at(probe, D + 0.3, 20.0)
+    w = profile.pose_weight(D + 0.3, 20.0)
+    np.testing.assert_allclose(half_way, probe + w * (profile.apply(probe) - probe))
+    np.testing.assert_allclose(profile.apply_at(probe, D + 2.0, 60.0), probe, atol=1e-9)

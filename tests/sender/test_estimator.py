@@ -222,3 +222,26 @@ def test_hid_samples_go_through_the_same_room_resolution(layout):
     assert [b.blink_count for b in blink.blinks] == [1] and blink.gaze.blink_count == 1
     lost = est.process(None, 300 * MS)
     assert lost.gaze.tracking == TrackingState.LOST and lost.gaze.confidence == 0.0
+
+
+def test_the_calibration_is_weighted_by_the_head_turn_from_facing_the_screen():
+    from sender.calibration import Correction, Model, Profile
+    from sender.estimator import corrected_point, head_turn_deg
+
+    def facing(yaw_deg: float) -> np.ndarray:  # head → display: +z of the head towards −z, turned
+        a = np.radians(180.0 + yaw_deg)
+        return np.array([[np.cos(a), 0.0, np.sin(a)], [0.0, 1.0, 0.0], [-np.sin(a), 0.0, np.cos(a)]])
+
+    assert head_turn_deg(facing(0.0)) == pytest.approx(0.0, abs=1e-6)
+    assert head_turn_deg(facing(30.0)) == pytest.approx(30.0)
+    assert head_turn_deg(facing(-30.0)) == pytest.approx(30.0)
+    profile = Profile("ann", Correction(Model.OFFSET, ((0.01, -0.02),), (0.3, 0.17)), 0.6, 0.34, 0.65)
+    eye = np.array([0.0, 0.03, 0.65])
+    raw = (0.1, 0.05)
+    assert corrected_point(None, eye, raw, facing(0.0)) == pytest.approx(raw)
+    assert corrected_point(profile, eye, raw) == pytest.approx((0.11, 0.03))  # no head pose: in full
+    w = profile.pose_weight(0.65, 2.0)
+    assert 0.98 < w < 1.0
+    assert corrected_point(profile, eye, raw, facing(2.0)) == pytest.approx((0.1 + 0.01 * w, 0.05 - 0.02 * w))
+    turned = corrected_point(profile, eye, raw, facing(35.0))
+    assert 0.1 < turned[0] < 0.105 and 0.04 < turned[1] < 0.05  # mostly faded

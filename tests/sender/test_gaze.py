@@ -57,12 +57,12 @@ def test_sphere_point_takes_the_near_side_and_survives_a_miss():
     assert not hit and abs(np.linalg.norm(p - c) - 0.01) < 1e-12 and p[0] > 0
 
 
-@pytest.mark.parametrize("anchor", [0.0, 0.5, 1.0])
+@pytest.mark.parametrize("anchor", [(0.0, 0.0), (0.5, 0.5), (1.0, 1.0), (0.5, 0.75), (1.0, 0.0)])
 @pytest.mark.parametrize("yaw", [-30.0, 0.0, 25.0])
 def test_eye_rays_recover_known_gaze_directions(anchor, yaw):
     """Irises drawn where an eye looking along a known direction puts them; the lid contours
     around where the anchor model says: each eye's ray comes back exactly."""
-    model = EyeModel(anchor_weight=anchor)
+    model = EyeModel(anchor_weight=anchor[0], anchor_weight_vertical=anchor[1])
     pose = facing_pose(yaw)
     rng = np.random.default_rng(int(yaw) + 100)
     centres = pose.to_camera(model.centres_array())
@@ -87,7 +87,7 @@ def test_eye_rays_recover_known_gaze_directions(anchor, yaw):
 
 def test_a_missing_iris_gives_no_ray_for_that_eye():
     pose = facing_pose()
-    rays = eye_rays(pose, CAMERA, None, np.array([320.0, 240.0]), EyeModel(anchor_weight=0.0))
+    rays = eye_rays(pose, CAMERA, None, np.array([320.0, 240.0]), EyeModel(anchor_weight=0.0, anchor_weight_vertical=0.0))
     assert rays.left is None and rays.right is not None
 
 
