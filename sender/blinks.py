@@ -81,7 +81,11 @@ class LidEvent:
 
 @dataclass(frozen=True)
 class BlinkParams:
-    close_threshold: float = 0.35
+    #: 0.4, not lower: seen by the iris model a shut lid still measures 0.26–0.46 of open on our
+    #: avatar, so a lower threshold is crossed late or by one eye only (bench/bench_accuracy.py:
+    #: onset median 3 → 2 frames after half-shut, F1 unchanged); not higher: a squint at 0.45
+    #: must stay no blink.
+    close_threshold: float = 0.4
     open_threshold: float = 0.6
     confirm_samples: int = 2
     min_duration_ns: int = 50 * MS
