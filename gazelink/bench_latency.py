@@ -74,6 +74,24 @@ def make_clip(path: Path, frames: int = 90) -> Path:
 
 # ------------------------------------------------------------------ roles
 
+class Stamps:
+    """Preallocated stamp rows, so the benchmark's own bookkeeping does not grow the resident
+    memory the soak test watches."""
+
+    def __init__(self, capacity: int, width: int) -> None:
+        self._rows = np.empty((capacity, width), np.int64)
+        self._rows.fill(0)  # touch every page now: untouched zero pages would join the RSS later
+        self.count = 0
+
+    def add(self, *values: int) -> None:
+        if self.count < len(self._rows):
+            self._rows[self.count] = values
+            self.count += 1
+
+    def tolist(self) -> list[list[int]]:
+        return self._rows[: self.count].tolist()
+
+
 def _cpu_s() -> float:
     ru = resource.getrusage(resource.RUSAGE_SELF)
     return ru.ru_utime + ru.ru_stime
@@ -113,7 +131,7 @@ def run_sender(args: argparse.Namespace) -> int:
     clock = time.monotonic_ns
     stop = StopFlag().install()
     period = int(S / args.rate)
-    rows, rss = [], []
+    rows, rss = Stamps(int(args.duration * args.rate) + 16, 5), []
     cpu0, start = _cpu_s(), clock()
     end = start + int(args.duration * S)
     i = 0
@@ -129,7 +147,7 @@ def run_sender(args: argparse.Namespace) -> int:
         for d in data:
             pub.send(d)
         t_pub = clock()
-        rows.append((enc.sequence(GazeState) - 1, t_frame, t_est, t_enc, t_pub))
+        rows.add(enc.sequence(GazeState) - 1, t_frame, t_est, t_enc, t_pub)
         if i % int(args.rate) == 0:
             rss.append(((t_frame - start) / S, _rss_mb()))
         i += 1
@@ -137,7 +155,7 @@ def run_sender(args: argparse.Namespace) -> int:
     wall = (clock() - start) / S
     pub.close()
     server.close()
-    Path(args.stamps).write_text(json.dumps({"rows": rows, "cpu_fraction": (_cpu_s() - cpu0) / wall,
+    Path(args.stamps).write_text(json.dumps({"rows": rows.tolist(), "cpu_fraction": (_cpu_s() - cpu0) / wall,
                                              "rss_mb": rss, "frames": len(frames)}))
     return 0
 
@@ -169,7 +187,7 @@ def run_receiver(args: argparse.Namespace) -> int:
     clocks = ClockClient(args.clock_connect, "a")
     clock = time.monotonic_ns
     stop = StopFlag().install()
-    rows, rss = [], []
+    rows, rss = Stamps(int((args.duration + 3) * 240) + 16, 4), []
     cpu0, start = _cpu_s(), clock()
     next_probe, next_rss = start, start
     while not stop.stopped and clock() - start < (args.duration + 3) * S:
@@ -185,7 +203,7 @@ def run_receiver(args: argparse.Namespace) -> int:
             t_anim = clock()
             renderer.render_views(items, views)
             renderer.read()
-            rows.append((latest[0], latest[1], t_anim, clock()))
+            rows.add(latest[0], latest[1], t_anim, clock())
         if now >= next_probe:
             for sample in clocks.exchange(timeout_ms=5):
                 session.add_clock_sample("b", sample)
@@ -196,7 +214,7 @@ def run_receiver(args: argparse.Namespace) -> int:
     wall = (clock() - start) / S
     summary = session.summary()
     Path(args.stamps).write_text(json.dumps({
-        "rows": rows, "cpu_fraction": (_cpu_s() - cpu0) / wall, "rss_mb": rss,
+        "rows": rows.tolist(), "cpu_fraction": (_cpu_s() - cpu0) / wall, "rss_mb": rss,
         "offset_ns": session.clocks["b"].offset_ns if "b" in session.clocks else 0.0,
         "uncertainty_ns": session.clocks["b"].uncertainty_ns if "b" in session.clocks else None,
         "dropped": summary["dropped"], "renderer": renderer.ctx.info["GL_RENDERER"]}))
