@@ -242,7 +242,8 @@ class Renderer:
                 self.render(static, v.proj, v.view, v.eye_room, v.viewport, v.color_mask, fbo=self._background)
             self._background_key = key
         self.ctx.copy_framebuffer(target, self._background)
-        dynamic = [i for i in items if not i.static]
+        # grouped by program: fewer shader switches for the software rasteriser
+        dynamic = sorted((i for i in items if not i.static), key=lambda i: i.material)
         for v in views:
             self.render(dynamic, v.proj, v.view, v.eye_room, v.viewport, v.color_mask, clear=False)
 

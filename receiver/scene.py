@@ -45,14 +45,19 @@ def rigid(rotation: np.ndarray, translation: np.ndarray) -> np.ndarray:
     return m
 
 
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    # np.cross is general (broadcasting, axes) and costs ~10 µs a call; this runs per eye per frame
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+
+
 def look_rotation(forward: np.ndarray, up: np.ndarray) -> np.ndarray:
     """Rotation whose +z is `forward` and whose +y is as close to `up` as possible."""
     z = forward / np.linalg.norm(forward)
-    x = np.cross(up, z)
+    x = _cross(up, z)
     if np.linalg.norm(x) < 1e-9:
-        x = np.cross(np.array([0.0, 0.0, 1.0]), z)
+        x = _cross(np.array([0.0, 0.0, 1.0]), z)
     x /= np.linalg.norm(x)
-    return np.column_stack([x, np.cross(z, x), z])
+    return np.column_stack([x, _cross(z, x), z])
 
 
 def eye_centres_room(state: AvatarState, model: AvatarModel) -> np.ndarray:
