@@ -2,7 +2,7 @@
 fixations and blinks as site a's webcam would see it (bench/make_test_clips.py), and the frames
 go through the full estimator as if from a camera.
 
-    .venv/bin/python bench/bench_accuracy.py [--quick] [--out bench/results/accuracy.json]
+    .venv/bin/python bench/bench_accuracy.py [--quick] [--pupil] [--out bench/results/accuracy.json]
 
 Reports (and writes as JSON):
 - gaze: the angular error per frame, seen from the true eye midpoint, between the estimated and
@@ -43,7 +43,7 @@ from gazelink import clips  # noqa: E402
 from gazelink.calibrate import Collector, fit_profile  # noqa: E402
 from gazelink.camera_sim import head_rotation  # noqa: E402
 from sender.calibration import Model  # noqa: E402
-from sender.estimator import GazeEstimator  # noqa: E402
+from sender.estimator import EstimatorConfig, GazeEstimator  # noqa: E402
 from sender.head_pose import rotation_angle_deg  # noqa: E402
 from sender.landmarks import load_landmarker  # noqa: E402
 
@@ -79,15 +79,18 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--backend", default="auto")
     ap.add_argument("--models", default="offset,affine,poly2",
                     help="the correction models the calibration may choose from")
+    ap.add_argument("--pupil", action="store_true",
+                    help="the estimator with EstimatorConfig.pupil_refinement (sender.pupil)")
     ap.add_argument("--out", type=Path, default=Path("bench/results/accuracy.json"))
     args = ap.parse_args(argv)
     t_start = time.time()
     layout, sim = sets.layout_and_sim()
     site = layout.site(sets.SITE)
     landmarker = load_landmarker(args.backend)
+    config = EstimatorConfig(pupil_refinement=args.pupil)
 
     def estimator(profile=None) -> GazeEstimator:
-        return GazeEstimator(landmarker, sets.CAMERA, layout, sets.SITE, profile)
+        return GazeEstimator(landmarker, sets.CAMERA, layout, sets.SITE, profile, config)
 
     # --- calibration, at the rest pose, through gazelink calibrate's own code
     cal = sets.calibration_clip(layout)
@@ -196,7 +199,7 @@ def main(argv: list[str] | None = None) -> int:
         "machine": {"platform": platform.platform(), "processor": platform.processor() or platform.machine(),
                     "cpus": os.cpu_count(), "python": platform.python_version()},
         "backend": landmarker.mesh._model.backend if hasattr(landmarker.mesh, "_model") else args.backend,
-        "quick": args.quick, "seconds": time.time() - t_start,
+        "quick": args.quick, "pupil_refinement": args.pupil, "seconds": time.time() - t_start,
         "camera": {"size": [sets.CAMERA.width, sets.CAMERA.height], "hfov_deg": sets.CAMERA.hfov_deg,
                    "pitch_deg": sets.CAMERA.pitch_deg},
         "calibration": {k: v for k, v in cal_report.items() if k not in ("estimated", "true")},

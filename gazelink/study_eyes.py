@@ -4,7 +4,8 @@ Built on the sender's landmark stage (sender.landmarks: face detector, 468-point
 which finds the face, places each eye and gives the head's turn. The iris model alone cannot judge
 eye contact: its 64×64 eye crop resolves about 1 mm of the face per pixel, while a 4 cm miss at
 70 cm turns the eye by 3.3° — a 0.7 mm shift of the pupil (0.3 mm at 150 cm). So each eye is
-refined from the frame's own pixels, in the eye region the landmarks give:
+refined from the frame's own pixels, in the eye region the landmarks give (sender.pupil, which the
+sender's estimator also uses with EstimatorConfig.pupil_refinement):
 
 - **pupil**: the dark disc nearest the iris model's iris centre, its darkness-weighted centroid
   (sub-pixel);
@@ -42,10 +43,11 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
 
-import cv2
 import numpy as np
 
 from sender.landmarks import LEFT_EYE_CORNERS, RIGHT_EYE_CORNERS, Face, Landmarker, eye_roi
+from sender.pupil import EYE_REGION_SCALE, EyeObservation
+from sender.pupil import measure_eye as measure_eye_pixels
 
 # Face-mesh landmark pairs (the subject's right, left), mirror images of each other; checked on the
 # default avatar rendered frontally (each pair's midpoint within 2.5 px of the midline at 1920 px).
@@ -57,16 +59,8 @@ SYMMETRIC_PAIRS: tuple[tuple[int, int], ...] = (
     (49, 279), (64, 294), (102, 331), (48, 278), (219, 439), (46, 276), (53, 283), (52, 282),
     (65, 295), (55, 285), (107, 336), (66, 296), (21, 251), (54, 284), (103, 332), (67, 297), (109, 338),
 )
-EYE_ROI_SCALE = 1.6  # eye region side / eye-corner distance
+EYE_ROI_SCALE = EYE_REGION_SCALE  # eye region side / eye-corner distance
 HALF_IPD_M = 0.0315  # a human average (only used for the depth difference of the two eyes)
-
-
-@dataclass(frozen=True)
-class EyeObservation:
-    pupil: np.ndarray  # (2,) image pixels (pixel centres at integers)
-    opening: np.ndarray  # (2,) centroid of the eye opening
-    pupil_area: float  # px
-    opening_area: float  # px
 
 
 @dataclass(frozen=True)
@@ -92,71 +86,15 @@ def head_yaw_and_scale(landmarks: np.ndarray) -> tuple[float, float]:
     return yaw, float(np.linalg.norm(lm[263] - lm[33]))
 
 
-def _patch(frame: np.ndarray, centre: tuple[float, float], size: float) -> tuple[np.ndarray, int, int]:
-    h, w = frame.shape[:2]
-    half = size / 2
-    x0, y0 = max(int(round(centre[0] - half)), 0), max(int(round(centre[1] - half)), 0)
-    x1, y1 = min(int(round(centre[0] + half)), w), min(int(round(centre[1] + half)), h)
-    return frame[y0:y1, x0:x1], x0, y0
-
-
-def _filled(mask: np.ndarray) -> np.ndarray:
-    contours, _ = cv2.findContours(mask.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
-    out = np.zeros(mask.shape, np.uint8)
-    cv2.drawContours(out, contours, -1, 1, -1)
-    return out.astype(bool)
-
-
 def measure_eye(frame: np.ndarray, face: Face, right: bool) -> EyeObservation | None:
-    """The pupil and the eye opening of the subject's right (image left) or left eye; None when
-    no pupil is seen (closed lids, lost eye)."""
+    """The pupil and the eye opening of the subject's right (image left) or left eye (sender.pupil);
+    None when no pupil is seen (closed lids, lost eye)."""
     corners = RIGHT_EYE_CORNERS if right else LEFT_EYE_CORNERS
     roi = eye_roi(face.landmarks, corners, EYE_ROI_SCALE)
-    patch, x0, y0 = _patch(frame, roi.center, roi.size)
-    if patch.shape[0] < 8 or patch.shape[1] < 8:
-        return None
-    hsv = cv2.cvtColor(patch, cv2.COLOR_BGR2HSV).astype(np.float32)
-    sat, val = hsv[..., 1], hsv[..., 2]
     iris_eye = face.right_eye if right else face.left_eye
     guess = (np.asarray(iris_eye.iris_center, np.float64) if iris_eye is not None
-             else np.asarray(roi.center, np.float64)) - (x0, y0)
-
-    n, labels, stats, centres = cv2.connectedComponentsWithStats((val < 22).astype(np.uint8))
-    best, best_d = 0, math.inf
-    for k in range(1, n):
-        if stats[k, cv2.CC_STAT_AREA] < 3:
-            continue
-        d = float(np.hypot(*(centres[k] - guess)))
-        if d < best_d:
-            best, best_d = k, d
-    if best == 0 or best_d > 0.15 * roi.size:
-        return None
-    pupil = _filled(labels == best)
-    around = cv2.dilate(pupil.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
-    weight = np.clip((60.0 - val) / 40.0, 0.0, 1.0) * around
-    weight[pupil] = 1.0
-    ys, xs = np.mgrid[0:patch.shape[0], 0:patch.shape[1]]
-    total = weight.sum()
-    p = np.array([(weight * xs).sum() / total, (weight * ys).sum() / total])
-
-    sclera = (sat < 60) & (val > 40)
-    iris = (sat > 135) & (val < 150)
-    # dark: the pupil (black) and the lash line (dark but saturated), not a dark grey background
-    dark = (val < 15) | ((val < 50) & (sat > 70))
-    opening_mask = sclera | iris | dark
-    n2, labels2 = cv2.connectedComponents(opening_mask.astype(np.uint8))
-    k2 = labels2[int(round(p[1])), int(round(p[0]))]
-    if k2 == 0:
-        return None
-    opening = _filled(labels2 == k2)
-    # horizontally the opening's centroid; vertically its lower edge (the lower lid, which does not
-    # follow the gaze as the upper lid does) across its middle 60 %
-    cols = np.flatnonzero(opening.any(axis=0))
-    lo, hi = cols[0] + 0.2 * (cols[-1] - cols[0]), cols[0] + 0.8 * (cols[-1] - cols[0])
-    mid = [c for c in cols if lo <= c <= hi]
-    bottom = float(np.mean([np.flatnonzero(opening[:, c])[-1] for c in mid])) if mid else float(ys[opening].max())
-    o = np.array([xs[opening].mean(), bottom])
-    return EyeObservation(p + (x0, y0), o + (x0, y0), float(pupil.sum()), float(opening.sum()))
+             else np.asarray(roi.center, np.float64))
+    return measure_eye_pixels(frame, roi.center, roi.size, guess)
 
 
 def observe(frame: np.ndarray, landmarker: Landmarker) -> Look | None:

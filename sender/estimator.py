@@ -22,7 +22,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -35,8 +35,10 @@ from sender.capture import HidSample
 from sender.fixation import FixationParams, FixationTracker
 from sender.gaze import EyeModel, Ray, combined_ray, eye_rays, plausible_eye, ray_through, screen_hit
 from sender.head_pose import HeadEstimate, HeadPoseEstimator, PoseParams
-from sender.landmarks import Detection, Face, Landmarker, LandmarkEstimate, Stage
+from sender.landmarks import (LEFT_EYE_CORNERS, RIGHT_EYE_CORNERS, Detection, Face, Landmarker, LandmarkEstimate,
+                              Stage)
 from sender.lids import FACE_MESH_EYES, IRIS_CONTOUR, EyeContour, LidEstimator, LidParams, contour_from_landmarks
+from sender.pupil import refine_pupil
 from sender.room_hit import Hit, cast, on_screen_point, room_scene, seat_poses
 from sender.snapping import SnapParams, SnapResult, TargetSnapper, degrees_to_metres
 
@@ -63,12 +65,22 @@ class EstimatorConfig:
     #: costs at most this many more detector runs, and a far face is found within 9 / n frames).
     redetect_tiles_per_frame: int = 1
     tiled_redetect: bool = True
+    #: Take each eye's pupil centre from the frame's own pixels (sender.pupil: the dark blob
+    #: nearest the iris model's iris centre, sub-pixel) instead of the iris model's iris centre.
+    #: Its thresholds are set for our rendered avatar; off by default (docs/sender.md: measured).
+    pupil_refinement: bool = False
+    #: With `pupil_refinement`, the eyeball model's `iris_depth` is this: the refined point is the
+    #: pupil's centre as drawn on the eyeball's surface (our avatar: 12 mm · cos 9°), not the
+    #: limbus' centre (bench/bench_accuracy.py --quick: whole set 7.9° → 7.3° median against 10.5 mm).
+    pupil_depth: float = 0.0119
 
     def __post_init__(self) -> None:
         if not 0 < self.gaze_error_deg <= 45 or not 0 < self.min_error_deg <= 45:
             raise ValueError("gaze_error_deg and min_error_deg must be within 0 .. 45")
         if not 1 <= self.redetect_tiles_per_frame <= 9:
             raise ValueError("redetect_tiles_per_frame must be within 1 .. 9")
+        if not 0.003 <= self.pupil_depth <= 0.02:
+            raise ValueError("pupil_depth must be within 3 .. 20 mm")
 
 
 @dataclass(frozen=True)
@@ -214,6 +226,8 @@ class GazeEstimator:
         self.blink_detector = BlinkDetector(self.config.blinks)
         self.fixation = FixationTracker(self.config.fixation)
         self.room = RoomResolver(layout, site_id, self.config.snap)
+        self._eye_model = (replace(self.config.eye, iris_depth=self.config.pupil_depth)
+                           if self.config.pupil_refinement else self.config.eye)
         self._timer = timer
         self._previous: LandmarkEstimate | None = None
         self._tile_turn = 0
@@ -279,9 +293,8 @@ class GazeEstimator:
         if head is not None:
             eye_display = head.display.position
             le, re_ = face.left_eye, face.right_eye
-            rays = eye_rays(head.camera, self.camera,
-                            None if le is None else le.iris_center, None if re_ is None else re_.iris_center,
-                            self.config.eye,
+            iris_l, iris_r = self._iris_centres(frame, face)
+            rays = eye_rays(head.camera, self.camera, iris_l, iris_r, self._eye_model,
                             aperture_left_px=None if le is None else le.lid_contour[:, :2],
                             aperture_right_px=None if re_ is None else re_.lid_contour[:, :2])
             usable = (step.trusted[0] and le is not None and plausible_eye(le.lid_contour, le.iris_center),
@@ -338,6 +351,22 @@ class GazeEstimator:
                 return LandmarkEstimate(tracked.face, Stage.DETECT, det)
             break  # the mesh rejected the detector's face: nothing better on the other tiles
         return estimate
+
+    def _iris_centres(self, frame: np.ndarray, face: Face) -> tuple[np.ndarray | None, np.ndarray | None]:
+        """Per eye (left, right): the iris model's iris centre, or the pupil refined from the
+        frame's pixels where that is configured and a pupil is seen."""
+        out: list[np.ndarray | None] = []
+        for eye, corners in ((face.left_eye, LEFT_EYE_CORNERS), (face.right_eye, RIGHT_EYE_CORNERS)):
+            if eye is None:
+                out.append(None)
+                continue
+            centre = eye.iris_center
+            if self.config.pupil_refinement:
+                refined = refine_pupil(frame, face.landmarks[list(corners), :2], centre)
+                if refined is not None:
+                    centre = refined
+            out.append(centre)
+        return out[0], out[1]
 
     @staticmethod
     def _contours(face: Face) -> tuple[EyeContour, EyeContour]:

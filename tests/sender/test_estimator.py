@@ -245,3 +245,20 @@ def test_the_calibration_is_weighted_by_the_head_turn_from_facing_the_screen():
     assert corrected_point(profile, eye, raw, facing(2.0)) == pytest.approx((0.1 + 0.01 * w, 0.05 - 0.02 * w))
     turned = corrected_point(profile, eye, raw, facing(35.0))
     assert 0.1 < turned[0] < 0.105 and 0.04 < turned[1] < 0.05  # mostly faded
+
+
+def test_pupil_refinement_takes_the_pupil_from_the_pixels(sim, landmarker, layout):
+    site = layout.site(SITE)
+    points = [(-0.22, 0.0), (0.22, 0.0), (0.0, 0.12), (0.0, -0.12)]
+    frames = render_shots(sim, clips.fixations(site, REST, points, 2, lighting=quiet(), noise_seed=2))
+    plain = [estimator(landmarker, layout).process(f, i * PERIOD) for i, f in enumerate(frames)]
+    refined_est = estimator(landmarker, layout, pupil_refinement=True)
+    refined = [refined_est.process(f, i * PERIOD) for i, f in enumerate(frames)]
+    raw = np.array([r.screen_raw for r in refined]).reshape(4, 2, 2).mean(axis=1)
+    assert raw[1, 0] - raw[0, 0] > 0.15 and raw[2, 1] - raw[3, 1] > 0.06
+    # another eye point, so another ray: the pupil's own pixels, not the iris model's centre
+    moved = [np.hypot(*np.subtract(a.screen_raw, b.screen_raw)) for a, b in zip(plain, refined, strict=True)]
+    assert max(moved) > 0.002
+    assert all(r.gaze.tracking != TrackingState.LOST for r in refined)
+    with pytest.raises(ValueError):
+        EstimatorConfig(pupil_depth=0.05)
