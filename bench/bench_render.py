@@ -57,6 +57,7 @@ def main() -> None:
     renderer = Renderer(width, height, scene.scene_meshes(layout, model), samples=0, eye=model.eye)
     results = {"renderer": renderer.ctx.info["GL_RENDERER"], "size": args.size, "avatars": 4,
                "machine": f"{platform.machine()} {platform.processor() or ''}".strip(), "modes": {}}
+    gaze = GazeState(tuple(float(v) for v in viewer_room), 1.0, 1.0, 1.0, TrackingState.FIXATION, "", 0)
     for mode in ("mono", "sbs", "anaglyph", "frame-sequential"):
         states = four_avatars(layout, model, viewer_room)
         times = []
@@ -64,7 +65,8 @@ def main() -> None:
             now = f * 16_666_667
             t0 = time.perf_counter()
             items = scene.room_items()
-            states = [animation.advance(s, now, viewer_room) for s in states]
+            # a live session: every avatar's stream delivers a gaze sample each frame
+            states = [animation.advance(animation.on_gaze(s, gaze, now), now, viewer_room) for s in states]
             for s in states:
                 items += scene.avatar_items(s, model, now)
             renderer.render_views(items, views_for(mode, screen, eye, width, height, f))

@@ -256,9 +256,11 @@ def extrapolate(state: AvatarState, goal: np.ndarray, now_ns: int) -> np.ndarray
 def _idle(state: AvatarState, now_ns: int) -> AvatarState:
     """Spontaneous blinks and fixational micro-saccades while no stream drives the avatar."""
     p = state.params
+    nb, nm, offset, blinks = state.next_idle_blink_ns, state.next_microsaccade_ns, state.idle_offset, state.blinks
+    if nb is not None and now_ns < nb and nm is not None and now_ns < nm:
+        return state  # nothing due: most frames (and a generator costs tens of µs to make)
     rng = np.random.default_rng([state.seed, state.idle_events])
     draws = 0
-    nb, nm, offset, blinks = state.next_idle_blink_ns, state.next_microsaccade_ns, state.idle_offset, state.blinks
     if nb is None:
         nb = now_ns + int(rng.uniform(0.3, 1.0) * p.spontaneous_blink_interval_s * 1e9)
         draws += 1
