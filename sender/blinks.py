@@ -9,10 +9,25 @@ way down to the moment it came back up through it (both interpolated between sam
 
 Events (`LidEvent`), at most one onset and one end per episode:
 
-- **Blink onset**: both eyes are closed and one of them has been for `confirm_samples` samples
-  (default 2, so the event comes one frame after the closing crosses the threshold; 1 gives zero
-  frames but lets a one-frame landmark glitch through). Its `duration_ns` is the expected duration
-  (the running median of this user's measured blinks, `nominal_duration_ns` until there are some).
+- **Blink onset**, whichever comes first:
+  - *closing together*: both eyes are coming down at once, seen on two consecutive samples — on
+    each eye the previous sample already sat `together_step` below that eye's open level (the
+    highest openness in the `together_window_ns` before it) and this one sits `together_drop`
+    below it; one eye is below `close_threshold` and the other is too, or below
+    `together_partner` and still falling by `together_step`. This fires on the sample where the
+    first eye crosses the threshold (or one later). It is there because, seen by the iris model,
+    a shut lid of our avatar still measures 0.26–0.46 of open (sender/lids.py): the second eye
+    may cross 0.4 a frame late or never, and waiting for it cost 1–3 frames
+    (bench/bench_blinks.py). A one-frame landmark glitch is rejected because the sample before
+    it was open, a one-eye glitch or a wink because the other eye did not fall, and a squint or
+    a downward look because neither eye goes below `close_threshold`;
+  - otherwise (a step from open to shut, a slow closing): both eyes are closed and one of them
+    has been for `confirm_samples` samples (default 2, so the event comes one frame after the
+    closing crosses the threshold; 1 gives zero frames but lets a one-frame landmark glitch
+    through).
+
+  Its `duration_ns` is the expected duration (the running median of this user's measured
+  blinks, `nominal_duration_ns` until there are some).
 - **Wink onset**: one eye has been closed for `wink_confirm_ns` while the other stayed open
   (never below `wink_other_open` in the episode). While the other eye is not seen at all (NaN:
   turned away, occluded) a one-eye closure counts as a blink of both. Winks need that wait to tell them from a blink
@@ -21,7 +36,8 @@ Events (`LidEvent`), at most one onset and one end per episode:
   closure through the lid openness in the gaze state).
 - **End**: when the episode is over, with the measured duration and the final kind: BLINK (both
   eyes closed together, `min_duration_ns` .. `max_duration_ns`), WINK (one eye, the other open),
-  CLOSED (too long) or GLITCH (too short: noise, not a blink).
+  CLOSED (too long) or GLITCH (too short — or, for one eye shut while the other was half-way,
+  below `close_threshold` on fewer than `confirm_samples` samples with no onset: noise).
 
 The protocol's BlinkEvent is sent at onset with the expected duration (protocol/messages.py), so
 `LidEvent.publish` marks the events to send: blink and wink onsets, and the end of a blink or wink
@@ -92,6 +108,20 @@ class BlinkParams:
     #: Closures longer than this are "eyes closed", not blinks.
     max_duration_ns: int = 1000 * MS
     wink_confirm_ns: int = 100 * MS
+    #: The "closing together" onset (module docstring). The open level is the highest openness
+    #: in this window before the previous sample (150 ms: 4 frames at 30 fps, under a blink's
+    #: closing of 60–140 ms plus the frame before it).
+    together_window_ns: int = 150 * MS
+    #: The previous sample is at least this far below the open level (the closing had begun), and
+    #: an eye not yet below `close_threshold` falls at least this much from it to this one. The
+    #: rendered open eye's noise is about ±0.04; blinks' previous samples sit 0.16–0.6 below.
+    together_step: float = 0.08
+    #: This sample is at least this far below the open level on both eyes (no-blink clips:
+    #: at most 0.24 in a frame; blinks: 0.47 or more by the crossing frame).
+    together_drop: float = 0.3
+    #: The eye not yet closed must be below this (rendered blinks: at most 0.46 on the frame the
+    #: onset fires; squints and downward looks stay at 0.74 or more).
+    together_partner: float = 0.55
     #: In a wink the other eye's openness stays at or above this.
     wink_other_open: float = 0.6
     #: Expected blink duration until this user's own are measured (DESIGN.md: about 0.2 s).
@@ -121,6 +151,10 @@ class BlinkParams:
             raise ValueError("wink_confirm_ns, reopen_guard_ns and drop_window_ns must not be negative")
         if self.drop_margin <= 0 or self.asymmetry_margin <= 0:
             raise ValueError("drop_margin and asymmetry_margin must be positive")
+        if self.together_window_ns <= 0 or not 0 < self.together_step < self.together_drop < 1:
+            raise ValueError("need together_window_ns > 0 and 0 < together_step < together_drop < 1")
+        if not self.close_threshold <= self.together_partner <= self.open_threshold:
+            raise ValueError("together_partner must be within close_threshold .. open_threshold")
 
 
 @dataclass(frozen=True)
@@ -145,29 +179,51 @@ class _Eye:
     closed: bool = False
     n_closed: int = 0
     closed_at_ns: int = 0
+    n_below: int = 0  # samples below close_threshold in the current closure
     start_ns: int = 0  # estimated start of the current closure
     down_ns: int | None = None  # when openness last fell through open_threshold (None: above it)
     reopen_ns: int | None = None
     prev: tuple[int, float] | None = None
     recent: deque[tuple[int, float]] = field(default_factory=deque)  # for the drop rule
+    history: deque[tuple[int, float]] = field(default_factory=deque)  # for the closing-together rule
+
+    def forget(self) -> None:
+        """The eye was not seen: nothing before the gap counts as its recent past."""
+        self.prev = None
+        self.recent.clear()
+        self.history.clear()
+
+    def fall(self, p: BlinkParams) -> tuple[float, float, float] | None:
+        """(open level, previous sample, this sample) for the closing-together rule: the level is
+        the highest openness within `together_window_ns` before the previous sample; None while
+        there is no such sample."""
+        if len(self.history) < 3:
+            return None
+        (_, prev), (_, now) = self.history[-2], self.history[-1]
+        return max(o for _, o in list(self.history)[:-2]), prev, now
 
     def update(self, t: int, o: float, p: BlinkParams) -> None:
         prev = self.prev
         self.recent.append((t, o))
         while self.recent and self.recent[0][0] < t - p.drop_window_ns:
             self.recent.popleft()
+        self.history.append((t, o))
+        # keep the previous sample, this one, and the window before the previous one
+        while len(self.history) > 2 and self.history[0][0] < self.history[-2][0] - p.together_window_ns:
+            self.history.popleft()
         if o < p.open_threshold:
             if self.down_ns is None:
                 above_before = prev is not None and prev[1] >= p.open_threshold
                 self.down_ns = _crossing(prev[0], prev[1], t, o, p.open_threshold) if above_before else t
         if not self.closed and o < p.close_threshold:
-            self.closed, self.n_closed, self.closed_at_ns = True, 1, t
+            self.closed, self.n_closed, self.closed_at_ns, self.n_below = True, 1, t, 1
             self.start_ns = self.down_ns if self.down_ns is not None else t
         elif self.closed and o >= p.open_threshold:
             self.closed, self.n_closed = False, 0
             self.reopen_ns = _crossing(prev[0], prev[1], t, o, p.open_threshold) if prev else t
         elif self.closed:
             self.n_closed += 1
+            self.n_below += o < p.close_threshold
         if o >= p.open_threshold:
             self.down_ns = None
         self.prev = (t, o)
@@ -180,6 +236,8 @@ class _Episode:
     both_closed: bool = False
     min_open: list[float] = field(default_factory=lambda: [1.0, 1.0])
     unseen: list[bool] = field(default_factory=lambda: [False, False])  # an eye read NaN in it
+    #: The most samples any eye spent below close_threshold in it.
+    most_below: int = 0
     onset: LidEvent | None = None
     closed_reported: bool = False
 
@@ -213,8 +271,7 @@ class BlinkDetector:
             if math.isfinite(o):
                 eye.update(t_ns, o, p)
             else:
-                eye.prev = None  # don't interpolate across a gap
-                eye.recent.clear()
+                eye.forget()  # don't interpolate across a gap
         events: list[LidEvent] = []
         closed = tuple(e.closed for e in self._eyes)
         if self._episode is None and any(closed):
@@ -230,6 +287,7 @@ class BlinkDetector:
             # a second eye may have started down earlier than the first crossed close_threshold
             ep.start_ns = min([ep.start_ns] + [e.start_ns for e in self._eyes if e.closed])
             ep.both_closed |= all(closed)
+            ep.most_below = max([ep.most_below] + [e.n_below for e in self._eyes if e.closed])
             if ep.onset is None:
                 onset = self._onset(t_ns, ep, closed)
                 if onset is not None:
@@ -265,6 +323,8 @@ class BlinkDetector:
         p = self.params
         left, right = self._eyes
         expected = min(max(self.expected_duration_ns, t_ns - ep.start_ns), p.max_duration_ns)
+        if any(closed) and self._closing_together():
+            return LidEvent(Phase.ONSET, Kind.BLINK, Eyes.BOTH, ep.start_ns, expected, t_ns, publish=True)
         if all(closed) and max(left.n_closed, right.n_closed) >= p.confirm_samples:
             return LidEvent(Phase.ONSET, Kind.BLINK, Eyes.BOTH, ep.start_ns, expected, t_ns, publish=True)
         if closed.count(True) == 1:
@@ -277,6 +337,21 @@ class BlinkDetector:
                     and ep.min_open[other] >= p.wink_other_open and not ep.both_closed):
                 return LidEvent(Phase.ONSET, Kind.WINK, _EYES[i], ep.start_ns, expected, t_ns, publish=True)
         return None
+
+    def _closing_together(self) -> bool:
+        """Both eyes are coming down at once, seen on two samples (module docstring)."""
+        p = self.params
+        falls = [eye.fall(p) for eye in self._eyes]
+        if any(f is None for f in falls):
+            return False
+        if min(now for _, _, now in falls) >= p.close_threshold:  # type: ignore[misc]
+            return False
+        for level, prev, now in falls:  # type: ignore[misc]
+            if level - prev < p.together_step or level - now < p.together_drop:
+                return False
+            if now >= p.close_threshold and (now >= p.together_partner or prev - now < p.together_step):
+                return False
+        return True
 
     def _end(self, t_ns: int, ep: _Episode) -> LidEvent:
         p = self.params
@@ -292,7 +367,10 @@ class BlinkDetector:
         elif len(ep.eyes_closed) == 1 and ep.min_open[1 - next(iter(ep.eyes_closed))] >= p.wink_other_open:
             kind = Kind.WINK if duration >= max(p.min_duration_ns, p.wink_confirm_ns) else Kind.GLITCH
         else:  # one eye closed, the other half-way: an asymmetric blink
-            kind = Kind.BLINK if duration >= p.min_duration_ns else Kind.GLITCH
+            # unless that eye was shut on fewer than confirm_samples samples and nothing fired: a
+            # landmark glitch while both lids were lowered (looking down) and kept it from ending
+            real = ep.onset is not None or ep.most_below >= p.confirm_samples
+            kind = Kind.BLINK if duration >= p.min_duration_ns and real else Kind.GLITCH
             eyes = Eyes.BOTH
         if kind is Kind.BLINK:
             self._durations.append(duration)

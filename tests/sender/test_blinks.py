@@ -110,7 +110,7 @@ def score(truths: list[Truth], published: list[LidEvent]) -> tuple[float, float,
 def test_blink_f1_and_onset_delay_on_a_noisy_sequence(fps):
     rng = np.random.default_rng(7)
     truths = script(rng, 180.0)
-    t, left, right, _, _ = render(truths, 180.0, fps, noise=0.05, rng=rng, glitches=20)
+    t, left, right, clean_l, clean_r = render(truths, 180.0, fps, noise=0.05, rng=rng, glitches=20)
     events, _ = run(BlinkDetector(), t, left, right)
     published = [e for e in events if e.publish]
     precision, recall, f1 = score(truths, published)
@@ -126,20 +126,22 @@ def test_blink_f1_and_onset_delay_on_a_noisy_sequence(fps):
     ends = [e for e in events if e.phase is Phase.END and e.kind in (Kind.BLINK, Kind.WINK)]
     assert score(truths, ends) == (1.0, 1.0, 1.0)
     assert sum(e.kind is Kind.CLOSED and e.phase is Phase.END for e in events) == len(long)
-    # onset delay: frames from the frame where the closing has crossed the close threshold in both
-    # eyes (the later eye's first frame below it) to the onset event
-    close = BlinkParams().close_threshold
+    # onset delay, as bench/bench_blinks.py measures it on rendered blinks: frames from the first
+    # frame in which the true lid (the lower of the two) is half shut to the onset event
     frame_ns = S / fps
+    lower = np.minimum(clean_l, clean_r)
     delays = []
-    for ev in published:
-        if ev.kind is not Kind.BLINK or ev.phase is not Phase.ONSET:
+    for tr in truths:
+        if tr.kind is not Kind.BLINK:
             continue
-        i_event = int(round(ev.at_ns / frame_ns))
-        i0 = int(round(ev.start_ns / frame_ns)) - 2
-        crossed = max(i0 + np.flatnonzero(o[i0:i_event + 1] < close)[0] for o in (left, right))
-        delays.append(i_event - crossed)
-    assert len(delays) >= 0.95 * n_blinks
-    assert max(delays) <= 1
+        i0, i1 = int(tr.start_s * fps), int((tr.start_s + tr.duration_s) * fps) + 2
+        half = i0 + int(np.flatnonzero(lower[i0:i1] < 0.5)[0])
+        onsets = [e for e in published if i0 <= round(e.at_ns / frame_ns) <= i1 and e.phase is Phase.ONSET]
+        assert onsets, tr
+        delays.append(round(onsets[0].at_ns / frame_ns) - half)
+    assert len(delays) == n_blinks
+    assert min(delays) >= 0 and max(delays) <= 1
+    assert np.mean(np.array(delays) == 0) > 0.3  # often on the half-shut frame itself
 
 
 def test_measured_durations_and_the_end_events():
@@ -232,23 +234,91 @@ def test_the_long_closure_announces_a_blink_at_onset_then_says_eyes_closed():
     assert closed_onset.at_ns - closed_onset.start_ns > BlinkParams().max_duration_ns
 
 
-def test_confirm_samples_one_fires_on_the_crossing_frame():
+def test_both_eyes_closing_together_fire_on_the_crossing_frame():
     t = np.arange(20) * (S // 30)
     o = np.array([1.0] * 5 + [0.5, 0.2, 0.05, 0.05, 0.3, 0.7] + [1.0] * 9)
-    for confirm, frame in ((1, 6), (2, 7)):
+    for confirm in (1, 2, 3):
+        events, _ = run(BlinkDetector(BlinkParams(confirm_samples=confirm)), t, o, o)
+        onset = next(e for e in events if e.phase is Phase.ONSET)
+        assert onset.at_ns == t[6] and onset.eyes is Eyes.BOTH and onset.publish
+        # the closure started when openness fell through 0.6, between frames 4 and 5
+        assert t[4] < onset.start_ns < t[5]
+
+
+def test_a_step_from_open_to_shut_waits_for_confirm_samples():
+    # no sample on the way down, as a landmark glitch would look on its first frame; on the
+    # second, both eyes have been shut on two samples, which the closing-together rule accepts
+    t = np.arange(20) * (S // 30)
+    o = np.array([1.0] * 5 + [0.05, 0.05, 0.05, 0.05, 0.3, 0.7] + [1.0] * 9)
+    for confirm, frame in ((1, 5), (2, 6), (3, 6)):
         events, _ = run(BlinkDetector(BlinkParams(confirm_samples=confirm)), t, o, o)
         onset = next(e for e in events if e.phase is Phase.ONSET)
         assert onset.at_ns == t[frame] and onset.eyes is Eyes.BOTH
-        # the closure started when openness fell through 0.6, between frames 4 and 5
-        assert t[4] < onset.start_ns < t[5]
+
+
+def test_a_second_eye_that_only_half_shuts_but_falls_with_the_first_is_a_blink_at_onset():
+    # our avatar's shut lid, seen by the iris model: one eye 0.25, the other never below 0.42
+    t = np.arange(20) * (S // 30)
+    left = np.array([0.95, 0.9, 1.0, 0.92, 0.97, 0.66, 0.25, 0.24, 0.57, 0.91] + [0.97] * 10)
+    right = np.array([0.98, 0.96, 0.97, 0.98, 0.98, 0.79, 0.46, 0.42, 0.72, 0.92] + [0.97] * 10)
+    events, _ = run(BlinkDetector(), t, left, right)
+    assert [(e.phase, e.kind, e.eyes, e.publish, e.at_ns) for e in events] == [
+        (Phase.ONSET, Kind.BLINK, Eyes.BOTH, True, t[6]), (Phase.END, Kind.BLINK, Eyes.BOTH, False, t[9])]
+
+
+def test_a_lagging_second_eye_is_a_blink_once_it_has_come_down_with_the_first():
+    t = np.arange(20) * (S // 30)
+    left = np.array([1.0] * 5 + [0.5, 0.2, 0.05, 0.1, 0.4, 0.7] + [1.0] * 9)
+    # two frames behind, and it never shuts
+    right = np.array([1.0] * 5 + [0.95, 0.9, 0.6, 0.45, 0.6, 0.9] + [1.0] * 9)
+    events, _ = run(BlinkDetector(), t, left, right)
+    assert [(e.phase, e.kind, e.eyes, e.publish, e.at_ns) for e in events] == [
+        (Phase.ONSET, Kind.BLINK, Eyes.BOTH, True, t[8]), (Phase.END, Kind.BLINK, Eyes.BOTH, False, t[10])]
 
 
 def test_an_asymmetric_blink_whose_second_eye_half_closes_is_published_at_its_end():
     t = np.arange(20) * (S // 30)
     left = np.array([1.0] * 5 + [0.5, 0.2, 0.05, 0.1, 0.4, 0.7] + [1.0] * 9)
-    right = np.array([1.0] * 5 + [0.7, 0.5, 0.4, 0.45, 0.6, 0.9] + [1.0] * 9)
+    # the second eye comes down slowly and only to 0.58
+    right = np.array([1.0] * 5 + [0.9, 0.8, 0.7, 0.58, 0.6, 0.9] + [1.0] * 9)
     events, _ = run(BlinkDetector(), t, left, right)
     assert [(e.phase, e.kind, e.eyes, e.publish) for e in events] == [(Phase.END, Kind.BLINK, Eyes.BOTH, True)]
+
+
+def test_one_eye_glitch_squints_and_downward_looks_publish_nothing():
+    t = np.arange(60) * (S // 30)
+    cases = {}
+    # a one-frame landmark glitch on one eye, the other open; and on one eye while both are
+    # lowered by a look down (both fell fast to 0.5 the frame before)
+    o = np.full(60, 0.97)
+    g = o.copy()
+    g[10] = 0.05
+    cases["glitch"] = (g, o)
+    down = o.copy()
+    down[20:40] = 0.5
+    g = down.copy()
+    g[21] = 0.05
+    cases["glitch while looking down"] = (g, down)
+    # squints and downward looks, fast (one frame) or over two, to 0.42 .. 0.6 on both eyes
+    for level in (0.42, 0.5, 0.6):
+        sq = o.copy()
+        sq[20:40] = level
+        cases[f"fast squint {level}"] = (sq, sq)
+        sq2 = sq.copy()
+        sq2[20] = (0.97 + level) / 2
+        cases[f"squint {level} over two frames"] = (sq2, sq2 + 0.02)
+    for name, (left, right) in cases.items():
+        events, _ = run(BlinkDetector(), t, left, right)
+        assert not [e for e in events if e.publish], name
+
+
+def test_a_fast_wink_stays_a_wink_even_when_the_other_eye_narrows():
+    t = np.arange(40) * (S // 30)
+    wink = np.array([1.0] * 10 + [0.5, 0.1, 0.05, 0.05, 0.05, 0.2, 0.5, 0.8] + [1.0] * 22)
+    other = np.array([1.0] * 10 + [0.85, 0.7, 0.68, 0.7, 0.7, 0.8, 0.9, 1.0] + [1.0] * 22)
+    events, _ = run(BlinkDetector(), t, other, wink)
+    assert [(e.kind, e.eyes) for e in events if e.publish] == [(Kind.WINK, Eyes.RIGHT)]
+    assert [(e.phase, e.kind) for e in events][-1] == (Phase.END, Kind.WINK)
 
 
 def test_nan_openness_is_not_trusted_and_does_not_break_a_blink():
@@ -298,3 +368,7 @@ def test_bad_params_are_refused():
         BlinkParams(max_duration_ns=MAX_BLINK_NS + 1)
     with pytest.raises(ValueError):
         BlinkParams(confirm_samples=0)
+    with pytest.raises(ValueError):
+        BlinkParams(together_step=0.3, together_drop=0.2)
+    with pytest.raises(ValueError):
+        BlinkParams(together_partner=0.7)
