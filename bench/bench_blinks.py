@@ -9,6 +9,8 @@ Reports (and writes as JSON):
   blink events against the rendered blinks, and the onset delay in frames — the frame whose
   estimator result carries the BlinkEvent minus the first frame in which the rendered lid weight
   is below 0.5 (the same matching as bench/bench_accuracy.py's blink section);
+- the same on a held-out set ("blinks_extra": other poses, lightings and random seeds than
+  bench/make_test_clips.py's, so that figures tuned on those 12 blinks are checked on others);
 - false positives: published events on clips where nobody blinks — the snapping clips (gaze
   changes between a face and points 10–15 cm away), the quick accuracy clips (fixation jumps over
   the whole screen, three distances and yaws), and clips made here for the cases that must not be
@@ -136,11 +138,29 @@ def wink_clip(site) -> tuple[list[clips.Shot], list[tuple[int, int, Eyes]]]:
     return shots, truth
 
 
+#: The held-out blink clips: (yaw, distance, lighting) — not the poses the main set uses.
+EXTRA_POSES = ((0.0, 1.0, "dim-warm-left"), (35.0, 0.6, "bright-cool-right"), (-10.0, 0.5, "default"),
+               (15.0, 1.4, "default"))
+
+
+def extra_blink_clips(layout, quick: bool) -> list[tuple[str, list[clips.Shot], list]]:
+    site = layout.site(sets.SITE)
+    out = []
+    for k, (yaw, dist, light) in enumerate(EXTRA_POSES[:2] if quick else EXTRA_POSES):
+        rng = np.random.default_rng(500 + k)
+        shots, truth = clips.blink_clip(site, (0.0, 0.03, dist), 150 if quick else 300, sets.FPS, rng,
+                                        yaw_deg=yaw, lighting=sets.LIGHTINGS[light])
+        out.append((f"extra_blinks_yaw{yaw:+.0f}_d{dist:.2f}_{light}", shots, [tuple(b) for b in truth]))
+    return out
+
+
 def all_clips(layout, quick: bool) -> list[tuple[str, str, list[clips.Shot], list]]:
     site = layout.site(sets.SITE)
     out: list[tuple[str, str, list[clips.Shot], list]] = []
     for c in sets.blink_clips(layout, quick):
         out.append((c.name, "blinks", c.shots, [tuple(b) for b in c.meta["blinks"]]))  # type: ignore[union-attr]
+    for name, shots, truth in extra_blink_clips(layout, quick):
+        out.append((name, "blinks_extra", shots, truth))
     for c in sets.snapping_clips(layout, quick) + sets.accuracy_clips(layout, quick=True):
         out.append((c.name, "no-blink", c.shots, []))
     out.append(("squints", "no-blink", squint_clip(site, quick), []))
@@ -221,11 +241,11 @@ def load(path: Path) -> list[Trace]:
 # --- scoring --------------------------------------------------------------------------------------
 
 
-def score(traces: list[Trace]) -> dict[str, object]:
+def score_blinks(traces: list[Trace], kind: str) -> dict[str, object]:
     tp = fp = fn = 0
     delays: list[int] = []
     per_clip: dict[str, object] = {}
-    for t in (t for t in traces if t.kind == "blinks"):
+    for t in (t for t in traces if t.kind == kind):
         events = [i for i, ev in enumerate(t.events) for _ in ev]
         half_shut = []
         for first, last in t.truth:
@@ -255,6 +275,11 @@ def score(traces: list[Trace]) -> dict[str, object]:
                   "max": int(max(delays)) if delays else None,
                   "histogram": {str(k): delays.count(k) for k in sorted(set(delays))}},
               "per_clip": per_clip}
+    return blinks
+
+
+def score(traces: list[Trace]) -> dict[str, object]:
+    blinks, extra = score_blinks(traces, "blinks"), score_blinks(traces, "blinks_extra")
     no_blink = {t.name: {"frames": len(t.events), "events": sum(len(e) for e in t.events),
                          "at": [i for i, e in enumerate(t.events) if e]}
                 for t in traces if t.kind == "no-blink"}
@@ -271,7 +296,7 @@ def score(traces: list[Trace]) -> dict[str, object]:
         winks[t.name] = {"winks": len(found), "correct": correct, "stray_events": stray, "each": found}
     closed = {t.name: {"events": sum(len(e) for e in t.events), "at": [i for i, e in enumerate(t.events) if e]}
               for t in traces if t.kind == "closed"}
-    return {"blinks": blinks, "long_closure": closed, "no_blink_clips": {"false_positives": fp_total,
+    return {"blinks": blinks, "blinks_extra": extra, "long_closure": closed, "no_blink_clips": {"false_positives": fp_total,
                                                  "frames": sum(v["frames"] for v in no_blink.values()),  # type: ignore[misc]
                                                  "per_clip": no_blink},
             "winks": winks}
@@ -298,10 +323,13 @@ def main(argv: list[str] | None = None) -> int:
            "seconds": time.time() - t_start, **score(traces)}
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(doc, indent=2))
-    b = doc["blinks"]
-    print(f"blinks: {b['true']} rendered, {b['events']} events; precision {b['precision']:.3f} recall "
-          f"{b['recall']:.3f} F1 {b['f1']:.3f}; onset delay median {b['onset_delay_frames']['median']} "
-          f"max {b['onset_delay_frames']['max']} histogram {b['onset_delay_frames']['histogram']}")
+    for key in ("blinks", "blinks_extra"):
+        b = doc[key]
+        if not b["true"]:
+            continue
+        print(f"{key}: {b['true']} rendered, {b['events']} events; precision {b['precision']:.3f} recall "
+              f"{b['recall']:.3f} F1 {b['f1']:.3f}; onset delay median {b['onset_delay_frames']['median']} "
+              f"max {b['onset_delay_frames']['max']} histogram {b['onset_delay_frames']['histogram']}")
     nb = doc["no_blink_clips"]
     print(f"no-blink clips: {nb['false_positives']} events in {nb['frames']} frames "
           f"{ {k: v['events'] for k, v in nb['per_clip'].items() if v['events']} }")

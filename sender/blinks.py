@@ -13,9 +13,8 @@ Events (`LidEvent`), at most one onset and one end per episode:
   - *closing together*: both eyes are coming down at once, seen on two consecutive samples — on
     each eye the previous sample already sat `together_step` below that eye's open level (the
     highest openness in the `together_window_ns` before it) and this one sits `together_drop`
-    below it; one eye is below `close_threshold` and the other is too, or below
-    `together_partner` and still falling by `together_step`. This fires on the sample where the
-    first eye crosses the threshold (or one later). It is there because, seen by the iris model,
+    below it; one eye is below `close_threshold` and the other below `together_partner`. This
+    fires on the sample where the first eye crosses the threshold (or one later). It is there because, seen by the iris model,
     a shut lid of our avatar still measures 0.26–0.46 of open (sender/lids.py): the second eye
     may cross 0.4 a frame late or never, and waiting for it cost 1–3 frames
     (bench/bench_blinks.py). A one-frame landmark glitch is rejected because the sample before
@@ -112,8 +111,7 @@ class BlinkParams:
     #: in this window before the previous sample (150 ms: 4 frames at 30 fps, under a blink's
     #: closing of 60–140 ms plus the frame before it).
     together_window_ns: int = 150 * MS
-    #: The previous sample is at least this far below the open level (the closing had begun), and
-    #: an eye not yet below `close_threshold` falls at least this much from it to this one. The
+    #: The previous sample is at least this far below the open level (the closing had begun). The
     #: rendered open eye's noise is about ±0.04; blinks' previous samples sit 0.16–0.6 below.
     together_step: float = 0.08
     #: This sample is at least this far below the open level on both eyes (no-blink clips:
@@ -349,7 +347,7 @@ class BlinkDetector:
         for level, prev, now in falls:  # type: ignore[misc]
             if level - prev < p.together_step or level - now < p.together_drop:
                 return False
-            if now >= p.close_threshold and (now >= p.together_partner or prev - now < p.together_step):
+            if now >= p.together_partner:
                 return False
         return True
 

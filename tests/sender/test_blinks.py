@@ -288,8 +288,8 @@ def test_an_asymmetric_blink_whose_second_eye_half_closes_is_published_at_its_en
 def test_one_eye_glitch_squints_and_downward_looks_publish_nothing():
     t = np.arange(60) * (S // 30)
     cases = {}
-    # a one-frame landmark glitch on one eye, the other open; and on one eye while both are
-    # lowered by a look down (both fell fast to 0.5 the frame before)
+    # a one-frame landmark glitch on one eye, the other open; and on one eye while both lids are
+    # lowered by a look down (a fast fall to 0.5, 0.3 s before)
     o = np.full(60, 0.97)
     g = o.copy()
     g[10] = 0.05
@@ -297,7 +297,7 @@ def test_one_eye_glitch_squints_and_downward_looks_publish_nothing():
     down = o.copy()
     down[20:40] = 0.5
     g = down.copy()
-    g[21] = 0.05
+    g[29] = 0.05
     cases["glitch while looking down"] = (g, down)
     # squints and downward looks, fast (one frame) or over two, to 0.42 .. 0.6 on both eyes
     for level in (0.42, 0.5, 0.6):
