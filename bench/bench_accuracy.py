@@ -45,7 +45,7 @@ from gazelink.camera_sim import head_rotation  # noqa: E402
 from sender.calibration import Model  # noqa: E402
 from sender.estimator import EstimatorConfig, GazeEstimator  # noqa: E402
 from sender.head_pose import rotation_angle_deg  # noqa: E402
-from sender.landmarks import load_landmarker  # noqa: E402
+from sender.landmarks import LandmarkConfig, load_landmarker  # noqa: E402
 
 
 def angle_error_deg(eye: np.ndarray, est: tuple[float, float] | None, true: tuple[float, float]) -> float:
@@ -81,12 +81,14 @@ def main(argv: list[str] | None = None) -> int:
                     help="the correction models the calibration may choose from")
     ap.add_argument("--pupil", action="store_true",
                     help="the estimator with EstimatorConfig.pupil_refinement (sender.pupil)")
+    ap.add_argument("--roi-hysteresis", type=float, default=LandmarkConfig().roi_hysteresis,
+                    help="LandmarkConfig.roi_hysteresis (0: the face crop follows every frame)")
     ap.add_argument("--out", type=Path, default=Path("bench/results/accuracy.json"))
     args = ap.parse_args(argv)
     t_start = time.time()
     layout, sim = sets.layout_and_sim()
     site = layout.site(sets.SITE)
-    landmarker = load_landmarker(args.backend)
+    landmarker = load_landmarker(args.backend, LandmarkConfig(roi_hysteresis=args.roi_hysteresis))
     config = EstimatorConfig(pupil_refinement=args.pupil)
 
     def estimator(profile=None) -> GazeEstimator:
@@ -199,7 +201,8 @@ def main(argv: list[str] | None = None) -> int:
         "machine": {"platform": platform.platform(), "processor": platform.processor() or platform.machine(),
                     "cpus": os.cpu_count(), "python": platform.python_version()},
         "backend": landmarker.mesh._model.backend if hasattr(landmarker.mesh, "_model") else args.backend,
-        "quick": args.quick, "pupil_refinement": args.pupil, "seconds": time.time() - t_start,
+        "quick": args.quick, "pupil_refinement": args.pupil,
+        "roi_hysteresis": args.roi_hysteresis, "seconds": time.time() - t_start,
         "camera": {"size": [sets.CAMERA.width, sets.CAMERA.height], "hfov_deg": sets.CAMERA.hfov_deg,
                    "pitch_deg": sets.CAMERA.pitch_deg},
         "calibration": {k: v for k, v in cal_report.items() if k not in ("estimated", "true")},

@@ -197,10 +197,36 @@ def plausible_eye(lid_contour_px: np.ndarray, iris_px: np.ndarray) -> bool:
     return bool(np.all(iris_px >= lo - margin) and np.all(iris_px <= hi + margin))
 
 
+#: The far eye's weight falls from 1 to `FAR_EYE_MIN_WEIGHT` as the head turns from
+#: `FAR_EYE_FADE_DEG[0]` to `[1]` away from the camera: the far eye is foreshortened and its
+#: inner corner goes behind the nose, and its gaze is the worse one (bench/bench_accuracy.py:
+#: at 35° yaw 15° → 12° median before calibration).
+FAR_EYE_FADE_DEG = (10.0, 30.0)
+FAR_EYE_MIN_WEIGHT = 0.02
+
+
+def camera_yaw_deg(pose: CameraPose) -> float:
+    """How far the head is turned from the camera, about its own vertical axis: positive when
+    the camera is towards the person's left (whose left eye is then the nearer)."""
+    to_camera = -np.asarray(pose.translation, np.float64)
+    r = pose.rotation
+    return math.degrees(math.atan2(float(to_camera @ r[:, 0]), float(to_camera @ r[:, 2])))
+
+
+def eye_weights(pose: CameraPose) -> tuple[float, float]:
+    """(left, right) weights of the two eyes' gaze: the far eye fades as the head turns away."""
+    yaw = camera_yaw_deg(pose)
+    lo, hi = FAR_EYE_FADE_DEG
+    far = min(max(1.0 - (abs(yaw) - lo) / (hi - lo), FAR_EYE_MIN_WEIGHT), 1.0)
+    return (1.0, far) if yaw > 0 else (far, 1.0)
+
+
 def combined_ray(rays: EyeRays, pose: CameraPose, trusted: tuple[bool, bool]) -> Ray | None:
-    """The gaze of the trusted eyes (left, right) from the eye midpoint: None when none is."""
-    left = rays.left.direction if rays.left is not None else None
-    right = rays.right.direction if rays.right is not None else None
+    """The gaze of the trusted eyes (left, right) from the eye midpoint, the far eye weighted
+    down as the head turns (`eye_weights`): None when no eye is trusted."""
+    w = eye_weights(pose)
+    left = rays.left.direction * w[0] if rays.left is not None else None
+    right = rays.right.direction * w[1] if rays.right is not None else None
     d = combine_eyes(left, right, trusted)
     if d is None:
         return None

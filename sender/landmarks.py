@@ -90,8 +90,16 @@ class LandmarkConfig:
     # eye has no iris to find). 0 never skips: the iris model's lid contour is then there for
     # blink measurement even while the lids close.
     iris_skip_openness: float = 0.0
+    #: Keep the previous frame's face crop while the landmarks' own crop differs from it by less
+    #: than this share of its side (centre and size; angle: this many radians): the mesh's
+    #: output moves by a few tenths of a pixel whenever its crop moves, and a crop that follows
+    #: those moves feeds them back (bench: the eyeball-centre jitter of a still head at the rest
+    #: pose 0.40 → 0.26 px across). 0 always takes the new crop.
+    roi_hysteresis: float = 0.03
 
     def __post_init__(self) -> None:
+        if not 0.0 <= self.roi_hysteresis <= 0.2:
+            raise ValueError("roi_hysteresis must be in 0..0.2")
         for name in ("min_detection_score", "min_face_score", "nms_iou"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ValueError(f"{name} must be in 0..1")
@@ -364,6 +372,16 @@ def landmarks_roi(lm: np.ndarray, scale: float) -> Roi:
     return Roi((float(centre[0]), float(centre[1])), float((hi - lo).max() * scale), angle)
 
 
+def settled_roi(previous: Roi, new: Roi, tolerance: float) -> Roi:
+    """`previous` while `new` is within `tolerance` × its side of it (centre, size; the angle
+    within `tolerance` radians), else `new`."""
+    limit = tolerance * previous.size
+    if (math.hypot(new.center[0] - previous.center[0], new.center[1] - previous.center[1]) < limit
+            and abs(new.size - previous.size) < limit and abs(new.angle - previous.angle) < tolerance):
+        return previous
+    return new
+
+
 def eye_roi(lm: np.ndarray, corners: tuple[int, int], scale: float) -> Roi:
     """The iris crop: centred between the two corners, level with them, `scale` × their
     distance wide."""
@@ -417,8 +435,8 @@ class Landmarker:
                         _openness(lm, corners, lids) < cfg.iris_skip_openness:
                     continue
                 eyes[i] = self.iris.eye(frame, eye_roi(lm, corners, cfg.eye_roi_scale), mirror)
-        return Face(_frozen(lm), score, roi, landmarks_roi(lm, cfg.face_roi_scale),
-                    eyes[0], eyes[1])
+        next_roi = settled_roi(roi, landmarks_roi(lm, cfg.face_roi_scale), cfg.roi_hysteresis)
+        return Face(_frozen(lm), score, roi, next_roi, eyes[0], eyes[1])
 
 
 def load_landmarker(backend: str = "auto", config: LandmarkConfig = LandmarkConfig(), *,

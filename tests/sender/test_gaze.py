@@ -10,6 +10,10 @@ import pytest
 from protocol.layout import load_layout
 from sender.camera_config import CameraConfig, camera_pose_in_display
 from sender.gaze import (
+    FAR_EYE_FADE_DEG,
+    FAR_EYE_MIN_WEIGHT,
+    camera_yaw_deg,
+    eye_weights,
     EyeModel,
     EyeRays,
     Ray,
@@ -95,7 +99,7 @@ def test_only_trusted_eyes_are_combined():
     left = Ray(np.zeros(3), np.array([0.0, 0.0, 1.0]))
     right = Ray(np.zeros(3), np.array([np.sin(0.2), 0.0, np.cos(0.2)]))
     rays = EyeRays(left, right)
-    pose = CameraPose(np.eye(3), np.array([0.1, 0.2, 0.3]), 0.0)
+    pose = facing_pose(0.0, (0.01, 0.02, 0.7))
     both = combined_ray(rays, pose, (True, True))
     assert both is not None and np.allclose(both.origin, pose.translation)
     assert abs(angle_between_deg(both.direction, left.direction) - np.degrees(0.1)) < 1e-6
@@ -125,3 +129,22 @@ def test_plausible_eye_rejects_an_iris_outside_its_lids():
     assert plausible_eye(lids, np.array([121.0, 50.0]))
     assert not plausible_eye(lids, np.array([121.0, 30.0]))   # on the brow
     assert not plausible_eye(lids[:, ::-1], np.array([50.0, 121.0]))  # taller than wide
+
+
+@pytest.mark.parametrize("yaw", [-35.0, -20.0, 0.0, 20.0, 35.0])
+def test_the_far_eye_fades_as_the_head_turns_from_the_camera(yaw):
+    pose = facing_pose(yaw, (0.0, 0.0, 0.7))  # turned towards the person's left for yaw > 0
+    assert camera_yaw_deg(pose) == pytest.approx(-yaw, abs=1e-6)  # ... so the camera is on their right
+    w_left, w_right = eye_weights(pose)
+    near, far = (w_right, w_left) if yaw > 0 else (w_left, w_right)
+    assert near == 1.0
+    expected = min(max(1.0 - (abs(yaw) - FAR_EYE_FADE_DEG[0]) / (FAR_EYE_FADE_DEG[1] - FAR_EYE_FADE_DEG[0]),
+                       FAR_EYE_MIN_WEIGHT), 1.0)
+    assert far == pytest.approx(expected)
+    # the combined gaze leans to the near eye's
+    left = Ray(np.zeros(3), np.array([0.0, 0.0, -1.0]))
+    right = Ray(np.zeros(3), np.array([np.sin(0.2), 0.0, -np.cos(0.2)]))
+    d = combined_ray(EyeRays(left, right), pose, (True, True)).direction
+    to_left = angle_between_deg(d, left.direction)
+    assert to_left == pytest.approx(np.degrees(0.2) * w_right / (w_left + w_right), abs=0.2)
+

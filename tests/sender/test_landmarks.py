@@ -19,6 +19,7 @@ from skimage import data
 from models import registry
 from sender import inference
 from sender.landmarks import (
+    settled_roi,
     LandmarkConfig,
     Landmarker,
     LandmarkEstimate,
@@ -293,3 +294,23 @@ def test_every_optimisation_level_gives_the_same_outputs(level):
     for r, g in zip(ref, got, strict=True):
         assert np.abs(r - g).max() < 1e-3
 
+
+
+def test_the_face_crop_stays_put_for_small_moves_and_follows_larger_ones():
+    old = Roi((100.0, 120.0), 200.0, 0.1)
+    assert settled_roi(old, Roi((102.0, 121.0), 203.0, 0.11), 0.03) is old  # 2.2 px, 3 px, 0.01 rad
+    assert settled_roi(old, Roi((107.0, 120.0), 200.0, 0.1), 0.03).center == (107.0, 120.0)  # 7 px > 6
+    assert settled_roi(old, Roi((100.0, 120.0), 207.0, 0.1), 0.03).size == 207.0
+    assert settled_roi(old, Roi((100.0, 120.0), 200.0, 0.14), 0.03).angle == 0.14
+    assert settled_roi(old, Roi((101.0, 120.0), 200.0, 0.1), 0.0).center == (101.0, 120.0)
+
+
+def test_a_still_face_keeps_its_crop_and_a_moving_one_is_followed(landmarker, astronaut):
+    h, w = astronaut.shape[:2]
+    shifts = [(0, 0), (0, 0), (0, 0), (0, 0), (30, 0)]
+    frames = [cv2.warpAffine(astronaut, np.float64([[1, 0, dx], [0, 1, dy]]), (w, h),
+                             borderMode=cv2.BORDER_REPLICATE) for dx, dy in shifts]
+    ests = run(landmarker, frames)
+    # the crop settles within two tracked frames (the detector's box is not the mesh's), then stays
+    assert ests[3].face.roi == ests[2].face.roi == ests[3].face.next_roi
+    assert ests[4].face.next_roi.center[0] > ests[3].face.roi.center[0] + 20
