@@ -81,6 +81,8 @@ def main(argv: list[str] | None = None) -> int:
                     help="the correction models the calibration may choose from")
     ap.add_argument("--pupil", action="store_true",
                     help="the estimator with EstimatorConfig.pupil_refinement (sender.pupil)")
+    ap.add_argument("--no-limbus", action="store_true",
+                    help="the iris model's iris centres as they are (EstimatorConfig.limbus_refinement off)")
     ap.add_argument("--roi-hysteresis", type=float, default=LandmarkConfig().roi_hysteresis,
                     help="LandmarkConfig.roi_hysteresis (0: the face crop follows every frame)")
     ap.add_argument("--out", type=Path, default=Path("bench/results/accuracy.json"))
@@ -89,7 +91,7 @@ def main(argv: list[str] | None = None) -> int:
     layout, sim = sets.layout_and_sim()
     site = layout.site(sets.SITE)
     landmarker = load_landmarker(args.backend, LandmarkConfig(roi_hysteresis=args.roi_hysteresis))
-    config = EstimatorConfig(pupil_refinement=args.pupil)
+    config = EstimatorConfig(pupil_refinement=args.pupil, limbus_refinement=not args.no_limbus)
 
     def estimator(profile=None) -> GazeEstimator:
         return GazeEstimator(landmarker, sets.CAMERA, layout, sets.SITE, profile, config)
@@ -202,7 +204,8 @@ def main(argv: list[str] | None = None) -> int:
                     "cpus": os.cpu_count(), "python": platform.python_version()},
         "backend": landmarker.mesh._model.backend if hasattr(landmarker.mesh, "_model") else args.backend,
         "quick": args.quick, "pupil_refinement": args.pupil,
-        "roi_hysteresis": args.roi_hysteresis, "seconds": time.time() - t_start,
+        "roi_hysteresis": args.roi_hysteresis,
+        "limbus_refinement": not args.no_limbus, "seconds": time.time() - t_start,
         "camera": {"size": [sets.CAMERA.width, sets.CAMERA.height], "hfov_deg": sets.CAMERA.hfov_deg,
                    "pitch_deg": sets.CAMERA.pitch_deg},
         "calibration": {k: v for k, v in cal_report.items() if k not in ("estimated", "true")},

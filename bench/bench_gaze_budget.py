@@ -15,6 +15,9 @@ iris centre (the centre of the limbus) from the eye's true direction. So for eac
   would leave;
 - the iris pixel error and the centre's error across the image (pixels).
 
+The iris centre is the estimator's (the iris model's, refined from the pixels as configured:
+sender.limbus by default); `--no-limbus` shows the iris model's own.
+
 All uncalibrated, per eye (a calibration removes part of a bias shared by all targets, not these
 per-frame errors). Also writes a PNG of the medians per condition next to the JSON.
 """
@@ -54,11 +57,11 @@ def ray_angle_deg(direction: np.ndarray, centre: np.ndarray, depth: float, truth
     return math.degrees(math.acos(min(1.0, max(-1.0, float(v @ truth)))))
 
 
-def measure(quick: bool, backend: str) -> list[dict[str, object]]:
+def measure(quick: bool, backend: str, limbus: bool = True) -> list[dict[str, object]]:
     layout, sim = sets.layout_and_sim()
     site = layout.site(sets.SITE)
     landmarker = load_landmarker(backend)
-    config = EstimatorConfig()
+    config = EstimatorConfig(limbus_refinement=limbus)
     model = sim.model
     limbus = model.eye.radius * math.cos(math.radians(model.eye.iris_angle_deg))
     fx, _ = sets.CAMERA.focal_px()
@@ -77,13 +80,14 @@ def measure(quick: bool, backend: str) -> list[dict[str, object]]:
             true_centres_room = eye_room + model.eye_centres @ rot.T
             est_centres = eyeball_centres(head.camera, sets.CAMERA, config.eye,
                                           face.left_eye.lid_contour[:, :2], face.right_eye.lid_contour[:, :2])
+            irises = estimator.iris_centres(frame, face)  # the model's, refined as the estimator does
             for k, eye in enumerate((face.left_eye, face.right_eye)):
                 c_room = true_centres_room[k]
                 c = sim.cam_rotation.T @ (c_room - sim.cam_position)
                 g = sim.cam_rotation.T @ (np.asarray(shot.fixation) - c_room)
                 g = g / np.linalg.norm(g)
                 true_iris = sim.project(c_room + limbus * (sim.cam_rotation @ g))
-                est_iris = np.asarray(eye.iris_center[:2], np.float64)
+                est_iris = np.asarray(irises[k] if irises[k] is not None else eye.iris_center[:2], np.float64)
                 d_est, d_true = pixel_rays(sets.CAMERA, np.stack([est_iris, true_iris]))
                 depth = config.eye.iris_depth
                 proj = lambda p: fx * p[:2] / p[2]  # noqa: E731
@@ -152,13 +156,14 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--quick", action="store_true", help="a smaller accuracy set")
     ap.add_argument("--backend", default="auto")
+    ap.add_argument("--no-limbus", action="store_true", help="the iris model's iris centres, unrefined")
     ap.add_argument("--out", type=Path, default=Path("bench/results/gaze_budget.json"))
     args = ap.parse_args(argv)
     t0 = time.time()
-    rows = measure(args.quick, args.backend)
+    rows = measure(args.quick, args.backend, not args.no_limbus)
     summary = summarise(rows)
     doc = {"machine": {"platform": platform.platform(), "cpus": os.cpu_count(), "python": platform.python_version()},
-           "quick": args.quick, "seconds": time.time() - t0, "summary": summary}
+           "quick": args.quick, "limbus_refinement": not args.no_limbus, "seconds": time.time() - t0, "summary": summary}
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(doc, indent=2))
     plot(summary, args.out.with_suffix(".png"))

@@ -38,6 +38,7 @@ from sender.head_pose import HeadEstimate, HeadPoseEstimator, PoseParams
 from sender.landmarks import (LEFT_EYE_CORNERS, RIGHT_EYE_CORNERS, Detection, Face, Landmarker, LandmarkEstimate,
                               Stage)
 from sender.lids import FACE_MESH_EYES, IRIS_CONTOUR, EyeContour, LidEstimator, LidParams, contour_from_landmarks
+from sender.limbus import refine_iris
 from sender.pupil import refine_pupil
 from sender.room_hit import Hit, cast, on_screen_point, room_scene, seat_poses
 from sender.snapping import SnapParams, SnapResult, TargetSnapper, degrees_to_metres
@@ -73,6 +74,9 @@ class EstimatorConfig:
     #: pupil's centre as drawn on the eyeball's surface (our avatar: 12 mm · cos 9°), not the
     #: limbus' centre (bench/bench_accuracy.py --quick: whole set 7.9° → 7.3° median against 10.5 mm).
     pupil_depth: float = 0.0119
+    #: Refine each eye's iris centre from the frame's pixels: the limbus edge found along rays
+    #: and fitted (sender.limbus); the iris model's centre where that fails.
+    limbus_refinement: bool = True
 
     def __post_init__(self) -> None:
         if not 0 < self.gaze_error_deg <= 45 or not 0 < self.min_error_deg <= 45:
@@ -293,7 +297,7 @@ class GazeEstimator:
         if head is not None:
             eye_display = head.display.position
             le, re_ = face.left_eye, face.right_eye
-            iris_l, iris_r = self._iris_centres(frame, face)
+            iris_l, iris_r = self.iris_centres(frame, face)
             rays = eye_rays(head.camera, self.camera, iris_l, iris_r, self._eye_model,
                             aperture_left_px=None if le is None else le.lid_contour[:, :2],
                             aperture_right_px=None if re_ is None else re_.lid_contour[:, :2])
@@ -352,7 +356,7 @@ class GazeEstimator:
             break  # the mesh rejected the detector's face: nothing better on the other tiles
         return estimate
 
-    def _iris_centres(self, frame: np.ndarray, face: Face) -> tuple[np.ndarray | None, np.ndarray | None]:
+    def iris_centres(self, frame: np.ndarray, face: Face) -> tuple[np.ndarray | None, np.ndarray | None]:
         """Per eye (left, right): the iris model's iris centre, or the pupil refined from the
         frame's pixels where that is configured and a pupil is seen."""
         out: list[np.ndarray | None] = []
@@ -361,6 +365,10 @@ class GazeEstimator:
                 out.append(None)
                 continue
             centre = eye.iris_center
+            if self.config.limbus_refinement:
+                limbus = refine_iris(frame, centre, eye.iris_radius, eye.lid_contour[:, :2])
+                if limbus is not None:
+                    centre = limbus.centre
             if self.config.pupil_refinement:
                 refined = refine_pupil(frame, face.landmarks[list(corners), :2], centre)
                 if refined is not None:

@@ -1,0 +1,154 @@
+"""The iris centre refined from the frame's own pixels: the limbus (where the dark iris meets the
+white sclera) found along rays from the iris model's guess, and a circle fitted to it. Pure.
+
+The iris model sees the eye through a 64×64 crop and is good to a few tenths of a pixel of the
+frame at the calibration pose, about a pixel at 50 cm or a 35° head turn (bench/bench_gaze_budget.py),
+and a pixel of the iris is 3–6° of gaze. The limbus is the strongest edge in the eye — a dark-to-
+bright step going outwards, whatever the iris colour or the lighting — so it can be located to a
+fraction of a pixel directly in the frame:
+
+1. rays from the current centre to both sides (within `SIDE_DEG` of horizontal); along each, the grey level sampled (bilinear)
+   from 0.5 to 1.5 × the expected radius every `STEP_PX`;
+2. on each ray, the strongest outward dark-to-bright step, located to sub-pixel by a parabola
+   through the derivative's peak; rays whose edge lies outside the eye opening (the lids cover the
+   iris top and often its bottom: there the step is lid, not limbus), or is weak against the
+   strongest, are dropped;
+3. a circle fitted to the edge points by least squares (centre and radius), the worst points
+   dropped and the circle fitted again; the rays are cast again from the new centre; finally,
+   with enough points, an ellipse (a turned eye's limbus is one) gives the centre.
+
+No absolute thresholds: everything is relative to the eye's own contrast. The result is refused
+(None: keep the model's centre) when too few rays found the edge, the fitted radius is far from the
+expected one, or the centre moved more than half a radius from the guess.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+RAYS = 64
+#: Rays within this many degrees of horizontal, on both sides.
+SIDE_DEG = 60.0
+STEP_PX = 0.25
+#: An edge weaker than this share of the eye's strongest edge is not taken.
+MIN_RELATIVE_EDGE = 0.35
+#: At least this many rays must find the limbus.
+MIN_POINTS = 8
+ITERATIONS = 2
+#: With this many edge points or more the centre is an ellipse's.
+ELLIPSE_POINTS = 10
+
+
+@dataclass(frozen=True)
+class Limbus:
+    centre: np.ndarray  # (2,) image pixels (pixel centres at integers)
+    radius: float       # pixels
+    points: int         # edge points the final circle was fitted to
+    rms_px: float       # their RMS distance from the circle
+
+
+def _bilinear(grey: np.ndarray, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
+    h, w = grey.shape
+    xs = np.clip(xs, 0.0, w - 1.001)
+    ys = np.clip(ys, 0.0, h - 1.001)
+    x0, y0 = xs.astype(np.int32), ys.astype(np.int32)
+    fx, fy = xs - x0, ys - y0
+    a = grey[y0, x0] * (1 - fx) + grey[y0, x0 + 1] * fx
+    b = grey[y0 + 1, x0] * (1 - fx) + grey[y0 + 1, x0 + 1] * fx
+    return a * (1 - fy) + b * fy
+
+
+def fit_circle(points: np.ndarray) -> tuple[np.ndarray, float]:
+    """Least-squares circle (centre, radius) through (N, 2) points (the algebraic fit: linear in
+    the centre and r² − |c|²)."""
+    p = np.asarray(points, np.float64)
+    a = np.column_stack([2 * p, np.ones(len(p))])
+    b = (p ** 2).sum(axis=1)
+    sol, *_ = np.linalg.lstsq(a, b, rcond=None)
+    centre = sol[:2]
+    return centre, math.sqrt(max(float(sol[2] + centre @ centre), 0.0))
+
+
+def _edges(grey: np.ndarray, centre: np.ndarray, radius: float, opening: np.ndarray | None
+           ) -> tuple[np.ndarray, np.ndarray]:
+    """Per ray, the sub-pixel limbus point and its edge strength (rays that found none dropped)."""
+    theta = np.arange(RAYS) * (2 * math.pi / RAYS)
+    # the sides only: the lids cover the iris' top and often its bottom, and a lid's edge on an
+    # up or down ray looks just like the limbus
+    theta = theta[np.abs(np.sin(theta)) <= math.sin(math.radians(SIDE_DEG))]
+    r = np.arange(0.5 * radius, 1.5 * radius + STEP_PX, STEP_PX)
+    dirs = np.column_stack([np.cos(theta), np.sin(theta)])
+    xs = centre[0] + dirs[:, :1] * r[None, :]
+    ys = centre[1] + dirs[:, 1:] * r[None, :]
+    profile = _bilinear(grey, xs, ys)
+    # smooth along the ray over about a pixel, then the outward derivative
+    k = max(int(round(1.0 / STEP_PX)), 1)
+    kernel = np.ones(k) / k
+    smooth = np.apply_along_axis(lambda v: np.convolve(v, kernel, mode="same"), 1, profile)
+    n = len(theta)
+    d = np.zeros_like(smooth)
+    d[:, 1:-1] = (smooth[:, 2:] - smooth[:, :-2]) / (2 * STEP_PX)
+    d[:, :k] = d[:, -k:] = 0.0
+    best = np.argmax(d, axis=1)
+    peak = d[np.arange(n), best]
+    ok = (best > 0) & (best < len(r) - 1) & (peak > 0)
+    i = np.clip(best, 1, len(r) - 2)
+    y0, y1, y2 = d[np.arange(n), i - 1], d[np.arange(n), i], d[np.arange(n), i + 1]
+    denom = y0 - 2 * y1 + y2
+    offset = np.where(np.abs(denom) > 1e-9, 0.5 * (y0 - y2) / np.where(denom == 0, 1, denom), 0.0)
+    radii = r[i] + np.clip(offset, -1.0, 1.0) * STEP_PX
+    pts = centre + dirs * radii[:, None]
+    if opening is not None:
+        contour = np.asarray(opening, np.float32).reshape(-1, 1, 2)
+        inside = np.array([cv2.pointPolygonTest(contour, (float(x), float(y)), True) for x, y in pts])
+        ok &= inside > 0.0
+    if ok.any():
+        ok &= peak >= MIN_RELATIVE_EDGE * peak[ok].max()
+    return pts[ok], peak[ok]
+
+
+def refine_iris(frame: np.ndarray, guess_px: np.ndarray, radius_px: float,
+                opening_px: np.ndarray | None = None) -> Limbus | None:
+    """The limbus circle of one eye in a BGR (or grey) frame, starting from the iris model's
+    centre `guess_px` and iris radius `radius_px`; `opening_px` (N, 2) is the eye's lid contour
+    (edge points outside it are not limbus). None when it is not found well enough."""
+    if not (radius_px >= 1.5 and np.all(np.isfinite(guess_px))):
+        return None
+    guess = np.asarray(guess_px, np.float64).reshape(2)
+    # work on a patch around the eye: grey, float
+    half = int(math.ceil(2.0 * radius_px)) + 2
+    x0, y0 = int(round(guess[0])) - half, int(round(guess[1])) - half
+    h, w = frame.shape[:2]
+    if x0 < 0 or y0 < 0 or x0 + 2 * half + 1 > w or y0 + 2 * half + 1 > h:
+        return None
+    patch = frame[y0:y0 + 2 * half + 1, x0:x0 + 2 * half + 1]
+    grey = (cv2.cvtColor(patch, cv2.COLOR_BGR2GRAY) if patch.ndim == 3 else patch).astype(np.float32)
+    origin = np.array([x0, y0], np.float64)
+    opening = None if opening_px is None else np.asarray(opening_px, np.float64)[:, :2] - origin
+    centre, radius = guess - origin, float(radius_px)
+    pts = np.empty((0, 2))
+    for _ in range(ITERATIONS):
+        pts, _strength = _edges(grey, centre, radius, opening)
+        if len(pts) < MIN_POINTS:
+            return None
+        c, rad = fit_circle(pts)
+        resid = np.abs(np.linalg.norm(pts - c, axis=1) - rad)
+        keep = resid <= max(2.5 * float(np.median(resid)), 0.3)
+        if keep.sum() < MIN_POINTS:
+            return None
+        pts = pts[keep]
+        centre, radius = fit_circle(pts)
+    if len(pts) >= ELLIPSE_POINTS:
+        (ex, ey), (ea, eb), _ = cv2.fitEllipseDirect(pts.astype(np.float32).reshape(-1, 1, 2))
+        if 0.4 * radius_px <= min(ea, eb) / 2 and max(ea, eb) / 2 <= 1.6 * radius_px:
+            centre = np.array([ex, ey], np.float64)
+    resid = np.linalg.norm(pts - centre, axis=1) - radius
+    if not (0.6 * radius_px <= radius <= 1.5 * radius_px):
+        return None
+    if np.linalg.norm(centre + origin - guess) > 0.5 * radius_px:
+        return None
+    return Limbus(centre + origin, float(radius), int(len(pts)), float(np.sqrt(np.mean(resid ** 2))))
