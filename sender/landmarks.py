@@ -13,6 +13,15 @@ The MediaPipe recipe, with the three shipped ONNX models (models/NOTICE.md):
    corners; the eye on the image's right is mirrored first, as MediaPipe does, because the
    model was trained on one eye side.
 
+**Mesh reuse** (`LandmarkConfig.mesh_reuse`): while tracking, a small grey crop of the face
+region with the eyes masked out is compared with the one kept from the last face-mesh run (phase
+correlation, then a sub-pixel refinement). When the face has not moved (a shift below
+`reuse_max_shift` pixels, a high correlation response, a small residual after the shift), that
+run's landmarks are reused, translated by the shift, instead of running the mesh; the iris model
+still runs on every frame. The mesh runs at least every `mesh_refresh_frames` frames. The
+decision looks at pixels, not landmarks: the mesh's own output moves with the gaze even on a
+still head. `Face.mesh_reused` marks such frames.
+
 Conventions (the ones the later stages rely on):
 
 - Frames are OpenCV BGR, uint8, H×W×3, as `cv2.VideoCapture` gives them, not mirrored.
@@ -42,7 +51,7 @@ from __future__ import annotations
 
 import enum
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import cv2
@@ -64,6 +73,9 @@ LEFT_EYE_CORNERS = (362, 263)   # inner, outer — on the image's right, so left
 RIGHT_EYE_LIDS = (159, 145)     # upper, lower lid middle
 LEFT_EYE_LIDS = (386, 374)
 ROLL_POINTS = (33, 263)         # outer eye corners: the face's roll for the next crop
+#: A mesh run is kept for reuse only when its landmarks' own crop is within this share of the
+#: crop it ran on (see `settled_roi`).
+REUSE_SETTLED = 0.03
 
 # Detector keypoints (subject's side).
 KP_RIGHT_EYE, KP_LEFT_EYE, KP_NOSE, KP_MOUTH, KP_RIGHT_EAR, KP_LEFT_EAR = range(6)
@@ -96,10 +108,35 @@ class LandmarkConfig:
     #: those moves feeds them back (bench: the eyeball-centre jitter of a still head at the rest
     #: pose 0.40 → 0.26 px across). 0 always takes the new crop.
     roi_hysteresis: float = 0.03
+    #: Reuse the last face-mesh run's landmarks while the face has not moved (module docstring).
+    #: Off by default: it saves the mesh on most frames of a still head, but the gaze measured
+    #: not clearly no worse (docs/sender.md, "Mesh reuse").
+    mesh_reuse: bool = False
+    #: Run the mesh at least every this many frames (slow turns, expressions); 1 never reuses.
+    mesh_refresh_frames: int = 10
+    #: The largest shift of the face (image pixels) that still counts as not moved.
+    reuse_max_shift: float = 1.5
+    #: The phase correlation's peak response must be at least this (0..1).
+    reuse_min_response: float = 0.3
+    #: The RMS grey-level difference left after the shift, over the unmasked face, must be at
+    #: most this (sensor noise alone leaves ~1.5 × its own sigma at the crop's resolution).
+    reuse_max_residual: float = 4.0
+    #: Side of the grey motion-check crop, pixels.
+    reuse_crop: int = 64
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.roi_hysteresis <= 0.2:
             raise ValueError("roi_hysteresis must be in 0..0.2")
+        if self.mesh_refresh_frames < 1:
+            raise ValueError("mesh_refresh_frames must be at least 1")
+        if not 0.0 < self.reuse_max_shift <= 10.0:
+            raise ValueError("reuse_max_shift must be in (0, 10] pixels")
+        if not 0.0 <= self.reuse_min_response <= 1.0:
+            raise ValueError("reuse_min_response must be in 0..1")
+        if self.reuse_max_residual <= 0:
+            raise ValueError("reuse_max_residual must be positive")
+        if not 16 <= self.reuse_crop <= 256:
+            raise ValueError("reuse_crop must be in 16..256")
         for name in ("min_detection_score", "min_face_score", "nms_iou"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ValueError(f"{name} must be in 0..1")
@@ -133,6 +170,12 @@ class Roi:
         u = np.asarray(unit, dtype=np.float64)
         return (np.asarray(self.center) + (u[..., :1] - 0.5) * self.size * ax
                 + (u[..., 1:2] - 0.5) * self.size * ay)
+
+    def to_unit(self, points: np.ndarray) -> np.ndarray:
+        """Image pixels → the region's unit square (the inverse of `to_image`)."""
+        ax, ay = self.axes()
+        d = np.asarray(points, dtype=np.float64)[..., :2] - np.asarray(self.center)
+        return np.stack([d @ ax / self.size + 0.5, d @ ay / self.size + 0.5], axis=-1)
 
     def crop(self, frame: np.ndarray, n: int, mirror: bool = False) -> np.ndarray:
         """The region resampled to n×n pixels (edge pixels repeated outside the frame);
@@ -189,6 +232,37 @@ class Eye:
 
 
 @dataclass(frozen=True)
+class MeshReference:
+    """What a face-mesh run leaves for the next frames' motion check (`Landmarker` reuses
+    `landmarks` while the face region's pixels still match `crop`)."""
+
+    roi: Roi               # where `crop` was taken from (the run's next_roi)
+    crop: np.ndarray       # (n, n) float32 grey, its weighted mean subtracted
+    weight: np.ndarray     # (n, n) float32: Hann window × the eyes masked out
+    gradient: np.ndarray   # (2, n, n) float32: weight × d crop / dx, dy (for the refinement)
+    normal: np.ndarray     # (2, 2) the refinement's inverse normal matrix
+    landmarks: np.ndarray  # (468, 3) the run's mesh landmarks, image pixels
+    score: float           # the run's face presence
+    mesh_roi: Roi          # the crop the mesh ran on
+    next_roi: Roi          # the run's next_roi
+    age: int = 0           # frames since the run (0: this frame ran it)
+
+
+@dataclass(frozen=True)
+class MotionCheck:
+    """The outcome of comparing a frame's face region with a MeshReference."""
+
+    shift: tuple[float, float]  # image pixels, this frame relative to the reference
+    response: float             # phase correlation peak, 0..1
+    residual: float             # RMS grey levels after the shift (weighted)
+
+    def still(self, config: LandmarkConfig) -> bool:
+        return (math.hypot(*self.shift) < config.reuse_max_shift
+                and self.response >= config.reuse_min_response
+                and self.residual <= config.reuse_max_residual)
+
+
+@dataclass(frozen=True)
 class Face:
     """One tracked face in one frame."""
 
@@ -198,6 +272,13 @@ class Face:
     next_roi: Roi          # where to look in the next frame (from these landmarks)
     right_eye: Eye | None  # subject's right eye (image left); None if the iris model did not run
     left_eye: Eye | None
+    #: True when the mesh did not run on this frame: `landmarks` are the last run's, shifted.
+    mesh_reused: bool = False
+    #: The last mesh run's motion-check reference (None with mesh reuse off, or when that run's
+    #: crop had not settled on the face yet).
+    reference: MeshReference | None = field(default=None, repr=False, compare=False)
+    #: This frame's motion check (None where none ran).
+    motion: MotionCheck | None = field(default=None, repr=False, compare=False)
 
     def eye_openness(self) -> tuple[float, float]:
         """(right, left) lid gap / eye width from the mesh, ~0.25–0.35 open, < 0.1 closed."""
@@ -382,6 +463,81 @@ def settled_roi(previous: Roi, new: Roi, tolerance: float) -> Roi:
     return new
 
 
+def _grey_crop(frame: np.ndarray, roi: Roi, n: int) -> np.ndarray:
+    """The region as n×n float32 grey: sampled at 2n and averaged 2×2 (less aliasing and
+    sensor noise than sampling at n)."""
+    c = cv2.cvtColor(roi.crop(frame, 2 * n), cv2.COLOR_BGR2GRAY)
+    return cv2.resize(c, (n, n), interpolation=cv2.INTER_AREA).astype(np.float32)
+
+
+def _eye_mask(lm: np.ndarray, roi: Roi, n: int) -> np.ndarray:
+    """(n, n) float32, 1 away from the eyes, 0 over them (lids, irises and the skin a blink
+    moves), with soft edges."""
+    mask = np.ones((n, n), np.float32)
+    for corners in (RIGHT_EYE_CORNERS, LEFT_EYE_CORNERS):
+        a, b = roi.to_unit(lm[list(corners), :2]) * n - 0.5
+        d = b - a
+        width = float(np.hypot(*d))
+        centre = (a + b) / 2
+        cv2.ellipse(mask, ((float(centre[0]), float(centre[1])), (1.8 * width, 1.3 * width),
+                           math.degrees(math.atan2(d[1], d[0]))),
+                    0.0, -1)
+    return cv2.GaussianBlur(mask, (0, 0), max(n / 48, 0.8))
+
+
+def mesh_reference(frame: np.ndarray, face_lm: np.ndarray, score: float, mesh_roi: Roi,
+                   next_roi: Roi, n: int) -> MeshReference:
+    """The motion-check reference of a mesh run: the face region (`next_roi`) of this frame."""
+    crop = _grey_crop(frame, next_roi, n)
+    weight = cv2.createHanningWindow((n, n), cv2.CV_32F) * _eye_mask(face_lm, next_roi, n)
+    crop -= float((crop * weight).sum() / weight.sum())
+    gx = cv2.Sobel(crop, cv2.CV_32F, 1, 0, ksize=3, scale=1 / 8)
+    gy = cv2.Sobel(crop, cv2.CV_32F, 0, 1, ksize=3, scale=1 / 8)
+    h = np.array([[(weight * gx * gx).sum(), (weight * gx * gy).sum()],
+                  [(weight * gx * gy).sum(), (weight * gy * gy).sum()]], np.float64)
+    normal = np.linalg.inv(h) if np.linalg.det(h) > 1e-9 else np.zeros((2, 2))
+    return MeshReference(next_roi, _frozen(crop), _frozen(weight),
+                         _frozen(np.stack([weight * gx, weight * gy])), normal,
+                         _frozen(face_lm), score, mesh_roi, next_roi)
+
+
+def check_motion(frame: np.ndarray, ref: MeshReference) -> MotionCheck:
+    """How the face region of `frame` moved against `ref`: phase correlation for the shift and
+    its response; a Gauss-Newton step on the crop, then the region cropped again at the
+    shifted place for the residual and a last step (re-cropping the frame, not resampling the
+    small crop, so a sub-pixel shift does not read as a difference)."""
+    n = ref.crop.shape[0]
+    cur = _grey_crop(frame, ref.roi, n)
+    w, wsum = ref.weight, float(ref.weight.sum())
+    cur -= float((cur * w).sum() / wsum)
+    (dx, dy), response = cv2.phaseCorrelate(ref.crop, cur, w)
+    if not (math.isfinite(dx) and math.isfinite(dy) and math.isfinite(response)) \
+            or math.hypot(dx, dy) > n / 8:  # moved well beyond any reuse: no need to refine
+        return MotionCheck((math.inf, math.inf), float(response) if math.isfinite(response) else 0.0,
+                           math.inf)
+    d = np.array([dx, dy])
+    # warped(x) = cur(x + d): the frame brought back onto the reference
+    warped = cv2.warpAffine(cur, np.float64([[1, 0, d[0]], [0, 1, d[1]]]), (n, n),
+                            flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP, borderMode=cv2.BORDER_REPLICATE)
+    d = d - _step(ref, warped)
+    ax, ay = ref.roi.axes()
+    k = ref.roi.size / n
+    shifted = Roi((ref.roi.center[0] + k * (d[0] * ax[0] + d[1] * ay[0]),
+                   ref.roi.center[1] + k * (d[0] * ax[1] + d[1] * ay[1])), ref.roi.size, ref.roi.angle)
+    again = _grey_crop(frame, shifted, n)
+    again -= float((again * w).sum() / wsum)
+    residual = math.sqrt(float((w * (again - ref.crop) ** 2).sum()) / wsum)
+    d = d - _step(ref, again)
+    shift = (d[0] * ax + d[1] * ay) * k
+    return MotionCheck((float(shift[0]), float(shift[1])), float(response), residual)
+
+
+def _step(ref: MeshReference, aligned: np.ndarray) -> np.ndarray:
+    """The Gauss-Newton correction (crop pixels) to subtract from a shift that left `aligned`."""
+    e = aligned - ref.crop
+    return ref.normal @ np.array([float((ref.gradient[0] * e).sum()), float((ref.gradient[1] * e).sum())])
+
+
 def eye_roi(lm: np.ndarray, corners: tuple[int, int], scale: float) -> Roi:
     """The iris crop: centred between the two corners, level with them, `scale` × their
     distance wide."""
@@ -408,10 +564,18 @@ class Landmarker:
                  previous: LandmarkEstimate | None = None) -> LandmarkEstimate:
         """Landmarks for one BGR frame. With a `previous` estimate that had a face, the face is
         tracked from its landmarks (no detector); when that fails, or without one, the
-        detector runs on this frame."""
+        detector runs on this frame. With `mesh_reuse`, a tracked face whose region has not
+        moved since the last mesh run keeps that run's landmarks (shifted) and skips the mesh."""
         check_frame(frame)
         if previous is not None and previous.face is not None:
-            face = self._face(frame, previous.face.next_roi)
+            ref = previous.face.reference
+            motion = None
+            if self.config.mesh_reuse and ref is not None \
+                    and ref.age + 1 < self.config.mesh_refresh_frames:
+                motion = check_motion(frame, ref)
+                if motion.still(self.config):
+                    return LandmarkEstimate(self._reused(frame, ref, motion), Stage.TRACK)
+            face = self._face(frame, previous.face.next_roi, motion)
             if face is not None:
                 return LandmarkEstimate(face, Stage.TRACK)
         detections = self.detector.detect(frame)
@@ -421,10 +585,31 @@ class Landmarker:
         return LandmarkEstimate(self._face(frame, best.roi(self.config.face_roi_scale)),
                                 Stage.DETECT, best)
 
-    def _face(self, frame: np.ndarray, roi: Roi) -> Face | None:
+    def _face(self, frame: np.ndarray, roi: Roi, motion: MotionCheck | None = None) -> Face | None:
         lm, score = self.mesh.landmarks(frame, roi)
         if score < self.config.min_face_score:
             return None
+        cfg = self.config
+        eyes = self._eyes(frame, lm)
+        own = landmarks_roi(lm, cfg.face_roi_scale)
+        next_roi = settled_roi(roi, own, cfg.roi_hysteresis)
+        # Only a run on a settled crop is reused: the mesh's output depends on its crop, and a
+        # crop still moving towards the face (after a detection, a move) gives landmarks the
+        # next run would not.
+        ref = (mesh_reference(frame, lm, score, roi, next_roi, cfg.reuse_crop)
+               if cfg.mesh_reuse and settled_roi(roi, own, REUSE_SETTLED) is roi else None)
+        return Face(_frozen(lm), score, roi, next_roi, eyes[0], eyes[1], False, ref, motion)
+
+    def _reused(self, frame: np.ndarray, ref: MeshReference, motion: MotionCheck) -> Face:
+        """The reference's landmarks moved by the measured shift, the irises found anew."""
+        lm = np.array(ref.landmarks, np.float64)
+        lm[:, 0] += motion.shift[0]
+        lm[:, 1] += motion.shift[1]
+        eyes = self._eyes(frame, lm)
+        return Face(_frozen(lm), ref.score, ref.mesh_roi, ref.next_roi, eyes[0], eyes[1], True,
+                    replace(ref, age=ref.age + 1), motion)
+
+    def _eyes(self, frame: np.ndarray, lm: np.ndarray) -> list[Eye | None]:
         cfg = self.config
         eyes: list[Eye | None] = [None, None]
         if cfg.iris:
@@ -435,8 +620,7 @@ class Landmarker:
                         _openness(lm, corners, lids) < cfg.iris_skip_openness:
                     continue
                 eyes[i] = self.iris.eye(frame, eye_roi(lm, corners, cfg.eye_roi_scale), mirror)
-        next_roi = settled_roi(roi, landmarks_roi(lm, cfg.face_roi_scale), cfg.roi_hysteresis)
-        return Face(_frozen(lm), score, roi, next_roi, eyes[0], eyes[1])
+        return eyes
 
 
 def load_landmarker(backend: str = "auto", config: LandmarkConfig = LandmarkConfig(), *,

@@ -19,6 +19,10 @@ from skimage import data
 from models import registry
 from sender import inference
 from sender.landmarks import (
+    FaceDetector,
+    FaceMesh,
+    IrisModel,
+    check_motion,
     settled_roi,
     LandmarkConfig,
     Landmarker,
@@ -314,3 +318,195 @@ def test_a_still_face_keeps_its_crop_and_a_moving_one_is_followed(landmarker, as
     # the crop settles within two tracked frames (the detector's box is not the mesh's), then stays
     assert ests[3].face.roi == ests[2].face.roi == ests[3].face.next_roi
     assert ests[4].face.next_roi.center[0] > ests[3].face.roi.center[0] + 20
+
+
+# --- mesh reuse: the face mesh is skipped while the face region's pixels have not moved ------
+
+
+class CountingMesh(FaceMesh):
+    """The real face mesh, counting its runs."""
+
+    def __init__(self, model) -> None:
+        super().__init__(model)
+        self.runs = 0
+
+    def landmarks(self, frame, roi):
+        self.runs += 1
+        return super().landmarks(frame, roi)
+
+
+@pytest.fixture(scope="module")
+def models_ort():
+    def load(name):
+        return inference.load_model(registry.model_path(name), "onnxruntime")
+
+    return (load(registry.FACE_DETECTOR), load(registry.FACE_LANDMARKS),
+            load(registry.IRIS_LANDMARKS))
+
+
+def counting(models_ort, **config) -> tuple[Landmarker, CountingMesh]:
+    det, mesh, iris = models_ort
+    cfg = LandmarkConfig(**{"mesh_reuse": True, **config})
+    counted = CountingMesh(mesh)
+    return Landmarker(FaceDetector(det, cfg), counted, IrisModel(iris), cfg), counted
+
+
+def noisy(frame: np.ndarray, seed: int, sigma: float = 2.0) -> np.ndarray:
+    """The frame as a webcam would send it again: the same scene, new sensor noise."""
+    n = np.random.default_rng(seed).normal(0, sigma, frame.shape)
+    return np.clip(frame + n, 0, 255).astype(np.uint8)
+
+
+def shifted(frame: np.ndarray, dx: float, dy: float) -> np.ndarray:
+    h, w = frame.shape[:2]
+    return cv2.warpAffine(frame, np.float64([[1, 0, dx], [0, 1, dy]]), (w, h),
+                          flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+
+
+def settled(lmk: Landmarker, frame: np.ndarray) -> LandmarkEstimate:
+    """Track a still face until a mesh run leaves a reference to reuse."""
+    est = None
+    for k in range(6):
+        est = lmk.estimate(noisy(frame, 100 + k), est)
+        if est.face is not None and est.face.reference is not None:
+            return est
+    raise AssertionError("the crop never settled")
+
+
+def test_a_still_face_reuses_the_last_mesh_run(models_ort, astronaut):
+    lmk, mesh = counting(models_ort)
+    est = settled(lmk, astronaut)
+    ref = est.face
+    runs = mesh.runs
+    ests = []
+    for k in range(6):
+        est = lmk.estimate(noisy(astronaut, k), est)
+        ests.append(est)
+    assert mesh.runs == runs  # no mesh run on any of them
+    for e in ests:
+        face = e.face
+        assert e.stage is Stage.TRACK and face.mesh_reused and face.score == ref.score
+        assert np.abs(face.landmarks[:, :2] - ref.landmarks[:, :2]).max() < 0.1
+        assert np.array_equal(face.landmarks[:, 2], ref.landmarks[:, 2])
+        assert face.roi == ref.roi and face.next_roi == ref.next_roi
+        # the iris model still ran on this frame
+        assert face.right_eye is not None and face.left_eye is not None
+        assert near(face.right_eye.iris_center, RIGHT_IRIS, 1.0)
+        assert near(face.left_eye.iris_center, LEFT_IRIS, 1.0)
+    assert [e.face.reference.age for e in ests] == [1, 2, 3, 4, 5, 6]
+
+
+def test_a_sub_pixel_move_shifts_the_reused_landmarks(models_ort, astronaut):
+    lmk, mesh = counting(models_ort)
+    est = settled(lmk, astronaut)
+    ref = est.face
+    runs = mesh.runs
+    moved = lmk.estimate(noisy(shifted(astronaut, 0.8, -0.6), 9), est)
+    assert mesh.runs == runs and moved.face.mesh_reused
+    d = moved.face.landmarks[:, :2] - ref.landmarks[:, :2]
+    assert np.abs(d - (0.8, -0.6)).max() < 0.1
+    assert near(moved.face.right_eye.iris_center, (RIGHT_IRIS[0] + 0.8, RIGHT_IRIS[1] - 0.6), 1.0)
+
+
+@pytest.mark.parametrize("dx,dy", [(3, 0), (0, -3), (2.5, 2.5), (8, 3), (20, -5)])
+def test_a_moved_face_runs_the_mesh(models_ort, astronaut, dx, dy):
+    lmk, mesh = counting(models_ort)
+    est = settled(lmk, astronaut)
+    ref = est.face
+    runs = mesh.runs
+    moved = lmk.estimate(noisy(shifted(astronaut, dx, dy), 11), est)
+    assert mesh.runs == runs + 1 and moved.stage is Stage.TRACK and not moved.face.mesh_reused
+    assert moved.face.motion is not None and not moved.face.motion.still(lmk.config)
+    mean_move = (moved.face.landmarks[:, :2] - ref.landmarks[:, :2]).mean(0)
+    assert near(mean_move, (dx, dy), 0.7)
+    assert near(moved.face.right_eye.iris_center, (RIGHT_IRIS[0] + dx, RIGHT_IRIS[1] + dy), 1.5)
+
+
+def paint_eyes(frame: np.ndarray, fill) -> np.ndarray:
+    out = frame.copy()
+    for (x0, y0), (x1, y1) in (RIGHT_CORNERS, LEFT_CORNERS):
+        fill(out, (round((x0 + x1) / 2), round((y0 + y1) / 2)))
+    return out
+
+
+def test_a_blink_or_an_eye_movement_alone_is_not_motion(models_ort, astronaut):
+    skin = tuple(int(c) for c in astronaut[125, 205])  # the cheek below the right eye
+
+    def shut(img, c):  # the lids closed: skin over the whole eye
+        cv2.ellipse(img, c, (11, 6), 0, 0, 360, skin, -1)
+        cv2.line(img, (c[0] - 10, c[1] + 1), (c[0] + 10, c[1] + 1), (40, 40, 60), 1)
+
+    def look_aside(img, c):  # the iris and lids' shading moved 3 px within the eye
+        x, y = c
+        patch = astronaut[y - 6:y + 7, x - 12:x + 13]
+        img[y - 6:y + 7, x - 12:x + 13] = np.roll(patch, 3, axis=1)
+
+    lmk, mesh = counting(models_ort)
+    est = settled(lmk, astronaut)
+    runs = mesh.runs
+    for k, fill in enumerate((shut, look_aside, shut)):
+        frame = noisy(paint_eyes(astronaut, fill), 20 + k)
+        assert np.abs(frame.astype(int) - astronaut).max() > 60  # the eyes did change
+        est = lmk.estimate(frame, est)
+        assert est.face.mesh_reused, est.face.motion
+    assert mesh.runs == runs
+
+
+def test_a_changed_expression_runs_the_mesh(models_ort, astronaut):
+    lmk, mesh = counting(models_ort)
+    est = settled(lmk, astronaut)
+    open_mouth = astronaut.copy()
+    cv2.ellipse(open_mouth, (222, 150), (12, 5), 0, 0, 360, (60, 40, 40), -1)
+    after = lmk.estimate(noisy(open_mouth, 5), est)
+    assert not after.face.mesh_reused
+
+
+def test_the_mesh_runs_at_least_every_n_frames(models_ort, astronaut):
+    lmk, mesh = counting(models_ort, mesh_refresh_frames=4)
+    est = settled(lmk, astronaut)
+    reused = []
+    for k in range(12):
+        est = lmk.estimate(noisy(astronaut, 40 + k), est)
+        reused.append(est.face.mesh_reused)
+    assert reused == [True, True, True, False] * 3
+
+
+def test_a_black_frame_after_a_still_face_goes_through_detection(models_ort, astronaut):
+    lmk, mesh = counting(models_ort)
+    est = settled(lmk, astronaut)
+    black = lmk.estimate(np.zeros_like(astronaut), est)
+    assert black.stage is Stage.DETECT and black.face is None
+    back = lmk.estimate(noisy(astronaut, 3), black)
+    assert back.stage is Stage.DETECT and back.face is not None and not back.face.mesh_reused
+    with pytest.raises(ValueError, match="H×W×3 uint8 BGR"):
+        lmk.estimate(np.zeros((480, 640), np.uint8), est)
+
+
+def test_mesh_reuse_can_be_switched_off(models_ort, astronaut):
+    assert not LandmarkConfig().mesh_reuse  # off unless asked for
+    lmk, mesh = counting(models_ort, mesh_reuse=False)
+    est = None
+    for k in range(5):
+        est = lmk.estimate(noisy(astronaut, k), est)
+        assert not est.face.mesh_reused and est.face.reference is None
+    assert mesh.runs == 5
+
+
+def test_the_motion_check_measures_the_shift_and_rejects_other_changes(models_ort, astronaut):
+    lmk, _ = counting(models_ort)
+    ref = settled(lmk, astronaut).face.reference
+    for dx, dy in ((0.0, 0.0), (0.4, 0.0), (-0.7, 1.1), (3.0, -2.0)):
+        m = check_motion(noisy(shifted(astronaut, dx, dy), 1), ref)
+        assert near(m.shift, (dx, dy), 0.1) and m.response > 0.5 and m.residual < 2.5
+    rolled = cv2.warpAffine(astronaut, cv2.getRotationMatrix2D((224.0, 120.0), 2, 1.0),
+                            astronaut.shape[1::-1], borderMode=cv2.BORDER_REPLICATE)
+    assert check_motion(rolled, ref).residual > 8
+    assert check_motion((astronaut * 0.8).astype(np.uint8), ref).residual > 8  # exposure
+
+
+@pytest.mark.parametrize("bad", [{"mesh_refresh_frames": 0}, {"reuse_max_shift": 0.0},
+                                 {"reuse_min_response": 1.5}, {"reuse_max_residual": 0.0},
+                                 {"reuse_crop": 8}])
+def test_mesh_reuse_settings_are_checked(bad):
+    with pytest.raises(ValueError):
+        LandmarkConfig(**bad)
