@@ -20,8 +20,16 @@ Inputs are pixel coordinates in the image (x right, y down). Which landmarks to 
   160 159 158 157 173, so corners = points 0 and 8, lower lid = 1..7, upper lid = 9..15
   (`IRIS_CONTOUR`). The model is run on a mirrored crop for one eye; un-mirror the points first.
 
-Known limit: head yaw shortens the eye's width in the image while its height stays, so the raw
-ratio grows with yaw (about 1/cos(yaw)); the per-user reference adapts slowly over its window.
+The width divided by is at least `width_floor` of the eye's recent open width (`OpenWidth`): on a
+shut eye turned from the camera the iris model pulls the corners together, which made a shut lid
+look two-thirds open.
+
+Known limits: head yaw shortens the eye's width in the image while its height stays, so the raw
+ratio grows with yaw (about 1/cos(yaw)); the per-user reference adapts slowly over its window. On
+our rendered avatar a shut lid still measures 0.26–0.6 of open depending on pose and light (the
+iris model keeps its upper and lower lid points on either side of the lash line, 1–3 px apart; the
+other contour points separate shut from open no better): sender/blinks.py handles that with its
+fast-dip rule and this user's learned shut level rather than a fixed threshold.
 """
 
 from __future__ import annotations
@@ -72,23 +80,31 @@ def contour_from_landmarks(points: np.ndarray, indices: EyeIndices) -> EyeContou
                       outer=pts[indices.outer], inner=pts[indices.inner])
 
 
-def aspect_ratio(eye: EyeContour) -> float:
-    """Mean lid gap across the corner axis / eye width; 0 when the lids meet (or cross).
-
-    NaN when the contour is degenerate (corners on top of each other, non-finite points)."""
+def gap_and_width(eye: EyeContour) -> tuple[float, float]:
+    """(mean lid gap across the corner axis, corner-to-corner width), pixels; the gap is 0 when
+    the lids meet (or cross). Both NaN when the contour is degenerate (corners on top of each
+    other, non-finite points)."""
     upper = np.asarray(eye.upper, np.float64).reshape(-1, 2)
     lower = np.asarray(eye.lower, np.float64).reshape(-1, 2)
     axis = np.asarray(eye.inner, np.float64) - np.asarray(eye.outer, np.float64)
     width = float(np.hypot(*axis))
     if upper.shape != lower.shape or len(upper) == 0 or not np.isfinite(width) or width < 1e-9:
-        return float("nan")
+        return float("nan"), float("nan")
     normal = np.array([axis[1], -axis[0]]) / width
     if normal[1] > 0:  # point the normal up the image (y grows downwards) whichever corner is left
         normal = -normal
     gap = float(np.mean((upper - lower) @ normal))
     if not np.isfinite(gap):
-        return float("nan")
-    return max(gap, 0.0) / width
+        return float("nan"), float("nan")
+    return max(gap, 0.0), width
+
+
+def aspect_ratio(eye: EyeContour) -> float:
+    """Mean lid gap across the corner axis / eye width; 0 when the lids meet (or cross).
+
+    NaN when the contour is degenerate (corners on top of each other, non-finite points)."""
+    gap, width = gap_and_width(eye)
+    return gap / width
 
 
 @dataclass(frozen=True)
@@ -112,6 +128,14 @@ class LidParams:
     #: The percentile is recomputed every this many accepted samples (it moves slowly; this
     #: keeps the cost per frame to a few microseconds).
     refresh_samples: int = 10
+    #: The width a ratio divides by is at least `width_floor` × the eye's recent open width (the
+    #: median width over `width_window_ns` of samples at least `width_open` open): on a shut
+    #: eye turned from the camera the iris model pulls the corners together (35 deg yaw: 12 -> 6 px),
+    #: which inflated the ratio of a shut lid to 0.7 of open. A head turning or moving away shrinks
+    #: the width by far less than 15 % in that time, and a growing width is taken at once.
+    width_floor: float = 0.85
+    width_window_ns: int = 500_000_000
+    width_open: float = 0.7
 
     def __post_init__(self) -> None:
         if self.window_ns <= 0 or self.min_samples < 1 or self.refresh_samples < 1:
@@ -122,6 +146,8 @@ class LidParams:
             raise ValueError("need 0 <= closed_ratio < min_open_ratio <= prior_open_ratio")
         if not 0.0 <= self.accept_fraction < 1.0:
             raise ValueError("accept_fraction must be within 0 .. 1")
+        if not 0.0 <= self.width_floor <= 1.0 or not 0.0 <= self.width_open <= 1.0 or self.width_window_ns <= 0:
+            raise ValueError("need width_floor and width_open within 0 .. 1 and width_window_ns > 0")
 
 
 class LidNormaliser:
@@ -167,6 +193,33 @@ class LidSample:
     ratio_right: float
 
 
+class OpenWidth:
+    """One eye's recent open width (`LidParams.width_floor`): widths in, the width to divide by out."""
+
+    def __init__(self, params: LidParams | None = None) -> None:
+        self.params = params or LidParams()
+        self._widths: deque[tuple[int, float]] = deque()
+
+    @property
+    def reference(self) -> float:
+        """The median of the recent open widths; NaN while there are none."""
+        if not self._widths:
+            return float("nan")
+        return float(np.median(np.fromiter((w for _, w in self._widths), np.float64, len(self._widths))))
+
+    def divisor(self, t_ns: int, width: float) -> float:
+        """The width a ratio measured at `t_ns` divides by: `width`, or the floor under it."""
+        while self._widths and self._widths[0][0] <= t_ns - self.params.width_window_ns:
+            self._widths.popleft()
+        ref = self.reference
+        return max(width, self.params.width_floor * ref) if np.isfinite(ref) else width
+
+    def record(self, t_ns: int, width: float, openness: float) -> None:
+        """Keep `width` when the eye measured at least `width_open` open."""
+        if np.isfinite(width) and np.isfinite(openness) and openness >= self.params.width_open:
+            self._widths.append((t_ns, width))
+
+
 class LidEstimator:
     """Both eyes: contours in, normalised openness out. Left/right are the participant's own."""
 
@@ -174,8 +227,14 @@ class LidEstimator:
         self.params = params or LidParams()
         self.left = LidNormaliser(self.params)
         self.right = LidNormaliser(self.params)
+        self._widths = (OpenWidth(self.params), OpenWidth(self.params))
 
     def update(self, t_ns: int, left: EyeContour | None, right: EyeContour | None) -> LidSample:
-        r_left = aspect_ratio(left) if left is not None else float("nan")
-        r_right = aspect_ratio(right) if right is not None else float("nan")
-        return LidSample(self.left.update(t_ns, r_left), self.right.update(t_ns, r_right), r_left, r_right)
+        out = []
+        for contour, norm, widths in zip((left, right), (self.left, self.right), self._widths):
+            gap, width = gap_and_width(contour) if contour is not None else (float("nan"), float("nan"))
+            ratio = gap / widths.divisor(t_ns, width) if np.isfinite(width) else float("nan")
+            openness = norm.update(t_ns, ratio)
+            widths.record(t_ns, width, openness)
+            out.append((openness, ratio))
+        return LidSample(out[0][0], out[1][0], out[0][1], out[1][1])

@@ -147,3 +147,49 @@ def test_bad_params_are_refused():
         LidParams(closed_ratio=0.3)
     with pytest.raises(ValueError):
         LidParams(window_ns=0)
+
+
+def shrunk(c: EyeContour, factor: float) -> EyeContour:
+    """The same lids with the corners pulled towards the eye's middle (as the iris model does on a
+    shut eye turned from the camera)."""
+    mid = (c.outer + c.inner) / 2
+    return EyeContour(c.upper, c.lower, mid + (c.outer - mid) * factor, mid + (c.inner - mid) * factor)
+
+
+def test_corners_pulled_together_on_a_shut_eye_do_not_make_it_look_open():
+    est, t = LidEstimator(), 0
+    for _ in range(60):  # 2 s open
+        est.update(t, eye(1.0), eye(1.0, mirrored=True))
+        t += FRAME
+    # shut to a fifth of the opening, but the left eye's corners measured at half the width
+    sample = est.update(t, shrunk(eye(0.2), 0.5), eye(0.2, mirrored=True))
+    assert sample.openness_right == pytest.approx(0.2, abs=0.03)
+    # the width divides by no less than width_floor of the recent open width
+    assert sample.openness_left == pytest.approx(0.2 / LidParams().width_floor, abs=0.03)
+    assert aspect_ratio(shrunk(eye(0.2), 0.5)) == pytest.approx(2 * expected_ratio(0.2))
+
+
+def test_a_face_coming_closer_or_turning_is_followed_at_once_and_within_the_width_window():
+    est, t = LidEstimator(), 0
+    for _ in range(60):
+        est.update(t, eye(1.0), eye(1.0, mirrored=True))
+        t += FRAME
+    # twice as close: the width doubles and is taken at once
+    closer = est.update(t, eye(1.0, width=120.0, height=40.0), eye(1.0, width=120.0, height=40.0, mirrored=True))
+    assert closer.openness_left == pytest.approx(1.0, abs=0.02)
+    # a turn shrinks the width by 30 % (the height stays): after the width window, the ratio is the new one
+    est, t = LidEstimator(), 0
+    for _ in range(60):
+        est.update(t, eye(1.0), eye(1.0, mirrored=True))
+        t += FRAME
+    for _ in range(int(LidParams().width_window_ns / FRAME) + 2):
+        sample = est.update(t, eye(1.0, width=42.0), eye(1.0, width=42.0, mirrored=True))
+        t += FRAME
+    assert sample.ratio_left == pytest.approx(expected_ratio(1.0, width=42.0), rel=0.01)
+
+
+def test_bad_width_params_are_refused():
+    with pytest.raises(ValueError):
+        LidParams(width_floor=1.5)
+    with pytest.raises(ValueError):
+        LidParams(width_window_ns=0)
