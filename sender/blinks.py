@@ -2,8 +2,17 @@
 
 Feed `BlinkDetector.update(t_ns, openness_left, openness_right)` once per frame (openness 0..1 as
 from `sender.lids`, NaN for an eye whose landmarks are missing). Each eye has a hysteresis state:
-it *closes* when its openness drops below `close_threshold` and *reopens* when it rises to
-`open_threshold` or more. A closure *episode* runs from the first eye closing to the last one
+it *closes* when its openness drops below `close_threshold`, or in a *fast dip* (it fell by
+`dip_drop` or more within about 200 ms to below `dip_level`), and *reopens* when it rises to
+`open_threshold` or more. The dip is there because, seen by the iris model, a shut lid of our
+avatar measures 0.26–0.46 of open at some poses but 0.43–0.6 at others (1 m in dim light, 35° yaw:
+the model's upper and lower lid points stay on either side of the lash line; bench/bench_blinks.py
+blinks_extra). A sample is *firmly* shut when it is below `close_threshold`, or a dip that reaches
+this user's own shut level (`shut_margin` above the median bottom of their recent blinks, per eye);
+onsets need a firmly shut eye, so a *shallow* closure — a dip that never gets below
+`close_threshold` — fires at onset only once this user's blinks are known to bottom out there
+(before that, a fast squint or a look down to the same level would look just the same), and is
+otherwise published at its end if it reopened within `dip_max_duration_ns`. A closure *episode* runs from the first eye closing to the last one
 reopening. Its measured span is from the moment the openness fell through `open_threshold` on the
 way down to the moment it came back up through it (both interpolated between samples).
 
@@ -13,7 +22,7 @@ Events (`LidEvent`), at most one onset and one end per episode:
   - *closing together*: both eyes are coming down at once, seen on two consecutive samples — on
     each eye the previous sample already sat `together_step` below that eye's open level (the
     highest openness in the `together_window_ns` before it) and this one sits `together_drop`
-    below it; one eye is below `close_threshold` and the other below `together_partner`. This
+    below it; one eye is firmly shut and the other below `together_partner`. This
     fires on the sample where the first eye crosses the threshold (or one later). It is there because, seen by the iris model,
     a shut lid of our avatar still measures 0.26–0.46 of open (sender/lids.py): the second eye
     may cross 0.4 a frame late or never, and waiting for it cost 1–3 frames
@@ -21,7 +30,7 @@ Events (`LidEvent`), at most one onset and one end per episode:
     it was open, a one-eye glitch or a wink because the other eye did not fall, and a squint or
     a downward look because neither eye goes below `close_threshold`;
   - otherwise (a step from open to shut, a slow closing): both eyes are closed and one of them
-    has been for `confirm_samples` samples (default 2, so the event comes one frame after the
+    has been firmly shut on `confirm_samples` samples (default 2, so the event comes one frame after the
     closing crosses the threshold; 1 gives zero frames but lets a one-frame landmark glitch
     through).
 
@@ -36,7 +45,9 @@ Events (`LidEvent`), at most one onset and one end per episode:
 - **End**: when the episode is over, with the measured duration and the final kind: BLINK (both
   eyes closed together, `min_duration_ns` .. `max_duration_ns`), WINK (one eye, the other open),
   CLOSED (too long) or GLITCH (too short — or, for one eye shut while the other was half-way,
-  below `close_threshold` on fewer than `confirm_samples` samples with no onset: noise).
+  below `close_threshold` on fewer than `confirm_samples` samples with no onset: noise; or a
+  shallow closure held longer than `dip_max_duration_ns`: a squint or a look down). A blink's
+  lowest openness per eye goes into this user's shut level.
 
 The protocol's BlinkEvent is sent at onset with the expected duration (protocol/messages.py), so
 `LidEvent.publish` marks the events to send: blink and wink onsets, and the end of a blink or wink
@@ -120,6 +131,24 @@ class BlinkParams:
     #: The eye not yet closed must be below this (rendered blinks: at most 0.46 on the frame the
     #: onset fires; squints and downward looks stay at 0.74 or more).
     together_partner: float = 0.55
+    #: The *fast dip*: an eye also closes when its openness falls at least `dip_drop` below its
+    #: open level (the highest openness in `together_window_ns` before the previous sample, so a
+    #: fall within about 200 ms: a blink closes in 60-100 ms, a squint or a look down is slower)
+    #: to below `dip_level`. Seen by the iris model a shut lid measures 0.26-0.46 of open at some
+    #: poses and 0.43-0.6 at others (far, dim, 35 deg yaw: bench/bench_blinks.py, blinks_extra), so
+    #: a fixed threshold under 0.5 misses those blinks, while one above 0.6 would take squints;
+    #: squints, downward looks and gaze changes fall at most 0.23 on both eyes and 0.33 on one
+    #: (to 0.67 or more), blinks 0.43 or more to 0.6 or less.
+    dip_drop: float = 0.38
+    dip_level: float = 0.6
+    #: A fast dip that stays above `close_threshold` (a *shallow* closure) looks at onset just like
+    #: a quick squint or a look down to the same level, so its onset fires only once this user's
+    #: own shut level is known — the median of the lowest openness per eye over their last
+    #: `duration_history` blinks — and the dip comes within `shut_margin` of it. Until then (and
+    #: for a dip that stays above it) the closure is published at its end, if it reopened within
+    #: `dip_max_duration_ns` (a squint or a look down is held longer).
+    shut_margin: float = 0.12
+    dip_max_duration_ns: int = 500 * MS
     #: In a wink the other eye's openness stays at or above this.
     wink_other_open: float = 0.6
     #: Expected blink duration until this user's own are measured (DESIGN.md: about 0.2 s).
@@ -149,8 +178,12 @@ class BlinkParams:
             raise ValueError("wink_confirm_ns, reopen_guard_ns and drop_window_ns must not be negative")
         if self.drop_margin <= 0 or self.asymmetry_margin <= 0:
             raise ValueError("drop_margin and asymmetry_margin must be positive")
+        if not 0 < self.shut_margin < 1 or not self.min_duration_ns <= self.dip_max_duration_ns <= self.max_duration_ns:
+            raise ValueError("need 0 < shut_margin < 1 and min_duration_ns <= dip_max_duration_ns <= max_duration_ns")
         if self.together_window_ns <= 0 or not 0 < self.together_step < self.together_drop < 1:
             raise ValueError("need together_window_ns > 0 and 0 < together_step < together_drop < 1")
+        if not self.close_threshold <= self.dip_level <= self.open_threshold or not 0 < self.dip_drop < 1:
+            raise ValueError("need close_threshold <= dip_level <= open_threshold and 0 < dip_drop < 1")
         if not self.close_threshold <= self.together_partner <= self.open_threshold:
             raise ValueError("together_partner must be within close_threshold .. open_threshold")
 
@@ -176,8 +209,11 @@ def _crossing(t0: int, o0: float, t1: int, o1: float, level: float) -> int:
 class _Eye:
     closed: bool = False
     n_closed: int = 0
+    n_firm: int = 0  # firm samples in the current closure
     closed_at_ns: int = 0
-    n_below: int = 0  # samples below close_threshold in the current closure
+    n_below: int = 0  # samples shut (below close_threshold, or a fast dip) in the current closure
+    shut: bool = False  # this sample: below close_threshold, or a fast dip
+    firm: bool = False  # this sample: below close_threshold, or a dip to this user's shut level
     start_ns: int = 0  # estimated start of the current closure
     down_ns: int | None = None  # when openness last fell through open_threshold (None: above it)
     reopen_ns: int | None = None
@@ -187,7 +223,7 @@ class _Eye:
 
     def forget(self) -> None:
         """The eye was not seen: nothing before the gap counts as its recent past."""
-        self.prev = None
+        self.prev, self.shut, self.firm = None, False, False
         self.recent.clear()
         self.history.clear()
 
@@ -200,7 +236,12 @@ class _Eye:
         (_, prev), (_, now) = self.history[-2], self.history[-1]
         return max(o for _, o in list(self.history)[:-2]), prev, now
 
-    def update(self, t: int, o: float, p: BlinkParams) -> None:
+    def dipped(self, p: BlinkParams) -> bool:
+        """This sample is a fast dip: `dip_drop` below the open level and under `dip_level`."""
+        fall = self.fall(p)
+        return fall is not None and fall[2] < p.dip_level and fall[0] - fall[2] >= p.dip_drop
+
+    def update(self, t: int, o: float, p: BlinkParams, shut_level: float | None) -> None:
         prev = self.prev
         self.recent.append((t, o))
         while self.recent and self.recent[0][0] < t - p.drop_window_ns:
@@ -213,15 +254,20 @@ class _Eye:
             if self.down_ns is None:
                 above_before = prev is not None and prev[1] >= p.open_threshold
                 self.down_ns = _crossing(prev[0], prev[1], t, o, p.open_threshold) if above_before else t
-        if not self.closed and o < p.close_threshold:
+        dipped = self.dipped(p)
+        self.shut = o < p.close_threshold or dipped
+        self.firm = o < p.close_threshold or (dipped and shut_level is not None and o <= shut_level + p.shut_margin)
+        if not self.closed and self.shut:
             self.closed, self.n_closed, self.closed_at_ns, self.n_below = True, 1, t, 1
+            self.n_firm = int(self.firm)
             self.start_ns = self.down_ns if self.down_ns is not None else t
         elif self.closed and o >= p.open_threshold:
             self.closed, self.n_closed = False, 0
             self.reopen_ns = _crossing(prev[0], prev[1], t, o, p.open_threshold) if prev else t
         elif self.closed:
             self.n_closed += 1
-            self.n_below += o < p.close_threshold
+            self.n_firm += self.firm
+            self.n_below += self.shut
         if o >= p.open_threshold:
             self.down_ns = None
         self.prev = (t, o)
@@ -236,6 +282,9 @@ class _Episode:
     unseen: list[bool] = field(default_factory=lambda: [False, False])  # an eye read NaN in it
     #: The most samples any eye spent below close_threshold in it.
     most_below: int = 0
+    #: Its onset fired, or some eye was firmly shut in it (below close_threshold, or at this
+    #: user's shut level) on `confirm_samples` samples.
+    firm: bool = False
     onset: LidEvent | None = None
     closed_reported: bool = False
 
@@ -249,6 +298,13 @@ class BlinkDetector:
         self._eyes = (_Eye(), _Eye())
         self._episode: _Episode | None = None
         self._durations: deque[int] = deque(maxlen=self.params.duration_history)
+        h = self.params.duration_history
+        self._shut: tuple[deque[float], deque[float]] = (deque(maxlen=h), deque(maxlen=h))
+
+    def shut_level(self, i: int) -> float | None:
+        """Eye i's (0 left, 1 right) openness at the bottom of this user's recent blinks; None
+        before the first."""
+        return float(np.median(np.fromiter(self._shut[i], np.float64))) if self._shut[i] else None
 
     @property
     def expected_duration_ns(self) -> int:
@@ -267,7 +323,7 @@ class BlinkDetector:
         values = (float(openness_left), float(openness_right))
         for eye, o in zip(self._eyes, values):
             if math.isfinite(o):
-                eye.update(t_ns, o, p)
+                eye.update(t_ns, o, p, self.shut_level(self._eyes.index(eye)))
             else:
                 eye.forget()  # don't interpolate across a gap
         events: list[LidEvent] = []
@@ -285,11 +341,12 @@ class BlinkDetector:
             # a second eye may have started down earlier than the first crossed close_threshold
             ep.start_ns = min([ep.start_ns] + [e.start_ns for e in self._eyes if e.closed])
             ep.both_closed |= all(closed)
+            ep.firm |= any(e.n_firm >= p.confirm_samples for e in self._eyes if e.closed)
             ep.most_below = max([ep.most_below] + [e.n_below for e in self._eyes if e.closed])
-            if ep.onset is None:
+            if ep.onset is None and any(e.firm for e in self._eyes if e.closed):
                 onset = self._onset(t_ns, ep, closed)
                 if onset is not None:
-                    ep.onset = onset
+                    ep.onset, ep.firm = onset, True
                     events.append(onset)
             if not ep.closed_reported and t_ns - ep.start_ns > p.max_duration_ns:
                 ep.closed_reported = True
@@ -323,15 +380,15 @@ class BlinkDetector:
         expected = min(max(self.expected_duration_ns, t_ns - ep.start_ns), p.max_duration_ns)
         if any(closed) and self._closing_together():
             return LidEvent(Phase.ONSET, Kind.BLINK, Eyes.BOTH, ep.start_ns, expected, t_ns, publish=True)
-        if all(closed) and max(left.n_closed, right.n_closed) >= p.confirm_samples:
+        if all(closed) and max(left.n_firm, right.n_firm) >= p.confirm_samples:
             return LidEvent(Phase.ONSET, Kind.BLINK, Eyes.BOTH, ep.start_ns, expected, t_ns, publish=True)
         if closed.count(True) == 1:
             i = closed.index(True)
             eye, other = self._eyes[i], 1 - i
-            if ep.unseen[other] and eye.n_closed >= p.confirm_samples:
+            if ep.unseen[other] and eye.n_firm >= p.confirm_samples:
                 # the other eye is not visible (turned away, occluded): a wink can't be told apart
                 return LidEvent(Phase.ONSET, Kind.BLINK, Eyes.BOTH, ep.start_ns, expected, t_ns, publish=True)
-            if (eye.n_closed >= p.confirm_samples and t_ns - eye.closed_at_ns >= p.wink_confirm_ns
+            if (eye.n_firm >= p.confirm_samples and t_ns - eye.closed_at_ns >= p.wink_confirm_ns
                     and ep.min_open[other] >= p.wink_other_open and not ep.both_closed):
                 return LidEvent(Phase.ONSET, Kind.WINK, _EYES[i], ep.start_ns, expected, t_ns, publish=True)
         return None
@@ -342,7 +399,7 @@ class BlinkDetector:
         falls = [eye.fall(p) for eye in self._eyes]
         if any(f is None for f in falls):
             return False
-        if min(now for _, _, now in falls) >= p.close_threshold:  # type: ignore[misc]
+        if not any(eye.firm for eye in self._eyes):
             return False
         for level, prev, now in falls:  # type: ignore[misc]
             if level - prev < p.together_step or level - now < p.together_drop:
@@ -370,8 +427,13 @@ class BlinkDetector:
             real = ep.onset is not None or ep.most_below >= p.confirm_samples
             kind = Kind.BLINK if duration >= p.min_duration_ns and real else Kind.GLITCH
             eyes = Eyes.BOTH
+        if kind in (Kind.BLINK, Kind.WINK) and not ep.firm and duration > p.dip_max_duration_ns:
+            kind = Kind.GLITCH  # a shallow closure held this long: a squint or a look down
         if kind is Kind.BLINK:
             self._durations.append(duration)
+            for i in (0, 1):
+                if not ep.unseen[i]:
+                    self._shut[i].append(ep.min_open[i])
         publish = ep.onset is None and kind in (Kind.BLINK, Kind.WINK)
         return LidEvent(Phase.END, kind, eyes, ep.start_ns, duration, t_ns, publish=publish)
 

@@ -219,7 +219,8 @@ def test_glitches_and_squints_publish_nothing():
     kinds = [(e.phase, e.kind) for e in events if e.kind is not Kind.GLITCH]
     assert kinds == [(Phase.ONSET, Kind.BLINK), (Phase.ONSET, Kind.CLOSED), (Phase.END, Kind.CLOSED)]
     glitch_frames = ((left < 0.35) | (right < 0.35)) & ~((t > 0.9 * S) & (t < 3.6 * S))
-    assert sum(e.kind is Kind.GLITCH for e in events) == np.count_nonzero(glitch_frames) >= 10
+    # each glitch frame ends one glitch; so does the squint (a fast dip held past dip_max_duration_ns)
+    assert sum(e.kind is Kind.GLITCH for e in events) == np.count_nonzero(glitch_frames) + 1 >= 11
     # the squint is no blink, and its samples are not trusted for gaze
     assert not any(steps[i].trusted[0] or steps[i].trusted[1] for i in np.flatnonzero(squint))
 
@@ -279,10 +280,49 @@ def test_a_lagging_second_eye_is_a_blink_once_it_has_come_down_with_the_first():
 def test_an_asymmetric_blink_whose_second_eye_half_closes_is_published_at_its_end():
     t = np.arange(20) * (S // 30)
     left = np.array([1.0] * 5 + [0.5, 0.2, 0.05, 0.1, 0.4, 0.7] + [1.0] * 9)
-    # the second eye comes down slowly and only to 0.58
-    right = np.array([1.0] * 5 + [0.9, 0.8, 0.7, 0.58, 0.6, 0.9] + [1.0] * 9)
+    # the second eye, already a little lowered, comes down slowly and only to 0.58 (no fast dip)
+    right = np.array([0.85] * 5 + [0.8, 0.72, 0.65, 0.58, 0.6, 0.9] + [1.0] * 9)
     events, _ = run(BlinkDetector(), t, left, right)
     assert [(e.phase, e.kind, e.eyes, e.publish) for e in events] == [(Phase.END, Kind.BLINK, Eyes.BOTH, True)]
+    # falling from open to 0.58 within 150 ms is a fast dip: closed too, so the onset fires
+    right = np.array([1.0] * 5 + [0.9, 0.8, 0.7, 0.58, 0.6, 0.9] + [1.0] * 9)
+    events, _ = run(BlinkDetector(), t, left, right)
+    assert [(e.phase, e.kind, e.eyes, e.publish, e.at_ns) for e in events] == [
+        (Phase.ONSET, Kind.BLINK, Eyes.BOTH, True, t[8]), (Phase.END, Kind.BLINK, Eyes.BOTH, False, t[10])]
+
+
+def shallow_blinks(n: int, bottom: float = 0.47) -> tuple[np.ndarray, np.ndarray]:
+    """n blinks 1.5 s apart whose shut lid measures `bottom` (as the iris model sees our avatar at
+    1 m in dim light or at 35 deg yaw: bench/bench_blinks.py blinks_extra), with a little noise."""
+    one = [0.95, 0.68, bottom + 0.04, bottom, bottom + 0.02, 0.66, 0.88]
+    o = np.full(45 * n + 30, 0.95)
+    for k in range(n):
+        o[30 + 45 * k: 37 + 45 * k] = one
+    o += np.random.default_rng(3).normal(0, 0.015, len(o))
+    return np.arange(len(o)) * (S // 30), o
+
+
+def test_shallow_blinks_the_first_published_at_its_end_then_at_onset_once_the_shut_level_is_known():
+    t, o = shallow_blinks(4)
+    detector = BlinkDetector()
+    events, _ = run(detector, t, o, o + 0.01)
+    published = [e for e in events if e.publish]
+    assert [(e.phase, e.kind, e.eyes) for e in published] == [(Phase.END, Kind.BLINK, Eyes.BOTH)] + [
+        (Phase.ONSET, Kind.BLINK, Eyes.BOTH)] * 3
+    # the end: when the lids came back up through 0.6; later onsets: on the frame the lids fell to
+    # within shut_margin of the learned level, the second of the closing
+    assert published[0].at_ns == t[35]
+    assert [e.at_ns for e in published[1:]] == [t[30 + 45 * k + 2] for k in (1, 2, 3)]
+    assert detector.shut_level(0) == pytest.approx(0.47, abs=0.03)
+
+
+def test_a_fast_squint_or_look_down_to_a_shallow_blinks_level_publishes_nothing_when_held():
+    # the lids fall as fast as in a blink, to where a shallow blink's bottom would be, but stay
+    t = np.arange(90) * (S // 30)
+    o = np.array([0.95] * 30 + [0.7, 0.5] + [0.48] * 20 + [0.7] + [0.95] * 37)
+    events, _ = run(BlinkDetector(), t, o, o + 0.01)
+    assert not [e for e in events if e.publish]
+    assert [e.kind for e in events] == [Kind.GLITCH]
 
 
 def test_one_eye_glitch_squints_and_downward_looks_publish_nothing():
