@@ -7,8 +7,11 @@ filter + room resolution/snapping + messages.
 
 The clip is our avatar rendered by the receiver as site a's webcam sees it (gazelink/camera_sim.py),
 its head turning ±15° and swaying, its gaze moving over the screen and blinking, made once in
-memory (lossless). For each inference backend installed (onnxruntime; OpenVINO f32 and bf16) it
-prints and writes the per-frame p50/p99 and fps of the whole pipeline, each stage's p50/p99, and
+memory (lossless); a second clip holds the head still (a seated participant) while the gaze and
+blinks go on. For each inference backend installed (onnxruntime; OpenVINO f32 and bf16), with and
+without mesh reuse (LandmarkConfig.mesh_reuse: the face mesh skipped while the face's pixels have
+not moved), it prints and writes the share of frames whose mesh was reused, on both clips, and,
+on the moving clip, the per-frame p50/p99 and fps of the whole pipeline, each stage's p50/p99, and
 what the stages after the landmarks add — also measured alone, on the landmark results replayed
 from memory, so the models' time does not blur it. Re-acquisition: the detector alone on a whole
 frame; a frame with no face to track (detector + mesh + irises); and a frame with nobody at all,
@@ -40,7 +43,7 @@ from gazelink.camera_sim import Lighting  # noqa: E402
 from protocol.messages import TrackingState  # noqa: E402
 from sender.estimator import STAGES, GazeEstimator  # noqa: E402
 from sender.inference import available_backends  # noqa: E402
-from sender.landmarks import LandmarkEstimate, load_landmarker  # noqa: E402
+from sender.landmarks import LandmarkConfig, LandmarkEstimate, load_landmarker  # noqa: E402
 
 
 def moving_clip(layout, n: int) -> list[clips.Shot]:
@@ -58,6 +61,23 @@ def moving_clip(layout, n: int) -> list[clips.Shot]:
         shots.append(clips.look_at_screen(site, eye, point, yaw_deg=15 * math.sin(2 * math.pi * t / 6),
                                           pitch_deg=4 * math.sin(2 * math.pi * t / 4), openness=(lid, lid),
                                           lighting=Lighting(noise=1.0, seed=i)))
+    return shots
+
+
+def still_clip(layout, n: int) -> list[clips.Shot]:
+    """The seated participant keeping their head still: gaze and blinks as in `moving_clip`."""
+    site = layout.site(sets.SITE)
+    rng = np.random.default_rng(2)
+    shots, point, t_next = [], (0.0, 0.0), 0.0
+    blinks = set(range(40, n, 75))
+    for i in range(n):
+        t = i / sets.FPS
+        if t >= t_next:
+            point, t_next = (rng.uniform(-0.25, 0.25), rng.uniform(-0.14, 0.14)), t + rng.uniform(0.3, 0.8)
+        k = next((b for b in blinks if 0 <= i - b < 7), None)
+        lid = 1.0 if k is None else (1.0, 0.5, 0.1, 0.0, 0.2, 0.6, 0.9)[i - k]
+        shots.append(clips.look_at_screen(site, (0.01, 0.03, 0.65), point, yaw_deg=6.0, pitch_deg=-2.0,
+                                          openness=(lid, lid), lighting=Lighting(noise=1.0, seed=10_000 + i)))
     return shots
 
 
@@ -80,17 +100,42 @@ class Replayed:
         return e
 
 
-def run(estimator: GazeEstimator, frames: list[np.ndarray], repeats: int, t0: int = 0) -> tuple[list, list, int]:
-    """Per-frame wall time, each frame's stage stamps, and how many frames were LOST."""
+def gaze_error_deg(shot: clips.Shot, screen: tuple[float, float] | None) -> float:
+    """The angle, seen from the true eye midpoint, between the estimated (uncalibrated) and the
+    true on-screen gaze point (NaN without an estimate)."""
+    if screen is None or shot.screen_target is None:
+        return math.nan
+    eye = np.asarray(shot.eye_display, np.float64)
+    a, b = np.array([*screen, 0.0]) - eye, np.array([*shot.screen_target, 0.0]) - eye
+    return math.degrees(math.acos(max(-1.0, min(1.0, float(a @ b / (np.linalg.norm(a) * np.linalg.norm(b)))))))
+
+
+def error_stats(errors: list[float]) -> dict[str, float]:
+    v = np.asarray(errors, np.float64)
+    ok = v[np.isfinite(v)]
+    return {"median_deg": round(float(np.median(ok)), 2), "p90_deg": round(float(np.percentile(ok, 90)), 2),
+            "missing": int(v.size - ok.size)}
+
+
+def run(estimator: GazeEstimator, frames: list[np.ndarray], repeats: int, t0: int = 0,
+        reused: list[bool] | None = None, shots: list[clips.Shot] | None = None,
+        errors: list[float] | None = None) -> tuple[list, list, int]:
+    """Per-frame wall time, each frame's stage stamps, and how many frames were LOST; whether
+    each frame's mesh was reused goes to `reused`, and with `shots`, the uncalibrated gaze
+    error of each frame of the first pass to `errors`."""
     totals, timings, lost, t = [], [], 0, t0
     period = int(1e9 / sets.FPS)
-    for _ in range(repeats):
-        for f in frames:
+    for k in range(repeats):
+        for i, f in enumerate(frames):
             a = time.perf_counter_ns()
             r = estimator.process(f, t)
             totals.append(time.perf_counter_ns() - a)
             timings.append(r.timings)
             lost += r.gaze.tracking == TrackingState.LOST
+            if reused is not None:
+                reused.append(r.landmarks.face is not None and r.landmarks.face.mesh_reused)
+            if shots is not None and errors is not None and k == 0:
+                errors.append(gaze_error_deg(shots[i], r.screen_raw))
             t += period
     return totals, timings, lost
 
@@ -112,20 +157,31 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     layout, sim = sets.layout_and_sim()
     print(f"rendering {args.frames} frames ...", flush=True)
-    frames = [f for f, _ in clips.render(sim, moving_clip(layout, args.frames))]
+    moving_shots, still_shots = moving_clip(layout, args.frames), still_clip(layout, args.frames)
+    frames = [f for f, _ in clips.render(sim, moving_shots)]
+    still = [f for f, _ in clips.render(sim, still_shots)]
     nobody = [f for f, _ in clips.render(sim, [clips.Shot((3.0, 0.03, 0.65))])]  # behind the side wall: empty
     sim.release()
     cpu = args.cpu if args.cpu is not None else max(os.sched_getaffinity(0))
     os.sched_setaffinity(0, {cpu})
-    levers = [("onnxruntime", "f32")]
+    backends = [("onnxruntime", "f32")]
     if "openvino" in available_backends():
-        levers += [("openvino", "f32"), ("openvino", "bf16")]
+        backends += [("openvino", "f32"), ("openvino", "bf16")]
+    levers = [(b, p, reuse) for b, p in backends for reuse in (True, False)]
     results = []
-    for backend, precision in levers:
-        lm = load_landmarker(backend, precision=precision)
+    for backend, precision, reuse in levers:
+        lm = load_landmarker(backend, LandmarkConfig(mesh_reuse=reuse), precision=precision)
         est = GazeEstimator(lm, sets.CAMERA, layout, sets.SITE)
         run(est, frames[:30], 1)  # warm up
-        totals, timings, lost = run(est, frames, args.repeats, 10**10)
+        reused: list[bool] = []
+        errors: list[float] = []
+        totals, timings, lost = run(est, frames, args.repeats, 10**10, reused, moving_shots, errors)
+        still_est = GazeEstimator(lm, sets.CAMERA, layout, sets.SITE)
+        still_reused: list[bool] = []
+        still_errors: list[float] = []
+        run(still_est, still[:30], 1, 10**13)
+        still_totals, still_timings, still_lost = run(still_est, still, args.repeats, 10**14, still_reused,
+                                                      still_shots, still_errors)
         recorded, prev = [], None
         for f in frames:
             prev = lm.estimate(f, prev)
@@ -144,13 +200,27 @@ def main(argv: list[str] | None = None) -> int:
         empty_est = GazeEstimator(lm, sets.CAMERA, layout, sets.SITE)
         empty, _, empty_lost = run(empty_est, nobody * 20, 1)
         assert empty_lost == 20, "the empty frame was expected to have nobody in it"
-        row = {"backend": backend, "precision": precision, "frames": len(totals), "frames_lost": lost,
-               "pipeline": pct(totals), "stages": stage_stats(timings), "stages_after_landmarks_alone": pct(alone),
+        row = {"backend": backend, "precision": precision, "mesh_reuse": reuse,
+               "frames": len(totals), "frames_lost": lost, "mesh_reused_share": round(float(np.mean(reused)), 3),
+               "pipeline": pct(totals), "stages": stage_stats(timings),
+               "gaze_error_uncalibrated": error_stats(errors),
+               "still_head": {"frames": len(still_totals), "frames_lost": still_lost,
+                              "mesh_reused_share": round(float(np.mean(still_reused)), 3),
+                              "gaze_error_uncalibrated": error_stats(still_errors),
+                              "pipeline": pct(still_totals), "landmarks": stage_stats(still_timings)["landmarks"]},
+               "stages_after_landmarks_alone": pct(alone),
                "detector_only": pct(detector), "reacquire_frame": pct(reacquire),
                "nobody_in_view_frame": pct(empty), "load_average_1min": os.getloadavg()[0]}
         results.append(row)
         s = row["stages"]
-        print(f"{backend} {precision}: pipeline p50 {row['pipeline']['p50_ms']:.2f} ms p99 "
+        sh = row["still_head"]
+        ge, sge = row["gaze_error_uncalibrated"], sh["gaze_error_uncalibrated"]
+        print(f"{backend} {precision} mesh reuse {'on' if reuse else 'off'}: moving head: mesh reused "
+              f"{row['mesh_reused_share']:.0%}, gaze error (uncalibrated) median {ge['median_deg']:.2f}° p90 "
+              f"{ge['p90_deg']:.2f}°; still head: mesh reused {sh['mesh_reused_share']:.0%}, gaze error median "
+              f"{sge['median_deg']:.2f}° p90 {sge['p90_deg']:.2f}°, pipeline p50 {sh['pipeline']['p50_ms']:.2f} ms "
+              f"p99 {sh['pipeline']['p99_ms']:.2f} ms → {sh['pipeline']['fps']:.0f} fps")
+        print(f"   moving head: pipeline p50 {row['pipeline']['p50_ms']:.2f} ms p99 "
               f"{row['pipeline']['p99_ms']:.2f} ms → {row['pipeline']['fps']:.0f} fps | landmarks p50 "
               f"{s['landmarks']['p50_ms']:.2f} ms | after landmarks p50 {s['after_landmarks']['p50_ms']:.3f} ms "
               f"(alone {row['stages_after_landmarks_alone']['p50_ms']:.3f} / p99 "
@@ -160,7 +230,8 @@ def main(argv: list[str] | None = None) -> int:
               f"p50 {row['reacquire_frame']['p50_ms']:.2f} ms; nobody in view (whole frame + one tile) p50 "
               f"{row['nobody_in_view_frame']['p50_ms']:.2f} ms")
     doc = {"what": "full estimator on a 640x480 rendered clip (our avatar moving, looking around, blinking), "
-                   "one thread pinned to one CPU", "cpu": cpu,
+                   "one thread pinned to one CPU; still_head: the same with the head still (gaze and blinks "
+                   "going on); with and without LandmarkConfig.mesh_reuse", "cpu": cpu,
            "machine": {"platform": platform.platform(), "processor": platform.processor() or platform.machine(),
                        "cpus": os.cpu_count()},
            "clip_frames": len(frames), "repeats": args.repeats, "results": results}
