@@ -14,8 +14,8 @@ Reports (and writes as JSON):
 - false positives: published events on clips where nobody blinks — the snapping clips (gaze
   changes between a face and points 10–15 cm away), the quick accuracy clips (fixation jumps over
   the whole screen, three distances and yaws), and clips made here for the cases that must not be
-  blinks: squints (lid weight held at 0.55–0.7) and long looks at the screen's bottom edge after a
-  saccade from its top;
+  blinks: squints (lid weight held at 0.45–0.7; also at two of the held-out poses, where a shut lid
+  measures shallow) and long looks at the screen's bottom edge after a saccade from its top;
 - eyes shut for 1.5 s: at its onset a long closure looks like any blink, so one onset event is
   expected there (sender/blinks.py: its end says "eyes closed"); more than one is wrong;
 - winks: a clip where one eye closes (0.3 s), three times each eye: each must publish one wink of
@@ -36,7 +36,7 @@ import os
 import platform
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -87,20 +87,27 @@ def unpack(a: np.ndarray) -> EyeContour | None:
 # --- clips where nobody blinks, and winks -------------------------------------------------------
 
 
-def _shot(site, eye, point, yaw, openness, seed) -> clips.Shot:
-    return clips.look_at_screen(site, eye, point, yaw_deg=yaw, openness=openness,
-                                lighting=Lighting(noise=1.0, seed=seed), label="")
+def _shot(site, eye, point, yaw, openness, seed, lighting: Lighting | None = None) -> clips.Shot:
+    light = Lighting(noise=1.0, seed=seed) if lighting is None else replace(lighting, seed=seed)
+    return clips.look_at_screen(site, eye, point, yaw_deg=yaw, openness=openness, lighting=light, label="")
 
 
-def squint_clip(site, quick: bool) -> list[clips.Shot]:
+def squint_clip(site, quick: bool, yaw: float = 0.0, dist: float = 0.65, lighting: Lighting | None = None,
+                levels: tuple[float, ...] | None = None) -> list[clips.Shot]:
     """Open 1 s, then lids lowered to a squint over 3 frames, held ~0.7 s, reopened; per level."""
-    eye, shots = (0.0, 0.03, 0.65), []
-    levels = (0.7, 0.55) if quick else (0.7, 0.6, 0.55)
+    eye, shots = (0.0, 0.03, dist), []
+    if levels is None:
+        levels = (0.7, 0.55) if quick else (0.7, 0.6, 0.55, 0.45)
     for level in levels:
         ramp = [1.0] * 30 + list(np.linspace(1.0, level, 4)[1:]) + [level] * 20 + list(np.linspace(level, 1.0, 4)[1:])
         for o in ramp:
-            shots.append(_shot(site, eye, (0.05, 0.0), 0.0, (float(o), float(o)), len(shots)))
-    return shots + [_shot(site, eye, (0.05, 0.0), 0.0, (1.0, 1.0), len(shots) + k) for k in range(10)]
+            shots.append(_shot(site, eye, (0.05, 0.0), yaw, (float(o), float(o)), len(shots), lighting))
+    return shots + [_shot(site, eye, (0.05, 0.0), yaw, (1.0, 1.0), len(shots) + k, lighting) for k in range(10)]
+
+
+#: Squints also where a shut lid measures shallow (the held-out blink poses whose blinks need the
+#: fast-dip rule of sender/blinks.py): there a squint must still not look like a blink.
+SQUINT_POSES = ((0.0, 1.0, "dim-warm-left"), (35.0, 0.6, "bright-cool-right"))
 
 
 def downward_clip(site, quick: bool) -> list[clips.Shot]:
@@ -164,6 +171,9 @@ def all_clips(layout, quick: bool) -> list[tuple[str, str, list[clips.Shot], lis
     for c in sets.snapping_clips(layout, quick) + sets.accuracy_clips(layout, quick=True):
         out.append((c.name, "no-blink", c.shots, []))
     out.append(("squints", "no-blink", squint_clip(site, quick), []))
+    for yaw, dist, light in SQUINT_POSES[:1] if quick else SQUINT_POSES:
+        out.append((f"squints_yaw{yaw:+.0f}_d{dist:.2f}_{light}", "no-blink",
+                    squint_clip(site, quick, yaw, dist, sets.LIGHTINGS[light], (0.6, 0.45)), []))
     out.append(("downward_gaze", "no-blink", downward_clip(site, quick), []))
     out.append(("eyes_closed_1.5s", "closed", closed_clip(site), []))
     shots, truth = wink_clip(site)
@@ -181,6 +191,8 @@ def run_estimator(args: argparse.Namespace) -> list[Trace]:
     landmarker = load_landmarker(args.backend)
     traces = []
     for name, kind, shots, truth in all_clips(layout, args.quick):
+        if args.only and not any(name.startswith(prefix) for prefix in args.only):
+            continue
         estimator = GazeEstimator(landmarker, sets.CAMERA, layout, sets.SITE, None, EstimatorConfig())
         events, opens, conts, face = [], [], [], []
         for i, (frame, _) in enumerate(clips.render(sim, shots)):
@@ -309,6 +321,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", type=Path, default=Path("bench/results/blinks.json"))
     ap.add_argument("--trace", type=Path, help="also save the per-frame lid contours here (.npz)")
     ap.add_argument("--replay", type=Path, help="re-run only the lid and blink stages on a saved trace")
+    ap.add_argument("--only", nargs="+", metavar="PREFIX",
+                    help="run only the clips whose names start with these (for a look, not for the figures)")
     args = ap.parse_args(argv)
     t_start = time.time()
     if args.replay:
