@@ -7,9 +7,12 @@ go through the full estimator as if from a camera.
 Reports (and writes as JSON):
 - gaze: the angular error per frame, seen from the true eye midpoint, between the estimated and
   the true on-screen gaze point — median and p90, before calibration, after it (the user's
-  profile, fitted by gazelink.calibrate's code on the nine-target clip at the rest pose, applied
-  to every condition as the estimator applies it: in full at the calibration pose, fading with the
-  head's distance and turn from it — sender.calibration.Profile.pose_weight), and after calibration and the fixation filter (the first frame of each
+  profile, fitted by gazelink.calibrate's code on the calibration clip — by default the nine
+  targets at the rest pose and five each with the head turned 25° left and right and at 0.5 m
+  and 1.0 m, as `gazelink calibrate --poses left,right,near,far` asks; `--calibration rest`: the
+  nine only — applied to every condition as the estimator applies it: each pose's correction
+  near that pose, interpolated between them and fading away from them —
+  sender.calibration.Profile.apply_at), and after calibration and the fixation filter (the first frame of each
   fixation, the saccade's, left out); over the whole set ("all": yaw −35..35°, 0.5–1.5 m, three
   lightings), per yaw, distance and lighting, and at the calibration pose itself (16 other
   targets); frames without an estimate are counted;
@@ -81,6 +84,9 @@ def main(argv: list[str] | None = None) -> int:
                     help="the correction models the calibration may choose from")
     ap.add_argument("--pupil", action="store_true",
                     help="the estimator with EstimatorConfig.pupil_refinement (sender.pupil)")
+    ap.add_argument("--calibration", choices=("rest", "poses"), default="poses",
+                    help="rest: the nine targets at the rest pose only; poses (default): then five each in "
+                         "the poses of `gazelink calibrate --poses left,right,near,far`")
     ap.add_argument("--no-limbus", action="store_true",
                     help="the iris model's iris centres as they are (EstimatorConfig.limbus_refinement off)")
     ap.add_argument("--roi-hysteresis", type=float, default=LandmarkConfig().roi_hysteresis,
@@ -97,14 +103,17 @@ def main(argv: list[str] | None = None) -> int:
         return GazeEstimator(landmarker, sets.CAMERA, layout, sets.SITE, profile, config)
 
     # --- calibration, at the rest pose, through gazelink calibrate's own code
-    cal = sets.calibration_clip(layout)
+    poses = tuple(sets.CALIBRATION_POSES) if args.calibration == "poses" else ()
+    cal = sets.calibration_clip(layout, poses)
     samples = Collector()
     for i, r in enumerate(run_clip(estimator(), sim, cal)):
         samples.add(int(i * 1e9 / sets.FPS), r)
     models = tuple(Model(m) for m in args.models.split(","))
-    profile, cal_report = fit_profile(sets.calibration_targets(), samples, 0, "avatar", site, models)
+    profile, cal_report = fit_profile(sets.calibration_targets(poses), samples, 0, "avatar", site, models)
     print(f"calibration: {profile.correction.model.value}, LOO {cal_report['loo_rms_deg']:.2f}° RMS, "
-          f"{cal_report['targets_used']} targets")
+          f"{cal_report['targets_used']} targets; poses: "
+          + (", ".join(f"{p['pose']} ({p['distance_m']:.2f} m, {p['yaw_deg']:+.0f}°, LOO {p['loo_rms_deg']:.1f}°)"
+                       for p in cal_report["poses"]) or "none"))
 
     # --- gaze and head pose
     groups: dict[str, dict[str, list[float]]] = {}
@@ -203,7 +212,7 @@ def main(argv: list[str] | None = None) -> int:
         "machine": {"platform": platform.platform(), "processor": platform.processor() or platform.machine(),
                     "cpus": os.cpu_count(), "python": platform.python_version()},
         "backend": landmarker.mesh._model.backend if hasattr(landmarker.mesh, "_model") else args.backend,
-        "quick": args.quick, "pupil_refinement": args.pupil,
+        "quick": args.quick, "calibration_poses": list(poses), "pupil_refinement": args.pupil,
         "roi_hysteresis": args.roi_hysteresis,
         "limbus_refinement": not args.no_limbus, "seconds": time.time() - t_start,
         "camera": {"size": [sets.CAMERA.width, sets.CAMERA.height], "hfov_deg": sets.CAMERA.hfov_deg,

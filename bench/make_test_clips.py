@@ -9,7 +9,9 @@ bench/bench_accuracy.py renders the same sets on the fly when given no directory
 - accuracy: head yaw −35..35°, eye distance from the screen 0.5–1.5 m, three lightings (the
   default key light; dim, warm and from the left; bright, cool and from the right, with sensor
   noise); 8 on-screen targets per condition, a few frames each;
-- calibration: the standard nine targets at the rest pose (yaw 0, 0.65 m);
+- calibration: the standard nine targets at the rest pose (yaw 0, 0.65 m); and the multi-pose
+  calibration: those nine, then five each with the head turned 25° left and right and at 0.5 m
+  and 1.0 m (CALIBRATION_POSES);
 - rest: 16 other targets at that same pose, per lighting (a calibrated user sitting still);
 - blinks: blinks (0.15–0.35 s, 1–2.5 s apart) while the gaze wanders, at three poses;
 - snapping: looking at the remote participant's eyes as drawn on this screen, and at points
@@ -28,7 +30,7 @@ import numpy as np
 from gazelink import clips
 from gazelink.camera_sim import Lighting, WebcamSimulator
 from protocol.layout import SessionLayout, load_layout
-from sender.calibration import TargetList, save_targets, standard_grid
+from sender.calibration import TargetList, save_targets, standard_grid, with_poses
 from sender.camera_config import CameraConfig
 
 FPS = 30.0
@@ -62,8 +64,14 @@ def layout_and_sim(samples: int = 4) -> tuple[SessionLayout, WebcamSimulator]:
     return layout, WebcamSimulator(layout, SITE, load_default_avatar(), CAMERA, samples=samples)
 
 
-def calibration_targets() -> TargetList:
-    return standard_grid(0.60, 0.34, dwell_s=0.8, settle_s=0.3)
+#: The head poses of the multi-pose calibration (`gazelink calibrate --poses left,right,near,far`):
+#: the eyes' position (display frame) and the head's yaw (positive: turned to the person's left).
+CALIBRATION_POSES: dict[str, tuple[tuple[float, float, float], float]] = {
+    "left": (REST, 25.0), "right": (REST, -25.0), "near": ((0.0, 0.03, 0.5), 0.0), "far": ((0.0, 0.03, 1.0), 0.0)}
+
+
+def calibration_targets(poses: tuple[str, ...] = ()) -> TargetList:
+    return with_poses(standard_grid(0.60, 0.34, dwell_s=0.8, settle_s=0.3), poses, pause_s=0.5)
 
 
 def accuracy_clips(layout: SessionLayout, quick: bool = False, frames_each: int = 3) -> list[Clip]:
@@ -100,10 +108,13 @@ def rest_clips(layout: SessionLayout) -> list[Clip]:
     return out
 
 
-def calibration_clip(layout: SessionLayout) -> Clip:
+def calibration_clip(layout: SessionLayout, poses: tuple[str, ...] = ()) -> Clip:
+    """The calibration at the rest pose, then five targets in each of `poses` (CALIBRATION_POSES)."""
     site = layout.site(SITE)
-    shots = clips.calibration_clip(site, calibration_targets(), FPS, REST, lighting=LIGHTINGS["default"])
-    return Clip("calibration", "calibration", shots, {"yaw": 0.0, "distance": REST[2]})
+    shots = clips.calibration_clip(site, calibration_targets(poses), FPS, REST, lighting=LIGHTINGS["default"],
+                                   poses={p: CALIBRATION_POSES[p] for p in poses})
+    name = "calibration" + "".join(f"_{p}" for p in poses)
+    return Clip(name, "calibration", shots, {"yaw": 0.0, "distance": REST[2], "poses": list(poses)})
 
 
 def blink_clips(layout: SessionLayout, quick: bool = False) -> list[Clip]:
@@ -159,7 +170,7 @@ def snapping_clips(layout: SessionLayout, quick: bool = False, frames_each: int 
 
 
 def all_clips(layout: SessionLayout, quick: bool = False) -> list[Clip]:
-    return ([calibration_clip(layout)] + rest_clips(layout) + accuracy_clips(layout, quick)
+    return ([calibration_clip(layout), calibration_clip(layout, tuple(CALIBRATION_POSES))] + rest_clips(layout) + accuracy_clips(layout, quick)
             + blink_clips(layout, quick) + snapping_clips(layout, quick))
 
 
@@ -171,6 +182,7 @@ def main(argv: list[str] | None = None) -> int:
     args.out.mkdir(parents=True, exist_ok=True)
     layout, sim = layout_and_sim()
     save_targets(args.out / "calibration_targets.toml", calibration_targets())
+    save_targets(args.out / "calibration_poses_targets.toml", calibration_targets(tuple(CALIBRATION_POSES)))
     for clip in all_clips(layout, args.quick):
         path = clips.write_clip(args.out / f"{clip.name}.mkv", sim, clip.shots, FPS)
         print(f"{path} ({len(clip.shots)} frames)")

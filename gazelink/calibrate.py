@@ -4,7 +4,8 @@ Two ways to get the samples, one fit (sender.calibration):
 
 - live: `gazelink calibrate --camera 0 --out me.toml` opens a window on the sender's screen
   (make it cover the screen: `--window-size`), shows the nine targets one after another and
-  estimates the gaze from the camera while they are shown;
+  estimates the gaze from the camera while they are shown; `--poses left,right,near,far` then
+  asks (in the terminal) for each of those head poses in turn and shows five targets in each;
 - recorded: `gazelink calibrate --video calib.mkv --targets targets.toml --out me.toml` runs the
   estimator over a recorded calibration video whose target list says where each target was and
   when (seconds from the video's first frame) — what the tests use. `--write-targets FILE`
@@ -12,8 +13,9 @@ Two ways to get the samples, one fit (sender.calibration):
 
 Per target, the uncalibrated on-screen gaze points from `settle` after it appeared until it went
 are reduced to their median; the (estimated, true) pairs fit the correction (model and ridge by
-leave-one-out error). The profile records the viewer's median distance from the screen, so its
-errors read in degrees.
+leave-one-out error). The profile records the viewer's median distance from the screen and head
+turn, so its errors read in degrees; each further pose gets its own correction at the pose
+measured while its targets were shown, and the estimator blends them by how near it is to each.
 """
 
 from __future__ import annotations
@@ -35,6 +37,8 @@ from sender.calibration import (
     CalibrationError,
     CalibrationFileError,
     Model,
+    POSE_INSTRUCTIONS,
+    PoseCorrection,
     Profile,
     TargetList,
     fit_correction,
@@ -44,8 +48,10 @@ from sender.calibration import (
     save_profile,
     save_targets,
     standard_grid,
+    with_poses,
 )
 from sender.camera_config import CameraConfig, CameraConfigError, load_camera_config
+from sender.head_pose import head_yaw_deg
 
 log = logging.getLogger("gazelink.calibrate")
 
@@ -60,6 +66,9 @@ def build_parser() -> argparse.ArgumentParser:
     src.add_argument("--video", metavar="FILE", help="a recorded calibration video (needs --targets)")
     src.add_argument("--write-targets", metavar="FILE", help="write the standard 9-point target list and exit")
     p.add_argument("--targets", metavar="FILE", help="the target list of --video (TOML, gazelink-targets)")
+    p.add_argument("--poses", default="", metavar="LIST",
+                   help="after the nine targets, five more in each of these head poses, e.g. left,right,near,far "
+                        "(each gets its own correction, used near that pose; live and --write-targets)")
     p.add_argument("--out", metavar="FILE", help="where to write the profile")
     p.add_argument("--force", action="store_true", help="overwrite an existing profile")
     p.add_argument("--user", default=env_default("USER_NAME", "participant"), help="whose profile this is")
@@ -91,6 +100,8 @@ class Collector:
         self.t_ns: list[int] = []
         self.points: list[tuple[float, float]] = []
         self.distances: list[float] = []
+        #: Per frame (NaN without a head): the eyes' distance from the screen and the head's yaw.
+        self.poses: list[tuple[float, float]] = []
         self.frames = 0
         self.lost = 0
 
@@ -99,6 +110,10 @@ class Collector:
         raw = getattr(result, "screen_raw", None)
         head = getattr(result, "head_estimate", None)
         self.t_ns.append(t_ns)
+        if head is None:
+            self.poses.append((math.nan, math.nan))
+        else:
+            self.poses.append((float(head.display.position[2]), head_yaw_deg(head.display.rotation)))
         if raw is None or head is None:
             self.lost += 1
             self.points.append((math.nan, math.nan))
@@ -107,29 +122,80 @@ class Collector:
         self.distances.append(float(head.display.position[2]))
 
 
+#: The models a further pose's correction may use.
+POSE_MODELS = (Model.OFFSET,)
+
+
+def _pose_of(targets: TargetList, samples: Collector, origin_ns: int) -> tuple[float, float] | None:
+    """The median (distance, yaw) over the frames shown these targets (after settling)."""
+    t = (np.asarray(samples.t_ns, np.int64) - origin_ns) / 1e9
+    poses = np.asarray(samples.poses, np.float64).reshape(-1, 2)
+    sel = np.zeros(len(t), bool)
+    for target in targets.targets:
+        sel |= (t >= target.start_s + targets.settle_s) & (t < target.end_s)
+    sel &= np.all(np.isfinite(poses), axis=1)
+    if not sel.any():
+        return None
+    d, y = np.median(poses[sel], axis=0)
+    return float(d), float(y)
+
+
 def fit_profile(targets: TargetList, samples: Collector, origin_ns: int, user: str, site: Site,
                 models: tuple[Model, ...] = tuple(Model)) -> tuple[Profile, dict[str, object]]:
-    """The profile from the collected samples, and a report of the fit."""
+    """The profile from the collected samples, and a report of the fit: the rest pose's targets
+    (pose "") give the main correction; each other pose label its own, at the pose measured
+    while its targets were shown."""
+    rest = targets.subset("")
+    if not rest.targets:
+        raise CalibrationError("the target list has no targets at the rest pose (pose = \"\")")
     distance = float(np.median(samples.distances)) if samples.distances else site.display.distance
+    pose = _pose_of(rest, samples, origin_ns)
+    if pose is not None:
+        distance = pose[0]
     distance = min(max(distance, 0.1), 10.0)
-    est, true = pairs_from_samples(targets, np.asarray(samples.t_ns, np.int64), np.asarray(samples.points),
+    est, true = pairs_from_samples(rest, np.asarray(samples.t_ns, np.int64), np.asarray(samples.points),
                                    origin_ns=origin_ns)
     if len(est) < 3:
-        raise CalibrationError(f"only {len(est)} of {len(targets.targets)} targets had enough gaze samples "
+        raise CalibrationError(f"only {len(est)} of {len(rest.targets)} targets had enough gaze samples "
                                f"({samples.lost} of {samples.frames} frames without a face or gaze); "
                                "look at each target until it moves, and keep your face in view")
     correction = fit_correction(est, true, targets.scale, models=models)
-    profile = Profile(user, correction, targets.display_width, targets.display_height, distance)
     before = np.linalg.norm(est - true, axis=1)
     after = np.linalg.norm(correction.apply(est) - true, axis=1)
+    extra = []
+    pose_reports = []
+    for label in targets.poses():
+        if not label:
+            continue
+        subset = targets.subset(label)
+        p_est, p_true = pairs_from_samples(subset, np.asarray(samples.t_ns, np.int64), np.asarray(samples.points),
+                                           origin_ns=origin_ns)
+        where = _pose_of(subset, samples, origin_ns)
+        if len(p_est) < 3 or where is None:
+            log.warning("pose %r: only %d of %d targets had enough gaze samples; left out", label, len(p_est),
+                        len(subset.targets))
+            continue
+        # five targets: an offset only (an affine fit to five noisy points extrapolates wildly)
+        c = fit_correction(p_est, p_true, targets.scale, models=tuple(m for m in models if m in POSE_MODELS) or models)
+        extra.append(PoseCorrection(label, min(max(where[0], 0.1), 10.0), max(min(where[1], 90.0), -90.0), c))
+        pose_reports.append({
+            "pose": label, "distance_m": where[0], "yaw_deg": where[1], "targets_used": len(p_est),
+            "model": c.model.value, "loo_rms_deg": float(metres_to_degrees(c.loo_rms_m, where[0])),
+            "error_before_deg": [float(v) for v in metres_to_degrees(np.linalg.norm(p_est - p_true, axis=1), where[0])],
+            "error_after_deg": [float(v) for v in metres_to_degrees(np.linalg.norm(c.apply(p_est) - p_true, axis=1),
+                                                                     where[0])],
+        })
+    profile = Profile(user, correction, targets.display_width, targets.display_height, distance,
+                      pose[1] if pose is not None else 0.0, tuple(extra))
     report = {
-        "targets": len(targets.targets), "targets_used": len(est), "frames": samples.frames,
-        "frames_without_gaze": samples.lost, "viewer_distance_m": distance, "model": correction.model.value,
+        "targets": len(rest.targets), "targets_used": len(est), "frames": samples.frames,
+        "frames_without_gaze": samples.lost, "viewer_distance_m": distance, "yaw_deg": profile.yaw_deg,
+        "model": correction.model.value,
         "error_before_deg": [float(v) for v in metres_to_degrees(before, distance)],
         "error_after_deg": [float(v) for v in metres_to_degrees(after, distance)],
         "fit_rms_deg": float(metres_to_degrees(correction.fit_rms_m, distance)),
         "loo_rms_deg": float(metres_to_degrees(correction.loo_rms_m, distance)),
-        "estimated": est.tolist(), "true": true.tolist(),
+        "estimated": est.tolist(), "true": true.tolist(), "poses": pose_reports,
     }
     return profile, report
 
@@ -187,12 +253,18 @@ def live(args: argparse.Namespace, layout: SessionLayout, site: Site, camera: Ca
             eye_room = centre + rot @ eye
             samples = Collector()
             end_s = max(t.end_s for t in targets.targets)
+            announced = {""}
             start = clock()
+            print("look at each red dot until it moves")
             while not window.closed:
                 t_s = (clock() - start) / 1e9
                 if t_s >= end_s:
                     break
                 current = next((tg for tg in targets.targets if tg.start_s <= t_s < tg.end_s), None)
+                coming = next((tg for tg in targets.targets if tg.end_s > t_s), None)
+                if coming is not None and coming.pose not in announced:
+                    announced.add(coming.pose)
+                    print(f"now {POSE_INSTRUCTIONS.get(coming.pose, 'hold your head in pose ' + repr(coming.pose))}")
                 items = []
                 if current is not None:
                     # on the screen plane, so it lands on the same pixel from any eye position
@@ -216,8 +288,13 @@ def _run(argv: Sequence[str] | None) -> int:
     layout = load_layout(args.layout)
     site = layout.site(args.site)
     display = site.display
+    poses = tuple(p.strip() for p in args.poses.split(",") if p.strip())
+    try:
+        grid = with_poses(standard_grid(display.width, display.height, dwell_s=args.dwell, settle_s=args.settle),
+                          poses)
+    except ValueError as exc:
+        raise Fatal(f"--poses: {exc}") from None
     if args.write_targets:
-        grid = standard_grid(display.width, display.height, dwell_s=args.dwell, settle_s=args.settle)
         save_targets(args.write_targets, grid)
         print(f"wrote {args.write_targets}: {len(grid.targets)} targets, {args.dwell:g} s each")
         return 0
@@ -234,7 +311,7 @@ def _run(argv: Sequence[str] | None) -> int:
     if args.video:
         targets = load_targets(args.targets)
     else:
-        targets = standard_grid(display.width, display.height, dwell_s=args.dwell, settle_s=args.settle)
+        targets = grid
     if abs(targets.display_width - display.width) > 1e-3 or abs(targets.display_height - display.height) > 1e-3:
         log.warning("the target list is for a %.3f × %.3f m display; site %s's is %.3f × %.3f m",
                     targets.display_width, targets.display_height, site.id, display.width, display.height)
@@ -252,6 +329,10 @@ def _run(argv: Sequence[str] | None) -> int:
     print(f"wrote {out}: {profile.correction.model.value} correction from {report['targets_used']} targets; "
           f"median error {before:.1f}° → {after:.1f}° (leave-one-out {report['loo_rms_deg']:.1f}° RMS) "
           f"at {profile.viewer_distance:.2f} m")
+    for pose in report["poses"]:  # type: ignore[attr-defined]
+        print(f"  pose {pose['pose']}: {pose['model']} correction from {pose['targets_used']} targets at "
+              f"{pose['distance_m']:.2f} m, head turned {pose['yaw_deg']:+.0f}°; median error "
+              f"{np.median(pose['error_before_deg']):.1f}° → {np.median(pose['error_after_deg']):.1f}°")
     return 0
 
 

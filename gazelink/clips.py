@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Iterator, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -80,20 +80,30 @@ def fixations(site: Site, eye_display: Sequence[float], points: Sequence[Sequenc
 
 
 def calibration_clip(site: Site, targets: TargetList, fps: float, eye_display: Sequence[float], *,
-                     yaw_deg: float = 0.0, lighting: Lighting = Lighting(), noise_seed: int = 0) -> list[Shot]:
+                     yaw_deg: float = 0.0, lighting: Lighting = Lighting(), noise_seed: int = 0,
+                     poses: Mapping[str, tuple[Sequence[float], float]] | None = None) -> list[Shot]:
     """The participant follows a calibration target list: looks at each target from its start
-    (after a 2-frame saccade from the previous one) to its end."""
+    (after a 2-frame saccade from the previous one) to its end. `poses` gives the eye position
+    and head yaw held for each pose label of the targets (`CalibrationTarget.pose`; the rest
+    pose "" is `eye_display` and `yaw_deg`); between targets the participant keeps looking at
+    the last one, in the pose of the next."""
+    where = {"": (tuple(eye_display), yaw_deg), **(poses or {})}
     end = max(t.end_s for t in targets.targets)
     n = int(math.ceil(end * fps))
     out = []
     prev = targets.targets[0]
     for i in range(n):
         t = i / fps
-        current = next((tg for tg in targets.targets if tg.start_s <= t < tg.end_s), prev)
-        shown = current if (t - current.start_s) * fps >= 2 or current is prev else prev
-        prev = current
+        current = next((tg for tg in targets.targets if tg.start_s <= t < tg.end_s), None)
+        upcoming = current or next((tg for tg in targets.targets if tg.start_s > t), prev)
+        if current is None:
+            shown = prev
+        else:
+            shown = current if (t - current.start_s) * fps >= 2 or current is prev else prev
+            prev = current
+        eye, yaw = where[upcoming.pose]
         light = Lighting(**{**asdict(lighting), "seed": noise_seed + i})
-        out.append(look_at_screen(site, eye_display, (shown.x, shown.y), yaw_deg=yaw_deg, lighting=light,
+        out.append(look_at_screen(site, eye, (shown.x, shown.y), yaw_deg=yaw, lighting=light,
                                   label="calibration"))
     return out
 

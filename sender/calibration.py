@@ -24,10 +24,14 @@ Files (TOML, read with `tomllib`):
       y = 0.136
       start_s = 0.0
       end_s = 2.0
+      pose = "left"            # optional: the head pose held for this target ("" the rest pose)
 
 - a **profile** — one user's fitted correction (`format = "gazelink-calibration"`, `version`,
-  `user`, display size, viewer distance, `[correction]` with model, scale, ridge, coefficients and
-  its fit and leave-one-out errors).
+  `user`, display size, viewer distance and head yaw, `[correction]` with model, scale, ridge,
+  coefficients and its fit and leave-one-out errors), and (version 2) one `[[pose]]` table per
+  further head pose calibrated (`label`, `distance`, `yaw_deg`, `[pose.correction]`); the
+  estimator blends the corrections by how near the current pose is to each (`Profile.apply_at`).
+  Version 1 files (no pose tables) are read too.
 
 A missing, unreadable or damaged file raises `ProfileError` / `TargetListError`, whose message
 starts with the file name.
@@ -47,7 +51,9 @@ from typing import Any
 import numpy as np
 
 PROFILE_FORMAT = "gazelink-calibration"
-PROFILE_VERSION = 1
+PROFILE_VERSION = 2
+#: Version 1 has no head pose of its own (facing the screen) and no [[pose]] corrections.
+READABLE_PROFILE_VERSIONS = (1, 2)
 TARGETS_FORMAT = "gazelink-targets"
 TARGETS_VERSION = 1
 #: A more complex model is chosen only if its leave-one-out RMS is below this fraction of the
@@ -63,6 +69,8 @@ USER_PATTERN = re.compile(r"[^\x00-\x1f\x7f]{1,64}")
 #: facing the screen (this many degrees).
 POSE_FADE_DISTANCE_M = 0.3
 POSE_FADE_TURN_DEG = 20.0
+#: Keeps the inverse-square interpolation between calibrated poses finite at a pose (q² units).
+POSE_BLEND_SOFTENING = 0.05
 
 
 class CalibrationError(ValueError):
@@ -205,6 +213,9 @@ class CalibrationTarget:
     y: float
     start_s: float = 0.0
     end_s: float = 0.0
+    #: Which head pose the user holds for this target ("" the rest pose; others, e.g. "left",
+    #: each get their own correction, applied near the pose measured while they were shown).
+    pose: str = ""
 
 
 @dataclass(frozen=True)
@@ -220,6 +231,15 @@ class TargetList:
 
     def points(self) -> np.ndarray:
         return np.array([(t.x, t.y) for t in self.targets], np.float64).reshape(-1, 2)
+
+    def poses(self) -> tuple[str, ...]:
+        """The pose labels, in order of first appearance (the rest pose, "", first if present)."""
+        seen = list(dict.fromkeys(t.pose for t in self.targets))
+        return tuple(sorted(seen, key=lambda p: p != ""))
+
+    def subset(self, pose: str) -> TargetList:
+        return TargetList(self.display_width, self.display_height,
+                          tuple(t for t in self.targets if t.pose == pose), self.settle_s)
 
 
 def standard_grid(display_width: float, display_height: float, margin: float = 0.1,
@@ -238,6 +258,37 @@ def standard_grid(display_width: float, display_height: float, margin: float = 0
             k = len(targets)
             targets.append(CalibrationTarget(float(x), float(y), k * dwell_s, (k + 1) * dwell_s))
     return TargetList(display_width, display_height, tuple(targets), settle_s)
+
+
+#: The head poses `with_poses` adds after the grid, and what the user is asked to do for each.
+POSE_INSTRUCTIONS = {
+    "left": "turn your head to your left (about 25°) and keep following the dots with your eyes",
+    "right": "turn your head to your right (about 25°) and keep following the dots with your eyes",
+    "near": "lean in, closer to the screen (about 50 cm)",
+    "far": "lean back, farther from the screen (about 1 m)",
+}
+
+
+def with_poses(grid: TargetList, poses: tuple[str, ...], pause_s: float = 2.0,
+               dwell_s: float | None = None) -> TargetList:
+    """`grid` followed, for each pose label, by a pause of `pause_s` (to take the pose) and five
+    targets — the centre and the grid's four corners — held in that pose."""
+    targets = list(grid.targets)
+    if not targets:
+        raise ValueError("the grid has no targets")
+    dwell = dwell_s if dwell_s is not None else targets[0].end_s - targets[0].start_s
+    xs = [t.x for t in grid.targets]
+    ys = [t.y for t in grid.targets]
+    points = [(0.0, 0.0), (min(xs), max(ys)), (max(xs), max(ys)), (min(xs), min(ys)), (max(xs), min(ys))]
+    t = max(tg.end_s for tg in targets)
+    for pose in poses:
+        if not pose or pose != pose.strip() or len(pose) > 32:
+            raise ValueError(f"pose label {pose!r}: 1 to 32 characters, no surrounding spaces")
+        t += pause_s
+        for x, y in points:
+            targets.append(CalibrationTarget(float(x), float(y), t, t + dwell, pose))
+            t += dwell
+    return TargetList(grid.display_width, grid.display_height, tuple(targets), grid.settle_s)
 
 
 def pairs_from_samples(targets: TargetList, t_ns: np.ndarray, points: np.ndarray,
@@ -323,6 +374,8 @@ def targets_to_text(targets: TargetList) -> str:
     for t in targets.targets:
         lines += ["", "[[target]]", f"x = {_toml_float(t.x)}", f"y = {_toml_float(t.y)}",
                   f"start_s = {_toml_float(t.start_s)}", f"end_s = {_toml_float(t.end_s)}"]
+        if t.pose:
+            lines.append(f"pose = {_toml_str(t.pose)}")
     return "\n".join(lines) + "\n"
 
 
@@ -347,7 +400,10 @@ def parse_targets(text: str, source: str = "<targets>") -> TargetList:
                 end = _num(item, "end_s", start, 1e6)
             except ValueError as exc:
                 raise ValueError(f"target[{i}].{exc}") from None
-            targets.append(CalibrationTarget(x, y, start, end))
+            pose = item.get("pose", "")
+            if not isinstance(pose, str) or len(pose) > 32 or not (pose == "" or USER_PATTERN.fullmatch(pose)):
+                raise ValueError(f"target[{i}].pose: expected a label of up to 32 characters, got {pose!r}")
+            targets.append(CalibrationTarget(x, y, start, end, pose))
     except ValueError as exc:
         raise TargetListError(f"{source}: {exc}") from None
     return TargetList(width, height, tuple(targets), settle)
@@ -362,6 +418,18 @@ def save_targets(path: str | Path, targets: TargetList) -> None:
 
 
 @dataclass(frozen=True)
+class PoseCorrection:
+    """A correction fitted with the head held in another pose (`CalibrationTarget.pose`)."""
+
+    label: str
+    #: The eyes' distance from the screen and the head's signed turn from facing it (degrees,
+    #: sender.estimator.head_yaw_deg), medians over that pose's targets.
+    distance: float
+    yaw_deg: float
+    correction: Correction
+
+
+@dataclass(frozen=True)
 class Profile:
     user: str
     correction: Correction
@@ -369,6 +437,10 @@ class Profile:
     display_height: float
     #: The viewer's distance from the screen when calibrated (for errors in degrees).
     viewer_distance: float = 0.65
+    #: The head's signed turn from facing the screen when `correction` was fitted.
+    yaw_deg: float = 0.0
+    #: Corrections fitted in other head poses.
+    poses: tuple[PoseCorrection, ...] = ()
 
     def __post_init__(self) -> None:
         if not USER_PATTERN.fullmatch(self.user):
@@ -377,31 +449,43 @@ class Profile:
     def apply(self, points: np.ndarray) -> np.ndarray:
         return self.correction.apply(points)
 
-    def pose_weight(self, distance_m: float, turn_deg: float) -> float:
-        """How much of the correction applies with the eyes `distance_m` from the screen and the
-        head turned `turn_deg` away from facing it: 1 at the calibration pose, fading away."""
-        dd = (distance_m - self.viewer_distance) / POSE_FADE_DISTANCE_M
-        dt = turn_deg / POSE_FADE_TURN_DEG
-        return math.exp(-(dd * dd + dt * dt))
+    def _entries(self) -> list[tuple[float, float, Correction]]:
+        return [(self.viewer_distance, self.yaw_deg, self.correction)] + \
+            [(p.distance, p.yaw_deg, p.correction) for p in self.poses]
 
-    def apply_at(self, points: np.ndarray, distance_m: float, turn_deg: float) -> np.ndarray:
-        """Corrected point(s), the correction weighted by `pose_weight`."""
+    @staticmethod
+    def _q2(d0: float, y0: float, distance_m: float, yaw_deg: float) -> float:
+        dd = (distance_m - d0) / POSE_FADE_DISTANCE_M
+        dt = (yaw_deg - y0) / POSE_FADE_TURN_DEG
+        return dd * dd + dt * dt
+
+    def pose_weight(self, distance_m: float, yaw_deg: float) -> float:
+        """How much of the main correction applies with the eyes `distance_m` from the screen and
+        the head turned `yaw_deg` from facing it, were it the only one: 1 at its calibration pose,
+        fading away (a Gaussian of POSE_FADE_DISTANCE_M and POSE_FADE_TURN_DEG)."""
+        return math.exp(-self._q2(self.viewer_distance, self.yaw_deg, distance_m, yaw_deg))
+
+    def apply_at(self, points: np.ndarray, distance_m: float, yaw_deg: float) -> np.ndarray:
+        """Corrected point(s) in this pose. With one calibrated pose, its correction times
+        `pose_weight`. With several, their corrections are interpolated — inverse-square
+        weights in the pose distance q (POSE_FADE units), so at a calibrated pose its own
+        correction rules and half-way between two they share — and the result fades like a
+        Gaussian in the distance to the nearest calibrated pose."""
         p = np.asarray(points, np.float64)
-        return p + self.pose_weight(distance_m, turn_deg) * (self.correction.apply(p) - p)
+        entries = self._entries()
+        q2 = [self._q2(d0, y0, distance_m, yaw_deg) for d0, y0, _ in entries]
+        strength = math.exp(-min(q2))
+        if strength <= 1e-9:
+            return p
+        weights = [1.0 / (q + POSE_BLEND_SOFTENING) ** 2 for q in q2]
+        total = sum(w * (c.apply(p) - p) for w, (_, _, c) in zip(weights, entries, strict=True))
+        return p + strength * total / sum(weights)
 
 
-def profile_to_text(profile: Profile) -> str:
-    c = profile.correction
+def _correction_to_lines(c: Correction, table: str) -> list[str]:
     coef = ", ".join(f"[{_toml_float(a)}, {_toml_float(b)}]" for a, b in c.coefficients)
-    return "\n".join([
-        f"format = {_toml_str(PROFILE_FORMAT)}",
-        f"version = {PROFILE_VERSION}",
-        f"user = {_toml_str(profile.user)}",
-        f"display_width = {_toml_float(profile.display_width)}",
-        f"display_height = {_toml_float(profile.display_height)}",
-        f"viewer_distance = {_toml_float(profile.viewer_distance)}",
-        "",
-        "[correction]",
+    return [
+        f"[{table}]",
         f"model = {_toml_str(c.model.value)}",
         f"scale = [{_toml_float(c.scale[0])}, {_toml_float(c.scale[1])}]",
         f"ridge = {_toml_float(c.ridge)}",
@@ -409,7 +493,24 @@ def profile_to_text(profile: Profile) -> str:
         f"fit_rms_m = {_toml_float(c.fit_rms_m)}",
         f"loo_rms_m = {_toml_float(c.loo_rms_m)}",
         f"n_points = {int(c.n_points)}",
-    ]) + "\n"
+    ]
+
+
+def profile_to_text(profile: Profile) -> str:
+    lines = [
+        f"format = {_toml_str(PROFILE_FORMAT)}",
+        f"version = {PROFILE_VERSION}",
+        f"user = {_toml_str(profile.user)}",
+        f"display_width = {_toml_float(profile.display_width)}",
+        f"display_height = {_toml_float(profile.display_height)}",
+        f"viewer_distance = {_toml_float(profile.viewer_distance)}",
+        f"yaw_deg = {_toml_float(profile.yaw_deg)}",
+        "",
+    ] + _correction_to_lines(profile.correction, "correction")
+    for pose in profile.poses:
+        lines += ["", "[[pose]]", f"label = {_toml_str(pose.label)}", f"distance = {_toml_float(pose.distance)}",
+                  f"yaw_deg = {_toml_float(pose.yaw_deg)}"] + _correction_to_lines(pose.correction, "pose.correction")
+    return "\n".join(lines) + "\n"
 
 
 def _correction_from(table: Any) -> Correction:
@@ -437,16 +538,39 @@ def _correction_from(table: Any) -> Correction:
                       n_points=n_points, **extra)
 
 
+def _poses_from(items: Any) -> tuple[PoseCorrection, ...]:
+    if items is None:
+        return ()
+    if not isinstance(items, list):
+        raise ValueError("pose: expected [[pose]] tables")
+    out = []
+    for i, item in enumerate(items):
+        if not isinstance(item, dict):
+            raise ValueError(f"pose[{i}]: expected a table")
+        label = item.get("label")
+        if not isinstance(label, str) or not 1 <= len(label) <= 32 or not USER_PATTERN.fullmatch(label):
+            raise ValueError(f"pose[{i}].label: expected a label of 1 to 32 characters, got {label!r}")
+        try:
+            out.append(PoseCorrection(label, _num(item, "distance", 0.1, 10.0), _num(item, "yaw_deg", -90.0, 90.0),
+                                      _correction_from(item.get("correction"))))
+        except ValueError as exc:
+            raise ValueError(f"pose[{i}].{exc}") from None
+    return tuple(out)
+
+
 def parse_profile(text: str, source: str = "<profile>") -> Profile:
     doc = _parse_toml(text, source, ProfileError)
     try:
-        _header(doc, PROFILE_FORMAT, PROFILE_VERSION)
+        version = doc.get("version")
+        _header(doc, PROFILE_FORMAT, version if version in READABLE_PROFILE_VERSIONS else PROFILE_VERSION)
         user = doc.get("user")
         if not isinstance(user, str) or not USER_PATTERN.fullmatch(user):
             raise ValueError(f"user: expected a name of 1 to 64 characters, got {user!r}")
         return Profile(user, _correction_from(doc.get("correction")),
                        _num(doc, "display_width", 0.05, 10.0), _num(doc, "display_height", 0.05, 10.0),
-                       _num(doc, "viewer_distance", 0.1, 10.0) if "viewer_distance" in doc else 0.65)
+                       _num(doc, "viewer_distance", 0.1, 10.0) if "viewer_distance" in doc else 0.65,
+                       _num(doc, "yaw_deg", -90.0, 90.0) if "yaw_deg" in doc else 0.0,
+                       _poses_from(doc.get("pose")))
     except ValueError as exc:
         raise ProfileError(f"{source}: {exc}") from None
 

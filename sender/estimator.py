@@ -34,7 +34,7 @@ from sender.camera_config import CameraConfig
 from sender.capture import HidSample
 from sender.fixation import FixationParams, FixationTracker
 from sender.gaze import EyeModel, Ray, combined_ray, eye_rays, plausible_eye, ray_through, screen_hit
-from sender.head_pose import HeadEstimate, HeadPoseEstimator, PoseParams
+from sender.head_pose import HeadEstimate, HeadPoseEstimator, PoseParams, head_yaw_deg
 from sender.landmarks import (LEFT_EYE_CORNERS, RIGHT_EYE_CORNERS, Detection, Face, Landmarker, LandmarkEstimate,
                               Stage)
 from sender.lids import FACE_MESH_EYES, IRIS_CONTOUR, EyeContour, LidEstimator, LidParams, contour_from_landmarks
@@ -131,15 +131,9 @@ def calibrated_direction(profile: Profile | None, eye_display: np.ndarray, raw_p
     """The gaze direction from the eyes (display frame) through the user's calibration-corrected
     on-screen point (through the raw point without a profile). Given the head's rotation in the
     display frame, the correction is weighted by how near the head is to the calibration pose
-    (`Profile.pose_weight`: the eyes' distance from the screen, the head's turn from facing it)."""
+    (`Profile.apply_at`: the eyes' distance from the screen, the head's signed turn from facing it)."""
     p = corrected_point(profile, eye_display, raw_point, head_rotation_display)
     return ray_through(eye_display, np.array([p[0], p[1], 0.0])).direction
-
-
-def head_turn_deg(head_rotation_display: np.ndarray) -> float:
-    """The angle between the head's forward (+z) and facing the screen (−z of the display)."""
-    c = -float(np.asarray(head_rotation_display, np.float64)[2, 2])
-    return math.degrees(math.acos(max(-1.0, min(1.0, c))))
 
 
 def corrected_point(profile: Profile | None, eye_display: np.ndarray, raw_point: tuple[float, float],
@@ -150,7 +144,7 @@ def corrected_point(profile: Profile | None, eye_display: np.ndarray, raw_point:
         return p
     if head_rotation_display is None:
         return profile.apply(p)
-    return profile.apply_at(p, float(np.asarray(eye_display)[2]), head_turn_deg(head_rotation_display))
+    return profile.apply_at(p, float(np.asarray(eye_display)[2]), head_yaw_deg(head_rotation_display))
 
 
 def _tiles(width: int, height: int) -> list[tuple[int, int, int, int]]:

@@ -201,3 +201,10 @@ class HeadPoseEstimator:
         d_rot = c_rot @ cam.rotation
         centre, rot = self._display_in_room
         return HeadEstimate(cam, Pose(d_pos, d_rot), Pose(centre + rot @ d_pos, rot @ d_rot))
+
+
+def head_yaw_deg(head_rotation_display: np.ndarray) -> float:
+    """The head's signed turn from facing the screen, about the vertical: positive when its
+    forward (+z) turns towards the display's +x (the viewer's right, looking at the screen)."""
+    r = np.asarray(head_rotation_display, np.float64)
+    return math.degrees(math.atan2(float(r[0, 2]), -float(r[2, 2])))

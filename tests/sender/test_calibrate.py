@@ -134,3 +134,55 @@ def test_live_calibration_shows_targets_in_a_window(recording, layout_file, tmp_
         return
     assert run.returncode == 0, run.stderr
     assert load_profile(profile).correction.n_points >= 3
+
+
+def test_each_further_pose_gets_its_own_correction_at_the_pose_measured():
+    """fit_profile on samples of a user whose estimate is off by a different offset in each head
+    pose: the rest pose's correction, and one per further pose at its measured distance and yaw."""
+    from types import SimpleNamespace
+
+    from gazelink.calibrate import Collector, fit_profile
+    from sender.calibration import with_poses
+
+    targets = with_poses(standard_grid(0.60, 0.34, dwell_s=0.5, settle_s=0.1), ("left", "far"), pause_s=0.3)
+    from protocol.layout import load_layout
+
+    site = load_layout().site(SITE)
+    poses = {"": ((0.65, 0.0), (0.01, -0.005)), "left": ((0.66, 24.0), (-0.03, 0.0)), "far": ((1.0, 0.0), (0.0, 0.03))}
+    samples = Collector()
+    for i in range(int(max(t.end_s for t in targets.targets) * FPS)):
+        t = i / FPS
+        shown = next((tg for tg in targets.targets if tg.start_s <= t < tg.end_s), None)
+        upcoming = shown or next(tg for tg in targets.targets if tg.start_s > t)
+        (distance, yaw), (dx, dy) = poses[upcoming.pose]
+        a = np.radians(yaw)  # head → display, turned by the yaw the estimator measures
+        rot = np.array([[-np.cos(a), 0.0, np.sin(a)], [0.0, 1.0, 0.0], [-np.sin(a), 0.0, -np.cos(a)]])
+        head = SimpleNamespace(display=SimpleNamespace(position=np.array([0.0, 0.03, distance]), rotation=rot))
+        raw = None if shown is None else (shown.x - dx, shown.y - dy)  # the estimate is off by -offset
+        samples.add(int(t * 1e9), SimpleNamespace(screen_raw=raw, head_estimate=head))
+    profile, report = fit_profile(targets, samples, 0, "ann", site)
+    assert profile.viewer_distance == pytest.approx(0.65) and profile.yaw_deg == pytest.approx(0.0, abs=1e-6)
+    assert [p.label for p in profile.poses] == ["left", "far"]
+    left, far = profile.poses
+    assert (left.distance, left.yaw_deg) == (pytest.approx(0.66), pytest.approx(24.0))
+    assert (far.distance, far.yaw_deg) == (pytest.approx(1.0), pytest.approx(0.0, abs=1e-6))
+    probe = np.array([0.1, 0.05])
+    np.testing.assert_allclose(profile.correction.apply(probe) - probe, (0.01, -0.005), atol=1e-9)
+    np.testing.assert_allclose(left.correction.apply(probe) - probe, (-0.03, 0.0), atol=1e-9)
+    np.testing.assert_allclose(far.correction.apply(probe) - probe, (0.0, 0.03), atol=1e-9)
+    assert [p["pose"] for p in report["poses"]] == ["left", "far"]
+    assert all(max(p["error_after_deg"]) < 1e-6 for p in report["poses"])
+
+
+def test_a_scripted_multi_pose_calibration_holds_each_pose_for_its_targets(layout):  # noqa: F811
+    from sender.calibration import with_poses
+
+    targets = with_poses(standard_grid(0.60, 0.34, dwell_s=0.5, settle_s=0.1), ("left",), pause_s=0.3)
+    shots = clips.calibration_clip(layout.site(SITE), targets, FPS, REST,
+                                   poses={"left": ((0.0, 0.03, 0.7), 25.0)})
+    first_left = targets.subset("left").targets[0]
+    for i, shot in enumerate(shots):
+        t = i / FPS
+        in_left = t >= first_left.start_s - 0.3  # the pause before a pose is spent taking it
+        assert shot.yaw_deg == (25.0 if in_left else 0.0)
+        assert shot.eye_display == ((0.0, 0.03, 0.7) if in_left else tuple(REST))

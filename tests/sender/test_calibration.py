@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 
 from protocol.layout import load_layout
-from sender.calibration import (CalibrationError, CalibrationTarget, Correction, Model, Profile, ProfileError,
+from sender.calibration import (POSE_INSTRUCTIONS, CalibrationError, CalibrationTarget, Correction, Model,
+                                PoseCorrection, Profile, ProfileError, parse_targets, with_poses,
                                 TargetList, TargetListError, fit_correction, identity, load_profile, load_targets,
                                 metres_to_degrees, pairs_from_samples, parse_profile, profile_to_text,
                                 save_profile, save_targets, standard_grid, targets_to_text)
@@ -156,7 +157,7 @@ GOOD = profile_to_text(Profile("ann", fit_correction(affine_distortion(standard_
 @pytest.mark.parametrize("damage, message", [
     (lambda s: s[: len(s) // 2] + "[[[", "not valid TOML"),
     (lambda s: s.replace('"gazelink-calibration"', '"something-else"'), "format"),
-    (lambda s: s.replace("version = 1", "version = 2"), "version 2 is not supported"),
+    (lambda s: s.replace("version = 2", "version = 3"), "version 3 is not supported"),
     (lambda s: s.replace('model = "affine"', 'model = "spline"'), "correction.model"),
     (lambda s: s.replace('model = "affine"', 'model = "poly2"'), "correction.coefficients"),
     (lambda s: s.replace("display_width = ", "display_width = nan #"), "display_width"),
@@ -201,3 +202,67 @@ def test_the_correction_applies_in_full_at_the_calibration_pose_and_fades_away_f
     w = profile.pose_weight(D + 0.3, 20.0)
     np.testing.assert_allclose(half_way, probe + w * (profile.apply(probe) - probe))
     np.testing.assert_allclose(profile.apply_at(probe, D + 2.0, 60.0), probe, atol=1e-9)
+
+
+def offset(dx: float, dy: float) -> Correction:
+    return Correction(Model.OFFSET, ((dx, dy),), SCALE)
+
+
+def test_further_poses_follow_the_grid_five_targets_each_after_a_pause():
+    grid = standard_grid(W, H, dwell_s=2.0)
+    full = with_poses(grid, ("left", "near"), pause_s=3.0)
+    assert full.targets[:9] == grid.targets and full.poses() == ("", "left", "near")
+    left = full.subset("left").targets
+    assert len(left) == 5 and all(t.pose == "left" for t in left)
+    assert left[0].start_s == pytest.approx(grid.targets[-1].end_s + 3.0)
+    assert (left[0].x, left[0].y) == (0.0, 0.0)
+    assert {(t.x, t.y) for t in left[1:]} == {(g.x, g.y) for g in (grid.targets[i] for i in (0, 2, 6, 8))}
+    assert full.subset("near").targets[0].start_s == pytest.approx(left[-1].end_s + 3.0)
+    assert set(POSE_INSTRUCTIONS) == {"left", "right", "near", "far"}
+    with pytest.raises(ValueError):
+        with_poses(grid, (" left",))
+    # the labels survive the file
+    assert parse_targets(targets_to_text(full)) == full
+
+
+def test_a_bad_pose_label_in_a_target_list_is_refused():
+    text = targets_to_text(with_poses(standard_grid(W, H), ("left",))).replace('pose = "left"', "pose = 3", 1)
+    with pytest.raises(TargetListError, match=r"target\[9\]\.pose"):
+        parse_targets(text, "t.toml")
+
+
+def test_profiles_with_several_poses_round_trip_and_version_1_still_reads(tmp_path):
+    profile = Profile("ann", offset(0.01, -0.02), W, H, 0.65, 2.0,
+                      (PoseCorrection("left", 0.66, 25.0, offset(-0.03, 0.0)),
+                       PoseCorrection("far", 1.0, 0.0, offset(0.0, 0.04))))
+    path = tmp_path / "ann.toml"
+    save_profile(path, profile)
+    assert load_profile(path) == profile
+    v1 = "\n".join(line for line in profile_to_text(Profile("ann", offset(0.01, -0.02), W, H, 0.65)).splitlines()
+                   if not line.startswith("yaw_deg")).replace("version = 2", "version = 1")
+    old = parse_profile(v1)
+    assert old.poses == () and old.yaw_deg == 0.0 and old.correction == offset(0.01, -0.02)
+    bad = profile_to_text(profile).replace("yaw_deg = 25.0", "yaw_deg = 125.0")
+    with pytest.raises(ProfileError, match=r"pose\[0\]\.yaw_deg"):
+        parse_profile(bad, "ann.toml")
+
+
+def test_several_poses_each_rule_at_their_own_and_blend_between():
+    rest, left, far = offset(0.01, 0.0), offset(-0.03, 0.0), offset(0.0, 0.04)
+    profile = Profile("ann", rest, W, H, 0.65, 0.0,
+                      (PoseCorrection("left", 0.65, 25.0, left), PoseCorrection("far", 1.0, 0.0, far)))
+    p = np.array([0.05, -0.02])
+
+    def shift(distance: float, yaw: float) -> np.ndarray:
+        return profile.apply_at(p, distance, yaw) - p
+
+    np.testing.assert_allclose(shift(0.65, 0.0), (0.01, 0.0), atol=5e-4)   # each pose: its own, nearly alone
+    np.testing.assert_allclose(shift(0.65, 25.0), (-0.03, 0.0), atol=5e-4)
+    np.testing.assert_allclose(shift(1.0, 0.0), (0.0, 0.04), atol=5e-4)
+    mid = shift(0.65, 12.5)  # half-way between the rest pose and "left": their mean, a little faded
+    assert mid[0] == pytest.approx(0.5 * (0.01 - 0.03) * math.exp(-(12.5 / 20.0) ** 2), abs=2e-3)
+    np.testing.assert_allclose(shift(0.65, -80.0), (0.0, 0.0), atol=1e-4)  # far from all: none
+    # one pose only: as before, its correction times pose_weight
+    single = Profile("ann", rest, W, H, 0.65)
+    w = single.pose_weight(0.75, 10.0)
+    np.testing.assert_allclose(single.apply_at(p, 0.75, 10.0) - p, (0.01 * w, 0.0))

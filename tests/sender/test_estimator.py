@@ -226,15 +226,17 @@ def test_hid_samples_go_through_the_same_room_resolution(layout):
 
 def test_the_calibration_is_weighted_by_the_head_turn_from_facing_the_screen():
     from sender.calibration import Correction, Model, Profile
-    from sender.estimator import corrected_point, head_turn_deg
+    from sender.estimator import corrected_point
+    from sender.head_pose import head_yaw_deg
 
     def facing(yaw_deg: float) -> np.ndarray:  # head → display: +z of the head towards −z, turned
         a = np.radians(180.0 + yaw_deg)
         return np.array([[np.cos(a), 0.0, np.sin(a)], [0.0, 1.0, 0.0], [-np.sin(a), 0.0, np.cos(a)]])
 
-    assert head_turn_deg(facing(0.0)) == pytest.approx(0.0, abs=1e-6)
-    assert head_turn_deg(facing(30.0)) == pytest.approx(30.0)
-    assert head_turn_deg(facing(-30.0)) == pytest.approx(30.0)
+    # signed: facing(a) turns the head's forward towards the display's −x for a > 0
+    assert head_yaw_deg(facing(0.0)) == pytest.approx(0.0, abs=1e-6)
+    assert head_yaw_deg(facing(30.0)) == pytest.approx(-30.0)
+    assert head_yaw_deg(facing(-30.0)) == pytest.approx(30.0)
     profile = Profile("ann", Correction(Model.OFFSET, ((0.01, -0.02),), (0.3, 0.17)), 0.6, 0.34, 0.65)
     eye = np.array([0.0, 0.03, 0.65])
     raw = (0.1, 0.05)
