@@ -89,6 +89,8 @@ def main(argv: list[str] | None = None) -> int:
                          "the poses of `gazelink calibrate --poses left,right,near,far`")
     ap.add_argument("--no-limbus", action="store_true",
                     help="the iris model's iris centres as they are (EstimatorConfig.limbus_refinement off)")
+    ap.add_argument("--no-mesh-reuse", action="store_true",
+                    help="run the face mesh on every frame (LandmarkConfig.mesh_reuse off)")
     ap.add_argument("--roi-hysteresis", type=float, default=LandmarkConfig().roi_hysteresis,
                     help="LandmarkConfig.roi_hysteresis (0: the face crop follows every frame)")
     ap.add_argument("--out", type=Path, default=Path("bench/results/accuracy.json"))
@@ -96,7 +98,8 @@ def main(argv: list[str] | None = None) -> int:
     t_start = time.time()
     layout, sim = sets.layout_and_sim()
     site = layout.site(sets.SITE)
-    landmarker = load_landmarker(args.backend, LandmarkConfig(roi_hysteresis=args.roi_hysteresis))
+    landmarker = load_landmarker(args.backend, LandmarkConfig(roi_hysteresis=args.roi_hysteresis,
+                                                              mesh_reuse=not args.no_mesh_reuse))
     config = EstimatorConfig(pupil_refinement=args.pupil, limbus_refinement=not args.no_limbus)
 
     def estimator(profile=None) -> GazeEstimator:
@@ -213,7 +216,7 @@ def main(argv: list[str] | None = None) -> int:
                     "cpus": os.cpu_count(), "python": platform.python_version()},
         "backend": landmarker.mesh._model.backend if hasattr(landmarker.mesh, "_model") else args.backend,
         "quick": args.quick, "calibration_poses": list(poses), "pupil_refinement": args.pupil,
-        "roi_hysteresis": args.roi_hysteresis,
+        "roi_hysteresis": args.roi_hysteresis, "mesh_reuse": not args.no_mesh_reuse,
         "limbus_refinement": not args.no_limbus, "seconds": time.time() - t_start,
         "camera": {"size": [sets.CAMERA.width, sets.CAMERA.height], "hfov_deg": sets.CAMERA.hfov_deg,
                    "pitch_deg": sets.CAMERA.pitch_deg},

@@ -108,10 +108,12 @@ class LandmarkConfig:
     #: those moves feeds them back (bench: the eyeball-centre jitter of a still head at the rest
     #: pose 0.40 → 0.26 px across). 0 always takes the new crop.
     roi_hysteresis: float = 0.03
-    #: Reuse the last face-mesh run's landmarks while the face has not moved (module docstring).
-    #: Off by default: it saves the mesh on most frames of a still head, but the gaze measured
-    #: not clearly no worse (docs/sender.md, "Mesh reuse").
-    mesh_reuse: bool = False
+    #: Reuse the last face-mesh run's landmarks while the face has not moved (module docstring):
+    #: it saves the mesh on most frames of a still head (bench/bench_estimator.py: OpenVINO f32
+    #: 124 → 147 fps on a moving head, 111 → 150 fps on a still one), and the gaze measured is no
+    #: worse — better with the head still, where the reused landmarks do not follow the gaze
+    #: (docs/sender.md, "Mesh reuse").
+    mesh_reuse: bool = True
     #: Run the mesh at least every this many frames (slow turns, expressions); 1 never reuses.
     mesh_refresh_frames: int = 10
     #: The largest shift of the face (image pixels) that still counts as not moved.

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 
 import cv2
 import numpy as np
@@ -51,64 +52,69 @@ class Limbus:
     rms_px: float       # their RMS distance from the circle
 
 
-def _bilinear(grey: np.ndarray, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
-    h, w = grey.shape
-    xs = np.clip(xs, 0.0, w - 1.001)
-    ys = np.clip(ys, 0.0, h - 1.001)
-    x0, y0 = xs.astype(np.int32), ys.astype(np.int32)
-    fx, fy = xs - x0, ys - y0
-    a = grey[y0, x0] * (1 - fx) + grey[y0, x0 + 1] * fx
-    b = grey[y0 + 1, x0] * (1 - fx) + grey[y0 + 1, x0 + 1] * fx
-    return a * (1 - fy) + b * fy
-
-
 def fit_circle(points: np.ndarray) -> tuple[np.ndarray, float]:
-    """Least-squares circle (centre, radius) through (N, 2) points (the algebraic fit: linear in
-    the centre and r² − |c|²)."""
+    """Least-squares circle (centre, radius) through (N, 2) points: the algebraic (Kåsa) fit —
+    linear in the centre once the points are centred on their mean."""
     p = np.asarray(points, np.float64)
-    a = np.column_stack([2 * p, np.ones(len(p))])
-    b = (p ** 2).sum(axis=1)
-    sol, *_ = np.linalg.lstsq(a, b, rcond=None)
-    centre = sol[:2]
-    return centre, math.sqrt(max(float(sol[2] + centre @ centre), 0.0))
+    mean = p.mean(axis=0)
+    u, v = (p - mean).T
+    suu, svv, suv = float(u @ u), float(v @ v), float(u @ v)
+    uu, vv = u * u, v * v
+    bu = 0.5 * float(u @ (uu + vv))
+    bv = 0.5 * float(v @ (uu + vv))
+    det = suu * svv - suv * suv
+    if abs(det) < 1e-12:
+        raise np.linalg.LinAlgError("points on a line")
+    uc = (bu * svv - bv * suv) / det
+    vc = (bv * suu - bu * suv) / det
+    radius = math.sqrt(uc * uc + vc * vc + (suu + svv) / len(p))
+    return mean + (uc, vc), radius
 
 
-def _edges(grey: np.ndarray, centre: np.ndarray, radius: float, opening: np.ndarray | None
+@lru_cache(maxsize=1)
+def _directions() -> np.ndarray:
+    """(n, 2) unit ray directions: `RAYS` around the circle, the sides only — the lids cover the
+    iris' top and often its bottom, and a lid's edge on an up or down ray looks just like the
+    limbus."""
+    theta = np.arange(RAYS) * (2 * math.pi / RAYS)
+    theta = theta[np.abs(np.sin(theta)) <= math.sin(math.radians(SIDE_DEG))]
+    return np.column_stack([np.cos(theta), np.sin(theta)]).astype(np.float32)
+
+
+def _edges(grey: np.ndarray, centre: np.ndarray, radius: float, inside: np.ndarray | None
            ) -> tuple[np.ndarray, np.ndarray]:
     """Per ray, the sub-pixel limbus point and its edge strength (rays that found none dropped)."""
-    theta = np.arange(RAYS) * (2 * math.pi / RAYS)
-    # the sides only: the lids cover the iris' top and often its bottom, and a lid's edge on an
-    # up or down ray looks just like the limbus
-    theta = theta[np.abs(np.sin(theta)) <= math.sin(math.radians(SIDE_DEG))]
-    r = np.arange(0.5 * radius, 1.5 * radius + STEP_PX, STEP_PX)
-    dirs = np.column_stack([np.cos(theta), np.sin(theta)])
-    xs = centre[0] + dirs[:, :1] * r[None, :]
-    ys = centre[1] + dirs[:, 1:] * r[None, :]
-    profile = _bilinear(grey, xs, ys)
+    dirs = _directions()
+    n = len(dirs)
+    r = np.arange(0.5 * radius, 1.5 * radius + STEP_PX, STEP_PX, dtype=np.float32)
+    map_x = (np.float32(centre[0]) + dirs[:, :1] * r[None, :]).astype(np.float32)
+    map_y = (np.float32(centre[1]) + dirs[:, 1:] * r[None, :]).astype(np.float32)
+    profile = cv2.remap(grey, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
     # smooth along the ray over about a pixel, then the outward derivative
     k = max(int(round(1.0 / STEP_PX)), 1)
-    kernel = np.ones(k) / k
-    smooth = np.apply_along_axis(lambda v: np.convolve(v, kernel, mode="same"), 1, profile)
-    n = len(theta)
+    smooth = cv2.blur(profile, (k, 1), borderType=cv2.BORDER_REPLICATE)
     d = np.zeros_like(smooth)
-    d[:, 1:-1] = (smooth[:, 2:] - smooth[:, :-2]) / (2 * STEP_PX)
-    d[:, :k] = d[:, -k:] = 0.0
+    d[:, 1:-1] = smooth[:, 2:] - smooth[:, :-2]
+    d[:, :k] = 0.0
+    d[:, -k:] = 0.0
     best = np.argmax(d, axis=1)
-    peak = d[np.arange(n), best]
-    ok = (best > 0) & (best < len(r) - 1) & (peak > 0)
-    i = np.clip(best, 1, len(r) - 2)
-    y0, y1, y2 = d[np.arange(n), i - 1], d[np.arange(n), i], d[np.arange(n), i + 1]
+    np.clip(best, 1, len(r) - 2, out=best)
+    flat = best + np.arange(n) * d.shape[1]
+    y0, y1, y2 = d.take(flat - 1), d.take(flat), d.take(flat + 1)
     denom = y0 - 2 * y1 + y2
-    offset = np.where(np.abs(denom) > 1e-9, 0.5 * (y0 - y2) / np.where(denom == 0, 1, denom), 0.0)
-    radii = r[i] + np.clip(offset, -1.0, 1.0) * STEP_PX
+    denom[denom > -1e-9] = -1.0  # at a true peak the curvature is negative; elsewhere no step
+    radii = r.take(best) + np.clip(0.5 * (y0 - y2) / denom, -1.0, 1.0) * STEP_PX
     pts = centre + dirs * radii[:, None]
-    if opening is not None:
-        contour = np.asarray(opening, np.float32).reshape(-1, 1, 2)
-        inside = np.array([cv2.pointPolygonTest(contour, (float(x), float(y)), True) for x, y in pts])
-        ok &= inside > 0.0
+    ok = y1 > 0
+    if inside is not None:  # the eye opening as a mask of the patch
+        h, w = inside.shape
+        ix = (pts[:, 0] + 0.5).astype(np.int32)
+        iy = (pts[:, 1] + 0.5).astype(np.int32)
+        ok &= (ix >= 0) & (ix < w) & (iy >= 0) & (iy < h)
+        ok[ok] = inside[iy[ok], ix[ok]]
     if ok.any():
-        ok &= peak >= MIN_RELATIVE_EDGE * peak[ok].max()
-    return pts[ok], peak[ok]
+        ok &= y1 >= MIN_RELATIVE_EDGE * y1[ok].max()
+    return pts[ok], y1[ok]
 
 
 def refine_iris(frame: np.ndarray, guess_px: np.ndarray, radius_px: float,
@@ -128,25 +134,37 @@ def refine_iris(frame: np.ndarray, guess_px: np.ndarray, radius_px: float,
     patch = frame[y0:y0 + 2 * half + 1, x0:x0 + 2 * half + 1]
     grey = (cv2.cvtColor(patch, cv2.COLOR_BGR2GRAY) if patch.ndim == 3 else patch).astype(np.float32)
     origin = np.array([x0, y0], np.float64)
-    opening = None if opening_px is None else np.asarray(opening_px, np.float64)[:, :2] - origin
+    inside = None
+    if opening_px is not None:
+        contour = np.asarray(opening_px, np.float64)[:, :2] - origin
+        mask = np.zeros(grey.shape, np.uint8)
+        cv2.fillPoly(mask, [np.rint(contour * 16).astype(np.int32).reshape(-1, 1, 2)], 1, cv2.LINE_8, shift=4)
+        inside = mask.astype(bool)
     centre, radius = guess - origin, float(radius_px)
     pts = np.empty((0, 2))
-    for _ in range(ITERATIONS):
-        pts, _strength = _edges(grey, centre, radius, opening)
-        if len(pts) < MIN_POINTS:
-            return None
-        c, rad = fit_circle(pts)
-        resid = np.abs(np.linalg.norm(pts - c, axis=1) - rad)
-        keep = resid <= max(2.5 * float(np.median(resid)), 0.3)
-        if keep.sum() < MIN_POINTS:
-            return None
-        pts = pts[keep]
-        centre, radius = fit_circle(pts)
+    try:
+        for i in range(ITERATIONS):
+            pts, _strength = _edges(grey, centre, radius, inside)
+            if len(pts) < MIN_POINTS:
+                return None
+            c, rad = fit_circle(pts)
+            resid = np.abs(np.hypot(pts[:, 0] - c[0], pts[:, 1] - c[1]) - rad)
+            keep = resid <= max(2.5 * float(np.sort(resid)[len(resid) // 2]), 0.3)
+            if keep.sum() < MIN_POINTS:
+                return None
+            pts = pts[keep]
+            moved = fit_circle(pts)
+            step = float(np.hypot(*(moved[0] - centre)))
+            centre, radius = moved
+            if step < 0.2:  # the rays were cast from (nearly) here already
+                break
+    except np.linalg.LinAlgError:
+        return None
     if len(pts) >= ELLIPSE_POINTS:
         (ex, ey), (ea, eb), _ = cv2.fitEllipseDirect(pts.astype(np.float32).reshape(-1, 1, 2))
         if 0.4 * radius_px <= min(ea, eb) / 2 and max(ea, eb) / 2 <= 1.6 * radius_px:
             centre = np.array([ex, ey], np.float64)
-    resid = np.linalg.norm(pts - centre, axis=1) - radius
+    resid = np.hypot(pts[:, 0] - centre[0], pts[:, 1] - centre[1]) - radius
     if not (0.6 * radius_px <= radius <= 1.5 * radius_px):
         return None
     if np.linalg.norm(centre + origin - guess) > 0.5 * radius_px:

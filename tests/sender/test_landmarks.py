@@ -483,7 +483,7 @@ def test_a_black_frame_after_a_still_face_goes_through_detection(models_ort, ast
 
 
 def test_mesh_reuse_can_be_switched_off(models_ort, astronaut):
-    assert not LandmarkConfig().mesh_reuse  # off unless asked for
+    assert LandmarkConfig().mesh_reuse  # on unless switched off
     lmk, mesh = counting(models_ort, mesh_reuse=False)
     est = None
     for k in range(5):
