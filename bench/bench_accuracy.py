@@ -84,8 +84,8 @@ def main(argv: list[str] | None = None) -> int:
                     help="the correction models the calibration may choose from")
     ap.add_argument("--pupil", action="store_true",
                     help="the estimator with EstimatorConfig.pupil_refinement (sender.pupil)")
-    ap.add_argument("--calibration", choices=("rest", "poses"), default="poses",
-                    help="rest: the nine targets at the rest pose only; poses (default): then five each in "
+    ap.add_argument("--calibration", choices=("rest", "poses"), default="rest",
+                    help="rest (default, as gazelink calibrate does by default): the nine targets at the rest pose; poses: then five each in "
                          "the poses of `gazelink calibrate --poses left,right,near,far`")
     ap.add_argument("--no-limbus", action="store_true",
                     help="the iris model's iris centres as they are (EstimatorConfig.limbus_refinement off)")
