@@ -91,6 +91,8 @@ def main(argv: list[str] | None = None) -> int:
                     help="the iris model's iris centres as they are (EstimatorConfig.limbus_refinement off)")
     ap.add_argument("--no-mesh-reuse", action="store_true",
                     help="run the face mesh on every frame (LandmarkConfig.mesh_reuse off)")
+    ap.add_argument("--no-iris-reuse", action="store_true",
+                    help="run the iris model on every frame (LandmarkConfig.iris_reuse off)")
     ap.add_argument("--roi-hysteresis", type=float, default=LandmarkConfig().roi_hysteresis,
                     help="LandmarkConfig.roi_hysteresis (0: the face crop follows every frame)")
     ap.add_argument("--out", type=Path, default=Path("bench/results/accuracy.json"))
@@ -99,7 +101,8 @@ def main(argv: list[str] | None = None) -> int:
     layout, sim = sets.layout_and_sim()
     site = layout.site(sets.SITE)
     landmarker = load_landmarker(args.backend, LandmarkConfig(roi_hysteresis=args.roi_hysteresis,
-                                                              mesh_reuse=not args.no_mesh_reuse))
+                                                              mesh_reuse=not args.no_mesh_reuse,
+                                                              iris_reuse=not args.no_iris_reuse))
     config = EstimatorConfig(pupil_refinement=args.pupil, limbus_refinement=not args.no_limbus)
 
     def estimator(profile=None) -> GazeEstimator:
@@ -216,7 +219,7 @@ def main(argv: list[str] | None = None) -> int:
                     "cpus": os.cpu_count(), "python": platform.python_version()},
         "backend": landmarker.mesh._model.backend if hasattr(landmarker.mesh, "_model") else args.backend,
         "quick": args.quick, "calibration_poses": list(poses), "pupil_refinement": args.pupil,
-        "roi_hysteresis": args.roi_hysteresis, "mesh_reuse": not args.no_mesh_reuse,
+        "roi_hysteresis": args.roi_hysteresis, "mesh_reuse": not args.no_mesh_reuse, "iris_reuse": not args.no_iris_reuse,
         "limbus_refinement": not args.no_limbus, "seconds": time.time() - t_start,
         "camera": {"size": [sets.CAMERA.width, sets.CAMERA.height], "hfov_deg": sets.CAMERA.hfov_deg,
                    "pitch_deg": sets.CAMERA.pitch_deg},

@@ -22,6 +22,13 @@ still runs on every frame. The mesh runs at least every `mesh_refresh_frames` fr
 decision looks at pixels, not landmarks: the mesh's own output moves with the gaze even on a
 still head. `Face.mesh_reused` marks such frames.
 
+**Iris reuse** (`LandmarkConfig.iris_reuse`): likewise per eye, the iris model's last run is kept
+while that eye's crop is the same region and, blurred lightly, no pixel of it changed by more than
+`iris_reuse_max_diff` grey levels (a fixation on a still head), at most `iris_refresh_frames`
+frames; `Eye.age` counts the frames since it ran. A lid starting to move or the iris moving by a
+fifth of a pixel changes the crop by more, and the gaze's iris centre is refined from each frame's
+own pixels anyway (sender.limbus).
+
 Conventions (the ones the later stages rely on):
 
 - Frames are OpenCV BGR, uint8, H×W×3, as `cv2.VideoCapture` gives them, not mirrored.
@@ -125,6 +132,15 @@ class LandmarkConfig:
     reuse_max_residual: float = 4.0
     #: Side of the grey motion-check crop, pixels.
     reuse_crop: int = 64
+    #: Reuse an eye's last iris-model run while its 64×64 crop has not changed: the same crop
+    #: (moved by at most `IRIS_REUSE_MAX_MOVE` px) and, after a light blur, no pixel more than
+    #: `iris_reuse_max_diff` grey levels off (sensor noise stays under ~4 after the blur; a lid
+    #: starting to close or the iris moving 0.2 px changes its edges by more). The iris centre
+    #: the gaze uses is refined from the frame's own pixels every frame anyway (sender.limbus).
+    iris_reuse: bool = True
+    iris_reuse_max_diff: float = 6.0
+    #: Run the iris model at least every this many frames per eye; 1 never reuses.
+    iris_refresh_frames: int = 5
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.roi_hysteresis <= 0.2:
@@ -139,6 +155,8 @@ class LandmarkConfig:
             raise ValueError("reuse_max_residual must be positive")
         if not 16 <= self.reuse_crop <= 256:
             raise ValueError("reuse_crop must be in 16..256")
+        if self.iris_refresh_frames < 1 or not self.iris_reuse_max_diff > 0:
+            raise ValueError("iris_refresh_frames must be at least 1 and iris_reuse_max_diff positive")
         for name in ("min_detection_score", "min_face_score", "nms_iou"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ValueError(f"{name} must be in 0..1")
@@ -216,6 +234,15 @@ class Eye:
     contour: np.ndarray  # (71, 3); 0..15 the lids (module docstring)
     iris: np.ndarray     # (5, 3); 0 the centre, 1..4 on the boundary
     roi: Roi             # the crop it came from
+    #: Frames since the iris model last ran for this eye (0: it ran on this frame).
+    age: int = 0
+    #: The blurred grey crop of that run, what later frames are compared with.
+    crop_grey: np.ndarray | None = field(default=None, compare=False, repr=False)
+
+    @property
+    def reused(self) -> bool:
+        """The iris model did not run for this eye on this frame (its crop had not changed)."""
+        return self.age > 0
 
     @property
     def iris_center(self) -> np.ndarray:
@@ -426,10 +453,22 @@ class IrisModel:
     def __init__(self, model: InferenceModel) -> None:
         self._model = model
 
-    def eye(self, frame: np.ndarray, roi: Roi, mirror: bool) -> Eye:
-        contour, iris = self._model(_blob(roi.crop(frame, IRIS_SIZE, mirror), 0.0, 1.0))
+    def eye(self, frame: np.ndarray, roi: Roi, mirror: bool, previous: Eye | None = None,
+            max_diff: float = 0.0, max_age: int = 1) -> Eye:
+        """The iris model on the eye's crop — or `previous` again (one frame older) when its crop
+        is the same region and no pixel of it changed by more than `max_diff` grey levels after a
+        light blur, and it is younger than `max_age` frames."""
+        crop = roi.crop(frame, IRIS_SIZE, mirror)
+        grey = None
+        if max_diff > 0:
+            grey = cv2.GaussianBlur(cv2.cvtColor(crop, cv2.COLOR_BGR2GRAY).astype(np.float32), (5, 5), 1.2)
+            if previous is not None and previous.crop_grey is not None and previous.age + 1 < max_age \
+                    and _same_region(previous.roi, roi) \
+                    and float(np.max(np.abs(grey - previous.crop_grey))) <= max_diff:
+                return replace(previous, age=previous.age + 1)
+        contour, iris = self._model(_blob(crop, 0.0, 1.0))
         return Eye(self._to_image(contour, N_CONTOUR, roi, mirror),
-                   self._to_image(iris, N_IRIS, roi, mirror), roi)
+                   self._to_image(iris, N_IRIS, roi, mirror), roi, 0, grey)
 
     @staticmethod
     def _to_image(raw: np.ndarray, n: int, roi: Roi, mirror: bool) -> np.ndarray:
@@ -440,6 +479,17 @@ class IrisModel:
         out[:, :2] = roi.to_image(p[:, :2])
         out[:, 2] = p[:, 2] * roi.size
         return _frozen(out)
+
+
+#: An eye crop counts as the same region when it moved by at most this (image pixels; its side
+#: and angle alike, relatively): the reused run's landmarks are then that far off at most.
+IRIS_REUSE_MAX_MOVE = 0.25
+
+
+def _same_region(a: Roi, b: Roi) -> bool:
+    move = IRIS_REUSE_MAX_MOVE
+    return (math.hypot(a.center[0] - b.center[0], a.center[1] - b.center[1]) <= move
+            and abs(a.size - b.size) <= move and abs(a.angle - b.angle) * a.size <= move)
 
 
 def landmarks_roi(lm: np.ndarray, scale: float) -> Roi:
@@ -572,12 +622,13 @@ class Landmarker:
         if previous is not None and previous.face is not None:
             ref = previous.face.reference
             motion = None
+            before = (previous.face.right_eye, previous.face.left_eye)
             if self.config.mesh_reuse and ref is not None \
                     and ref.age + 1 < self.config.mesh_refresh_frames:
                 motion = check_motion(frame, ref)
                 if motion.still(self.config):
-                    return LandmarkEstimate(self._reused(frame, ref, motion), Stage.TRACK)
-            face = self._face(frame, previous.face.next_roi, motion)
+                    return LandmarkEstimate(self._reused(frame, ref, motion, before), Stage.TRACK)
+            face = self._face(frame, previous.face.next_roi, motion, before)
             if face is not None:
                 return LandmarkEstimate(face, Stage.TRACK)
         detections = self.detector.detect(frame)
@@ -587,12 +638,13 @@ class Landmarker:
         return LandmarkEstimate(self._face(frame, best.roi(self.config.face_roi_scale)),
                                 Stage.DETECT, best)
 
-    def _face(self, frame: np.ndarray, roi: Roi, motion: MotionCheck | None = None) -> Face | None:
+    def _face(self, frame: np.ndarray, roi: Roi, motion: MotionCheck | None = None,
+              before: tuple[Eye | None, Eye | None] = (None, None)) -> Face | None:
         lm, score = self.mesh.landmarks(frame, roi)
         if score < self.config.min_face_score:
             return None
         cfg = self.config
-        eyes = self._eyes(frame, lm)
+        eyes = self._eyes(frame, lm, before)
         own = landmarks_roi(lm, cfg.face_roi_scale)
         next_roi = settled_roi(roi, own, cfg.roi_hysteresis)
         # Only a run on a settled crop is reused: the mesh's output depends on its crop, and a
@@ -602,17 +654,21 @@ class Landmarker:
                if cfg.mesh_reuse and settled_roi(roi, own, REUSE_SETTLED) is roi else None)
         return Face(_frozen(lm), score, roi, next_roi, eyes[0], eyes[1], False, ref, motion)
 
-    def _reused(self, frame: np.ndarray, ref: MeshReference, motion: MotionCheck) -> Face:
+    def _reused(self, frame: np.ndarray, ref: MeshReference, motion: MotionCheck,
+                before: tuple[Eye | None, Eye | None] = (None, None)) -> Face:
         """The reference's landmarks moved by the measured shift, the irises found anew."""
         lm = np.array(ref.landmarks, np.float64)
         lm[:, 0] += motion.shift[0]
         lm[:, 1] += motion.shift[1]
-        eyes = self._eyes(frame, lm)
+        eyes = self._eyes(frame, lm, before)
         return Face(_frozen(lm), ref.score, ref.mesh_roi, ref.next_roi, eyes[0], eyes[1], True,
                     replace(ref, age=ref.age + 1), motion)
 
-    def _eyes(self, frame: np.ndarray, lm: np.ndarray) -> list[Eye | None]:
+    def _eyes(self, frame: np.ndarray, lm: np.ndarray,
+              before: tuple[Eye | None, Eye | None] = (None, None)) -> list[Eye | None]:
+        """(right, left) eyes; `before`: the previous frame's, which may be reused (iris_reuse)."""
         cfg = self.config
+        diff = cfg.iris_reuse_max_diff if cfg.iris_reuse else 0.0
         eyes: list[Eye | None] = [None, None]
         if cfg.iris:
             for i, (corners, lids, mirror) in enumerate(
@@ -621,7 +677,8 @@ class Landmarker:
                 if cfg.iris_skip_openness > 0 and \
                         _openness(lm, corners, lids) < cfg.iris_skip_openness:
                     continue
-                eyes[i] = self.iris.eye(frame, eye_roi(lm, corners, cfg.eye_roi_scale), mirror)
+                eyes[i] = self.iris.eye(frame, eye_roi(lm, corners, cfg.eye_roi_scale), mirror, before[i], diff,
+                                        cfg.iris_refresh_frames)
         return eyes
 
 

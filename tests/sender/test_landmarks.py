@@ -510,3 +510,76 @@ def test_the_motion_check_measures_the_shift_and_rejects_other_changes(models_or
 def test_mesh_reuse_settings_are_checked(bad):
     with pytest.raises(ValueError):
         LandmarkConfig(**bad)
+
+
+class CountingIris(IrisModel):
+    """The real iris model, counting its inference runs."""
+
+    def __init__(self, model) -> None:
+        super().__init__(model)
+        self.runs = 0
+        inner = self._model
+
+        def run(x):
+            self.runs += 1
+            return inner(x)
+
+        self._model = run
+
+
+def iris_counting(models_ort, **config) -> tuple[Landmarker, CountingIris]:
+    det, mesh, iris = models_ort
+    cfg = LandmarkConfig(**config)
+    counted = CountingIris(iris)
+    return Landmarker(FaceDetector(det, cfg), FaceMesh(mesh), counted, cfg), counted
+
+
+def test_an_unchanged_eye_reuses_its_last_iris_run_until_the_refresh(models_ort, astronaut):
+    lmk, iris = iris_counting(models_ort, iris_refresh_frames=4)
+    est = settled(lmk, astronaut)
+    ages = []
+    for k in range(8):
+        est = lmk.estimate(noisy(astronaut, 200 + k), est)
+        ages.append((est.face.right_eye.age, est.face.left_eye.age))
+    # once the crops hold still, each eye runs every 4th frame and is reused in between
+    assert ages[-4:] in ([(1, 1), (2, 2), (3, 3), (0, 0)], [(2, 2), (3, 3), (0, 0), (1, 1)],
+                         [(3, 3), (0, 0), (1, 1), (2, 2)], [(0, 0), (1, 1), (2, 2), (3, 3)])
+    reused = [e for e in (est.face.right_eye, est.face.left_eye) if e.reused]
+    for eye in reused:
+        assert eye.crop_grey is not None and eye.age > 0
+    assert near(est.face.right_eye.iris_center, RIGHT_IRIS, 1.5)
+
+
+def test_an_eye_that_changes_runs_the_iris_model_again_the_other_is_reused(models_ort, astronaut):
+    lmk, iris = iris_counting(models_ort, iris_refresh_frames=10)
+    est = settled(lmk, astronaut)
+    est = lmk.estimate(noisy(astronaut, 300), est)  # an iris run on the settled crop
+    est = lmk.estimate(noisy(astronaut, 301), est)
+    assert est.face.right_eye.reused and est.face.left_eye.reused
+    closing = noisy(astronaut, 302)
+    # the subject's right eye (the image's left) begins to close: a lid-coloured band over its top
+    x0, x1 = int(RIGHT_CORNERS[0][0]) - 2, int(RIGHT_CORNERS[1][0]) + 2
+    closing[int(RIGHT_IRIS[1]) - 6:int(RIGHT_IRIS[1]) - 2, x0:x1] = closing[int(RIGHT_IRIS[1]) - 14, x0]
+    est = lmk.estimate(closing, est)
+    assert not est.face.right_eye.reused and est.face.left_eye.reused
+    # so does the iris moving by a third of a pixel
+    moved = noisy(astronaut, 303)
+    patch = (slice(int(RIGHT_IRIS[1]) - 8, int(RIGHT_IRIS[1]) + 8), slice(int(LEFT_IRIS[0]) - 8, int(LEFT_IRIS[0]) + 8))
+    moved[patch] = shifted(astronaut, 0.35, 0.0)[patch]
+    est = lmk.estimate(moved, est)
+    assert not est.face.left_eye.reused
+
+
+def test_iris_reuse_can_be_switched_off(models_ort, astronaut):
+    assert LandmarkConfig().iris_reuse
+    lmk, iris = iris_counting(models_ort, iris_reuse=False)
+    est = settled(lmk, astronaut)
+    runs = iris.runs
+    for k in range(4):
+        est = lmk.estimate(noisy(astronaut, 400 + k), est)
+        assert not est.face.right_eye.reused and not est.face.left_eye.reused
+    assert iris.runs == runs + 8
+    with pytest.raises(ValueError):
+        LandmarkConfig(iris_refresh_frames=0)
+    with pytest.raises(ValueError):
+        LandmarkConfig(iris_reuse_max_diff=0.0)
