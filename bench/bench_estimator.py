@@ -9,8 +9,10 @@ The clip is our avatar rendered by the receiver as site a's webcam sees it (gaze
 its head turning ±15° and swaying, its gaze moving over the screen and blinking, made once in
 memory (lossless); a second clip holds the head still (a seated participant) while the gaze and
 blinks go on. For each inference backend installed (onnxruntime; OpenVINO f32 and bf16), with and
-without mesh reuse (LandmarkConfig.mesh_reuse: the face mesh skipped while the face's pixels have
-not moved), it prints and writes the share of frames whose mesh was reused, on both clips, and,
+without reuse (LandmarkConfig.mesh_reuse: the face mesh skipped while the face's pixels have
+not moved; LandmarkConfig.iris_reuse: an eye's iris model skipped while its crop has not changed),
+it prints and writes the share of frames whose mesh and of eyes whose iris run were reused, on
+both clips, and,
 on the moving clip, the per-frame p50/p99 and fps of the whole pipeline, each stage's p50/p99, and
 what the stages after the landmarks add — also measured alone, on the landmark results replayed
 from memory, so the models' time does not blur it. Re-acquisition: the detector alone on a whole
@@ -119,10 +121,11 @@ def error_stats(errors: list[float]) -> dict[str, float]:
 
 def run(estimator: GazeEstimator, frames: list[np.ndarray], repeats: int, t0: int = 0,
         reused: list[bool] | None = None, shots: list[clips.Shot] | None = None,
-        errors: list[float] | None = None) -> tuple[list, list, int]:
+        errors: list[float] | None = None, iris_reused: list[float] | None = None) -> tuple[list, list, int]:
     """Per-frame wall time, each frame's stage stamps, and how many frames were LOST; whether
     each frame's mesh was reused goes to `reused`, and with `shots`, the uncalibrated gaze
-    error of each frame of the first pass to `errors`."""
+    error of each frame of the first pass to `errors`, the share of its eyes whose iris run was
+    reused to `iris_reused`."""
     totals, timings, lost, t = [], [], 0, t0
     period = int(1e9 / sets.FPS)
     for k in range(repeats):
@@ -133,7 +136,11 @@ def run(estimator: GazeEstimator, frames: list[np.ndarray], repeats: int, t0: in
             timings.append(r.timings)
             lost += r.gaze.tracking == TrackingState.LOST
             if reused is not None:
-                reused.append(r.landmarks.face is not None and r.landmarks.face.mesh_reused)
+                face = r.landmarks.face
+                reused.append(face is not None and face.mesh_reused)
+                eyes = [e for e in (face.right_eye, face.left_eye) if e is not None] if face is not None else []
+                if iris_reused is not None:
+                    iris_reused.append(float(np.mean([e.reused for e in eyes])) if eyes else 0.0)
             if shots is not None and errors is not None and k == 0:
                 errors.append(gaze_error_deg(shots[i], r.screen_raw))
             t += period
@@ -170,18 +177,22 @@ def main(argv: list[str] | None = None) -> int:
     levers = [(b, p, reuse) for b, p in backends for reuse in (True, False)]
     results = []
     for backend, precision, reuse in levers:
-        lm = load_landmarker(backend, LandmarkConfig(mesh_reuse=reuse), precision=precision)
+        lm = load_landmarker(backend, LandmarkConfig(mesh_reuse=reuse, iris_reuse=reuse), precision=precision)
         est = GazeEstimator(lm, sets.CAMERA, layout, sets.SITE)
         run(est, frames[:30], 1)  # warm up
         reused: list[bool] = []
         errors: list[float] = []
-        totals, timings, lost = run(est, frames, args.repeats, 10**10, reused, moving_shots, errors)
+        iris: list[float] = []
+        totals, timings, lost = run(est, frames, args.repeats, 10**10, reused, moving_shots, errors, iris)
+        iris_moving = float(np.mean(iris))
         still_est = GazeEstimator(lm, sets.CAMERA, layout, sets.SITE)
         still_reused: list[bool] = []
         still_errors: list[float] = []
         run(still_est, still[:30], 1, 10**13)
+        still_iris: list[float] = []
         still_totals, still_timings, still_lost = run(still_est, still, args.repeats, 10**14, still_reused,
-                                                      still_shots, still_errors)
+                                                      still_shots, still_errors, still_iris)
+        iris_still = float(np.mean(still_iris))
         recorded, prev = [], None
         for f in frames:
             prev = lm.estimate(f, prev)
@@ -200,12 +211,14 @@ def main(argv: list[str] | None = None) -> int:
         empty_est = GazeEstimator(lm, sets.CAMERA, layout, sets.SITE)
         empty, _, empty_lost = run(empty_est, nobody * 20, 1)
         assert empty_lost == 20, "the empty frame was expected to have nobody in it"
-        row = {"backend": backend, "precision": precision, "mesh_reuse": reuse,
+        row = {"backend": backend, "precision": precision, "mesh_reuse": reuse, "iris_reuse": reuse,
                "frames": len(totals), "frames_lost": lost, "mesh_reused_share": round(float(np.mean(reused)), 3),
+               "iris_reused_share": round(iris_moving, 3),
                "pipeline": pct(totals), "stages": stage_stats(timings),
                "gaze_error_uncalibrated": error_stats(errors),
                "still_head": {"frames": len(still_totals), "frames_lost": still_lost,
                               "mesh_reused_share": round(float(np.mean(still_reused)), 3),
+                              "iris_reused_share": round(iris_still, 3),
                               "gaze_error_uncalibrated": error_stats(still_errors),
                               "pipeline": pct(still_totals), "landmarks": stage_stats(still_timings)["landmarks"]},
                "stages_after_landmarks_alone": pct(alone),
@@ -215,9 +228,10 @@ def main(argv: list[str] | None = None) -> int:
         s = row["stages"]
         sh = row["still_head"]
         ge, sge = row["gaze_error_uncalibrated"], sh["gaze_error_uncalibrated"]
-        print(f"{backend} {precision} mesh reuse {'on' if reuse else 'off'}: moving head: mesh reused "
-              f"{row['mesh_reused_share']:.0%}, gaze error (uncalibrated) median {ge['median_deg']:.2f}° p90 "
-              f"{ge['p90_deg']:.2f}°; still head: mesh reused {sh['mesh_reused_share']:.0%}, gaze error median "
+        print(f"{backend} {precision} mesh+iris reuse {'on' if reuse else 'off'}: moving head: mesh reused "
+              f"{row['mesh_reused_share']:.0%}, iris {row['iris_reused_share']:.0%}, gaze error (uncalibrated) median "
+              f"{ge['median_deg']:.2f}° p90 {ge['p90_deg']:.2f}°; still head: mesh reused "
+              f"{sh['mesh_reused_share']:.0%}, iris {sh['iris_reused_share']:.0%}, gaze error median "
               f"{sge['median_deg']:.2f}° p90 {sge['p90_deg']:.2f}°, pipeline p50 {sh['pipeline']['p50_ms']:.2f} ms "
               f"p99 {sh['pipeline']['p99_ms']:.2f} ms → {sh['pipeline']['fps']:.0f} fps")
         print(f"   moving head: pipeline p50 {row['pipeline']['p50_ms']:.2f} ms p99 "
