@@ -79,6 +79,13 @@ def test_write_targets_gives_the_standard_nine(tmp_path):
     assert run.returncode == 0, run.stderr
     t = load_targets(path)
     assert len(t.targets) == 9 and t.targets[-1].end_s == pytest.approx(13.5)
+    with_poses = tmp_path / "poses.toml"
+    run = gazelink("calibrate", "--write-targets", str(with_poses), "--poses", "left,right,near,far")
+    assert run.returncode == 0, run.stderr
+    t = load_targets(with_poses)
+    assert len(t.targets) == 29 and t.poses() == ("", "left", "right", "near", "far")
+    bad = gazelink("calibrate", "--write-targets", str(tmp_path / "bad.toml"), "--poses", "x" * 40)
+    assert "--poses" in one_error_line(bad) and not (tmp_path / "bad.toml").exists()
 
 
 def test_bad_calibration_input_is_one_line_each(recording, tmp_path):
