@@ -40,6 +40,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+import blink_scoring  # noqa: E402
 import make_test_clips as sets  # noqa: E402
 
 from gazelink import clips  # noqa: E402
@@ -166,29 +167,11 @@ def main(argv: list[str] | None = None) -> int:
     for clip in sets.blink_clips(layout, args.quick):
         results = run_clip(estimator(profile), sim, clip)
         events = [i for i, r in enumerate(results) for _ in r.blinks]
-        truth = [tuple(b) for b in clip.meta["blinks"]]
-        half_shut = []
-        for first, last in truth:
-            below = [i for i in range(first, last + 1) if min(clip.shots[i].openness) < 0.5]
-            half_shut.append(below[0] if below else first)
-        used = set()
-        for (first, last), onset in zip(truth, half_shut):
-            match = next((e for e in events if e not in used and first <= e <= last + 2), None)
-            if match is None:
-                fn += 1
-                continue
-            used.add(match)
-            tp += 1
-            delays.append(match - onset)
-        fp += len([e for e in events if e not in used])
-    precision = tp / (tp + fp) if tp + fp else math.nan
-    recall = tp / (tp + fn) if tp + fn else math.nan
-    f1 = 2 * precision * recall / (precision + recall) if precision + recall else math.nan
-    blinks = {"true": tp + fn, "events": tp + fp, "tp": tp, "fp": fp, "fn": fn, "precision": precision,
-              "recall": recall, "f1": f1, "onset_delay_frames": {
-                  "median": float(np.median(delays)) if delays else math.nan,
-                  "max": int(max(delays)) if delays else None,
-                  "histogram": {str(k): delays.count(k) for k in sorted(set(delays))}}}
+        c_tp, c_fp, c_fn, c_delays = blink_scoring.match_blinks(
+            events, [tuple(b) for b in clip.meta["blinks"]], [shot.openness for shot in clip.shots])
+        tp, fp, fn = tp + c_tp, fp + c_fp, fn + c_fn
+        delays += c_delays
+    blinks = blink_scoring.summary(tp, fp, fn, delays)
 
     # --- snapping
     at_hits = at_n = away_hits = away_n = 0
@@ -243,8 +226,8 @@ def main(argv: list[str] | None = None) -> int:
     hr, hp = g["head_rot"], g["head_pos_mm"]
     print(f"head pose: rotation median {hr['median']:.2f}° p90 {hr['p90']:.2f}°; position median "
           f"{hp['median']:.1f} mm p90 {hp['p90']:.1f} mm")
-    print(f"blinks: {blinks['true']} rendered, {blinks['events']} events; precision {precision:.3f} recall "
-          f"{recall:.3f} F1 {f1:.3f}; onset delay {blinks['onset_delay_frames']}")
+    print(f"blinks: {blinks['true']} rendered, {blinks['events']} events; precision {blinks['precision']:.3f} "
+          f"recall {blinks['recall']:.3f} F1 {blinks['f1']:.3f}; onset delay {blinks['onset_delay_frames']}")
     print(f"snapping: at the remote eyes {snapping['looking_at_remote_eyes']:.1%} of {at_n} frames; "
           f"10-15 cm away {snapping['looking_10_to_15cm_away']:.1%} of {away_n} frames")
     print(f"wrote {args.out} ({doc['seconds']:.0f} s)")

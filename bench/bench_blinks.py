@@ -44,6 +44,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+import blink_scoring  # noqa: E402
 import make_test_clips as sets  # noqa: E402
 
 from gazelink import clips  # noqa: E402
@@ -259,35 +260,11 @@ def score_blinks(traces: list[Trace], kind: str) -> dict[str, object]:
     per_clip: dict[str, object] = {}
     for t in (t for t in traces if t.kind == kind):
         events = [i for i, ev in enumerate(t.events) for _ in ev]
-        half_shut = []
-        for first, last in t.truth:
-            below = [i for i in range(first, last + 1) if min(t.lid_weight[i]) < 0.5]
-            half_shut.append(below[0] if below else first)
-        used: set[int] = set()
-        c_tp = c_fn = 0
-        c_delays = []
-        for (first, last), onset in zip(t.truth, half_shut):
-            match = next((e for e in events if e not in used and first <= e <= last + 2), None)
-            if match is None:
-                c_fn += 1
-                continue
-            used.add(match)
-            c_tp += 1
-            c_delays.append(match - onset)
-        c_fp = len([e for e in events if e not in used])
+        c_tp, c_fp, c_fn, c_delays = blink_scoring.match_blinks(events, t.truth, t.lid_weight)
         per_clip[t.name] = {"blinks": len(t.truth), "tp": c_tp, "fp": c_fp, "fn": c_fn, "delays": c_delays}
         tp, fp, fn = tp + c_tp, fp + c_fp, fn + c_fn
         delays += c_delays
-    precision = tp / (tp + fp) if tp + fp else math.nan
-    recall = tp / (tp + fn) if tp + fn else math.nan
-    f1 = 2 * precision * recall / (precision + recall) if precision + recall else math.nan
-    blinks = {"true": tp + fn, "events": tp + fp, "tp": tp, "fp": fp, "fn": fn, "precision": precision,
-              "recall": recall, "f1": f1, "onset_delay_frames": {
-                  "median": float(np.median(delays)) if delays else math.nan,
-                  "max": int(max(delays)) if delays else None,
-                  "histogram": {str(k): delays.count(k) for k in sorted(set(delays))}},
-              "per_clip": per_clip}
-    return blinks
+    return {**blink_scoring.summary(tp, fp, fn, delays), "per_clip": per_clip}
 
 
 def score(traces: list[Trace]) -> dict[str, object]:
