@@ -48,17 +48,26 @@ from sender.inference import available_backends  # noqa: E402
 from sender.landmarks import LandmarkConfig, LandmarkEstimate, load_landmarker  # noqa: E402
 
 
-def moving_clip(layout, n: int) -> list[clips.Shot]:
-    site = layout.site(sets.SITE)
-    rng = np.random.default_rng(1)
-    shots, point, t_next = [], (0.0, 0.0), 0.0
-    blinks = {int(s): None for s in np.arange(40, n, 75)}
+def gaze_script(n: int, seed: int) -> list[tuple[tuple[float, float], float]]:
+    """Per frame, where the participant looks on the screen (a new point every 0.3–0.8 s) and
+    their lid weight (a 7-frame blink every 75 frames from frame 40)."""
+    rng = np.random.default_rng(seed)
+    out, point, t_next = [], (0.0, 0.0), 0.0
+    blinks = range(40, n, 75)
     for i in range(n):
         t = i / sets.FPS
         if t >= t_next:
             point, t_next = (rng.uniform(-0.25, 0.25), rng.uniform(-0.14, 0.14)), t + rng.uniform(0.3, 0.8)
         k = next((b for b in blinks if 0 <= i - b < 7), None)
-        lid = 1.0 if k is None else (1.0, 0.5, 0.1, 0.0, 0.2, 0.6, 0.9)[i - k]
+        out.append((point, 1.0 if k is None else (1.0, 0.5, 0.1, 0.0, 0.2, 0.6, 0.9)[i - k]))
+    return out
+
+
+def moving_clip(layout, n: int) -> list[clips.Shot]:
+    site = layout.site(sets.SITE)
+    shots = []
+    for i, (point, lid) in enumerate(gaze_script(n, 1)):
+        t = i / sets.FPS
         eye = (0.03 * math.sin(2 * math.pi * t / 5), 0.03 + 0.01 * math.sin(2 * math.pi * t / 3), 0.65 + 0.05 * math.sin(t))
         shots.append(clips.look_at_screen(site, eye, point, yaw_deg=15 * math.sin(2 * math.pi * t / 6),
                                           pitch_deg=4 * math.sin(2 * math.pi * t / 4), openness=(lid, lid),
@@ -69,18 +78,9 @@ def moving_clip(layout, n: int) -> list[clips.Shot]:
 def still_clip(layout, n: int) -> list[clips.Shot]:
     """The seated participant keeping their head still: gaze and blinks as in `moving_clip`."""
     site = layout.site(sets.SITE)
-    rng = np.random.default_rng(2)
-    shots, point, t_next = [], (0.0, 0.0), 0.0
-    blinks = set(range(40, n, 75))
-    for i in range(n):
-        t = i / sets.FPS
-        if t >= t_next:
-            point, t_next = (rng.uniform(-0.25, 0.25), rng.uniform(-0.14, 0.14)), t + rng.uniform(0.3, 0.8)
-        k = next((b for b in blinks if 0 <= i - b < 7), None)
-        lid = 1.0 if k is None else (1.0, 0.5, 0.1, 0.0, 0.2, 0.6, 0.9)[i - k]
-        shots.append(clips.look_at_screen(site, (0.01, 0.03, 0.65), point, yaw_deg=6.0, pitch_deg=-2.0,
-                                          openness=(lid, lid), lighting=Lighting(noise=1.0, seed=10_000 + i)))
-    return shots
+    return [clips.look_at_screen(site, (0.01, 0.03, 0.65), point, yaw_deg=6.0, pitch_deg=-2.0, openness=(lid, lid),
+                                 lighting=Lighting(noise=1.0, seed=10_000 + i))
+            for i, (point, lid) in enumerate(gaze_script(n, 2))]
 
 
 def pct(ns: list[int] | np.ndarray) -> dict[str, float]:
