@@ -81,9 +81,8 @@ def _directions() -> np.ndarray:
     return np.column_stack([np.cos(theta), np.sin(theta)]).astype(np.float32)
 
 
-def _edges(grey: np.ndarray, centre: np.ndarray, radius: float, inside: np.ndarray | None
-           ) -> tuple[np.ndarray, np.ndarray]:
-    """Per ray, the sub-pixel limbus point and its edge strength (rays that found none dropped)."""
+def _edges(grey: np.ndarray, centre: np.ndarray, radius: float, inside: np.ndarray | None) -> np.ndarray:
+    """Per ray, the sub-pixel limbus point (rays that found none dropped)."""
     dirs = _directions()
     n = len(dirs)
     r = np.arange(0.5 * radius, 1.5 * radius + STEP_PX, STEP_PX, dtype=np.float32)
@@ -114,7 +113,7 @@ def _edges(grey: np.ndarray, centre: np.ndarray, radius: float, inside: np.ndarr
         ok[ok] = inside[iy[ok], ix[ok]]
     if ok.any():
         ok &= y1 >= MIN_RELATIVE_EDGE * y1[ok].max()
-    return pts[ok], y1[ok]
+    return pts[ok]
 
 
 def refine_iris(frame: np.ndarray, guess_px: np.ndarray, radius_px: float,
@@ -144,7 +143,7 @@ def refine_iris(frame: np.ndarray, guess_px: np.ndarray, radius_px: float,
     pts = np.empty((0, 2))
     try:
         for i in range(ITERATIONS):
-            pts, _strength = _edges(grey, centre, radius, inside)
+            pts = _edges(grey, centre, radius, inside)
             if len(pts) < MIN_POINTS:
                 return None
             c, rad = fit_circle(pts)
