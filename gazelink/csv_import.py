@@ -11,7 +11,7 @@ import time
 from collections.abc import Sequence
 
 from gazelink.csv_io import IMPORT_EPOCH_NS, CsvError, frames_from_rows
-from protocol.layout import LayoutError, default_layout_text, load_layout
+from protocol.layout import LayoutError, load_layout
 from protocol.recording import RecordingWriter
 from protocol.settings import Fatal, configure_logging, run_command
 
