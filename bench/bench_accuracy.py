@@ -81,6 +81,8 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--quick", action="store_true", help="a smaller set (for a quick look)")
     ap.add_argument("--backend", default="auto")
+    ap.add_argument("--precision", default="f32", choices=("auto", "f32", "bf16"),
+                    help="OpenVINO inference precision (sender.inference)")
     ap.add_argument("--models", default="offset,affine,poly2",
                     help="the correction models the calibration may choose from")
     ap.add_argument("--pupil", action="store_true",
@@ -103,7 +105,8 @@ def main(argv: list[str] | None = None) -> int:
     site = layout.site(sets.SITE)
     landmarker = load_landmarker(args.backend, LandmarkConfig(roi_hysteresis=args.roi_hysteresis,
                                                               mesh_reuse=not args.no_mesh_reuse,
-                                                              iris_reuse=not args.no_iris_reuse))
+                                                              iris_reuse=not args.no_iris_reuse),
+                                 precision=args.precision)
     config = EstimatorConfig(pupil_refinement=args.pupil, limbus_refinement=not args.no_limbus)
 
     def estimator(profile=None) -> GazeEstimator:
@@ -201,6 +204,7 @@ def main(argv: list[str] | None = None) -> int:
         "machine": {"platform": platform.platform(), "processor": platform.processor() or platform.machine(),
                     "cpus": os.cpu_count(), "python": platform.python_version()},
         "backend": landmarker.mesh._model.backend if hasattr(landmarker.mesh, "_model") else args.backend,
+        "precision": landmarker.mesh._model.precision if hasattr(landmarker.mesh, "_model") else args.precision,
         "quick": args.quick, "calibration_poses": list(poses), "pupil_refinement": args.pupil,
         "roi_hysteresis": args.roi_hysteresis, "mesh_reuse": not args.no_mesh_reuse, "iris_reuse": not args.no_iris_reuse,
         "limbus_refinement": not args.no_limbus, "seconds": time.time() - t_start,
