@@ -111,6 +111,7 @@ def run_sender(args: argparse.Namespace) -> int:
     from sender.camera_config import CameraConfig
     from sender.encoder import Encoder
     from sender.estimator import GazeEstimator
+    from sender.inference import parallel_threads
     from sender.landmarks import load_landmarker
 
     cap = cv2.VideoCapture(args.video)
@@ -123,7 +124,9 @@ def run_sender(args: argparse.Namespace) -> int:
     if not frames:
         raise Fatal(f"{args.video}: no frames could be read")
     layout = load_layout()
-    estimator = GazeEstimator(load_landmarker(args.backend, precision=args.precision), CameraConfig(), layout, "b")
+    threads = args.iris_threads or parallel_threads()
+    estimator = GazeEstimator(load_landmarker(args.backend, precision=args.precision, iris_threads=threads),
+                              CameraConfig(), layout, "b")
     curve = _keys(args) if args.curve else None
     pub = Publisher(args.endpoint, curve=curve)
     server = ClockServer(args.clock_endpoint)
@@ -156,6 +159,7 @@ def run_sender(args: argparse.Namespace) -> int:
     pub.close()
     server.close()
     Path(args.stamps).write_text(json.dumps({"rows": rows.tolist(), "cpu_fraction": (_cpu_s() - cpu0) / wall,
+                                             "iris_threads": threads,
                                              "rss_mb": rss, "frames": len(frames)}))
     return 0
 
@@ -363,6 +367,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--backend", default="auto", help="the sender's inference engine: auto, onnxruntime, openvino")
     p.add_argument("--precision", choices=("f32", "bf16"), default="f32",
                    help="OpenVINO inference precision (bf16: faster, slightly noisier irises)")
+    p.add_argument("--iris-threads", type=int, default=0, metavar="N",
+                   help="the sender's iris-model threads (default: as gazelink send: 2 where two CPUs are free)")
     p.add_argument("--rate", type=float, default=30.0, help="input frames per second")
     p.add_argument("--duration", type=float, default=20.0, help="seconds")
     p.add_argument("--curve", action="store_true", help="encrypt with ZeroMQ CURVE")
@@ -426,7 +432,7 @@ def _run(argv: Sequence[str] | None) -> int:
         keys_file.write_text(json.dumps({"public": k.public.decode(), "secret": k.secret.decode()}))
     py = [sys.executable, "-m", "gazelink", "bench", "latency"]
     common = ["--duration", str(args.duration), "--keys", str(keys_file), "--backend", args.backend,
-              "--precision", args.precision] + (["--curve"] if args.curve else [])
+              "--precision", args.precision, "--iris-threads", str(args.iris_threads)] + (["--curve"] if args.curve else [])
     procs = []
     receiver_connect = recv_side if impaired else pub
     procs.append(subprocess.Popen(py + ["--role", "receiver", "--connect", receiver_connect, "--clock-connect", clock_ep,
@@ -459,7 +465,7 @@ def _run(argv: Sequence[str] | None) -> int:
 
     sample = codec.encode_frame("b", GazeState((0.1, 1.2, -0.35), 1.0, 1.0, 0.9, TrackingState.FIXATION, "a", 7), 1, 1)
     settings = (f"{args.transport}, {args.rate:g} Hz, {args.width}×{args.height}, curve {'on' if args.curve else 'off'}, "
-                f"estimator {args.backend}/{args.precision}"
+                f"estimator {args.backend}/{args.precision}, iris threads {sender.get('iris_threads', '?')}"
                 + (f", {impairment}: delay {args.delay_ms} ms jitter {args.jitter_ms} ms loss {args.loss}"
                    if impaired else ""))
     result = {

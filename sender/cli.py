@@ -51,6 +51,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="inference engine for the face models: auto, onnxruntime or openvino")
     p.add_argument("--precision", default=env_default("PRECISION", "f32"), choices=("f32", "bf16"),
                    help="OpenVINO inference precision (bf16: faster on CPUs with AVX-512 BF16)")
+    p.add_argument("--iris-threads", default=env_default("IRIS_THREADS", None), metavar="N",
+                   help="inference threads for the iris model (default: 2 where two CPUs are free; "
+                        "it halves the latency of that stage, the largest)")
     p.add_argument("--model-dir", default=env_default("MODEL_DIR", None),
                    help="read the face model files from this folder (default: the installed ones)")
     p.add_argument("--camera-size", default=None, metavar="WxH",
@@ -197,7 +200,7 @@ def build_live_source(args: argparse.Namespace, layout: SessionLayout, site_id: 
         frames = CameraCapture(parse_camera(args.camera), camera.width, camera.height, camera.fps, clock=clock)
     try:
         landmarker = load_landmarker(args.backend, model_dir=Path(args.model_dir) if args.model_dir else None,
-                                     precision=args.precision)
+                                     precision=args.precision, iris_threads=iris_threads(args.iris_threads))
     except BaseException:
         frames.close()
         raise
@@ -211,6 +214,21 @@ def build_live_source(args: argparse.Namespace, layout: SessionLayout, site_id: 
     log.info("camera: %d×%d, f = %.1f px, %s", camera.width, camera.height, camera.focal_px()[0],
              "calibrated" if camera.calibrated else f"{camera.hfov_deg:g}° field of view")
     return EstimatorSource(frames, GazeEstimator(landmarker, camera, layout, site_id, profile, config), clock)
+
+
+def iris_threads(text: str | int | None) -> int:
+    """--iris-threads (or GAZELINK_IRIS_THREADS): a positive count, else the default."""
+    from sender.inference import parallel_threads
+
+    if text is None or text == "":
+        return parallel_threads()
+    try:
+        n = int(text)
+    except ValueError:
+        n = 0
+    if n < 1:
+        raise Fatal(f"--iris-threads: expected a positive number of threads, got {text!r}")
+    return n
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -18,6 +18,7 @@ project's machines bf16 makes the tracking pipeline ~1.6x faster but moves the i
 from __future__ import annotations
 
 import importlib.util
+import os
 from pathlib import Path
 from typing import Protocol
 
@@ -129,3 +130,9 @@ def load_model(path: Path, backend: str = "auto", *, threads: int = 1,
     if precision == "bf16":
         raise ValueError("onnxruntime runs these models in f32 only (bf16 needs openvino)")
     return OrtModel(path, threads, optimization)
+
+
+def parallel_threads(limit: int = 2) -> int:
+    """Threads for a model that splits well across cores (the iris model: 2 threads run both
+    eyes in ~half the time here), at most `limit` and at most the CPUs this process may use."""
+    return max(1, min(limit, len(os.sched_getaffinity(0))))

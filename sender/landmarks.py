@@ -683,7 +683,7 @@ class Landmarker:
 
 
 def load_landmarker(backend: str = "auto", config: LandmarkConfig = LandmarkConfig(), *,
-                    model_dir: Path | None = None, threads: int = 1,
+                    model_dir: Path | None = None, threads: int = 1, iris_threads: int | None = None,
                     optimization: str = "all", precision: str = "f32") -> Landmarker:
     """The landmark stage with the shipped models (sha256-verified; `model_dir` overrides
     where they are read from). `backend` "auto" takes OpenVINO when it is installed, else
@@ -691,10 +691,10 @@ def load_landmarker(backend: str = "auto", config: LandmarkConfig = LandmarkConf
     Raises models.registry.ModelError for a missing or corrupt file, ValueError for an unknown
     or uninstalled backend."""
 
-    def load(name: str) -> InferenceModel:
-        return load_model(registry.model_path(name, model_dir), backend, threads=threads,
+    def load(name: str, n: int = threads) -> InferenceModel:
+        return load_model(registry.model_path(name, model_dir), backend, threads=n,
                           optimization=optimization, precision=precision)
 
     return Landmarker(FaceDetector(load(registry.FACE_DETECTOR), config),
                       FaceMesh(load(registry.FACE_LANDMARKS)),
-                      IrisModel(load(registry.IRIS_LANDMARKS)), config)
+                      IrisModel(load(registry.IRIS_LANDMARKS, iris_threads or threads)), config)

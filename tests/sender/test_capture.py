@@ -219,3 +219,15 @@ def test_send_with_an_unreadable_video_says_so_in_one_line(tmp_path):
 def test_send_with_no_hid_tracker_says_so_in_one_line():
     line = one_error_line(gazelink("send", "--hid", "--duration", "1"))
     assert "no HID eye tracker" in line or "hid" in line.lower()
+
+
+def test_iris_threads_takes_a_positive_count_or_the_default():
+    from protocol.settings import Fatal
+    from sender.cli import iris_threads
+    from sender.inference import parallel_threads
+
+    assert iris_threads(None) == iris_threads("") == parallel_threads()
+    assert iris_threads("3") == 3
+    for bad in ("0", "-1", "two"):
+        with pytest.raises(Fatal, match="--iris-threads"):
+            iris_threads(bad)

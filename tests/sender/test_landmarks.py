@@ -583,3 +583,22 @@ def test_iris_reuse_can_be_switched_off(models_ort, astronaut):
         LandmarkConfig(iris_refresh_frames=0)
     with pytest.raises(ValueError):
         LandmarkConfig(iris_reuse_max_diff=0.0)
+
+
+def test_parallel_threads_never_exceed_the_cpus_this_process_may_use(monkeypatch):
+    monkeypatch.setattr(inference.os, "sched_getaffinity", lambda pid: {0})
+    assert inference.parallel_threads() == 1
+    monkeypatch.setattr(inference.os, "sched_getaffinity", lambda pid: set(range(16)))
+    assert inference.parallel_threads() == 2 and inference.parallel_threads(limit=4) == 4
+
+
+@pytest.mark.parametrize("backend", inference.BACKENDS)
+def test_a_two_thread_iris_model_finds_the_same_eyes(backend, astronaut):
+    if backend not in inference.available_backends():
+        pytest.skip(f"{backend} is not installed")
+    one = run(load_landmarker(backend), [astronaut, astronaut])[-1].face
+    two = run(load_landmarker(backend, iris_threads=2), [astronaut, astronaut])[-1].face
+    assert one is not None and two is not None
+    assert two.right_eye is not None and one.right_eye is not None
+    for a, b in ((one.right_eye, two.right_eye), (one.left_eye, two.left_eye)):
+        assert np.abs(a.contour - b.contour).max() < 0.05 and np.abs(a.iris - b.iris).max() < 0.05
