@@ -2,6 +2,8 @@
 
     .venv/bin/python bench/bench_head_pose_limits.py [--quick] [--out bench/results/head_pose_limits.json]
 
+(and a PNG of the same next to the JSON)
+
 The gaze error is mostly the eyeball centre's (bench/bench_gaze_budget.py). That centre comes from
 the head pose (solvePnP of ten face-mesh points against sender.head_pose.FACE_MODEL) anchored on
 the eye's lid aperture (sender.gaze). Two remedies suggest themselves, and this bench measures
@@ -226,6 +228,32 @@ def _place(rotations: np.ndarray, translations: np.ndarray, points: np.ndarray) 
     return np.einsum("fij,pj->fpi", rotations, points) + translations[:, None, :]
 
 
+def plot(result: dict[str, object], path: Path) -> None:
+    """Per-eye gaze error (bars) and the centre's error across the image (dots), per method."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(13, 5.2), sharey=True)
+    for ax, name in zip(axes, ("rest", "accuracy"), strict=True):
+        rows = result[name]
+        keys = list(rows)
+        y = np.arange(len(keys))
+        ax.barh(y, [rows[k]["gaze_per_eye_median_deg"] for k in keys], color="tab:blue", label="gaze per eye, median (°)")
+        ax.scatter([rows[k]["centre_px_median"] * 10 for k in keys], y, color="tab:red", zorder=3,
+                   label="centre error across the image, median (px × 10)")
+        ax.set_yticks(y, [k.replace(" of a true-pose model", "\nof a true-pose model") for k in keys], fontsize=7)
+        ax.invert_yaxis()
+        ax.set_title("rest pose" if name == "rest" else "whole accuracy set (yaw ±35°, 0.5–1.5 m)")
+        ax.axvline(3.0, color="k", lw=0.8, ls="--")
+    axes[0].legend(fontsize=7, loc="lower right")
+    fig.suptitle("Eyeball centre: what a better head pose or averaged crops could give (uncalibrated)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--quick", action="store_true", help="a smaller accuracy set")
@@ -238,6 +266,7 @@ def main(argv: list[str] | None = None) -> int:
            "quick": args.quick, "seconds": time.time() - t0, **result}
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(doc, indent=2))
+    plot(result, args.out.with_suffix(".png"))
     r = result["landmark_rigidity_rms_px"]
     print(f"face-mesh landmarks under the true poses: RMS residual p10 {r['p10']:.2f}, median {r['median']:.2f}, "
           f"p90 {r['p90']:.2f} px")
@@ -247,7 +276,7 @@ def main(argv: list[str] | None = None) -> int:
             rot = f"rotation {s['rotation_median_deg']:5.2f}°" if "rotation_median_deg" in s else " " * 15
             print(f"  {key:58s} {rot}  centre {s['centre_px_median']:.2f} px  gaze/eye {s['gaze_per_eye_median_deg']:5.2f}° "
                   f"(p90 {s['gaze_per_eye_p90_deg']:5.2f}°)")
-    print(f"wrote {args.out} ({doc['seconds']:.0f} s)")
+    print(f"wrote {args.out} and {args.out.with_suffix('.png')} ({doc['seconds']:.0f} s)")
     return 0
 
 
