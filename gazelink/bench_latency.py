@@ -109,9 +109,9 @@ def run_sender(args: argparse.Namespace) -> int:
     from protocol.messages import GazeState
     from protocol.transport import ClockServer, Publisher
     from sender.camera_config import CameraConfig
+    from sender.cli import iris_threads
     from sender.encoder import Encoder
     from sender.estimator import GazeEstimator
-    from sender.inference import parallel_threads
     from sender.landmarks import load_landmarker
 
     cap = cv2.VideoCapture(args.video)
@@ -124,7 +124,7 @@ def run_sender(args: argparse.Namespace) -> int:
     if not frames:
         raise Fatal(f"{args.video}: no frames could be read")
     layout = load_layout()
-    threads = args.iris_threads or parallel_threads()
+    threads = iris_threads(args.iris_threads)
     estimator = GazeEstimator(load_landmarker(args.backend, precision=args.precision, iris_threads=threads),
                               CameraConfig(), layout, "b")
     curve = _keys(args) if args.curve else None
@@ -367,7 +367,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--backend", default="auto", help="the sender's inference engine: auto, onnxruntime, openvino")
     p.add_argument("--precision", choices=("f32", "bf16"), default="f32",
                    help="OpenVINO inference precision (bf16: faster, slightly noisier irises)")
-    p.add_argument("--iris-threads", type=int, default=0, metavar="N",
+    p.add_argument("--iris-threads", default=None, metavar="N",
                    help="the sender's iris-model threads (default: as gazelink send: 2 where two CPUs are free)")
     p.add_argument("--rate", type=float, default=30.0, help="input frames per second")
     p.add_argument("--duration", type=float, default=20.0, help="seconds")
@@ -401,6 +401,10 @@ def _run(argv: Sequence[str] | None) -> int:
         args.rate, args.duration = 60.0, args.soak * 60.0
     if not 1 <= args.rate <= 240 or not 1 <= args.duration <= 3600 or not 0 <= args.loss < 1:
         raise Fatal("--rate 1..240, --duration 1..3600 s (--soak up to 60 min), --loss 0..1")
+    if args.iris_threads is not None:
+        from sender.cli import iris_threads
+
+        iris_threads(args.iris_threads)  # a bad count is one line here, not a failed child
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     work = Path(tempfile.mkdtemp(prefix="gazelink-bench-"))
@@ -432,7 +436,8 @@ def _run(argv: Sequence[str] | None) -> int:
         keys_file.write_text(json.dumps({"public": k.public.decode(), "secret": k.secret.decode()}))
     py = [sys.executable, "-m", "gazelink", "bench", "latency"]
     common = ["--duration", str(args.duration), "--keys", str(keys_file), "--backend", args.backend,
-              "--precision", args.precision, "--iris-threads", str(args.iris_threads)] + (["--curve"] if args.curve else [])
+              "--precision", args.precision] + (["--curve"] if args.curve else []) \
+        + (["--iris-threads", str(args.iris_threads)] if args.iris_threads else [])
     procs = []
     receiver_connect = recv_side if impaired else pub
     procs.append(subprocess.Popen(py + ["--role", "receiver", "--connect", receiver_connect, "--clock-connect", clock_ep,

@@ -116,3 +116,10 @@ def test_receive_refuses_an_impossible_display(tmp_path):
     run = gazelink("receive", "--site", "a", "--peer", "b=tcp://127.0.0.1:5999", "--ipd", "0.5",
                    "--video", str(tmp_path / "y.mp4"))
     assert run.returncode == 2 and "interpupillary" in run.stderr
+
+
+def test_a_bad_iris_thread_count_is_one_line(tmp_path):
+    run = gazelink("bench", "latency", "--duration", "1", "--iris-threads", "none", "--out", str(tmp_path))
+    assert run.returncode == 2 and error_lines(run) == [
+        "gazelink: error: --iris-threads: expected a positive number of threads, got 'none'"]
+    assert not any(tmp_path.iterdir())
