@@ -15,9 +15,10 @@ import pytest
 from gazelink.replay import Waiter, frames_from, run, schedule, site_of
 from protocol.layout import load_layout
 from protocol.recording import MAGIC, Record, RecordingError, RecordingReader, RecordingWriter
-from protocol.transport import Publisher, Tap
+from protocol.transport import Publisher
 from sender.encoder import Encoder
 from sender.synthetic import ScriptedParticipant
+from tests.published import capture
 
 MS = 1_000_000
 S = 1_000_000_000
@@ -168,21 +169,6 @@ def test_site_of_and_frame_selection(tmp_path):
 def gazelink(*args, timeout=60):
     return subprocess.Popen([sys.executable, "-m", "gazelink", *args], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)
-
-
-def capture(endpoint, proc, timeout=60):
-    """Everything published on `endpoint` until `proc` exits (and a little after)."""
-    tap = Tap([endpoint])
-    got = []
-    deadline = time.monotonic() + timeout
-    try:
-        while proc.poll() is None and time.monotonic() < deadline:
-            got += tap.poll(timeout_ms=50)
-        got += tap.poll(timeout_ms=200)
-    finally:
-        tap.close()
-    _, err = proc.communicate(timeout=10)
-    return got, err, proc.returncode
 
 
 def error_lines(stderr):

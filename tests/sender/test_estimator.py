@@ -8,7 +8,6 @@ import shutil
 import socket
 import subprocess
 import sys
-import time
 
 import numpy as np
 import pytest
@@ -20,6 +19,7 @@ from protocol.transport import Tap
 from sender.estimator import STAGES, EstimatorConfig, GazeEstimator, RoomResolver
 from sender.gaze import ray_through
 from sender.room_hit import on_screen_point, to_display
+from tests.published import capture
 from tests.sender.closed_loop import (  # noqa: F401
     CAMERA,
     REMOTE,
@@ -159,16 +159,8 @@ def test_send_video_publishes_lost_then_tracking_with_capture_times(clip_with_a_
                              "--bind", endpoint, "--clock-bind", f"tcp://127.0.0.1:{free_port()}",
                              "--video", str(clip_with_a_gap)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    got = []
-    deadline = time.monotonic() + 60
-    try:
-        while proc.poll() is None and time.monotonic() < deadline:
-            got += tap.poll(timeout_ms=50)
-        got += tap.poll(timeout_ms=200)
-    finally:
-        tap.close()
-    _, err = proc.communicate(timeout=10)
-    assert proc.returncode == 0, err
+    got, err, rc = capture(endpoint, proc, tap=tap)
+    assert rc == 0, err
     frames = [codec.decode_frame(r.data) for r in got]
     gaze = [(f.packet.capture_ns, f.packet.body) for f in frames if isinstance(f.packet.body, GazeState)]
     heads = [f.packet.body for f in frames if isinstance(f.packet.body, HeadPose)]
