@@ -143,10 +143,8 @@ def test_overlay_artifact_matches_the_committed_picture(landmarker, astronaut):
 
 
 def test_tracks_a_moving_face_without_the_detector(landmarker, astronaut):
-    h, w = astronaut.shape[:2]
     shifts = [(0, 0), (4, 2), (9, 3), (14, 5), (18, 8)]
-    frames = [cv2.warpAffine(astronaut, np.float64([[1, 0, dx], [0, 1, dy]]), (w, h),
-                             borderMode=cv2.BORDER_REPLICATE) for dx, dy in shifts]
+    frames = [shifted(astronaut, dx, dy) for dx, dy in shifts]
     ests = run(landmarker, frames)
     assert [e.stage for e in ests] == [Stage.DETECT] + [Stage.TRACK] * 4
     for (dx, dy), est in zip(shifts, ests, strict=True):
@@ -310,10 +308,8 @@ def test_the_face_crop_stays_put_for_small_moves_and_follows_larger_ones():
 
 
 def test_a_still_face_keeps_its_crop_and_a_moving_one_is_followed(landmarker, astronaut):
-    h, w = astronaut.shape[:2]
     shifts = [(0, 0), (0, 0), (0, 0), (0, 0), (30, 0)]
-    frames = [cv2.warpAffine(astronaut, np.float64([[1, 0, dx], [0, 1, dy]]), (w, h),
-                             borderMode=cv2.BORDER_REPLICATE) for dx, dy in shifts]
+    frames = [shifted(astronaut, dx, dy) for dx, dy in shifts]
     ests = run(landmarker, frames)
     # the crop settles within two tracked frames (the detector's box is not the mesh's), then stays
     assert ests[3].face.roi == ests[2].face.roi == ests[3].face.next_roi
