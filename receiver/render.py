@@ -176,7 +176,7 @@ class Renderer:
                 index_buffer=ibo, index_element_size=4)
         self._samples = samples
         self._target = self._new_framebuffer(0)
-        self._readback: bytearray | None = None
+        self._readback = bytearray(width * height * 4)
         self._msaa = self._new_framebuffer(samples) if samples > 0 else None
         self._background: moderngl.Framebuffer | None = None
         self._background_key: object = None
@@ -255,8 +255,6 @@ class Renderer:
             self.ctx.copy_framebuffer(self._target, self._msaa)
         # RGBA is the rasteriser's own layout: reading it into a kept buffer and dropping alpha
         # on the CPU is ~1 ms faster at 1280×720 than asking GL for RGB (a fresh array each call)
-        if self._readback is None:
-            self._readback = bytearray(self.width * self.height * 4)
         self._target.read_into(self._readback, components=4, alignment=1)
         rgba = np.frombuffer(self._readback, np.uint8).reshape(self.height, self.width, 4)
         return cv2.cvtColor(rgba, cv2.COLOR_RGBA2RGB)[::-1]
