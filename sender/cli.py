@@ -52,8 +52,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--precision", default=env_default("PRECISION", "f32"), choices=("f32", "bf16"),
                    help="OpenVINO inference precision (bf16: faster on CPUs with AVX-512 BF16)")
     p.add_argument("--iris-threads", default=env_default("IRIS_THREADS", None), metavar="N",
-                   help="inference threads for the iris model (default: 2 where two CPUs are free; "
-                        "it halves the latency of that stage, the largest)")
+                   help="threads for the iris model: with 2 (the default where two CPUs are free) "
+                        "the two eyes run at once, one thread each, which shortens that stage, the largest")
     p.add_argument("--model-dir", default=env_default("MODEL_DIR", None),
                    help="read the face model files from this folder (default: the installed ones)")
     p.add_argument("--camera-size", default=None, metavar="WxH",

@@ -9,6 +9,12 @@ outputs (in the graph's output order) out. Two backends sit behind it:
   files and runs these depthwise-heavy mobile nets about 2.4x faster on one core here
   (bench/bench_landmarks.py), so "auto" prefers it.
 
+Lanes: a model loaded with `lanes` > 1 keeps that many inference requests, one thread each, and
+`run_many` runs independent inputs on them at once (the iris model's two eyes). Here that beats
+one request on two threads (whose per-layer hand-offs cost about as much as the small layers):
+both eyes in 2.5 ms against 3.8 ms with OpenVINO at a camera's 30 Hz pacing, 4.1 ms against
+12 ms back to back with onnxruntime (bench/bench_iris_lanes.py).
+
 Precision: onnxruntime runs float32. OpenVINO takes `precision`: "f32" (the default), "bf16",
 or "auto" (bf16 where the CPU computes it natively — AVX-512 BF16 or AMX — else f32). On this
 project's machines bf16 makes the tracking pipeline ~1.6x faster but moves the iris centres by
@@ -19,6 +25,8 @@ from __future__ import annotations
 
 import importlib.util
 import os
+from collections.abc import Sequence
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Protocol
 
@@ -34,8 +42,16 @@ class InferenceModel(Protocol):
     precision: str  # "f32" or "bf16": what it actually computes in
     input_shape: tuple[int, ...]
 
+    lanes: int  # how many inputs `run_many` runs at once
+
     def __call__(self, x: np.ndarray) -> tuple[np.ndarray, ...]:
         """Run on one float32 batch shaped like `input_shape`; outputs in graph order."""
+
+    def run_many(self, xs: Sequence[np.ndarray]) -> list[tuple[np.ndarray, ...]]:
+        """Each input's outputs, in order; up to `lanes` of them computed at once."""
+
+    def close(self) -> None:
+        """Stop the lanes' worker threads (a model with one lane has none)."""
 
 
 def available_backends() -> tuple[str, ...]:
@@ -63,9 +79,11 @@ class OrtModel:
     backend = "onnxruntime"
     precision = "f32"
 
-    def __init__(self, path: Path, threads: int = 1, optimization: str = "all") -> None:
+    def __init__(self, path: Path, threads: int = 1, optimization: str = "all", lanes: int = 1) -> None:
         import onnxruntime as ort
 
+        if lanes < 1:
+            raise ValueError("lanes must be at least 1")
         if optimization not in ORT_LEVELS:
             raise ValueError(f"optimization must be one of {', '.join(ORT_LEVELS)}")
         opts = ort.SessionOptions()
@@ -78,23 +96,46 @@ class OrtModel:
             "extended": ort.GraphOptimizationLevel.ORT_ENABLE_EXTENDED,
             "all": ort.GraphOptimizationLevel.ORT_ENABLE_ALL,
         }[optimization]
-        self._session = ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
+        # one session per lane: a session's run() releases the GIL, so lanes run in parallel
+        self._sessions = [ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
+                          for _ in range(lanes)]
+        self._session = self._sessions[0]
         inp = self._session.get_inputs()[0]
         self._input = inp.name
         self.input_shape = tuple(int(d) for d in inp.shape)
+        self.lanes = lanes
+        self._pool = ThreadPoolExecutor(lanes - 1, thread_name_prefix="ort-lane") if lanes > 1 else None
 
     def __call__(self, x: np.ndarray) -> tuple[np.ndarray, ...]:
         return tuple(self._session.run(None, {self._input: x}))
 
+    def run_many(self, xs: Sequence[np.ndarray]) -> list[tuple[np.ndarray, ...]]:
+        out: list[tuple[np.ndarray, ...]] = []
+        for i in range(0, len(xs), self.lanes):
+            chunk = xs[i:i + self.lanes]
+            # lanes 1.. on the pool, lane 0 on this thread meanwhile
+            futures = [self._pool.submit(self._sessions[k].run, None, {self._input: x})  # type: ignore[union-attr]
+                       for k, x in enumerate(chunk) if k > 0]
+            out.append(self(chunk[0]))
+            out.extend(tuple(f.result()) for f in futures)
+        return out
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown()
+
 
 class OpenVinoModel:
-    """OpenVINO CPU plugin, latency mode: one stream, `threads` inference threads."""
+    """OpenVINO CPU plugin. One lane: latency mode, one stream on `threads` inference threads.
+    More lanes: one stream and one infer request per lane, `threads` threads each."""
 
     backend = "openvino"
 
-    def __init__(self, path: Path, threads: int = 1, precision: str = "f32") -> None:
+    def __init__(self, path: Path, threads: int = 1, precision: str = "f32", lanes: int = 1) -> None:
         import openvino as ov
 
+        if lanes < 1:
+            raise ValueError("lanes must be at least 1")
         if precision not in PRECISIONS:
             raise ValueError(f"precision must be one of {', '.join(PRECISIONS)}")
         core = ov.Core()
@@ -102,37 +143,59 @@ class OpenVinoModel:
             native = "BF16" in core.get_property("CPU", "OPTIMIZATION_CAPABILITIES")
             precision = "bf16" if native else "f32"
         self.precision = precision
-        compiled = core.compile_model(str(path), "CPU", {
-            "INFERENCE_NUM_THREADS": threads,
-            "NUM_STREAMS": 1,
-            "PERFORMANCE_HINT": "LATENCY",
+        settings: dict[str, object] = {
+            "INFERENCE_NUM_THREADS": threads * lanes,
+            "NUM_STREAMS": lanes,
             # always explicit: left alone, OpenVINO picks bf16 by itself on BF16 CPUs
             "INFERENCE_PRECISION_HINT": precision,
-        })
-        self._request = compiled.create_infer_request()
+        }
+        if lanes == 1:
+            settings["PERFORMANCE_HINT"] = "LATENCY"  # the hint would override NUM_STREAMS > 1
+        compiled = core.compile_model(str(path), "CPU", settings)
+        self._requests = [compiled.create_infer_request() for _ in range(lanes)]
+        self._request = self._requests[0]
         self._outputs = list(compiled.outputs)
         self.input_shape = tuple(int(d) for d in compiled.inputs[0].get_shape())
+        self.lanes = lanes
 
     def __call__(self, x: np.ndarray) -> tuple[np.ndarray, ...]:
         result = self._request.infer({0: x}, share_inputs=True)  # outputs are copies
         return tuple(result[o] for o in self._outputs)
 
+    def run_many(self, xs: Sequence[np.ndarray]) -> list[tuple[np.ndarray, ...]]:
+        if self.lanes == 1:
+            return [self(x) for x in xs]
+        out: list[tuple[np.ndarray, ...]] = []
+        for i in range(0, len(xs), self.lanes):
+            busy = self._requests[:len(xs[i:i + self.lanes])]
+            for request, x in zip(busy, xs[i:i + self.lanes], strict=True):
+                request.start_async({0: x}, share_inputs=True)
+            for request in busy:
+                request.wait()
+                # the request's output tensors are reused by its next run: copy them out
+                out.append(tuple(request.get_tensor(o).data.copy() for o in self._outputs))
+        return out
 
-def load_model(path: Path, backend: str = "auto", *, threads: int = 1,
+    def close(self) -> None:
+        pass  # OpenVINO's stream threads belong to the compiled model and go with it
+
+
+def load_model(path: Path, backend: str = "auto", *, threads: int = 1, lanes: int = 1,
                optimization: str = "all", precision: str = "f32") -> InferenceModel:
     """Load an .onnx file for inference. `optimization` applies to onnxruntime, `precision`
-    to OpenVINO (onnxruntime always runs float32, so "f32" and "auto" are what it takes)."""
+    to OpenVINO (onnxruntime always runs float32, so "f32" and "auto" are what it takes);
+    `lanes` parallel requests of `threads` threads each (see the module's docstring)."""
     chosen = resolve_backend(backend)
     if precision not in PRECISIONS:
         raise ValueError(f"precision must be one of {', '.join(PRECISIONS)}")
     if chosen == "openvino":
-        return OpenVinoModel(path, threads, precision)
+        return OpenVinoModel(path, threads, precision, lanes)
     if precision == "bf16":
         raise ValueError("onnxruntime runs these models in f32 only (bf16 needs openvino)")
-    return OrtModel(path, threads, optimization)
+    return OrtModel(path, threads, optimization, lanes)
 
 
 def parallel_threads(limit: int = 2) -> int:
-    """Threads for a model that splits well across cores (the iris model: 2 threads run both
-    eyes in ~half the time here), at most `limit` and at most the CPUs this process may use."""
+    """Lanes for a model run on independent inputs at once (the iris model's two eyes), at most
+    `limit` and at most the CPUs this process may use."""
     return max(1, min(limit, len(os.sched_getaffinity(0))))

@@ -59,6 +59,7 @@ from __future__ import annotations
 import enum
 import math
 from dataclasses import dataclass, field, replace
+from collections.abc import Sequence
 from pathlib import Path
 
 import cv2
@@ -447,6 +448,16 @@ class FaceMesh:
         return out, float(_sigmoid(float(flag.reshape(-1)[0])))
 
 
+@dataclass(frozen=True)
+class EyeRequest:
+    """One eye for `IrisModel.eyes`: its crop region, whether the crop is mirrored (the model
+    expects a right eye), and the previous frame's estimate of that eye, which may be reused."""
+
+    roi: Roi
+    mirror: bool
+    previous: Eye | None = None
+
+
 class IrisModel:
     """Eye contour and iris from a 64×64 eye crop."""
 
@@ -455,20 +466,35 @@ class IrisModel:
 
     def eye(self, frame: np.ndarray, roi: Roi, mirror: bool, previous: Eye | None = None,
             max_diff: float = 0.0, max_age: int = 1) -> Eye:
-        """The iris model on the eye's crop — or `previous` again (one frame older) when its crop
-        is the same region and no pixel of it changed by more than `max_diff` grey levels after a
-        light blur, and it is younger than `max_age` frames."""
-        crop = roi.crop(frame, IRIS_SIZE, mirror)
-        grey = None
-        if max_diff > 0:
-            grey = cv2.GaussianBlur(cv2.cvtColor(crop, cv2.COLOR_BGR2GRAY).astype(np.float32), (5, 5), 1.2)
-            if previous is not None and previous.crop_grey is not None and previous.age + 1 < max_age \
-                    and _same_region(previous.roi, roi) \
-                    and float(np.max(np.abs(grey - previous.crop_grey))) <= max_diff:
-                return replace(previous, age=previous.age + 1)
-        contour, iris = self._model(_blob(crop, 0.0, 1.0))
-        return Eye(self._to_image(contour, N_CONTOUR, roi, mirror),
-                   self._to_image(iris, N_IRIS, roi, mirror), roi, 0, grey)
+        """One eye: see `eyes`."""
+        return self.eyes(frame, [EyeRequest(roi, mirror, previous)], max_diff, max_age)[0]
+
+    def eyes(self, frame: np.ndarray, requests: Sequence[EyeRequest], max_diff: float = 0.0,
+             max_age: int = 1) -> list[Eye]:
+        """The iris model on each eye's crop, the crops that need it run at once (the model's
+        lanes) — or an eye's `previous` again (one frame older) when its crop is the same
+        region and no pixel of it changed by more than `max_diff` grey levels after a light
+        blur, and it is younger than `max_age` frames."""
+        out: list[Eye | None] = []
+        runs: list[tuple[int, np.ndarray, EyeRequest, np.ndarray | None]] = []
+        for request in requests:
+            crop = request.roi.crop(frame, IRIS_SIZE, request.mirror)
+            grey = None
+            previous = request.previous
+            if max_diff > 0:
+                grey = cv2.GaussianBlur(cv2.cvtColor(crop, cv2.COLOR_BGR2GRAY).astype(np.float32), (5, 5), 1.2)
+                if previous is not None and previous.crop_grey is not None and previous.age + 1 < max_age \
+                        and _same_region(previous.roi, request.roi) \
+                        and float(np.max(np.abs(grey - previous.crop_grey))) <= max_diff:
+                    out.append(replace(previous, age=previous.age + 1))
+                    continue
+            runs.append((len(out), _blob(crop, 0.0, 1.0), request, grey))
+            out.append(None)
+        results = self._model.run_many([blob for _, blob, _, _ in runs]) if runs else []
+        for (i, _, request, grey), (contour, iris) in zip(runs, results, strict=True):
+            out[i] = Eye(self._to_image(contour, N_CONTOUR, request.roi, request.mirror),
+                         self._to_image(iris, N_IRIS, request.roi, request.mirror), request.roi, 0, grey)
+        return out  # type: ignore[return-value]  # every slot is filled by now
 
     @staticmethod
     def _to_image(raw: np.ndarray, n: int, roi: Roi, mirror: bool) -> np.ndarray:
@@ -670,15 +696,18 @@ class Landmarker:
         cfg = self.config
         diff = cfg.iris_reuse_max_diff if cfg.iris_reuse else 0.0
         eyes: list[Eye | None] = [None, None]
-        if cfg.iris:
-            for i, (corners, lids, mirror) in enumerate(
-                    ((RIGHT_EYE_CORNERS, RIGHT_EYE_LIDS, False),
-                     (LEFT_EYE_CORNERS, LEFT_EYE_LIDS, True))):
-                if cfg.iris_skip_openness > 0 and \
-                        _openness(lm, corners, lids) < cfg.iris_skip_openness:
-                    continue
-                eyes[i] = self.iris.eye(frame, eye_roi(lm, corners, cfg.eye_roi_scale), mirror, before[i], diff,
-                                        cfg.iris_refresh_frames)
+        if not cfg.iris:
+            return eyes
+        wanted, requests = [], []
+        for i, (corners, lids, mirror) in enumerate(
+                ((RIGHT_EYE_CORNERS, RIGHT_EYE_LIDS, False),
+                 (LEFT_EYE_CORNERS, LEFT_EYE_LIDS, True))):
+            if cfg.iris_skip_openness > 0 and _openness(lm, corners, lids) < cfg.iris_skip_openness:
+                continue
+            wanted.append(i)
+            requests.append(EyeRequest(eye_roi(lm, corners, cfg.eye_roi_scale), mirror, before[i]))
+        for i, eye in zip(wanted, self.iris.eyes(frame, requests, diff, cfg.iris_refresh_frames), strict=True):
+            eyes[i] = eye
         return eyes
 
 
@@ -687,14 +716,16 @@ def load_landmarker(backend: str = "auto", config: LandmarkConfig = LandmarkConf
                     optimization: str = "all", precision: str = "f32") -> Landmarker:
     """The landmark stage with the shipped models (sha256-verified; `model_dir` overrides
     where they are read from). `backend` "auto" takes OpenVINO when it is installed, else
-    onnxruntime; `threads`, `optimization` and `precision` go to sender.inference.load_model.
+    onnxruntime; `threads`, `optimization` and `precision` go to sender.inference.load_model;
+    `iris_threads` is the iris model's lanes (2: both eyes at once, on `threads` threads each).
     Raises models.registry.ModelError for a missing or corrupt file, ValueError for an unknown
     or uninstalled backend."""
 
-    def load(name: str, n: int = threads) -> InferenceModel:
-        return load_model(registry.model_path(name, model_dir), backend, threads=n,
+    def load(name: str, lanes: int = 1) -> InferenceModel:
+        return load_model(registry.model_path(name, model_dir), backend, threads=threads, lanes=lanes,
                           optimization=optimization, precision=precision)
 
+    # the iris model's threads are lanes: its two eyes run at once, `threads` threads each
     return Landmarker(FaceDetector(load(registry.FACE_DETECTOR), config),
                       FaceMesh(load(registry.FACE_LANDMARKS)),
-                      IrisModel(load(registry.IRIS_LANDMARKS, iris_threads or threads)), config)
+                      IrisModel(load(registry.IRIS_LANDMARKS, iris_threads or 1)), config)

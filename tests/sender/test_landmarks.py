@@ -286,6 +286,32 @@ def test_backend_choice_is_checked():
     assert inference.load_model(iris, "onnxruntime").precision == "f32"
 
 
+@pytest.mark.parametrize("backend", inference.BACKENDS)
+@pytest.mark.parametrize("lanes", [1, 2])
+def test_run_many_gives_each_input_its_own_outputs_in_order(backend, lanes):
+    if backend not in inference.available_backends():
+        pytest.skip(f"{backend} is not installed")
+    path = registry.model_path(registry.IRIS_LANDMARKS)
+    xs = [np.random.default_rng(k).uniform(0, 1, (1, 3, 64, 64)).astype(np.float32) for k in range(3)]
+    model = inference.load_model(path, backend, lanes=lanes)
+    try:
+        assert model.lanes == lanes
+        # three inputs on two lanes: two at once, then the third; twice, so reused requests are fresh
+        for _ in range(2):
+            got = model.run_many(xs)
+            assert len(got) == 3
+            for x, outputs in zip(xs, got, strict=True):
+                ref = model(x)
+                for r, g in zip(ref, outputs, strict=True):
+                    assert np.abs(r - g).max() < 1e-4
+            assert np.abs(got[0][0] - got[1][0]).max() > 1e-3  # different inputs, different outputs
+        assert model.run_many([]) == []
+    finally:
+        model.close()
+    with pytest.raises(ValueError, match="lanes"):
+        inference.load_model(path, backend, lanes=0)
+
+
 @pytest.mark.parametrize("level", inference.ORT_LEVELS)
 def test_every_optimisation_level_gives_the_same_outputs(level):
     path = registry.model_path(registry.IRIS_LANDMARKS)
@@ -509,18 +535,16 @@ def test_mesh_reuse_settings_are_checked(bad):
 
 
 class CountingIris(IrisModel):
-    """The real iris model, counting its inference runs."""
+    """The real iris model, counting its inference runs (one per eye)."""
 
     def __init__(self, model) -> None:
-        super().__init__(model)
+        super().__init__(self)
         self.runs = 0
-        inner = self._model
+        self._inner = model
 
-        def run(x):
-            self.runs += 1
-            return inner(x)
-
-        self._model = run
+    def run_many(self, xs):
+        self.runs += len(xs)
+        return self._inner.run_many(xs)
 
 
 def iris_counting(models_ort, **config) -> tuple[Landmarker, CountingIris]:
