@@ -7,6 +7,13 @@ process (another process) receives, animates, renders 1280×720 headless and rea
 Every sample is stamped at each stage on CLOCK_MONOTONIC:
 
     frame available → estimate done → encoded → published → received → animated → rendered
+    → read back
+
+"end_to_end" runs to the frame rendered: every drawing call has reached the framebuffer (GL
+finish), where a display would swap it in. Reading it back into memory, which only a recorder
+needs, is its own stage, and "end_to_end_read_back" includes it. Between samples the receiver
+copies the room's background into the next frame (`Renderer.prepare`), as `gazelink receive`
+does between its ticks.
 
 The receiver renders as soon as a sample arrives (latency mode), so nothing waits for a frame
 tick. The clock offset between the processes is estimated NTP-style like any receiver does and
@@ -37,7 +44,7 @@ import numpy as np
 
 from protocol.settings import Fatal, StopFlag, run_command
 
-STAGES = ("estimate", "encode", "publish", "transport", "animate", "render")
+STAGES = ("estimate", "encode", "publish", "transport", "animate", "render", "read_back")
 S = 1_000_000_000
 
 
@@ -191,7 +198,7 @@ def run_receiver(args: argparse.Namespace) -> int:
     clocks = ClockClient(args.clock_connect, "a")
     clock = time.monotonic_ns
     stop = StopFlag().install()
-    rows, rss = Stamps(int((args.duration + 3) * 240) + 16, 4), []
+    rows, rss = Stamps(int((args.duration + 3) * 240) + 16, 5), []
     cpu0, start = _cpu_s(), clock()
     next_probe, next_rss = start, start
     while not stop.stopped and clock() - start < (args.duration + 3) * S:
@@ -206,8 +213,11 @@ def run_receiver(args: argparse.Namespace) -> int:
             items = session.step(now, viewer)
             t_anim = clock()
             renderer.render_views(items, views)
-            renderer.read()
-            rows.add(latest[0], latest[1], t_anim, clock())
+            renderer.finish()
+            t_drawn = clock()
+            renderer.read()  # what a recorder needs; a display would swap instead
+            rows.add(latest[0], latest[1], t_anim, t_drawn, clock())
+            renderer.prepare()  # the next frame's background, off the next message's path
         if now >= next_probe:
             for sample in clocks.exchange(timeout_ms=5):
                 session.add_clock_sample("b", sample)
@@ -275,14 +285,15 @@ def analyse(sender: dict, receiver: dict) -> dict:
     """Join the two processes' stamps by sequence number; durations in ms."""
     sent = {row[0]: row[1:] for row in sender["rows"]}
     offset = receiver.get("offset_ns", 0.0)  # sender clock minus receiver clock
-    stages: dict[str, list[float]] = {k: [] for k in (*STAGES, "end_to_end")}
-    for seq, t_recv, t_anim, t_done in receiver["rows"]:
+    stages: dict[str, list[float]] = {k: [] for k in (*STAGES, "end_to_end", "end_to_end_read_back")}
+    for seq, t_recv, t_anim, t_drawn, t_read in receiver["rows"]:
         if seq not in sent:
             continue
         t_frame, t_est, t_enc, t_pub = (t - offset for t in sent[seq])
         for name, a, b in (("estimate", t_frame, t_est), ("encode", t_est, t_enc), ("publish", t_enc, t_pub),
-                           ("transport", t_pub, t_recv), ("animate", t_recv, t_anim), ("render", t_anim, t_done),
-                           ("end_to_end", t_frame, t_done)):
+                           ("transport", t_pub, t_recv), ("animate", t_recv, t_anim), ("render", t_anim, t_drawn),
+                           ("read_back", t_drawn, t_read), ("end_to_end", t_frame, t_drawn),
+                           ("end_to_end_read_back", t_frame, t_read)):
             stages[name].append((b - a) / 1e6)
     return {name: _percentiles(np.asarray(v)) for name, v in stages.items()} | {
         "samples_sent": len(sent), "samples_rendered": len(stages["end_to_end"])}
@@ -322,7 +333,7 @@ def plot(result: dict, e2e: np.ndarray, path: Path) -> None:
     ax1.set_title("software-added latency")
     ax1.legend()
     bottoms = {"p50": 0.0, "p99": 0.0}
-    colors = ["#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b"]
+    colors = ["#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#7f7f7f"]
     for stage, color in zip(STAGES, colors, strict=True):
         vals = [result["stages"][stage].get(q, 0.0) for q in ("p50", "p99")]
         ax2.bar(["p50", "p99"], vals, bottom=[bottoms["p50"], bottoms["p99"]], label=stage, color=color)
@@ -496,9 +507,9 @@ def _run(argv: Sequence[str] | None) -> int:
     if len(e2e):
         plot(result, e2e, out / "latency.png")
     print(f"bench latency ({settings}):")
-    for stage in (*STAGES, "end_to_end"):
+    for stage in (*STAGES, "end_to_end", "end_to_end_read_back"):
         st = result["stages"].get(stage) or {}
-        print(f"  {stage:11s} p50 {st.get('p50', float('nan')):7.3f}  p95 {st.get('p95', float('nan')):7.3f}  "
+        print(f"  {stage:20s} p50 {st.get('p50', float('nan')):7.3f}  p95 {st.get('p95', float('nan')):7.3f}  "
               f"p99 {st.get('p99', float('nan')):7.3f}  max {st.get('max', float('nan')):7.3f} ms")
     print(f"  rendered {result['samples_rendered']} of {result['samples_sent']} samples; "
           f"CPU sender {result['cpu_fraction']['sender']:.0%} receiver {result['cpu_fraction']['receiver']:.0%}; "

@@ -218,6 +218,7 @@ def _run(argv: Sequence[str] | None) -> int:
             if timeline is not None:
                 entry = timeline_entry(session, (now - start) / 1e9, now, viewer_room)
                 timeline.write(json.dumps(entry) + "\n")
+            renderer.prepare()  # the next frame's room, while waiting for its tick
             tick += frames_due
             if tick % int(args.fps * 2) == 0:
                 log.debug("t=%.1fs received=%s", (now - start) / 1e9, dict(session.received))

@@ -8,8 +8,10 @@ sclera, and a sharp corneal highlight.
 
 from __future__ import annotations
 
+import functools
 import math
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
+from typing import Any, TypeVar
 
 import cv2
 import moderngl
@@ -151,15 +153,41 @@ def _pack(mesh: Mesh) -> np.ndarray:
                       mesh.deltas[1], mesh.normal_deltas[1]]).astype("f4")
 
 
+F = TypeVar("F", bound=Callable[..., Any])
+
+
+def _own_context(method: F) -> F:
+    """Make the renderer's own GL context current before a Renderer method runs. moderngl sends
+    every call to whichever context is current, and a new standalone context becomes current
+    when it is made: without this, a second renderer in the process (a camera simulator, a
+    test's reference renderer) would take the first one's calls — on the same object names,
+    into its own buffers. (Entered, not exited: glcontext's exit unbinds even a nested entry.)
+    A window's context (passed in) is left to the window's owner."""
+
+    @functools.wraps(method)
+    def run(self: Renderer, *args: Any, **kwargs: Any) -> Any:
+        if self._owns_context:
+            self.ctx.__enter__()
+        return method(self, *args, **kwargs)
+
+    return run  # type: ignore[return-value]
+
+
 class Renderer:
     def __init__(self, width: int, height: int, meshes: dict[str, Mesh], *, samples: int = 0,
                  eye: EyeSpec | None = None, iris_color: tuple[float, float, float] = (0.33, 0.22, 0.13),
                  ctx: moderngl.Context | None = None) -> None:
         self.width, self.height = width, height
+        self._owns_context = ctx is None
         self.ctx = ctx or create_headless_context()
+        self._build(meshes, samples, eye or EyeSpec(), iris_color)
+
+    @_own_context
+    def _build(self, meshes: dict[str, Mesh], samples: int, eye: EyeSpec,
+               iris_color: tuple[float, float, float]) -> None:
+        width, height = self.width, self.height
         self._lit = self.ctx.program(vertex_shader=LIT_VERTEX_SHADER, fragment_shader=LIT_FRAGMENT_SHADER)
         self._eye = self.ctx.program(vertex_shader=EYE_VERTEX_SHADER, fragment_shader=EYE_FRAGMENT_SHADER)
-        eye = eye or EyeSpec()
         self._eye["u_iris_angle"].value = math.radians(eye.iris_angle_deg)
         self._eye["u_pupil_angle"].value = math.radians(eye.pupil_angle_deg)
         self._eye["u_iris_color"].value = iris_color
@@ -180,12 +208,14 @@ class Renderer:
         self._msaa = self._new_framebuffer(samples) if samples > 0 else None
         self._background: moderngl.Framebuffer | None = None
         self._background_key: object = None
+        self._prepared = False  # the target holds the background, ready for the avatars
 
     def _new_framebuffer(self, samples: int) -> moderngl.Framebuffer:
         size = (self.width, self.height)
         return self.ctx.framebuffer(color_attachments=[self.ctx.renderbuffer(size, samples=samples)],
                                     depth_attachment=self.ctx.depth_renderbuffer(size, samples=samples))
 
+    @_own_context
     def render(self, items: Iterable[DrawItem], proj: np.ndarray, view: np.ndarray, eye_room: np.ndarray,
                viewport: tuple[int, int, int, int] | None = None,
                color_mask: tuple[bool, bool, bool] = (True, True, True), *, clear: bool = True,
@@ -206,6 +236,7 @@ class Renderer:
             prog["u_eye"].value = eye
             prog["u_light"].value = light
         vp = proj @ view
+        self._prepared = False
         for item in items:
             # Avatars are closed, outward-wound meshes: culling their back faces halves the
             # pixels the software rasteriser shades. The room is seen from inside: no culling.
@@ -221,6 +252,7 @@ class Renderer:
             self._vaos[(item.mesh, item.material)].render(moderngl.TRIANGLES)
         fbo.color_mask = (True, True, True, True)
 
+    @_own_context
     def render_views(self, items: Sequence[DrawItem], views: Sequence[View]) -> None:
         """One output frame: each view (mono, or the eyes of a stereo mode) into its viewport.
 
@@ -243,12 +275,33 @@ class Renderer:
             for v in views:
                 self.render(static, v.proj, v.view, v.eye_room, v.viewport, v.color_mask, fbo=self._background)
             self._background_key = key
-        self.ctx.copy_framebuffer(target, self._background)
+            self._prepared = False
+        if not self._prepared:
+            self.ctx.copy_framebuffer(target, self._background)
         # grouped by program: fewer shader switches for the software rasteriser
         dynamic = sorted((i for i in items if not i.static), key=lambda i: i.material)
         for v in views:
             self.render(dynamic, v.proj, v.view, v.eye_room, v.viewport, v.color_mask, clear=False)
 
+    @_own_context
+    def finish(self) -> None:
+        """Wait until every drawing call so far has reached the frame (the rasteriser's threads
+        are done): the moment a frame is rendered, before any read-back."""
+        self.ctx.finish()
+
+    @_own_context
+    def prepare(self) -> None:
+        """Copy the background into the frame now, between frames, so that the next
+        `render_views` with the same viewpoint and room only draws the avatars: the copy
+        (~0.7 ms at 1280×720 on llvmpipe, two full-frame buffers) leaves the path from a
+        message's arrival to its frame. Call it once the current frame has been read or
+        shown; without a background yet (or after the viewpoint changed) the next frame
+        draws it as usual."""
+        if self._background is not None and not self._prepared:
+            self.ctx.copy_framebuffer(self._msaa or self._target, self._background)
+            self._prepared = True
+
+    @_own_context
     def read(self) -> np.ndarray:
         """The finished frame, RGB, top row first (H, W, 3) uint8."""
         if self._msaa is not None:
@@ -259,11 +312,13 @@ class Renderer:
         rgba = np.frombuffer(self._readback, np.uint8).reshape(self.height, self.width, 4)
         return cv2.cvtColor(rgba, cv2.COLOR_RGBA2RGB)[::-1]
 
+    @_own_context
     def blit_to_screen(self) -> None:
         """Copy the finished frame into the window's default framebuffer."""
         if self._msaa is not None:
             self.ctx.copy_framebuffer(self._target, self._msaa)
         self.ctx.copy_framebuffer(self.ctx.screen, self._target)
 
+    @_own_context
     def release(self) -> None:
         self.ctx.release()

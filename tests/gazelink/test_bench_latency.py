@@ -14,14 +14,16 @@ def test_stages_are_joined_by_sequence_and_corrected_for_the_clock_offset():
     sender = {"rows": [(i, offset + i * 33 * MS, offset + i * 33 * MS + 4 * MS, offset + i * 33 * MS + 4 * MS + 50_000,
                         offset + i * 33 * MS + 4 * MS + 100_000) for i in range(10)]}
     receiver = {"offset_ns": offset, "rows": [(i, i * 33 * MS + 4 * MS + 400_000, i * 33 * MS + 5 * MS,
-                                               i * 33 * MS + 11 * MS) for i in range(0, 10, 2)]}
+                                               i * 33 * MS + 11 * MS, i * 33 * MS + 12 * MS) for i in range(0, 10, 2)]}
     result = analyse(sender, receiver)
     assert result["samples_sent"] == 10 and result["samples_rendered"] == 5
     assert result["estimate"]["p50"] == pytest.approx(4.0)
     assert result["encode"]["p50"] == pytest.approx(0.05)
     assert result["transport"]["p50"] == pytest.approx(0.3)
     assert result["render"]["p50"] == pytest.approx(6.0)
-    assert result["end_to_end"]["p50"] == pytest.approx(11.0)
+    assert result["read_back"]["p50"] == pytest.approx(1.0)
+    assert result["end_to_end"]["p50"] == pytest.approx(11.0)  # to the frame rendered
+    assert result["end_to_end_read_back"]["p50"] == pytest.approx(12.0)
 
 
 def test_soak_summary_compares_first_and_last_minute():
@@ -36,7 +38,7 @@ def test_a_short_real_run_measures_every_stage(tmp_path):
                           "--height", "180", "--out", str(tmp_path)], capture_output=True, text=True, timeout=300)
     assert run.returncode == 0, run.stdout[-2000:] + run.stderr[-2000:]
     result = json.loads((tmp_path / "latency.json").read_text())
-    for stage in (*STAGES, "end_to_end"):
+    for stage in (*STAGES, "end_to_end", "end_to_end_read_back"):
         assert result["stages"][stage]["n"] > 10
         assert result["stages"][stage]["p50"] >= 0
     assert result["wire_bytes_per_gaze_sample"] < 120

@@ -1,5 +1,7 @@
 """Headless rendering on EGL (llvmpipe): pixels, with tolerances."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -96,3 +98,45 @@ def test_cached_room_gives_the_same_frame_and_follows_the_viewpoint(make_rendere
         v = views[0]
         plain.render(items, v.proj, v.view, v.eye_room)
         assert np.abs(cached.read().astype(int) - plain.read().astype(int)).max() <= 1
+
+
+def test_a_frame_prepared_ahead_is_the_same_frame(make_renderer):
+    from receiver.stereo import views_for
+
+    ahead, plain = make_renderer(W, H), make_renderer(W, H)
+    site = LAYOUT.site("a")
+    centre, rot = site.display_pose()
+    screen = Screen(site.display.width, site.display.height, centre, rot)
+    eyes_a = np.asarray(site.seat.eyes)
+    ahead.prepare()  # nothing to prepare yet: a no-op
+    frames = []
+    for k, eye in enumerate([site.default_viewer_eye()] * 3 + [site.default_viewer_eye() + [0.1, 0.0, 0.0]] * 2):
+        state = scene.seat_state(LAYOUT, "b")
+        # the avatar sways and looks somewhere else each frame: stale pixels of the last frame
+        # would show where it was (drawing over them would not hide them)
+        state = replace(state, head_position=state.head_position + np.array([0.02 * (k % 2), 0.0, 0.0]),
+                        fixation=eyes_a + np.array([0.15 * (k - 2), 0.05 * k, 0.0]))
+        items = scene.room_items() + scene.avatar_items(state, MODEL, 0)
+        views = views_for("mono", screen, eye, W, H)
+        ahead.render_views(items, views)
+        plain.render_views(items, views)
+        got, want = ahead.read(), plain.read()
+        assert np.abs(got.astype(int) - want.astype(int)).max() <= 1
+        frames.append(got)
+        ahead.prepare()
+        ahead.prepare()  # twice is once
+    assert np.abs(frames[0].astype(int) - frames[1].astype(int)).max() > 40  # the avatar did move
+
+
+def test_two_renderers_in_one_process_keep_their_own_frames(make_renderer):
+    # each standalone context becomes current when made; a renderer must not draw into another's
+    proj, view, eye_room = view_of_a()
+    first = make_renderer(W, H)
+    first.render(scene.room_items(), proj, view, eye_room)
+    room_only = first.read()
+    second = make_renderer(W, H)
+    img, _ = render_b_looking_at(second, LAYOUT.site("a").seat.eyes)
+    assert np.abs(img.astype(int) - room_only.astype(int)).max() > 40  # the avatar is in front
+    assert np.array_equal(first.read(), room_only)
+    first.render(scene.room_items(), proj, view, eye_room)
+    assert np.array_equal(first.read(), room_only) and np.array_equal(second.read(), img)
