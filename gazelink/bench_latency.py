@@ -158,6 +158,7 @@ def run_sender(args: argparse.Namespace) -> int:
             pub.send(d)
         t_pub = clock()
         rows.add(enc.sequence(GazeState) - 1, t_frame, t_est, t_enc, t_pub)
+        estimator.idle()  # as gazelink send does once a frame's messages are out
         if i % int(args.rate) == 0:
             rss.append(((t_frame - start) / S, _rss_mb()))
         i += 1

@@ -135,6 +135,7 @@ def _run(argv: Sequence[str] | None) -> int:
                     body, captured = (item.body, item.capture_ns) if isinstance(item, Stamped) else (item, now)
                     blinks += body.TYPE == MessageType.BLINK
                     publisher.send(encoder.encode(body, captured))
+                source.idle()
             server.serve(timeout_ms=0)
     finally:
         publisher.close()

@@ -228,6 +228,7 @@ class GazeEstimator:
                            if self.config.pupil_refinement else self.config.eye)
         self._timer = timer
         self._previous: LandmarkEstimate | None = None
+        self._previous_frame: np.ndarray | None = None  # the frame `_previous` was made from
         self._tile_turn = 0
         self.blink_count = 0
         self._openness = (1.0, 1.0)
@@ -267,6 +268,7 @@ class GazeEstimator:
             frame = np.ascontiguousarray(frame[:, ::-1])
         estimate = self._landmarks(frame)
         self._previous = estimate
+        self._previous_frame = frame
         stamps["landmarks"] = self._timer()
         face = estimate.face
         if face is None:
@@ -326,6 +328,15 @@ class GazeEstimator:
         return FrameResult(t_ns, gaze, tuple(events), head_msg, estimate, head, raw, screen, direction_raw,
                            ray_room, hit, snap, step.trusted, openness, _fill(stamps),
                            screen_calibrated if screen_calibrated is not None else raw)
+
+    def idle(self) -> None:
+        """Between frames (after the last one's messages went out): work the next frame would
+        otherwise do on its way to a published sample, done now — the face mesh's periodic
+        refresh, run on the last frame (`Landmarker.refresh`). Nothing when none is due."""
+        if self._previous is not None and self._previous_frame is not None \
+                and self.landmarker.refresh_due(self._previous):
+            self._previous = self.landmarker.refresh(self._previous_frame, self._previous)
+        self._previous_frame = None  # once per frame
 
     def _landmarks(self, frame: np.ndarray) -> LandmarkEstimate:
         estimate = self.landmarker.estimate(frame, self._previous)

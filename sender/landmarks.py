@@ -664,13 +664,38 @@ class Landmarker:
         return LandmarkEstimate(self._face(frame, best.roi(self.config.face_roi_scale)),
                                 Stage.DETECT, best)
 
-    def _face(self, frame: np.ndarray, roi: Roi, motion: MotionCheck | None = None,
-              before: tuple[Eye | None, Eye | None] = (None, None)) -> Face | None:
+    def refresh_due(self, estimate: LandmarkEstimate) -> bool:
+        """Whether the frame after `estimate`'s would run the face mesh only because the last run
+        is `mesh_refresh_frames` old — a run `refresh` can do ahead, between the frames."""
+        face = estimate.face
+        if not self.config.mesh_reuse or face is None or face.reference is None:
+            return False
+        return face.reference.age + 1 >= self.config.mesh_refresh_frames
+
+    def refresh(self, frame: np.ndarray, estimate: LandmarkEstimate) -> LandmarkEstimate:
+        """`estimate` (made from `frame`) with the face mesh run again on `frame`: its landmarks
+        and a new motion reference replace the estimate's, the eyes stay. The next frame then
+        reuses this run (or runs the mesh itself where the face moved), so a periodic refresh
+        can be done while waiting for a camera's next frame instead of on the way to a
+        published sample. Unchanged where the mesh no longer sees a face in that crop."""
+        face = estimate.face
+        if face is None:
+            return estimate
+        run = self._mesh_run(frame, face.next_roi)
+        if run is None:
+            return estimate
+        lm, score, next_roi, ref = run
+        refreshed = Face(_frozen(lm), score, face.next_roi, next_roi, face.right_eye, face.left_eye,
+                         False, ref, None)
+        return LandmarkEstimate(refreshed, estimate.stage, estimate.detection)
+
+    def _mesh_run(self, frame: np.ndarray, roi: Roi) -> tuple[np.ndarray, float, Roi, MeshReference | None] | None:
+        """The face mesh on `roi`: landmarks, score, the next frame's region and the motion
+        reference (None where the crop has not settled); None for no face there."""
         lm, score = self.mesh.landmarks(frame, roi)
         if score < self.config.min_face_score:
             return None
         cfg = self.config
-        eyes = self._eyes(frame, lm, before)
         own = landmarks_roi(lm, cfg.face_roi_scale)
         next_roi = settled_roi(roi, own, cfg.roi_hysteresis)
         # Only a run on a settled crop is reused: the mesh's output depends on its crop, and a
@@ -678,6 +703,15 @@ class Landmarker:
         # next run would not.
         ref = (mesh_reference(frame, lm, score, roi, next_roi, cfg.reuse_crop)
                if cfg.mesh_reuse and settled_roi(roi, own, REUSE_SETTLED) is roi else None)
+        return lm, score, next_roi, ref
+
+    def _face(self, frame: np.ndarray, roi: Roi, motion: MotionCheck | None = None,
+              before: tuple[Eye | None, Eye | None] = (None, None)) -> Face | None:
+        run = self._mesh_run(frame, roi)
+        if run is None:
+            return None
+        lm, score, next_roi, ref = run
+        eyes = self._eyes(frame, lm, before)
         return Face(_frozen(lm), score, roi, next_roi, eyes[0], eyes[1], False, ref, motion)
 
     def _reused(self, frame: np.ndarray, ref: MeshReference, motion: MotionCheck,

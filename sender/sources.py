@@ -27,6 +27,10 @@ class Source(Protocol):
     def take(self, now_ns: int) -> list[Body | Stamped]:
         """The messages due by `now_ns` (a `Stamped` one carries its own capture time)."""
 
+    def idle(self) -> None:
+        """Called once the messages `take` gave are out: work for the next ones that can be done
+        before they are due (off the path from a camera frame to its published sample)."""
+
 
 class SyntheticSource:
     """The scripted participant, sampled at `rate_hz`."""
@@ -51,6 +55,9 @@ class SyntheticSource:
         self._last_t = t
         out += [self._p.gaze(t), self._p.head(t)]
         return out
+
+    def idle(self) -> None:
+        pass  # nothing to do ahead
 
 
 @dataclass(frozen=True)
@@ -121,6 +128,9 @@ class ReplaySource:
             self._i += 1
         return out
 
+    def idle(self) -> None:
+        pass  # nothing to do ahead
+
 
 @dataclass(frozen=True)
 class Stamped:
@@ -167,6 +177,9 @@ class EstimatorSource:
         self.last = result
         return [Stamped(m, got.t_ns) for m in result.messages]
 
+    def idle(self) -> None:
+        self.estimator.idle()  # the face mesh's periodic refresh, between frames
+
     def close(self) -> None:
         self.capture.close()
 
@@ -192,6 +205,9 @@ class HidSource:
         self.frames += 1
         self.lost += result.gaze.tracking == TrackingState.LOST
         return [Stamped(m, t) for m in result.messages]
+
+    def idle(self) -> None:
+        pass  # nothing to do ahead
 
     def close(self) -> None:
         self.capture.close()

@@ -78,6 +78,25 @@ def test_a_rendered_face_is_tracked_and_its_gaze_follows_the_eyes(sim, landmarke
             assert np.allclose(r.gaze.fixation, r.hit.point)
 
 
+def test_idle_between_frames_takes_the_mesh_refresh_off_the_frames_and_keeps_the_gaze(sim, landmarker, layout):
+    site = layout.site(SITE)
+    shots = clips.fixations(site, REST, [(-0.2, 0.0), (0.2, 0.05)], 12, lighting=quiet(), noise_seed=2)
+    frames = render_shots(sim, shots)
+    plain, ahead = estimator(landmarker, layout), estimator(landmarker, layout)
+    inline = {"plain": 0, "ahead": 0}
+    for i, f in enumerate(frames):
+        a = plain.process(f, i * PERIOD)
+        b = ahead.process(f, i * PERIOD)
+        ahead.idle()
+        ahead.idle()  # a second call has nothing left to do
+        if i >= 6:  # once settled: a mesh run on the way to a sample
+            inline["plain"] += not a.landmarks.face.mesh_reused
+            inline["ahead"] += not b.landmarks.face.mesh_reused
+        assert b.gaze.tracking != TrackingState.LOST
+        assert np.linalg.norm(np.subtract(a.screen_raw, b.screen_raw)) < 0.03  # metres on the screen
+    assert inline["plain"] >= 1 and inline["ahead"] == 0
+
+
 def test_a_blink_is_one_event_and_counts(sim, landmarker, layout):
     site = layout.site(SITE)
     lids = [1.0] * 20 + [0.6, 0.2, 0.0, 0.0, 0.0, 0.0, 0.3, 0.6, 0.85] + [1.0] * 8  # ~0.3 s

@@ -493,6 +493,41 @@ def test_the_mesh_runs_at_least_every_n_frames(models_ort, astronaut):
     assert reused == [True, True, True, False] * 3
 
 
+def test_a_refresh_between_frames_takes_the_periodic_mesh_run_off_the_next_frame(models_ort, astronaut):
+    lmk, mesh = counting(models_ort, mesh_refresh_frames=4)
+    est = settled(lmk, astronaut)
+    inline, ahead = [], 0
+    for k in range(12):
+        frame = noisy(astronaut, 40 + k)
+        runs = mesh.runs
+        est = lmk.estimate(frame, est)
+        inline.append(mesh.runs - runs)
+        assert est.face.mesh_reused  # never the periodic run on the way to a sample
+        if lmk.refresh_due(est):
+            eyes = (est.face.right_eye, est.face.left_eye)
+            runs = mesh.runs
+            est = lmk.refresh(frame, est)
+            ahead += mesh.runs - runs
+            assert est.face.reference.age == 0 and not est.face.mesh_reused
+            assert (est.face.right_eye, est.face.left_eye) == eyes  # the eyes stay this frame's
+            # the landmarks are the mesh's on that frame (what the next frame reuses)
+            assert np.allclose(est.face.landmarks, lmk.mesh.landmarks(frame, est.face.roi)[0], atol=1e-3)
+    assert inline == [0] * 12
+    # ahead, a run is due once the reused landmarks are 3 runs old: every 3rd frame (inline:
+    # every 4th, the run's own frame being age 0), so no frame publishes older landmarks
+    assert ahead == 4
+
+
+def test_no_refresh_is_due_without_a_reference_or_before_its_time(models_ort, astronaut):
+    lmk, _ = counting(models_ort, mesh_refresh_frames=4)
+    est = settled(lmk, astronaut)
+    assert not lmk.refresh_due(est)  # a fresh run
+    assert not lmk.refresh_due(LandmarkEstimate(None, Stage.DETECT))
+    assert lmk.refresh(astronaut, LandmarkEstimate(None, Stage.DETECT)).face is None
+    off, _ = counting(models_ort, mesh_reuse=False)
+    assert not off.refresh_due(off.estimate(astronaut, off.estimate(astronaut)))
+
+
 def test_a_black_frame_after_a_still_face_goes_through_detection(models_ort, astronaut):
     lmk, mesh = counting(models_ort)
     est = settled(lmk, astronaut)
