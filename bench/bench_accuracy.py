@@ -29,8 +29,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
-import platform
 import sys
 import time
 from pathlib import Path
@@ -43,7 +41,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import blink_scoring  # noqa: E402
 import make_test_clips as sets  # noqa: E402
 
-from gazelink import clips  # noqa: E402
+from gazelink import clips, machine  # noqa: E402
 from gazelink.calibrate import Collector, fit_profile  # noqa: E402
 from gazelink.camera_sim import head_rotation  # noqa: E402
 from sender.calibration import Model  # noqa: E402
@@ -201,8 +199,7 @@ def main(argv: list[str] | None = None) -> int:
     sim.release()
 
     doc = {
-        "machine": {"platform": platform.platform(), "processor": platform.processor() or platform.machine(),
-                    "cpus": os.cpu_count(), "python": platform.python_version()},
+        "machine": machine.describe(),
         "backend": landmarker.mesh._model.backend if hasattr(landmarker.mesh, "_model") else args.backend,
         "precision": landmarker.mesh._model.precision if hasattr(landmarker.mesh, "_model") else args.precision,
         "quick": args.quick, "calibration_poses": list(poses), "pupil_refinement": args.pupil,

@@ -32,8 +32,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
-import platform
 import sys
 import time
 from dataclasses import dataclass, replace
@@ -47,7 +45,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import blink_scoring  # noqa: E402
 import make_test_clips as sets  # noqa: E402
 
-from gazelink import clips  # noqa: E402
+from gazelink import clips, machine  # noqa: E402
 from gazelink.camera_sim import Lighting  # noqa: E402
 from protocol.messages import Eyes  # noqa: E402
 from sender.blinks import BlinkDetector  # noqa: E402
@@ -308,8 +306,7 @@ def main(argv: list[str] | None = None) -> int:
         traces = run_estimator(args)
         if args.trace:
             save(args.trace, traces)
-    doc = {"machine": {"platform": platform.platform(), "processor": platform.processor() or platform.machine(),
-                       "cpus": os.cpu_count(), "python": platform.python_version()},
+    doc = {"machine": machine.describe(),
            "quick": args.quick, "replayed_from": str(args.replay) if args.replay else None,
            "seconds": time.time() - t_start, **score(traces)}
     args.out.parent.mkdir(parents=True, exist_ok=True)

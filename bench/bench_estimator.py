@@ -26,7 +26,6 @@ import argparse
 import json
 import math
 import os
-import platform
 import sys
 import time
 from pathlib import Path
@@ -40,7 +39,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import numpy as np  # noqa: E402
 
 import make_test_clips as sets  # noqa: E402
-from gazelink import clips  # noqa: E402
+from gazelink import clips, machine  # noqa: E402
 from gazelink.camera_sim import Lighting  # noqa: E402
 from protocol.messages import TrackingState  # noqa: E402
 from sender.estimator import STAGES, GazeEstimator  # noqa: E402
@@ -246,8 +245,7 @@ def main(argv: list[str] | None = None) -> int:
     doc = {"what": "full estimator on a 640x480 rendered clip (our avatar moving, looking around, blinking), "
                    "one thread pinned to one CPU; still_head: the same with the head still (gaze and blinks "
                    "going on); with and without LandmarkConfig.mesh_reuse", "cpu": cpu,
-           "machine": {"platform": platform.platform(), "processor": platform.processor() or platform.machine(),
-                       "cpus": os.cpu_count()},
+           "machine": machine.describe(),
            "clip_frames": len(frames), "repeats": args.repeats, "results": results}
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(doc, indent=1))

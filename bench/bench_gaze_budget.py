@@ -27,8 +27,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
-import platform
 import sys
 import time
 from collections import defaultdict
@@ -41,7 +39,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import make_test_clips as sets  # noqa: E402
 
-from gazelink import clips  # noqa: E402
+from gazelink import clips, machine  # noqa: E402
 from gazelink.camera_sim import head_rotation  # noqa: E402
 from sender.estimator import EstimatorConfig, GazeEstimator  # noqa: E402
 from sender.gaze import eyeball_centres, pixel_rays, sphere_point  # noqa: E402
@@ -162,7 +160,7 @@ def main(argv: list[str] | None = None) -> int:
     t0 = time.time()
     rows = measure(args.quick, args.backend, not args.no_limbus)
     summary = summarise(rows)
-    doc = {"machine": {"platform": platform.platform(), "cpus": os.cpu_count(), "python": platform.python_version()},
+    doc = {"machine": machine.describe(),
            "quick": args.quick, "limbus_refinement": not args.no_limbus, "seconds": time.time() - t0, "summary": summary}
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(doc, indent=2))

@@ -33,8 +33,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
-import platform
 import sys
 import time
 from pathlib import Path
@@ -47,7 +45,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import make_test_clips as sets  # noqa: E402
 
-from gazelink import clips  # noqa: E402
+from gazelink import clips, machine  # noqa: E402
 from gazelink.camera_sim import head_rotation  # noqa: E402
 from sender.estimator import EstimatorConfig, GazeEstimator  # noqa: E402
 from sender.gaze import EyeModel, eyeball_centres, pixel_rays, sphere_point  # noqa: E402
@@ -262,7 +260,7 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     t0 = time.time()
     result = analyse(collect(args.quick, args.backend))
-    doc = {"machine": {"platform": platform.platform(), "cpus": os.cpu_count(), "python": platform.python_version()},
+    doc = {"machine": machine.describe(),
            "quick": args.quick, "seconds": time.time() - t0, **result}
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(doc, indent=2))

@@ -19,8 +19,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import platform
 import sys
 import time
 from pathlib import Path
@@ -30,6 +28,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+from gazelink import machine  # noqa: E402
 from models import registry  # noqa: E402
 from sender import inference  # noqa: E402
 
@@ -76,8 +75,7 @@ def main(argv: list[str] | None = None) -> int:
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps({
-        "machine": {"platform": platform.platform(), "cpus": len(os.sched_getaffinity(0)),
-                    "python": platform.python_version()},
+        "machine": machine.describe(),
         "runs": args.runs, "results": results}, indent=2))
     print(f"wrote {out}")
     return 0

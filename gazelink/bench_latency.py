@@ -30,7 +30,6 @@ import argparse
 import heapq
 import json
 import os
-import platform
 import random
 import resource
 import subprocess
@@ -42,6 +41,7 @@ from pathlib import Path
 
 import numpy as np
 
+from gazelink import machine
 from protocol.settings import Fatal, StopFlag, run_command
 
 STAGES = ("estimate", "encode", "publish", "transport", "animate", "render", "read_back")
@@ -487,7 +487,7 @@ def _run(argv: Sequence[str] | None) -> int:
                    if impaired else ""))
     result = {
         "settings": settings,
-        "machine": f"{platform.node()} {platform.machine()}, {os.cpu_count()} cores",
+        "machine": machine.describe(),
         "renderer": receiver.get("renderer"),
         "stages": {k: v for k, v in stages.items() if isinstance(v, dict)},
         "samples_sent": stages["samples_sent"], "samples_rendered": stages["samples_rendered"],
