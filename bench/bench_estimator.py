@@ -43,7 +43,7 @@ from gazelink import clips, machine  # noqa: E402
 from gazelink.camera_sim import Lighting  # noqa: E402
 from protocol.messages import TrackingState  # noqa: E402
 from sender.estimator import STAGES, GazeEstimator  # noqa: E402
-from sender.inference import available_backends  # noqa: E402
+from sender.inference import available_backends, native_bf16  # noqa: E402
 from sender.landmarks import LandmarkConfig, LandmarkEstimate, load_landmarker  # noqa: E402
 
 
@@ -172,7 +172,12 @@ def main(argv: list[str] | None = None) -> int:
     os.sched_setaffinity(0, {cpu})
     backends = [("onnxruntime", "f32")]
     if "openvino" in available_backends():
-        backends += [("openvino", "f32"), ("openvino", "bf16")]
+        backends += [("openvino", "f32")]
+        if native_bf16():
+            backends += [("openvino", "bf16")]
+        else:
+            print("no native bf16 on this CPU (AVX-512 BF16 or AMX): OpenVINO would run bf16 as f32; "
+                  "measuring f32 only", flush=True)
     levers = [(b, p, reuse) for b, p in backends for reuse in (True, False)]
     results = []
     for backend, precision, reuse in levers:

@@ -192,6 +192,7 @@ def build_live_source(args: argparse.Namespace, layout: SessionLayout, site_id: 
         changes["hfov_deg"] = args.camera_fov
     if changes:
         camera = replace(camera, **changes)
+    from sender.inference import native_bf16
     from sender.landmarks import load_landmarker
 
     frames: CameraCapture | VideoCapture
@@ -205,6 +206,8 @@ def build_live_source(args: argparse.Namespace, layout: SessionLayout, site_id: 
     except BaseException:
         frames.close()
         raise
+    if args.precision == "bf16" and not native_bf16():
+        log.warning("this CPU has no native bf16 (AVX-512 BF16 or AMX): the models run in f32")
     camera = camera.for_frame(frames.width, frames.height)
     if args.record_video:
         from sender.video_log import LoggedCapture, VideoLog

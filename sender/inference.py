@@ -16,7 +16,8 @@ both eyes in 2.5 ms against 3.8 ms with OpenVINO at a camera's 30 Hz pacing, 4.1
 12 ms back to back with onnxruntime (bench/bench_iris_lanes.py).
 
 Precision: onnxruntime runs float32. OpenVINO takes `precision`: "f32" (the default), "bf16",
-or "auto" (bf16 where the CPU computes it natively — AVX-512 BF16 or AMX — else f32). On this
+or "auto" (bf16 where the CPU computes it natively — AVX-512 BF16 or AMX — else f32); a CPU
+without native bf16 runs "bf16" in f32, and the model's `precision` says so. On this
 project's machines bf16 makes the tracking pipeline ~1.6x faster but moves the iris centres by
 0.07 px median, 0.18 px p99 at a 17 px eye width (≈0.6° / 1.5° of gaze), so it is opt-in.
 """
@@ -71,6 +72,16 @@ def resolve_backend(backend: str) -> str:
         raise ValueError(f"inference backend {backend!r} is not installed "
                          "(pip install openvino, or use onnxruntime)")
     return backend
+
+
+def native_bf16() -> bool:
+    """Whether OpenVINO computes bf16 natively on this CPU (AVX-512 BF16 or AMX); False
+    without OpenVINO."""
+    if "openvino" not in available_backends():
+        return False
+    import openvino as ov
+
+    return "BF16" in ov.Core().get_property("CPU", "OPTIMIZATION_CAPABILITIES")
 
 
 class OrtModel:
@@ -140,9 +151,7 @@ class OpenVinoModel:
             raise ValueError(f"precision must be one of {', '.join(PRECISIONS)}")
         core = ov.Core()
         if precision == "auto":
-            native = "BF16" in core.get_property("CPU", "OPTIMIZATION_CAPABILITIES")
-            precision = "bf16" if native else "f32"
-        self.precision = precision
+            precision = "bf16" if native_bf16() else "f32"
         settings: dict[str, object] = {
             "INFERENCE_NUM_THREADS": threads * lanes,
             "NUM_STREAMS": lanes,
@@ -152,6 +161,8 @@ class OpenVinoModel:
         if lanes == 1:
             settings["PERFORMANCE_HINT"] = "LATENCY"  # the hint would override NUM_STREAMS > 1
         compiled = core.compile_model(str(path), "CPU", settings)
+        # a CPU without native bf16 (no AVX-512 BF16 or AMX) compiles f32 whatever was asked
+        self.precision = compiled.get_property("INFERENCE_PRECISION_HINT").get_type_name()
         self._requests = [compiled.create_infer_request() for _ in range(lanes)]
         self._request = self._requests[0]
         self._outputs = list(compiled.outputs)

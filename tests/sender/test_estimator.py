@@ -213,6 +213,19 @@ def test_a_corrupt_or_missing_model_file_is_one_line(clip_with_a_gap, tmp_path):
             damaged.unlink()
 
 
+def test_bf16_on_a_cpu_without_it_says_the_models_run_in_f32(clip_with_a_gap):
+    from sender.inference import available_backends, native_bf16
+
+    if "openvino" not in available_backends():
+        pytest.skip("openvino is not installed")
+    run = subprocess.run([sys.executable, "-m", "gazelink", "send", "--video", str(clip_with_a_gap), "--fast",
+                          "--precision", "bf16", "--bind", f"tcp://127.0.0.1:{free_port()}"],
+                         capture_output=True, text=True, timeout=60)
+    assert run.returncode == 0, run.stderr
+    warned = [line for line in run.stderr.splitlines() if "no native bf16" in line]
+    assert len(warned) == (0 if native_bf16() else 1), run.stderr
+
+
 def test_hid_samples_go_through_the_same_room_resolution(layout):
     from protocol.messages import Eyes
     from sender.capture import HidSample

@@ -286,6 +286,17 @@ def test_backend_choice_is_checked():
     assert inference.load_model(iris, "onnxruntime").precision == "f32"
 
 
+def test_a_model_says_the_precision_it_computes_in():
+    if "openvino" not in inference.available_backends():
+        pytest.skip("openvino is not installed")
+    iris = registry.model_path(registry.IRIS_LANDMARKS)
+    native = inference.native_bf16()
+    assert inference.load_model(iris, "openvino", precision="f32").precision == "f32"
+    # without AVX-512 BF16 or AMX, OpenVINO compiles an asked-for bf16 as f32
+    assert inference.load_model(iris, "openvino", precision="bf16").precision == ("bf16" if native else "f32")
+    assert inference.load_model(iris, "openvino", precision="auto").precision == ("bf16" if native else "f32")
+
+
 @pytest.mark.parametrize("backend", inference.BACKENDS)
 @pytest.mark.parametrize("lanes", [1, 2])
 def test_run_many_gives_each_input_its_own_outputs_in_order(backend, lanes):
