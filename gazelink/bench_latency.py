@@ -342,7 +342,10 @@ def plot(result: dict, e2e: np.ndarray, path: Path) -> None:
     ax2.set_ylabel("ms (stages stacked; p99 bar stacks per-stage p99s)")
     ax2.set_title("per stage")
     ax2.legend(fontsize=8)
-    fig.suptitle(f"gazelink latency — {result['settings']}", fontsize=9)
+    m = result["machine"]
+    fig.suptitle(f"gazelink latency — {result['settings']}\n{m['cpu']}, {m['cpus']} CPUs, "
+                 f"{' '.join(v for v in m['vector'] if v in ('avx2', 'avx512f', 'avx512_bf16', 'amx_bf16')) or 'no AVX2'}",
+                 fontsize=9)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
