@@ -116,7 +116,7 @@ def run_sender(args: argparse.Namespace) -> int:
     from protocol.messages import GazeState
     from protocol.transport import ClockServer, Publisher
     from sender.camera_config import CameraConfig
-    from sender.cli import iris_threads
+    from sender.cli import iris_threads, warm_up_ms
     from sender.encoder import Encoder
     from sender.estimator import GazeEstimator
     from sender.landmarks import load_landmarker
@@ -132,6 +132,7 @@ def run_sender(args: argparse.Namespace) -> int:
         raise Fatal(f"{args.video}: no frames could be read")
     layout = load_layout()
     threads = iris_threads(args.iris_threads)
+    warm_up_ns = round(warm_up_ms(args.warm_up_ms) * 1e6)
     estimator = GazeEstimator(load_landmarker(args.backend, precision=args.precision, iris_threads=threads),
                               CameraConfig(), layout, "b")
     curve = _keys(args) if args.curve else None
@@ -147,6 +148,10 @@ def run_sender(args: argparse.Namespace) -> int:
     i = 0
     while not stop.stopped and clock() < end:
         due = start + i * period
+        if warm_up_ns and i > 0:  # as gazelink send's EstimatorSource does before a frame
+            while (left := due - warm_up_ns - clock()) > 0:
+                server.serve(timeout_ms=max(0, min(5, left // 1_000_000)))
+            estimator.warm_up()
         while (left := due - clock()) > 0:
             server.serve(timeout_ms=max(0, min(5, left // 1_000_000)))
         t_frame = clock()
@@ -167,7 +172,7 @@ def run_sender(args: argparse.Namespace) -> int:
     pub.close()
     server.close()
     Path(args.stamps).write_text(json.dumps({"rows": rows.tolist(), "cpu_fraction": (_cpu_s() - cpu0) / wall,
-                                             "iris_threads": threads,
+                                             "iris_threads": threads, "warm_up_ms": warm_up_ns / 1e6,
                                              "rss_mb": rss, "frames": len(frames)}))
     return 0
 
@@ -384,6 +389,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="OpenVINO inference precision (bf16: faster, slightly noisier irises)")
     p.add_argument("--iris-threads", default=None, metavar="N",
                    help="the sender's iris-model threads (default: as gazelink send: 2 where two CPUs are free)")
+    p.add_argument("--warm-up-ms", default=None, metavar="MS",
+                   help="the sender's iris-model warm-up lead before each frame (default: as gazelink send; 0: off)")
     p.add_argument("--rate", type=float, default=30.0, help="input frames per second")
     p.add_argument("--duration", type=float, default=20.0, help="seconds")
     p.add_argument("--curve", action="store_true", help="encrypt with ZeroMQ CURVE")
@@ -416,10 +423,13 @@ def _run(argv: Sequence[str] | None) -> int:
         args.rate, args.duration = 60.0, args.soak * 60.0
     if not 1 <= args.rate <= 240 or not 1 <= args.duration <= 3600 or not 0 <= args.loss < 1:
         raise Fatal("--rate 1..240, --duration 1..3600 s (--soak up to 60 min), --loss 0..1")
-    if args.iris_threads is not None:
-        from sender.cli import iris_threads
+    from sender.cli import DEFAULT_WARM_UP_MS, iris_threads, warm_up_ms
 
+    if args.iris_threads is not None:
         iris_threads(args.iris_threads)  # a bad count is one line here, not a failed child
+    if args.warm_up_ms is None:
+        args.warm_up_ms = str(DEFAULT_WARM_UP_MS)
+    warm_up_ms(args.warm_up_ms)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     work = Path(tempfile.mkdtemp(prefix="gazelink-bench-"))
@@ -452,7 +462,8 @@ def _run(argv: Sequence[str] | None) -> int:
     py = [sys.executable, "-m", "gazelink", "bench", "latency"]
     common = ["--duration", str(args.duration), "--keys", str(keys_file), "--backend", args.backend,
               "--precision", args.precision] + (["--curve"] if args.curve else []) \
-        + (["--iris-threads", str(args.iris_threads)] if args.iris_threads else [])
+        + (["--iris-threads", str(args.iris_threads)] if args.iris_threads else []) \
+        + ["--warm-up-ms", str(args.warm_up_ms)]
     procs = []
     receiver_connect = recv_side if impaired else pub
     procs.append(subprocess.Popen(py + ["--role", "receiver", "--connect", receiver_connect, "--clock-connect", clock_ep,
@@ -485,7 +496,8 @@ def _run(argv: Sequence[str] | None) -> int:
 
     sample = codec.encode_frame("b", GazeState((0.1, 1.2, -0.35), 1.0, 1.0, 0.9, TrackingState.FIXATION, "a", 7), 1, 1)
     settings = (f"{args.transport}, {args.rate:g} Hz, {args.width}×{args.height}, curve {'on' if args.curve else 'off'}, "
-                f"estimator {args.backend}/{args.precision}, iris threads {sender.get('iris_threads', '?')}"
+                f"estimator {args.backend}/{args.precision}, iris threads {sender.get('iris_threads', '?')}, "
+                f"warm-up {sender.get('warm_up_ms', 0):g} ms"
                 + (f", {impairment}: delay {args.delay_ms} ms jitter {args.jitter_ms} ms loss {args.loss}"
                    if impaired else ""))
     result = {

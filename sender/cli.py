@@ -21,6 +21,10 @@ from sender.synthetic import ScriptedParticipant
 
 log = logging.getLogger("gazelink.send")
 HELLO_PERIOD_NS = 1_000_000_000
+#: The iris model's warm-up lead (docs/sender.md, "Camera frame to rendered frame"): long enough
+#: for the throw-away run (~3 ms on these 2-core VMs) to be done when the frame arrives.
+DEFAULT_WARM_UP_MS = 4.0
+MAX_WARM_UP_MS = 30.0
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -54,6 +58,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--iris-threads", default=env_default("IRIS_THREADS", None), metavar="N",
                    help="threads for the iris model: with 2 (the default where two CPUs are free) "
                         "the two eyes run at once, one thread each, which shortens that stage, the largest")
+    p.add_argument("--warm-up-ms", default=env_default("WARM_UP_MS", str(DEFAULT_WARM_UP_MS)), metavar="MS",
+                   help="this long before each camera (or real-time video) frame is expected, wake the "
+                        f"iris model's threads with a throw-away run (default {DEFAULT_WARM_UP_MS:g}; 0: off): "
+                        "a frame that finds them asleep takes ~1-3 ms longer, for ~18 %% of a CPU")
     p.add_argument("--model-dir", default=env_default("MODEL_DIR", None),
                    help="read the face model files from this folder (default: the installed ones)")
     p.add_argument("--camera-size", default=None, metavar="WxH",
@@ -146,6 +154,8 @@ def _run(argv: Sequence[str] | None) -> int:
              "clock_probes_answered": server.answered, "seconds": (clock() - start) / 1e9}
     if live is not None:
         stats |= {"frames": live.frames, "lost_frames": live.lost}
+        if isinstance(live, EstimatorSource):
+            stats["warm_ups"] = live.warm_ups
     log.info("sent %s", stats["sent"])
     if args.stats:
         Path(args.stats).write_text(json.dumps(stats, indent=2))
@@ -195,6 +205,8 @@ def build_live_source(args: argparse.Namespace, layout: SessionLayout, site_id: 
     from sender.inference import native_bf16
     from sender.landmarks import load_landmarker
 
+    warm_up_ns = round(warm_up_ms(args.warm_up_ms) * 1e6)  # a bad value before any device opens
+
     frames: CameraCapture | VideoCapture
     if args.video:
         frames = VideoCapture(args.video, realtime=not args.fast, clock=clock)
@@ -217,7 +229,19 @@ def build_live_source(args: argparse.Namespace, layout: SessionLayout, site_id: 
         log.info("logging the camera's frames to %s (FFV1) with their capture times", args.record_video)
     log.info("camera: %d×%d, f = %.1f px, %s", camera.width, camera.height, camera.focal_px()[0],
              "calibrated" if camera.calibrated else f"{camera.hfov_deg:g}° field of view")
-    return EstimatorSource(frames, GazeEstimator(landmarker, camera, layout, site_id, profile, config), clock)
+    return EstimatorSource(frames, GazeEstimator(landmarker, camera, layout, site_id, profile, config), clock,
+                           warm_up_ns=warm_up_ns)
+
+
+def warm_up_ms(text: str | float) -> float:
+    """--warm-up-ms (or GAZELINK_WARM_UP_MS): 0 (off) to MAX_WARM_UP_MS milliseconds."""
+    try:
+        ms = float(text)
+    except (TypeError, ValueError):
+        ms = -1.0
+    if not 0.0 <= ms <= MAX_WARM_UP_MS:
+        raise Fatal(f"--warm-up-ms: expected 0 (off) to {MAX_WARM_UP_MS:g} milliseconds, got {text!r}")
+    return ms
 
 
 def iris_threads(text: str | int | None) -> int:

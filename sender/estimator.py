@@ -338,6 +338,12 @@ class GazeEstimator:
             self._previous = self.landmarker.refresh(self._previous_frame, self._previous)
         self._previous_frame = None  # once per frame
 
+    def warm_up(self) -> None:
+        """Just before a frame is due (a few milliseconds): a throw-away run of the landmark
+        models every frame needs, so the frame does not find their threads asleep and their
+        weights out of the caches (`Landmarker.warm_up`)."""
+        self.landmarker.warm_up()
+
     def _landmarks(self, frame: np.ndarray) -> LandmarkEstimate:
         estimate = self.landmarker.estimate(frame, self._previous)
         if estimate.face is not None or not self.config.tiled_redetect:

@@ -464,6 +464,12 @@ class IrisModel:
     def __init__(self, model: InferenceModel) -> None:
         self._model = model
 
+    def warm_up(self) -> None:
+        """One throw-away inference on every lane (blank crops): each lane's inference thread,
+        and the CPU it runs on, is awake and has the weights at hand when a frame follows within
+        a few milliseconds (see `EstimatorSource`'s warm-up)."""
+        self._model.run_many([np.zeros(self._model.input_shape, np.float32)] * self._model.lanes)
+
     def eye(self, frame: np.ndarray, roi: Roi, mirror: bool, previous: Eye | None = None,
             max_diff: float = 0.0, max_age: int = 1) -> Eye:
         """One eye: see `eyes`."""
@@ -663,6 +669,12 @@ class Landmarker:
         best = detections[0]
         return LandmarkEstimate(self._face(frame, best.roi(self.config.face_roi_scale)),
                                 Stage.DETECT, best)
+
+    def warm_up(self) -> None:
+        """Wake the model that runs on every tracked frame (the iris model, both eyes) just
+        before a frame is due; nothing when the iris model is off."""
+        if self.config.iris:
+            self.iris.warm_up()
 
     def refresh_due(self, estimate: LandmarkEstimate) -> bool:
         """Whether the frame after `estimate`'s would run the face mesh only because the last run

@@ -147,30 +147,65 @@ class EstimatorSource:
 
     `capture` is a sender.capture FrameSource; a video file in real time says when its next
     frame is due (the send loop waits for it, answering clock probes); a camera's `read` blocks
-    until the next frame arrives."""
+    until the next frame arrives.
 
-    def __init__(self, capture: FrameSource, estimator: GazeEstimator, clock: Callable[[], int]) -> None:
+    Warm-up (`warm_up_ns` > 0): `warm_up_ns` before the next frame is expected — a real-time
+    video's due time, a camera's last frame plus one period (the shorter of its nominal and its
+    last measured one, so that an early warm-up is the worst case, never a late one) —
+    `GazeEstimator.warm_up` wakes the inference threads, so the frame does not find them
+    asleep and their caches cold. Not for a video read as fast as possible."""
+
+    def __init__(self, capture: FrameSource, estimator: GazeEstimator, clock: Callable[[], int],
+                 warm_up_ns: int = 0) -> None:
+        if warm_up_ns < 0:
+            raise ValueError("warm-up must be at least 0")
         self.capture = capture
         self.estimator = estimator
+        self.warm_up_ns = warm_up_ns
         self._clock = clock
         self._ended = False
+        self._last_ns: int | None = None
+        self._interval_ns: int | None = None
         self.frames = 0
         self.lost = 0
+        self.warm_ups = 0
         self.last: FrameResult | None = None
+
+    def _realtime_video(self) -> bool:
+        return getattr(self.capture, "due_ns", None) is not None and getattr(self.capture, "realtime", False)
+
+    def expected_ns(self) -> int | None:
+        """When the next frame should arrive; None for a video read as fast as possible, or a
+        camera before its first frame."""
+        if self._realtime_video():
+            return int(self.capture.due_ns())  # type: ignore[attr-defined]
+        if getattr(self.capture, "due_ns", None) is not None or self._last_ns is None:
+            return None
+        period = round(1e9 / self.capture.fps)
+        if self._interval_ns is not None:
+            period = min(period, self._interval_ns)
+        return self._last_ns + period
 
     def next_time(self) -> int | None:
         if self._ended:
             return None
-        due = getattr(self.capture, "due_ns", None)
-        if due is not None and getattr(self.capture, "realtime", False):
-            return int(due())
+        if self.warm_up_ns > 0 and (expected := self.expected_ns()) is not None:
+            return expected - self.warm_up_ns
+        if self._realtime_video():
+            return int(self.capture.due_ns())  # type: ignore[attr-defined]
         return self._clock()
 
     def take(self, now_ns: int) -> list[Body | Stamped]:
-        got = self.capture.read()
+        if self.warm_up_ns > 0 and (expected := self.expected_ns()) is not None and now_ns < expected:
+            self.estimator.warm_up()
+            self.warm_ups += 1
+        got = self.capture.read()  # a real-time video sleeps until its frame is due
         if got is None:
             self._ended = True
             return []
+        if self._last_ns is not None:
+            self._interval_ns = got.t_ns - self._last_ns
+        self._last_ns = got.t_ns
         result = self.estimator.process(got.frame, got.t_ns)
         self.frames += 1
         self.lost += result.gaze.tracking == TrackingState.LOST

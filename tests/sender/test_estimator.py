@@ -4,6 +4,7 @@ far face found by the tiled re-detection, and a corrupt model file as one clear 
 
 from __future__ import annotations
 
+import json
 import shutil
 import socket
 import subprocess
@@ -171,15 +172,20 @@ def clip_with_a_gap(sim, layout, tmp_path_factory):
     return path
 
 
-def test_send_video_publishes_lost_then_tracking_with_capture_times(clip_with_a_gap, layout_file):
+def test_send_video_publishes_lost_then_tracking_with_capture_times(clip_with_a_gap, layout_file, tmp_path):
+    stats_file = tmp_path / "stats.json"
     endpoint = f"tcp://127.0.0.1:{free_port()}"
     tap = Tap([endpoint])
     proc = subprocess.Popen([sys.executable, "-m", "gazelink", "send", "--site", SITE, "--layout", str(layout_file),
                              "--bind", endpoint, "--clock-bind", f"tcp://127.0.0.1:{free_port()}",
-                             "--video", str(clip_with_a_gap)],
+                             "--video", str(clip_with_a_gap), "--stats", str(stats_file)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     got, err, rc = capture(endpoint, proc, tap=tap)
     assert rc == 0, err
+    stats = json.loads(stats_file.read_text())
+    # the iris model is woken before frames 2..40 and before the end is found (all of those,
+    # unless the loop ran late for some)
+    assert stats["frames"] == 40 and 1 <= stats["warm_ups"] <= 40
     frames = [codec.decode_frame(r.data) for r in got]
     gaze = [(f.packet.capture_ns, f.packet.body) for f in frames if isinstance(f.packet.body, GazeState)]
     heads = [f.packet.body for f in frames if isinstance(f.packet.body, HeadPose)]
@@ -224,6 +230,16 @@ def test_bf16_on_a_cpu_without_it_says_the_models_run_in_f32(clip_with_a_gap):
     assert run.returncode == 0, run.stderr
     warned = [line for line in run.stderr.splitlines() if "no native bf16" in line]
     assert len(warned) == (0 if native_bf16() else 1), run.stderr
+
+
+def test_a_bad_warm_up_is_one_line_before_any_device_opens(clip_with_a_gap):
+    for bad in ("-1", "31", "soon"):
+        run = subprocess.run([sys.executable, "-m", "gazelink", "send", "--video", str(clip_with_a_gap),
+                              "--warm-up-ms", bad, "--bind", f"tcp://127.0.0.1:{free_port()}"],
+                             capture_output=True, text=True, timeout=60)
+        assert run.returncode == 2 and "Traceback" not in run.stderr, run.stderr
+        errors = [line for line in run.stderr.splitlines() if line.startswith("gazelink: error:")]
+        assert len(errors) == 1 and "--warm-up-ms" in errors[0], run.stderr
 
 
 def test_hid_samples_go_through_the_same_room_resolution(layout):
