@@ -13,7 +13,9 @@ Every sample is stamped at each stage on CLOCK_MONOTONIC:
 finish), where a display would swap it in. Reading it back into memory, which only a recorder
 needs, is its own stage, and "end_to_end_read_back" includes it. Between samples the receiver
 copies the room's background into the next frame (`Renderer.prepare`), as `gazelink receive`
-does between its ticks.
+does between its ticks; the sender, as `gazelink send` does, reruns the face mesh between frames
+when its periodic refresh is due (`GazeEstimator.idle`) and wakes the iris model `--warm-up-ms`
+before each frame (`GazeEstimator.warm_up`).
 
 The receiver renders as soon as a sample arrives (latency mode), so nothing waits for a frame
 tick. The clock offset between the processes is estimated NTP-style like any receiver does and
