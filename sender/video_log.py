@@ -92,7 +92,7 @@ class LoggedCapture:
     def __init__(self, source, log: VideoLog) -> None:  # source: sender.capture.FrameSource
         self._source = source
         self.log = log
-        self.width, self.height = source.width, source.height
+        self.width, self.height, self.fps = source.width, source.height, source.fps
 
     def read(self):
         got = self._source.read()
