@@ -56,7 +56,9 @@ def fit_circle(points: np.ndarray) -> tuple[np.ndarray, float]:
     """Least-squares circle (centre, radius) through (N, 2) points: the algebraic (Kåsa) fit —
     linear in the centre once the points are centred on their mean."""
     p = np.asarray(points, np.float64)
-    mean = p.mean(axis=0)
+    # sum / n is what ndarray.mean computes, bit for bit, without its Python-level overhead
+    # (which on these 2-point-per-ray arrays costs more than the arithmetic)
+    mean = p.sum(axis=0) / len(p)
     u, v = (p - mean).T
     suu, svv, suv = float(u @ u), float(v @ v), float(u @ v)
     uu, vv = u * u, v * v
@@ -86,8 +88,8 @@ def _edges(grey: np.ndarray, centre: np.ndarray, radius: float, inside: np.ndarr
     dirs = _directions()
     n = len(dirs)
     r = np.arange(0.5 * radius, 1.5 * radius + STEP_PX, STEP_PX, dtype=np.float32)
-    map_x = (np.float32(centre[0]) + dirs[:, :1] * r[None, :]).astype(np.float32)
-    map_y = (np.float32(centre[1]) + dirs[:, 1:] * r[None, :]).astype(np.float32)
+    map_x = (np.float32(centre[0]) + dirs[:, :1] * r[None, :]).astype(np.float32, copy=False)
+    map_y = (np.float32(centre[1]) + dirs[:, 1:] * r[None, :]).astype(np.float32, copy=False)
     profile = cv2.remap(grey, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
     # smooth along the ray over about a pixel, then the outward derivative
     k = max(int(round(1.0 / STEP_PX)), 1)
@@ -97,12 +99,12 @@ def _edges(grey: np.ndarray, centre: np.ndarray, radius: float, inside: np.ndarr
     d[:, :k] = 0.0
     d[:, -k:] = 0.0
     best = np.argmax(d, axis=1)
-    np.clip(best, 1, len(r) - 2, out=best)
+    np.minimum(np.maximum(best, 1, out=best), len(r) - 2, out=best)  # np.clip, without its overhead
     flat = best + np.arange(n) * d.shape[1]
     y0, y1, y2 = d.take(flat - 1), d.take(flat), d.take(flat + 1)
     denom = y0 - 2 * y1 + y2
     denom[denom > -1e-9] = -1.0  # at a true peak the curvature is negative; elsewhere no step
-    radii = r.take(best) + np.clip(0.5 * (y0 - y2) / denom, -1.0, 1.0) * STEP_PX
+    radii = r.take(best) + np.minimum(np.maximum(0.5 * (y0 - y2) / denom, -1.0), 1.0) * STEP_PX
     pts = centre + dirs * radii[:, None]
     ok = y1 > 0
     if inside is not None:  # the eye opening as a mask of the patch
@@ -121,9 +123,9 @@ def refine_iris(frame: np.ndarray, guess_px: np.ndarray, radius_px: float,
     """The limbus circle of one eye in a BGR (or grey) frame, starting from the iris model's
     centre `guess_px` and iris radius `radius_px`; `opening_px` (N, 2) is the eye's lid contour
     (edge points outside it are not limbus). None when it is not found well enough."""
-    if not (radius_px >= 1.5 and np.all(np.isfinite(guess_px))):
-        return None
     guess = np.asarray(guess_px, np.float64).reshape(2)
+    if not (radius_px >= 1.5 and math.isfinite(guess[0]) and math.isfinite(guess[1])):
+        return None
     # work on a patch around the eye: grey, float
     half = int(math.ceil(2.0 * radius_px)) + 2
     x0, y0 = int(round(guess[0])) - half, int(round(guess[1])) - half
@@ -166,6 +168,6 @@ def refine_iris(frame: np.ndarray, guess_px: np.ndarray, radius_px: float,
     resid = np.hypot(pts[:, 0] - centre[0], pts[:, 1] - centre[1]) - radius
     if not (0.6 * radius_px <= radius <= 1.5 * radius_px):
         return None
-    if np.linalg.norm(centre + origin - guess) > 0.5 * radius_px:
+    if math.hypot(*(centre + origin - guess)) > 0.5 * radius_px:
         return None
     return Limbus(centre + origin, float(radius), int(len(pts)), float(np.sqrt(np.mean(resid ** 2))))
