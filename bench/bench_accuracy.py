@@ -94,6 +94,8 @@ def main(argv: list[str] | None = None) -> int:
                     help="run the face mesh on every frame (LandmarkConfig.mesh_reuse off)")
     ap.add_argument("--no-iris-reuse", action="store_true",
                     help="run the iris model on every frame (LandmarkConfig.iris_reuse off)")
+    ap.add_argument("--iris-alternate", action="store_true",
+                    help="on a moving head, carry one eye's iris run over a frame in turn (LandmarkConfig.iris_alternate)")
     ap.add_argument("--roi-hysteresis", type=float, default=LandmarkConfig().roi_hysteresis,
                     help="LandmarkConfig.roi_hysteresis (0: the face crop follows every frame)")
     ap.add_argument("--out", type=Path, default=Path("bench/results/accuracy.json"))
@@ -103,7 +105,8 @@ def main(argv: list[str] | None = None) -> int:
     site = layout.site(sets.SITE)
     landmarker = load_landmarker(args.backend, LandmarkConfig(roi_hysteresis=args.roi_hysteresis,
                                                               mesh_reuse=not args.no_mesh_reuse,
-                                                              iris_reuse=not args.no_iris_reuse),
+                                                              iris_reuse=not args.no_iris_reuse,
+                                                              iris_alternate=args.iris_alternate),
                                  precision=args.precision)
     config = EstimatorConfig(pupil_refinement=args.pupil, limbus_refinement=not args.no_limbus)
 

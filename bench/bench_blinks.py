@@ -184,10 +184,13 @@ def all_clips(layout, quick: bool) -> list[tuple[str, str, list[clips.Shot], lis
 
 
 def run_estimator(args: argparse.Namespace) -> list[Trace]:
-    from sender.landmarks import load_landmarker
+    from sender.landmarks import LandmarkConfig, load_landmarker
 
     layout, sim = sets.layout_and_sim()
-    landmarker = load_landmarker(args.backend)
+    move = args.iris_alternate
+    config = LandmarkConfig() if move is None else \
+        LandmarkConfig(iris_alternate=True, alternate_max_lid=move, alternate_max_iris=move)
+    landmarker = load_landmarker(args.backend, config)
     traces = []
     for name, kind, shots, truth in all_clips(layout, args.quick):
         if args.only and not any(name.startswith(prefix) for prefix in args.only):
@@ -293,6 +296,9 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--quick", action="store_true", help="a smaller set (for a quick look)")
     ap.add_argument("--backend", default="auto")
+    ap.add_argument("--iris-alternate", type=float, default=None, metavar="MOVE",
+                    help="turn LandmarkConfig.iris_alternate on, with this largest still move (lid gap and "
+                         "iris, crop units)")
     ap.add_argument("--out", type=Path, default=Path("bench/results/blinks.json"))
     ap.add_argument("--trace", type=Path, help="also save the per-frame lid contours here (.npz)")
     ap.add_argument("--replay", type=Path, help="re-run only the lid and blink stages on a saved trace")

@@ -142,6 +142,20 @@ class LandmarkConfig:
     iris_reuse_max_diff: float = 6.0
     #: Run the iris model at least every this many frames per eye; 1 never reuses.
     iris_refresh_frames: int = 5
+    #: On a one-lane iris model (one core; with two lanes both eyes cost the time of one):
+    #: when both eyes' crops changed (a moving head), run the iris model on one eye a frame, in
+    #: turn, and carry the other's last run over onto its new crop (`Eye.carried`) — unless the
+    #: eye that ran shows its lids or its iris moving (a blink, a saccade), when the other runs
+    #: too. The iris centre the gaze uses is still refined from each frame's pixels (sender.limbus).
+    #: Off by default: the carried contour follows the crop, and where the crop moved but the eye
+    #: did not (the mesh's own jitter) it lands up to ~1.3 px from where a run would put it
+    #: (docs/sender.md, "What falls short").
+    iris_alternate: bool = False
+    #: What counts as moving for `iris_alternate`, in the eye crop's unit square: the lid gap
+    #: changing by more than `alternate_max_lid` or the iris centre by more than
+    #: `alternate_max_iris` (0.03 let one blink onset in eight through a frame late; bench_blinks).
+    alternate_max_lid: float = 0.02
+    alternate_max_iris: float = 0.02
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.roi_hysteresis <= 0.2:
@@ -158,6 +172,8 @@ class LandmarkConfig:
             raise ValueError("reuse_crop must be in 16..256")
         if self.iris_refresh_frames < 1 or not self.iris_reuse_max_diff > 0:
             raise ValueError("iris_refresh_frames must be at least 1 and iris_reuse_max_diff positive")
+        if not (self.alternate_max_lid > 0 and self.alternate_max_iris > 0):
+            raise ValueError("alternate_max_lid and alternate_max_iris must be positive")
         for name in ("min_detection_score", "min_face_score", "nms_iou"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ValueError(f"{name} must be in 0..1")
@@ -212,6 +228,33 @@ class Roi:
         return np.ascontiguousarray(out[:, ::-1]) if mirror else out
 
 
+def _carried(previous: Eye, roi: Roi) -> Eye:
+    """`previous`'s run moved onto the crop `roi` (the eye moves with its crop, which follows the
+    face), one frame older, marked carried."""
+    scale = roi.size / previous.roi.size
+
+    def move(points: np.ndarray) -> np.ndarray:
+        out = np.empty_like(points)
+        out[:, :2] = roi.to_image(previous.roi.to_unit(points))
+        out[:, 2] = points[:, 2] * scale
+        return out
+
+    return Eye(move(previous.contour), move(previous.iris), roi, previous.age + 1, None, True)
+
+
+def _lid_gap(eye: Eye) -> float:
+    """The lids' vertical extent in the eye crop's unit square."""
+    y = eye.roi.to_unit(eye.lid_contour)[:, 1]
+    return float(y.max() - y.min())
+
+
+def _moving(ran: Eye, before: Eye, max_lid: float, max_iris: float) -> bool:
+    """Whether an eye's new run shows its lids or iris moving against its last run (`before`,
+    carried onto the same crop): then its fellow eye is moving too, and is not carried."""
+    iris = ran.roi.to_unit(ran.iris[:1]) - ran.roi.to_unit(before.iris[:1])
+    return abs(_lid_gap(ran) - _lid_gap(before)) > max_lid or float(np.hypot(*iris[0])) > max_iris
+
+
 @dataclass(frozen=True)
 class Detection:
     """A face found by the detector (image pixels)."""
@@ -239,6 +282,9 @@ class Eye:
     age: int = 0
     #: The blurred grey crop of that run, what later frames are compared with.
     crop_grey: np.ndarray | None = field(default=None, compare=False, repr=False)
+    #: Carried over from the last frame's run onto this frame's crop (`iris_alternate`), not
+    #: checked against this frame's pixels.
+    carried: bool = False
 
     @property
     def reused(self) -> bool:
@@ -464,6 +510,11 @@ class IrisModel:
     def __init__(self, model: InferenceModel) -> None:
         self._model = model
 
+    @property
+    def lanes(self) -> int:
+        """How many eyes the model runs at once."""
+        return self._model.lanes
+
     def warm_up(self) -> None:
         """One throw-away inference on every lane (blank crops): each lane's inference thread,
         and the CPU it runs on, is awake and has the weights at hand when a frame follows within
@@ -476,11 +527,13 @@ class IrisModel:
         return self.eyes(frame, [EyeRequest(roi, mirror, previous)], max_diff, max_age)[0]
 
     def eyes(self, frame: np.ndarray, requests: Sequence[EyeRequest], max_diff: float = 0.0,
-             max_age: int = 1) -> list[Eye]:
+             max_age: int = 1, alternate: tuple[float, float] | None = None) -> list[Eye]:
         """The iris model on each eye's crop, the crops that need it run at once (the model's
         lanes) — or an eye's `previous` again (one frame older) when its crop is the same
         region and no pixel of it changed by more than `max_diff` grey levels after a light
-        blur, and it is younger than `max_age` frames."""
+        blur, and it is younger than `max_age` frames. With `alternate` (the largest lid-gap
+        and iris moves, crop units, that count as still): when both eyes need a run, one of
+        them that ran on the last frame is carried over instead (`LandmarkConfig.iris_alternate`)."""
         out: list[Eye | None] = []
         runs: list[tuple[int, np.ndarray, EyeRequest, np.ndarray | None]] = []
         for request in requests:
@@ -496,11 +549,33 @@ class IrisModel:
                     continue
             runs.append((len(out), _blob(crop, 0.0, 1.0), request, grey))
             out.append(None)
+        carry = None
+        if alternate is not None and len(runs) == 2:
+            # the eye that ran on the last frame, with nothing carried, may be carried this once
+            able = [k for k, (_, _, request, _) in enumerate(runs)
+                    if request.previous is not None and request.previous.age == 0 and not request.previous.carried]
+            if len(able) == 2:
+                carry = runs.pop(1)  # the left, then (carried, it runs next frame) the right
+            elif able:
+                carry = runs.pop(able[0])
+        self._run(frame, runs, out)
+        if carry is not None:
+            i, blob, request, _ = carry
+            carried = _carried(request.previous, request.roi)  # type: ignore[arg-type]
+            ran = [out[k] for k, _, r, _ in runs if r.previous is not None]
+            prev = [_carried(r.previous, r.roi) for _, _, r, _ in runs if r.previous is not None]
+            if any(_moving(e, p, *alternate) for e, p in zip(ran, prev, strict=True)):  # type: ignore[arg-type, misc]
+                self._run(frame, [carry], out)
+            else:
+                out[i] = carried
+        return out  # type: ignore[return-value]  # every slot is filled by now
+
+    def _run(self, frame: np.ndarray, runs: list[tuple[int, np.ndarray, EyeRequest, np.ndarray | None]],
+             out: list[Eye | None]) -> None:
         results = self._model.run_many([blob for _, blob, _, _ in runs]) if runs else []
         for (i, _, request, grey), (contour, iris) in zip(runs, results, strict=True):
             out[i] = Eye(self._to_image(contour, N_CONTOUR, request.roi, request.mirror),
                          self._to_image(iris, N_IRIS, request.roi, request.mirror), request.roi, 0, grey)
-        return out  # type: ignore[return-value]  # every slot is filled by now
 
     @staticmethod
     def _to_image(raw: np.ndarray, n: int, roi: Roi, mirror: bool) -> np.ndarray:
@@ -752,7 +827,10 @@ class Landmarker:
                 continue
             wanted.append(i)
             requests.append(EyeRequest(eye_roi(lm, corners, cfg.eye_roi_scale), mirror, before[i]))
-        for i, eye in zip(wanted, self.iris.eyes(frame, requests, diff, cfg.iris_refresh_frames), strict=True):
+        alternate = ((cfg.alternate_max_lid, cfg.alternate_max_iris)
+                     if cfg.iris_alternate and self.iris.lanes == 1 else None)
+        for i, eye in zip(wanted, self.iris.eyes(frame, requests, diff, cfg.iris_refresh_frames, alternate),
+                          strict=True):
             eyes[i] = eye
         return eyes
 

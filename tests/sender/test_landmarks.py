@@ -592,6 +592,10 @@ class CountingIris(IrisModel):
         self.runs += len(xs)
         return self._inner.run_many(xs)
 
+    @property
+    def lanes(self) -> int:
+        return self._inner.lanes
+
 
 def iris_counting(models_ort, **config) -> tuple[Landmarker, CountingIris]:
     det, mesh, iris = models_ort
@@ -668,3 +672,69 @@ def test_a_two_thread_iris_model_finds_the_same_eyes(backend, astronaut):
     assert two.right_eye is not None and one.right_eye is not None
     for a, b in ((one.right_eye, two.right_eye), (one.left_eye, two.left_eye)):
         assert np.abs(a.contour - b.contour).max() < 0.05 and np.abs(a.iris - b.iris).max() < 0.05
+
+
+# --- iris_alternate: on a moving head, one eye's iris run carried over a frame in turn ----------
+
+
+def test_on_a_moving_face_the_eyes_take_turns_and_a_carried_eye_stays_near_a_run(models_ort, astronaut):
+    lmk, iris = iris_counting(models_ort, iris_alternate=True)
+    ref, _ = iris_counting(models_ort)
+    frames = [shifted(astronaut, 1.5 * k, 0.5 * k) for k in range(10)]  # a steady drift: every crop moves
+    est = run(lmk, frames[:2])[-1]
+    ref_est = run(ref, frames[:2])[-1]
+    runs = iris.runs
+    carried = []
+    for f in frames[2:]:
+        est, ref_est = lmk.estimate(f, est), ref.estimate(f, ref_est)
+        eyes = (est.face.right_eye, est.face.left_eye)
+        carried.append(tuple(e.carried for e in eyes))
+        for e, r in zip(eyes, (ref_est.face.right_eye, ref_est.face.left_eye), strict=True):
+            if e.carried:  # the last frame's run moved with the crop: within a pixel of this frame's
+                # own run (the model's output does not move exactly with its crop: why it is off by default)
+                assert e.age == 1 and e.crop_grey is None
+                assert np.linalg.norm(e.iris_center - r.iris_center) < 1.0
+                assert np.abs(e.lid_contour[:, :2] - r.lid_contour[:, :2]).max() < 1.5
+    assert all(not (a and b) for a, b in carried)  # never both eyes at once
+    for before, after in zip(carried, carried[1:]):
+        assert not (before[0] and after[0]) and not (before[1] and after[1])  # never one eye twice running
+    assert sum(a or b for a, b in carried) >= 5  # most frames carry one (none moves its lids or iris)
+    assert iris.runs - runs == 2 * len(carried) - sum(a or b for a, b in carried)
+
+
+def test_moving_lids_or_iris_in_the_eye_that_ran_make_the_other_run_too():
+    from sender.landmarks import Eye, _carried, _moving
+
+    roi = Roi((100.0, 80.0), 40.0, 0.0)
+    moved = Roi((103.0, 81.0), 44.0, 0.0)  # the crop followed the face: 3 px right, 1 down, 10 % larger
+    contour = np.zeros((71, 3))
+    contour[:16, 0] = np.linspace(85, 115, 16)
+    contour[:16, 1] = 80 + 4 * np.sin(np.linspace(0, 2 * np.pi, 16))
+    contour[:, 2] = 2.0
+    iris = np.array([[100.0, 80.0, 1.0], [104, 80, 1], [96, 80, 1], [100, 84, 1], [100, 76, 1]])
+    eye = Eye(contour, iris, roi)
+    c = _carried(eye, moved)
+    assert c.carried and c.age == 1 and c.roi == moved
+    assert np.allclose(c.iris_center, (103.0 + 0.0 * 1.1, 81.0))  # the crop's centre stays the iris centre
+    assert np.allclose(c.contour[:, 2], 2.2)  # depth scales with the crop
+    assert not _moving(eye, eye, 0.02, 0.02)
+    lids = contour.copy()
+    lids[:16, 1] = 80 + 3 * np.sin(np.linspace(0, 2 * np.pi, 16))  # the gap shrinks by 2 px of 40
+    assert _moving(Eye(lids, iris, roi), eye, 0.02, 0.02)
+    look = iris.copy()
+    look[:, 0] += 1.0  # the iris moved 1 px of 40
+    assert _moving(Eye(contour, look, roi), eye, 0.02, 0.02)
+    with pytest.raises(ValueError):
+        LandmarkConfig(alternate_max_lid=0.0)
+
+
+def test_two_lanes_never_carry_an_eye():
+    from sender.landmarks import load_landmarker
+
+    lmk = load_landmarker("onnxruntime", LandmarkConfig(iris_alternate=True), iris_threads=2)
+    frame = np.asarray(data.astronaut()[:, :, ::-1])
+    est = None
+    for k in range(5):
+        est = lmk.estimate(shifted(frame, 1.5 * k, 0.0), est)
+        assert not est.face.right_eye.carried and not est.face.left_eye.carried
+    lmk.iris._model.close()
