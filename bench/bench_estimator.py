@@ -10,7 +10,8 @@ its head turning ±15° and swaying, its gaze moving over the screen and blinkin
 memory (lossless); a second clip holds the head still (a seated participant) while the gaze and
 blinks go on. For each inference backend installed (onnxruntime; OpenVINO f32 and bf16), with and
 without reuse (LandmarkConfig.mesh_reuse: the face mesh skipped while the face's pixels have
-not moved; LandmarkConfig.iris_reuse: an eye's iris model skipped while its crop has not changed),
+not moved; LandmarkConfig.iris_reuse: an eye's iris model skipped while its crop has not changed;
+and, for the last backend, the opt-in LandmarkConfig.iris_alternate on top),
 it prints and writes the share of frames whose mesh and of eyes whose iris run were reused, on
 both clips, and,
 on the moving clip, the per-frame p50/p99 and fps of the whole pipeline, each stage's p50/p99, and
@@ -178,10 +179,13 @@ def main(argv: list[str] | None = None) -> int:
         else:
             print("no native bf16 on this CPU (AVX-512 BF16 or AMX): OpenVINO would run bf16 as f32; "
                   "measuring f32 only", flush=True)
-    levers = [(b, p, reuse) for b, p in backends for reuse in (True, False)]
+    levers = [(b, p, reuse, False) for b, p in backends for reuse in (True, False)]
+    # the opt-in lever for one core: on a moving head, one eye's iris run carried over a frame in turn
+    levers.insert(1, (backends[-1][0], "f32", True, True))
     results = []
-    for backend, precision, reuse in levers:
-        lm = load_landmarker(backend, LandmarkConfig(mesh_reuse=reuse, iris_reuse=reuse), precision=precision)
+    for backend, precision, reuse, alternate in levers:
+        lm = load_landmarker(backend, LandmarkConfig(mesh_reuse=reuse, iris_reuse=reuse, iris_alternate=alternate),
+                             precision=precision)
         est = GazeEstimator(lm, sets.CAMERA, layout, sets.SITE)
         run(est, frames[:30], 1)  # warm up
         reused: list[bool] = []
@@ -216,6 +220,7 @@ def main(argv: list[str] | None = None) -> int:
         empty, _, empty_lost = run(empty_est, nobody * 20, 1)
         assert empty_lost == 20, "the empty frame was expected to have nobody in it"
         row = {"backend": backend, "precision": precision, "mesh_reuse": reuse, "iris_reuse": reuse,
+               "iris_alternate": alternate,
                "frames": len(totals), "frames_lost": lost, "mesh_reused_share": round(float(np.mean(reused)), 3),
                "iris_reused_share": round(iris_moving, 3),
                "pipeline": pct(totals), "stages": stage_stats(timings),
@@ -232,7 +237,8 @@ def main(argv: list[str] | None = None) -> int:
         s = row["stages"]
         sh = row["still_head"]
         ge, sge = row["gaze_error_uncalibrated"], sh["gaze_error_uncalibrated"]
-        print(f"{backend} {precision} mesh+iris reuse {'on' if reuse else 'off'}: moving head: mesh reused "
+        print(f"{backend} {precision} mesh+iris reuse {'on' if reuse else 'off'}{' + iris_alternate' * alternate}: "
+              f"moving head: mesh reused "
               f"{row['mesh_reused_share']:.0%}, iris {row['iris_reused_share']:.0%}, gaze error (uncalibrated) median "
               f"{ge['median_deg']:.2f}° p90 {ge['p90_deg']:.2f}°; still head: mesh reused "
               f"{sh['mesh_reused_share']:.0%}, iris {sh['iris_reused_share']:.0%}, gaze error median "
