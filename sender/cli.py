@@ -220,6 +220,8 @@ def build_live_source(args: argparse.Namespace, layout: SessionLayout, site_id: 
         raise
     if args.precision == "bf16" and not native_bf16():
         log.warning("this CPU has no native bf16 (AVX-512 BF16 or AMX): the models run in f32")
+    log.info("landmarks: %s; warm-up %s", landmarker.describe(),
+             f"{warm_up_ns / 1e6:g} ms before each frame" if warm_up_ns and not args.fast else "off")
     camera = camera.for_frame(frames.width, frames.height)
     if args.record_video:
         from sender.video_log import LoggedCapture, VideoLog

@@ -745,6 +745,11 @@ class Landmarker:
         return LandmarkEstimate(self._face(frame, best.roi(self.config.face_roi_scale)),
                                 Stage.DETECT, best)
 
+    def describe(self) -> str:
+        """The inference set-up in a line, for the sender's log: backend, precision, iris lanes."""
+        mesh, lanes = self.mesh._model, self.iris.lanes
+        return f"{mesh.backend} {mesh.precision}, iris model on {lanes} lane{'s' * (lanes > 1)}"
+
     def warm_up(self) -> None:
         """Wake the model that runs on every tracked frame (the iris model, both eyes) just
         before a frame is due; nothing when the iris model is off."""

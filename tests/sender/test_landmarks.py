@@ -738,3 +738,8 @@ def test_two_lanes_never_carry_an_eye():
         est = lmk.estimate(shifted(frame, 1.5 * k, 0.0), est)
         assert not est.face.right_eye.carried and not est.face.left_eye.carried
     lmk.iris._model.close()
+
+
+def test_the_landmarker_describes_its_inference_set_up_in_a_line(models_ort):
+    lmk, _ = iris_counting(models_ort)
+    assert lmk.describe() == "onnxruntime f32, iris model on 1 lane"
