@@ -125,6 +125,9 @@ class CameraCapture:
         cap.set(cv2.CAP_PROP_FRAME_WIDTH, width)
         cap.set(cv2.CAP_PROP_FRAME_HEIGHT, height)
         cap.set(cv2.CAP_PROP_FPS, fps)
+        # one driver buffer: after a slow frame the next read is the newest exposure, not a queue
+        # of older ones (each queued frame is a frame period of latency the stamps do not show)
+        cap.set(cv2.CAP_PROP_BUFFERSIZE, 1)
         self._cap = cap
         with _quiet_opencv():
             ok, frame = cap.read()

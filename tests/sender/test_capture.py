@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import subprocess
 import sys
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
@@ -90,11 +90,13 @@ class FakeDevice:
     opened: bool = True
     width: int = 640
     height: int = 480
+    settings: dict = field(default_factory=dict)
 
     def isOpened(self):  # noqa: N802 - OpenCV's name
         return self.opened
 
     def set(self, prop, value):
+        self.settings[prop] = value
         return True
 
     def get(self, prop):
@@ -115,6 +117,8 @@ def test_camera_delivers_frames_stamped_when_read():
     clock = FakeClock()
     cam = CameraCapture(0, 640, 480, 30, clock=clock, opener=lambda target: dev)
     assert (cam.width, cam.height, cam.fps) == (640, 480, 30.0)
+    assert dev.settings[cv2.CAP_PROP_FRAME_WIDTH] == 640 and dev.settings[cv2.CAP_PROP_FPS] == 30
+    assert dev.settings[cv2.CAP_PROP_BUFFERSIZE] == 1  # the newest frame, never a queue of old ones
     got = []
     for _ in range(4):
         clock.t += 33_000_000
