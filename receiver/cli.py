@@ -16,7 +16,9 @@ from typing import TextIO
 import numpy as np
 
 from models.gltf import AvatarError, load_avatar, load_default_avatar
+from protocol import codec
 from protocol.layout import LayoutError, load_layout
+from protocol.messages import GazeState
 from protocol.settings import Fatal, StopFlag, configure_logging, env_default, log_effective, run_command
 from protocol.transport import ClockClient, Subscriber, clock_endpoint_for
 from receiver import animation, scene
@@ -63,6 +65,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--height", type=int, default=int(env_default("HEIGHT", 360)))
     p.add_argument("--fps", type=float, default=float(env_default("FPS", 30.0)))
     p.add_argument("--samples", type=int, default=4, help="MSAA samples (0 = off)")
+    p.add_argument("--on-arrival", action="store_true",
+                   help="(window only) also draw a frame as soon as a remote gaze sample arrives, not "
+                        "only on the --fps tick: the tick's wait (half a frame period on average) "
+                        "leaves the path from a camera to this screen")
     p.add_argument("--duration", type=float, default=float(env_default("DURATION", 0.0)),
                    help="seconds to run (0: until interrupted)")
     p.add_argument("--window", choices=("auto", "on", "off"), default=env_default("WINDOW", "auto"),
@@ -74,6 +80,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--force", action="store_true", help="overwrite existing output files")
     p.add_argument("-v", "--verbose", action="store_true")
     return p
+
+
+def _remote_gaze(frame: codec.Frame | None, local_id: str) -> bool:
+    """Whether a received frame is a remote participant's gaze sample (what --on-arrival draws for)."""
+    return frame is not None and frame.site_id != local_id and isinstance(frame.packet.body, GazeState)
 
 
 def _check_new(path: str | None, force: bool) -> None:
@@ -137,6 +148,11 @@ def _run(argv: Sequence[str] | None) -> int:
     files_asked = args.video is not None or args.frames is not None
     use_window = args.window == "on" or (args.window == "auto" and not files_asked
                                           and display_present() and glfw_installed())
+    if args.on_arrival and args.stereo == "frame-sequential":
+        raise Fatal("--on-arrival and --stereo frame-sequential do not mix: the eyes alternate per tick")
+    if args.on_arrival and (files_asked or not use_window):
+        raise Fatal("--on-arrival draws frames at irregular times: it is for a live window, "
+                    "not for --video or --frames (a video's frames keep its --fps)")
     if not use_window and not files_asked:
         args.video = f"gazelink-out/receive-{local.id}.mp4"
     for path in (args.video, args.stats, args.timeline):
@@ -182,14 +198,18 @@ def _run(argv: Sequence[str] | None) -> int:
     next_probe = start
     render_ms: deque[float] = deque(maxlen=100_000)
     late_frames = 0
+    rendered = on_arrival = 0
     try:
         while not stop.stopped and not (window is not None and window.closed):
             due = start + tick * period
             if end is not None and due >= end:
                 break
-            while (remaining := due - clock()) > 0:
+            arrived = False
+            while (remaining := due - clock()) > 0 and not arrived:
                 for r in sub.poll(timeout_ms=max(0, min(50, remaining // 1_000_000))):
-                    session.handle(r.data, r.recv_ns)
+                    frame = session.handle(r.data, r.recv_ns)
+                    arrived |= args.on_arrival and _remote_gaze(frame, local.id)
+            on_arrival += arrived
             for r in sub.poll(0):
                 session.handle(r.data, r.recv_ns)
             now = clock()
@@ -209,9 +229,13 @@ def _run(argv: Sequence[str] | None) -> int:
                 renderer.blit_to_screen()
                 window.present()
             render_ms.append((clock() - t0) / 1e6)
-            # a frame per tick keeps the video's duration true even when rendering falls behind
-            frames_due = max(1, (clock() - start) // period + 1 - tick)
-            late_frames += frames_due - 1
+            rendered += 1
+            if arrived:  # (no sinks here) this frame stands in for the next tick; the one after is due
+                frames_due = max(0, (clock() - start) // period + 2 - tick)
+            else:
+                # a frame per tick keeps the video's duration true even when rendering falls behind
+                frames_due = max(1, (clock() - start) // period + 1 - tick)
+                late_frames += frames_due - 1
             for _ in range(frames_due):
                 for sink in sinks:
                     sink.write(image)  # type: ignore[arg-type]
@@ -235,7 +259,8 @@ def _run(argv: Sequence[str] | None) -> int:
             window.close()
     summary = session.summary()
     rms = Percentiles.of(render_ms)
-    summary |= {"frames": tick, "late_frames": late_frames, "render_ms": None if rms is None else rms.__dict__,
+    summary |= {"frames": tick, "late_frames": late_frames, "rendered": rendered, "rendered_on_arrival": on_arrival,
+                "render_ms": None if rms is None else rms.__dict__,
                 "video": args.video, "seconds": (clock() - start) / 1e9}
     log.info("received %s, dropped %s", summary["received"], summary["dropped"])
     if args.stats:

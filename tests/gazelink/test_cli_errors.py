@@ -90,6 +90,13 @@ def test_receive_argument_errors(tmp_path):
     run = gazelink("receive", "--site", "a", "--peer", "b=tcp://127.0.0.1:5999", "--video", str(tmp_path / "v.mp4"))
     assert run.returncode == 2 and "--force" in run.stderr
     assert (tmp_path / "v.mp4").read_bytes() == b"keep me"
+    run = gazelink("receive", "--site", "a", "--peer", "b=tcp://127.0.0.1:5999", "--on-arrival",
+                   "--video", str(tmp_path / "w.mp4"))
+    assert run.returncode == 2 and "--on-arrival" in run.stderr and "live window" in run.stderr
+    assert not (tmp_path / "w.mp4").exists()
+    run = gazelink("receive", "--site", "a", "--peer", "b=tcp://127.0.0.1:5999", "--on-arrival",
+                   "--stereo", "frame-sequential", "--window", "on")
+    assert run.returncode == 2 and "frame-sequential" in run.stderr
 
 
 def test_unknown_command():

@@ -26,6 +26,33 @@ def test_receive_opens_a_window_when_a_display_is_there(xvfb, tmp_path):
     assert json.loads(stats.read_text())["frames"] >= 30
 
 
+def test_on_arrival_a_window_draws_each_gaze_sample_as_it_comes(xvfb, tmp_path):
+    import json
+
+    env = os.environ | {"DISPLAY": xvfb}
+    env.pop("WAYLAND_DISPLAY", None)
+    sender = subprocess.Popen([sys.executable, "-m", "gazelink", "send", "--site", "b", "--bind",
+                               "tcp://127.0.0.1:5995", "--rate", "30", "--duration", "6"], env=env,
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    runs = {}
+    try:
+        for mode in ([], ["--on-arrival"]):
+            stats = tmp_path / f"stats{len(mode)}.json"
+            run = subprocess.run([sys.executable, "-m", "gazelink", "receive", "--site", "a", "--peer",
+                                  "b=tcp://127.0.0.1:5995", "--duration", "2", "--fps", "5", "--samples", "0",
+                                  "--width", "160", "--height", "90", "--stats", str(stats), *mode],
+                                 env=env, capture_output=True, text=True, timeout=60, cwd=tmp_path)
+            assert run.returncode == 0, run.stderr
+            runs[bool(mode)] = json.loads(stats.read_text())
+    finally:
+        sender.wait(timeout=30)
+    ticked, arriving = runs[False], runs[True]
+    assert ticked["rendered_on_arrival"] == 0 and ticked["rendered"] <= 11  # 5 frames a second, 2 s
+    # samples at 30 Hz: most frames are drawn as one arrives, far more than the 5 ticks a second
+    assert arriving["rendered_on_arrival"] >= 30 and arriving["rendered"] >= arriving["rendered_on_arrival"]
+    assert arriving["rendered"] - arriving["rendered_on_arrival"] <= 11  # and the ticks between do not pile up
+
+
 def test_window_shows_the_rendered_frame(xvfb, tmp_path):
     """Screenshot the X server while a receiver draws, and find the avatar's skin in it."""
     if shutil.which("xwd") is None:
