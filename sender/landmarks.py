@@ -558,20 +558,21 @@ class IrisModel:
                 carry = runs.pop(1)  # the left, then (carried, it runs next frame) the right
             elif able:
                 carry = runs.pop(able[0])
-        self._run(frame, runs, out)
+        self._run(runs, out)
         if carry is not None:
-            i, blob, request, _ = carry
+            i, _, request, _ = carry
             carried = _carried(request.previous, request.roi)  # type: ignore[arg-type]
             ran = [out[k] for k, _, r, _ in runs if r.previous is not None]
             prev = [_carried(r.previous, r.roi) for _, _, r, _ in runs if r.previous is not None]
             if any(_moving(e, p, *alternate) for e, p in zip(ran, prev, strict=True)):  # type: ignore[arg-type, misc]
-                self._run(frame, [carry], out)
+                self._run([carry], out)
             else:
                 out[i] = carried
         return out  # type: ignore[return-value]  # every slot is filled by now
 
-    def _run(self, frame: np.ndarray, runs: list[tuple[int, np.ndarray, EyeRequest, np.ndarray | None]],
+    def _run(self, runs: list[tuple[int, np.ndarray, EyeRequest, np.ndarray | None]],
              out: list[Eye | None]) -> None:
+        """The model on the runs' crops (at once, on its lanes), each result into its slot of `out`."""
         results = self._model.run_many([blob for _, blob, _, _ in runs]) if runs else []
         for (i, _, request, grey), (contour, iris) in zip(runs, results, strict=True):
             out[i] = Eye(self._to_image(contour, N_CONTOUR, request.roi, request.mirror),
