@@ -15,6 +15,7 @@ from gazelink import clips
 from gazelink.camera_sim import Lighting, WebcamSimulator
 from protocol.layout import load_layout
 from sender.camera_config import CameraConfig
+from sender.landmarks import IrisModel
 
 SITE = "a"
 REMOTE = "b"
@@ -67,3 +68,24 @@ def render_shots(sim: WebcamSimulator, shots) -> list[np.ndarray]:
 
 def quiet(seed: int = 0) -> Lighting:
     return Lighting(noise=1.0, seed=seed)
+
+
+class CountingIris(IrisModel):
+    """The real iris model, counting its inference runs (one per eye)."""
+
+    def __init__(self, model) -> None:
+        super().__init__(self)
+        self.runs = 0
+        self._inner = model
+
+    def run_many(self, xs):
+        self.runs += len(xs)
+        return self._inner.run_many(xs)
+
+    @property
+    def lanes(self) -> int:
+        return self._inner.lanes
+
+    @property
+    def input_shape(self) -> tuple[int, ...]:
+        return self._inner.input_shape

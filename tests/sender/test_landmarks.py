@@ -33,6 +33,7 @@ from sender.landmarks import (
     ssd_anchors,
     weighted_nms,
 )
+from tests.sender.closed_loop import CountingIris
 
 ARTIFACT = Path(__file__).parent / "artifacts" / "astronaut_landmarks.png"
 REGEN = os.environ.get("GAZELINK_REGEN_GOLDEN") == "1"
@@ -578,23 +579,6 @@ def test_the_motion_check_measures_the_shift_and_rejects_other_changes(models_or
 def test_mesh_reuse_settings_are_checked(bad):
     with pytest.raises(ValueError):
         LandmarkConfig(**bad)
-
-
-class CountingIris(IrisModel):
-    """The real iris model, counting its inference runs (one per eye)."""
-
-    def __init__(self, model) -> None:
-        super().__init__(self)
-        self.runs = 0
-        self._inner = model
-
-    def run_many(self, xs):
-        self.runs += len(xs)
-        return self._inner.run_many(xs)
-
-    @property
-    def lanes(self) -> int:
-        return self._inner.lanes
 
 
 def iris_counting(models_ort, **config) -> tuple[Landmarker, CountingIris]:

@@ -10,10 +10,9 @@ import pytest
 
 from sender.capture import Captured, VideoCapture
 from sender.estimator import GazeEstimator
-from sender.inference import InferenceModel
-from sender.landmarks import IrisModel, Landmarker, LandmarkConfig
+from sender.landmarks import Landmarker, LandmarkConfig
 from sender.sources import EstimatorSource
-from tests.sender.closed_loop import CAMERA, SITE, landmarker, layout  # noqa: F401
+from tests.sender.closed_loop import CAMERA, SITE, CountingIris, landmarker, layout  # noqa: F401
 
 MS = 1_000_000
 PERIOD = round(1e9 / 30)
@@ -48,40 +47,20 @@ class FakeCamera:
         pass
 
 
-class CountingModel:
-    """The real iris model, counting the inputs it runs."""
-
-    def __init__(self, model: InferenceModel) -> None:
-        self._model, self.inputs = model, 0
-        self.backend, self.precision, self.input_shape = model.backend, model.precision, model.input_shape
-        self.lanes = model.lanes
-
-    def __call__(self, x):
-        self.inputs += 1
-        return self._model(x)
-
-    def run_many(self, xs):
-        self.inputs += len(xs)
-        return self._model.run_many(xs)
-
-    def close(self) -> None:
-        self._model.close()
-
-
 @pytest.fixture()
 def counted(landmarker):  # noqa: F811
-    iris = CountingModel(landmarker.iris._model)
-    lm = Landmarker(landmarker.detector, landmarker.mesh, IrisModel(iris), landmarker.config)
+    iris = CountingIris(landmarker.iris._model)
+    lm = Landmarker(landmarker.detector, landmarker.mesh, iris, landmarker.config)
     return lm, iris
 
 
 def test_a_warm_up_runs_the_iris_model_once_on_every_lane(counted):
     lm, iris = counted
     lm.warm_up()
-    assert iris.inputs == iris.lanes
+    assert iris.runs == iris.lanes
     off = Landmarker(lm.detector, lm.mesh, lm.iris, LandmarkConfig(iris=False))
     off.warm_up()
-    assert iris.inputs == iris.lanes  # the iris model off: nothing to wake
+    assert iris.runs == iris.lanes  # the iris model off: nothing to wake
 
 
 def test_the_camera_source_warms_up_just_before_each_expected_frame(counted, layout):  # noqa: F811
@@ -96,9 +75,9 @@ def test_the_camera_source_warms_up_just_before_each_expected_frame(counted, lay
         due = src.next_time()
         assert due == first + k * PERIOD - LEAD
         clock.t = due
-        before = iris.inputs
+        before = iris.runs
         got = src.take(clock.t)
-        assert src.warm_ups == k and iris.inputs == before + iris.lanes  # no face: the warm-up's runs only
+        assert src.warm_ups == k and iris.runs == before + iris.lanes  # no face: the warm-up's runs only
         assert got[0].capture_ns == first + k * PERIOD  # the frame itself, stamped when it came
     # called once the frame is already due (a slow loop): no warm-up, straight to the frame
     clock.t = src.expected_ns()
