@@ -561,13 +561,12 @@ class IrisModel:
         self._run(runs, out)
         if carry is not None:
             i, _, request, _ = carry
-            carried = _carried(request.previous, request.roi)  # type: ignore[arg-type]
-            ran = [out[k] for k, _, r, _ in runs if r.previous is not None]
-            prev = [_carried(r.previous, r.roi) for _, _, r, _ in runs if r.previous is not None]
-            if any(_moving(e, p, *alternate) for e, p in zip(ran, prev, strict=True)):  # type: ignore[arg-type, misc]
+            # the eye that ran, against its own last run carried onto the same crop
+            if any(_moving(out[k], _carried(r.previous, r.roi), *alternate)  # type: ignore[arg-type]
+                   for k, _, r, _ in runs if r.previous is not None):
                 self._run([carry], out)
             else:
-                out[i] = carried
+                out[i] = _carried(request.previous, request.roi)  # type: ignore[arg-type]
         return out  # type: ignore[return-value]  # every slot is filled by now
 
     def _run(self, runs: list[tuple[int, np.ndarray, EyeRequest, np.ndarray | None]],

@@ -171,15 +171,17 @@ class EstimatorSource:
         self.warm_ups = 0
         self.last: FrameResult | None = None
 
-    def _realtime_video(self) -> bool:
-        return getattr(self.capture, "due_ns", None) is not None and getattr(self.capture, "realtime", False)
+    def _video_due(self) -> int | None:
+        """A real-time video's next due time; None for a camera or a video read as fast as possible."""
+        due = getattr(self.capture, "due_ns", None)
+        return int(due()) if due is not None and getattr(self.capture, "realtime", False) else None
 
     def expected_ns(self) -> int | None:
         """When the next frame should arrive; None for a video read as fast as possible, or a
         camera before its first frame."""
-        if self._realtime_video():
-            return int(self.capture.due_ns())  # type: ignore[attr-defined]
-        if getattr(self.capture, "due_ns", None) is not None or self._last_ns is None:
+        if (due := self._video_due()) is not None:
+            return due
+        if hasattr(self.capture, "due_ns") or self._last_ns is None:
             return None
         period = round(1e9 / self.capture.fps)
         if self._interval_ns is not None:
@@ -191,8 +193,8 @@ class EstimatorSource:
             return None
         if self.warm_up_ns > 0 and (expected := self.expected_ns()) is not None:
             return expected - self.warm_up_ns
-        if self._realtime_video():
-            return int(self.capture.due_ns())  # type: ignore[attr-defined]
+        if (due := self._video_due()) is not None:
+            return due
         return self._clock()
 
     def take(self, now_ns: int) -> list[Body | Stamped]:
