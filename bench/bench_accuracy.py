@@ -41,13 +41,14 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import blink_scoring  # noqa: E402
 import make_test_clips as sets  # noqa: E402
 
-from gazelink import clips, machine  # noqa: E402
-from gazelink.calibrate import Collector, fit_profile  # noqa: E402
+from gazelink import machine  # noqa: E402
+from tests.support import clips  # noqa: E402
+from gazelink.commands.calibrate import Collector, fit_profile  # noqa: E402
 from gazelink.camera_sim import head_rotation  # noqa: E402
-from sender.calibration import Model  # noqa: E402
-from sender.estimator import EstimatorConfig, GazeEstimator  # noqa: E402
-from sender.head_pose import rotation_angle_deg  # noqa: E402
-from sender.landmarks import LandmarkConfig, load_landmarker  # noqa: E402
+from gazelink.sender.calibration import Model  # noqa: E402
+from gazelink.sender.estimator import EstimatorConfig, GazeEstimator  # noqa: E402
+from gazelink.sender.head_pose import rotation_angle_deg  # noqa: E402
+from gazelink.sender.landmarks import LandmarkConfig, load_landmarker  # noqa: E402
 
 
 def angle_error_deg(eye: np.ndarray, est: tuple[float, float] | None, true: tuple[float, float]) -> float:

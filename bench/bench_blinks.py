@@ -45,12 +45,13 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import blink_scoring  # noqa: E402
 import make_test_clips as sets  # noqa: E402
 
-from gazelink import clips, machine  # noqa: E402
+from gazelink import machine  # noqa: E402
+from tests.support import clips  # noqa: E402
 from gazelink.camera_sim import Lighting  # noqa: E402
-from protocol.messages import Eyes  # noqa: E402
-from sender.blinks import BlinkDetector  # noqa: E402
-from sender.estimator import EstimatorConfig, GazeEstimator  # noqa: E402
-from sender.lids import EyeContour, LidEstimator  # noqa: E402
+from gazelink.protocol.messages import Eyes  # noqa: E402
+from gazelink.sender.blinks import BlinkDetector  # noqa: E402
+from gazelink.sender.estimator import EstimatorConfig, GazeEstimator  # noqa: E402
+from gazelink.sender.lids import EyeContour, LidEstimator  # noqa: E402
 
 #: One eye's contour packed as 16 points: outer, inner, upper lid (7), lower lid (7).
 _PACKED = 16
@@ -184,7 +185,7 @@ def all_clips(layout, quick: bool) -> list[tuple[str, str, list[clips.Shot], lis
 
 
 def run_estimator(args: argparse.Namespace) -> list[Trace]:
-    from sender.landmarks import LandmarkConfig, load_landmarker
+    from gazelink.sender.landmarks import LandmarkConfig, load_landmarker
 
     layout, sim = sets.layout_and_sim()
     move = args.iris_alternate

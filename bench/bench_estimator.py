@@ -40,12 +40,13 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import numpy as np  # noqa: E402
 
 import make_test_clips as sets  # noqa: E402
-from gazelink import clips, machine  # noqa: E402
+from gazelink import machine  # noqa: E402
+from tests.support import clips  # noqa: E402
 from gazelink.camera_sim import Lighting  # noqa: E402
-from protocol.messages import TrackingState  # noqa: E402
-from sender.estimator import STAGES, GazeEstimator  # noqa: E402
-from sender.inference import available_backends, native_bf16  # noqa: E402
-from sender.landmarks import LandmarkConfig, LandmarkEstimate, load_landmarker  # noqa: E402
+from gazelink.protocol.messages import TrackingState  # noqa: E402
+from gazelink.sender.estimator import STAGES, GazeEstimator  # noqa: E402
+from gazelink.sender.inference import available_backends, native_bf16  # noqa: E402
+from gazelink.sender.landmarks import LandmarkConfig, LandmarkEstimate, load_landmarker  # noqa: E402
 
 
 def gaze_script(n: int, seed: int) -> list[tuple[tuple[float, float], float]]:

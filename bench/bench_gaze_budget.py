@@ -39,11 +39,12 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import make_test_clips as sets  # noqa: E402
 
-from gazelink import clips, machine  # noqa: E402
+from gazelink import machine  # noqa: E402
+from tests.support import clips  # noqa: E402
 from gazelink.camera_sim import head_rotation  # noqa: E402
-from sender.estimator import EstimatorConfig, GazeEstimator  # noqa: E402
-from sender.gaze import eyeball_centres, pixel_rays, sphere_point  # noqa: E402
-from sender.landmarks import load_landmarker  # noqa: E402
+from gazelink.sender.estimator import EstimatorConfig, GazeEstimator  # noqa: E402
+from gazelink.sender.gaze import eyeball_centres, pixel_rays, sphere_point  # noqa: E402
+from gazelink.sender.landmarks import load_landmarker  # noqa: E402
 
 
 def ray_angle_deg(direction: np.ndarray, centre: np.ndarray, depth: float, truth: np.ndarray) -> float:

@@ -45,12 +45,13 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import make_test_clips as sets  # noqa: E402
 
-from gazelink import clips, machine  # noqa: E402
+from gazelink import machine  # noqa: E402
+from tests.support import clips  # noqa: E402
 from gazelink.camera_sim import head_rotation  # noqa: E402
-from sender.estimator import EstimatorConfig, GazeEstimator  # noqa: E402
-from sender.gaze import EyeModel, eyeball_centres, pixel_rays, sphere_point  # noqa: E402
-from sender.head_pose import CameraPose, HeadPoseEstimator, rotation_angle_deg  # noqa: E402
-from sender.landmarks import LEFT_EYE_CORNERS, RIGHT_EYE_CORNERS, Roi, eye_roi, load_landmarker  # noqa: E402
+from gazelink.sender.estimator import EstimatorConfig, GazeEstimator  # noqa: E402
+from gazelink.sender.gaze import EyeModel, eyeball_centres, pixel_rays, sphere_point  # noqa: E402
+from gazelink.sender.head_pose import CameraPose, HeadPoseEstimator, rotation_angle_deg  # noqa: E402
+from gazelink.sender.landmarks import LEFT_EYE_CORNERS, RIGHT_EYE_CORNERS, Roi, eye_roi, load_landmarker  # noqa: E402
 
 JITTERS = 8  # crops per frame for the augmentation test, the tracked one included
 

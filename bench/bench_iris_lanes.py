@@ -29,8 +29,8 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from gazelink import machine  # noqa: E402
-from models import registry  # noqa: E402
-from sender import inference  # noqa: E402
+from gazelink.models import registry  # noqa: E402
+from gazelink.sender import inference  # noqa: E402
 
 GAPS_S = {"back to back": 0.0, "30 Hz": 1 / 30}
 

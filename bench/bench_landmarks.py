@@ -101,9 +101,9 @@ def percentiles(ns: Sequence[int]) -> dict[str, float]:
 
 def measure(lever: Lever, frames: list[np.ndarray], transforms: list[np.ndarray],
             passes: int, still: list[np.ndarray]) -> dict:
-    from models import registry
-    from sender.inference import load_model
-    from sender.landmarks import (
+    from gazelink.models import registry
+    from gazelink.sender.inference import load_model
+    from gazelink.sender.landmarks import (
         FaceDetector,
         FaceMesh,
         IrisModel,
@@ -226,7 +226,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     import onnxruntime
 
-    from sender import inference
+    from gazelink.sender import inference
 
     available = inference.available_backends()
     frames, transforms = make_clip(args.frames)

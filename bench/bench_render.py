@@ -16,13 +16,13 @@ from pathlib import Path
 
 import numpy as np
 
-from models.gltf import load_default_avatar
-from protocol.layout import load_layout
-from protocol.messages import GazeState, TrackingState
-from receiver import animation, scene
-from receiver.render import Renderer
-from receiver.stereo import views_for
-from receiver.viewpoint import Screen
+from gazelink.models.gltf import load_default_avatar
+from gazelink.protocol.layout import load_layout
+from gazelink.protocol.messages import GazeState, TrackingState
+from gazelink.receiver import animation, scene
+from gazelink.receiver.render import Renderer
+from gazelink.receiver.stereo import views_for
+from gazelink.receiver.viewpoint import Screen
 
 
 def four_avatars(layout, model, viewer_room):

@@ -26,11 +26,11 @@ from pathlib import Path
 
 import numpy as np
 
-from protocol.layout import load_layout
-from protocol.recording import RecordingWriter
-from protocol.transport import Tap
-from sender.encoder import Encoder
-from sender.synthetic import ScriptedParticipant
+from gazelink.protocol.layout import load_layout
+from gazelink.protocol.recording import RecordingWriter
+from gazelink.protocol.transport import Tap
+from gazelink.sender.encoder import Encoder
+from gazelink.sender.synthetic import ScriptedParticipant
 
 MS = 1_000_000
 S = 1_000_000_000

@@ -27,11 +27,11 @@ from pathlib import Path
 
 import numpy as np
 
-from gazelink import clips
+from tests.support import clips
 from gazelink.camera_sim import Lighting, WebcamSimulator
-from protocol.layout import SessionLayout, load_layout
-from sender.calibration import TargetList, save_targets, standard_grid, with_poses
-from sender.camera_config import CameraConfig
+from gazelink.protocol.layout import SessionLayout, load_layout
+from gazelink.sender.calibration import TargetList, save_targets, standard_grid, with_poses
+from gazelink.sender.camera_config import CameraConfig
 
 FPS = 30.0
 SITE = "a"
@@ -58,7 +58,7 @@ class Clip:
 
 
 def layout_and_sim(samples: int = 4) -> tuple[SessionLayout, WebcamSimulator]:
-    from models.gltf import load_default_avatar
+    from gazelink.models.gltf import load_default_avatar
 
     layout = load_layout()
     return layout, WebcamSimulator(layout, SITE, load_default_avatar(), CAMERA, samples=samples)
@@ -132,7 +132,7 @@ def blink_clips(layout: SessionLayout, quick: bool = False) -> list[Clip]:
 
 def remote_on_screen(layout: SessionLayout, eye_display: tuple[float, float, float]) -> np.ndarray:
     """Where the remote participant's eye midpoint is drawn on site a's screen for this viewer."""
-    from sender.room_hit import on_screen_point, to_display
+    from gazelink.sender.room_hit import on_screen_point, to_display
 
     p = to_display(layout.site(SITE), np.asarray(layout.site(REMOTE).seat.eyes))
     s = on_screen_point(np.asarray(eye_display), p)

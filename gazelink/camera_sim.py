@@ -18,12 +18,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from models.avatar import AvatarModel
-from models.geometry import uv_sphere
-from protocol.layout import SessionLayout, Site
-from receiver import animation, scene
-from receiver.render import Renderer
-from sender.camera_config import CameraConfig, camera_pose_in_room
+from gazelink.models.avatar import AvatarModel
+from gazelink.models.geometry import uv_sphere
+from gazelink.protocol.layout import SessionLayout, Site
+from gazelink.receiver import animation, scene
+from gazelink.receiver.render import Renderer
+from gazelink.sender.camera_config import CameraConfig, camera_pose_in_room
 
 #: OpenCV camera axes (x right, y down, z forward) → OpenGL eye axes (x right, y up, z back).
 _CV_TO_GL = np.diag([1.0, -1.0, -1.0])

@@ -27,17 +27,17 @@ gazelink COMMAND --help tells more."""
 #: command -> the module whose main(argv) runs it; imported lazily, so `gazelink send` neither
 #: pays for nor needs the GL stack. Add a command here and to USAGE.
 COMMANDS: dict[str, str] = {
-    "demo": "gazelink.demo",
-    "send": "sender.cli",
-    "receive": "receiver.cli",
-    "record": "gazelink.record",
-    "replay": "gazelink.replay",
-    "export": "gazelink.csv_export",
-    "import": "gazelink.csv_import",
-    "calibrate": "gazelink.calibrate",
-    "bench": "gazelink.bench",
-    "proxy": "gazelink.proxy",
-    "study": "gazelink.study",
+    "demo": "gazelink.commands.demo",
+    "send": "gazelink.commands.send",
+    "receive": "gazelink.commands.receive",
+    "record": "gazelink.commands.record",
+    "replay": "gazelink.commands.replay",
+    "export": "gazelink.commands.export",
+    "import": "gazelink.commands.import_csv",
+    "calibrate": "gazelink.commands.calibrate",
+    "bench": "gazelink.commands.bench",
+    "proxy": "gazelink.commands.proxy",
+    "study": "gazelink.commands.study",
 }
 
 

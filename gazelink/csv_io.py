@@ -8,9 +8,9 @@ from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from decimal import ROUND_HALF_EVEN, Decimal, InvalidOperation
 
-from protocol import codec
-from protocol.layout import SessionLayout
-from protocol.messages import (
+from gazelink.protocol import codec
+from gazelink.protocol.layout import SessionLayout
+from gazelink.protocol.messages import (
     MAX_BLINK_NS,
     PROTOCOL_VERSION,
     BlinkEvent,
@@ -22,7 +22,7 @@ from protocol.messages import (
     MessageType,
     TrackingState,
 )
-from protocol.recording import Record
+from gazelink.protocol.recording import Record
 
 S = 1_000_000_000
 COLUMNS = (

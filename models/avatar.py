@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from models.geometry import Mesh, ellipsoid, grid_indices, merge, uv_sphere
+from gazelink.models.geometry import Mesh, ellipsoid, grid_indices, merge, uv_sphere
 
 SKIN = (0.80, 0.58, 0.46)
 SKIN_SHADOW = (0.62, 0.42, 0.33)

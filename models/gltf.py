@@ -20,8 +20,8 @@ from pathlib import Path
 import numpy as np
 import pygltflib
 
-from models.avatar import AvatarModel, EyeSpec
-from models.geometry import MORPH_SLOTS, Mesh, merge
+from gazelink.models.avatar import AvatarModel, EyeSpec
+from gazelink.models.geometry import MORPH_SLOTS, Mesh, merge
 
 LEFT_EYE_NAMES = ("LeftEye", "Eye_L", "eye_L", "leftEye", "Left_Eye", "J_Adj_L_FaceEye")
 RIGHT_EYE_NAMES = ("RightEye", "Eye_R", "eye_R", "rightEye", "Right_Eye", "J_Adj_R_FaceEye")
@@ -318,7 +318,7 @@ def load_default_avatar() -> AvatarModel:
 
 def main(argv: list[str] | None = None) -> int:
     """Regenerate models/default_avatar.glb from the generator (run after changing models.avatar)."""
-    from models.avatar import build_default_avatar
+    from gazelink.models.avatar import build_default_avatar
 
     out = Path(argv[0]) if argv else default_avatar_path()
     out.write_bytes(avatar_to_glb(build_default_avatar()))

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from models.geometry import Mesh, box, merge
+from gazelink.models.geometry import Mesh, box, merge
 
 WALL = (0.62, 0.66, 0.70)
 WALL_ACCENT = (0.45, 0.52, 0.58)

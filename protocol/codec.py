@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import msgspec
 
-from protocol.messages import (
+from gazelink.protocol.messages import (
     BODY_TYPES,
     PROTOCOL_VERSION,
     SITE_ID_PATTERN,

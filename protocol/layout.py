@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from protocol.messages import SITE_ID_PATTERN
+from gazelink.protocol.messages import SITE_ID_PATTERN
 
 UP = np.array([0.0, 1.0, 0.0])
 
@@ -190,7 +190,7 @@ BUNDLED_LAYOUTS = {"default": "default_session.toml", "three-sites": "three_site
 
 
 def bundled_layout_text(name: str) -> str:
-    return resources.files("protocol").joinpath(BUNDLED_LAYOUTS[name]).read_text(encoding="utf-8")
+    return resources.files("gazelink.protocol").joinpath(BUNDLED_LAYOUTS[name]).read_text(encoding="utf-8")
 
 
 def load_layout(path: str | Path | None = None) -> SessionLayout:

@@ -18,9 +18,9 @@ from dataclasses import dataclass
 
 import zmq
 
-from protocol import codec
-from protocol.clock import ClockSample
-from protocol.messages import ClockRequest, ClockResponse, MessageType
+from gazelink.protocol import codec
+from gazelink.protocol.clock import ClockSample
+from gazelink.protocol.messages import ClockRequest, ClockResponse, MessageType
 
 log = logging.getLogger(__name__)
 

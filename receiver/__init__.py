@@ -1,0 +1,5 @@
+"""The receiving half: the remote participants' avatars, from this viewer's viewpoint.
+
+`session` decodes and counts what arrives; `animation` (pure, clock injected) moves lids and
+eyes; `scene` decides what to draw where; `viewpoint` and `stereo` make the off-axis frusta;
+`render` (the only moderngl code) draws; `window` and `outputs` show or write the frames."""

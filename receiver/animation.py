@@ -24,7 +24,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from protocol.messages import BlinkEvent, Eyes, GazeState, HeadPose, TrackingState
+from gazelink.protocol.messages import BlinkEvent, Eyes, GazeState, HeadPose, TrackingState
 
 MS = 1_000_000
 

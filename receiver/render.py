@@ -17,10 +17,10 @@ import cv2
 import moderngl
 import numpy as np
 
-from models.avatar import EyeSpec
-from models.geometry import Mesh
-from receiver.scene import MATERIAL_EYE, MATERIAL_LIT, DrawItem
-from receiver.stereo import View
+from gazelink.models.avatar import EyeSpec
+from gazelink.models.geometry import Mesh
+from gazelink.receiver.scene import MATERIAL_EYE, MATERIAL_LIT, DrawItem
+from gazelink.receiver.stereo import View
 
 _VERTEX_COMMON = """
 #version 330

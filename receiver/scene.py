@@ -11,12 +11,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from models.avatar import AvatarModel
-from models.geometry import Mesh
-from models.room import build_room
-from protocol.layout import SessionLayout
-from receiver import animation
-from receiver.animation import AvatarState
+from gazelink.models.avatar import AvatarModel
+from gazelink.models.geometry import Mesh
+from gazelink.models.room import build_room
+from gazelink.protocol.layout import SessionLayout
+from gazelink.receiver import animation
+from gazelink.receiver.animation import AvatarState
 
 MATERIAL_LIT = 0
 MATERIAL_EYE = 1

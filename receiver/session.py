@@ -9,14 +9,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from models.avatar import AvatarModel
-from protocol import codec
-from protocol.clock import ClockOffsetEstimator, ClockSample
-from protocol.counters import DropCounter
-from protocol.layout import LayoutError, SessionLayout
-from protocol.messages import BlinkEvent, GazeState, HeadPose, Hello
-from receiver import animation, scene
-from receiver.animation import AvatarState
+from gazelink.models.avatar import AvatarModel
+from gazelink.protocol import codec
+from gazelink.protocol.clock import ClockOffsetEstimator, ClockSample
+from gazelink.receiver.counters import DropCounter
+from gazelink.protocol.layout import LayoutError, SessionLayout
+from gazelink.protocol.messages import BlinkEvent, GazeState, HeadPose, Hello
+from gazelink.receiver import animation, scene
+from gazelink.receiver.animation import AvatarState
 
 log = logging.getLogger("gazelink.receive")
 MAX_LATENCY_SAMPLES = 200_000

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from receiver.viewpoint import Screen, off_axis_projection, stereo_eyes
+from gazelink.receiver.viewpoint import Screen, off_axis_projection, stereo_eyes
 
 MODES = ("mono", "sbs", "tb", "anaglyph", "frame-sequential")
 DEFAULT_IPD = 0.063

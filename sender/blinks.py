@@ -73,7 +73,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from protocol.messages import MAX_BLINK_NS, BlinkEvent, Eyes
+from gazelink.protocol.messages import MAX_BLINK_NS, BlinkEvent, Eyes
 
 MS = 1_000_000
 

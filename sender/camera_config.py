@@ -45,7 +45,7 @@ from typing import Any
 
 import numpy as np
 
-from protocol.layout import Display, Site
+from gazelink.protocol.layout import Display, Site
 
 
 class CameraConfigError(ValueError):

@@ -36,8 +36,8 @@ from typing import NamedTuple, Protocol
 import cv2
 import numpy as np
 
-from protocol.messages import Eyes
-from sender.video_log import load_frame_times
+from gazelink.protocol.messages import Eyes
+from gazelink.sender.video_log import load_frame_times
 
 log = logging.getLogger("gazelink.send.capture")
 
@@ -268,7 +268,7 @@ class HidGazeCapture:
     def __init__(self, tracker: object, *, poll_s: float = 0.002, timeout_s: float = 0.1,
                  clock: Callable[[], int] = time.monotonic_ns,
                  sleep: Callable[[float], None] = time.sleep) -> None:
-        from sender.hid_tracker import BlinkDetector  # noqa: PLC0415 - only HID users need it
+        from gazelink.sender.hid_tracker import BlinkDetector  # noqa: PLC0415 - only HID users need it
 
         self.tracker = tracker
         self._blinks = BlinkDetector()
@@ -282,7 +282,7 @@ class HidGazeCapture:
              clock: Callable[[], int] = time.monotonic_ns, api: object = None) -> HidGazeCapture:
         """Find and open the tracker (sender.hid_tracker.HidTracker.open); `default_screen` is
         the screen size to assume when the device reports none (a ScreenSize)."""
-        from sender.hid_tracker import HidTracker  # noqa: PLC0415
+        from gazelink.sender.hid_tracker import HidTracker  # noqa: PLC0415
 
         tracker = HidTracker.open(selector, default_screen=default_screen, api=api,  # type: ignore[arg-type]
                                   clock=clock)

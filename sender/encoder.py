@@ -4,8 +4,8 @@ from __future__ import annotations
 
 from collections import Counter
 
-from protocol import codec
-from protocol.messages import Body, MessageType
+from gazelink.protocol import codec
+from gazelink.protocol.messages import Body, MessageType
 
 
 class Encoder:

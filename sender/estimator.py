@@ -26,22 +26,22 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from protocol.layout import SessionLayout
-from protocol.messages import BlinkEvent, GazeState, HeadPose, TrackingState
-from sender.blinks import BlinkDetector, BlinkParams, blink_message
-from sender.calibration import Profile, metres_to_degrees
-from sender.camera_config import CameraConfig
-from sender.capture import HidSample
-from sender.fixation import FixationParams, FixationTracker
-from sender.gaze import EyeModel, Ray, combined_ray, eye_rays, plausible_eye, ray_through, screen_hit
-from sender.head_pose import HeadEstimate, HeadPoseEstimator, PoseParams, head_yaw_deg
-from sender.landmarks import (LEFT_EYE_CORNERS, RIGHT_EYE_CORNERS, Detection, Face, Landmarker, LandmarkEstimate,
+from gazelink.protocol.layout import SessionLayout
+from gazelink.protocol.messages import BlinkEvent, GazeState, HeadPose, TrackingState
+from gazelink.sender.blinks import BlinkDetector, BlinkParams, blink_message
+from gazelink.sender.calibration import Profile, metres_to_degrees
+from gazelink.sender.camera_config import CameraConfig
+from gazelink.sender.capture import HidSample
+from gazelink.sender.fixation import FixationParams, FixationTracker
+from gazelink.sender.gaze import EyeModel, Ray, combined_ray, eye_rays, plausible_eye, ray_through, screen_hit
+from gazelink.sender.head_pose import HeadEstimate, HeadPoseEstimator, PoseParams, head_yaw_deg
+from gazelink.sender.landmarks import (LEFT_EYE_CORNERS, RIGHT_EYE_CORNERS, Detection, Face, Landmarker, LandmarkEstimate,
                               Stage)
-from sender.lids import FACE_MESH_EYES, IRIS_CONTOUR, EyeContour, LidEstimator, LidParams, contour_from_landmarks
-from sender.limbus import refine_iris
-from sender.pupil import refine_pupil
-from sender.room_hit import Hit, cast, on_screen_point, room_scene, seat_poses
-from sender.snapping import SnapParams, SnapResult, TargetSnapper, degrees_to_metres
+from gazelink.sender.lids import FACE_MESH_EYES, IRIS_CONTOUR, EyeContour, LidEstimator, LidParams, contour_from_landmarks
+from gazelink.sender.limbus import refine_iris
+from gazelink.sender.pupil import refine_pupil
+from gazelink.sender.room_hit import Hit, cast, on_screen_point, room_scene, seat_poses
+from gazelink.sender.snapping import SnapParams, SnapResult, TargetSnapper, degrees_to_metres
 
 #: Stage names of `FrameResult.timings`, in order (each the stage's end; "start" first).
 STAGES = ("start", "landmarks", "head_pose", "lids", "blinks", "gaze", "fixation", "resolve", "end")

@@ -29,7 +29,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from protocol.messages import TrackingState
+from gazelink.protocol.messages import TrackingState
 
 DEG_PER_RAD = 180.0 / math.pi
 S = 1_000_000_000

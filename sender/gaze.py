@@ -37,9 +37,9 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from sender.blinks import combine_eyes
-from sender.camera_config import CameraConfig
-from sender.head_pose import CameraPose
+from gazelink.sender.blinks import combine_eyes
+from gazelink.sender.camera_config import CameraConfig
+from gazelink.sender.head_pose import CameraPose
 
 
 @dataclass(frozen=True)

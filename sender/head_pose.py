@@ -28,9 +28,9 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from protocol.layout import Site
-from protocol.messages import HeadPose
-from sender.camera_config import CameraConfig, camera_pose_in_display
+from gazelink.protocol.layout import Site
+from gazelink.protocol.messages import HeadPose
+from gazelink.sender.camera_config import CameraConfig, camera_pose_in_display
 
 #: (face-mesh landmark index, x, y, z in mm in the head frame). Right/left are the person's own:
 #: the right eye is at negative x.

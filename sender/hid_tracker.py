@@ -25,8 +25,8 @@ from dataclasses import dataclass
 from types import ModuleType
 from typing import Any, Protocol
 
-from protocol.messages import Eyes
-from sender.hid_descriptor import (
+from gazelink.protocol.messages import Eyes
+from gazelink.sender.hid_descriptor import (
     DecodedReport,
     DescriptorError,
     Field,

@@ -65,8 +65,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from models import registry
-from sender.inference import InferenceModel, load_model
+from gazelink.models import registry
+from gazelink.sender.inference import InferenceModel, load_model
 
 DETECTOR_SIZE = 128
 MESH_SIZE = 192

@@ -21,9 +21,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from models.room import furniture
-from protocol.layout import Room, SessionLayout, Site
-from sender.gaze import Ray
+from gazelink.models.room import furniture
+from gazelink.protocol.layout import Room, SessionLayout, Site
+from gazelink.sender.gaze import Ray
 
 #: The avatar as ellipsoids in its head frame: (centre, radii), metres (models/avatar.py's
 #: cranium with face and hair, and its torso).

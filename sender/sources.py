@@ -10,14 +10,14 @@ from typing import TYPE_CHECKING, Protocol
 
 import msgspec
 
-from protocol import codec
-from protocol.messages import BlinkEvent, Body, GazeState, HeadPose, TrackingState
-from protocol.recording import RecordingError, RecordingReader
-from sender.synthetic import ScriptedParticipant
+from gazelink.protocol import codec
+from gazelink.protocol.messages import BlinkEvent, Body, GazeState, HeadPose, TrackingState
+from gazelink.protocol.recording import RecordingError, RecordingReader
+from gazelink.sender.synthetic import ScriptedParticipant
 
 if TYPE_CHECKING:  # the camera and HID pipelines; --synthetic and --replay don't load them
-    from sender.capture import FrameSource, HidGazeCapture
-    from sender.estimator import FrameResult, GazeEstimator, HidEstimator
+    from gazelink.sender.capture import FrameSource, HidGazeCapture
+    from gazelink.sender.estimator import FrameResult, GazeEstimator, HidEstimator
 
 
 class Source(Protocol):

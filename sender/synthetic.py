@@ -13,8 +13,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from protocol.layout import SessionLayout
-from protocol.messages import BlinkEvent, Eyes, GazeState, HeadPose, TrackingState
+from gazelink.protocol.layout import SessionLayout
+from gazelink.protocol.messages import BlinkEvent, Eyes, GazeState, HeadPose, TrackingState
 
 S = 1_000_000_000
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import subprocess
 import time
 
-from protocol.transport import Received, Tap
+from gazelink.protocol.transport import Received, Tap
 
 
 def capture(endpoint: str, proc: subprocess.Popen, timeout: float = 60,

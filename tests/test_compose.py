@@ -10,7 +10,7 @@ from pathlib import Path
 
 import yaml
 
-from gazelink.demo import free_port_pair as free_pair
+from gazelink.commands.demo import free_port_pair as free_pair
 
 ROOT = Path(__file__).resolve().parents[1]
 

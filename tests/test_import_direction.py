@@ -1,10 +1,17 @@
-"""The house's direction of imports (DESIGN.md): enforced on the source."""
+"""The house's direction of imports, enforced on the source (docs/architecture.md).
+
+Every product module lives in the one `gazelink` namespace: the repository's folders sender/,
+receiver/, protocol/ and models/ are installed as gazelink.sender, ... (pyproject's package-dir).
+"""
 
 import ast
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-PACKAGES = ("protocol", "sender", "receiver", "models", "gazelink")
+#: repository folder -> the package it installs as
+FOLDERS = {"protocol": "gazelink.protocol", "models": "gazelink.models", "sender": "gazelink.sender",
+           "receiver": "gazelink.receiver", "gazelink": "gazelink"}
+TOP_LEVEL_NAMES = {"protocol", "sender", "receiver", "models"}
 
 
 def imports_of(path: Path) -> set[str]:
@@ -12,39 +19,60 @@ def imports_of(path: Path) -> set[str]:
     names = set()
     for node in ast.walk(tree):
         if isinstance(node, ast.Import):
-            names |= {a.name.split(".")[0] for a in node.names}
+            names |= {a.name for a in node.names}
         elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
-            names.add(node.module.split(".")[0])
+            names.add(node.module)
     return names
 
 
-def modules(package: str):
-    return sorted((ROOT / package).rglob("*.py"))
+def modules(folder: str):
+    return sorted((ROOT / folder).rglob("*.py"))
+
+
+def within(name: str, package: str) -> bool:
+    return name == package or name.startswith(package + ".")
 
 
 FORBIDDEN = {
-    "protocol": {"sender", "receiver", "models", "gazelink"},
-    "models": {"sender", "receiver", "gazelink"},
-    "sender": {"receiver", "gazelink", "moderngl"},
-    "receiver": {"sender", "gazelink"},
+    "protocol": ("gazelink.sender", "gazelink.receiver", "gazelink.models", "gazelink.commands",
+                 "gazelink.study"),
+    "models": ("gazelink.sender", "gazelink.receiver", "gazelink.commands", "gazelink.study"),
+    "sender": ("gazelink.receiver", "gazelink.commands", "gazelink.study", "moderngl"),
+    "receiver": ("gazelink.sender", "gazelink.commands", "gazelink.study"),
 }
 
 
 def test_packages_import_only_downwards():
     bad = []
-    for package, forbidden in FORBIDDEN.items():
-        for path in modules(package):
-            hit = imports_of(path) & forbidden
-            if hit:
-                bad.append(f"{path.relative_to(ROOT)} imports {sorted(hit)}")
+    for folder, forbidden in FORBIDDEN.items():
+        for path in modules(folder):
+            for name in imports_of(path):
+                if any(within(name, f) for f in forbidden):
+                    bad.append(f"{path.relative_to(ROOT)} imports {name}")
     assert not bad, bad
 
 
+def test_nothing_imports_the_old_top_level_names():
+    bad = []
+    for folder in (*FOLDERS, "tests", "bench", "tools"):
+        for path in modules(folder):
+            for name in imports_of(path):
+                if name.split(".")[0] in TOP_LEVEL_NAMES:
+                    bad.append(f"{path.relative_to(ROOT)} imports {name}")
+    assert not bad, bad
+
+
+def test_the_product_never_imports_test_support():
+    for folder in FOLDERS:
+        for path in modules(folder):
+            assert not any(within(n, "tests") for n in imports_of(path)), path
+
+
 def test_moderngl_only_in_the_render_layer_and_zmq_only_in_transport():
-    for package in PACKAGES:
-        for path in modules(package):
+    for folder in FOLDERS:
+        for path in modules(folder):
             rel = str(path.relative_to(ROOT))
-            names = imports_of(path)
+            names = {n.split(".")[0] for n in imports_of(path)}
             if "moderngl" in names:
                 assert rel == "receiver/render.py", rel
             if "zmq" in names:

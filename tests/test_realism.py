@@ -10,11 +10,11 @@ import cv2
 import numpy as np
 import pytest
 
-from models.gltf import load_default_avatar
-from protocol.layout import load_layout
-from protocol.messages import GazeState, TrackingState
-from receiver import animation, scene
-from receiver.viewpoint import camera_view, project
+from gazelink.models.gltf import load_default_avatar
+from gazelink.protocol.layout import load_layout
+from gazelink.protocol.messages import GazeState, TrackingState
+from gazelink.receiver import animation, scene
+from gazelink.receiver.viewpoint import camera_view, project
 from tests.conftest import REGEN
 
 W, H = 640, 480
@@ -25,8 +25,8 @@ ARTIFACTS = __import__("pathlib").Path(__file__).parent / "artifacts"
 
 @pytest.fixture(scope="module")
 def tools():
-    from receiver.render import Renderer
-    from sender.landmarks import load_landmarker
+    from gazelink.receiver.render import Renderer
+    from gazelink.sender.landmarks import load_landmarker
 
     r = Renderer(W, H, scene.scene_meshes(LAYOUT, MODEL), samples=4, eye=MODEL.eye)
     yield r, load_landmarker()

@@ -4,7 +4,7 @@ import sys
 
 import pytest
 
-from gazelink.bench_latency import STAGES, analyse, soak_summary
+from gazelink.commands.bench_latency import STAGES, analyse, soak_summary
 
 MS = 1_000_000
 

@@ -5,9 +5,9 @@ import sys
 
 import pytest
 
-from protocol import codec
-from protocol.messages import GazeState, TrackingState
-from protocol.recording import RecordingWriter
+from gazelink.protocol import codec
+from gazelink.protocol.messages import GazeState, TrackingState
+from gazelink.protocol.recording import RecordingWriter
 
 
 def gazelink(*args, cwd=None):
@@ -113,7 +113,7 @@ def test_record_refuses_to_overwrite(tmp_path):
 
 
 def test_receive_refuses_an_impossible_display(tmp_path):
-    from protocol.layout import default_layout_text
+    from gazelink.protocol.layout import default_layout_text
 
     bad = tmp_path / "layout.toml"
     bad.write_text(default_layout_text().replace("distance = 0.65", "distance = -0.2", 1))

@@ -11,13 +11,13 @@ import msgspec
 import pytest
 
 from gazelink.csv_io import COLUMNS, IMPORT_EPOCH_NS, CsvError, ExportCounts, frames_from_rows, rows_from_records
-from protocol import codec
-from protocol.layout import load_layout
-from protocol.messages import BlinkEvent, GazeState, HeadPose, Hello
-from protocol.recording import RecordingReader, RecordingWriter
-from sender.encoder import Encoder
-from sender.sources import ReplaySource
-from sender.synthetic import ScriptedParticipant
+from gazelink.protocol import codec
+from gazelink.protocol.layout import load_layout
+from gazelink.protocol.messages import BlinkEvent, GazeState, HeadPose, Hello
+from gazelink.protocol.recording import RecordingReader, RecordingWriter
+from gazelink.sender.encoder import Encoder
+from gazelink.sender.sources import ReplaySource
+from gazelink.sender.synthetic import ScriptedParticipant
 
 MS = 1_000_000
 S = 1_000_000_000

@@ -8,7 +8,7 @@ import cv2
 import numpy as np
 import pytest
 
-from gazelink.demo import classify
+from gazelink.commands.demo import classify
 
 
 @pytest.fixture(scope="module")
@@ -67,7 +67,7 @@ def test_contact_sheet_and_recording_are_written(demo):
     out, _ = demo
     sheet = cv2.imread(str(out / "contact_sheet.png"))
     assert sheet is not None and sheet.shape[0] >= 360
-    from protocol.recording import RecordingReader
+    from gazelink.protocol.recording import RecordingReader
 
     frames = list(RecordingReader(out / "session.gzr"))
     assert len(frames) > 500

@@ -11,10 +11,10 @@ import sys
 import threading
 import time
 
-from protocol import codec
-from protocol.messages import GazeState, TrackingState
-from protocol.recording import RecordingError, RecordingReader
-from protocol.transport import Publisher
+from gazelink.protocol import codec
+from gazelink.protocol.messages import GazeState, TrackingState
+from gazelink.protocol.recording import RecordingError, RecordingReader
+from gazelink.protocol.transport import Publisher
 
 MS = 1_000_000
 RATE_HZ = 200

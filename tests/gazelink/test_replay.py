@@ -12,12 +12,12 @@ import time
 
 import pytest
 
-from gazelink.replay import Waiter, frames_from, run, schedule, site_of
-from protocol.layout import load_layout
-from protocol.recording import MAGIC, Record, RecordingError, RecordingReader, RecordingWriter
-from protocol.transport import Publisher
-from sender.encoder import Encoder
-from sender.synthetic import ScriptedParticipant
+from gazelink.commands.replay import Waiter, frames_from, run, schedule, site_of
+from gazelink.protocol.layout import load_layout
+from gazelink.protocol.recording import MAGIC, Record, RecordingError, RecordingReader, RecordingWriter
+from gazelink.protocol.transport import Publisher
+from gazelink.sender.encoder import Encoder
+from gazelink.sender.synthetic import ScriptedParticipant
 from tests.published import capture
 
 MS = 1_000_000
@@ -279,7 +279,7 @@ def test_refusals(tmp_path):
 def test_replayed_recording_answers_clock_probes_in_recording_time(tmp_path):
     """A receiver probing the replay's clock sees the recording's clock, so it can place the
     replayed capture and blink times on its own."""
-    from protocol.transport import ClockClient
+    from gazelink.protocol.transport import ClockClient
 
     frames = session_frames(3.0)
     path = write(tmp_path / "s.gzr", frames)

@@ -5,11 +5,11 @@ import math
 
 import pytest
 
-from gazelink.study import main
-from gazelink.study_analyse import (analyse, cone_width_cm, contact_range, plot, visual_angle_deg,
+from gazelink.commands.study import main
+from gazelink.study.analyse import (analyse, cone_width_cm, contact_range, plot, visual_angle_deg,
                                     write_tables)
-from gazelink.study_observer import rating_for
-from gazelink.study_ratings import Rating, read_ratings, write_ratings
+from gazelink.study.observer import rating_for
+from gazelink.study.ratings import Rating, read_ratings, write_ratings
 
 
 def _ratings(condition, per_participant, offsets):

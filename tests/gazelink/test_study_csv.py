@@ -5,7 +5,7 @@ import sys
 
 import pytest
 
-from gazelink.study import main
+from gazelink.commands.study import main
 
 HEADER = "participant,condition,offset_cm,repetition,rating,response_time_s"
 GOOD = ["P1,70cm,-2,1,4,0.91", "P1,70cm,0,1,5,0.80", "P1,70cm,2,1,4,1.02"]

@@ -4,7 +4,7 @@ from collections import Counter
 
 import pytest
 
-from gazelink.study_design import CONDITIONS, condition_named, default_offsets_cm, parse_offsets, trial_list
+from gazelink.study.design import CONDITIONS, condition_named, default_offsets_cm, parse_offsets, trial_list
 
 
 def test_default_design_is_the_papers():

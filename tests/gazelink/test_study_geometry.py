@@ -7,12 +7,12 @@ import cv2
 import numpy as np
 import pytest
 
-from gazelink.study_design import CONDITIONS, condition_named
-from gazelink.study_scene import (REST_ABOVE_M, StudyDisplay, Stimulus, blink_schedule, camera_matrix,
+from gazelink.study.design import CONDITIONS, condition_named
+from gazelink.study.scene import (REST_ABOVE_M, StudyDisplay, Stimulus, blink_schedule, camera_matrix,
                                   display_to_camera, face_plane_hits, rest_point, target_point, true_gaze,
                                   viewer_eye)
-from models.gltf import load_default_avatar
-from receiver.viewpoint import off_axis_projection, project
+from gazelink.models.gltf import load_default_avatar
+from gazelink.receiver.viewpoint import off_axis_projection, project
 
 MODEL = load_default_avatar()
 DISPLAY = StudyDisplay(0.60, 0.34, 1920, 1080)
@@ -121,7 +121,7 @@ def _pupils(img_bgr):
 def test_rendered_life_size_with_the_eyes_fixed_on_the_screen_whatever_the_distance():
     """The pupils are an IPD apart on the screen (63 mm at 3.2 px/mm) and do not move on it when the
     viewer sits at 150 cm instead of 70 cm: the eyes are in the screen plane."""
-    from gazelink.study_observer import ModelObserver, ObserverConfig
+    from gazelink.study.observer import ModelObserver, ObserverConfig
 
     obs = ModelObserver(DISPLAY, ObserverConfig(estimator="truth"), samples=4)
     try:

@@ -5,11 +5,11 @@ import math
 
 import pytest
 
-from gazelink.study import main
-from gazelink.study_design import Trial, condition_named
-from gazelink.study_observer import ModelObserver, ObserverConfig
-from gazelink.study_ratings import read_ratings
-from gazelink.study_scene import StudyDisplay
+from gazelink.commands.study import main
+from gazelink.study.design import Trial, condition_named
+from gazelink.study.observer import ModelObserver, ObserverConfig
+from gazelink.study.ratings import read_ratings
+from gazelink.study.scene import StudyDisplay
 
 
 @pytest.fixture(scope="module")

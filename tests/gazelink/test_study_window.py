@@ -12,7 +12,7 @@ import time
 import numpy as np
 import pytest
 
-from gazelink.study_ratings import read_ratings
+from gazelink.study.ratings import read_ratings
 
 pytestmark = pytest.mark.skipif(shutil.which("Xvfb") is None or shutil.which("xdotool") is None,
                                 reason="needs Xvfb and xdotool (apt-get install xvfb xdotool)")

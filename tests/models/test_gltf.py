@@ -7,8 +7,8 @@ import numpy as np
 import pygltflib
 import pytest
 
-from models.avatar import build_default_avatar
-from models.gltf import AvatarError, avatar_to_glb, default_avatar_path, load_avatar, load_default_avatar
+from gazelink.models.avatar import build_default_avatar
+from gazelink.models.gltf import AvatarError, avatar_to_glb, default_avatar_path, load_avatar, load_default_avatar
 
 BUILT = build_default_avatar()
 

@@ -9,10 +9,10 @@ from pathlib import Path
 
 import pytest
 
-from models import registry
-from models.registry import ModelError, model_path
-from protocol.settings import run_command
-from sender.landmarks import load_landmarker
+from gazelink.models import registry
+from gazelink.models.registry import ModelError, model_path
+from gazelink.commands.common import run_command
+from gazelink.sender.landmarks import load_landmarker
 
 NOTICE = registry.MODEL_DIR / "NOTICE.md"
 

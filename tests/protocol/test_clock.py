@@ -2,8 +2,8 @@ import time
 
 import pytest
 
-from protocol.clock import ClockOffsetEstimator, ClockSample
-from protocol.transport import ClockClient, ClockServer
+from gazelink.protocol.clock import ClockOffsetEstimator, ClockSample
+from gazelink.protocol.transport import ClockClient, ClockServer
 
 
 def test_sample_arithmetic():

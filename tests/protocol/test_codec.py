@@ -4,8 +4,8 @@ import struct
 import msgspec
 import pytest
 
-from protocol import codec
-from protocol.messages import (
+from gazelink.protocol import codec
+from gazelink.protocol.messages import (
     BlinkEvent,
     ClockRequest,
     ClockResponse,

@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from protocol.layout import LayoutError, default_layout_text, load_layout, parse_layout
+from gazelink.protocol.layout import LayoutError, default_layout_text, load_layout, parse_layout
 
 
 def test_default_layout_two_sites_face_each_other():

@@ -3,8 +3,8 @@ import zlib
 
 import pytest
 
-from protocol import recording
-from protocol.recording import (
+from gazelink.protocol import recording
+from gazelink.protocol.recording import (
     INDEX_INTERVAL_NS,
     INDEX_MARKER,
     INDEX_MAX_RECORDS,

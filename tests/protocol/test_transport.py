@@ -2,9 +2,9 @@ import time
 
 import zmq
 
-from protocol import codec
-from protocol.messages import BlinkEvent, Eyes, GazeState, Hello, TrackingState
-from protocol.transport import Publisher, Subscriber, Tap
+from gazelink.protocol import codec
+from gazelink.protocol.messages import BlinkEvent, Eyes, GazeState, Hello, TrackingState
+from gazelink.protocol.transport import Publisher, Subscriber, Tap
 
 
 def gaze(i: int) -> GazeState:
@@ -89,7 +89,7 @@ def test_works_through_a_zmq_proxy():
 
 
 def test_curve_encrypted_stream_needs_the_server_key():
-    from protocol.transport import curve_keypair
+    from gazelink.protocol.transport import curve_keypair
 
     keys = curve_keypair()
     pub = Publisher("tcp://127.0.0.1:*", curve=keys)
@@ -109,7 +109,7 @@ def test_curve_encrypted_stream_needs_the_server_key():
 def test_proxy_forwards_subscriptions_up_and_frames_down():
     import threading
 
-    from protocol.transport import Proxy
+    from gazelink.protocol.transport import Proxy
 
     proxy = Proxy("tcp://127.0.0.1:*", "tcp://127.0.0.1:*")
     stop = threading.Event()

@@ -1,14 +1,14 @@
 import pytest
 
-from models.avatar import build_default_avatar
-from protocol.layout import load_layout
-from receiver import scene
+from gazelink.models.avatar import build_default_avatar
+from gazelink.protocol.layout import load_layout
+from gazelink.receiver import scene
 
 
 @pytest.fixture(scope="module")
 def make_renderer():
     """A headless renderer of the default room and avatar, at the size a test module asks for."""
-    from receiver.render import Renderer
+    from gazelink.receiver.render import Renderer
 
     made = []
 

@@ -1,9 +1,9 @@
 import numpy as np
 import pytest
 
-from protocol.messages import BlinkEvent, Eyes, GazeState, TrackingState
-from receiver import animation
-from receiver.animation import Blink
+from gazelink.protocol.messages import BlinkEvent, Eyes, GazeState, TrackingState
+from gazelink.receiver import animation
+from gazelink.receiver.animation import Blink
 
 MS = 1_000_000
 

@@ -5,10 +5,10 @@ import math
 import numpy as np
 import pytest
 
-from models.avatar import LID_COLS, LID_ROWS, build_default_avatar, upper_lid
-from protocol.messages import GazeState, TrackingState
-from receiver import animation, scene
-from receiver.animation import AvatarState
+from gazelink.models.avatar import LID_COLS, LID_ROWS, build_default_avatar, upper_lid
+from gazelink.protocol.messages import GazeState, TrackingState
+from gazelink.receiver import animation, scene
+from gazelink.receiver.animation import AvatarState
 
 MODEL = build_default_avatar()
 S = 1_000_000_000

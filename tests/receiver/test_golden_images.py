@@ -5,12 +5,12 @@ import cv2
 import numpy as np
 import pytest
 
-from models.avatar import build_default_avatar
-from protocol.layout import load_layout
-from protocol.messages import GazeState, TrackingState
-from receiver import animation, scene
-from receiver.stereo import views_for
-from receiver.viewpoint import Screen
+from gazelink.models.avatar import build_default_avatar
+from gazelink.protocol.layout import load_layout
+from gazelink.protocol.messages import GazeState, TrackingState
+from gazelink.receiver import animation, scene
+from gazelink.receiver.stereo import views_for
+from gazelink.receiver.viewpoint import Screen
 from tests.conftest import GOLDEN, REGEN
 
 LAYOUT = load_layout()

@@ -5,11 +5,11 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from models.avatar import build_default_avatar
-from protocol.layout import load_layout
-from protocol.messages import GazeState, TrackingState
-from receiver import animation, scene
-from receiver.viewpoint import Screen, off_axis_projection, project
+from gazelink.models.avatar import build_default_avatar
+from gazelink.protocol.layout import load_layout
+from gazelink.protocol.messages import GazeState, TrackingState
+from gazelink.receiver import animation, scene
+from gazelink.receiver.viewpoint import Screen, off_axis_projection, project
 
 LAYOUT = load_layout()
 MODEL = build_default_avatar()
@@ -84,7 +84,7 @@ def test_closed_lids_hide_the_pupils(renderer):
 
 
 def test_cached_room_gives_the_same_frame_and_follows_the_viewpoint(make_renderer):
-    from receiver.stereo import views_for
+    from gazelink.receiver.stereo import views_for
 
     cached, plain = make_renderer(W, H), make_renderer(W, H)
     site = LAYOUT.site("a")
@@ -101,7 +101,7 @@ def test_cached_room_gives_the_same_frame_and_follows_the_viewpoint(make_rendere
 
 
 def test_a_frame_prepared_ahead_is_the_same_frame(make_renderer):
-    from receiver.stereo import views_for
+    from gazelink.receiver.stereo import views_for
 
     ahead, plain = make_renderer(W, H), make_renderer(W, H)
     site = LAYOUT.site("a")

@@ -1,11 +1,11 @@
 import numpy as np
 
-from models.avatar import build_default_avatar
-from protocol import codec
-from protocol.clock import ClockSample
-from protocol.layout import load_layout
-from protocol.messages import BlinkEvent, Eyes, GazeState, HeadPose, Hello, TrackingState
-from receiver.session import Session
+from gazelink.models.avatar import build_default_avatar
+from gazelink.protocol import codec
+from gazelink.protocol.clock import ClockSample
+from gazelink.protocol.layout import load_layout
+from gazelink.protocol.messages import BlinkEvent, Eyes, GazeState, HeadPose, Hello, TrackingState
+from gazelink.receiver.session import Session
 
 LAYOUT = load_layout()
 MODEL = build_default_avatar()
@@ -57,10 +57,10 @@ def test_head_pose_and_blinks_reach_the_avatar():
 
 
 def test_gaze_at_the_viewer_lands_on_the_viewers_tracked_eyes():
-    from receiver import scene
-    from receiver.cli import viewer_eye_display
-    from receiver.stereo import eye_to_room
-    from receiver.viewpoint import Screen
+    from gazelink.receiver import scene
+    from gazelink.commands.receive import viewer_eye_display
+    from gazelink.receiver.stereo import eye_to_room
+    from gazelink.receiver.viewpoint import Screen
 
     s = Session(LAYOUT, "a", MODEL)
     site = LAYOUT.site("a")

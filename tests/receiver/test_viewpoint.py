@@ -1,9 +1,9 @@
 import numpy as np
 import pytest
 
-from protocol.layout import load_layout
-from receiver.stereo import screen_disparity_m, views_for
-from receiver.viewpoint import Screen, off_axis_projection, project
+from gazelink.protocol.layout import load_layout
+from gazelink.receiver.stereo import screen_disparity_m, views_for
+from gazelink.receiver.viewpoint import Screen, off_axis_projection, project
 
 SITE = load_layout().site("a")
 CENTRE, ROT = SITE.display_pose()
@@ -63,9 +63,9 @@ def test_life_size_when_the_avatar_eyes_are_in_the_screen_plane():
     """The paper's set-up: the remote face life-size, its eyes in the screen plane. With the
     seats as far apart as the display is from the viewer, the pupils' separation drawn on the
     physical screen equals the real interpupillary distance."""
-    from models.gltf import load_default_avatar
-    from protocol.layout import default_layout_text, parse_layout
-    from receiver import scene
+    from gazelink.models.gltf import load_default_avatar
+    from gazelink.protocol.layout import default_layout_text, parse_layout
+    from gazelink.receiver import scene
 
     text = default_layout_text().replace("eyes = [0.0, 1.20, -0.35]", "eyes = [0.0, 1.20, -0.30]")
     layout = parse_layout(text, "life-size")

@@ -11,11 +11,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from gazelink import clips
+from tests.support import clips
 from gazelink.camera_sim import Lighting, WebcamSimulator
-from protocol.layout import load_layout
-from sender.camera_config import CameraConfig
-from sender.landmarks import IrisModel
+from gazelink.protocol.layout import load_layout
+from gazelink.sender.camera_config import CameraConfig
+from gazelink.sender.landmarks import IrisModel
 
 SITE = "a"
 REMOTE = "b"
@@ -35,14 +35,14 @@ def layout():
 
 @pytest.fixture(scope="session")
 def landmarker():
-    from sender.landmarks import load_landmarker
+    from gazelink.sender.landmarks import load_landmarker
 
     return load_landmarker()
 
 
 @pytest.fixture(scope="session")
 def sim(layout):
-    from models.gltf import load_default_avatar
+    from gazelink.models.gltf import load_default_avatar
 
     try:
         s = WebcamSimulator(layout, SITE, load_default_avatar(), CAMERA, samples=0)
@@ -55,7 +55,7 @@ def sim(layout):
 @pytest.fixture(scope="session")
 def layout_file(tmp_path_factory) -> Path:
     """The bundled layout plus this camera's [camera] table, as a file for the CLI."""
-    from protocol.layout import default_layout_text
+    from gazelink.protocol.layout import default_layout_text
 
     path = tmp_path_factory.mktemp("layout") / "session.toml"
     path.write_text(default_layout_text() + LAYOUT_WITH_CAMERA)

@@ -4,10 +4,10 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
-from protocol.messages import MAX_BLINK_NS, BlinkEvent, Eyes
-from sender.blinks import (BlinkDetector, BlinkParams, Kind, LidEvent, Phase, blink_message, combine_eyes,
+from gazelink.protocol.messages import MAX_BLINK_NS, BlinkEvent, Eyes
+from gazelink.sender.blinks import (BlinkDetector, BlinkParams, Kind, LidEvent, Phase, blink_message, combine_eyes,
                            trusted_eyes)
-from sender.fixation import FixationTracker, Movement
+from gazelink.sender.fixation import FixationTracker, Movement
 
 S = 1_000_000_000
 MS = 1_000_000

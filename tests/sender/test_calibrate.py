@@ -14,8 +14,8 @@ import cv2
 import numpy as np
 import pytest
 
-from gazelink import clips
-from sender.calibration import load_profile, load_targets, save_targets, standard_grid
+from tests.support import clips
+from gazelink.sender.calibration import load_profile, load_targets, save_targets, standard_grid
 from tests.sender.closed_loop import REST, SITE, layout, layout_file, quiet, render_shots, sim  # noqa: F401
 
 FPS = 30.0
@@ -148,11 +148,11 @@ def test_each_further_pose_gets_its_own_correction_at_the_pose_measured():
     pose: the rest pose's correction, and one per further pose at its measured distance and yaw."""
     from types import SimpleNamespace
 
-    from gazelink.calibrate import Collector, fit_profile
-    from sender.calibration import with_poses
+    from gazelink.commands.calibrate import Collector, fit_profile
+    from gazelink.sender.calibration import with_poses
 
     targets = with_poses(standard_grid(0.60, 0.34, dwell_s=0.5, settle_s=0.1), ("left", "far"), pause_s=0.3)
-    from protocol.layout import load_layout
+    from gazelink.protocol.layout import load_layout
 
     site = load_layout().site(SITE)
     poses = {"": ((0.65, 0.0), (0.01, -0.005)), "left": ((0.66, 24.0), (-0.03, 0.0)), "far": ((1.0, 0.0), (0.0, 0.03))}
@@ -182,7 +182,7 @@ def test_each_further_pose_gets_its_own_correction_at_the_pose_measured():
 
 
 def test_a_scripted_multi_pose_calibration_holds_each_pose_for_its_targets(layout):  # noqa: F811
-    from sender.calibration import with_poses
+    from gazelink.sender.calibration import with_poses
 
     targets = with_poses(standard_grid(0.60, 0.34, dwell_s=0.5, settle_s=0.1), ("left",), pause_s=0.3)
     shots = clips.calibration_clip(layout.site(SITE), targets, FPS, REST,

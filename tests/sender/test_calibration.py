@@ -3,8 +3,8 @@ import math
 import numpy as np
 import pytest
 
-from protocol.layout import load_layout
-from sender.calibration import (POSE_INSTRUCTIONS, CalibrationError, CalibrationTarget, Correction, Model,
+from gazelink.protocol.layout import load_layout
+from gazelink.sender.calibration import (POSE_INSTRUCTIONS, CalibrationError, CalibrationTarget, Correction, Model,
                                 PoseCorrection, Profile, ProfileError, parse_targets, with_poses,
                                 TargetList, TargetListError, fit_correction, identity, load_profile, load_targets,
                                 metres_to_degrees, pairs_from_samples, parse_profile, profile_to_text,

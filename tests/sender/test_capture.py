@@ -12,8 +12,8 @@ import cv2
 import numpy as np
 import pytest
 
-from protocol.messages import Eyes
-from sender.capture import CameraCapture, CaptureError, HidGazeCapture, VideoCapture, parse_camera
+from gazelink.protocol.messages import Eyes
+from gazelink.sender.capture import CameraCapture, CaptureError, HidGazeCapture, VideoCapture, parse_camera
 
 FPS = 25.0
 
@@ -226,9 +226,9 @@ def test_send_with_no_hid_tracker_says_so_in_one_line():
 
 
 def test_iris_threads_takes_a_positive_count_or_the_default():
-    from protocol.settings import Fatal
-    from sender.cli import iris_threads
-    from sender.inference import parallel_threads
+    from gazelink.commands.common import Fatal
+    from gazelink.commands.send import iris_threads
+    from gazelink.sender.inference import parallel_threads
 
     assert iris_threads(None) == iris_threads("") == parallel_threads()
     assert iris_threads("3") == 3

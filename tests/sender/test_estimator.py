@@ -13,13 +13,13 @@ import sys
 import numpy as np
 import pytest
 
-from gazelink import clips
-from protocol import codec
-from protocol.messages import BlinkEvent, GazeState, HeadPose, TrackingState
-from protocol.transport import Tap
-from sender.estimator import STAGES, EstimatorConfig, GazeEstimator, RoomResolver
-from sender.gaze import ray_through
-from sender.room_hit import on_screen_point, to_display
+from tests.support import clips
+from gazelink.protocol import codec
+from gazelink.protocol.messages import BlinkEvent, GazeState, HeadPose, TrackingState
+from gazelink.protocol.transport import Tap
+from gazelink.sender.estimator import STAGES, EstimatorConfig, GazeEstimator, RoomResolver
+from gazelink.sender.gaze import ray_through
+from gazelink.sender.room_hit import on_screen_point, to_display
 from tests.published import capture
 from tests.sender.closed_loop import (  # noqa: F401
     CAMERA,
@@ -200,7 +200,7 @@ def test_send_video_publishes_lost_then_tracking_with_capture_times(clip_with_a_
 
 
 def test_a_corrupt_or_missing_model_file_is_one_line(clip_with_a_gap, tmp_path):
-    from models import registry
+    from gazelink.models import registry
 
     for name in registry.MODELS:
         shutil.copy(registry.MODEL_DIR / name, tmp_path / name)
@@ -220,7 +220,7 @@ def test_a_corrupt_or_missing_model_file_is_one_line(clip_with_a_gap, tmp_path):
 
 
 def test_bf16_on_a_cpu_without_it_says_the_models_run_in_f32(clip_with_a_gap):
-    from sender.inference import available_backends, native_bf16
+    from gazelink.sender.inference import available_backends, native_bf16
 
     if "openvino" not in available_backends():
         pytest.skip("openvino is not installed")
@@ -243,9 +243,9 @@ def test_a_bad_warm_up_is_one_line_before_any_device_opens(clip_with_a_gap):
 
 
 def test_hid_samples_go_through_the_same_room_resolution(layout):
-    from protocol.messages import Eyes
-    from sender.capture import HidSample
-    from sender.estimator import HidEstimator
+    from gazelink.protocol.messages import Eyes
+    from gazelink.sender.capture import HidSample
+    from gazelink.sender.estimator import HidEstimator
 
     site = layout.site(SITE)
     est = HidEstimator(layout, SITE)
@@ -265,9 +265,9 @@ def test_hid_samples_go_through_the_same_room_resolution(layout):
 
 
 def test_the_calibration_is_weighted_by_the_head_turn_from_facing_the_screen():
-    from sender.calibration import Correction, Model, Profile
-    from sender.estimator import corrected_point
-    from sender.head_pose import head_yaw_deg
+    from gazelink.sender.calibration import Correction, Model, Profile
+    from gazelink.sender.estimator import corrected_point
+    from gazelink.sender.head_pose import head_yaw_deg
 
     def facing(yaw_deg: float) -> np.ndarray:  # head → display: +z of the head towards −z, turned
         a = np.radians(180.0 + yaw_deg)

@@ -3,8 +3,8 @@ import math
 import numpy as np
 import pytest
 
-from protocol.messages import TrackingState
-from sender.fixation import (FixationParams, FixationTracker, Movement, OneEuroFilter, OneEuroParams, angle_deg,
+from gazelink.protocol.messages import TrackingState
+from gazelink.sender.fixation import (FixationParams, FixationTracker, Movement, OneEuroFilter, OneEuroParams, angle_deg,
                              direction_to, tracking_state)
 
 S = 1_000_000_000

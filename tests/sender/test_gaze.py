@@ -7,9 +7,9 @@ import cv2
 import numpy as np
 import pytest
 
-from protocol.layout import load_layout
-from sender.camera_config import CameraConfig, camera_pose_in_display
-from sender.gaze import (
+from gazelink.protocol.layout import load_layout
+from gazelink.sender.camera_config import CameraConfig, camera_pose_in_display
+from gazelink.sender.gaze import (
     FAR_EYE_FADE_DEG,
     FAR_EYE_MIN_WEIGHT,
     camera_yaw_deg,
@@ -26,7 +26,7 @@ from sender.gaze import (
     screen_hit,
     sphere_point,
 )
-from sender.head_pose import CameraPose
+from gazelink.sender.head_pose import CameraPose
 
 CAMERA = CameraConfig()
 

@@ -9,11 +9,11 @@ import cv2
 import numpy as np
 import pytest
 
-from gazelink import clips
+from tests.support import clips
 from gazelink.camera_sim import head_rotation
-from receiver.animation import quat_to_matrix
-from sender.camera_config import CameraConfig, camera_pose_in_display, camera_pose_in_room
-from sender.head_pose import (
+from gazelink.receiver.animation import quat_to_matrix
+from gazelink.sender.camera_config import CameraConfig, camera_pose_in_display, camera_pose_in_room
+from gazelink.sender.head_pose import (
     MODEL_INDICES,
     MODEL_POINTS_M,
     CameraPose,

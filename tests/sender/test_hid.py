@@ -11,9 +11,9 @@ import types
 import hid
 import pytest
 
-from protocol.messages import Eyes
-from protocol.settings import run_command
-from sender.hid_descriptor import (
+from gazelink.protocol.messages import Eyes
+from gazelink.commands.common import run_command
+from gazelink.sender.hid_descriptor import (
     DescriptorError,
     ReportKind,
     ReportMismatch,
@@ -23,7 +23,7 @@ from sender.hid_descriptor import (
     unit_dimensions,
     unit_si_factor,
 )
-from sender.hid_tracker import (
+from gazelink.sender.hid_tracker import (
     BlinkDetector,
     ConfigurationStatus,
     EyeEvent,

@@ -16,9 +16,9 @@ import numpy as np
 import pytest
 from skimage import data
 
-from models import registry
-from sender import inference
-from sender.landmarks import (
+from gazelink.models import registry
+from gazelink.sender import inference
+from gazelink.sender.landmarks import (
     FaceDetector,
     FaceMesh,
     IrisModel,
@@ -687,7 +687,7 @@ def test_on_a_moving_face_the_eyes_take_turns_and_a_carried_eye_stays_near_a_run
 
 
 def test_moving_lids_or_iris_in_the_eye_that_ran_make_the_other_run_too():
-    from sender.landmarks import Eye, _carried, _moving
+    from gazelink.sender.landmarks import Eye, _carried, _moving
 
     roi = Roi((100.0, 80.0), 40.0, 0.0)
     moved = Roi((103.0, 81.0), 44.0, 0.0)  # the crop followed the face: 3 px right, 1 down, 10 % larger
@@ -713,7 +713,7 @@ def test_moving_lids_or_iris_in_the_eye_that_ran_make_the_other_run_too():
 
 
 def test_two_lanes_never_carry_an_eye():
-    from sender.landmarks import load_landmarker
+    from gazelink.sender.landmarks import load_landmarker
 
     lmk = load_landmarker("onnxruntime", LandmarkConfig(iris_alternate=True), iris_threads=2)
     frame = np.asarray(data.astronaut()[:, :, ::-1])

@@ -3,7 +3,7 @@ import math
 import numpy as np
 import pytest
 
-from sender.lids import (FACE_MESH_EYES, IRIS_CONTOUR, EyeContour, LidEstimator, LidNormaliser, LidParams,
+from gazelink.sender.lids import (FACE_MESH_EYES, IRIS_CONTOUR, EyeContour, LidEstimator, LidNormaliser, LidParams,
                          aspect_ratio, contour_from_landmarks)
 
 S = 1_000_000_000

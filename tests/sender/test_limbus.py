@@ -3,7 +3,7 @@ import math
 import numpy as np
 import pytest
 
-from sender.limbus import fit_circle, refine_iris
+from gazelink.sender.limbus import fit_circle, refine_iris
 
 
 def eye_image(centre: tuple[float, float], radius: float, *, squash: float = 1.0, lid_gap: float | None = None,

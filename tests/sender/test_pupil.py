@@ -8,10 +8,10 @@ import math
 import numpy as np
 import pytest
 
-from gazelink import clips
+from tests.support import clips
 from gazelink.camera_sim import head_rotation
-from sender.landmarks import LEFT_EYE_CORNERS, RIGHT_EYE_CORNERS
-from sender.pupil import measure_eye, refine_pupil
+from gazelink.sender.landmarks import LEFT_EYE_CORNERS, RIGHT_EYE_CORNERS
+from gazelink.sender.pupil import measure_eye, refine_pupil
 from tests.sender.closed_loop import REST, SITE, landmarker, layout, quiet, sim  # noqa: F401
 
 

@@ -1,9 +1,9 @@
 import pytest
 
-from protocol import codec
-from protocol.messages import BlinkEvent, Eyes, GazeState, TrackingState
-from protocol.recording import RecordingWriter
-from sender.sources import ReplaySource
+from gazelink.protocol import codec
+from gazelink.protocol.messages import BlinkEvent, Eyes, GazeState, TrackingState
+from gazelink.protocol.recording import RecordingWriter
+from gazelink.sender.sources import ReplaySource
 
 MS = 1_000_000
 

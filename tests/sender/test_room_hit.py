@@ -6,11 +6,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from models.room import build_room
-from protocol.layout import load_layout, parse_layout
-from receiver.viewpoint import Screen, off_axis_projection, project
-from sender.gaze import Ray
-from sender.room_hit import cast, on_screen_point, room_scene, seat_poses, to_display
+from gazelink.models.room import build_room
+from gazelink.protocol.layout import load_layout, parse_layout
+from gazelink.receiver.viewpoint import Screen, off_axis_projection, project
+from gazelink.sender.gaze import Ray
+from gazelink.sender.room_hit import cast, on_screen_point, room_scene, seat_poses, to_display
 
 
 def ray_mesh_t(origin: np.ndarray, direction: np.ndarray, positions: np.ndarray, tris: np.ndarray) -> float:

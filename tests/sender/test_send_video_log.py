@@ -7,7 +7,7 @@ import sys
 import cv2
 import numpy as np
 
-from sender.video_log import VideoLog, frames_path, load_frame_times
+from gazelink.sender.video_log import VideoLog, frames_path, load_frame_times
 from tests.sender.test_estimator import free_port
 
 MS = 1_000_000

@@ -3,7 +3,7 @@ import math
 import numpy as np
 import pytest
 
-from sender.snapping import SnapParams, TargetSnapper, degrees_to_metres
+from gazelink.sender.snapping import SnapParams, TargetSnapper, degrees_to_metres
 
 VIEWER_M = 0.65
 #: A 3° estimator at the viewer's distance: ~3.4 cm on the screen.

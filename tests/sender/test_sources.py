@@ -8,10 +8,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from sender.capture import Captured, VideoCapture
-from sender.estimator import GazeEstimator
-from sender.landmarks import Landmarker, LandmarkConfig
-from sender.sources import EstimatorSource
+from gazelink.sender.capture import Captured, VideoCapture
+from gazelink.sender.estimator import GazeEstimator
+from gazelink.sender.landmarks import Landmarker, LandmarkConfig
+from gazelink.sender.sources import EstimatorSource
 from tests.sender.closed_loop import CAMERA, SITE, CountingIris, landmarker, layout  # noqa: F401
 
 MS = 1_000_000

@@ -1,8 +1,8 @@
 import numpy as np
 
-from protocol.layout import load_layout
-from sender.sources import SyntheticSource
-from sender.synthetic import S, ScriptedParticipant
+from gazelink.protocol.layout import load_layout
+from gazelink.sender.sources import SyntheticSource
+from gazelink.sender.synthetic import S, ScriptedParticipant
 
 LAYOUT = load_layout()
 

@@ -1,8 +1,8 @@
 import numpy as np
 import pytest
 
-from sender.capture import VideoCapture
-from sender.video_log import VideoLog, VideoLogError, frames_path, load_frame_times
+from gazelink.sender.capture import VideoCapture
+from gazelink.sender.video_log import VideoLog, VideoLogError, frames_path, load_frame_times
 
 MS = 1_000_000
 

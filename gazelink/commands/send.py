@@ -9,15 +9,15 @@ import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
-from protocol import codec
-from protocol.layout import LayoutError, SessionLayout, load_layout
-from protocol.messages import PROTOCOL_VERSION, Hello, MessageType
-from protocol.recording import RecordingError
-from protocol.settings import Fatal, StopFlag, configure_logging, env_default, log_effective, run_command
-from protocol.transport import ClockServer, Publisher, clock_endpoint_for
-from sender.encoder import Encoder
-from sender.sources import EstimatorSource, HidSource, ReplaySource, Source, Stamped, SyntheticSource
-from sender.synthetic import ScriptedParticipant
+from gazelink.protocol import codec
+from gazelink.protocol.layout import LayoutError, SessionLayout, load_layout
+from gazelink.protocol.messages import PROTOCOL_VERSION, Hello, MessageType
+from gazelink.protocol.recording import RecordingError
+from gazelink.commands.common import Fatal, StopFlag, configure_logging, env_default, log_effective, run_command
+from gazelink.protocol.transport import ClockServer, Publisher, clock_endpoint_for
+from gazelink.sender.encoder import Encoder
+from gazelink.sender.sources import EstimatorSource, HidSource, ReplaySource, Source, Stamped, SyntheticSource
+from gazelink.sender.synthetic import ScriptedParticipant
 
 log = logging.getLogger("gazelink.send")
 HELLO_PERIOD_NS = 1_000_000_000
@@ -178,16 +178,16 @@ def build_live_source(args: argparse.Namespace, layout: SessionLayout, site_id: 
     synthetic and replay sources need none of it)."""
     from dataclasses import replace
 
-    from sender.calibration import load_profile
-    from sender.camera_config import load_camera_config
-    from sender.capture import CameraCapture, HidGazeCapture, VideoCapture, parse_camera
-    from sender.estimator import EstimatorConfig, GazeEstimator, HidEstimator
+    from gazelink.sender.calibration import load_profile
+    from gazelink.sender.camera_config import load_camera_config
+    from gazelink.sender.capture import CameraCapture, HidGazeCapture, VideoCapture, parse_camera
+    from gazelink.sender.estimator import EstimatorConfig, GazeEstimator, HidEstimator
 
     profile = load_profile(args.profile) if args.profile else None
     config = EstimatorConfig() if args.gaze_error_deg is None else \
         EstimatorConfig(gaze_error_deg=args.gaze_error_deg)
     if args.hid:
-        from sender.hid_tracker import ScreenSize
+        from gazelink.sender.hid_tracker import ScreenSize
 
         d = layout.site(site_id).display
         capture = HidGazeCapture.open(args.hid, default_screen=ScreenSize(d.width, d.height), clock=clock)
@@ -202,8 +202,8 @@ def build_live_source(args: argparse.Namespace, layout: SessionLayout, site_id: 
         changes["hfov_deg"] = args.camera_fov
     if changes:
         camera = replace(camera, **changes)
-    from sender.inference import native_bf16
-    from sender.landmarks import load_landmarker
+    from gazelink.sender.inference import native_bf16
+    from gazelink.sender.landmarks import load_landmarker
 
     warm_up_ns = round(warm_up_ms(args.warm_up_ms) * 1e6)  # a bad value before any device opens
 
@@ -224,7 +224,7 @@ def build_live_source(args: argparse.Namespace, layout: SessionLayout, site_id: 
              f"{warm_up_ns / 1e6:g} ms before each frame" if warm_up_ns and not args.fast else "off")
     camera = camera.for_frame(frames.width, frames.height)
     if args.record_video:
-        from sender.video_log import LoggedCapture, VideoLog
+        from gazelink.sender.video_log import LoggedCapture, VideoLog
 
         frames = LoggedCapture(frames, VideoLog(args.record_video, frames.width, frames.height,  # type: ignore[assignment]
                                                 camera.fps, force=args.force))
@@ -248,7 +248,7 @@ def warm_up_ms(text: str | float) -> float:
 
 def iris_threads(text: str | int | None) -> int:
     """--iris-threads (or GAZELINK_IRIS_THREADS): a positive count, else the default."""
-    from sender.inference import parallel_threads
+    from gazelink.sender.inference import parallel_threads
 
     if text is None or text == "":
         return parallel_threads()

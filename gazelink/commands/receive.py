@@ -15,18 +15,18 @@ from typing import TextIO
 
 import numpy as np
 
-from models.gltf import AvatarError, load_avatar, load_default_avatar
-from protocol import codec
-from protocol.layout import LayoutError, load_layout
-from protocol.messages import GazeState
-from protocol.settings import Fatal, StopFlag, configure_logging, env_default, log_effective, run_command
-from protocol.transport import ClockClient, Subscriber, clock_endpoint_for
-from receiver import animation, scene
-from receiver.outputs import FrameSink, PngSink, VideoSink
-from receiver.session import Percentiles, Session
-from receiver.window import Window, WindowUnavailable, display_present, glfw_installed
-from receiver.stereo import DEFAULT_IPD, MODES, eye_to_room, views_for
-from receiver.viewpoint import Screen
+from gazelink.models.gltf import AvatarError, load_avatar, load_default_avatar
+from gazelink.protocol import codec
+from gazelink.protocol.layout import LayoutError, load_layout
+from gazelink.protocol.messages import GazeState
+from gazelink.commands.common import Fatal, StopFlag, configure_logging, env_default, log_effective, run_command
+from gazelink.protocol.transport import ClockClient, Subscriber, clock_endpoint_for
+from gazelink.receiver import animation, scene
+from gazelink.receiver.outputs import FrameSink, PngSink, VideoSink
+from gazelink.receiver.session import Percentiles, Session
+from gazelink.receiver.window import Window, WindowUnavailable, display_present, glfw_installed
+from gazelink.receiver.stereo import DEFAULT_IPD, MODES, eye_to_room, views_for
+from gazelink.receiver.viewpoint import Screen
 
 log = logging.getLogger("gazelink.receive")
 CLOCK_PROBE_NS = 250_000_000
@@ -161,7 +161,7 @@ def _run(argv: Sequence[str] | None) -> int:
                               "size": f"{args.width}x{args.height}", "fps": args.fps, "stereo": args.stereo, "track_head": args.track_head, "video": args.video,
                               "frames": args.frames, "window": use_window, "duration": args.duration or "until stopped"})
 
-    from receiver.render import Renderer, create_current_context  # GL once the arguments are good
+    from gazelink.receiver.render import Renderer, create_current_context  # GL once the arguments are good
 
     model = load_avatar(args.avatar) if args.avatar else load_default_avatar()
     meshes = scene.scene_meshes(layout, model)
@@ -269,6 +269,6 @@ def _run(argv: Sequence[str] | None) -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    from receiver.render import RenderUnavailable
+    from gazelink.receiver.render import RenderUnavailable
 
     return run_command(_run, argv, (LayoutError, RenderUnavailable, WindowUnavailable, AvatarError))

@@ -27,14 +27,14 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from gazelink.study_design import Condition
-from models.avatar import AvatarModel
-from models.geometry import Mesh, uv_sphere
-from protocol.messages import BlinkEvent, Eyes, GazeState, TrackingState
-from receiver import animation, scene
-from receiver.animation import AvatarState, MotionParams
-from receiver.scene import DrawItem
-from receiver.viewpoint import Screen
+from gazelink.study.design import Condition
+from gazelink.models.avatar import AvatarModel
+from gazelink.models.geometry import Mesh, uv_sphere
+from gazelink.protocol.messages import BlinkEvent, Eyes, GazeState, TrackingState
+from gazelink.receiver import animation, scene
+from gazelink.receiver.animation import AvatarState, MotionParams
+from gazelink.receiver.scene import DrawItem
+from gazelink.receiver.viewpoint import Screen
 
 REST_ABOVE_M = 0.30  # between trials the avatar looks this far above the viewer's eyes
 CUE_RADIUS_M = 0.008

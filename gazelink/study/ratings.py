@@ -18,7 +18,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TextIO
 
-from gazelink.study_design import condition_named
+from gazelink.study.design import condition_named
 
 COLUMNS = ("participant", "condition", "offset_cm", "repetition", "rating", "response_time_s")
 

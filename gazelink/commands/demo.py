@@ -20,8 +20,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from protocol.layout import LayoutError, load_layout
-from protocol.settings import Fatal, run_command
+from gazelink.protocol.layout import LayoutError, load_layout
+from gazelink.commands.common import Fatal, run_command
 
 
 

@@ -9,8 +9,8 @@ import logging
 from collections.abc import Sequence
 
 from gazelink.csv_io import COLUMNS, ExportCounts, rows_from_records
-from protocol.recording import RecordingError, RecordingReader
-from protocol.settings import Fatal, configure_logging, run_command
+from gazelink.protocol.recording import RecordingError, RecordingReader
+from gazelink.commands.common import Fatal, configure_logging, run_command
 
 log = logging.getLogger("gazelink.export")
 

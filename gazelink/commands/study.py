@@ -16,8 +16,8 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from gazelink.study_design import CONDITIONS, Condition, condition_named, default_offsets_cm, parse_offsets, trial_list
-from protocol.settings import Fatal, run_command
+from gazelink.study.design import CONDITIONS, Condition, condition_named, default_offsets_cm, parse_offsets, trial_list
+from gazelink.commands.common import Fatal, run_command
 
 log = logging.getLogger("gazelink.study")
 
@@ -72,8 +72,8 @@ def add_display_arguments(p: argparse.ArgumentParser, width: int, height: int) -
 
 
 def study_display(args: argparse.Namespace):  # -> StudyDisplay (imported lazily: numpy only)
-    from gazelink.study_scene import StudyDisplay
-    from protocol.layout import load_layout
+    from gazelink.study.scene import StudyDisplay
+    from gazelink.protocol.layout import load_layout
 
     d = load_layout(args.layout).site(args.site).display
     width = args.display_width if args.display_width is not None else d.width
@@ -108,8 +108,8 @@ def _trials(argv: Sequence[str]) -> int:
 
 
 def _analyse(argv: Sequence[str]) -> int:
-    from gazelink.study_analyse import analyse, describe, plot, write_tables
-    from gazelink.study_ratings import read_ratings
+    from gazelink.study.analyse import analyse, describe, plot, write_tables
+    from gazelink.study.ratings import read_ratings
 
     p = argparse.ArgumentParser(prog="gazelink study analyse",
                                 description="Mean ratings, eye-contact width and bias, and PNG plots.")
@@ -138,13 +138,13 @@ def _analyse(argv: Sequence[str]) -> int:
 
 
 def _run(argv: Sequence[str]) -> int:
-    from gazelink.study_present import main as run
+    from gazelink.study.present import main as run
 
     return run(argv)
 
 
 def _observe(argv: Sequence[str]) -> int:
-    from gazelink.study_observer import main as run
+    from gazelink.study.observer import main as run
 
     return run(argv)
 
@@ -164,8 +164,8 @@ def _main(argv: Sequence[str] | None) -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    from gazelink.study_ratings import RatingsError
-    from protocol.layout import LayoutError
+    from gazelink.study.ratings import RatingsError
+    from gazelink.protocol.layout import LayoutError
 
     return run_command(_main, argv, (RatingsError, LayoutError))
 

@@ -10,8 +10,8 @@ import logging
 import time
 from collections.abc import Sequence
 
-from protocol.settings import StopFlag, configure_logging, env_default, log_effective, run_command
-from protocol.transport import Proxy
+from gazelink.commands.common import StopFlag, configure_logging, env_default, log_effective, run_command
+from gazelink.protocol.transport import Proxy
 
 log = logging.getLogger("gazelink.proxy")
 

@@ -11,9 +11,9 @@ import time
 from collections.abc import Sequence
 
 from gazelink.csv_io import IMPORT_EPOCH_NS, CsvError, frames_from_rows
-from protocol.layout import LayoutError, load_layout
-from protocol.recording import RecordingWriter
-from protocol.settings import Fatal, configure_logging, run_command
+from gazelink.protocol.layout import LayoutError, load_layout
+from gazelink.protocol.recording import RecordingWriter
+from gazelink.commands.common import Fatal, configure_logging, run_command
 
 log = logging.getLogger("gazelink.import")
 

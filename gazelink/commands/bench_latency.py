@@ -44,7 +44,7 @@ from pathlib import Path
 import numpy as np
 
 from gazelink import machine
-from protocol.settings import Fatal, StopFlag, run_command
+from gazelink.commands.common import Fatal, StopFlag, run_command
 
 STAGES = ("estimate", "encode", "publish", "transport", "animate", "render", "read_back")
 S = 1_000_000_000
@@ -59,9 +59,9 @@ def make_clip(path: Path, frames: int = 90) -> Path:
     import cv2
 
     from gazelink.camera_sim import WebcamSimulator
-    from models.gltf import load_default_avatar
-    from protocol.layout import load_layout
-    from sender.camera_config import CameraConfig
+    from gazelink.models.gltf import load_default_avatar
+    from gazelink.protocol.layout import load_layout
+    from gazelink.sender.camera_config import CameraConfig
 
     layout = load_layout()
     site = layout.site("b")
@@ -114,14 +114,14 @@ def _rss_mb() -> float:
 def run_sender(args: argparse.Namespace) -> int:
     import cv2
 
-    from protocol.layout import load_layout
-    from protocol.messages import GazeState
-    from protocol.transport import ClockServer, Publisher
-    from sender.camera_config import CameraConfig
-    from sender.cli import iris_threads, warm_up_ms
-    from sender.encoder import Encoder
-    from sender.estimator import GazeEstimator
-    from sender.landmarks import load_landmarker
+    from gazelink.protocol.layout import load_layout
+    from gazelink.protocol.messages import GazeState
+    from gazelink.protocol.transport import ClockServer, Publisher
+    from gazelink.sender.camera_config import CameraConfig
+    from gazelink.commands.send import iris_threads, warm_up_ms
+    from gazelink.sender.encoder import Encoder
+    from gazelink.sender.estimator import GazeEstimator
+    from gazelink.sender.landmarks import load_landmarker
 
     cap = cv2.VideoCapture(args.video)
     frames = []
@@ -180,15 +180,15 @@ def run_sender(args: argparse.Namespace) -> int:
 
 
 def run_receiver(args: argparse.Namespace) -> int:
-    from models.gltf import load_default_avatar
-    from protocol.layout import load_layout
-    from protocol.messages import GazeState
-    from protocol.transport import ClockClient, Subscriber
-    from receiver import scene
-    from receiver.render import Renderer
-    from receiver.session import Session
-    from receiver.stereo import eye_to_room, views_for
-    from receiver.viewpoint import Screen
+    from gazelink.models.gltf import load_default_avatar
+    from gazelink.protocol.layout import load_layout
+    from gazelink.protocol.messages import GazeState
+    from gazelink.protocol.transport import ClockClient, Subscriber
+    from gazelink.receiver import scene
+    from gazelink.receiver.render import Renderer
+    from gazelink.receiver.session import Session
+    from gazelink.receiver.stereo import eye_to_room, views_for
+    from gazelink.receiver.viewpoint import Screen
 
     layout = load_layout()
     model = load_default_avatar()
@@ -248,7 +248,7 @@ def run_receiver(args: argparse.Namespace) -> int:
 
 def run_relay(args: argparse.Namespace) -> int:
     """User-space impairment: SUB from the sender, delay + jitter + loss, PUB to the receiver."""
-    from protocol.transport import Publisher, Tap
+    from gazelink.protocol.transport import Publisher, Tap
 
     tap = Tap([args.connect])
     pub = Publisher(args.endpoint)
@@ -274,7 +274,7 @@ def run_relay(args: argparse.Namespace) -> int:
 
 
 def _keys(args: argparse.Namespace):
-    from protocol.transport import CurveKeys
+    from gazelink.protocol.transport import CurveKeys
 
     data = json.loads(Path(args.keys).read_text())
     return CurveKeys(data["public"].encode(), data["secret"].encode())
@@ -425,7 +425,7 @@ def _run(argv: Sequence[str] | None) -> int:
         args.rate, args.duration = 60.0, args.soak * 60.0
     if not 1 <= args.rate <= 240 or not 1 <= args.duration <= 3600 or not 0 <= args.loss < 1:
         raise Fatal("--rate 1..240, --duration 1..3600 s (--soak up to 60 min), --loss 0..1")
-    from sender.cli import DEFAULT_WARM_UP_MS, iris_threads, warm_up_ms
+    from gazelink.commands.send import DEFAULT_WARM_UP_MS, iris_threads, warm_up_ms
 
     if args.iris_threads is not None:
         iris_threads(args.iris_threads)  # a bad count is one line here, not a failed child
@@ -457,7 +457,7 @@ def _run(argv: Sequence[str] | None) -> int:
     clock_ep = f"tcp://127.0.0.1:{_free_port()}"
     keys_file = work / "keys.json"
     if args.curve:
-        from protocol.transport import curve_keypair
+        from gazelink.protocol.transport import curve_keypair
 
         k = curve_keypair()
         keys_file.write_text(json.dumps({"public": k.public.decode(), "secret": k.secret.decode()}))
@@ -493,8 +493,8 @@ def _run(argv: Sequence[str] | None) -> int:
     receiver = json.loads((work / "receiver.json").read_text())
     stages = analyse(sender, receiver)
     sample = bytes(0)
-    from protocol import codec
-    from protocol.messages import GazeState, TrackingState
+    from gazelink.protocol import codec
+    from gazelink.protocol.messages import GazeState, TrackingState
 
     sample = codec.encode_frame("b", GazeState((0.1, 1.2, -0.35), 1.0, 1.0, 0.9, TrackingState.FIXATION, "a", 7), 1, 1)
     settings = (f"{args.transport}, {args.rate:g} Hz, {args.width}×{args.height}, curve {'on' if args.curve else 'off'}, "

@@ -17,10 +17,10 @@ import time
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass
 
-from protocol import codec
-from protocol.recording import Record, RecordingError, RecordingReader
-from protocol.settings import Fatal, StopFlag, configure_logging, env_default, log_effective, run_command
-from protocol.transport import ClockServer, Publisher, TransportError, clock_endpoint_for
+from gazelink.protocol import codec
+from gazelink.protocol.recording import Record, RecordingError, RecordingReader
+from gazelink.commands.common import Fatal, StopFlag, configure_logging, env_default, log_effective, run_command
+from gazelink.protocol.transport import ClockServer, Publisher, TransportError, clock_endpoint_for
 
 log = logging.getLogger("gazelink.replay")
 

@@ -11,10 +11,10 @@ import logging
 import time
 from collections.abc import Sequence
 
-from protocol.layout import LayoutError, load_layout
-from protocol.recording import FORMAT_VERSION, RecordingError, RecordingWriter
-from protocol.settings import Fatal, StopFlag, configure_logging, env_default, log_effective, run_command
-from protocol.transport import Tap
+from gazelink.protocol.layout import LayoutError, load_layout
+from gazelink.protocol.recording import FORMAT_VERSION, RecordingError, RecordingWriter
+from gazelink.commands.common import Fatal, StopFlag, configure_logging, env_default, log_effective, run_command
+from gazelink.protocol.transport import Tap
 
 log = logging.getLogger("gazelink.record")
 

@@ -45,9 +45,9 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from sender.landmarks import LEFT_EYE_CORNERS, RIGHT_EYE_CORNERS, Face, Landmarker, eye_roi
-from sender.pupil import EYE_REGION_SCALE, EyeObservation
-from sender.pupil import measure_eye as measure_eye_pixels
+from gazelink.sender.landmarks import LEFT_EYE_CORNERS, RIGHT_EYE_CORNERS, Face, Landmarker, eye_roi
+from gazelink.sender.pupil import EYE_REGION_SCALE, EyeObservation
+from gazelink.sender.pupil import measure_eye as measure_eye_pixels
 
 # Face-mesh landmark pairs (the subject's right, left), mirror images of each other; checked on the
 # default avatar rendered frontally (each pair's midpoint within 2.5 px of the midline at 1920 px).
@@ -354,9 +354,9 @@ class SenderEyes:
     generic eyeball), here fed the observer's view. Nothing is fitted to the avatar."""
 
     def __init__(self, landmarker: Landmarker, k: np.ndarray, width: int, height: int) -> None:
-        from protocol.layout import load_layout
-        from sender.camera_config import CameraConfig
-        from sender.head_pose import HeadPoseEstimator
+        from gazelink.protocol.layout import load_layout
+        from gazelink.sender.camera_config import CameraConfig
+        from gazelink.sender.head_pose import HeadPoseEstimator
 
         self.landmarker = landmarker
         self.camera = CameraConfig(width=width, height=height, fx=float(k[0, 0]), fy=float(k[1, 1]),
@@ -366,7 +366,7 @@ class SenderEyes:
 
     def hit(self, frame: np.ndarray) -> np.ndarray | None:
         """The mean of the two eyes' face-plane points (x right, y up, m), None if none is seen."""
-        from sender.gaze import eye_rays, plausible_eye
+        from gazelink.sender.gaze import eye_rays, plausible_eye
 
         est = self.landmarker.estimate(frame)
         face = est.face

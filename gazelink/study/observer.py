@@ -40,9 +40,9 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from gazelink.study_design import Condition, Trial
-from gazelink.study_ratings import Rating, RatingsWriter
-from gazelink.study_scene import (StudyDisplay, Stimulus, blink_schedule, camera_matrix, display_to_camera,
+from gazelink.study.design import Condition, Trial
+from gazelink.study.ratings import Rating, RatingsWriter
+from gazelink.study.scene import (StudyDisplay, Stimulus, blink_schedule, camera_matrix, display_to_camera,
                                   face_plane_hits, head_rotation, study_meshes, target_point, true_gaze,
                                   viewer_eye)
 
@@ -96,8 +96,8 @@ def shifted(frame: np.ndarray, dx: float, dy: float) -> np.ndarray:
 class ModelObserver:
     def __init__(self, display: StudyDisplay, config: ObserverConfig = ObserverConfig(), *, seed: int = 1,
                  samples: int = 4, avatar: str | None = None) -> None:
-        from models.gltf import load_avatar, load_default_avatar
-        from receiver.render import Renderer
+        from gazelink.models.gltf import load_avatar, load_default_avatar
+        from gazelink.receiver.render import Renderer
 
         self.display = display
         self.config = config
@@ -111,7 +111,7 @@ class ModelObserver:
         self.frames = 0
         self._sender: dict[str, object] = {}
         if config.estimator in ("eyes", "sender"):
-            from sender.landmarks import load_landmarker
+            from gazelink.sender.landmarks import load_landmarker
 
             self.landmarker = load_landmarker()
 
@@ -120,7 +120,7 @@ class ModelObserver:
 
     # -- rendering
     def render(self, items: list, eye_display: np.ndarray) -> np.ndarray:
-        from receiver.stereo import views_for
+        from gazelink.receiver.stereo import views_for
 
         views = views_for("mono", self.display.screen(), eye_display, self.display.width_px, self.display.height_px)
         self.renderer.render_views(items, views)
@@ -128,7 +128,7 @@ class ModelObserver:
         return cv2.cvtColor(self.renderer.read(), cv2.COLOR_RGB2BGR)
 
     def _look(self, frame: np.ndarray):
-        from gazelink.study_eyes import observe
+        from gazelink.study.eyes import observe
 
         j = self.config.jitter_px
         dx, dy = self.rng.uniform(-j, j, 2) if j > 0 else (0.0, 0.0)
@@ -147,7 +147,7 @@ class ModelObserver:
         return shifted(frame, float(dx), float(dy))  # sub-pixel: the face moves, the geometry hardly
 
     def _sender_eyes(self, cond: Condition, k: np.ndarray):
-        from gazelink.study_eyes import SenderEyes
+        from gazelink.study.eyes import SenderEyes
 
         if cond.name not in self._sender:
             self._sender[cond.name] = SenderEyes(self.landmarker, k, self.display.width_px, self.display.height_px)
@@ -156,7 +156,7 @@ class ModelObserver:
     # -- calibration
     def calibrate(self):
         """Learn this avatar's eyes from frames with known gaze (none of them a trial)."""
-        from gazelink.study_eyes import CalibrationSample, calibrate
+        from gazelink.study.eyes import CalibrationSample, calibrate
 
         if self.config.estimator != "eyes":
             return None  # the sender's stage comes calibrated for people; truth needs none
@@ -165,7 +165,7 @@ class ModelObserver:
         k = camera_matrix(self.display, eye)
         rot, trans = display_to_camera(eye)
         samples = []
-        from receiver import animation, scene
+        from gazelink.receiver import animation, scene
 
         for yaw in CALIBRATION_YAWS_DEG:
             base = animation.initial_state(np.zeros(3), head_rotation(yaw))
@@ -186,7 +186,7 @@ class ModelObserver:
 
     # -- trials
     def judge(self, trial: Trial, blinks_s: Sequence[float]) -> Judgement:
-        from gazelink.study_eyes import gaze_hit
+        from gazelink.study.eyes import gaze_hit
 
         cond = trial.condition
         eye = viewer_eye(cond)
@@ -239,7 +239,7 @@ class ModelObserver:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from gazelink.study import add_design_arguments, add_display_arguments
+    from gazelink.commands.study import add_design_arguments, add_display_arguments
 
     p = argparse.ArgumentParser(prog="gazelink study observe", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -263,10 +263,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _run(argv: Sequence[str] | None) -> int:
-    from gazelink.study import _check_new, design, study_display
-    from gazelink.study_analyse import analyse, describe, plot, write_tables
-    from gazelink.study_present import PARTICIPANT
-    from protocol.settings import Fatal, configure_logging, log_effective
+    from gazelink.commands.study import _check_new, design, study_display
+    from gazelink.study.analyse import analyse, describe, plot, write_tables
+    from gazelink.study.present import PARTICIPANT
+    from gazelink.commands.common import Fatal, configure_logging, log_effective
 
     args = build_parser().parse_args(argv)
     configure_logging(False)
@@ -355,7 +355,7 @@ def _run(argv: Sequence[str] | None) -> int:
 
 
 def _read_back(path: Path):
-    from gazelink.study_ratings import read_ratings
+    from gazelink.study.ratings import read_ratings
 
     return read_ratings(path)
 
@@ -378,9 +378,9 @@ def plot_accuracy(details: list[tuple[Trial, Judgement]], path: Path, title: str
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from gazelink.study_analyse import _color
+    from gazelink.study.analyse import _color
 
-    from gazelink.study_analyse import _condition_order
+    from gazelink.study.analyse import _condition_order
 
     names = sorted(dict.fromkeys(t.condition.name for t, _ in details), key=_condition_order)
     fig, axes = plt.subplots(1, len(names), figsize=(4.0 * len(names), 4.2), dpi=110, squeeze=False)
@@ -429,10 +429,10 @@ def _errors(details: list[tuple[Trial, Judgement]]) -> dict[str, dict[str, float
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    from models.gltf import AvatarError
-    from models.registry import ModelError
-    from protocol.layout import LayoutError
-    from protocol.settings import run_command
-    from receiver.render import RenderUnavailable
+    from gazelink.models.gltf import AvatarError
+    from gazelink.models.registry import ModelError
+    from gazelink.protocol.layout import LayoutError
+    from gazelink.commands.common import run_command
+    from gazelink.receiver.render import RenderUnavailable
 
     return run_command(_run, argv, (LayoutError, RenderUnavailable, AvatarError, ModelError))

@@ -27,8 +27,8 @@ from pathlib import Path
 
 import numpy as np
 
-from gazelink.study_design import CONDITIONS, condition_named
-from gazelink.study_ratings import Rating
+from gazelink.study.design import CONDITIONS, condition_named
+from gazelink.study.ratings import Rating
 
 CONTACT_LEVEL = 4.0
 REAL_PERSON_WIDTH_CM = 8.0

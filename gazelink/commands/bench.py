@@ -14,6 +14,6 @@ def main(argv: Sequence[str] | None = None) -> int:
         lines = "\n".join(f"  {k:8s} {v}" for k, v in KINDS.items())
         print(f"usage: gazelink bench KIND [options]\n\nkinds:\n{lines}", file=sys.stderr if args else sys.stdout)
         return 2 if args else 0
-    from gazelink.bench_latency import main as latency
+    from gazelink.commands.bench_latency import main as latency
 
     return latency(args[1:])

@@ -31,9 +31,9 @@ from pathlib import Path
 
 import numpy as np
 
-from protocol.layout import LayoutError, SessionLayout, Site, load_layout
-from protocol.settings import Fatal, configure_logging, env_default, log_effective, run_command
-from sender.calibration import (
+from gazelink.protocol.layout import LayoutError, SessionLayout, Site, load_layout
+from gazelink.commands.common import Fatal, configure_logging, env_default, log_effective, run_command
+from gazelink.sender.calibration import (
     CalibrationError,
     CalibrationFileError,
     Model,
@@ -50,8 +50,8 @@ from sender.calibration import (
     standard_grid,
     with_poses,
 )
-from sender.camera_config import CameraConfig, CameraConfigError, load_camera_config
-from sender.head_pose import head_yaw_deg
+from gazelink.sender.camera_config import CameraConfig, CameraConfigError, load_camera_config
+from gazelink.sender.head_pose import head_yaw_deg
 
 log = logging.getLogger("gazelink.calibrate")
 
@@ -201,8 +201,8 @@ def fit_profile(targets: TargetList, samples: Collector, origin_ns: int, user: s
 
 
 def _estimator(args: argparse.Namespace, layout: SessionLayout, site: Site, camera: CameraConfig) -> object:
-    from sender.estimator import GazeEstimator
-    from sender.landmarks import load_landmarker
+    from gazelink.sender.estimator import GazeEstimator
+    from gazelink.sender.landmarks import load_landmarker
 
     model_dir = Path(args.model_dir) if args.model_dir else None
     return GazeEstimator(load_landmarker(args.backend, model_dir=model_dir), camera, layout, site.id)
@@ -210,7 +210,7 @@ def _estimator(args: argparse.Namespace, layout: SessionLayout, site: Site, came
 
 def from_video(args: argparse.Namespace, layout: SessionLayout, site: Site, camera: CameraConfig,
                targets: TargetList) -> tuple[Collector, int]:
-    from sender.capture import VideoCapture
+    from gazelink.sender.capture import VideoCapture
 
     video = VideoCapture(args.video, realtime=False, start_ns=0)
     try:
@@ -226,12 +226,12 @@ def from_video(args: argparse.Namespace, layout: SessionLayout, site: Site, came
 def live(args: argparse.Namespace, layout: SessionLayout, site: Site, camera: CameraConfig,
          targets: TargetList, clock: Callable[[], int] = time.monotonic_ns) -> tuple[Collector, int]:
     """Show the targets in a window while estimating the gaze from the camera."""
-    from models.geometry import uv_sphere
-    from receiver.render import Renderer, create_current_context
-    from receiver.scene import DrawItem, rigid
-    from receiver.viewpoint import Screen, off_axis_projection
-    from receiver.window import Window, WindowUnavailable
-    from sender.capture import CameraCapture, parse_camera
+    from gazelink.models.geometry import uv_sphere
+    from gazelink.receiver.render import Renderer, create_current_context
+    from gazelink.receiver.scene import DrawItem, rigid
+    from gazelink.receiver.viewpoint import Screen, off_axis_projection
+    from gazelink.receiver.window import Window, WindowUnavailable
+    from gazelink.sender.capture import CameraCapture, parse_camera
 
     width, height = _size(args.window_size)
     cap = CameraCapture(parse_camera(args.camera), camera.width, camera.height, camera.fps, clock=clock)

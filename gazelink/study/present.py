@@ -26,9 +26,9 @@ from pathlib import Path
 
 import numpy as np
 
-from gazelink.study_design import Trial
-from gazelink.study_ratings import LEVELS, Rating, RatingsWriter
-from gazelink.study_scene import rest_point, target_point
+from gazelink.study.design import Trial
+from gazelink.study.ratings import LEVELS, Rating, RatingsWriter
+from gazelink.study.scene import rest_point, target_point
 
 RATING_KEYS = "12345"
 PARTICIPANT = re.compile(r"^[A-Za-z0-9_-]{1,32}$")
@@ -132,8 +132,8 @@ class KeyQueue:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from gazelink.study import add_design_arguments, add_display_arguments
-    from receiver.stereo import DEFAULT_IPD, MODES
+    from gazelink.commands.study import add_design_arguments, add_display_arguments
+    from gazelink.receiver.stereo import DEFAULT_IPD, MODES
 
     p = argparse.ArgumentParser(prog="gazelink study run", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -156,8 +156,8 @@ def _say(text: str) -> None:
 
 
 def _run(argv: Sequence[str] | None) -> int:
-    from gazelink.study import _check_new, design, study_display
-    from protocol.settings import Fatal, configure_logging, log_effective
+    from gazelink.commands.study import _check_new, design, study_display
+    from gazelink.commands.common import Fatal, configure_logging, log_effective
 
     args = build_parser().parse_args(argv)
     configure_logging(False)
@@ -175,7 +175,7 @@ def _run(argv: Sequence[str] | None) -> int:
     display = study_display(args)
     out = Path(args.out or f"gazelink-out/study/{args.participant}.csv")
     _check_new(out, args.force)
-    from receiver.window import display_present
+    from gazelink.receiver.window import display_present
 
     if not display_present():
         raise Fatal("study run needs a window and there is no display (DISPLAY / WAYLAND_DISPLAY); "
@@ -185,11 +185,11 @@ def _run(argv: Sequence[str] | None) -> int:
                                            f"{display.height_px} px",
                                 "stereo": args.stereo, "seed": args.seed, "rest_s": timing.rest_s})
 
-    from gazelink.study_scene import Stimulus, blink_schedule, study_meshes, viewer_eye
-    from models.gltf import load_avatar, load_default_avatar
-    from receiver.render import Renderer, create_current_context
-    from receiver.stereo import views_for
-    from receiver.window import Window
+    from gazelink.study.scene import Stimulus, blink_schedule, study_meshes, viewer_eye
+    from gazelink.models.gltf import load_avatar, load_default_avatar
+    from gazelink.receiver.render import Renderer, create_current_context
+    from gazelink.receiver.stereo import views_for
+    from gazelink.receiver.window import Window
 
     model = load_avatar(args.avatar) if args.avatar else load_default_avatar()
     t0 = time.monotonic()
@@ -245,11 +245,11 @@ def _run(argv: Sequence[str] | None) -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    from models.gltf import AvatarError
-    from protocol.layout import LayoutError
-    from protocol.settings import run_command
-    from receiver.render import RenderUnavailable
-    from receiver.window import WindowUnavailable
+    from gazelink.models.gltf import AvatarError
+    from gazelink.protocol.layout import LayoutError
+    from gazelink.commands.common import run_command
+    from gazelink.receiver.render import RenderUnavailable
+    from gazelink.receiver.window import WindowUnavailable
 
     return run_command(_run, argv, (LayoutError, RenderUnavailable, WindowUnavailable, AvatarError))
 

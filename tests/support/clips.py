@@ -19,10 +19,10 @@ import cv2
 import numpy as np
 
 from gazelink.camera_sim import Lighting, WebcamSimulator, head_rotation
-from protocol.layout import Site
-from receiver.animation import blink_open_fraction, Blink
-from protocol.messages import Eyes
-from sender.calibration import TargetList
+from gazelink.protocol.layout import Site
+from gazelink.receiver.animation import blink_open_fraction, Blink
+from gazelink.protocol.messages import Eyes
+from gazelink.sender.calibration import TargetList
 
 
 @dataclass(frozen=True)
