@@ -11,16 +11,14 @@ from pathlib import Path
 
 from gazelink.protocol import codec
 from gazelink.protocol.layout import LayoutError, SessionLayout, load_layout
-from gazelink.protocol.messages import PROTOCOL_VERSION, Hello, MessageType
 from gazelink.protocol.recording import RecordingError
 from gazelink.commands.common import Fatal, StopFlag, configure_logging, env_default, log_effective, run_command
-from gazelink.protocol.transport import ClockServer, Publisher, clock_endpoint_for
-from gazelink.sender.encoder import Encoder
-from gazelink.sender.sources import EstimatorSource, HidSource, ReplaySource, Source, Stamped, SyntheticSource
+from gazelink.protocol.transport import clock_endpoint_for
+from gazelink.sender.loop import SenderLoop, SenderLoopConfig
+from gazelink.sender.sources import EstimatorSource, HidSource, ReplaySource, Source, SyntheticSource
 from gazelink.sender.synthetic import ScriptedParticipant
 
 log = logging.getLogger("gazelink.send")
-HELLO_PERIOD_NS = 1_000_000_000
 #: The iris model's warm-up lead (docs/sender.md, "Camera frame to rendered frame"): long enough
 #: for the throw-away run (~3 ms on these 2-core VMs) to be done when the frame arrives.
 DEFAULT_WARM_UP_MS = 4.0
@@ -93,17 +91,20 @@ def _run(argv: Sequence[str] | None) -> int:
     layout = load_layout(args.layout)
     site = layout.site(args.site)
     clock = time.monotonic_ns
-    pub_endpoint = args.connect or args.bind
-    clock_bind = args.clock_bind or clock_endpoint_for(args.bind)
+    config = SenderLoopConfig.for_site(layout, site.id, publish=args.connect or args.bind,
+                                       connect=args.connect is not None,
+                                       clock_bind=args.clock_bind or clock_endpoint_for(args.bind),
+                                       duration_s=max(args.duration, 0.0))
     source_name = (args.replay or (f"camera {args.camera}" if args.camera is not None else None)
                    or (f"video {args.video}" + (" (fast)" if args.fast else "") if args.video else None)
                    or (f"hid {args.hid}" if args.hid else None) or "synthetic")
-    log_effective("send", {"site": site.id, "layout": layout.source, "publish": pub_endpoint,
-                           "clock": clock_bind, "source": source_name, "profile": args.profile or "none",
+    log_effective("send", {"site": site.id, "layout": layout.source, "publish": config.publish,
+                           "clock": config.clock_bind, "source": source_name, "profile": args.profile or "none",
                            "rate": args.rate, "duration": args.duration or "until stopped"})
     start = clock()
     source: Source
     live: EstimatorSource | HidSource | None = None
+    replay: ReplaySource | None = None
     if args.camera is not None or args.video or args.hid:
         live = build_live_source(args, layout, site.id, clock)
         source = live
@@ -114,44 +115,16 @@ def _run(argv: Sequence[str] | None) -> int:
         source = replay
     else:
         source = SyntheticSource(ScriptedParticipant(layout, site.id, args.seed), start, args.rate)
-    publisher = Publisher(pub_endpoint, bind=args.connect is None)
-    server = ClockServer(clock_bind, clock=clock)
-    encoder = Encoder(site.id)
-    hello = Hello(site.id, site.display_name[:64], PROTOCOL_VERSION, site.seat.name)
-    stop = StopFlag().install()
-    end = start + int(args.duration * 1e9) if args.duration > 0 else None
-    next_hello = start
-    blinks = 0
     try:
-        while not stop.stopped:
-            due = source.next_time()
-            if due is None:
-                log.info("source finished")
-                break
-            wake = min(due, next_hello)
-            if end is not None and wake >= end:
-                break
-            # serve clock probes while waiting, so a sender never starves them
-            while (remaining := wake - clock()) > 0 and not stop.stopped:
-                server.serve(timeout_ms=max(0, min(20, remaining // 1_000_000)))
-            now = clock()
-            if now >= next_hello:
-                publisher.send(encoder.encode(hello, now))
-                next_hello = now + HELLO_PERIOD_NS
-            if now >= due:
-                for item in source.take(now):
-                    body, captured = (item.body, item.capture_ns) if isinstance(item, Stamped) else (item, now)
-                    blinks += body.TYPE == MessageType.BLINK
-                    publisher.send(encoder.encode(body, captured))
-                source.idle()
-            server.serve(timeout_ms=0)
-    finally:
-        publisher.close()
-        server.close()
+        loop = SenderLoop.open(config, source, clock=clock)
+    except BaseException:
         if live is not None:
             live.close()
-    stats = {"site": site.id, "sent": encoder.sent, "blink_events": blinks,
-             "clock_probes_answered": server.answered, "seconds": (clock() - start) / 1e9}
+        raise
+    stop = StopFlag().install()
+    with loop:
+        result = loop.run(lambda: stop.stopped)
+    stats = result.as_dict()
     if live is not None:
         stats |= {"frames": live.frames, "lost_frames": live.lost}
         if isinstance(live, EstimatorSource):
@@ -159,7 +132,7 @@ def _run(argv: Sequence[str] | None) -> int:
     log.info("sent %s", stats["sent"])
     if args.stats:
         Path(args.stats).write_text(json.dumps(stats, indent=2))
-    if args.replay and replay.stopped_early and not stop.stopped:
+    if replay is not None and replay.stopped_early and not stop.stopped:
         raise Fatal(f"replayed up to the last good record, then stopped: {replay.stopped_early}")
     return 0
 

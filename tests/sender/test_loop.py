@@ -1,0 +1,137 @@
+"""The send loop as a library object: real ZeroMQ sockets; a fake clock where the schedule is checked."""
+
+from __future__ import annotations
+
+import threading
+import time
+
+from gazelink.protocol import codec
+from gazelink.protocol.layout import load_layout
+from gazelink.protocol.messages import GazeState, Hello, HeadPose, MessageType, TrackingState
+from gazelink.protocol.transport import ClockClient, Publisher, Tap
+from gazelink.sender.loop import SenderLoop, SenderLoopConfig, SentBatch
+from gazelink.sender.sources import Stamped, SyntheticSource
+from gazelink.sender.synthetic import ScriptedParticipant
+
+MS = 1_000_000
+S = 1_000_000_000
+
+
+class FakeClock:
+    """Monotonic ns that move only when the loop waits."""
+
+    def __init__(self, start: int = 10 * S) -> None:
+        self.now = start
+        self.waits: list[int] = []
+
+    def __call__(self) -> int:
+        return self.now
+
+    def wait(self, timeout_ms: int) -> None:
+        self.waits.append(timeout_ms)
+        self.now += max(timeout_ms, 0) * MS or 100_000  # a zero-timeout poll still takes a moment
+
+
+class Appointments:
+    """A source with fixed due times (a camera's frames, 30 ms apart, warm-up lead included by
+    the source itself), recording when the loop took and idled."""
+
+    def __init__(self, start: int, count: int, period: int = 30 * MS) -> None:
+        self.due = [start + i * period for i in range(count)]
+        self.taken: list[int] = []
+        self.idles = 0
+        self.closed = False
+        self.gaze = GazeState((0.0, 1.2, -1.0), 1.0, 1.0, 0.9, TrackingState.FIXATION, "", 0)
+
+    def next_time(self) -> int | None:
+        return self.due[len(self.taken)] if len(self.taken) < len(self.due) else None
+
+    def take(self, now_ns: int) -> list:
+        self.taken.append(now_ns)
+        return [Stamped(self.gaze, self.due[len(self.taken) - 1] - 2 * MS)]
+
+    def idle(self) -> None:
+        self.idles += 1
+
+    def close(self) -> None:
+        self.closed = True
+
+
+def _config(**settings) -> SenderLoopConfig:
+    return SenderLoopConfig.for_site(load_layout(), "a", publish="tcp://127.0.0.1:*", **settings)
+
+
+def test_the_loop_keeps_each_appointment_idles_after_it_and_sends_hellos_on_their_period():
+    clock = FakeClock()
+    source = Appointments(clock.now, 50)
+    batches: list[SentBatch] = []
+    loop = SenderLoop(_config(), source, Publisher("tcp://127.0.0.1:*"), clock=clock, wait=clock.wait,
+                      on_batch=batches.append)
+    with loop:
+        stats = loop.run()
+    assert stats.finished and source.closed
+    assert len(source.taken) == 50 and source.idles == 50
+    # each frame is taken at its due time or within one short poll after it, never before
+    assert all(0 <= t - d <= MS for t, d in zip(source.taken, source.due, strict=True))
+    assert max(clock.waits) <= 20  # waits in slices, so a stop is seen quickly
+    assert [b.messages[0][1] for b in batches] == [d - 2 * MS for d in source.due]  # the capture stamps
+    assert [b.seqs for b in batches] == [(i,) for i in range(50)]
+    span_s = (source.due[-1] - source.due[0]) / S
+    assert stats.sent["gaze"] == 50 and stats.sent["hello"] == int(span_s) + 1
+
+
+def test_a_duration_ends_the_loop_at_its_time_even_with_messages_still_due():
+    clock = FakeClock()
+    source = Appointments(clock.now, 1000)
+    with SenderLoop(_config(duration_s=0.5), source, Publisher("tcp://127.0.0.1:*"), clock=clock,
+                    wait=clock.wait) as loop:
+        stats = loop.run()
+    assert not stats.finished
+    assert len(source.taken) == 17  # 0, 30, ..., 480 ms
+    assert stats.seconds >= 0.48
+
+
+def test_a_stop_request_ends_the_loop_between_waits():
+    clock = FakeClock()
+    source = Appointments(clock.now, 1000)
+    with SenderLoop(_config(), source, Publisher("tcp://127.0.0.1:*"), clock=clock, wait=clock.wait) as loop:
+        stats = loop.run(stop=lambda: len(source.taken) >= 7)
+    assert len(source.taken) == 7 and not stats.finished
+
+
+def test_a_subscriber_receives_the_scripted_participant_and_the_clock_server_answers():
+    layout = load_layout()
+    config = SenderLoopConfig.for_site(layout, "a", publish="tcp://127.0.0.1:*", clock_bind="tcp://127.0.0.1:*")
+    source = SyntheticSource(ScriptedParticipant(layout, "a", 3), time.monotonic_ns(), 100.0)
+    heads: list[tuple[HeadPose, int]] = []
+    loop = SenderLoop.open(config, source, on_sent=lambda body, t: heads.append((body, t))
+                           if isinstance(body, HeadPose) else None)
+    tap = Tap([loop.publisher.endpoint])  # type: ignore[attr-defined]
+    clock_client = ClockClient(loop.server.endpoint, "b")  # type: ignore[union-attr]
+    got: list[codec.Frame] = []
+    samples = []
+    done = threading.Event()
+    runner = threading.Thread(target=lambda: loop.run(stop=done.is_set))
+    runner.start()
+    try:
+        while not (sum(isinstance(f.packet.body, GazeState) for f in got) >= 20 and samples
+                   and any(isinstance(f.packet.body, Hello) for f in got)):
+            got += [codec.decode_frame(r.data) for r in tap.poll(timeout_ms=50)]
+            if not samples:
+                samples = clock_client.exchange(timeout_ms=50)
+    finally:
+        done.set()
+        runner.join()
+        loop.close()
+        tap.close()
+        clock_client.close()
+    assert {f.site_id for f in got} == {"a"}
+    assert loop.stats.clock_probes_answered >= 1
+    assert samples[0].t1_ns <= samples[0].t2_ns <= samples[0].t3_ns <= samples[0].t4_ns
+    hello = next(f.packet.body for f in got if isinstance(f.packet.body, Hello))
+    assert hello.display_name == layout.site("a").display_name
+    # what went out is what the in-process hook saw (the seam `join` feeds its receiver from)
+    published_heads = [f for f in got if f.packet.type == MessageType.HEAD]
+    assert published_heads and len(heads) >= len(published_heads)
+    first = published_heads[0]
+    assert any(h.position == first.packet.body.position and t == first.packet.capture_ns for h, t in heads)
