@@ -5,31 +5,22 @@ from __future__ import annotations
 import argparse
 import json
 import logging
-import math
 import os
-import time
-from collections import deque
 from collections.abc import Sequence
 from pathlib import Path
 from typing import TextIO
 
-import numpy as np
-
 from gazelink.models.gltf import AvatarError, load_avatar, load_default_avatar
-from gazelink.protocol import codec
 from gazelink.protocol.layout import LayoutError, load_layout
-from gazelink.protocol.messages import GazeState
 from gazelink.commands.common import Fatal, StopFlag, configure_logging, env_default, log_effective, run_command
-from gazelink.protocol.transport import ClockClient, Subscriber, clock_endpoint_for
-from gazelink.receiver import animation, scene
+from gazelink.protocol.transport import clock_endpoint_for
+from gazelink.receiver.loop import ReceiverLoop, ReceiverLoopConfig, RenderMode, timeline_entry, viewer_eye_display
 from gazelink.receiver.outputs import FrameSink, PngSink, VideoSink
-from gazelink.receiver.session import Percentiles, Session
 from gazelink.receiver.window import Window, WindowUnavailable, display_present, glfw_installed
-from gazelink.receiver.stereo import DEFAULT_IPD, MODES, eye_to_room, views_for
-from gazelink.receiver.viewpoint import Screen
+from gazelink.receiver.stereo import DEFAULT_IPD, MODES
 
 log = logging.getLogger("gazelink.receive")
-CLOCK_PROBE_NS = 250_000_000
+__all__ = ["build_parser", "main", "parse_site_map", "timeline_entry", "viewer_eye_display"]
 
 
 def parse_site_map(items: Sequence[str], what: str) -> dict[str, str]:
@@ -82,51 +73,9 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def _remote_gaze(frame: codec.Frame | None, local_id: str) -> bool:
-    """Whether a received frame is a remote participant's gaze sample (what --on-arrival draws for)."""
-    return frame is not None and frame.site_id != local_id and isinstance(frame.packet.body, GazeState)
-
-
 def _check_new(path: str | None, force: bool) -> None:
     if path and not force and Path(path).exists():
         raise Fatal(f"{path} exists; pass --force to overwrite it")
-
-
-def _angle_deg(a: np.ndarray, b: np.ndarray) -> float:
-    c = float(a @ b / (np.linalg.norm(a) * np.linalg.norm(b)))
-    return math.degrees(math.acos(max(-1.0, min(1.0, c))))
-
-
-LOOKING_AT_DEG = 3.0
-
-
-def timeline_entry(session: Session, t_s: float, now_ns: int, viewer: np.ndarray) -> dict[str, object]:
-    """Per avatar: its gaze target, both eyes' angle to the viewer's eyes, the lids, and whom
-    its lines of sight actually meet ("you", another site, or "")."""
-    out: dict[str, object] = {}
-    others = {site: scene.eye_centres_room(st, session.model).mean(axis=0) for site, st in session.avatars.items()}
-    for site, st in session.avatars.items():
-        dirs = animation.eye_directions(st, session.model.eye_centres)
-        centres = scene.eye_centres_room(st, session.model)
-        candidates = {"you": viewer} | {k: v for k, v in others.items() if k != site}
-        worst = {name: max(_angle_deg(d, point - c) for d, c in zip(dirs, centres, strict=True))
-                 for name, point in candidates.items()}
-        best = min(worst, key=worst.__getitem__)
-        out[site] = {"target": st.gaze.target if st.gaze else None,
-                     "gaze_to_viewer_deg": [round(_angle_deg(d, viewer - c), 3) for d, c in zip(dirs, centres, strict=True)],
-                     "looking_at": best if worst[best] < LOOKING_AT_DEG else "",
-                     "lids": [round(w, 3) for w in animation.lid_weights(st, now_ns)],
-                     "stale": animation.is_stale(st, now_ns)}
-    return {"t": round(t_s, 4), "avatars": out}
-
-
-def viewer_eye_display(screen: Screen, tracked_room: np.ndarray | None, seated: np.ndarray) -> np.ndarray:
-    """The viewer's eye midpoint in the display frame: tracked if we have it and it is in front
-    of the screen, else the seated default."""
-    if tracked_room is None:
-        return seated
-    eye = screen.rotation.T @ (tracked_room - screen.centre)
-    return eye if eye[2] > 0.05 else seated
 
 
 def _run(argv: Sequence[str] | None) -> int:
@@ -157,111 +106,40 @@ def _run(argv: Sequence[str] | None) -> int:
         args.video = f"gazelink-out/receive-{local.id}.mp4"
     for path in (args.video, args.stats, args.timeline):
         _check_new(path, args.force)
+    config = ReceiverLoopConfig(
+        local.id, tuple(endpoints), tuple(clocks.items()), follow_local=args.track_head is not None,
+        width=args.width, height=args.height, fps=args.fps, samples=args.samples, stereo=args.stereo, ipd=args.ipd,
+        mode=RenderMode.TICK_AND_ARRIVAL if args.on_arrival else RenderMode.TICK, duration_s=max(args.duration, 0.0))
     log_effective("receive", {"site": local.id, "layout": layout.source, "peers": endpoints, "clock": clocks,
-                              "size": f"{args.width}x{args.height}", "fps": args.fps, "stereo": args.stereo, "track_head": args.track_head, "video": args.video,
-                              "frames": args.frames, "window": use_window, "duration": args.duration or "until stopped"})
-
-    from gazelink.receiver.render import Renderer, create_current_context  # GL once the arguments are good
+                              "size": f"{args.width}x{args.height}", "fps": args.fps, "stereo": args.stereo,
+                              "track_head": args.track_head, "video": args.video, "frames": args.frames,
+                              "window": use_window, "duration": args.duration or "until stopped"})
 
     model = load_avatar(args.avatar) if args.avatar else load_default_avatar()
-    meshes = scene.scene_meshes(layout, model)
     window = Window(args.width, args.height, f"gazelink — {local.display_name}") if use_window else None
-    ctx = create_current_context() if window is not None else None
-    renderer = Renderer(args.width, args.height, meshes, samples=args.samples, eye=model.eye, ctx=ctx)
-    centre, rot = local.display_pose()
-    screen = Screen(local.display.width, local.display.height, centre, rot)
-    seated_eye = local.default_viewer_eye()
-
-    session = Session(layout, local.id, model)
-    clock = time.monotonic_ns
-    sub = Subscriber(endpoints, clock=clock)
-    for site in session.remote_sites():
-        sub.follow(site)
-    if args.track_head:
-        sub.follow(local.id)
-    clients = {site: ClockClient(ep, local.id, clock=clock) for site, ep in clocks.items()}
     sinks: list[FrameSink] = []
-    if args.video:
-        sinks.append(VideoSink(args.video, args.width, args.height, args.fps))
-    if args.frames:
-        sinks.append(PngSink(args.frames))
     timeline: TextIO | None = None
-    if args.timeline:
-        os.makedirs(Path(args.timeline).parent or ".", exist_ok=True)
-        timeline = open(args.timeline, "w", encoding="utf-8")  # noqa: SIM115
-
-    stop = StopFlag().install()
-    start = clock()
-    period = int(1e9 / args.fps)
-    end = start + int(args.duration * 1e9) if args.duration > 0 else None
-    tick = 0
-    next_probe = start
-    render_ms: deque[float] = deque(maxlen=100_000)
-    late_frames = 0
-    rendered = on_arrival = 0
     try:
-        while not stop.stopped and not (window is not None and window.closed):
-            due = start + tick * period
-            if end is not None and due >= end:
-                break
-            arrived = False
-            while (remaining := due - clock()) > 0 and not arrived:
-                for r in sub.poll(timeout_ms=max(0, min(50, remaining // 1_000_000))):
-                    frame = session.handle(r.data, r.recv_ns)
-                    arrived |= args.on_arrival and _remote_gaze(frame, local.id)
-            on_arrival += arrived
-            for r in sub.poll(0):
-                session.handle(r.data, r.recv_ns)
-            now = clock()
-            if now >= next_probe:
-                for site, client in clients.items():
-                    for sample in client.exchange(timeout_ms=5):
-                        session.add_clock_sample(site, sample)
-                next_probe = now + CLOCK_PROBE_NS
-            t0 = clock()
-            viewer_display = viewer_eye_display(screen, session.viewer_eyes, seated_eye)
-            views = views_for(args.stereo, screen, viewer_display, args.width, args.height, tick, args.ipd)
-            viewer_room = eye_to_room(screen, viewer_display)
-            items = session.step(now, viewer_room)
-            renderer.render_views(items, views)
-            image = renderer.read() if sinks else None  # a window alone needs no read-back
-            if window is not None:
-                renderer.blit_to_screen()
-                window.present()
-            render_ms.append((clock() - t0) / 1e6)
-            rendered += 1
-            if arrived:  # (no sinks here) this frame stands in for the next tick; the one after is due
-                frames_due = max(0, (clock() - start) // period + 2 - tick)
-            else:
-                # a frame per tick keeps the video's duration true even when rendering falls behind
-                frames_due = max(1, (clock() - start) // period + 1 - tick)
-                late_frames += frames_due - 1
-            for _ in range(frames_due):
-                for sink in sinks:
-                    sink.write(image)  # type: ignore[arg-type]
-            if timeline is not None:
-                entry = timeline_entry(session, (now - start) / 1e9, now, viewer_room)
-                timeline.write(json.dumps(entry) + "\n")
-            renderer.prepare()  # the next frame's room, while waiting for its tick
-            tick += frames_due
-            if tick % int(args.fps * 2) == 0:
-                log.debug("t=%.1fs received=%s", (now - start) / 1e9, dict(session.received))
-    finally:
+        if args.video:
+            sinks.append(VideoSink(args.video, args.width, args.height, args.fps))
+        if args.frames:
+            sinks.append(PngSink(args.frames))
+        if args.timeline:
+            os.makedirs(Path(args.timeline).parent or ".", exist_ok=True)
+            timeline = open(args.timeline, "w", encoding="utf-8")  # noqa: SIM115
+        loop = ReceiverLoop.open(config, layout, model, sinks=sinks, window=window, timeline=timeline)
+    except BaseException:
         for sink in sinks:
             sink.close()
         if timeline is not None:
             timeline.close()
-        sub.close()
-        for client in clients.values():
-            client.close()
-        renderer.release()
         if window is not None:
             window.close()
-    summary = session.summary()
-    rms = Percentiles.of(render_ms)
-    summary |= {"frames": tick, "late_frames": late_frames, "rendered": rendered, "rendered_on_arrival": on_arrival,
-                "render_ms": None if rms is None else rms.__dict__,
-                "video": args.video, "seconds": (clock() - start) / 1e9}
+        raise
+    stop = StopFlag().install()
+    with loop:
+        summary = loop.run(lambda: stop.stopped)
+    summary["video"] = args.video
     log.info("received %s, dropped %s", summary["received"], summary["dropped"])
     if args.stats:
         Path(args.stats).write_text(json.dumps(summary, indent=2))

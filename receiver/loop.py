@@ -1,0 +1,354 @@
+"""The receive loop: subscriptions → session → animation → scene → renderer → sinks.
+
+One object runs what `gazelink receive`, `gazelink bench latency` and a coming `gazelink join`
+run. Each pass waits for the next frame tick taking in what arrives, probes the senders' clocks
+every `clock_probe_ns`, advances the avatars, renders the view from the viewer's eyes, shows it
+(window) and/or hands it to the sinks (video, PNGs; a frame per tick, so a video keeps its
+duration when rendering falls behind), writes the timeline, and prepares the next frame's room.
+
+How frames are paced (`RenderMode`): on the --fps tick; on the tick and also as soon as a remote
+gaze sample arrives (`--on-arrival`, for a live window); or only when one arrives (the latency
+bench: nothing waits for a tick).
+
+The viewer's own head: from their sender's HeadPose over a socket (`follow_local`), or — when
+sender and receiver share a process — from `viewer_head`, a callable the loop asks once a frame
+(`ViewerHeadFeed` is one, fed by the send loop's `on_sent` hook).
+
+Time is injected (`clock`, monotonic ns); the loop waits in the subscriber's poll.
+"""
+
+from __future__ import annotations
+
+import enum
+import json
+import logging
+import math
+import threading
+import time
+from collections import deque
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Protocol, TextIO
+
+import numpy as np
+
+from gazelink.models.avatar import AvatarModel
+from gazelink.protocol import codec
+from gazelink.protocol.layout import SessionLayout
+from gazelink.protocol.messages import Body, GazeState, HeadPose
+from gazelink.protocol.transport import ClockClient, Subscriber
+from gazelink.receiver import animation, scene
+from gazelink.receiver.outputs import FrameSink
+from gazelink.receiver.session import Percentiles, Session
+from gazelink.receiver.stereo import DEFAULT_IPD, MODES, eye_to_room, views_for
+from gazelink.receiver.viewpoint import Screen
+
+if TYPE_CHECKING:  # GL is loaded where a loop is opened, once the arguments are good
+    from gazelink.receiver.render import Renderer
+
+log = logging.getLogger("gazelink.receive")
+
+LOOKING_AT_DEG = 3.0
+
+
+def never() -> bool:
+    return False
+
+
+class RenderMode(enum.Enum):
+    TICK = "tick"
+    TICK_AND_ARRIVAL = "tick+arrival"
+    ARRIVAL = "arrival"
+
+
+@dataclass(frozen=True)
+class ReceiverLoopConfig:
+    """What a receive loop needs besides its layout, avatar and outputs. `clocks`: (site, clock
+    endpoint) pairs to probe; `follow_local`: subscribe to this site's own HeadPose too (the
+    viewer's tracked eyes, from their sender)."""
+
+    site_id: str
+    endpoints: tuple[str, ...]
+    clocks: tuple[tuple[str, str], ...] = ()
+    follow_local: bool = False
+    width: int = 640
+    height: int = 360
+    fps: float = 30.0
+    samples: int = 4
+    stereo: str = "mono"
+    ipd: float = DEFAULT_IPD
+    mode: RenderMode = RenderMode.TICK
+    #: Seconds to run; 0: until stopped (or the window closes).
+    duration_s: float = 0.0
+    curve_server_key: bytes | None = None
+    clock_probe_ns: int = 250_000_000
+    #: How long one arrival-mode wait lasts before the clocks are looked after again.
+    arrival_poll_ms: int = 5
+
+    def __post_init__(self) -> None:
+        if not self.endpoints:
+            raise ValueError("nothing to receive from: no endpoints")
+        if not (16 <= self.width <= 7680 and 16 <= self.height <= 4320):
+            raise ValueError(f"size {self.width}x{self.height} out of range")
+        if not 1 <= self.fps <= 240:
+            raise ValueError("fps must be 1..240")
+        if not 0.04 <= self.ipd <= 0.08:
+            raise ValueError(f"ipd {self.ipd} m is not a human interpupillary distance (0.04 .. 0.08)")
+        if self.stereo not in MODES:
+            raise ValueError(f"stereo mode must be one of {', '.join(MODES)}")
+        if self.mode is not RenderMode.TICK and self.stereo == "frame-sequential":
+            raise ValueError("drawing on arrival and frame-sequential stereo do not mix: the eyes alternate per tick")
+        if self.duration_s < 0:
+            raise ValueError("duration must be at least 0 seconds")
+
+    @property
+    def period_ns(self) -> int:
+        return int(1e9 / self.fps)
+
+
+class Presenter(Protocol):
+    """A live window (receiver.window.Window)."""
+
+    @property
+    def closed(self) -> bool: ...
+
+    def present(self) -> None: ...
+
+    def close(self) -> None: ...
+
+
+class ViewerHeadFeed:
+    """The newest HeadPose handed over in this process (thread-safe): `offer` is a send loop's
+    `on_sent` hook, `latest` a receive loop's `viewer_head`."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._latest: HeadPose | None = None
+
+    def offer(self, body: Body, capture_ns: int) -> None:
+        if isinstance(body, HeadPose):
+            with self._lock:
+                self._latest = body
+
+    def latest(self) -> HeadPose | None:
+        with self._lock:
+            return self._latest
+
+
+@dataclass(frozen=True)
+class FrameReport:
+    """One drawn frame, stamped (monotonic ns): `arrived` the remote gaze it was drawn for
+    (site, seq, receive time) or None for a tick; `animated` after the avatars moved, `drawn`
+    after the GPU finished, `done` after the read-back, sinks and window."""
+
+    arrived: tuple[str, int, int] | None
+    animated_ns: int
+    drawn_ns: int
+    done_ns: int
+
+
+def _angle_deg(a: np.ndarray, b: np.ndarray) -> float:
+    c = float(a @ b / (np.linalg.norm(a) * np.linalg.norm(b)))
+    return math.degrees(math.acos(max(-1.0, min(1.0, c))))
+
+
+def timeline_entry(session: Session, t_s: float, now_ns: int, viewer: np.ndarray) -> dict[str, object]:
+    """Per avatar: its gaze target, both eyes' angle to the viewer's eyes, the lids, and whom
+    its lines of sight actually meet ("you", another site, or "")."""
+    out: dict[str, object] = {}
+    others = {site: scene.eye_centres_room(st, session.model).mean(axis=0) for site, st in session.avatars.items()}
+    for site, st in session.avatars.items():
+        dirs = animation.eye_directions(st, session.model.eye_centres)
+        centres = scene.eye_centres_room(st, session.model)
+        candidates = {"you": viewer} | {k: v for k, v in others.items() if k != site}
+        worst = {name: max(_angle_deg(d, point - c) for d, c in zip(dirs, centres, strict=True))
+                 for name, point in candidates.items()}
+        best = min(worst, key=worst.__getitem__)
+        out[site] = {"target": st.gaze.target if st.gaze else None,
+                     "gaze_to_viewer_deg": [round(_angle_deg(d, viewer - c), 3)
+                                            for d, c in zip(dirs, centres, strict=True)],
+                     "looking_at": best if worst[best] < LOOKING_AT_DEG else "",
+                     "lids": [round(w, 3) for w in animation.lid_weights(st, now_ns)],
+                     "stale": animation.is_stale(st, now_ns)}
+    return {"t": round(t_s, 4), "avatars": out}
+
+
+def viewer_eye_display(screen: Screen, tracked_room: np.ndarray | None, seated: np.ndarray) -> np.ndarray:
+    """The viewer's eye midpoint in the display frame: tracked if we have it and it is in front
+    of the screen, else the seated default."""
+    if tracked_room is None:
+        return seated
+    eye = screen.rotation.T @ (tracked_room - screen.centre)
+    return eye if eye[2] > 0.05 else seated
+
+
+class ReceiverLoop:
+    """Runs until stopped, its duration is up or the window closes; owns and closes its parts
+    (the renderer, subscriber, clock clients, sinks, timeline and window)."""
+
+    def __init__(self, config: ReceiverLoopConfig, layout: SessionLayout, model: AvatarModel, renderer: Renderer,
+                 subscriber: Subscriber, clocks: Mapping[str, ClockClient], *,
+                 sinks: Sequence[FrameSink] = (), window: Presenter | None = None, timeline: TextIO | None = None,
+                 clock: Callable[[], int] = time.monotonic_ns,
+                 viewer_head: Callable[[], HeadPose | None] | None = None,
+                 on_frame: Callable[[FrameReport], None] | None = None) -> None:
+        self.config = config
+        self.session = Session(layout, config.site_id, model)
+        local = layout.site(config.site_id)
+        centre, rot = local.display_pose()
+        self.screen = Screen(local.display.width, local.display.height, centre, rot)
+        self.seated_eye = local.default_viewer_eye()
+        self.renderer = renderer
+        self.subscriber = subscriber
+        self.clocks = dict(clocks)
+        self.sinks = list(sinks)
+        self.window = window
+        self.timeline = timeline
+        self._clock = clock
+        self._viewer_head = viewer_head
+        self._on_frame = on_frame
+        self.frames = 0
+        self.late_frames = 0
+        self.rendered = 0
+        self.rendered_on_arrival = 0
+        self.render_ms: deque[float] = deque(maxlen=100_000)
+        self.seconds = 0.0
+
+    @classmethod
+    def open(cls, config: ReceiverLoopConfig, layout: SessionLayout, model: AvatarModel, *,
+             sinks: Sequence[FrameSink] = (), window: Presenter | None = None, timeline: TextIO | None = None,
+             clock: Callable[[], int] = time.monotonic_ns,
+             viewer_head: Callable[[], HeadPose | None] | None = None,
+             on_frame: Callable[[FrameReport], None] | None = None) -> ReceiverLoop:
+        """The loop with its real parts: a renderer (in the window's GL context, else a
+        headless one), the subscriptions (every remote site; this site's own head pose with
+        `follow_local`) and a clock client per (site, endpoint)."""
+        from gazelink.receiver.render import Renderer, create_current_context
+
+        ctx = create_current_context() if window is not None else None
+        renderer = Renderer(config.width, config.height, scene.scene_meshes(layout, model), samples=config.samples,
+                            eye=model.eye, ctx=ctx)
+        sub = Subscriber(config.endpoints, clock=clock, curve_server_key=config.curve_server_key)
+        for site in layout.site_ids():
+            if site != config.site_id:
+                sub.follow(site)  # every remote site of the layout
+        if config.follow_local:
+            sub.follow(config.site_id)
+        clients = {site: ClockClient(ep, config.site_id, clock=clock) for site, ep in config.clocks}
+        return cls(config, layout, model, renderer, sub, clients, sinks=sinks, window=window, timeline=timeline,
+                   clock=clock, viewer_head=viewer_head, on_frame=on_frame)
+
+    def __enter__(self) -> ReceiverLoop:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def close(self) -> None:
+        for sink in self.sinks:
+            sink.close()
+        if self.timeline is not None:
+            self.timeline.close()
+        self.subscriber.close()
+        for client in self.clocks.values():
+            client.close()
+        self.renderer.release()
+        if self.window is not None:
+            self.window.close()
+
+    def _remote_gaze(self, frame: codec.Frame) -> bool:
+        return frame.site_id != self.config.site_id and isinstance(frame.packet.body, GazeState)
+
+    def _take(self, timeout_ms: int, arrived: tuple[str, int, int] | None,
+              track_arrival: bool) -> tuple[str, int, int] | None:
+        """Apply what arrives within `timeout_ms`; the newest remote gaze sample among it, if
+        arrivals count (else `arrived` unchanged)."""
+        for r in self.subscriber.poll(timeout_ms=timeout_ms):
+            frame = self.session.handle(r.data, r.recv_ns)
+            if track_arrival and frame is not None and self._remote_gaze(frame):
+                arrived = (frame.site_id, frame.packet.seq, r.recv_ns)
+        return arrived
+
+    def run(self, stop: Callable[[], bool] = never) -> dict[str, object]:
+        """Receive and draw until `stop()`, the duration or the window says so; the summary."""
+        cfg, clock = self.config, self._clock
+        ticks = cfg.mode is not RenderMode.ARRIVAL
+        on_arrival = cfg.mode is not RenderMode.TICK
+        start = clock()
+        period = cfg.period_ns
+        end = start + int(cfg.duration_s * 1e9) if cfg.duration_s > 0 else None
+        next_probe = start
+        tick = 0
+        while not stop() and not (self.window is not None and self.window.closed):
+            now = clock()
+            due = start + tick * period if ticks else now + cfg.arrival_poll_ms * 1_000_000
+            if end is not None and (due if ticks else now) >= end:
+                break
+            arrived: tuple[str, int, int] | None = None
+            while (remaining := due - clock()) > 0 and arrived is None:
+                arrived = self._take(max(0, min(50, remaining // 1_000_000)), None, on_arrival)
+            arrived = self._take(0, arrived, arrived is not None)  # the newest of what came with it
+            now = clock()
+            if now >= next_probe:
+                for site, client in self.clocks.items():
+                    for sample in client.exchange(timeout_ms=5):
+                        self.session.add_clock_sample(site, sample)
+                next_probe = now + cfg.clock_probe_ns
+            if not ticks and arrived is None:
+                continue
+            self.rendered_on_arrival += arrived is not None
+            tick += self._draw(now, start, tick, arrived, ticks)
+        self.frames = tick
+        self.seconds = (clock() - start) / 1e9
+        return self.summary()
+
+    def _draw(self, now: int, start: int, tick: int, arrived: tuple[str, int, int] | None, ticks: bool) -> int:
+        """One frame for `now`; how many ticks it stands for."""
+        cfg, clock, renderer = self.config, self._clock, self.renderer
+        if self._viewer_head is not None and (pose := self._viewer_head()) is not None:
+            self.session.viewer_eyes = np.asarray(pose.position, np.float64)
+        t0 = clock()
+        viewer_display = viewer_eye_display(self.screen, self.session.viewer_eyes, self.seated_eye)
+        views = views_for(cfg.stereo, self.screen, viewer_display, cfg.width, cfg.height, tick, cfg.ipd)
+        viewer_room = eye_to_room(self.screen, viewer_display)
+        items = self.session.step(now, viewer_room)
+        animated = clock()
+        renderer.render_views(items, views)
+        drawn = animated
+        if self._on_frame is not None:
+            renderer.finish()  # the measuring point: the frame is in the framebuffer
+            drawn = clock()
+        image = renderer.read() if self.sinks else None  # a window alone needs no read-back
+        if self.window is not None:
+            renderer.blit_to_screen()
+            self.window.present()
+        self.render_ms.append((clock() - t0) / 1e6)
+        self.rendered += 1
+        period = cfg.period_ns
+        if not ticks:
+            frames_due = 1
+        elif arrived is not None:  # (no sinks here) this frame stands in for the next tick; the one after is due
+            frames_due = max(0, (clock() - start) // period + 2 - tick)
+        else:
+            # a frame per tick keeps the video's duration true even when rendering falls behind
+            frames_due = max(1, (clock() - start) // period + 1 - tick)
+            self.late_frames += frames_due - 1
+        for _ in range(frames_due):
+            for sink in self.sinks:
+                sink.write(image)  # type: ignore[arg-type]
+        if self._on_frame is not None:
+            self._on_frame(FrameReport(arrived, animated, drawn, clock()))
+        if self.timeline is not None:
+            entry = timeline_entry(self.session, (now - start) / 1e9, now, viewer_room)
+            self.timeline.write(json.dumps(entry) + "\n")
+        renderer.prepare()  # the next frame's room, while waiting for its tick
+        if ticks and (tick + frames_due) % max(1, int(cfg.fps * 2)) == 0:
+            log.debug("t=%.1fs received=%s", (now - start) / 1e9, dict(self.session.received))
+        return frames_due
+
+    def summary(self) -> dict[str, object]:
+        rms = Percentiles.of(self.render_ms)
+        return self.session.summary() | {
+            "frames": self.frames, "late_frames": self.late_frames, "rendered": self.rendered,
+            "rendered_on_arrival": self.rendered_on_arrival,
+            "render_ms": None if rms is None else rms.__dict__, "seconds": self.seconds}
