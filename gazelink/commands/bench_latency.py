@@ -17,12 +17,15 @@ does between its ticks; the sender, as `gazelink send` does, reruns the face mes
 when its periodic refresh is due (`GazeEstimator.idle`) and wakes the iris model `--warm-up-ms`
 before each frame (`GazeEstimator.warm_up`).
 
-The receiver renders as soon as a sample arrives (latency mode), so nothing waits for a frame
+The receiver renders as soon as a sample arrives (arrival mode), so nothing waits for a frame
 tick. The clock offset between the processes is estimated NTP-style like any receiver does and
 applied (it is ~0 on one machine). Results: JSON and a PNG (latency histogram, per-stage bars).
 
-Network impairment (delay, jitter, loss) would use netem in a network namespace; where the
-kernel has no netem (as on these machines) the bench says so and impairs in user space instead:
+Both processes run the product's own loops (`sender.loop.SenderLoop` over the estimator source,
+`receiver.loop.ReceiverLoop` in arrival mode), with hooks that stamp each sample; the clip's
+frames come from memory on the rate's schedule (`MemoryCamera`, the camera's edge).
+
+Network impairment (delay, jitter, loss) happens in user space, never on the host's interfaces:
 a relay process between sender and receiver that delays, jitters and drops frames.
 """
 
@@ -38,13 +41,14 @@ import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import numpy as np
 
 from gazelink import machine
 from gazelink.commands.common import Fatal, StopFlag, run_command
+from gazelink.sender.capture import Captured
 
 STAGES = ("estimate", "encode", "publish", "transport", "animate", "render", "read_back")
 S = 1_000_000_000
@@ -111,17 +115,60 @@ def _rss_mb() -> float:
         return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 1e6
 
 
+class MemoryCamera:
+    """The camera's edge for the bench: the clip's frames, decoded up front (a camera hands over
+    a frame already in memory), one every 1 / `fps` s in real time, stamped with its due time,
+    round and round. A `sender.capture.FrameSource` like a real-time video."""
+
+    realtime = True
+
+    def __init__(self, frames: list[np.ndarray], fps: float, clock: Callable[[], int] = time.monotonic_ns) -> None:
+        self._frames = frames
+        self.height, self.width = frames[0].shape[:2]
+        self.fps = fps
+        self._clock = clock
+        self._start: int | None = None
+        self.index = 0
+
+    def due_ns(self) -> int:
+        if self._start is None:
+            self._start = self._clock()
+        return self._start + round(self.index * 1e9 / self.fps)
+
+    def read(self) -> Captured:
+        due = self.due_ns()
+        if (wait := due - self._clock()) > 0:
+            time.sleep(wait / 1e9)
+        frame = self._frames[self.index % len(self._frames)]
+        self.index += 1
+        return Captured(frame, due)
+
+    def close(self) -> None:
+        pass
+
+
+class DiscardSink:
+    """A recorder's stand-in: takes the read-back frame and keeps nothing."""
+
+    def write(self, rgb: np.ndarray) -> None:
+        pass
+
+    def close(self) -> None:
+        pass
+
+
 def run_sender(args: argparse.Namespace) -> int:
+    """`gazelink send`'s own loop and estimator source over the clip, stamping every gaze sample."""
     import cv2
 
+    from gazelink.commands.send import iris_threads, warm_up_ms
     from gazelink.protocol.layout import load_layout
     from gazelink.protocol.messages import GazeState
-    from gazelink.protocol.transport import ClockServer, Publisher
     from gazelink.sender.camera_config import CameraConfig
-    from gazelink.commands.send import iris_threads, warm_up_ms
-    from gazelink.sender.encoder import Encoder
     from gazelink.sender.estimator import GazeEstimator
     from gazelink.sender.landmarks import load_landmarker
+    from gazelink.sender.loop import SenderLoop, SenderLoopConfig, SentBatch
+    from gazelink.sender.sources import EstimatorSource
 
     cap = cv2.VideoCapture(args.video)
     frames = []
@@ -137,42 +184,27 @@ def run_sender(args: argparse.Namespace) -> int:
     warm_up_ns = round(warm_up_ms(args.warm_up_ms) * 1e6)
     estimator = GazeEstimator(load_landmarker(args.backend, precision=args.precision, iris_threads=threads),
                               CameraConfig(), layout, "b")
-    curve = _keys(args) if args.curve else None
-    pub = Publisher(args.endpoint, curve=curve)
-    server = ClockServer(args.clock_endpoint)
-    enc = Encoder("b")
     clock = time.monotonic_ns
-    stop = StopFlag().install()
-    period = int(S / args.rate)
+    source = EstimatorSource(MemoryCamera(frames, args.rate, clock), estimator, clock, warm_up_ns=warm_up_ns)
+    config = SenderLoopConfig.for_site(layout, "b", publish=args.endpoint, clock_bind=args.clock_endpoint,
+                                       curve=_keys(args) if args.curve else None, duration_s=args.duration)
     rows, rss = Stamps(int(args.duration * args.rate) + 16, 5), []
+    next_rss = clock()
+
+    def stamp(batch: SentBatch) -> None:
+        nonlocal next_rss
+        for (body, captured), seq in zip(batch.messages, batch.seqs, strict=True):
+            if isinstance(body, GazeState):
+                rows.add(seq, captured, batch.taken_ns, batch.encoded_ns, batch.published_ns)
+        if batch.published_ns >= next_rss:
+            rss.append(((batch.published_ns - start) / S, _rss_mb()))
+            next_rss = batch.published_ns + S
+
+    stop = StopFlag().install()
     cpu0, start = _cpu_s(), clock()
-    end = start + int(args.duration * S)
-    i = 0
-    while not stop.stopped and clock() < end:
-        due = start + i * period
-        if warm_up_ns and i > 0:  # as gazelink send's EstimatorSource does before a frame
-            while (left := due - warm_up_ns - clock()) > 0:
-                server.serve(timeout_ms=max(0, min(5, left // 1_000_000)))
-            estimator.warm_up()
-        while (left := due - clock()) > 0:
-            server.serve(timeout_ms=max(0, min(5, left // 1_000_000)))
-        t_frame = clock()
-        result = estimator.process(frames[i % len(frames)], t_frame)
-        t_est = clock()
-        data = [enc.encode(m, t_frame) for m in result.messages]  # blinks, gaze, head
-        t_enc = clock()
-        for d in data:
-            pub.send(d)
-        t_pub = clock()
-        rows.add(enc.sequence(GazeState) - 1, t_frame, t_est, t_enc, t_pub)
-        estimator.idle()  # as gazelink send does once a frame's messages are out
-        if i % int(args.rate) == 0:
-            rss.append(((t_frame - start) / S, _rss_mb()))
-        i += 1
-        server.serve(timeout_ms=0)
+    with SenderLoop.open(config, source, clock=clock, on_batch=stamp) as loop:
+        loop.run(lambda: stop.stopped)
     wall = (clock() - start) / S
-    pub.close()
-    server.close()
     Path(args.stamps).write_text(json.dumps({"rows": rows.tolist(), "cpu_fraction": (_cpu_s() - cpu0) / wall,
                                              "iris_threads": threads, "warm_up_ms": warm_up_ns / 1e6,
                                              "rss_mb": rss, "frames": len(frames)}))
@@ -180,69 +212,42 @@ def run_sender(args: argparse.Namespace) -> int:
 
 
 def run_receiver(args: argparse.Namespace) -> int:
+    """`gazelink receive`'s own loop, drawing as soon as a sample arrives, stamping each frame."""
     from gazelink.models.gltf import load_default_avatar
     from gazelink.protocol.layout import load_layout
-    from gazelink.protocol.messages import GazeState
-    from gazelink.protocol.transport import ClockClient, Subscriber
-    from gazelink.receiver import scene
-    from gazelink.receiver.render import Renderer
-    from gazelink.receiver.session import Session
-    from gazelink.receiver.stereo import eye_to_room, views_for
-    from gazelink.receiver.viewpoint import Screen
+    from gazelink.receiver.loop import FrameReport, ReceiverLoop, ReceiverLoopConfig, RenderMode
 
     layout = load_layout()
-    model = load_default_avatar()
-    local = layout.site("a")
-    centre, rot = local.display_pose()
-    screen = Screen(local.display.width, local.display.height, centre, rot)
-    eye = local.default_viewer_eye()
-    viewer = eye_to_room(screen, eye)
-    views = views_for("mono", screen, eye, args.width, args.height)
-    renderer = Renderer(args.width, args.height, scene.scene_meshes(layout, model), samples=0, eye=model.eye)
-    session = Session(layout, "a", model)
-    server_key = _keys(args).public if args.curve else None
-    sub = Subscriber([args.connect], curve_server_key=server_key)
-    sub.follow("b")
-    clocks = ClockClient(args.clock_connect, "a")
+    config = ReceiverLoopConfig("a", (args.connect,), (("b", args.clock_connect),), width=args.width,
+                                height=args.height, samples=0, mode=RenderMode.ARRIVAL,
+                                duration_s=args.duration + 3, curve_server_key=_keys(args).public if args.curve else None)
     clock = time.monotonic_ns
-    stop = StopFlag().install()
     rows, rss = Stamps(int((args.duration + 3) * 240) + 16, 5), []
-    cpu0, start = _cpu_s(), clock()
-    next_probe, next_rss = start, start
-    while not stop.stopped and clock() - start < (args.duration + 3) * S:
-        got = sub.poll(timeout_ms=5)
-        latest = None
-        for r in got:
-            frame = session.handle(r.data, r.recv_ns)
-            if frame is not None and isinstance(frame.packet.body, GazeState):
-                latest = (frame.packet.seq, r.recv_ns)
-        now = clock()
-        if latest is not None:
-            items = session.step(now, viewer)
-            t_anim = clock()
-            renderer.render_views(items, views)
-            renderer.finish()
-            t_drawn = clock()
-            renderer.read()  # what a recorder needs; a display would swap instead
-            rows.add(latest[0], latest[1], t_anim, t_drawn, clock())
-            renderer.prepare()  # the next frame's background, off the next message's path
-        if now >= next_probe:
-            for sample in clocks.exchange(timeout_ms=5):
-                session.add_clock_sample("b", sample)
-            next_probe = now + S // 4
-        if now >= next_rss:
-            rss.append(((now - start) / S, _rss_mb()))
-            next_rss = now + S
+    start = clock()
+    next_rss = start
+
+    def stamp(report: FrameReport) -> None:
+        nonlocal next_rss
+        if report.arrived is not None:
+            _, seq, recv_ns = report.arrived
+            rows.add(seq, recv_ns, report.animated_ns, report.drawn_ns, report.done_ns)
+        if report.done_ns >= next_rss:
+            rss.append(((report.done_ns - start) / S, _rss_mb()))
+            next_rss = report.done_ns + S
+
+    stop = StopFlag().install()
+    cpu0 = _cpu_s()
+    with ReceiverLoop.open(config, layout, load_default_avatar(), sinks=[DiscardSink()], clock=clock,
+                           on_frame=stamp) as loop:
+        summary = loop.run(lambda: stop.stopped)
+        renderer = loop.renderer.ctx.info["GL_RENDERER"]
     wall = (clock() - start) / S
-    summary = session.summary()
+    clocks = loop.session.clocks
     Path(args.stamps).write_text(json.dumps({
         "rows": rows.tolist(), "cpu_fraction": (_cpu_s() - cpu0) / wall, "rss_mb": rss,
-        "offset_ns": session.clocks["b"].offset_ns if "b" in session.clocks else 0.0,
-        "uncertainty_ns": session.clocks["b"].uncertainty_ns if "b" in session.clocks else None,
-        "dropped": summary["dropped"], "renderer": renderer.ctx.info["GL_RENDERER"]}))
-    sub.close()
-    clocks.close()
-    renderer.release()
+        "offset_ns": clocks["b"].offset_ns if "b" in clocks else 0.0,
+        "uncertainty_ns": clocks["b"].uncertainty_ns if "b" in clocks else None,
+        "dropped": summary["dropped"], "renderer": renderer}))
     return 0
 
 
@@ -366,19 +371,6 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-def _netem_available() -> str | None:
-    """None if netem can be used, else why not."""
-    try:
-        run = subprocess.run(["tc", "qdisc", "add", "dev", "lo", "root", "netem", "delay", "0ms"],
-                             capture_output=True, text=True, timeout=10)
-    except (OSError, subprocess.TimeoutExpired) as exc:
-        return f"tc is not usable ({exc})"
-    if run.returncode == 0:
-        subprocess.run(["tc", "qdisc", "del", "dev", "lo", "root"], capture_output=True, timeout=10)
-        return None
-    return run.stderr.strip() or "tc qdisc add netem failed"
-
-
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="gazelink bench latency", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -442,13 +434,10 @@ def _run(argv: Sequence[str] | None) -> int:
     elif not video.exists():
         raise Fatal(f"{video}: no such video")
     impaired = args.delay_ms > 0 or args.jitter_ms > 0 or args.loss > 0
-    impairment = None
+    impairment = "user-space relay"
     if impaired:
-        why = _netem_available()
-        impairment = "netem" if why is None else "user-space relay"
-        if why is not None:
-            print(f"bench: netem is not available here ({why}); impairing in a user-space relay instead",
-                  flush=True)
+        print("bench: impairing in a user-space relay between sender and receiver (a benchmark never "
+              "changes the host's own network, so no netem)", flush=True)
     if args.transport == "ipc":
         pub, recv_side = f"ipc://{work}/gaze.sock", f"ipc://{work}/gaze-relay.sock"
     else:

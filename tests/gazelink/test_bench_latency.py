@@ -50,6 +50,6 @@ def test_impairment_says_how_it_is_done(tmp_path):
                           "--height", "180", "--delay-ms", "20", "--out", str(tmp_path)],
                          capture_output=True, text=True, timeout=300)
     assert run.returncode == 0, run.stderr[-2000:]
-    assert "netem" in run.stdout
+    assert "user-space relay" in run.stdout  # never the host's own network (no tc qdisc)
     result = json.loads((tmp_path / "latency.json").read_text())
     assert result["stages"]["transport"]["p50"] >= 18.0  # the added delay shows up in transport
