@@ -117,8 +117,10 @@ def _rss_mb() -> float:
 
 class MemoryCamera:
     """The camera's edge for the bench: the clip's frames, decoded up front (a camera hands over
-    a frame already in memory), one every 1 / `fps` s in real time, stamped with its due time,
-    round and round. A `sender.capture.FrameSource` like a real-time video."""
+    a frame already in memory), one due every 1 / `fps` s, round and round. Each is stamped when
+    it is handed over, as `sender.capture.CameraCapture` stamps a webcam's frame, so a loop that
+    falls behind is measured from when it took the frame; `due_ns` tells the estimator source
+    when the next one comes (for its warm-up), as a real-time video does."""
 
     realtime = True
 
@@ -141,7 +143,7 @@ class MemoryCamera:
             time.sleep(wait / 1e9)
         frame = self._frames[self.index % len(self._frames)]
         self.index += 1
-        return Captured(frame, due)
+        return Captured(frame, self._clock())
 
     def close(self) -> None:
         pass
