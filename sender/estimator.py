@@ -27,12 +27,13 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from gazelink.protocol.layout import SessionLayout
-from gazelink.protocol.messages import BlinkEvent, GazeState, HeadPose, TrackingState
+from gazelink.protocol.messages import BlinkEvent, GazeState, HeadPose
 from gazelink.sender.blinks import BlinkDetector, BlinkParams, blink_message
-from gazelink.sender.calibration import Profile, metres_to_degrees
+from gazelink.sender.calibration import Profile
 from gazelink.sender.camera_config import CameraConfig
 from gazelink.sender.capture import HidSample
-from gazelink.sender.fixation import FixationParams, FixationTracker
+from gazelink.sender.fixation import FixationParams
+from gazelink.sender.gaze_tail import GazeTail
 from gazelink.sender.gaze import EyeModel, Ray, combined_ray, eye_rays, plausible_eye, ray_through, screen_hit
 from gazelink.sender.head_pose import HeadEstimate, HeadPoseEstimator, PoseParams, head_yaw_deg
 from gazelink.sender.landmarks import (LEFT_EYE_CORNERS, RIGHT_EYE_CORNERS, Detection, Face, Landmarker, LandmarkEstimate,
@@ -40,8 +41,8 @@ from gazelink.sender.landmarks import (LEFT_EYE_CORNERS, RIGHT_EYE_CORNERS, Dete
 from gazelink.sender.lids import FACE_MESH_EYES, IRIS_CONTOUR, EyeContour, LidEstimator, LidParams, contour_from_landmarks
 from gazelink.sender.limbus import refine_iris
 from gazelink.sender.pupil import refine_pupil
-from gazelink.sender.room_hit import Hit, cast, on_screen_point, room_scene, seat_poses
-from gazelink.sender.snapping import SnapParams, SnapResult, TargetSnapper, degrees_to_metres
+from gazelink.sender.room_hit import Hit
+from gazelink.sender.snapping import SnapParams, SnapResult
 
 #: Stage names of `FrameResult.timings`, in order (each the stage's end; "start" first).
 STAGES = ("start", "landmarks", "head_pose", "lids", "blinks", "gaze", "fixation", "resolve", "end")
@@ -87,15 +88,15 @@ class EstimatorConfig:
             raise ValueError("pupil_depth must be within 3 .. 20 mm")
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class FrameResult:
-    """Everything the estimator concluded from one frame."""
+    """Everything the estimator concluded from one frame (keyword-only: many look alike)."""
 
     t_ns: int
     gaze: GazeState
     blinks: tuple[BlinkEvent, ...]
     head: HeadPose | None
-    landmarks: LandmarkEstimate
+    landmarks: LandmarkEstimate = LandmarkEstimate(None, Stage.DETECT)
     head_estimate: HeadEstimate | None = None
     #: The combined gaze on the screen plane (display frame, metres) before calibration, and
     #: after calibration and the fixation filter.
@@ -163,49 +164,6 @@ def _shifted(det: Detection, dx: float, dy: float) -> Detection:
     return Detection(det.score, (x0 + dx, y0 + dy, x1 + dx, y1 + dy), kp)
 
 
-class RoomResolver:
-    """The last step, shared by the camera and HID pipelines: a gaze ray from the eye midpoint
-    (display frame) → the on-screen point → snapping to a remote participant's eyes, else the
-    first thing in the room behind the screen."""
-
-    def __init__(self, layout: SessionLayout, site_id: str, snap: SnapParams | None = None) -> None:
-        self.layout = layout
-        self.site = layout.site(site_id)
-        self.snapper = TargetSnapper(snap)
-        self.centre, self.rotation = self.site.display_pose()
-        self.set_remote_heads(seat_poses(layout, site_id))
-
-    def set_remote_heads(self, heads: Mapping[str, tuple[np.ndarray, np.ndarray]]) -> None:
-        self.heads = {k: (np.asarray(p, np.float64), np.asarray(r, np.float64)) for k, (p, r) in heads.items()}
-        self.scene = room_scene(self.layout, self.heads)
-
-    def screen_targets(self, eye_display: np.ndarray) -> dict[str, tuple[float, float]]:
-        """Where each remote participant's eye midpoint is drawn on this site's screen (those
-        that are on it), for a viewer whose eyes are at `eye_display`."""
-        d = self.site.display
-        out = {}
-        for site_id, (pos, _) in self.heads.items():
-            s = on_screen_point(eye_display, self.rotation.T @ (pos - self.centre))
-            if s is not None and abs(s[0]) <= d.width / 2 and abs(s[1]) <= d.height / 2:
-                out[site_id] = s
-        return out
-
-    def resolve(self, eye_display: np.ndarray, direction_display: np.ndarray, error_deg: float
-                ) -> tuple[tuple[float, float] | None, Ray, Hit | None, SnapResult]:
-        """(on-screen point, room ray, room hit (None when snapped), snap result)."""
-        ray_d = Ray(np.asarray(eye_display, np.float64), np.asarray(direction_display, np.float64))
-        screen = screen_hit(ray_d)
-        ray_room = ray_d.transformed(self.centre, self.rotation)
-        radius = degrees_to_metres(error_deg, max(float(eye_display[2]), 0.05))
-        snap = self.snapper.update(screen, self.screen_targets(eye_display), radius)
-        if snap.target:
-            return screen, ray_room, None, snap
-        # the screen plane is where the room begins for this viewer
-        dz = float(ray_d.direction[2])
-        t_screen = -float(eye_display[2]) / dz if dz < -1e-6 else 0.0
-        return screen, ray_room, cast(self.scene, ray_room, max(t_screen, 0.0)), snap
-
-
 class GazeEstimator:
     """One participant's estimator. `layout`/`site_id` place the camera, screen and room;
     `profile` is the user's calibration (None: uncalibrated); `timer` stamps the stages."""
@@ -222,17 +180,15 @@ class GazeEstimator:
         self.pose = HeadPoseEstimator(camera, self.site, self.config.pose)
         self.lids = LidEstimator(self.config.lids)
         self.blink_detector = BlinkDetector(self.config.blinks)
-        self.fixation = FixationTracker(self.config.fixation)
-        self.room = RoomResolver(layout, site_id, self.config.snap)
+        self.tail = _tail(layout, site_id, profile, self.config)
+        self.fixation, self.room = self.tail.fixation, self.tail.room
         self._eye_model = (replace(self.config.eye, iris_depth=self.config.pupil_depth)
                            if self.config.pupil_refinement else self.config.eye)
         self._timer = timer
         self._previous: LandmarkEstimate | None = None
         self._previous_frame: np.ndarray | None = None  # the frame `_previous` was made from
         self._tile_turn = 0
-        self.blink_count = 0
         self._openness = (1.0, 1.0)
-        self._fixation = np.asarray(self.site.seat.eyes, np.float64) + self.site.seat.facing * 1.0
         self.frames = 0
         self.lost_frames = 0
 
@@ -248,13 +204,13 @@ class GazeEstimator:
         self.camera = camera
         self.pose.set_camera(camera)
 
+    @property
+    def blink_count(self) -> int:
+        return self.tail.blink_count
+
     def error_deg(self) -> float:
-        """The gaze error snapping allows for: the profile's leave-one-out error (or the
-        configured guess), combined with the filter's current jitter."""
-        base = self.config.gaze_error_deg
-        if self.profile is not None and self.profile.correction.loo_rms_m > 0:
-            base = float(metres_to_degrees(self.profile.correction.loo_rms_m, self.profile.viewer_distance))
-        return max(math.hypot(base, self.fixation.jitter_deg), self.config.min_error_deg)
+        """The gaze error snapping allows for (`GazeTail.error_deg`)."""
+        return self.tail.error_deg()
 
     # --- the pipeline ------------------------------------------------------------------------
 
@@ -283,8 +239,7 @@ class GazeEstimator:
         events = []
         for event in step.events:
             if event.publish:
-                self.blink_count = (self.blink_count + 1) % 2**32
-                events.append(blink_message(event, self.blink_count))
+                events.append(blink_message(event, self.tail.next_blink()))
         stamps["blinks"] = self._timer()
         self._openness = tuple(o if math.isfinite(o) else prev  # type: ignore[assignment]
                                for o, prev in zip(openness, self._openness, strict=True))
@@ -310,24 +265,17 @@ class GazeEstimator:
                     screen_calibrated = (float(corrected[0]), float(corrected[1]))
                     direction = ray_through(eye_display, np.array([corrected[0], corrected[1], 0.0])).direction
         stamps["gaze"] = self._timer()
-        sample = self.fixation.update(t_ns, direction, quality=face.score, face_found=True)
+        sample = self.tail.filter(t_ns, direction, face.score)
         stamps["fixation"] = self._timer()
-        screen, ray_room, hit, snap, target = None, None, None, None, ""
-        if sample.direction is not None and eye_display is not None:
-            screen, ray_room, hit, snap = self.room.resolve(np.asarray(eye_display), sample.direction,
-                                                            self.error_deg())
-            target = snap.target
-            self._fixation = self.room.heads[target][0].copy() if target else hit.point  # type: ignore[union-attr]
+        out = self.tail.resolve(sample, eye_display, self._openness)
         stamps["resolve"] = self._timer()
-        confidence = sample.confidence if sample.direction is not None else 0.0
-        gaze = GazeState(tuple(float(v) for v in np.clip(self._fixation, -99.0, 99.0)),
-                         _unit(self._openness[0]), _unit(self._openness[1]), _unit(confidence),
-                         sample.state, target, self.blink_count)
         head_msg = head.message() if head is not None else None
         stamps["end"] = self._timer()
-        return FrameResult(t_ns, gaze, tuple(events), head_msg, estimate, head, raw, screen, direction_raw,
-                           ray_room, hit, snap, step.trusted, openness, _fill(stamps),
-                           screen_calibrated if screen_calibrated is not None else raw)
+        return FrameResult(t_ns=t_ns, gaze=out.gaze, blinks=tuple(events), head=head_msg, landmarks=estimate,
+                           head_estimate=head, screen_raw=raw, screen_point=out.screen_point,
+                           direction_raw=direction_raw, ray_room=out.ray_room, hit=out.hit, snap=out.snap,
+                           trusted=step.trusted, openness=openness, timings=_fill(stamps),
+                           screen_calibrated=screen_calibrated if screen_calibrated is not None else raw)
 
     def idle(self) -> None:
         """Between frames (after the last one's messages went out): work the next frame would
@@ -402,18 +350,15 @@ class GazeEstimator:
         self.lost_frames += 1
         self.pose.reset()
         self.blink_detector.reset()
-        sample = self.fixation.update(t_ns, None, face_found=False)
-        snap = self.room.snapper.update(None, {}, math.inf)
-        gaze = GazeState(tuple(float(v) for v in np.clip(self._fixation, -99.0, 99.0)),
-                         _unit(self._openness[0]), _unit(self._openness[1]), 0.0,
-                         TrackingState.LOST, "", self.blink_count)
-        del sample
+        out = self.tail.lost(t_ns, self._openness)
         stamps["end"] = self._timer()
-        return FrameResult(t_ns, gaze, (), None, estimate, snap=snap, timings=_fill(stamps))
+        return FrameResult(t_ns=t_ns, gaze=out.gaze, blinks=(), head=None, landmarks=estimate, snap=out.snap,
+                           timings=_fill(stamps))
 
 
-def _unit(x: float) -> float:
-    return float(min(max(x, 0.0), 1.0)) if math.isfinite(x) else 0.0
+def _tail(layout: SessionLayout, site_id: str, profile: Profile | None, config: EstimatorConfig) -> GazeTail:
+    return GazeTail(layout, site_id, profile, fixation=config.fixation, snap=config.snap,
+                    gaze_error_deg=config.gaze_error_deg, min_error_deg=config.min_error_deg)
 
 
 def _fill(stamps: dict[str, int]) -> dict[str, int]:
@@ -427,8 +372,8 @@ def _fill(stamps: dict[str, int]) -> dict[str, int]:
 
 class HidEstimator:
     """The HID eye tracker's samples (sender.capture.HidSample: gaze point on the screen, eye
-    positions, blinks — all in the display frame already) through the same fixation filter and
-    room resolution as the camera pipeline."""
+    positions, blinks — all in the display frame already) through the same tail as the camera
+    pipeline (`GazeTail`: fixation filter, room resolution, blink counter, LOST)."""
 
     def __init__(self, layout: SessionLayout, site_id: str, profile: Profile | None = None,
                  config: EstimatorConfig | None = None,
@@ -436,34 +381,28 @@ class HidEstimator:
         self.config = config or EstimatorConfig()
         self.site = layout.site(site_id)
         self.profile = profile
-        self.fixation = FixationTracker(self.config.fixation)
-        self.room = RoomResolver(layout, site_id, self.config.snap)
+        self.tail = _tail(layout, site_id, profile, self.config)
+        self.fixation, self.room = self.tail.fixation, self.tail.room
         self._timer = timer
-        self.blink_count = 0
-        self._fixation = np.asarray(self.site.seat.eyes, np.float64) + self.site.seat.facing * 1.0
         self._eye = self.site.default_viewer_eye()
 
+    @property
+    def blink_count(self) -> int:
+        return self.tail.blink_count
+
     def error_deg(self) -> float:
-        base = self.config.gaze_error_deg
-        if self.profile is not None and self.profile.correction.loo_rms_m > 0:
-            base = float(metres_to_degrees(self.profile.correction.loo_rms_m, self.profile.viewer_distance))
-        return max(math.hypot(base, self.fixation.jitter_deg), self.config.min_error_deg)
+        return self.tail.error_deg()
 
     def process(self, sample: HidSample | None, t_ns: int) -> FrameResult:
         """One HidSample (None: the tracker sent nothing in time — LOST)."""
         stamps = {"start": self._timer()}
-        events = []
         if sample is None:
-            self.fixation.update(t_ns, None, face_found=False)
-            self.room.snapper.update(None, {}, math.inf)
-            gaze = GazeState(tuple(float(v) for v in self._fixation), 1.0, 1.0, 0.0, TrackingState.LOST, "",
-                             self.blink_count)
+            out = self.tail.lost(t_ns, (1.0, 1.0))
             stamps["end"] = self._timer()
-            return FrameResult(t_ns, gaze, (), None, LandmarkEstimate(None, Stage.DETECT), timings=_fill(stamps))
+            return FrameResult(t_ns=t_ns, gaze=out.gaze, blinks=(), head=None, snap=out.snap, timings=_fill(stamps))
         s = sample
-        for eyes, start, duration in s.blinks:
-            self.blink_count = (self.blink_count + 1) % 2**32
-            events.append(BlinkEvent(max(int(start), 0), min(int(duration), 5_000_000_000), eyes, self.blink_count))
+        events = [BlinkEvent(max(int(start), 0), min(int(duration), 5_000_000_000), eyes, self.tail.next_blink())
+                  for eyes, start, duration in s.blinks]
         present = [np.asarray(e, np.float64) for e in (s.left_eye, s.right_eye) if e is not None]
         if present:
             self._eye = np.mean(present, axis=0)
@@ -475,19 +414,13 @@ class HidEstimator:
             direction_raw = ray_through(self._eye, np.array([raw[0], raw[1], 0.0])).direction
             direction = calibrated_direction(self.profile, self._eye, raw)
         stamps["gaze"] = self._timer()
-        fs = self.fixation.update(t_ns, direction, quality=1.0, face_found=True)
+        fs = self.tail.filter(t_ns, direction, 1.0)
         stamps["fixation"] = self._timer()
-        screen, ray_room, hit, snap, target = None, None, None, None, ""
-        if fs.direction is not None:
-            screen, ray_room, hit, snap = self.room.resolve(self._eye, fs.direction, self.error_deg())
-            target = snap.target
-            self._fixation = self.room.heads[target][0].copy() if target else hit.point  # type: ignore[union-attr]
+        out = self.tail.resolve(fs, self._eye, openness)
         stamps["resolve"] = self._timer()
-        confidence = fs.confidence if fs.direction is not None else 0.0
-        gaze = GazeState(tuple(float(v) for v in np.clip(self._fixation, -99.0, 99.0)), openness[0], openness[1],
-                         _unit(confidence), fs.state, target, self.blink_count)
         stamps["end"] = self._timer()
-        return FrameResult(t_ns, gaze, tuple(events), None, LandmarkEstimate(None, Stage.DETECT), None,
-                           None if raw is None else (float(raw[0]), float(raw[1])), screen, direction_raw,
-                           ray_room, hit, snap,
-                           (s.left_eye is not None, s.right_eye is not None), openness, _fill(stamps))
+        return FrameResult(t_ns=t_ns, gaze=out.gaze, blinks=tuple(events), head=None,
+                           screen_raw=None if raw is None else (float(raw[0]), float(raw[1])),
+                           screen_point=out.screen_point, direction_raw=direction_raw, ray_room=out.ray_room,
+                           hit=out.hit, snap=out.snap, trusted=(s.left_eye is not None, s.right_eye is not None),
+                           openness=openness, timings=_fill(stamps))

@@ -17,7 +17,8 @@ from tests.support import clips
 from gazelink.protocol import codec
 from gazelink.protocol.messages import BlinkEvent, GazeState, HeadPose, TrackingState
 from gazelink.protocol.transport import Tap
-from gazelink.sender.estimator import STAGES, EstimatorConfig, GazeEstimator, RoomResolver
+from gazelink.sender.estimator import STAGES, EstimatorConfig, GazeEstimator
+from gazelink.sender.gaze_tail import RoomResolver
 from gazelink.sender.gaze import ray_through
 from gazelink.sender.room_hit import on_screen_point, to_display
 from tests.published import capture
