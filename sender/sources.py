@@ -13,6 +13,7 @@ import msgspec
 from gazelink.protocol import codec
 from gazelink.protocol.messages import BlinkEvent, Body, GazeState, HeadPose, TrackingState
 from gazelink.protocol.recording import RecordingError, RecordingReader
+from gazelink.sender.replay_timing import Due, schedule
 from gazelink.sender.synthetic import ScriptedParticipant
 
 if TYPE_CHECKING:  # the camera and HID pipelines; --synthetic and --replay don't load them
@@ -66,9 +67,14 @@ class _Timed:
     body: Body
 
 
+def _captured_at(item: _Timed) -> int:
+    return item.at_ns
+
+
 class ReplaySource:
     """Replays one site's gaze, blink and head messages from a recording, keeping their
-    original spacing (scaled by `speed`). Blink start times keep their offset from capture."""
+    original spacing by capture time (scaled by `speed`; looping as `gazelink replay` does:
+    sender.replay_timing). Blink start times keep their offset from capture."""
 
     def __init__(self, path: str | Path, start_ns: int, *, site_id: str | None = None,
                  speed: float = 1.0, loop: bool = False) -> None:
@@ -95,37 +101,23 @@ class ReplaySource:
             raise ValueError(f"{path}: holds sites {', '.join(sorted(sites))}; choose one with --replay-site")
         if not items:
             raise ValueError(f"{path}: no gaze messages" + (f" from site {site_id!r}" if site_id else ""))
-        items.sort(key=lambda it: it.at_ns)
-        self._items = items
-        self._origin = items[0].at_ns
-        self._span = items[-1].at_ns - self._origin + 1
-        self._start = start_ns
-        self._speed = speed
-        self._loop = loop
-        self._i = 0
-        self._lap = 0
-
-    def _due_at(self, i: int) -> int:
-        rel = self._items[i].at_ns - self._origin + self._lap * self._span
-        return self._start + int(rel / self._speed)
+        items.sort(key=_captured_at)
+        self._due = schedule(lambda: items, start_ns, _captured_at, speed=speed, loop=loop)
+        self._next: Due[_Timed] | None = next(self._due, None)
 
     def next_time(self) -> int | None:
-        if self._i >= len(self._items):
-            if not self._loop:
-                return None
-            self._i, self._lap = 0, self._lap + 1
-        return self._due_at(self._i)
+        return None if self._next is None else self._next.at_ns
 
     def take(self, now_ns: int) -> list[Body]:
         out: list[Body] = []
-        while self.next_time() is not None and self._due_at(self._i) <= now_ns:
-            item = self._items[self._i]
+        while self._next is not None and self._next.at_ns <= now_ns:
+            item = self._next.item
             body = item.body
             if isinstance(body, BlinkEvent):
-                shift = self._due_at(self._i) - item.at_ns
+                shift = self._next.at_ns - item.at_ns
                 body = msgspec.structs.replace(body, start_ns=max(0, body.start_ns + shift))
             out.append(body)
-            self._i += 1
+            self._next = next(self._due, None)
         return out
 
     def idle(self) -> None:

@@ -1,7 +1,8 @@
 """`gazelink replay FILE`: republish a recording's frames, byte for byte, with their original timing.
 
 A frame received `d` ns after the first replayed frame is published `d / speed` ns after the
-replay starts. The timing is computed by `schedule()` (a pure function of the recording) and
+replay starts (the rule `gazelink send --replay` keeps too: gazelink.sender.replay_timing). The
+timing is computed by `schedule()` (a pure function of the recording) and
 kept by `run()` with an injected clock, so a test can check it exactly. The replayed frames are
 the recorded bytes: their sequence numbers and capture times are the original ones. (To make a
 live participant out of a recording, with fresh sequence numbers and times, use
@@ -21,6 +22,8 @@ from gazelink.protocol import codec
 from gazelink.protocol.recording import Record, RecordingError, RecordingReader
 from gazelink.commands.common import Fatal, StopFlag, configure_logging, env_default, log_effective, run_command
 from gazelink.protocol.transport import ClockServer, Publisher, TransportError, clock_endpoint_for
+from gazelink.sender import replay_timing
+from gazelink.sender.replay_timing import Due
 
 log = logging.getLogger("gazelink.replay")
 
@@ -33,50 +36,16 @@ SPIN_NS = 300_000
 MAX_SITES_NAMED = 64
 #: Low among real-time priorities: above every normal process, below the kernel's own threads.
 REALTIME_PRIORITY = 10
-#: A loop starts its next lap this long after the last frame when the recording has one frame.
-SINGLE_FRAME_LAP_NS = S
-
-
-@dataclass(frozen=True, slots=True)
-class Due:
-    """A frame and the clock time it is due at; `lap_start_ns` is when its lap's first frame
-    is due and `origin_ns` that frame's receive time (together they map clock to recording time)."""
-
-    at_ns: int
-    record: Record
-    lap: int
-    lap_start_ns: int
-    origin_ns: int
-
-
-def scaled(delta_ns: int, speed: float) -> int:
-    return delta_ns if speed == 1.0 else round(delta_ns / speed)
 
 
 def schedule(lap: Callable[[], Iterable[Record]], start_ns: int, *, speed: float = 1.0,
-             loop: bool = False) -> Iterator[Due]:
-    """When each frame is due. `lap()` gives the frames of one pass in file order; with `loop`
-    the next pass starts one mean frame spacing (scaled) after the previous pass's last frame,
-    so the rhythm carries on across the seam."""
-    if speed <= 0:
-        raise ValueError("speed must be > 0")
-    lap_start = start_ns
-    n = 0
-    while True:
-        first = last = 0
-        count = 0
-        for rec in lap():
-            if not count:
-                first = last = rec.recv_ns
-            last = max(last, rec.recv_ns)
-            count += 1
-            yield Due(lap_start + scaled(rec.recv_ns - first, speed), rec, n, lap_start, first)
-        if not loop or not count:
-            return
-        span = last - first
-        gap = max(1, span // (count - 1)) if count > 1 else SINGLE_FRAME_LAP_NS
-        lap_start += scaled(span + gap, speed)
-        n += 1
+             loop: bool = False) -> Iterator[Due[Record]]:
+    """When each frame is due, by its receive time (`sender.replay_timing.schedule`)."""
+    return replay_timing.schedule(lap, start_ns, _received_at, speed=speed, loop=loop)
+
+
+def _received_at(rec: Record) -> int:
+    return rec.recv_ns
 
 
 @dataclass

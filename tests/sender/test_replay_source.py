@@ -57,3 +57,15 @@ def test_truncated_recording_replays_what_is_good(tmp_path):
     src = ReplaySource(path, 0)
     assert src.stopped_early is not None and "byte" in str(src.stopped_early)
     assert src.next_time() is not None
+
+
+def test_a_looped_replay_keeps_the_rhythm_across_the_seam_as_gazelink_replay_does(tmp_path):
+    path = tmp_path / "r.gzr"
+    write(path)  # 11 messages over 180 ms: the mean spacing is 18 ms
+    src = ReplaySource(path, start_ns=0, loop=True)
+    times = []
+    while len(times) < 13:
+        t = src.next_time()
+        times += [t] * len(src.take(t))
+    assert times[11] == 180 * MS + 18 * MS  # the second lap's first message, one spacing after the last
+    assert times[12] - times[11] == 20 * MS
