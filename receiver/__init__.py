@@ -2,4 +2,5 @@
 
 `session` decodes and counts what arrives; `animation` (pure, clock injected) moves lids and
 eyes; `scene` decides what to draw where; `viewpoint` and `stereo` make the off-axis frusta;
-`render` (the only moderngl code) draws; `window` and `outputs` show or write the frames."""
+`render` (the only moderngl code) draws; `window` and `outputs` show or write the frames; `loop`
+(ReceiverLoop) runs them all: subscriptions → session → scene → renderer → window and sinks."""

@@ -268,10 +268,10 @@ class HidGazeCapture:
     def __init__(self, tracker: object, *, poll_s: float = 0.002, timeout_s: float = 0.1,
                  clock: Callable[[], int] = time.monotonic_ns,
                  sleep: Callable[[float], None] = time.sleep) -> None:
-        from gazelink.sender.hid_tracker import BlinkDetector  # noqa: PLC0415 - only HID users need it
+        from gazelink.sender.hid_blinks import DropoutBlinkDetector  # noqa: PLC0415 - only HID users need it
 
         self.tracker = tracker
-        self._blinks = BlinkDetector()
+        self._blinks = DropoutBlinkDetector()
         self._queue: deque[HidSample] = deque()
         self._poll_s, self._timeout_s = poll_s, timeout_s
         self._clock, self._sleep = clock, sleep

@@ -1,22 +1,13 @@
-"""A USB HID eye tracker (usage page 0x12, "Eye and Head Trackers", HUTRR74) as a sender source.
+"""A USB HID eye tracker (usage page 0x12, "Eye and Head Trackers", HUTRR74) as a sender source:
+the device, through hidapi (`hid.device()` / `hid.enumerate()`), and its clock.
 
-Layers, each testable alone:
-- `TrackingDataParser`: Tracking Data input report bytes → `TrackerSample` (pure);
-- `read_capabilities` / `read_configuration` / `read_status`: the feature reports (pure);
-- `BlinkDetector`: blinks and winks from the eyes' positions dropping out (pure, injected times);
-- `SensorClock`: device sensor timestamps → host monotonic time;
-- `HidTracker`: the device, through hidapi (`hid.device()` / `hid.enumerate()`).
-
-Units on the page: positions and sizes in micrometres, the sensor timestamp in microseconds,
-unless a field declares its own Unit / Unit Exponent (then that wins). The device frame, as
-Microsoft's reference implementation and tools use it: x right and y down from the top-left
-corner of the calibrated screen, z from the screen plane towards the user. Samples come out in
-gazelink's display frame: metres, origin at the screen centre, x right, y up, +z towards the viewer.
+Split by job, each testable alone: the page's usages and report parsers (`sender.hid_reports`),
+blinks from the eyes dropping out (`sender.hid_blinks`), and here `SensorClock` (device sensor
+timestamps → host monotonic time) and `HidTracker` (finding, opening, configuring, polling).
 """
 
 from __future__ import annotations
 
-import enum
 import logging
 import time
 from collections import Counter, deque
@@ -25,436 +16,39 @@ from dataclasses import dataclass
 from types import ModuleType
 from typing import Any, Protocol
 
-from gazelink.protocol.messages import Eyes
 from gazelink.sender.hid_descriptor import (
-    DecodedReport,
     DescriptorError,
-    Field,
     ReportDescriptor,
     ReportKind,
-    ReportLayout,
     ReportMismatch,
-    decode_payload,
     encode_payload,
     parse_descriptor,
-    unit_dimensions,
+)
+from gazelink.sender.hid_reports import (
+    CAPABILITY_MARKS,
+    CONFIGURATION_MARKS,
+    CONTROL_MARKS,
+    EYE_HEAD_TRACKERS_PAGE,
+    STATUS_MARKS,
+    Capabilities,
+    Configuration,
+    ConfigurationStatus,
+    HidTrackerError,
+    ModeRequest,
+    ScreenSize,
+    Status,
+    TrackerSample,
+    TrackingDataParser,
+    Usage,
+    extended_usage,
+    find_layout,
+    read_capabilities,
+    read_configuration,
+    read_status,
+    tracking_layout,
 )
 
 log = logging.getLogger("gazelink.send.hid")
-
-EYE_HEAD_TRACKERS_PAGE = 0x12
-MICROMETRE = 1e-6  # the page's unit of length, in metres
-
-
-class Usage(enum.IntEnum):
-    """Usage ids on page 0x12 (HID Usage Tables, from HUTRR74)."""
-
-    EYE_TRACKER = 0x0001
-    HEAD_TRACKER = 0x0002
-    TRACKING_DATA = 0x0010
-    CAPABILITIES = 0x0011
-    CONFIGURATION = 0x0012
-    STATUS = 0x0013
-    CONTROL = 0x0014
-    SENSOR_TIMESTAMP = 0x0020
-    POSITION_X = 0x0021
-    POSITION_Y = 0x0022
-    POSITION_Z = 0x0023
-    GAZE_POINT = 0x0024
-    LEFT_EYE_POSITION = 0x0025
-    RIGHT_EYE_POSITION = 0x0026
-    HEAD_POSITION = 0x0027
-    HEAD_DIRECTION_POINT = 0x0028
-    ROTATION_ABOUT_X_AXIS = 0x0029
-    ROTATION_ABOUT_Y_AXIS = 0x002A
-    ROTATION_ABOUT_Z_AXIS = 0x002B
-    TRACKER_QUALITY = 0x0100
-    MINIMUM_TRACKING_DISTANCE = 0x0101
-    OPTIMUM_TRACKING_DISTANCE = 0x0102
-    MAXIMUM_TRACKING_DISTANCE = 0x0103
-    MAXIMUM_SCREEN_PLANE_WIDTH = 0x0104
-    MAXIMUM_SCREEN_PLANE_HEIGHT = 0x0105
-    DISPLAY_MANUFACTURER_ID = 0x0200
-    DISPLAY_PRODUCT_ID = 0x0201
-    DISPLAY_SERIAL_NUMBER = 0x0202
-    DISPLAY_MANUFACTURER_DATE = 0x0203
-    CALIBRATED_SCREEN_WIDTH = 0x0204
-    CALIBRATED_SCREEN_HEIGHT = 0x0205
-    SAMPLING_FREQUENCY = 0x0300
-    CONFIGURATION_STATUS = 0x0301
-    DEVICE_MODE_REQUEST = 0x0400
-
-    @property
-    def extended(self) -> int:
-        return EYE_HEAD_TRACKERS_PAGE << 16 | self.value
-
-
-class ConfigurationStatus(enum.IntEnum):
-    UNDEFINED = 0
-    READY = 1
-    CONFIGURING = 2
-    SCREEN_SETUP_NEEDED = 3
-    USER_CALIBRATION_NEEDED = 4
-
-
-class ModeRequest(enum.IntFlag):
-    """Device Mode Request bits, as Microsoft's reference implementation defines them."""
-
-    GAZE_POINT = 1
-    EYE_POSITION = 2
-    HEAD_POSITION = 4
-
-
-class HidTrackerError(OSError):
-    """No usable eye tracker: not found, not openable, or not describing itself as one."""
-
-
-Vec3 = tuple[float, float, float]
-
-
-@dataclass(frozen=True)
-class ScreenSize:
-    """The calibrated screen the gaze point and positions are relative to, metres."""
-
-    width_m: float
-    height_m: float
-
-    def __post_init__(self) -> None:
-        if not (0 < self.width_m < 100 and 0 < self.height_m < 100):
-            raise ValueError(f"screen size {self.width_m} × {self.height_m} m is not plausible")
-
-
-@dataclass(frozen=True)
-class TrackerSample:
-    """One Tracking Data report in the display frame (metres; origin at the screen centre, x
-    right, y up, +z towards the viewer). A part is None when the device does not report it or
-    marks it invalid (out of logical range, all zero, or an eye not in front of the screen)."""
-
-    sensor_time_us: int | None  # the device's own clock
-    gaze: tuple[float, float] | None  # where the gaze meets the screen plane
-    left_eye: Vec3 | None
-    right_eye: Vec3 | None
-    head: Vec3 | None
-
-
-@dataclass(frozen=True)
-class Capabilities:
-    tracker_quality: int | None
-    min_distance_m: float | None
-    optimum_distance_m: float | None
-    max_distance_m: float | None
-    max_screen_width_m: float | None
-    max_screen_height_m: float | None
-
-
-@dataclass(frozen=True)
-class Configuration:
-    display_manufacturer_id: int | None
-    display_product_id: int | None
-    display_serial_number: int | None
-    display_manufacturer_date: int | None
-    calibrated_width_m: float | None
-    calibrated_height_m: float | None
-
-    @property
-    def screen(self) -> ScreenSize | None:
-        w, h = self.calibrated_width_m, self.calibrated_height_m
-        return ScreenSize(w, h) if w and h and w > 0 and h > 0 else None
-
-
-@dataclass(frozen=True)
-class Status:
-    configuration_status: ConfigurationStatus | int | None
-    sampling_frequency_hz: float | None
-
-
-def _ext(usage: Usage) -> int:
-    return usage.extended
-
-
-def _length_m(f: Field, value: int) -> float:
-    """A length field's value in metres: its declared unit when it declares a length, else µm."""
-    if unit_dimensions(f.unit) == {"length": 1}:
-        si = f.si_value(value)
-        if si is not None:
-            return si
-    return value * MICROMETRE
-
-
-def _scalar(report: DecodedReport, usage: Usage) -> int | None:
-    """A single-value usage; several values with the same usage form one little-endian number
-    (how descriptors that keep fields ≤ 32 bits carry a 64-bit timestamp)."""
-    hits = report.find_all(_ext(usage))
-    if not hits:
-        return None
-    if len(hits) == 1:
-        return hits[0].value
-    value = 0
-    shift = 0
-    for h in hits:
-        value |= h.bits << shift
-        shift += h.field.bit_size
-    return value
-
-
-def _length(report: DecodedReport, usage: Usage) -> float | None:
-    v = report.find(_ext(usage))
-    return None if v is None or not v.in_range else _length_m(v.field, v.value)
-
-
-def _find_layout(descriptor: ReportDescriptor, kind: ReportKind, marks: Sequence[Usage]) -> ReportLayout | None:
-    """The report that holds one of these usages (as a value or as an enclosing collection).
-    Finding reports by content rather than by collection usage copes with descriptors that put
-    them in unnamed logical collections, as Microsoft's reference descriptor does."""
-    wanted = {_ext(u) for u in marks}
-    for layout in descriptor.layouts(kind):
-        for f in layout.fields:
-            if wanted & set(f.usages) or wanted & set(f.collections):
-                return layout
-    return None
-
-
-_TRACKING_MARKS = (Usage.SENSOR_TIMESTAMP, Usage.GAZE_POINT, Usage.LEFT_EYE_POSITION,
-                   Usage.RIGHT_EYE_POSITION, Usage.HEAD_POSITION)
-_CAPABILITY_MARKS = (Usage.TRACKER_QUALITY, Usage.MINIMUM_TRACKING_DISTANCE,
-                     Usage.MAXIMUM_SCREEN_PLANE_WIDTH)
-_CONFIGURATION_MARKS = (Usage.CALIBRATED_SCREEN_WIDTH, Usage.CALIBRATED_SCREEN_HEIGHT)
-_STATUS_MARKS = (Usage.CONFIGURATION_STATUS, Usage.SAMPLING_FREQUENCY)
-_CONTROL_MARKS = (Usage.DEVICE_MODE_REQUEST,)
-
-
-def tracking_layout(descriptor: ReportDescriptor) -> ReportLayout:
-    layout = _find_layout(descriptor, ReportKind.INPUT, _TRACKING_MARKS)
-    if layout is None:
-        raise DescriptorError("report descriptor has no eye-tracker Tracking Data input report "
-                              f"(usage page 0x{EYE_HEAD_TRACKERS_PAGE:02x})")
-    return layout
-
-
-@dataclass(frozen=True)
-class _Axis:
-    field: Field
-    index: int
-
-
-class TrackingDataParser:
-    """Tracking Data report bytes → TrackerSample, for one descriptor and screen."""
-
-    def __init__(self, descriptor: ReportDescriptor, screen: ScreenSize) -> None:
-        self.descriptor = descriptor
-        self.layout = tracking_layout(descriptor)
-        self.screen = screen
-
-    def parse(self, report: bytes | Sequence[int]) -> TrackerSample:
-        """A report as read from the device (report-id byte first when the descriptor uses ids)."""
-        decoded = self.descriptor.decode(ReportKind.INPUT, report)
-        if decoded.layout is not self.layout:
-            raise ReportMismatch(f"input report 0x{decoded.layout.report_id:02x} is not Tracking Data "
-                                 f"(0x{self.layout.report_id:02x})")
-        return self.sample(decoded)
-
-    def parse_payload(self, payload: bytes) -> TrackerSample:
-        return self.sample(decode_payload(self.layout, payload))
-
-    def sample(self, decoded: DecodedReport) -> TrackerSample:
-        return TrackerSample(
-            sensor_time_us=self._timestamp_us(decoded),
-            gaze=self._gaze(decoded),
-            left_eye=self._position(decoded, Usage.LEFT_EYE_POSITION),
-            right_eye=self._position(decoded, Usage.RIGHT_EYE_POSITION),
-            head=self._position(decoded, Usage.HEAD_POSITION),
-        )
-
-    def _timestamp_us(self, decoded: DecodedReport) -> int | None:
-        hits = decoded.find_all(_ext(Usage.SENSOR_TIMESTAMP))
-        raw = _scalar(decoded, Usage.SENSOR_TIMESTAMP)
-        if raw is None:
-            return None
-        f = hits[0].field
-        if unit_dimensions(f.unit) == {"time": 1} and (factor := f.si_factor()) is not None:
-            return round(raw * factor * 1e6)
-        return raw
-
-    def _components(self, decoded: DecodedReport, collection: Usage, n: int) -> list[float] | None:
-        """The first n of Position X, Y, Z inside `collection`, metres in the device frame;
-        None when any is missing or outside its logical range (the HID null state)."""
-        out = []
-        for axis in (Usage.POSITION_X, Usage.POSITION_Y, Usage.POSITION_Z)[:n]:
-            v = decoded.find(_ext(axis), within=_ext(collection))
-            if v is None or not v.in_range:
-                return None
-            out.append(_length_m(v.field, v.value))
-        if not any(out):
-            return None  # all zero: what reference drivers send for "not tracked"
-        return out
-
-    def _gaze(self, decoded: DecodedReport) -> tuple[float, float] | None:
-        c = self._components(decoded, Usage.GAZE_POINT, 2)
-        if c is None:
-            return None
-        return (c[0] - self.screen.width_m / 2, self.screen.height_m / 2 - c[1])
-
-    def _position(self, decoded: DecodedReport, collection: Usage) -> Vec3 | None:
-        c = self._components(decoded, collection, 3)
-        if c is None or c[2] <= 0:
-            return None  # an eye or head is in front of the screen, never on or behind it
-        return (c[0] - self.screen.width_m / 2, self.screen.height_m / 2 - c[1], c[2])
-
-
-def _feature(descriptor: ReportDescriptor, data: bytes | Sequence[int], marks: Sequence[Usage],
-             name: str) -> DecodedReport:
-    layout = _find_layout(descriptor, ReportKind.FEATURE, marks)
-    if layout is None:
-        raise DescriptorError(f"report descriptor has no {name} feature report")
-    decoded = descriptor.decode(ReportKind.FEATURE, data)
-    if decoded.layout is not layout:
-        raise ReportMismatch(f"feature report 0x{decoded.layout.report_id:02x} is not {name} "
-                             f"(0x{layout.report_id:02x})")
-    return decoded
-
-
-def read_capabilities(descriptor: ReportDescriptor, data: bytes | Sequence[int]) -> Capabilities:
-    r = _feature(descriptor, data, _CAPABILITY_MARKS, "Capabilities")
-    return Capabilities(
-        tracker_quality=_scalar(r, Usage.TRACKER_QUALITY),
-        min_distance_m=_length(r, Usage.MINIMUM_TRACKING_DISTANCE),
-        optimum_distance_m=_length(r, Usage.OPTIMUM_TRACKING_DISTANCE),
-        max_distance_m=_length(r, Usage.MAXIMUM_TRACKING_DISTANCE),
-        max_screen_width_m=_length(r, Usage.MAXIMUM_SCREEN_PLANE_WIDTH),
-        max_screen_height_m=_length(r, Usage.MAXIMUM_SCREEN_PLANE_HEIGHT),
-    )
-
-
-def read_configuration(descriptor: ReportDescriptor, data: bytes | Sequence[int]) -> Configuration:
-    r = _feature(descriptor, data, _CONFIGURATION_MARKS, "Configuration")
-    return Configuration(
-        display_manufacturer_id=_scalar(r, Usage.DISPLAY_MANUFACTURER_ID),
-        display_product_id=_scalar(r, Usage.DISPLAY_PRODUCT_ID),
-        display_serial_number=_scalar(r, Usage.DISPLAY_SERIAL_NUMBER),
-        display_manufacturer_date=_scalar(r, Usage.DISPLAY_MANUFACTURER_DATE),
-        calibrated_width_m=_length(r, Usage.CALIBRATED_SCREEN_WIDTH),
-        calibrated_height_m=_length(r, Usage.CALIBRATED_SCREEN_HEIGHT),
-    )
-
-
-def read_status(descriptor: ReportDescriptor, data: bytes | Sequence[int]) -> Status:
-    r = _feature(descriptor, data, _STATUS_MARKS, "Status")
-    raw_status = _scalar(r, Usage.CONFIGURATION_STATUS)
-    status: ConfigurationStatus | int | None = raw_status
-    if raw_status in ConfigurationStatus._value2member_map_:
-        status = ConfigurationStatus(raw_status)
-    freq = r.find(_ext(Usage.SAMPLING_FREQUENCY))
-    hz: float | None = None
-    if freq is not None and freq.in_range:
-        si = freq.field.si_value(freq.value)
-        hz = si if unit_dimensions(freq.field.unit) == {"time": -1} and si is not None else float(freq.value)
-    return Status(status, hz)
-
-
-# ---------------------------------------------------------------------------------------------
-# blinks
-
-
-@dataclass(frozen=True)
-class EyeEvent:
-    """A blink (eyes BOTH) or a wink (LEFT / RIGHT): when the eyes went and for how long."""
-
-    eyes: Eyes
-    start_ns: int
-    duration_ns: int
-
-
-class BlinkDetector:
-    """Blinks and winks from the eye positions dropping out, on injected times (ns).
-
-    A dropout episode runs from the first sample with an eye missing to the first sample with
-    both eyes back. Both eyes missing, having gone within `together_ns` of each other, for
-    `min_ns`..`max_ns`: a blink. One eye alone for that long, the other tracked throughout: a
-    wink. Shorter is tracking noise; longer is eyes closed or the user gone (see `lost`).
-    Trackers that stop sending while they see no eyes are handled by `max_gap_ns`: a longer gap
-    between samples counts as both eyes missing from the first sample that should have come.
-    Events are known, and returned, when the eyes come back.
-    """
-
-    def __init__(self, *, min_ns: int = 50_000_000, max_ns: int = 500_000_000,
-                 together_ns: int = 40_000_000, max_gap_ns: int | None = None) -> None:
-        if not 0 < min_ns <= max_ns:
-            raise ValueError("need 0 < min_ns <= max_ns")
-        if max_gap_ns is not None and max_gap_ns <= 0:
-            raise ValueError("max_gap_ns must be > 0")
-        self.min_ns, self.max_ns, self.together_ns, self.max_gap_ns = min_ns, max_ns, together_ns, max_gap_ns
-        self._prev_t: int | None = None
-        self._period: int | None = None
-        self._missing: dict[Eyes, int | None] = {Eyes.LEFT: None, Eyes.RIGHT: None}
-        self._first_missing: dict[Eyes, int] = {}
-        self._episode_start: int | None = None
-        self._both_seen = False
-        self.too_short = 0
-        self.too_long = 0
-        self.unpaired = 0  # both eyes went, but not together: neither blink nor wink
-
-    @property
-    def closing_since(self) -> int | None:
-        """When both eyes went missing, while they still are (lids may be drawn closed now)."""
-        l, r = self._missing[Eyes.LEFT], self._missing[Eyes.RIGHT]
-        return max(l, r) if l is not None and r is not None else None
-
-    def lost(self, now_ns: int) -> bool:
-        """Both eyes gone for longer than a blink: eyes closed or nobody there."""
-        since = self.closing_since
-        if since is None and self._prev_t is not None and self.max_gap_ns is not None \
-                and now_ns - self._prev_t > self.max_gap_ns:
-            since = self._prev_t + (self._period or 0)
-        return since is not None and now_ns - since > self.max_ns
-
-    def update(self, t_ns: int, left: bool, right: bool) -> list[EyeEvent]:
-        """One sample at `t_ns`: whether each eye's position is present."""
-        if self._prev_t is not None and t_ns <= self._prev_t:
-            return []  # a repeated or reordered sample says nothing new
-        events: list[EyeEvent] = []
-        if self._prev_t is not None:
-            gap = t_ns - self._prev_t
-            if self.max_gap_ns is not None and gap > self.max_gap_ns:
-                events += self._observe(self._prev_t + min(self._period or gap, gap), False, False)
-            else:
-                self._period = gap
-        self._prev_t = t_ns
-        events += self._observe(t_ns, left, right)
-        return events
-
-    def _observe(self, t: int, left: bool, right: bool) -> list[EyeEvent]:
-        for eye, present in ((Eyes.LEFT, left), (Eyes.RIGHT, right)):
-            if not present and self._missing[eye] is None:
-                self._missing[eye] = t
-                self._first_missing.setdefault(eye, t)
-                if self._episode_start is None:
-                    self._episode_start = t
-            elif present:
-                self._missing[eye] = None
-        if self._missing[Eyes.LEFT] is not None and self._missing[Eyes.RIGHT] is not None:
-            self._both_seen = True
-        if self._episode_start is None or not (left and right):
-            return []
-        return self._end_episode(t)
-
-    def _end_episode(self, t: int) -> list[EyeEvent]:
-        start, gone, both = self._episode_start or 0, dict(self._first_missing), self._both_seen
-        self._episode_start, self._first_missing, self._both_seen = None, {}, False
-        duration = t - start
-        if len(gone) == 2:
-            if not both or abs(gone[Eyes.LEFT] - gone[Eyes.RIGHT]) > self.together_ns:
-                self.unpaired += 1
-                return []
-            eyes = Eyes.BOTH
-        else:
-            (eyes,) = gone
-        if duration < self.min_ns:
-            self.too_short += 1
-            return []
-        if duration > self.max_ns:
-            self.too_long += 1
-            return []
-        return [EyeEvent(eyes, start, duration)]
 
 
 # ---------------------------------------------------------------------------------------------
@@ -596,9 +190,9 @@ class HidTracker:
         self.received = 0
         self.tracking = tracking_layout(descriptor)
         self._read_size = descriptor.max_length(ReportKind.INPUT) + 64  # room to see overlong reports
-        self.capabilities: Capabilities | None = self._try_feature(_CAPABILITY_MARKS, read_capabilities)
-        self.configuration: Configuration | None = self._try_feature(_CONFIGURATION_MARKS, read_configuration)
-        self.status: Status | None = self._try_feature(_STATUS_MARKS, read_status)
+        self.capabilities: Capabilities | None = self._try_feature(CAPABILITY_MARKS, read_capabilities)
+        self.configuration: Configuration | None = self._try_feature(CONFIGURATION_MARKS, read_configuration)
+        self.status: Status | None = self._try_feature(STATUS_MARKS, read_status)
         device_screen = self.configuration.screen if self.configuration else None
         screen = device_screen or default_screen
         if screen is None:
@@ -655,7 +249,7 @@ class HidTracker:
         return round(1e9 / hz) if hz and hz > 0 else None
 
     def _try_feature(self, marks: Sequence[Usage], reader: Callable[[ReportDescriptor, bytes], Any]) -> Any:
-        layout = _find_layout(self.descriptor, ReportKind.FEATURE, marks)
+        layout = find_layout(self.descriptor, ReportKind.FEATURE, marks)
         if layout is None:
             return None
         try:
@@ -668,12 +262,12 @@ class HidTracker:
             return None
 
     def refresh_status(self) -> Status | None:
-        self.status = self._try_feature(_STATUS_MARKS, read_status)
+        self.status = self._try_feature(STATUS_MARKS, read_status)
         return self.status
 
     def request_mode(self, modes: ModeRequest) -> bool:
         """Ask for gaze point / eye / head data via the Control report; False without one."""
-        layout = _find_layout(self.descriptor, ReportKind.FEATURE, _CONTROL_MARKS)
+        layout = find_layout(self.descriptor, ReportKind.FEATURE, CONTROL_MARKS)
         if layout is None:
             return False
         base: bytes | None = None
@@ -682,7 +276,7 @@ class HidTracker:
             base = current[1:] if len(current) == layout.byte_length + 1 else None
         except (OSError, ValueError):
             pass  # a write-only control report
-        payload = encode_payload(layout, {_ext(Usage.DEVICE_MODE_REQUEST): int(modes)}, base)
+        payload = encode_payload(layout, {extended_usage(Usage.DEVICE_MODE_REQUEST): int(modes)}, base)
         self.device.send_feature_report([layout.report_id, *payload])
         return True
 

@@ -160,7 +160,7 @@ def build_live_source(args: argparse.Namespace, layout: SessionLayout, site_id: 
     config = EstimatorConfig() if args.gaze_error_deg is None else \
         EstimatorConfig(gaze_error_deg=args.gaze_error_deg)
     if args.hid:
-        from gazelink.sender.hid_tracker import ScreenSize
+        from gazelink.sender.hid_reports import ScreenSize
 
         d = layout.site(site_id).display
         capture = HidGazeCapture.open(args.hid, default_screen=ScreenSize(d.width, d.height), clock=clock)

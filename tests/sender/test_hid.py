@@ -23,22 +23,19 @@ from gazelink.sender.hid_descriptor import (
     unit_dimensions,
     unit_si_factor,
 )
-from gazelink.sender.hid_tracker import (
-    BlinkDetector,
+from gazelink.sender.hid_blinks import DropoutBlinkDetector, EyeEvent
+from gazelink.sender.hid_reports import (
     ConfigurationStatus,
-    EyeEvent,
-    HidTracker,
     HidTrackerError,
     ModeRequest,
     ScreenSize,
-    SensorClock,
     TrackingDataParser,
     Usage,
-    find_tracker,
     read_capabilities,
     read_configuration,
     read_status,
 )
+from gazelink.sender.hid_tracker import HidTracker, SensorClock, find_tracker
 
 PAGE = 0x12 << 16
 
@@ -452,7 +449,7 @@ def test_timestamp_as_one_64_bit_field():
 MS = 1_000_000
 
 
-def run(detector: BlinkDetector, samples: list[tuple[int, bool, bool]]) -> list[EyeEvent]:
+def run(detector: DropoutBlinkDetector, samples: list[tuple[int, bool, bool]]) -> list[EyeEvent]:
     events = []
     for t_ms, left, right in samples:
         events += detector.update(t_ms * MS, left, right)
@@ -465,26 +462,26 @@ def at_100hz(start_ms: int, end_ms: int, left: bool, right: bool) -> list[tuple[
 
 def test_a_150_ms_dropout_of_both_eyes_is_one_blink():
     samples = at_100hz(0, 1000, True, True) + at_100hz(1000, 1150, False, False) + at_100hz(1150, 1500, True, True)
-    d = BlinkDetector()
+    d = DropoutBlinkDetector()
     assert run(d, samples) == [EyeEvent(Eyes.BOTH, 1000 * MS, 150 * MS)]
 
 
 def test_a_20_ms_dropout_is_no_blink():
-    d = BlinkDetector()
+    d = DropoutBlinkDetector()
     samples = at_100hz(0, 1000, True, True) + at_100hz(1000, 1020, False, False) + at_100hz(1020, 1200, True, True)
     assert run(d, samples) == []
     assert d.too_short == 1
 
 
 def test_one_eye_alone_is_a_wink():
-    d = BlinkDetector()
+    d = DropoutBlinkDetector()
     samples = at_100hz(0, 1000, True, True) + at_100hz(1000, 1200, False, True) + at_100hz(1200, 1400, True, True)
     samples += at_100hz(1400, 1500, True, False) + at_100hz(1500, 1700, True, True)
     assert run(d, samples) == [EyeEvent(Eyes.LEFT, 1000 * MS, 200 * MS), EyeEvent(Eyes.RIGHT, 1400 * MS, 100 * MS)]
 
 
 def test_a_2_s_dropout_is_not_a_blink_but_lost():
-    d = BlinkDetector()
+    d = DropoutBlinkDetector()
     events = run(d, at_100hz(0, 1000, True, True) + at_100hz(1000, 2000, False, False))
     assert d.lost(2000 * MS) and d.closing_since == 1000 * MS
     events += run(d, at_100hz(2000, 3000, False, False) + at_100hz(3000, 3200, True, True))
@@ -493,7 +490,7 @@ def test_a_2_s_dropout_is_not_a_blink_but_lost():
 
 
 def test_eyes_closing_a_few_ms_apart_still_make_a_blink_but_far_apart_do_not():
-    d = BlinkDetector()
+    d = DropoutBlinkDetector()
     samples = at_100hz(0, 1000, True, True) + at_100hz(1000, 1020, False, True) \
         + at_100hz(1020, 1150, False, False) + at_100hz(1150, 1300, True, True)
     assert run(d, samples) == [EyeEvent(Eyes.BOTH, 1000 * MS, 150 * MS)]
@@ -504,19 +501,19 @@ def test_eyes_closing_a_few_ms_apart_still_make_a_blink_but_far_apart_do_not():
 
 def test_a_tracker_that_stops_sending_during_a_blink():
     # reference drivers send no report while they see no eyes: a gap is a dropout
-    d = BlinkDetector(max_gap_ns=35 * MS)
+    d = DropoutBlinkDetector(max_gap_ns=35 * MS)
     samples = at_100hz(0, 1000, True, True) + at_100hz(1150, 1300, True, True)
     assert run(d, samples) == [EyeEvent(Eyes.BOTH, 1000 * MS, 150 * MS)]
-    assert run(BlinkDetector(), samples) == []  # without gap detection, nothing to see
+    assert run(DropoutBlinkDetector(), samples) == []  # without gap detection, nothing to see
 
 
 def test_blink_detector_ignores_repeated_times_and_checks_its_limits():
-    d = BlinkDetector()
+    d = DropoutBlinkDetector()
     assert d.update(10, True, True) == [] and d.update(10, False, False) == []
     with pytest.raises(ValueError):
-        BlinkDetector(min_ns=0)
+        DropoutBlinkDetector(min_ns=0)
     with pytest.raises(ValueError):
-        BlinkDetector(min_ns=5, max_ns=4)
+        DropoutBlinkDetector(min_ns=5, max_ns=4)
 
 
 def test_sensor_clock_keeps_device_spacing_under_transport_jitter():
@@ -629,7 +626,7 @@ def test_hid_tracker_end_to_end_with_blinks():
     assert readings[0].sample.gaze == approx((0.0, 0.0))
     assert readings[0].sample.left_eye == approx((-0.032, 0.02, 0.65))
     assert [r.capture_ns - readings[0].capture_ns for r in readings[-3:]] == [970 * MS, 980 * MS, 990 * MS]
-    detector = BlinkDetector(max_gap_ns=3 * tracker.sample_period_ns)
+    detector = DropoutBlinkDetector(max_gap_ns=3 * tracker.sample_period_ns)
     events = [e for r in readings
               for e in detector.update(r.capture_ns, r.sample.left_eye is not None, r.sample.right_eye is not None)]
     assert len(events) == 1
