@@ -19,7 +19,7 @@ import numpy as np
 from gazelink.protocol.layout import SessionLayout
 from gazelink.protocol.messages import GazeState, TrackingState
 from gazelink.sender.calibration import Profile, metres_to_degrees
-from gazelink.sender.fixation import FixationParams, FixationTracker
+from gazelink.sender.fixation import FixationParams, FixationTracker, GazeSample
 from gazelink.sender.gaze import Ray, screen_hit
 from gazelink.sender.room_hit import Hit, cast, on_screen_point, room_scene, seat_poses
 from gazelink.sender.snapping import SnapParams, SnapResult, TargetSnapper, degrees_to_metres
@@ -110,11 +110,11 @@ class GazeTail:
         self.blink_count = (self.blink_count + 1) % 2**32
         return self.blink_count
 
-    def filter(self, t_ns: int, direction: np.ndarray | None, quality: float):  # -> fixation sample
+    def filter(self, t_ns: int, direction: np.ndarray | None, quality: float) -> GazeSample:
         """The fixation filter's step for a tracked participant (`direction` None: no gaze this time)."""
         return self.fixation.update(t_ns, direction, quality=quality, face_found=True)
 
-    def resolve(self, sample, eye_display: np.ndarray | None, lids: tuple[float, float]) -> Resolved:
+    def resolve(self, sample: GazeSample, eye_display: np.ndarray | None, lids: tuple[float, float]) -> Resolved:
         """The filtered `sample` (`filter`'s) resolved in the room from `eye_display`; lids in 0..1."""
         screen, ray_room, hit, snap, target = None, None, None, None, ""
         if sample.direction is not None and eye_display is not None:
