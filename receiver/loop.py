@@ -228,13 +228,24 @@ class ReceiverLoop:
         ctx = create_current_context() if window is not None else None
         renderer = Renderer(config.width, config.height, scene.scene_meshes(layout, model), samples=config.samples,
                             eye=model.eye, ctx=ctx)
-        sub = Subscriber(config.endpoints, clock=clock, curve_server_key=config.curve_server_key)
-        for site in layout.site_ids():
-            if site != config.site_id:
-                sub.follow(site)  # every remote site of the layout
-        if config.follow_local:
-            sub.follow(config.site_id)
-        clients = {site: ClockClient(ep, config.site_id, clock=clock) for site, ep in config.clocks}
+        sub: Subscriber | None = None
+        clients: dict[str, ClockClient] = {}
+        try:
+            sub = Subscriber(config.endpoints, clock=clock, curve_server_key=config.curve_server_key)
+            for site in layout.site_ids():
+                if site != config.site_id:
+                    sub.follow(site)  # every remote site of the layout
+            if config.follow_local:
+                sub.follow(config.site_id)
+            for site, ep in config.clocks:
+                clients[site] = ClockClient(ep, config.site_id, clock=clock)
+        except BaseException:  # a bad endpoint: give back what was made
+            for client in clients.values():
+                client.close()
+            if sub is not None:
+                sub.close()
+            renderer.release()
+            raise
         return cls(config, layout, model, renderer, sub, clients, sinks=sinks, window=window, timeline=timeline,
                    clock=clock, viewer_head=viewer_head, on_frame=on_frame)
 
@@ -280,13 +291,17 @@ class ReceiverLoop:
         next_probe = start
         tick = 0
         while not stop() and not (self.window is not None and self.window.closed):
-            now = clock()
-            due = start + tick * period if ticks else now + cfg.arrival_poll_ms * 1_000_000
-            if end is not None and (due if ticks else now) >= end:
-                break
             arrived: tuple[str, int, int] | None = None
-            while (remaining := due - clock()) > 0 and arrived is None:
-                arrived = self._take(max(0, min(50, remaining // 1_000_000)), None, on_arrival)
+            if ticks:
+                due = start + tick * period
+                if end is not None and due >= end:
+                    break
+                while (remaining := due - clock()) > 0 and arrived is None:
+                    arrived = self._take(max(0, min(50, remaining // 1_000_000)), None, on_arrival)
+            else:  # one wait for the next sample, then the clocks are looked after
+                if end is not None and clock() >= end:
+                    break
+                arrived = self._take(cfg.arrival_poll_ms, None, True)
             arrived = self._take(0, arrived, arrived is not None)  # the newest of what came with it
             now = clock()
             if now >= next_probe:
