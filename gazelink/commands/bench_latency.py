@@ -37,6 +37,7 @@ import json
 import os
 import random
 import resource
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -241,6 +242,7 @@ def run_receiver(args: argparse.Namespace) -> int:
     cpu0 = _cpu_s()
     with ReceiverLoop.open(config, layout, load_default_avatar(), sinks=[DiscardSink()], clock=clock,
                            on_frame=stamp) as loop:
+        _say_ready(args)  # subscribed and able to draw: the parent starts the sender now
         summary = loop.run(lambda: stop.stopped)
         renderer = loop.renderer.ctx.info["GL_RENDERER"]
     wall = (clock() - start) / S
@@ -259,6 +261,7 @@ def run_relay(args: argparse.Namespace) -> int:
 
     tap = Tap([args.connect])
     pub = Publisher(args.endpoint)
+    _say_ready(args)
     rng = random.Random(7)
     queue: list[tuple[int, int, bytes]] = []
     stop = StopFlag().install()
@@ -278,6 +281,24 @@ def run_relay(args: argparse.Namespace) -> int:
     tap.close()
     pub.close()
     return 0
+
+
+def _say_ready(args: argparse.Namespace) -> None:
+    if args.ready:
+        Path(args.ready).touch()
+
+
+def _wait_ready(waiting: dict[Path, subprocess.Popen[bytes]], limit_s: float = 300.0) -> None:
+    """Until each process has said it is ready (its file exists): the sender starts only once
+    the receiver (and relay) listen, however long their start takes on a loaded machine."""
+    t0 = time.monotonic()
+    while not all(path.exists() for path in waiting):
+        for proc in waiting.values():
+            if proc.poll() is not None:
+                raise Fatal("a benchmark process failed while starting (see its output above)")
+        if time.monotonic() - t0 > limit_s:
+            raise Fatal(f"the benchmark processes did not start within {limit_s:g} s")
+        time.sleep(0.05)
 
 
 def _keys(args: argparse.Namespace):
@@ -403,6 +424,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--clock-endpoint", help=argparse.SUPPRESS)
     p.add_argument("--clock-connect", help=argparse.SUPPRESS)
     p.add_argument("--stamps", help=argparse.SUPPRESS)
+    p.add_argument("--ready", help=argparse.SUPPRESS)
     p.add_argument("--keys", help=argparse.SUPPRESS)
     return p
 
@@ -429,6 +451,14 @@ def _run(argv: Sequence[str] | None) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     work = Path(tempfile.mkdtemp(prefix="gazelink-bench-"))
+    try:
+        return _measure(args, out, work)
+    finally:
+        shutil.rmtree(work, ignore_errors=True)  # the clip, stamps and keys: the results are in --out
+
+
+def _measure(args: argparse.Namespace, out: Path, work: Path) -> int:
+    """Run the processes in `work` and write the results into `out`."""
     video = Path(args.video) if args.video else None
     if video is None:
         print("bench: rendering a 640×480 test clip of the avatar ...", flush=True)
@@ -459,14 +489,24 @@ def _run(argv: Sequence[str] | None) -> int:
         + ["--warm-up-ms", str(args.warm_up_ms)]
     procs = []
     receiver_connect = recv_side if impaired else pub
+    ready: dict[Path, subprocess.Popen[bytes]] = {}
     procs.append(subprocess.Popen(py + ["--role", "receiver", "--connect", receiver_connect, "--clock-connect", clock_ep,
                                         "--stamps", str(work / "receiver.json"), "--width", str(args.width),
-                                        "--height", str(args.height)] + common))
+                                        "--height", str(args.height), "--ready", str(work / "receiver.ready")]
+                                  + common))
+    ready[work / "receiver.ready"] = procs[-1]
     if impaired:
         procs.append(subprocess.Popen(py + ["--role", "relay", "--connect", pub, "--endpoint", recv_side,
                                             "--delay-ms", str(args.delay_ms), "--jitter-ms", str(args.jitter_ms),
-                                            "--loss", str(args.loss), "--duration", str(args.duration)]))
-    time.sleep(1.5)
+                                            "--loss", str(args.loss), "--duration", str(args.duration),
+                                            "--ready", str(work / "relay.ready")]))
+        ready[work / "relay.ready"] = procs[-1]
+    try:
+        _wait_ready(ready)
+    except Fatal:
+        for p in procs:
+            p.kill()
+        raise
     procs.append(subprocess.Popen(py + ["--role", "sender", "--video", str(video), "--endpoint", pub,
                                         "--clock-endpoint", clock_ep, "--rate", str(args.rate),
                                         "--stamps", str(work / "sender.json")] + common))
