@@ -10,19 +10,21 @@ from __future__ import annotations
 
 import argparse
 import json
+import signal
 import socket
 import subprocess
 import sys
 import time
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
 
-from gazelink.protocol.layout import LayoutError, load_layout
 from gazelink.commands.common import Fatal, run_command
-
+from gazelink.protocol.layout import LayoutError, SessionLayout, load_layout
 
 
 def free_port_pair() -> int:
@@ -126,28 +128,52 @@ def contact_sheet(out: Path, fps: float, names: dict[str, str], sites: list[str]
     return path
 
 
-def _launch_session(args: argparse.Namespace, sites: list[str], out: Path,
-                    start: Callable[[str, list[str]], None]) -> None:
+@dataclass(frozen=True)
+class DemoConfig:
+    """One demo session: which sites of which layout, for how long, drawn how, written where."""
+
+    out: Path
+    sites: tuple[str, ...]
+    layout: str | None = None
+    duration_s: float = 10.0
+    width: int = 640
+    height: int = 360
+    fps: float = 30.0
+    seed: int = 1
+
+    def __post_init__(self) -> None:
+        if not 2 <= self.duration_s <= 600:
+            raise ValueError("--duration must be 2..600 seconds")
+
+    @property
+    def outputs(self) -> list[Path]:
+        """What a demo writes that a second one must not overwrite without --force."""
+        return [self.out / f"site-{s}.mp4" for s in self.sites] + [self.out / "summary.json",
+                                                                    self.out / "session.gzr"]
+
+
+def _launch_session(config: DemoConfig, start: Callable[[str, list[str]], None]) -> None:
     """Start every process of the session: per site a sender and a receiver, a recorder, and —
-    for more than two sites — the proxy they meet at."""
+    for more than two sites — the proxy they meet at. Only the receivers have a duration (the
+    videos' length); the others run until `run_session` stops them once every receiver is done,
+    so a receiver that starts late on a busy machine still sees its whole duration of gaze."""
+    args, sites, out = config, list(config.sites), config.out
     py = [sys.executable, "-m", "gazelink"]
     layout_args = ["--layout", args.layout] if args.layout else []
     ports = {s: free_port_pair() for s in sites}
     proxy = None
     if len(sites) > 2:
         proxy = (f"tcp://127.0.0.1:{free_port_pair()}", f"tcp://127.0.0.1:{free_port_pair()}")
-        start("proxy", py + ["proxy", "--xsub", proxy[0], "--xpub", proxy[1], "--duration", str(args.duration + 4.0)])
-        time.sleep(0.3)
+        start("proxy", py + ["proxy", "--xsub", proxy[0], "--xpub", proxy[1]])
     for s in sites:
         publish = ["--connect", proxy[0], "--clock-bind", f"tcp://127.0.0.1:{ports[s] + 1}"] if proxy else \
             ["--bind", f"tcp://127.0.0.1:{ports[s]}"]
-        start(f"send-{s}", py + ["send", "--site", s, *publish, "--duration", str(args.duration + 2.0),
+        start(f"send-{s}", py + ["send", "--site", s, *publish, "--duration", "0",  # until stopped
                                  "--seed", str(args.seed + ord(s)), "--stats", str(out / f"send-{s}.json")]
               + layout_args)
     taps = [proxy[1]] if proxy else [f"tcp://127.0.0.1:{ports[s]}" for s in sites]
-    start("record", py + ["record", str(out / "session.gzr"), "--duration", str(args.duration + 1.0), "--force"]
+    start("record", py + ["record", str(out / "session.gzr"), "--force"]
           + [x for ep in taps for x in ("--connect", ep)] + layout_args)
-    time.sleep(0.3)
     for s in sites:
         others = [o for o in sites if o != s]
         if proxy:
@@ -156,7 +182,7 @@ def _launch_session(args: argparse.Namespace, sites: list[str], out: Path,
         else:
             inputs = [x for o in others for x in ("--peer", f"{o}=tcp://127.0.0.1:{ports[o]}")]
             head = ["--track-head", f"tcp://127.0.0.1:{ports[s]}"]
-        start(f"receive-{s}", py + ["receive", "--site", s, *inputs, *head, "--duration", str(args.duration),
+        start(f"receive-{s}", py + ["receive", "--site", s, *inputs, *head, "--duration", str(args.duration_s),
                                     "--width", str(args.width), "--height", str(args.height), "--fps", str(args.fps),
                                     "--samples", "0", "--video", str(out / f"site-{s}.mp4"),
                                     "--stats", str(out / f"receive-{s}.json"),
@@ -171,16 +197,39 @@ def _run(argv: Sequence[str] | None) -> int:
     sites = layout.site_ids()[: args.sites]
     if len(sites) < args.sites:
         raise Fatal(f"{layout.source} has {len(layout.sites)} sites; --sites {args.sites} needs as many")
-    if not 2 <= args.duration <= 600:
-        raise Fatal("--duration must be 2..600 seconds")
-    out = Path(args.out)
-    outputs = [out / f"site-{s}.mp4" for s in sites] + [out / "summary.json", out / "session.gzr"]
-    existing = [str(p) for p in outputs if p.exists()]
+    try:
+        config = DemoConfig(Path(args.out), tuple(sites), args.layout, args.duration, args.width, args.height,
+                            args.fps, args.seed)
+    except ValueError as exc:
+        raise Fatal(str(exc)) from None
+    existing = [str(p) for p in config.outputs if p.exists()]
     if existing and not args.force:
-        raise Fatal(f"{out} already holds a demo ({existing[0]}); pass --force or choose --out")
+        raise Fatal(f"{config.out} already holds a demo ({existing[0]}); pass --force or choose --out")
+    how = "through a proxy" if len(sites) > 2 else "peer to peer"
+    print(f"demo: {len(sites)} sites on loopback ({how}) for {config.duration_s:.0f} s -> {config.out}/", flush=True)
+    run_session(config)
+    summary_sites = summarise(config, layout)
+    out = config.out
+    for s, info in summary_sites.items():
+        lat = info["one_way_latency_ms"] or {}
+        print(f"site {s}: sent {sum(info['sent_by_this_site'].values())} "
+              f"received {sum(info['received_from_others'].values())} "
+              f"dropped {info['decode_errors']} latency p50 {lat.get('p50', float('nan')):.2f} ms "
+              f"p99 {lat.get('p99', float('nan')):.2f} ms")
+    print(f"videos:        {'  '.join(str(out / f'site-{s}.mp4') for s in sites)}")
+    print(f"contact sheet: {out / 'contact_sheet.png'}")
+    print(f"summary:       {out / 'summary.json'}")
+    print(f"recording:     {out / 'session.gzr'}")
+    return 0
+
+
+def run_session(config: DemoConfig) -> None:
+    """Run the session's processes to their end, with a progress line; one that fails is one
+    line naming it and its log's last line."""
+    out = config.out
     out.mkdir(parents=True, exist_ok=True)
-    for p in outputs:
-        p.unlink(missing_ok=True)
+    for path in config.outputs:
+        path.unlink(missing_ok=True)
     procs: dict[str, subprocess.Popen[bytes]] = {}
     logs = {}
 
@@ -188,20 +237,28 @@ def _run(argv: Sequence[str] | None) -> int:
         logs[name] = open(out / f"{name}.log", "wb")  # noqa: SIM115
         procs[name] = subprocess.Popen(cmd, stdout=logs[name], stderr=subprocess.STDOUT)
 
-    how = "through a proxy" if len(sites) > 2 else "peer to peer"
-    print(f"demo: {len(sites)} sites on loopback ({how}) for {args.duration:.0f} s -> {out}/", flush=True)
     t0 = time.monotonic()
     try:
-        _launch_session(args, sites, out, start)
-        while any(p.poll() is None for p in procs.values()):
+        _launch_session(config, start)
+        viewers = [p for name, p in procs.items() if name.startswith("receive-")]
+        others = {name: p for name, p in procs.items() if not name.startswith("receive-")}
+        while any(p.poll() is None for p in viewers) and all(p.poll() is None for p in others.values()):
             elapsed = time.monotonic() - t0
             if sys.stdout.isatty():
-                print(f"\rdemo: {min(elapsed, args.duration):4.1f} / {args.duration:.0f} s", end="", flush=True)
+                print(f"\rdemo: {min(elapsed, config.duration_s):4.1f} / {config.duration_s:.0f} s", end="", flush=True)
             elif int(elapsed * 2) % 4 == 0:
-                print(f"demo: {min(elapsed, args.duration):4.1f} / {args.duration:.0f} s", flush=True)
+                print(f"demo: {min(elapsed, config.duration_s):4.1f} / {config.duration_s:.0f} s", flush=True)
             time.sleep(0.5)
-            if elapsed > args.duration + 60:
+            if elapsed > config.duration_s + 60:
                 raise Fatal("the session did not finish in time; see the logs in " + str(out))
+        for p in others.values():  # the receivers are done: senders, recorder and proxy end cleanly
+            if p.poll() is None:
+                p.send_signal(signal.SIGTERM)
+        for p in others.values():
+            try:
+                p.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                p.kill()
     finally:
         for p in procs.values():
             if p.poll() is None:
@@ -215,7 +272,13 @@ def _run(argv: Sequence[str] | None) -> int:
         name = next(iter(failed))
         tail = (out / f"{name}.log").read_text(errors="replace").strip().splitlines()[-1:]
         raise Fatal(f"{name} exited with {failed[name]}: {tail[0] if tail else ''} (logs in {out})")
-    summary_sites = {}
+
+
+def summarise(config: DemoConfig, layout: SessionLayout) -> dict[str, dict[str, Any]]:
+    """Per site, from the processes' stats files: what was sent and received, latency, frames;
+    then the contact sheet and summary.json."""
+    out, sites = config.out, list(config.sites)
+    summary_sites: dict[str, dict[str, Any]] = {}
     for s in sites:
         sent = json.loads((out / f"send-{s}.json").read_text())
         recv = json.loads((out / f"receive-{s}.json").read_text())
@@ -226,23 +289,13 @@ def _run(argv: Sequence[str] | None) -> int:
             "clock_offset_ns": recv["clock_offset_ns"], "render_ms": recv["render_ms"],
             "frames": recv["frames"], "late_frames": recv["late_frames"], "video": str(out / f"site-{s}.mp4")}
     names = {s.id: s.display_name for s in layout.sites}
-    sheet = contact_sheet(out, args.fps, names, sites)
-    summary = {"duration_s": args.duration, "sites": summary_sites, "contact_sheet": str(sheet),
+    sheet = contact_sheet(out, config.fps, names, sites)
+    summary = {"duration_s": config.duration_s, "sites": summary_sites, "contact_sheet": str(sheet),
                "recording": str(out / "session.gzr"), "layout": layout.source,
                "notes": "one_way_latency_ms: sender capture -> receiver loop takes the message "
                         "(clock offset estimated NTP-style; includes waiting while a frame renders)"}
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
-    for s, info in summary_sites.items():
-        lat = info["one_way_latency_ms"] or {}
-        print(f"site {s}: sent {sum(info['sent_by_this_site'].values())} "
-              f"received {sum(info['received_from_others'].values())} "
-              f"dropped {info['decode_errors']} latency p50 {lat.get('p50', float('nan')):.2f} ms "
-              f"p99 {lat.get('p99', float('nan')):.2f} ms")
-    print(f"videos:        {'  '.join(str(out / f'site-{s}.mp4') for s in sites)}")
-    print(f"contact sheet: {sheet}")
-    print(f"summary:       {out / 'summary.json'}")
-    print(f"recording:     {out / 'session.gzr'}")
-    return 0
+    return summary_sites
 
 
 def main(argv: Sequence[str] | None = None) -> int:
