@@ -18,6 +18,7 @@ commands:
   import    turn such a CSV file (e.g. from another eye tracker) into a recording
   calibrate fit a per-user gaze correction (targets in a window, or a recorded video)
   proxy     where N sites meet (ZeroMQ XSUB/XPUB forwarding)
+  bridge    re-emit a site's gaze as LSL, Pupil Network API, VMC or VRChat OSC
   bench     benchmarks: `gazelink bench latency` (per-stage latency across processes)
   study     the paper's eye-contact experiment: people in a window, or the model observer
 
@@ -37,6 +38,7 @@ COMMANDS: dict[str, str] = {
     "calibrate": "gazelink.commands.calibrate",
     "bench": "gazelink.commands.bench",
     "proxy": "gazelink.commands.proxy",
+    "bridge": "gazelink.commands.bridge",
     "study": "gazelink.commands.study",
 }
 

@@ -364,3 +364,121 @@ class Proxy:
     def close(self) -> None:
         self._front.close()
         self._back.close()
+
+
+# ---------------------------------------------------------------------------------------------
+# Plain multipart sockets for foreign ZeroMQ protocols (gazelink.interop: Pupil's Network API).
+# They carry other projects' bytes; the caller parses and validates them.
+
+#: Pupil's gaze and blink messages are small; a video frame (which we never subscribe to) is not.
+MAX_FOREIGN_MESSAGE = 1024 * 1024
+
+
+class MultipartPublisher:
+    """A bound PUB socket sending [topic, payload, ...] messages."""
+
+    def __init__(self, endpoint: str, *, context: zmq.Context | None = None) -> None:
+        self._ctx = context or zmq.Context.instance()
+        self._sock = self._ctx.socket(zmq.PUB)
+        _linger(self._sock)
+        self._sock.setsockopt(zmq.SNDHWM, PUB_HWM)
+        _attach(self._sock, endpoint, bind=True)
+        self.endpoint = self._sock.getsockopt_string(zmq.LAST_ENDPOINT)
+
+    def send(self, parts: list[bytes]) -> None:
+        self._sock.send_multipart(parts)
+
+    def close(self) -> None:
+        self._sock.close()
+
+
+class MultipartSubscriber:
+    """A SUB socket (connected, or bound for a server's inbound side) for the given topic
+    prefixes; `poll` returns every message that has arrived with its arrival time."""
+
+    def __init__(self, endpoint: str, topics: Iterable[bytes], *, bind: bool = False,
+                 clock: Clock = time.monotonic_ns, context: zmq.Context | None = None) -> None:
+        self._ctx = context or zmq.Context.instance()
+        self._clock = clock
+        self._sock = self._ctx.socket(zmq.SUB)
+        _linger(self._sock)
+        self._sock.setsockopt(zmq.RCVHWM, EVENT_HWM)
+        self._sock.setsockopt(zmq.MAXMSGSIZE, MAX_FOREIGN_MESSAGE)
+        for t in topics:
+            self._sock.setsockopt(zmq.SUBSCRIBE, t)
+        _attach(self._sock, endpoint, bind=bind)
+        self.endpoint = self._sock.getsockopt_string(zmq.LAST_ENDPOINT) if bind else endpoint
+
+    def poll(self, timeout_ms: int = 0) -> list[tuple[list[bytes], int]]:
+        out: list[tuple[list[bytes], int]] = []
+        if not self._sock.poll(timeout_ms, zmq.POLLIN):
+            return out
+        while True:
+            try:
+                out.append((self._sock.recv_multipart(zmq.NOBLOCK), self._clock()))
+            except zmq.Again:
+                return out
+
+    def close(self) -> None:
+        self._sock.close()
+
+
+class ReplyServer:
+    """A bound REP socket; `serve(handler)` answers each pending request with handler(parts)."""
+
+    def __init__(self, endpoint: str, *, context: zmq.Context | None = None) -> None:
+        self._ctx = context or zmq.Context.instance()
+        self._sock = self._ctx.socket(zmq.REP)
+        _linger(self._sock)
+        self._sock.setsockopt(zmq.MAXMSGSIZE, MAX_FOREIGN_MESSAGE)
+        _attach(self._sock, endpoint, bind=True)
+        self.endpoint = self._sock.getsockopt_string(zmq.LAST_ENDPOINT)
+
+    def serve(self, handler: Callable[[list[bytes]], list[bytes]], timeout_ms: int = 0) -> int:
+        answered = 0
+        if not self._sock.poll(timeout_ms, zmq.POLLIN):
+            return 0
+        while True:
+            try:
+                parts = self._sock.recv_multipart(zmq.NOBLOCK)
+            except zmq.Again:
+                return answered
+            self._sock.send_multipart(handler(parts))  # REP must answer before the next receive
+            answered += 1
+
+    def close(self) -> None:
+        self._sock.close()
+
+
+class RequestClient:
+    """A REQ socket to a request/reply server. REQ is lock-step, so a request whose answer does
+    not come in time closes the socket and the next request opens a fresh one."""
+
+    def __init__(self, endpoint: str, *, context: zmq.Context | None = None) -> None:
+        self._ctx = context or zmq.Context.instance()
+        self._endpoint = endpoint
+        self._sock: zmq.Socket | None = None
+        self._open()
+
+    def _open(self) -> None:
+        self._sock = self._ctx.socket(zmq.REQ)
+        _linger(self._sock)
+        self._sock.setsockopt(zmq.MAXMSGSIZE, MAX_FOREIGN_MESSAGE)
+        _attach(self._sock, self._endpoint, bind=False)
+
+    def request(self, parts: list[bytes], timeout_ms: int) -> list[bytes] | None:
+        """The reply, or None when none came within `timeout_ms`."""
+        if self._sock is None:
+            self._open()
+        assert self._sock is not None
+        self._sock.send_multipart(parts)
+        if self._sock.poll(timeout_ms, zmq.POLLIN):
+            return self._sock.recv_multipart()
+        self._sock.close()
+        self._sock = None
+        return None
+
+    def close(self) -> None:
+        if self._sock is not None:
+            self._sock.close()
+            self._sock = None

@@ -1,0 +1,67 @@
+"""VRChat's OSC eye tracking (docs.vrchat.com, "OSC Eye Tracking"), over UDP to port 9000.
+
+- `/tracking/eye/LeftRightPitchYaw` f f f f: left pitch, left yaw, right pitch, right yaw in
+  degrees in the head (pitch + down, yaw + right), each eye aimed at the fixation point, so
+  VRChat gets vergence and the distance implicitly;
+- `/tracking/eye/EyesClosedAmount` f: 0 open .. 1 closed — one value for both eyes (VRChat has
+  no per-eye lids yet), the more closed eye's.
+
+Rate: VRChat applies what it last received each frame, so sending faster than `rate_hz`
+(default 30) only loads its OSC queue; the newest state is sent at that pace (and blinks shut
+the lids for their duration at that pace). While the gazelink stream is silent nothing is sent:
+after its 10 s timeout VRChat falls back to its own auto look and blink.
+"""
+
+from __future__ import annotations
+
+from pythonosc.udp_client import SimpleUDPClient
+
+from gazelink.interop.mapping import DEFAULT_IPD_M, LidClosure, eye_angles
+from gazelink.protocol.messages import BlinkEvent, GazeState, HeadPose
+
+DEFAULT_PORT = 9000
+DEFAULT_RATE_HZ = 30.0
+LOOK = "/tracking/eye/LeftRightPitchYaw"
+CLOSED = "/tracking/eye/EyesClosedAmount"
+
+
+class VrchatOutput:
+    name = "vrchat"
+
+    def __init__(self, host: str = "127.0.0.1", port: int = DEFAULT_PORT, rate_hz: float = DEFAULT_RATE_HZ,
+                 ipd_m: float = DEFAULT_IPD_M) -> None:
+        if not 1 <= rate_hz <= 240:
+            raise ValueError(f"VRChat rate {rate_hz} Hz: expected 1..240")
+        self._client = SimpleUDPClient(host, port)
+        self._period_ns = round(1e9 / rate_hz)
+        self._ipd = ipd_m
+        self._lids = LidClosure()
+        self._gaze: GazeState | None = None
+        self._head: HeadPose | None = None
+        self._next_ns = 0
+        self.sent = 0
+
+    def gaze(self, gaze: GazeState, head: HeadPose, capture_local_ns: int) -> None:
+        self._gaze, self._head = gaze, head
+
+    def blink(self, event: BlinkEvent, start_local_ns: int) -> None:
+        self._lids.blink(event, start_local_ns)
+
+    def messages(self, now_ns: int) -> list[tuple[str, list[float]]]:
+        """What one send carries (empty before the first gaze state)."""
+        if self._gaze is None or self._head is None:
+            return []
+        left, right = eye_angles(self._gaze, self._head, self._ipd)
+        closed = max(self._lids.closed(self._gaze, now_ns))
+        return [(LOOK, [left.pitch_deg, left.yaw_deg, right.pitch_deg, right.yaw_deg]), (CLOSED, [closed])]
+
+    def tick(self, now_ns: int, live: bool) -> None:
+        if not live or now_ns < self._next_ns:
+            return
+        for address, values in self.messages(now_ns):
+            self._client.send_message(address, values)
+            self.sent += 1
+        self._next_ns = max(self._next_ns + self._period_ns, now_ns - self._period_ns)
+
+    def close(self) -> None:
+        self._client.close()
