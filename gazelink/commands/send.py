@@ -44,6 +44,12 @@ def build_parser() -> argparse.ArgumentParser:
     src.add_argument("--video", metavar="FILE", help="estimate gaze from a video file (frame-exact)")
     src.add_argument("--hid", nargs="?", const="auto", metavar="SELECTOR",
                      help="a HID eye tracker (usage page 0x12): auto, VVVV:PPPP or a device path")
+    src.add_argument("--pupil", metavar="ENDPOINT", help="Pupil Core via Pupil Remote, e.g. tcp://127.0.0.1:50020")
+    src.add_argument("--lsl", metavar="NAME_OR_TYPE", help="an LSL gaze stream, by name or type (docs/interop.md)")
+    p.add_argument("--pupil-surface", default="display",
+                   help="--pupil: the Pupil surface defined on the display ('none': gaze norm_pos as is)")
+    p.add_argument("--lsl-map", metavar="FILE.toml", default=None,
+                   help="--lsl: which channels hold the gaze point and validity (default x=0, y=1, normalized)")
     pace = p.add_mutually_exclusive_group()
     pace.add_argument("--realtime", dest="fast", action="store_false", default=False,
                       help="play --video at its own frame rate (default)")
@@ -97,14 +103,15 @@ def _run(argv: Sequence[str] | None) -> int:
     clock_bind = args.clock_bind or clock_endpoint_for(args.bind)
     source_name = (args.replay or (f"camera {args.camera}" if args.camera is not None else None)
                    or (f"video {args.video}" + (" (fast)" if args.fast else "") if args.video else None)
-                   or (f"hid {args.hid}" if args.hid else None) or "synthetic")
+                   or (f"hid {args.hid}" if args.hid else None) or (f"pupil {args.pupil}" if args.pupil else None)
+                   or (f"lsl {args.lsl}" if args.lsl else None) or "synthetic")
     log_effective("send", {"site": site.id, "layout": layout.source, "publish": pub_endpoint,
                            "clock": clock_bind, "source": source_name, "profile": args.profile or "none",
                            "rate": args.rate, "duration": args.duration or "until stopped"})
     start = clock()
     source: Source
     live: EstimatorSource | HidSource | None = None
-    if args.camera is not None or args.video or args.hid:
+    if args.camera is not None or args.video or args.hid or args.pupil or args.lsl:
         live = build_live_source(args, layout, site.id, clock)
         source = live
     elif args.replay:
@@ -186,6 +193,10 @@ def build_live_source(args: argparse.Namespace, layout: SessionLayout, site_id: 
     profile = load_profile(args.profile) if args.profile else None
     config = EstimatorConfig() if args.gaze_error_deg is None else \
         EstimatorConfig(gaze_error_deg=args.gaze_error_deg)
+    if args.pupil or args.lsl:
+        from gazelink.interop.sources import build_interop_source
+
+        return build_interop_source(args, layout, site_id, clock, profile, config)
     if args.hid:
         from gazelink.sender.hid_tracker import ScreenSize
 
