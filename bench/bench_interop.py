@@ -35,11 +35,10 @@ ROOT = Path(__file__).resolve().parents[1]
 os.environ.setdefault("LSLAPICFG", str(ROOT / "tests" / "interop" / "lsl_api.cfg"))
 
 import pylsl  # noqa: E402
-from pythonosc.osc_packet import OscPacket  # noqa: E402
-
 from gazelink.protocol import codec  # noqa: E402
 from gazelink.protocol.messages import GazeState, HeadPose, TrackingState  # noqa: E402
 from gazelink.protocol.transport import ClockServer, Publisher, Subscriber  # noqa: E402
+from pythonosc.osc_packet import OscPacket  # noqa: E402
 
 MS = 1_000_000
 OUTPUTS = ("lsl", "pupil", "vmc", "vrchat")
@@ -177,7 +176,8 @@ def main() -> int:
                     arrived["lsl"].setdefault(round(s[5] * 1000), now)
                 while sub.poll(0):
                     _, payload = sub.recv_multipart()
-                    arrived["pupil"].setdefault(round(msgpack.unpackb(payload, strict_map_key=False)["confidence"] * 1000), now)
+                    datum = msgpack.unpackb(payload, strict_map_key=False)
+                    arrived["pupil"].setdefault(round(datum["confidence"] * 1000), now)
                 for v in osc_values(vmc, "/VMC/Ext/Blend/Val", 1):
                     arrived["vmc"].setdefault(round(v * 1000), now)
                 for v in osc_values(vrchat, "/tracking/eye/EyesClosedAmount", 0):

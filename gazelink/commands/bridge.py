@@ -11,6 +11,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from gazelink.commands.common import Fatal, StopFlag, configure_logging, env_default, log_effective, run_command
+from gazelink.interop.output import Output
 from gazelink.protocol.layout import LayoutError, SessionLayout, load_layout
 from gazelink.protocol.transport import ClockClient, Subscriber, TransportError, clock_endpoint_for
 
@@ -54,10 +55,10 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def build_outputs(names: Sequence[str], args: argparse.Namespace, layout: SessionLayout) -> list:
+def build_outputs(names: Sequence[str], args: argparse.Namespace, layout: SessionLayout) -> list[Output]:
     """The outputs asked for (each imports its own library here: pylsl, msgpack, python-osc)."""
     site = layout.site(args.site)
-    outs: list = []
+    outs: list[Output] = []
     try:
         for name in names:
             if name == "lsl":
@@ -101,6 +102,8 @@ def _run(argv: Sequence[str] | None) -> int:
     if not endpoint:
         raise Fatal("nothing to bridge from: give --peer ENDPOINT (the sender's) or --connect ENDPOINT (a proxy's)")
     clock_ep = args.clock or (clock_endpoint_for(args.peer) if args.peer and not args.connect else None)
+    if clock_ep is None:
+        log.warning("bridge: no clock server (--clock): capture times are taken as this machine's clock")
     log_effective("bridge", {"site": site.id, "from": endpoint, "clock": clock_ep or "none", "out": ",".join(names),
                              "duration": args.duration or "until stopped"})
     from gazelink.interop.bridge import Bridge

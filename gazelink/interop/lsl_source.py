@@ -25,7 +25,8 @@ from pathlib import Path
 
 import numpy as np
 import pylsl
-from pylsl.util import LostError, TimeoutError as LslTimeout
+from pylsl.util import LostError
+from pylsl.util import TimeoutError as LslTimeout
 
 from gazelink.interop.lsl import lsl_minus_monotonic_s
 from gazelink.interop.mapping import DEFAULT_IPD_M

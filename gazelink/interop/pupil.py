@@ -20,6 +20,8 @@ from __future__ import annotations
 
 import logging
 import time
+from collections.abc import Callable
+from typing import Any
 
 import msgpack
 import numpy as np
@@ -46,7 +48,7 @@ def _world_mm(v_head: np.ndarray) -> list[float]:
 class PupilClock:
     """Pupil time: monotonic seconds plus a settable offset."""
 
-    def __init__(self, clock=time.monotonic_ns) -> None:
+    def __init__(self, clock: Callable[[], int] = time.monotonic_ns) -> None:
         self._clock = clock
         self.offset_s = 0.0
 
@@ -64,7 +66,7 @@ class PupilOutput:
     name = "pupil"
 
     def __init__(self, display: DisplayPlane, remote: str = DEFAULT_REMOTE, *, host: str = "127.0.0.1",
-                 ipd_m: float = DEFAULT_IPD_M, clock=time.monotonic_ns) -> None:
+                 ipd_m: float = DEFAULT_IPD_M, clock: Callable[[], int] = time.monotonic_ns) -> None:
         self.display = display
         self.clock = PupilClock(clock)
         self._ipd = ipd_m
@@ -102,18 +104,19 @@ class PupilOutput:
 
     # -- data
 
-    def _send(self, topic: str, payload: dict) -> None:
+    def _send(self, topic: str, payload: dict[str, Any]) -> None:
         self.pub.send([topic.encode(), msgpack.packb({"topic": topic, **payload}, use_bin_type=True)])
         self.published += 1
 
-    def datum(self, gaze: GazeState, head: HeadPose, capture_local_ns: int) -> dict:
+    def datum(self, gaze: GazeState, head: HeadPose, capture_local_ns: int) -> dict[str, Any]:
         """The `gaze.3d.01.` payload (without its topic)."""
         rot = quat_to_matrix(head.orientation)
         mid = np.asarray(head.position, np.float64)
         left, right = eye_centres_room(head, self._ipd)
         point = np.asarray(gaze.fixation, np.float64)
         norm = self.display.norm_pos(mid, point) or (0.5, 0.5)
-        centres, normals = {}, {}
+        centres: dict[int, list[float]] = {}
+        normals: dict[int, list[float]] = {}
         for pupil_id, centre in ((0, right), (1, left)):  # Pupil's eye0 is the right eye
             centres[pupil_id] = _world_mm(rot.T @ (centre - mid))
             d = rot.T @ (point - centre)

@@ -23,6 +23,7 @@ import time
 from collections import Counter, deque
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import msgpack
 import numpy as np
@@ -53,14 +54,14 @@ class PupilConfig:
             raise ValueError(f"Pupil min confidence {self.min_confidence}: expected 0..1")
 
 
-def _number(d: dict, key: str) -> float:
+def _number(d: dict[str, Any], key: str) -> float:
     v = d[key]
     if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
         raise ValueError(f"{key} is {v!r}")
     return float(v)
 
 
-def _norm_pos(d: dict) -> tuple[float, float]:
+def _norm_pos(d: dict[str, Any]) -> tuple[float, float]:
     v = d["norm_pos"]
     if not isinstance(v, (list, tuple)) or len(v) != 2:
         raise ValueError(f"norm_pos is {v!r}")
@@ -145,13 +146,15 @@ class PupilCapture:
     def _display(self, norm: tuple[float, float]) -> tuple[float, float]:
         return ((norm[0] - 0.5) * self._w, (norm[1] - 0.5) * self._h)
 
-    def _handle(self, topic: str, d: dict) -> None:
-        conf_ok = lambda g: _number(g, "confidence") >= self.config.min_confidence  # noqa: E731
+    def _usable(self, datum: dict[str, Any]) -> bool:
+        return _number(datum, "confidence") >= self.config.min_confidence
+
+    def _handle(self, topic: str, d: dict[str, Any]) -> None:
         if topic.startswith("gaze."):
             eyes = _TOPIC_EYES.get(topic.rstrip(".").rpartition(".")[2])
             if eyes is None:
                 raise ValueError(f"unknown gaze topic {topic!r}")
-            ok = conf_ok(d)
+            ok = self._usable(d)
             norm, t = _norm_pos(d), _number(d, "timestamp")
             self._present = (eyes[0] and ok, eyes[1] and ok)
             if self.config.surface is None:
@@ -161,7 +164,7 @@ class PupilCapture:
             if not isinstance(entries, list):
                 raise ValueError("gaze_on_surfaces is not a list")
             for g in entries:
-                norm, t, ok = _norm_pos(g), _number(g, "timestamp"), conf_ok(g)
+                norm, t, ok = _norm_pos(g), _number(g, "timestamp"), self._usable(g)
                 self._sample(self.to_local(t), self._display(norm) if ok else None)
         elif topic == "blinks":
             kind, t = d["type"], self.to_local(_number(d, "timestamp"))

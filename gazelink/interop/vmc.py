@@ -20,6 +20,7 @@ status and time go out (tracking 0): a Marionette keeps its own idle motion.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 
 from pythonosc.osc_bundle_builder import IMMEDIATELY, OscBundleBuilder
 from pythonosc.osc_message_builder import OscMessageBuilder
@@ -51,7 +52,7 @@ class VmcOutput:
 
     def __init__(self, host: str = "127.0.0.1", port: int = DEFAULT_PORT, rate_hz: float = DEFAULT_RATE_HZ,
                  ipd_m: float = DEFAULT_IPD_M, look_full_deg: float = LOOK_FULL_DEG,
-                 clock=time.monotonic_ns) -> None:
+                 clock: Callable[[], int] = time.monotonic_ns) -> None:
         if not 1 <= rate_hz <= 240:
             raise ValueError(f"VMC rate {rate_hz} Hz: expected 1..240")
         self._client = SimpleUDPClient(host, port)

@@ -8,12 +8,12 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
-
-from gazelink.interop.bridge import Bridge
-from gazelink.interop.mapping import seated_head
 from gazelink.protocol import codec
 from gazelink.protocol.messages import Body, GazeState, HeadPose, TrackingState
 from gazelink.protocol.transport import ClockClient, ClockServer, Publisher, Subscriber
+
+from gazelink.interop.bridge import Bridge
+from gazelink.interop.mapping import seated_head
 
 #: The sender's clock runs this far ahead of ours: the bridge must undo it from clock probes.
 SENDER_AHEAD_NS = 7_000_000_000

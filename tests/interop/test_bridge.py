@@ -2,9 +2,10 @@
 
 from __future__ import annotations
 
-from gazelink.commands import bridge as command
 from gazelink.protocol import codec
 from gazelink.protocol.messages import GazeState
+
+from gazelink.commands import bridge as command
 from tests.interop.helpers import SITE, gaze_at, make_bridge, pump
 
 

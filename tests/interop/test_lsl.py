@@ -5,9 +5,9 @@ from __future__ import annotations
 import msgspec
 import pylsl
 import pytest
+from gazelink.protocol.messages import BlinkEvent, Eyes, TrackingState
 
 from gazelink.interop.lsl import CHANNELS, LslOutput, lsl_minus_monotonic_s
-from gazelink.protocol.messages import BlinkEvent, Eyes, TrackingState
 from tests.interop.helpers import SENDER_AHEAD_NS, gaze_at, make_bridge, pump, synced
 
 

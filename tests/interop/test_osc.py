@@ -6,13 +6,13 @@ import math
 
 import numpy as np
 import pytest
+from gazelink.protocol.messages import BlinkEvent, Eyes, TrackingState
 from pythonosc.dispatcher import Dispatcher
 from pythonosc.osc_server import BlockingOSCUDPServer
 
 from gazelink.interop.mapping import quat_to_matrix
 from gazelink.interop.vmc import VmcOutput
 from gazelink.interop.vrchat import VrchatOutput
-from gazelink.protocol.messages import BlinkEvent, Eyes, TrackingState
 from tests.interop.helpers import gaze_at, make_bridge, pump, synced
 
 

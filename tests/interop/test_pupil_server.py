@@ -9,11 +9,11 @@ import msgpack
 import numpy as np
 import pytest
 import zmq
+from gazelink.protocol.messages import BlinkEvent, Eyes
 
 from gazelink.interop.mapping import DisplayPlane
 from gazelink.interop.pupil import PupilOutput
-from gazelink.protocol.messages import BlinkEvent, Eyes
-from tests.interop.helpers import HEAD, SENDER_AHEAD_NS, gaze_at, make_bridge, pump, synced
+from tests.interop.helpers import SENDER_AHEAD_NS, gaze_at, make_bridge, pump, synced
 
 # the participant's display: 0.6 m ahead of the eyes, centred on them, 0.52 × 0.32 m
 DISPLAY = DisplayPlane(np.array([0.0, 1.2, 0.6]), np.column_stack([[-1.0, 0, 0], [0, 1.0, 0], [0, 0, -1.0]]),
@@ -86,6 +86,11 @@ def test_pupil_remote_answers_ports_time_and_version(served):
     assert 1000.0 <= t < 1000.0 + 60  # Pupil time continues from what T set
     assert client.ask(bridge, sender, "T nonsense") == "Invalid time sync format"
     assert client.ask(bridge, sender, "bogus") == "Unknown command."
+    client.req.send_multipart([b"notify.recording.should_start",
+                               msgpack.packb({"subject": "recording.should_start", "session_name": "x"})])
+    reply: list[bytes] = []
+    pump(sender, bridge, lambda: bool(client.req.poll(0) and reply.append(client.req.recv()) is None))
+    assert reply == [b"Notification received"] and out.notifications == 1
 
 
 def test_a_pupil_client_reads_gaze_3d_with_norm_pos_on_the_display(served):

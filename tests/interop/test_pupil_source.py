@@ -3,16 +3,15 @@ payloads, over real sockets."""
 
 from __future__ import annotations
 
-
 import numpy as np
 import pytest
-
-from gazelink.commands import send
-from gazelink.interop.pupil_source import PupilCapture, PupilConfig, PupilSourceError
 from gazelink.protocol.layout import load_layout
 from gazelink.protocol.messages import GazeState, TrackingState
 from gazelink.sender.estimator import HidEstimator
 from gazelink.sender.sources import HidSource
+
+from gazelink.commands import send
+from gazelink.interop.pupil_source import PupilCapture, PupilConfig
 from tests.interop.pupil_peer import PUPIL_AHEAD_S, PupilPeer, gaze_3d, on_surface
 
 SIZE = (0.52, 0.32)
@@ -33,7 +32,8 @@ def test_gaze_on_the_display_surface_arrives_in_the_display_frame_on_our_clock()
 
     def script(t):
         sent.append(t)
-        return [("gaze.3d.01.", gaze_3d(t, (0.4, 0.4), 0.95)), ("surfaces.display", on_surface("display", t, norm, 0.95))]
+        return [("gaze.3d.01.", gaze_3d(t, (0.4, 0.4), 0.95)),
+                ("surfaces.display", on_surface("display", t, norm, 0.95))]
 
     peer = PupilPeer(script)
     capture = PupilCapture(peer.remote, SIZE, EYE)
@@ -56,7 +56,8 @@ def test_low_confidence_means_no_eyes_and_pupil_blinks_become_blink_events():
         phase["n"] += 1
         n = phase["n"] % 60
         conf = 0.1 if 20 <= n < 30 else 0.9  # Pupil's confidence drops while the lids are shut
-        out = [("gaze.3d.01.", gaze_3d(t, (0.5, 0.5), conf)), ("surfaces.display", on_surface("display", t, (0.5, 0.5), conf))]
+        out = [("gaze.3d.01.", gaze_3d(t, (0.5, 0.5), conf)),
+               ("surfaces.display", on_surface("display", t, (0.5, 0.5), conf))]
         if n == 20:
             out.append(("blinks", {"topic": "blinks", "type": "onset", "confidence": 0.8, "base_data": [],
                                    "timestamp": t, "record": True}))
