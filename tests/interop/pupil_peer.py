@@ -72,7 +72,7 @@ class PupilPeer:
 
     def _run(self) -> None:
         while not self.stop.is_set():
-            if self.rep.poll(1):
+            if self.rep.poll(5):  # ~200 Hz, Pupil Core's gaze rate
                 text = self.rep.recv_string()
                 self.requests.append(text)
                 self.rep.send_string(self._answer(text))
