@@ -11,10 +11,10 @@ import sys
 import time
 
 import pylsl
-
 from gazelink.protocol import codec
 from gazelink.protocol.messages import GazeState, TrackingState
 from gazelink.protocol.transport import Subscriber
+
 from tests.interop.pupil_peer import PupilPeer, gaze_3d, on_surface
 
 
