@@ -27,6 +27,7 @@ from pythonosc.osc_message_builder import OscMessageBuilder
 from pythonosc.udp_client import SimpleUDPClient
 
 from gazelink.interop.mapping import DEFAULT_IPD_M, LidClosure, eye_angles, unity_quaternion
+from gazelink.interop.output import Pacer
 from gazelink.protocol.messages import BlinkEvent, GazeState, HeadPose, TrackingState
 
 DEFAULT_PORT = 39539
@@ -56,21 +57,22 @@ class VmcOutput:
         if not 1 <= rate_hz <= 240:
             raise ValueError(f"VMC rate {rate_hz} Hz: expected 1..240")
         self._client = SimpleUDPClient(host, port)
-        self._period_ns = round(1e9 / rate_hz)
+        self._pacer = Pacer(rate_hz)
         self._ipd = ipd_m
         self._full = look_full_deg
         self._lids = LidClosure()
         self._gaze: GazeState | None = None
         self._head: HeadPose | None = None
         self._start_ns = clock()
-        self._next_ns = 0
         self.sent = 0
 
     def gaze(self, gaze: GazeState, head: HeadPose, capture_local_ns: int) -> None:
         self._gaze, self._head = gaze, head
+        self._pacer.fresh()
 
     def blink(self, event: BlinkEvent, start_local_ns: int) -> None:
         self._lids.blink(event, start_local_ns)
+        self._pacer.fresh()
 
     def messages(self, now_ns: int, live: bool) -> list[tuple[str, Args]]:
         out: list[tuple[str, Args]] = []
@@ -92,14 +94,14 @@ class VmcOutput:
         return out
 
     def tick(self, now_ns: int, live: bool) -> None:
-        if now_ns < self._next_ns:
+        if not self._pacer.due(now_ns):
             return
         bundle = OscBundleBuilder(IMMEDIATELY)
         for address, args in self.messages(now_ns, live):
             bundle.add_content(_message(address, args).build())  # type: ignore[arg-type]
         self._client.send(bundle.build())
         self.sent += 1
-        self._next_ns = max(self._next_ns + self._period_ns, now_ns - self._period_ns)
+        self._pacer.sent(now_ns)
 
     def close(self) -> None:
         self._client.close()

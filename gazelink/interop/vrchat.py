@@ -17,6 +17,7 @@ from __future__ import annotations
 from pythonosc.udp_client import SimpleUDPClient
 
 from gazelink.interop.mapping import DEFAULT_IPD_M, LidClosure, eye_angles
+from gazelink.interop.output import Pacer
 from gazelink.protocol.messages import BlinkEvent, GazeState, HeadPose
 
 DEFAULT_PORT = 9000
@@ -33,19 +34,20 @@ class VrchatOutput:
         if not 1 <= rate_hz <= 240:
             raise ValueError(f"VRChat rate {rate_hz} Hz: expected 1..240")
         self._client = SimpleUDPClient(host, port)
-        self._period_ns = round(1e9 / rate_hz)
+        self._pacer = Pacer(rate_hz)
         self._ipd = ipd_m
         self._lids = LidClosure()
         self._gaze: GazeState | None = None
         self._head: HeadPose | None = None
-        self._next_ns = 0
         self.sent = 0
 
     def gaze(self, gaze: GazeState, head: HeadPose, capture_local_ns: int) -> None:
         self._gaze, self._head = gaze, head
+        self._pacer.fresh()
 
     def blink(self, event: BlinkEvent, start_local_ns: int) -> None:
         self._lids.blink(event, start_local_ns)
+        self._pacer.fresh()
 
     def messages(self, now_ns: int) -> list[tuple[str, list[float]]]:
         """What one send carries (empty before the first gaze state)."""
@@ -56,12 +58,12 @@ class VrchatOutput:
         return [(LOOK, [left.pitch_deg, left.yaw_deg, right.pitch_deg, right.yaw_deg]), (CLOSED, [closed])]
 
     def tick(self, now_ns: int, live: bool) -> None:
-        if not live or now_ns < self._next_ns:
+        if not live or not self._pacer.due(now_ns):
             return
         for address, values in self.messages(now_ns):
             self._client.send_message(address, values)
             self.sent += 1
-        self._next_ns = max(self._next_ns + self._period_ns, now_ns - self._period_ns)
+        self._pacer.sent(now_ns)
 
     def close(self) -> None:
         self._client.close()
