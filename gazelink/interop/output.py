@@ -30,9 +30,10 @@ class Pacer:
     that it went. A new state goes out when it is first seen, if at least `1 - early` of a
     period has passed since the last send: a sample that arrives a little early (jitter) is not
     held back, as a fixed tick grid would hold it by up to a period. One seen sooner waits until
-    a full period has passed, unless a newer one supersedes it first: that thins faster input. Sends are never closer than 0.75 of a period (so at most 4/3 of the rate, for
-    input up to that fast) and average at most the rate for faster input. An unchanged state is
-    repeated every `repeat_s` (at least a period) as a keep-alive."""
+    a full period has passed, unless a newer one supersedes it first: that thins faster input.
+    Sends are never closer than `1 - early` of a period (so at most 4/3 of the rate, for input
+    up to that fast; faster input averages about the rate). An unchanged state is repeated every
+    `repeat_s` (at least a period) as a keep-alive."""
 
     def __init__(self, rate_hz: float, early: float = 0.25, repeat_s: float = 0.1) -> None:
         if not 0.0 <= early < 1.0:
