@@ -13,8 +13,9 @@ Each send is one OSC bundle:
   (normal), tracking status 1 while gazelink tracks (0 when LOST or the stream is silent);
 - `/VMC/Ext/T` f: seconds since this Performer started.
 
-Sent at `rate_hz` (default 60, a Performer's usual pace). While the stream is silent only the
-status and time go out (tracking 0): a Marionette keeps its own idle motion.
+Paced to `rate_hz` (default 60, a Performer's usual pace; output.Pacer: a new state on arrival
+when the pace allows, an unchanged one repeated every 100 ms). While the stream is silent only
+the status and time go out (tracking 0): a Marionette keeps its own idle motion.
 """
 
 from __future__ import annotations

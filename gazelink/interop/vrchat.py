@@ -7,8 +7,9 @@
   no per-eye lids yet), the more closed eye's.
 
 Rate: VRChat applies what it last received each frame, so sending faster than `rate_hz`
-(default 30) only loads its OSC queue; the newest state is sent at that pace (and blinks shut
-the lids for their duration at that pace). While the gazelink stream is silent nothing is sent:
+(default 30) only loads its OSC queue; sends are paced to it (output.Pacer: a new state on
+arrival when the pace allows; an unchanged one, or a blink's closed lids, repeated every
+100 ms). While the gazelink stream is silent nothing is sent:
 after its 10 s timeout VRChat falls back to its own auto look and blink.
 """
 
