@@ -144,6 +144,8 @@ class LslGazeCapture:
                      for f in fields(ChannelMap) if f.name in
                      ("x", "y", "left_x", "left_y", "right_x", "right_y", "valid", "left_valid", "right_valid")
                      and getattr(channel_map, f.name) is not None}
+        log.info("lsl: reading %r (type %s, %d channels at %g Hz; labels: %s)", self.name, full.type(), count,
+                 full.nominal_srate(), ", ".join(labels) or "none")
         half = np.array([ipd_m / 2, 0.0, 0.0])
         eye = np.asarray(eye_display, np.float64)
         self._eyes = (tuple(float(v) for v in eye - half), tuple(float(v) for v in eye + half))
