@@ -11,6 +11,8 @@ import numpy as np
 from gazelink.protocol import codec
 from gazelink.protocol.messages import Body, GazeState, HeadPose, TrackingState
 from gazelink.protocol.transport import ClockClient, ClockServer, Publisher, Subscriber
+from pythonosc.dispatcher import Dispatcher
+from pythonosc.osc_server import BlockingOSCUDPServer
 
 from gazelink.interop.bridge import Bridge
 from gazelink.interop.mapping import seated_head
@@ -79,3 +81,24 @@ def pump(sender: Sender, bridge: Bridge, until: Callable[[], bool], *, send: Cal
 def synced(sender: Sender, bridge: Bridge) -> None:
     """Until the bridge has clock samples (it must undo the sender's clock offset)."""
     pump(sender, bridge, lambda: len(bridge.offset._samples) >= 4)
+
+
+class OscPeer:
+    """A python-osc server that keeps every message it parsed (bundles are unpacked)."""
+
+    def __init__(self) -> None:
+        self.messages: list[tuple[str, tuple]] = []
+        d = Dispatcher()
+        d.set_default_handler(lambda address, *args: self.messages.append((address, args)))
+        self.server = BlockingOSCUDPServer(("127.0.0.1", 0), d)
+        self.server.timeout = 0.002
+        self.port = self.server.server_address[1]
+
+    def drain(self) -> None:
+        self.server.handle_request()  # waits at most `timeout` for one datagram
+
+    def of(self, address: str) -> list[tuple]:
+        return [args for a, args in self.messages if a == address]
+
+    def close(self) -> None:
+        self.server.server_close()

@@ -6,7 +6,7 @@ from gazelink.protocol import codec
 from gazelink.protocol.messages import GazeState
 
 from gazelink.commands import bridge as command
-from tests.interop.helpers import SITE, gaze_at, make_bridge, pump
+from tests.interop.helpers import SITE, OscPeer, gaze_at, make_bridge, pump
 
 
 class Recorder:
@@ -68,3 +68,46 @@ def test_bad_options_give_one_line_and_exit_2(capsys):
         assert command.main(argv) == 2, argv
         err = capsys.readouterr().err.strip()
         assert err.startswith("gazelink: error:") and "\n" not in err, err
+
+
+def test_the_bridge_command_feeds_every_output_from_a_live_sender(sender, unique_name, tmp_path):
+    import json
+    import os
+    import socket
+    import subprocess
+    import sys
+
+    import pylsl
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        remote_port = s.getsockname()[1]
+    vmc, vrchat = OscPeer(), OscPeer()
+    stats = tmp_path / "stats.json"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "gazelink", "bridge", "--site", SITE, "--peer", sender.pub.endpoint,
+         "--clock", sender.clock_server.endpoint, "--out", "lsl,pupil,vmc,vrchat", "--lsl-name", unique_name,
+         "--pupil-remote", f"tcp://127.0.0.1:{remote_port}", "--vmc", f"127.0.0.1:{vmc.port}",
+         "--vrchat", f"127.0.0.1:{vrchat.port}", "--stats", str(stats)],
+        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=os.environ.copy())
+    try:
+        found = pylsl.resolve_byprop("name", unique_name, 1, 60.0)
+        assert found, "the bridge's LSL outlet never appeared"
+        for _ in range(20000):
+            sender.clock_server.serve(timeout_ms=0)
+            sender.send(gaze_at(5, 5, 1.0))
+            vmc.drain()
+            vrchat.drain()
+            if vmc.of("/VMC/Ext/Bone/Pos") and vrchat.of("/tracking/eye/LeftRightPitchYaw"):
+                break
+        else:
+            raise AssertionError("VMC and VRChat never heard from the bridge")
+    finally:
+        proc.terminate()
+        _, err = proc.communicate(timeout=60)
+        vmc.close()
+        vrchat.close()
+    assert proc.returncode == 0, err.decode()
+    summary = json.loads(stats.read_text())
+    assert summary["gaze_in"] > 0 and summary["dropped"] == {}
+    assert summary["outputs"] == ["lsl", "pupil", "vmc", "vrchat"]

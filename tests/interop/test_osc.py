@@ -7,34 +7,11 @@ import math
 import numpy as np
 import pytest
 from gazelink.protocol.messages import BlinkEvent, Eyes, TrackingState
-from pythonosc.dispatcher import Dispatcher
-from pythonosc.osc_server import BlockingOSCUDPServer
 
 from gazelink.interop.mapping import quat_to_matrix
 from gazelink.interop.vmc import VmcOutput
 from gazelink.interop.vrchat import VrchatOutput
-from tests.interop.helpers import gaze_at, make_bridge, pump, synced
-
-
-class OscPeer:
-    """A python-osc server that keeps every message it parsed (bundles are unpacked)."""
-
-    def __init__(self) -> None:
-        self.messages: list[tuple[str, tuple]] = []
-        d = Dispatcher()
-        d.set_default_handler(lambda address, *args: self.messages.append((address, args)))
-        self.server = BlockingOSCUDPServer(("127.0.0.1", 0), d)
-        self.server.timeout = 0.002
-        self.port = self.server.server_address[1]
-
-    def drain(self) -> None:
-        self.server.handle_request()  # waits at most `timeout` for one datagram
-
-    def of(self, address: str) -> list[tuple]:
-        return [args for a, args in self.messages if a == address]
-
-    def close(self) -> None:
-        self.server.server_close()
+from tests.interop.helpers import OscPeer, gaze_at, make_bridge, pump, synced
 
 
 @pytest.fixture
