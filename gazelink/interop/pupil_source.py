@@ -96,8 +96,8 @@ class PupilCapture:
         if not port.isdigit():
             self.remote.close()
             raise PupilSourceError(f"Pupil Remote at {remote} answered SUB_PORT with {port!r}")
-        topics = [b"gaze.", b"blinks"] + ([f"surfaces.{self.config.surface}".encode()]
-                                           if self.config.surface else [])
+        # b"blink" takes "blinks" and the "blink" of older Pupil versions
+        topics = [b"gaze.", b"blink"] + ([f"surfaces.{self.config.surface}".encode()] if self.config.surface else [])
         self.sub = MultipartSubscriber(f"{remote.rpartition(':')[0]}:{port}", topics, clock=clock)
         for _ in range(8):
             self.sync()
@@ -166,7 +166,7 @@ class PupilCapture:
             for g in entries:
                 norm, t, ok = _norm_pos(g), _number(g, "timestamp"), self._usable(g)
                 self._sample(self.to_local(t), self._display(norm) if ok else None)
-        elif topic == "blinks":
+        elif topic in ("blinks", "blink"):
             kind, t = d["type"], self.to_local(_number(d, "timestamp"))
             if kind == "onset":
                 self._onset_ns = t
