@@ -69,6 +69,8 @@ def test_low_confidence_means_no_eyes_and_pupil_blinks_become_blink_events():
     peer = PupilPeer(script)
     capture = PupilCapture(peer.remote, SIZE, EYE)
     try:
+        # (the first surface datum may come before any gaze datum told which eyes are seen)
+        _read_until(capture, lambda s: s.left_eye is not None)
         closed = _read_until(capture, lambda s: s.left_eye is None and s.right_eye is None)
         assert closed.gaze is None
         blink = _read_until(capture, lambda s: bool(s.blinks)).blinks[0]
