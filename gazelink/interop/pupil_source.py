@@ -13,6 +13,8 @@ display: right only for a scene camera that sees just the display; docs/interop.
 Time: Pupil time minus ours is measured NTP-style with `t` round trips (the lowest-delay ones
 win, protocol.clock), at the start and every `sync_every_s`; capture times are Pupil's
 `timestamp` mapped back. Payloads with missing or non-finite fields are dropped and counted.
+A Pupil that falls silent gives LOST samples; every `sync_every_s` we ask Pupil Remote for its
+SUB port again and, once it answers (Pupil restarted), resubscribe and re-measure its clock.
 """
 
 from __future__ import annotations
@@ -97,11 +99,16 @@ class PupilCapture:
             self.remote.close()
             raise PupilSourceError(f"Pupil Remote at {remote} answered SUB_PORT with {port!r}")
         # b"blink" takes "blinks" and the "blink" of older Pupil versions
-        topics = [b"gaze.", b"blink"] + ([f"surfaces.{self.config.surface}".encode()] if self.config.surface else [])
-        self.sub = MultipartSubscriber(f"{remote.rpartition(':')[0]}:{port}", topics, clock=clock)
+        self._topics = [b"gaze.", b"blink"] + ([f"surfaces.{self.config.surface}".encode()]
+                                                if self.config.surface else [])
+        self._host = remote.rpartition(":")[0]
+        self._port = port
+        self.sub = MultipartSubscriber(f"{self._host}:{port}", self._topics, clock=clock)
         for _ in range(8):
             self.sync()
         self._next_sync = clock() + int(self.config.sync_every_s * 1e9)
+        self._last_message_ns = clock()
+        self.reconnects = 0
         self._queue: deque[HidSample] = deque()
         self._present = (False, False)
         self._onset_ns: int | None = None
@@ -178,8 +185,26 @@ class PupilCapture:
             else:
                 raise ValueError(f"blink type {kind!r}")
 
+    def _rejoin(self) -> None:
+        """After a silence: Pupil may have restarted, with a new SUB port and a new clock. Ask
+        again; if it answers, (re)subscribe where it says and measure its clock afresh."""
+        port = self._ask("SUB_PORT", timeout_ms=50)
+        if port is None or not port.isdigit():
+            return
+        if port != self._port:
+            self.sub.close()
+            self.sub = MultipartSubscriber(f"{self._host}:{port}", self._topics, clock=self._clock)
+            self._port = port
+            log.info("pupil: Pupil Remote answers again; its SUB port is now %s", port)
+        self.offset = ClockOffsetEstimator()
+        for _ in range(8):
+            self.sync()
+        self.reconnects += 1
+        self._onset_ns = None
+
     def _fill(self, timeout_ms: int) -> None:
         for parts, _arrived in self.sub.poll(timeout_ms):
+            self._last_message_ns = self._clock()
             if len(parts) < 2:
                 self._drop("frames", f"{len(parts)} frames")
                 continue
@@ -195,7 +220,10 @@ class PupilCapture:
     def read(self) -> HidSample | None:
         now = self._clock()
         if now >= self._next_sync:
-            self.sync()
+            if now - self._last_message_ns > self.config.sync_every_s * 1e9:
+                self._rejoin()
+            else:
+                self.sync()
             self._next_sync = now + int(self.config.sync_every_s * 1e9)
         deadline = now + int(self.config.timeout_s * 1e9)
         while not self._queue:

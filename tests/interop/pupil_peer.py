@@ -48,16 +48,18 @@ def on_surface(name: str, t: float, norm: tuple[float, float], confidence: float
 
 
 class PupilPeer:
-    def __init__(self, script: Callable[[float], list[tuple[str, dict | bytes]]]) -> None:
+    def __init__(self, script: Callable[[float], list[tuple[str, dict | bytes]]], remote: str | None = None,
+                 clock_ahead_s: float = 0.0) -> None:
         self.ctx = zmq.Context.instance()
         self.rep = self.ctx.socket(zmq.REP)
         self.pub = self.ctx.socket(zmq.PUB)
         for s in (self.rep, self.pub):
             s.setsockopt(zmq.LINGER, 0)
-        self.rep.bind("tcp://127.0.0.1:*")
+        self.rep.bind(remote or "tcp://127.0.0.1:*")
         self.pub.bind("tcp://127.0.0.1:*")
         self.remote = self.rep.getsockopt_string(zmq.LAST_ENDPOINT)
         self.script = script
+        self.ahead_s = clock_ahead_s  # a restarted Pupil's clock is elsewhere
         self.stop = threading.Event()
         self.requests: list[str] = []
         self.thread = threading.Thread(target=self._run, daemon=True)
@@ -67,7 +69,7 @@ class PupilPeer:
         if text == "SUB_PORT":
             return self.pub.getsockopt_string(zmq.LAST_ENDPOINT).rpartition(":")[2]
         if text == "t":
-            return repr(pupil_now())
+            return repr(pupil_now() + self.ahead_s)
         return "Unknown command."
 
     def _run(self) -> None:
@@ -76,7 +78,7 @@ class PupilPeer:
                 text = self.rep.recv_string()
                 self.requests.append(text)
                 self.rep.send_string(self._answer(text))
-            for topic, payload in self.script(pupil_now()):
+            for topic, payload in self.script(pupil_now() + self.ahead_s):
                 data = payload if isinstance(payload, bytes) else msgpack.packb(payload, use_bin_type=True)
                 self.pub.send_multipart([topic.encode(), data])
 

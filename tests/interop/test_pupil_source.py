@@ -140,3 +140,32 @@ def test_send_with_no_pupil_remote_says_so_in_one_line(capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert err[-1].startswith("gazelink: error: no Pupil Remote answers at") and len(
         [line for line in err if "error" in line]) == 1
+
+
+def test_a_restarted_pupil_is_rejoined_on_its_new_port_and_clock():
+    peer = PupilPeer(lambda t: [("gaze.3d.01.", gaze_3d(t, (0.5, 0.5), 0.9)),
+                                ("surfaces.display", on_surface("display", t, (0.4, 0.6), 0.9))])
+    capture = PupilCapture(peer.remote, SIZE, EYE, config=PupilConfig(timeout_s=0.05, sync_every_s=0.2))
+    second = None
+    try:
+        _read_until(capture, lambda s: s.gaze is not None)
+        remote = peer.remote
+        peer.close()
+        for _ in range(2000):  # silence: LOST samples, until the restarted Pupil answers
+            if capture.read() is None:
+                break
+        sent: list[float] = []
+
+        def script(t):
+            sent.append(t)
+            return [("gaze.3d.01.", gaze_3d(t, (0.5, 0.5), 0.9)),
+                    ("surfaces.display", on_surface("display", t, (0.6, 0.4), 0.9))]
+
+        second = PupilPeer(script, remote=remote, clock_ahead_s=500.0)
+        s = _read_until(capture, lambda s: s.gaze is not None and s.gaze[0] > 0)
+        assert capture.reconnects >= 1
+        assert min(abs(s.t_ns / 1e9 + PUPIL_AHEAD_S + 500.0 - t) for t in sent) < 2e-3  # the new clock
+    finally:
+        capture.close()
+        if second is not None:
+            second.close()
