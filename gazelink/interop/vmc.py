@@ -20,6 +20,7 @@ the status and time go out (tracking 0): a Marionette keeps its own idle motion.
 
 from __future__ import annotations
 
+import logging
 import time
 from collections.abc import Callable
 
@@ -34,6 +35,7 @@ from gazelink.protocol.messages import BlinkEvent, GazeState, HeadPose, Tracking
 DEFAULT_PORT = 39539
 DEFAULT_RATE_HZ = 60.0
 LOOK_FULL_DEG = 45.0
+log = logging.getLogger(__name__)
 
 Args = list[str | float | int]
 
@@ -66,6 +68,7 @@ class VmcOutput:
         self._head: HeadPose | None = None
         self._start_ns = clock()
         self.sent = 0
+        self.errors = 0
 
     def gaze(self, gaze: GazeState, head: HeadPose, capture_local_ns: int) -> None:
         self._gaze, self._head = gaze, head
@@ -100,8 +103,13 @@ class VmcOutput:
         bundle = OscBundleBuilder(IMMEDIATELY)
         for address, args in self.messages(now_ns, live):
             bundle.add_content(_message(address, args).build())  # type: ignore[arg-type]
-        self._client.send(bundle.build())
-        self.sent += 1
+        try:
+            self._client.send(bundle.build())
+            self.sent += 1
+        except OSError as exc:  # e.g. no route to the Marionette's host for now: keep going
+            self.errors += 1
+            if self.errors == 1 or self.errors % 1000 == 0:
+                log.warning("vmc: cannot send (%s; %d so far)", exc, self.errors)
         self._pacer.sent(now_ns)
 
     def close(self) -> None:

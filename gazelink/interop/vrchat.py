@@ -15,6 +15,8 @@ after its 10 s timeout VRChat falls back to its own auto look and blink.
 
 from __future__ import annotations
 
+import logging
+
 from pythonosc.udp_client import SimpleUDPClient
 
 from gazelink.interop.mapping import DEFAULT_IPD_M, LidClosure, eye_angles
@@ -25,6 +27,7 @@ DEFAULT_PORT = 9000
 DEFAULT_RATE_HZ = 30.0
 LOOK = "/tracking/eye/LeftRightPitchYaw"
 CLOSED = "/tracking/eye/EyesClosedAmount"
+log = logging.getLogger(__name__)
 
 
 class VrchatOutput:
@@ -41,6 +44,7 @@ class VrchatOutput:
         self._gaze: GazeState | None = None
         self._head: HeadPose | None = None
         self.sent = 0
+        self.errors = 0
 
     def gaze(self, gaze: GazeState, head: HeadPose, capture_local_ns: int) -> None:
         self._gaze, self._head = gaze, head
@@ -61,9 +65,14 @@ class VrchatOutput:
     def tick(self, now_ns: int, live: bool) -> None:
         if not live or not self._pacer.due(now_ns):
             return
-        for address, values in self.messages(now_ns):
-            self._client.send_message(address, values)
-            self.sent += 1
+        try:
+            for address, values in self.messages(now_ns):
+                self._client.send_message(address, values)
+                self.sent += 1
+        except OSError as exc:  # e.g. no route to VRChat's host for now: keep going, say so rarely
+            self.errors += 1
+            if self.errors == 1 or self.errors % 1000 == 0:
+                log.warning("vrchat: cannot send (%s; %d so far)", exc, self.errors)
         self._pacer.sent(now_ns)
 
     def close(self) -> None:

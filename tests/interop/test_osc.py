@@ -11,7 +11,7 @@ from gazelink.protocol.messages import BlinkEvent, Eyes, TrackingState
 from gazelink.interop.mapping import quat_to_matrix
 from gazelink.interop.vmc import VmcOutput
 from gazelink.interop.vrchat import VrchatOutput
-from tests.interop.helpers import OscPeer, gaze_at, make_bridge, pump, synced
+from tests.interop.helpers import HEAD, OscPeer, gaze_at, make_bridge, pump, synced
 
 
 @pytest.fixture
@@ -106,3 +106,16 @@ def test_vmc_reports_tracking_lost(sender, peer):
     _run(sender, bridge, peer, lambda: len(peer.of("/VMC/Ext/OK")) >= 3, lambda: None)
     assert peer.of("/VMC/Ext/OK")[-1][3] == 0
     bridge.close()
+
+
+def test_a_send_error_is_counted_not_fatal():
+    # port 0 cannot be sent to: sendto fails at once, on this machine (loopback only)
+    out = VrchatOutput("127.0.0.1", 0)
+    out.gaze(gaze_at(0, 0, 1.0), HEAD, 0)
+    out.tick(10**9, True)
+    assert out.errors == 1 and out.sent == 0
+    out.close()
+    vmc = VmcOutput("127.0.0.1", 0)
+    vmc.tick(10**9, False)
+    assert vmc.errors == 1
+    vmc.close()
