@@ -62,7 +62,9 @@ class LslOutput:
         info = pylsl.StreamInfo(stream_name, "Gaze", len(CHANNELS), nominal_rate_hz, pylsl.cf_float32,
                                 f"gazelink-{site_id}-gaze")
         desc = info.desc()
-        desc.append_child_value("manufacturer", "gazelink")
+        acq = desc.append_child("acquisition")  # the XDF Gaze meta-data's place for the source
+        acq.append_child_value("manufacturer", "gazelink")
+        acq.append_child_value("model", "gazelink sender (fixation point in the room)")
         desc.append_child_value("site", site_id)
         chans = desc.append_child("channels")
         for c in CHANNELS:

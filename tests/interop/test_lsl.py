@@ -33,6 +33,7 @@ def test_a_pylsl_inlet_reads_gaze_values_and_capture_timestamps(sender, unique_n
     assert labels[:3] == [("FixationX", "IntersectionX", "m"), ("FixationY", "IntersectionY", "m"),
                           ("FixationZ", "IntersectionZ", "m")]
     assert ("Confidence", "Confidence", "normalized") in labels
+    assert info.desc().child("acquisition").child_value("manufacturer") == "gazelink"
     synced(sender, bridge)
 
     gaze = msgspec.structs.replace(gaze_at(10, -5, 1.5), tracking=TrackingState.SACCADE, target="c")
