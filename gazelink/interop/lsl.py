@@ -2,10 +2,12 @@
 
 Channels follow the XDF Gaze meta-data conventions (label, eye, type, unit, coordinate system):
 the fixation point in the room frame (IntersectionX/Y/Z, metres), lid openness per eye,
-confidence, tracking state and target (ObjectId: an index into the `targets` list the stream's
-description carries, −1 for none). Timestamps are LSL's clock (liblsl's local_clock) at the
-capture time: the capture time is mapped to this machine's monotonic clock with the gazelink
-clock offset, then to LSL's clock with their measured difference.
+confidence, tracking state, target (ObjectId: an index into the `targets` list the stream's
+description carries, −1 for none) and the head position (HeadX/Y/Z: the eye midpoint, room
+frame, metres; the newest HeadPose, or the seat's until one came). Timestamps are LSL's clock
+(liblsl's local_clock) at the capture time: the capture time is mapped to this machine's
+monotonic clock with the gazelink clock offset, then to LSL's clock with their measured
+difference.
 """
 
 from __future__ import annotations
@@ -36,6 +38,9 @@ CHANNELS = (
     Channel("Confidence", "both", "Confidence", "normalized"),
     Channel("TrackingState", "both", "TrackingState", "enum"),
     Channel("Target", "both", "ObjectId", "index"),
+    Channel("HeadX", "both", "HeadX", "m"),
+    Channel("HeadY", "both", "HeadY", "m"),
+    Channel("HeadZ", "both", "HeadZ", "m"),
 )
 
 
@@ -52,7 +57,7 @@ def monotonic_to_lsl(t_ns: int, offset_s: float) -> float:
 
 
 class LslOutput:
-    """Two outlets: `<name>` (type Gaze, 8 float32 channels) and `<name>-blinks` (Markers)."""
+    """Two outlets: `<name>` (type Gaze, 11 float32 channels) and `<name>-blinks` (Markers)."""
 
     name = "lsl"
 
@@ -89,13 +94,13 @@ class LslOutput:
         self.pushed = 0
         self.markers = 0
 
-    def sample(self, gaze: GazeState) -> list[float]:
+    def sample(self, gaze: GazeState, head: HeadPose) -> list[float]:
         target = self.targets.index(gaze.target) if gaze.target in self.targets else -1
         return [*gaze.fixation, gaze.openness_left, gaze.openness_right, gaze.confidence,
-                float(int(gaze.tracking)), float(target)]
+                float(int(gaze.tracking)), float(target), *head.position]
 
     def gaze(self, gaze: GazeState, head: HeadPose, capture_local_ns: int) -> None:
-        self.gaze_outlet.push_sample(self.sample(gaze), monotonic_to_lsl(capture_local_ns, self._offset_s))
+        self.gaze_outlet.push_sample(self.sample(gaze, head), monotonic_to_lsl(capture_local_ns, self._offset_s))
         self.pushed += 1
 
     def blink(self, event: BlinkEvent, start_local_ns: int) -> None:

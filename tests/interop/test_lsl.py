@@ -8,7 +8,7 @@ import pytest
 from gazelink.protocol.messages import BlinkEvent, Eyes, TrackingState
 
 from gazelink.interop.lsl import CHANNELS, LslOutput, lsl_minus_monotonic_s
-from tests.interop.helpers import SENDER_AHEAD_NS, gaze_at, make_bridge, pump, synced
+from tests.interop.helpers import HEAD, SENDER_AHEAD_NS, gaze_at, make_bridge, pump, synced
 
 
 def _inlet(name: str) -> pylsl.StreamInlet:
@@ -54,6 +54,7 @@ def test_a_pylsl_inlet_reads_gaze_values_and_capture_timestamps(sender, unique_n
     assert sample[:3] == pytest.approx(gaze.fixation, abs=1e-6)
     assert sample[3:6] == pytest.approx([0.8, 0.7, 0.9], abs=1e-6)
     assert sample[6] == int(TrackingState.SACCADE) and sample[7] == 1.0  # "c" is target index 1
+    assert sample[8:11] == pytest.approx(HEAD.position, abs=1e-6)  # no HeadPose sent: the seat's
     # The first sample out is the first one sent after the inlet connected; which one that is,
     # the timestamp itself says: it must be one capture time, mapped off the sender's clock.
     offset_s = lsl_minus_monotonic_s()
