@@ -8,8 +8,9 @@ cd "$(dirname "$0")"
 die() { echo "run.sh: $*" >&2; exit 1; }
 
 find_python() {
+  # stderr discarded: a pyenv shim for a version it does not have complains on every probe
   for py in python3.13 python3.12 python3.11 python3; do
-    if command -v "$py" >/dev/null 2>&1 && "$py" -c 'import sys; sys.exit(sys.version_info < (3, 11))'; then
+    if command -v "$py" >/dev/null 2>&1 && "$py" -c 'import sys; sys.exit(sys.version_info < (3, 11))' >/dev/null 2>&1; then
       echo "$py"; return 0
     fi
   done
@@ -52,6 +53,13 @@ ensure_test_display() {
   fi
 }
 
+pip_install() {
+  # setuptools notes on every editable install of a package-dir layout that folders named like
+  # the package may shadow it; that is this layout by design (pyproject.toml), so that note, and
+  # only it, is silenced
+  PYTHONWARNINGS="ignore:Editable installation:UserWarning" .venv/bin/python -m pip install -q "$@"
+}
+
 ensure_venv() {
   local py stamp want
   py=$(find_python) || die "gazelink needs Python >= 3.11 (none found on PATH)"
@@ -60,10 +68,10 @@ ensure_venv() {
   want=$(cat pyproject.toml | sha256sum | cut -d' ' -f1)
   if [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ]; then
     echo "run.sh: installing gazelink and its dependencies into .venv"
-    .venv/bin/python -m pip install -q --upgrade pip
-    .venv/bin/python -m pip install -q -e ".[test,window]"
+    pip_install --upgrade pip
+    pip_install -e ".[test,window]"
     # the fast inference backend is optional: without it the sender runs on onnxruntime
-    .venv/bin/python -m pip install -q -e ".[fast]" ||
+    pip_install -e ".[fast]" 2>/dev/null ||
       echo "run.sh: OpenVINO is not installable here; the sender will use onnxruntime (slower)" >&2
     echo "$want" > "$stamp"
   fi

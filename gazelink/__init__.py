@@ -14,4 +14,7 @@ pyproject's package-dir):
 - `gazelink.study` — the paper's eye-contact experiment.
 """
 
-__version__ = "0.1.0"
+import importlib.metadata
+
+#: the installed distribution's version; pyproject.toml is its one source
+__version__ = importlib.metadata.version("gazelink")

@@ -6,6 +6,8 @@ import importlib
 import sys
 from collections.abc import Callable, Sequence
 
+from gazelink import __version__
+
 USAGE = """usage: gazelink COMMAND [options]
 
 commands:
@@ -21,7 +23,7 @@ commands:
   bench     benchmarks: `gazelink bench latency` (per-stage latency across processes)
   study     the paper's eye-contact experiment: people in a window, or the model observer
 
-gazelink COMMAND --help tells more."""
+gazelink COMMAND --help tells more; gazelink --version prints the version."""
 
 
 #: command -> the module whose main(argv) runs it; imported lazily, so `gazelink send` neither
@@ -47,6 +49,9 @@ def _command(name: str) -> Callable[[Sequence[str] | None], int]:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = list(sys.argv[1:] if argv is None else argv)
+    if args[:1] in (["--version"], ["-V"]):
+        print(f"gazelink {__version__}")
+        return 0
     if not args or args[0] in ("-h", "--help", "help"):
         print(USAGE)
         return 0 if args else 2

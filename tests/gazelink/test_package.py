@@ -1,0 +1,42 @@
+"""The package as a newcomer meets it: its version, its licence, its metadata."""
+
+import importlib.metadata
+import subprocess
+import sys
+import tomllib
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def pyproject() -> dict:
+    return tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
+
+
+def test_version_flag_prints_the_version_pyproject_declares():
+    run = subprocess.run([sys.executable, "-m", "gazelink", "--version"], capture_output=True, text=True,
+                         timeout=60)
+    assert run.returncode == 0, run.stderr
+    assert run.stdout.strip() == f"gazelink {pyproject()['version']}"
+    assert run.stderr == ""
+
+
+def test_licence_is_an_spdx_expression_with_the_apache_text_beside_it():
+    project = pyproject()
+    assert project["license"] == "Apache-2.0"
+    assert project["license-files"] == ["LICENSE"]
+    text = (ROOT / "LICENSE").read_text()
+    assert "Apache License" in text and "Version 2.0, January 2004" in text
+    assert "END OF TERMS AND CONDITIONS" in text
+    assert importlib.metadata.metadata("gazelink")["License-Expression"] == "Apache-2.0"
+
+
+def test_metadata_names_its_authors_and_classifiers():
+    meta = importlib.metadata.metadata("gazelink")
+    assert meta["Author"] == "gazelink developers"
+    classifiers = meta.get_all("Classifier")
+    assert "Programming Language :: Python :: 3.11" in classifiers
+    # no invented homepage: every project URL is one of the files that ship with the source
+    for entry in meta.get_all("Project-URL") or []:
+        _, url = entry.split(", ", 1)
+        assert (ROOT / url).is_file(), url
