@@ -32,7 +32,7 @@ services:
     environment:
       GAZELINK_SITE: a
       GAZELINK_PEERS: "b=tcp://site-b-send:${GAZELINK_B_PORT:-5561}"
-      GAZELINK_VIDEO: /out/site-a.mp4
+      GAZELINK_VIDEO: /out/site-a.webm
       GAZELINK_STATS: /out/receive-a.json
       GAZELINK_DURATION: "${GAZELINK_DURATION:-0}"
 
@@ -44,6 +44,6 @@ services:
     environment:
       GAZELINK_SITE: b
       GAZELINK_PEERS: "a=tcp://site-a-send:${GAZELINK_A_PORT:-5551}"
-      GAZELINK_VIDEO: /out/site-b.mp4
+      GAZELINK_VIDEO: /out/site-b.webm
       GAZELINK_STATS: /out/receive-b.json
       GAZELINK_DURATION: "${GAZELINK_DURATION:-0}"

@@ -49,5 +49,5 @@ def test_compose_services_run_as_a_two_site_session(tmp_path):
     for site, other in (("a", "b"), ("b", "a")):
         stats = json.loads((tmp_path / f"receive-{site}.json").read_text())
         assert stats["received"]["gaze"] > 60 and stats["dropped_total"] == 0
-        assert (tmp_path / f"site-{site}.mp4").stat().st_size > 10_000
+        assert (tmp_path / f"site-{site}.webm").stat().st_size > 10_000
         assert other in stats["clock_offset_ns"]

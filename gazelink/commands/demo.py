@@ -2,8 +2,9 @@
 
 Starts, as separate processes with real ZeroMQ sockets: a sender and a receiver per site
 (the scripted participants look at each other's eyes, look away and blink) and a recorder.
-Writes into the output folder an MP4 of what each viewer sees, a PNG contact sheet, the
-session recording, and summary.json (messages sent/received/dropped per site, one-way latency).
+Writes into the output folder a WebM (VP9, plays in browsers) of what each viewer sees, a PNG
+contact sheet, the session recording, summary.json (messages sent/received/dropped per site,
+one-way latency).
 """
 
 from __future__ import annotations
@@ -105,7 +106,7 @@ def contact_sheet(out: Path, fps: float, names: dict[str, str], sites: list[str]
     rows = []
     for site in sites:
         timeline = [json.loads(line) for line in (out / f"timeline-{site}.jsonl").read_text().splitlines()]
-        cap = cv2.VideoCapture(str(out / f"site-{site}.mp4"))
+        cap = cv2.VideoCapture(str(out / f"site-{site}.webm"))
         total = int(cap.get(cv2.CAP_PROP_FRAME_COUNT))
         tiles = []
         for entry, kind in pick_moments(timeline):
@@ -158,7 +159,7 @@ def _launch_session(args: argparse.Namespace, sites: list[str], out: Path,
             head = ["--track-head", f"tcp://127.0.0.1:{ports[s]}"]
         start(f"receive-{s}", py + ["receive", "--site", s, *inputs, *head, "--duration", str(args.duration),
                                     "--width", str(args.width), "--height", str(args.height), "--fps", str(args.fps),
-                                    "--samples", "0", "--video", str(out / f"site-{s}.mp4"),
+                                    "--samples", "0", "--video", str(out / f"site-{s}.webm"),
                                     "--stats", str(out / f"receive-{s}.json"),
                                     "--timeline", str(out / f"timeline-{s}.jsonl"), "--force"] + layout_args)
 
@@ -174,7 +175,7 @@ def _run(argv: Sequence[str] | None) -> int:
     if not 2 <= args.duration <= 600:
         raise Fatal("--duration must be 2..600 seconds")
     out = Path(args.out)
-    outputs = [out / f"site-{s}.mp4" for s in sites] + [out / "summary.json", out / "session.gzr"]
+    outputs = [out / f"site-{s}.webm" for s in sites] + [out / "summary.json", out / "session.gzr"]
     existing = [str(p) for p in outputs if p.exists()]
     if existing and not args.force:
         raise Fatal(f"{out} already holds a demo ({existing[0]}); pass --force or choose --out")
@@ -191,14 +192,17 @@ def _run(argv: Sequence[str] | None) -> int:
     how = "through a proxy" if len(sites) > 2 else "peer to peer"
     print(f"demo: {len(sites)} sites on loopback ({how}) for {args.duration:.0f} s -> {out}/", flush=True)
     t0 = time.monotonic()
+    shown = ""
     try:
         _launch_session(args, sites, out, start)
         while any(p.poll() is None for p in procs.values()):
             elapsed = time.monotonic() - t0
+            progress = f"demo: {min(elapsed, args.duration):4.1f} / {args.duration:.0f} s"
             if sys.stdout.isatty():
-                print(f"\rdemo: {min(elapsed, args.duration):4.1f} / {args.duration:.0f} s", end="", flush=True)
-            elif int(elapsed * 2) % 4 == 0:
-                print(f"demo: {min(elapsed, args.duration):4.1f} / {args.duration:.0f} s", flush=True)
+                print(f"\r{progress}", end="", flush=True)
+            elif int(elapsed * 2) % 4 == 0 and progress != shown:  # the last one once, not per wait
+                print(progress, flush=True)
+                shown = progress
             time.sleep(0.5)
             if elapsed > args.duration + 60:
                 raise Fatal("the session did not finish in time; see the logs in " + str(out))
@@ -224,7 +228,7 @@ def _run(argv: Sequence[str] | None) -> int:
             "decode_errors": recv["dropped_total"], "blink_events_received": recv["blink_events"],
             "missed_blinks": recv["missed_blinks"], "one_way_latency_ms": recv["one_way_latency_ms"],
             "clock_offset_ns": recv["clock_offset_ns"], "render_ms": recv["render_ms"],
-            "frames": recv["frames"], "late_frames": recv["late_frames"], "video": str(out / f"site-{s}.mp4")}
+            "frames": recv["frames"], "late_frames": recv["late_frames"], "video": str(out / f"site-{s}.webm")}
     names = {s.id: s.display_name for s in layout.sites}
     sheet = contact_sheet(out, args.fps, names, sites)
     summary = {"duration_s": args.duration, "sites": summary_sites, "contact_sheet": str(sheet),
@@ -238,7 +242,7 @@ def _run(argv: Sequence[str] | None) -> int:
               f"received {sum(info['received_from_others'].values())} "
               f"dropped {info['decode_errors']} latency p50 {lat.get('p50', float('nan')):.2f} ms "
               f"p99 {lat.get('p99', float('nan')):.2f} ms")
-    print(f"videos:        {'  '.join(str(out / f'site-{s}.mp4') for s in sites)}")
+    print(f"videos:        {'  '.join(str(out / f'site-{s}.webm') for s in sites)}")
     print(f"contact sheet: {sheet}")
     print(f"summary:       {out / 'summary.json'}")
     print(f"recording:     {out / 'session.gzr'}")

@@ -22,7 +22,7 @@ from gazelink.protocol.messages import GazeState
 from gazelink.commands.common import Fatal, StopFlag, configure_logging, env_default, log_effective, run_command
 from gazelink.protocol.transport import ClockClient, Subscriber, clock_endpoint_for
 from gazelink.receiver import animation, scene
-from gazelink.receiver.outputs import FrameSink, PngSink, VideoSink
+from gazelink.receiver.outputs import DEFAULT_VIDEO_SUFFIX, FrameSink, PngSink, VideoSink, unused_path, video_codec
 from gazelink.receiver.session import Percentiles, Session
 from gazelink.receiver.window import Window, WindowUnavailable, display_present, glfw_installed
 from gazelink.receiver.stereo import DEFAULT_IPD, MODES, eye_to_room, views_for
@@ -73,7 +73,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="seconds to run (0: until interrupted)")
     p.add_argument("--window", choices=("auto", "on", "off"), default=env_default("WINDOW", "auto"),
                    help="show a live window: auto = when a display is there and no file output is asked for")
-    p.add_argument("--video", default=env_default("VIDEO", None), help="write an MP4 here")
+    p.add_argument("--video", default=env_default("VIDEO", None), help="write a video here: .webm (VP9, plays in browsers), .mkv (lossless FFV1) or .mp4 (MPEG-4 Part 2)")
     p.add_argument("--frames", default=None, help="write every frame as PNG into this folder")
     p.add_argument("--stats", default=env_default("STATS", None), help="write a JSON summary here at exit")
     p.add_argument("--timeline", default=None, help="write per-frame avatar state (JSON lines) here")
@@ -154,9 +154,12 @@ def _run(argv: Sequence[str] | None) -> int:
         raise Fatal("--on-arrival draws frames at irregular times: it is for a live window, "
                     "not for --video or --frames (a video's frames keep its --fps)")
     if not use_window and not files_asked:
-        args.video = f"gazelink-out/receive-{local.id}.mp4"
+        args.video = str(unused_path(f"gazelink-out/receive-{local.id}{DEFAULT_VIDEO_SUFFIX}"))
+        log.info("no display and no --video/--frames: writing what this viewer sees to %s", args.video)
     for path in (args.video, args.stats, args.timeline):
         _check_new(path, args.force)
+    if args.video:
+        video_codec(args.video)  # an unknown suffix is refused before anything starts
     log_effective("receive", {"site": local.id, "layout": layout.source, "peers": endpoints, "clock": clocks,
                               "size": f"{args.width}x{args.height}", "fps": args.fps, "stereo": args.stereo, "track_head": args.track_head, "video": args.video,
                               "frames": args.frames, "window": use_window, "duration": args.duration or "until stopped"})
@@ -261,6 +264,8 @@ def _run(argv: Sequence[str] | None) -> int:
     rms = Percentiles.of(render_ms)
     summary |= {"frames": tick, "late_frames": late_frames, "rendered": rendered, "rendered_on_arrival": on_arrival,
                 "render_ms": None if rms is None else rms.__dict__,
+                # every one-way latency sample, for the report page's histogram
+                "one_way_latency_samples_ms": [round(v, 3) for v in session.latency_ms],
                 "video": args.video, "seconds": (clock() - start) / 1e9}
     log.info("received %s, dropped %s", summary["received"], summary["dropped"])
     if args.stats:

@@ -40,7 +40,7 @@ def test_summary_has_no_decode_errors_and_latency_figures(demo):
 def test_videos_play_and_show_contact_looking_away_and_blinks(demo):
     out, _ = demo
     for site in ("a", "b"):
-        cap = cv2.VideoCapture(str(out / f"site-{site}.mp4"))
+        cap = cv2.VideoCapture(str(out / f"site-{site}.webm"))
         frames = int(cap.get(cv2.CAP_PROP_FRAME_COUNT))
         assert abs(frames - 6 * 30) <= 3
         timeline = [json.loads(line) for line in (out / f"timeline-{site}.jsonl").read_text().splitlines()]
