@@ -41,15 +41,21 @@ ensure_mesa() {
 }
 
 ensure_test_display() {
-  # Xvfb + xwd + xdotool let the tests open, screenshot and type into a real window; without
-  # them those tests skip.
-  command -v Xvfb >/dev/null 2>&1 && command -v xwd >/dev/null 2>&1 && command -v xdotool >/dev/null 2>&1 && return 0
+  # Xvfb + xwd + xdotool let the tests open, screenshot and type into a real window, and
+  # Chromium opens the report page in a real browser; without them those tests skip.
+  local missing=""
+  command -v Xvfb >/dev/null 2>&1 && command -v xwd >/dev/null 2>&1 && command -v xdotool >/dev/null 2>&1 ||
+    missing="xvfb x11-apps xdotool"
+  command -v chromium >/dev/null 2>&1 || command -v chromium-browser >/dev/null 2>&1 ||
+    command -v google-chrome >/dev/null 2>&1 || missing="$missing chromium"
+  missing=${missing# }
+  [ -z "$missing" ] && return 0
   if command -v apt-get >/dev/null 2>&1 && [ "$(id -u)" = 0 ]; then
-    echo "run.sh: installing Xvfb, xwd and xdotool for the window tests"
-    { apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq xvfb x11-apps xdotool >/dev/null; } ||
-      echo "run.sh: could not install xvfb x11-apps xdotool; the window tests will be skipped" >&2
+    echo "run.sh: installing $missing for the window and browser tests"
+    { apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq $missing >/dev/null; } ||
+      echo "run.sh: could not install $missing; the tests that need them will be skipped" >&2
   else
-    echo "run.sh: Xvfb/xwd/xdotool missing (apt-get install xvfb x11-apps xdotool); the window tests will be skipped" >&2
+    echo "run.sh: missing $missing (apt-get install $missing); the tests that need them will be skipped" >&2
   fi
 }
 

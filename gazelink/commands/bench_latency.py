@@ -43,7 +43,7 @@ from pathlib import Path
 
 import numpy as np
 
-from gazelink import machine
+from gazelink import machine, report_pages
 from gazelink.commands.common import Fatal, StopFlag, run_command
 
 STAGES = ("estimate", "encode", "publish", "transport", "animate", "render", "read_back")
@@ -537,6 +537,7 @@ def _run(argv: Sequence[str] | None) -> int:
         print(f"  soak: p99 first minute {sk['p99_first_minute_ms']:.2f} ms, last minute "
               f"{sk['p99_last_minute_ms']:.2f} ms; RSS sender {sk['rss_mb']['sender']} receiver {sk['rss_mb']['receiver']}")
     print(f"  wrote {out / 'latency.json'} and {out / 'latency.png'}")
+    print(f"  report: {report_pages.bench_latency_page(out)}")
     return 0
 
 

@@ -4,7 +4,7 @@ Starts, as separate processes with real ZeroMQ sockets: a sender and a receiver 
 (the scripted participants look at each other's eyes, look away and blink) and a recorder.
 Writes into the output folder a WebM (VP9, plays in browsers) of what each viewer sees, a PNG
 contact sheet, the session recording, summary.json (messages sent/received/dropped per site,
-one-way latency).
+one-way latency) and index.html, a page showing all of it.
 """
 
 from __future__ import annotations
@@ -22,6 +22,7 @@ import cv2
 import numpy as np
 
 from gazelink.protocol.layout import LayoutError, load_layout
+from gazelink import report_pages
 from gazelink.commands.common import Fatal, run_command
 
 
@@ -246,6 +247,7 @@ def _run(argv: Sequence[str] | None) -> int:
     print(f"contact sheet: {sheet}")
     print(f"summary:       {out / 'summary.json'}")
     print(f"recording:     {out / 'session.gzr'}")
+    print(f"report:        {report_pages.demo_page(out)}")
     return 0
 
 

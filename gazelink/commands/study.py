@@ -108,6 +108,7 @@ def _trials(argv: Sequence[str]) -> int:
 
 
 def _analyse(argv: Sequence[str]) -> int:
+    from gazelink import report_pages
     from gazelink.study.analyse import analyse, describe, plot, write_tables
     from gazelink.study.ratings import read_ratings
 
@@ -134,6 +135,7 @@ def _analyse(argv: Sequence[str]) -> int:
     for r in results:
         print(describe(r))
     print(f"plots: {', '.join(str(x) for x in paths)}")
+    print(f"report: {report_pages.study_page(out)}")
     return 0
 
 
