@@ -434,6 +434,7 @@ def _run(argv: Sequence[str] | None) -> int:
     warm_up_ms(args.warm_up_ms)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
+    print(f"bench: writing latency.json, latency.png and index.html into {out}/", flush=True)
     work = Path(tempfile.mkdtemp(prefix="gazelink-bench-"))
     video = Path(args.video) if args.video else None
     if video is None:

@@ -32,7 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from gazelink.protocol.layout import LayoutError, SessionLayout, Site, load_layout
-from gazelink.commands.common import Fatal, configure_logging, env_default, log_effective, run_command
+from gazelink.commands.common import Fatal, add_verbosity, configure_logging, env_default, log_effective, run_command
 from gazelink.sender.calibration import (
     CalibrationError,
     CalibrationFileError,
@@ -79,7 +79,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--model-dir", default=env_default("MODEL_DIR", None),
                    help="read the face model files from this folder (default: the installed ones)")
     p.add_argument("--report", metavar="FILE", help="write the fit's per-target figures as JSON")
-    p.add_argument("-v", "--verbose", action="store_true")
+    add_verbosity(p)
     return p
 
 
@@ -284,7 +284,7 @@ def live(args: argparse.Namespace, layout: SessionLayout, site: Site, camera: Ca
 
 def _run(argv: Sequence[str] | None) -> int:
     args = build_parser().parse_args(argv)
-    configure_logging(args.verbose)
+    configure_logging(args.verbose, args.quiet)
     layout = load_layout(args.layout)
     site = layout.site(args.site)
     display = site.display

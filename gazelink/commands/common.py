@@ -3,6 +3,7 @@ and one clear line (never a traceback) for the errors a user can cause."""
 
 from __future__ import annotations
 
+import argparse
 import logging
 import os
 import signal
@@ -26,8 +27,16 @@ def env_default(name: str, fallback: Any) -> Any:
     return os.environ.get(f"GAZELINK_{name}", fallback)
 
 
-def configure_logging(verbose: bool = False) -> None:
-    logging.basicConfig(level=logging.DEBUG if verbose else logging.INFO, stream=sys.stderr,
+def add_verbosity(parser: argparse.ArgumentParser) -> None:
+    """-v (debug messages too) or -q (warnings and errors only), never both."""
+    group = parser.add_mutually_exclusive_group()
+    group.add_argument("-v", "--verbose", action="store_true", help="log debug messages too")
+    group.add_argument("-q", "--quiet", action="store_true", help="log only warnings and errors")
+
+
+def configure_logging(verbose: bool = False, quiet: bool = False) -> None:
+    level = logging.DEBUG if verbose else logging.WARNING if quiet else logging.INFO
+    logging.basicConfig(level=level, stream=sys.stderr,
                         format="%(asctime)s %(name)s %(levelname)s %(message)s", datefmt="%H:%M:%S")
 
 

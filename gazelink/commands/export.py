@@ -10,7 +10,7 @@ from collections.abc import Sequence
 
 from gazelink.csv_io import COLUMNS, ExportCounts, rows_from_records
 from gazelink.protocol.recording import RecordingError, RecordingReader
-from gazelink.commands.common import Fatal, configure_logging, run_command
+from gazelink.commands.common import Fatal, add_verbosity, configure_logging, run_command
 
 log = logging.getLogger("gazelink.export")
 
@@ -20,14 +20,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("recording", help="recording to read (.gzr)")
     p.add_argument("output", help="CSV file to create")
     p.add_argument("--force", action="store_true", help="overwrite an existing CSV file")
-    p.add_argument("-v", "--verbose", action="store_true")
+    add_verbosity(p)
     return p
 
 
 def _run(argv: Sequence[str] | None) -> int:
     args = build_parser().parse_args(argv)
-    configure_logging(args.verbose)
+    configure_logging(args.verbose, args.quiet)
     reader = RecordingReader(args.recording)
+    log.info("export: %s -> %s", args.recording, args.output)
     try:
         out = open(args.output, "w" if args.force else "x", newline="", encoding="utf-8")  # noqa: SIM115
     except FileExistsError:

@@ -13,7 +13,7 @@ from collections.abc import Sequence
 from gazelink.csv_io import IMPORT_EPOCH_NS, CsvError, frames_from_rows
 from gazelink.protocol.layout import LayoutError, load_layout
 from gazelink.protocol.recording import RecordingWriter
-from gazelink.commands.common import Fatal, configure_logging, run_command
+from gazelink.commands.common import Fatal, add_verbosity, configure_logging, run_command
 
 log = logging.getLogger("gazelink.import")
 
@@ -24,15 +24,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("output", help="recording to create (.gzr)")
     p.add_argument("--layout", default=None, help="session layout the sites sit in (default: bundled)")
     p.add_argument("--force", action="store_true", help="overwrite an existing recording")
-    p.add_argument("-v", "--verbose", action="store_true")
+    add_verbosity(p)
     return p
 
 
 def _run(argv: Sequence[str] | None) -> int:
     args = build_parser().parse_args(argv)
-    configure_logging(args.verbose)
+    configure_logging(args.verbose, args.quiet)
     layout = load_layout(args.layout)
     layout_text = layout.text
+    log.info("import: %s -> %s", args.csv, args.output)
     try:
         with open(args.csv, newline="", encoding="utf-8") as f:
             reader = csv.reader(f)

@@ -10,7 +10,7 @@ import logging
 import time
 from collections.abc import Sequence
 
-from gazelink.commands.common import StopFlag, configure_logging, env_default, log_effective, run_command
+from gazelink.commands.common import StopFlag, add_verbosity, configure_logging, env_default, log_effective, run_command
 from gazelink.protocol.transport import Proxy
 
 log = logging.getLogger("gazelink.proxy")
@@ -23,9 +23,9 @@ def _run(argv: Sequence[str] | None) -> int:
     p.add_argument("--xpub", default=env_default("PROXY_XPUB", "tcp://127.0.0.1:5560"),
                    help="where receivers connect (env GAZELINK_PROXY_XPUB)")
     p.add_argument("--duration", type=float, default=0.0, help="seconds to run (0: until interrupted)")
-    p.add_argument("-v", "--verbose", action="store_true")
+    add_verbosity(p)
     args = p.parse_args(argv)
-    configure_logging(args.verbose)
+    configure_logging(args.verbose, args.quiet)
     proxy = Proxy(args.xsub, args.xpub)
     log_effective("proxy", {"xsub": proxy.xsub, "xpub": proxy.xpub, "duration": args.duration or "until stopped"})
     stop = StopFlag().install()

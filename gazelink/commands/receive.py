@@ -19,7 +19,8 @@ from gazelink.models.gltf import AvatarError, load_avatar, load_default_avatar
 from gazelink.protocol import codec
 from gazelink.protocol.layout import LayoutError, load_layout
 from gazelink.protocol.messages import GazeState
-from gazelink.commands.common import Fatal, StopFlag, configure_logging, env_default, log_effective, run_command
+from gazelink.commands.common import (Fatal, StopFlag, add_verbosity, configure_logging,
+                                      env_default, log_effective, run_command)
 from gazelink.protocol.transport import ClockClient, Subscriber, clock_endpoint_for
 from gazelink.receiver import animation, scene
 from gazelink.receiver.outputs import DEFAULT_VIDEO_SUFFIX, FrameSink, PngSink, VideoSink, unused_path, video_codec
@@ -73,12 +74,14 @@ def build_parser() -> argparse.ArgumentParser:
                    help="seconds to run (0: until interrupted)")
     p.add_argument("--window", choices=("auto", "on", "off"), default=env_default("WINDOW", "auto"),
                    help="show a live window: auto = when a display is there and no file output is asked for")
-    p.add_argument("--video", default=env_default("VIDEO", None), help="write a video here: .webm (VP9, plays in browsers), .mkv (lossless FFV1) or .mp4 (MPEG-4 Part 2)")
+    p.add_argument("--video", default=env_default("VIDEO", None),
+                   help="write a video here: .webm (VP9, plays in browsers), .mkv (lossless FFV1) "
+                        "or .mp4 (MPEG-4 Part 2)")
     p.add_argument("--frames", default=None, help="write every frame as PNG into this folder")
     p.add_argument("--stats", default=env_default("STATS", None), help="write a JSON summary here at exit")
     p.add_argument("--timeline", default=None, help="write per-frame avatar state (JSON lines) here")
     p.add_argument("--force", action="store_true", help="overwrite existing output files")
-    p.add_argument("-v", "--verbose", action="store_true")
+    add_verbosity(p)
     return p
 
 
@@ -131,7 +134,7 @@ def viewer_eye_display(screen: Screen, tracked_room: np.ndarray | None, seated: 
 
 def _run(argv: Sequence[str] | None) -> int:
     args = build_parser().parse_args(argv)
-    configure_logging(args.verbose)
+    configure_logging(args.verbose, args.quiet)
     layout = load_layout(args.layout)
     local = layout.site(args.site)
     peers = parse_site_map(args.peer, "--peer")
@@ -162,7 +165,8 @@ def _run(argv: Sequence[str] | None) -> int:
         video_codec(args.video)  # an unknown suffix is refused before anything starts
     log_effective("receive", {"site": local.id, "layout": layout.source, "peers": endpoints, "clock": clocks,
                               "size": f"{args.width}x{args.height}", "fps": args.fps, "stereo": args.stereo, "track_head": args.track_head, "video": args.video,
-                              "frames": args.frames, "window": use_window, "duration": args.duration or "until stopped"})
+                              "frames": args.frames, "window": use_window, "duration": args.duration or "until stopped",
+                              "stats": args.stats, "timeline": args.timeline})
 
     from gazelink.receiver.render import Renderer, create_current_context  # GL once the arguments are good
 

@@ -13,7 +13,8 @@ from collections.abc import Sequence
 
 from gazelink.protocol.layout import LayoutError, load_layout
 from gazelink.protocol.recording import FORMAT_VERSION, RecordingError, RecordingWriter
-from gazelink.commands.common import Fatal, StopFlag, configure_logging, env_default, log_effective, run_command
+from gazelink.commands.common import (Fatal, StopFlag, add_verbosity, configure_logging,
+                                      env_default, log_effective, run_command)
 from gazelink.protocol.transport import Tap
 
 log = logging.getLogger("gazelink.record")
@@ -27,13 +28,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--layout", default=env_default("LAYOUT", None), help="session layout stored in the header")
     p.add_argument("--duration", type=float, default=0.0, help="seconds to record (0: until interrupted)")
     p.add_argument("--force", action="store_true", help="overwrite an existing recording")
-    p.add_argument("-v", "--verbose", action="store_true")
+    add_verbosity(p)
     return p
 
 
 def _run(argv: Sequence[str] | None) -> int:
     args = build_parser().parse_args(argv)
-    configure_logging(args.verbose)
+    configure_logging(args.verbose, args.quiet)
     if not args.connect:
         raise Fatal("nothing to record: give --connect ENDPOINT")
     if not 0 <= args.duration < 1e7:

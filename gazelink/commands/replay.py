@@ -19,7 +19,8 @@ from dataclasses import dataclass
 
 from gazelink.protocol import codec
 from gazelink.protocol.recording import Record, RecordingError, RecordingReader
-from gazelink.commands.common import Fatal, StopFlag, configure_logging, env_default, log_effective, run_command
+from gazelink.commands.common import (Fatal, StopFlag, add_verbosity, configure_logging,
+                                      env_default, log_effective, run_command)
 from gazelink.protocol.transport import ClockServer, Publisher, TransportError, clock_endpoint_for
 
 log = logging.getLogger("gazelink.replay")
@@ -212,7 +213,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--realtime", action="store_true",
                    help="run with real-time priority (SCHED_FIFO; needs CAP_SYS_NICE): keeps the timing "
                         "when other processes compete for the CPU")
-    p.add_argument("-v", "--verbose", action="store_true")
+    add_verbosity(p)
     return p
 
 
@@ -226,7 +227,7 @@ def raise_priority() -> None:
 
 def _run(argv: Sequence[str] | None) -> int:
     args = build_parser().parse_args(argv)
-    configure_logging(args.verbose)
+    configure_logging(args.verbose, args.quiet)
     if not 0 < args.speed <= 1000:
         raise Fatal("--speed must be in (0, 1000]")
     for name in ("seek", "duration", "wait"):

@@ -13,7 +13,8 @@ from gazelink.protocol import codec
 from gazelink.protocol.layout import LayoutError, SessionLayout, load_layout
 from gazelink.protocol.messages import PROTOCOL_VERSION, Hello, MessageType
 from gazelink.protocol.recording import RecordingError
-from gazelink.commands.common import Fatal, StopFlag, configure_logging, env_default, log_effective, run_command
+from gazelink.commands.common import (Fatal, StopFlag, add_verbosity, configure_logging,
+                                      env_default, log_effective, run_command)
 from gazelink.protocol.transport import ClockServer, Publisher, clock_endpoint_for
 from gazelink.sender.encoder import Encoder
 from gazelink.sender.sources import EstimatorSource, HidSource, ReplaySource, Source, Stamped, SyntheticSource
@@ -83,13 +84,13 @@ def build_parser() -> argparse.ArgumentParser:
                    help="log the camera's frames (lossless FFV1) with their capture times, to re-run "
                         "the estimator offline: `gazelink send --video FILE.mkv` replays them in their timing")
     p.add_argument("--force", action="store_true", help="overwrite an existing --record-video file")
-    p.add_argument("-v", "--verbose", action="store_true")
+    add_verbosity(p)
     return p
 
 
 def _run(argv: Sequence[str] | None) -> int:
     args = build_parser().parse_args(argv)
-    configure_logging(args.verbose)
+    configure_logging(args.verbose, args.quiet)
     layout = load_layout(args.layout)
     site = layout.site(args.site)
     clock = time.monotonic_ns
@@ -100,7 +101,8 @@ def _run(argv: Sequence[str] | None) -> int:
                    or (f"hid {args.hid}" if args.hid else None) or "synthetic")
     log_effective("send", {"site": site.id, "layout": layout.source, "publish": pub_endpoint,
                            "clock": clock_bind, "source": source_name, "profile": args.profile or "none",
-                           "rate": args.rate, "duration": args.duration or "until stopped"})
+                           "rate": args.rate, "duration": args.duration or "until stopped",
+                           "stats": args.stats, "record_video": args.record_video})
     start = clock()
     source: Source
     live: EstimatorSource | HidSource | None = None

@@ -128,8 +128,9 @@ def _analyse(argv: Sequence[str]) -> int:
                             f"repetition {r.repetition} is also in {seen[key]}")
             seen[key] = path
             ratings.append(r)
-    results = analyse(ratings)
     out = Path(args.out)
+    print(f"study: writing means.csv, summary.json, the plots and index.html into {out}/", flush=True)
+    results = analyse(ratings)
     write_tables(results, out)
     paths = plot(results, out, args.title)
     for r in results:
