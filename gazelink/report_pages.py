@@ -174,8 +174,11 @@ def study_page(folder: str | Path) -> Path:
     rows = []
     for c in doc["conditions"]:
         contact = c.get("contact") or {}
+        # an open end: the range runs past the offsets tested
+        low = ("≤ " if contact.get("open_low") else "") + _ms(contact.get("low_cm"))
+        high = ("≥ " if contact.get("open_high") else "") + _ms(contact.get("high_cm"))
         rows.append((c["condition"], f"{c['distance_m']:g}", f"{c['head_yaw_deg']:g}", str(c["participants"]),
-                     str(c["trials"]), _ms(contact.get("low_cm")), _ms(contact.get("high_cm")),
+                     str(c["trials"]), low, high,
                      _ms(c["width_cm"]), _ms(c["width_deg"]), _ms(c.get("bias_cm")), _ms(c["cone_width_cm"])))
     table = report.Table(
         f"Eye-contact range per condition (mean rating ≥ {doc['contact_level']:g})",

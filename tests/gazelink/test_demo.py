@@ -23,6 +23,10 @@ def demo(tmp_path_factory):
 def test_demo_prints_progress_and_where_the_outputs_are(demo):
     out, stdout = demo
     assert "demo:" in stdout and str(out / "summary.json") in stdout and "contact_sheet.png" in stdout
+    lines = stdout.strip().splitlines()
+    assert lines[-1] == f"report:        {out / 'index.html'}"  # the page to open, last
+    progress = [line for line in lines if line.startswith("demo: ") and " / " in line]
+    assert len(progress) == len(set(progress)), progress  # the last progress line once
 
 
 def test_summary_has_no_decode_errors_and_latency_figures(demo):
