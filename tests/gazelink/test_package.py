@@ -40,3 +40,12 @@ def test_metadata_names_its_authors_and_classifiers():
     for entry in meta.get_all("Project-URL") or []:
         _, url = entry.split(", ", 1)
         assert (ROOT / url).is_file(), url
+
+
+def test_the_docker_image_gets_every_licence_file_the_build_needs():
+    """setuptools refuses to build when a license-files pattern matches nothing."""
+    copied = set()
+    for line in (ROOT / "Dockerfile").read_text().splitlines():
+        if line.startswith("COPY "):
+            copied |= set(line.split()[1:-1])
+    assert set(pyproject()["license-files"]) <= copied
