@@ -11,9 +11,9 @@ from gazelink import __version__
 USAGE = """usage: gazelink COMMAND [options]
 
 commands:
-  demo      a two-site session on loopback; writes videos, a contact sheet and a summary
+  demo      a two-site session on loopback; writes videos, a summary and a report page (index.html)
   send      publish a participant's gaze and blinks (scripted, or replayed from a recording)
-  receive   show the remote participants from this viewer's viewpoint (MP4/PNG)
+  receive   show the remote participants from this viewer's viewpoint (window, WebM/MKV/MP4, PNG)
   record    write every message of a live session to a recording file
   replay    republish a recording's frames, byte for byte, with their original timing
   export    write a recording's gaze, blink and head samples to a CSV file

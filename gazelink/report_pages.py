@@ -186,10 +186,14 @@ def study_page(folder: str | Path) -> Path:
          "width °", "bias cm", f"{doc['gaze_cone_deg']:g}° cone cm"), tuple(rows))
     plots = {"rating_vs_offset_cm.png": "Mean rating against the gaze offset (cm)",
              "rating_vs_angle_deg.png": "Mean rating against the visual angle (°)",
-             "width_summary.png": "Eye-contact width per condition"}
+             "width_summary.png": "Eye-contact width per condition",
+             # written by `gazelink study observe` (the model observer) only
+             "observer_accuracy.png": "The model observer's estimate against the true gaze point"}
+    plots |= {p.name: f"Example frame: {p.stem.removeprefix('frame_')}" for p in sorted(folder.glob("frame_*.png"))}
+    csvs = sorted(p.name for p in folder.glob("*.csv") if p.name != "means.csv")
     page = report.Page(
         title="gazelink study: analysis", subtitle=f"real person's width {doc['real_person_width_cm']:g} cm",
         tables=(table,),
         images=tuple(report.Image(n, caption) for n, caption in plots.items() if (folder / n).is_file()),
-        files=_existing(folder, ["means.csv", "summary.json"]))
+        files=_existing(folder, ["means.csv", "summary.json", "observer.json", *csvs]))
     return report.write(folder, page)

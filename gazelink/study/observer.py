@@ -266,6 +266,7 @@ def _run(argv: Sequence[str] | None) -> int:
     from gazelink.commands.study import _check_new, design, study_display
     from gazelink.study.analyse import analyse, describe, plot, write_tables
     from gazelink.study.present import PARTICIPANT
+    from gazelink import report_pages
     from gazelink.commands.common import Fatal, configure_logging, log_effective
 
     args = build_parser().parse_args(argv)
@@ -351,6 +352,7 @@ def _run(argv: Sequence[str] | None) -> int:
               f"y {e['mean_y']:+.1f} ± {e['sd_y']:.1f} cm over {e['n']} trials")
     print(f"{total} trials, {frames} frames in {seconds:.0f} s -> {', '.join(str(c) for c in csvs)}; "
           f"plots: {', '.join(str(p) for p in paths)}")
+    print(f"report: {report_pages.study_page(out)}")
     return 0
 
 

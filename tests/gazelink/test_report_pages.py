@@ -46,3 +46,14 @@ def test_bench_latency_writes_its_page(tmp_path):
     e2e = result["stages"]["end_to_end"]
     assert rows["end_to_end"][1:4] == [f"{e2e['p50']:.2f}", f"{e2e['p95']:.2f}", f"{e2e['p99']:.2f}"]
     assert rows["samples rendered / sent"][1] == f"{result['samples_rendered']} / {result['samples_sent']}"
+
+
+def test_the_model_observer_writes_the_same_page_with_its_own_files(tmp_path, capsys):
+    out = tmp_path / "obs"
+    assert study(["observe", "--estimator", "truth", "--participants", "1", "--out", str(out)]) == 0
+    assert capsys.readouterr().out.strip().splitlines()[-1] == f"report: {out / 'index.html'}"
+    text = (out / "index.html").read_text()
+    assert '<img src="width_summary.png"' in text
+    for name in ("model.csv", "observer_trials.csv", "observer.json", "means.csv"):
+        assert f'href="{name}"' in text and (out / name).is_file()
+    assert [row[0] for row in cells(text)[1:]] == ["70cm", "150cm", "70cm-35deg"]
