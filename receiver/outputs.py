@@ -80,7 +80,11 @@ class VideoSink:
 
 class _Vp9Writer:
     def __init__(self, path: Path, width: int, height: int, fps: float) -> None:
-        import av  # only a WebM needs it
+        try:
+            import av  # only a WebM needs it
+        except ImportError:
+            raise OSError(f"{path}: writing WebM needs PyAV (pip install av), a gazelink dependency; "
+                          "or write .mkv or .mp4") from None
 
         try:
             self._container = av.open(str(path), "w", format="webm")
