@@ -8,8 +8,9 @@ cd "$(dirname "$0")"
 die() { echo "run.sh: $*" >&2; exit 1; }
 
 find_python() {
+  # stderr discarded: a pyenv shim for a version it does not have complains on every probe
   for py in python3.13 python3.12 python3.11 python3; do
-    if command -v "$py" >/dev/null 2>&1 && "$py" -c 'import sys; sys.exit(sys.version_info < (3, 11))'; then
+    if command -v "$py" >/dev/null 2>&1 && "$py" -c 'import sys; sys.exit(sys.version_info < (3, 11))' >/dev/null 2>&1; then
       echo "$py"; return 0
     fi
   done
@@ -40,16 +41,29 @@ ensure_mesa() {
 }
 
 ensure_test_display() {
-  # Xvfb + xwd + xdotool let the tests open, screenshot and type into a real window; without
-  # them those tests skip.
-  command -v Xvfb >/dev/null 2>&1 && command -v xwd >/dev/null 2>&1 && command -v xdotool >/dev/null 2>&1 && return 0
+  # Xvfb + xwd + xdotool let the tests open, screenshot and type into a real window, and
+  # Chromium opens the report page in a real browser; without them those tests skip.
+  local missing=""
+  command -v Xvfb >/dev/null 2>&1 && command -v xwd >/dev/null 2>&1 && command -v xdotool >/dev/null 2>&1 ||
+    missing="xvfb x11-apps xdotool"
+  command -v chromium >/dev/null 2>&1 || command -v chromium-browser >/dev/null 2>&1 ||
+    command -v google-chrome >/dev/null 2>&1 || missing="$missing chromium"
+  missing=${missing# }
+  [ -z "$missing" ] && return 0
   if command -v apt-get >/dev/null 2>&1 && [ "$(id -u)" = 0 ]; then
-    echo "run.sh: installing Xvfb, xwd and xdotool for the window tests"
-    { apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq xvfb x11-apps xdotool >/dev/null; } ||
-      echo "run.sh: could not install xvfb x11-apps xdotool; the window tests will be skipped" >&2
+    echo "run.sh: installing $missing for the window and browser tests"
+    { apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq $missing >/dev/null; } ||
+      echo "run.sh: could not install $missing; the tests that need them will be skipped" >&2
   else
-    echo "run.sh: Xvfb/xwd/xdotool missing (apt-get install xvfb x11-apps xdotool); the window tests will be skipped" >&2
+    echo "run.sh: missing $missing (apt-get install $missing); the tests that need them will be skipped" >&2
   fi
+}
+
+pip_install() {
+  # setuptools notes on every editable install of a package-dir layout that folders named like
+  # the package may shadow it; that is this layout by design (pyproject.toml), so that note, and
+  # only it, is silenced
+  PYTHONWARNINGS="ignore:Editable installation:UserWarning" .venv/bin/python -m pip install -q "$@"
 }
 
 ensure_venv() {
@@ -60,10 +74,10 @@ ensure_venv() {
   want=$(cat pyproject.toml | sha256sum | cut -d' ' -f1)
   if [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ]; then
     echo "run.sh: installing gazelink and its dependencies into .venv"
-    .venv/bin/python -m pip install -q --upgrade pip
-    .venv/bin/python -m pip install -q -e ".[test,window]"
+    pip_install --upgrade pip
+    pip_install -e ".[test,window]"
     # the fast inference backend is optional: without it the sender runs on onnxruntime
-    .venv/bin/python -m pip install -q -e ".[fast]" ||
+    pip_install -e ".[fast]" 2>/dev/null ||
       echo "run.sh: OpenVINO is not installable here; the sender will use onnxruntime (slower)" >&2
     echo "$want" > "$stamp"
   fi

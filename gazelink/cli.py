@@ -6,12 +6,14 @@ import importlib
 import sys
 from collections.abc import Callable, Sequence
 
+from gazelink import __version__
+
 USAGE = """usage: gazelink COMMAND [options]
 
 commands:
-  demo      a two-site session on loopback; writes videos, a contact sheet and a summary
+  demo      a two-site session on loopback; writes videos, a summary and a report page (index.html)
   send      publish a participant's gaze and blinks (scripted, or replayed from a recording)
-  receive   show the remote participants from this viewer's viewpoint (MP4/PNG)
+  receive   show the remote participants from this viewer's viewpoint (window, WebM/MKV/MP4, PNG)
   record    write every message of a live session to a recording file
   replay    republish a recording's frames, byte for byte, with their original timing
   export    write a recording's gaze, blink and head samples to a CSV file
@@ -22,7 +24,7 @@ commands:
   bench     benchmarks: `gazelink bench latency` (per-stage latency across processes)
   study     the paper's eye-contact experiment: people in a window, or the model observer
 
-gazelink COMMAND --help tells more."""
+gazelink COMMAND --help tells more; gazelink --version prints the version."""
 
 
 #: command -> the module whose main(argv) runs it; imported lazily, so `gazelink send` neither
@@ -49,6 +51,9 @@ def _command(name: str) -> Callable[[Sequence[str] | None], int]:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = list(sys.argv[1:] if argv is None else argv)
+    if args[:1] in (["--version"], ["-V"]):
+        print(f"gazelink {__version__}")
+        return 0
     if not args or args[0] in ("-h", "--help", "help"):
         print(USAGE)
         return 0 if args else 2

@@ -47,7 +47,7 @@ from pathlib import Path
 
 import numpy as np
 
-from gazelink import machine
+from gazelink import machine, report_pages
 from gazelink.commands.common import Fatal, StopFlag, run_command
 from gazelink.sender.capture import Captured
 
@@ -450,6 +450,7 @@ def _run(argv: Sequence[str] | None) -> int:
     warm_up_ms(args.warm_up_ms)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
+    print(f"bench: writing latency.json, latency.png and index.html into {out}/", flush=True)
     work = Path(tempfile.mkdtemp(prefix="gazelink-bench-"))
     try:
         return _measure(args, out, work)
@@ -568,6 +569,7 @@ def _measure(args: argparse.Namespace, out: Path, work: Path) -> int:
         print(f"  soak: p99 first minute {sk['p99_first_minute_ms']:.2f} ms, last minute "
               f"{sk['p99_last_minute_ms']:.2f} ms; RSS sender {sk['rss_mb']['sender']} receiver {sk['rss_mb']['receiver']}")
     print(f"  wrote {out / 'latency.json'} and {out / 'latency.png'}")
+    print(f"  report: {report_pages.bench_latency_page(out)}")
     return 0
 
 

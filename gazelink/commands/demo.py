@@ -2,8 +2,9 @@
 
 Starts, as separate processes with real ZeroMQ sockets: a sender and a receiver per site
 (the scripted participants look at each other's eyes, look away and blink) and a recorder.
-Writes into the output folder an MP4 of what each viewer sees, a PNG contact sheet, the
-session recording, and summary.json (messages sent/received/dropped per site, one-way latency).
+Writes into the output folder a WebM (VP9, plays in browsers) of what each viewer sees, a PNG
+contact sheet, the session recording, summary.json (messages sent/received/dropped per site,
+one-way latency) and index.html, a page showing all of it.
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ from typing import Any
 import cv2
 import numpy as np
 
+from gazelink import report_pages
 from gazelink.commands.common import Fatal, run_command
 from gazelink.protocol.layout import LayoutError, SessionLayout, load_layout
 
@@ -107,7 +109,7 @@ def contact_sheet(out: Path, fps: float, names: dict[str, str], sites: list[str]
     rows = []
     for site in sites:
         timeline = [json.loads(line) for line in (out / f"timeline-{site}.jsonl").read_text().splitlines()]
-        cap = cv2.VideoCapture(str(out / f"site-{site}.mp4"))
+        cap = cv2.VideoCapture(str(out / f"site-{site}.webm"))
         total = int(cap.get(cv2.CAP_PROP_FRAME_COUNT))
         tiles = []
         for entry, kind in pick_moments(timeline):
@@ -148,7 +150,7 @@ class DemoConfig:
     @property
     def outputs(self) -> list[Path]:
         """What a demo writes that a second one must not overwrite without --force."""
-        return [self.out / f"site-{s}.mp4" for s in self.sites] + [self.out / "summary.json",
+        return [self.out / f"site-{s}.webm" for s in self.sites] + [self.out / "summary.json",
                                                                     self.out / "session.gzr"]
 
 
@@ -184,7 +186,7 @@ def _launch_session(config: DemoConfig, start: Callable[[str, list[str]], None])
             head = ["--track-head", f"tcp://127.0.0.1:{ports[s]}"]
         start(f"receive-{s}", py + ["receive", "--site", s, *inputs, *head, "--duration", str(args.duration_s),
                                     "--width", str(args.width), "--height", str(args.height), "--fps", str(args.fps),
-                                    "--samples", "0", "--video", str(out / f"site-{s}.mp4"),
+                                    "--samples", "0", "--video", str(out / f"site-{s}.webm"),
                                     "--stats", str(out / f"receive-{s}.json"),
                                     "--timeline", str(out / f"timeline-{s}.jsonl"), "--force"] + layout_args)
 
@@ -216,10 +218,11 @@ def _run(argv: Sequence[str] | None) -> int:
               f"received {sum(info['received_from_others'].values())} "
               f"dropped {info['decode_errors']} latency p50 {lat.get('p50', float('nan')):.2f} ms "
               f"p99 {lat.get('p99', float('nan')):.2f} ms")
-    print(f"videos:        {'  '.join(str(out / f'site-{s}.mp4') for s in sites)}")
+    print(f"videos:        {'  '.join(str(out / f'site-{s}.webm') for s in sites)}")
     print(f"contact sheet: {out / 'contact_sheet.png'}")
     print(f"summary:       {out / 'summary.json'}")
     print(f"recording:     {out / 'session.gzr'}")
+    print(f"report:        {report_pages.demo_page(out)}")
     return 0
 
 
@@ -238,16 +241,19 @@ def run_session(config: DemoConfig) -> None:
         procs[name] = subprocess.Popen(cmd, stdout=logs[name], stderr=subprocess.STDOUT)
 
     t0 = time.monotonic()
+    shown = ""
     try:
         _launch_session(config, start)
         viewers = [p for name, p in procs.items() if name.startswith("receive-")]
         others = {name: p for name, p in procs.items() if not name.startswith("receive-")}
         while any(p.poll() is None for p in viewers) and all(p.poll() is None for p in others.values()):
             elapsed = time.monotonic() - t0
+            progress = f"demo: {min(elapsed, config.duration_s):4.1f} / {config.duration_s:.0f} s"
             if sys.stdout.isatty():
-                print(f"\rdemo: {min(elapsed, config.duration_s):4.1f} / {config.duration_s:.0f} s", end="", flush=True)
-            elif int(elapsed * 2) % 4 == 0:
-                print(f"demo: {min(elapsed, config.duration_s):4.1f} / {config.duration_s:.0f} s", flush=True)
+                print(f"\r{progress}", end="", flush=True)
+            elif int(elapsed * 2) % 4 == 0 and progress != shown:  # the last one once, not per wait
+                print(progress, flush=True)
+                shown = progress
             time.sleep(0.5)
             if elapsed > config.duration_s + 60:
                 raise Fatal("the session did not finish in time; see the logs in " + str(out))
@@ -287,7 +293,7 @@ def summarise(config: DemoConfig, layout: SessionLayout) -> dict[str, dict[str, 
             "decode_errors": recv["dropped_total"], "blink_events_received": recv["blink_events"],
             "missed_blinks": recv["missed_blinks"], "one_way_latency_ms": recv["one_way_latency_ms"],
             "clock_offset_ns": recv["clock_offset_ns"], "render_ms": recv["render_ms"],
-            "frames": recv["frames"], "late_frames": recv["late_frames"], "video": str(out / f"site-{s}.mp4")}
+            "frames": recv["frames"], "late_frames": recv["late_frames"], "video": str(out / f"site-{s}.webm")}
     names = {s.id: s.display_name for s in layout.sites}
     sheet = contact_sheet(out, config.fps, names, sites)
     summary = {"duration_s": config.duration_s, "sites": summary_sites, "contact_sheet": str(sheet),

@@ -12,10 +12,11 @@ from typing import TextIO
 
 from gazelink.models.gltf import AvatarError, load_avatar, load_default_avatar
 from gazelink.protocol.layout import LayoutError, load_layout
-from gazelink.commands.common import Fatal, StopFlag, configure_logging, env_default, log_effective, run_command
+from gazelink.commands.common import (Fatal, StopFlag, add_verbosity, configure_logging,
+                                      env_default, log_effective, run_command)
 from gazelink.protocol.transport import clock_endpoint_for
 from gazelink.receiver.loop import ReceiverLoop, ReceiverLoopConfig, RenderMode, timeline_entry, viewer_eye_display
-from gazelink.receiver.outputs import FrameSink, PngSink, VideoSink
+from gazelink.receiver.outputs import DEFAULT_VIDEO_SUFFIX, FrameSink, PngSink, VideoSink, unused_path, video_codec
 from gazelink.receiver.window import Window, WindowUnavailable, display_present, glfw_installed
 from gazelink.receiver.stereo import DEFAULT_IPD, MODES
 
@@ -64,12 +65,14 @@ def build_parser() -> argparse.ArgumentParser:
                    help="seconds to run (0: until interrupted)")
     p.add_argument("--window", choices=("auto", "on", "off"), default=env_default("WINDOW", "auto"),
                    help="show a live window: auto = when a display is there and no file output is asked for")
-    p.add_argument("--video", default=env_default("VIDEO", None), help="write an MP4 here")
+    p.add_argument("--video", default=env_default("VIDEO", None),
+                   help="write a video here: .webm (VP9, plays in browsers), .mkv (lossless FFV1) "
+                        "or .mp4 (MPEG-4 Part 2)")
     p.add_argument("--frames", default=None, help="write every frame as PNG into this folder")
     p.add_argument("--stats", default=env_default("STATS", None), help="write a JSON summary here at exit")
     p.add_argument("--timeline", default=None, help="write per-frame avatar state (JSON lines) here")
     p.add_argument("--force", action="store_true", help="overwrite existing output files")
-    p.add_argument("-v", "--verbose", action="store_true")
+    add_verbosity(p)
     return p
 
 
@@ -80,7 +83,7 @@ def _check_new(path: str | None, force: bool) -> None:
 
 def _run(argv: Sequence[str] | None) -> int:
     args = build_parser().parse_args(argv)
-    configure_logging(args.verbose)
+    configure_logging(args.verbose, args.quiet)
     layout = load_layout(args.layout)
     local = layout.site(args.site)
     peers = parse_site_map(args.peer, "--peer")
@@ -103,9 +106,12 @@ def _run(argv: Sequence[str] | None) -> int:
         raise Fatal("--on-arrival draws frames at irregular times: it is for a live window, "
                     "not for --video or --frames (a video's frames keep its --fps)")
     if not use_window and not files_asked:
-        args.video = f"gazelink-out/receive-{local.id}.mp4"
+        args.video = str(unused_path(f"gazelink-out/receive-{local.id}{DEFAULT_VIDEO_SUFFIX}"))
+        log.info("no display and no --video/--frames: writing what this viewer sees to %s", args.video)
     for path in (args.video, args.stats, args.timeline):
         _check_new(path, args.force)
+    if args.video:
+        video_codec(args.video)  # an unknown suffix is refused before anything starts
     config = ReceiverLoopConfig(
         local.id, tuple(endpoints), tuple(clocks.items()), follow_local=args.track_head is not None,
         width=args.width, height=args.height, fps=args.fps, samples=args.samples, stereo=args.stereo, ipd=args.ipd,
@@ -113,7 +119,8 @@ def _run(argv: Sequence[str] | None) -> int:
     log_effective("receive", {"site": local.id, "layout": layout.source, "peers": endpoints, "clock": clocks,
                               "size": f"{args.width}x{args.height}", "fps": args.fps, "stereo": args.stereo,
                               "track_head": args.track_head, "video": args.video, "frames": args.frames,
-                              "window": use_window, "duration": args.duration or "until stopped"})
+                              "window": use_window, "duration": args.duration or "until stopped",
+                              "stats": args.stats, "timeline": args.timeline})
 
     model = load_avatar(args.avatar) if args.avatar else load_default_avatar()
     window = Window(args.width, args.height, f"gazelink — {local.display_name}") if use_window else None

@@ -108,6 +108,7 @@ def _trials(argv: Sequence[str]) -> int:
 
 
 def _analyse(argv: Sequence[str]) -> int:
+    from gazelink import report_pages
     from gazelink.study.analyse import analyse, describe, plot, write_tables
     from gazelink.study.ratings import read_ratings
 
@@ -127,13 +128,15 @@ def _analyse(argv: Sequence[str]) -> int:
                             f"repetition {r.repetition} is also in {seen[key]}")
             seen[key] = path
             ratings.append(r)
-    results = analyse(ratings)
     out = Path(args.out)
+    print(f"study: writing means.csv, summary.json, the plots and index.html into {out}/", flush=True)
+    results = analyse(ratings)
     write_tables(results, out)
     paths = plot(results, out, args.title)
     for r in results:
         print(describe(r))
     print(f"plots: {', '.join(str(x) for x in paths)}")
+    print(f"report: {report_pages.study_page(out)}")
     return 0
 
 

@@ -23,6 +23,10 @@ def demo(tmp_path_factory):
 def test_demo_prints_progress_and_where_the_outputs_are(demo):
     out, stdout = demo
     assert "demo:" in stdout and str(out / "summary.json") in stdout and "contact_sheet.png" in stdout
+    lines = stdout.strip().splitlines()
+    assert lines[-1] == f"report:        {out / 'index.html'}"  # the page to open, last
+    progress = [line for line in lines if line.startswith("demo: ") and " / " in line]
+    assert len(progress) == len(set(progress)), progress  # the last progress line once
 
 
 def test_summary_has_no_decode_errors_and_latency_figures(demo):
@@ -40,7 +44,7 @@ def test_summary_has_no_decode_errors_and_latency_figures(demo):
 def test_videos_play_and_show_contact_looking_away_and_blinks(demo):
     out, _ = demo
     for site in ("a", "b"):
-        cap = cv2.VideoCapture(str(out / f"site-{site}.mp4"))
+        cap = cv2.VideoCapture(str(out / f"site-{site}.webm"))
         frames = int(cap.get(cv2.CAP_PROP_FRAME_COUNT))
         assert abs(frames - 6 * 30) <= 3
         timeline = [json.loads(line) for line in (out / f"timeline-{site}.jsonl").read_text().splitlines()]
