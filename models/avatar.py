@@ -17,6 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from gazelink.models.geometry import Mesh, ellipsoid, grid_indices, merge, uv_sphere
+from gazelink.models.vrm import LookAt
 
 SKIN = (0.80, 0.58, 0.46)
 SKIN_SHADOW = (0.62, 0.42, 0.33)
@@ -51,6 +52,12 @@ class AvatarModel:
     eye_centres: np.ndarray  # (2, 3): left, right in the head frame
     eye: EyeSpec
     name: str = "default"
+    #: How a brought avatar's eyes turn: its eye joints (`head.eye_weights`) or its gaze morph
+    #: slots. None: the two eyeball meshes turn and are shaded procedurally (the default avatar).
+    look_at: LookAt | None = None
+    source: str = "gazelink"  # "VRM 0.x", "VRM 1.0", "glTF"
+    facing: float = 1.0  # +1: the file's face looks along +z; -1: along -z (turned to +z here)
+    notes: tuple[str, ...] = ()
 
 
 def _shell(radius: float, phi_max: float, theta_rows: np.ndarray, cols: int) -> np.ndarray:

@@ -26,14 +26,18 @@ class Mesh:
     normals: np.ndarray  # (n, 3) float32
     colors: np.ndarray  # (n, 3) float32, linear 0..1
     indices: np.ndarray  # (m, 3) uint32
-    deltas: np.ndarray  # (2, n, 3) float32
-    normal_deltas: np.ndarray  # (2, n, 3) float32
+    deltas: np.ndarray  # (k, n, 3) float32, k >= 2 (slots past the lids: see models.vrm)
+    normal_deltas: np.ndarray  # (k, n, 3) float32
+    #: (n, 2) how much each vertex follows the left / right eye's joint (a skinned or attached
+    #: eye; None: the mesh has no eye parts).
+    eye_weights: np.ndarray | None = None
 
     @staticmethod
     def build(positions: np.ndarray, normals: np.ndarray, colors: np.ndarray | Color,
               indices: np.ndarray, deltas: np.ndarray | None = None,
-              normal_deltas: np.ndarray | None = None, slot: int = 0) -> Mesh:
-        """`deltas` is (2, n, 3), or (n, 3) for a single target placed in `slot`."""
+              normal_deltas: np.ndarray | None = None, slot: int = 0,
+              eye_weights: np.ndarray | None = None) -> Mesh:
+        """`deltas` is (k, n, 3), or (n, 3) for a single target placed in `slot`."""
         p = np.asarray(positions, np.float32).reshape(-1, 3)
         c = np.broadcast_to(np.asarray(colors, np.float32), p.shape).copy()
 
@@ -43,12 +47,13 @@ class Mesh:
                 return out
             d = np.asarray(d, np.float32)
             if d.ndim == 3:
-                return d.reshape(MORPH_SLOTS, -1, 3).copy()
+                return d.reshape(d.shape[0], -1, 3).copy()
             out[slot] = d.reshape(-1, 3)
             return out
 
+        ew = None if eye_weights is None else np.asarray(eye_weights, np.float32).reshape(-1, 2).copy()
         return Mesh(p, np.asarray(normals, np.float32).reshape(-1, 3), c,
-                    np.asarray(indices, np.uint32).reshape(-1, 3), slots(deltas), slots(normal_deltas))
+                    np.asarray(indices, np.uint32).reshape(-1, 3), slots(deltas), slots(normal_deltas), ew)
 
     def transformed(self, matrix: np.ndarray) -> Mesh:
         """The mesh with a 4x4 affine transform applied (normals by the inverse transpose)."""
@@ -59,28 +64,40 @@ class Mesh:
         nrm = self.normals @ nmat.T
         nrm /= np.linalg.norm(nrm, axis=1, keepdims=True) + 1e-12
         return Mesh.build(pos, nrm, self.colors, self.indices, self.deltas @ lin.T,
-                          self.normal_deltas @ nmat.T)
+                          self.normal_deltas @ nmat.T, eye_weights=self.eye_weights)
 
     def with_color(self, color: Color) -> Mesh:
-        return Mesh.build(self.positions, self.normals, color, self.indices, self.deltas, self.normal_deltas)
+        return Mesh.build(self.positions, self.normals, color, self.indices, self.deltas, self.normal_deltas,
+                          eye_weights=self.eye_weights)
 
     def has_morph(self, slot: int) -> bool:
         return bool(np.any(self.deltas[slot]))
 
 
+def _padded(d: np.ndarray, k: int) -> np.ndarray:
+    return d if len(d) == k else np.concatenate([d, np.zeros((k - len(d), *d.shape[1:]), d.dtype)])
+
+
 def merge(meshes: list[Mesh]) -> Mesh:
+    """One mesh of several; morph slots padded to the most any part has."""
     offset = 0
     idx = []
     for m in meshes:
         idx.append(m.indices + offset)
         offset += len(m.positions)
+    k = max(len(m.deltas) for m in meshes)
+    eyes = None
+    if any(m.eye_weights is not None for m in meshes):
+        eyes = np.concatenate([m.eye_weights if m.eye_weights is not None else np.zeros((len(m.positions), 2))
+                               for m in meshes])
     return Mesh.build(
         np.concatenate([m.positions for m in meshes]),
         np.concatenate([m.normals for m in meshes]),
         np.concatenate([m.colors for m in meshes]),
         np.concatenate(idx),
-        np.concatenate([m.deltas for m in meshes], axis=1),
-        np.concatenate([m.normal_deltas for m in meshes], axis=1),
+        np.concatenate([_padded(m.deltas, k) for m in meshes], axis=1),
+        np.concatenate([_padded(m.normal_deltas, k) for m in meshes], axis=1),
+        eye_weights=eyes,
     )
 
 

@@ -1,12 +1,14 @@
 """Avatars as glTF 2.0: write the default avatar as `.glb`, read bring-your-own avatars.
 
-Convention (the default avatar follows it; others are read by the common names):
-- the avatar faces +z with +y up (glTF / VRM 1.0);
-- eye nodes `LeftEye` / `RightEye` (also `Eye_L`/`Eye_R`, `leftEye`/`rightEye`,
-  `J_Adj_L_FaceEye`/`J_Adj_R_FaceEye`); the mesh under each eye node is that eyeball, centred on
-  the node, its +z the line of sight;
-- blink morph targets `Blink_L` / `Blink_R` (also ARKit `eyeBlinkLeft` / `eyeBlinkRight`, and
-  `EyeBlink_L`, `blink_l`, …), named in `mesh.extras.targetNames`; weight 1 closes that eye.
+Read by content (models.gltf_document): `.glb`, `.vrm`, `.gltf` with external buffers. What the
+face is — eyes, blinks, lookAt — comes from VRM 0.x / VRM 1.0 / ARKit names (models.vrm). The
+whole scene becomes one head mesh in our head frame: skins are posed at rest on the CPU (only
+the eye joints move later, on the GPU, through `Mesh.eye_weights`), every node's own morph
+bindings are baked into our slots, base colours are sampled per vertex.
+
+Our own convention (the default avatar): it faces +z, eye nodes `LeftEye` / `RightEye` with an
+eyeball mesh of material `gazelink_procedural_eye` under each, centred on the node, its +z the
+line of sight; blink morph targets `Blink_L` / `Blink_R` named in `mesh.extras.targetNames`.
 
 Inside gazelink the lids keep the paper's form — closed keyframe I plus W = open − closed — so a
 file's rest pose (open) with blink target T becomes I = rest + T, W = −T.
@@ -17,18 +19,18 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pygltflib
 
 from gazelink.models.avatar import AvatarModel, EyeSpec
 from gazelink.models.geometry import MORPH_SLOTS, Mesh, merge
+from gazelink.models.gltf_document import DocumentError, GltfDocument
+from gazelink.models.vrm import (ALL_SLOTS, BLINK_NAMES, BOTH, LEFT_EYE_NAMES, LID_SLOTS, RIGHT_EYE_NAMES,
+                                 FaceError, FaceSpec, read_face)
 
-LEFT_EYE_NAMES = ("LeftEye", "Eye_L", "eye_L", "leftEye", "Left_Eye", "J_Adj_L_FaceEye")
-RIGHT_EYE_NAMES = ("RightEye", "Eye_R", "eye_R", "rightEye", "Right_Eye", "J_Adj_R_FaceEye")
-BLINK_NAMES = (
-    ("Blink_L", "eyeBlinkLeft", "EyeBlink_L", "EyeBlinkLeft", "blink_l", "Blink_Left", "eyeBlink_L"),
-    ("Blink_R", "eyeBlinkRight", "EyeBlink_R", "EyeBlinkRight", "blink_r", "Blink_Right", "eyeBlink_R"),
-)
+__all__ = ["AvatarError", "avatar_to_glb", "load_avatar", "load_default_avatar", "default_avatar_path",
+           "LEFT_EYE_NAMES", "RIGHT_EYE_NAMES", "BLINK_NAMES"]
 EYE_MATERIAL = "gazelink_procedural_eye"
 _FLOAT, _UINT = 5126, 5125
 _ARRAY_BUFFER, _ELEMENT_BUFFER = 34962, 34963
@@ -117,187 +119,302 @@ def avatar_to_glb(model: AvatarModel) -> bytes:
 
 # ---------------------------------------------------------------- reading
 
-def _node_matrix(node: pygltflib.Node) -> np.ndarray:
-    if node.matrix:
-        return np.asarray(node.matrix, np.float64).reshape(4, 4).T  # glTF is column-major
-    t = np.eye(4)
-    if node.translation:
-        t[:3, 3] = node.translation
-    r = np.eye(4)
-    if node.rotation:
-        x, y, z, w = node.rotation
-        r[:3, :3] = [[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-                     [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-                     [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]]
-    s = np.diag([*(node.scale or [1.0, 1.0, 1.0]), 1.0])
-    return t @ r @ s
+def _face_normals(pos: np.ndarray, idx: np.ndarray) -> np.ndarray:
+    """Vertex normals from the triangles, for primitives that bring none."""
+    tri = idx.reshape(-1, 3)
+    fn = np.cross(pos[tri[:, 1]] - pos[tri[:, 0]], pos[tri[:, 2]] - pos[tri[:, 0]])
+    out = np.zeros_like(pos)
+    for k in range(3):
+        np.add.at(out, tri[:, k], fn)
+    return out / (np.linalg.norm(out, axis=1, keepdims=True) + 1e-12)
 
 
-class _Reader:
-    def __init__(self, path: Path) -> None:
-        self.path = path
-        try:
-            self.gltf = pygltflib.GLTF2().load(str(path))
-        except Exception as exc:  # pygltflib raises whatever its parsers raise
-            raise AvatarError(f"{path}: not a readable glTF 2.0 file ({type(exc).__name__}: {exc})") from None
-        if self.gltf is None or not self.gltf.nodes:
-            raise AvatarError(f"{path}: not a readable glTF 2.0 file (no nodes)")
-        self.blob = self.gltf.binary_blob()
+class _Builder:
+    """Turns a document and its face into our meshes, in the head frame."""
 
-    def accessor(self, index: int) -> np.ndarray:
-        g = self.gltf
-        try:
-            acc = g.accessors[index]
-            view = g.bufferViews[acc.bufferView]
-        except (IndexError, TypeError):
-            raise AvatarError(f"{self.path}: accessor {index} is missing or has no data") from None
-        if self.blob is None:
-            raise AvatarError(f"{self.path}: external buffers are not supported; use a .glb")
-        width = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4}.get(acc.type)
-        dtype = {5126: np.float32, 5125: np.uint32, 5123: np.uint16, 5121: np.uint8}.get(acc.componentType)
-        if width is None or dtype is None:
-            raise AvatarError(f"{self.path}: accessor {index} has an unsupported type")
-        start = (view.byteOffset or 0) + (acc.byteOffset or 0)
-        itemsize = np.dtype(dtype).itemsize * width
-        stride = view.byteStride or itemsize
-        end = start + stride * (acc.count - 1) + itemsize
-        if end > len(self.blob) or acc.count <= 0:
-            raise AvatarError(f"{self.path}: accessor {index} runs past the end of the buffer")
-        raw = np.frombuffer(self.blob, np.uint8, end - start, start)
-        rows = np.lib.stride_tricks.as_strided(raw, (acc.count, itemsize), (stride, 1))
-        out = np.ascontiguousarray(rows).view(dtype).reshape(acc.count, width)
-        if acc.normalized and dtype != np.float32:
-            out = out / np.iinfo(dtype).max
-        return out.astype(np.float64 if dtype == np.float32 else np.int64)
+    def __init__(self, d: GltfDocument, face: FaceSpec, to_head: np.ndarray, slots: int) -> None:
+        self.d, self.face, self.to_head, self.slots = d, face, to_head, slots
+        self.world = d.world_matrices()
+        self.eye_sets = [d.descendants(n) if n is not None else set() for n in face.eye_nodes]
+        # a per-eye blink wins over the both-eye one for that eye
+        self.lid_slots = {s for s in (0, 1) if any(b.slot == s for b in face.binds)}
+        self.textures = _TextureSampler(d)
 
-    def world_matrices(self) -> dict[int, np.ndarray]:
-        g = self.gltf
-        roots = g.scenes[g.scene or 0].nodes if g.scenes else list(range(len(g.nodes)))
-        out: dict[int, np.ndarray] = {}
-        stack = [(i, np.eye(4)) for i in roots]
-        while stack:
-            i, parent = stack.pop()
-            if i in out:
-                continue
-            out[i] = parent @ _node_matrix(g.nodes[i])
-            stack += [(c, out[i]) for c in (g.nodes[i].children or [])]
-        return out
+    def vertex_matrices(self, node: int, prim: dict, count: int) -> tuple[np.ndarray, np.ndarray]:
+        """(n, 4, 4) rest-pose matrices mesh -> head frame (skinned: blended joint matrices), and
+        (n, 2) how much each vertex follows the left / right eye joint."""
+        n = self.d.nodes[node]
+        eyes = np.zeros((count, 2))
+        if n.get("skin") is None:
+            for side in (0, 1):
+                eyes[:, side] = float(node in self.eye_sets[side])
+            return np.broadcast_to(self.to_head @ self.world[node], (count, 4, 4)), eyes
+        skin = self.d.item("skins", n["skin"], f"node {node}")
+        what = f"skin {n['skin']}"
+        joints = skin.get("joints", [])
+        if not joints:
+            raise DocumentError(f"{what} has no joints")
+        for j in joints:
+            if j not in self.world:
+                raise DocumentError(f"{what} joint {j} is not in the scene")
+        if skin.get("inverseBindMatrices") is not None:
+            ibm = self.d.accessor(skin["inverseBindMatrices"], what).reshape(-1, 4, 4).transpose(0, 2, 1)
+            if len(ibm) < len(joints):
+                raise DocumentError(f"{what} has fewer inverse bind matrices than joints")
+        else:
+            ibm = np.broadcast_to(np.eye(4), (len(joints), 4, 4))
+        mats = np.stack([self.to_head @ self.world[j] @ ibm[k] for k, j in enumerate(joints)])
+        a = prim["attributes"]
+        if a.get("JOINTS_0") is None or a.get("WEIGHTS_0") is None:
+            raise DocumentError(f"node {node} is skinned but a primitive has no JOINTS_0/WEIGHTS_0")
+        jidx = self.d.accessor(a["JOINTS_0"], what).astype(np.int64)
+        w = self.d.accessor(a["WEIGHTS_0"], what).astype(np.float64)
+        if len(jidx) != count or len(w) != count or jidx.max() >= len(joints) or jidx.min() < 0:
+            raise DocumentError(f"node {node}: JOINTS_0 names a joint past the {len(joints)} of {what}")
+        w = w / np.maximum(w.sum(axis=1, keepdims=True), 1e-12)
+        for side in (0, 1):
+            member = np.array([j in self.eye_sets[side] for j in joints])
+            eyes[:, side] = (w * member[jidx]).sum(axis=1)
+        return np.einsum("nk,nkij->nij", w, mats[jidx]), eyes
 
-    def find_node(self, names: tuple[str, ...]) -> int | None:
-        for wanted in names:
-            for i, n in enumerate(self.gltf.nodes):
-                if n.name == wanted:
-                    return i
-        return None
-
-    def descendants(self, index: int) -> list[int]:
-        out, stack = [], [index]
-        while stack:
-            i = stack.pop()
-            out.append(i)
-            stack += self.gltf.nodes[i].children or []
-        return out
-
-    def mesh_of_node(self, node: int, matrix: np.ndarray) -> list[tuple[Mesh, list[str]]]:
-        g = self.gltf
-        mesh = g.meshes[g.nodes[node].mesh]
-        names = list((mesh.extras or {}).get("targetNames", []))
+    def part(self, node: int) -> list[Mesh]:
+        d = self.d
+        mesh_index = d.nodes[node]["mesh"]
+        mesh = d.item("meshes", mesh_index, f"node {node}")
+        binds = [b for b in self.face.binds if b.node == node]
         out = []
-        for prim in mesh.primitives:
-            if prim.mode not in (None, 4):
+        for k, prim in enumerate(mesh.get("primitives", [])):
+            if prim.get("mode", 4) != 4:
                 continue  # triangles only
-            a = prim.attributes
-            if a.POSITION is None:
-                raise AvatarError(f"{self.path}: mesh {mesh.name!r} has a primitive without POSITION")
-            pos = self.accessor(a.POSITION)
-            nrm = self.accessor(a.NORMAL) if a.NORMAL is not None else pos / (np.linalg.norm(pos, axis=1, keepdims=True) + 1e-12)
-            if a.COLOR_0 is not None:
-                color = self.accessor(a.COLOR_0)[:, :3]
-            else:
-                color = np.array([0.8, 0.8, 0.8])
-                if prim.material is not None and g.materials[prim.material].pbrMetallicRoughness:
-                    factor = g.materials[prim.material].pbrMetallicRoughness.baseColorFactor
-                    color = np.asarray(factor[:3]) if factor else color
-            idx = self.accessor(prim.indices).reshape(-1) if prim.indices is not None else np.arange(len(pos))
-            if idx.size % 3 or idx.max() >= len(pos):
-                raise AvatarError(f"{self.path}: mesh {mesh.name!r} has bad triangle indices")
-            targets = [self.accessor(t["POSITION"]) if t.get("POSITION") is not None else np.zeros_like(pos)
-                       for t in (prim.targets or [])]
-            ntargets = [self.accessor(t["NORMAL"]) if t.get("NORMAL") is not None else np.zeros_like(pos)
-                        for t in (prim.targets or [])]
-            out.append((_with_targets(pos, nrm, color, idx, targets, ntargets, names, matrix), names))
+            what = f"mesh {mesh_index} primitive {k}"
+            a = prim.get("attributes", {})
+            if a.get("POSITION") is None:
+                raise DocumentError(f"{what} has no POSITION")
+            pos = d.accessor(a["POSITION"], what)
+            idx = d.accessor(prim["indices"], what).reshape(-1) if prim.get("indices") is not None else np.arange(len(pos))
+            if idx.size % 3 or idx.size == 0 or idx.max() >= len(pos) or idx.min() < 0:
+                raise DocumentError(f"{what} has triangle indices past its {len(pos)} vertices")
+            nrm = d.accessor(a["NORMAL"], what) if a.get("NORMAL") is not None else _face_normals(pos, idx)
+            color = self.textures.colors(prim, a, len(pos), what)
+            m, eyes = self.vertex_matrices(node, prim, len(pos))
+            lin = m[:, :3, :3]
+            rest = np.einsum("nij,nj->ni", lin, pos) + m[:, :3, 3]
+            rest_n = np.einsum("nij,nj->ni", lin, nrm)
+            deltas = np.zeros((self.slots, len(pos), 3))
+            ndeltas = np.zeros((self.slots, len(pos), 3))
+            targets = prim.get("targets", [])
+            for b in binds:
+                if b.target >= len(targets):
+                    continue
+                t = targets[b.target]
+                dp = np.einsum("nij,nj->ni", lin, d.accessor(t["POSITION"], what)) * b.weight \
+                    if t.get("POSITION") is not None else np.zeros_like(rest)
+                dn = np.einsum("nij,nj->ni", lin, d.accessor(t["NORMAL"], what)) * b.weight \
+                    if t.get("NORMAL") is not None else np.zeros_like(rest)
+                if b.slot >= self.slots:
+                    continue
+                if b.slot in (0, 1, BOTH):
+                    sides = [b.slot] if b.slot != BOTH else [s for s in (0, 1) if s not in self.lid_slots]
+                    for s in sides:
+                        mask = np.ones(len(pos)) if b.slot != BOTH else (
+                            (rest[:, 0] >= 0) if s == 0 else (rest[:, 0] < 0)).astype(float)
+                        # the lid keyframes: closed I = rest + T, open = I + W with W = -T
+                        deltas[s] -= dp * mask[:, None]
+                        ndeltas[s] -= dn * mask[:, None]
+                else:
+                    deltas[b.slot] += dp
+                    ndeltas[b.slot] += dn
+            closed = rest - deltas[:LID_SLOTS].sum(axis=0)
+            nclosed = rest_n - ndeltas[:LID_SLOTS].sum(axis=0)
+            nclosed /= np.linalg.norm(nclosed, axis=1, keepdims=True) + 1e-12
+            out.append(Mesh.build(closed, nclosed, color, idx.reshape(-1, 3), deltas, ndeltas, eye_weights=eyes))
         return out
 
 
-def _with_targets(pos: np.ndarray, nrm: np.ndarray, color: np.ndarray, idx: np.ndarray,
-                  targets: list[np.ndarray], ntargets: list[np.ndarray], names: list[str],
-                  matrix: np.ndarray) -> Mesh:
-    """Our Mesh (closed keyframe + open deltas per slot) from a rest pose and blink targets."""
-    deltas = np.zeros((MORPH_SLOTS, *pos.shape))
-    ndeltas = np.zeros((MORPH_SLOTS, *pos.shape))
-    for slot, aliases in enumerate(BLINK_NAMES):
-        for k, name in enumerate(names):
-            if name in aliases and k < len(targets):
-                deltas[slot] = -targets[k]
-                ndeltas[slot] = -ntargets[k]
-    closed = pos - deltas.sum(axis=0)
-    nclosed = nrm - ndeltas.sum(axis=0)
-    return Mesh.build(closed, nclosed, color, idx.reshape(-1, 3), deltas, ndeltas).transformed(matrix)
+class _TextureSampler:
+    """Vertex colours: COLOR_0 × baseColorFactor × the base-colour texture sampled at the vertex."""
+
+    def __init__(self, d: GltfDocument) -> None:
+        self.d = d
+        self._images: dict[int, np.ndarray | None] = {}
+
+    def image(self, texture: int, what: str) -> np.ndarray | None:
+        tex = self.d.item("textures", texture, what)
+        source = tex.get("source")
+        if source is None:
+            return None
+        if source not in self._images:
+            raw = np.frombuffer(self.d.image_bytes(source, f"texture {texture}"), np.uint8)
+            img = cv2.imdecode(raw, cv2.IMREAD_UNCHANGED) if raw.size else None
+            if img is not None:
+                img = cv2.cvtColor(img, cv2.COLOR_BGRA2RGB if img.ndim == 3 and img.shape[2] == 4 else
+                                   cv2.COLOR_BGR2RGB if img.ndim == 3 else cv2.COLOR_GRAY2RGB)
+                img = (img.astype(np.float64) / np.iinfo(img.dtype).max) ** 2.2  # sRGB -> linear, roughly
+            self._images[source] = img
+        return self._images[source]
+
+    def colors(self, prim: dict, a: dict, count: int, what: str) -> np.ndarray:
+        color = np.ones((count, 3))
+        if a.get("COLOR_0") is not None:
+            color = self.d.accessor(a["COLOR_0"], what)[:, :3].copy()
+        if prim.get("material") is None:
+            return color * 0.8
+        mat = self.d.item("materials", prim["material"], what)
+        pbr = mat.get("pbrMetallicRoughness", {})
+        color *= np.asarray(pbr.get("baseColorFactor", [1, 1, 1, 1])[:3])
+        tex = pbr.get("baseColorTexture")
+        if tex is not None and a.get(f"TEXCOORD_{tex.get('texCoord', 0)}") is not None:
+            img = self.image(tex.get("index"), f"material {prim['material']}")
+            if img is not None:
+                uv = self.d.accessor(a[f"TEXCOORD_{tex.get('texCoord', 0)}"], what)
+                h, w = img.shape[:2]
+                x = np.clip(np.mod(uv[:, 0], 1.0) * w, 0, w - 1).astype(int)
+                y = np.clip(np.mod(uv[:, 1], 1.0) * h, 0, h - 1).astype(int)
+                color *= img[y, x]
+        return color
+
+
+def _read(p: Path) -> tuple[GltfDocument, FaceSpec]:
+    try:
+        d = GltfDocument(p)
+        return d, read_face(d.doc)
+    except (DocumentError, FaceError) as exc:
+        raise AvatarError(f"{p}: {exc}") from None
+    except OSError as exc:
+        raise AvatarError(f"{p}: cannot read ({exc.strerror or exc})") from None
+
+
+def _procedural_eye_nodes(d: GltfDocument, eye_sets: list[set[int]]) -> bool:
+    names = [m.get("name") for m in d.doc.get("materials", [])]
+    for i in set().union(*eye_sets):
+        mesh = d.nodes[i].get("mesh")
+        if mesh is not None:
+            for prim in d.meshes[mesh].get("primitives", []):
+                if prim.get("material") is not None and prim["material"] < len(names) and names[prim["material"]] == EYE_MATERIAL:
+                    return True
+    return False
+
+
+def _missing_eyes(face: FaceSpec) -> str:
+    if face.source == "VRM 1.0":
+        where = "VRMC_vrm humanoid {} bone"
+    elif face.source == "VRM 0.x":
+        where = "VRM humanoid {} bone"
+    else:
+        where = "{} node (one of " + ", ".join(LEFT_EYE_NAMES[:4]) + ", ...)"
+    return "; ".join(where.format(side) for side, n in zip(("leftEye", "rightEye"), face.eye_nodes, strict=True)
+                     if n is None)
+
+
+def _blink_names(face: FaceSpec, side: int) -> str:
+    return {"VRM 1.0": ("expression blinkLeft or blink", "expression blinkRight or blink"),
+            "VRM 0.x": ("blend shape group blink_l or blink", "blend shape group blink_r or blink")}.get(
+        face.source, (f"morph target {BLINK_NAMES[0][0]} or {BLINK_NAMES[0][1]}",
+                      f"morph target {BLINK_NAMES[1][0]} or {BLINK_NAMES[1][1]}"))[side]
+
+
+def _found_targets(d: GltfDocument) -> str:
+    names = sorted({str(n) for m in d.meshes for n in (m.get("extras") or {}).get("targetNames", [])})
+    return f" (morph targets found: {', '.join(names) or 'none named'})"
 
 
 def load_avatar(path: str | Path) -> AvatarModel:
-    """A bring-your-own avatar: its meshes in our head frame (origin at the eye midpoint)."""
+    """A bring-your-own avatar (glb, vrm or gltf, by content): its meshes in our head frame
+    (origin at the eye midpoint, facing +z). Raises AvatarError naming what is missing."""
     p = Path(path)
-    if not p.exists():
+    if not p.is_file():
         raise AvatarError(f"{p}: no such avatar file")
-    r = _Reader(p)
-    eye_nodes = [r.find_node(LEFT_EYE_NAMES), r.find_node(RIGHT_EYE_NAMES)]
-    missing = [f"{side} eye node (one of {', '.join(names)})"
-               for side, names, node in (("left", LEFT_EYE_NAMES, eye_nodes[0]), ("right", RIGHT_EYE_NAMES, eye_nodes[1]))
-               if node is None]
-    all_targets = sorted({n for m in (r.gltf.meshes or []) for n in (m.extras or {}).get("targetNames", [])})
-    for side, aliases in zip(("left", "right"), BLINK_NAMES, strict=True):
-        if not set(aliases) & set(all_targets):
-            missing.append(f"{side} blink morph target (one of {', '.join(aliases[:3])}, ...)")
-    if missing:
-        found = ", ".join(all_targets) or "none"
-        raise AvatarError(f"{p}: missing {'; '.join(missing)} (morph targets found: {found})")
-    world = r.world_matrices()
-    if eye_nodes[0] not in world or eye_nodes[1] not in world:
+    d, face = _read(p)
+    if None in face.eye_nodes:
+        raise AvatarError(f"{p}: no eyes: missing the {_missing_eyes(face)}")
+    try:
+        world = d.world_matrices()
+    except DocumentError as exc:
+        raise AvatarError(f"{p}: {exc}") from None
+    eye_nodes = [int(n) for n in face.eye_nodes]  # type: ignore[arg-type]
+    if any(n not in world for n in eye_nodes):
         raise AvatarError(f"{p}: the eye nodes are not in the scene")
-    centres_world = np.array([world[n][:3, 3] for n in eye_nodes])  # type: ignore[index]
-    origin = centres_world.mean(axis=0)
-    to_head = np.eye(4)
-    to_head[:3, 3] = -origin
-    eye_parts: set[int] = set()
-    eyeballs = []
-    for n in eye_nodes:
-        parts = [i for i in r.descendants(n) if r.gltf.nodes[i].mesh is not None]  # type: ignore[arg-type]
-        if not parts:
-            raise AvatarError(f"{p}: eye node {r.gltf.nodes[n].name!r} has no eyeball mesh")  # type: ignore[index]
-        eye_parts |= set(parts)
-        centre = world[n][:3, 3]  # type: ignore[index]
-        local = np.eye(4)
-        local[:3, 3] = -centre
-        eyeballs.append(merge([m for i in parts for m, _ in r.mesh_of_node(i, local @ world[i])]))
-    head_parts = [m for i in sorted(world) if r.gltf.nodes[i].mesh is not None and i not in eye_parts
-                  for m, _ in r.mesh_of_node(i, to_head @ world[i])]
-    if not head_parts:
-        raise AvatarError(f"{p}: no head mesh besides the eyes")
-    head = merge(head_parts)
-    radius = float(np.median(np.linalg.norm(eyeballs[0].positions, axis=1)))
-    half_ipd = float(np.linalg.norm(centres_world[0] - centres_world[1]) / 2)
-    eye = EyeSpec(radius=radius, half_ipd=half_ipd)
-    for mat in r.gltf.materials or []:
-        if mat.name == EYE_MATERIAL and mat.extras:
-            eye = EyeSpec(radius=radius, half_ipd=half_ipd,
-                          iris_angle_deg=float(mat.extras.get("iris_angle_deg", eye.iris_angle_deg)),
-                          pupil_angle_deg=float(mat.extras.get("pupil_angle_deg", eye.pupil_angle_deg)))
+    centres_world = np.array([world[n][:3, 3] for n in eye_nodes])
+    facing = np.diag([face.facing, 1.0, face.facing, 1.0])  # VRM 0.x faces -z: turn it about y
+    to_head = facing.copy()
+    to_head[:3, 3] = -(facing[:3, :3] @ centres_world.mean(axis=0))
+    centres = centres_world @ facing[:3, :3].T + to_head[:3, 3]
+    eye_sets = [d.descendants(n) for n in eye_nodes]
+    procedural = _procedural_eye_nodes(d, eye_sets)
+    slots = ALL_SLOTS if face.look_at.kind == "expression" and not procedural else LID_SLOTS
+    try:
+        b = _Builder(d, face, to_head, slots)
+        if procedural:
+            return _with_procedural_eyes(p, b, eye_nodes, centres)
+        parts = [m for i in sorted(b.world) if d.nodes[i].get("mesh") is not None for m in b.part(i)]
+    except DocumentError as exc:
+        raise AvatarError(f"{p}: {exc}") from None
+    if not parts:
+        raise AvatarError(f"{p}: no triangle meshes in the scene")
+    head = merge(parts)
+    for side in (0, 1):
+        if not head.has_morph(side):
+            raise AvatarError(f"{p}: no blink for the {('left', 'right')[side]} eye: "
+                              f"{_blink_names(face, side)} moves no vertex{_found_targets(d)}")
+    assert head.eye_weights is not None
+    radius = EyeSpec().radius
+    if face.look_at.kind == "bone":
+        for side, name in ((0, "leftEye"), (1, "rightEye")):
+            if not np.any(head.eye_weights[:, side] > 0):
+                raise AvatarError(f"{p}: the {name} bone moves no geometry (no vertex is skinned to it "
+                                  "and no mesh hangs under it), and the lookAt type is bone")
+        near = [np.linalg.norm(head.positions[head.eye_weights[:, s] > 0.5] - centres[s], axis=1) for s in (0, 1)]
+        radius = float(np.median(np.concatenate(near))) if sum(len(n) for n in near) else radius
+    elif not np.any(head.deltas[LID_SLOTS:]):
+        raise AvatarError(f"{p}: the lookAt type is expression, but no lookUp/lookDown/lookLeft/lookRight "
+                          "expression moves a vertex")
+    half_ipd = float(np.linalg.norm(centres[0] - centres[1]) / 2)
+    _check_size(p, radius, half_ipd)
+    empty = Mesh.build(np.zeros((0, 3)), np.zeros((0, 3)), (1, 1, 1), np.zeros((0, 3)))
+    return AvatarModel(head=head, eyeball_left=empty, eyeball_right=empty, eye_centres=centres,
+                       eye=EyeSpec(radius=radius, half_ipd=half_ipd), name=p.stem, look_at=face.look_at,
+                       source=face.source, facing=face.facing, notes=face.notes)
+
+
+def _check_size(p: Path, radius: float, half_ipd: float) -> None:
     if not (0.003 < radius < 0.05 and 0.01 < half_ipd < 0.1) or not math.isfinite(radius):
         raise AvatarError(f"{p}: eyes of radius {radius:.4f} m, {2 * half_ipd:.4f} m apart are not human-sized "
                           "(the avatar must be in metres)")
+
+
+def _with_procedural_eyes(p: Path, b: _Builder, eye_nodes: list[int], centres: np.ndarray) -> AvatarModel:
+    """Our own convention (the default avatar): an eyeball mesh under each eye node, shaded
+    procedurally, turned as a whole; everything else is the head."""
+    d = b.d
+    eye_parts = set().union(*b.eye_sets)
+    eyeballs = []
+    for side, n in enumerate(eye_nodes):
+        nodes = [i for i in sorted(b.eye_sets[side]) if d.nodes[i].get("mesh") is not None]
+        local = np.eye(4)
+        local[:3, 3] = -centres[side]
+        meshes = [m.transformed(local) for i in nodes for m in b.part(i)]
+        eyeballs.append(merge([Mesh.build(m.positions, m.normals, m.colors, m.indices) for m in meshes]))
+    head_parts = [m for i in sorted(b.world) if d.nodes[i].get("mesh") is not None and i not in eye_parts
+                  for m in b.part(i)]
+    if not head_parts:
+        raise AvatarError(f"{p}: no head mesh besides the eyes")
+    head = merge(head_parts)
+    head = Mesh.build(head.positions, head.normals, head.colors, head.indices, head.deltas, head.normal_deltas)
+    for side in (0, 1):
+        if not head.has_morph(side):
+            raise AvatarError(f"{p}: no blink for the {('left', 'right')[side]} eye: "
+                              f"{_blink_names(b.face, side)} moves no vertex{_found_targets(d)}")
+    radius = float(np.median(np.linalg.norm(eyeballs[0].positions, axis=1)))
+    half_ipd = float(np.linalg.norm(centres[0] - centres[1]) / 2)
+    eye = EyeSpec(radius=radius, half_ipd=half_ipd)
+    for mat in d.doc.get("materials", []):
+        if mat.get("name") == EYE_MATERIAL and mat.get("extras"):
+            eye = EyeSpec(radius=radius, half_ipd=half_ipd,
+                          iris_angle_deg=float(mat["extras"].get("iris_angle_deg", eye.iris_angle_deg)),
+                          pupil_angle_deg=float(mat["extras"].get("pupil_angle_deg", eye.pupil_angle_deg)))
+    _check_size(p, radius, half_ipd)
     return AvatarModel(head=head, eyeball_left=eyeballs[0], eyeball_right=eyeballs[1],
-                       eye_centres=centres_world - origin, eye=eye, name=p.stem)
+                       eye_centres=centres, eye=eye, name=p.stem, source=b.face.source)
 
 
 # ---------------------------------------------------------------- the shipped default

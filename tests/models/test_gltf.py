@@ -70,10 +70,10 @@ def test_arkit_style_names_are_understood(tmp_path):
 
 
 def test_missing_parts_are_named(tmp_path):
-    with pytest.raises(AvatarError, match="right blink morph target.*Blink_R") as err:
+    with pytest.raises(AvatarError, match="no blink for the right eye.*Blink_R") as err:
         load_avatar(renamed(tmp_path, drop_target=1))
     assert "found: Blink_L" in str(err.value)
-    with pytest.raises(AvatarError, match="left eye node"):
+    with pytest.raises(AvatarError, match="no eyes: missing the leftEye node"):
         load_avatar(renamed(tmp_path, eyes={"LeftEye": "Something"}))
 
 
@@ -92,4 +92,4 @@ def test_receive_refuses_a_bad_avatar_in_one_line(tmp_path):
                           "--avatar", str(path), "--duration", "1", "--video", str(tmp_path / "x.mp4")],
                          capture_output=True, text=True, timeout=60)
     assert run.returncode == 2 and "Traceback" not in run.stderr
-    assert "left blink morph target" in run.stderr
+    assert "no blink for the left eye" in run.stderr
