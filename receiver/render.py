@@ -19,7 +19,8 @@ import numpy as np
 
 from gazelink.models.avatar import EyeSpec
 from gazelink.models.geometry import Mesh
-from gazelink.receiver.scene import MATERIAL_EYE, MATERIAL_LIT, DrawItem
+from gazelink.models.vrm import GAZE_SLOTS, LID_SLOTS
+from gazelink.receiver.scene import MATERIAL_EYE, MATERIAL_LIT, MATERIAL_RIG, DrawItem
 from gazelink.receiver.stereo import View
 
 _VERTEX_COMMON = """
@@ -68,6 +69,36 @@ in vec3 v_rgb;
 out vec4 f_color;
 void main() { f_color = vec4(v_rgb, 1.0); }
 """
+
+#: A brought avatar (VRM, glTF): the lids as above, its gaze morphs (read per vertex from a
+#: float texture, one band of rows per slot), and the eye joints skinned on the GPU: each vertex
+#: follows the left / right eye joint by its weight, the rest of the head stays at rest.
+RIG_VERTEX_SHADER = _VERTEX_COMMON + """
+uniform mat4 u_joints[2];
+uniform float u_gaze[GAZE_SLOTS];
+uniform sampler2D u_gaze_deltas;
+uniform int u_gaze_rows;  // texture rows per slot (0: no gaze morphs)
+in vec2 in_eyew;
+out vec3 v_rgb;
+void main() {
+    vec3 p = in_pos + u_morph.x * in_delta0 + u_morph.y * in_delta1;
+    vec3 n = in_normal + u_morph.x * in_ndelta0 + u_morph.y * in_ndelta1;
+    for (int k = 0; k < GAZE_SLOTS && u_gaze_rows > 0; k++) {
+        if (u_gaze[k] != 0.0) {
+            ivec2 at = ivec2(gl_VertexID % MORPH_TEXTURE_WIDTH, k * u_gaze_rows + gl_VertexID / MORPH_TEXTURE_WIDTH);
+            p += u_gaze[k] * texelFetch(u_gaze_deltas, at, 0).xyz;
+        }
+    }
+    float rest = 1.0 - in_eyew.x - in_eyew.y;
+    vec4 skinned = rest * vec4(p, 1.0) + in_eyew.x * (u_joints[0] * vec4(p, 1.0))
+                 + in_eyew.y * (u_joints[1] * vec4(p, 1.0));
+    vec3 sn = rest * n + in_eyew.x * (mat3(u_joints[0]) * n) + in_eyew.y * (mat3(u_joints[1]) * n);
+    vec3 world = (u_model * skinned).xyz;
+    v_rgb = clamp(shade(in_color, normalize(mat3(u_model) * sn), world, 0.06, 12.0), 0.0, 1.0);
+    gl_Position = u_mvp * skinned;
+}
+""".replace("MORPH_TEXTURE_WIDTH", "1024").replace("GAZE_SLOTS", str(GAZE_SLOTS))
+MORPH_TEXTURE_WIDTH = 1024
 
 EYE_VERTEX_SHADER = """
 #version 330
@@ -153,6 +184,26 @@ def _pack(mesh: Mesh) -> np.ndarray:
                       mesh.deltas[1], mesh.normal_deltas[1]]).astype("f4")
 
 
+def _is_rig(mesh: Mesh) -> bool:
+    return mesh.eye_weights is not None or len(mesh.deltas) > LID_SLOTS
+
+
+def _pack_rig(mesh: Mesh) -> np.ndarray:
+    eyes = mesh.eye_weights if mesh.eye_weights is not None else np.zeros((len(mesh.positions), 2))
+    return np.hstack([_pack(mesh), eyes]).astype("f4")
+
+
+def _gaze_texture_rows(mesh: Mesh) -> tuple[np.ndarray, int]:
+    """The gaze slots' position deltas as one float RGB image: slot k fills rows
+    [k·rows, (k+1)·rows), vertex i at (i mod W, k·rows + i div W)."""
+    n = len(mesh.positions)
+    rows = -(-n // MORPH_TEXTURE_WIDTH)
+    out = np.zeros((GAZE_SLOTS, rows * MORPH_TEXTURE_WIDTH, 3), "f4")
+    extra = mesh.deltas[LID_SLOTS:LID_SLOTS + GAZE_SLOTS]
+    out[:len(extra), :n] = extra
+    return out.reshape(GAZE_SLOTS * rows, MORPH_TEXTURE_WIDTH, 3), rows if len(extra) and np.any(extra) else 0
+
+
 F = TypeVar("F", bound=Callable[..., Any])
 
 
@@ -192,7 +243,12 @@ class Renderer:
         self._eye["u_pupil_angle"].value = math.radians(eye.pupil_angle_deg)
         self._eye["u_iris_color"].value = iris_color
         self._vaos: dict[tuple[str, int], moderngl.VertexArray] = {}
+        self._rig: moderngl.Program | None = None
+        self._gaze_textures: dict[str, tuple[moderngl.Texture, int]] = {}
         for name, mesh in meshes.items():
+            if _is_rig(mesh):
+                self._add_rig(name, mesh)
+                continue
             vbo = self.ctx.buffer(_pack(mesh).tobytes())
             ibo = self.ctx.buffer(mesh.indices.astype("u4").tobytes())
             self._vaos[(name, MATERIAL_LIT)] = self.ctx.vertex_array(
@@ -209,6 +265,20 @@ class Renderer:
         self._background: moderngl.Framebuffer | None = None
         self._background_key: object = None
         self._prepared = False  # the target holds the background, ready for the avatars
+
+    def _add_rig(self, name: str, mesh: Mesh) -> None:
+        if self._rig is None:
+            self._rig = self.ctx.program(vertex_shader=RIG_VERTEX_SHADER, fragment_shader=LIT_FRAGMENT_SHADER)
+        vbo = self.ctx.buffer(_pack_rig(mesh).tobytes())
+        ibo = self.ctx.buffer(mesh.indices.astype("u4").tobytes())
+        self._vaos[(name, MATERIAL_RIG)] = self.ctx.vertex_array(
+            self._rig, [(vbo, "3f 3f 3f 3f 3f 3f 3f 2f", "in_pos", "in_normal", "in_color", "in_delta0",
+                         "in_ndelta0", "in_delta1", "in_ndelta1", "in_eyew")],
+            index_buffer=ibo, index_element_size=4)
+        image, rows = _gaze_texture_rows(mesh)
+        texture = self.ctx.texture((image.shape[1], image.shape[0]), 3, image.tobytes(), dtype="f4")
+        texture.filter = (moderngl.NEAREST, moderngl.NEAREST)
+        self._gaze_textures[name] = (texture, rows)
 
     def _new_framebuffer(self, samples: int) -> moderngl.Framebuffer:
         size = (self.width, self.height)
@@ -232,9 +302,10 @@ class Renderer:
         self.ctx.enable(moderngl.DEPTH_TEST)
         eye = tuple(np.asarray(eye_room, np.float64))
         light = tuple(np.asarray(eye_room, np.float64) + np.array([0.35, 0.9, 0.0]))
-        for prog in (self._lit, self._eye):
-            prog["u_eye"].value = eye
-            prog["u_light"].value = light
+        for prog in (self._lit, self._eye, self._rig):
+            if prog is not None:
+                prog["u_eye"].value = eye
+                prog["u_light"].value = light
         vp = proj @ view
         self._prepared = False
         for item in items:
@@ -244,13 +315,28 @@ class Renderer:
                 self.ctx.disable(moderngl.CULL_FACE)
             else:
                 self.ctx.enable(moderngl.CULL_FACE)
-            prog = self._eye if item.material == MATERIAL_EYE else self._lit
+            prog = {MATERIAL_EYE: self._eye, MATERIAL_RIG: self._rig}.get(item.material, self._lit)
+            assert prog is not None
             prog["u_mvp"].write((vp @ item.model).T.astype("f4").tobytes())
             prog["u_model"].write(item.model.T.astype("f4").tobytes())
             if item.material != MATERIAL_EYE:
                 prog["u_morph"].value = (float(item.morph[0]), float(item.morph[1]))
+            if item.material == MATERIAL_RIG:
+                self._rig_uniforms(prog, item)
             self._vaos[(item.mesh, item.material)].render(moderngl.TRIANGLES)
         fbo.color_mask = (True, True, True, True)
+
+    def _rig_uniforms(self, prog: moderngl.Program, item: DrawItem) -> None:
+        joints = item.joints or (np.eye(4), np.eye(4))
+        prog["u_joints"].write(np.stack([j.T for j in joints]).astype("f4").tobytes())
+        texture, rows = self._gaze_textures[item.mesh]
+        gaze = np.zeros(GAZE_SLOTS, "f4")
+        gaze[:len(item.morph) - 2] = item.morph[2:2 + GAZE_SLOTS]
+        if "u_gaze" in prog:
+            prog["u_gaze"].write(gaze.tobytes())
+            prog["u_gaze_rows"].value = rows
+            texture.use(0)
+            prog["u_gaze_deltas"].value = 0
 
     @_own_context
     def render_views(self, items: Sequence[DrawItem], views: Sequence[View]) -> None:

@@ -9,33 +9,47 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import math
+
 import numpy as np
 
 from gazelink.models.avatar import AvatarModel
 from gazelink.models.geometry import Mesh
 from gazelink.models.room import build_room
+from gazelink.models.vrm import GAZE_SLOTS, LookAt, gaze_slot
 from gazelink.protocol.layout import SessionLayout
 from gazelink.receiver import animation
 from gazelink.receiver.animation import AvatarState
 
 MATERIAL_LIT = 0
 MATERIAL_EYE = 1
+MATERIAL_RIG = 2  # a brought avatar: lids and gaze morphs, eye joints
 
 
 @dataclass(frozen=True)
 class DrawItem:
     mesh: str
     model: np.ndarray  # 4x4, mesh -> room
-    morph: tuple[float, float] = (0.0, 0.0)  # weights of morph slots 0 and 1 (left, right lid)
+    #: weights of the morph slots: 0 and 1 the left and right lid; then the gaze slots (rig only)
+    morph: tuple[float, ...] = (0.0, 0.0)
     material: int = MATERIAL_LIT
     static: bool = False  # never changes while the viewpoint stays (a renderer may cache it)
+    #: rig only: the left and right eye joint, 4x4 in the mesh's (head) frame
+    joints: tuple[np.ndarray, ...] = ()
 
 
 def scene_meshes(layout: SessionLayout, model: AvatarModel) -> dict[str, Mesh]:
     """Every mesh a frame may draw, by the names DrawItems use."""
     room = layout.room
-    return {"room": build_room(room.width, room.depth, room.height, room.table_height),
-            "head": model.head, "eyeball_left": model.eyeball_left, "eyeball_right": model.eyeball_right}
+    return {"room": build_room(room.width, room.depth, room.height, room.table_height), **scene_meshes_avatar(model)}
+
+
+def scene_meshes_avatar(model: AvatarModel) -> dict[str, Mesh]:
+    """The avatar's meshes alone (no room), by the names its DrawItems use."""
+    meshes = {"head": model.head}
+    if model.look_at is None:
+        meshes |= {"eyeball_left": model.eyeball_left, "eyeball_right": model.eyeball_right}
+    return meshes
 
 
 def rigid(rotation: np.ndarray, translation: np.ndarray) -> np.ndarray:
@@ -71,9 +85,75 @@ def eye_models(state: AvatarState, model: AvatarModel) -> list[np.ndarray]:
     return [rigid(look_rotation(d, up), c) for d, c in zip(dirs, eye_centres_room(state, model), strict=True)]
 
 
+def _yaw_pitch(d: np.ndarray) -> tuple[float, float]:
+    return math.degrees(math.atan2(d[0], d[2])), math.degrees(math.atan2(d[1], math.hypot(d[0], d[2])))
+
+
+def _turn(eye: int, yaw: float, pitch: float, look: LookAt) -> tuple[float, float]:
+    """A bone eye's turn: the true angle, so the line of sight stays exact, but no further than
+    the file's range maps let that eye turn (their outputs, in degrees). Yaw > 0 is toward the
+    avatar's left: outward for the left eye."""
+    outer, inner = look.horizontal_outer.output, look.horizontal_inner.output
+    left_limit, right_limit = (outer, inner) if eye == 0 else (inner, outer)
+    return (max(-right_limit, min(left_limit, yaw)),
+            max(-look.vertical_down.output, min(look.vertical_up.output, pitch)))
+
+
+def _direction(yaw_deg: float, pitch_deg: float) -> np.ndarray:
+    y, p = math.radians(yaw_deg), math.radians(pitch_deg)
+    return np.array([math.cos(p) * math.sin(y), math.sin(p), math.cos(p) * math.cos(y)])
+
+
+def eye_lines_head(state: AvatarState, model: AvatarModel) -> list[np.ndarray]:
+    """Each eye's line of sight in the head frame, as the avatar draws it (bone limits applied)."""
+    local = [state.head_rotation.T @ d for d in animation.eye_directions(state, model.eye_centres)]
+    if model.look_at is None or model.look_at.kind != "bone":
+        return local
+    return [_direction(*_turn(i, *_yaw_pitch(d), model.look_at)) for i, d in enumerate(local)]
+
+
+def eye_joints(state: AvatarState, model: AvatarModel) -> tuple[np.ndarray, np.ndarray]:
+    """The eye joints in the head frame: each turns about its eye centre so that its +z, the
+    rest line of sight, becomes the eye's line of sight."""
+    out = []
+    for d, c in zip(eye_lines_head(state, model), model.eye_centres, strict=True):
+        r = look_rotation(d, np.array([0.0, 1.0, 0.0]))
+        out.append(rigid(r, c - r @ c))
+    return out[0], out[1]
+
+
+def gaze_weights(state: AvatarState, model: AvatarModel) -> list[float]:
+    """The gaze morph weights (models.vrm slot order) of an expression-lookAt avatar. VRM looks
+    with both eyes at once (the mean of the two lines, horizontal by the outer map); ARKit
+    turns each eye by its own four targets."""
+    look = model.look_at
+    weights = [0.0] * GAZE_SLOTS
+    if look is None or look.kind != "expression":
+        return weights
+    angles = [_yaw_pitch(d) for d in eye_lines_head(state, model)]
+    if not look.per_eye:
+        angles = [(sum(a[0] for a in angles) / 2, sum(a[1] for a in angles) / 2)]
+    for eye, (yaw, pitch) in enumerate(angles):
+        left_map = look.horizontal_outer if eye == 0 or not look.per_eye else look.horizontal_inner
+        right_map = look.horizontal_outer if eye == 1 or not look.per_eye else look.horizontal_inner
+        base = gaze_slot(eye, "up") - gaze_slot(0, "up")
+        if yaw > 0:
+            weights[base + 2] = left_map.map(yaw)
+        else:
+            weights[base + 3] = right_map.map(-yaw)
+        if pitch > 0:
+            weights[base + 0] = look.vertical_up.map(pitch)
+        else:
+            weights[base + 1] = look.vertical_down.map(-pitch)
+    return weights
+
+
 def avatar_items(state: AvatarState, model: AvatarModel, now_ns: int) -> list[DrawItem]:
     head = rigid(state.head_rotation, state.head_position)
     w_left, w_right = animation.lid_weights(state, now_ns)
+    if model.look_at is not None:
+        return [DrawItem("head", head, morph=(w_left, w_right, *gaze_weights(state, model)),
+                         material=MATERIAL_RIG, joints=eye_joints(state, model))]
     left_eye, right_eye = eye_models(state, model)
     return [
         DrawItem("head", head, morph=(w_left, w_right)),
@@ -103,3 +183,18 @@ def seat_state(layout: SessionLayout, site_id: str) -> AvatarState:
     """A remote participant's avatar at rest in its seat, before any head pose arrives."""
     seat = layout.site(site_id).seat
     return animation.initial_state(np.asarray(seat.eyes), seat.head_rotation)
+
+
+def posed_positions(mesh: Mesh, item: DrawItem) -> np.ndarray:
+    """The mesh's vertices as a DrawItem poses them, in the mesh's own (head) frame: lids and
+    gaze morphs, then the eye joints — the vertex shader's arithmetic, on the CPU, for checks."""
+    k = min(len(mesh.deltas), len(item.morph))
+    p = mesh.positions + np.tensordot(np.asarray(item.morph[:k], np.float32), mesh.deltas[:k], axes=1)
+    if mesh.eye_weights is None or not item.joints:
+        return p
+    h = np.hstack([p, np.ones((len(p), 1))])
+    w = mesh.eye_weights
+    out = (1 - w.sum(axis=1))[:, None] * p
+    for side in (0, 1):
+        out += w[:, side:side + 1] * (h @ item.joints[side].T)[:, :3]
+    return out
