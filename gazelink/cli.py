@@ -20,6 +20,7 @@ commands:
   proxy     where N sites meet (ZeroMQ XSUB/XPUB forwarding)
   bench     benchmarks: `gazelink bench latency` (per-stage latency across processes)
   study     the paper's eye-contact experiment: people in a window, or the model observer
+  avatar    `gazelink avatar check FILE`: what a VRM / glTF avatar holds, and its contact sheet
 
 gazelink COMMAND --help tells more."""
 
@@ -38,6 +39,7 @@ COMMANDS: dict[str, str] = {
     "bench": "gazelink.commands.bench",
     "proxy": "gazelink.commands.proxy",
     "study": "gazelink.commands.study",
+    "avatar": "gazelink.commands.avatar",
 }
 
 
