@@ -152,8 +152,11 @@ def avatar_items(state: AvatarState, model: AvatarModel, now_ns: int) -> list[Dr
     head = rigid(state.head_rotation, state.head_position)
     w_left, w_right = animation.lid_weights(state, now_ns)
     if model.look_at is not None:
+        # eyes turn by their joints or by their expressions, never both (an expression avatar's
+        # eye meshes may still hang under its eye bones)
+        joints = eye_joints(state, model) if model.look_at.kind == "bone" else (np.eye(4), np.eye(4))
         return [DrawItem("head", head, morph=(w_left, w_right, *gaze_weights(state, model)),
-                         material=MATERIAL_RIG, joints=eye_joints(state, model))]
+                         material=MATERIAL_RIG, joints=joints)]
     left_eye, right_eye = eye_models(state, model)
     return [
         DrawItem("head", head, morph=(w_left, w_right)),

@@ -1,0 +1,137 @@
+"""Brought avatars (tests/assets/avatars/derived: real VRM files with a face added) blink per eye
+and turn their eyes so that the line of sight passes through the fixation — measured from the
+posed geometry (the shader's arithmetic on the CPU), rendered on EGL for the pixels."""
+
+from dataclasses import replace
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from gazelink.models.gltf import load_avatar
+from gazelink.models.vrm import LID_SLOTS
+from gazelink.receiver import animation, scene
+from gazelink.receiver.portrait import Portrait, contact_sheet
+from tests.conftest import REGEN
+
+DERIVED = Path(__file__).parents[1] / "assets" / "avatars" / "derived"
+ARTIFACTS = Path(__file__).parents[1] / "artifacts"
+FILES = {
+    "vrm0_suzanne_face.vrm": ("VRM 0.x", "bone"),
+    "vrm0_materials_face.vrm": ("VRM 0.x", "bone"),
+    "vrm1_robot_face.vrm": ("VRM 1.0", "bone"),
+    "vrm1_example_face.gltf": ("VRM 1.0", "expression"),
+    "arkit_face.glb": ("glTF", "expression"),
+}
+#: Fixations in the head frame (m): ahead, near (vergence), off to each side, up and down —
+#: all inside the tightest file's limits (8° inward for the VRM 0.x Suzanne).
+FIXATIONS = [(0.0, 0.0, 1.5), (0.0, 0.0, 0.6), (0.07, 0.04, 1.0), (-0.07, -0.05, 0.9), (0.02, 0.09, 1.2),
+             (-0.03, -0.1, 1.4)]
+
+
+@pytest.fixture(scope="module", params=sorted(FILES))
+def avatar(request):
+    return request.param, load_avatar(DERIVED / request.param)
+
+
+def state_looking_at(fixation, openness=(1.0, 1.0)):
+    state = animation.initial_state(np.zeros(3), np.eye(3))
+    return replace(state, fixation=np.asarray(fixation, float), openness=openness)
+
+
+def test_each_file_loads_as_its_format(avatar):
+    name, model = avatar
+    source, kind = FILES[name]
+    assert (model.source, model.look_at.kind) == (source, kind)
+    assert model.eye_centres[0][0] > 0 > model.eye_centres[1][0]  # left eye on the avatar's left (+x)
+    assert np.allclose(model.eye_centres.mean(axis=0), 0.0, atol=1e-9)
+    assert 0.05 < 2 * model.eye.half_ipd < 0.075
+
+
+def eye_vertices(model, side):
+    """The vertices that make one eye: those its joint moves (bone), or its gaze morphs move."""
+    head = model.head
+    if model.look_at.kind == "bone":
+        return head.eye_weights[:, side] > 0.99
+    moved = np.abs(head.deltas[LID_SLOTS:]).max(axis=(0, 2)) > 0
+    return moved & ((head.positions[:, 0] > 0) if side == 0 else (head.positions[:, 0] < 0))
+
+
+def best_rotation(rest, posed):
+    """The rotation taking the rest points onto the posed ones (Kabsch, about their centres' eye)."""
+    u, _, vt = np.linalg.svd(rest.T @ posed)
+    d = np.sign(np.linalg.det(vt.T @ u.T))
+    return vt.T @ np.diag([1.0, 1.0, d]) @ u.T
+
+
+def measured_lines(model, fixation):
+    item = scene.avatar_items(state_looking_at(fixation), model, 0)[0]
+    posed = scene.posed_positions(model.head, item)
+    rest = scene.posed_positions(model.head, scene.DrawItem("head", np.eye(4), morph=(1.0, 1.0)))
+    lines = []
+    for side in (0, 1):
+        sel = eye_vertices(model, side)
+        c = model.eye_centres[side]
+        r = best_rotation(rest[sel] - c, posed[sel] - c)
+        lines.append(r @ np.array([0.0, 0.0, 1.0]))
+    return lines
+
+
+def angle_deg(a, b):
+    return float(np.degrees(np.arccos(np.clip(np.dot(a, b) / np.linalg.norm(a) / np.linalg.norm(b), -1, 1))))
+
+
+def test_line_of_sight_passes_through_the_fixation(avatar):
+    name, model = avatar
+    for fixation in FIXATIONS:
+        f = np.asarray(fixation)
+        lines = measured_lines(model, f)
+        if model.look_at.kind == "expression" and not model.look_at.per_eye:
+            # VRM's look expressions turn both eyes together: one line, from between the eyes
+            if np.linalg.norm(f) < 1.0:
+                continue  # vergence is not expressible; near fixations are off by up to atan(ipd/2/d)
+            assert angle_deg(lines[0], f) < 1.0, (name, fixation)
+            continue
+        for side in (0, 1):
+            err = angle_deg(lines[side], f - model.eye_centres[side])
+            assert err < 1.0, (name, fixation, side, err)
+
+
+def test_bone_eyes_stop_at_the_files_limits():
+    model = load_avatar(DERIVED / "vrm1_robot_face.vrm")
+    limit = model.look_at.horizontal_outer.output  # 10° in this file
+    far_left = np.array([1.0, 0.0, 0.8])  # ~51° to the avatar's left
+    left_eye = measured_lines(model, far_left)[0]
+    assert np.degrees(np.arctan2(left_eye[0], left_eye[2])) == pytest.approx(limit, abs=0.2)
+
+
+def eye_patches(img, portrait, model):
+    radius_px = int(model.eye.radius / 0.45 / np.tan(np.radians(15)) * img.shape[1] / 2 * 1.4)
+    out = []
+    for x, y in portrait.eye_pixels():
+        out.append(img[y - radius_px:y + radius_px, x - radius_px:x + radius_px].astype(float))
+    return out
+
+
+def test_each_eye_blinks_alone_and_the_sheet_is_kept(avatar):
+    name, model = avatar
+    portrait = Portrait(model)
+    try:
+        def render(openness):
+            items = scene.avatar_items(state_looking_at((0, 0, 1.5), openness), model, 0)
+            portrait.renderer.render(items, portrait.proj, portrait.view, np.array([0.0, 0.0, 0.45]))
+            return eye_patches(portrait.renderer.read(), portrait, model)
+
+        opened = render((1.0, 1.0))
+        for side in (0, 1):
+            closed = render((0.0, 1.0) if side == 0 else (1.0, 0.0))
+            changed = np.abs(closed[side] - opened[side]).mean()
+            other = np.abs(closed[1 - side] - opened[1 - side]).mean()
+            assert changed > 5.0, (name, side, changed)  # the lid covers the eye: levels change a lot
+            assert other < 0.5, (name, side, other)  # the other eye stays as it was
+        path = ARTIFACTS / f"avatar_{Path(name).stem}.png"
+        if REGEN or not path.exists():
+            cv2.imwrite(str(path), contact_sheet(portrait, f"{name}\n{model.source}")[:, :, ::-1])
+    finally:
+        portrait.release()
