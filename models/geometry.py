@@ -14,6 +14,27 @@ MORPH_SLOTS = 2
 
 
 @dataclass(frozen=True)
+class Surface:
+    """A run of a mesh's triangles drawn with one material (a brought avatar's glTF material)."""
+
+    first: int  # first triangle
+    count: int  # triangles
+    image: np.ndarray | None = None  # base-colour texture, (h, w, 4) uint8 RGBA, top row first
+    alpha: float = 1.0  # base colour factor's alpha
+    alpha_mode: str = "OPAQUE"  # OPAQUE, MASK or BLEND
+    alpha_cutoff: float = 0.5
+    shading: str = "lit"  # lit, toon (MToon, approximated) or unlit
+    shade_color: Color = (0.6, 0.6, 0.6)  # toon: the base colour's multiplier in shadow
+    shade_shift: float = 0.0  # toon: where the ramp sits on n·l (-1..1)
+    toony: float = 0.9  # toon: 1 a hard edge, 0 a soft one
+    double_sided: bool = False
+
+    def moved(self, by: int) -> Surface:
+        return Surface(self.first + by, self.count, self.image, self.alpha, self.alpha_mode, self.alpha_cutoff,
+                       self.shading, self.shade_color, self.shade_shift, self.toony, self.double_sided)
+
+
+@dataclass(frozen=True)
 class Mesh:
     """Indexed triangles with up to two morph targets (slot 0: left lid, slot 1: right lid).
 
@@ -31,12 +52,15 @@ class Mesh:
     #: (n, 2) how much each vertex follows the left / right eye's joint (a skinned or attached
     #: eye; None: the mesh has no eye parts).
     eye_weights: np.ndarray | None = None
+    uvs: np.ndarray | None = None  # (n, 2) base-colour texture coordinates
+    surfaces: tuple[Surface, ...] = ()  # materials by triangle run (none: one plain surface)
 
     @staticmethod
     def build(positions: np.ndarray, normals: np.ndarray, colors: np.ndarray | Color,
               indices: np.ndarray, deltas: np.ndarray | None = None,
               normal_deltas: np.ndarray | None = None, slot: int = 0,
-              eye_weights: np.ndarray | None = None) -> Mesh:
+              eye_weights: np.ndarray | None = None, uvs: np.ndarray | None = None,
+              surfaces: tuple[Surface, ...] = ()) -> Mesh:
         """`deltas` is (k, n, 3), or (n, 3) for a single target placed in `slot`."""
         p = np.asarray(positions, np.float32).reshape(-1, 3)
         c = np.broadcast_to(np.asarray(colors, np.float32), p.shape).copy()
@@ -52,8 +76,10 @@ class Mesh:
             return out
 
         ew = None if eye_weights is None else np.asarray(eye_weights, np.float32).reshape(-1, 2).copy()
+        uv = None if uvs is None else np.asarray(uvs, np.float32).reshape(-1, 2).copy()
         return Mesh(p, np.asarray(normals, np.float32).reshape(-1, 3), c,
-                    np.asarray(indices, np.uint32).reshape(-1, 3), slots(deltas), slots(normal_deltas), ew)
+                    np.asarray(indices, np.uint32).reshape(-1, 3), slots(deltas), slots(normal_deltas), ew, uv,
+                    tuple(surfaces))
 
     def transformed(self, matrix: np.ndarray) -> Mesh:
         """The mesh with a 4x4 affine transform applied (normals by the inverse transpose)."""
@@ -64,11 +90,12 @@ class Mesh:
         nrm = self.normals @ nmat.T
         nrm /= np.linalg.norm(nrm, axis=1, keepdims=True) + 1e-12
         return Mesh.build(pos, nrm, self.colors, self.indices, self.deltas @ lin.T,
-                          self.normal_deltas @ nmat.T, eye_weights=self.eye_weights)
+                          self.normal_deltas @ nmat.T, eye_weights=self.eye_weights, uvs=self.uvs,
+                          surfaces=self.surfaces)
 
     def with_color(self, color: Color) -> Mesh:
         return Mesh.build(self.positions, self.normals, color, self.indices, self.deltas, self.normal_deltas,
-                          eye_weights=self.eye_weights)
+                          eye_weights=self.eye_weights, uvs=self.uvs, surfaces=self.surfaces)
 
     def has_morph(self, slot: int) -> bool:
         return bool(np.any(self.deltas[slot]))
@@ -90,6 +117,15 @@ def merge(meshes: list[Mesh]) -> Mesh:
     if any(m.eye_weights is not None for m in meshes):
         eyes = np.concatenate([m.eye_weights if m.eye_weights is not None else np.zeros((len(m.positions), 2))
                                for m in meshes])
+    uvs = None
+    if any(m.uvs is not None for m in meshes):
+        uvs = np.concatenate([m.uvs if m.uvs is not None else np.zeros((len(m.positions), 2)) for m in meshes])
+    surfaces: list[Surface] = []
+    tri = 0
+    if any(m.surfaces for m in meshes):
+        for m in meshes:
+            surfaces += [s.moved(tri) for s in m.surfaces] or [Surface(tri, len(m.indices))]
+            tri += len(m.indices)
     return Mesh.build(
         np.concatenate([m.positions for m in meshes]),
         np.concatenate([m.normals for m in meshes]),
@@ -97,7 +133,7 @@ def merge(meshes: list[Mesh]) -> Mesh:
         np.concatenate(idx),
         np.concatenate([_padded(m.deltas, k) for m in meshes], axis=1),
         np.concatenate([_padded(m.normal_deltas, k) for m in meshes], axis=1),
-        eye_weights=eyes,
+        eye_weights=eyes, uvs=uvs, surfaces=tuple(surfaces),
     )
 
 

@@ -16,15 +16,17 @@ file's rest pose (open) with blink target T becomes I = rest + T, W = −T.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
 import pygltflib
 
 from gazelink.models.avatar import AvatarModel, EyeSpec
-from gazelink.models.geometry import MORPH_SLOTS, Mesh, merge
+from gazelink.models.geometry import MORPH_SLOTS, Mesh, Surface, merge
 from gazelink.models.gltf_document import DocumentError, GltfDocument
 from gazelink.models.vrm import (ALL_SLOTS, BLINK_NAMES, BOTH, LEFT_EYE_NAMES, LID_SLOTS, RIGHT_EYE_NAMES,
                                  FaceError, FaceSpec, read_face)
@@ -138,7 +140,7 @@ class _Builder:
         self.eye_sets = [d.descendants(n) if n is not None else set() for n in face.eye_nodes]
         # a per-eye blink wins over the both-eye one for that eye
         self.lid_slots = {s for s in (0, 1) if any(b.slot == s for b in face.binds)}
-        self.textures = _TextureSampler(d)
+        self.materials = _Materials(d)
 
     def vertex_matrices(self, node: int, prim: dict, count: int) -> tuple[np.ndarray, np.ndarray]:
         """(n, 4, 4) rest-pose matrices mesh -> head frame (skinned: blended joint matrices), and
@@ -195,7 +197,7 @@ class _Builder:
             if idx.size % 3 or idx.size == 0 or idx.max() >= len(pos) or idx.min() < 0:
                 raise DocumentError(f"{what} has triangle indices past its {len(pos)} vertices")
             nrm = d.accessor(a["NORMAL"], what) if a.get("NORMAL") is not None else _face_normals(pos, idx)
-            color = self.textures.colors(prim, a, len(pos), what)
+            color, uvs, surface = self.materials.surface(prim, a, len(pos), what)
             m, eyes = self.vertex_matrices(node, prim, len(pos))
             lin = m[:, :3, :3]
             rest = np.einsum("nij,nj->ni", lin, pos) + m[:, :3, 3]
@@ -227,18 +229,25 @@ class _Builder:
             closed = rest - deltas[:LID_SLOTS].sum(axis=0)
             nclosed = rest_n - ndeltas[:LID_SLOTS].sum(axis=0)
             nclosed /= np.linalg.norm(nclosed, axis=1, keepdims=True) + 1e-12
-            out.append(Mesh.build(closed, nclosed, color, idx.reshape(-1, 3), deltas, ndeltas, eye_weights=eyes))
+            tris = idx.reshape(-1, 3)
+            out.append(Mesh.build(closed, nclosed, color, tris, deltas, ndeltas, eye_weights=eyes, uvs=uvs,
+                                  surfaces=(Surface(0, len(tris), *_material_fields(surface)),)))
         return out
 
 
-class _TextureSampler:
-    """Vertex colours: COLOR_0 × baseColorFactor × the base-colour texture sampled at the vertex."""
+class _Materials:
+    """A primitive's material as we draw it: vertex colour (COLOR_0 × baseColorFactor), the
+    base-colour texture and its coordinates, alpha mode, and shading — MToon (VRM 1.0
+    `VRMC_materials_mtoon`, VRM 0.x `materialProperties` of shader VRM/MToon) as a toon ramp,
+    `KHR_materials_unlit` unlit, anything else lit."""
 
     def __init__(self, d: GltfDocument) -> None:
         self.d = d
         self._images: dict[int, np.ndarray | None] = {}
+        vrm0 = (d.doc.get("extensions") or {}).get("VRM", {})
+        self._vrm0 = {m.get("name"): m for m in vrm0.get("materialProperties", []) if m.get("shader") == "VRM/MToon"}
 
-    def image(self, texture: int, what: str) -> np.ndarray | None:
+    def image(self, texture: Any, what: str) -> np.ndarray | None:
         tex = self.d.item("textures", texture, what)
         source = tex.get("source")
         if source is None:
@@ -246,32 +255,55 @@ class _TextureSampler:
         if source not in self._images:
             raw = np.frombuffer(self.d.image_bytes(source, f"texture {texture}"), np.uint8)
             img = cv2.imdecode(raw, cv2.IMREAD_UNCHANGED) if raw.size else None
-            if img is not None:
-                img = cv2.cvtColor(img, cv2.COLOR_BGRA2RGB if img.ndim == 3 and img.shape[2] == 4 else
-                                   cv2.COLOR_BGR2RGB if img.ndim == 3 else cv2.COLOR_GRAY2RGB)
-                img = (img.astype(np.float64) / np.iinfo(img.dtype).max) ** 2.2  # sRGB -> linear, roughly
-            self._images[source] = img
+            if img is None:
+                raise DocumentError(f"image {source} is not a PNG or JPEG gazelink can decode")
+            if img.dtype != np.uint8:
+                img = (img / np.iinfo(img.dtype).max * 255).astype(np.uint8)
+            code = {2: cv2.COLOR_GRAY2RGBA, 3: cv2.COLOR_BGR2RGBA, 4: cv2.COLOR_BGRA2RGBA}[img.ndim if img.ndim == 2 else img.shape[2]]
+            self._images[source] = cv2.cvtColor(img, code)
         return self._images[source]
 
-    def colors(self, prim: dict, a: dict, count: int, what: str) -> np.ndarray:
-        color = np.ones((count, 3))
-        if a.get("COLOR_0") is not None:
-            color = self.d.accessor(a["COLOR_0"], what)[:, :3].copy()
+    def surface(self, prim: dict[str, Any], a: dict[str, Any], count: int, what: str
+                ) -> tuple[np.ndarray, np.ndarray | None, Surface]:
+        """(vertex colours, uvs or None, the surface for the primitive's triangles)."""
+        color = self.d.accessor(a["COLOR_0"], what)[:, :3].copy() if a.get("COLOR_0") is not None else np.ones((count, 3))
         if prim.get("material") is None:
-            return color * 0.8
+            return color * 0.8, None, Surface(0, 0)
         mat = self.d.item("materials", prim["material"], what)
         pbr = mat.get("pbrMetallicRoughness", {})
-        color *= np.asarray(pbr.get("baseColorFactor", [1, 1, 1, 1])[:3])
+        factor = pbr.get("baseColorFactor", [1.0, 1.0, 1.0, 1.0])
+        color *= np.asarray(factor[:3])
         tex = pbr.get("baseColorTexture")
+        props = self._vrm0.get(mat.get("name"), {})
+        if tex is None and "_MainTex" in props.get("textureProperties", {}):
+            tex = {"index": props["textureProperties"]["_MainTex"]}
+        image, uvs = None, None
         if tex is not None and a.get(f"TEXCOORD_{tex.get('texCoord', 0)}") is not None:
-            img = self.image(tex.get("index"), f"material {prim['material']}")
-            if img is not None:
-                uv = self.d.accessor(a[f"TEXCOORD_{tex.get('texCoord', 0)}"], what)
-                h, w = img.shape[:2]
-                x = np.clip(np.mod(uv[:, 0], 1.0) * w, 0, w - 1).astype(int)
-                y = np.clip(np.mod(uv[:, 1], 1.0) * h, 0, h - 1).astype(int)
-                color *= img[y, x]
-        return color
+            image = self.image(tex.get("index"), f"material {prim['material']}")
+            uvs = self.d.accessor(a[f"TEXCOORD_{tex.get('texCoord', 0)}"], what)[:, :2] if image is not None else None
+        ext = mat.get("extensions") or {}
+        shading, shade, shift, toony = "lit", (0.6, 0.6, 0.6), 0.0, 0.9
+        if "VRMC_materials_mtoon" in ext:
+            m = ext["VRMC_materials_mtoon"]
+            shading, shade = "toon", tuple(m.get("shadeColorFactor", [1.0, 1.0, 1.0])[:3])
+            shift, toony = float(m.get("shadingShiftFactor", 0.0)), float(m.get("shadingToonyFactor", 0.9))
+        elif props:
+            vec, flt = props.get("vectorProperties", {}), props.get("floatProperties", {})
+            shading, shade = "toon", tuple(vec.get("_ShadeColor", [0.97, 0.81, 0.86, 1.0])[:3])
+            shift, toony = float(flt.get("_ShadeShift", 0.0)), float(flt.get("_ShadeToony", 0.9))
+        elif "KHR_materials_unlit" in ext:
+            shading = "unlit"
+        mode = mat.get("alphaMode", "OPAQUE")
+        if mode not in ("OPAQUE", "MASK", "BLEND"):
+            raise DocumentError(f"material {prim['material']} has alphaMode {mode!r}")
+        return color, uvs, Surface(0, 0, image, float(factor[3]) if len(factor) > 3 else 1.0, mode,
+                                   float(mat.get("alphaCutoff", 0.5)), shading, shade, shift, toony,  # type: ignore[arg-type]
+                                   bool(mat.get("doubleSided", False)))
+
+
+def _material_fields(surface: Surface) -> tuple[Any, ...]:
+    """A surface's material fields (all but its triangle range)."""
+    return tuple(getattr(surface, f.name) for f in dataclasses.fields(surface))[2:]
 
 
 def _read(p: Path) -> tuple[GltfDocument, FaceSpec]:

@@ -18,7 +18,7 @@ import moderngl
 import numpy as np
 
 from gazelink.models.avatar import EyeSpec
-from gazelink.models.geometry import Mesh
+from gazelink.models.geometry import Mesh, Surface
 from gazelink.models.vrm import GAZE_SLOTS, LID_SLOTS
 from gazelink.receiver.scene import MATERIAL_EYE, MATERIAL_LIT, MATERIAL_RIG, DrawItem
 from gazelink.receiver.stereo import View
@@ -78,8 +78,15 @@ uniform mat4 u_joints[2];
 uniform float u_gaze[GAZE_SLOTS];
 uniform sampler2D u_gaze_deltas;
 uniform int u_gaze_rows;  // texture rows per slot (0: no gaze morphs)
+uniform int u_shading;  // 0 lit, 1 toon (MToon, approximated), 2 unlit
+uniform vec3 u_shade_color;
+uniform float u_shade_shift;
+uniform float u_toony;
 in vec2 in_eyew;
+in vec2 in_uv;
 out vec3 v_rgb;
+out vec3 v_spec;
+out vec2 v_uv;
 void main() {
     vec3 p = in_pos + u_morph.x * in_delta0 + u_morph.y * in_delta1;
     vec3 n = in_normal + u_morph.x * in_ndelta0 + u_morph.y * in_ndelta1;
@@ -94,10 +101,47 @@ void main() {
                  + in_eyew.y * (u_joints[1] * vec4(p, 1.0));
     vec3 sn = rest * n + in_eyew.x * (mat3(u_joints[0]) * n) + in_eyew.y * (mat3(u_joints[1]) * n);
     vec3 world = (u_model * skinned).xyz;
-    v_rgb = clamp(shade(in_color, normalize(mat3(u_model) * sn), world, 0.06, 12.0), 0.0, 1.0);
+    vec3 nw = normalize(mat3(u_model) * sn);
+    vec3 view = normalize(u_eye - world);
+    if (dot(nw, view) < 0.0) nw = -nw;
+    vec3 l = normalize(u_light - world);
+    v_uv = in_uv;
+    v_spec = vec3(0.0);
+    if (u_shading == 2) {
+        v_rgb = in_color;
+    } else if (u_shading == 1) {
+        // MToon's ramp: lit above the shading shift, the shade colour below, edge width by toony
+        float edge = max(1.0 - u_toony, 0.02) * 0.5;
+        float lit = smoothstep(u_shade_shift - edge, u_shade_shift + edge, dot(nw, l));
+        v_rgb = in_color * mix(u_shade_color, vec3(1.0), lit);
+    } else {
+        vec3 h = normalize(l + view);
+        v_rgb = in_color * (0.30 + 0.18 * (0.5 + 0.5 * nw.y) + 0.62 * max(dot(nw, l), 0.0));
+        v_spec = vec3(0.06 * pow(max(dot(nw, h), 0.0), 12.0));
+    }
     gl_Position = u_mvp * skinned;
 }
 """.replace("MORPH_TEXTURE_WIDTH", "1024").replace("GAZE_SLOTS", str(GAZE_SLOTS))
+
+RIG_FRAGMENT_SHADER = """
+#version 330
+uniform sampler2D u_base;
+uniform float u_alpha;
+uniform int u_alpha_mode;  // 0 opaque, 1 mask, 2 blend
+uniform float u_cutoff;
+in vec3 v_rgb;
+in vec3 v_spec;
+in vec2 v_uv;
+out vec4 f_color;
+void main() {
+    vec4 t = texture(u_base, v_uv);
+    float a = t.a * u_alpha;
+    if (u_alpha_mode == 1 && a < u_cutoff) discard;
+    f_color = vec4(clamp(t.rgb * v_rgb + v_spec, 0.0, 1.0), u_alpha_mode == 2 ? a : 1.0);
+}
+"""
+_ALPHA_MODES = {"OPAQUE": 0, "MASK": 1, "BLEND": 2}
+_SHADINGS = {"lit": 0, "toon": 1, "unlit": 2}
 MORPH_TEXTURE_WIDTH = 1024
 
 EYE_VERTEX_SHADER = """
@@ -189,8 +233,16 @@ def _is_rig(mesh: Mesh) -> bool:
 
 
 def _pack_rig(mesh: Mesh) -> np.ndarray:
-    eyes = mesh.eye_weights if mesh.eye_weights is not None else np.zeros((len(mesh.positions), 2))
-    return np.hstack([_pack(mesh), eyes]).astype("f4")
+    n = len(mesh.positions)
+    eyes = mesh.eye_weights if mesh.eye_weights is not None else np.zeros((n, 2))
+    uvs = mesh.uvs if mesh.uvs is not None else np.zeros((n, 2))
+    return np.hstack([_pack(mesh), eyes, uvs]).astype("f4")
+
+
+def _draw_order(mesh: Mesh) -> list[Surface]:
+    """Opaque and masked surfaces first, blended ones last (over what they let through)."""
+    surfaces = list(mesh.surfaces) or [Surface(0, len(mesh.indices))]
+    return sorted(surfaces, key=lambda s: s.alpha_mode == "BLEND")
 
 
 def _gaze_texture_rows(mesh: Mesh) -> tuple[np.ndarray, int]:
@@ -245,6 +297,8 @@ class Renderer:
         self._vaos: dict[tuple[str, int], moderngl.VertexArray] = {}
         self._rig: moderngl.Program | None = None
         self._gaze_textures: dict[str, tuple[moderngl.Texture, int]] = {}
+        self._base_textures: dict[int, moderngl.Texture] = {}
+        self._surfaces: dict[str, list[tuple[Surface, moderngl.Texture]]] = {}
         for name, mesh in meshes.items():
             if _is_rig(mesh):
                 self._add_rig(name, mesh)
@@ -268,13 +322,28 @@ class Renderer:
 
     def _add_rig(self, name: str, mesh: Mesh) -> None:
         if self._rig is None:
-            self._rig = self.ctx.program(vertex_shader=RIG_VERTEX_SHADER, fragment_shader=LIT_FRAGMENT_SHADER)
+            self._rig = self.ctx.program(vertex_shader=RIG_VERTEX_SHADER, fragment_shader=RIG_FRAGMENT_SHADER)
+            self._white = self.ctx.texture((1, 1), 4, bytes([255, 255, 255, 255]))
         vbo = self.ctx.buffer(_pack_rig(mesh).tobytes())
         ibo = self.ctx.buffer(mesh.indices.astype("u4").tobytes())
         self._vaos[(name, MATERIAL_RIG)] = self.ctx.vertex_array(
-            self._rig, [(vbo, "3f 3f 3f 3f 3f 3f 3f 2f", "in_pos", "in_normal", "in_color", "in_delta0",
-                         "in_ndelta0", "in_delta1", "in_ndelta1", "in_eyew")],
+            self._rig, [(vbo, "3f 3f 3f 3f 3f 3f 3f 2f 2f", "in_pos", "in_normal", "in_color", "in_delta0",
+                         "in_ndelta0", "in_delta1", "in_ndelta1", "in_eyew", "in_uv")],
             index_buffer=ibo, index_element_size=4)
+        surfaces = []
+        for surface in _draw_order(mesh):
+            texture = self._white
+            if surface.image is not None:
+                key = id(surface.image)
+                if key not in self._base_textures:
+                    img = np.ascontiguousarray(surface.image)
+                    tex = self.ctx.texture((img.shape[1], img.shape[0]), 4, img.tobytes())
+                    tex.build_mipmaps()
+                    tex.repeat_x = tex.repeat_y = True
+                    self._base_textures[key] = tex
+                texture = self._base_textures[key]
+            surfaces.append((surface, texture))
+        self._surfaces[name] = surfaces
         image, rows = _gaze_texture_rows(mesh)
         texture = self.ctx.texture((image.shape[1], image.shape[0]), 3, image.tobytes(), dtype="f4")
         texture.filter = (moderngl.NEAREST, moderngl.NEAREST)
@@ -323,6 +392,8 @@ class Renderer:
                 prog["u_morph"].value = (float(item.morph[0]), float(item.morph[1]))
             if item.material == MATERIAL_RIG:
                 self._rig_uniforms(prog, item)
+                self._draw_surfaces(prog, item.mesh)
+                continue
             self._vaos[(item.mesh, item.material)].render(moderngl.TRIANGLES)
         fbo.color_mask = (True, True, True, True)
 
@@ -337,6 +408,32 @@ class Renderer:
             prog["u_gaze_rows"].value = rows
             texture.use(0)
             prog["u_gaze_deltas"].value = 0
+
+    def _draw_surfaces(self, prog: moderngl.Program, mesh: str) -> None:
+        vao = self._vaos[(mesh, MATERIAL_RIG)]
+        for surface, texture in self._surfaces[mesh]:
+            if surface.double_sided:
+                self.ctx.disable(moderngl.CULL_FACE)
+            else:
+                self.ctx.enable(moderngl.CULL_FACE)
+            blend = surface.alpha_mode == "BLEND"
+            if blend:
+                self.ctx.enable(moderngl.BLEND)
+                self.ctx.blend_func = moderngl.SRC_ALPHA, moderngl.ONE_MINUS_SRC_ALPHA
+                self.ctx.fbo.depth_mask = False  # blended surfaces do not hide what lies behind them
+            texture.use(1)
+            prog["u_base"].value = 1
+            prog["u_alpha"].value = surface.alpha
+            prog["u_alpha_mode"].value = _ALPHA_MODES[surface.alpha_mode]
+            prog["u_cutoff"].value = surface.alpha_cutoff
+            prog["u_shading"].value = _SHADINGS[surface.shading]
+            prog["u_shade_color"].value = tuple(surface.shade_color)
+            prog["u_shade_shift"].value = surface.shade_shift
+            prog["u_toony"].value = surface.toony
+            vao.render(moderngl.TRIANGLES, vertices=surface.count * 3, first=surface.first * 3)
+            if blend:
+                self.ctx.disable(moderngl.BLEND)
+                self.ctx.fbo.depth_mask = True
 
     @_own_context
     def render_views(self, items: Sequence[DrawItem], views: Sequence[View]) -> None:

@@ -135,3 +135,34 @@ def test_each_eye_blinks_alone_and_the_sheet_is_kept(avatar):
             cv2.imwrite(str(path), contact_sheet(portrait, f"{name}\n{model.source}")[:, :, ::-1])
     finally:
         portrait.release()
+
+
+def test_base_colour_textures_are_drawn_from_the_file():
+    """The real file's unlit, textured panel (TransparentZWrite) shows its texture's colour where
+    its triangle's centroid lands; its MToon panel is drawn with a toon ramp, not flat."""
+    from gazelink.receiver.render import Renderer
+    from gazelink.receiver.viewpoint import camera_view, project
+
+    model = load_avatar(DERIVED / "vrm0_materials_face.vrm")
+    head = model.head
+    unlit = next(s for s in head.surfaces if s.shading == "unlit" and s.image is not None)
+    tri = head.indices[unlit.first]
+    centre = head.positions[tri].mean(axis=0)
+    uv = head.uvs[tri].mean(axis=0)
+    h, w = unlit.image.shape[:2]
+    texel = unlit.image[int(uv[1] % 1 * h), int(uv[0] % 1 * w)].astype(float)
+    cam = np.array([0.0, -0.6, 5.0])
+    renderer = Renderer(640, 480, scene.scene_meshes_avatar(model), samples=0, eye=model.eye)
+    try:
+        proj, view = camera_view(cam, np.eye(3), 50, 640, 480)
+        renderer.render(scene.avatar_items(state_looking_at((0, 0, 1.5)), model, 0), proj, view, cam)
+        img = renderer.read()
+    finally:
+        renderer.release()
+    x, y = project(proj, view, centre, 640, 480).round().astype(int)
+    alpha = texel[3] / 255 * unlit.alpha
+    background = np.array([0.1, 0.1, 0.12]) * 255
+    colour = np.asarray(head.colors[tri[0]]) * texel[:3]
+    expected = alpha * colour + (1 - alpha) * background
+    assert np.abs(img[y, x].astype(float) - expected).max() < 12, (img[y, x], expected)
+    assert any(s.shading == "toon" for s in head.surfaces) and any(s.alpha_mode == "BLEND" for s in head.surfaces)
