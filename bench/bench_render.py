@@ -1,8 +1,13 @@
 """Render speed: 1280×720, four avatars in the room, headless EGL (llvmpipe here), with read-back.
 
-    .venv/bin/python bench/bench_render.py [--frames N] [--size 1280x720] [--out bench/results/render.json]
+    .venv/bin/python bench/bench_render.py [--frames N] [--size 1280x720] [--rounds R]
+        [--avatar default] [--avatar FILE.vrm ...] [--out bench/results/render.json]
 
-Prints frame time p50/p99 and fps for mono and each stereo mode, and writes JSON.
+Prints frame time p50/p99 and fps for mono and each stereo mode, per avatar, and writes JSON.
+With several avatars (default: the bundled one, and the skinned, textured VRM 0.x test avatar
+tests/assets/avatars/derived/vrm0_materials_face.vrm), the runs interleave — round by round, mode
+by mode, avatar by avatar — so a loaded machine disturbs them alike; each figure is the median
+over rounds, with the rounds' spread.
 """
 
 from __future__ import annotations
@@ -16,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from gazelink.models.gltf import load_default_avatar
+from gazelink.models.gltf import load_avatar, load_default_avatar
 from gazelink.protocol.layout import load_layout
 from gazelink.protocol.messages import GazeState, TrackingState
 from gazelink.receiver import animation, scene
@@ -40,45 +45,72 @@ def four_avatars(layout, model, viewer_room):
     return states
 
 
+BROUGHT = Path(__file__).resolve().parents[1] / "tests" / "assets" / "avatars" / "derived" / "vrm0_materials_face.vrm"
+MODES = ("mono", "sbs", "anaglyph", "frame-sequential")
+
+
+def run(renderer, model, layout, screen, eye, viewer_room, mode, frames, width, height) -> list[float]:
+    """Frame times (ms) of one mode: a live session, every avatar's stream delivering a gaze
+    sample each frame, with read-back."""
+    gaze = GazeState(tuple(float(v) for v in viewer_room), 1.0, 1.0, 1.0, TrackingState.FIXATION, "", 0)
+    states = four_avatars(layout, model, viewer_room)
+    times = []
+    for f in range(frames + 10):
+        now = f * 16_666_667
+        t0 = time.perf_counter()
+        items = scene.room_items()
+        states = [animation.advance(animation.on_gaze(s, gaze, now), now, viewer_room) for s in states]
+        for s in states:
+            items += scene.avatar_items(s, model, now)
+        renderer.render_views(items, views_for(mode, screen, eye, width, height, f))
+        renderer.read()
+        if f >= 10:
+            times.append((time.perf_counter() - t0) * 1000)
+    return times
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--frames", type=int, default=150)
     ap.add_argument("--size", default="1280x720")
+    ap.add_argument("--rounds", type=int, default=1)
+    ap.add_argument("--avatar", action="append", help="'default' or an avatar file (repeatable)")
     ap.add_argument("--out", default="bench/results/render.json")
     args = ap.parse_args()
     width, height = map(int, args.size.split("x"))
     layout = load_layout()
     site = layout.site("a")
-    model = load_default_avatar()
     centre, rot = site.display_pose()
     screen = Screen(site.display.width, site.display.height, centre, rot)
     eye = site.default_viewer_eye()
     viewer_room = centre + rot @ eye
-    renderer = Renderer(width, height, scene.scene_meshes(layout, model), samples=0, eye=model.eye)
-    results = {"renderer": renderer.ctx.info["GL_RENDERER"], "size": args.size, "avatars": 4,
-               "machine": f"{platform.machine()} {platform.processor() or ''}".strip(), "modes": {}}
-    gaze = GazeState(tuple(float(v) for v in viewer_room), 1.0, 1.0, 1.0, TrackingState.FIXATION, "", 0)
-    for mode in ("mono", "sbs", "anaglyph", "frame-sequential"):
-        states = four_avatars(layout, model, viewer_room)
-        times = []
-        for f in range(args.frames + 10):
-            now = f * 16_666_667
-            t0 = time.perf_counter()
-            items = scene.room_items()
-            # a live session: every avatar's stream delivers a gaze sample each frame
-            states = [animation.advance(animation.on_gaze(s, gaze, now), now, viewer_room) for s in states]
-            for s in states:
-                items += scene.avatar_items(s, model, now)
-            renderer.render_views(items, views_for(mode, screen, eye, width, height, f))
-            renderer.read()
-            if f >= 10:
-                times.append((time.perf_counter() - t0) * 1000)
-        a = np.asarray(times)
-        results["modes"][mode] = {"p50_ms": round(float(np.percentile(a, 50)), 2),
-                                  "p99_ms": round(float(np.percentile(a, 99)), 2),
-                                  "fps_p50": round(1000 / float(np.percentile(a, 50)), 1)}
-        print(f"{mode:17s} p50 {results['modes'][mode]['p50_ms']:6.2f} ms  p99 {results['modes'][mode]['p99_ms']:6.2f} ms"
-              f"  ({results['modes'][mode]['fps_p50']:.0f} fps)  [{results['renderer']}, {args.size}, 4 avatars]")
+    avatars = {}
+    for name in args.avatar or ["default", str(BROUGHT)]:
+        model = load_default_avatar() if name == "default" else load_avatar(name)
+        label = "default" if name == "default" else Path(name).name
+        avatars[label] = (model, Renderer(width, height, scene.scene_meshes(layout, model), samples=0, eye=model.eye))
+    first = next(iter(avatars.values()))[1]
+    results = {"renderer": first.ctx.info["GL_RENDERER"], "size": args.size, "avatars": 4,
+               "machine": f"{platform.machine()} {platform.processor() or ''}".strip(), "rounds": args.rounds,
+               "by_avatar": {}}
+    p50s: dict[tuple[str, str], list[float]] = {}
+    p99s: dict[tuple[str, str], list[float]] = {}
+    for _ in range(args.rounds):
+        for mode in MODES:
+            for label, (model, renderer) in avatars.items():
+                a = np.asarray(run(renderer, model, layout, screen, eye, viewer_room, mode, args.frames, width, height))
+                p50s.setdefault((label, mode), []).append(float(np.percentile(a, 50)))
+                p99s.setdefault((label, mode), []).append(float(np.percentile(a, 99)))
+    for (label, mode), runs in p50s.items():
+        p50 = float(np.median(runs))
+        entry = {"p50_ms": round(p50, 2), "p99_ms": round(float(np.median(p99s[(label, mode)])), 2),
+                 "fps_p50": round(1000 / p50, 1), "p50_ms_rounds": [round(v, 2) for v in runs]}
+        results["by_avatar"].setdefault(label, {})[mode] = entry
+        print(f"{label:26s} {mode:17s} p50 {entry['p50_ms']:6.2f} ms  p99 {entry['p99_ms']:6.2f} ms"
+              f"  ({entry['fps_p50']:.0f} fps; rounds {entry['p50_ms_rounds']})  [{results['renderer']}, {args.size}, 4 avatars]")
+    results["modes"] = results["by_avatar"].get("default", next(iter(results["by_avatar"].values())))
+    for _, renderer in avatars.values():
+        renderer.release()
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(results, indent=2))
 

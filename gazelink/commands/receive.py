@@ -60,7 +60,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--ipd", type=float, default=float(env_default("IPD", DEFAULT_IPD)),
                    help="viewer's interpupillary distance in metres (stereo)")
     p.add_argument("--avatar", default=env_default("AVATAR", None),
-                   help="a glTF 2.0 (.glb) avatar for the remote participants (default: the bundled one)")
+                   help="an avatar file for the remote participants (default: the bundled one): VRM 0.x "
+                        "or 1.0 (.vrm), or glTF 2.0 (.glb, or .gltf with its .bin) with ARKit-style "
+                        "(eyeBlinkLeft, eyeLookInLeft, ...) or Blink_L/Blink_R morph targets; "
+                        "`gazelink avatar check FILE` shows what it finds")
     p.add_argument("--width", type=int, default=int(env_default("WIDTH", 640)))
     p.add_argument("--height", type=int, default=int(env_default("HEIGHT", 360)))
     p.add_argument("--fps", type=float, default=float(env_default("FPS", 30.0)))
