@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from gazelink.models.geometry import Mesh, ellipsoid, grid_indices, merge, uv_sphere
+from gazelink.models.geometry import Mesh, ellipsoid, grid_indices, merge, smooth_normals, uv_sphere
 from gazelink.models.vrm import LookAt
 
 SKIN = (0.80, 0.58, 0.46)
@@ -113,19 +113,62 @@ def _translate(t: np.ndarray) -> np.ndarray:
     return m
 
 
+CRANIUM = ((0.0, 0.005, -0.083), (0.074, 0.108, 0.094))
+JAW = ((0.0, -0.060, -0.045), (0.052, 0.042, 0.055))
+
+
+def _union_normals(mesh: Mesh, shapes: list[tuple[tuple[float, float, float], tuple[float, float, float]]],
+                   softness: float = 0.08) -> Mesh:
+    """The mesh with each vertex's normal from a smooth union of ellipsoids (a soft minimum of
+    their distance fields): where the jaw meets the cranium the shading runs on smoothly instead
+    of breaking into a dark, stubble-like band; the geometry is unchanged."""
+    p = mesh.positions.astype(np.float64)
+    fields, grads = [], []
+    for centre, radii in shapes:
+        q = (p - centre) / radii
+        r = np.linalg.norm(q, axis=1, keepdims=True) + 1e-12
+        fields.append(r[:, 0] - 1.0)
+        grads.append(q / np.asarray(radii) / r)
+    f = np.stack(fields)
+    w = np.exp(-(f - f.min(axis=0)) / softness)
+    n = np.einsum("kn,kni->ni", w, np.stack(grads))
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    return Mesh.build(mesh.positions, n, mesh.colors, mesh.indices)
+
+
+def head_surface() -> Mesh:
+    """Cranium and jaw, shaded as one surface."""
+    parts = [ellipsoid(*CRANIUM, SKIN, 26, 32), ellipsoid(*JAW, SKIN, 12, 20)]
+    return _union_normals(merge(parts), [CRANIUM, JAW])
+
+
+def neck() -> Mesh:
+    """An open tube from inside the head into the torso (its ends never show)."""
+    rows, cols = 6, 24
+    y = np.linspace(-0.04, -0.26, rows + 1)[:, None]
+    phi = np.linspace(-math.pi, math.pi, cols + 1)[None, :]
+    r = 1.0 + 0.10 * ((y + 0.04) / -0.22) ** 2  # flares a little toward the shoulders
+    pts = np.stack(np.broadcast_arrays(0.054 * r * np.sin(phi), y + 0 * phi, -0.074 + 0.050 * r * np.cos(phi)), -1)
+    pts = pts.reshape(-1, 3)
+    idx = grid_indices(rows, cols)
+    return Mesh.build(pts, smooth_normals(pts, idx), SKIN, idx)
+
+
+def torso() -> Mesh:
+    return ellipsoid((0.0, -0.340, -0.090), (0.210, 0.160, 0.110), SHIRT, 10, 16)
+
+
 def _face(eye: EyeSpec, eye_centres: np.ndarray) -> Mesh:
     parts = [
-        # cranium and face: the front surface sits just behind the eyeball centres
-        ellipsoid((0.0, 0.005, -0.083), (0.074, 0.108, 0.094), SKIN, 26, 32),
-        ellipsoid((0.0, -0.060, -0.045), (0.052, 0.042, 0.055), SKIN, 12, 20),  # jaw and chin
+        head_surface(),
         ellipsoid((0.0, 0.040, -0.100), (0.080, 0.092, 0.094), HAIR, 14, 20),  # hair, set back
         ellipsoid((0.0, -0.032, 0.018), (0.011, 0.024, 0.020), SKIN, 10, 12),  # nose
         ellipsoid((0.0, -0.050, 0.022), (0.016, 0.008, 0.012), SKIN_SHADOW, 6, 10),  # nostrils
         ellipsoid((0.0, -0.074, 0.006), (0.022, 0.006, 0.010), LIPS, 6, 14),  # mouth
         ellipsoid((0.076, -0.005, -0.085), (0.010, 0.025, 0.014), SKIN, 6, 8),  # ears
         ellipsoid((-0.076, -0.005, -0.085), (0.010, 0.025, 0.014), SKIN, 6, 8),
-        ellipsoid((0.0, -0.140, -0.075), (0.046, 0.060, 0.044), SKIN, 8, 12),  # neck
-        ellipsoid((0.0, -0.340, -0.090), (0.210, 0.160, 0.110), SHIRT, 10, 16),  # torso
+        neck(),
+        torso(),
     ]
     for c in eye_centres:
         parts.append(ellipsoid((c[0], 0.024, 0.010), (0.017, 0.0035, 0.006), HAIR, 4, 10))  # brow

@@ -137,6 +137,17 @@ def merge(meshes: list[Mesh]) -> Mesh:
     )
 
 
+def smooth_normals(positions: np.ndarray, indices: np.ndarray) -> np.ndarray:
+    """Vertex normals: the area-weighted sum of the normals of the triangles around each vertex."""
+    tri = np.asarray(indices).reshape(-1, 3)
+    p = np.asarray(positions, np.float64)
+    fn = np.cross(p[tri[:, 1]] - p[tri[:, 0]], p[tri[:, 2]] - p[tri[:, 0]])
+    out = np.zeros_like(p)
+    for k in range(3):
+        np.add.at(out, tri[:, k], fn)
+    return out / (np.linalg.norm(out, axis=1, keepdims=True) + 1e-12)
+
+
 def grid_indices(rows: int, cols: int) -> np.ndarray:
     """Two triangles per cell of a (rows+1) x (cols+1) vertex grid, counter-clockwise."""
     r, c = np.meshgrid(np.arange(rows), np.arange(cols), indexing="ij")

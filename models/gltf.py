@@ -26,7 +26,7 @@ import numpy as np
 import pygltflib
 
 from gazelink.models.avatar import AvatarModel, EyeSpec
-from gazelink.models.geometry import MORPH_SLOTS, Mesh, Surface, merge
+from gazelink.models.geometry import MORPH_SLOTS, Mesh, Surface, merge, smooth_normals
 from gazelink.models.gltf_document import DocumentError, GltfDocument
 from gazelink.models.vrm import (ALL_SLOTS, BLINK_NAMES, BOTH, LEFT_EYE_NAMES, LID_SLOTS, RIGHT_EYE_NAMES,
                                  FaceError, FaceSpec, read_face)
@@ -121,16 +121,6 @@ def avatar_to_glb(model: AvatarModel) -> bytes:
 
 # ---------------------------------------------------------------- reading
 
-def _face_normals(pos: np.ndarray, idx: np.ndarray) -> np.ndarray:
-    """Vertex normals from the triangles, for primitives that bring none."""
-    tri = idx.reshape(-1, 3)
-    fn = np.cross(pos[tri[:, 1]] - pos[tri[:, 0]], pos[tri[:, 2]] - pos[tri[:, 0]])
-    out = np.zeros_like(pos)
-    for k in range(3):
-        np.add.at(out, tri[:, k], fn)
-    return out / (np.linalg.norm(out, axis=1, keepdims=True) + 1e-12)
-
-
 class _Builder:
     """Turns a document and its face into our meshes, in the head frame."""
 
@@ -196,7 +186,7 @@ class _Builder:
             idx = d.accessor(prim["indices"], what).reshape(-1) if prim.get("indices") is not None else np.arange(len(pos))
             if idx.size % 3 or idx.size == 0 or idx.max() >= len(pos) or idx.min() < 0:
                 raise DocumentError(f"{what} has triangle indices past its {len(pos)} vertices")
-            nrm = d.accessor(a["NORMAL"], what) if a.get("NORMAL") is not None else _face_normals(pos, idx)
+            nrm = d.accessor(a["NORMAL"], what) if a.get("NORMAL") is not None else smooth_normals(pos, idx)
             color, uvs, surface = self.materials.surface(prim, a, len(pos), what)
             m, eyes = self.vertex_matrices(node, prim, len(pos))
             lin = m[:, :3, :3]
