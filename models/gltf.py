@@ -196,15 +196,13 @@ class _Builder:
             ndeltas = np.zeros((self.slots, len(pos), 3))
             targets = prim.get("targets", [])
             for b in binds:
-                if b.target >= len(targets):
-                    continue
+                if b.target >= len(targets) or b.slot >= self.slots:
+                    continue  # a primitive with fewer targets; gaze slots of a bone-lookAt file
                 t = targets[b.target]
                 dp = np.einsum("nij,nj->ni", lin, d.accessor(t["POSITION"], what)) * b.weight \
                     if t.get("POSITION") is not None else np.zeros_like(rest)
                 dn = np.einsum("nij,nj->ni", lin, d.accessor(t["NORMAL"], what)) * b.weight \
                     if t.get("NORMAL") is not None else np.zeros_like(rest)
-                if b.slot >= self.slots:
-                    continue
                 if b.slot in (0, 1, BOTH):
                     sides = [b.slot] if b.slot != BOTH else [s for s in (0, 1) if s not in self.lid_slots]
                     for s in sides:

@@ -18,7 +18,6 @@ left, right — left is the avatar's own left, +x of the head frame).
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -248,7 +247,3 @@ def describe_range(look: LookAt) -> str:
                     ("down", look.vertical_down), ("up", look.vertical_up)):
         parts.append(f"{name} {m.input_deg:g}°→{m.output:g}{unit}")
     return ", ".join(parts)
-
-
-def clamp_deg(value: float, limit: float) -> float:
-    return max(-limit, min(limit, value)) if math.isfinite(value) else 0.0

@@ -12,7 +12,7 @@ from gazelink.models.avatar import AvatarModel
 from gazelink.receiver import animation, scene
 from gazelink.receiver.animation import AvatarState
 from gazelink.receiver.render import Renderer
-from gazelink.receiver.viewpoint import camera_view
+from gazelink.receiver.viewpoint import camera_view, project
 
 #: The camera in the head frame: in front of the face, looking back at it.
 CAMERA = np.array([0.0, 0.0, 0.45])
@@ -65,8 +65,6 @@ class Portrait:
 
     def eye_pixels(self) -> list[tuple[int, int]]:
         """Where each eye centre lands in a tile (x, y)."""
-        from gazelink.receiver.viewpoint import project
-
         return [tuple(project(self.proj, self.view, c, *self.size).round().astype(int)) for c in self.model.eye_centres]
 
     def release(self) -> None:

@@ -11,8 +11,9 @@ placed on the file's own head and eye bones and bound the way that file's format
   Suzanne is shrunk to a hat (her bind then blinks the hat too: a bind on another mesh).
 - `vrm0_materials_face.vrm` VRM 0.x, the skinned, textured file; face, lids and eyeballs as one
   *skinned* mesh (eyeballs weighted to the eye bones), one both-eye `blink` group at weight 75.
-- `vrm1_robot_face.vrm`     VRM 1.0; the file's own eye meshes under its eye bones turn with
-  them; each lid is its own node, bound by `blinkLeft` / `blinkRight` morphTargetBinds.
+- `vrm1_robot_face.vrm`     VRM 1.0; the file's own eye meshes (axis gizmos) under its eye bones,
+  moved to human eye positions, turn with them; each lid is its own node, bound by
+  `blinkLeft` / `blinkRight` morphTargetBinds.
 - `vrm1_example_face.gltf`  VRM 1.0 as `.gltf` with an external `.bin` (converted here); lookAt
   of type expression: lookUp/Down/Left/Right bind eyeball morph targets that turn the eyes 30°.
 - `arkit_face.glb`          plain glTF with ARKit names: one face mesh whose targets
