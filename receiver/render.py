@@ -300,6 +300,8 @@ class Renderer:
         self._base_textures: dict[int, moderngl.Texture] = {}
         self._surfaces: dict[str, list[tuple[Surface, moderngl.Texture]]] = {}
         for name, mesh in meshes.items():
+            if len(mesh.indices) == 0:
+                continue  # nothing to draw (GL buffers cannot be empty)
             if _is_rig(mesh):
                 self._add_rig(name, mesh)
                 continue

@@ -124,7 +124,7 @@ def blink_schedule(seed: int, duration_s: float, interval_s: float = BLINK_INTER
 
 
 def study_meshes(model: AvatarModel) -> dict[str, Mesh]:
-    return {"head": model.head, "eyeball_left": model.eyeball_left, "eyeball_right": model.eyeball_right,
+    return {**scene.scene_meshes_avatar(model),  # a brought avatar's eyes are part of its head
             "cue_rest": uv_sphere(CUE_RADIUS_M, 10, 14, CUE_REST_COLOR),
             "cue_go": uv_sphere(CUE_RADIUS_M, 10, 14, CUE_GO_COLOR)}
 
