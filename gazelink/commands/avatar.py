@@ -44,7 +44,7 @@ def describe(model: AvatarModel) -> list[str]:
     look = model.look_at
     head = model.head
     if look is None:
-        how = "eyeball meshes under the eye nodes, turned whole and shaded procedurally"
+        how = "as whole eyeball meshes under the eye nodes, shaded procedurally"
     elif look.kind == "bone":
         assert head.eye_weights is not None
         counts = [(head.eye_weights[:, s] > 0).sum() for s in (0, 1)]
