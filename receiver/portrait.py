@@ -9,6 +9,7 @@ import cv2
 import numpy as np
 
 from gazelink.models.avatar import AvatarModel
+from gazelink.models.vrm import LID_SLOTS
 from gazelink.receiver import animation, scene
 from gazelink.receiver.animation import AvatarState
 from gazelink.receiver.render import Renderer
@@ -84,3 +85,47 @@ def contact_sheet(portrait: Portrait, caption: str = "") -> np.ndarray:
     tiles.append(blank)
     rows = [np.hstack(tiles[i:i + 4]) for i in range(0, len(tiles), 4)]
     return np.vstack(rows)
+
+
+def _eye_vertices(model: AvatarModel, side: int) -> np.ndarray:
+    """Which head vertices make one eye: those its joint moves (bone lookAt), or those its gaze
+    morphs move (expression lookAt, split by the side of the face)."""
+    head = model.head
+    if model.look_at is not None and model.look_at.kind == "bone":
+        assert head.eye_weights is not None
+        return head.eye_weights[:, side] > 0.99
+    moved = np.abs(head.deltas[LID_SLOTS:]).max(axis=(0, 2)) > 0 if len(head.deltas) > LID_SLOTS else \
+        np.zeros(len(head.positions), bool)
+    return moved & ((head.positions[:, 0] > 0) if side == 0 else (head.positions[:, 0] < 0))
+
+
+def _rotation(rest: np.ndarray, posed: np.ndarray) -> np.ndarray:
+    """The rotation that best takes rest points onto posed ones (both about the eye centre)."""
+    u, _, vt = np.linalg.svd(rest.T @ posed)
+    d = np.sign(np.linalg.det(vt.T @ u.T))
+    return vt.T @ np.diag([1.0, 1.0, d]) @ u.T
+
+
+def sight_errors_deg(model: AvatarModel, pose: Pose) -> tuple[float, float]:
+    """How far (degrees) each eye's line of sight, measured from the posed geometry (the eye's
+    vertices as the renderer poses them, their rotation from rest applied to +z), passes from
+    the pose's fixation. NaN where the eye has no geometry of its own to measure."""
+    state = pose_state(pose)
+    items = scene.avatar_items(state, model, 0)
+    out = []
+    for side in (0, 1):
+        centre = model.eye_centres[side]
+        if model.look_at is None:
+            line = items[1 + side].model[:3, :3][:, 2]  # the eyeball's own +z
+        else:
+            sel = _eye_vertices(model, side)
+            if sel.sum() < 3:
+                out.append(float("nan"))
+                continue
+            posed = scene.posed_positions(model.head, items[0])[sel] - centre
+            rest = scene.posed_positions(model.head, scene.DrawItem("head", np.eye(4), morph=(1.0, 1.0)))[sel] - centre
+            line = _rotation(rest, posed) @ np.array([0.0, 0.0, 1.0])
+        want = pose.fixation - centre
+        cos = float(np.dot(line, want) / np.linalg.norm(line) / np.linalg.norm(want))
+        out.append(float(np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))))
+    return out[0], out[1]

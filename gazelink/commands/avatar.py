@@ -16,6 +16,7 @@ from gazelink.commands.common import Fatal, configure_logging, run_command
 from gazelink.models.avatar import AvatarModel
 from gazelink.models.gltf import AvatarError, load_avatar
 from gazelink.models.vrm import LID_SLOTS, describe_range
+from gazelink.receiver.portrait import POSES, sight_errors_deg
 
 log = logging.getLogger("gazelink.avatar")
 
@@ -72,6 +73,11 @@ def describe(model: AvatarModel) -> list[str]:
     lines.append(f"scale: eye radius {_mm(model.eye.radius)}; the model spans {hi[0] - lo[0]:.2f} x "
                  f"{hi[1] - lo[1]:.2f} x {hi[2] - lo[2]:.2f} m; {len(head.positions)} vertices, "
                  f"{len(head.indices)} triangles")
+    lines.append("line of sight, measured from the posed eyes, off the fixation (left, right eye): " + "; ".join(
+        f"{pose.name} {left:.1f}°, {right:.1f}°" for pose in POSES if pose.openness > 0
+        for left, right in [sight_errors_deg(model, pose)]))
+    if look is not None and look.kind == "expression" and not look.per_eye:
+        lines.append("note: VRM look expressions turn both eyes together, so near fixations miss by the vergence")
     lines += [f"note: {n}" for n in model.notes]
     return lines
 
@@ -79,7 +85,7 @@ def describe(model: AvatarModel) -> list[str]:
 def _run(argv: Sequence[str] | None) -> int:
     args = build_parser().parse_args(argv)
     configure_logging(args.verbose)
-    from gazelink.receiver.portrait import Portrait, contact_sheet  # the GL stack, only here
+    from gazelink.receiver.portrait import Portrait, contact_sheet
 
     model = load_avatar(args.file)
     lines = describe(model)

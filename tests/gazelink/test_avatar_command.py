@@ -50,6 +50,8 @@ def test_a_good_vrm_is_described_and_its_sheet_written(tmp_path):
     assert "format: VRM 0.x, facing -z (turned to +z)" in out
     assert "they turn by their bones" in out and "lookAt: bone, limits" in out
     assert "blinks: left lid" in out and "right lid" in out
+    # bone eyes aim exactly within the file's limits: straight ahead and at the viewer, 0.0° off
+    assert "open 0.0°, 0.0°" in out and "at the viewer 0.0°, 0.0°" in out
     img = cv2.imread(str(sheet))
     assert img.shape == (640, 1280, 3)
     # it will not overwrite without --force
