@@ -23,6 +23,7 @@ commands:
   bridge    re-emit a site's gaze as LSL, Pupil Network API, VMC or VRChat OSC
   bench     benchmarks: `gazelink bench latency` (per-stage latency across processes)
   study     the paper's eye-contact experiment: people in a window, or the model observer
+  avatar    `gazelink avatar check FILE`: what a VRM / glTF avatar holds, and its contact sheet
 
 gazelink COMMAND --help tells more; gazelink --version prints the version."""
 
@@ -42,6 +43,7 @@ COMMANDS: dict[str, str] = {
     "proxy": "gazelink.commands.proxy",
     "bridge": "gazelink.commands.bridge",
     "study": "gazelink.commands.study",
+    "avatar": "gazelink.commands.avatar",
 }
 
 

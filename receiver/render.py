@@ -18,8 +18,9 @@ import moderngl
 import numpy as np
 
 from gazelink.models.avatar import EyeSpec
-from gazelink.models.geometry import Mesh
-from gazelink.receiver.scene import MATERIAL_EYE, MATERIAL_LIT, DrawItem
+from gazelink.models.geometry import Mesh, Surface
+from gazelink.models.vrm import GAZE_SLOTS, LID_SLOTS
+from gazelink.receiver.scene import MATERIAL_EYE, MATERIAL_LIT, MATERIAL_RIG, DrawItem
 from gazelink.receiver.stereo import View
 
 _VERTEX_COMMON = """
@@ -68,6 +69,80 @@ in vec3 v_rgb;
 out vec4 f_color;
 void main() { f_color = vec4(v_rgb, 1.0); }
 """
+
+#: A brought avatar (VRM, glTF): the lids as above, its gaze morphs (read per vertex from a
+#: float texture, one band of rows per slot), and the eye joints skinned on the GPU: each vertex
+#: follows the left / right eye joint by its weight, the rest of the head stays at rest.
+RIG_VERTEX_SHADER = _VERTEX_COMMON + """
+uniform mat4 u_joints[2];
+uniform float u_gaze[GAZE_SLOTS];
+uniform sampler2D u_gaze_deltas;
+uniform int u_gaze_rows;  // texture rows per slot (0: no gaze morphs)
+uniform int u_shading;  // 0 lit, 1 toon (MToon, approximated), 2 unlit
+uniform vec3 u_shade_color;
+uniform float u_shade_shift;
+uniform float u_toony;
+in vec2 in_eyew;
+in vec2 in_uv;
+out vec3 v_rgb;
+out vec3 v_spec;
+out vec2 v_uv;
+void main() {
+    vec3 p = in_pos + u_morph.x * in_delta0 + u_morph.y * in_delta1;
+    vec3 n = in_normal + u_morph.x * in_ndelta0 + u_morph.y * in_ndelta1;
+    for (int k = 0; k < GAZE_SLOTS && u_gaze_rows > 0; k++) {
+        if (u_gaze[k] != 0.0) {
+            ivec2 at = ivec2(gl_VertexID % MORPH_TEXTURE_WIDTH, k * u_gaze_rows + gl_VertexID / MORPH_TEXTURE_WIDTH);
+            p += u_gaze[k] * texelFetch(u_gaze_deltas, at, 0).xyz;
+        }
+    }
+    float rest = 1.0 - in_eyew.x - in_eyew.y;
+    vec4 skinned = rest * vec4(p, 1.0) + in_eyew.x * (u_joints[0] * vec4(p, 1.0))
+                 + in_eyew.y * (u_joints[1] * vec4(p, 1.0));
+    vec3 sn = rest * n + in_eyew.x * (mat3(u_joints[0]) * n) + in_eyew.y * (mat3(u_joints[1]) * n);
+    vec3 world = (u_model * skinned).xyz;
+    vec3 nw = normalize(mat3(u_model) * sn);
+    vec3 view = normalize(u_eye - world);
+    if (dot(nw, view) < 0.0) nw = -nw;
+    vec3 l = normalize(u_light - world);
+    v_uv = in_uv;
+    v_spec = vec3(0.0);
+    if (u_shading == 2) {
+        v_rgb = in_color;
+    } else if (u_shading == 1) {
+        // MToon's ramp: lit above the shading shift, the shade colour below, edge width by toony
+        float edge = max(1.0 - u_toony, 0.02) * 0.5;
+        float lit = smoothstep(u_shade_shift - edge, u_shade_shift + edge, dot(nw, l));
+        v_rgb = in_color * mix(u_shade_color, vec3(1.0), lit);
+    } else {
+        vec3 h = normalize(l + view);
+        v_rgb = in_color * (0.30 + 0.18 * (0.5 + 0.5 * nw.y) + 0.62 * max(dot(nw, l), 0.0));
+        v_spec = vec3(0.06 * pow(max(dot(nw, h), 0.0), 12.0));
+    }
+    gl_Position = u_mvp * skinned;
+}
+""".replace("MORPH_TEXTURE_WIDTH", "1024").replace("GAZE_SLOTS", str(GAZE_SLOTS))
+
+RIG_FRAGMENT_SHADER = """
+#version 330
+uniform sampler2D u_base;
+uniform float u_alpha;
+uniform int u_alpha_mode;  // 0 opaque, 1 mask, 2 blend
+uniform float u_cutoff;
+in vec3 v_rgb;
+in vec3 v_spec;
+in vec2 v_uv;
+out vec4 f_color;
+void main() {
+    vec4 t = texture(u_base, v_uv);
+    float a = t.a * u_alpha;
+    if (u_alpha_mode == 1 && a < u_cutoff) discard;
+    f_color = vec4(clamp(t.rgb * v_rgb + v_spec, 0.0, 1.0), u_alpha_mode == 2 ? a : 1.0);
+}
+"""
+_ALPHA_MODES = {"OPAQUE": 0, "MASK": 1, "BLEND": 2}
+_SHADINGS = {"lit": 0, "toon": 1, "unlit": 2}
+MORPH_TEXTURE_WIDTH = 1024
 
 EYE_VERTEX_SHADER = """
 #version 330
@@ -153,6 +228,34 @@ def _pack(mesh: Mesh) -> np.ndarray:
                       mesh.deltas[1], mesh.normal_deltas[1]]).astype("f4")
 
 
+def _is_rig(mesh: Mesh) -> bool:
+    return mesh.eye_weights is not None or len(mesh.deltas) > LID_SLOTS
+
+
+def _pack_rig(mesh: Mesh) -> np.ndarray:
+    n = len(mesh.positions)
+    eyes = mesh.eye_weights if mesh.eye_weights is not None else np.zeros((n, 2))
+    uvs = mesh.uvs if mesh.uvs is not None else np.zeros((n, 2))
+    return np.hstack([_pack(mesh), eyes, uvs]).astype("f4")
+
+
+def _draw_order(mesh: Mesh) -> list[Surface]:
+    """Opaque and masked surfaces first, blended ones last (over what they let through)."""
+    surfaces = list(mesh.surfaces) or [Surface(0, len(mesh.indices))]
+    return sorted(surfaces, key=lambda s: s.alpha_mode == "BLEND")
+
+
+def _gaze_texture_rows(mesh: Mesh) -> tuple[np.ndarray, int]:
+    """The gaze slots' position deltas as one float RGB image: slot k fills rows
+    [k·rows, (k+1)·rows), vertex i at (i mod W, k·rows + i div W)."""
+    n = len(mesh.positions)
+    rows = -(-n // MORPH_TEXTURE_WIDTH)
+    out = np.zeros((GAZE_SLOTS, rows * MORPH_TEXTURE_WIDTH, 3), "f4")
+    extra = mesh.deltas[LID_SLOTS:LID_SLOTS + GAZE_SLOTS]
+    out[:len(extra), :n] = extra
+    return out.reshape(GAZE_SLOTS * rows, MORPH_TEXTURE_WIDTH, 3), rows if len(extra) and np.any(extra) else 0
+
+
 F = TypeVar("F", bound=Callable[..., Any])
 
 
@@ -192,7 +295,16 @@ class Renderer:
         self._eye["u_pupil_angle"].value = math.radians(eye.pupil_angle_deg)
         self._eye["u_iris_color"].value = iris_color
         self._vaos: dict[tuple[str, int], moderngl.VertexArray] = {}
+        self._rig: moderngl.Program | None = None
+        self._gaze_textures: dict[str, tuple[moderngl.Texture, int]] = {}
+        self._base_textures: dict[int, moderngl.Texture] = {}
+        self._surfaces: dict[str, list[tuple[Surface, moderngl.Texture]]] = {}
         for name, mesh in meshes.items():
+            if len(mesh.indices) == 0:
+                continue  # nothing to draw (GL buffers cannot be empty)
+            if _is_rig(mesh):
+                self._add_rig(name, mesh)
+                continue
             vbo = self.ctx.buffer(_pack(mesh).tobytes())
             ibo = self.ctx.buffer(mesh.indices.astype("u4").tobytes())
             self._vaos[(name, MATERIAL_LIT)] = self.ctx.vertex_array(
@@ -209,6 +321,35 @@ class Renderer:
         self._background: moderngl.Framebuffer | None = None
         self._background_key: object = None
         self._prepared = False  # the target holds the background, ready for the avatars
+
+    def _add_rig(self, name: str, mesh: Mesh) -> None:
+        if self._rig is None:
+            self._rig = self.ctx.program(vertex_shader=RIG_VERTEX_SHADER, fragment_shader=RIG_FRAGMENT_SHADER)
+            self._white = self.ctx.texture((1, 1), 4, bytes([255, 255, 255, 255]))
+        vbo = self.ctx.buffer(_pack_rig(mesh).tobytes())
+        ibo = self.ctx.buffer(mesh.indices.astype("u4").tobytes())
+        self._vaos[(name, MATERIAL_RIG)] = self.ctx.vertex_array(
+            self._rig, [(vbo, "3f 3f 3f 3f 3f 3f 3f 2f 2f", "in_pos", "in_normal", "in_color", "in_delta0",
+                         "in_ndelta0", "in_delta1", "in_ndelta1", "in_eyew", "in_uv")],
+            index_buffer=ibo, index_element_size=4)
+        surfaces = []
+        for surface in _draw_order(mesh):
+            texture = self._white
+            if surface.image is not None:
+                key = id(surface.image)
+                if key not in self._base_textures:
+                    img = np.ascontiguousarray(surface.image)
+                    tex = self.ctx.texture((img.shape[1], img.shape[0]), 4, img.tobytes())
+                    tex.build_mipmaps()
+                    tex.repeat_x = tex.repeat_y = True
+                    self._base_textures[key] = tex
+                texture = self._base_textures[key]
+            surfaces.append((surface, texture))
+        self._surfaces[name] = surfaces
+        image, rows = _gaze_texture_rows(mesh)
+        texture = self.ctx.texture((image.shape[1], image.shape[0]), 3, image.tobytes(), dtype="f4")
+        texture.filter = (moderngl.NEAREST, moderngl.NEAREST)
+        self._gaze_textures[name] = (texture, rows)
 
     def _new_framebuffer(self, samples: int) -> moderngl.Framebuffer:
         size = (self.width, self.height)
@@ -232,9 +373,10 @@ class Renderer:
         self.ctx.enable(moderngl.DEPTH_TEST)
         eye = tuple(np.asarray(eye_room, np.float64))
         light = tuple(np.asarray(eye_room, np.float64) + np.array([0.35, 0.9, 0.0]))
-        for prog in (self._lit, self._eye):
-            prog["u_eye"].value = eye
-            prog["u_light"].value = light
+        for prog in (self._lit, self._eye, self._rig):
+            if prog is not None:
+                prog["u_eye"].value = eye
+                prog["u_light"].value = light
         vp = proj @ view
         self._prepared = False
         for item in items:
@@ -244,13 +386,56 @@ class Renderer:
                 self.ctx.disable(moderngl.CULL_FACE)
             else:
                 self.ctx.enable(moderngl.CULL_FACE)
-            prog = self._eye if item.material == MATERIAL_EYE else self._lit
+            prog = {MATERIAL_EYE: self._eye, MATERIAL_RIG: self._rig}.get(item.material, self._lit)
+            assert prog is not None
             prog["u_mvp"].write((vp @ item.model).T.astype("f4").tobytes())
             prog["u_model"].write(item.model.T.astype("f4").tobytes())
             if item.material != MATERIAL_EYE:
                 prog["u_morph"].value = (float(item.morph[0]), float(item.morph[1]))
+            if item.material == MATERIAL_RIG:
+                self._rig_uniforms(prog, item)
+                self._draw_surfaces(prog, item.mesh)
+                continue
             self._vaos[(item.mesh, item.material)].render(moderngl.TRIANGLES)
         fbo.color_mask = (True, True, True, True)
+
+    def _rig_uniforms(self, prog: moderngl.Program, item: DrawItem) -> None:
+        joints = item.joints or (np.eye(4), np.eye(4))
+        prog["u_joints"].write(np.stack([j.T for j in joints]).astype("f4").tobytes())
+        texture, rows = self._gaze_textures[item.mesh]
+        gaze = np.zeros(GAZE_SLOTS, "f4")
+        gaze[:len(item.morph) - 2] = item.morph[2:2 + GAZE_SLOTS]
+        if "u_gaze" in prog:
+            prog["u_gaze"].write(gaze.tobytes())
+            prog["u_gaze_rows"].value = rows
+            texture.use(0)
+            prog["u_gaze_deltas"].value = 0
+
+    def _draw_surfaces(self, prog: moderngl.Program, mesh: str) -> None:
+        vao = self._vaos[(mesh, MATERIAL_RIG)]
+        for surface, texture in self._surfaces[mesh]:
+            if surface.double_sided:
+                self.ctx.disable(moderngl.CULL_FACE)
+            else:
+                self.ctx.enable(moderngl.CULL_FACE)
+            blend = surface.alpha_mode == "BLEND"
+            if blend:
+                self.ctx.enable(moderngl.BLEND)
+                self.ctx.blend_func = moderngl.SRC_ALPHA, moderngl.ONE_MINUS_SRC_ALPHA
+                self.ctx.fbo.depth_mask = False  # blended surfaces do not hide what lies behind them
+            texture.use(1)
+            prog["u_base"].value = 1
+            prog["u_alpha"].value = surface.alpha
+            prog["u_alpha_mode"].value = _ALPHA_MODES[surface.alpha_mode]
+            prog["u_cutoff"].value = surface.alpha_cutoff
+            prog["u_shading"].value = _SHADINGS[surface.shading]
+            prog["u_shade_color"].value = tuple(surface.shade_color)
+            prog["u_shade_shift"].value = surface.shade_shift
+            prog["u_toony"].value = surface.toony
+            vao.render(moderngl.TRIANGLES, vertices=surface.count * 3, first=surface.first * 3)
+            if blend:
+                self.ctx.disable(moderngl.BLEND)
+                self.ctx.fbo.depth_mask = True
 
     @_own_context
     def render_views(self, items: Sequence[DrawItem], views: Sequence[View]) -> None:
