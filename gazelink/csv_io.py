@@ -54,6 +54,8 @@ EYES_NAMES = {e.name.lower(): e for e in Eyes}
 #: the first sample still has a non-negative start time).
 IMPORT_EPOCH_NS = 10 * S
 HELLO_PERIOD_NS = S
+#: The largest time a recording (and a message's capture_ns) can hold: a signed 64-bit count.
+MAX_NS = 2**63 - 1
 
 
 class CsvError(ValueError):
@@ -134,6 +136,10 @@ class _Row:
     def text(self, col: str) -> str:
         return self.values[col].strip()
 
+    def ident(self, col: str) -> str:
+        """An id column: only spaces are trimmed, so a quoted "b\\n" stays wrong and is refused."""
+        return self.values[col].strip(" ")
+
     def ns(self, col: str) -> int:
         raw = self.text(col)
         try:
@@ -172,12 +178,14 @@ def _body(row: _Row, kind: str) -> Body:
         fixation = tuple(row.number(c) for c in GAZE_COLUMNS[:3])
         return GazeState(fixation, row.number("openness_left"), row.number("openness_right"),  # type: ignore[arg-type]
                          row.number("confidence"), TrackingState(row.name("tracking", TRACKING_NAMES)),
-                         row.text("target"), row.count("blink_count"))
+                         row.ident("target"), row.count("blink_count"))
     if kind == "blink":
         start = row.ns("blink_start_s")
         duration = row.ns("blink_duration_s")
         if not 0 <= duration <= MAX_BLINK_NS:
             raise row.fail(f"blink_duration_s {row.text('blink_duration_s')} is not in 0..{MAX_BLINK_NS // S} s")
+        if IMPORT_EPOCH_NS + start > MAX_NS:
+            raise row.fail(f"blink_start_s {row.text('blink_start_s')} is beyond a recording's clock (2^63 ns)")
         if IMPORT_EPOCH_NS + start < 0:
             raise row.fail(f"blink_start_s {row.text('blink_start_s')} is more than "
                            f"{IMPORT_EPOCH_NS // S} s before time 0")
@@ -235,7 +243,7 @@ def frames_from_rows(path: str, header: list[str], rows: Iterable[tuple[int, lis
         kind = row.text("kind")
         if kind not in KIND_COLUMNS:
             raise row.fail(f"kind {kind!r} is not one of gaze, blink, head")
-        site_id = row.text("site")
+        site_id = row.ident("site")
         if site_id not in known_sites:
             raise row.fail(f"site {site_id!r} is not in the session layout "
                            f"({', '.join(known_sites)}; choose one with --layout)")
@@ -250,6 +258,8 @@ def frames_from_rows(path: str, header: list[str], rows: Iterable[tuple[int, lis
             raise row.fail(f"time_s {row.text('time_s')} is more than {IMPORT_EPOCH_NS // S} s before 0")
         if last_time is not None and t < last_time:
             raise row.fail(f"time_s {row.text('time_s')} is before the previous row's {format_ns(last_time)}")
+        if IMPORT_EPOCH_NS + t > MAX_NS:
+            raise row.fail(f"time_s {row.text('time_s')} is beyond a recording's clock (2^63 ns, 292 years)")
         last_time = t
         recv = IMPORT_EPOCH_NS + t
         body = _body(row, kind)

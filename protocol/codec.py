@@ -95,7 +95,7 @@ def encode_message(body: Body, seq: int, capture_ns: int) -> bytes:
 
 def topic(kind: MessageType, site_id: str) -> bytes:
     """The subscription prefix for one kind from one site (NUL-terminated, so exact)."""
-    if not _SITE_RE.match(site_id):
+    if not _SITE_RE.fullmatch(site_id):
         raise ValueError(f"invalid site id {site_id!r}")
     return f"{TOPIC_KIND[kind]}.{site_id}".encode("ascii") + b"\x00"
 
@@ -141,7 +141,7 @@ def decode_frame(frame: bytes | memoryview) -> Frame:
     if end < 0:
         raise DecodeError("bad_topic", "no topic terminator")
     kind, _, site_id = data[:end].decode("ascii", "replace").partition(".")
-    if kind not in _KIND_OF_TOPIC or not _SITE_RE.match(site_id):
+    if kind not in _KIND_OF_TOPIC or not _SITE_RE.fullmatch(site_id):
         raise DecodeError("bad_topic", f"topic {data[:end]!r}")
     packet = decode_message(memoryview(frame)[end + 1 :])
     if packet.type != _KIND_OF_TOPIC[kind]:

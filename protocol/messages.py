@@ -26,12 +26,15 @@ UnitInterval = Annotated[float, msgspec.Meta(ge=0.0, le=1.0)]
 QuatComponent = Annotated[float, msgspec.Meta(ge=-1.0, le=1.0)]
 U32 = Annotated[int, msgspec.Meta(ge=0, le=2**32 - 1)]
 TimeNs = Annotated[int, msgspec.Meta(ge=0, le=2**63 - 1)]
-SITE_ID_PATTERN = r"^[a-z0-9][a-z0-9_-]{0,31}$"
+#: Patterns are anchored with `\Z`, not `$`: `$` also matches before a final newline, so
+#: "a\n" would pass as a site id (msgspec and `re.match` both search, they do not fullmatch).
+SITE_ID_PATTERN = r"^[a-z0-9][a-z0-9_-]{0,31}\Z"
 SiteId = Annotated[str, msgspec.Meta(pattern=SITE_ID_PATTERN)]
 #: A target is a site id, or "" for "no participant" (a point in the room).
-TargetId = Annotated[str, msgspec.Meta(pattern=r"^$|" + SITE_ID_PATTERN)]
+TargetId = Annotated[str, msgspec.Meta(pattern=r"^\Z|" + SITE_ID_PATTERN)]
 DisplayName = Annotated[str, msgspec.Meta(max_length=64)]
-SeatName = Annotated[str, msgspec.Meta(pattern=r"^[A-Za-z0-9_-]{1,32}$")]
+SEAT_PATTERN = r"^[A-Za-z0-9_-]{1,32}\Z"
+SeatName = Annotated[str, msgspec.Meta(pattern=SEAT_PATTERN)]
 #: The longest blink we accept as a blink; longer closures are "eyes closed", sent as state.
 MAX_BLINK_NS = 5_000_000_000
 BlinkNs = Annotated[int, msgspec.Meta(ge=0, le=MAX_BLINK_NS)]

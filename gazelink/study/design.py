@@ -40,7 +40,7 @@ CONDITIONS: tuple[Condition, ...] = (
     Condition("150cm", 1.50),
     Condition("70cm-35deg", 0.70, 35.0),
 )
-_NAME = re.compile(r"^(\d{2,3})cm(?:-(\d{1,2})deg)?$")
+_NAME = re.compile(r"^(\d{2,3})cm(?:-(\d{1,2})deg)?\Z")
 
 
 def condition_named(name: str) -> Condition:

@@ -270,7 +270,7 @@ def _run(argv: Sequence[str] | None) -> int:
 
     args = build_parser().parse_args(argv)
     configure_logging(False)
-    if not PARTICIPANT.match(args.participant) or len(args.participant) > 28:
+    if not PARTICIPANT.fullmatch(args.participant) or len(args.participant) > 28:
         raise Fatal(f"--participant {args.participant!r}: use 1-28 letters, digits, _ or -")
     if not 1 <= args.looks <= 10:
         raise Fatal("--looks must be 1..10")

@@ -31,7 +31,7 @@ from gazelink.study.ratings import LEVELS, Rating, RatingsWriter
 from gazelink.study.scene import rest_point, target_point
 
 RATING_KEYS = "12345"
-PARTICIPANT = re.compile(r"^[A-Za-z0-9_-]{1,32}$")
+PARTICIPANT = re.compile(r"^[A-Za-z0-9_-]{1,32}\Z")
 
 
 class Phase(enum.Enum):
@@ -161,7 +161,7 @@ def _run(argv: Sequence[str] | None) -> int:
 
     args = build_parser().parse_args(argv)
     configure_logging(False)
-    if not PARTICIPANT.match(args.participant):
+    if not PARTICIPANT.fullmatch(args.participant):
         raise Fatal(f"--participant {args.participant!r}: use 1-32 letters, digits, _ or -")
     if not 0.04 <= args.ipd <= 0.08:
         raise Fatal(f"--ipd {args.ipd} m is not a human interpupillary distance (0.04 .. 0.08)")

@@ -171,6 +171,10 @@ def test_import_from_another_tracker():
     (HEADER + "\n" + gaze_row("1.0") + "\n" + gaze_row("0.5") + "\n", 3, "time_s 0.5 is before the previous row's"),
     (HEADER + "\n" + gaze_row("soon") + "\n", 2, "time_s 'soon' is not a number of seconds"),
     (HEADER + "\n" + gaze_row(seq="4294967296") + "\n", 2, "seq 4294967296 does not fit in 32 bits"),
+    (HEADER + "\n" + gaze_row(target='"b\n"') + "\n", 3, "target: Expected `str` matching regex"),
+    (HEADER + "\n" + gaze_row(target='"\n"') + "\n", 3, "target: Expected `str` matching regex"),
+    (HEADER + "\n" + gaze_row(site='"a\n"') + "\n", 3, "is not in the session layout"),
+    (HEADER + "\n" + gaze_row("1e15") + "\n", 2, "time_s 1e15 is beyond a recording's clock"),
 ])
 def test_bad_rows_are_named(text, line, reason):
     with pytest.raises(CsvError) as err:

@@ -162,3 +162,34 @@ def test_frame_topic_errors():
 def test_encoder_refuses_invalid_site_id():
     with pytest.raises(ValueError):
         codec.topic(SAMPLES["gaze"].TYPE, "Bad Site")
+
+
+@pytest.mark.parametrize("topic_site", ["a\n", "a\r\n", "\n"])
+def test_a_topic_site_with_a_trailing_newline_is_a_bad_topic(topic_site):
+    msg = codec.encode_message(SAMPLES["gaze"], 1, 2)
+    with pytest.raises(codec.DecodeError) as err:
+        codec.decode_frame(f"gaze.{topic_site}".encode() + b"\x00" + msg)
+    assert err.value.code == "bad_topic"
+
+
+@pytest.mark.parametrize("index,value", [(5, "b\n"), (5, "\n")])
+def test_a_target_with_a_trailing_newline_is_invalid(index, value):
+    with pytest.raises(codec.DecodeError) as err:
+        codec.decode_message(_raw(2, _gaze_with(index, value)))
+    assert err.value.code == "invalid_field"
+
+
+@pytest.mark.parametrize("mtype,body", [
+    (1, ["a\n", "Site A", 1, "south"]),
+    (1, ["a", "Site A", 1, "south\n"]),
+    (5, ["b\n", 7]),
+])
+def test_hello_and_clock_ids_are_anchored_to_the_whole_string(mtype, body):
+    with pytest.raises(codec.DecodeError) as err:
+        codec.decode_message(_raw(mtype, body))
+    assert err.value.code == "invalid_field"
+
+
+def test_encoder_refuses_a_site_id_with_a_trailing_newline():
+    with pytest.raises(ValueError):
+        codec.topic(SAMPLES["gaze"].TYPE, "a\n")
