@@ -25,8 +25,16 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from gazelink.protocol.messages import BlinkEvent, Eyes, GazeState, HeadPose, TrackingState
+from gazelink.receiver import blink_ledger
+from gazelink.receiver.blink_ledger import BlinkLedger
 
 MS = 1_000_000
+#: A blink event whose start (on the receiver's clock) lies further than this from its arrival
+#: is played at its arrival instead: a sender sends at onset, so such a start means a clock that
+#: is not (yet) mapped, and a start far in the future must not hold the avatar's state forever.
+MAX_BLINK_SKEW_NS = 1_000_000_000
+#: At most this many blinks are queued per avatar (the newest kept).
+MAX_QUEUED_BLINKS = 8
 
 
 @dataclass(frozen=True)
@@ -84,8 +92,7 @@ class AvatarState:
     previous_gaze: tuple[np.ndarray, int] | None = None  # (fixation, receive time) before the last
     openness: tuple[float, float] = (1.0, 1.0)
     blinks: tuple[Blink, ...] = ()
-    blink_count: int | None = None
-    missed_blinks: int = 0
+    ledger: BlinkLedger = field(default_factory=BlinkLedger)
     last_advance_ns: int | None = None
     seed: int = 0
     idle_events: int = 0  # how many idle random draws were made (the PRNG's position)
@@ -93,6 +100,16 @@ class AvatarState:
     next_microsaccade_ns: int | None = None
     idle_offset: tuple[float, float] = (0.0, 0.0)  # fixational offset (yaw, pitch) in degrees
     params: MotionParams = field(default_factory=MotionParams)
+
+    @property
+    def blink_count(self) -> int | None:
+        """The sender's blink counter as adopted (None before its first gaze sample)."""
+        return self.ledger.count
+
+    @property
+    def missed_blinks(self) -> int:
+        """Blinks the counter announced whose event never came (within the match window)."""
+        return self.ledger.missed
 
 
 def initial_state(head_position: np.ndarray, head_rotation: np.ndarray,
@@ -185,15 +202,26 @@ def _profile_at(sac: Saccade, now_ns: int) -> float:
     return float(np.interp(tau, np.linspace(0.0, 1.0, len(sac.profile)), sac.profile))
 
 
+#: Below this distance (m) a point is taken to be at the origin: it has no direction.
+_AT_ORIGIN_M = 1e-9
+
+
 def _angle_deg(a: np.ndarray, b: np.ndarray) -> float:
-    c = float(np.dot(a, b) / (np.linalg.norm(a) * np.linalg.norm(b)))
+    """Angle between two directions; 0 when either has no direction (a zero vector)."""
+    na, nb = float(np.linalg.norm(a)), float(np.linalg.norm(b))
+    if na < _AT_ORIGIN_M or nb < _AT_ORIGIN_M:
+        return 0.0
+    c = float(np.dot(a, b)) / (na * nb)
     return math.degrees(math.acos(max(-1.0, min(1.0, c))))
 
 
 def _slerp_point(origin: np.ndarray, a: np.ndarray, b: np.ndarray, s: float) -> np.ndarray:
-    """Move from a to b as seen from origin: direction by slerp, distance linearly."""
+    """Move from a to b as seen from origin: direction by slerp, distance linearly. When either
+    point is at the origin (a head pose can move the head onto a saccade's start), linearly."""
     va, vb = a - origin, b - origin
     da, db = np.linalg.norm(va), np.linalg.norm(vb)
+    if da < _AT_ORIGIN_M or db < _AT_ORIGIN_M:
+        return a + s * (b - a)
     ua, ub = va / da, vb / db
     omega = math.acos(max(-1.0, min(1.0, float(ua @ ub))))
     if omega < 1e-6:
@@ -209,24 +237,24 @@ def on_head(state: AvatarState, head: HeadPose) -> AvatarState:
 
 
 def on_gaze(state: AvatarState, gaze: GazeState, now_ns: int) -> AvatarState:
-    missed = state.missed_blinks
-    if state.blink_count is not None and gaze.blink_count > state.blink_count:
-        missed += gaze.blink_count - state.blink_count  # blinks whose events never came
-    count = max(gaze.blink_count, state.blink_count or 0)
+    ledger = blink_ledger.on_gaze_count(state.ledger, gaze.blink_count, now_ns)
     previous = None
     if state.gaze is not None and state.last_gaze_ns is not None:
         previous = (np.asarray(state.gaze.fixation, np.float64), state.last_gaze_ns)
     return replace(state, gaze=gaze, last_gaze_ns=now_ns, previous_gaze=previous,
-                   openness=(gaze.openness_left, gaze.openness_right), blink_count=count, missed_blinks=missed)
+                   openness=(gaze.openness_left, gaze.openness_right), ledger=ledger)
 
 
-def on_blink(state: AvatarState, blink: BlinkEvent, start_local_ns: int) -> AvatarState:
-    count = state.blink_count
-    if count is not None and blink.blink_count <= count:
-        return state  # already counted (the state's counter got here first)
-    missed = state.missed_blinks + (blink.blink_count - count - 1 if count is not None else 0)
-    blinks = state.blinks + (Blink(start_local_ns, blink.duration_ns, blink.eyes),)
-    return replace(state, blinks=blinks, blink_count=blink.blink_count, missed_blinks=max(missed, 0))
+def on_blink(state: AvatarState, blink: BlinkEvent, start_local_ns: int, now_ns: int) -> AvatarState:
+    """A blink event received at `now_ns`, its start mapped to the receiver's clock. Played once,
+    whether it comes before or after the gaze sample that counts it (receiver/blink_ledger.py)."""
+    ledger, new = blink_ledger.on_event(state.ledger, blink.blink_count, now_ns)
+    if not new:
+        return replace(state, ledger=ledger)  # a duplicate
+    start = start_local_ns if abs(start_local_ns - now_ns) <= MAX_BLINK_SKEW_NS else now_ns
+    blinks = state.blinks + (Blink(start, blink.duration_ns, blink.eyes),)
+    blinks = tuple(sorted(blinks, key=lambda b: b.start_ns))[-MAX_QUEUED_BLINKS:]
+    return replace(state, blinks=blinks, ledger=ledger)
 
 
 def is_stale(state: AvatarState, now_ns: int) -> bool:
@@ -311,7 +339,8 @@ def advance(state: AvatarState, now_ns: int, goal: np.ndarray | None) -> AvatarS
     else:
         fixation = _slerp_point(origin, sac.start, sac.end, _profile_at(sac, now_ns))
     blinks = tuple(b for b in state.blinks if now_ns < b.start_ns + b.duration_ns)
-    return replace(state, fixation=fixation, saccade=sac, blinks=blinks, last_advance_ns=now_ns)
+    return replace(state, fixation=fixation, saccade=sac, blinks=blinks, last_advance_ns=now_ns,
+                   ledger=blink_ledger.expire(state.ledger, now_ns))
 
 
 def _start_saccade(start: np.ndarray, end: np.ndarray, origin: np.ndarray, now_ns: int,

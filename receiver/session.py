@@ -105,7 +105,7 @@ class Session:
             state = animation.on_gaze(state, body, recv_ns)
         elif isinstance(body, BlinkEvent):
             self.blink_events += 1
-            state = animation.on_blink(state, body, int(clock.to_local_ns(body.start_ns)))
+            state = animation.on_blink(state, body, int(clock.to_local_ns(body.start_ns)), recv_ns)
         elif isinstance(body, HeadPose):
             state = animation.on_head(state, body)
         elif isinstance(body, Hello):
@@ -133,6 +133,8 @@ class Session:
             "dropped_total": self.drops.total,
             "blink_events": self.blink_events,
             "missed_blinks": sum(a.missed_blinks for a in self.avatars.values()),
+            "blinks_awaiting_event": sum(len(a.ledger.awaiting) for a in self.avatars.values()),
+            "blink_count_discontinuities": sum(a.ledger.discontinuities for a in self.avatars.values()),
             "state_seq_gaps": self.seq_gaps,
             "one_way_latency_ms": None if lat is None else lat.__dict__,
             "clock_offset_ns": {s: c.offset_ns for s, c in self.clocks.items() if c.ready},

@@ -161,7 +161,7 @@ class Stimulus:
             start = _ns(self._blinks[self._next_blink])
             self._count += 1
             self.state = animation.on_blink(self.state, BlinkEvent(start, self._blink_duration_ns, Eyes.BOTH,
-                                                                   self._count), start)
+                                                                   self._count), start, now)
             self._next_blink += 1
         g = tuple(float(v) for v in goal)
         msg = GazeState(g, 1.0, 1.0, 1.0, TrackingState.FIXATION, "", self._count)

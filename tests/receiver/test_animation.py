@@ -49,7 +49,7 @@ def test_blink_event_and_openness_combine_per_eye():
     s = animation.on_gaze(state0(), gaze((0, 1.2, 1), count=0), 0)
     for t in range(0, 200, 10):  # settle on a level gaze, so the lids do not follow the eyes down
         s = animation.advance(s, t * MS, np.array([0.0, 1.2, 1.0]))
-    s = animation.on_blink(s, BlinkEvent(0, 200 * MS, Eyes.LEFT, 1), 0)
+    s = animation.on_blink(s, BlinkEvent(0, 200 * MS, Eyes.LEFT, 1), 0, 200 * MS)
     left, right = animation.lid_weights(s, 80 * MS)
     assert left < 0.05 and right == 1.0  # a wink
     s = animation.on_gaze(s, gaze((0, 1.2, 1), count=1, lid=0.5), 300 * MS)
@@ -59,9 +59,14 @@ def test_blink_event_and_openness_combine_per_eye():
 def test_missed_blink_events_are_counted_from_the_state_counter():
     s = animation.on_gaze(state0(), gaze((0, 1.2, 1), count=2), 0)
     s = animation.on_gaze(s, gaze((0, 1.2, 1), count=5), 10 * MS)
-    assert s.missed_blinks == 3
-    s = animation.on_blink(s, BlinkEvent(0, 200 * MS, Eyes.BOTH, 5), 0)  # late, already counted
-    assert s.missed_blinks == 3 and s.blinks == ()
+    # the event of blink 5 comes after the gaze sample that counts it (another socket): played
+    s = animation.on_blink(s, BlinkEvent(0, 200 * MS, Eyes.BOTH, 5), 0, 20 * MS)
+    assert len(s.blinks) == 1
+    s = animation.on_blink(s, BlinkEvent(0, 200 * MS, Eyes.BOTH, 5), 0, 30 * MS)  # a duplicate
+    assert len(s.blinks) == 1
+    assert s.missed_blinks == 0  # 3 and 4 may still come
+    s = animation.advance(s, 2000 * MS, None)
+    assert s.missed_blinks == 2
 
 
 def test_stale_stream_goes_idle_and_resumes_by_saccade():

@@ -75,3 +75,98 @@ def test_gaze_at_the_viewer_lands_on_the_viewers_tracked_eyes():
     assert np.allclose(goal, tracked)  # not the seat, not the message's fixation: the live eyes
     behind = np.asarray(centre) - rot[:, 2] * 0.1  # a bogus pose behind the screen is ignored
     assert np.allclose(viewer_eye_display(screen, behind, site.default_viewer_eye()), site.default_viewer_eye())
+
+
+# -- blink accounting: restarts, wrap-around, reordering, floods (issue 14) ------------------
+
+MS = 1_000_000
+S = 1_000_000_000
+
+
+def gaze_count(count):
+    return GazeState((0.0, 1.2, 0.35), 1.0, 1.0, 1.0, TrackingState.FIXATION, "", count)
+
+
+def blink(count, start_ns=0):
+    return BlinkEvent(start_ns, 200 * MS, Eyes.BOTH, count)
+
+
+def blinks_played(s, site="b"):
+    return len(s.avatars[site].blinks)
+
+
+def test_one_frame_with_the_largest_blink_count_does_not_blind_the_receiver():
+    s = Session(LAYOUT, "a", MODEL)
+    for k in range(1, 6):
+        s.handle(frame(blink(k, k * S), seq=k), k * S)
+        s.handle(frame(gaze_count(k), seq=k), k * S)
+    s.handle(frame(gaze_count(2**32 - 1), seq=6), 6 * S)  # one valid but absurd frame
+    s.handle(frame(blink(6, 7 * S), seq=6), 7 * S)
+    s.handle(frame(gaze_count(6), seq=7), 7 * S)
+    assert blinks_played(s) >= 1 and s.avatars["b"].blinks[-1].start_ns == 7 * S
+    s.step(9 * S, np.asarray(LAYOUT.site("a").seat.eyes))
+    assert s.summary()["missed_blinks"] == 0
+
+
+def test_a_restarted_sender_counting_from_zero_again_is_followed():
+    s = Session(LAYOUT, "a", MODEL)
+    for k in range(1, 51):
+        s.handle(frame(gaze_count(k), seq=k), k * 100 * MS)
+        s.handle(frame(blink(k, k * 100 * MS), seq=k), k * 100 * MS)
+    t0 = 6 * S  # the sender restarts: its counter begins at 0 again
+    s.step(t0, np.asarray(LAYOUT.site("a").seat.eyes))
+    s.handle(frame(gaze_count(0), seq=0), t0)
+    s.handle(frame(gaze_count(0), seq=1), t0 + 33 * MS)
+    s.handle(frame(blink(1, t0 + 100 * MS), seq=0), t0 + 100 * MS)
+    assert blinks_played(s) == 1  # played, not taken for an old blink
+    s.handle(frame(gaze_count(1), seq=2), t0 + 133 * MS)
+    s.handle(frame(gaze_count(3), seq=3), t0 + 166 * MS)  # blink 2 and 3: no events come
+    s.step(t0 + 3 * S, np.asarray(LAYOUT.site("a").seat.eyes))
+    summary = s.summary()
+    assert summary["missed_blinks"] == 2 and summary["blink_count_discontinuities"] == 1
+
+
+def test_a_gaze_sample_that_counts_a_blink_before_its_event_arrives_does_not_lose_it():
+    s = Session(LAYOUT, "a", MODEL)
+    s.handle(frame(gaze_count(0), seq=0), 0)
+    s.handle(frame(gaze_count(1), seq=1), 10 * MS)  # gaze socket first
+    s.handle(frame(blink(1, 5 * MS), seq=0), 11 * MS)  # then the event socket
+    assert blinks_played(s) == 1
+    s.step(3 * S, np.asarray(LAYOUT.site("a").seat.eyes))
+    assert s.summary()["missed_blinks"] == 0
+
+
+def test_the_counter_wraps_at_two_to_the_32():
+    s = Session(LAYOUT, "a", MODEL)
+    counts = [2**32 - 2, 2**32 - 1, 0, 1]
+    for i, c in enumerate(counts):
+        t = i * 300 * MS
+        s.handle(frame(blink(c, t), seq=i), t)
+        s.handle(frame(gaze_count(c), seq=i), t)
+    assert blinks_played(s) == 4  # 0 and 1 follow 2^32 - 1
+    s.step(3 * S, np.asarray(LAYOUT.site("a").seat.eyes))
+    assert s.summary()["missed_blinks"] == 0
+
+
+def test_blink_events_far_in_the_future_are_bounded_in_number_and_age():
+    s = Session(LAYOUT, "a", MODEL)
+    for k in range(2_000):
+        s.handle(frame(blink(k + 1, 2**62 + k * S), seq=k), 1 * S)
+    av = s.avatars["b"]
+    assert len(av.blinks) <= 8 and all(b.start_ns == 1 * S for b in av.blinks)
+    s.step(2 * S, np.asarray(LAYOUT.site("a").seat.eyes))
+    assert s.avatars["b"].blinks == ()  # played at arrival, then over
+
+
+def test_a_head_pose_that_puts_the_head_on_a_saccades_start_keeps_the_fixation_finite():
+    s = Session(LAYOUT, "a", MODEL)
+    eyes = np.asarray(LAYOUT.site("a").seat.eyes)
+    s.handle(frame(GazeState((0.0, 1.2, 0.35), 1, 1, 1, TrackingState.FIXATION, "", 0), seq=0), 0)
+    for t in range(0, 400, 33):
+        s.step(t * MS, eyes)
+    s.handle(frame(GazeState((1.5, 1.0, -0.35), 1, 1, 1, TrackingState.SACCADE, "", 0), seq=1), 400 * MS)
+    s.step(400 * MS, eyes)
+    s.handle(frame(HeadPose((0.0, 1.2, 0.35), (1.0, 0.0, 0.0, 0.0))), 410 * MS)
+    for t in range(410, 900, 33):
+        s.step(t * MS, eyes)
+        assert np.all(np.isfinite(s.avatars["b"].fixation)), t
