@@ -2,9 +2,12 @@
 
 - `Publisher`: one PUB socket per sender; frames carry their topic (see codec).
 - `Subscriber`: per followed site, one CONFLATE socket per state kind (gaze, head), so the
-  receiver only ever sees the newest state; plus one event socket (hello, blink) with a bounded
-  queue, so blink events are never conflated away. All sockets connect to every endpoint, which
-  works for direct peers and for a `zmq.proxy` (XSUB/XPUB) alike.
+  receiver only ever sees the newest state, and one blink socket with a bounded queue, so blink
+  events are never conflated away; plus one hello socket for every site (discovery). All sockets
+  connect to every endpoint, which works for direct peers and for a `zmq.proxy` (XSUB/XPUB) alike.
+  ZeroMQ drops a connection that brings a message over MAXMSGSIZE, so one peer's oversized frames
+  on some topic reach (and cut off) only the socket subscribed to that topic; and `poll` reads at
+  most `POLL_BUDGET` frames per socket per call, so a flood on one socket cannot starve another.
 - `ClockServer` / `ClockClient`: ROUTER/DEALER request-response for clock-offset probes
   (DEALER, not REQ: a lost reply must not wedge the socket).
 """
@@ -27,6 +30,10 @@ log = logging.getLogger(__name__)
 Clock = Callable[[], int]
 STATE_KINDS = (MessageType.GAZE, MessageType.HEAD)
 EVENT_KINDS = (MessageType.HELLO, MessageType.BLINK)
+#: Kinds with a queued (not conflated) socket per followed site.
+SITE_EVENT_KINDS = (MessageType.BLINK,)
+#: Frames read from one socket per `Subscriber.poll` call before the next socket's turn.
+POLL_BUDGET = 256
 #: Per-subscriber queue at a publisher; state is tiny and 60 Hz, so this is seconds of events,
 #: yet bounded.
 PUB_HWM = 256
@@ -136,9 +143,8 @@ class Subscriber:
         self.sites: set[str] = set()
         self._events = self._new_socket(conflate=False)
         if follow_all_events:
-            # Hello and blink from anyone: that is how new sites are discovered.
-            for kind in EVENT_KINDS:
-                self._events.setsockopt(zmq.SUBSCRIBE, codec.TOPIC_KIND_PREFIX[kind])
+            # Hello from anyone: that is how new sites are discovered.
+            self._events.setsockopt(zmq.SUBSCRIBE, codec.TOPIC_KIND_PREFIX[MessageType.HELLO])
 
     def _new_socket(self, *, conflate: bool) -> zmq.Socket:
         sock = self._ctx.socket(zmq.SUB)
@@ -162,15 +168,19 @@ class Subscriber:
         for kind in STATE_KINDS:
             sock = self._new_socket(conflate=True)
             sock.setsockopt(zmq.SUBSCRIBE, codec.topic(kind, site_id))
+        for kind in SITE_EVENT_KINDS:
+            sock = self._new_socket(conflate=False)
+            sock.setsockopt(zmq.SUBSCRIBE, codec.topic(kind, site_id))
 
     def poll(self, timeout_ms: int = 0) -> list[Received]:
-        """Everything that has arrived, waiting at most `timeout_ms` for the first frame."""
+        """What has arrived (at most `POLL_BUDGET` frames per socket; the rest waits for the
+        next call), waiting at most `timeout_ms` for the first frame."""
         out: list[Received] = []
         ready = dict(self._poller.poll(timeout_ms))
         for sock in self._sockets:
             if sock not in ready:
                 continue
-            while True:
+            for _ in range(POLL_BUDGET):
                 try:
                     data = sock.recv(zmq.NOBLOCK)
                 except zmq.Again:

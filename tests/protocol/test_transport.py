@@ -134,3 +134,65 @@ def test_proxy_forwards_subscriptions_up_and_frames_down():
         for s in (pub_a, pub_b, sub, proxy):
             s.close()
     assert sites == {"a", "b"} and proxy.forwarded > 0
+
+
+def test_oversized_frames_on_one_blink_topic_do_not_silence_the_other_sites():
+    """One peer (here: through the same endpoint, as through a hub) sends 70 kB frames on a blink
+    topic; every hello and blink of the followed site still arrives."""
+    from gazelink.protocol.transport import MAX_ZMQ_MESSAGE
+
+    pub = Publisher("tcp://127.0.0.1:*")
+    sub = Subscriber([pub.endpoint])
+    sub.follow("b")
+    huge = b"blink.evil\x00" + b"\x00" * (MAX_ZMQ_MESSAGE + 5_000)
+    rounds = 50
+    try:
+        joined: set[str] = set()
+        for i in range(300):  # both subscriptions reach the publisher
+            pub.send(codec.encode_frame("b", Hello("b", "B", 1, "south"), 0, 0))
+            pub.send(codec.encode_frame("b", BlinkEvent(0, 200, Eyes.BOTH, 1), 0, 0))
+            joined |= {codec.decode_frame(r.data).packet.type.name for r in sub.poll(10)}
+            if joined == {"HELLO", "BLINK"}:
+                break
+        while sub.poll(10):
+            pass
+        for i in range(rounds):
+            pub.send(huge)
+            pub.send(codec.encode_frame("b", Hello("b", "B", 1, "south"), i, i))
+            pub.send(huge)
+            pub.send(codec.encode_frame("b", BlinkEvent(i, 200, Eyes.BOTH, i + 2), i, i))
+        got: list[str] = []
+        for _ in range(300):  # until all of them have come (a bounded number of reads)
+            got += [codec.decode_frame(r.data).packet.type.name for r in sub.poll(10)]
+            if len(got) >= 2 * rounds:
+                break
+    finally:
+        sub.close()
+        pub.close()
+    assert got.count("HELLO") == rounds and got.count("BLINK") == rounds
+
+
+def test_a_flood_on_one_socket_is_read_a_bounded_batch_at_a_time(monkeypatch):
+    from gazelink.protocol import transport
+
+    budget, sent = 16, 100  # within the publisher's queue (PUB_HWM), so all of them arrive
+    monkeypatch.setattr(transport, "POLL_BUDGET", budget, raising=False)
+    pub = Publisher("tcp://127.0.0.1:*")
+    sub = Subscriber([pub.endpoint])
+    sub.follow("b")
+    batches = []
+    try:
+        _wait_joined(pub, sub, "b")
+        for i in range(sent):
+            pub.send(codec.encode_frame("b", Hello("b", "B", 1, "south"), i, i))
+        total = 0
+        for _ in range(1000):  # until all of them have come (a bounded number of reads)
+            batch = sub.poll(10)
+            batches.append(len(batch))
+            total += len(batch)
+            if total >= sent:
+                break
+    finally:
+        sub.close()
+        pub.close()
+    assert max(batches) <= budget and sum(batches) >= sent
