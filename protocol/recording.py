@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import bisect
 import json
+import re
 import struct
 import time
 import zlib
@@ -39,6 +40,14 @@ KIND_FRAME = 1
 KIND_INDEX = 2
 KNOWN_KINDS = {1: frozenset({KIND_FRAME}), 2: frozenset({KIND_FRAME, KIND_INDEX})}
 MAX_META = 1 << 20
+#: Header metadata nested deeper than this (objects and arrays) is refused, as is an integer of
+#: more digits than `MAX_META_DIGITS`: no writer makes them, and Python's parser would fail on
+#: them with a RecursionError or a ValueError that names neither file nor offset.
+MAX_META_DEPTH = 32
+MAX_META_DIGITS = 40
+#: Every record's receive time lies within this of the first record's (either way); a damaged
+#: but CRC-valid time such as 2^63 − 1 would otherwise make a replay wait for centuries.
+MAX_SPAN_NS = 7 * 24 * 3600 * 1_000_000_000
 MAX_RECORD = 1 << 16
 FLUSH_INTERVAL_NS = 50_000_000
 SUFFIX = ".gzr"
@@ -177,23 +186,25 @@ class RecordingReader:
         data = self._data
         if len(data) < FILE_HEADER.size:
             raise RecordingError(self.path, 0, "too short to be a gazelink recording")
-        magic, version, _flags, meta_len = FILE_HEADER.unpack_from(data)
+        magic, version, flags, meta_len = FILE_HEADER.unpack_from(data)
         if magic != MAGIC:
             raise RecordingError(self.path, 0, "not a gazelink recording (bad magic)")
-        if version not in READABLE_VERSIONS:
-            readable = " and ".join(str(v) for v in READABLE_VERSIONS)
-            raise RecordingError(self.path, 8, f"unknown recording format version {version} "
-                                               f"(this build reads versions {readable})")
+        # The checksum first: a damaged version or flags field is damage, not a newer format.
         end = FILE_HEADER.size + meta_len
-        if meta_len > MAX_META or end + 4 > len(data):
+        if meta_len > MAX_META:
+            raise RecordingError(self.path, 12, f"header metadata of {meta_len} bytes exceeds {MAX_META}")
+        if end + 4 > len(data):
             raise RecordingError(self.path, FILE_HEADER.size, "truncated header")
         (crc,) = struct.unpack_from("<I", data, end)
         if crc != zlib.crc32(data[:end]):
             raise RecordingError(self.path, end, "header checksum mismatch")
-        try:
-            self.meta: dict[str, Any] = json.loads(data[FILE_HEADER.size:end])
-        except (UnicodeDecodeError, json.JSONDecodeError):
-            raise RecordingError(self.path, FILE_HEADER.size, "header metadata is not JSON") from None
+        if version not in READABLE_VERSIONS:
+            readable = " and ".join(str(v) for v in READABLE_VERSIONS)
+            raise RecordingError(self.path, 8, f"unknown recording format version {version} "
+                                               f"(this build reads versions {readable})")
+        if flags != 0:
+            raise RecordingError(self.path, 10, f"unknown header flags 0x{flags:04x} (version {version} defines none)")
+        self.meta: dict[str, Any] = _parse_meta(self.path, data[FILE_HEADER.size:end])
         self.version: int = version
         self.first_record_offset = end + 4
         self._kinds = KNOWN_KINDS[version]
@@ -215,6 +226,7 @@ class RecordingReader:
         """Every record (frames and index records) from byte `start` on, each checked."""
         data = self._data
         pos = self.first_record_offset if start is None else start
+        anchor = self._anchor_ns()
         while pos < len(data):
             if pos + RECORD_HEADER.size > len(data):
                 raise RecordingError(self.path, pos, "truncated record header")
@@ -230,11 +242,22 @@ class RecordingReader:
             recv_ns, kind = BODY_PREFIX.unpack_from(body)
             if kind not in self._kinds:
                 raise RecordingError(self.path, pos, f"unknown record kind {kind}")
+            if anchor is not None and abs(recv_ns - anchor) > MAX_SPAN_NS:
+                raise RecordingError(self.path, pos, f"receive time {recv_ns} ns is {(recv_ns - anchor) / 1e9:.9g} s "
+                                                     f"from the first record's (a recording spans at most "
+                                                     f"{MAX_SPAN_NS // 86_400_000_000_000} days)")
             payload = body[BODY_PREFIX.size:]
             if kind == KIND_INDEX and _parse_index(payload, pos) is None:
                 raise RecordingError(self.path, pos, "corrupt index record")
             yield Record(pos, recv_ns, kind, payload)
             pos = body_at + length
+
+    def _anchor_ns(self) -> int | None:
+        """The first record's receive time (header only; its checksum is checked when read)."""
+        at = self.first_record_offset + RECORD_HEADER.size
+        if at + BODY_PREFIX.size > len(self._data):
+            return None
+        return int(BODY_PREFIX.unpack_from(self._data, at)[0])
 
     # -- seeking ---------------------------------------------------------------------------
 
@@ -334,6 +357,42 @@ class RecordingReader:
         if spans[0].start != self.first_record_offset:
             return empty
         return Index(tuple(spans), tail_start, bool(flags & INDEX_FLAG_CLOSING))
+
+
+_JSON_STRING = re.compile(rb'"(?:[^"\\]|\\.)*"')
+_JSON_BRACKET = re.compile(rb"[\[\]{}]")
+
+
+def _meta_depth(text: bytes) -> int:
+    """The deepest nesting of objects and arrays in JSON text (strings skipped)."""
+    depth = deepest = 0
+    for m in _JSON_BRACKET.finditer(_JSON_STRING.sub(b'""', text)):
+        depth += 1 if m.group() in (b"[", b"{") else -1
+        deepest = max(deepest, depth)
+    return deepest
+
+
+def _parse_meta(path: Path, text: bytes) -> dict[str, Any]:
+    at = FILE_HEADER.size
+
+    def bounded_int(digits: str) -> int:
+        if len(digits.lstrip("-")) > MAX_META_DIGITS:
+            raise RecordingError(path, at, f"header metadata holds an integer of {len(digits)} digits "
+                                           f"(at most {MAX_META_DIGITS})")
+        return int(digits)
+
+    def no_constant(name: str) -> float:
+        raise RecordingError(path, at, f"header metadata holds {name}, which is not JSON")
+
+    if _meta_depth(text) > MAX_META_DEPTH:
+        raise RecordingError(path, at, f"header metadata nested deeper than {MAX_META_DEPTH} levels")
+    try:
+        meta = json.loads(text, parse_int=bounded_int, parse_constant=no_constant)
+    except (UnicodeDecodeError, json.JSONDecodeError):
+        raise RecordingError(path, at, "header metadata is not JSON") from None
+    if not isinstance(meta, dict):
+        raise RecordingError(path, at, f"header metadata is a JSON {type(meta).__name__}, not an object")
+    return meta
 
 
 def _body(recv_ns: int, kind: int, payload: bytes) -> bytes:

@@ -45,6 +45,17 @@ def reference_seek(frames, t):
     return []
 
 
+def header_bytes(meta: bytes, version: int = 2, flags: int = 0) -> bytes:
+    """A file header with a good checksum around whatever `meta` holds."""
+    head = MAGIC + struct.pack("<HHI", version, flags, len(meta)) + meta
+    return head + struct.pack("<I", zlib.crc32(head))
+
+
+def record_bytes(recv_ns: int, kind: int, payload: bytes) -> bytes:
+    body = struct.pack("<qB", recv_ns, kind) + payload
+    return struct.pack("<II", len(body), zlib.crc32(body)) + body
+
+
 def v1_bytes(frames, meta=b"{}"):
     """A version 1 file, packed by hand as the v1 spec says (no index records)."""
     head = MAGIC + struct.pack("<HHI", 1, 0, len(meta)) + meta
@@ -115,7 +126,7 @@ def test_header_errors(tmp_path):
     data = path.read_bytes()
     cases = {
         "bad magic": b"NOTAREC!" + data[8:],
-        "unknown recording format version 9 .this build reads versions 1 and 2": MAGIC + struct.pack("<H", 9) + data[10:],
+        "unknown recording format version 9 .this build reads versions 1 and 2": header_bytes(b"{}", version=9),
         "too short": data[:5],
         "header checksum": data[:18] + b"X" + data[19:],
         "truncated header": data[:22],
@@ -278,3 +289,49 @@ def test_a_corrupt_index_record_is_reported(tmp_path):
     good, err = collect(RecordingReader(path))
     assert len(good) == 3 and err.reason == "corrupt index record"
     assert RecordingReader(path).index().spans == ()  # unusable index: seeking reads from the start
+
+
+# -- damaged headers and times (issue 14): one named error, never another exception ----------
+
+@pytest.mark.parametrize("meta,reason", [
+    (b"[" * 1000 + b"]" * 1000, "nested deeper than 32 levels"),
+    (b'{"a": ' + b"[" * 40 + b"]" * 40 + b"}", "nested deeper than 32 levels"),
+    (b'{"n": ' + b"7" * 100_000 + b"}", "an integer of 100000 digits"),
+    (b"[1, 2]", "is a JSON list, not an object"),
+    (b'"just text"', "is a JSON str, not an object"),
+    (b'{"x": NaN}', "holds NaN, which is not JSON"),
+])
+def test_bad_header_metadata_is_named_with_file_and_offset(tmp_path, meta, reason):
+    path = tmp_path / "m.gzr"
+    path.write_bytes(header_bytes(meta) + record_bytes(0, 1, b"gaze.a\x00x"))
+    with pytest.raises(RecordingError, match=reason) as err:
+        RecordingReader(path)
+    assert str(path) in str(err.value) and err.value.offset == 16
+
+
+def test_header_flags_must_be_zero(tmp_path):
+    path = tmp_path / "f.gzr"
+    path.write_bytes(header_bytes(b"{}", flags=4))
+    with pytest.raises(RecordingError, match="unknown header flags 0x0004"):
+        RecordingReader(path)
+
+
+def test_the_header_checksum_is_checked_before_the_version(tmp_path):
+    path = make(tmp_path / "r.gzr")
+    data = bytearray(path.read_bytes())
+    data[8] = 9  # damage, not a newer format: the checksum says so
+    path.write_bytes(bytes(data))
+    with pytest.raises(RecordingError, match="header checksum mismatch"):
+        RecordingReader(path)
+
+
+@pytest.mark.parametrize("bad_ns", [2**63 - 1, -2**63, 8 * 24 * 3600 * 10**9])
+def test_a_receive_time_outside_the_files_span_ends_the_readable_part(tmp_path, bad_ns):
+    path = tmp_path / "t.gzr"
+    good = [record_bytes(t * MS, 1, b"gaze.a\x00x") for t in (0, 10, 20)]
+    path.write_bytes(header_bytes(b"{}") + b"".join(good) + record_bytes(bad_ns, 1, b"gaze.a\x00y"))
+    frames, err = collect(RecordingReader(path))
+    assert len(frames) == 3 and err is not None and "from the first record's" in err.reason
+    assert err.offset == len(header_bytes(b"{}")) + sum(map(len, good))
+    frames, err = collect(RecordingReader(path).seek(15 * MS))
+    assert len(frames) == 1 and err is not None
