@@ -143,6 +143,42 @@ class _Reader:
         if self.gltf is None or not self.gltf.nodes:
             raise AvatarError(f"{path}: not a readable glTF 2.0 file (no nodes)")
         self.blob = self.gltf.binary_blob()
+        self._check_indices()
+
+    def _check_indices(self) -> None:
+        """Every index a node, mesh or scene holds points at something, and the nodes form trees
+        (glTF 2.0 §3.5.2): the traversals below then cannot fail or loop."""
+        g = self.gltf
+        n_nodes, n_meshes, n_materials = len(g.nodes), len(g.meshes or []), len(g.materials or [])
+
+        def bad(what: str, index: object, count: int) -> AvatarError:
+            return AvatarError(f"{self.path}: {what} {index!r} is out of range (the file has {count})")
+
+        parent: dict[int, int] = {}
+        for i, node in enumerate(g.nodes):
+            if node.mesh is not None and not (isinstance(node.mesh, int) and 0 <= node.mesh < n_meshes):
+                raise bad(f"node {i}'s mesh", node.mesh, n_meshes)
+            for c in node.children or []:
+                if not (isinstance(c, int) and 0 <= c < n_nodes):
+                    raise bad(f"node {i}'s child", c, n_nodes)
+                if c in parent or c == i:
+                    raise AvatarError(f"{self.path}: node {c} has more than one parent (nodes must form trees)")
+                parent[c] = i
+        for i in range(n_nodes):  # a chain of parents that comes back is a cycle
+            seen, j = {i}, i
+            while j in parent:
+                j = parent[j]
+                if j in seen:
+                    raise AvatarError(f"{self.path}: node {i} is its own ancestor (nodes must form trees)")
+                seen.add(j)
+        for m, mesh in enumerate(g.meshes or []):
+            for prim in mesh.primitives or []:
+                if prim.material is not None and not (isinstance(prim.material, int) and 0 <= prim.material < n_materials):
+                    raise bad(f"mesh {m}'s material", prim.material, n_materials)
+        for k, sc in enumerate(g.scenes or []):
+            for n in sc.nodes or []:
+                if not (isinstance(n, int) and 0 <= n < n_nodes):
+                    raise bad(f"scene {k}'s node", n, n_nodes)
 
     def accessor(self, index: int) -> np.ndarray:
         g = self.gltf

@@ -125,6 +125,14 @@ def _table(doc: dict[str, Any], key: str, where: str) -> dict[str, Any]:
     return value
 
 
+def _tables(doc: dict[str, Any], key: str) -> list[dict[str, Any]]:
+    """An array of tables (`[[key]]`); anything else under that key is named, not iterated."""
+    value = doc.get(key, [])
+    if not isinstance(value, list) or not all(isinstance(t, dict) for t in value):
+        raise LayoutError(f"{key}: expected [[{key}]] tables, got {type(value).__name__} {value!r:.60}")
+    return value
+
+
 def parse_layout(text: str, source: str = "<layout>") -> SessionLayout:
     try:
         doc = tomllib.loads(text)
@@ -145,7 +153,7 @@ def _layout_from(doc: dict[str, Any], source: str) -> SessionLayout:
         table_height=_number(room_t, "table_height", "room", 0.0, 2.0),
     )
     seats: dict[str, Seat] = {}
-    for i, seat_t in enumerate(doc.get("seat", [])):
+    for i, seat_t in enumerate(_tables(doc, "seat")):
         where = f"seat[{i}]"
         name = seat_t.get("name")
         if not isinstance(name, str) or not re.fullmatch(r"[A-Za-z0-9_-]{1,32}", name):
@@ -153,7 +161,7 @@ def _layout_from(doc: dict[str, Any], source: str) -> SessionLayout:
         seats[name] = Seat(name, _vec3(seat_t, "eyes", where, 50.0),
                            _number(seat_t, "yaw_deg", where, -360.0, 360.0))
     sites: list[Site] = []
-    for i, site_t in enumerate(doc.get("site", [])):
+    for i, site_t in enumerate(_tables(doc, "site")):
         where = f"site[{i}]"
         site_id = site_t.get("id")
         if not isinstance(site_id, str) or not re.fullmatch(SITE_ID_PATTERN, site_id):

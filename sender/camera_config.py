@@ -45,7 +45,7 @@ from typing import Any
 
 import numpy as np
 
-from gazelink.protocol.layout import Display, Site
+from gazelink.protocol.layout import BUNDLED_LAYOUTS, Display, Site, bundled_layout_text
 
 
 class CameraConfigError(ValueError):
@@ -223,6 +223,9 @@ def load_camera_config(layout_path: str | Path | None, site_id: str) -> CameraCo
     if layout_path is None:
         return CameraConfig()
     p = Path(layout_path)
+    if str(layout_path) in BUNDLED_LAYOUTS and not p.exists():  # a bundled layout by name
+        return camera_from_doc(tomllib.loads(bundled_layout_text(str(layout_path))), site_id,
+                               BUNDLED_LAYOUTS[str(layout_path)])
     try:
         doc = tomllib.loads(p.read_text(encoding="utf-8"))
     except OSError as exc:

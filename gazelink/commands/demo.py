@@ -22,6 +22,7 @@ import numpy as np
 
 from gazelink.protocol.layout import LayoutError, load_layout
 from gazelink.commands.common import Fatal, run_command
+from gazelink.commands.options import number, whole
 
 
 
@@ -43,11 +44,11 @@ def free_port_pair() -> int:
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="gazelink demo", description=__doc__)
     p.add_argument("--out", default="gazelink-out/demo", help="output folder (default: gazelink-out/demo)")
-    p.add_argument("--duration", type=float, default=10.0, help="seconds of session (default 10)")
-    p.add_argument("--width", type=int, default=640)
-    p.add_argument("--height", type=int, default=360)
-    p.add_argument("--fps", type=float, default=30.0)
-    p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--duration", type=number(above=0.0, hi=3600.0), default=10.0, help="seconds of session (default 10)")
+    p.add_argument("--width", type=whole(16, 7680), default=640)
+    p.add_argument("--height", type=whole(16, 4320), default=360)
+    p.add_argument("--fps", type=number(1.0, 240.0), default=30.0)
+    p.add_argument("--seed", type=whole(0, 2**32 - 1), default=1)
     p.add_argument("--sites", type=int, choices=(2, 3), default=2,
                    help="2: peer to peer (bundled default layout); 3: three sites meeting at a proxy "
                         "(bundled three-sites layout)")

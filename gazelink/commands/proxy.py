@@ -10,7 +10,8 @@ import logging
 import time
 from collections.abc import Sequence
 
-from gazelink.commands.common import StopFlag, configure_logging, env_default, log_effective, run_command
+from gazelink.commands.common import StopFlag, configure_logging, log_effective, run_command
+from gazelink.commands.options import endpoint, env, seconds
 from gazelink.protocol.transport import Proxy
 
 log = logging.getLogger("gazelink.proxy")
@@ -18,11 +19,11 @@ log = logging.getLogger("gazelink.proxy")
 
 def _run(argv: Sequence[str] | None) -> int:
     p = argparse.ArgumentParser(prog="gazelink proxy", description=__doc__)
-    p.add_argument("--xsub", default=env_default("PROXY_XSUB", "tcp://127.0.0.1:5550"),
+    p.add_argument("--xsub", type=endpoint, default=env("PROXY_XSUB", endpoint, "tcp://127.0.0.1:5550"),
                    help="where senders connect (env GAZELINK_PROXY_XSUB)")
-    p.add_argument("--xpub", default=env_default("PROXY_XPUB", "tcp://127.0.0.1:5560"),
+    p.add_argument("--xpub", type=endpoint, default=env("PROXY_XPUB", endpoint, "tcp://127.0.0.1:5560"),
                    help="where receivers connect (env GAZELINK_PROXY_XPUB)")
-    p.add_argument("--duration", type=float, default=0.0, help="seconds to run (0: until interrupted)")
+    p.add_argument("--duration", type=seconds, default=0.0, help="seconds to run (0: until interrupted)")
     p.add_argument("-v", "--verbose", action="store_true")
     args = p.parse_args(argv)
     configure_logging(args.verbose)

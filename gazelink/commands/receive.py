@@ -20,6 +20,17 @@ from gazelink.protocol import codec
 from gazelink.protocol.layout import LayoutError, load_layout
 from gazelink.protocol.messages import GazeState
 from gazelink.commands.common import Fatal, StopFlag, configure_logging, env_default, log_effective, run_command
+from gazelink.commands.options import (
+    check_output_folder,
+    choice,
+    check_outputs,
+    endpoint,
+    env,
+    number,
+    seconds,
+    site_endpoint,
+    whole,
+)
 from gazelink.protocol.transport import ClockClient, Subscriber, clock_endpoint_for
 from gazelink.receiver import animation, scene
 from gazelink.receiver.outputs import FrameSink, PngSink, VideoSink
@@ -43,35 +54,44 @@ def parse_site_map(items: Sequence[str], what: str) -> dict[str, str]:
     return out
 
 
+WIDTH = whole(16, 7680)
+HEIGHT = whole(16, 4320)
+FPS = number(1.0, 240.0)
+IPD_M = number(0.04, 0.08)
+SAMPLES = whole(choices=(0, 2, 4, 8))
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="gazelink receive", description=__doc__)
     p.add_argument("--site", default=env_default("SITE", "b"), help="this (viewing) site's id")
     p.add_argument("--layout", default=env_default("LAYOUT", None), help="session layout TOML (default: bundled)")
-    p.add_argument("--peer", action="append", default=[x for x in [env_default("PEERS", None)] if x],
+    p.add_argument("--peer", action="append", type=site_endpoint,
+                   default=[x for x in [env("PEERS", site_endpoint, None)] if x],
                    help="SITE=ENDPOINT of a sender to subscribe to (repeatable; env GAZELINK_PEERS, comma-separated)")
-    p.add_argument("--connect", action="append", default=[],
+    p.add_argument("--connect", action="append", default=[], type=endpoint,
                    help="a proxy's XPUB endpoint carrying many sites")
-    p.add_argument("--clock", action="append", default=[x for x in [env_default("CLOCK_PEERS", None)] if x],
+    p.add_argument("--clock", action="append", type=site_endpoint,
+                   default=[x for x in [env("CLOCK_PEERS", site_endpoint, None)] if x],
                    help="SITE=ENDPOINT of a sender's clock server (default: peer port + 1)")
-    p.add_argument("--track-head", metavar="ENDPOINT", default=env_default("TRACK_HEAD", None),
+    p.add_argument("--track-head", metavar="ENDPOINT", type=endpoint, default=env("TRACK_HEAD", endpoint, None),
                    help="the local sender's publish endpoint: render from the participant's tracked eyes")
-    p.add_argument("--stereo", choices=MODES, default=env_default("STEREO", "mono"),
+    p.add_argument("--stereo", choices=MODES, default=env("STEREO", choice(MODES), "mono"),
                    help="output mode: mono, sbs, tb, anaglyph, frame-sequential")
-    p.add_argument("--ipd", type=float, default=float(env_default("IPD", DEFAULT_IPD)),
+    p.add_argument("--ipd", type=IPD_M, default=env("IPD", IPD_M, DEFAULT_IPD),
                    help="viewer's interpupillary distance in metres (stereo)")
     p.add_argument("--avatar", default=env_default("AVATAR", None),
                    help="a glTF 2.0 (.glb) avatar for the remote participants (default: the bundled one)")
-    p.add_argument("--width", type=int, default=int(env_default("WIDTH", 640)))
-    p.add_argument("--height", type=int, default=int(env_default("HEIGHT", 360)))
-    p.add_argument("--fps", type=float, default=float(env_default("FPS", 30.0)))
-    p.add_argument("--samples", type=int, default=4, help="MSAA samples (0 = off)")
+    p.add_argument("--width", type=WIDTH, default=env("WIDTH", WIDTH, 640))
+    p.add_argument("--height", type=HEIGHT, default=env("HEIGHT", HEIGHT, 360))
+    p.add_argument("--fps", type=FPS, default=env("FPS", FPS, 30.0))
+    p.add_argument("--samples", type=SAMPLES, default=4, help="MSAA samples: 0 (off), 2, 4 or 8")
     p.add_argument("--on-arrival", action="store_true",
                    help="(window only) also draw a frame as soon as a remote gaze sample arrives, not "
                         "only on the --fps tick: the tick's wait (half a frame period on average) "
                         "leaves the path from a camera to this screen")
-    p.add_argument("--duration", type=float, default=float(env_default("DURATION", 0.0)),
+    p.add_argument("--duration", type=seconds, default=env("DURATION", seconds, 0.0),
                    help="seconds to run (0: until interrupted)")
-    p.add_argument("--window", choices=("auto", "on", "off"), default=env_default("WINDOW", "auto"),
+    p.add_argument("--window", choices=("auto", "on", "off"), default=env("WINDOW", choice(("auto", "on", "off")), "auto"),
                    help="show a live window: auto = when a display is there and no file output is asked for")
     p.add_argument("--video", default=env_default("VIDEO", None), help="write an MP4 here")
     p.add_argument("--frames", default=None, help="write every frame as PNG into this folder")
@@ -85,11 +105,6 @@ def build_parser() -> argparse.ArgumentParser:
 def _remote_gaze(frame: codec.Frame | None, local_id: str) -> bool:
     """Whether a received frame is a remote participant's gaze sample (what --on-arrival draws for)."""
     return frame is not None and frame.site_id != local_id and isinstance(frame.packet.body, GazeState)
-
-
-def _check_new(path: str | None, force: bool) -> None:
-    if path and not force and Path(path).exists():
-        raise Fatal(f"{path} exists; pass --force to overwrite it")
 
 
 def _angle_deg(a: np.ndarray, b: np.ndarray) -> float:
@@ -155,8 +170,8 @@ def _run(argv: Sequence[str] | None) -> int:
                     "not for --video or --frames (a video's frames keep its --fps)")
     if not use_window and not files_asked:
         args.video = f"gazelink-out/receive-{local.id}.mp4"
-    for path in (args.video, args.stats, args.timeline):
-        _check_new(path, args.force)
+    check_outputs({"--video": args.video, "--stats": args.stats, "--timeline": args.timeline}, args.force)
+    check_output_folder(args.frames, args.force, "--frames", "frame-*.png")
     log_effective("receive", {"site": local.id, "layout": layout.source, "peers": endpoints, "clock": clocks,
                               "size": f"{args.width}x{args.height}", "fps": args.fps, "stereo": args.stereo, "track_head": args.track_head, "video": args.video,
                               "frames": args.frames, "window": use_window, "duration": args.duration or "until stopped"})

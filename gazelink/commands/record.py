@@ -14,6 +14,7 @@ from collections.abc import Sequence
 from gazelink.protocol.layout import LayoutError, load_layout
 from gazelink.protocol.recording import FORMAT_VERSION, RecordingError, RecordingWriter
 from gazelink.commands.common import Fatal, StopFlag, configure_logging, env_default, log_effective, run_command
+from gazelink.commands.options import endpoint, env, seconds
 from gazelink.protocol.transport import Tap
 
 log = logging.getLogger("gazelink.record")
@@ -22,10 +23,11 @@ log = logging.getLogger("gazelink.record")
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="gazelink record", description=__doc__)
     p.add_argument("output", help="recording file to create (.gzr)")
-    p.add_argument("--connect", action="append", default=[x for x in [env_default("RECORD_CONNECT", None)] if x],
+    p.add_argument("--connect", action="append", type=endpoint,
+                   default=[x for x in [env("RECORD_CONNECT", endpoint, None)] if x],
                    help="a sender's or proxy's publish endpoint (repeatable)")
     p.add_argument("--layout", default=env_default("LAYOUT", None), help="session layout stored in the header")
-    p.add_argument("--duration", type=float, default=0.0, help="seconds to record (0: until interrupted)")
+    p.add_argument("--duration", type=seconds, default=0.0, help="seconds to record (0: until interrupted)")
     p.add_argument("--force", action="store_true", help="overwrite an existing recording")
     p.add_argument("-v", "--verbose", action="store_true")
     return p

@@ -19,7 +19,8 @@ from dataclasses import dataclass
 
 from gazelink.protocol import codec
 from gazelink.protocol.recording import Record, RecordingError, RecordingReader
-from gazelink.commands.common import Fatal, StopFlag, configure_logging, env_default, log_effective, run_command
+from gazelink.commands.common import Fatal, StopFlag, configure_logging, log_effective, run_command
+from gazelink.commands.options import endpoint, env, number, seconds, speed
 from gazelink.protocol.transport import ClockServer, Publisher, TransportError, clock_endpoint_for
 
 log = logging.getLogger("gazelink.replay")
@@ -195,19 +196,19 @@ def build_parser() -> argparse.ArgumentParser:
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("file", help="recording to replay (.gzr)")
     where = p.add_mutually_exclusive_group()
-    where.add_argument("--bind", default=env_default("BIND", "tcp://127.0.0.1:5551"),
+    where.add_argument("--bind", type=endpoint, default=env("BIND", endpoint, "tcp://127.0.0.1:5551"),
                        help="endpoint to publish on (env GAZELINK_BIND; default tcp://127.0.0.1:5551)")
-    where.add_argument("--connect", default=None, help="publish into a proxy's XSUB endpoint instead")
-    p.add_argument("--clock-bind", default=None,
+    where.add_argument("--connect", type=endpoint, default=None, help="publish into a proxy's XSUB endpoint instead")
+    p.add_argument("--clock-bind", type=endpoint, default=None,
                    help="clock-probe endpoint, answered in recording time (default: publish port + 1)")
     p.add_argument("--no-clock", action="store_true", help="do not answer clock probes")
-    p.add_argument("--speed", type=float, default=1.0, help="speed factor (default 1)")
+    p.add_argument("--speed", type=speed, default=1.0, help="speed factor (default 1)")
     p.add_argument("--loop", action="store_true", help="start again after the last frame")
-    p.add_argument("--seek", type=float, default=0.0, metavar="SECONDS",
+    p.add_argument("--seek", type=seconds, default=0.0, metavar="SECONDS",
                    help="start at this many seconds after the recording's first frame")
     p.add_argument("--site", default=None, help="replay only this site's frames (default: all sites)")
-    p.add_argument("--duration", type=float, default=0.0, help="seconds to replay for (0: to the end)")
-    p.add_argument("--wait", type=float, default=1.0,
+    p.add_argument("--duration", type=seconds, default=0.0, help="seconds to replay for (0: to the end)")
+    p.add_argument("--wait", type=number(0.0, 3600.0), default=1.0,
                    help="seconds between binding and the first frame, for subscribers to join (default 1)")
     p.add_argument("--realtime", action="store_true",
                    help="run with real-time priority (SCHED_FIFO; needs CAP_SYS_NICE): keeps the timing "

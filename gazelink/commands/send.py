@@ -14,6 +14,7 @@ from gazelink.protocol.layout import LayoutError, SessionLayout, load_layout
 from gazelink.protocol.messages import PROTOCOL_VERSION, Hello, MessageType
 from gazelink.protocol.recording import RecordingError
 from gazelink.commands.common import Fatal, StopFlag, configure_logging, env_default, log_effective, run_command
+from gazelink.commands.options import check_outputs, endpoint, env, number, seconds, speed, whole
 from gazelink.protocol.transport import ClockServer, Publisher, clock_endpoint_for
 from gazelink.sender.encoder import Encoder
 from gazelink.sender.sources import EstimatorSource, HidSource, ReplaySource, Source, Stamped, SyntheticSource
@@ -27,15 +28,19 @@ DEFAULT_WARM_UP_MS = 4.0
 MAX_WARM_UP_MS = 30.0
 
 
+RATE = number(1.0, 1000.0)
+SEED = whole(0, 2**32 - 1)
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="gazelink send", description=__doc__)
     p.add_argument("--site", default=env_default("SITE", "a"), help="this site's id (env GAZELINK_SITE)")
     p.add_argument("--layout", default=env_default("LAYOUT", None), help="session layout TOML (default: bundled)")
-    p.add_argument("--bind", default=env_default("BIND", "tcp://127.0.0.1:5551"),
+    p.add_argument("--bind", type=endpoint, default=env("BIND", endpoint, "tcp://127.0.0.1:5551"),
                    help="endpoint to publish on (env GAZELINK_BIND)")
-    p.add_argument("--connect", default=env_default("CONNECT", None),
+    p.add_argument("--connect", type=endpoint, default=env("CONNECT", endpoint, None),
                    help="connect to a proxy's XSUB endpoint instead of binding")
-    p.add_argument("--clock-bind", default=env_default("CLOCK_BIND", None),
+    p.add_argument("--clock-bind", type=endpoint, default=env("CLOCK_BIND", endpoint, None),
                    help="clock-sync endpoint (default: publish port + 1)")
     src = p.add_mutually_exclusive_group()
     src.add_argument("--synthetic", action="store_true", help="a scripted participant (default)")
@@ -66,23 +71,23 @@ def build_parser() -> argparse.ArgumentParser:
                    help="read the face model files from this folder (default: the installed ones)")
     p.add_argument("--camera-size", default=None, metavar="WxH",
                    help="camera resolution to ask for (default: the layout's [camera], else 640x480)")
-    p.add_argument("--camera-fps", type=float, default=None, help="camera frame rate to ask for")
-    p.add_argument("--camera-fov", type=float, default=None, metavar="DEG",
+    p.add_argument("--camera-fps", type=number(1.0, 1000.0), default=None, help="camera frame rate to ask for")
+    p.add_argument("--camera-fov", type=number(above=0.0, hi=179.0), default=None, metavar="DEG",
                    help="the camera's horizontal field of view (default: the layout's, else 60)")
-    p.add_argument("--gaze-error-deg", type=float, default=None,
+    p.add_argument("--gaze-error-deg", type=number(0.0, 90.0), default=None,
                    help="gaze error to allow for when snapping to a face, without a profile (default 4)")
     p.add_argument("--replay-site", default=None, help="which recorded site to replay")
-    p.add_argument("--speed", type=float, default=1.0, help="replay speed factor")
+    p.add_argument("--speed", type=speed, default=1.0, help="replay speed factor")
     p.add_argument("--loop", action="store_true", help="replay in a loop")
-    p.add_argument("--rate", type=float, default=float(env_default("RATE", 60.0)), help="samples per second")
-    p.add_argument("--seed", type=int, default=int(env_default("SEED", 0)))
-    p.add_argument("--duration", type=float, default=float(env_default("DURATION", 0.0)),
+    p.add_argument("--rate", type=RATE, default=env("RATE", RATE, 60.0), help="samples per second")
+    p.add_argument("--seed", type=SEED, default=env("SEED", SEED, 0))
+    p.add_argument("--duration", type=seconds, default=env("DURATION", seconds, 0.0),
                    help="seconds to run (0: until interrupted)")
     p.add_argument("--stats", default=env_default("STATS", None), help="write a JSON summary here at exit")
     p.add_argument("--record-video", metavar="FILE.mkv", default=None,
                    help="log the camera's frames (lossless FFV1) with their capture times, to re-run "
                         "the estimator offline: `gazelink send --video FILE.mkv` replays them in their timing")
-    p.add_argument("--force", action="store_true", help="overwrite an existing --record-video file")
+    p.add_argument("--force", action="store_true", help="overwrite existing output files (--stats, --record-video)")
     p.add_argument("-v", "--verbose", action="store_true")
     return p
 
@@ -90,6 +95,10 @@ def build_parser() -> argparse.ArgumentParser:
 def _run(argv: Sequence[str] | None) -> int:
     args = build_parser().parse_args(argv)
     configure_logging(args.verbose)
+    if args.profile and not (args.camera is not None or args.video or args.hid):
+        raise Fatal("--profile calibrates an estimator: it applies to --camera, --video and --hid, "
+                    "not to the synthetic or replayed participant")
+    check_outputs({"--stats": args.stats, "--record-video": args.record_video}, args.force)
     layout = load_layout(args.layout)
     site = layout.site(args.site)
     clock = time.monotonic_ns

@@ -78,6 +78,8 @@ def test_bad_layout_names_key_and_file(tmp_path):
 def test_unknown_site_and_bad_endpoint():
     assert "no site 'zz'" in gazelink(*SEND, "--site", "zz").stderr
     run = gazelink("send", "--bind", "tcp://nowhere:notaport", "--clock-bind", "tcp://127.0.0.1:*")
+    assert run.returncode == 2 and "--bind" in run.stderr and "port notaport" in run.stderr  # at parse time
+    run = gazelink("send", "--bind", "tcp://nowhere.invalid:5551", "--clock-bind", "tcp://127.0.0.1:*")
     assert run.returncode == 2 and "cannot bind" in run.stderr
 
 
@@ -122,7 +124,7 @@ def test_receive_refuses_an_impossible_display(tmp_path):
     assert run.returncode == 2 and "site[0].display.distance" in run.stderr and str(bad) in run.stderr
     run = gazelink("receive", "--site", "a", "--peer", "b=tcp://127.0.0.1:5999", "--ipd", "0.5",
                    "--video", str(tmp_path / "y.mp4"))
-    assert run.returncode == 2 and "interpupillary" in run.stderr
+    assert run.returncode == 2 and "--ipd" in run.stderr and "at most 0.08" in run.stderr
 
 
 def test_a_bad_iris_thread_count_is_one_line(tmp_path):

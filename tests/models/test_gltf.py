@@ -93,3 +93,41 @@ def test_receive_refuses_a_bad_avatar_in_one_line(tmp_path):
                          capture_output=True, text=True, timeout=60)
     assert run.returncode == 2 and "Traceback" not in run.stderr
     assert "left blink morph target" in run.stderr
+
+
+def damaged(tmp_path, change):
+    g = pygltflib.GLTF2().load(str(default_avatar_path()))
+    change(g)
+    path = tmp_path / "damaged.glb"
+    g.save(str(path))
+    return path
+
+
+def _mesh(g):
+    g.nodes[1].mesh = 99
+
+
+def _child(g):
+    g.nodes[0].children = [1, 99]
+
+
+def _material(g):
+    g.meshes[0].primitives[0].material = 7
+
+
+def _cycle(g):
+    g.nodes[1].children = [0]
+
+
+def _scene(g):
+    g.scenes[0].nodes = [42]
+
+
+@pytest.mark.parametrize("change,reason", [
+    (_mesh, "node 1's mesh 99 is out of range"), (_child, "node 0's child 99 is out of range"),
+    (_material, "mesh 0's material 7 is out of range"), (_cycle, "own ancestor|more than one parent"),
+    (_scene, "scene 0's node 42 is out of range"),
+])
+def test_out_of_range_indices_are_named(tmp_path, change, reason):
+    with pytest.raises(AvatarError, match=reason):
+        load_avatar(damaged(tmp_path, change))

@@ -52,3 +52,10 @@ def test_unreadable_and_invalid_files(tmp_path):
     bad.write_text("[room\n")
     with pytest.raises(LayoutError, match="not valid TOML"):
         load_layout(bad)
+
+
+@pytest.mark.parametrize("top", ['seat = ["x", "y"]', 'site = "a"', "seat = 3", 'site = [{id = "a"}, "b"]'])
+def test_seat_and_site_that_are_not_arrays_of_tables_are_named(top):
+    text = top + "\n[room]\nwidth = 4.0\ndepth = 4.0\nheight = 2.5\ntable_height = 0.75\n"
+    with pytest.raises(LayoutError, match=r"(seat|site): expected \[\[(seat|site)\]\] tables"):
+        parse_layout(text, "x.toml")
