@@ -21,6 +21,7 @@ from gazelink.protocol.messages import (
     Hello,
     MessageType,
     TrackingState,
+    display_name,
 )
 from gazelink.protocol.recording import Record
 
@@ -265,7 +266,7 @@ def frames_from_rows(path: str, header: list[str], rows: Iterable[tuple[int, lis
         body = _body(row, kind)
         if recv >= next_hello.get(site_id, recv):
             site = known_sites[site_id]
-            hello = Hello(site.id, site.display_name[:64], PROTOCOL_VERSION, site.seat.name)
+            hello = Hello(site.id, display_name(site.display_name), PROTOCOL_VERSION, site.seat.name)
             yield recv, _encode(site_id, hello, seqs, None, recv)
             next_hello[site_id] = recv + HELLO_PERIOD_NS
         seq = row.count("seq") if row.text("seq") else None

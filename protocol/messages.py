@@ -23,7 +23,9 @@ ROOM_LIMIT_M = 100.0
 
 Metres = Annotated[float, msgspec.Meta(ge=-ROOM_LIMIT_M, le=ROOM_LIMIT_M)]
 UnitInterval = Annotated[float, msgspec.Meta(ge=0.0, le=1.0)]
-QuatComponent = Annotated[float, msgspec.Meta(ge=-1.0, le=1.0)]
+#: A quaternion within the norm tolerance can have a component up to 1 + tolerance; the norm rule
+#: in `HeadPose.check` is the one that decides (the bound only rejects NaN, ±∞ and the absurd).
+QuatComponent = Annotated[float, msgspec.Meta(ge=-1.0 - 1e-3, le=1.0 + 1e-3)]
 U32 = Annotated[int, msgspec.Meta(ge=0, le=2**32 - 1)]
 TimeNs = Annotated[int, msgspec.Meta(ge=0, le=2**63 - 1)]
 #: Patterns are anchored with `\Z`, not `$`: `$` also matches before a final newline, so
@@ -32,13 +34,20 @@ SITE_ID_PATTERN = r"^[a-z0-9][a-z0-9_-]{0,31}\Z"
 SiteId = Annotated[str, msgspec.Meta(pattern=SITE_ID_PATTERN)]
 #: A target is a site id, or "" for "no participant" (a point in the room).
 TargetId = Annotated[str, msgspec.Meta(pattern=r"^\Z|" + SITE_ID_PATTERN)]
-DisplayName = Annotated[str, msgspec.Meta(max_length=64)]
+#: At most 64 UTF-8 *bytes* (`Hello.check`); the type's limit on characters is a cheap first cut.
+MAX_NAME_BYTES = 64
+DisplayName = Annotated[str, msgspec.Meta(max_length=MAX_NAME_BYTES)]
 SEAT_PATTERN = r"^[A-Za-z0-9_-]{1,32}\Z"
 SeatName = Annotated[str, msgspec.Meta(pattern=SEAT_PATTERN)]
 #: The longest blink we accept as a blink; longer closures are "eyes closed", sent as state.
 MAX_BLINK_NS = 5_000_000_000
 BlinkNs = Annotated[int, msgspec.Meta(ge=0, le=MAX_BLINK_NS)]
 QUAT_NORM_TOLERANCE = 1e-3
+
+
+def display_name(text: str) -> str:
+    """`text` cut to at most MAX_NAME_BYTES UTF-8 bytes, at a character boundary (for a Hello)."""
+    return text.encode("utf-8")[:MAX_NAME_BYTES].decode("utf-8", "ignore")
 
 
 class MessageType(enum.IntEnum):
@@ -76,7 +85,9 @@ class Hello(msgspec.Struct, **_STRUCT):
     seat: SeatName
 
     def check(self) -> None:
-        pass
+        size = len(self.display_name.encode("utf-8"))
+        if size > MAX_NAME_BYTES:
+            raise ValueError(f"display_name is {size} UTF-8 bytes, more than {MAX_NAME_BYTES}")
 
 
 class GazeState(msgspec.Struct, **_STRUCT):

@@ -11,7 +11,7 @@ from pathlib import Path
 
 from gazelink.protocol import codec
 from gazelink.protocol.layout import LayoutError, SessionLayout, load_layout
-from gazelink.protocol.messages import PROTOCOL_VERSION, Hello, MessageType
+from gazelink.protocol.messages import PROTOCOL_VERSION, Hello, MessageType, display_name
 from gazelink.protocol.recording import RecordingError
 from gazelink.commands.common import Fatal, StopFlag, configure_logging, env_default, log_effective, run_command
 from gazelink.commands.options import check_outputs, endpoint, env, number, seconds, speed, whole
@@ -126,7 +126,7 @@ def _run(argv: Sequence[str] | None) -> int:
     publisher = Publisher(pub_endpoint, bind=args.connect is None)
     server = ClockServer(clock_bind, clock=clock)
     encoder = Encoder(site.id)
-    hello = Hello(site.id, site.display_name[:64], PROTOCOL_VERSION, site.seat.name)
+    hello = Hello(site.id, display_name(site.display_name), PROTOCOL_VERSION, site.seat.name)
     stop = StopFlag().install()
     end = start + int(args.duration * 1e9) if args.duration > 0 else None
     next_hello = start

@@ -193,3 +193,12 @@ def test_hello_and_clock_ids_are_anchored_to_the_whole_string(mtype, body):
 def test_encoder_refuses_a_site_id_with_a_trailing_newline():
     with pytest.raises(ValueError):
         codec.topic(SAMPLES["gaze"].TYPE, "a\n")
+
+
+def test_a_long_display_name_is_cut_to_64_bytes_at_a_character_boundary_and_decodes():
+    from gazelink.protocol.messages import display_name
+
+    name = display_name("é" * 40)
+    assert len(name.encode("utf-8")) == 64 and name == "é" * 32
+    hello = Hello("a", display_name("ab" + "€" * 30), 1, "south")
+    assert codec.decode_frame(codec.encode_frame("a", hello, 0, 0)).packet.body == hello
