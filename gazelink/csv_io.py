@@ -57,6 +57,7 @@ IMPORT_EPOCH_NS = 10 * S
 HELLO_PERIOD_NS = S
 #: The largest time a recording (and a message's capture_ns) can hold: a signed 64-bit count.
 MAX_NS = 2**63 - 1
+MAX_SECONDS = Decimal(MAX_NS) / S
 
 
 class CsvError(ValueError):
@@ -149,6 +150,8 @@ class _Row:
             raise self.fail(f"{col} {raw!r} is not a number of seconds") from None
         if not value.is_finite():
             raise self.fail(f"{col} {raw!r} is not a finite number")
+        if abs(value) > MAX_SECONDS:  # beyond a recording's clock; also keeps Decimal's precision
+            raise self.fail(f"{col} {raw} is beyond a recording's clock (2^63 ns, 292 years)")
         return int((value * S).quantize(Decimal(1), rounding=ROUND_HALF_EVEN))
 
     def number(self, col: str) -> float:

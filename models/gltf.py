@@ -172,6 +172,10 @@ class _Reader:
                     raise AvatarError(f"{self.path}: node {i} is its own ancestor (nodes must form trees)")
                 seen.add(j)
         for m, mesh in enumerate(g.meshes or []):
+            names = mesh.extras.get("targetNames", []) if isinstance(mesh.extras, dict) else []
+            if mesh.extras is not None and not isinstance(mesh.extras, dict) or \
+                    not isinstance(names, list) or not all(isinstance(n, str) for n in names):
+                raise AvatarError(f"{self.path}: mesh {m}: extras.targetNames is not a list of names")
             for prim in mesh.primitives or []:
                 if prim.material is not None and not (isinstance(prim.material, int) and 0 <= prim.material < n_materials):
                     raise bad(f"mesh {m}'s material", prim.material, n_materials)
@@ -196,6 +200,8 @@ class _Reader:
         start = (view.byteOffset or 0) + (acc.byteOffset or 0)
         itemsize = np.dtype(dtype).itemsize * width
         stride = view.byteStride or itemsize
+        if not all(isinstance(v, int) for v in (start, stride, acc.count)) or start < 0 or stride < itemsize:
+            raise AvatarError(f"{self.path}: accessor {index} has a bad offset, stride or count")
         end = start + stride * (acc.count - 1) + itemsize
         if end > len(self.blob) or acc.count <= 0:
             raise AvatarError(f"{self.path}: accessor {index} runs past the end of the buffer")
@@ -204,7 +210,16 @@ class _Reader:
         out = np.ascontiguousarray(rows).view(dtype).reshape(acc.count, width)
         if acc.normalized and dtype != np.float32:
             out = out / np.iinfo(dtype).max
+        if dtype == np.float32 and not np.all(np.isfinite(out)):
+            raise AvatarError(f"{self.path}: accessor {index} holds NaN or infinite values")
         return out.astype(np.float64 if dtype == np.float32 else np.int64)
+
+    def vertex_accessor(self, index: int, count: int, what: str) -> np.ndarray:
+        """A per-vertex attribute: as many rows as the primitive has vertices."""
+        out = self.accessor(index)
+        if len(out) != count:
+            raise AvatarError(f"{self.path}: {what} (accessor {index}) has {len(out)} entries for {count} vertices")
+        return out
 
     def world_matrices(self) -> dict[int, np.ndarray]:
         g = self.gltf
@@ -237,7 +252,7 @@ class _Reader:
     def mesh_of_node(self, node: int, matrix: np.ndarray) -> list[tuple[Mesh, list[str]]]:
         g = self.gltf
         mesh = g.meshes[g.nodes[node].mesh]
-        names = list((mesh.extras or {}).get("targetNames", []))
+        names = list((mesh.extras or {}).get("targetNames", []))  # checked at load
         out = []
         for prim in mesh.primitives:
             if prim.mode not in (None, 4):
@@ -246,9 +261,11 @@ class _Reader:
             if a.POSITION is None:
                 raise AvatarError(f"{self.path}: mesh {mesh.name!r} has a primitive without POSITION")
             pos = self.accessor(a.POSITION)
-            nrm = self.accessor(a.NORMAL) if a.NORMAL is not None else pos / (np.linalg.norm(pos, axis=1, keepdims=True) + 1e-12)
+            n = len(pos)
+            nrm = self.vertex_accessor(a.NORMAL, n, "NORMAL") if a.NORMAL is not None else \
+                pos / (np.linalg.norm(pos, axis=1, keepdims=True) + 1e-12)
             if a.COLOR_0 is not None:
-                color = self.accessor(a.COLOR_0)[:, :3]
+                color = self.vertex_accessor(a.COLOR_0, n, "COLOR_0")[:, :3]
             else:
                 color = np.array([0.8, 0.8, 0.8])
                 if prim.material is not None and g.materials[prim.material].pbrMetallicRoughness:
@@ -257,11 +274,13 @@ class _Reader:
             idx = self.accessor(prim.indices).reshape(-1) if prim.indices is not None else np.arange(len(pos))
             if idx.size % 3 or idx.max() >= len(pos):
                 raise AvatarError(f"{self.path}: mesh {mesh.name!r} has bad triangle indices")
-            targets = [self.accessor(t["POSITION"]) if t.get("POSITION") is not None else np.zeros_like(pos)
-                       for t in (prim.targets or [])]
-            ntargets = [self.accessor(t["NORMAL"]) if t.get("NORMAL") is not None else np.zeros_like(pos)
-                        for t in (prim.targets or [])]
+            targets = [self.vertex_accessor(t["POSITION"], n, "a morph target's POSITION")
+                       if t.get("POSITION") is not None else np.zeros_like(pos) for t in (prim.targets or [])]
+            ntargets = [self.vertex_accessor(t["NORMAL"], n, "a morph target's NORMAL")
+                        if t.get("NORMAL") is not None else np.zeros_like(pos) for t in (prim.targets or [])]
             out.append((_with_targets(pos, nrm, color, idx, targets, ntargets, names, matrix), names))
+        if not out:
+            raise AvatarError(f"{self.path}: mesh {mesh.name!r} has no triangle primitives")
         return out
 
 
@@ -287,6 +306,17 @@ def load_avatar(path: str | Path) -> AvatarModel:
     if not p.exists():
         raise AvatarError(f"{p}: no such avatar file")
     r = _Reader(p)
+    try:
+        return _build_avatar(p, r)
+    except (TypeError, ValueError, KeyError, IndexError, AttributeError) as exc:
+        if isinstance(exc, AvatarError):
+            raise
+        # A field of a type or shape the checks above did not foresee (glTF has many): the
+        # file's fault, named as such, not a traceback.
+        raise AvatarError(f"{p}: not a usable avatar ({type(exc).__name__}: {exc})") from None
+
+
+def _build_avatar(p: Path, r: _Reader) -> AvatarModel:
     eye_nodes = [r.find_node(LEFT_EYE_NAMES), r.find_node(RIGHT_EYE_NAMES)]
     missing = [f"{side} eye node (one of {', '.join(names)})"
                for side, names, node in (("left", LEFT_EYE_NAMES, eye_nodes[0]), ("right", RIGHT_EYE_NAMES, eye_nodes[1]))

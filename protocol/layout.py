@@ -169,7 +169,7 @@ def _layout_from(doc: dict[str, Any], source: str) -> SessionLayout:
         if site_id in {s.id for s in sites}:
             raise LayoutError(f"{where}.id: duplicate site id {site_id!r}")
         seat_name = site_t.get("seat")
-        if seat_name not in seats:
+        if not isinstance(seat_name, str) or seat_name not in seats:
             raise LayoutError(f"{where}.seat: no seat named {seat_name!r}")
         if seat_name in {s.seat.name for s in sites}:
             raise LayoutError(f"{where}.seat: seat {seat_name!r} is taken")

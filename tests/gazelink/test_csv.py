@@ -175,6 +175,7 @@ def test_import_from_another_tracker():
     (HEADER + "\n" + gaze_row(target='"\n"') + "\n", 3, "target: Expected `str` matching regex"),
     (HEADER + "\n" + gaze_row(site='"a\n"') + "\n", 3, "is not in the session layout"),
     (HEADER + "\n" + gaze_row("1e15") + "\n", 2, "time_s 1e15 is beyond a recording's clock"),
+    (HEADER + "\n" + gaze_row("99999999999999999999999") + "\n", 2, "is beyond a recording's clock"),
 ])
 def test_bad_rows_are_named(text, line, reason):
     with pytest.raises(CsvError) as err:

@@ -131,3 +131,33 @@ def _scene(g):
 def test_out_of_range_indices_are_named(tmp_path, change, reason):
     with pytest.raises(AvatarError, match=reason):
         load_avatar(damaged(tmp_path, change))
+
+
+def _targets_not_names(g):
+    g.meshes[0].extras = {"targetNames": [-1, "Blink_R"]}
+
+
+def _no_triangles(g):
+    g.meshes[2].primitives[0].mode = 1  # lines
+
+
+def _short_normals(g):
+    g.meshes[0].primitives[0].attributes.NORMAL = 9  # an eyeball's 425 normals for the head's vertices
+
+
+def _negative_offset(g):
+    g.accessors[0].byteOffset = -4
+
+
+def _bad_translation(g):
+    g.nodes[1].translation = ["x", 0, 0]
+
+
+@pytest.mark.parametrize("change,reason", [
+    (_targets_not_names, "targetNames is not a list of names"), (_no_triangles, "no triangle primitives"),
+    (_short_normals, "NORMAL .accessor 9. has 425 entries"), (_negative_offset, "bad offset"),
+    (_bad_translation, "not a readable glTF 2.0 file|not a usable avatar"),
+])
+def test_what_the_property_tests_found_is_named(tmp_path, change, reason):
+    with pytest.raises(AvatarError, match=reason):
+        load_avatar(damaged(tmp_path, change))

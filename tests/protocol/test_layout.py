@@ -59,3 +59,8 @@ def test_seat_and_site_that_are_not_arrays_of_tables_are_named(top):
     text = top + "\n[room]\nwidth = 4.0\ndepth = 4.0\nheight = 2.5\ntable_height = 0.75\n"
     with pytest.raises(LayoutError, match=r"(seat|site): expected \[\[(seat|site)\]\] tables"):
         parse_layout(text, "x.toml")
+
+
+def test_a_site_whose_seat_is_not_a_name_is_named():
+    with pytest.raises(LayoutError, match=r"site\[0\].seat: no seat named \[\]"):
+        parse_layout(default_layout_text().replace('seat = "south"', "seat = []", 1), "x.toml")
