@@ -45,6 +45,7 @@ import numpy as np
 
 from gazelink import machine
 from gazelink.commands.common import Fatal, StopFlag, run_command
+from gazelink.commands.options import MAX_SECONDS, number, whole
 
 STAGES = ("estimate", "encode", "publish", "transport", "animate", "render", "read_back")
 S = 1_000_000_000
@@ -393,16 +394,16 @@ def build_parser() -> argparse.ArgumentParser:
                    help="the sender's iris-model threads (default: as gazelink send: 2 where two CPUs are free)")
     p.add_argument("--warm-up-ms", default=None, metavar="MS",
                    help="the sender's iris-model warm-up lead before each frame (default: as gazelink send; 0: off)")
-    p.add_argument("--rate", type=float, default=30.0, help="input frames per second")
-    p.add_argument("--duration", type=float, default=20.0, help="seconds")
+    p.add_argument("--rate", type=number(1.0, 1000.0), default=30.0, help="input frames per second")
+    p.add_argument("--duration", type=number(above=0.0, hi=MAX_SECONDS), default=20.0, help="seconds")
     p.add_argument("--curve", action="store_true", help="encrypt with ZeroMQ CURVE")
-    p.add_argument("--delay-ms", type=float, default=0.0, help="network delay to add")
-    p.add_argument("--jitter-ms", type=float, default=0.0)
-    p.add_argument("--loss", type=float, default=0.0, help="fraction of messages to drop (0..1)")
-    p.add_argument("--soak", type=float, default=0.0, metavar="MINUTES",
+    p.add_argument("--delay-ms", type=number(0.0, 10_000.0), default=0.0, help="network delay to add")
+    p.add_argument("--jitter-ms", type=number(0.0, 10_000.0), default=0.0)
+    p.add_argument("--loss", type=number(0.0, 1.0), default=0.0, help="fraction of messages to drop (0..1)")
+    p.add_argument("--soak", type=number(0.0, MAX_SECONDS / 60), default=0.0, metavar="MINUTES",
                    help="soak mode: run this many minutes at 60 Hz and compare the first and last minute")
-    p.add_argument("--width", type=int, default=1280)
-    p.add_argument("--height", type=int, default=720)
+    p.add_argument("--width", type=whole(16, 7680), default=1280)
+    p.add_argument("--height", type=whole(16, 4320), default=720)
     p.add_argument("--out", default="bench/results/latency", help="folder for JSON and PNG")
     p.add_argument("--endpoint", help=argparse.SUPPRESS)
     p.add_argument("--connect", help=argparse.SUPPRESS)
