@@ -6,6 +6,7 @@ from __future__ import annotations
 import random
 import socket
 import struct
+import zlib
 import subprocess
 import sys
 import time
@@ -258,7 +259,10 @@ def test_refusals(tmp_path):
     path = write(tmp_path / "s.gzr", session_frames(0.3))
     bind = ["--bind", f"tcp://127.0.0.1:{free_port()}", "--no-clock", "--wait", "0"]
     future = tmp_path / "v9.gzr"
-    future.write_bytes(MAGIC + struct.pack("<H", 9) + path.read_bytes()[10:])
+    data = path.read_bytes()
+    (meta_len,) = struct.unpack_from("<I", data, 12)
+    head = MAGIC + struct.pack("<H", 9) + data[10:16 + meta_len]  # a newer format: its checksum is good
+    future.write_bytes(head + struct.pack("<I", zlib.crc32(head)) + data[16 + meta_len + 4:])
     rc, lines = run_cli(str(future), *bind)
     assert rc == 2 and len(lines) == 1
     assert str(future) in lines[0] and "unknown recording format version 9" in lines[0]
@@ -266,8 +270,9 @@ def test_refusals(tmp_path):
     assert rc == 2 and lines == [f"gazelink: error: no frames from site 'zz' in {path} (it holds a, b)"]
     rc, lines = run_cli(str(path), *bind, "--seek", "5")
     assert rc == 2 and len(lines) == 1 and "past the end" in lines[0] and "0.285 s long" in lines[0]
-    rc, lines = run_cli(str(path), *bind, "--speed", "0")
-    assert rc == 2 and lines == ["gazelink: error: --speed must be in (0, 1000]"]
+    run = subprocess.run([sys.executable, "-m", "gazelink", "replay", str(path), *bind, "--speed", "0"],
+                         capture_output=True, text=True, timeout=60)
+    assert run.returncode == 2 and "argument --speed: 0 must be more than 0" in run.stderr  # at parse time
     rc, lines = run_cli(str(tmp_path / "missing.gzr"), *bind)
     assert rc == 2 and len(lines) == 1 and "cannot read" in lines[0]
     empty = tmp_path / "empty.gzr"
