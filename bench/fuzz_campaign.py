@@ -73,6 +73,8 @@ def frame_campaign(n: int, rng: random.Random) -> dict[str, object]:
     outcomes: Counter[str] = Counter()
     crashes: list[dict[str, str]] = []
     nonfinite = 0
+    nonfinite_cases: list[dict[str, str]] = []
+    recent: list[bytes] = []  # the frames since the last check, kept when a check fails
     slowest: list[tuple[int, bytes]] = []  # the 16 slowest decodes by wall time, re-timed at the end
     session, now = Session(layout, "a", model), 0
     t_start = time.perf_counter()
@@ -96,17 +98,28 @@ def frame_campaign(n: int, rng: random.Random) -> dict[str, object]:
         outcomes[outcome] += 1
         if frame is not None and not all_finite(frame.packet.body):
             nonfinite += 1
+            if len(nonfinite_cases) < MAX_CRASHES_KEPT:
+                nonfinite_cases.append({"where": "decoder", "input": data.hex()})
+        recent.append(data)
         now += rng.randrange(0, 40 * MS)
         try:
             session.handle(data, now)
             if i % 50 == 0:
                 items = session.step(now, viewer)
-                if not all(np.all(np.isfinite(it.model)) and all(math.isfinite(w) for w in it.morph) for it in items):
+                bad = [] if all(np.all(np.isfinite(it.model)) and all(math.isfinite(w) for w in it.morph)
+                                for it in items) else ["draw items"]
+                for site, st in session.avatars.items():
+                    if not all_finite((st.fixation, st.head_position, st.head_rotation)):
+                        bad.append(f"avatar {site} state")
+                    if len(st.blinks) > animation.MAX_QUEUED_BLINKS:
+                        bad.append(f"avatar {site} blink queue")
+                if bad:
                     nonfinite += 1
-                for st in session.avatars.values():
-                    if not all_finite((st.fixation, st.head_position, st.head_rotation)) or \
-                            len(st.blinks) > animation.MAX_QUEUED_BLINKS:
-                        nonfinite += 1
+                    if len(nonfinite_cases) < MAX_CRASHES_KEPT:
+                        nonfinite_cases.append({"where": "session: " + ", ".join(bad), "frame_index": str(i),
+                                                "frames_since_last_check": [f.hex() for f in recent]})  # type: ignore[dict-item]
+                    session = Session(layout, "a", model)  # a fresh one, so one fault is counted once
+                recent = []
         except Exception as exc:  # noqa: BLE001
             outcomes["session_crash"] += 1
             if len(crashes) < MAX_CRASHES_KEPT:
@@ -123,6 +136,7 @@ def frame_campaign(n: int, rng: random.Random) -> dict[str, object]:
         retimed.append((best, wall, data))
     best, wall, data = max(retimed)
     return {"frames": n, "outcomes": dict(outcomes), "crashes": crashes, "nonfinite_accepted": nonfinite,
+            "nonfinite_cases": nonfinite_cases,
             "slowest_decode_ms": round(best / 1e6, 4), "slowest_decode_input": data.hex(),
             "slowest_decode_wall_ms_as_seen": round(max(w for w, _ in slowest) / 1e6, 3),
             "seconds": round(seconds, 1)}

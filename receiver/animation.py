@@ -338,7 +338,8 @@ def advance(state: AvatarState, now_ns: int, goal: np.ndarray | None) -> AvatarS
         fixation = goal if error <= step or dt == 0.0 else _slerp_point(origin, current, goal, step / error)
     else:
         fixation = _slerp_point(origin, sac.start, sac.end, _profile_at(sac, now_ns))
-    blinks = tuple(b for b in state.blinks if now_ns < b.start_ns + b.duration_ns)
+    # finished blinks go; the newest MAX_QUEUED_BLINKS stay (idle blinks add to received ones)
+    blinks = tuple(b for b in state.blinks if now_ns < b.start_ns + b.duration_ns)[-MAX_QUEUED_BLINKS:]
     return replace(state, fixation=fixation, saccade=sac, blinks=blinks, last_advance_ns=now_ns,
                    ledger=blink_ledger.expire(state.ledger, now_ns))
 

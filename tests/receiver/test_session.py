@@ -170,3 +170,12 @@ def test_a_head_pose_that_puts_the_head_on_a_saccades_start_keeps_the_fixation_f
     for t in range(410, 900, 33):
         s.step(t * MS, eyes)
         assert np.all(np.isfinite(s.avatars["b"].fixation)), t
+
+
+def test_the_blink_queue_stays_bounded_when_idle_blinks_join_received_ones():
+    s = Session(LAYOUT, "a", MODEL)
+    for k in range(20):  # long blinks, no gaze: the avatar is idle and blinks on its own too
+        s.handle(frame(BlinkEvent(0, 5 * S, Eyes.BOTH, 100 + k), seq=100 + k), 0)
+    for t in range(0, 4 * S, 100 * MS):
+        s.step(t, np.asarray(LAYOUT.site("a").seat.eyes))
+        assert len(s.avatars["b"].blinks) <= 8
