@@ -169,6 +169,14 @@ class _Builder:
             eyes[:, side] = (w * member[jidx]).sum(axis=1)
         return np.einsum("nk,nkij->nij", w, mats[jidx]), eyes
 
+    def per_vertex(self, attributes: dict, name: str, count: int, what: str) -> np.ndarray:
+        """A morph target's attribute: one row per vertex of its primitive."""
+        out = self.d.accessor(attributes[name], what)
+        if len(out) != count:
+            raise DocumentError(f"{what}: target {name} (accessor {attributes[name]}) has {len(out)} entries "
+                                f"for {count} vertices")
+        return out
+
     def part(self, node: int) -> list[Mesh]:
         d = self.d
         mesh_index = d.nodes[node]["mesh"]
@@ -187,6 +195,9 @@ class _Builder:
             if idx.size % 3 or idx.size == 0 or idx.max() >= len(pos) or idx.min() < 0:
                 raise DocumentError(f"{what} has triangle indices past its {len(pos)} vertices")
             nrm = d.accessor(a["NORMAL"], what) if a.get("NORMAL") is not None else smooth_normals(pos, idx)
+            if len(nrm) != len(pos):
+                raise DocumentError(f"{what}: NORMAL (accessor {a['NORMAL']}) has {len(nrm)} entries "
+                                    f"for {len(pos)} vertices")
             color, uvs, surface = self.materials.surface(prim, a, len(pos), what)
             m, eyes = self.vertex_matrices(node, prim, len(pos))
             lin = m[:, :3, :3]
@@ -199,9 +210,9 @@ class _Builder:
                 if b.target >= len(targets) or b.slot >= self.slots:
                     continue  # a primitive with fewer targets; gaze slots of a bone-lookAt file
                 t = targets[b.target]
-                dp = np.einsum("nij,nj->ni", lin, d.accessor(t["POSITION"], what)) * b.weight \
+                dp = np.einsum("nij,nj->ni", lin, self.per_vertex(t, "POSITION", len(pos), what)) * b.weight \
                     if t.get("POSITION") is not None else np.zeros_like(rest)
-                dn = np.einsum("nij,nj->ni", lin, d.accessor(t["NORMAL"], what)) * b.weight \
+                dn = np.einsum("nij,nj->ni", lin, self.per_vertex(t, "NORMAL", len(pos), what)) * b.weight \
                     if t.get("NORMAL") is not None else np.zeros_like(rest)
                 if b.slot in (0, 1, BOTH):
                     sides = [b.slot] if b.slot != BOTH else [s for s in (0, 1) if s not in self.lid_slots]
@@ -413,6 +424,8 @@ def _with_procedural_eyes(p: Path, b: _Builder, eye_nodes: list[int], centres: n
         local = np.eye(4)
         local[:3, 3] = -centres[side]
         meshes = [m.transformed(local) for i in nodes for m in b.part(i)]
+        if not meshes:
+            raise AvatarError(f"{p}: the {('left', 'right')[side]} eye has no triangle primitives")
         eyeballs.append(merge([Mesh.build(m.positions, m.normals, m.colors, m.indices) for m in meshes]))
     head_parts = [m for i in sorted(b.world) if d.nodes[i].get("mesh") is not None and i not in eye_parts
                   for m in b.part(i)]

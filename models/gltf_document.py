@@ -106,6 +106,7 @@ class GltfDocument:
                 raise DocumentError(f"buffer {i} is shorter than its byteLength")
         self.nodes: list[dict[str, Any]] = self.doc.get("nodes", [])
         self.meshes: list[dict[str, Any]] = self.doc.get("meshes", [])
+        check_structure(self.doc)
 
     def item(self, kind: str, index: Any, what: str) -> dict[str, Any]:
         items = self.doc.get(kind, [])
@@ -126,6 +127,8 @@ class GltfDocument:
         data, stride, _ = self._view_bytes(view_index, what)
         itemsize = np.dtype(dtype).itemsize * width
         stride = stride or itemsize
+        if not isinstance(offset, int) or isinstance(offset, bool) or offset < 0:
+            raise DocumentError(f"{what} has a bad offset {offset!r} into bufferView {view_index}")
         end = offset + stride * (count - 1) + itemsize
         if count <= 0 or end > len(data):
             raise DocumentError(f"{what} runs past the end of bufferView {view_index}")
@@ -203,6 +206,58 @@ class GltfDocument:
         return out
 
 
+def check_structure(doc: dict[str, Any]) -> None:
+    """Every index a scene, node or mesh holds points at something, and the nodes form trees
+    (glTF 2.0, 3.5.2), so that no later traversal can fail on an index or loop."""
+    def items(kind: str) -> list[Any]:
+        value = doc.get(kind, [])
+        if not isinstance(value, list) or not all(isinstance(x, dict) for x in value):
+            raise DocumentError(f"{kind} is not a list of objects")
+        return value
+
+    nodes, meshes, materials = items("nodes"), items("meshes"), items("materials")
+
+    def index(value: Any, count: int, what: str) -> int:
+        if not isinstance(value, int) or isinstance(value, bool) or not 0 <= value < count:
+            raise DocumentError(f"{what} {value!r} is out of range (the file has {count})")
+        return value
+
+    parent: dict[int, int] = {}
+    for i, node in enumerate(nodes):
+        if node.get("mesh") is not None:
+            index(node["mesh"], len(meshes), f"node {i}'s mesh")
+        children = node.get("children", [])
+        if not isinstance(children, list):
+            raise DocumentError(f"node {i}'s children is not a list")
+        for c in children:
+            index(c, len(nodes), f"node {i}'s child")
+            if c in parent or c == i:
+                raise DocumentError(f"node {c} has more than one parent (nodes must form trees)")
+            parent[c] = i
+    for i in range(len(nodes)):  # a chain of parents that comes back is a cycle
+        seen, j = {i}, i
+        while j in parent:
+            j = parent[j]
+            if j in seen:
+                raise DocumentError(f"node {i} is its own ancestor (nodes must form trees)")
+            seen.add(j)
+    for m, mesh in enumerate(meshes):
+        extras = mesh.get("extras")
+        names = extras.get("targetNames", []) if isinstance(extras, dict) else []
+        if (extras is not None and not isinstance(extras, dict)) or not isinstance(names, list) \
+                or not all(isinstance(n, str) for n in names):
+            raise DocumentError(f"mesh {m}: extras.targetNames is not a list of names")
+        prims = mesh.get("primitives", [])
+        if not isinstance(prims, list) or not all(isinstance(x, dict) for x in prims):
+            raise DocumentError(f"mesh {m}: primitives is not a list of objects")
+        for prim in prims:
+            if prim.get("material") is not None:
+                index(prim["material"], len(materials), f"mesh {m}'s material")
+    for k, sc in enumerate(items("scenes")):
+        for n in sc.get("nodes", []) if isinstance(sc.get("nodes", []), list) else [None]:
+            index(n, len(nodes), f"scene {k}'s node")
+
+
 def quaternion_matrix(q: list[float]) -> np.ndarray:
     x, y, z, w = q
     return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
@@ -210,10 +265,23 @@ def quaternion_matrix(q: list[float]) -> np.ndarray:
                      [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
 
 
+def _numbers(value: Any, n: int, what: str) -> np.ndarray:
+    """`n` finite numbers from a node's JSON array, or a DocumentError naming `what`."""
+    if not isinstance(value, list) or len(value) != n or \
+            not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value):
+        raise DocumentError(f"{what} is not {n} numbers")
+    out = np.asarray(value, np.float64)
+    if not np.all(np.isfinite(out)):
+        raise DocumentError(f"{what} holds NaN or infinite values")
+    return out
+
+
 def node_matrix(node: dict[str, Any]) -> np.ndarray:
     if node.get("matrix"):
-        return np.asarray(node["matrix"], np.float64).reshape(4, 4).T  # glTF is column-major
+        return _numbers(node["matrix"], 16, "a node's matrix").reshape(4, 4).T  # glTF is column-major
     m = np.eye(4)
-    m[:3, :3] = quaternion_matrix(node.get("rotation", [0.0, 0.0, 0.0, 1.0])) @ np.diag(node.get("scale", [1.0, 1.0, 1.0]))
-    m[:3, 3] = node.get("translation", [0.0, 0.0, 0.0])
+    rotation = _numbers(node.get("rotation", [0.0, 0.0, 0.0, 1.0]), 4, "a node's rotation")
+    scale = _numbers(node.get("scale", [1.0, 1.0, 1.0]), 3, "a node's scale")
+    m[:3, :3] = quaternion_matrix(list(rotation)) @ np.diag(scale)
+    m[:3, 3] = _numbers(node.get("translation", [0.0, 0.0, 0.0]), 3, "a node's translation")
     return m

@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 from typing import Protocol
 
 from gazelink.protocol.layout import SessionLayout
-from gazelink.protocol.messages import PROTOCOL_VERSION, Body, Hello, MessageType
+from gazelink.protocol.messages import PROTOCOL_VERSION, Body, Hello, MessageType, display_name
 from gazelink.protocol.transport import ClockServer, CurveKeys, Publisher
 from gazelink.sender.encoder import Encoder
 from gazelink.sender.sources import Source, Stamped
@@ -67,7 +67,7 @@ class SenderLoopConfig:
 
     @property
     def hello(self) -> Hello:
-        return Hello(self.site_id, self.display_name[:64], PROTOCOL_VERSION, self.seat)
+        return Hello(self.site_id, display_name(self.display_name), PROTOCOL_VERSION, self.seat)
 
 
 class FrameOut(Protocol):

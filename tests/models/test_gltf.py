@@ -93,3 +93,71 @@ def test_receive_refuses_a_bad_avatar_in_one_line(tmp_path):
                          capture_output=True, text=True, timeout=60)
     assert run.returncode == 2 and "Traceback" not in run.stderr
     assert "no blink for the left eye" in run.stderr
+
+
+def damaged(tmp_path, change):
+    g = pygltflib.GLTF2().load(str(default_avatar_path()))
+    change(g)
+    path = tmp_path / "damaged.glb"
+    g.save(str(path))
+    return path
+
+
+def _mesh(g):
+    g.nodes[1].mesh = 99
+
+
+def _child(g):
+    g.nodes[0].children = [1, 99]
+
+
+def _material(g):
+    g.meshes[0].primitives[0].material = 7
+
+
+def _cycle(g):
+    g.nodes[1].children = [0]
+
+
+def _scene(g):
+    g.scenes[0].nodes = [42]
+
+
+@pytest.mark.parametrize("change,reason", [
+    (_mesh, "node 1's mesh 99 is out of range"), (_child, "node 0's child 99 is out of range"),
+    (_material, "mesh 0's material 7 is out of range"), (_cycle, "own ancestor|more than one parent"),
+    (_scene, "scene 0's node 42 is out of range"),
+])
+def test_out_of_range_indices_are_named(tmp_path, change, reason):
+    with pytest.raises(AvatarError, match=reason):
+        load_avatar(damaged(tmp_path, change))
+
+
+def _targets_not_names(g):
+    g.meshes[0].extras = {"targetNames": [-1, "Blink_R"]}
+
+
+def _no_triangles(g):
+    g.meshes[2].primitives[0].mode = 1  # lines
+
+
+def _short_normals(g):
+    g.meshes[0].primitives[0].attributes.NORMAL = 9  # an eyeball's 425 normals for the head's vertices
+
+
+def _negative_offset(g):
+    g.accessors[0].byteOffset = -4
+
+
+def _bad_translation(g):
+    g.nodes[1].translation = ["x", 0, 0]
+
+
+@pytest.mark.parametrize("change,reason", [
+    (_targets_not_names, "targetNames is not a list of names"), (_no_triangles, "no triangle primitives"),
+    (_short_normals, "NORMAL \\(accessor 9\\) has 425 entries"), (_negative_offset, "bad offset"),
+    (_bad_translation, "translation is not 3 numbers"),
+])
+def test_what_the_property_tests_found_is_named(tmp_path, change, reason):
+    with pytest.raises(AvatarError, match=reason):
+        load_avatar(damaged(tmp_path, change))
