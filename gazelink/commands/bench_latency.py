@@ -38,6 +38,7 @@ import os
 import random
 import resource
 import shutil
+import signal
 import subprocess
 import sys
 import tempfile
@@ -221,9 +222,10 @@ def run_receiver(args: argparse.Namespace) -> int:
     from gazelink.receiver.loop import FrameReport, ReceiverLoop, ReceiverLoopConfig, RenderMode
 
     layout = load_layout()
+    # no duration: the parent stops it once the sender is done, however long the sender took to start
     config = ReceiverLoopConfig("a", (args.connect,), (("b", args.clock_connect),), width=args.width,
                                 height=args.height, samples=0, mode=RenderMode.ARRIVAL,
-                                duration_s=args.duration + 3, curve_server_key=_keys(args).public if args.curve else None)
+                                curve_server_key=_keys(args).public if args.curve else None)
     clock = time.monotonic_ns
     rows, rss = Stamps(int((args.duration + 3) * 240) + 16, 5), []
     start = clock()
@@ -259,16 +261,15 @@ def run_relay(args: argparse.Namespace) -> int:
     """User-space impairment: SUB from the sender, delay + jitter + loss, PUB to the receiver."""
     from gazelink.protocol.transport import Publisher, Tap
 
+    stop = StopFlag().install()  # the parent stops it once the sender is done and the delays have passed
     tap = Tap([args.connect])
     pub = Publisher(args.endpoint)
     _say_ready(args)
     rng = random.Random(7)
     queue: list[tuple[int, int, bytes]] = []
-    stop = StopFlag().install()
     clock = time.monotonic_ns
     n = 0
-    start = clock()
-    while not stop.stopped and clock() - start < (args.duration + 4) * S:
+    while not stop.stopped:
         for r in tap.poll(timeout_ms=1):
             if rng.random() < args.loss:
                 continue
@@ -510,14 +511,27 @@ def _measure(args: argparse.Namespace, out: Path, work: Path) -> int:
     procs.append(subprocess.Popen(py + ["--role", "sender", "--video", str(video), "--endpoint", pub,
                                         "--clock-endpoint", clock_ep, "--rate", str(args.rate),
                                         "--stamps", str(work / "sender.json")] + common))
+    sender_proc = procs[-1]
     t0 = time.monotonic()
-    while any(p.poll() is None for p in procs):
+    while sender_proc.poll() is None and all(p.poll() is None for p in procs[:-1]):
         time.sleep(1.0)
         print(f"bench: {min(time.monotonic() - t0, args.duration):5.0f} / {args.duration:.0f} s", flush=True)
         if time.monotonic() - t0 > args.duration + 120:
             for p in procs:
                 p.kill()
             raise Fatal("the benchmark processes did not finish")
+    # the sender is done: let what the relay still holds come out (its longest delay), then stop
+    # the relay and after it the receiver, which write their results as they end
+    drain_s = (args.delay_ms + 4 * args.jitter_ms) / 1000 + 0.25 if impaired else 0.25
+    time.sleep(drain_s)
+    for p in reversed(procs[:-1]):  # the relay (if any) first, then the receiver
+        if p.poll() is None:
+            p.send_signal(signal.SIGTERM)
+        try:
+            p.wait(timeout=60)
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.wait()
     if any(p.returncode != 0 for p in procs):
         raise Fatal("a benchmark process failed (see its output above)")
     sender = json.loads((work / "sender.json").read_text())
