@@ -187,6 +187,8 @@ class SenderLoop:
         return self.stats
 
     def _publish(self, items: list[Body | Stamped], now: int) -> None:
+        if not items:
+            return  # a source's step that hands over nothing (an estimator source's warm-up)
         taken = self._clock()
         messages = tuple((it.body, it.capture_ns) if isinstance(it, Stamped) else (it, now) for it in items)
         seqs, frames = [], []

@@ -145,7 +145,10 @@ class EstimatorSource:
     video's due time, a camera's last frame plus one period (the shorter of its nominal and its
     last measured one, so that an early warm-up is the worst case, never a late one) —
     `GazeEstimator.warm_up` wakes the inference threads, so the frame does not find them
-    asleep and their caches cold. Not for a video read as fast as possible."""
+    asleep and their caches cold. Not for a video read as fast as possible. Where the due time is
+    exact (a real-time video), the warm-up is a `take` of its own that hands over nothing: the
+    loop then waits for the frame's due time answering clock probes (a camera's frame is read
+    right after its warm-up: its arrival is only expected, and a late read would age it)."""
 
     def __init__(self, capture: FrameSource, estimator: GazeEstimator, clock: Callable[[], int],
                  warm_up_ns: int = 0) -> None:
@@ -161,6 +164,7 @@ class EstimatorSource:
         self.frames = 0
         self.lost = 0
         self.warm_ups = 0
+        self._warmed_for: int | None = None  # the expected time the last warm-up was for
         self.last: FrameResult | None = None
 
     def _video_due(self) -> int | None:
@@ -183,16 +187,20 @@ class EstimatorSource:
     def next_time(self) -> int | None:
         if self._ended:
             return None
-        if self.warm_up_ns > 0 and (expected := self.expected_ns()) is not None:
+        if self.warm_up_ns > 0 and (expected := self.expected_ns()) is not None and self._warmed_for != expected:
             return expected - self.warm_up_ns
         if (due := self._video_due()) is not None:
             return due
         return self._clock()
 
     def take(self, now_ns: int) -> list[Body | Stamped]:
-        if self.warm_up_ns > 0 and (expected := self.expected_ns()) is not None and now_ns < expected:
+        if self.warm_up_ns > 0 and (expected := self.expected_ns()) is not None and now_ns < expected \
+                and self._warmed_for != expected:
             self.estimator.warm_up()
             self.warm_ups += 1
+            self._warmed_for = expected
+            if self._video_due() is not None:
+                return []  # the frame is due at `expected`: the loop waits for it, answering probes
         got = self.capture.read()  # a real-time video sleeps until its frame is due
         if got is None:
             self._ended = True

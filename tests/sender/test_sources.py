@@ -128,11 +128,15 @@ def test_a_real_time_video_warms_up_before_each_frame_is_due_and_a_fast_one_neve
     src = EstimatorSource(video, GazeEstimator(lm, CAMERA, layout, SITE), clock, warm_up_ns=LEAD)
     start = clock.t
     for k in range(4):
+        frame_due = start + round(k * 1e9 / 30)
         due = src.next_time()
-        assert due == start + round(k * 1e9 / 30) - LEAD
+        assert due == frame_due - LEAD
         clock.t = max(clock.t, due)
+        if k:  # the warm-up is a step of its own; then the loop waits (answering probes) for the frame
+            assert src.take(clock.t) == [] and src.next_time() == frame_due
+            clock.t = frame_due
         got = src.take(clock.t)
-        assert got[0].capture_ns == start + round(k * 1e9 / 30)  # the video slept until it was due
+        assert got[0].capture_ns == frame_due
     assert src.warm_ups == 3  # none before the first frame: it is due at once
     fast = EstimatorSource(VideoCapture(path, realtime=False, clock=clock), GazeEstimator(lm, CAMERA, layout, SITE),
                            clock, warm_up_ns=LEAD)
