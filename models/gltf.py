@@ -349,10 +349,40 @@ def _found_targets(d: GltfDocument) -> str:
     return f" (morph targets found: {', '.join(names) or 'none named'})"
 
 
+#: What malformed JSON in a brought file can still raise from deep in its reading where no check
+#: names the field: the file's fault, so a one-line AvatarError naming the file, not a traceback.
+_MALFORMED = (KeyError, IndexError, TypeError, ValueError, AttributeError, ArithmeticError)
+
+
 def load_avatar(path: str | Path) -> AvatarModel:
     """A bring-your-own avatar (glb, vrm or gltf, by content): its meshes in our head frame
     (origin at the eye midpoint, facing +z). Raises AvatarError naming what is missing."""
     p = Path(path)
+    try:
+        model = _load_avatar(p)
+    except AvatarError:
+        raise
+    except _MALFORMED as exc:
+        raise AvatarError(f"{p}: not a usable avatar file ({type(exc).__name__}: {exc})") from None
+    if not _finite(model):
+        raise AvatarError(f"{p}: its posed geometry holds NaN or infinite values (a degenerate transform?)")
+    return model
+
+
+def _finite(value: object) -> bool:
+    """Whether every float array and float in an avatar (dataclasses, tuples) is finite."""
+    if isinstance(value, np.ndarray):
+        return value.dtype.kind != "f" or bool(np.isfinite(value).all())
+    if isinstance(value, float):
+        return np.isfinite(value)
+    if isinstance(value, (list, tuple)):
+        return all(_finite(v) for v in value)
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        return all(_finite(getattr(value, f.name)) for f in dataclasses.fields(value))
+    return True
+
+
+def _load_avatar(p: Path) -> AvatarModel:
     if not p.is_file():
         raise AvatarError(f"{p}: no such avatar file")
     d, face = _read(p)

@@ -79,6 +79,13 @@ def _uri_bytes(uri: str, base: Path, what: str) -> bytes:
     return path.read_bytes()
 
 
+def _natural(value: Any, what: str) -> int:
+    """A non-negative JSON integer, or a DocumentError naming `what`."""
+    if not isinstance(value, int) or isinstance(value, bool) or value < 0:
+        raise DocumentError(f"{what} is {value!r}, not a non-negative integer")
+    return value
+
+
 class GltfDocument:
     def __init__(self, path: Path) -> None:
         self.path = path
@@ -118,10 +125,14 @@ class GltfDocument:
         view = self.item("bufferViews", view_index, what)
         self.item("buffers", view.get("buffer"), f"bufferView {view_index}")
         buf = self.buffers[view["buffer"]]
-        start = view.get("byteOffset", 0)
-        if start + view.get("byteLength", 0) > len(buf):
+        start = _natural(view.get("byteOffset", 0), f"bufferView {view_index}'s byteOffset")
+        length = _natural(view.get("byteLength"), f"bufferView {view_index}'s byteLength")
+        stride = view.get("byteStride")
+        if stride is not None:
+            stride = _natural(stride, f"bufferView {view_index}'s byteStride")
+        if start + length > len(buf):
             raise DocumentError(f"bufferView {view_index} runs past the end of buffer {view['buffer']}")
-        return buf[start:start + view["byteLength"]], view.get("byteStride"), view_index
+        return buf[start:start + length], stride, view_index
 
     def _read(self, view_index: int, offset: int, count: int, dtype: type, width: int, what: str) -> np.ndarray:
         data, stride, _ = self._view_bytes(view_index, what)
@@ -151,7 +162,7 @@ class GltfDocument:
             out = np.zeros((count, width), dtype)
         sparse = acc.get("sparse")
         if sparse:
-            n = sparse.get("count", 0)
+            n = _natural(sparse.get("count", 0), f"{what}'s sparse count") if isinstance(sparse, dict) else 0
             ind, val = sparse.get("indices", {}), sparse.get("values", {})
             idx_type = _DTYPE.get(ind.get("componentType"))
             if idx_type is None or n <= 0:

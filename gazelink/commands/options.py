@@ -94,7 +94,7 @@ _IPC = re.compile(r"(ipc|inproc)://\S+\Z")
 
 
 def endpoint(text: str) -> str:
-    """A ZeroMQ endpoint: tcp://HOST:PORT (PORT 1..65535 or *), ipc://PATH or inproc://NAME."""
+    """A ZeroMQ endpoint: tcp://HOST:PORT (PORT 0..65535 or *), ipc://PATH or inproc://NAME."""
     value = text
     if _IPC.match(value):
         return value
@@ -102,8 +102,9 @@ def endpoint(text: str) -> str:
     if not m:
         raise argparse.ArgumentTypeError(f"{text!r} is not an endpoint (tcp://HOST:PORT, ipc://PATH)")
     port = m.group("port")
-    if port != "*" and not (port.isdigit() and 1 <= int(port) <= 65535):
-        raise argparse.ArgumentTypeError(f"{text!r}: port {port} is not in 1..65535")
+    # port 0 binds wherever the OS chooses (tests and ad-hoc runs use it)
+    if port != "*" and not (port.isdigit() and 0 <= int(port) <= 65535):
+        raise argparse.ArgumentTypeError(f"{text!r}: port {port} is not in 0..65535")
     return value
 
 

@@ -25,7 +25,7 @@ from gazelink.commands.options import (
     (seconds, "nan"), (seconds, "-1"), (seconds, "inf"), (seconds, "1e300"), (seconds, "soon"),
     (speed, "nan"), (speed, "0"), (speed, "-2"), (speed, "1e9"),
     (whole(0, 8), "-3"), (whole(0, 8), "64"), (whole(0, 8), "2.5"), (whole(choices=(0, 2, 4)), "3"),
-    (endpoint, "tcp://127.0.0.1:99999"), (endpoint, "tcp://127.0.0.1:0"), (endpoint, "tcp://host"),
+    (endpoint, "tcp://127.0.0.1:99999"), (endpoint, "tcp://host"),
     (endpoint, "tcp://host:port"), (endpoint, "udp://x:1"), (endpoint, "tcp://127.0.0.1:5551\n"),
     (site_endpoint, "a=tcp://127.0.0.1:99999"), (site_endpoint, "a"), (site_endpoint, "=tcp://x:1"),
 ])
