@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import importlib
+import os
 import sys
 from collections.abc import Callable, Sequence
 
@@ -10,7 +11,8 @@ USAGE = """usage: gazelink COMMAND [options]
 
 commands:
   demo      a two-site session on loopback; writes videos, a contact sheet and a summary
-  send      publish a participant's gaze and blinks (scripted, or replayed from a recording)
+  send      publish a participant's gaze and blinks, estimated from a webcam, a video file or an HID
+            eye tracker, or scripted, or replayed from a recording
   receive   show the remote participants from this viewer's viewpoint (MP4/PNG)
   record    write every message of a live session to a recording file
   replay    republish a recording's frames, byte for byte, with their original timing
@@ -46,6 +48,19 @@ def _command(name: str) -> Callable[[Sequence[str] | None], int]:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    try:
+        try:
+            return _dispatch(argv)
+        finally:
+            sys.stdout.flush()  # here, not at exit, so a closed pipe is seen while it can be handled
+    except BrokenPipeError:
+        # the reader went away (`gazelink --help | head -1`): no traceback; stdout goes to
+        # /dev/null so the interpreter's own flush at exit finds nothing to complain about
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 141  # what a shell reports for a process ended by SIGPIPE (128 + 13)
+
+
+def _dispatch(argv: Sequence[str] | None) -> int:
     args = list(sys.argv[1:] if argv is None else argv)
     if not args or args[0] in ("-h", "--help", "help"):
         print(USAGE)

@@ -8,6 +8,7 @@ from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from decimal import ROUND_HALF_EVEN, Decimal, InvalidOperation
 
+from gazelink.errors import UserError
 from gazelink.protocol import codec
 from gazelink.protocol.layout import SessionLayout
 from gazelink.protocol.messages import (
@@ -56,7 +57,7 @@ IMPORT_EPOCH_NS = 10 * S
 HELLO_PERIOD_NS = S
 
 
-class CsvError(ValueError):
+class CsvError(UserError, ValueError):
     """A row (or the header) that breaks docs/csv.md; `line` is 1-based, the header is line 1."""
 
     def __init__(self, path: str, line: int, reason: str) -> None:

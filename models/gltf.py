@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 import pygltflib
 
+from gazelink.errors import UserError
 from gazelink.models.avatar import AvatarModel, EyeSpec
 from gazelink.models.geometry import MORPH_SLOTS, Mesh, merge
 
@@ -34,7 +35,7 @@ _FLOAT, _UINT = 5126, 5125
 _ARRAY_BUFFER, _ELEMENT_BUFFER = 34962, 34963
 
 
-class AvatarError(ValueError):
+class AvatarError(UserError, ValueError):
     pass
 
 

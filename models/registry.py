@@ -10,6 +10,8 @@ from __future__ import annotations
 import hashlib
 from pathlib import Path
 
+from gazelink.errors import UserError
+
 MODEL_DIR = Path(__file__).resolve().parent
 
 # file name -> sha256 of the shipped bytes (printed by convert_mediapipe.py)
@@ -25,9 +27,9 @@ FACE_LANDMARKS = "face_landmark.onnx"
 IRIS_LANDMARKS = "iris_landmark.onnx"
 
 
-class ModelError(ValueError):
-    """A model file is missing, unknown or not the shipped one. A ValueError, so commands
-    report it as one line (protocol.settings.run_command)."""
+class ModelError(UserError, ValueError):
+    """A model file is missing, unknown or not the shipped one: a UserError, so commands report
+    it as one line (gazelink.commands.common.run_command)."""
 
 
 def _shown(path: Path) -> str:

@@ -16,6 +16,7 @@ from dataclasses import dataclass
 
 import msgspec
 
+from gazelink.errors import UserError
 from gazelink.protocol.messages import (
     BODY_TYPES,
     PROTOCOL_VERSION,
@@ -42,7 +43,7 @@ _encoder = msgspec.msgpack.Encoder()
 _decoders = {mtype: msgspec.msgpack.Decoder(cls) for mtype, cls in BODY_TYPES.items()}
 
 
-class DecodeError(ValueError):
+class DecodeError(UserError, ValueError):
     """A message that breaks the spec. `code` is one of DECODE_ERROR_CODES."""
 
     def __init__(self, code: str, detail: str) -> None:

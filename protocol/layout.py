@@ -16,12 +16,13 @@ from typing import Any
 
 import numpy as np
 
+from gazelink.errors import UserError
 from gazelink.protocol.messages import SITE_ID_PATTERN
 
 UP = np.array([0.0, 1.0, 0.0])
 
 
-class LayoutError(ValueError):
+class LayoutError(UserError, ValueError):
     pass
 
 

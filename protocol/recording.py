@@ -29,6 +29,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, BinaryIO
 
+from gazelink.errors import OutputExists, UserError
+
 MAGIC = b"GZREC\x00\r\n"
 FORMAT_VERSION = 2
 READABLE_VERSIONS = (1, 2)
@@ -55,7 +57,7 @@ _INDEX_BODY_SIZE = BODY_PREFIX.size + INDEX_PAYLOAD.size
 _HEADER_AND_PREFIX = RECORD_HEADER.size + BODY_PREFIX.size
 
 
-class RecordingError(ValueError):
+class RecordingError(UserError, ValueError):
     """A recording that cannot be read (further). `offset` is the byte where reading stopped."""
 
     def __init__(self, path: str | Path, offset: int, reason: str) -> None:
@@ -106,7 +108,9 @@ class RecordingWriter:
         try:
             self._file: BinaryIO = open(self.path, "wb" if force else "xb")  # noqa: SIM115
         except FileExistsError:
-            raise FileExistsError(f"{self.path} exists; pass --force to overwrite it") from None
+            raise OutputExists(self.path) from None
+        except OSError as exc:
+            raise UserError(f"{self.path}: cannot write ({exc.strerror})") from None
         head = FILE_HEADER.pack(MAGIC, FORMAT_VERSION, 0, len(meta_bytes)) + meta_bytes
         self._file.write(head + struct.pack("<I", zlib.crc32(head)))
         self._file.flush()

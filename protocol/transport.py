@@ -18,6 +18,7 @@ from dataclasses import dataclass
 
 import zmq
 
+from gazelink.errors import UserError
 from gazelink.protocol import codec
 from gazelink.protocol.clock import ClockSample
 from gazelink.protocol.messages import ClockRequest, ClockResponse, MessageType
@@ -35,7 +36,7 @@ EVENT_HWM = 1024
 MAX_ZMQ_MESSAGE = 64 * 1024
 
 
-class TransportError(OSError):
+class TransportError(UserError, OSError):
     """An endpoint that cannot be bound or connected (in use, malformed, unreachable)."""
 
 

@@ -17,6 +17,7 @@ import cv2
 import moderngl
 import numpy as np
 
+from gazelink.errors import UserError
 from gazelink.models.avatar import EyeSpec
 from gazelink.models.geometry import Mesh
 from gazelink.receiver.scene import MATERIAL_EYE, MATERIAL_LIT, DrawItem
@@ -129,7 +130,7 @@ void main() {
 EGL_PACKAGES = "libegl1 libgl1 libgl1-mesa-dri"
 
 
-class RenderUnavailable(RuntimeError):
+class RenderUnavailable(UserError, RuntimeError):
     pass
 
 

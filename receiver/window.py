@@ -7,8 +7,10 @@ from __future__ import annotations
 import os
 from collections.abc import Callable
 
+from gazelink.errors import UserError
 
-class WindowUnavailable(RuntimeError):
+
+class WindowUnavailable(UserError, RuntimeError):
     pass
 
 

@@ -50,6 +50,8 @@ from typing import Any
 
 import numpy as np
 
+from gazelink.errors import UserError
+
 PROFILE_FORMAT = "gazelink-calibration"
 PROFILE_VERSION = 2
 #: Version 1 has no head pose of its own (facing the screen) and no [[pose]] corrections.
@@ -73,11 +75,11 @@ POSE_FADE_TURN_DEG = 20.0
 POSE_BLEND_SOFTENING = 0.05
 
 
-class CalibrationError(ValueError):
+class CalibrationError(UserError, ValueError):
     """The points cannot give a correction (too few, not finite, degenerate)."""
 
 
-class CalibrationFileError(ValueError):
+class CalibrationFileError(UserError, ValueError):
     pass
 
 

@@ -45,10 +45,11 @@ from typing import Any
 
 import numpy as np
 
+from gazelink.errors import UserError
 from gazelink.protocol.layout import Display, Site
 
 
-class CameraConfigError(ValueError):
+class CameraConfigError(UserError, ValueError):
     pass
 
 

@@ -36,13 +36,14 @@ from typing import NamedTuple, Protocol
 import cv2
 import numpy as np
 
+from gazelink.errors import UserError
 from gazelink.protocol.messages import Eyes
 from gazelink.sender.video_log import load_frame_times
 
 log = logging.getLogger("gazelink.send.capture")
 
 
-class CaptureError(OSError):
+class CaptureError(UserError, OSError):
     """A source that cannot deliver: no such camera, an unreadable video, a device gone."""
 
 

@@ -15,6 +15,8 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field, replace
 from functools import cached_property
 
+from gazelink.errors import UserError
+
 # the limits Linux's HID core uses too; a descriptor beyond them is broken, not big
 MAX_REPORT_SIZE_BITS = 256
 MAX_REPORT_COUNT = 12288
@@ -23,7 +25,7 @@ MAX_COLLECTION_DEPTH = 64
 MAX_PUSH_DEPTH = 16
 
 
-class DescriptorError(ValueError):
+class DescriptorError(UserError, ValueError):
     """The report descriptor bytes are malformed; the message names the byte offset."""
 
 

@@ -25,6 +25,7 @@ from dataclasses import dataclass
 from types import ModuleType
 from typing import Any, Protocol
 
+from gazelink.errors import UserError
 from gazelink.protocol.messages import Eyes
 from gazelink.sender.hid_descriptor import (
     DecodedReport,
@@ -105,7 +106,7 @@ class ModeRequest(enum.IntFlag):
     HEAD_POSITION = 4
 
 
-class HidTrackerError(OSError):
+class HidTrackerError(UserError, OSError):
     """No usable eye tracker: not found, not openable, or not describing itself as one."""
 
 

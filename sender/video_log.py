@@ -18,11 +18,13 @@ from typing import TextIO
 import cv2
 import numpy as np
 
+from gazelink.errors import OutputExists, UserError
+
 HEADER = "gazelink-frames 1"
 SUFFIX = ".frames"
 
 
-class VideoLogError(ValueError):
+class VideoLogError(UserError, ValueError):
     pass
 
 
@@ -39,10 +41,10 @@ class VideoLog:
         times = frames_path(self.path)
         for p in (self.path, times):
             if p.exists() and not force:
-                raise FileExistsError(f"{p} exists; pass --force to overwrite it")
+                raise OutputExists(p)
         self._writer = cv2.VideoWriter(str(self.path), cv2.VideoWriter_fourcc(*"FFV1"), fps, (width, height))
         if not self._writer.isOpened():
-            raise OSError(f"{self.path}: cannot write an FFV1 video here")
+            raise VideoLogError(f"{self.path}: cannot write an FFV1 video here")
         self._times: TextIO = open(times, "w", encoding="ascii", buffering=1)  # noqa: SIM115
         self._times.write(HEADER + "\n")
         self.size = (width, height)

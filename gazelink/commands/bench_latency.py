@@ -44,7 +44,7 @@ from pathlib import Path
 import numpy as np
 
 from gazelink import machine
-from gazelink.commands.common import Fatal, StopFlag, run_command
+from gazelink.commands.common import Fatal, StopFlag, output_folder, run_command
 
 STAGES = ("estimate", "encode", "publish", "transport", "animate", "render", "read_back")
 S = 1_000_000_000
@@ -433,7 +433,7 @@ def _run(argv: Sequence[str] | None) -> int:
         args.warm_up_ms = str(DEFAULT_WARM_UP_MS)
     warm_up_ms(args.warm_up_ms)
     out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    output_folder(out)
     work = Path(tempfile.mkdtemp(prefix="gazelink-bench-"))
     video = Path(args.video) if args.video else None
     if video is None:

@@ -31,11 +31,10 @@ from pathlib import Path
 
 import numpy as np
 
-from gazelink.protocol.layout import LayoutError, SessionLayout, Site, load_layout
+from gazelink.protocol.layout import SessionLayout, Site, load_layout
 from gazelink.commands.common import Fatal, configure_logging, env_default, log_effective, run_command
 from gazelink.sender.calibration import (
     CalibrationError,
-    CalibrationFileError,
     Model,
     POSE_INSTRUCTIONS,
     PoseCorrection,
@@ -50,7 +49,7 @@ from gazelink.sender.calibration import (
     standard_grid,
     with_poses,
 )
-from gazelink.sender.camera_config import CameraConfig, CameraConfigError, load_camera_config
+from gazelink.sender.camera_config import CameraConfig, load_camera_config
 from gazelink.sender.head_pose import head_yaw_deg
 
 log = logging.getLogger("gazelink.calibrate")
@@ -337,4 +336,4 @@ def _run(argv: Sequence[str] | None) -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    return run_command(_run, argv, (LayoutError, CalibrationFileError, CalibrationError, CameraConfigError))
+    return run_command(_run, argv)

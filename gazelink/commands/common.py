@@ -1,5 +1,6 @@
 """What every command shares: settings from defaults ← environment ← command line, logging,
-and one clear line (never a traceback) for the errors a user can cause."""
+and the error contract: what the user got wrong (`UserError`) is one line and exit 2; anything
+else is a bug, shown with its traceback and a line asking to report it, exit 1."""
 
 from __future__ import annotations
 
@@ -7,23 +8,42 @@ import logging
 import os
 import signal
 import sys
+import traceback
 from collections.abc import Callable, Sequence
+from pathlib import Path
 from typing import Any
+
+from gazelink.errors import UserError
 
 log = logging.getLogger("gazelink")
 
 
-class Fatal(Exception):
-    """An error for the user: printed as one line, exit code `code`."""
+#: printed after the traceback of an error that is not the user's
+REPORT_LINE = ("gazelink: internal error: this is a bug in gazelink, not in your input; please report it "
+               "with the traceback above and the command you ran")
+
+
+class Fatal(UserError):
+    """A user error found by a command itself (a bad option, an output that exists); one line, exit `code`."""
 
     def __init__(self, message: str, code: int = 2) -> None:
         super().__init__(message)
-        self.code = code
+        self.exit_code = code
 
 
 def env_default(name: str, fallback: Any) -> Any:
     """The environment's GAZELINK_<NAME>, else `fallback` (argparse then lets argv override)."""
     return os.environ.get(f"GAZELINK_{name}", fallback)
+
+
+def output_folder(path: str | Path) -> Path:
+    """`path` as a folder for a command's outputs, made if needed; one line if it cannot be."""
+    folder = Path(path)
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise Fatal(f"{folder}: cannot make an output folder here ({exc.strerror})") from None
+    return folder
 
 
 def configure_logging(verbose: bool = False) -> None:
@@ -52,14 +72,26 @@ class StopFlag:
 
 def run_command(fn: Callable[[Sequence[str] | None], int], argv: Sequence[str] | None,
                 user_errors: tuple[type[BaseException], ...] = ()) -> int:
-    """Run a command's body; user-caused errors become one line on stderr and exit code 2."""
+    """Run a command's body under the error contract.
+
+    A `UserError` (and any type in `user_errors`, for a library error that is not one yet) is
+    one line on stderr and its exit code; every other exception is a bug: its traceback, the
+    report line, exit 1. `ValueError` and `OSError` are not caught as such, so a bug never
+    passes for bad input: turn a user's case into a UserError where it is known.
+    """
     try:
         return fn(argv)
-    except Fatal as exc:
-        print(f"gazelink: error: {exc}", file=sys.stderr)
-        return exc.code
-    except (*user_errors, OSError, ValueError) as exc:
-        print(f"gazelink: error: {exc}", file=sys.stderr)
-        return 2
     except KeyboardInterrupt:
         return 130
+    except BrokenPipeError:
+        raise  # the reader went away; the dispatcher (gazelink.cli) ends quietly
+    except UserError as exc:
+        print(f"gazelink: error: {exc}", file=sys.stderr)
+        return exc.exit_code
+    except user_errors as exc:
+        print(f"gazelink: error: {exc}", file=sys.stderr)
+        return 2
+    except Exception:
+        traceback.print_exc()
+        print(REPORT_LINE, file=sys.stderr)
+        return 1

@@ -21,7 +21,7 @@ import cv2
 import numpy as np
 
 from gazelink.protocol.layout import LayoutError, load_layout
-from gazelink.commands.common import Fatal, run_command
+from gazelink.commands.common import Fatal, output_folder, run_command
 
 
 
@@ -178,7 +178,7 @@ def _run(argv: Sequence[str] | None) -> int:
     existing = [str(p) for p in outputs if p.exists()]
     if existing and not args.force:
         raise Fatal(f"{out} already holds a demo ({existing[0]}); pass --force or choose --out")
-    out.mkdir(parents=True, exist_ok=True)
+    output_folder(out)
     for p in outputs:
         p.unlink(missing_ok=True)
     procs: dict[str, subprocess.Popen[bytes]] = {}

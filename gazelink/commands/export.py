@@ -32,6 +32,8 @@ def _run(argv: Sequence[str] | None) -> int:
         out = open(args.output, "w" if args.force else "x", newline="", encoding="utf-8")  # noqa: SIM115
     except FileExistsError:
         raise Fatal(f"{args.output} exists; pass --force to overwrite it") from None
+    except OSError as exc:
+        raise Fatal(f"{args.output}: cannot write ({exc.strerror})") from None
     counts = ExportCounts()
     stopped: RecordingError | None = None
     with out:
@@ -52,4 +54,4 @@ def _run(argv: Sequence[str] | None) -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    return run_command(_run, argv, (RecordingError,))
+    return run_command(_run, argv)

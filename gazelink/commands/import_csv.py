@@ -11,7 +11,7 @@ import time
 from collections.abc import Sequence
 
 from gazelink.csv_io import IMPORT_EPOCH_NS, CsvError, frames_from_rows
-from gazelink.protocol.layout import LayoutError, load_layout
+from gazelink.protocol.layout import load_layout
 from gazelink.protocol.recording import RecordingWriter
 from gazelink.commands.common import Fatal, configure_logging, run_command
 
@@ -45,6 +45,8 @@ def _run(argv: Sequence[str] | None) -> int:
         raise Fatal(f"{args.csv} is not UTF-8 text") from None
     except csv.Error as exc:
         raise Fatal(f"{args.csv}: not a readable CSV file ({exc})") from None
+    except OSError as exc:
+        raise Fatal(f"{args.csv}: cannot read ({exc.strerror})") from None
     meta = {"tool": "gazelink import", "created_unix": time.time(), "source_csv": args.csv,
             "layout_source": layout.source, "layout_toml": layout_text, "endpoints": [],
             "clock": f"imported: recv_ns = {IMPORT_EPOCH_NS} + time_s in ns; capture_ns = recv_ns"}
@@ -59,4 +61,4 @@ def _run(argv: Sequence[str] | None) -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    return run_command(_run, argv, (CsvError, LayoutError, FileExistsError))
+    return run_command(_run, argv)

@@ -11,8 +11,8 @@ import logging
 import time
 from collections.abc import Sequence
 
-from gazelink.protocol.layout import LayoutError, load_layout
-from gazelink.protocol.recording import FORMAT_VERSION, RecordingError, RecordingWriter
+from gazelink.protocol.layout import load_layout
+from gazelink.protocol.recording import FORMAT_VERSION, RecordingWriter
 from gazelink.commands.common import Fatal, StopFlag, configure_logging, env_default, log_effective, run_command
 from gazelink.protocol.transport import Tap
 
@@ -60,4 +60,4 @@ def _run(argv: Sequence[str] | None) -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    return run_command(_run, argv, (LayoutError, RecordingError, FileExistsError))
+    return run_command(_run, argv)

@@ -14,10 +14,9 @@ import argparse
 import logging
 import sys
 from collections.abc import Sequence
-from pathlib import Path
 
-from gazelink.study.design import CONDITIONS, Condition, condition_named, default_offsets_cm, parse_offsets, trial_list
-from gazelink.commands.common import Fatal, run_command
+from gazelink.commands.common import Fatal, configure_logging, output_folder, run_command
+from gazelink.study.options import add_design_arguments, design
 
 log = logging.getLogger("gazelink.study")
 
@@ -30,69 +29,6 @@ USAGE = """usage: gazelink study {run,observe,analyse,trials} [options]
   trials    print the seeded, balanced trial order
 
 gazelink study SUBCOMMAND --help tells more."""
-
-
-def _conditions(text: str | None) -> tuple[Condition, ...]:
-    if not text:
-        return CONDITIONS
-    names = [n.strip() for n in text.split(",") if n.strip()]
-    if not names or len(set(names)) != len(names):
-        raise Fatal(f"--conditions {text!r}: expected distinct names such as 70cm,150cm,70cm-35deg")
-    try:
-        return tuple(condition_named(n) for n in names)
-    except ValueError as exc:
-        raise Fatal(f"--conditions: {exc}") from None
-
-
-def _offsets(text: str | None) -> tuple[float, ...]:
-    if text is None:
-        return default_offsets_cm()
-    try:
-        return parse_offsets(text)
-    except ValueError as exc:
-        raise Fatal(f"--offsets: {exc}") from None
-
-
-def add_design_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--conditions", default=None,
-                   help="comma-separated condition names (default: 70cm,150cm,70cm-35deg)")
-    p.add_argument("--offsets", default=None, help="target offsets in cm: START:STOP:STEP or a list (default -20:20:2)")
-    p.add_argument("--repetitions", type=int, default=2, help="times each offset is shown per condition (default 2)")
-    p.add_argument("--seed", type=int, default=1, help="trial order seed (default 1)")
-
-
-def add_display_arguments(p: argparse.ArgumentParser, width: int, height: int) -> None:
-    p.add_argument("--layout", default=None, help="session layout TOML whose display size is used (default: bundled)")
-    p.add_argument("--site", default="a", help="the layout site whose display shows the avatar (default a)")
-    p.add_argument("--display-width", type=float, default=None,
-                   help="physical display width in metres (overrides the layout)")
-    p.add_argument("--display-height", type=float, default=None, help="physical display height in metres")
-    p.add_argument("--width", type=int, default=width, help=f"pixels across the display (default {width})")
-    p.add_argument("--height", type=int, default=height, help=f"pixels down the display (default {height})")
-
-
-def study_display(args: argparse.Namespace):  # -> StudyDisplay (imported lazily: numpy only)
-    from gazelink.study.scene import StudyDisplay
-    from gazelink.protocol.layout import load_layout
-
-    d = load_layout(args.layout).site(args.site).display
-    width = args.display_width if args.display_width is not None else d.width
-    height = args.display_height if args.display_height is not None else d.height
-    try:
-        return StudyDisplay(width, height, args.width, args.height)
-    except ValueError as exc:
-        raise Fatal(str(exc)) from None
-
-
-def design(args: argparse.Namespace):
-    if not 1 <= args.repetitions <= 20:
-        raise Fatal("--repetitions must be 1..20")
-    return trial_list(_conditions(args.conditions), _offsets(args.offsets), args.repetitions, args.seed)
-
-
-def _check_new(path: Path, force: bool) -> None:
-    if path.exists() and not force:
-        raise Fatal(f"{path} exists; pass --force to overwrite it")
 
 
 # ---------------------------------------------------------------- subcommands
@@ -128,7 +64,7 @@ def _analyse(argv: Sequence[str]) -> int:
             seen[key] = path
             ratings.append(r)
     results = analyse(ratings)
-    out = Path(args.out)
+    out = output_folder(args.out)
     write_tables(results, out)
     paths = plot(results, out, args.title)
     for r in results:
@@ -138,14 +74,16 @@ def _analyse(argv: Sequence[str]) -> int:
 
 
 def _run(argv: Sequence[str]) -> int:
-    from gazelink.study.present import main as run
+    from gazelink.study.present import run
 
+    configure_logging(False)
     return run(argv)
 
 
 def _observe(argv: Sequence[str]) -> int:
-    from gazelink.study.observer import main as run
+    from gazelink.study.observer import run
 
+    configure_logging(False)
     return run(argv)
 
 
@@ -164,8 +102,5 @@ def _main(argv: Sequence[str] | None) -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    from gazelink.study.ratings import RatingsError
-    from gazelink.protocol.layout import LayoutError
-
-    return run_command(_main, argv, (RatingsError, LayoutError))
+    return run_command(_main, argv)
 

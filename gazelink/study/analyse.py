@@ -120,7 +120,7 @@ def contact_range(offsets_cm: Sequence[float], means: Sequence[float],
     return ContactRange(float(low), float(high), open_low=bool(lo == 0), open_high=bool(hi == len(x) - 1))
 
 
-def _condition_order(name: str) -> tuple[int, str]:
+def condition_order(name: str) -> tuple[int, str]:
     names = [c.name for c in CONDITIONS]
     return (names.index(name) if name in names else len(names), name)
 
@@ -131,7 +131,7 @@ def analyse(ratings: Sequence[Rating]) -> list[ConditionResult]:
     for r in ratings:
         per[r.condition][r.offset_cm][r.participant].append(r.rating)
     out = []
-    for name in sorted(per, key=_condition_order):
+    for name in sorted(per, key=condition_order):
         cond = condition_named(name)
         offsets = tuple(sorted(per[name]))
         means, sds = [], []
@@ -191,7 +191,7 @@ COLORS = {"70cm": "#1f77b4", "150cm": "#d62728", "70cm-35deg": "#2ca02c"}
 STYLES = [("o", "-"), ("s", "--"), ("^", ":"), ("D", "-.")]
 
 
-def _color(name: str, i: int) -> str:
+def condition_color(name: str, i: int) -> str:
     return COLORS.get(name, ["#9467bd", "#8c564b", "#e377c2", "#7f7f7f"][i % 4])
 
 
@@ -217,7 +217,7 @@ def plot(results: Sequence[ConditionResult], out: Path, title: str = "") -> list
     ax.axvspan(-h, h, color="#f2c14e", alpha=0.25, lw=0, label=f"real person (paper): {REAL_PERSON_WIDTH_CM:g} cm")
     ax.axhline(CONTACT_LEVEL, color="0.4", lw=0.8, ls=":")
     for i, r in enumerate(results):
-        col = _color(r.condition, i)
+        col = condition_color(r.condition, i)
         lbl = f"{r.condition}: " + (f"width {r.width_cm:.1f} cm, bias {r.bias_cm:+.1f}" if r.contact else "no contact")
         ax.errorbar(r.offsets_cm, r.mean, yerr=r.sd if r.participants > 1 else None, color=col, capsize=2,
                     label=lbl, **_style(i))
@@ -245,7 +245,7 @@ def plot(results: Sequence[ConditionResult], out: Path, title: str = "") -> list
     ax.axvspan(-c, c, color="#9ecae1", alpha=0.3, lw=0, label=f"constant-angle gaze cone: {GAZE_CONE_DEG:g}°")
     ax.axhline(CONTACT_LEVEL, color="0.4", lw=0.8, ls=":")
     for i, r in enumerate(results):
-        col = _color(r.condition, i)
+        col = condition_color(r.condition, i)
         ang = visual_angle_deg(np.asarray(r.offsets_cm), r.distance_m)
         lbl = f"{r.condition}: " + (f"width {r.width_deg:.1f}°" if r.contact else "no contact")
         ax.plot(ang, r.mean, color=col, label=lbl, **_style(i))
@@ -270,7 +270,7 @@ def plot(results: Sequence[ConditionResult], out: Path, title: str = "") -> list
     xs = np.arange(len(results))
     a1.axhspan(REAL_PERSON_WIDTH_CM - 1, REAL_PERSON_WIDTH_CM + 1, color="#f2c14e", alpha=0.25, lw=0,
                label="aim: 8 ± 1 cm", zorder=0)
-    bars = a1.bar(xs - 0.2, [r.width_cm for r in results], 0.4, color=[_color(n, i) for i, n in enumerate(names)],
+    bars = a1.bar(xs - 0.2, [r.width_cm for r in results], 0.4, color=[condition_color(n, i) for i, n in enumerate(names)],
                   label="measured", zorder=2)
     a1.bar(xs + 0.2, [cone_width_cm(r.distance_m) for r in results], 0.4, color="#9ecae1",
            label=f"{GAZE_CONE_DEG:g}° cone", zorder=2)
@@ -283,7 +283,7 @@ def plot(results: Sequence[ConditionResult], out: Path, title: str = "") -> list
     a1.legend(fontsize=8)
     a1.grid(axis="y", alpha=0.25)
     biases = [r.bias_cm if r.contact else 0.0 for r in results]
-    a2.bar(xs, biases, 0.5, color=[_color(n, i) for i, n in enumerate(names)], zorder=2)
+    a2.bar(xs, biases, 0.5, color=[condition_color(n, i) for i, n in enumerate(names)], zorder=2)
     for x, b in zip(xs, biases, strict=True):
         a2.annotate(f"{b:+.1f}", (x, b), ha="center", va="bottom" if b >= 0 else "top", fontsize=8,
                     xytext=(0, 2 if b >= 0 else -2), textcoords="offset points")

@@ -40,7 +40,10 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from gazelink.errors import UserError
 from gazelink.study.design import Condition, Trial
+from gazelink.study.options import (PARTICIPANT, add_design_arguments, add_display_arguments, check_new, design,
+                                    log_settings, study_display)
 from gazelink.study.ratings import Rating, RatingsWriter
 from gazelink.study.scene import (StudyDisplay, Stimulus, blink_schedule, camera_matrix, display_to_camera,
                                   face_plane_hits, head_rotation, study_meshes, target_point, true_gaze,
@@ -239,8 +242,6 @@ class ModelObserver:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from gazelink.commands.study import add_design_arguments, add_display_arguments
-
     p = argparse.ArgumentParser(prog="gazelink study observe", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--out", default="gazelink-out/study/observer", help="output folder (CSV, plots, tables)")
@@ -262,20 +263,17 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def _run(argv: Sequence[str] | None) -> int:
-    from gazelink.commands.study import _check_new, design, study_display
+def run(argv: Sequence[str] | None) -> int:
+    """`gazelink study observe` with these arguments (the caller configures logging)."""
     from gazelink.study.analyse import analyse, describe, plot, write_tables
-    from gazelink.study.present import PARTICIPANT
-    from gazelink.commands.common import Fatal, configure_logging, log_effective
 
     args = build_parser().parse_args(argv)
-    configure_logging(False)
     if not PARTICIPANT.match(args.participant) or len(args.participant) > 28:
-        raise Fatal(f"--participant {args.participant!r}: use 1-28 letters, digits, _ or -")
+        raise UserError(f"--participant {args.participant!r}: use 1-28 letters, digits, _ or -")
     if not 1 <= args.looks <= 10:
-        raise Fatal("--looks must be 1..10")
+        raise UserError("--looks must be 1..10")
     if not 1 <= args.participants <= 20:
-        raise Fatal("--participants must be 1..20")
+        raise UserError("--participants must be 1..20")
     display = study_display(args)
     out = Path(args.out)
     names = [args.participant] if args.participants == 1 else [f"{args.participant}{i + 1}"
@@ -286,9 +284,9 @@ def _run(argv: Sequence[str] | None) -> int:
         sessions.append((name, args.seed, design(args)))
         args.seed = seed
     for name, _, _ in sessions:
-        _check_new(out / f"{name}.csv", args.force)
+        check_new(out / f"{name}.csv", args.force)
     total = sum(len(t) for _, _, t in sessions)
-    log_effective("study observe", {"participants": len(names), "trials": total, "out": out,
+    log_settings("study observe", {"participants": len(names), "trials": total, "out": out,
                                     "estimator": args.estimator,
                                     "display": f"{display.width_m}x{display.height_m}m@{display.width_px}x"
                                                f"{display.height_px} ({display.pixels_per_mm:.2f} px/mm)",
@@ -378,11 +376,9 @@ def plot_accuracy(details: list[tuple[Trial, Judgement]], path: Path, title: str
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from gazelink.study.analyse import _color
+    from gazelink.study.analyse import condition_color, condition_order
 
-    from gazelink.study.analyse import _condition_order
-
-    names = sorted(dict.fromkeys(t.condition.name for t, _ in details), key=_condition_order)
+    names = sorted(dict.fromkeys(t.condition.name for t, _ in details), key=condition_order)
     fig, axes = plt.subplots(1, len(names), figsize=(4.0 * len(names), 4.2), dpi=110, squeeze=False)
     for i, (ax, name) in enumerate(zip(axes[0], names, strict=True)):
         rows = [(j.truth[0] * 100, j.estimate[0] * 100, j.estimate[1] * 100) for t, j in details
@@ -394,7 +390,7 @@ def plot_accuracy(details: list[tuple[Trial, Judgement]], path: Path, title: str
         for limit, alpha in zip(THRESHOLDS_CM[:2], (0.18, 0.09), strict=True):
             ax.axhspan(-limit, limit, color="#f2c14e", alpha=alpha, lw=0)
         ax.plot([-lim, lim], [-lim, lim], color="0.4", lw=0.8)
-        ax.scatter(a[:, 0], a[:, 1], s=12, color=_color(name, i), label="x (horizontal)", zorder=3)
+        ax.scatter(a[:, 0], a[:, 1], s=12, color=condition_color(name, i), label="x (horizontal)", zorder=3)
         ax.scatter(a[:, 0], a[:, 2], s=10, marker="x", color="0.35", label="y (vertical; truth 0)", zorder=3)
         err = a[:, 1] - a[:, 0]
         ax.set_title(f"{name}: x error {err.mean():+.1f} ± {err.std():.1f} cm", fontsize=9)
@@ -426,13 +422,3 @@ def _errors(details: list[tuple[Trial, Judgement]]) -> dict[str, dict[str, float
         out[name] = {"n": len(a), "mean_x": round(float(a[:, 0].mean()), 2), "sd_x": round(float(a[:, 0].std()), 2),
                      "mean_y": round(float(a[:, 1].mean()), 2), "sd_y": round(float(a[:, 1].std()), 2)}
     return out
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    from gazelink.models.gltf import AvatarError
-    from gazelink.models.registry import ModelError
-    from gazelink.protocol.layout import LayoutError
-    from gazelink.commands.common import run_command
-    from gazelink.receiver.render import RenderUnavailable
-
-    return run_command(_run, argv, (LayoutError, RenderUnavailable, AvatarError, ModelError))

@@ -17,8 +17,6 @@ from __future__ import annotations
 
 import argparse
 import enum
-import re
-import sys
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -26,12 +24,14 @@ from pathlib import Path
 
 import numpy as np
 
+from gazelink.errors import UserError
 from gazelink.study.design import Trial
+from gazelink.study.options import (PARTICIPANT, add_design_arguments, add_display_arguments, check_new, design,
+                                    log_settings, study_display)
 from gazelink.study.ratings import LEVELS, Rating, RatingsWriter
 from gazelink.study.scene import rest_point, target_point
 
 RATING_KEYS = "12345"
-PARTICIPANT = re.compile(r"^[A-Za-z0-9_-]{1,32}$")
 
 
 class Phase(enum.Enum):
@@ -132,7 +132,6 @@ class KeyQueue:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from gazelink.commands.study import add_design_arguments, add_display_arguments
     from gazelink.receiver.stereo import DEFAULT_IPD, MODES
 
     p = argparse.ArgumentParser(prog="gazelink study run", description=__doc__,
@@ -155,32 +154,29 @@ def _say(text: str) -> None:
     print(f"study: {text}", flush=True)
 
 
-def _run(argv: Sequence[str] | None) -> int:
-    from gazelink.commands.study import _check_new, design, study_display
-    from gazelink.commands.common import Fatal, configure_logging, log_effective
-
+def run(argv: Sequence[str] | None) -> int:
+    """`gazelink study run` with these arguments (the caller configures logging)."""
     args = build_parser().parse_args(argv)
-    configure_logging(False)
     if not PARTICIPANT.match(args.participant):
-        raise Fatal(f"--participant {args.participant!r}: use 1-32 letters, digits, _ or -")
+        raise UserError(f"--participant {args.participant!r}: use 1-32 letters, digits, _ or -")
     if not 0.04 <= args.ipd <= 0.08:
-        raise Fatal(f"--ipd {args.ipd} m is not a human interpupillary distance (0.04 .. 0.08)")
+        raise UserError(f"--ipd {args.ipd} m is not a human interpupillary distance (0.04 .. 0.08)")
     if not 1 <= args.fps <= 240:
-        raise Fatal("--fps must be 1..240")
+        raise UserError("--fps must be 1..240")
     try:
         timing = Timing(rest_s=args.rest)
     except ValueError as exc:
-        raise Fatal(f"--rest: {exc}") from None
+        raise UserError(f"--rest: {exc}") from None
     trials = design(args)
     display = study_display(args)
     out = Path(args.out or f"gazelink-out/study/{args.participant}.csv")
-    _check_new(out, args.force)
+    check_new(out, args.force)
     from gazelink.receiver.window import display_present
 
     if not display_present():
-        raise Fatal("study run needs a window and there is no display (DISPLAY / WAYLAND_DISPLAY); "
+        raise UserError("study run needs a window and there is no display (DISPLAY / WAYLAND_DISPLAY); "
                     "for a run without people: gazelink study observe")
-    log_effective("study run", {"participant": args.participant, "trials": len(trials), "out": out,
+    log_settings("study run", {"participant": args.participant, "trials": len(trials), "out": out,
                                 "display": f"{display.width_m}x{display.height_m} m, {display.width_px}x"
                                            f"{display.height_px} px",
                                 "stereo": args.stereo, "seed": args.seed, "rest_s": timing.rest_s})
@@ -242,17 +238,3 @@ def _run(argv: Sequence[str] | None) -> int:
     else:
         _say(f"stopped after {done} of {len(trials)} trials -> {out}")
     return 0
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    from gazelink.models.gltf import AvatarError
-    from gazelink.protocol.layout import LayoutError
-    from gazelink.commands.common import run_command
-    from gazelink.receiver.render import RenderUnavailable
-    from gazelink.receiver.window import WindowUnavailable
-
-    return run_command(_run, argv, (LayoutError, RenderUnavailable, WindowUnavailable, AvatarError))
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TextIO
 
+from gazelink.errors import UserError
 from gazelink.study.design import condition_named
 
 COLUMNS = ("participant", "condition", "offset_cm", "repetition", "rating", "response_time_s")
@@ -32,7 +33,7 @@ LEVELS: dict[int, str] = {
 }
 
 
-class RatingsError(ValueError):
+class RatingsError(UserError, ValueError):
     """A trials CSV that cannot be used; the message names the file and the row."""
 
 
@@ -55,8 +56,11 @@ class RatingsWriter:
 
     def __init__(self, path: str | Path) -> None:
         self.path = Path(path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._file: TextIO = open(self.path, "w", encoding="utf-8", newline="")  # noqa: SIM115
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self._file: TextIO = open(self.path, "w", encoding="utf-8", newline="")  # noqa: SIM115
+        except OSError as exc:
+            raise RatingsError(f"{self.path}: cannot write ({exc.strerror})") from None
         self._csv = csv.writer(self._file, lineterminator="\n")
         self._csv.writerow(COLUMNS)
         self._file.flush()

@@ -130,3 +130,85 @@ def test_a_bad_iris_thread_count_is_one_line(tmp_path):
     assert run.returncode == 2 and error_lines(run) == [
         "gazelink: error: --iris-threads: expected a positive number of threads, got 'none'"]
     assert not any(tmp_path.iterdir())
+
+
+# ---------------------------------------------------------------- the error contract
+
+def test_a_user_error_is_one_line_and_exit_2(capsys):
+    from gazelink.commands.common import run_command
+    from gazelink.errors import UserError
+
+    def body(argv):
+        raise UserError("room.toml: room.widht: unknown key")
+
+    assert run_command(body, []) == 2
+    assert capsys.readouterr().err == "gazelink: error: room.toml: room.widht: unknown key\n"
+
+
+@pytest.mark.parametrize("bug", [ValueError("math domain error"), OSError(9, "Bad file descriptor"),
+                                 KeyError("seat"), ZeroDivisionError("division by zero")])
+def test_any_other_error_is_a_bug_with_its_traceback_and_exit_1(capsys, bug):
+    """ValueError and OSError included: a bug must not pass for bad input."""
+    from gazelink.commands.common import REPORT_LINE, run_command
+
+    def body(argv):
+        raise bug
+
+    assert run_command(body, []) == 1
+    err = capsys.readouterr().err
+    assert err.startswith("Traceback (most recent call last):")
+    assert f"{type(bug).__name__}: " in err and "in body" in err
+    assert err.splitlines()[-1] == REPORT_LINE
+
+
+def test_an_internal_error_inside_a_command_shows_its_traceback(monkeypatch, capsys):
+    """Through the real dispatcher and a real command: a library function that breaks is a bug."""
+    from gazelink import cli
+    from gazelink.study import options
+
+    def broken(*args, **kwargs):
+        raise IndexError("injected")
+
+    monkeypatch.setattr(options, "trial_list", broken)
+    assert cli.main(["study", "trials"]) == 1
+    err = capsys.readouterr().err
+    assert "Traceback" in err and "IndexError: injected" in err and "please report it" in err
+
+
+def _helps():
+    from gazelink.cli import COMMANDS
+
+    yield from ([name, "--help"] for name in COMMANDS)
+    yield ["bench", "latency", "--help"]
+    yield from (["study", sub, "--help"] for sub in ("run", "observe", "analyse", "trials"))
+
+
+@pytest.mark.parametrize("args", list(_helps()), ids=" ".join)
+def test_every_help_exits_0(args):
+    run = gazelink(*args)
+    assert run.returncode == 0, run.stderr
+    assert run.stdout.startswith("usage: gazelink"), run.stdout[:200]
+
+
+@pytest.mark.parametrize("args", [["--help"], ["send", "--help"], ["study", "--help"], ["bench", "--help"]],
+                         ids=" ".join)
+def test_a_closed_pipe_is_no_traceback(args):
+    """`gazelink --help | head -1`, made certain: the reader has gone before gazelink writes."""
+    import os
+
+    read, write = os.pipe()
+    os.close(read)
+    try:
+        run = subprocess.run([sys.executable, "-m", "gazelink", *args], stdout=write, stderr=subprocess.PIPE,
+                             text=True, timeout=60)
+    finally:
+        os.close(write)
+    assert run.stderr == ""
+    assert run.returncode in (0, 141)
+
+
+def test_the_top_level_help_tells_what_send_reads():
+    usage = gazelink("--help").stdout
+    send = usage[usage.index("  send"):usage.index("  receive")]
+    for source in ("webcam", "video", "HID", "scripted", "recording"):
+        assert source in send, send
