@@ -1,23 +1,24 @@
 """The session layout that every site shares: the room, the seats, each site's display.
 
-Read from TOML (`tomllib`); every value is checked, and a bad one raises `LayoutError`
-naming the key and the file.
+Read from TOML into a typed schema (msgspec Structs that forbid unknown keys, see
+gazelink.toml_schema), then every value is range-checked; a typo, a wrong type or a bad value
+raises `LayoutError` naming the file and the key.
 """
 
 from __future__ import annotations
 
 import math
 import re
-import tomllib
 from dataclasses import dataclass, replace
 from importlib import resources
 from pathlib import Path
-from typing import Any
 
+import msgspec
 import numpy as np
 
 from gazelink.errors import UserError
 from gazelink.protocol.messages import SITE_ID_PATTERN
+from gazelink.toml_schema import decode, parse_toml
 
 UP = np.array([0.0, 1.0, 0.0])
 
@@ -99,84 +100,100 @@ class SessionLayout:
         return [s.id for s in self.sites]
 
 
-def _number(table: dict[str, Any], key: str, where: str, lo: float, hi: float) -> float:
-    if key not in table:
-        raise LayoutError(f"{where}.{key}: missing")
-    value = table[key]
-    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
-        raise LayoutError(f"{where}.{key}: expected a number, got {value!r}")
+# ---------------------------------------------------------------- the file's schema
+
+class _Doc(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
+    pass
+
+
+class _RoomDoc(_Doc):
+    width: float
+    depth: float
+    height: float
+    table_height: float
+
+
+class _SeatDoc(_Doc):
+    name: str
+    eyes: tuple[float, float, float]
+    yaw_deg: float
+
+
+class _DisplayDoc(_Doc):
+    width: float
+    height: float
+    distance: float
+    drop: float
+
+
+class _SiteDoc(_Doc):
+    id: str
+    seat: str
+    display: _DisplayDoc
+    display_name: str | None = None
+
+
+class _LayoutDoc(_Doc):
+    room: _RoomDoc
+    seat: list[_SeatDoc] = []
+    site: list[_SiteDoc] = []
+
+
+def _number(value: float, key: str, lo: float, hi: float) -> float:
+    if not math.isfinite(value):
+        raise LayoutError(f"{key}: expected a finite number, got {value!r}")
     if not lo <= value <= hi:
-        raise LayoutError(f"{where}.{key}: {value} is outside {lo} .. {hi}")
+        raise LayoutError(f"{key}: {value} is outside {lo} .. {hi}")
     return float(value)
 
 
-def _vec3(table: dict[str, Any], key: str, where: str, limit: float) -> tuple[float, float, float]:
-    value = table.get(key)
-    if not isinstance(value, list) or len(value) != 3:
-        raise LayoutError(f"{where}.{key}: expected [x, y, z], got {value!r}")
-    items = {str(i): v for i, v in enumerate(value)}
-    x, y, z = (_number(items, str(i), f"{where}.{key}", -limit, limit) for i in range(3))
-    return (x, y, z)
-
-
-def _table(doc: dict[str, Any], key: str, where: str) -> dict[str, Any]:
-    value = doc.get(key)
-    if not isinstance(value, dict):
-        raise LayoutError(f"{where}{key}: missing table")
-    return value
-
-
 def parse_layout(text: str, source: str = "<layout>") -> SessionLayout:
-    try:
-        doc = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise LayoutError(f"{source}: not valid TOML: {exc}") from None
+    doc = decode(parse_toml(text, source, LayoutError), _LayoutDoc, source, LayoutError)
     try:
         return replace(_layout_from(doc, source), text=text)
     except LayoutError as exc:
         raise LayoutError(f"{source}: {exc}") from None
 
 
-def _layout_from(doc: dict[str, Any], source: str) -> SessionLayout:
-    room_t = _table(doc, "room", "")
+def _layout_from(doc: _LayoutDoc, source: str) -> SessionLayout:
+    r = doc.room
     room = Room(
-        width=_number(room_t, "width", "room", 1.0, 100.0),
-        depth=_number(room_t, "depth", "room", 1.0, 100.0),
-        height=_number(room_t, "height", "room", 1.8, 20.0),
-        table_height=_number(room_t, "table_height", "room", 0.0, 2.0),
+        width=_number(r.width, "room.width", 1.0, 100.0),
+        depth=_number(r.depth, "room.depth", 1.0, 100.0),
+        height=_number(r.height, "room.height", 1.8, 20.0),
+        table_height=_number(r.table_height, "room.table_height", 0.0, 2.0),
     )
     seats: dict[str, Seat] = {}
-    for i, seat_t in enumerate(doc.get("seat", [])):
+    for i, seat_d in enumerate(doc.seat):
         where = f"seat[{i}]"
-        name = seat_t.get("name")
-        if not isinstance(name, str) or not re.fullmatch(r"[A-Za-z0-9_-]{1,32}", name):
-            raise LayoutError(f"{where}.name: expected a short name, got {name!r}")
-        seats[name] = Seat(name, _vec3(seat_t, "eyes", where, 50.0),
-                           _number(seat_t, "yaw_deg", where, -360.0, 360.0))
+        if not re.fullmatch(r"[A-Za-z0-9_-]{1,32}", seat_d.name):
+            raise LayoutError(f"{where}.name: expected a short name, got {seat_d.name!r}")
+        if seat_d.name in seats:
+            raise LayoutError(f"{where}.name: duplicate seat name {seat_d.name!r}")
+        x, y, z = (_number(v, f"{where}.eyes[{k}]", -50.0, 50.0) for k, v in enumerate(seat_d.eyes))
+        seats[seat_d.name] = Seat(seat_d.name, (x, y, z), _number(seat_d.yaw_deg, f"{where}.yaw_deg", -360.0, 360.0))
     sites: list[Site] = []
-    for i, site_t in enumerate(doc.get("site", [])):
+    for i, site_d in enumerate(doc.site):
         where = f"site[{i}]"
-        site_id = site_t.get("id")
-        if not isinstance(site_id, str) or not re.fullmatch(SITE_ID_PATTERN, site_id):
-            raise LayoutError(f"{where}.id: expected a site id (a-z, 0-9, _ -), got {site_id!r}")
-        if site_id in {s.id for s in sites}:
-            raise LayoutError(f"{where}.id: duplicate site id {site_id!r}")
-        seat_name = site_t.get("seat")
-        if seat_name not in seats:
-            raise LayoutError(f"{where}.seat: no seat named {seat_name!r}")
-        if seat_name in {s.seat.name for s in sites}:
-            raise LayoutError(f"{where}.seat: seat {seat_name!r} is taken")
-        d = _table(site_t, "display", f"{where}.")
+        if not re.fullmatch(SITE_ID_PATTERN, site_d.id):
+            raise LayoutError(f"{where}.id: expected a site id (a-z, 0-9, _ -), got {site_d.id!r}")
+        if site_d.id in {s.id for s in sites}:
+            raise LayoutError(f"{where}.id: duplicate site id {site_d.id!r}")
+        if site_d.seat not in seats:
+            raise LayoutError(f"{where}.seat: no seat named {site_d.seat!r}")
+        if site_d.seat in {s.seat.name for s in sites}:
+            raise LayoutError(f"{where}.seat: seat {site_d.seat!r} is taken")
+        d = site_d.display
         display = Display(
-            width=_number(d, "width", f"{where}.display", 0.05, 10.0),
-            height=_number(d, "height", f"{where}.display", 0.05, 10.0),
-            distance=_number(d, "distance", f"{where}.display", 0.1, 10.0),
-            drop=_number(d, "drop", f"{where}.display", -2.0, 2.0),
+            width=_number(d.width, f"{where}.display.width", 0.05, 10.0),
+            height=_number(d.height, f"{where}.display.height", 0.05, 10.0),
+            distance=_number(d.distance, f"{where}.display.distance", 0.1, 10.0),
+            drop=_number(d.drop, f"{where}.display.drop", -2.0, 2.0),
         )
-        name = site_t.get("display_name", site_id)
-        if not isinstance(name, str) or len(name) > 64:
+        name = site_d.id if site_d.display_name is None else site_d.display_name
+        if len(name) > 64:
             raise LayoutError(f"{where}.display_name: expected text of at most 64 characters")
-        sites.append(Site(site_id, name, seats[seat_name], display))
+        sites.append(Site(site_d.id, name, seats[site_d.seat], display))
     if len(sites) < 2:
         raise LayoutError(f"a session needs at least two [[site]] entries, found {len(sites)}")
     return SessionLayout(room=room, seats=tuple(seats.values()), sites=tuple(sites), source=source)

@@ -212,3 +212,14 @@ def test_the_top_level_help_tells_what_send_reads():
     send = usage[usage.index("  send"):usage.index("  receive")]
     for source in ("webcam", "video", "HID", "scripted", "recording"):
         assert source in send, send
+
+
+def test_a_layout_typo_is_one_line_naming_file_and_key(tmp_path):
+    from gazelink.protocol.layout import default_layout_text
+
+    bad = tmp_path / "room.toml"
+    bad.write_text(default_layout_text().replace("width = 4.0", "widht = 4.0", 1))
+    run = gazelink(*SEND, "--layout", str(bad))
+    assert run.returncode == 2
+    assert error_lines(run) == [f"gazelink: error: {bad}: room.widht: unknown key "
+                                "(room takes width, depth, height, table_height)"]

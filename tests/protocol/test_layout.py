@@ -52,3 +52,26 @@ def test_unreadable_and_invalid_files(tmp_path):
     bad.write_text("[room\n")
     with pytest.raises(LayoutError, match="not valid TOML"):
         load_layout(bad)
+
+
+@pytest.mark.parametrize("old,new,message", [
+    ("width = 4.0", "widht = 4.0", "room.widht: unknown key (room takes width, depth, height, table_height)"),
+    ("[room]", 'colour = "red"\n[room]', "colour: unknown key (the file takes room, seat, site)"),
+    ("drop = 0.03 }", "drop = 0.03, tilt = 5.0 }", "site[0].display.tilt: unknown key"),
+    ("yaw_deg = 180.0", "yaw = 180.0", "seat[0].yaw: unknown key"),
+    ('name = "south"', "name = 5", "seat[0].name: expected a string, got an integer (5)"),
+    ("height = 2.7", "height = true", "room.height: expected a number, got true or false (True)"),
+    ("table_height = 0.74\n", "", "room.table_height: missing"),
+])
+def test_typos_and_wrong_types_name_the_file_and_the_key(old, new, message):
+    text = default_layout_text().replace(old, new, 1)
+    assert text != default_layout_text()
+    with pytest.raises(LayoutError) as err:
+        parse_layout(text, "my.toml")
+    assert str(err.value).startswith(f"my.toml: {message}")
+
+
+def test_an_integer_is_a_number_and_the_bundled_layouts_read():
+    layout = parse_layout(default_layout_text().replace("width = 4.0", "width = 4", 1), "my.toml")
+    assert layout.room.width == 4.0 and isinstance(layout.room.width, float)
+    assert len(load_layout("three-sites").sites) == 3
