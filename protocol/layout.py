@@ -12,6 +12,7 @@ import re
 from dataclasses import dataclass, replace
 from importlib import resources
 from pathlib import Path
+from typing import Any
 
 import msgspec
 import numpy as np
@@ -137,6 +138,9 @@ class _LayoutDoc(_Doc):
     room: _RoomDoc
     seat: list[_SeatDoc] = []
     site: list[_SiteDoc] = []
+    #: the sending site's webcam, `[camera]` and `[camera.<site id>]`: the sender's own table,
+    #: checked key by key where it is read (sender/camera_config.py), so only its kind here
+    camera: dict[str, Any] = {}
 
 
 def _number(value: float, key: str, lo: float, hi: float) -> float:

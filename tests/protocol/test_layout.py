@@ -56,7 +56,7 @@ def test_unreadable_and_invalid_files(tmp_path):
 
 @pytest.mark.parametrize("old,new,message", [
     ("width = 4.0", "widht = 4.0", "room.widht: unknown key (room takes width, depth, height, table_height)"),
-    ("[room]", 'colour = "red"\n[room]', "colour: unknown key (the file takes room, seat, site)"),
+    ("[room]", 'colour = "red"\n[room]', "colour: unknown key (the file takes room, seat, site, camera)"),
     ("drop = 0.03 }", "drop = 0.03, tilt = 5.0 }", "site[0].display.tilt: unknown key"),
     ("yaw_deg = 180.0", "yaw = 180.0", "seat[0].yaw: unknown key"),
     ('name = "south"', "name = 5", "seat[0].name: expected a string, got an integer (5)"),
@@ -75,3 +75,10 @@ def test_an_integer_is_a_number_and_the_bundled_layouts_read():
     layout = parse_layout(default_layout_text().replace("width = 4.0", "width = 4", 1), "my.toml")
     assert layout.room.width == 4.0 and isinstance(layout.room.width, float)
     assert len(load_layout("three-sites").sites) == 3
+
+
+def test_the_senders_camera_table_belongs_to_the_file():
+    text = default_layout_text() + "\n[camera]\nhfov_deg = 70.0\n\n[camera.a]\npitch_deg = 8.0\n"
+    assert parse_layout(text, "my.toml").site_ids() == ["a", "b"]
+    with pytest.raises(LayoutError, match=r"my\.toml: camera: expected a table"):
+        parse_layout(default_layout_text().replace("[room]", "camera = 3\n[room]", 1), "my.toml")

@@ -148,6 +148,9 @@ def test_target_lists_round_trip_and_are_checked(tmp_path):
         load_targets(bad)
     with pytest.raises(TargetListError, match=r"missing\.toml: no such file"):
         load_targets(tmp_path / "missing.toml")
+    bad.write_text(targets_to_text(targets).replace("start_s = ", "strat_s = ", 1))
+    with pytest.raises(TargetListError, match=r"bad\.toml: target\[0\]\.strat_s: unknown key"):
+        load_targets(bad)
 
 
 GOOD = profile_to_text(Profile("ann", fit_correction(affine_distortion(standard_grid(W, H).points()),
@@ -162,7 +165,13 @@ GOOD = profile_to_text(Profile("ann", fit_correction(affine_distortion(standard_
     (lambda s: s.replace('model = "affine"', 'model = "poly2"'), "correction.coefficients"),
     (lambda s: s.replace("display_width = ", "display_width = nan #"), "display_width"),
     (lambda s: s.replace('user = "ann"', 'user = ""'), "user"),
-    (lambda s: s.split("[correction]")[0], "correction: missing table"),
+    (lambda s: s.split("[correction]")[0], "correction: missing"),
+    (lambda s: s.replace("ridge = ", "rigde = "), "correction.rigde: unknown key (correction takes model, scale"),
+    (lambda s: s.replace('user = "ann"', 'user = "ann"\ncolour = "red"'), "colour: unknown key (the file takes"),
+    (lambda s: s.replace('user = "ann"', "user = 5"), "user: expected a string, got an integer (5)"),
+    (lambda s: s.replace("n_points = ", "n_points = 1.5 #"), "correction.n_points: expected an integer"),
+    # version 1 has no head pose of its own: a yaw there is a mistake, not data
+    (lambda s: s.replace("version = 2", "version = 1"), "yaw_deg: unknown key"),
 ])
 def test_damaged_profiles_raise_profile_error_naming_the_file(tmp_path, damage, message):
     path = tmp_path / "ann.toml"
