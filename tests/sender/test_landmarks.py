@@ -687,7 +687,8 @@ def test_on_a_moving_face_the_eyes_take_turns_and_a_carried_eye_stays_near_a_run
 
 
 def test_moving_lids_or_iris_in_the_eye_that_ran_make_the_other_run_too():
-    from gazelink.sender.landmarks import Eye, _carried, _moving
+    from gazelink.sender.landmarks import Eye
+    from gazelink.sender.landmarks.iris_reuse import carried as _carried, moving as _moving
 
     roi = Roi((100.0, 80.0), 40.0, 0.0)
     moved = Roi((103.0, 81.0), 44.0, 0.0)  # the crop followed the face: 3 px right, 1 down, 10 % larger

@@ -1,0 +1,178 @@
+"""The landmark stage put together: detect, track, mesh (or reuse it), irises (or reuse them),
+one frame in and one estimate out (`Landmarker`), and its loading with the shipped models."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+from gazelink.models import registry
+from gazelink.sender.inference import InferenceModel, load_model
+from gazelink.sender.landmarks.config import LEFT_EYE_CORNERS, LEFT_EYE_LIDS, RIGHT_EYE_CORNERS, RIGHT_EYE_LIDS, LandmarkConfig, Stage
+from gazelink.sender.landmarks.mesh_reuse import REUSE_SETTLED, check_motion, mesh_reference
+from gazelink.sender.landmarks.models import EyeRequest, FaceDetector, FaceMesh, IrisModel
+from gazelink.sender.landmarks.results import Eye, Face, LandmarkEstimate, MeshReference, MotionCheck, frozen, openness
+from gazelink.sender.landmarks.roi import Roi, eye_roi, landmarks_roi, settled_roi
+
+def check_frame(frame: np.ndarray) -> None:
+    """Raise ValueError unless `frame` is an H×W×3 uint8 image."""
+    if not isinstance(frame, np.ndarray) or frame.dtype != np.uint8 or frame.ndim != 3 \
+            or frame.shape[2] != 3 or frame.shape[0] < 8 or frame.shape[1] < 8:
+        shape = getattr(frame, "shape", None)
+        dtype = getattr(frame, "dtype", type(frame).__name__)
+        raise ValueError(f"a frame must be an H×W×3 uint8 BGR image, got shape {shape} {dtype}")
+
+
+class Landmarker:
+    """Detector + face mesh + iris, with tracking from the previous estimate. It keeps no
+    state between frames (the caller hands back the previous estimate), but its models'
+    inference requests are not shareable: use one Landmarker per thread."""
+
+    def __init__(self, detector: FaceDetector, mesh: FaceMesh, iris: IrisModel,
+                 config: LandmarkConfig = LandmarkConfig()) -> None:
+        self.detector = detector
+        self.mesh = mesh
+        self.iris = iris
+        self.config = config
+
+    def estimate(self, frame: np.ndarray,
+                 previous: LandmarkEstimate | None = None) -> LandmarkEstimate:
+        """Landmarks for one BGR frame. With a `previous` estimate that had a face, the face is
+        tracked from its landmarks (no detector); when that fails, or without one, the
+        detector runs on this frame. With `mesh_reuse`, a tracked face whose region has not
+        moved since the last mesh run keeps that run's landmarks (shifted) and skips the mesh."""
+        check_frame(frame)
+        if previous is not None and previous.face is not None:
+            ref = previous.face.reference
+            motion = None
+            before = (previous.face.right_eye, previous.face.left_eye)
+            if self.config.mesh_reuse and ref is not None \
+                    and ref.age + 1 < self.config.mesh_refresh_frames:
+                motion = check_motion(frame, ref)
+                if motion.still(self.config):
+                    return LandmarkEstimate(self._reused(frame, ref, motion, before), Stage.TRACK)
+            face = self._face(frame, previous.face.next_roi, motion, before)
+            if face is not None:
+                return LandmarkEstimate(face, Stage.TRACK)
+        detections = self.detector.detect(frame)
+        if not detections:
+            return LandmarkEstimate(None, Stage.DETECT)
+        best = detections[0]
+        return LandmarkEstimate(self._face(frame, best.roi(self.config.face_roi_scale)),
+                                Stage.DETECT, best)
+
+    def describe(self) -> str:
+        """The inference set-up in a line, for the sender's log: backend, precision, iris lanes."""
+        mesh, lanes = self.mesh._model, self.iris.lanes
+        return f"{mesh.backend} {mesh.precision}, iris model on {lanes} lane{'s' * (lanes > 1)}"
+
+    def warm_up(self) -> None:
+        """Wake the model that runs on every tracked frame (the iris model, both eyes) just
+        before a frame is due; nothing when the iris model is off."""
+        if self.config.iris:
+            self.iris.warm_up()
+
+    def refresh_due(self, estimate: LandmarkEstimate) -> bool:
+        """Whether the frame after `estimate`'s would run the face mesh only because the last run
+        is `mesh_refresh_frames` old — a run `refresh` can do ahead, between the frames."""
+        face = estimate.face
+        if not self.config.mesh_reuse or face is None or face.reference is None:
+            return False
+        return face.reference.age + 1 >= self.config.mesh_refresh_frames
+
+    def refresh(self, frame: np.ndarray, estimate: LandmarkEstimate) -> LandmarkEstimate:
+        """`estimate` (made from `frame`) with the face mesh run again on `frame`: its landmarks
+        and a new motion reference replace the estimate's, the eyes stay. The next frame then
+        reuses this run (or runs the mesh itself where the face moved), so a periodic refresh
+        can be done while waiting for a camera's next frame instead of on the way to a
+        published sample. Unchanged where the mesh no longer sees a face in that crop."""
+        face = estimate.face
+        if face is None:
+            return estimate
+        run = self._mesh_run(frame, face.next_roi)
+        if run is None:
+            return estimate
+        lm, score, next_roi, ref = run
+        refreshed = Face(frozen(lm), score, face.next_roi, next_roi, face.right_eye, face.left_eye,
+                         False, ref, None)
+        return LandmarkEstimate(refreshed, estimate.stage, estimate.detection)
+
+    def _mesh_run(self, frame: np.ndarray, roi: Roi) -> tuple[np.ndarray, float, Roi, MeshReference | None] | None:
+        """The face mesh on `roi`: landmarks, score, the next frame's region and the motion
+        reference (None where the crop has not settled); None for no face there."""
+        lm, score = self.mesh.landmarks(frame, roi)
+        if score < self.config.min_face_score:
+            return None
+        cfg = self.config
+        own = landmarks_roi(lm, cfg.face_roi_scale)
+        next_roi = settled_roi(roi, own, cfg.roi_hysteresis)
+        # Only a run on a settled crop is reused: the mesh's output depends on its crop, and a
+        # crop still moving towards the face (after a detection, a move) gives landmarks the
+        # next run would not.
+        ref = (mesh_reference(frame, lm, score, roi, next_roi, cfg.reuse_crop)
+               if cfg.mesh_reuse and settled_roi(roi, own, REUSE_SETTLED) is roi else None)
+        return lm, score, next_roi, ref
+
+    def _face(self, frame: np.ndarray, roi: Roi, motion: MotionCheck | None = None,
+              before: tuple[Eye | None, Eye | None] = (None, None)) -> Face | None:
+        run = self._mesh_run(frame, roi)
+        if run is None:
+            return None
+        lm, score, next_roi, ref = run
+        eyes = self._eyes(frame, lm, before)
+        return Face(frozen(lm), score, roi, next_roi, eyes[0], eyes[1], False, ref, motion)
+
+    def _reused(self, frame: np.ndarray, ref: MeshReference, motion: MotionCheck,
+                before: tuple[Eye | None, Eye | None] = (None, None)) -> Face:
+        """The reference's landmarks moved by the measured shift, the irises found anew."""
+        lm = np.array(ref.landmarks, np.float64)
+        lm[:, 0] += motion.shift[0]
+        lm[:, 1] += motion.shift[1]
+        eyes = self._eyes(frame, lm, before)
+        return Face(frozen(lm), ref.score, ref.mesh_roi, ref.next_roi, eyes[0], eyes[1], True,
+                    replace(ref, age=ref.age + 1), motion)
+
+    def _eyes(self, frame: np.ndarray, lm: np.ndarray,
+              before: tuple[Eye | None, Eye | None] = (None, None)) -> list[Eye | None]:
+        """(right, left) eyes; `before`: the previous frame's, which may be reused (iris_reuse)."""
+        cfg = self.config
+        diff = cfg.iris_reuse_max_diff if cfg.iris_reuse else 0.0
+        eyes: list[Eye | None] = [None, None]
+        if not cfg.iris:
+            return eyes
+        wanted, requests = [], []
+        for i, (corners, lids, mirror) in enumerate(
+                ((RIGHT_EYE_CORNERS, RIGHT_EYE_LIDS, False),
+                 (LEFT_EYE_CORNERS, LEFT_EYE_LIDS, True))):
+            if cfg.iris_skip_openness > 0 and openness(lm, corners, lids) < cfg.iris_skip_openness:
+                continue
+            wanted.append(i)
+            requests.append(EyeRequest(eye_roi(lm, corners, cfg.eye_roi_scale), mirror, before[i]))
+        alternate = ((cfg.alternate_max_lid, cfg.alternate_max_iris)
+                     if cfg.iris_alternate and self.iris.lanes == 1 else None)
+        for i, eye in zip(wanted, self.iris.eyes(frame, requests, diff, cfg.iris_refresh_frames, alternate),
+                          strict=True):
+            eyes[i] = eye
+        return eyes
+
+
+def load_landmarker(backend: str = "auto", config: LandmarkConfig = LandmarkConfig(), *,
+                    model_dir: Path | None = None, threads: int = 1, iris_threads: int | None = None,
+                    optimization: str = "all", precision: str = "f32") -> Landmarker:
+    """The landmark stage with the shipped models (sha256-verified; `model_dir` overrides
+    where they are read from). `backend` "auto" takes OpenVINO when it is installed, else
+    onnxruntime; `threads`, `optimization` and `precision` go to sender.inference.load_model;
+    `iris_threads` is the iris model's lanes (2: both eyes at once, on `threads` threads each).
+    Raises models.registry.ModelError for a missing or corrupt file, ValueError for an unknown
+    or uninstalled backend."""
+
+    def load(name: str, lanes: int = 1) -> InferenceModel:
+        return load_model(registry.model_path(name, model_dir), backend, threads=threads, lanes=lanes,
+                          optimization=optimization, precision=precision)
+
+    # the iris model's threads are lanes: its two eyes run at once, `threads` threads each
+    return Landmarker(FaceDetector(load(registry.FACE_DETECTOR), config),
+                      FaceMesh(load(registry.FACE_LANDMARKS)),
+                      IrisModel(load(registry.IRIS_LANDMARKS, iris_threads or 1)), config)

@@ -1,0 +1,176 @@
+"""The three ONNX models wrapped: the face detector on a whole frame, the face mesh and the iris
+model on their crops (pre-processing in, image pixels out)."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
+
+import cv2
+import numpy as np
+
+from gazelink.sender.inference import InferenceModel
+from gazelink.sender.landmarks.anchors import ssd_anchors, weighted_nms
+from gazelink.sender.landmarks.config import DETECTOR_SIZE, IRIS_SIZE, MESH_SIZE, N_CONTOUR, N_IRIS, N_LANDMARKS, LandmarkConfig
+from gazelink.sender.landmarks.iris_reuse import carried, moving, same_region
+from gazelink.sender.landmarks.results import Detection, Eye, frozen
+from gazelink.sender.landmarks.roi import Roi
+
+def _blob(crop_bgr: np.ndarray, lo: float, hi: float) -> np.ndarray:
+    """BGR uint8 crop → 1×3×n×n float32 RGB in [lo, hi] (the layout and range the converted
+    models take)."""
+    scale = (hi - lo) / 255.0
+    return cv2.dnn.blobFromImage(crop_bgr, scalefactor=scale, mean=(-lo / scale,) * 3,
+                                 swapRB=True)
+
+
+def _sigmoid(x: np.ndarray | float) -> np.ndarray:
+    return 1.0 / (1.0 + np.exp(-np.clip(x, -80.0, 80.0)))
+
+
+class FaceDetector:
+    """The short-range face detector (faces within ~2 m) on a whole frame."""
+
+    def __init__(self, model: InferenceModel, config: LandmarkConfig = LandmarkConfig()) -> None:
+        self._model = model
+        self._config = config
+        self._anchors = ssd_anchors()
+
+    def detect(self, frame: np.ndarray) -> list[Detection]:
+        """Faces in the BGR frame, best first."""
+        h, w = frame.shape[:2]
+        k = DETECTOR_SIZE / max(w, h)
+        rw, rh = max(1, round(w * k)), max(1, round(h * k))
+        ox, oy = (DETECTOR_SIZE - rw) // 2, (DETECTOR_SIZE - rh) // 2
+        canvas = np.zeros((DETECTOR_SIZE, DETECTOR_SIZE, 3), np.uint8)  # letterbox: black bars
+        canvas[oy:oy + rh, ox:ox + rw] = cv2.resize(frame, (rw, rh), interpolation=cv2.INTER_AREA)
+        raw_boxes, raw_scores = self._model(_blob(canvas, -1.0, 1.0))
+        scores = _sigmoid(raw_scores.reshape(-1))
+        keep = np.flatnonzero(scores >= self._config.min_detection_score)
+        if keep.size == 0:
+            return []
+        raw = raw_boxes.reshape(-1, 16)[keep].astype(np.float64) / DETECTOR_SIZE
+        anchors = self._anchors[keep]
+        centre = raw[:, 0:2] + anchors
+        half = raw[:, 2:4] / 2
+        kps = raw[:, 4:16].reshape(-1, 6, 2) + anchors[:, None, :]
+        boxes = np.concatenate([centre - half, centre + half], axis=1)
+        values = np.concatenate([boxes, kps.reshape(-1, 12)], axis=1)
+        faces = []
+        for score, v in weighted_nms(boxes, scores[keep], values, self._config.nms_iou):
+            # letterboxed unit square → frame pixels (pixel centres at integers)
+            pts = v.reshape(-1, 2) * DETECTOR_SIZE - (ox, oy)
+            pts = pts * (w / rw, h / rh) - 0.5
+            faces.append(Detection(score, tuple(float(c) for c in pts[:2].ravel()),
+                                   frozen(pts[2:])))
+        return faces
+
+
+class FaceMesh:
+    """The 468-point face mesh on a rotated square crop."""
+
+    def __init__(self, model: InferenceModel) -> None:
+        self._model = model
+
+    def landmarks(self, frame: np.ndarray, roi: Roi) -> tuple[np.ndarray, float]:
+        """(468, 3) landmarks in image pixels and the face-presence score (0..1)."""
+        raw, flag = self._model(_blob(roi.crop(frame, MESH_SIZE), 0.0, 1.0))
+        lm = raw.reshape(N_LANDMARKS, 3).astype(np.float64) / MESH_SIZE
+        out = np.empty((N_LANDMARKS, 3))
+        out[:, :2] = roi.to_image(lm[:, :2])
+        out[:, 2] = lm[:, 2] * roi.size
+        return out, float(_sigmoid(float(flag.reshape(-1)[0])))
+
+
+@dataclass(frozen=True)
+class EyeRequest:
+    """One eye for `IrisModel.eyes`: its crop region, whether the crop is mirrored (the model
+    expects a right eye), and the previous frame's estimate of that eye, which may be reused."""
+
+    roi: Roi
+    mirror: bool
+    previous: Eye | None = None
+
+
+class IrisModel:
+    """Eye contour and iris from a 64×64 eye crop."""
+
+    def __init__(self, model: InferenceModel) -> None:
+        self._model = model
+
+    @property
+    def lanes(self) -> int:
+        """How many eyes the model runs at once."""
+        return self._model.lanes
+
+    def warm_up(self) -> None:
+        """One throw-away inference on every lane (blank crops): each lane's inference thread,
+        and the CPU it runs on, is awake and has the weights at hand when a frame follows within
+        a few milliseconds (see `EstimatorSource`'s warm-up)."""
+        self._model.run_many([np.zeros(self._model.input_shape, np.float32)] * self._model.lanes)
+
+    def eye(self, frame: np.ndarray, roi: Roi, mirror: bool, previous: Eye | None = None,
+            max_diff: float = 0.0, max_age: int = 1) -> Eye:
+        """One eye: see `eyes`."""
+        return self.eyes(frame, [EyeRequest(roi, mirror, previous)], max_diff, max_age)[0]
+
+    def eyes(self, frame: np.ndarray, requests: Sequence[EyeRequest], max_diff: float = 0.0,
+             max_age: int = 1, alternate: tuple[float, float] | None = None) -> list[Eye]:
+        """The iris model on each eye's crop, the crops that need it run at once (the model's
+        lanes) — or an eye's `previous` again (one frame older) when its crop is the same
+        region and no pixel of it changed by more than `max_diff` grey levels after a light
+        blur, and it is younger than `max_age` frames. With `alternate` (the largest lid-gap
+        and iris moves, crop units, that count as still): when both eyes need a run, one of
+        them that ran on the last frame is carried over instead (`LandmarkConfig.iris_alternate`)."""
+        out: list[Eye | None] = []
+        runs: list[tuple[int, np.ndarray, EyeRequest, np.ndarray | None]] = []
+        for request in requests:
+            crop = request.roi.crop(frame, IRIS_SIZE, request.mirror)
+            grey = None
+            previous = request.previous
+            if max_diff > 0:
+                grey = cv2.GaussianBlur(cv2.cvtColor(crop, cv2.COLOR_BGR2GRAY).astype(np.float32), (5, 5), 1.2)
+                if previous is not None and previous.crop_grey is not None and previous.age + 1 < max_age \
+                        and same_region(previous.roi, request.roi) \
+                        and float(np.max(np.abs(grey - previous.crop_grey))) <= max_diff:
+                    out.append(replace(previous, age=previous.age + 1))
+                    continue
+            runs.append((len(out), _blob(crop, 0.0, 1.0), request, grey))
+            out.append(None)
+        carry = None
+        if alternate is not None and len(runs) == 2:
+            # the eye that ran on the last frame, with nothing carried, may be carried this once
+            able = [k for k, (_, _, request, _) in enumerate(runs)
+                    if request.previous is not None and request.previous.age == 0 and not request.previous.carried]
+            if len(able) == 2:
+                carry = runs.pop(1)  # the left, then (carried, it runs next frame) the right
+            elif able:
+                carry = runs.pop(able[0])
+        self._run(runs, out)
+        if carry is not None:
+            i, _, request, _ = carry
+            # the eye that ran, against its own last run carried onto the same crop
+            if any(moving(out[k], carried(r.previous, r.roi), *alternate)  # type: ignore[arg-type]
+                   for k, _, r, _ in runs if r.previous is not None):
+                self._run([carry], out)
+            else:
+                out[i] = carried(request.previous, request.roi)  # type: ignore[arg-type]
+        return out  # type: ignore[return-value]  # every slot is filled by now
+
+    def _run(self, runs: list[tuple[int, np.ndarray, EyeRequest, np.ndarray | None]],
+             out: list[Eye | None]) -> None:
+        """The model on the runs' crops (at once, on its lanes), each result into its slot of `out`."""
+        results = self._model.run_many([blob for _, blob, _, _ in runs]) if runs else []
+        for (i, _, request, grey), (contour, iris) in zip(runs, results, strict=True):
+            out[i] = Eye(self._to_image(contour, N_CONTOUR, request.roi, request.mirror),
+                         self._to_image(iris, N_IRIS, request.roi, request.mirror), request.roi, 0, grey)
+
+    @staticmethod
+    def _to_image(raw: np.ndarray, n: int, roi: Roi, mirror: bool) -> np.ndarray:
+        p = raw.reshape(n, 3).astype(np.float64) / IRIS_SIZE
+        if mirror:
+            p[:, 0] = 1.0 - p[:, 0]
+        out = np.empty((n, 3))
+        out[:, :2] = roi.to_image(p[:, :2])
+        out[:, 2] = p[:, 2] * roi.size
+        return frozen(out)
