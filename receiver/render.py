@@ -181,6 +181,11 @@ class Renderer:
         self.width, self.height = width, height
         self._owns_context = ctx is None
         self.ctx = ctx or create_headless_context()
+        most = self.ctx.max_samples
+        if not 0 <= samples <= most:  # the user's --samples, checked against this GL
+            if self._owns_context:
+                self.ctx.release()
+            raise RenderUnavailable(f"{samples} MSAA samples: this OpenGL offers 0 to {most} (--samples)")
         self._build(meshes, samples, eye or EyeSpec(), iris_color)
 
     @_own_context

@@ -113,6 +113,10 @@ def _run(argv: Sequence[str] | None) -> int:
             log.warning("recording is damaged; replaying up to the last good record (%s)", replay.stopped_early)
         source = replay
     else:
+        if not 1 <= args.rate <= 1000:  # NaN fails too
+            raise Fatal(f"--rate {args.rate:g}: expected 1 to 1000 samples per second")
+        if args.seed < 0:
+            raise Fatal(f"--seed {args.seed}: expected a number >= 0")
         source = SyntheticSource(ScriptedParticipant(layout, site.id, args.seed), start, args.rate)
     publisher = Publisher(pub_endpoint, bind=args.connect is None)
     server = ClockServer(clock_bind, clock=clock)

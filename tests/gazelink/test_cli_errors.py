@@ -223,3 +223,19 @@ def test_a_layout_typo_is_one_line_naming_file_and_key(tmp_path):
     assert run.returncode == 2
     assert error_lines(run) == [f"gazelink: error: {bad}: room.widht: unknown key "
                                 "(room takes width, depth, height, table_height)"]
+
+
+@pytest.mark.parametrize("args,message", [
+    ([*SEND, "--rate", "0"], "--rate 0: expected 1 to 1000 samples per second"),
+    ([*SEND, "--rate", "nan"], "--rate nan: expected 1 to 1000 samples per second"),
+    ([*SEND, "--seed", "-1"], "--seed -1: expected a number >= 0"),
+    (["receive", "--site", "a", "--peer", "b=tcp://127.0.0.1:5999", "--samples", "999", "--video", "{tmp}/x.mp4"],
+     "999 MSAA samples: this OpenGL offers 0 to"),
+], ids=["rate-0", "rate-nan", "seed", "samples"])
+def test_a_bad_number_is_one_line_not_a_bug(tmp_path, args, message):
+    """Values that reached a library's own checks (a ValueError, a GL error) are checked at the door."""
+    run = gazelink(*(a.format(tmp=tmp_path) for a in args), "--duration", "0.2")
+    assert run.returncode == 2
+    (line,) = error_lines(run)
+    assert line.startswith(f"gazelink: error: {message}")
+    assert not any(tmp_path.iterdir())
