@@ -65,7 +65,7 @@ class Landmarker:
 
     def describe(self) -> str:
         """The inference set-up in a line, for the sender's log: backend, precision, iris lanes."""
-        mesh, lanes = self.mesh._model, self.iris.lanes
+        mesh, lanes = self.mesh.inference, self.iris.lanes
         return f"{mesh.backend} {mesh.precision}, iris model on {lanes} lane{'s' * (lanes > 1)}"
 
     def warm_up(self) -> None:

@@ -72,6 +72,11 @@ class FaceMesh:
     def __init__(self, model: InferenceModel) -> None:
         self._model = model
 
+    @property
+    def inference(self) -> InferenceModel:
+        """The model it runs (its backend and precision are the stage's)."""
+        return self._model
+
     def landmarks(self, frame: np.ndarray, roi: Roi) -> tuple[np.ndarray, float]:
         """(468, 3) landmarks in image pixels and the face-presence score (0..1)."""
         raw, flag = self._model(_blob(roi.crop(frame, MESH_SIZE), 0.0, 1.0))
