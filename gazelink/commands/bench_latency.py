@@ -425,6 +425,8 @@ def _run(argv: Sequence[str] | None) -> int:
         args.rate, args.duration = 60.0, args.soak * 60.0
     if not 1 <= args.rate <= 240 or not 1 <= args.duration <= 3600 or not 0 <= args.loss < 1:
         raise Fatal("--rate 1..240, --duration 1..3600 s (--soak up to 60 min), --loss 0..1")
+    if not (16 <= args.width <= 7680 and 16 <= args.height <= 4320):  # checked here, not by a failed child
+        raise Fatal(f"--width/--height {args.width}x{args.height}: expected 16..7680 x 16..4320 pixels")
     from gazelink.commands.send import DEFAULT_WARM_UP_MS, iris_threads, warm_up_ms
 
     if args.iris_threads is not None:

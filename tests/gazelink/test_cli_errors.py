@@ -239,3 +239,10 @@ def test_a_bad_number_is_one_line_not_a_bug(tmp_path, args, message):
     (line,) = error_lines(run)
     assert line.startswith(f"gazelink: error: {message}")
     assert not any(tmp_path.iterdir())
+
+
+def test_a_bad_bench_size_is_one_line_not_a_failed_child(tmp_path):
+    run = gazelink("bench", "latency", "--duration", "1", "--width", "0", "--out", str(tmp_path))
+    assert run.returncode == 2 and error_lines(run) == [
+        "gazelink: error: --width/--height 0x720: expected 16..7680 x 16..4320 pixels"]
+    assert not any(tmp_path.iterdir())
