@@ -8,6 +8,19 @@ from typing import Protocol
 import cv2
 import numpy as np
 
+from gazelink.errors import UserError
+
+
+class OutputError(UserError, OSError):
+    """An output that cannot be written here: a folder that cannot be made, a file not opened."""
+
+
+def _folder(path: Path) -> None:
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OutputError(f"{path}: cannot make a folder for the output here ({exc.strerror})") from None
+
 
 class FrameSink(Protocol):
     def write(self, rgb: np.ndarray) -> None: ...
@@ -21,10 +34,10 @@ class VideoSink:
 
     def __init__(self, path: str | Path, width: int, height: int, fps: float) -> None:
         self.path = Path(path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
+        _folder(self.path.parent)
         self._writer = cv2.VideoWriter(str(self.path), cv2.VideoWriter_fourcc(*"mp4v"), fps, (width, height))
         if not self._writer.isOpened():
-            raise OSError(f"cannot open {self.path} for writing MP4 video")
+            raise OutputError(f"cannot open {self.path} for writing MP4 video")
         self.frames = 0
 
     def write(self, rgb: np.ndarray) -> None:
@@ -38,7 +51,7 @@ class VideoSink:
 class PngSink:
     def __init__(self, folder: str | Path) -> None:
         self.folder = Path(folder)
-        self.folder.mkdir(parents=True, exist_ok=True)
+        _folder(self.folder)
         self.frames = 0
 
     def write(self, rgb: np.ndarray) -> None:

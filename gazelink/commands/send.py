@@ -162,7 +162,10 @@ def _run(argv: Sequence[str] | None) -> int:
             stats["warm_ups"] = live.warm_ups
     log.info("sent %s", stats["sent"])
     if args.stats:
-        Path(args.stats).write_text(json.dumps(stats, indent=2))
+        try:
+            Path(args.stats).write_text(json.dumps(stats, indent=2))
+        except OSError as exc:
+            raise Fatal(f"--stats {args.stats}: cannot write ({exc.strerror})") from None
     if args.replay and replay.stopped_early and not stop.stopped:
         raise Fatal(f"replayed up to the last good record, then stopped: {replay.stopped_early}")
     return 0

@@ -43,7 +43,7 @@ import numpy as np
 from gazelink.errors import UserError
 from gazelink.study.design import Condition, Trial
 from gazelink.study.options import (PARTICIPANT, add_design_arguments, add_display_arguments, check_new, design,
-                                    log_settings, study_display)
+                                    log_settings, output_folder, study_display)
 from gazelink.study.ratings import Rating, RatingsWriter
 from gazelink.study.scene import (StudyDisplay, Stimulus, blink_schedule, camera_matrix, display_to_camera,
                                   face_plane_hits, head_rotation, study_meshes, target_point, true_gaze,
@@ -285,6 +285,7 @@ def run(argv: Sequence[str] | None) -> int:
         args.seed = seed
     for name, _, _ in sessions:
         check_new(out / f"{name}.csv", args.force)
+    output_folder(out)  # now, not after the calibration and the trials
     total = sum(len(t) for _, _, t in sessions)
     log_settings("study observe", {"participants": len(names), "trials": total, "out": out,
                                     "estimator": args.estimator,

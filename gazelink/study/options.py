@@ -89,6 +89,15 @@ def design(args: argparse.Namespace) -> list[Trial]:
     return trial_list(conditions(args.conditions), offsets(args.offsets), args.repetitions, args.seed)
 
 
+def output_folder(path: Path) -> Path:
+    """`path` made as the outputs' folder before any work is done; one line if it cannot be."""
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise UserError(f"{path}: cannot make an output folder here ({exc.strerror})") from None
+    return path
+
+
 def check_new(path: Path, force: bool) -> None:
     """An output that exists is kept unless the user passed --force."""
     if path.exists() and not force:

@@ -260,7 +260,7 @@ def targets_to_text(targets: TargetList) -> str:
 
 
 def save_targets(path: str | Path, targets: TargetList) -> None:
-    Path(path).write_text(targets_to_text(targets), encoding="utf-8")
+    _write_text(path, targets_to_text(targets), TargetListError)
 
 
 
@@ -297,4 +297,11 @@ def profile_to_text(profile: Profile) -> str:
 
 
 def save_profile(path: str | Path, profile: Profile) -> None:
-    Path(path).write_text(profile_to_text(profile), encoding="utf-8")
+    _write_text(path, profile_to_text(profile), ProfileError)
+
+
+def _write_text(path: str | Path, text: str, error: type[CalibrationFileError]) -> None:
+    try:
+        Path(path).write_text(text, encoding="utf-8")
+    except OSError as exc:
+        raise error(f"{path}: cannot write ({exc.strerror})") from None

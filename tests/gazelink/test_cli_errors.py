@@ -246,3 +246,29 @@ def test_a_bad_bench_size_is_one_line_not_a_failed_child(tmp_path):
     assert run.returncode == 2 and error_lines(run) == [
         "gazelink: error: --width/--height 0x720: expected 16..7680 x 16..4320 pixels"]
     assert not any(tmp_path.iterdir())
+
+
+@pytest.mark.parametrize("args", [
+    ["receive", "--site", "a", "--peer", "b=tcp://127.0.0.1:5999", "--duration", "0.2", "--video", "{bad}/v.mp4"],
+    ["receive", "--site", "a", "--peer", "b=tcp://127.0.0.1:5999", "--duration", "0.2", "--frames", "{bad}/frames"],
+    [*SEND, "--duration", "0.2", "--stats", "{bad}/stats.json"],
+    ["record", "{bad}/r.gzr", "--connect", "tcp://127.0.0.1:5999", "--duration", "0.2"],
+    ["export", "{rec}", "{bad}/x.csv"],
+    ["calibrate", "--write-targets", "{bad}/targets.toml", "--out", "{tmp}/p.toml"],
+    ["demo", "--out", "{bad}/demo", "--duration", "2"],
+    ["study", "observe", "--out", "{bad}/observer", "--participants", "1"],
+    ["study", "analyse", "{ratings}", "--out", "{bad}/analysis"],
+], ids=["video", "frames", "stats", "record", "export", "targets", "demo", "observe", "analyse"])
+def test_an_output_that_cannot_be_written_is_one_line(tmp_path, args):
+    """An output under a plain file (a folder that cannot be made): one line naming it, exit 2."""
+    from gazelink.study.ratings import Rating, write_ratings
+
+    blocker = tmp_path / "a-file"
+    blocker.write_text("not a folder")
+    ratings = tmp_path / "ratings.csv"
+    write_ratings(ratings, [Rating("p1", "70cm", 0.0, 1, 5, 1.0)])
+    values = {"bad": blocker, "tmp": tmp_path, "rec": recording(tmp_path / "in.gzr"), "ratings": ratings}
+    run = gazelink(*(a.format(**values) for a in args))
+    assert run.returncode == 2, run.stderr
+    (line,) = error_lines(run)
+    assert str(blocker) in line
