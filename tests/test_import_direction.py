@@ -211,3 +211,24 @@ def test_the_graph_is_the_products():
 
 def test_errors_is_a_leaf_every_package_may_import():
     assert import_graph()["gazelink.errors"] == set()
+    assert import_graph()["gazelink.toml_schema"] == {"gazelink.errors"}
+
+
+#: modules every package may import: they import nothing of gazelink but each other
+LEAVES = {"gazelink.errors", "gazelink.toml_schema"}
+
+
+def test_the_leaves_import_only_leaves():
+    graph = import_graph()
+    for leaf in LEAVES:
+        assert graph[leaf] <= LEAVES, (leaf, graph[leaf])
+
+
+def test_the_wire_contract_imports_only_itself_and_the_leaves():
+    bad = []
+    for name, imported in import_graph().items():
+        if within(name, "gazelink.protocol"):
+            outside = {m for m in imported if not within(m, "gazelink.protocol") and m not in LEAVES}
+            if outside:
+                bad.append(f"{name} imports {sorted(outside)}")
+    assert not bad, bad
