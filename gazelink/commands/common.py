@@ -31,9 +31,23 @@ class Fatal(UserError):
         self.exit_code = code
 
 
-def env_default(name: str, fallback: Any) -> Any:
-    """The environment's GAZELINK_<NAME>, else `fallback` (argparse then lets argv override)."""
-    return os.environ.get(f"GAZELINK_{name}", fallback)
+def env_default(name: str, fallback: Any, convert: Callable[[str], Any] | None = None) -> Any:
+    """The environment's GAZELINK_<NAME>, else `fallback` (argparse then lets argv override).
+
+    With `convert` (int, float) the variable's value is converted here, and one that does not
+    convert is a UserError naming the variable, not a bug.
+    """
+    key = f"GAZELINK_{name}"
+    if key not in os.environ:
+        return fallback
+    text = os.environ[key]
+    if convert is None:
+        return text
+    try:
+        return convert(text)
+    except ValueError:
+        kind = {int: "a whole number", float: "a number"}.get(convert, convert.__name__)
+        raise Fatal(f"{key}={text!r}: expected {kind}") from None
 
 
 def output_folder(path: str | Path) -> Path:

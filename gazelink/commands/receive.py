@@ -57,19 +57,19 @@ def build_parser() -> argparse.ArgumentParser:
                    help="the local sender's publish endpoint: render from the participant's tracked eyes")
     p.add_argument("--stereo", choices=MODES, default=env_default("STEREO", "mono"),
                    help="output mode: mono, sbs, tb, anaglyph, frame-sequential")
-    p.add_argument("--ipd", type=float, default=float(env_default("IPD", DEFAULT_IPD)),
+    p.add_argument("--ipd", type=float, default=env_default("IPD", DEFAULT_IPD, float),
                    help="viewer's interpupillary distance in metres (stereo)")
     p.add_argument("--avatar", default=env_default("AVATAR", None),
                    help="a glTF 2.0 (.glb) avatar for the remote participants (default: the bundled one)")
-    p.add_argument("--width", type=int, default=int(env_default("WIDTH", 640)))
-    p.add_argument("--height", type=int, default=int(env_default("HEIGHT", 360)))
-    p.add_argument("--fps", type=float, default=float(env_default("FPS", 30.0)))
+    p.add_argument("--width", type=int, default=env_default("WIDTH", 640, int))
+    p.add_argument("--height", type=int, default=env_default("HEIGHT", 360, int))
+    p.add_argument("--fps", type=float, default=env_default("FPS", 30.0, float))
     p.add_argument("--samples", type=int, default=4, help="MSAA samples (0 = off)")
     p.add_argument("--on-arrival", action="store_true",
                    help="(window only) also draw a frame as soon as a remote gaze sample arrives, not "
                         "only on the --fps tick: the tick's wait (half a frame period on average) "
                         "leaves the path from a camera to this screen")
-    p.add_argument("--duration", type=float, default=float(env_default("DURATION", 0.0)),
+    p.add_argument("--duration", type=float, default=env_default("DURATION", 0.0, float),
                    help="seconds to run (0: until interrupted)")
     p.add_argument("--window", choices=("auto", "on", "off"), default=env_default("WINDOW", "auto"),
                    help="show a live window: auto = when a display is there and no file output is asked for")

@@ -74,9 +74,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--replay-site", default=None, help="which recorded site to replay")
     p.add_argument("--speed", type=float, default=1.0, help="replay speed factor")
     p.add_argument("--loop", action="store_true", help="replay in a loop")
-    p.add_argument("--rate", type=float, default=float(env_default("RATE", 60.0)), help="samples per second")
-    p.add_argument("--seed", type=int, default=int(env_default("SEED", 0)))
-    p.add_argument("--duration", type=float, default=float(env_default("DURATION", 0.0)),
+    p.add_argument("--rate", type=float, default=env_default("RATE", 60.0, float), help="samples per second")
+    p.add_argument("--seed", type=int, default=env_default("SEED", 0, int))
+    p.add_argument("--duration", type=float, default=env_default("DURATION", 0.0, float),
                    help="seconds to run (0: until interrupted)")
     p.add_argument("--stats", default=env_default("STATS", None), help="write a JSON summary here at exit")
     p.add_argument("--record-video", metavar="FILE.mkv", default=None,

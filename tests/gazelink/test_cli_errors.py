@@ -272,3 +272,17 @@ def test_an_output_that_cannot_be_written_is_one_line(tmp_path, args):
     assert run.returncode == 2, run.stderr
     (line,) = error_lines(run)
     assert str(blocker) in line
+
+
+@pytest.mark.parametrize("variable,value,args,kind", [
+    ("GAZELINK_RATE", "abc", SEND, "a number"),
+    ("GAZELINK_SEED", "1.5", SEND, "a whole number"),
+    ("GAZELINK_FPS", "abc", ["receive", "--site", "a", "--peer", "b=tcp://127.0.0.1:5999"], "a number"),
+])
+def test_an_environment_value_that_does_not_convert_names_the_variable(variable, value, args, kind):
+    import os
+
+    run = subprocess.run([sys.executable, "-m", "gazelink", *args], capture_output=True, text=True, timeout=60,
+                         env=os.environ | {variable: value})
+    assert run.returncode == 2 and "Traceback" not in run.stderr
+    assert error_lines(run) == [f"gazelink: error: {variable}={value!r}: expected {kind}"]
