@@ -10,6 +10,7 @@ from typing import TYPE_CHECKING, Protocol
 
 import msgspec
 
+from gazelink.errors import UserError
 from gazelink.protocol import codec
 from gazelink.protocol.messages import BlinkEvent, Body, GazeState, HeadPose, TrackingState
 from gazelink.protocol.recording import RecordingError, RecordingReader
@@ -30,6 +31,10 @@ class Source(Protocol):
     def idle(self) -> None:
         """Called once the messages `take` gave are out: work for the next ones that can be done
         before they are due (off the path from a camera frame to its published sample)."""
+
+
+class ReplayError(UserError, ValueError):
+    """A recording with nothing to replay as asked: no gaze from that site, or several sites to choose from."""
 
 
 class SyntheticSource:
@@ -92,9 +97,9 @@ class ReplaySource:
         except RecordingError as exc:
             self.stopped_early = exc  # replay what was good; the caller reports where it stopped
         if site_id is None and len(sites) > 1:
-            raise ValueError(f"{path}: holds sites {', '.join(sorted(sites))}; choose one with --replay-site")
+            raise ReplayError(f"{path}: holds sites {', '.join(sorted(sites))}; choose one with --replay-site")
         if not items:
-            raise ValueError(f"{path}: no gaze messages" + (f" from site {site_id!r}" if site_id else ""))
+            raise ReplayError(f"{path}: no gaze messages" + (f" from site {site_id!r}" if site_id else ""))
         items.sort(key=lambda it: it.at_ns)
         self._items = items
         self._origin = items[0].at_ns

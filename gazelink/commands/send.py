@@ -90,6 +90,7 @@ def build_parser() -> argparse.ArgumentParser:
 def _run(argv: Sequence[str] | None) -> int:
     args = build_parser().parse_args(argv)
     configure_logging(args.verbose)
+    _check_numbers(args)
     layout = load_layout(args.layout)
     site = layout.site(args.site)
     clock = time.monotonic_ns
@@ -177,6 +178,19 @@ def _size(text: str, what: str) -> tuple[int, int]:
     except ValueError:
         raise Fatal(f"{what}: expected WIDTHxHEIGHT, e.g. 640x480, got {text!r}") from None
     return w, h
+
+
+def _check_numbers(args: argparse.Namespace) -> None:
+    """The numeric options the sources and the estimator's config would refuse, refused here in
+    the options' own words (a NaN fails every range)."""
+    if not 0 < args.speed <= 1000:
+        raise Fatal(f"--speed {args.speed:g}: expected more than 0, at most 1000")
+    if args.gaze_error_deg is not None and not 0 <= args.gaze_error_deg <= 45:
+        raise Fatal(f"--gaze-error-deg {args.gaze_error_deg:g}: expected 0 to 45 degrees")
+    if args.camera_fov is not None and not 10 <= args.camera_fov <= 170:
+        raise Fatal(f"--camera-fov {args.camera_fov:g}: expected 10 to 170 degrees")
+    if args.camera_fps is not None and not 1 <= args.camera_fps <= 1000:
+        raise Fatal(f"--camera-fps {args.camera_fps:g}: expected 1 to 1000 frames per second")
 
 
 def build_live_source(args: argparse.Namespace, layout: SessionLayout, site_id: str,

@@ -229,9 +229,12 @@ def test_a_layout_typo_is_one_line_naming_file_and_key(tmp_path):
     ([*SEND, "--rate", "0"], "--rate 0: expected 1 to 1000 samples per second"),
     ([*SEND, "--rate", "nan"], "--rate nan: expected 1 to 1000 samples per second"),
     ([*SEND, "--seed", "-1"], "--seed -1: expected a number >= 0"),
+    ([*SEND, "--speed", "0"], "--speed 0: expected more than 0, at most 1000"),
+    ([*SEND, "--gaze-error-deg", "-1"], "--gaze-error-deg -1: expected 0 to 45 degrees"),
+    ([*SEND, "--camera-fov", "nan"], "--camera-fov nan: expected 10 to 170 degrees"),
     (["receive", "--site", "a", "--peer", "b=tcp://127.0.0.1:5999", "--samples", "999", "--video", "{tmp}/x.mp4"],
      "999 MSAA samples: this OpenGL offers 0 to"),
-], ids=["rate-0", "rate-nan", "seed", "samples"])
+], ids=["rate-0", "rate-nan", "seed", "speed", "gaze-error", "fov", "samples"])
 def test_a_bad_number_is_one_line_not_a_bug(tmp_path, args, message):
     """Values that reached a library's own checks (a ValueError, a GL error) are checked at the door."""
     run = gazelink(*(a.format(tmp=tmp_path) for a in args), "--duration", "0.2")
@@ -286,3 +289,20 @@ def test_an_environment_value_that_does_not_convert_names_the_variable(variable,
                          env=os.environ | {variable: value})
     assert run.returncode == 2 and "Traceback" not in run.stderr
     assert error_lines(run) == [f"gazelink: error: {variable}={value!r}: expected {kind}"]
+
+
+def test_a_recording_with_nothing_to_replay_as_asked_is_one_line(tmp_path):
+    path = tmp_path / "two.gzr"
+    w = RecordingWriter(path, {})
+    for i in range(10):
+        t = 1_000_000_000 + i * 10_000_000
+        for site, other in (("a", "b"), ("b", "a")):
+            g = GazeState((0.0, 1.2, -0.35), 1.0, 1.0, 1.0, TrackingState.FIXATION, other, 0)
+            w.write(codec.encode_frame(site, g, i, t), t)
+    w.close()
+    run = gazelink(*SEND, "--replay", str(path))
+    assert run.returncode == 2
+    assert error_lines(run) == [f"gazelink: error: {path}: holds sites a, b; choose one with --replay-site"]
+    run = gazelink(*SEND, "--replay", str(path), "--replay-site", "c")
+    assert run.returncode == 2
+    assert error_lines(run) == [f"gazelink: error: {path}: no gaze messages from site 'c'"]
