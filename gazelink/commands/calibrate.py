@@ -288,10 +288,12 @@ def _run(argv: Sequence[str] | None) -> int:
     site = layout.site(args.site)
     display = site.display
     poses = tuple(p.strip() for p in args.poses.split(",") if p.strip())
+    if not 0 <= args.settle < args.dwell <= 60:  # NaN fails too
+        raise Fatal(f"--dwell {args.dwell:g} / --settle {args.settle:g}: expected 0 <= settle < dwell <= 60 seconds")
+    grid = standard_grid(display.width, display.height, dwell_s=args.dwell, settle_s=args.settle)
     try:
-        grid = with_poses(standard_grid(display.width, display.height, dwell_s=args.dwell, settle_s=args.settle),
-                          poses)
-    except ValueError as exc:
+        grid = with_poses(grid, poses)
+    except ValueError as exc:  # with_poses says which label is wrong
         raise Fatal(f"--poses: {exc}") from None
     if args.write_targets:
         save_targets(args.write_targets, grid)

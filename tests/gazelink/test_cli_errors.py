@@ -306,3 +306,11 @@ def test_a_recording_with_nothing_to_replay_as_asked_is_one_line(tmp_path):
     run = gazelink(*SEND, "--replay", str(path), "--replay-site", "c")
     assert run.returncode == 2
     assert error_lines(run) == [f"gazelink: error: {path}: no gaze messages from site 'c'"]
+
+
+def test_calibrate_names_dwell_and_settle_not_the_poses(tmp_path):
+    run = gazelink("calibrate", "--write-targets", str(tmp_path / "t.toml"), "--out", str(tmp_path / "p.toml"),
+                   "--dwell", "0")
+    assert run.returncode == 2
+    assert error_lines(run) == ["gazelink: error: --dwell 0 / --settle 0.6: expected 0 <= settle < dwell <= 60 seconds"]
+    assert not any(tmp_path.iterdir())
