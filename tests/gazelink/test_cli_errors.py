@@ -190,7 +190,8 @@ def test_every_help_exits_0(args):
     assert run.stdout.startswith("usage: gazelink"), run.stdout[:200]
 
 
-@pytest.mark.parametrize("args", [["--help"], ["send", "--help"], ["study", "--help"], ["bench", "--help"]],
+@pytest.mark.parametrize("args", [["--help"], ["send", "--help"], ["study", "--help"], ["bench", "--help"],
+                                  ["study", "trials", "--repetitions", "20"]],
                          ids=" ".join)
 def test_a_closed_pipe_is_no_traceback(args):
     """`gazelink --help | head -1`, made certain: the reader has gone before gazelink writes."""
