@@ -7,7 +7,7 @@ camera at the viewer's eyes whose image plane is the screen). At the cue the eye
 point above the viewer and saccade onto the target; the observer then takes `looks` looks, 0.3 s
 apart from 0.35 s on, each with a random shift of up to ±1 px (its own fixational eye movements,
 so two repetitions of a trial are two different looks). A look during a blink (no pupil seen)
-is skipped and replaced by a later one. Each look goes through study_eyes (the sender's landmark
+is skipped and replaced by a later one. Each look goes through `eyes` (the sender's landmark
 stage, then pixels): where the avatar's gaze meets the viewer's face plane; the median over the
 looks is the trial's judgement.
 
