@@ -24,7 +24,7 @@ T = TypeVar("T")
 
 #: msgspec's type names as a TOML file's author knows them
 _TYPE_WORDS = {"float": "a number", "int": "an integer", "str": "a string", "bool": "true or false",
-               "array": "an array", "object": "a table", "null": "nothing"}
+               "array": "an array", "object": "a table"}
 _AT = re.compile(r"^(?P<what>.*?)(?: - at `\$(?P<path>[^`]*)`)?$", re.DOTALL)
 _TOKEN = re.compile(r"\.(\w+)|\[(\d+)\]")
 _FIELD = re.compile(r"(unknown|missing required) field `([^`]+)`")
@@ -65,11 +65,17 @@ def explain(message: str, doc: dict[str, Any], schema: type) -> str:
         takes = _fields_at(msgspec.inspect.type_info(schema), tokens)
         where = key or "the file"
         return f"{full}: unknown key ({where} takes {', '.join(takes)})" if takes else f"{full}: unknown key"
-    words = re.sub(r"`(\w+)`", lambda t: _TYPE_WORDS.get(t.group(1), t.group(1)), what)
+    words = re.sub(r"`([^`]+)`", _type_words, what)
     words = words[:1].lower() + words[1:]
     found, value = _value_at(doc, tokens)
     shown = f" ({value!r})" if found and not isinstance(value, dict | list) else ""
     return f"{key or 'the file'}: {words}{shown}"
+
+
+def _type_words(m: re.Match[str]) -> str:
+    """`float | null` as "a number": TOML has no null, an optional key is simply left out."""
+    names = [n.strip() for n in m.group(1).split("|") if n.strip() != "null"]
+    return " or ".join(_TYPE_WORDS.get(n, n) for n in names)
 
 
 def _key(tokens: list[str | int]) -> str:

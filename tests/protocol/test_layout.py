@@ -62,6 +62,7 @@ def test_unreadable_and_invalid_files(tmp_path):
     ('name = "south"', "name = 5", "seat[0].name: expected a string, got an integer (5)"),
     ("height = 2.7", "height = true", "room.height: expected a number, got true or false (True)"),
     ("table_height = 0.74\n", "", "room.table_height: missing"),
+    ('display_name = "Site A"', "display_name = 5", "site[0].display_name: expected a string, got an integer (5)"),
 ])
 def test_typos_and_wrong_types_name_the_file_and_the_key(old, new, message):
     text = default_layout_text().replace(old, new, 1)
