@@ -38,24 +38,26 @@ def parse_toml(text: str, source: str, error: Callable[[str], UserError]) -> dic
         raise error(f"{source}: not valid TOML: {exc}") from None
 
 
-def decode(doc: dict[str, Any], schema: type[T], source: str, error: Callable[[str], UserError]) -> T:
+def decode(doc: dict[str, Any], schema: type[T], source: str, error: Callable[[str], UserError],
+           at: str = "") -> T:
     """`doc` as a `schema` Struct (strict: no unknown keys, no type coercion but int → float).
 
     Raises `error(message)` with a message `SOURCE: KEY: what is wrong`, KEY in TOML's own
-    terms (`site[0].display.distance`).
+    terms (`site[0].display.distance`); `at` is where `doc` sits in its file (`camera.a`) when
+    it is one table of a larger document.
     """
     try:
         return msgspec.convert(doc, type=schema, strict=True)
     except msgspec.ValidationError as exc:
-        raise error(f"{source}: {explain(str(exc), doc, schema)}") from None
+        raise error(f"{source}: {explain(str(exc), doc, schema, at)}") from None
 
 
-def explain(message: str, doc: dict[str, Any], schema: type) -> str:
+def explain(message: str, doc: dict[str, Any], schema: type, at: str = "") -> str:
     """msgspec's `Expected `float`, got `str` - at `$.room.width`` as `room.width: expected a number, got ...`."""
     m = _AT.match(message)
     what, path = (m.group("what"), m.group("path") or "") if m else (message, "")
     tokens: list[str | int] = [name if name else int(index) for name, index in _TOKEN.findall(path)]
-    key = _key(tokens)
+    key = ".".join(k for k in (at, _key(tokens)) if k)
     field = _FIELD.search(what)
     if field:
         name = field.group(2)

@@ -1,8 +1,9 @@
 """The site's webcam: its intrinsics and its pose relative to the display, as a frozen config.
 
 Read from the session layout's TOML file, from an optional `[camera]` table (for every site) and
-`[camera.<site id>]` (for one site; its keys win). protocol/layout.py ignores these tables, so
-a layout without them is the default camera. Every key is optional:
+`[camera.<site id>]` (for one site; its keys win), each decoded into a typed schema that names a
+misspelt key or a wrong type (protocol/layout.py leaves these tables to this module). A layout
+without them is the default camera. Every key is optional:
 
     [camera]
     width = 640          # the resolution asked of the camera, pixels
@@ -43,10 +44,12 @@ from dataclasses import dataclass, fields, replace
 from pathlib import Path
 from typing import Any
 
+import msgspec
 import numpy as np
 
 from gazelink.errors import UserError
 from gazelink.protocol.layout import Display, Site
+from gazelink.toml_schema import decode
 
 
 class CameraConfigError(UserError, ValueError):
@@ -159,6 +162,26 @@ def camera_pose_in_room(camera: CameraConfig, site: Site) -> tuple[np.ndarray, n
 
 # --- TOML ---------------------------------------------------------------------------------------
 
+class _CameraDoc(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
+    """A [camera] or [camera.<site id>] table: every key optional, none unknown (a typo is named)."""
+
+    width: int | None = None
+    height: int | None = None
+    fps: float | None = None
+    hfov_deg: float | None = None
+    fx: float | None = None
+    fy: float | None = None
+    cx: float | None = None
+    cy: float | None = None
+    distortion: list[float] | None = None
+    above_top_m: float | None = None
+    position: tuple[float, float, float] | None = None
+    pitch_deg: float | None = None
+    yaw_deg: float | None = None
+    roll_deg: float | None = None
+    mirrored: bool | None = None
+
+
 _NUMBERS: dict[str, tuple[float, float]] = {
     "fps": (1.0, 1000.0), "hfov_deg": (10.0, 170.0), "fx": (1.0, 1e5), "fy": (1.0, 1e5),
     "cx": (-1e4, 1e5), "cy": (-1e4, 1e5), "above_top_m": (-1.0, 1.0),
@@ -168,53 +191,61 @@ _INTS: dict[str, tuple[int, int]] = {"width": (16, 8192), "height": (16, 8192)}
 KEYS = tuple(f.name for f in fields(CameraConfig))
 
 
-def _value(key: str, value: Any, where: str) -> Any:
-    def number(v: Any, lo: float, hi: float, name: str) -> float:
-        if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
-            raise CameraConfigError(f"{where}.{name}: expected a number, got {v!r}")
-        if not lo <= v <= hi:
-            raise CameraConfigError(f"{where}.{name}: {v} is outside {lo} .. {hi}")
-        return float(v)
+def _number(v: float, lo: float, hi: float, key: str) -> float:
+    if not math.isfinite(v):
+        raise CameraConfigError(f"{key}: expected a finite number, got {v!r}")
+    if not lo <= v <= hi:
+        raise CameraConfigError(f"{key}: {v} is outside {lo} .. {hi}")
+    return float(v)
 
-    if key in _INTS:
-        lo, hi = _INTS[key]
-        if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
-            raise CameraConfigError(f"{where}.{key}: expected a whole number {lo} .. {hi}, got {value!r}")
-        return int(value)
-    if key in _NUMBERS:
-        return number(value, *_NUMBERS[key], key)
-    if key == "mirrored":
-        if not isinstance(value, bool):
-            raise CameraConfigError(f"{where}.mirrored: expected true or false, got {value!r}")
-        return value
-    if key == "position":
-        if not isinstance(value, list) or len(value) != 3:
-            raise CameraConfigError(f"{where}.position: expected [x, y, z], got {value!r}")
-        return tuple(number(v, -5.0, 5.0, "position") for v in value)
-    if key == "distortion":
-        if not isinstance(value, list) or len(value) not in (4, 5, 8):
-            raise CameraConfigError(f"{where}.distortion: expected 4, 5 or 8 numbers, got {value!r}")
-        return tuple(number(v, -1e3, 1e3, "distortion") for v in value)
-    raise CameraConfigError(f"{where}.{key}: unknown key (known: {', '.join(KEYS)})")
+
+def _values(table: _CameraDoc, where: str) -> dict[str, Any]:
+    """The keys the table gives, range-checked (its types the schema has checked)."""
+    out: dict[str, Any] = {}
+    for key in KEYS:
+        value = getattr(table, key)
+        if value is None:
+            continue
+        if key in _INTS:
+            lo, hi = _INTS[key]
+            if not lo <= value <= hi:
+                raise CameraConfigError(f"{where}.{key}: expected a whole number {lo} .. {hi}, got {value!r}")
+            out[key] = value
+        elif key in _NUMBERS:
+            out[key] = _number(value, *_NUMBERS[key], f"{where}.{key}")
+        elif key == "position":
+            out[key] = tuple(_number(v, -5.0, 5.0, f"{where}.position") for v in value)
+        elif key == "distortion":
+            if len(value) not in (4, 5, 8):
+                raise CameraConfigError(f"{where}.distortion: expected 4, 5 or 8 numbers, got {value!r}")
+            out[key] = tuple(_number(v, -1e3, 1e3, f"{where}.distortion") for v in value)
+        else:
+            out[key] = value
+    return out
 
 
 def camera_from_doc(doc: dict[str, Any], site_id: str, source: str) -> CameraConfig:
-    """The camera of `site_id` from a parsed layout document (defaults without a [camera] table)."""
+    """The camera of `site_id` from a parsed layout document (defaults without a [camera] table).
+
+    Every site's [camera.<id>] table is decoded, not only this site's, so a typo in another
+    site's table is found at any site."""
     table = doc.get("camera", {})
     if not isinstance(table, dict):
         raise CameraConfigError(f"{source}: camera: expected a table")
-    values: dict[str, Any] = {}
-    for key, value in table.items():
-        if isinstance(value, dict):
-            continue  # a per-site table, below
-        values[key] = _value(key, value, "camera")
-    site_table = table.get(site_id, {})
-    if isinstance(site_table, dict):
-        for key, value in site_table.items():
-            values[key] = _value(key, value, f"camera.{site_id}")
+    try:
+        shared = decode({k: v for k, v in table.items() if not isinstance(v, dict)}, _CameraDoc, source,
+                        CameraConfigError, at="camera")
+        sites = {k: decode(v, _CameraDoc, source, CameraConfigError, at=f"camera.{k}")
+                 for k, v in table.items() if isinstance(v, dict)}
+        values = _values(shared, "camera")
+        if site_id in sites:
+            values |= _values(sites[site_id], f"camera.{site_id}")
+    except CameraConfigError as exc:
+        msg = str(exc)
+        raise CameraConfigError(msg if msg.startswith(source) else f"{source}: {msg}") from None
     try:
         return CameraConfig(**values)
-    except (TypeError, ValueError) as exc:
+    except ValueError as exc:  # the checks across keys (a partial calibration)
         raise CameraConfigError(f"{source}: camera: {exc}") from None
 
 
