@@ -270,7 +270,8 @@ def plot(results: Sequence[ConditionResult], out: Path, title: str = "") -> list
     xs = np.arange(len(results))
     a1.axhspan(REAL_PERSON_WIDTH_CM - 1, REAL_PERSON_WIDTH_CM + 1, color="#f2c14e", alpha=0.25, lw=0,
                label="aim: 8 ± 1 cm", zorder=0)
-    bars = a1.bar(xs - 0.2, [r.width_cm for r in results], 0.4, color=[condition_color(n, i) for i, n in enumerate(names)],
+    colors = [condition_color(n, i) for i, n in enumerate(names)]
+    bars = a1.bar(xs - 0.2, [r.width_cm for r in results], 0.4, color=colors,
                   label="measured", zorder=2)
     a1.bar(xs + 0.2, [cone_width_cm(r.distance_m) for r in results], 0.4, color="#9ecae1",
            label=f"{GAZE_CONE_DEG:g}° cone", zorder=2)

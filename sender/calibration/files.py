@@ -203,7 +203,8 @@ def _pose(d: _PoseDoc, key: str) -> PoseCorrection:
     if not 1 <= len(d.label) <= 32 or not USER_PATTERN.fullmatch(d.label):
         raise _Bad(f"{key}.label: expected a label of 1 to 32 characters, got {d.label!r}")
     return PoseCorrection(d.label, _num(d.distance, f"{key}.distance", 0.1, 10.0),
-                          _num(d.yaw_deg, f"{key}.yaw_deg", -90.0, 90.0), _correction(d.correction, f"{key}.correction"))
+                          _num(d.yaw_deg, f"{key}.yaw_deg", -90.0, 90.0),
+                          _correction(d.correction, f"{key}.correction"))
 
 
 def parse_profile(text: str, source: str = "<profile>") -> Profile:

@@ -10,7 +10,8 @@ import numpy as np
 
 from gazelink.models import registry
 from gazelink.sender.inference import InferenceModel, load_model
-from gazelink.sender.landmarks.config import LEFT_EYE_CORNERS, LEFT_EYE_LIDS, RIGHT_EYE_CORNERS, RIGHT_EYE_LIDS, LandmarkConfig, Stage
+from gazelink.sender.landmarks.config import (LEFT_EYE_CORNERS, LEFT_EYE_LIDS, RIGHT_EYE_CORNERS, RIGHT_EYE_LIDS,
+                                              LandmarkConfig, Stage)
 from gazelink.sender.landmarks.mesh_reuse import REUSE_SETTLED, check_motion, mesh_reference
 from gazelink.sender.landmarks.models import EyeRequest, FaceDetector, FaceMesh, IrisModel
 from gazelink.sender.landmarks.results import Eye, Face, LandmarkEstimate, MeshReference, MotionCheck, frozen, openness

@@ -11,7 +11,8 @@ import numpy as np
 
 from gazelink.sender.inference import InferenceModel
 from gazelink.sender.landmarks.anchors import ssd_anchors, weighted_nms
-from gazelink.sender.landmarks.config import DETECTOR_SIZE, IRIS_SIZE, MESH_SIZE, N_CONTOUR, N_IRIS, N_LANDMARKS, LandmarkConfig
+from gazelink.sender.landmarks.config import (DETECTOR_SIZE, IRIS_SIZE, MESH_SIZE, N_CONTOUR, N_IRIS, N_LANDMARKS,
+                                              LandmarkConfig)
 from gazelink.sender.landmarks.iris_reuse import carried, moving, same_region
 from gazelink.sender.landmarks.results import Detection, Eye, frozen
 from gazelink.sender.landmarks.roi import Roi

@@ -8,8 +8,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from gazelink.sender.landmarks.config import (KP_LEFT_EYE, KP_RIGHT_EYE, LEFT_EYE_CORNERS, LEFT_EYE_LIDS, RIGHT_EYE_CORNERS,
-                        RIGHT_EYE_LIDS, LandmarkConfig, Stage)
+from gazelink.sender.landmarks.config import (KP_LEFT_EYE, KP_RIGHT_EYE, LEFT_EYE_CORNERS, LEFT_EYE_LIDS,
+                                              RIGHT_EYE_CORNERS, RIGHT_EYE_LIDS, LandmarkConfig, Stage)
 from gazelink.sender.landmarks.roi import Roi
 
 def frozen(a: np.ndarray) -> np.ndarray:
