@@ -25,6 +25,7 @@ import cv2
 import numpy as np
 import pygltflib
 
+from gazelink.errors import UserError
 from gazelink.models.avatar import AvatarModel, EyeSpec
 from gazelink.models.geometry import MORPH_SLOTS, Mesh, Surface, merge, smooth_normals
 from gazelink.models.gltf_document import DocumentError, GltfDocument
@@ -38,7 +39,7 @@ _FLOAT, _UINT = 5126, 5125
 _ARRAY_BUFFER, _ELEMENT_BUFFER = 34962, 34963
 
 
-class AvatarError(ValueError):
+class AvatarError(UserError, ValueError):
     pass
 
 

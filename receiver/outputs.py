@@ -30,6 +30,19 @@ VP9_OPTIONS = {"deadline": "realtime", "cpu-used": "8", "crf": "30", "b": "0"}
 #: the suffix of a video nobody asked a particular format for
 DEFAULT_VIDEO_SUFFIX = ".webm"
 
+from gazelink.errors import UserError
+
+
+class OutputError(UserError, OSError):
+    """An output that cannot be written here: a folder that cannot be made, a file not opened."""
+
+
+def _folder(path: Path) -> None:
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OutputError(f"{path}: cannot make a folder for the output here ({exc.strerror})") from None
+
 
 class FrameSink(Protocol):
     def write(self, rgb: np.ndarray) -> None: ...
@@ -42,7 +55,7 @@ def video_codec(path: str | Path) -> tuple[str, str]:
     suffix = Path(path).suffix.lower()
     if suffix not in VIDEO_CODECS:
         known = ", ".join(f"{s} ({d})" for s, (_, d) in VIDEO_CODECS.items())
-        raise ValueError(f"{path}: unknown video suffix {suffix or '(none)'!r}; use one of {known}")
+        raise OutputError(f"{path}: unknown video suffix {suffix or '(none)'!r}; use one of {known}")
     return VIDEO_CODECS[suffix]
 
 
@@ -64,7 +77,7 @@ class VideoSink:
     def __init__(self, path: str | Path, width: int, height: int, fps: float) -> None:
         self.path = Path(path)
         codec, what = video_codec(self.path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
+        _folder(self.path.parent)
         self._impl: _Vp9Writer | _OpenCvWriter = (
             _Vp9Writer(self.path, width, height, fps) if codec == "VP9"
             else _OpenCvWriter(self.path, codec, what, width, height, fps))
@@ -83,13 +96,13 @@ class _Vp9Writer:
         try:
             import av  # only a WebM needs it
         except ImportError:
-            raise OSError(f"{path}: writing WebM needs PyAV (pip install av), a gazelink dependency; "
+            raise OutputError(f"{path}: writing WebM needs PyAV (pip install av), a gazelink dependency; "
                           "or write .mkv or .mp4") from None
 
         try:
             self._container = av.open(str(path), "w", format="webm")
         except OSError as exc:
-            raise OSError(f"cannot open {path} for writing WebM/VP9 video: {exc}") from exc
+            raise OutputError(f"cannot open {path} for writing WebM/VP9 video: {exc}") from None
         rate = Fraction(fps).limit_denominator(1001)
         self._stream = self._container.add_stream("libvpx-vp9", rate=rate, options=VP9_OPTIONS)
         self._stream.width, self._stream.height = width, height
@@ -115,7 +128,7 @@ class _OpenCvWriter:
     def __init__(self, path: Path, fourcc: str, what: str, width: int, height: int, fps: float) -> None:
         self._writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*fourcc), fps, (width, height))
         if not self._writer.isOpened():
-            raise OSError(f"cannot open {path} for writing {what} video")
+            raise OutputError(f"cannot open {path} for writing {what} video")
 
     def write(self, rgb: np.ndarray) -> None:
         self._writer.write(cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
@@ -127,7 +140,7 @@ class _OpenCvWriter:
 class PngSink:
     def __init__(self, folder: str | Path) -> None:
         self.folder = Path(folder)
-        self.folder.mkdir(parents=True, exist_ok=True)
+        _folder(self.folder)
         self.frames = 0
 
     def write(self, rgb: np.ndarray) -> None:

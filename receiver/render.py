@@ -17,6 +17,7 @@ import cv2
 import moderngl
 import numpy as np
 
+from gazelink.errors import UserError
 from gazelink.models.avatar import EyeSpec
 from gazelink.models.geometry import Mesh, Surface
 from gazelink.models.vrm import GAZE_SLOTS, LID_SLOTS
@@ -204,7 +205,7 @@ void main() {
 EGL_PACKAGES = "libegl1 libgl1 libgl1-mesa-dri"
 
 
-class RenderUnavailable(RuntimeError):
+class RenderUnavailable(UserError, RuntimeError):
     pass
 
 
@@ -283,6 +284,11 @@ class Renderer:
         self.width, self.height = width, height
         self._owns_context = ctx is None
         self.ctx = ctx or create_headless_context()
+        most = self.ctx.max_samples
+        if not 0 <= samples <= most:  # the user's --samples, checked against this GL
+            if self._owns_context:
+                self.ctx.release()
+            raise RenderUnavailable(f"{samples} MSAA samples: this OpenGL offers 0 to {most} (--samples)")
         self._build(meshes, samples, eye or EyeSpec(), iris_color)
 
     @_own_context

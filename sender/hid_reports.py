@@ -17,6 +17,7 @@ import enum
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+from gazelink.errors import UserError
 from gazelink.sender.hid_descriptor import (
     DecodedReport,
     DescriptorError,
@@ -92,7 +93,7 @@ class ModeRequest(enum.IntFlag):
     HEAD_POSITION = 4
 
 
-class HidTrackerError(OSError):
+class HidTrackerError(UserError, OSError):
     """No usable eye tracker: not found, not openable, or not describing itself as one."""
 
 

@@ -49,7 +49,7 @@ from pathlib import Path
 import numpy as np
 
 from gazelink import machine, report_pages
-from gazelink.commands.common import Fatal, StopFlag, run_command
+from gazelink.commands.common import Fatal, StopFlag, output_folder, run_command
 from gazelink.sender.capture import Captured
 from gazelink.commands.options import MAX_SECONDS, number, whole
 
@@ -443,6 +443,8 @@ def _run(argv: Sequence[str] | None) -> int:
         args.rate, args.duration = 60.0, args.soak * 60.0
     if not 1 <= args.rate <= 240 or not 1 <= args.duration <= 3600 or not 0 <= args.loss < 1:
         raise Fatal("--rate 1..240, --duration 1..3600 s (--soak up to 60 min), --loss 0..1")
+    if not (16 <= args.width <= 7680 and 16 <= args.height <= 4320):  # checked here, not by a failed child
+        raise Fatal(f"--width/--height {args.width}x{args.height}: expected 16..7680 x 16..4320 pixels")
     from gazelink.commands.send import DEFAULT_WARM_UP_MS, iris_threads, warm_up_ms
 
     if args.iris_threads is not None:
@@ -451,7 +453,7 @@ def _run(argv: Sequence[str] | None) -> int:
         args.warm_up_ms = str(DEFAULT_WARM_UP_MS)
     warm_up_ms(args.warm_up_ms)
     out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    output_folder(out)
     print(f"bench: writing latency.json, latency.png and index.html into {out}/", flush=True)
     work = Path(tempfile.mkdtemp(prefix="gazelink-bench-"))
     try:

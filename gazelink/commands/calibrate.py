@@ -35,7 +35,6 @@ from gazelink.protocol.layout import LayoutError, SessionLayout, Site, load_layo
 from gazelink.commands.common import Fatal, add_verbosity, configure_logging, env_default, log_effective, run_command
 from gazelink.sender.calibration import (
     CalibrationError,
-    CalibrationFileError,
     Model,
     POSE_INSTRUCTIONS,
     PoseCorrection,
@@ -50,7 +49,7 @@ from gazelink.sender.calibration import (
     standard_grid,
     with_poses,
 )
-from gazelink.sender.camera_config import CameraConfig, CameraConfigError, load_camera_config
+from gazelink.sender.camera_config import CameraConfig, load_camera_config
 from gazelink.sender.head_pose import head_yaw_deg
 
 log = logging.getLogger("gazelink.calibrate")
@@ -289,10 +288,12 @@ def _run(argv: Sequence[str] | None) -> int:
     site = layout.site(args.site)
     display = site.display
     poses = tuple(p.strip() for p in args.poses.split(",") if p.strip())
+    if not 0 <= args.settle < args.dwell <= 60:  # NaN fails too
+        raise Fatal(f"--dwell {args.dwell:g} / --settle {args.settle:g}: expected 0 <= settle < dwell <= 60 seconds")
+    grid = standard_grid(display.width, display.height, dwell_s=args.dwell, settle_s=args.settle)
     try:
-        grid = with_poses(standard_grid(display.width, display.height, dwell_s=args.dwell, settle_s=args.settle),
-                          poses)
-    except ValueError as exc:
+        grid = with_poses(grid, poses)
+    except ValueError as exc:  # with_poses says which label is wrong
         raise Fatal(f"--poses: {exc}") from None
     if args.write_targets:
         save_targets(args.write_targets, grid)
@@ -337,4 +338,4 @@ def _run(argv: Sequence[str] | None) -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    return run_command(_run, argv, (LayoutError, CalibrationFileError, CalibrationError, CameraConfigError))
+    return run_command(_run, argv)

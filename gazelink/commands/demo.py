@@ -25,7 +25,7 @@ import cv2
 import numpy as np
 
 from gazelink import report_pages
-from gazelink.commands.common import Fatal, run_command
+from gazelink.commands.common import Fatal, output_folder, run_command
 from gazelink.protocol.layout import LayoutError, SessionLayout, load_layout
 from gazelink.commands.options import number, whole
 
@@ -231,7 +231,7 @@ def run_session(config: DemoConfig) -> None:
     """Run the session's processes to their end, with a progress line; one that fails is one
     line naming it and its log's last line."""
     out = config.out
-    out.mkdir(parents=True, exist_ok=True)
+    output_folder(out)
     for path in config.outputs:
         path.unlink(missing_ok=True)
     procs: dict[str, subprocess.Popen[bytes]] = {}

@@ -63,4 +63,4 @@ def _run(argv: Sequence[str] | None) -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    return run_command(_run, argv, (LayoutError, RecordingError, FileExistsError))
+    return run_command(_run, argv)

@@ -104,6 +104,7 @@ def _run(argv: Sequence[str] | None) -> int:
         raise Fatal("--profile calibrates an estimator: it applies to --camera, --video, --hid, --pupil and --lsl, "
                     "not to the synthetic or replayed participant")
     check_outputs({"--stats": args.stats, "--record-video": args.record_video}, args.force)
+    _check_numbers(args)
     layout = load_layout(args.layout)
     site = layout.site(args.site)
     clock = time.monotonic_ns
@@ -132,6 +133,10 @@ def _run(argv: Sequence[str] | None) -> int:
             log.warning("recording is damaged; replaying up to the last good record (%s)", replay.stopped_early)
         source = replay
     else:
+        if not 1 <= args.rate <= 1000:  # NaN fails too
+            raise Fatal(f"--rate {args.rate:g}: expected 1 to 1000 samples per second")
+        if args.seed < 0:
+            raise Fatal(f"--seed {args.seed}: expected a number >= 0")
         source = SyntheticSource(ScriptedParticipant(layout, site.id, args.seed), start, args.rate)
     try:
         loop = SenderLoop.open(config, source, clock=clock)
@@ -149,7 +154,10 @@ def _run(argv: Sequence[str] | None) -> int:
             stats["warm_ups"] = live.warm_ups
     log.info("sent %s", stats["sent"])
     if args.stats:
-        Path(args.stats).write_text(json.dumps(stats, indent=2))
+        try:
+            Path(args.stats).write_text(json.dumps(stats, indent=2))
+        except OSError as exc:
+            raise Fatal(f"--stats {args.stats}: cannot write ({exc.strerror})") from None
     if replay is not None and replay.stopped_early and not stop.stopped:
         raise Fatal(f"replayed up to the last good record, then stopped: {replay.stopped_early}")
     return 0
@@ -161,6 +169,19 @@ def _size(text: str, what: str) -> tuple[int, int]:
     except ValueError:
         raise Fatal(f"{what}: expected WIDTHxHEIGHT, e.g. 640x480, got {text!r}") from None
     return w, h
+
+
+def _check_numbers(args: argparse.Namespace) -> None:
+    """The numeric options the sources and the estimator's config would refuse, refused here in
+    the options' own words (a NaN fails every range)."""
+    if not 0 < args.speed <= 1000:
+        raise Fatal(f"--speed {args.speed:g}: expected more than 0, at most 1000")
+    if args.gaze_error_deg is not None and not 0 <= args.gaze_error_deg <= 45:
+        raise Fatal(f"--gaze-error-deg {args.gaze_error_deg:g}: expected 0 to 45 degrees")
+    if args.camera_fov is not None and not 10 <= args.camera_fov <= 170:
+        raise Fatal(f"--camera-fov {args.camera_fov:g}: expected 10 to 170 degrees")
+    if args.camera_fps is not None and not 1 <= args.camera_fps <= 1000:
+        raise Fatal(f"--camera-fps {args.camera_fps:g}: expected 1 to 1000 frames per second")
 
 
 def build_live_source(args: argparse.Namespace, layout: SessionLayout, site_id: str,

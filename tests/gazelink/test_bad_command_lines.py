@@ -106,7 +106,7 @@ def test_a_bundled_layout_by_name_works_with_a_video(tmp_path):
 def test_a_layout_with_a_top_level_seat_or_site_value_is_named(tmp_path, top):
     layout = tmp_path / "l.toml"
     layout.write_text(top + "\n[room]\nwidth = 4.0\ndepth = 4.0\nheight = 2.5\ntable_height = 0.75\n")
-    refused(gazelink(*SEND, "--layout", str(layout), "--duration", "1"), str(layout), "[[")
+    refused(gazelink(*SEND, "--layout", str(layout), "--duration", "1"), str(layout), top.split()[0], "expected")
 
 
 def _csv(tmp_path: Path, **over: str) -> Path:

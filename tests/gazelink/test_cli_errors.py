@@ -18,7 +18,7 @@ def gazelink(*args, cwd=None):
 
 
 def error_lines(run):
-    return [line for line in run.stderr.splitlines() if "error" in line]
+    return [line for line in run.stderr.splitlines() if "error:" in line]
 
 
 def recording(path, n=20):
@@ -131,4 +131,189 @@ def test_a_bad_iris_thread_count_is_one_line(tmp_path):
     run = gazelink("bench", "latency", "--duration", "1", "--iris-threads", "none", "--out", str(tmp_path))
     assert run.returncode == 2 and error_lines(run) == [
         "gazelink: error: --iris-threads: expected a positive number of threads, got 'none'"]
+    assert not any(tmp_path.iterdir())
+
+
+# ---------------------------------------------------------------- the error contract
+
+def test_a_user_error_is_one_line_and_exit_2(capsys):
+    from gazelink.commands.common import run_command
+    from gazelink.errors import UserError
+
+    def body(argv):
+        raise UserError("room.toml: room.widht: unknown key")
+
+    assert run_command(body, []) == 2
+    assert capsys.readouterr().err == "gazelink: error: room.toml: room.widht: unknown key\n"
+
+
+@pytest.mark.parametrize("bug", [ValueError("math domain error"), OSError(9, "Bad file descriptor"),
+                                 KeyError("seat"), ZeroDivisionError("division by zero")])
+def test_any_other_error_is_a_bug_with_its_traceback_and_exit_1(capsys, bug):
+    """ValueError and OSError included: a bug must not pass for bad input."""
+    from gazelink.commands.common import REPORT_LINE, run_command
+
+    def body(argv):
+        raise bug
+
+    assert run_command(body, []) == 1
+    err = capsys.readouterr().err
+    assert err.startswith("Traceback (most recent call last):")
+    assert f"{type(bug).__name__}: " in err and "in body" in err
+    assert err.splitlines()[-1] == REPORT_LINE
+
+
+def test_an_internal_error_inside_a_command_shows_its_traceback(monkeypatch, capsys):
+    """Through the real dispatcher and a real command: a library function that breaks is a bug."""
+    from gazelink import cli
+    from gazelink.study import options
+
+    def broken(*args, **kwargs):
+        raise IndexError("injected")
+
+    monkeypatch.setattr(options, "trial_list", broken)
+    assert cli.main(["study", "trials"]) == 1
+    err = capsys.readouterr().err
+    assert "Traceback" in err and "IndexError: injected" in err and "please report it" in err
+
+
+def _helps():
+    from gazelink.cli import COMMANDS
+
+    yield from ([name, "--help"] for name in COMMANDS)
+    yield ["bench", "latency", "--help"]
+    yield from (["study", sub, "--help"] for sub in ("run", "observe", "analyse", "trials"))
+
+
+@pytest.mark.parametrize("args", list(_helps()), ids=" ".join)
+def test_every_help_exits_0(args):
+    run = gazelink(*args)
+    assert run.returncode == 0, run.stderr
+    assert run.stdout.startswith("usage: gazelink"), run.stdout[:200]
+
+
+@pytest.mark.parametrize("args", [["--help"], ["send", "--help"], ["study", "--help"], ["bench", "--help"],
+                                  ["study", "trials", "--repetitions", "20"]],
+                         ids=" ".join)
+def test_a_closed_pipe_is_no_traceback(args):
+    """`gazelink --help | head -1`, made certain: the reader has gone before gazelink writes."""
+    import os
+
+    read, write = os.pipe()
+    os.close(read)
+    try:
+        run = subprocess.run([sys.executable, "-m", "gazelink", *args], stdout=write, stderr=subprocess.PIPE,
+                             text=True, timeout=60)
+    finally:
+        os.close(write)
+    assert run.stderr == ""
+    assert run.returncode in (0, 141)
+
+
+def test_the_top_level_help_tells_what_send_reads():
+    usage = gazelink("--help").stdout
+    send = usage[usage.index("  send"):usage.index("  receive")]
+    for source in ("webcam", "video", "HID", "scripted", "recording"):
+        assert source in send, send
+
+
+def test_a_layout_typo_is_one_line_naming_file_and_key(tmp_path):
+    from gazelink.protocol.layout import default_layout_text
+
+    bad = tmp_path / "room.toml"
+    bad.write_text(default_layout_text().replace("width = 4.0", "widht = 4.0", 1))
+    run = gazelink(*SEND, "--layout", str(bad))
+    assert run.returncode == 2
+    assert error_lines(run) == [f"gazelink: error: {bad}: room.widht: unknown key "
+                                "(room takes width, depth, height, table_height)"]
+
+
+@pytest.mark.parametrize("args,message", [
+    ([*SEND, "--rate", "0"], "gazelink send: error: argument --rate: 0 must be at least 1"),
+    ([*SEND, "--rate", "nan"], "gazelink send: error: argument --rate: 'nan' is not a finite number"),
+    ([*SEND, "--seed", "-1"], "gazelink send: error: argument --seed: -1 must be at least 0"),
+    ([*SEND, "--speed", "0"], "gazelink send: error: argument --speed: 0 must be more than 0"),
+    ([*SEND, "--gaze-error-deg", "-1"], "gazelink send: error: argument --gaze-error-deg: -1 must be at least 0"),
+    ([*SEND, "--camera-fov", "nan"], "gazelink send: error: argument --camera-fov: 'nan' is not a finite number"),
+    (["receive", "--site", "a", "--peer", "b=tcp://127.0.0.1:5999", "--samples", "999", "--video", "{tmp}/x.mp4"],
+     "gazelink receive: error: argument --samples: 999 is not one of 0, 2, 4, 8"),
+], ids=["rate-0", "rate-nan", "seed", "speed", "gaze-error", "fov", "samples"])
+def test_a_bad_number_is_one_line_not_a_bug(tmp_path, args, message):
+    """Values that reached a library's own checks (a ValueError, a GL error) are checked at the door."""
+    run = gazelink(*(a.format(tmp=tmp_path) for a in args), "--duration", "0.2")
+    assert run.returncode == 2
+    (line,) = error_lines(run)
+    assert line.startswith(message)
+    assert not any(tmp_path.iterdir())
+
+
+def test_a_bad_bench_size_is_one_line_not_a_failed_child(tmp_path):
+    run = gazelink("bench", "latency", "--duration", "1", "--width", "0", "--out", str(tmp_path))
+    assert run.returncode == 2 and error_lines(run) == [
+        "gazelink bench latency: error: argument --width: 0 must be at least 16"]
+    assert not any(tmp_path.iterdir())
+
+
+@pytest.mark.parametrize("args", [
+    ["receive", "--site", "a", "--peer", "b=tcp://127.0.0.1:5999", "--duration", "0.2", "--video", "{bad}/v.mp4"],
+    ["receive", "--site", "a", "--peer", "b=tcp://127.0.0.1:5999", "--duration", "0.2", "--frames", "{bad}/frames"],
+    [*SEND, "--duration", "0.2", "--stats", "{bad}/stats.json"],
+    ["record", "{bad}/r.gzr", "--connect", "tcp://127.0.0.1:5999", "--duration", "0.2"],
+    ["export", "{rec}", "{bad}/x.csv"],
+    ["calibrate", "--write-targets", "{bad}/targets.toml", "--out", "{tmp}/p.toml"],
+    ["demo", "--out", "{bad}/demo", "--duration", "2"],
+    ["study", "observe", "--out", "{bad}/observer", "--participants", "1"],
+    ["study", "analyse", "{ratings}", "--out", "{bad}/analysis"],
+], ids=["video", "frames", "stats", "record", "export", "targets", "demo", "observe", "analyse"])
+def test_an_output_that_cannot_be_written_is_one_line(tmp_path, args):
+    """An output under a plain file (a folder that cannot be made): one line naming it, exit 2."""
+    from gazelink.study.ratings import Rating, write_ratings
+
+    blocker = tmp_path / "a-file"
+    blocker.write_text("not a folder")
+    ratings = tmp_path / "ratings.csv"
+    write_ratings(ratings, [Rating("p1", "70cm", 0.0, 1, 5, 1.0)])
+    values = {"bad": blocker, "tmp": tmp_path, "rec": recording(tmp_path / "in.gzr"), "ratings": ratings}
+    run = gazelink(*(a.format(**values) for a in args))
+    assert run.returncode == 2, run.stderr
+    (line,) = error_lines(run)
+    assert str(blocker) in line
+
+
+@pytest.mark.parametrize("variable,value,args,kind", [
+    ("GAZELINK_RATE", "abc", SEND, "a number"),
+    ("GAZELINK_SEED", "1.5", SEND, "a whole number"),
+    ("GAZELINK_FPS", "abc", ["receive", "--site", "a", "--peer", "b=tcp://127.0.0.1:5999"], "a number"),
+])
+def test_an_environment_value_that_does_not_convert_names_the_variable(variable, value, args, kind):
+    import os
+
+    run = subprocess.run([sys.executable, "-m", "gazelink", *args], capture_output=True, text=True, timeout=60,
+                         env=os.environ | {variable: value})
+    assert run.returncode == 2 and "Traceback" not in run.stderr
+    assert error_lines(run) == [f"gazelink: error: environment variable {variable}={value!r}: {value!r} is not {kind}"]
+
+
+def test_a_recording_with_nothing_to_replay_as_asked_is_one_line(tmp_path):
+    path = tmp_path / "two.gzr"
+    w = RecordingWriter(path, {})
+    for i in range(10):
+        t = 1_000_000_000 + i * 10_000_000
+        for site, other in (("a", "b"), ("b", "a")):
+            g = GazeState((0.0, 1.2, -0.35), 1.0, 1.0, 1.0, TrackingState.FIXATION, other, 0)
+            w.write(codec.encode_frame(site, g, i, t), t)
+    w.close()
+    run = gazelink(*SEND, "--replay", str(path))
+    assert run.returncode == 2
+    assert error_lines(run) == [f"gazelink: error: {path}: holds sites a, b; choose one with --replay-site"]
+    run = gazelink(*SEND, "--replay", str(path), "--replay-site", "c")
+    assert run.returncode == 2
+    assert error_lines(run) == [f"gazelink: error: {path}: no gaze messages from site 'c'"]
+
+
+def test_calibrate_names_dwell_and_settle_not_the_poses(tmp_path):
+    run = gazelink("calibrate", "--write-targets", str(tmp_path / "t.toml"), "--out", str(tmp_path / "p.toml"),
+                   "--dwell", "0")
+    assert run.returncode == 2
+    assert error_lines(run) == ["gazelink: error: --dwell 0 / --settle 0.6: expected 0 <= settle < dwell <= 60 seconds"]
     assert not any(tmp_path.iterdir())

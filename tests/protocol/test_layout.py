@@ -57,10 +57,41 @@ def test_unreadable_and_invalid_files(tmp_path):
 @pytest.mark.parametrize("top", ['seat = ["x", "y"]', 'site = "a"', "seat = 3", 'site = [{id = "a"}, "b"]'])
 def test_seat_and_site_that_are_not_arrays_of_tables_are_named(top):
     text = top + "\n[room]\nwidth = 4.0\ndepth = 4.0\nheight = 2.5\ntable_height = 0.75\n"
-    with pytest.raises(LayoutError, match=r"(seat|site): expected \[\[(seat|site)\]\] tables"):
+    with pytest.raises(LayoutError, match=r"x\.toml: (seat|site)(\[\d\])?(\.seat)?: (expected (a table|an array)|missing)"):
         parse_layout(text, "x.toml")
 
 
 def test_a_site_whose_seat_is_not_a_name_is_named():
-    with pytest.raises(LayoutError, match=r"site\[0\].seat: no seat named \[\]"):
+    with pytest.raises(LayoutError, match=r"site\[0\]\.seat: expected a string, got an array"):
         parse_layout(default_layout_text().replace('seat = "south"', "seat = []", 1), "x.toml")
+
+
+@pytest.mark.parametrize("old,new,message", [
+    ("width = 4.0", "widht = 4.0", "room.widht: unknown key (room takes width, depth, height, table_height)"),
+    ("[room]", 'colour = "red"\n[room]', "colour: unknown key (the file takes room, seat, site, camera)"),
+    ("drop = 0.03 }", "drop = 0.03, tilt = 5.0 }", "site[0].display.tilt: unknown key"),
+    ("yaw_deg = 180.0", "yaw = 180.0", "seat[0].yaw: unknown key"),
+    ('name = "south"', "name = 5", "seat[0].name: expected a string, got an integer (5)"),
+    ("height = 2.7", "height = true", "room.height: expected a number, got true or false (True)"),
+    ("table_height = 0.74\n", "", "room.table_height: missing"),
+    ('display_name = "Site A"', "display_name = 5", "site[0].display_name: expected a string, got an integer (5)"),
+])
+def test_typos_and_wrong_types_name_the_file_and_the_key(old, new, message):
+    text = default_layout_text().replace(old, new, 1)
+    assert text != default_layout_text()
+    with pytest.raises(LayoutError) as err:
+        parse_layout(text, "my.toml")
+    assert str(err.value).startswith(f"my.toml: {message}")
+
+
+def test_an_integer_is_a_number_and_the_bundled_layouts_read():
+    layout = parse_layout(default_layout_text().replace("width = 4.0", "width = 4", 1), "my.toml")
+    assert layout.room.width == 4.0 and isinstance(layout.room.width, float)
+    assert len(load_layout("three-sites").sites) == 3
+
+
+def test_the_senders_camera_table_belongs_to_the_file():
+    text = default_layout_text() + "\n[camera]\nhfov_deg = 70.0\n\n[camera.a]\npitch_deg = 8.0\n"
+    assert parse_layout(text, "my.toml").site_ids() == ["a", "b"]
+    with pytest.raises(LayoutError, match=r"my\.toml: camera: expected a table"):
+        parse_layout(default_layout_text().replace("[room]", "camera = 3\n[room]", 1), "my.toml")
