@@ -1,43 +1,113 @@
+"""Suite-wide rules: goldens change only on `--regen-goldens`, a skip names a missing system part
+(and fails the run where that part is here), no test or subprocess inherits GAZELINK_* settings."""
+
 from __future__ import annotations
 
 import os
+import subprocess
+import tempfile
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
 
+from tests.support import system
+from tests.support.goldens import REGEN_HINT
+
 GOLDEN = Path(__file__).parent / "golden"
-REGEN = os.environ.get("GAZELINK_REGEN_GOLDEN") == "1"
+
+pytest_plugins = ["pytester"]  # tests/test_suite_rules.py runs small suites of its own
+
+
+def pytest_addoption(parser: pytest.Parser) -> None:
+    parser.addoption("--regen-goldens", action="store_true", default=False,
+                     help="rewrite the golden files the selected tests compare with (check git diff after)")
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    # a user's GAZELINK_* settings (ports, layout, backend...) must not reach a test or the CLI
+    # subprocesses it starts; a test that wants one sets it itself
+    for key in [k for k in os.environ if k.startswith("GAZELINK_")]:
+        del os.environ[key]
+    if not hasattr(config, "workerinput"):  # an xdist worker's reports reach the controller
+        config.pluginmanager.register(SkipAudit(), "gazelink-skip-audit")
+
+
+class SkipAudit:
+    """Counts a run's skips and fails the run on one that hides something: a skip that names no
+    missing system part, or names one this machine has. Under xdist it acts in the controller,
+    which sees every worker's reports."""
+
+    def __init__(self) -> None:
+        self.skips: list[tuple[str, str]] = []  # (test id, reason)
+
+    def bad(self) -> list[str]:
+        out = []
+        for nodeid, why in self.skips:
+            part = system.part_of(why)
+            if part is None:
+                out.append(f"{nodeid}: a skip must name a missing system part, not: {why}")
+            elif system.present(part):
+                out.append(f"{nodeid}: skipped for want of {part}, which this machine has: {why}")
+        return out
+
+    def pytest_runtest_logreport(self, report: pytest.TestReport) -> None:
+        if report.skipped and isinstance(report.longrepr, tuple):
+            self.skips.append((report.nodeid, str(report.longrepr[2])))
+
+    def pytest_terminal_summary(self, terminalreporter) -> None:
+        parts = sorted({system.part_of(why) or "?" for _, why in self.skips})
+        terminalreporter.write_line(f"skips: {len(self.skips)}" + (f" (missing: {', '.join(parts)})" if parts else ""))
+        for line in self.bad():
+            terminalreporter.write_line(f"skip hiding a failure: {line}", red=True)
+
+    def pytest_sessionfinish(self, session: pytest.Session) -> None:
+        if self.bad() and session.exitstatus == pytest.ExitCode.OK:
+            session.exitstatus = pytest.ExitCode.TESTS_FAILED
 
 
 @pytest.fixture
-def golden_bytes():
-    """Compare bytes with a golden file; GAZELINK_REGEN_GOLDEN=1 rewrites it instead."""
+def regen_goldens(request: pytest.FixtureRequest) -> bool:
+    """True only when the run was asked to rewrite goldens (`--regen-goldens`)."""
+    return bool(request.config.getoption("--regen-goldens"))
+
+
+@pytest.fixture
+def golden_bytes(regen_goldens: bool):
+    """Compare bytes with a golden file under tests/golden/; `--regen-goldens` rewrites it instead."""
 
     def check(name: str, data: bytes) -> None:
         path = GOLDEN / name
-        if REGEN:
+        if regen_goldens:
             path.parent.mkdir(parents=True, exist_ok=True)
             path.write_bytes(data)
-        assert path.exists(), f"missing golden file {path}; run with GAZELINK_REGEN_GOLDEN=1"
+        assert path.exists(), f"missing golden file {path}; to create it: {REGEN_HINT}"
         assert data == path.read_bytes(), f"{name} differs from its golden file"
 
     return check
 
 
 @pytest.fixture
-def xvfb():
-    """A private X server (Xvfb) for window tests; yields its DISPLAY."""
-    import os
-    import subprocess
-    import time
+def xvfb() -> Iterator[str]:
+    """A private X server (Xvfb) for window tests; yields its DISPLAY.
 
-    display = f":{90 + os.getpid() % 100}"
-    proc = subprocess.Popen(["Xvfb", display, "-screen", "0", "800x600x24", "-nolisten", "tcp"],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    for _ in range(100):
-        if os.path.exists(f"/tmp/.X11-unix/X{display[1:]}"):
-            break
-        time.sleep(0.05)
-    yield display
-    proc.terminate()
-    proc.wait(timeout=10)
+    Xvfb picks a free display number itself and writes it to `-displayfd` once it accepts
+    connections, so neither a guessed number nor a wait for its socket file is needed.
+    """
+    system.require("Xvfb")
+    read_fd, write_fd = os.pipe()
+    with tempfile.TemporaryFile() as log:
+        proc = subprocess.Popen(["Xvfb", "-displayfd", str(write_fd), "-screen", "0", "800x600x24", "-nolisten", "tcp"],
+                                stdout=log, stderr=log, pass_fds=(write_fd,))
+        os.close(write_fd)
+        with os.fdopen(read_fd) as pipe:
+            number = pipe.readline().strip()  # EOF (empty) if Xvfb exits first
+        if not number:
+            proc.wait()
+            log.seek(0)
+            pytest.fail(f"Xvfb did not start (exit {proc.returncode}): {log.read().decode(errors='replace')[-500:]}")
+        try:
+            yield f":{number}"
+        finally:
+            proc.terminate()
+            proc.wait()

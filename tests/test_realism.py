@@ -2,7 +2,7 @@
 60 cm in front of it would see it (frontal and with the head turned ±35°), is found as a face by
 the MediaPipe-derived ONNX face detector, and both irises are found by the iris model at the
 rendered pupils. The frames, with what was found drawn on them, are committed under
-tests/artifacts/ (GAZELINK_REGEN_GOLDEN=1 rewrites them)."""
+tests/artifacts/ and compared (`pytest --regen-goldens` rewrites them)."""
 
 import math
 
@@ -15,7 +15,7 @@ from gazelink.protocol.layout import load_layout
 from gazelink.protocol.messages import GazeState, TrackingState
 from gazelink.receiver import animation, scene
 from gazelink.receiver.viewpoint import camera_view, project
-from tests.conftest import REGEN
+from tests.support.goldens import check_image
 
 W, H = 640, 480
 LAYOUT = load_layout()
@@ -54,7 +54,7 @@ def render(renderer, yaw_deg):
 
 
 @pytest.mark.parametrize("yaw", [0, 35, -35])
-def test_rendered_avatar_is_a_face_with_irises(tools, yaw):
+def test_rendered_avatar_is_a_face_with_irises(tools, yaw, regen_goldens):
     renderer, landmarker = tools
     frame, pupils = render(renderer, yaw)
     est = landmarker.estimate(frame)
@@ -73,5 +73,4 @@ def test_rendered_avatar_is_a_face_with_irises(tools, yaw):
     for eye in found.values():
         cv2.circle(overlay, tuple(int(v) for v in eye.iris_center), int(eye.iris_radius), (0, 0, 255), 1)
     path = ARTIFACTS / f"realism_yaw{yaw:+d}.png"
-    if REGEN or not path.exists():
-        cv2.imwrite(str(path), overlay)
+    check_image(path, cv2.cvtColor(overlay, cv2.COLOR_BGR2RGB), regen_goldens)

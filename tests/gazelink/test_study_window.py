@@ -13,9 +13,9 @@ import numpy as np
 import pytest
 
 from gazelink.study.ratings import read_ratings
+from tests.support import system
 
-pytestmark = pytest.mark.skipif(shutil.which("Xvfb") is None or shutil.which("xdotool") is None,
-                                reason="needs Xvfb and xdotool (apt-get install xvfb xdotool)")
+pytestmark = system.skip_unless("Xvfb", "xdotool")
 
 
 def _lines(proc):

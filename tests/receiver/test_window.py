@@ -1,14 +1,15 @@
 """The live window, on a real X server (Xvfb) with llvmpipe: the window is the display edge."""
 
 import os
-import shutil
 import subprocess
 import sys
 import time
 
 import pytest
 
-pytestmark = pytest.mark.skipif(shutil.which("Xvfb") is None, reason="Xvfb not installed (apt-get install xvfb)")
+from tests.support import system
+
+pytestmark = system.skip_unless("Xvfb")
 
 
 def test_receive_opens_a_window_when_a_display_is_there(xvfb, tmp_path):
@@ -55,8 +56,7 @@ def test_on_arrival_a_window_draws_each_gaze_sample_as_it_comes(xvfb, tmp_path):
 
 def test_window_shows_the_rendered_frame(xvfb, tmp_path):
     """Screenshot the X server while a receiver draws, and find the avatar's skin in it."""
-    if shutil.which("xwd") is None:
-        pytest.skip("xwd not installed (apt-get install x11-apps)")
+    system.require("xwd")
     env = os.environ | {"DISPLAY": xvfb}
     sender = subprocess.Popen([sys.executable, "-m", "gazelink", "send", "--site", "b", "--bind",
                                "tcp://127.0.0.1:5997", "--duration", "6"], env=env,

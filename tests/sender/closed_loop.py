@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tests.support import clips
+from tests.support import clips, system
 from gazelink.camera_sim import Lighting, WebcamSimulator
 from gazelink.protocol.layout import load_layout
 from gazelink.sender.camera_config import CameraConfig
@@ -44,10 +44,8 @@ def landmarker():
 def sim(layout):
     from gazelink.models.gltf import load_default_avatar
 
-    try:
-        s = WebcamSimulator(layout, SITE, load_default_avatar(), CAMERA, samples=0)
-    except Exception as exc:  # no headless GL on this machine
-        pytest.skip(f"no headless rendering: {exc}")
+    system.require("EGL")  # with EGL here, a failure to render is a failure, not a skip
+    s = WebcamSimulator(layout, SITE, load_default_avatar(), CAMERA, samples=0)
     yield s
     s.release()
 

@@ -5,10 +5,8 @@ from __future__ import annotations
 
 import json
 import os
-import shutil
 import subprocess
 import sys
-import time
 
 import cv2
 import numpy as np
@@ -104,41 +102,29 @@ def test_bad_calibration_input_is_one_line_each(recording, tmp_path):
     assert "none.toml" in line
 
 
-@pytest.mark.skipif(shutil.which("Xvfb") is None, reason="Xvfb not installed (apt-get install xvfb)")
-def test_live_calibration_shows_targets_in_a_window(recording, layout_file, tmp_path):
-    """The live mode on a real X server: a window, the camera (a video file given as the device),
-    a profile at the end. The video's gaze does not follow these targets' timing, so only the
-    mechanics are checked, not the fit."""
+def test_live_calibration_shows_targets_in_a_window(recording, layout_file, tmp_path, xvfb):
+    """The live mode on a real X server: a window, the camera (a video file given as the device,
+    read as fast as the loop asks, as a webcam that always has a frame), a profile at the end. The
+    video's gaze does not follow these targets' timing, so only the mechanics are checked, not the
+    fit. Each target is shown 0.8 s: even a loop slowed to 7 frames a second by a loaded machine
+    gets the 5 samples a target needs, and the video (1620 frames) outlasts the 7.2 s of targets
+    at up to 225 frames a second."""
     recorded, _ = recording
-    video = tmp_path / "camera.mkv"  # the recording three times over: a camera that outlasts the targets
+    video = tmp_path / "camera.avi"  # the recording twelve times over
     frames = []
     cap = cv2.VideoCapture(str(recorded))
     while (got := cap.read())[0]:
         frames.append(got[1])
     cap.release()
-    out = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"FFV1"), FPS, (640, 480))
-    for frame in frames * 3:
+    out = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"MJPG"), FPS, (640, 480))
+    for frame in frames * 12:
         out.write(frame)
     out.release()
-    display = f":{140 + os.getpid() % 50}"
-    xvfb = subprocess.Popen(["Xvfb", display, "-screen", "0", "800x600x24", "-nolisten", "tcp"],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    try:
-        for _ in range(100):
-            if os.path.exists(f"/tmp/.X11-unix/X{display[1:]}"):
-                break
-            time.sleep(0.05)
-        env = os.environ | {"DISPLAY": display}
-        env.pop("WAYLAND_DISPLAY", None)
-        profile = tmp_path / "live.toml"
-        run = gazelink("calibrate", "--layout", str(layout_file), "--camera", str(video), "--out", str(profile),
-                       "--dwell", "0.3", "--settle", "0.0", "--window-size", "320x180", env=env)
-    finally:
-        xvfb.terminate()
-        xvfb.wait(timeout=10)
-    if run.returncode == 2:  # too few frames per target on a slow machine: a clear line, no traceback
-        assert "targets had enough gaze samples" in one_error_line(run)
-        return
+    env = os.environ | {"DISPLAY": xvfb}
+    env.pop("WAYLAND_DISPLAY", None)
+    profile = tmp_path / "live.toml"
+    run = gazelink("calibrate", "--layout", str(layout_file), "--camera", str(video), "--out", str(profile),
+                   "--dwell", "0.8", "--settle", "0.0", "--window-size", "320x180", env=env)
     assert run.returncode == 0, run.stderr
     assert load_profile(profile).correction.n_points >= 3
 

@@ -13,7 +13,7 @@ import sys
 import numpy as np
 import pytest
 
-from tests.support import clips
+from tests.support import clips, system
 from gazelink.protocol import codec
 from gazelink.protocol.messages import BlinkEvent, GazeState, HeadPose, TrackingState
 from gazelink.protocol.transport import Tap
@@ -223,7 +223,7 @@ def test_bf16_on_a_cpu_without_it_says_the_models_run_in_f32(clip_with_a_gap):
     from gazelink.sender.inference import available_backends, native_bf16
 
     if "openvino" not in available_backends():
-        pytest.skip("openvino is not installed")
+        system.require("openvino")
     run = subprocess.run([sys.executable, "-m", "gazelink", "send", "--video", str(clip_with_a_gap), "--fast",
                           "--precision", "bf16", "--bind", f"tcp://127.0.0.1:{free_port()}"],
                          capture_output=True, text=True, timeout=60)

@@ -11,6 +11,8 @@ import types
 import hid
 import pytest
 
+from tests.support import system
+
 from gazelink.protocol.messages import Eyes
 from gazelink.commands.common import run_command
 from gazelink.sender.hid_descriptor import (
@@ -672,7 +674,7 @@ def test_no_tracker_among_the_devices_names_what_was_seen():
 
 def test_real_hidapi_without_a_tracker_gives_one_clear_line(capsys):
     if any(d.get("usage_page") == 0x12 for d in hid.enumerate()):
-        pytest.skip("a real eye tracker is attached")
+        system.require("a HID bus without an eye tracker")
 
     def command(argv):
         HidTracker.open()

@@ -2,13 +2,12 @@
 
 Expected positions on skimage.data.astronaut() were read off the drawn overlay
 (tests/sender/artifacts/astronaut_landmarks.png): the iris circles sit on the irises, the lid
-contours on the lids. GAZELINK_REGEN_GOLDEN=1 redraws the overlay.
+contours on the lids. `pytest --regen-goldens` redraws the overlay.
 """
 
 from __future__ import annotations
 
 import math
-import os
 from pathlib import Path
 
 import cv2
@@ -34,9 +33,10 @@ from gazelink.sender.landmarks import (
     weighted_nms,
 )
 from tests.sender.closed_loop import CountingIris
+from tests.support import system
+from tests.support.goldens import check_image
 
 ARTIFACT = Path(__file__).parent / "artifacts" / "astronaut_landmarks.png"
-REGEN = os.environ.get("GAZELINK_REGEN_GOLDEN") == "1"
 
 # astronaut(), image pixels (pixel centres at integers); the subject's right eye is image-left
 RIGHT_IRIS, LEFT_IRIS = (203.3, 100.7), (246.2, 102.9)
@@ -72,7 +72,7 @@ def near(p, q, tol: float) -> bool:
                                                ("openvino", "bf16")])
 def test_astronaut_face_eyes_and_irises_where_they_are(backend, precision, astronaut):
     if backend not in inference.available_backends():
-        pytest.skip(f"{backend} is not installed")
+        system.require(backend)
     lmk = load_landmarker(backend, precision=precision)
     first, second = run(lmk, [astronaut, astronaut])
     assert first.stage is Stage.DETECT and second.stage is Stage.TRACK
@@ -131,16 +131,9 @@ def draw_overlay(frame: np.ndarray, est: LandmarkEstimate) -> np.ndarray:
     return np.vstack([top, eyes])
 
 
-def test_overlay_artifact_matches_the_committed_picture(landmarker, astronaut):
+def test_overlay_artifact_matches_the_committed_picture(landmarker, astronaut, regen_goldens):
     overlay = draw_overlay(astronaut, run(landmarker, [astronaut, astronaut])[1])
-    if REGEN or not ARTIFACT.exists():
-        ARTIFACT.parent.mkdir(parents=True, exist_ok=True)
-        cv2.imwrite(str(ARTIFACT), overlay, [cv2.IMWRITE_PNG_COMPRESSION, 9])
-        assert REGEN, f"wrote a missing {ARTIFACT}; check it and commit it"
-    committed = cv2.imread(str(ARTIFACT))
-    assert committed.shape == overlay.shape
-    differing = np.any(np.abs(committed.astype(int) - overlay) > 40, axis=2).mean()
-    assert differing < 0.005, f"{differing:.2%} of the overlay's pixels moved"
+    check_image(ARTIFACT, cv2.cvtColor(overlay, cv2.COLOR_BGR2RGB), regen_goldens)
 
 
 def test_tracks_a_moving_face_without_the_detector(landmarker, astronaut):
@@ -289,7 +282,7 @@ def test_backend_choice_is_checked():
 
 def test_a_model_says_the_precision_it_computes_in():
     if "openvino" not in inference.available_backends():
-        pytest.skip("openvino is not installed")
+        system.require("openvino")
     iris = registry.model_path(registry.IRIS_LANDMARKS)
     native = inference.native_bf16()
     assert inference.load_model(iris, "openvino", precision="f32").precision == "f32"
@@ -302,7 +295,7 @@ def test_a_model_says_the_precision_it_computes_in():
 @pytest.mark.parametrize("lanes", [1, 2])
 def test_run_many_gives_each_input_its_own_outputs_in_order(backend, lanes):
     if backend not in inference.available_backends():
-        pytest.skip(f"{backend} is not installed")
+        system.require(backend)
     path = registry.model_path(registry.IRIS_LANDMARKS)
     xs = [np.random.default_rng(k).uniform(0, 1, (1, 3, 64, 64)).astype(np.float32) for k in range(3)]
     model = inference.load_model(path, backend, lanes=lanes)
@@ -649,7 +642,7 @@ def test_parallel_threads_never_exceed_the_cpus_this_process_may_use(monkeypatch
 @pytest.mark.parametrize("backend", inference.BACKENDS)
 def test_a_two_thread_iris_model_finds_the_same_eyes(backend, astronaut):
     if backend not in inference.available_backends():
-        pytest.skip(f"{backend} is not installed")
+        system.require(backend)
     one = run(load_landmarker(backend), [astronaut, astronaut])[-1].face
     two = run(load_landmarker(backend, iris_threads=2), [astronaut, astronaut])[-1].face
     assert one is not None and two is not None

@@ -1,0 +1,91 @@
+"""The suite's own rules (tests/conftest.py), on small suites run in-process: a skip must name a
+missing system part and fails the run where the part is here; goldens are written only on
+`--regen-goldens`; no GAZELINK_* setting reaches a test."""
+
+from __future__ import annotations
+
+import os
+
+import pytest
+
+from tests.conftest import SkipAudit
+from tests.support import system
+
+SKIPPING = """
+import pytest
+from tests.support import system
+
+def test_hidden_error():
+    pytest.skip("no headless rendering: TypeError: __init__() got an unexpected keyword")
+
+def test_named_part():
+    system.require({part!r})
+
+def test_passes():
+    pass
+"""
+
+
+def test_an_error_turned_into_a_skip_fails_the_run(pytester):
+    pytester.makepyfile(SKIPPING.format(part="EGL"))
+    result = pytester.runpytest_inprocess(plugins=[SkipAudit()])
+    assert result.ret == pytest.ExitCode.TESTS_FAILED
+    result.assert_outcomes(passed=2 if system.present("EGL") else 1, skipped=1 if system.present("EGL") else 2)
+    result.stdout.fnmatch_lines(["*skip hiding a failure: *test_hidden_error: a skip must name a missing system part*"])
+
+
+def test_a_skip_for_a_part_this_machine_has_fails_the_run(pytester, monkeypatch):
+    monkeypatch.setitem(system.PARTS, "a test part", (lambda: True, "nothing to install"))
+    pytester.makepyfile(SKIPPING.format(part="a test part").replace("def test_hidden_error", "def _not_run"))
+    pytester.makepyfile(test_skipper="""
+        import pytest
+        from tests.support import system
+
+        def test_skips_anyway():
+            pytest.skip(system.reason("a test part"))
+    """)
+    result = pytester.runpytest_inprocess(plugins=[SkipAudit()])
+    assert result.ret == pytest.ExitCode.TESTS_FAILED
+    result.stdout.fnmatch_lines(["*skipped for want of a test part, which this machine has*"])
+
+
+def test_a_skip_for_a_missing_part_is_counted_and_passes(pytester, monkeypatch):
+    monkeypatch.setitem(system.PARTS, "a moon lander", (lambda: False, "launch one"))
+    pytester.makepyfile(SKIPPING.format(part="a moon lander").replace("def test_hidden_error", "def _not_run"))
+    result = pytester.runpytest_inprocess(plugins=[SkipAudit()])
+    assert result.ret == pytest.ExitCode.OK
+    result.assert_outcomes(passed=1, skipped=1)
+    result.stdout.fnmatch_lines(["skips: 1 (missing: a moon lander)"])
+
+
+def test_skip_reasons_name_their_part():
+    assert system.part_of("Skipped: " + system.reason("Xvfb")) == "Xvfb"
+    assert system.part_of("missing system part: Xvfbx (apt-get)") is None
+    assert system.part_of("no headless rendering") is None
+    with pytest.raises(KeyError, match="unknown system part"):
+        system.reason("a GPU")
+
+
+def test_no_gazelink_setting_reaches_a_test():
+    assert [k for k in os.environ if k.startswith("GAZELINK_")] == []
+
+
+def test_the_regeneration_variable_of_old_writes_no_golden(pytester, monkeypatch):
+    """GAZELINK_REGEN_GOLDEN=1 left in the environment once made every golden test compare a
+    file with itself; now only --regen-goldens writes, and a missing golden fails."""
+    monkeypatch.setenv("GAZELINK_REGEN_GOLDEN", "1")
+    pytester.makepyfile("""
+        from pathlib import Path
+        from tests.support.goldens import check_image
+        import numpy as np
+
+        def test_compare(regen_goldens):
+            check_image(Path("golden.png"), np.zeros((4, 4, 3), np.uint8), regen_goldens)
+    """)
+    pytester.makeconftest("from tests.conftest import regen_goldens, pytest_addoption  # noqa: F401")
+    result = pytester.runpytest_inprocess()
+    assert result.ret == pytest.ExitCode.TESTS_FAILED
+    result.stdout.fnmatch_lines(["*missing golden image golden.png*"])
+    assert not (pytester.path / "golden.png").exists()
+    assert pytester.runpytest_inprocess("--regen-goldens").ret == pytest.ExitCode.OK
+    assert (pytester.path / "golden.png").exists()
