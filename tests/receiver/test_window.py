@@ -1,52 +1,51 @@
-"""The live window, on a real X server (Xvfb) with llvmpipe: the window is the display edge."""
+"""The live window, on a real X server (Xvfb) with llvmpipe: the window is the display edge.
+Ports come from the OS; each wait is on what the processes did (a frame published, a picture on
+the screen), never a fixed sleep."""
 
-import os
+import json
 import subprocess
 import sys
-import time
 
+import numpy as np
 import pytest
 
 from tests.support import system
+from tests.support.live import clean_env, gazelink, stop, wait_for_state, wait_until
+from tests.support.ports import endpoint, free_port, free_port_pair
 
 pytestmark = system.skip_unless("Xvfb")
 
 
 def test_receive_opens_a_window_when_a_display_is_there(xvfb, tmp_path):
-    env = os.environ | {"DISPLAY": xvfb}
-    env.pop("WAYLAND_DISPLAY", None)
     stats = tmp_path / "stats.json"
     run = subprocess.run([sys.executable, "-m", "gazelink", "receive", "--site", "a", "--peer",
-                          "b=tcp://127.0.0.1:5999", "--duration", "1.5", "--stats", str(stats), "--samples", "0"],
-                         env=env, capture_output=True, text=True, timeout=60, cwd=tmp_path)
+                          f"b={endpoint(free_port())}", "--duration", "1.5", "--stats", str(stats), "--samples", "0"],
+                         env=clean_env(DISPLAY=xvfb), capture_output=True, text=True, timeout=120, cwd=tmp_path)
     assert run.returncode == 0, run.stderr
     assert "window=True" in run.stderr
     assert not (tmp_path / "gazelink-out").exists()  # no files when the window is the output
-    import json
-
+    # the window draws at the tick rate whether or not anyone sends; llvmpipe keeps up at 320x180
     assert json.loads(stats.read_text())["frames"] >= 30
 
 
 def test_on_arrival_a_window_draws_each_gaze_sample_as_it_comes(xvfb, tmp_path):
-    import json
-
-    env = os.environ | {"DISPLAY": xvfb}
-    env.pop("WAYLAND_DISPLAY", None)
-    sender = subprocess.Popen([sys.executable, "-m", "gazelink", "send", "--site", "b", "--bind",
-                               "tcp://127.0.0.1:5995", "--rate", "30", "--duration", "6"], env=env,
-                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    env = clean_env(DISPLAY=xvfb)
+    bind = endpoint(free_port_pair())
+    sender = gazelink("send", "--site", "b", "--bind", bind, "--rate", "30", env=env,
+                      stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     runs = {}
     try:
+        wait_for_state(bind, "b", [sender])  # it is sending before either receiver starts
         for mode in ([], ["--on-arrival"]):
             stats = tmp_path / f"stats{len(mode)}.json"
-            run = subprocess.run([sys.executable, "-m", "gazelink", "receive", "--site", "a", "--peer",
-                                  "b=tcp://127.0.0.1:5995", "--duration", "2", "--fps", "5", "--samples", "0",
-                                  "--width", "160", "--height", "90", "--stats", str(stats), *mode],
-                                 env=env, capture_output=True, text=True, timeout=60, cwd=tmp_path)
+            run = subprocess.run([sys.executable, "-m", "gazelink", "receive", "--site", "a", "--peer", f"b={bind}",
+                                  "--duration", "2", "--fps", "5", "--samples", "0", "--width", "160",
+                                  "--height", "90", "--stats", str(stats), *mode],
+                                 env=env, capture_output=True, text=True, timeout=120, cwd=tmp_path)
             assert run.returncode == 0, run.stderr
             runs[bool(mode)] = json.loads(stats.read_text())
     finally:
-        sender.wait(timeout=30)
+        assert stop(sender) == 0
     ticked, arriving = runs[False], runs[True]
     assert ticked["rendered_on_arrival"] == 0 and ticked["rendered"] <= 11  # 5 frames a second, 2 s
     # samples at 30 Hz: most frames are drawn as one arrives, far more than the 5 ticks a second
@@ -54,24 +53,8 @@ def test_on_arrival_a_window_draws_each_gaze_sample_as_it_comes(xvfb, tmp_path):
     assert arriving["rendered"] - arriving["rendered_on_arrival"] <= 11  # and the ticks between do not pile up
 
 
-def test_window_shows_the_rendered_frame(xvfb, tmp_path):
-    """Screenshot the X server while a receiver draws, and find the avatar's skin in it."""
-    system.require("xwd")
-    env = os.environ | {"DISPLAY": xvfb}
-    sender = subprocess.Popen([sys.executable, "-m", "gazelink", "send", "--site", "b", "--bind",
-                               "tcp://127.0.0.1:5997", "--duration", "6"], env=env,
-                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    proc = subprocess.Popen([sys.executable, "-m", "gazelink", "receive", "--site", "a", "--peer",
-                             "b=tcp://127.0.0.1:5997", "--duration", "4", "--samples", "0", "--width", "320",
-                             "--height", "180"], env=env, cwd=tmp_path,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    time.sleep(3.0)
-    shot = subprocess.run(["xwd", "-root", "-silent"], env=env, capture_output=True, timeout=20).stdout
-    proc.wait(timeout=30)
-    sender.wait(timeout=30)
-    assert proc.returncode == 0
-    import numpy as np
-
+def skin_pixels(shot: bytes) -> int:
+    """Pixels of the avatar's skin in an `xwd -root` screenshot."""
     # XWD: a big-endian header (bits_per_pixel is field 11, bytes_per_line field 12), colormap,
     # then the pixels (BGRX on little-endian X servers)
     fields = np.frombuffer(shot[:100], ">u4")
@@ -82,16 +65,39 @@ def test_window_shows_the_rendered_frame(xvfb, tmp_path):
     rows = np.frombuffer(shot[start:start + stride * height], np.uint8).reshape(height, stride)
     pixels = rows[:, : width * (bpp // 8)].reshape(height, width, bpp // 8)
     b, g, r = (pixels[..., i].astype(int) for i in range(3))
-    skin = (r > 150) & (r > b + 50) & (g > 80)
-    assert skin.sum() > 200
+    return int(((r > 150) & (r > b + 50) & (g > 80)).sum())
+
+
+def test_window_shows_the_rendered_frame(xvfb, tmp_path):
+    """Screenshot the X server while a receiver draws, until the avatar's skin is in it."""
+    system.require("xwd")
+    env = clean_env(DISPLAY=xvfb)
+    bind = endpoint(free_port_pair())
+    sender = gazelink("send", "--site", "b", "--bind", bind, env=env,
+                      stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    receiver = gazelink("receive", "--site", "a", "--peer", f"b={bind}", "--samples", "0", "--width", "320",
+                        "--height", "180", env=env, cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    try:
+        wait_for_state(bind, "b", [sender])
+
+        def face_on_screen() -> int | None:
+            shot = subprocess.run(["xwd", "-root", "-silent"], env=env, capture_output=True, timeout=60).stdout
+            n = skin_pixels(shot)
+            return n if n > 200 else None
+
+        assert wait_until("the avatar's face in the window", face_on_screen, [receiver, sender], every_s=0.2) > 200
+    finally:
+        code = stop(receiver)
+        stop(sender)
+    assert code == 0, receiver.stderr.read().decode()
 
 
 def test_full_screen_window_takes_the_monitor(xvfb):
-    code = ("from receiver.window import Window; import glfw\n"
+    code = ("from gazelink.receiver.window import Window; import glfw\n"
             "w = Window(800, 600, 't', fullscreen=True)\n"
             "print(glfw.get_window_monitor(w._win) is not None, glfw.get_framebuffer_size(w._win))\n"
             "w.close()\n")
-    run = subprocess.run([sys.executable, "-c", code], env=os.environ | {"DISPLAY": xvfb},
-                         capture_output=True, text=True, timeout=60)
+    run = subprocess.run([sys.executable, "-c", code], env=clean_env(DISPLAY=xvfb),
+                         capture_output=True, text=True, timeout=120)
     assert run.returncode == 0, run.stderr
     assert run.stdout.split()[0] == "True" and "800" in run.stdout

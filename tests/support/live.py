@@ -1,0 +1,72 @@
+"""Waiting on live `gazelink` subprocesses by what they do, never by how long they usually take."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import TypeVar
+
+from gazelink.protocol import codec
+from gazelink.protocol.transport import Subscriber
+
+T = TypeVar("T")
+#: how long a wait may take before the test fails as hung; far above any real wait, so it is no
+#: speed limit (pytest-timeout is the suite's backstop)
+HANG_S = 120.0
+
+
+def clean_env(**extra: str) -> dict[str, str]:
+    """The test process's environment without any GAZELINK_* setting, plus `extra`."""
+    env = {k: v for k, v in os.environ.items() if not k.startswith("GAZELINK_")}
+    env.pop("WAYLAND_DISPLAY", None)
+    return env | extra
+
+
+def gazelink(*args: str, env: dict[str, str] | None = None, cwd: Path | None = None,
+             **popen: object) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", "gazelink", *args], env=env or clean_env(), cwd=cwd, **popen)
+
+
+def wait_until(what: str, check: Callable[[], T | None], alive: Sequence[subprocess.Popen] = (),
+               every_s: float = 0.05) -> T:
+    """Poll `check` until it returns something; fail if a process in `alive` exits first."""
+    end = time.monotonic() + HANG_S
+    while time.monotonic() < end:
+        got = check()
+        if got is not None and got is not False:
+            return got
+        for proc in alive:
+            if proc.poll() is not None:
+                raise AssertionError(f"{what}: {proc.args[3:5]} exited ({proc.returncode}) before it happened")
+        time.sleep(every_s)
+    raise AssertionError(f"{what}: not after {HANG_S:.0f} s (hung?)")
+
+
+def wait_for_state(endpoint: str, site: str, alive: Sequence[subprocess.Popen] = ()) -> codec.Frame:
+    """The first state frame a publisher at `endpoint` sends for `site`: it is up and sending."""
+    sub = Subscriber([endpoint])
+    sub.follow(site)
+    try:
+        def arrived() -> codec.Frame | None:
+            got = sub.poll(50)
+            return codec.decode_frame(got[0].data) if got else None
+
+        return wait_until(f"state from {site} at {endpoint}", arrived, alive, every_s=0.0)
+    finally:
+        sub.close()
+
+
+def stop(proc: subprocess.Popen) -> int:
+    """SIGTERM (a command's clean stop: it writes its outputs) and its exit code."""
+    if proc.poll() is None:
+        proc.terminate()
+    try:
+        return proc.wait(timeout=HANG_S)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait()
+        raise AssertionError(f"{proc.args[3:5]} did not stop on SIGTERM") from None
