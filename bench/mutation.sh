@@ -1,0 +1,74 @@
+#!/usr/bin/env bash
+# Mutation testing of gazelink's pure core, module by module, each against its own unit tests
+# only (not in CI: a module takes minutes).
+#
+#   bench/mutation.sh [--label before|after] [module ...]     (default: every module below, label "after")
+#
+# mutmut (2.x) writes each mutant into the source file, so it runs in a scratch copy of the
+# working tree, never in the tree itself: an interrupted run cannot leave a bug behind. The copy
+# gets its own `gazelink` namespace (symlinks, the same mapping as pyproject's package-dir) on
+# PYTHONPATH, ahead of the editable install. Scores go to bench/results/mutation.json (one entry
+# per module and label, survivors with their diffs); bench/mutation_report.py prints the table.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+root=$(pwd)
+py="$root/.venv/bin/python"
+mutmut="$root/.venv/bin/mutmut"
+[ -x "$mutmut" ] || { echo "mutation.sh: mutmut is missing: .venv/bin/python -m pip install -e '.[mutation]'" >&2; exit 2; }
+
+# module name -> "source file|its unit tests" (space-separated test files)
+declare -A MODULES=(
+  [codec]="protocol/codec.py|tests/protocol/test_codec.py tests/protocol/test_codec_edges.py"
+  [messages]="protocol/messages.py|tests/protocol/test_codec.py"
+  [clock]="protocol/clock.py|tests/protocol/test_clock.py tests/protocol/test_clock_edges.py"
+  [recording]="protocol/recording.py|tests/protocol/test_recording.py"
+  [animation]="receiver/animation.py|tests/receiver/test_animation.py"
+  [scene]="receiver/scene.py|tests/receiver/test_geometry.py"
+  [viewpoint]="receiver/viewpoint.py|tests/receiver/test_viewpoint.py"
+  [stereo]="receiver/stereo.py|tests/receiver/test_viewpoint.py"
+  [blinks]="sender/blinks.py|tests/sender/test_blinks.py"
+  [lids]="sender/lids.py|tests/sender/test_lids.py"
+  [fixation]="sender/fixation.py|tests/sender/test_fixation.py"
+  [snapping]="sender/snapping.py|tests/sender/test_snapping.py"
+  [gaze]="sender/gaze.py|tests/sender/test_gaze.py"
+  [calibration]="sender/calibration.py|tests/sender/test_calibration.py"
+)
+ORDER=(codec clock animation fixation blinks messages recording scene viewpoint stereo lids snapping gaze calibration)
+
+label=after
+if [ "${1:-}" = "--label" ]; then label=$2; shift 2; fi
+wanted=("$@")
+[ ${#wanted[@]} -gt 0 ] || wanted=("${ORDER[@]}")
+for m in "${wanted[@]}"; do
+  [ -n "${MODULES[$m]:-}" ] || { echo "mutation.sh: unknown module '$m' (known: ${ORDER[*]})" >&2; exit 2; }
+done
+
+scratch=$(mktemp -d /tmp/gazelink-mutation.XXXXXX)
+trap 'rm -rf "$scratch"' EXIT
+mkdir -p "$scratch/tree"
+git ls-files -co --exclude-standard -z | tar --null --ignore-failed-read -T - -cf - | tar -xf - -C "$scratch/tree"
+for pkg in protocol sender receiver models; do ln -s "../$pkg" "$scratch/tree/gazelink/$pkg"; done
+
+cd "$scratch/tree"
+export PYTHONPATH="$scratch/tree"
+# the copy, not the working tree, is what the tests import
+"$py" -c 'import gazelink.protocol.codec as c, sys; sys.exit(0 if c.__file__.startswith(sys.argv[1]) else 1)' "$scratch" ||
+  { echo "mutation.sh: the scratch copy's gazelink is not the one imported" >&2; exit 1; }
+
+for m in "${wanted[@]}"; do
+  src=${MODULES[$m]%%|*}
+  tests=${MODULES[$m]#*|}
+  rm -f .mutmut-cache
+  echo "== $m: $src against $tests"
+  start=$(date +%s)
+  # -B: no bytecode of a mutant is cached; -x: the first failing test kills the mutant.
+  # The time base is generous because the machine may be shared: a slow run is not a kill.
+  "$mutmut" run --paths-to-mutate "$src" --tests-dir "$(dirname "${tests%% *}")" \
+    --runner "$py -B -m pytest -x -q -p no:cacheprovider -p no:xdist -p no:randomly $tests" \
+    --test-time-base 30 --simple-output --no-progress >"$scratch/$m.log" 2>&1 || true
+  tail -n 3 "$scratch/$m.log"
+  "$py" "$root/bench/mutation_report.py" record --label "$label" --module "$m" --source "$src" --tests "$tests" \
+    --seconds $(( $(date +%s) - start )) --cache .mutmut-cache --mutmut "$mutmut" \
+    --out "$root/bench/results/mutation.json"
+done
+"$py" "$root/bench/mutation_report.py" table --out "$root/bench/results/mutation.json"

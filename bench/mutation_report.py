@@ -1,0 +1,111 @@
+"""Mutation scores of bench/mutation.sh: records one module's mutmut run, prints the table.
+
+    mutation_report.py record --label after --module codec --source protocol/codec.py \
+        --tests tests/protocol/test_codec.py --seconds 60 --cache .mutmut-cache --mutmut mutmut --out FILE
+    mutation_report.py table --out FILE
+
+The score is the share of mutants the module's own tests detect: killed (a test failed) or timed
+out (a test hung). A "suspicious" mutant (the tests passed, only slower) counts as surviving.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sqlite3
+import subprocess
+import sys
+from datetime import UTC, datetime
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+from gazelink.machine import describe  # noqa: E402
+
+DETECTED = {"ok_killed", "bad_timeout"}
+MISSED = {"bad_survived", "ok_suspicious"}
+
+
+def mutants(cache: Path) -> list[tuple[int, int, str, str]]:
+    """(mutant id, line number, source line, status) of every mutant in a mutmut 2 cache."""
+    with sqlite3.connect(cache) as con:
+        rows = con.execute(
+            'SELECT m.id, l.line_number, l.line, m.status FROM Mutant m JOIN Line l ON m.line = l.id ORDER BY m.id'
+        ).fetchall()
+    return [(int(i), int(n) + 1, str(text), str(status)) for i, n, text, status in rows]
+
+
+def diff_of(mutmut: str, mutant_id: int) -> str:
+    """The mutant's diff as mutmut shows it (run where the cache is)."""
+    out = subprocess.run([mutmut, "show", str(mutant_id)], capture_output=True, text=True, check=False).stdout
+    return "\n".join(line for line in out.splitlines() if line.startswith(("-", "+")) and not line.startswith(("---", "+++")))
+
+
+def record(args: argparse.Namespace) -> None:
+    rows = mutants(Path(args.cache))
+    counts: dict[str, int] = {}
+    for *_, status in rows:
+        counts[status] = counts.get(status, 0) + 1
+    untested = sum(n for s, n in counts.items() if s not in DETECTED | MISSED)
+    if untested:
+        raise SystemExit(f"mutation_report: {untested} mutants of {args.module} were not tested ({counts})")
+    detected = sum(counts.get(s, 0) for s in DETECTED)
+    total = len(rows)
+    entry = {
+        "when": datetime.now(UTC).strftime("%Y-%m-%dT%H:%M:%SZ"),
+        "mutants": total,
+        "killed": counts.get("ok_killed", 0),
+        "timeout": counts.get("bad_timeout", 0),
+        "survived": counts.get("bad_survived", 0),
+        "suspicious": counts.get("ok_suspicious", 0),
+        "score": round(detected / total, 4) if total else None,
+        "seconds": args.seconds,
+        "survivors": [
+            {"id": i, "line": n, "source": text.strip(), "diff": diff_of(args.mutmut, i)}
+            for i, n, text, status in rows if status in MISSED
+        ],
+    }
+    out = Path(args.out)
+    data = json.loads(out.read_text()) if out.exists() else {}
+    data["tool"] = "mutmut 2.5.1, one module against its own unit tests (bench/mutation.sh)"
+    data["machine"] = describe()
+    data["load_note"] = os.environ.get("MUTATION_LOAD_NOTE", data.get("load_note", ""))
+    module = data.setdefault("modules", {}).setdefault(args.module, {})
+    module["source"], module["tests"] = args.source, args.tests
+    module[args.label] = entry
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(data, indent=1) + "\n")
+    print(f"{args.module}: {detected}/{total} detected ({entry['score']:.1%}), {len(entry['survivors'])} survive")
+
+
+def table(args: argparse.Namespace) -> None:
+    data = json.loads(Path(args.out).read_text())
+
+    def cell(entry: dict | None) -> str:
+        if not entry:
+            return "—"
+        return f"{entry['score']:.0%} ({entry['killed'] + entry['timeout']}/{entry['mutants']})"
+
+    print("| module | tests | before | after | survivors left |")
+    print("|---|---|---|---|---|")
+    for name, m in data["modules"].items():
+        after = m.get("after")
+        left = len(after["survivors"]) if after else "—"
+        print(f"| {name} (`{m['source']}`) | `{m['tests']}` | {cell(m.get('before'))} | {cell(after)} | {left} |")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="cmd", required=True)
+    rec = sub.add_parser("record")
+    for opt in ("--label", "--module", "--source", "--tests", "--cache", "--mutmut", "--out"):
+        rec.add_argument(opt, required=True)
+    rec.add_argument("--seconds", type=int, required=True)
+    tab = sub.add_parser("table")
+    tab.add_argument("--out", required=True)
+    args = parser.parse_args()
+    record(args) if args.cmd == "record" else table(args)
+
+
+if __name__ == "__main__":
+    main()
