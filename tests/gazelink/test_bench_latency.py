@@ -5,6 +5,8 @@ import sys
 import pytest
 
 from gazelink.commands.bench_latency import STAGES, analyse, soak_summary
+from tests.support import system
+from tests.support.live import clean_env
 
 MS = 1_000_000
 
@@ -38,17 +40,31 @@ def test_a_short_real_run_measures_every_stage(tmp_path):
                           "--height", "180", "--out", str(tmp_path)], capture_output=True, text=True, timeout=300)
     assert run.returncode == 0, run.stdout[-2000:] + run.stderr[-2000:]
     result = json.loads((tmp_path / "latency.json").read_text())
+    stages = result["stages"]
     for stage in (*STAGES, "end_to_end", "end_to_end_read_back"):
-        assert result["stages"][stage]["n"] > 10
-        assert result["stages"][stage]["p50"] >= 0
+        assert stages[stage]["n"] > 10
+    # each sample's end to end is the sum of its stages (none negative), so its median is at
+    # least each stage's median, and reading the frame back comes after rendering it
+    for stage in ("estimate", "transport", "render", "read_back"):
+        assert 0 < stages[stage]["p50"] <= stages[stage]["p99"], stage
+    for stage in STAGES:
+        assert 0 <= stages[stage]["p50"] <= stages["end_to_end_read_back"]["p50"], stage
+    for stage in ("estimate", "transport", "render"):
+        assert stages[stage]["p50"] <= stages["end_to_end"]["p50"], stage
+    assert stages["end_to_end"]["p50"] < stages["end_to_end_read_back"]["p50"]
     assert result["wire_bytes_per_gaze_sample"] < 120
     assert (tmp_path / "latency.png").stat().st_size > 10_000
 
 
 def test_impairment_says_how_it_is_done(tmp_path):
-    run = subprocess.run([sys.executable, "-m", "gazelink", "bench", "latency", "--duration", "3", "--width", "320",
-                          "--height", "180", "--delay-ms", "20", "--out", str(tmp_path)],
-                         capture_output=True, text=True, timeout=300)
+    # The bench still probes netem with `tc qdisc add dev lo root` (the loops engineer removes
+    # that path for the user-space relay alone): run as root, that would change the host's
+    # loopback, so the bench runs in a network namespace of its own (a fresh `lo`, brought up).
+    system.require("a network namespace")
+    bench = [sys.executable, "-m", "gazelink", "bench", "latency", "--duration", "3", "--width", "320",
+             "--height", "180", "--delay-ms", "20", "--out", str(tmp_path)]
+    run = subprocess.run(["unshare", "--net", "sh", "-c", 'ip link set lo up && exec "$@"', "sh", *bench],
+                         capture_output=True, text=True, timeout=300, env=clean_env())
     assert run.returncode == 0, run.stderr[-2000:]
     assert "netem" in run.stdout
     result = json.loads((tmp_path / "latency.json").read_text())

@@ -25,6 +25,16 @@ def _library(name: str) -> bool:
     return True
 
 
+def _network_namespace() -> bool:
+    """`unshare --net` works here (root, or user namespaces) and `ip` can bring its lo up."""
+    import subprocess
+
+    if shutil.which("unshare") is None or shutil.which("ip") is None:
+        return False
+    run = subprocess.run(["unshare", "--net", "ip", "link", "set", "lo", "up"], capture_output=True, timeout=30)
+    return run.returncode == 0
+
+
 def _no_hid_eye_tracker() -> bool:
     import hid
 
@@ -40,6 +50,7 @@ PARTS: dict[str, tuple[Callable[[], bool], str]] = {
     "openvino": (lambda: importlib.util.find_spec("openvino") is not None, "pip install -e '.[fast]'"),
     "onnxruntime": (lambda: importlib.util.find_spec("onnxruntime") is not None, "pip install onnxruntime"),
     "a HID bus without an eye tracker": (_no_hid_eye_tracker, "unplug the eye tracker"),
+    "a network namespace": (_network_namespace, "run as root, or enable unprivileged user namespaces"),
 }
 
 
