@@ -1,9 +1,7 @@
 """The human path in a real window: an X server (Xvfb), llvmpipe GL, key presses sent to the window
 through the X server (xdotool, XTEST) as a keyboard would — the display is the edge of the machine."""
 
-import os
 import queue
-import shutil
 import subprocess
 import sys
 import threading
@@ -14,8 +12,9 @@ import pytest
 
 from gazelink.study.ratings import read_ratings
 from tests.support import system
+from tests.support.live import clean_env, wait_until
 
-pytestmark = system.skip_unless("Xvfb", "xdotool")
+pytestmark = system.skip_unless("Xvfb", "xdotool", "xwd")
 
 
 def _lines(proc):
@@ -69,8 +68,7 @@ def _screenshot(env):
 
 
 def test_a_participant_rates_trials_with_keys_in_a_stereo_window(xvfb, tmp_path):
-    env = os.environ | {"DISPLAY": xvfb}
-    env.pop("WAYLAND_DISPLAY", None)
+    env = clean_env(DISPLAY=xvfb)
     out = tmp_path / "P7.csv"
     proc = subprocess.Popen([sys.executable, "-u", "-m", "gazelink", "study", "run", "--participant", "P7",
                              "--conditions", "70cm-35deg", "--offsets=-4,0,6", "--repetitions", "1", "--seed", "3",
@@ -80,19 +78,22 @@ def test_a_participant_rates_trials_with_keys_in_a_stereo_window(xvfb, tmp_path)
     try:
         q = _lines(proc)
         _wait_for(q, "press space")
-        time.sleep(0.5)
-        if shutil.which("xwd"):
+
+        def both_views_drawn():
+            """The screenshot once both halves show the avatar's face (the window may not have
+            drawn its first frame yet when the prompt is printed)."""
             r, g, b = _screenshot(env)
-            assert r.shape == (360, 640)
-            for half in (slice(0, 320), slice(320, 640)):  # side by side: one view per eye
-                skin = (r[:, half] > 150) & (r[:, half] > b[:, half] + 50) & (g[:, half] > 80)
-                assert skin.sum() > 300  # the avatar's face
-                # the grey mark above its head (14.5 cm above its eyes: ~26 px from the top), where the
-                # viewer looks between trials
-                top = slice(10, 45), slice(half.start + 140, half.start + 180)
-                grey = (abs(r[top] - g[top]) < 12) & (abs(g[top] - b[top]) < 14) & (r[top] > 140)
-                assert grey.sum() > 30
-        time.sleep(0.3)
+            skin = (r > 150) & (r > b + 50) & (g > 80)
+            return (r, g, b) if all(skin[:, h].sum() > 300 for h in (slice(0, 320), slice(320, 640))) else None
+
+        r, g, b = wait_until("the avatar in both views", both_views_drawn, [proc], every_s=0.1)
+        assert r.shape == (360, 640)
+        for half in (slice(0, 320), slice(320, 640)):  # side by side: one view per eye
+            # the grey mark above its head (14.5 cm above its eyes: ~26 px from the top), where the
+            # viewer looks between trials
+            top = slice(10, 45), slice(half.start + 140, half.start + 180)
+            grey = (abs(r[top] - g[top]) < 12) & (abs(g[top] - b[top]) < 14) & (r[top] > 140)
+            assert grey.sum() > 30
         _key(env, "7")  # not a rating and not in a trial: ignored
         _key(env, "space")
         keys = {}
@@ -116,8 +117,7 @@ def test_a_participant_rates_trials_with_keys_in_a_stereo_window(xvfb, tmp_path)
 
 
 def test_escape_ends_the_session_keeping_the_trials_done(xvfb, tmp_path):
-    env = os.environ | {"DISPLAY": xvfb}
-    env.pop("WAYLAND_DISPLAY", None)
+    env = clean_env(DISPLAY=xvfb)
     out = tmp_path / "P8.csv"
     proc = subprocess.Popen([sys.executable, "-u", "-m", "gazelink", "study", "run", "--participant", "P8",
                              "--conditions", "150cm", "--offsets=-2,2", "--repetitions", "2", "--rest", "0.3",

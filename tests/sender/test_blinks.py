@@ -388,7 +388,9 @@ def test_combine_eyes_uses_only_trusted_eyes():
     np.testing.assert_allclose(combine_eyes(a, b, (True, True)), [0.5, 0.5, 0.0])
     np.testing.assert_allclose(combine_eyes(a, b, (False, True)), b)
     assert combine_eyes(a, b, (False, False)) is None
-    assert combine_eyes(a, None, (True, True)) is not None
+    np.testing.assert_allclose(combine_eyes(a, None, (True, True)), a)  # an eye not seen is not averaged in
+    np.testing.assert_allclose(combine_eyes(a, np.array([np.nan, 0.0, 0.0]), (True, True)), a)  # nor a NaN one
+    assert combine_eyes(None, None, (True, True)) is None
 
 
 def test_blink_message_is_the_protocol_event():

@@ -56,4 +56,10 @@ def test_truncated_recording_replays_what_is_good(tmp_path):
     path.write_bytes(path.read_bytes()[:-20])
     src = ReplaySource(path, 0)
     assert src.stopped_early is not None and "byte" in str(src.stopped_early)
-    assert src.next_time() is not None
+    assert src.next_time() == 0  # the first gaze, due at the start
+    bodies = []
+    while (due := src.next_time()) is not None:
+        bodies += src.take(due)
+    # the cut fell in the last record (the junk frame): all ten gaze samples and the blink remain
+    assert [round(b.fixation[2] * 100) for b in bodies if isinstance(b, GazeState)] == list(range(10))
+    assert [b.blink_count for b in bodies if isinstance(b, BlinkEvent)] == [1]
