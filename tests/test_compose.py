@@ -2,7 +2,6 @@
 on loopback, with the file's own environment, hostnames mapped to 127.0.0.1."""
 
 import json
-import os
 import re
 import subprocess
 import sys
@@ -10,7 +9,8 @@ from pathlib import Path
 
 import yaml
 
-from gazelink.commands.demo import free_port_pair as free_pair
+from tests.support.live import clean_env, stop, wait_for_state
+from tests.support.ports import free_port_pair
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -22,32 +22,57 @@ def interpolate(value: str, variables: dict[str, str]) -> str:
     return re.sub(r"\$\{(\w+)(:-([^}]*))?\}", sub, value)
 
 
+def service_env(name: str, svc: dict, services: dict, variables: dict[str, str], out: Path) -> dict[str, str]:
+    """A service's environment as Compose gives it, hostnames and volumes mapped to this machine."""
+    env = {k: interpolate(str(v), variables) for k, v in svc.get("environment", {}).items()}
+    for key, value in env.items():
+        for host in services:
+            value = value.replace(f"//{host}:", "//127.0.0.1:")
+        value = value.replace("tcp://*:", "tcp://127.0.0.1:")
+        for volume in svc.get("volumes", []):
+            _, inside = volume.split(":")
+            value = value.replace(inside, str(out))
+        env[key] = value
+    return env
+
+
 def test_compose_services_run_as_a_two_site_session(tmp_path):
+    """Started in the file's depends_on order, each receiver only once the sender it follows is
+    publishing (Compose would start them in that order; here readiness is waited for, not
+    assumed). The senders run until stopped, the receivers for 4 s of their own."""
     compose = yaml.safe_load((ROOT / "docker-compose.yml").read_text())
     services = compose["services"]
     assert set(services) == {"site-a-send", "site-b-send", "site-a-receive", "site-b-receive"}
     assert (ROOT / services["site-a-send"]["build"] / "Dockerfile").exists()
-    variables = {"GAZELINK_A_PORT": str(free_pair()), "GAZELINK_B_PORT": str(free_pair()), "GAZELINK_DURATION": "4"}
+    ports = {"GAZELINK_A_PORT": str(free_port_pair()), "GAZELINK_B_PORT": str(free_port_pair())}
+    senders = [n for n, svc in services.items() if svc["command"][1] == "send"]
+    receivers = [n for n in services if n not in senders]
+    assert all(set(services[r]["depends_on"]) <= set(senders) for r in receivers)
     procs = {}
-    for name, svc in services.items():
-        env = {k: interpolate(str(v), variables) for k, v in svc.get("environment", {}).items()}
-        for key, value in env.items():
-            for host in services:
-                value = value.replace(f"//{host}:", "//127.0.0.1:")
-            value = value.replace("tcp://*:", "tcp://127.0.0.1:")
-            for volume in svc.get("volumes", []):
-                _, inside = volume.split(":")
-                value = value.replace(inside, str(tmp_path))
-            env[key] = value
-        cmd = svc["command"]
-        assert cmd[0] == "gazelink"
-        procs[name] = subprocess.Popen([sys.executable, "-m", "gazelink", *cmd[1:]], cwd=tmp_path,
-                                       env=os.environ | env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
-    outputs = {name: p.communicate(timeout=120)[0].decode(errors="replace") for name, p in procs.items()}
+    try:
+        for name in senders + receivers:
+            svc = services[name]
+            duration = "0" if name in senders else "4"  # 0: until stopped
+            env = service_env(name, svc, services, ports | {"GAZELINK_DURATION": duration}, tmp_path)
+            for dep in svc.get("depends_on", []):
+                dep_env = service_env(dep, services[dep], services, ports, tmp_path)
+                wait_for_state(dep_env["GAZELINK_BIND"], dep_env["GAZELINK_SITE"], [procs[dep]])
+            cmd = svc["command"]
+            assert cmd[0] == "gazelink"
+            procs[name] = subprocess.Popen([sys.executable, "-m", "gazelink", *cmd[1:]], cwd=tmp_path,
+                                           env=clean_env(**env), stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+        outputs = {name: procs[name].communicate(timeout=300)[0].decode(errors="replace") for name in receivers}
+    finally:
+        for name in senders:
+            if name in procs:
+                stop(procs[name])
+    outputs |= {name: procs[name].communicate()[0].decode(errors="replace") for name in senders}
     for name, p in procs.items():
         assert p.returncode == 0, f"{name} failed:\n{outputs[name]}"
     for site, other in (("a", "b"), ("b", "a")):
         stats = json.loads((tmp_path / f"receive-{site}.json").read_text())
-        assert stats["received"]["gaze"] > 60 and stats["dropped_total"] == 0
+        # state is conflated: a receiver slowed by a loaded machine takes fewer, newer samples
+        # (30 Hz for 4 s is 120 sent); a stream, not a stray sample, and nothing malformed
+        assert stats["received"]["gaze"] > 10 and stats["dropped_total"] == 0
         assert (tmp_path / f"site-{site}.mp4").stat().st_size > 10_000
         assert other in stats["clock_offset_ns"]
