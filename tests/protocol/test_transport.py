@@ -20,25 +20,55 @@ def _wait_joined(pub, sub, site):
     raise AssertionError("subscriber never joined")
 
 
+def _wait_state_joined(pub, sub, site):
+    """The state sockets subscribe on their own: publish gaze until one arrives, then drain."""
+    _wait_joined(pub, sub, site)
+    for _ in range(2000):
+        pub.send(codec.encode_frame(site, gaze(99), 0, 0))
+        if any(codec.decode_frame(r.data).packet.type.name == "GAZE" for r in sub.poll(10)):
+            while sub.poll(20):
+                pass
+            return
+    raise AssertionError("the state subscription never joined")
+
+
+def _poll_until(sub, done, what):
+    """Frames polled until `done(frames)` holds (each poll drains what has arrived)."""
+    frames = []
+    for _ in range(2000):
+        frames += [codec.decode_frame(r.data) for r in sub.poll(10)]
+        if done(frames):
+            return frames
+    raise AssertionError(f"never got {what}: {frames}")
+
+
 def test_state_is_conflated_and_blinks_are_not():
     pub = Publisher("tcp://127.0.0.1:*")
     sub = Subscriber([pub.endpoint])
     sub.follow("a")
     try:
-        _wait_joined(pub, sub, "a")
-        time.sleep(0.05)  # the state sockets' subscriptions reach the publisher
+        _wait_state_joined(pub, sub, "a")
         for i in range(50):
             pub.send(codec.encode_frame("a", gaze(i), i, i))
             if i % 10 == 0:
                 pub.send(codec.encode_frame("a", BlinkEvent(i, 200, Eyes.BOTH, i // 10 + 1), i, i))
-        time.sleep(0.2)
-        frames = [codec.decode_frame(r.data) for r in sub.poll(100)]
+        polls = []
+
+        def newest_and_all_events(frames):
+            polls.append(sum(f.packet.type.name == "GAZE" for f in frames))
+            got = [f.packet for f in frames]
+            return any(p.type.name == "GAZE" and p.seq == 49 for p in got) and \
+                sum(p.type.name == "BLINK" for p in got) == 5
+
+        frames = _poll_until(sub, newest_and_all_events, "gaze 49 and five blinks")
     finally:
         sub.close()
         pub.close()
-    gazes = [f.packet for f in frames if f.packet.type.name == "GAZE"]
+    gazes = [f.packet.seq for f in frames if f.packet.type.name == "GAZE"]
     blinks = [f.packet.body.blink_count for f in frames if f.packet.type.name == "BLINK"]
-    assert len(gazes) == 1 and gazes[0].seq == 49  # only the newest state
+    # conflated: a poll never hands over more than the newest gaze, and the newest comes last
+    assert polls[0] <= 1 and all(b - a <= 1 for a, b in zip(polls, polls[1:])) and gazes[-1] == 49 and gazes == sorted(gazes)
+    assert len(gazes) < 10
     assert blinks == [1, 2, 3, 4, 5]  # every event, in order
 
 
@@ -47,12 +77,11 @@ def test_subscriber_ignores_sites_it_does_not_follow_for_state():
     sub = Subscriber([pub.endpoint])
     sub.follow("a")
     try:
-        _wait_joined(pub, sub, "a")
-        time.sleep(0.05)
+        _wait_state_joined(pub, sub, "a")
         pub.send(codec.encode_frame("c", gaze(1), 1, 1))
         pub.send(codec.encode_frame("a", gaze(2), 2, 2))
-        time.sleep(0.1)
-        sites = {codec.decode_frame(r.data).site_id for r in sub.poll(50)}
+        frames = _poll_until(sub, lambda fs: any(f.packet.seq == 2 for f in fs), "site a's gaze")
+        sites = {f.site_id for f in frames}
     finally:
         sub.close()
         pub.close()
