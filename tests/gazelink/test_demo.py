@@ -31,10 +31,14 @@ def test_summary_has_no_decode_errors_and_latency_figures(demo):
     for site in ("a", "b"):
         info = summary["sites"][site]
         assert info["decode_errors"] == 0
-        assert info["received_from_others"]["gaze"] > 100
+        # state is conflated: a receiver slowed by a loaded machine takes fewer, newer samples (the
+        # 6 s at 30 Hz send 180; 90 arrived beside a CPU hog), so this asks for a stream, not a rate
+        assert info["received_from_others"]["gaze"] > 30
         assert info["blink_events_received"] >= 1 and info["missed_blinks"] == 0
         lat = info["one_way_latency_ms"]
-        assert lat["n"] > 100 and 0 <= lat["p50"] <= lat["p99"]
+        # on one machine, clock-corrected: every sample arrives after it was captured, within
+        # a second even on a loaded machine (a wrong offset would put it seconds off)
+        assert lat["n"] > 30 and 0 < lat["p50"] <= lat["p99"] < 1000.0
 
 
 def test_videos_play_and_show_contact_looking_away_and_blinks(demo):
