@@ -1,0 +1,120 @@
+"""Blink detection's settings and helpers at their edges: the tuned parameters, every validation
+on both sides of its bound with its own words, the threshold crossing, the protocol message and
+the stateless trust (mutants the behavioural blink tests let through, bench/mutation.sh)."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from gazelink.protocol.messages import MAX_BLINK_NS, BlinkEvent, Eyes
+from gazelink.sender import blinks as bl
+
+MS = 1_000_000
+
+
+def test_the_tuned_parameters():
+    assert dataclasses.asdict(bl.BlinkParams()) == {
+        "close_threshold": 0.4, "open_threshold": 0.6, "confirm_samples": 2, "min_duration_ns": 50 * MS,
+        "max_duration_ns": 1000 * MS, "wink_confirm_ns": 100 * MS, "together_window_ns": 150 * MS,
+        "together_step": 0.08, "together_drop": 0.3, "together_partner": 0.55, "dip_drop": 0.38,
+        "dip_level": 0.6, "shut_margin": 0.12, "dip_max_duration_ns": 500 * MS, "wink_other_open": 0.6,
+        "nominal_duration_ns": 200 * MS, "duration_history": 9, "trust_threshold": 0.6,
+        "reopen_guard_ns": 40 * MS, "drop_margin": 0.2, "drop_window_ns": 70 * MS, "asymmetry_margin": 0.15,
+    }
+    assert bl.BlinkParams.__dataclass_params__.frozen and bl.LidEvent.__dataclass_params__.frozen
+
+
+REFUSALS = [
+    ({"close_threshold": 0.0}, "need 0 < close_threshold < open_threshold <= 1"),
+    ({"close_threshold": 0.6}, "need 0 < close_threshold < open_threshold <= 1"),
+    ({"open_threshold": 1.01, "dip_level": 0.6}, "need 0 < close_threshold < open_threshold <= 1"),
+    ({"confirm_samples": 0}, "confirm_samples and duration_history must be at least 1"),
+    ({"duration_history": 0}, "confirm_samples and duration_history must be at least 1"),
+    ({"min_duration_ns": -1}, f"need 0 <= min_duration_ns < max_duration_ns <= {MAX_BLINK_NS}"),
+    ({"min_duration_ns": 1000 * MS, "nominal_duration_ns": 1000 * MS, "dip_max_duration_ns": 1000 * MS},
+     f"need 0 <= min_duration_ns < max_duration_ns <= {MAX_BLINK_NS}"),
+    ({"max_duration_ns": MAX_BLINK_NS + 1}, f"need 0 <= min_duration_ns < max_duration_ns <= {MAX_BLINK_NS}"),
+    ({"nominal_duration_ns": 49 * MS}, "nominal_duration_ns must be within min .. max duration"),
+    ({"nominal_duration_ns": 1001 * MS}, "nominal_duration_ns must be within min .. max duration"),
+    ({"wink_confirm_ns": -1}, "wink_confirm_ns, reopen_guard_ns and drop_window_ns must not be negative"),
+    ({"reopen_guard_ns": -1}, "wink_confirm_ns, reopen_guard_ns and drop_window_ns must not be negative"),
+    ({"drop_window_ns": -1}, "wink_confirm_ns, reopen_guard_ns and drop_window_ns must not be negative"),
+    ({"drop_margin": 0.0}, "drop_margin and asymmetry_margin must be positive"),
+    ({"asymmetry_margin": 0.0}, "drop_margin and asymmetry_margin must be positive"),
+    ({"shut_margin": 0.0}, "need 0 < shut_margin < 1 and min_duration_ns <= dip_max_duration_ns <= max_duration_ns"),
+    ({"shut_margin": 1.0}, "need 0 < shut_margin < 1 and min_duration_ns <= dip_max_duration_ns <= max_duration_ns"),
+    ({"dip_max_duration_ns": 49 * MS},
+     "need 0 < shut_margin < 1 and min_duration_ns <= dip_max_duration_ns <= max_duration_ns"),
+    ({"dip_max_duration_ns": 1001 * MS},
+     "need 0 < shut_margin < 1 and min_duration_ns <= dip_max_duration_ns <= max_duration_ns"),
+    ({"together_window_ns": 0}, "need together_window_ns > 0 and 0 < together_step < together_drop < 1"),
+    ({"together_step": 0.0}, "need together_window_ns > 0 and 0 < together_step < together_drop < 1"),
+    ({"together_step": 0.3}, "need together_window_ns > 0 and 0 < together_step < together_drop < 1"),
+    ({"together_drop": 1.0}, "need together_window_ns > 0 and 0 < together_step < together_drop < 1"),
+    ({"dip_level": 0.39}, "need close_threshold <= dip_level <= open_threshold and 0 < dip_drop < 1"),
+    ({"dip_level": 0.61}, "need close_threshold <= dip_level <= open_threshold and 0 < dip_drop < 1"),
+    ({"dip_drop": 0.0}, "need close_threshold <= dip_level <= open_threshold and 0 < dip_drop < 1"),
+    ({"dip_drop": 1.0}, "need close_threshold <= dip_level <= open_threshold and 0 < dip_drop < 1"),
+    ({"together_partner": 0.39}, "together_partner must be within close_threshold .. open_threshold"),
+    ({"together_partner": 0.61}, "together_partner must be within close_threshold .. open_threshold"),
+]
+
+
+@pytest.mark.parametrize("kw,words", REFUSALS)
+def test_each_bad_setting_is_refused_in_its_own_words(kw, words):
+    with pytest.raises(ValueError) as err:
+        bl.BlinkParams(**kw)
+    assert str(err.value) == words
+
+
+ACCEPTED = [
+    {"open_threshold": 1.0}, {"confirm_samples": 1, "duration_history": 1},
+    {"min_duration_ns": 0, "wink_confirm_ns": 0, "reopen_guard_ns": 0, "drop_window_ns": 0},
+    {"max_duration_ns": MAX_BLINK_NS}, {"nominal_duration_ns": 50 * MS}, {"nominal_duration_ns": 1000 * MS},
+    {"dip_max_duration_ns": 50 * MS}, {"dip_max_duration_ns": 1000 * MS}, {"together_window_ns": 1},
+    {"dip_level": 0.4}, {"dip_level": 0.6, "together_partner": 0.4}, {"together_partner": 0.6},
+    {"close_threshold": 0.3, "dip_level": 0.3, "together_partner": 0.3},
+]
+
+
+@pytest.mark.parametrize("kw", ACCEPTED)
+def test_settings_on_their_bounds_are_accepted(kw):
+    assert all(getattr(bl.BlinkParams(**kw), k) == v for k, v in kw.items())
+
+
+def test_a_crossing_is_interpolated_and_clamped_to_its_interval():
+    assert bl._crossing(0, 1.0, 100, 0.0, 0.6) == 40
+    assert bl._crossing(0, 0.0, 100, 1.0, 0.6) == 60  # on the way up
+    assert bl._crossing(0, 0.5, 100, 0.0, 0.6) == 0 and bl._crossing(0, 1.0, 100, 0.8, 0.6) == 100
+    assert bl._crossing(10, 0.5, 20, 0.5, 0.6) == 20  # flat: the later sample
+    assert bl._crossing(0, 1.0, 3, 0.0, 0.5) == 2  # 1.5 ns: rounded half to even
+    assert bl._crossing(0, 1.0, 5, 0.0, 0.5) == 2  # 2.5 ns: rounded half to even
+
+
+def test_only_a_published_event_becomes_a_protocol_message():
+    ev = bl.LidEvent(bl.Phase.ONSET, bl.Kind.WINK, Eyes.LEFT, -5, MAX_BLINK_NS + 10, 30, publish=True)
+    assert bl.blink_message(ev, 4) == BlinkEvent(0, MAX_BLINK_NS, Eyes.LEFT, 4)  # clamped into the protocol
+    ok = dataclasses.replace(ev, start_ns=7, duration_ns=180 * MS)
+    assert bl.blink_message(ok, 5) == BlinkEvent(7, 180 * MS, Eyes.LEFT, 5)
+    quiet = dataclasses.replace(ev, phase=bl.Phase.END, kind=bl.Kind.GLITCH, publish=False)
+    with pytest.raises(ValueError) as err:
+        bl.blink_message(quiet, 5)
+    assert str(err.value) == "a glitch end event is not published"
+
+
+def test_stateless_trust_is_finite_and_at_least_the_threshold():
+    assert bl.trusted_eyes(0.6, 0.59) == (True, False)
+    assert bl.trusted_eyes(math.nan, math.inf) == (False, False)
+    assert bl.trusted_eyes(0.5, 0.7, threshold=0.5) == (True, True)
+    assert bl.trusted_eyes(-math.inf, 1.0) == (False, True)
+
+
+def test_combine_eyes_averages_only_finite_trusted_eyes():
+    a, b = np.array([1.0, 0.0, 0.0]), np.array([0.0, 1.0, 0.0])
+    assert np.allclose(bl.combine_eyes(a, b, (True, False)), a)
+    assert np.allclose(bl.combine_eyes(a, np.array([np.inf, 0, 0]), (True, True)), a)
+    assert bl.combine_eyes(np.array([np.nan, 0, 0]), None, (True, True)) is None
