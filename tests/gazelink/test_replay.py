@@ -176,6 +176,15 @@ def error_lines(stderr):
     return [line for line in stderr.splitlines() if line.startswith("gazelink: error:")]
 
 
+def recorded_so_far(path) -> list[bytes]:
+    """The payloads a recording being written holds now ([] while its header or a record is
+    still half-written)."""
+    try:
+        return [r.payload for r in RecordingReader(path)] if path.exists() else []
+    except RecordingError:
+        return []
+
+
 def test_record_then_replay_is_byte_identical(tmp_path):
     """A live publisher → `gazelink record` → `gazelink replay` → a subscriber: the same bytes."""
     src_port, out_port = free_port(), free_port()
@@ -185,7 +194,7 @@ def test_record_then_replay_is_byte_identical(tmp_path):
     try:
         warm = 0
         deadline = time.monotonic() + 30
-        while not (path.exists() and list(RecordingReader(path))):  # until the recorder hears us
+        while not recorded_so_far(path):  # until the recorder hears us
             assert time.monotonic() < deadline and recorder.poll() is None
             pub.send(b"hello.a\x00warm-up %d" % warm)
             warm += 1
@@ -194,7 +203,10 @@ def test_record_then_replay_is_byte_identical(tmp_path):
         for frame in sent:
             pub.send(frame)
             time.sleep(0.004)
-        time.sleep(0.2)
+        deadline = time.monotonic() + 120
+        while sent[-1] not in recorded_so_far(path):  # until the last frame is on disk
+            assert time.monotonic() < deadline and recorder.poll() is None, "the recorder never wrote the last frame"
+            time.sleep(0.02)
     finally:
         pub.close()
         recorder.terminate()
