@@ -73,7 +73,10 @@ cmd=${1:-}
 [ -n "$cmd" ] && shift || true
 case "$cmd" in
   demo) ensure_mesa; ensure_venv; exec .venv/bin/gazelink demo "$@" ;;
-  test) ensure_mesa; ensure_test_display; ensure_venv; exec .venv/bin/python -m pytest "$@" ;;
+  # two workers (pytest-xdist): most tests wait on subprocesses, sockets and real-time clips, so two
+  # run in less wall time even on a 2-core machine (README, "Tests and benchmarks"); `-n 0` after
+  # it runs in one process
+  test) ensure_mesa; ensure_test_display; ensure_venv; exec .venv/bin/python -m pytest -n 2 "$@" ;;
   setup) ensure_mesa; ensure_venv; echo "run.sh: ready (.venv/bin/gazelink)" ;;
   *) echo "usage: ./run.sh demo [gazelink demo options] | ./run.sh test [pytest options] | ./run.sh setup" >&2; exit 2 ;;
 esac

@@ -5,12 +5,12 @@ from __future__ import annotations
 
 import os
 import signal
-import socket
 import subprocess
 import sys
 import threading
 import time
 
+from tests.support.ports import free_port_pair as free_port  # a publisher's port and its clock's port + 1
 from gazelink.protocol import codec
 from gazelink.protocol.messages import GazeState, TrackingState
 from gazelink.protocol.recording import RecordingError, RecordingReader
@@ -19,12 +19,6 @@ from gazelink.protocol.transport import Publisher
 MS = 1_000_000
 RATE_HZ = 200
 LOSS_ALLOWED_NS = 100 * MS
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 class LivePublisher(threading.Thread):

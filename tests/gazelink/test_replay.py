@@ -10,6 +10,7 @@ import subprocess
 import sys
 import time
 
+from tests.support.ports import free_port_pair as free_port  # a publisher's port and its clock's port + 1
 import pytest
 
 from gazelink.commands.replay import Waiter, frames_from, run, schedule, site_of
@@ -22,12 +23,6 @@ from tests.published import capture
 
 MS = 1_000_000
 S = 1_000_000_000
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def session_frames(seconds: float = 1.0, rate: float = 60.0, t0: int = 50 * S):

@@ -6,11 +6,11 @@ from __future__ import annotations
 
 import json
 import shutil
-import socket
 import subprocess
 import sys
 
 import numpy as np
+from tests.support.ports import free_port_pair as free_port  # a publisher's port and its clock's port + 1
 import pytest
 
 from tests.support import clips, system
@@ -147,12 +147,6 @@ def test_a_far_face_is_found_by_the_tiled_detection(sim, landmarker, layout):
     states = [est.process(frame, i * PERIOD).gaze.tracking for i in range(9)]
     first = next(i for i, s in enumerate(states) if s != TrackingState.LOST)
     assert all(s != TrackingState.LOST for s in states[first:])
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 @pytest.fixture(scope="module")
