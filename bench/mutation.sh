@@ -4,6 +4,9 @@
 #
 #   bench/mutation.sh [--label before|after] [module ...]     (default: every module below, label "after")
 #
+# --label before runs each module against its original test file only (the last one listed: the
+# edge tests that kill its mutants are files of their own), which is how it stood before them.
+#
 # mutmut (2.x) writes each mutant into the source file, so it runs in a scratch copy of the
 # working tree, never in the tree itself: an interrupted run cannot leave a bug behind. The copy
 # gets its own `gazelink` namespace (symlinks, the same mapping as pyproject's package-dir) on
@@ -16,19 +19,20 @@ py="$root/.venv/bin/python"
 mutmut="$root/.venv/bin/mutmut"
 [ -x "$mutmut" ] || { echo "mutation.sh: mutmut is missing: .venv/bin/python -m pip install -e '.[mutation]'" >&2; exit 2; }
 
-# module name -> "source file|its unit tests" (space-separated test files)
+# module name -> "source file|its unit tests" (space-separated; the fast edge tests first, so
+# with -x most mutants die in a second)
 declare -A MODULES=(
-  [codec]="protocol/codec.py|tests/protocol/test_codec.py tests/protocol/test_codec_edges.py"
+  [codec]="protocol/codec.py|tests/protocol/test_codec_edges.py tests/protocol/test_codec.py"
   [messages]="protocol/messages.py|tests/protocol/test_codec.py"
-  [clock]="protocol/clock.py|tests/protocol/test_clock.py tests/protocol/test_clock_edges.py"
+  [clock]="protocol/clock.py|tests/protocol/test_clock_edges.py tests/protocol/test_clock.py"
   [recording]="protocol/recording.py|tests/protocol/test_recording.py"
-  [animation]="receiver/animation.py|tests/receiver/test_animation.py tests/receiver/test_animation_edges.py"
+  [animation]="receiver/animation.py|tests/receiver/test_animation_edges.py tests/receiver/test_animation.py"
   [scene]="receiver/scene.py|tests/receiver/test_geometry.py"
   [viewpoint]="receiver/viewpoint.py|tests/receiver/test_viewpoint.py"
   [stereo]="receiver/stereo.py|tests/receiver/test_viewpoint.py"
-  [blinks]="sender/blinks.py|tests/sender/test_blinks.py tests/sender/test_blinks_edges.py"
+  [blinks]="sender/blinks.py|tests/sender/test_blinks_edges.py tests/sender/test_blinks.py"
   [lids]="sender/lids.py|tests/sender/test_lids.py"
-  [fixation]="sender/fixation.py|tests/sender/test_fixation.py tests/sender/test_fixation_edges.py"
+  [fixation]="sender/fixation.py|tests/sender/test_fixation_edges.py tests/sender/test_fixation.py"
   [snapping]="sender/snapping.py|tests/sender/test_snapping.py"
   [gaze]="sender/gaze.py|tests/sender/test_gaze.py"
   [calibration]="sender/calibration.py|tests/sender/test_calibration.py"
@@ -58,6 +62,7 @@ export PYTHONPATH="$scratch/tree"
 for m in "${wanted[@]}"; do
   src=${MODULES[$m]%%|*}
   tests=${MODULES[$m]#*|}
+  [ "$label" = before ] && tests=${tests##* }
   rm -f .mutmut-cache
   echo "== $m: $src against $tests"
   start=$(date +%s)
@@ -66,6 +71,14 @@ for m in "${wanted[@]}"; do
   "$mutmut" run --paths-to-mutate "$src" --tests-dir "$(dirname "${tests%% *}")" \
     --runner "$py -B -m pytest -x -q -p no:cacheprovider -p no:xdist -p no:randomly $tests" \
     --test-time-base 30 --simple-output --no-progress >"$scratch/$m.log" 2>&1 || true
+  # A run that timed out on a loaded machine is tried once more with 300 s to spare: only a
+  # mutant that hangs its tests again counts as a timeout (mutmut counts those as caught).
+  for id in $("$py" -c 'import sqlite3,sys; print(*[r[0] for r in sqlite3.connect(sys.argv[1]).execute(
+      "select id from Mutant where status = ?", ("bad_timeout",))])' .mutmut-cache); do
+    "$mutmut" run "$id" --paths-to-mutate "$src" --tests-dir "$(dirname "${tests%% *}")" \
+      --runner "$py -B -m pytest -x -q -p no:cacheprovider -p no:xdist -p no:randomly $tests" \
+      --test-time-base 300 --simple-output --no-progress >>"$scratch/$m.log" 2>&1 || true
+  done
   tail -n 3 "$scratch/$m.log"
   "$py" "$root/bench/mutation_report.py" record --label "$label" --module "$m" --source "$src" --tests "$tests" \
     --seconds $(( $(date +%s) - start )) --cache .mutmut-cache --mutmut "$mutmut" \

@@ -47,10 +47,10 @@ def record(args: argparse.Namespace) -> None:
     for *_, status in rows:
         counts[status] = counts.get(status, 0) + 1
     untested = sum(n for s, n in counts.items() if s not in DETECTED | MISSED)
-    if untested:
+    if untested and not args.partial:
         raise SystemExit(f"mutation_report: {untested} mutants of {args.module} were not tested ({counts})")
     detected = sum(counts.get(s, 0) for s in DETECTED)
-    total = len(rows)
+    total = len(rows) - untested  # a run stopped early (--partial) scores the mutants it tested
     entry = {
         "when": datetime.now(UTC).strftime("%Y-%m-%dT%H:%M:%SZ"),
         "mutants": total,
@@ -59,6 +59,7 @@ def record(args: argparse.Namespace) -> None:
         "survived": counts.get("bad_survived", 0),
         "suspicious": counts.get("ok_suspicious", 0),
         "score": round(detected / total, 4) if total else None,
+        "untested": untested,  # > 0 only for a run stopped early: its score covers the tested ones
         "seconds": args.seconds,
         "survivors": [
             {"id": i, "line": n, "source": text.strip(), "diff": diff_of(args.mutmut, i)}
@@ -84,7 +85,8 @@ def table(args: argparse.Namespace) -> None:
     def cell(entry: dict | None) -> str:
         if not entry:
             return "—"
-        return f"{entry['score']:.0%} ({entry['killed'] + entry['timeout']}/{entry['mutants']})"
+        partial = f", {entry['untested']} untested" if entry.get("untested") else ""
+        return f"{entry['score']:.0%} ({entry['killed'] + entry['timeout']}/{entry['mutants']}{partial})"
 
     print("| module | tests | before | after | survivors left |")
     print("|---|---|---|---|---|")
@@ -101,6 +103,7 @@ def main() -> None:
     for opt in ("--label", "--module", "--source", "--tests", "--cache", "--mutmut", "--out"):
         rec.add_argument(opt, required=True)
     rec.add_argument("--seconds", type=int, required=True)
+    rec.add_argument("--partial", action="store_true", help="record a run stopped before every mutant was tested")
     tab = sub.add_parser("table")
     tab.add_argument("--out", required=True)
     args = parser.parse_args()
