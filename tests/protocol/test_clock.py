@@ -39,7 +39,10 @@ def test_offset_over_real_sockets_matches_injected_offset():
     client = ClockClient(server.endpoint, "b")
     est = ClockOffsetEstimator()
     try:
+        probes = 0
         while len(est._samples) < 20:
+            probes += 1  # a server that never answers fails here, it does not hang the run
+            assert probes <= 1000, f"only {len(est._samples)} answers to {probes - 1} probes"
             client.probe()
             for _ in range(100):
                 server.serve(timeout_ms=5)
