@@ -10,7 +10,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-import cv2
 import numpy as np
 
 REGEN_HINT = "pytest --regen-goldens <this test>, then look at `git diff` before committing"
@@ -67,12 +66,16 @@ def differences(img: np.ndarray, golden: np.ndarray, boxes: tuple[Box, ...] = ()
 
 
 def read_png(path: Path) -> np.ndarray:
+    import cv2  # here, not at the top: conftest imports this module for every test run
+
     bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
     assert bgr is not None, f"cannot read {path}"
     return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
 
 
 def write_png(path: Path, img: np.ndarray) -> None:
+    import cv2
+
     path.parent.mkdir(parents=True, exist_ok=True)
     assert cv2.imwrite(str(path), cv2.cvtColor(img, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_PNG_COMPRESSION, 9])
 
