@@ -67,16 +67,17 @@ for m in "${wanted[@]}"; do
   echo "== $m: $src against $tests"
   start=$(date +%s)
   # -B: no bytecode of a mutant is cached; -x: the first failing test kills the mutant.
-  # The time base is generous because the machine may be shared: a slow run is not a kill.
+  # mutmut times a run out at 10x its baseline run; the time base only sets "suspicious".
   "$mutmut" run --paths-to-mutate "$src" --tests-dir "$(dirname "${tests%% *}")" \
-    --runner "$py -B -m pytest -x -q -p no:cacheprovider -p no:xdist -p no:randomly $tests" \
+    --runner "$root/bench/mutation_runner.sh $py -B -m pytest -x -q -p no:cacheprovider -p no:xdist -p no:randomly $tests" \
     --test-time-base 30 --simple-output --no-progress >"$scratch/$m.log" 2>&1 || true
-  # A run that timed out on a loaded machine is tried once more with 300 s to spare: only a
-  # mutant that hangs its tests again counts as a timeout (mutmut counts those as caught).
+  # A run that timed out (10x the baseline: easy on a loaded machine) is tried once more, after a
+  # fresh baseline: only a mutant that hangs its tests again counts as a timeout (mutmut counts
+  # those as caught).
   for id in $("$py" -c 'import sqlite3,sys; print(*[r[0] for r in sqlite3.connect(sys.argv[1]).execute(
       "select id from Mutant where status = ?", ("bad_timeout",))])' .mutmut-cache); do
     "$mutmut" run "$id" --paths-to-mutate "$src" --tests-dir "$(dirname "${tests%% *}")" \
-      --runner "$py -B -m pytest -x -q -p no:cacheprovider -p no:xdist -p no:randomly $tests" \
+      --runner "$root/bench/mutation_runner.sh $py -B -m pytest -x -q -p no:cacheprovider -p no:xdist -p no:randomly $tests" \
       --test-time-base 300 --simple-output --no-progress >>"$scratch/$m.log" 2>&1 || true
   done
   tail -n 3 "$scratch/$m.log"
