@@ -72,7 +72,10 @@ def record(args: argparse.Namespace) -> None:
     data["machine"] = describe()
     data["load_note"] = os.environ.get("MUTATION_LOAD_NOTE", data.get("load_note", ""))
     module = data.setdefault("modules", {}).setdefault(args.module, {})
-    module["source"], module["tests"] = args.source, args.tests
+    entry["tests"] = args.tests
+    module["source"] = args.source
+    if args.label == "after" or "tests" not in module:
+        module["tests"] = args.tests
     module[args.label] = entry
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(data, indent=1) + "\n")
@@ -88,12 +91,14 @@ def table(args: argparse.Namespace) -> None:
         partial = f", {entry['untested']} untested" if entry.get("untested") else ""
         return f"{entry['score']:.0%} ({entry['killed'] + entry['timeout']}/{entry['mutants']}{partial})"
 
-    print("| module | tests | before | after | survivors left |")
+    print("| module | before | after | same mutants, before → after | survivors left |")
     print("|---|---|---|---|---|")
     for name, m in data["modules"].items():
         after = m.get("after")
         left = len(after["survivors"]) if after else "—"
-        print(f"| {name} (`{m['source']}`) | `{m['tests']}` | {cell(m.get('before'))} | {cell(after)} | {left} |")
+        same = m.get("same_mutants")
+        same_cell = f"first {same['first']}: {same['before_detected']} → {same['after_detected']}" if same else "all"
+        print(f"| {name} (`{m['source']}`) | {cell(m.get('before'))} | {cell(after)} | {same_cell} | {left} |")
 
 
 def main() -> None:

@@ -195,3 +195,10 @@ def test_the_filter_starts_afresh_only_after_more_than_the_hold():
     assert np.allclose(fresh.direction, yaw(20.0)) and fresh.speed_deg_s == 0.0
     kept = after(1_000 * MS)
     assert not np.allclose(kept.direction, yaw(20.0)) and kept.speed_deg_s > 0.0
+
+
+def test_settings_and_samples_are_frozen():
+    for cls in (fx.OneEuroParams, fx.FixationParams, fx.GazeSample):
+        assert cls.__dataclass_params__.frozen, cls
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        fx.OneEuroParams().beta = 1.0  # type: ignore[misc]
