@@ -94,7 +94,7 @@ def test_three_sites_meet_at_a_proxy_and_see_whom_the_others_look_at(tmp_path):
     seen_pairs = set()
     for site in ("a", "b", "c"):
         info = summary["sites"][site]
-        assert info["decode_errors"] == 0 and info["received_from_others"]["gaze"] > 200  # from two sites
+        assert info["decode_errors"] == 0 and info["received_from_others"]["gaze"] > 60  # from two sites: streams (conflated), not a rate
         for line in (tmp_path / f"timeline-{site}.jsonl").read_text().splitlines():
             for other, av in json.loads(line)["avatars"].items():
                 if av["looking_at"]:

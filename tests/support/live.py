@@ -41,7 +41,8 @@ def wait_until(what: str, check: Callable[[], T | None], alive: Sequence[subproc
             return got
         for proc in alive:
             if proc.poll() is not None:
-                raise AssertionError(f"{what}: {proc.args[3:5]} exited ({proc.returncode}) before it happened")
+                said = proc.stderr.read().decode(errors="replace")[-2000:] if proc.stderr else ""
+                raise AssertionError(f"{what}: {proc.args[3:5]} exited ({proc.returncode}) before it happened\n{said}")
         time.sleep(every_s)
     raise AssertionError(f"{what}: not after {HANG_S:.0f} s (hung?)")
 
