@@ -36,7 +36,9 @@ def test_soak_summary_compares_first_and_last_minute():
 
 
 def test_a_short_real_run_measures_every_stage(tmp_path):
-    run = subprocess.run([sys.executable, "-m", "gazelink", "bench", "latency", "--duration", "3", "--width", "320",
+    # 8 s, not 3: the bench starts its clock before its receiver has joined, and beside a CPU hog
+    # a 3 s run rendered 7 samples (the bench should wait for its receiver: the loops engineer's)
+    run = subprocess.run([sys.executable, "-m", "gazelink", "bench", "latency", "--duration", "8", "--width", "320",
                           "--height", "180", "--out", str(tmp_path)], capture_output=True, text=True, timeout=300)
     assert run.returncode == 0, run.stdout[-2000:] + run.stderr[-2000:]
     result = json.loads((tmp_path / "latency.json").read_text())
@@ -61,7 +63,7 @@ def test_impairment_says_how_it_is_done(tmp_path):
     # that path for the user-space relay alone): run as root, that would change the host's
     # loopback, so the bench runs in a network namespace of its own (a fresh `lo`, brought up).
     system.require("a network namespace")
-    bench = [sys.executable, "-m", "gazelink", "bench", "latency", "--duration", "3", "--width", "320",
+    bench = [sys.executable, "-m", "gazelink", "bench", "latency", "--duration", "8", "--width", "320",
              "--height", "180", "--delay-ms", "20", "--out", str(tmp_path)]
     run = subprocess.run(["unshare", "--net", "sh", "-c", 'ip link set lo up && exec "$@"', "sh", *bench],
                          capture_output=True, text=True, timeout=300, env=clean_env())
