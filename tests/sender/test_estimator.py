@@ -6,14 +6,14 @@ from __future__ import annotations
 
 import json
 import shutil
-import socket
 import subprocess
 import sys
 
 import numpy as np
+from tests.support.ports import free_port_pair as free_port  # a publisher's port and its clock's port + 1
 import pytest
 
-from tests.support import clips
+from tests.support import clips, system
 from gazelink.protocol import codec
 from gazelink.protocol.messages import BlinkEvent, GazeState, HeadPose, TrackingState
 from gazelink.protocol.transport import Tap
@@ -150,12 +150,6 @@ def test_a_far_face_is_found_by_the_tiled_detection(sim, landmarker, layout):
     assert all(s != TrackingState.LOST for s in states[first:])
 
 
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 @pytest.fixture(scope="module")
 def clip_with_a_gap(sim, layout, tmp_path_factory):
     """A video: 20 frames without anyone (a grey frame), then 20 of the avatar."""
@@ -224,7 +218,7 @@ def test_bf16_on_a_cpu_without_it_says_the_models_run_in_f32(clip_with_a_gap):
     from gazelink.sender.inference import available_backends, native_bf16
 
     if "openvino" not in available_backends():
-        pytest.skip("openvino is not installed")
+        system.require("openvino")
     run = subprocess.run([sys.executable, "-m", "gazelink", "send", "--video", str(clip_with_a_gap), "--fast",
                           "--precision", "bf16", "--bind", f"tcp://127.0.0.1:{free_port()}"],
                          capture_output=True, text=True, timeout=60)
