@@ -17,7 +17,9 @@ commands:
   export    write a recording's gaze, blink and head samples to a CSV file
   import    turn such a CSV file (e.g. from another eye tracker) into a recording
   calibrate fit a per-user gaze correction (targets in a window, or a recorded video)
-  proxy     where N sites meet (ZeroMQ XSUB/XPUB forwarding)
+  hub       where N sites meet: forwards only trusted sites, each under its own id; clock service
+  proxy     the former name of hub
+  keys      this site's key, invitations and trusted peers (like SSH's)
   bench     benchmarks: `gazelink bench latency` (per-stage latency across processes)
   study     the paper's eye-contact experiment: people in a window, or the model observer
 
@@ -36,7 +38,9 @@ COMMANDS: dict[str, str] = {
     "import": "gazelink.commands.import_csv",
     "calibrate": "gazelink.commands.calibrate",
     "bench": "gazelink.commands.bench",
-    "proxy": "gazelink.commands.proxy",
+    "hub": "gazelink.commands.hub",
+    "proxy": "gazelink.commands.hub",
+    "keys": "gazelink.commands.keys",
     "study": "gazelink.commands.study",
 }
 

@@ -7,16 +7,32 @@
   works for direct peers and for a `zmq.proxy` (XSUB/XPUB) alike.
 - `ClockServer` / `ClockClient`: ROUTER/DEALER request-response for clock-offset probes
   (DEALER, not REQ: a lost reply must not wedge the socket).
+- `Hub`: where N sites meet (XSUB/XPUB), checking each frame's site against its sender's key.
+
+Security (`Security`, docs in README "A meeting between two machines"): with keys, every
+socket speaks CURVE. Bound sockets are CURVE servers whose ZAP handler (`ZapHandler`, one
+thread per context, RFC 27) admits only the allow-listed public keys and names the key's site
+as the ZAP user id; connecting sockets prove the server's key (`Peer.server_key`), so a
+subscriber knows whose frames it reads and drops any frame a peer publishes under another
+site's id (`Peer.site_id`). Without keys, plaintext (the commands allow that only on loopback
+or with --insecure).
 """
 
 from __future__ import annotations
 
+import atexit
+import base64
+import hashlib
 import logging
+import threading
 import time
-from collections.abc import Callable, Iterable
-from dataclasses import dataclass
+import weakref
+from collections import Counter
+from collections.abc import Callable, Iterable, Mapping
+from dataclasses import dataclass, field
 
 import zmq
+from zmq.utils import z85
 
 from gazelink.protocol import codec
 from gazelink.protocol.clock import ClockSample
@@ -33,6 +49,11 @@ PUB_HWM = 256
 EVENT_HWM = 1024
 #: Guard against a peer sending huge frames; protocol-level size checks happen in the codec.
 MAX_ZMQ_MESSAGE = 64 * 1024
+#: The hub reads frames up to this size so that it can count oversized ones before dropping
+#: them; beyond it libzmq drops the connection itself (memory guard).
+HUB_MAX_ZMQ_MESSAGE = 1024 * 1024
+ZAP_DOMAIN = b"gazelink"
+ZAP_ENDPOINT = "inproc://zeromq.zap.01"
 
 
 class TransportError(OSError):
@@ -66,7 +87,168 @@ def curve_keypair() -> CurveKeys:
     return CurveKeys(public, secret)
 
 
-def _curve_server(sock: zmq.Socket, keys: CurveKeys | None) -> None:
+def is_z85_key(key: bytes) -> bool:
+    """Whether `key` is a 32-byte CURVE key in Z85 text (40 characters)."""
+    if len(key) != 40:
+        return False
+    try:
+        return len(z85.decode(key)) == 32
+    except (ValueError, KeyError, TypeError):
+        return False
+
+
+def key_fingerprint(public: bytes) -> str:
+    """Short digest of a Z85 public key, as `gazelink keys show` prints it."""
+    return "SHA256:" + base64.b64encode(hashlib.sha256(public).digest()).decode("ascii").rstrip("=")[:16]
+
+
+@dataclass(frozen=True)
+class Security:
+    """How this process's sockets authenticate. `keys` None: plaintext. `trusted`: site id ->
+    public key (Z85) of every peer allowed in; our own key is admitted as `site_id`."""
+
+    keys: CurveKeys | None = None
+    trusted: Mapping[str, bytes] = field(default_factory=dict)
+    site_id: str = ""
+
+    @property
+    def curve(self) -> bool:
+        return self.keys is not None
+
+    def key_of(self, site_id: str) -> bytes | None:
+        if self.keys is not None and site_id == self.site_id:
+            return self.keys.public
+        return self.trusted.get(site_id)
+
+    def admitted(self) -> dict[bytes, str]:
+        """Raw 32-byte key -> site, as ZAP presents client keys."""
+        out = {z85.decode(key): site for site, key in self.trusted.items()}
+        if self.keys is not None and self.site_id:
+            out[z85.decode(self.keys.public)] = self.site_id
+        return out
+
+
+PLAINTEXT = Security()
+
+
+@dataclass(frozen=True, slots=True)
+class Peer:
+    """An endpoint to connect to. `server_key` (Z85): the CURVE key the other end must prove
+    (None: plaintext). `site_id`: the only site whose frames it may carry ("" for a hub, which
+    checks that itself against each sender's key)."""
+
+    endpoint: str
+    server_key: bytes | None = None
+    site_id: str = ""
+
+
+def _peer(p: str | Peer) -> Peer:
+    return p if isinstance(p, Peer) else Peer(p)
+
+
+def frame_site(data: bytes | memoryview) -> str | None:
+    """The site id in a frame's topic (`kind.site\0...`), or None when there is none."""
+    head = bytes(data[: codec.MAX_TOPIC_SIZE + 1])
+    end = head.find(b"\x00")
+    if end < 0:
+        return None
+    _, dot, site = head[:end].partition(b".")
+    return site.decode("ascii", "replace") if dot else None
+
+
+class OncePer:
+    """Logs a warning the first time for each key (a peer, a key, a forged site), then counts
+    silently: a hostile or broken peer must not flood the log."""
+
+    def __init__(self, logger: logging.Logger) -> None:
+        self._log = logger
+        self.counts: Counter[object] = Counter()
+
+    def warn(self, key: object, message: str, *args: object) -> None:
+        self.counts[key] += 1
+        if self.counts[key] == 1:
+            self._log.warning(message, *args)
+
+    @property
+    def total(self) -> int:
+        return sum(self.counts.values())
+
+
+class ZapHandler:
+    """The ZAP handler of one context: admits CURVE clients whose key is allow-listed and
+    replies with the key's site id as user id; refuses every other key, logging once per key
+    with the address it came from. Runs in a daemon thread (ZAP is synchronous REQ/REP)."""
+
+    # Keyed by the context itself (weakly), never by id(): a new context may reuse a dead one's id.
+    _handlers: weakref.WeakKeyDictionary[zmq.Context, ZapHandler] = weakref.WeakKeyDictionary()
+    _lock = threading.Lock()
+
+    @classmethod
+    def install(cls, ctx: zmq.Context, security: Security) -> ZapHandler:
+        with cls._lock:
+            handler = cls._handlers.get(ctx)
+            if handler is None:
+                handler = cls._handlers[ctx] = ZapHandler(ctx)
+        handler.admit(security)
+        return handler
+
+    def __init__(self, ctx: zmq.Context) -> None:
+        self._sock = ctx.socket(zmq.REP)
+        self._sock.setsockopt(zmq.LINGER, 0)
+        self._sock.bind(ZAP_ENDPOINT)
+        self._admitted: dict[bytes, str] = {}
+        self.refused = OncePer(log)
+        self.accepted: Counter[str] = Counter()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._serve, name="gazelink-zap", daemon=True)
+        self._thread.start()
+        atexit.register(self.stop)
+
+    def admit(self, security: Security) -> None:
+        self._admitted.update(security.admitted())
+
+    def _serve(self) -> None:
+        while not self._stop.is_set():
+            try:
+                if not self._sock.poll(100):
+                    continue
+                request = self._sock.recv_multipart()
+                self._sock.send_multipart(self._answer(request))
+            except zmq.ZMQError:
+                return  # context terminated
+        self._sock.close()
+
+    def _answer(self, request: list[bytes]) -> list[bytes]:
+        if len(request) < 6:
+            return [b"1.0", b"", b"500", b"malformed ZAP request", b"", b""]
+        version, request_id, _domain, address, _identity, mechanism, *credentials = request
+        ip = address.decode("ascii", "replace")
+        if mechanism == b"CURVE" and credentials and len(credentials[0]) == 32:
+            site = self._admitted.get(credentials[0])
+            if site is not None:
+                self.accepted[site] += 1
+                return [version, request_id, b"200", b"OK", site.encode("ascii"), b""]
+            public = z85.encode(credentials[0])
+            self.refused.warn(public, "refused a connection from %s: its key %s is not trusted "
+                              "(if it is a peer, trust its invitation: gazelink keys trust ...)",
+                              ip, key_fingerprint(public))
+            return [version, request_id, b"400", b"untrusted key", b"", b""]
+        self.refused.warn((ip, mechanism), "refused a %s connection from %s: only CURVE is accepted here",
+                          mechanism.decode("ascii", "replace"), ip)
+        return [version, request_id, b"400", b"CURVE required", b"", b""]
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=1)
+
+
+def _curve_server(sock: zmq.Socket, keys: CurveKeys | None, security: Security | None = None,
+                  ctx: zmq.Context | None = None) -> None:
+    if security is not None and security.keys is not None:
+        assert ctx is not None
+        ZapHandler.install(ctx, security)
+        keys = security.keys
+        sock.zap_domain = ZAP_DOMAIN
     if keys is not None:
         sock.curve_secretkey = keys.secret
         sock.curve_publickey = keys.public
@@ -74,6 +256,8 @@ def _curve_server(sock: zmq.Socket, keys: CurveKeys | None) -> None:
 
 
 def _curve_client(sock: zmq.Socket, server_public: bytes | None, keys: CurveKeys | None) -> None:
+    """Set before each connect: libzmq takes the server key per connection, so one socket can
+    dial several servers, each proving its own key."""
     if server_public is not None:
         own = keys or curve_keypair()
         sock.curve_serverkey = server_public
@@ -93,16 +277,26 @@ def _linger(sock: zmq.Socket) -> None:
     sock.setsockopt(zmq.LINGER, 0)
 
 
+def _client_keys(security: Security | None) -> CurveKeys | None:
+    return security.keys if security is not None else None
+
+
 class Publisher:
-    """`curve`: encrypt and authenticate with CURVE (this publisher is the CURVE server)."""
+    """`curve`: encrypt with CURVE, admitting any client (the latency bench). `security`: the
+    real path: bound, only trusted subscribers are let in; connected (to a hub), `server_key` is
+    the hub's key."""
 
     def __init__(self, endpoint: str, *, bind: bool = True, context: zmq.Context | None = None,
-                 curve: CurveKeys | None = None) -> None:
+                 curve: CurveKeys | None = None, security: Security | None = None,
+                 server_key: bytes | None = None) -> None:
         self._ctx = context or zmq.Context.instance()
         self._sock = self._ctx.socket(zmq.PUB)
         _linger(self._sock)
         self._sock.setsockopt(zmq.SNDHWM, PUB_HWM)
-        _curve_server(self._sock, curve)
+        if bind:
+            _curve_server(self._sock, curve, security, self._ctx)
+        else:
+            _curve_client(self._sock, server_key, _client_keys(security) or curve)
         _attach(self._sock, endpoint, bind=bind)
         self.endpoint = self._sock.getsockopt_string(zmq.LAST_ENDPOINT) if bind else endpoint
 
@@ -114,60 +308,98 @@ class Publisher:
         self._sock.close()
 
 
+class _Forgeries:
+    """Frames a peer published under a site id that is not its own: dropped, counted, and
+    logged once per (peer, claimed site)."""
+
+    def __init__(self) -> None:
+        self.log = OncePer(log)
+
+    def allowed(self, peer: Peer, data: bytes) -> bool:
+        if not peer.site_id:
+            return True
+        claimed = frame_site(data)
+        if claimed == peer.site_id:
+            return True
+        self.log.warn((peer.endpoint, claimed), "dropped frames from %s (site %s) that claim to be site %r: "
+                      "a site may publish only under its own id", peer.endpoint, peer.site_id, claimed)
+        return False
+
+    @property
+    def dropped(self) -> int:
+        return self.log.total
+
+
 class Subscriber:
-    """Receives frames of the followed sites. Sites can be added while running."""
+    """Receives frames of the followed sites. Sites can be added while running.
+
+    Each endpoint (a `Peer`, or a plain string: plaintext, any site) gets its own sockets, so
+    every frame is known to come from one peer; a peer bound to a site may deliver only that
+    site's frames (`forged` counts the others)."""
 
     def __init__(
         self,
-        endpoints: Iterable[str],
+        endpoints: Iterable[str | Peer],
         *,
         clock: Clock = time.monotonic_ns,
         context: zmq.Context | None = None,
         follow_all_events: bool = True,
         curve_server_key: bytes | None = None,
+        security: Security | None = None,
     ) -> None:
         self._ctx = context or zmq.Context.instance()
-        self._curve_server_key = curve_server_key
-        self._curve_keys = curve_keypair() if curve_server_key is not None else None
-        self._endpoints = list(endpoints)
+        peers = [_peer(e) for e in endpoints]
+        if curve_server_key is not None:  # the latency bench: one server key for plain endpoints
+            peers = [p if p.server_key else Peer(p.endpoint, curve_server_key, p.site_id) for p in peers]
+        self.peers = peers
+        self._keys = _client_keys(security) or (curve_keypair() if any(p.server_key for p in peers) else None)
         self._clock = clock
         self._poller = zmq.Poller()
-        self._sockets: list[zmq.Socket] = []
+        self._sockets: list[tuple[zmq.Socket, Peer]] = []
+        self._forgeries = _Forgeries()
         self.sites: set[str] = set()
-        self._events = self._new_socket(conflate=False)
-        if follow_all_events:
-            # Hello and blink from anyone: that is how new sites are discovered.
-            for kind in EVENT_KINDS:
-                self._events.setsockopt(zmq.SUBSCRIBE, codec.TOPIC_KIND_PREFIX[kind])
+        for peer in peers:
+            events = self._new_socket(peer, conflate=False)
+            if follow_all_events:
+                # Hello and blink from anyone: that is how new sites are discovered.
+                for kind in EVENT_KINDS:
+                    events.setsockopt(zmq.SUBSCRIBE, codec.TOPIC_KIND_PREFIX[kind])
 
-    def _new_socket(self, *, conflate: bool) -> zmq.Socket:
+    def _new_socket(self, peer: Peer, *, conflate: bool) -> zmq.Socket:
         sock = self._ctx.socket(zmq.SUB)
         _linger(sock)
         sock.setsockopt(zmq.MAXMSGSIZE, MAX_ZMQ_MESSAGE)
-        _curve_client(sock, self._curve_server_key, self._curve_keys)
+        _curve_client(sock, peer.server_key, self._keys)
         if conflate:
             sock.setsockopt(zmq.CONFLATE, 1)  # must precede connect
         else:
             sock.setsockopt(zmq.RCVHWM, EVENT_HWM)
-        for endpoint in self._endpoints:
-            _attach(sock, endpoint, bind=False)
+        _attach(sock, peer.endpoint, bind=False)
         self._poller.register(sock, zmq.POLLIN)
-        self._sockets.append(sock)
+        self._sockets.append((sock, peer))
         return sock
 
     def follow(self, site_id: str) -> None:
         if site_id in self.sites:
             return
         self.sites.add(site_id)
-        for kind in STATE_KINDS:
-            sock = self._new_socket(conflate=True)
-            sock.setsockopt(zmq.SUBSCRIBE, codec.topic(kind, site_id))
+        for peer in self.peers:
+            if peer.site_id and peer.site_id != site_id:
+                continue  # that peer may not publish this site's state anyway
+            for kind in STATE_KINDS:
+                sock = self._new_socket(peer, conflate=True)
+                sock.setsockopt(zmq.SUBSCRIBE, codec.topic(kind, site_id))
+
+    @property
+    def forged(self) -> int:
+        """Frames dropped because a peer published them under another site's id."""
+        return self._forgeries.dropped
 
     def poll(self, timeout_ms: int = 0) -> list[Received]:
         """Everything that has arrived, waiting at most `timeout_ms` for the first frame."""
         out: list[Received] = []
         ready = dict(self._poller.poll(timeout_ms))
-        for sock in self._sockets:
+        for sock, peer in self._sockets:
             if sock not in ready:
                 continue
             while True:
@@ -175,58 +407,82 @@ class Subscriber:
                     data = sock.recv(zmq.NOBLOCK)
                 except zmq.Again:
                     break
-                out.append(Received(data, self._clock()))
+                if self._forgeries.allowed(peer, data):
+                    out.append(Received(data, self._clock()))
         return out
 
     def close(self) -> None:
-        for sock in self._sockets:
+        for sock, _ in self._sockets:
             sock.close()
 
 
 class Tap:
-    """Every frame on the endpoints, unconflated (for recording). Bounded queue."""
+    """Every frame on the endpoints, unconflated (for recording). Bounded queue per peer."""
 
-    def __init__(self, endpoints: Iterable[str], *, clock: Clock = time.monotonic_ns,
-                 context: zmq.Context | None = None) -> None:
+    def __init__(self, endpoints: Iterable[str | Peer], *, clock: Clock = time.monotonic_ns,
+                 context: zmq.Context | None = None, security: Security | None = None) -> None:
         self._ctx = context or zmq.Context.instance()
         self._clock = clock
-        self._sock = self._ctx.socket(zmq.SUB)
-        _linger(self._sock)
-        self._sock.setsockopt(zmq.RCVHWM, 100_000)
-        self._sock.setsockopt(zmq.MAXMSGSIZE, MAX_ZMQ_MESSAGE)
-        self._sock.setsockopt(zmq.SUBSCRIBE, b"")
-        for endpoint in endpoints:
-            _attach(self._sock, endpoint, bind=False)
+        self._forgeries = _Forgeries()
+        peers = [_peer(e) for e in endpoints]
+        keys = _client_keys(security) or (curve_keypair() if any(p.server_key for p in peers) else None)
+        self._sockets: list[tuple[zmq.Socket, Peer]] = []
+        self._poller = zmq.Poller()
+        for peer in peers:
+            sock = self._ctx.socket(zmq.SUB)
+            _linger(sock)
+            sock.setsockopt(zmq.RCVHWM, 100_000)
+            sock.setsockopt(zmq.MAXMSGSIZE, MAX_ZMQ_MESSAGE)
+            sock.setsockopt(zmq.SUBSCRIBE, b"")
+            _curve_client(sock, peer.server_key, keys)
+            _attach(sock, peer.endpoint, bind=False)
+            self._poller.register(sock, zmq.POLLIN)
+            self._sockets.append((sock, peer))
+
+    @property
+    def forged(self) -> int:
+        return self._forgeries.dropped
 
     def poll(self, timeout_ms: int = 0) -> list[Received]:
         out: list[Received] = []
-        if not self._sock.poll(timeout_ms, zmq.POLLIN):
-            return out
-        while True:
-            try:
-                out.append(Received(self._sock.recv(zmq.NOBLOCK), self._clock()))
-            except zmq.Again:
-                return out
+        ready = dict(self._poller.poll(timeout_ms))
+        for sock, peer in self._sockets:
+            if sock not in ready:
+                continue
+            while True:
+                try:
+                    data = sock.recv(zmq.NOBLOCK)
+                except zmq.Again:
+                    break
+                if self._forgeries.allowed(peer, data):
+                    out.append(Received(data, self._clock()))
+        return out
 
     def close(self) -> None:
-        self._sock.close()
+        for sock, _ in self._sockets:
+            sock.close()
 
 
 class ClockServer:
-    """Answers clock probes from any number of receivers; call `serve()` from the send loop."""
+    """Answers clock probes from any number of receivers; call `serve()` from the send loop.
+    With `security`, only trusted receivers get in, and a probe must name its sender's own
+    site as client id."""
 
     def __init__(self, endpoint: str, *, clock: Clock = time.monotonic_ns,
-                 context: zmq.Context | None = None) -> None:
+                 context: zmq.Context | None = None, security: Security | None = None) -> None:
         self._ctx = context or zmq.Context.instance()
         self._clock = clock
         self._sock = self._ctx.socket(zmq.ROUTER)
         _linger(self._sock)
         self._sock.setsockopt(zmq.MAXMSGSIZE, MAX_ZMQ_MESSAGE)
         self._sock.setsockopt(zmq.RCVHWM, 64)
+        self._curve = security is not None and security.curve
+        _curve_server(self._sock, None, security, self._ctx)
         _attach(self._sock, endpoint, bind=True)
         self.endpoint = self._sock.getsockopt_string(zmq.LAST_ENDPOINT)
         self.answered = 0
         self.rejected = 0
+        self._impostors = OncePer(log)
 
     def serve(self, timeout_ms: int = 0) -> int:
         """Answer every pending probe; returns how many were answered."""
@@ -235,10 +491,11 @@ class ClockServer:
             return 0
         while True:
             try:
-                parts = self._sock.recv_multipart(zmq.NOBLOCK)
+                frames = self._sock.recv_multipart(zmq.NOBLOCK, copy=False)
             except zmq.Again:
                 break
             t2 = self._clock()
+            parts = [f.bytes for f in frames]
             try:
                 if len(parts) != 2:
                     raise codec.DecodeError("truncated", f"{len(parts)} frames")
@@ -250,6 +507,13 @@ class ClockServer:
                 if self.rejected == 1 or self.rejected % 1000 == 0:
                     log.warning("clock server: dropped bad probe (%s; %d so far)", exc, self.rejected)
                 continue
+            if self._curve:
+                user = frames[1].get("User-Id")
+                if user != packet.body.client_id:
+                    self.rejected += 1
+                    self._impostors.warn((user, packet.body.client_id), "clock server: site %s sent probes "
+                                         "as site %r; refused", user, packet.body.client_id)
+                    continue
             reply = ClockResponse(packet.body.request_id, packet.capture_ns, t2, self._clock())
             self._sock.send_multipart([parts[0], codec.encode_message(reply, packet.seq, reply.t3_ns)])
             answered += 1
@@ -261,10 +525,13 @@ class ClockServer:
 
 
 class ClockClient:
-    """Sends probes to one sender's ClockServer and turns answers into ClockSamples."""
+    """Sends probes to one sender's ClockServer and turns answers into ClockSamples.
+    `server_key`: the sender's (or hub's) public key: answers from anyone else never arrive,
+    as the CURVE handshake with an impostor fails."""
 
     def __init__(self, endpoint: str, client_id: str, *, clock: Clock = time.monotonic_ns,
-                 context: zmq.Context | None = None) -> None:
+                 context: zmq.Context | None = None, server_key: bytes | None = None,
+                 security: Security | None = None) -> None:
         self._ctx = context or zmq.Context.instance()
         self._clock = clock
         self._client_id = client_id
@@ -272,6 +539,7 @@ class ClockClient:
         _linger(self._sock)
         self._sock.setsockopt(zmq.SNDHWM, 4)
         self._sock.setsockopt(zmq.MAXMSGSIZE, MAX_ZMQ_MESSAGE)
+        _curve_client(self._sock, server_key, _client_keys(security))
         _attach(self._sock, endpoint, bind=False)
         self._next_id = 0
         self._outstanding: dict[int, int] = {}  # request id -> t1
@@ -328,39 +596,96 @@ class ClockClient:
         self._sock.close()
 
 
-class Proxy:
-    """ZeroMQ's own XSUB/XPUB forwarding for N sites: senders connect their PUB to `xsub`,
-    receivers their SUBs to `xpub`; subscriptions flow upstream, frames downstream, untouched.
-    `run()` is zmq.proxy driven by a poll loop so that it can stop."""
+class Hub:
+    """Where N sites meet: senders connect their PUB to `xsub`, receivers their SUBs to `xpub`;
+    subscriptions flow upstream, frames downstream. Every frame from a sender is checked before
+    it is forwarded: it must decode, fit the protocol's size, and (with CURVE) carry the site
+    id its sender's key is trusted as (the ZAP user id). The rest is dropped and counted in
+    `dropped` by reason, logged once per sender and reason. `clock`: also answer clock probes
+    there (receivers then measure their offset to the hub)."""
 
-    def __init__(self, xsub: str, xpub: str, *, context: zmq.Context | None = None) -> None:
+    def __init__(self, xsub: str, xpub: str, *, clock: str | None = None, context: zmq.Context | None = None,
+                 security: Security | None = None) -> None:
         self._ctx = context or zmq.Context.instance()
         self._front = self._ctx.socket(zmq.XSUB)
         self._back = self._ctx.socket(zmq.XPUB)
         for sock in (self._front, self._back):
             _linger(sock)
+            _curve_server(sock, None, security, self._ctx)
+        self._curve = security is not None and security.curve
+        self._front.setsockopt(zmq.MAXMSGSIZE, HUB_MAX_ZMQ_MESSAGE)
+        self._back.setsockopt(zmq.MAXMSGSIZE, MAX_ZMQ_MESSAGE)
         self._back.setsockopt(zmq.SNDHWM, PUB_HWM)
         _attach(self._front, xsub, bind=True)
         _attach(self._back, xpub, bind=True)
         self.xsub = self._front.getsockopt_string(zmq.LAST_ENDPOINT)
         self.xpub = self._back.getsockopt_string(zmq.LAST_ENDPOINT)
+        self.clock = ClockServer(clock, context=self._ctx, security=None if security is None else
+                                 Security(security.keys, security.trusted, "")) if clock else None
         self.forwarded = 0
+        self.dropped: Counter[str] = Counter()
+        self._warn = OncePer(log)
+
+    def _check(self, frames: list[zmq.Frame]) -> str | None:
+        """Why a sender's message must not be forwarded, or None."""
+        if len(frames) != 1:
+            return "multipart"
+        data = frames[0].buffer
+        if len(data) > codec.MAX_FRAME_SIZE:
+            return "oversized"
+        try:
+            frame = codec.decode_frame(data)
+        except codec.DecodeError as exc:
+            return exc.code
+        if self._curve and frame.site_id != frames[0].get("User-Id"):
+            return "wrong_site"
+        return None
+
+    def _from_senders(self) -> None:
+        while True:
+            try:
+                frames = self._front.recv_multipart(zmq.NOBLOCK, copy=False)
+            except zmq.Again:
+                return
+            why = self._check(frames)
+            if why is None:
+                self._back.send_multipart(frames, copy=False)
+                self.forwarded += 1
+                continue
+            self.dropped[why] += 1
+            sender = frames[0].get("User-Id") if self._curve else "(plaintext)"
+            claimed = frame_site(frames[0].buffer) if len(frames) == 1 else None
+            if why == "wrong_site":
+                self._warn.warn((sender, why), "hub: site %s tried to publish as site %r; dropped", sender, claimed)
+            else:
+                self._warn.warn((sender, why), "hub: dropped a %s frame (%d bytes) from %s",
+                                why, sum(len(f.buffer) for f in frames), sender)
 
     def run(self, should_stop: Callable[[], bool], poll_ms: int = 50) -> None:
         poller = zmq.Poller()
         poller.register(self._front, zmq.POLLIN)
         poller.register(self._back, zmq.POLLIN)
+        if self.clock is not None:
+            poller.register(self.clock._sock, zmq.POLLIN)
         while not should_stop():
             for sock, _ in poller.poll(poll_ms):
-                other = self._back if sock is self._front else self._front
-                while True:
-                    try:
-                        parts = sock.recv_multipart(zmq.NOBLOCK)
-                    except zmq.Again:
-                        break
-                    other.send_multipart(parts)
-                    self.forwarded += sock is self._front
+                if sock is self._front:
+                    self._from_senders()
+                elif sock is self._back:
+                    while True:  # subscriptions, upstream
+                        try:
+                            self._front.send_multipart(self._back.recv_multipart(zmq.NOBLOCK))
+                        except zmq.Again:
+                            break
+                elif self.clock is not None:
+                    self.clock.serve(0)
 
     def close(self) -> None:
         self._front.close()
         self._back.close()
+        if self.clock is not None:
+            self.clock.close()
+
+
+#: The former name: a hub without keys is the plain forwarding proxy it grew out of.
+Proxy = Hub
