@@ -153,8 +153,8 @@ class KeyStore:
             return {}
         out: dict[str, TrustedPeer] = {}
         for n, line in enumerate(self.peers_path.read_text(encoding="utf-8").splitlines(), 1):
-            fields = line.split("#", 1)[0].split()
-            if not fields:
+            fields = line.split()
+            if not fields or fields[0].startswith("#"):  # only whole-line comments: Z85 keys hold '#'
                 continue
             where = f"{self.peers_path}:{n}"
             if len(fields) not in (2, 3):

@@ -19,7 +19,8 @@ from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 
 from gazelink.keys import KeysError, KeyStore
-from gazelink.protocol.transport import PLAINTEXT, Peer, Security
+from gazelink.protocol.transport import (PLAINTEXT, Clock, ClockClient, ClockServer, Peer, Publisher, Security,
+                                         Subscriber, Tap)
 
 log = logging.getLogger("gazelink.security")
 HUB_SITE = "hub"
@@ -68,6 +69,29 @@ class SiteSecurity:
             return Peer(endpoint, key, site_id)
         return Peer(endpoint, self._key_for_address(endpoint), "")
 
+    # The sockets a command needs, built with this security (so that each command's edit is a line).
+
+    def publisher(self, endpoint: str, *, bind: bool) -> Publisher:
+        """Bound: a CURVE server for trusted subscribers. Connected: into a hub, proving its key."""
+        server_key = None if bind else self.peer(endpoint).server_key
+        return Publisher(endpoint, bind=bind, security=self.security, server_key=server_key)
+
+    def clock_server(self, endpoint: str, clock: Clock) -> ClockServer:
+        return ClockServer(endpoint, clock=clock, security=self.security)
+
+    def clock_client(self, site_id: str, endpoint: str, client_id: str, clock: Clock) -> ClockClient:
+        return ClockClient(endpoint, client_id, clock=clock, server_key=self.peer(endpoint, site_id).server_key,
+                           security=self.security)
+
+    def subscriber(self, peers: Mapping[str, str], hubs: Iterable[str], clock: Clock) -> Subscriber:
+        """`peers`: site -> its sender's endpoint (only that site's frames are taken from it);
+        `hubs`: endpoints carrying many sites (the hub checks who publishes what)."""
+        return Subscriber([self.peer(ep, site) for site, ep in peers.items()] + [self.peer(ep) for ep in hubs],
+                          clock=clock, security=self.security)
+
+    def tap(self, endpoints: Iterable[str], clock: Clock) -> Tap:
+        return Tap([self.peer(ep) for ep in endpoints], clock=clock, security=self.security)
+
     def _key_for_address(self, endpoint: str) -> bytes:
         trusted = self.security.trusted
         exact = [s for s, a in self.addresses.items() if a == endpoint]
@@ -81,6 +105,16 @@ class SiteSecurity:
                         "listening there (`gazelink keys trust ...`), or name it SITE=ENDPOINT")
 
 
+def _well_formed(endpoint: str) -> bool:
+    scheme, sep, rest = endpoint.partition("://")
+    if not sep:
+        return False
+    if scheme != "tcp":
+        return True
+    port = rest.rpartition(":")[2]
+    return port == "*" or port.isdigit()
+
+
 _warned_insecure = False
 
 
@@ -88,7 +122,8 @@ def site_security(config_dir: str | os.PathLike[str] | None, site_id: str, endpo
                   *, insecure: bool = False, force_curve: bool = False) -> SiteSecurity:
     """The security for a command of site `site_id` using `endpoints` (bound or connected)."""
     global _warned_insecure
-    endpoints = [e for e in endpoints if e]
+    # A malformed endpoint is left to the transport, whose error names it ("cannot bind ...").
+    endpoints = [e for e in endpoints if e and _well_formed(e)]
     remote = [e for e in endpoints if not is_loopback(e)]
     if insecure:
         if remote and not _warned_insecure:
@@ -99,12 +134,11 @@ def site_security(config_dir: str | os.PathLike[str] | None, site_id: str, endpo
     if not remote and not force_curve:
         return SiteSecurity(PLAINTEXT)
     store = KeyStore(config_dir)
-    keys = store.keys()
     peers = store.peers()
-    if not peers:
+    if not peers:  # checked before the key pair is made: a refused start leaves nothing behind
         raise KeysError(f"{', '.join(remote or endpoints)} leave this machine, so they are encrypted and only "
                         f"trusted peers get in, but {store.peers_path} trusts no one yet: exchange "
                         "invitations (`gazelink keys invite`, `gazelink keys trust`), or pass --insecure")
-    security = Security(keys, {p.site_id: p.public for p in peers.values()}, site_id)
+    security = Security(store.keys(), {p.site_id: p.public for p in peers.values()}, site_id)
     log.info("CURVE on: this site %s, trusting %s", site_id or "(hub)", ", ".join(sorted(peers)))
     return SiteSecurity(security, {p.site_id: p.address for p in peers.values()})

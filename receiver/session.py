@@ -51,6 +51,8 @@ class Session:
         self._last_seq: dict[tuple[str, int], int] = {}
         self.seq_gaps = 0
         self.names: dict[str, str] = {}
+        #: site -> when its last decodable frame arrived (for receiver.peer_watch)
+        self.last_heard: dict[str, int] = {}
         #: The local participant's tracked eye midpoint (room frame), from our own sender's head
         #: pose; None until one arrives (the viewer then sits at the seat's default).
         self.viewer_eyes: np.ndarray | None = None
@@ -84,6 +86,7 @@ class Session:
             self.drops.drop(exc.code, exc.detail)
             return None
         site, packet = frame.site_id, frame.packet
+        self.last_heard[site] = recv_ns
         if site == self.local.id:
             if isinstance(packet.body, HeadPose):
                 self.viewer_eyes = np.asarray(packet.body.position, np.float64)

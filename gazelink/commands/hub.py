@@ -17,7 +17,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from gazelink.commands.common import StopFlag, configure_logging, env_default, log_effective, run_command
-from gazelink.commands.keys import add_config_dir
+from gazelink.commands.keys import add_security_options
 from gazelink.protocol.transport import Hub
 from gazelink.security import HUB_SITE, site_security
 
@@ -35,9 +35,7 @@ def _run(argv: Sequence[str] | None) -> int:
     p.add_argument("--duration", type=float, default=float(env_default("DURATION", 0.0)),
                    help="seconds to run (0: until interrupted)")
     p.add_argument("--stats", default=env_default("STATS", None), help="write a JSON summary here at exit")
-    p.add_argument("--insecure", action="store_true", default=env_default("INSECURE", "") == "1",
-                   help="plaintext even beyond loopback (warns; anyone on the network can read and inject)")
-    add_config_dir(p)
+    add_security_options(p)
     p.add_argument("-v", "--verbose", action="store_true")
     args = p.parse_args(argv)
     configure_logging(args.verbose)

@@ -25,6 +25,14 @@ def add_config_dir(p: argparse.ArgumentParser) -> None:
                         "default $XDG_CONFIG_HOME/gazelink or ~/.config/gazelink)")
 
 
+def add_security_options(p: argparse.ArgumentParser) -> None:
+    """--insecure and --config-dir, for every command with sockets (see gazelink.security)."""
+    p.add_argument("--insecure", action="store_true", default=env_default("INSECURE", "") == "1",
+                   help="plaintext even beyond loopback (env GAZELINK_INSECURE=1; warns: anyone on that "
+                        "network can read, inject and impersonate sites)")
+    add_config_dir(p)
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="gazelink keys", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)

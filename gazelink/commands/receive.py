@@ -20,9 +20,12 @@ from gazelink.protocol import codec
 from gazelink.protocol.layout import LayoutError, load_layout
 from gazelink.protocol.messages import GazeState
 from gazelink.commands.common import Fatal, StopFlag, configure_logging, env_default, log_effective, run_command
-from gazelink.protocol.transport import ClockClient, Subscriber, clock_endpoint_for
+from gazelink.commands.keys import add_security_options
+from gazelink.protocol.transport import clock_endpoint_for
+from gazelink.security import site_security
 from gazelink.receiver import animation, scene
 from gazelink.receiver.outputs import FrameSink, PngSink, VideoSink
+from gazelink.receiver.peer_watch import PeerWatch
 from gazelink.receiver.session import Percentiles, Session
 from gazelink.receiver.window import Window, WindowUnavailable, display_present, glfw_installed
 from gazelink.receiver.stereo import DEFAULT_IPD, MODES, eye_to_room, views_for
@@ -78,6 +81,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--stats", default=env_default("STATS", None), help="write a JSON summary here at exit")
     p.add_argument("--timeline", default=None, help="write per-frame avatar state (JSON lines) here")
     p.add_argument("--force", action="store_true", help="overwrite existing output files")
+    add_security_options(p)
     p.add_argument("-v", "--verbose", action="store_true")
     return p
 
@@ -174,12 +178,13 @@ def _run(argv: Sequence[str] | None) -> int:
 
     session = Session(layout, local.id, model)
     clock = time.monotonic_ns
-    sub = Subscriber(endpoints, clock=clock)
+    sec = site_security(args.config_dir, local.id, endpoints + list(clocks.values()), insecure=args.insecure)
+    sub = sec.subscriber(peers | ({local.id: args.track_head} if args.track_head else {}), args.connect, clock)
     for site in session.remote_sites():
         sub.follow(site)
     if args.track_head:
         sub.follow(local.id)
-    clients = {site: ClockClient(ep, local.id, clock=clock) for site, ep in clocks.items()}
+    clients = {site: sec.clock_client(site, ep, local.id, clock) for site, ep in clocks.items()}
     sinks: list[FrameSink] = []
     if args.video:
         sinks.append(VideoSink(args.video, args.width, args.height, args.fps))
@@ -192,6 +197,7 @@ def _run(argv: Sequence[str] | None) -> int:
 
     stop = StopFlag().install()
     start = clock()
+    watch = PeerWatch(session.remote_sites(), peers, start)
     period = int(1e9 / args.fps)
     end = start + int(args.duration * 1e9) if args.duration > 0 else None
     tick = 0
@@ -218,6 +224,7 @@ def _run(argv: Sequence[str] | None) -> int:
                     for sample in client.exchange(timeout_ms=5):
                         session.add_clock_sample(site, sample)
                 next_probe = now + CLOCK_PROBE_NS
+            watch.check(now, session.last_heard)
             t0 = clock()
             viewer_display = viewer_eye_display(screen, session.viewer_eyes, seated_eye)
             views = views_for(args.stereo, screen, viewer_display, args.width, args.height, tick, args.ipd)

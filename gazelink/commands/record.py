@@ -14,7 +14,8 @@ from collections.abc import Sequence
 from gazelink.protocol.layout import LayoutError, load_layout
 from gazelink.protocol.recording import FORMAT_VERSION, RecordingError, RecordingWriter
 from gazelink.commands.common import Fatal, StopFlag, configure_logging, env_default, log_effective, run_command
-from gazelink.protocol.transport import Tap
+from gazelink.commands.keys import add_security_options
+from gazelink.security import site_security
 
 log = logging.getLogger("gazelink.record")
 
@@ -27,6 +28,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--layout", default=env_default("LAYOUT", None), help="session layout stored in the header")
     p.add_argument("--duration", type=float, default=0.0, help="seconds to record (0: until interrupted)")
     p.add_argument("--force", action="store_true", help="overwrite an existing recording")
+    add_security_options(p)
     p.add_argument("-v", "--verbose", action="store_true")
     return p
 
@@ -44,7 +46,7 @@ def _run(argv: Sequence[str] | None) -> int:
     meta = {"tool": "gazelink record", "created_unix": time.time(), "layout_source": layout.source,
             "layout_toml": layout.text, "endpoints": args.connect, "clock": "CLOCK_MONOTONIC ns"}
     writer = RecordingWriter(args.output, meta, force=args.force, clock=clock)
-    tap = Tap(args.connect, clock=clock)
+    tap = site_security(args.config_dir, "", args.connect, insecure=args.insecure).tap(args.connect, clock)
     stop = StopFlag().install()
     end = clock() + int(args.duration * 1e9) if args.duration > 0 else None
     try:

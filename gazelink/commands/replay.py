@@ -20,7 +20,9 @@ from dataclasses import dataclass
 from gazelink.protocol import codec
 from gazelink.protocol.recording import Record, RecordingError, RecordingReader
 from gazelink.commands.common import Fatal, StopFlag, configure_logging, env_default, log_effective, run_command
-from gazelink.protocol.transport import ClockServer, Publisher, TransportError, clock_endpoint_for
+from gazelink.commands.keys import add_security_options
+from gazelink.protocol.transport import TransportError, clock_endpoint_for
+from gazelink.security import site_security
 
 log = logging.getLogger("gazelink.replay")
 
@@ -212,6 +214,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--realtime", action="store_true",
                    help="run with real-time priority (SCHED_FIFO; needs CAP_SYS_NICE): keeps the timing "
                         "when other processes compete for the CPU")
+    add_security_options(p)
     p.add_argument("-v", "--verbose", action="store_true")
     return p
 
@@ -255,13 +258,14 @@ def _run(argv: Sequence[str] | None) -> int:
                  args.file)
     if args.realtime:
         raise_priority()  # before the socket exists, so ZeroMQ's I/O thread inherits it
-    publisher = Publisher(pub_endpoint, bind=args.connect is None)
+    sec = site_security(args.config_dir, site or "", [pub_endpoint, clock_bind], insecure=args.insecure)
+    publisher = sec.publisher(pub_endpoint, bind=args.connect is None)
     server = None
     start = clock() + round(args.wait * S)
     rec_clock = RecordingClock(clock, args.speed, start, first if start_at is None else start_at)
     try:
         if clock_bind:
-            server = ClockServer(clock_bind, clock=rec_clock)
+            server = sec.clock_server(clock_bind, rec_clock)
         stop = StopFlag().install()
         idle: Callable[[int], None] = (
             (lambda ns: server.serve(timeout_ms=ns // 1_000_000)) if server  # type: ignore[union-attr]

@@ -14,7 +14,9 @@ from gazelink.protocol.layout import LayoutError, SessionLayout, load_layout
 from gazelink.protocol.messages import PROTOCOL_VERSION, Hello, MessageType
 from gazelink.protocol.recording import RecordingError
 from gazelink.commands.common import Fatal, StopFlag, configure_logging, env_default, log_effective, run_command
-from gazelink.protocol.transport import ClockServer, Publisher, clock_endpoint_for
+from gazelink.commands.keys import add_security_options
+from gazelink.protocol.transport import clock_endpoint_for
+from gazelink.security import site_security
 from gazelink.sender.encoder import Encoder
 from gazelink.sender.sources import EstimatorSource, HidSource, ReplaySource, Source, Stamped, SyntheticSource
 from gazelink.sender.synthetic import ScriptedParticipant
@@ -83,6 +85,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="log the camera's frames (lossless FFV1) with their capture times, to re-run "
                         "the estimator offline: `gazelink send --video FILE.mkv` replays them in their timing")
     p.add_argument("--force", action="store_true", help="overwrite an existing --record-video file")
+    add_security_options(p)
     p.add_argument("-v", "--verbose", action="store_true")
     return p
 
@@ -114,8 +117,9 @@ def _run(argv: Sequence[str] | None) -> int:
         source = replay
     else:
         source = SyntheticSource(ScriptedParticipant(layout, site.id, args.seed), start, args.rate)
-    publisher = Publisher(pub_endpoint, bind=args.connect is None)
-    server = ClockServer(clock_bind, clock=clock)
+    sec = site_security(args.config_dir, site.id, [pub_endpoint, clock_bind], insecure=args.insecure)
+    publisher = sec.publisher(pub_endpoint, bind=args.connect is None)
+    server = sec.clock_server(clock_bind, clock)
     encoder = Encoder(site.id)
     hello = Hello(site.id, site.display_name[:64], PROTOCOL_VERSION, site.seat.name)
     stop = StopFlag().install()
