@@ -156,6 +156,14 @@ def frame_site(data: bytes | memoryview) -> str | None:
     return site.decode("ascii", "replace") if dot else None
 
 
+def _user_id(frame: zmq.Frame) -> str | None:
+    """The ZAP user id (the sender's site) a received frame carries; None without one."""
+    try:
+        return frame.get("User-Id")
+    except zmq.ZMQError:
+        return None
+
+
 class OncePer:
     """Logs a warning the first time for each key (a peer, a key, a forged site), then counts
     silently: a hostile or broken peer must not flood the log."""
@@ -508,7 +516,7 @@ class ClockServer:
                     log.warning("clock server: dropped bad probe (%s; %d so far)", exc, self.rejected)
                 continue
             if self._curve:
-                user = frames[1].get("User-Id")
+                user = _user_id(frames[1])
                 if user != packet.body.client_id:
                     self.rejected += 1
                     self._impostors.warn((user, packet.body.client_id), "clock server: site %s sent probes "
@@ -637,7 +645,7 @@ class Hub:
             frame = codec.decode_frame(data)
         except codec.DecodeError as exc:
             return exc.code
-        if self._curve and frame.site_id != frames[0].get("User-Id"):
+        if self._curve and frame.site_id != _user_id(frames[0]):
             return "wrong_site"
         return None
 
@@ -653,7 +661,7 @@ class Hub:
                 self.forwarded += 1
                 continue
             self.dropped[why] += 1
-            sender = frames[0].get("User-Id") if self._curve else "(plaintext)"
+            sender = _user_id(frames[0]) if self._curve else "(plaintext)"
             claimed = frame_site(frames[0].buffer) if len(frames) == 1 else None
             if why == "wrong_site":
                 self._warn.warn((sender, why), "hub: site %s tried to publish as site %r; dropped", sender, claimed)
