@@ -168,3 +168,34 @@ def test_three_sites_through_a_hub_no_injection_no_takeover(lan, tmp_path):
 
 if sys.platform != "linux":  # pragma: no cover
     pytestmark = pytest.mark.skip("network namespaces are Linux's")
+
+
+def test_through_a_bad_network_latency_is_the_networks_and_bounded(lan, tmp_path):
+    """100 ms one way, ±10 ms jitter, 5 % of chunks stalled for a retransmission (gazelink.relay)."""
+    a, b = lan.machine("a"), lan.machine("b")
+    cfg = introduce(tmp_path, {"a": a.endpoint(5551), "b": b.endpoint(5551)}, {"b": ["a"], "a": ["b"]})
+    sender = a.gazelink("send", "--site", "a", "--bind", a.endpoint(5551), "--config-dir", cfg["a"])
+    sender.wait_for("CURVE on")
+    relays = [b.python("-m", "gazelink.relay", "--listen", f"{b.address}:{6550 + port - 5550}",
+                       "--to", f"{a.address}:{port}", "--delay-ms", "100", "--jitter-ms", "10", "--loss", "0.05")
+              for port in (5551, 5552)]
+    for relay in relays:
+        relay.wait_for("relay .* -> ")
+    receiver = b.gazelink("receive", "--site", "b", "--peer", f"a={b.endpoint(6551)}", "--config-dir", cfg["b"],
+                          "--clock", f"a={b.endpoint(6552)}", *RENDER, "--duration", "9",
+                          "--video", str(tmp_path / "b.mp4"), "--stats", str(tmp_path / "receive-b.json"))
+    text = receiver.finish()
+    assert receiver.proc.wait() == 0, text
+    relay_logs = [stop(relay) for relay in relays]
+    stop(sender)
+    assert any(int(line.rsplit(", ", 1)[1].split()[0]) > 0 for log in relay_logs for line in log.splitlines()
+               if "stalls" in line)  # losses did happen
+    stats = json.loads((tmp_path / "receive-b.json").read_text())
+    latency = stats["one_way_latency_ms"]
+    assert stats["received"]["gaze"] > 60 and stats["dropped_total"] == 0, stats
+    # Blink events arrive (TCP loses nothing). Not asserted: `missed_blinks`, which counts a blink
+    # as missed when a gaze sample's blink counter overtakes its event; here the event's own
+    # connection may be the one stalled, so the event is late, not lost (a receiver-side finding).
+    assert stats["received"]["blink"] >= 2, stats
+    assert latency["p50"] >= 90, latency  # the network's delay is what shows ...
+    assert latency["p99"] < 100 + 200 + 10 + 500, latency  # ... bounded by one stall (plus a margin)
