@@ -25,9 +25,12 @@ def interpolate(value: str, variables: dict[str, str]) -> str:
 def test_compose_services_run_as_a_two_site_session(tmp_path):
     compose = yaml.safe_load((ROOT / "docker-compose.yml").read_text())
     services = compose["services"]
-    assert set(services) == {"site-a-send", "site-b-send", "site-a-receive", "site-b-receive"}
+    assert set(services) == {"hub", "site-a-send", "site-b-send", "site-a-receive", "site-b-receive"}
     assert (ROOT / services["site-a-send"]["build"] / "Dockerfile").exists()
     variables = {"GAZELINK_A_PORT": str(free_pair()), "GAZELINK_B_PORT": str(free_pair()), "GAZELINK_DURATION": "4"}
+    variables |= {f"GAZELINK_HUB_{name}": str(free_pair()) for name in ("XSUB", "XPUB", "CLOCK")}
+    hub_ports = [interpolate(p, variables) for p in services["hub"]["ports"]]
+    assert hub_ports == [f"{p}:{p}" for p in (variables[f"GAZELINK_HUB_{n}"] for n in ("XSUB", "XPUB", "CLOCK"))]
     procs = {}
     for name, svc in services.items():
         env = {k: interpolate(str(v), variables) for k, v in svc.get("environment", {}).items()}
@@ -36,8 +39,9 @@ def test_compose_services_run_as_a_two_site_session(tmp_path):
                 value = value.replace(f"//{host}:", "//127.0.0.1:")
             value = value.replace("tcp://*:", "tcp://127.0.0.1:")
             for volume in svc.get("volumes", []):
-                _, inside = volume.split(":")
-                value = value.replace(inside, str(tmp_path))
+                outside, inside = volume.split(":")
+                (tmp_path / Path(outside).name).mkdir(exist_ok=True)
+                value = value.replace(inside, str(tmp_path / Path(outside).name))
             env[key] = value
         cmd = svc["command"]
         assert cmd[0] == "gazelink"
@@ -47,7 +51,7 @@ def test_compose_services_run_as_a_two_site_session(tmp_path):
     for name, p in procs.items():
         assert p.returncode == 0, f"{name} failed:\n{outputs[name]}"
     for site, other in (("a", "b"), ("b", "a")):
-        stats = json.loads((tmp_path / f"receive-{site}.json").read_text())
+        stats = json.loads((tmp_path / "gazelink-out" / f"receive-{site}.json").read_text())
         assert stats["received"]["gaze"] > 60 and stats["dropped_total"] == 0
-        assert (tmp_path / f"site-{site}.mp4").stat().st_size > 10_000
+        assert (tmp_path / "gazelink-out" / f"site-{site}.mp4").stat().st_size > 10_000
         assert other in stats["clock_offset_ns"]
