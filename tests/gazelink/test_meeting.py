@@ -75,13 +75,14 @@ def test_two_machines_meet_encrypted_each_sees_the_other_blink_and_look(lan, tmp
     for site, other in (("a", "b"), ("b", "a")):
         receivers[site] = machines[site].gazelink(
             "receive", "--site", site, "--peer", f"{other}={machines[other].endpoint(5551)}",
+            "--track-head", machines[site].endpoint(5551),  # its own sender, over CURVE too
             "--config-dir", cfg[site], *RENDER, "--duration", "9", "--video", str(tmp_path / f"{site}.mp4"),
             "--timeline", str(tmp_path / f"timeline-{site}.jsonl"), "--stats", str(tmp_path / f"receive-{site}.json"))
     for site, out in receivers.items():
         text = out.finish()
         assert out.proc.wait() == 0, text
     for out in senders.values():
-        stop(out)
+        assert "refused" not in stop(out)  # the peer and our own receiver (--track-head) were let in
     for site, other in (("a", "b"), ("b", "a")):
         stats = json.loads((tmp_path / f"receive-{site}.json").read_text())
         assert stats["received"]["gaze"] > 60 and stats["dropped_total"] == 0, stats
@@ -89,6 +90,7 @@ def test_two_machines_meet_encrypted_each_sees_the_other_blink_and_look(lan, tmp
         assert other in stats["clock_offset_ns"]  # the clock channel works, encrypted too
         assert {"you", ""} <= looks(tmp_path / f"timeline-{site}.jsonl", other)  # at the viewer and away
         assert (tmp_path / f"{site}.mp4").stat().st_size > 10_000
+        assert stats["received"]["head"] > 30
 
 
 def test_strangers_read_nothing_and_cannot_answer_clocks(lan, tmp_path):
