@@ -33,6 +33,7 @@ from dataclasses import dataclass, field
 
 import zmq
 from zmq.utils import z85
+from zmq.utils.monitor import recv_monitor_message
 
 from gazelink.protocol import codec
 from gazelink.protocol.clock import ClockSample
@@ -338,6 +339,51 @@ class _Forgeries:
         return self.log.total
 
 
+_HANDSHAKE_EVENTS = (zmq.EVENT_HANDSHAKE_SUCCEEDED | zmq.EVENT_HANDSHAKE_FAILED_AUTH
+                     | zmq.EVENT_HANDSHAKE_FAILED_PROTOCOL | zmq.EVENT_HANDSHAKE_FAILED_NO_DETAIL)
+
+
+class _Handshakes:
+    """Says why a CURVE connection to a peer fails, once per peer and reason (ZeroMQ itself only
+    retries, silently): the peer refused our key, or the peer did not prove the key we trust."""
+
+    def __init__(self) -> None:
+        self.log = OncePer(log)
+        self._monitors: dict[zmq.Socket, Peer] = {}
+        self.ok: set[str] = set()
+
+    def watch(self, sock: zmq.Socket, peer: Peer, poller: zmq.Poller) -> None:
+        if peer.server_key is None:
+            return
+        monitor = sock.get_monitor_socket(_HANDSHAKE_EVENTS)
+        self._monitors[monitor] = peer
+        poller.register(monitor, zmq.POLLIN)
+
+    def handle(self, ready: dict[zmq.Socket, int]) -> None:
+        for monitor, peer in self._monitors.items():
+            while monitor in ready:
+                try:
+                    event = recv_monitor_message(monitor, zmq.NOBLOCK)["event"]
+                except zmq.Again:
+                    break
+                if event == zmq.EVENT_HANDSHAKE_SUCCEEDED:
+                    if peer.endpoint not in self.ok:
+                        log.info("connected to %s (CURVE, key %s)", peer.endpoint, key_fingerprint(peer.server_key))
+                    self.ok.add(peer.endpoint)
+                elif event == zmq.EVENT_HANDSHAKE_FAILED_AUTH:
+                    self.log.warn((peer.endpoint, "auth"), "%s refused this site's key: it does not trust it yet "
+                                  "(give it this site's invitation: gazelink keys invite)", peer.endpoint)
+                else:
+                    self.log.warn((peer.endpoint, "proto"), "%s did not prove the key trusted for %s (%s): "
+                                  "a wrong invitation, or someone else at that address", peer.endpoint,
+                                  f"site {peer.site_id}" if peer.site_id else "it",
+                                  key_fingerprint(peer.server_key))  # type: ignore[arg-type]
+
+    def close(self) -> None:
+        for monitor in self._monitors:
+            monitor.close()
+
+
 class Subscriber:
     """Receives frames of the followed sites. Sites can be added while running.
 
@@ -365,9 +411,11 @@ class Subscriber:
         self._poller = zmq.Poller()
         self._sockets: list[tuple[zmq.Socket, Peer]] = []
         self._forgeries = _Forgeries()
+        self.handshakes = _Handshakes()
         self.sites: set[str] = set()
         for peer in peers:
             events = self._new_socket(peer, conflate=False)
+            self.handshakes.watch(events, peer, self._poller)
             if follow_all_events:
                 # Hello and blink from anyone: that is how new sites are discovered.
                 for kind in EVENT_KINDS:
@@ -417,9 +465,11 @@ class Subscriber:
                     break
                 if self._forgeries.allowed(peer, data):
                     out.append(Received(data, self._clock()))
+        self.handshakes.handle(ready)
         return out
 
     def close(self) -> None:
+        self.handshakes.close()
         for sock, _ in self._sockets:
             sock.close()
 

@@ -154,3 +154,21 @@ def test_hub_forwards_trusted_sites_under_their_own_ids_only(parties):
         stop.set()
         thread.join()
         hub.close()
+
+
+def test_a_subscriber_says_why_its_connection_fails(parties, caplog):
+    keys, ctx = parties
+    pub = Publisher("tcp://127.0.0.1:*", security=security(keys, "a", "c"), context=ctx["a"])  # b not trusted
+    impostor = Publisher("tcp://127.0.0.1:*", security=security(keys, "stranger", "b"), context=ctx["stranger"])
+    sub = Subscriber([Peer(pub.endpoint, keys["a"].public, "a"), Peer(impostor.endpoint, keys["a"].public, "a")],
+                     security=security(keys, "b", "a"), context=ctx["b"])
+    with caplog.at_level("WARNING", "gazelink.protocol.transport"):
+        for _ in range(400):
+            sub.poll(5)
+            if sub.handshakes.log.total >= 2:
+                break
+    messages = [r.getMessage() for r in caplog.records]
+    assert any(m.startswith(f"{pub.endpoint} refused this site's key") for m in messages), messages
+    assert any(m.startswith(f"{impostor.endpoint} did not prove the key trusted for site a") for m in messages)
+    for s in (sub, pub, impostor):
+        s.close()
