@@ -13,6 +13,7 @@ from pathlib import Path
 import pytest
 
 from gazelink.keys import KeyStore, TrustedPeer
+from gazelink.protocol.recording import RecordingReader
 from tests.support.netns import Lan
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -147,18 +148,22 @@ def test_three_sites_through_a_hub_no_injection_no_takeover(lan, tmp_path):
                                   "--timeline", str(tmp_path / f"timeline-{name}.jsonl"),
                                   "--stats", str(tmp_path / f"receive-{name}.json"))
                  for name, m in sites.items()}
+    recorder = sites["b"].gazelink("record", str(tmp_path / "b.gzr"), "--connect", xpub, "--config-dir", cfg["b"])
     hub_out.wait_for(rf"refused a connection from {s.address}")
     hub_out.wait_for(r"site c tried to publish as site 'a'; dropped")
     for out in receivers.values():
         text = out.finish()
         assert out.proc.wait() == 0, text
     witnessed = last_json(stop(witness))
+    stop(recorder)
     for out in (intruder, usurper, *senders.values()):
         stop(out)
     stop(hub_out)
     hub_stats = json.loads((tmp_path / "hub.json").read_text())
     assert hub_stats["dropped"]["wrong_site"] > 0 and hub_stats["forwarded"] > 300
     assert witnessed["frames"] > 100 and witnessed["marked"] == 0  # nothing injected reached a viewer
+    recorded = list(RecordingReader(tmp_path / "b.gzr"))
+    assert len(recorded) > 100  # `gazelink record` through the hub, over CURVE
     for name in sites:
         stats = json.loads((tmp_path / f"receive-{name}.json").read_text())
         assert stats["received"]["gaze"] > 60 and stats["dropped_total"] == 0, stats
