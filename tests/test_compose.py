@@ -27,7 +27,7 @@ def test_compose_services_run_as_a_two_site_session(tmp_path):
     services = compose["services"]
     assert set(services) == {"hub", "site-a-send", "site-b-send", "site-a-receive", "site-b-receive"}
     assert (ROOT / services["site-a-send"]["build"] / "Dockerfile").exists()
-    variables = {"GAZELINK_A_PORT": str(free_pair()), "GAZELINK_B_PORT": str(free_pair()), "GAZELINK_DURATION": "4"}
+    variables = {"GAZELINK_A_PORT": str(free_pair()), "GAZELINK_B_PORT": str(free_pair()), "GAZELINK_DURATION": "6"}
     variables |= {f"GAZELINK_HUB_{name}": str(free_pair()) for name in ("XSUB", "XPUB", "CLOCK")}
     hub_ports = [interpolate(p, variables) for p in services["hub"]["ports"]]
     assert hub_ports == [f"{p}:{p}" for p in (variables[f"GAZELINK_HUB_{n}"] for n in ("XSUB", "XPUB", "CLOCK"))]
