@@ -359,6 +359,10 @@ class _Handshakes:
         self._monitors[monitor] = peer
         poller.register(monitor, zmq.POLLIN)
 
+    @property
+    def watching(self) -> bool:
+        return bool(self._monitors)
+
     def handle(self, ready: dict[zmq.Socket, int]) -> None:
         for monitor, peer in self._monitors.items():
             while monitor in ready:
@@ -599,6 +603,9 @@ class ClockClient:
         self._sock.setsockopt(zmq.MAXMSGSIZE, MAX_ZMQ_MESSAGE)
         _curve_client(self._sock, server_key, _client_keys(security))
         _attach(self._sock, endpoint, bind=False)
+        self._poller = zmq.Poller()
+        self.handshakes = _Handshakes()
+        self.handshakes.watch(self._sock, Peer(endpoint, server_key), self._poller)
         self._next_id = 0
         self._outstanding: dict[int, int] = {}  # request id -> t1
         self.rejected = 0
@@ -617,6 +624,8 @@ class ClockClient:
 
     def collect(self, timeout_ms: int = 0) -> list[ClockSample]:
         samples: list[ClockSample] = []
+        if self.handshakes.watching:
+            self.handshakes.handle(dict(self._poller.poll(0)))
         if not self._sock.poll(timeout_ms, zmq.POLLIN):
             return samples
         while True:
@@ -651,6 +660,7 @@ class ClockClient:
         return []
 
     def close(self) -> None:
+        self.handshakes.close()
         self._sock.close()
 
 

@@ -113,6 +113,8 @@ def test_strangers_read_nothing_and_cannot_answer_clocks(lan, tmp_path):
     sender.wait_for(rf"refused a connection from {s.address}: its key SHA256:\S+ is not trusted")
     text = receiver.finish()
     assert receiver.proc.wait() == 0, text
+    assert f"{s.endpoint(5552)} did not prove the key trusted for it" in text  # b is told, once
+    assert text.count("did not prove") == 1
     assert last_json(stop(spy)) == {"frames": 0, "marked": 0}
     assert last_json(stop(forger)) == {"answered": 0}
     stop(sender)
