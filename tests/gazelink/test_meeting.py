@@ -208,3 +208,29 @@ def test_through_a_bad_network_latency_is_the_networks_and_bounded(lan, tmp_path
     assert stats["received"]["blink"] >= 2, stats
     assert latency["p50"] >= 90, latency  # the network's delay is what shows ...
     assert latency["p99"] < 100 + 200 + 10 + 500, latency  # ... bounded by one stall (plus a margin)
+
+
+def test_record_and_replay_across_machines_over_curve(lan, tmp_path):
+    a, b = lan.machine("a"), lan.machine("b")
+    cfg = introduce(tmp_path, {"a": a.endpoint(5551), "b": b.endpoint(5551)}, {"a": ["b"], "b": ["a"]})
+    sender = a.gazelink("send", "--site", "a", "--bind", a.endpoint(5551), "--config-dir", cfg["a"])
+    sender.wait_for("CURVE on")
+    recorder = b.gazelink("record", str(tmp_path / "a.gzr"), "--connect", a.endpoint(5551), "--config-dir", cfg["b"],
+                          "--duration", "3")
+    text = recorder.finish()
+    assert recorder.proc.wait() == 0, text
+    stop(sender)
+    recorded = list(RecordingReader(tmp_path / "a.gzr"))
+    assert len(recorded) > 60
+    # a replays its own recording; b receives it as a's, over CURVE
+    replay = a.gazelink("replay", str(tmp_path / "a.gzr"), "--site", "a", "--bind", a.endpoint(5551),
+                        "--config-dir", cfg["a"], "--loop", "--wait", "1")
+    replay.wait_for("CURVE on")
+    receiver = b.gazelink("receive", "--site", "b", "--peer", f"a={a.endpoint(5551)}", "--config-dir", cfg["b"],
+                          *RENDER, "--duration", "3", "--video", str(tmp_path / "b.mp4"),
+                          "--stats", str(tmp_path / "receive-b.json"))
+    text = receiver.finish()
+    assert receiver.proc.wait() == 0, text
+    stop(replay)
+    stats = json.loads((tmp_path / "receive-b.json").read_text())
+    assert stats["received"]["gaze"] > 30 and stats["dropped_total"] == 0, stats
