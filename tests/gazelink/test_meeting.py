@@ -130,7 +130,8 @@ def test_three_sites_through_a_hub_no_injection_no_takeover(lan, tmp_path):
     addresses = {"hub": xsub} | {name: m.endpoint(5551) for name, m in sites.items()}
     cfg = introduce(tmp_path, addresses, {"hub": ["a", "b", "c"]} | {name: ["hub"] for name in sites})
     hub_public = KeyStore(cfg["hub"]).keys().public.decode()
-    hub_out = hub.gazelink("hub", "--xsub", xsub, "--xpub", xpub, "--config-dir", cfg["hub"],
+    hub_out = hub.gazelink("hub", "--xsub", xsub, "--xpub", xpub, "--clock-bind", hub.endpoint(5570),
+                           "--config-dir", cfg["hub"],
                            "--stats", str(tmp_path / "hub.json"))
     hub_out.wait_for("CURVE on")
     senders = {name: m.gazelink("send", "--site", name, "--layout", THREE_SITES, "--connect", xsub,
@@ -145,6 +146,7 @@ def test_three_sites_through_a_hub_no_injection_no_takeover(lan, tmp_path):
                                 "--server-key", hub_public, "--config-dir", cfg["b"])
     witness.wait_for("ready")
     receivers = {name: m.gazelink("receive", "--site", name, "--layout", THREE_SITES, "--connect", xpub,
+                                  "--clock", f"hub={hub.endpoint(5570)}",
                                   "--config-dir", cfg[name], *RENDER, "--duration", "6",
                                   "--video", str(tmp_path / f"{name}.mp4"),
                                   "--timeline", str(tmp_path / f"timeline-{name}.jsonl"),
@@ -169,6 +171,7 @@ def test_three_sites_through_a_hub_no_injection_no_takeover(lan, tmp_path):
     for name in sites:
         stats = json.loads((tmp_path / f"receive-{name}.json").read_text())
         assert stats["received"]["gaze"] > 60 and stats["dropped_total"] == 0, stats
+        assert "hub" in stats["clock_offset_ns"]  # the hub's clock service, over CURVE
         others = set(sites) - {name}
         seen = {site for line in (tmp_path / f"timeline-{name}.jsonl").read_text().splitlines()
                 for site in json.loads(line)["avatars"]}
