@@ -13,7 +13,9 @@ from typing import TextIO
 from gazelink.models.gltf import AvatarError, load_avatar, load_default_avatar
 from gazelink.protocol.layout import LayoutError, load_layout
 from gazelink.commands.common import Fatal, StopFlag, configure_logging, env_default, log_effective, run_command
+from gazelink.commands.keys import add_security_options
 from gazelink.protocol.transport import clock_endpoint_for
+from gazelink.security import site_security
 from gazelink.receiver.loop import ReceiverLoop, ReceiverLoopConfig, RenderMode, timeline_entry, viewer_eye_display
 from gazelink.receiver.outputs import FrameSink, PngSink, VideoSink
 from gazelink.receiver.window import Window, WindowUnavailable, display_present, glfw_installed
@@ -69,6 +71,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--stats", default=env_default("STATS", None), help="write a JSON summary here at exit")
     p.add_argument("--timeline", default=None, help="write per-frame avatar state (JSON lines) here")
     p.add_argument("--force", action="store_true", help="overwrite existing output files")
+    add_security_options(p)
     p.add_argument("-v", "--verbose", action="store_true")
     return p
 
@@ -106,8 +109,10 @@ def _run(argv: Sequence[str] | None) -> int:
         args.video = f"gazelink-out/receive-{local.id}.mp4"
     for path in (args.video, args.stats, args.timeline):
         _check_new(path, args.force)
+    direct = peers | ({local.id: args.track_head} if args.track_head else {})
     config = ReceiverLoopConfig(
-        local.id, tuple(endpoints), tuple(clocks.items()), follow_local=args.track_head is not None,
+        local.id, tuple(args.connect), tuple(clocks.items()), tuple(direct.items()),
+        follow_local=args.track_head is not None,
         width=args.width, height=args.height, fps=args.fps, samples=args.samples, stereo=args.stereo, ipd=args.ipd,
         mode=RenderMode.TICK_AND_ARRIVAL if args.on_arrival else RenderMode.TICK, duration_s=max(args.duration, 0.0))
     log_effective("receive", {"site": local.id, "layout": layout.source, "peers": endpoints, "clock": clocks,
@@ -115,6 +120,7 @@ def _run(argv: Sequence[str] | None) -> int:
                               "track_head": args.track_head, "video": args.video, "frames": args.frames,
                               "window": use_window, "duration": args.duration or "until stopped"})
 
+    sec = site_security(args.config_dir, local.id, endpoints + list(clocks.values()), insecure=args.insecure)
     model = load_avatar(args.avatar) if args.avatar else load_default_avatar()
     window = Window(args.width, args.height, f"gazelink — {local.display_name}") if use_window else None
     sinks: list[FrameSink] = []
@@ -127,7 +133,8 @@ def _run(argv: Sequence[str] | None) -> int:
         if args.timeline:
             os.makedirs(Path(args.timeline).parent or ".", exist_ok=True)
             timeline = open(args.timeline, "w", encoding="utf-8")  # noqa: SIM115
-        loop = ReceiverLoop.open(config, layout, model, sinks=sinks, window=window, timeline=timeline)
+        loop = ReceiverLoop.open(config, layout, model, sinks=sinks, window=window, timeline=timeline,
+                                 sockets=sec)
     except BaseException:
         for sink in sinks:
             sink.close()

@@ -13,7 +13,9 @@ from gazelink.protocol import codec
 from gazelink.protocol.layout import LayoutError, SessionLayout, load_layout
 from gazelink.protocol.recording import RecordingError
 from gazelink.commands.common import Fatal, StopFlag, configure_logging, env_default, log_effective, run_command
+from gazelink.commands.keys import add_security_options
 from gazelink.protocol.transport import clock_endpoint_for
+from gazelink.security import site_security
 from gazelink.sender.loop import SenderLoop, SenderLoopConfig
 from gazelink.sender.sources import EstimatorSource, HidSource, ReplaySource, Source, SyntheticSource
 from gazelink.sender.synthetic import ScriptedParticipant
@@ -81,6 +83,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="log the camera's frames (lossless FFV1) with their capture times, to re-run "
                         "the estimator offline: `gazelink send --video FILE.mkv` replays them in their timing")
     p.add_argument("--force", action="store_true", help="overwrite an existing --record-video file")
+    add_security_options(p)
     p.add_argument("-v", "--verbose", action="store_true")
     return p
 
@@ -101,6 +104,8 @@ def _run(argv: Sequence[str] | None) -> int:
     log_effective("send", {"site": site.id, "layout": layout.source, "publish": config.publish,
                            "clock": config.clock_bind, "source": source_name, "profile": args.profile or "none",
                            "rate": args.rate, "duration": args.duration or "until stopped"})
+    # before the source: a refused start (no trusted peers) opens no camera
+    sec = site_security(args.config_dir, site.id, [config.publish, config.clock_bind or ""], insecure=args.insecure)
     start = clock()
     source: Source
     live: EstimatorSource | HidSource | None = None
@@ -116,7 +121,7 @@ def _run(argv: Sequence[str] | None) -> int:
     else:
         source = SyntheticSource(ScriptedParticipant(layout, site.id, args.seed), start, args.rate)
     try:
-        loop = SenderLoop.open(config, source, clock=clock)
+        loop = SenderLoop.open(config, source, clock=clock, sockets=sec)
     except BaseException:
         if live is not None:
             live.close()
