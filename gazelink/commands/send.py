@@ -27,16 +27,9 @@ DEFAULT_WARM_UP_MS = 4.0
 MAX_WARM_UP_MS = 30.0
 
 
-def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="gazelink send", description=__doc__)
-    p.add_argument("--site", default=env_default("SITE", "a"), help="this site's id (env GAZELINK_SITE)")
-    p.add_argument("--layout", default=env_default("LAYOUT", None), help="session layout TOML (default: bundled)")
-    p.add_argument("--bind", default=env_default("BIND", "tcp://127.0.0.1:5551"),
-                   help="endpoint to publish on (env GAZELINK_BIND)")
-    p.add_argument("--connect", default=env_default("CONNECT", None),
-                   help="connect to a proxy's XSUB endpoint instead of binding")
-    p.add_argument("--clock-bind", default=env_default("CLOCK_BIND", None),
-                   help="clock-sync endpoint (default: publish port + 1)")
+def add_source_options(p: argparse.ArgumentParser) -> None:
+    """Where the gaze comes from (camera, video, HID, replay, synthetic) and the estimator's
+    settings: `send` and `join` take the same."""
     src = p.add_mutually_exclusive_group()
     src.add_argument("--synthetic", action="store_true", help="a scripted participant (default)")
     src.add_argument("--replay", metavar="FILE", help="replay gaze from a recording, original timing")
@@ -76,6 +69,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--loop", action="store_true", help="replay in a loop")
     p.add_argument("--rate", type=float, default=float(env_default("RATE", 60.0)), help="samples per second")
     p.add_argument("--seed", type=int, default=int(env_default("SEED", 0)))
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="gazelink send", description=__doc__)
+    p.add_argument("--site", default=env_default("SITE", "a"), help="this site's id (env GAZELINK_SITE)")
+    p.add_argument("--layout", default=env_default("LAYOUT", None), help="session layout TOML (default: bundled)")
+    p.add_argument("--bind", default=env_default("BIND", "tcp://127.0.0.1:5551"),
+                   help="endpoint to publish on (env GAZELINK_BIND)")
+    p.add_argument("--connect", default=env_default("CONNECT", None),
+                   help="connect to a proxy's XSUB endpoint instead of binding")
+    p.add_argument("--clock-bind", default=env_default("CLOCK_BIND", None),
+                   help="clock-sync endpoint (default: publish port + 1)")
+    add_source_options(p)
     p.add_argument("--duration", type=float, default=float(env_default("DURATION", 0.0)),
                    help="seconds to run (0: until interrupted)")
     p.add_argument("--stats", default=env_default("STATS", None), help="write a JSON summary here at exit")
@@ -98,28 +104,12 @@ def _run(argv: Sequence[str] | None) -> int:
                                        connect=args.connect is not None,
                                        clock_bind=args.clock_bind or clock_endpoint_for(args.bind),
                                        duration_s=max(args.duration, 0.0))
-    source_name = (args.replay or (f"camera {args.camera}" if args.camera is not None else None)
-                   or (f"video {args.video}" + (" (fast)" if args.fast else "") if args.video else None)
-                   or (f"hid {args.hid}" if args.hid else None) or "synthetic")
     log_effective("send", {"site": site.id, "layout": layout.source, "publish": config.publish,
-                           "clock": config.clock_bind, "source": source_name, "profile": args.profile or "none",
+                           "clock": config.clock_bind, "source": source_name(args), "profile": args.profile or "none",
                            "rate": args.rate, "duration": args.duration or "until stopped"})
     # before the source: a refused start (no trusted peers) opens no camera
     sec = site_security(args.config_dir, site.id, [config.publish, config.clock_bind or ""], insecure=args.insecure)
-    start = clock()
-    source: Source
-    live: EstimatorSource | HidSource | None = None
-    replay: ReplaySource | None = None
-    if args.camera is not None or args.video or args.hid:
-        live = build_live_source(args, layout, site.id, clock)
-        source = live
-    elif args.replay:
-        replay = ReplaySource(args.replay, start, site_id=args.replay_site, speed=args.speed, loop=args.loop)
-        if replay.stopped_early:
-            log.warning("recording is damaged; replaying up to the last good record (%s)", replay.stopped_early)
-        source = replay
-    else:
-        source = SyntheticSource(ScriptedParticipant(layout, site.id, args.seed), start, args.rate)
+    source, live, replay = open_source(args, layout, site.id, clock)
     try:
         loop = SenderLoop.open(config, source, clock=clock, sockets=sec)
     except BaseException:
@@ -140,6 +130,29 @@ def _run(argv: Sequence[str] | None) -> int:
     if replay is not None and replay.stopped_early and not stop.stopped:
         raise Fatal(f"replayed up to the last good record, then stopped: {replay.stopped_early}")
     return 0
+
+
+def source_name(args: argparse.Namespace) -> str:
+    """The source the options ask for, in words (for the effective-settings line)."""
+    return (args.replay or (f"camera {args.camera}" if args.camera is not None else None)
+            or (f"video {args.video}" + (" (fast)" if args.fast else "") if args.video else None)
+            or (f"hid {args.hid}" if args.hid else None) or "synthetic")
+
+
+def open_source(args: argparse.Namespace, layout: SessionLayout, site_id: str, clock: Callable[[], int]
+                ) -> tuple[Source, EstimatorSource | HidSource | None, ReplaySource | None]:
+    """The source the options of `add_source_options` ask for; also as the live pipeline
+    (camera, video, HID) or the replay it is, for their own counters."""
+    start = clock()
+    if args.camera is not None or args.video or args.hid:
+        live = build_live_source(args, layout, site_id, clock)
+        return live, live, None
+    if args.replay:
+        replay = ReplaySource(args.replay, start, site_id=args.replay_site, speed=args.speed, loop=args.loop)
+        if replay.stopped_early:
+            log.warning("recording is damaged; replaying up to the last good record (%s)", replay.stopped_early)
+        return replay, None, replay
+    return SyntheticSource(ScriptedParticipant(layout, site_id, args.seed), start, args.rate), None, None
 
 
 def _size(text: str, what: str) -> tuple[int, int]:
