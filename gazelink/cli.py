@@ -9,6 +9,8 @@ from collections.abc import Callable, Sequence
 USAGE = """usage: gazelink COMMAND [options]
 
 commands:
+  join      run this site of a meeting: its camera out, the others in a window (one process)
+  join      run this site of a meeting: its camera out, the others in a window (one process)
   demo      a two-site session on loopback; writes videos, a contact sheet and a summary
   send      publish a participant's gaze and blinks (scripted, or replayed from a recording)
   receive   show the remote participants from this viewer's viewpoint (MP4/PNG)
@@ -29,6 +31,8 @@ gazelink COMMAND --help tells more."""
 #: command -> the module whose main(argv) runs it; imported lazily, so `gazelink send` neither
 #: pays for nor needs the GL stack. Add a command here and to USAGE.
 COMMANDS: dict[str, str] = {
+    "join": "gazelink.commands.join",
+    "join": "gazelink.commands.join",
     "demo": "gazelink.commands.demo",
     "send": "gazelink.commands.send",
     "receive": "gazelink.commands.receive",

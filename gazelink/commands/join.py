@@ -1,0 +1,245 @@
+"""`gazelink join`: one command runs a site of a meeting, in one process.
+
+Its source (camera by default; --video, --synthetic, --hid, --replay as in `send`) → estimator →
+publish; the remote sites → a window (or --video/--frames, headless), drawn from the viewer's head
+pose taken straight from the same estimator; the remote sites' live heads go to the sender's
+snapping. Two topologies:
+
+  direct:    gazelink join --site a --listen tcp://*:5551 --peer b=tcp://HOST_B:5551
+             (each site listens on one port, its clock on the next, and dials the other)
+  via a hub: gazelink join --site a --hub tcp://HUB        (the hub's 5550/5560/5570)
+
+Beyond loopback every socket is CURVE with this site's key and its trusted peers (see
+`gazelink keys`); `--invite LINE` trusts the site (or hub) an invitation names and dials it."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import os
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import TextIO
+
+from gazelink.commands.common import Fatal, StopFlag, configure_logging, env_default, log_effective, run_command
+from gazelink.commands.keys import add_security_options
+from gazelink.commands.receive import parse_site_map
+from gazelink.commands.send import add_source_options, open_source, source_name
+from gazelink.keys import Invitation, KeyStore, KeysError, TrustedPeer
+from gazelink.meeting import HeadsBeforeFrames, RemoteHeads, Site, snap_targets_of
+from gazelink.models.gltf import AvatarError, load_avatar, load_default_avatar
+from gazelink.protocol.layout import LayoutError, load_layout
+from gazelink.protocol.transport import clock_endpoint_for
+from gazelink.receiver.loop import ReceiverLoop, ReceiverLoopConfig, RenderMode
+from gazelink.receiver.outputs import FrameSink, PngSink, VideoSink
+from gazelink.receiver.stereo import DEFAULT_IPD, MODES
+from gazelink.receiver.window import Window, WindowUnavailable, display_present, glfw_installed
+from gazelink.security import HUB_SITE, site_security
+from gazelink.sender.loop import SenderLoop, SenderLoopConfig
+
+log = logging.getLogger("gazelink.join")
+#: A hub's ports from its base (`gazelink hub`'s defaults): senders in, receivers out, clock.
+HUB_XSUB, HUB_XPUB, HUB_CLOCK = 5550, 5560, 5570
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="gazelink join", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    site = env_default("SITE", None)
+    p.add_argument("--site", default=site, required=site is None, help="this site's id (env GAZELINK_SITE)")
+    p.add_argument("--layout", default=env_default("LAYOUT", None), help="session layout TOML (default: bundled)")
+    p.add_argument("--listen", default=env_default("LISTEN", "tcp://*:5551"),
+                   help="where this site publishes (its clock on the next port); default tcp://*:5551")
+    p.add_argument("--peer", action="append", default=[x for x in [env_default("PEERS", None)] if x],
+                   help="SITE=tcp://HOST:PORT of another site to dial (repeatable; env GAZELINK_PEERS)")
+    p.add_argument("--hub", default=env_default("HUB", None),
+                   help=f"meet through a hub: tcp://HOST (its ports {HUB_XSUB}/{HUB_XPUB}/{HUB_CLOCK}) "
+                        f"or tcp://HOST:PORT (PORT, +10, +20)")
+    p.add_argument("--invite", action="append", default=[], metavar="INVITATION",
+                   help="trust the site (or hub) this invitation names and dial it (repeatable)")
+    add_source_options(p)
+    p.add_argument("--stereo", choices=MODES, default=env_default("STEREO", "mono"))
+    p.add_argument("--ipd", type=float, default=float(env_default("IPD", DEFAULT_IPD)),
+                   help="viewer's interpupillary distance in metres (stereo)")
+    p.add_argument("--avatar", default=env_default("AVATAR", None), help="a glTF 2.0 (.glb) avatar")
+    p.add_argument("--width", type=int, default=int(env_default("WIDTH", 640)))
+    p.add_argument("--height", type=int, default=int(env_default("HEIGHT", 360)))
+    p.add_argument("--fps", type=float, default=float(env_default("FPS", 30.0)))
+    p.add_argument("--samples", type=int, default=4, help="MSAA samples (0 = off)")
+    p.add_argument("--window", choices=("auto", "on", "off"), default=env_default("WINDOW", "auto"),
+                   help="a live window: auto = when a display and glfw are there and no file output is asked")
+    p.add_argument("--out-video", default=None, metavar="FILE.mp4",
+                   help="write the view as an MP4 (headless; --video is the source, as in `send`)")
+    p.add_argument("--frames", default=None, help="write every frame as PNG into this folder")
+    p.add_argument("--timeline", default=None, help="write per-frame avatar state (JSON lines) here")
+    p.add_argument("--stats", default=env_default("STATS", None),
+                   help="write the session's counters and latencies (JSON) here at exit")
+    p.add_argument("--duration", type=float, default=float(env_default("DURATION", 0.0)),
+                   help="seconds to run (0: until interrupted or the window closes)")
+    p.add_argument("--record-video", metavar="FILE.mkv", default=None,
+                   help="log the camera's frames (lossless FFV1) with their capture times")
+    p.add_argument("--force", action="store_true", help="overwrite existing output files")
+    add_security_options(p)
+    p.add_argument("-v", "--verbose", action="store_true")
+    return p
+
+
+def hub_endpoints(hub: str) -> tuple[str, str, str]:
+    """`tcp://HOST[:PORT]` -> the hub's xsub, xpub and clock endpoints."""
+    scheme, sep, rest = hub.partition("://")
+    if scheme != "tcp" or not sep or not rest:
+        raise Fatal(f"--hub: expected tcp://HOST or tcp://HOST:PORT, got {hub!r}")
+    host, colon, port = rest.rpartition(":")
+    if not colon or "]" in port:
+        host, base = rest, HUB_XSUB
+    elif port.isdigit():
+        base = int(port)
+    else:
+        raise Fatal(f"--hub: expected tcp://HOST or tcp://HOST:PORT, got {hub!r}")
+    return tuple(f"tcp://{host}:{base + d}" for d in (0, 10, 20))  # type: ignore[return-value]
+
+
+def take_invitations(lines: Sequence[str], config_dir: str | None, peers: dict[str, str]) -> str | None:
+    """Trust each invitation's site; a site's address is added to `peers`, a hub's returned."""
+    store = KeyStore(config_dir)
+    hub = None
+    for line in lines:
+        inv = Invitation.parse(line)
+        if inv.public == store.keys().public:
+            raise KeysError("that invitation is this site's own; paste it at the other site")
+        if store.trust(TrustedPeer(inv.site_id, inv.public, inv.address)):
+            log.info("now trusting site %s at %s", inv.site_id, inv.address)
+        if inv.site_id == HUB_SITE:
+            hub = inv.address
+        else:
+            peers.setdefault(inv.site_id, inv.address)
+    return hub
+
+
+def _check_new(path: str | None, force: bool) -> None:
+    if path and not force and Path(path).exists():
+        raise Fatal(f"{path} exists; pass --force to overwrite it")
+
+
+def _run(argv: Sequence[str] | None) -> int:
+    args = build_parser().parse_args(argv)
+    configure_logging(args.verbose)
+    layout = load_layout(args.layout)
+    local = layout.site(args.site)
+    peers = parse_site_map(args.peer, "--peer")
+    hub = take_invitations(args.invite, args.config_dir, peers) if args.invite else None
+    hub = args.hub or hub
+    for site in peers:
+        if site == local.id:
+            raise Fatal(f"--peer {site}=...: that is this site; name the other sites")
+        layout.site(site)  # an unknown site: one line naming the layout's sites
+    if hub is None and not peers:
+        raise Fatal("no one to meet: give --peer SITE=tcp://HOST:PORT, --hub tcp://HOST or --invite LINE")
+    if hub is not None and peers:
+        raise Fatal("--hub and --peer do not mix: meet directly or through the hub")
+
+    if hub is not None:
+        xsub, xpub, hub_clock = hub_endpoints(hub)
+        sender_config = SenderLoopConfig.for_site(layout, local.id, publish=xsub, connect=True,
+                                                  duration_s=max(args.duration, 0.0))
+        endpoints, direct, clocks = (xpub,), (), ((HUB_SITE, hub_clock),)
+    else:
+        sender_config = SenderLoopConfig.for_site(layout, local.id, publish=args.listen,
+                                                  clock_bind=clock_endpoint_for(args.listen),
+                                                  duration_s=max(args.duration, 0.0))
+        endpoints, direct = (), tuple(peers.items())
+        clocks = tuple((site, clock_endpoint_for(ep)) for site, ep in peers.items())
+
+    files_asked = args.out_video is not None or args.frames is not None
+    if args.window == "on" and not glfw_installed():
+        raise Fatal("--window on: glfw is not installed (pip install 'gazelink[window]'); "
+                    "or write the view with --out-video FILE.mp4")
+    if args.window == "on" and not display_present():
+        raise Fatal("--window on: no display (DISPLAY/WAYLAND_DISPLAY unset); or write the view with --out-video FILE.mp4")
+    use_window = args.window == "on" or (args.window == "auto" and not files_asked
+                                          and display_present() and glfw_installed())
+    if not use_window and not files_asked:
+        args.out_video = f"gazelink-out/join-{local.id}.mp4"
+        why = ("window off" if args.window == "off" else
+               "glfw is not installed (pip install 'gazelink[window]')" if not glfw_installed() else "no display")
+        log.warning("no window (%s): writing the view to %s instead", why, args.out_video)
+    for path in (args.out_video, args.stats, args.timeline):
+        _check_new(path, args.force)
+    try:
+        receiver_config = ReceiverLoopConfig(
+            local.id, endpoints, clocks, direct, width=args.width, height=args.height, fps=args.fps,
+            samples=args.samples, stereo=args.stereo, ipd=args.ipd, mode=RenderMode.TICK,
+            duration_s=max(args.duration, 0.0))
+    except ValueError as exc:
+        raise Fatal(str(exc)) from None
+
+    sockets = [sender_config.publish, sender_config.clock_bind or "", *endpoints, *(ep for _, ep in direct),
+               *(ep for _, ep in clocks)]
+    # before the source: a refused start (no trusted peers) opens no camera
+    sec = site_security(args.config_dir, local.id, sockets, insecure=args.insecure)
+    log_effective("join", {"site": local.id, "layout": layout.source, "source": source_name(args),
+                           "publish": sender_config.publish, "clock": sender_config.clock_bind or "(the hub's)",
+                           "peers": dict(direct) or f"hub {hub}", "curve": sec.curve, "window": use_window,
+                           "video": args.out_video, "duration": args.duration or "until stopped"})
+
+    clock = time.monotonic_ns
+    model = load_avatar(args.avatar) if args.avatar else load_default_avatar()
+    source, live, replay = open_source(args, layout, local.id, clock)
+    heads = RemoteHeads(snap_targets_of(source))
+    site = Site(heads)
+    sinks: list[FrameSink] = []
+    timeline: TextIO | None = None
+    window = None
+    sender: SenderLoop | None = None
+    try:
+        sender = SenderLoop.open(sender_config, HeadsBeforeFrames(source, heads), clock=clock,  # type: ignore[arg-type]
+                                 on_sent=site.viewer_feed.offer, sockets=sec)
+        if use_window:
+            window = Window(args.width, args.height, f"gazelink — {local.display_name}")
+        if args.out_video:
+            sinks.append(VideoSink(args.out_video, args.width, args.height, args.fps))
+        if args.frames:
+            sinks.append(PngSink(args.frames))
+        if args.timeline:
+            os.makedirs(Path(args.timeline).parent or ".", exist_ok=True)
+            timeline = open(args.timeline, "w", encoding="utf-8")  # noqa: SIM115
+        receiver = ReceiverLoop.open(receiver_config, layout, model, sinks=sinks, window=window, timeline=timeline,
+                                     clock=clock, viewer_head=site.viewer_head, sockets=sec)
+    except BaseException:
+        for sink in sinks:
+            sink.close()
+        if timeline is not None:
+            timeline.close()
+        if window is not None:
+            window.close()
+        if sender is not None:
+            sender.close()
+        elif live is not None:
+            live.close()
+        raise
+    stop = StopFlag().install()
+    with sender, receiver:
+        outcome = site.run(sender, receiver, lambda: stop.stopped)
+    stats: dict[str, object] = {"site": local.id, "sender": outcome.sender,
+                                "receiver": outcome.receiver | {"video": args.out_video},
+                                "remote_heads_applied": heads.applied, "curve": sec.curve}
+    if live is not None:
+        stats["sender"] = outcome.sender | {"frames": live.frames, "lost_frames": live.lost}
+    received = outcome.receiver.get("received")
+    log.info("sent %s; received %s, dropped %s", outcome.sender.get("sent"), received,
+             outcome.receiver.get("dropped"))
+    if args.stats:
+        Path(args.stats).write_text(json.dumps(stats, indent=2))
+    if outcome.sender_error is not None:
+        raise outcome.sender_error
+    if replay is not None and replay.stopped_early and not stop.stopped:
+        raise Fatal(f"replayed up to the last good record, then stopped: {replay.stopped_early}")
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    from gazelink.receiver.render import RenderUnavailable
+
+    return run_command(_run, argv, (LayoutError, RenderUnavailable, WindowUnavailable, AvatarError))

@@ -1,0 +1,144 @@
+"""One site of a meeting in one process: the send loop and the receive loop side by side.
+
+The send loop (source → estimator → publisher, on a thread of its own) and the receive loop
+(subscriptions → avatars → renderer → window or files, on the thread that owns the GL context)
+meet in-process in two places, never over a socket:
+
+- the viewer's head pose: each HeadPose the local estimator sends is what the receive loop
+  draws the view from (`ViewerHeadFeed`);
+- the remote participants' heads: once a frame, the receive loop's avatars (their live HeadPose,
+  else their seats) are handed to the sender's snapping (`GazeEstimator.set_remote_heads`), so
+  "looking at b" means at b's head where it is now (`RemoteHeads`).
+
+Sender and receiver never import each other; this module, above both, composes them.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+
+import numpy as np
+
+from gazelink.protocol.messages import HeadPose
+from gazelink.receiver.loop import ReceiverLoop, ViewerHeadFeed
+from gazelink.receiver.session import Session
+from gazelink.sender.loop import SenderLoop
+
+log = logging.getLogger("gazelink.join")
+
+#: site -> (eye midpoint, head rotation), room frame: what snapping aims at.
+Heads = dict[str, tuple[np.ndarray, np.ndarray]]
+SnapTargets = Callable[[Mapping[str, tuple[np.ndarray, np.ndarray]]], None]
+
+
+def snap_targets_of(source: object) -> SnapTargets | None:
+    """The source's estimator's `set_remote_heads`, where it snaps to faces (camera, video,
+    HID); None for a synthetic or replayed source, which has no estimator."""
+    estimator = getattr(source, "estimator", None)
+    return getattr(estimator, "set_remote_heads", None)
+
+
+class RemoteHeads:
+    """The remote avatars' heads, handed from the receive thread to the send thread: `offer`
+    copies them out of the session (receive thread), `apply` gives the newest to the snapping
+    (send thread, before the source's next frame), each offer once."""
+
+    def __init__(self, snap: SnapTargets | None) -> None:
+        self._snap = snap
+        self._lock = threading.Lock()
+        self._pending: Heads | None = None
+        self.applied = 0
+
+    def offer(self, session: Session) -> None:
+        if self._snap is None:
+            return
+        heads = {site: (st.head_position.copy(), st.head_rotation.copy()) for site, st in session.avatars.items()}
+        with self._lock:
+            self._pending = heads
+
+    def apply(self) -> None:
+        with self._lock:
+            heads, self._pending = self._pending, None
+        if heads and self._snap is not None:
+            self._snap(heads)
+            self.applied += 1
+
+
+class HeadsBeforeFrames:
+    """A send loop's source with the remote heads applied before each take (the send thread):
+    the snapping sees the heads as they were at the last drawn frame."""
+
+    def __init__(self, source: object, heads: RemoteHeads) -> None:
+        self._source = source
+        self._heads = heads
+
+    def next_time(self) -> int | None:
+        return self._source.next_time()  # type: ignore[attr-defined,no-any-return]
+
+    def take(self, now_ns: int) -> list:  # type: ignore[type-arg]
+        self._heads.apply()
+        return self._source.take(now_ns)  # type: ignore[attr-defined,no-any-return]
+
+    def idle(self) -> None:
+        self._source.idle()  # type: ignore[attr-defined]
+
+    def close(self) -> None:
+        close = getattr(self._source, "close", None)
+        if close is not None:
+            close()
+
+    def __getattr__(self, name: str) -> object:  # counters of the wrapped source (frames, lost, ...)
+        return getattr(self._source, name)
+
+
+@dataclass
+class SiteOutcome:
+    sender: dict[str, object]
+    receiver: dict[str, object]
+    sender_error: BaseException | None
+
+
+class Site:
+    """Runs one site: the send loop on a thread, the receive loop on this one (GL stays on
+    the thread that made its context). Build the loops with `viewer_feed.offer` as the send
+    loop's `on_sent` and `self.viewer_head` as the receive loop's `viewer_head`."""
+
+    def __init__(self, heads: RemoteHeads) -> None:
+        self.viewer_feed = ViewerHeadFeed()
+        self.heads = heads
+        self.receiver: ReceiverLoop | None = None
+
+    def viewer_head(self) -> HeadPose | None:
+        """Asked by the receive loop once a frame: the viewer's newest head pose; meanwhile the
+        remote heads are offered to the sender's snapping."""
+        if self.receiver is not None:
+            self.heads.offer(self.receiver.session)
+        return self.viewer_feed.latest()
+
+    def run(self, sender: SenderLoop, receiver: ReceiverLoop, stop: Callable[[], bool]) -> SiteOutcome:
+        """Both loops until `stop()`, the duration or the window says so; a send loop that fails
+        ends the receive loop too (and its error is handed back)."""
+        self.receiver = receiver
+        ended = threading.Event()
+        error: list[BaseException] = []
+
+        def send() -> None:
+            try:
+                sender.run(lambda: stop() or ended.is_set())
+            except BaseException as exc:  # handed to the main thread, which reports it
+                error.append(exc)
+            else:
+                if sender.stats.finished:
+                    log.info("the source ended; the view stays until the duration or a stop")
+
+        thread = threading.Thread(target=send, name="gazelink-send", daemon=True)
+        thread.start()
+        try:
+            summary = receiver.run(lambda: stop() or bool(error))
+        finally:
+            ended.set()
+            thread.join()
+        return SiteOutcome(sender.stats.as_dict(), summary, error[0] if error else None)
