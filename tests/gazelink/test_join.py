@@ -1,0 +1,207 @@
+"""`gazelink join`: one process per site. On loopback (no root needed), and between "machines"
+(network namespaces on a private Ethernet, CURVE on, keys exchanged by invitation): each site
+renders the others looking at its viewer and away and blinking, every blink counted; a site
+killed and restarted comes back with its blinks counted; three sites through a hub.
+
+Every wait is on an event: a process's end, or a line it logs (a site joined, went quiet, is
+back); never on a wall-clock limit."""
+
+import json
+import signal
+import socket
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from gazelink.keys import KeyStore
+from tests.gazelink.test_meeting import introduce, looks, stop
+from tests.support.netns import Lan
+
+ROOT = Path(__file__).resolve().parents[2]
+THREE_SITES = str(ROOT / "protocol" / "three_sites.toml")
+RENDER = ["--width", "160", "--height", "90", "--fps", "20", "--samples", "0", "--synthetic"]
+
+
+def free_port() -> int:
+    """An even free port whose successor (the clock) is free too, on loopback."""
+    while True:
+        with socket.socket() as s:
+            s.bind(("127.0.0.1", 0))
+            port = s.getsockname()[1]
+        with socket.socket() as s:
+            try:
+                s.bind(("127.0.0.1", port + 1))
+            except OSError:
+                continue
+        return port
+
+
+def outputs(tmp_path: Path, site: str) -> list[str]:
+    return ["--out-video", str(tmp_path / f"{site}.mp4"), "--timeline", str(tmp_path / f"timeline-{site}.jsonl"),
+            "--stats", str(tmp_path / f"join-{site}.json")]
+
+
+def check_saw(tmp_path: Path, site: str, others: set[str], *, looks_at_you: bool = True) -> dict:
+    """`site` rendered each of `others` (looking at its viewer and away), every blink counted."""
+    stats = json.loads((tmp_path / f"join-{site}.json").read_text())
+    got = stats["receiver"]
+    assert got["received"]["gaze"] > 60 and got["dropped_total"] == 0, got
+    assert got["blink_events"] >= len(others) and got["missed_blinks"] == 0, got
+    for other in others if looks_at_you else ():
+        assert {"you", ""} <= looks(tmp_path / f"timeline-{site}.jsonl", other), other
+    seen = {s for line in (tmp_path / f"timeline-{site}.jsonl").read_text().splitlines()
+            for s in json.loads(line)["avatars"]}
+    assert seen == others
+    assert (tmp_path / f"{site}.mp4").stat().st_size > 5_000
+    assert stats["sender"]["sent"]["gaze"] > 60 and stats["sender"]["blink_events"] >= 1
+    return stats
+
+
+def join_cmd(*args: str) -> list[str]:
+    return [sys.executable, "-m", "gazelink", "join", *args]
+
+
+def test_two_sites_on_loopback_each_sees_the_other(tmp_path):
+    ports = {"a": free_port(), "b": free_port()}
+    procs = {}
+    for site, other in (("a", "b"), ("b", "a")):
+        procs[site] = subprocess.Popen(
+            join_cmd("--site", site, "--listen", f"tcp://127.0.0.1:{ports[site]}",
+                     "--peer", f"{other}=tcp://127.0.0.1:{ports[other]}", *RENDER, "--duration", "8",
+                     *outputs(tmp_path, site)),
+            cwd=tmp_path, text=True, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    for site, proc in procs.items():
+        text = proc.communicate()[0]
+        assert proc.returncode == 0, text
+        assert "Traceback" not in text
+    for site, other in (("a", "b"), ("b", "a")):
+        stats = check_saw(tmp_path, site, {other})
+        assert stats["curve"] is False  # loopback: plaintext, no one else can reach it
+        assert other in stats["receiver"]["clock_offset_ns"]  # the clock alongside the publisher
+        assert stats["receiver"]["quiet_warnings"] == 0
+
+
+@pytest.mark.parametrize(("argv", "says"), [
+    (["--site", "a"], "no one to meet"),
+    (["--site", "a", "--peer", "a=tcp://127.0.0.1:5999"], "that is this site"),
+    (["--site", "a", "--peer", "zz=tcp://127.0.0.1:5999"], "no site 'zz'"),
+    (["--site", "a", "--peer", "b=tcp://127.0.0.1:5999", "--hub", "tcp://127.0.0.1"], "do not mix"),
+    (["--site", "a", "--hub", "udp://x"], "--hub: expected tcp://HOST"),
+    (["--site", "a", "--invite", "gazelink1:a,b"], "invitation"),
+])
+def test_bad_arguments_say_one_line_and_exit_2(tmp_path, argv, says):
+    run = subprocess.run(join_cmd(*argv, "--config-dir", str(tmp_path / "cfg")), cwd=tmp_path,
+                         capture_output=True, text=True)
+    assert run.returncode == 2, run.stderr
+    assert says in run.stderr and "Traceback" not in run.stderr
+    assert len([line for line in run.stderr.splitlines() if "error" in line]) == 1
+
+
+def test_beyond_loopback_without_trusted_peers_refuses_and_makes_no_key(tmp_path):
+    cfg = tmp_path / "cfg"
+    run = subprocess.run(join_cmd("--site", "a", "--listen", "tcp://*:5999", "--peer", "b=tcp://10.231.9.9:5551",
+                                  "--config-dir", str(cfg), "--out-video", str(tmp_path / "a.mp4")),
+                         cwd=tmp_path, capture_output=True, text=True)
+    assert run.returncode == 2 and "trusts no one yet" in run.stderr and "--insecure" in run.stderr
+    assert not cfg.exists() and not (tmp_path / "a.mp4").exists()
+
+
+# --- between machines (network namespaces; root) --------------------------------------------
+
+
+@pytest.fixture
+def lan(request):
+    why = Lan.unavailable()
+    if why:
+        pytest.skip(why)
+    net = Lan(request.node.name[5:11])
+    yield net
+    net.close()
+
+
+def test_two_machines_join_encrypted_each_sees_the_other(lan, tmp_path):
+    a, b = lan.machine("a"), lan.machine("b")
+    machines = {"a": a, "b": b}
+    cfg = introduce(tmp_path, {"a": a.endpoint(5551), "b": b.endpoint(5551)}, {"a": ["b"], "b": ["a"]})
+    runs = {site: machines[site].gazelink("join", "--site", site, "--listen", machines[site].endpoint(5551),
+                                          "--peer", f"{other}={machines[other].endpoint(5551)}",
+                                          "--config-dir", cfg[site], *RENDER, "--duration", "9",
+                                          *outputs(tmp_path, site))
+            for site, other in (("a", "b"), ("b", "a"))}
+    for out in runs.values():
+        text = out.finish()
+        assert out.proc.wait() == 0, text
+        assert "refused" not in text and "did not prove" not in text
+    for site, other in (("a", "b"), ("b", "a")):
+        stats = check_saw(tmp_path, site, {other})
+        assert stats["curve"] is True
+        assert other in stats["receiver"]["clock_offset_ns"]  # the clock, encrypted too
+
+
+def test_an_invitation_is_all_a_site_pastes(lan, tmp_path):
+    """b trusts and dials a from a's invitation alone (`--invite`); a has b's."""
+    a, b = lan.machine("a"), lan.machine("b")
+    cfg = introduce(tmp_path, {"a": a.endpoint(5551), "b": b.endpoint(5551)}, {"a": ["b"], "b": []})
+    invitation = str(KeyStore(cfg["a"]).invitation("a", a.endpoint(5551)))
+    run_a = a.gazelink("join", "--site", "a", "--listen", a.endpoint(5551), "--peer", f"b={b.endpoint(5551)}",
+                       "--config-dir", cfg["a"], *RENDER, "--duration", "8", *outputs(tmp_path, "a"))
+    run_b = b.gazelink("join", "--site", "b", "--listen", b.endpoint(5551), "--invite", invitation,
+                       "--config-dir", cfg["b"], *RENDER, "--duration", "8", *outputs(tmp_path, "b"))
+    for out in (run_a, run_b):
+        text = out.finish()
+        assert out.proc.wait() == 0, text
+    assert "a" in KeyStore(cfg["b"]).peers()  # trusted from then on
+    check_saw(tmp_path, "a", {"b"})
+    check_saw(tmp_path, "b", {"a"})
+
+
+def test_a_site_killed_and_restarted_comes_back_with_its_blinks_counted(lan, tmp_path):
+    a, b = lan.machine("a"), lan.machine("b")
+    cfg = introduce(tmp_path, {"a": a.endpoint(5551), "b": b.endpoint(5551)}, {"a": ["b"], "b": ["a"]})
+    b_argv = ["join", "--site", "b", "--listen", b.endpoint(5551), "--peer", f"a={a.endpoint(5551)}",
+              "--config-dir", cfg["b"], *RENDER]
+    run_a = a.gazelink("join", "--site", "a", "--listen", a.endpoint(5551), "--peer", f"b={b.endpoint(5551)}",
+                       "--config-dir", cfg["a"], *RENDER, *outputs(tmp_path, "a"))
+    first = b.gazelink(*b_argv, "--out-video", str(tmp_path / "b1.mp4"))
+    run_a.wait_for("site b joined")
+    first.proc.send_signal(signal.SIGKILL)
+    first.finish()
+    run_a.wait_for(r"nothing from site b at tcp://\S+ for 3 s")  # a says so, naming b's address
+    second = b.gazelink(*b_argv, "--duration", "8", "--out-video", str(tmp_path / "b2.mp4"),
+                        "--stats", str(tmp_path / "join-b2.json"))
+    run_a.wait_for(r"site b at tcp://\S+ is back")
+    text = second.finish()
+    assert second.proc.wait() == 0, text
+    stop(run_a)
+    got = json.loads((tmp_path / "join-a.json").read_text())["receiver"]
+    sent_again = json.loads((tmp_path / "join-b2.json").read_text())["sender"]
+    assert sent_again["blink_events"] >= 2
+    # every blink of the restarted b arrived (and some of the first b's), none missed
+    assert got["blink_events"] >= sent_again["blink_events"] and got["missed_blinks"] == 0, got
+    assert got["quiet_warnings"] >= 1 and got["dropped_total"] == 0
+
+
+def test_three_sites_join_through_a_hub(lan, tmp_path):
+    hub = lan.machine("hub")
+    sites = {name: lan.machine(name) for name in ("a", "b", "c")}
+    addresses = {"hub": hub.endpoint(5550)} | {name: m.endpoint(5551) for name, m in sites.items()}
+    cfg = introduce(tmp_path, addresses, {"hub": ["a", "b", "c"]} | {name: ["hub"] for name in sites})
+    hub_out = hub.gazelink("hub", "--xsub", hub.endpoint(5550), "--xpub", hub.endpoint(5560),
+                           "--clock-bind", hub.endpoint(5570), "--config-dir", cfg["hub"])
+    hub_out.wait_for("CURVE on")
+    runs = {name: m.gazelink("join", "--site", name, "--layout", THREE_SITES, "--hub", f"tcp://{hub.address}",
+                             "--config-dir", cfg[name], *RENDER, "--duration", "9", *outputs(tmp_path, name))
+            for name, m in sites.items()}
+    for out in runs.values():
+        text = out.finish()
+        assert out.proc.wait() == 0, text
+    assert "refused" not in stop(hub_out)
+    for name in sites:
+        stats = check_saw(tmp_path, name, set(sites) - {name}, looks_at_you=False)
+        assert "hub" in stats["receiver"]["clock_offset_ns"]  # the hub's clock service, over CURVE
+
+
+if sys.platform != "linux":  # pragma: no cover
+    pytestmark = pytest.mark.skip("network namespaces are Linux's")
