@@ -224,7 +224,9 @@ def _run(argv: Sequence[str] | None) -> int:
         outcome = site.run(sender, receiver, lambda: stop.stopped)
     stats: dict[str, object] = {"site": local.id, "sender": outcome.sender,
                                 "receiver": outcome.receiver | {"video": args.out_video},
-                                "remote_heads_applied": heads.applied, "curve": sec.curve}
+                                "remote_heads_applied": heads.applied, "curve": sec.curve,
+                                # both loops' CPU, start-up included: what one site costs
+                                "cpu_s": round(sum(os.times()[:2]), 3)}
     if live is not None:
         stats["sender"] = outcome.sender | {"frames": live.frames, "lost_frames": live.lost}
     received = outcome.receiver.get("received")
