@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from gazelink.protocol.messages import HeadPose
+from gazelink.protocol.messages import Body, GazeState, HeadPose, TrackingState
 from gazelink.receiver.loop import ReceiverLoop, ViewerHeadFeed
 from gazelink.receiver.session import Session
 from gazelink.sender.loop import SenderLoop
@@ -94,6 +94,42 @@ class HeadsBeforeFrames:
         return getattr(self._source, name)
 
 
+#: How often the window's status line is rewritten.
+STATUS_PERIOD_NS = 1_000_000_000
+
+
+def peer_states(receiver: ReceiverLoop) -> dict[str, str]:
+    """Each remote site: "waiting" (nothing yet), "connected", "quiet" (3 s of silence) or
+    "untrusted" (its end refused this site's key), with its tracking state when connected."""
+    session, sub = receiver.session, receiver.subscriber
+    refused = {endpoint for (endpoint, why) in sub.handshakes.log.counts if why == "auth"}
+    out = {}
+    for site in session.remote_sites():
+        endpoint = dict(receiver.config.peers).get(site)
+        if site in receiver.watch.quiet:
+            state = "quiet"
+        elif site in session.last_heard:
+            avatar = session.avatars.get(site)
+            gaze = avatar.gaze if avatar is not None else None
+            state = "connected" + (f", {TrackingState(gaze.tracking).name.lower()}" if gaze is not None else "")
+        elif endpoint in refused or (endpoint is None and refused):
+            state = "untrusted"
+        else:
+            state = "waiting"
+        out[site] = state
+    return out
+
+
+def status_line(receiver: ReceiverLoop, own_tracking: TrackingState | None) -> str:
+    """The window's title while a site runs: each peer's state, the latest one-way latency and
+    our own tracking."""
+    peers = "; ".join(f"{site}: {state}" for site, state in peer_states(receiver).items())
+    lat = receiver.session.latency_ms
+    latency = f" | latency {lat[-1]:.1f} ms" if lat else ""
+    own = "no estimate yet" if own_tracking is None else own_tracking.name.lower()
+    return f"gazelink {receiver.config.site_id} | {peers}{latency} | you: {own}"
+
+
 @dataclass
 class SiteOutcome:
     sender: dict[str, object]
@@ -106,17 +142,37 @@ class Site:
     the thread that made its context). Build the loops with `viewer_feed.offer` as the send
     loop's `on_sent` and `self.viewer_head` as the receive loop's `viewer_head`."""
 
-    def __init__(self, heads: RemoteHeads) -> None:
+    def __init__(self, heads: RemoteHeads, *, clock: Callable[[], int] | None = None,
+                 set_title: Callable[[str], None] | None = None) -> None:
         self.viewer_feed = ViewerHeadFeed()
         self.heads = heads
         self.receiver: ReceiverLoop | None = None
+        self.own_tracking: TrackingState | None = None
+        self._clock = clock
+        #: where the status line goes (a live window's title), if anywhere
+        self.set_title = set_title
+        self._next_status = 0
+
+    def on_sent(self, body: Body, capture_ns: int) -> None:
+        """The send loop's hook (send thread): the viewer's head pose, our own tracking state."""
+        self.viewer_feed.offer(body, capture_ns)
+        if isinstance(body, GazeState):
+            self.own_tracking = TrackingState(body.tracking)
 
     def viewer_head(self) -> HeadPose | None:
         """Asked by the receive loop once a frame: the viewer's newest head pose; meanwhile the
-        remote heads are offered to the sender's snapping."""
+        remote heads are offered to the sender's snapping, and the status line is kept."""
         if self.receiver is not None:
             self.heads.offer(self.receiver.session)
+            if self.set_title is not None and self._clock is not None and (now := self._clock()) >= self._next_status:
+                self.set_title(status_line(self.receiver, self.own_tracking))
+                self._next_status = now + STATUS_PERIOD_NS
         return self.viewer_feed.latest()
+
+    def on_key(self, key: str) -> None:
+        """A live window's keys beyond quit (Esc, q) and full screen (f): s cycles stereo."""
+        if key == "s" and self.receiver is not None:
+            self.receiver.cycle_stereo()
 
     def run(self, sender: SenderLoop, receiver: ReceiverLoop, stop: Callable[[], bool]) -> SiteOutcome:
         """Both loops until `stop()`, the duration or the window says so; a send loop that fails

@@ -220,6 +220,8 @@ class ReceiverLoop:
         self._clock = clock
         self._viewer_head = viewer_head
         self._on_frame = on_frame
+        #: the stereo mode drawn now: the config's, until `cycle_stereo` (a key in a live window)
+        self.stereo = config.stereo
         self.frames = 0
         self.late_frames = 0
         self.rendered = 0
@@ -350,7 +352,7 @@ class ReceiverLoop:
             self.session.viewer_eyes = np.asarray(pose.position, np.float64)
         t0 = clock()
         viewer_display = viewer_eye_display(self.screen, self.session.viewer_eyes, self.seated_eye)
-        views = views_for(cfg.stereo, self.screen, viewer_display, cfg.width, cfg.height, tick, cfg.ipd)
+        views = views_for(self.stereo, self.screen, viewer_display, cfg.width, cfg.height, tick, cfg.ipd)
         viewer_room = eye_to_room(self.screen, viewer_display)
         items = self.session.step(now, viewer_room)
         animated = clock()
@@ -386,6 +388,13 @@ class ReceiverLoop:
         if ticks and (tick + frames_due) % max(1, int(cfg.fps * 2)) == 0:
             log.debug("t=%.1fs received=%s", (now - start) / 1e9, dict(self.session.received))
         return frames_due
+
+    def cycle_stereo(self) -> str:
+        """The next stereo mode (frame-sequential only where frames follow the tick)."""
+        modes = [m for m in MODES if m != "frame-sequential" or self.config.mode is RenderMode.TICK]
+        self.stereo = modes[(modes.index(self.stereo) + 1) % len(modes)] if self.stereo in modes else modes[0]
+        log.info("stereo: %s", self.stereo)
+        return self.stereo
 
     def summary(self) -> dict[str, object]:
         rms = Percentiles.of(self.render_ms)

@@ -27,7 +27,8 @@ def glfw_installed() -> bool:
 class Window:
     """A fixed-size window whose GL context is current after construction. Esc or q closes it.
 
-    `on_key` receives the other key presses as text: "0"–"9" (top row and keypad) and " " (space).
+    `on_key` receives the other key presses as text: "0"–"9" (top row and keypad), " " (space)
+    and "s" (a live session cycles the stereo modes with it); f toggles full screen.
     `fullscreen` puts it on the primary monitor at that monitor's mode (for life-size sessions,
     give width/height equal to the monitor's resolution)."""
 
@@ -57,6 +58,8 @@ class Window:
         self._keys = {getattr(glfw, f"KEY_{d}"): str(d) for d in range(10)}
         self._keys |= {getattr(glfw, f"KEY_KP_{d}"): str(d) for d in range(10)}
         self._keys[glfw.KEY_SPACE] = " "
+        self._keys[glfw.KEY_S] = "s"
+        self._windowed = (width, height)
         self._user_key = on_key
         glfw.set_key_callback(self._win, self._on_key)
 
@@ -66,8 +69,26 @@ class Window:
             return
         if key in (g.KEY_ESCAPE, g.KEY_Q):
             g.set_window_should_close(self._win, True)
+        elif key == g.KEY_F:
+            self.toggle_fullscreen()
         elif self._user_key is not None and key in self._keys:
             self._user_key(self._keys[key])
+
+    def toggle_fullscreen(self) -> None:
+        """Onto the primary monitor at its mode, or back into a window of the first size (the
+        rendered frame keeps its size: give the monitor's as --width/--height for life size)."""
+        g = self._glfw
+        if g.get_window_monitor(self._win):
+            w, h = self._windowed
+            g.set_window_monitor(self._win, None, 100, 100, w, h, 0)
+            return
+        monitor = g.get_primary_monitor()
+        if monitor:
+            mode = g.get_video_mode(monitor)
+            g.set_window_monitor(self._win, monitor, 0, 0, mode.size.width, mode.size.height, mode.refresh_rate)
+
+    def set_title(self, title: str) -> None:
+        self._glfw.set_window_title(self._win, title)
 
     @property
     def closed(self) -> bool:

@@ -188,16 +188,17 @@ def _run(argv: Sequence[str] | None) -> int:
     model = load_avatar(args.avatar) if args.avatar else load_default_avatar()
     source, live, replay = open_source(args, layout, local.id, clock)
     heads = RemoteHeads(snap_targets_of(source))
-    site = Site(heads)
+    site = Site(heads, clock=clock)
     sinks: list[FrameSink] = []
     timeline: TextIO | None = None
     window = None
     sender: SenderLoop | None = None
     try:
         sender = SenderLoop.open(sender_config, HeadsBeforeFrames(source, heads), clock=clock,  # type: ignore[arg-type]
-                                 on_sent=site.viewer_feed.offer, sockets=sec)
+                                 on_sent=site.on_sent, sockets=sec)
         if use_window:
-            window = Window(args.width, args.height, f"gazelink — {local.display_name}")
+            window = Window(args.width, args.height, f"gazelink — {local.display_name}", on_key=site.on_key)
+            site.set_title = window.set_title
         if args.out_video:
             sinks.append(VideoSink(args.out_video, args.width, args.height, args.fps))
         if args.frames:

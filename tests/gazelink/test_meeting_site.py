@@ -47,3 +47,46 @@ def test_sources_without_an_estimator_have_no_snapping():
     heads.offer(Session(layout, "a", load_default_avatar()))
     heads.apply()
     assert heads.applied == 0
+
+
+def test_the_status_line_says_waiting_then_connected_with_the_peer_s_tracking():
+    """A real receive loop (headless GL) dialling site b: before b runs, "waiting"; once b's send
+    loop publishes, "connected" with b's tracking state; our own tracking from our sent samples."""
+    from gazelink.protocol.messages import TrackingState
+    from gazelink.meeting import Site, status_line
+    from gazelink.receiver.loop import ReceiverLoop, ReceiverLoopConfig
+    from tests.receiver.test_loop import sending
+
+    layout = load_layout(None)
+    titles: list[str] = []
+    site = Site(RemoteHeads(None), clock=lambda: len(titles) * S, set_title=titles.append)
+    with sending(layout, "b") as sender:
+        config = ReceiverLoopConfig("a", clocks=(("b", sender.server.endpoint),),
+                                    peers=(("b", sender.publisher.endpoint),), width=160, height=90, samples=0)
+        loop = ReceiverLoop.open(config, layout, load_default_avatar(), viewer_head=site.viewer_head)
+        assert status_line(loop, None) == "gazelink a | b: waiting | you: no estimate yet"
+        with loop:
+            site.receiver = loop
+            loop.run(stop=lambda: loop.session.received["gaze"] >= 5 and len(titles) >= 3)
+    assert titles[0].startswith("gazelink a | b: ")
+    assert any("b: connected, " in t and "latency" in t for t in titles), titles
+    site.own_tracking = TrackingState.FIXATION
+    assert status_line(loop, site.own_tracking).endswith("| you: fixation")
+
+
+def test_the_s_key_cycles_the_stereo_modes():
+    from gazelink.meeting import Site
+    from gazelink.receiver.loop import ReceiverLoop, ReceiverLoopConfig
+    from gazelink.receiver.stereo import MODES
+
+    layout = load_layout(None)
+    site = Site(RemoteHeads(None))
+    config = ReceiverLoopConfig("a", peers=(("b", "tcp://127.0.0.1:9"),), width=160, height=90, samples=0)
+    with ReceiverLoop.open(config, layout, load_default_avatar()) as loop:
+        site.receiver = loop
+        seen = []
+        for _ in MODES:
+            site.on_key("s")
+            seen.append(loop.stereo)
+            loop.run(stop=lambda: loop.rendered >= len(seen))  # each mode draws
+    assert sorted(seen) == sorted(MODES) and seen[-1] == "mono"
