@@ -24,8 +24,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from gazelink.keys import KeyStore, TrustedPeer  # noqa: E402
-from tests.support.netns import Lan  # noqa: E402
+from gazelink.keys import KeyStore, TrustedPeer
+from tests.support.netns import Lan
 
 
 def introduce(tmp: Path, sites: dict[str, str]) -> dict[str, str]:

@@ -184,7 +184,7 @@ class Site:
         def send() -> None:
             try:
                 sender.run(lambda: stop() or ended.is_set())
-            except BaseException as exc:  # handed to the main thread, which reports it
+            except BaseException as exc:  # noqa: BLE001  (handed to the main thread, which raises it)
                 error.append(exc)
             else:
                 if sender.stats.finished:

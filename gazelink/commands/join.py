@@ -23,11 +23,18 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import TextIO
 
-from gazelink.commands.common import Fatal, StopFlag, configure_logging, env_default, log_effective, run_command
+from gazelink.commands.common import (
+    Fatal,
+    StopFlag,
+    configure_logging,
+    env_default,
+    log_effective,
+    run_command,
+)
 from gazelink.commands.keys import add_security_options
 from gazelink.commands.receive import parse_site_map
 from gazelink.commands.send import add_source_options, open_source, source_name
-from gazelink.keys import Invitation, KeyStore, KeysError, TrustedPeer
+from gazelink.keys import Invitation, KeysError, KeyStore, TrustedPeer
 from gazelink.meeting import HeadsBeforeFrames, RemoteHeads, Site, snap_targets_of
 from gazelink.models.gltf import AvatarError, load_avatar, load_default_avatar
 from gazelink.protocol.layout import LayoutError, load_layout
@@ -35,7 +42,12 @@ from gazelink.protocol.transport import clock_endpoint_for
 from gazelink.receiver.loop import ReceiverLoop, ReceiverLoopConfig, RenderMode
 from gazelink.receiver.outputs import FrameSink, PngSink, VideoSink
 from gazelink.receiver.stereo import DEFAULT_IPD, MODES
-from gazelink.receiver.window import Window, WindowUnavailable, display_present, glfw_installed
+from gazelink.receiver.window import (
+    Window,
+    WindowUnavailable,
+    display_present,
+    glfw_installed,
+)
 from gazelink.security import HUB_SITE, site_security
 from gazelink.sender.loop import SenderLoop, SenderLoopConfig
 

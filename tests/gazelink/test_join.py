@@ -17,6 +17,7 @@ import pytest
 
 from gazelink.keys import KeyStore
 from tests.gazelink.test_meeting import introduce, looks, stop
+from tests.sender.closed_loop import layout, layout_file, sim  # noqa: F401  (fixtures)
 from tests.support.netns import Lan
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -83,6 +84,38 @@ def test_two_sites_on_loopback_each_sees_the_other(tmp_path):
         assert stats["receiver"]["quiet_warnings"] == 0
 
 
+def test_a_camera_site_estimates_snaps_to_the_live_remote_head_and_is_seen_blinking(tmp_path, sim, layout_file):
+    """Site a's source is a rendered webcam clip (our avatar blinking, as a's camera sees it):
+    the real estimator runs inside join, its HeadPose draws a's view, b's live head reaches its
+    snapping, and b sees a's blinks."""
+    import numpy as np
+
+    from tests.sender.closed_loop import REST
+    from tests.support import clips
+
+    shots, blinks = clips.blink_clip(sim.layout.site("a"), REST, 150, 30.0, np.random.default_rng(4),
+                                     interval_s=(0.8, 1.2))
+    clip = clips.write_clip(tmp_path / "camera.mkv", sim, shots, 30.0)
+    ports = {"a": free_port(), "b": free_port()}
+    source = {"a": ["--video", str(clip)], "b": ["--synthetic"]}
+    procs = {site: subprocess.Popen(
+        join_cmd("--site", site, "--layout", str(layout_file), "--listen", f"tcp://127.0.0.1:{ports[site]}",
+                 "--peer", f"{other}=tcp://127.0.0.1:{ports[other]}", *RENDER[:-1], *source[site], "--duration", "9",
+                 *outputs(tmp_path, site)),
+        cwd=tmp_path, text=True, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+        for site, other in (("a", "b"), ("b", "a"))}
+    for proc in procs.values():
+        text = proc.communicate()[0]
+        assert proc.returncode == 0 and "Traceback" not in text, text
+    a = json.loads((tmp_path / "join-a.json").read_text())
+    b = json.loads((tmp_path / "join-b.json").read_text())
+    assert a["sender"]["frames"] == 150 and a["sender"]["sent"]["head"] > 60  # every frame estimated
+    assert a["remote_heads_applied"] > 10  # b's live head, handed to a's snapping, frame after frame
+    assert len(blinks) >= 2 and a["sender"]["blink_events"] >= 2
+    assert b["receiver"]["blink_events"] >= a["sender"]["blink_events"] - 1  # a's blinks reach b
+    assert b["receiver"]["received"]["gaze"] > 60
+
+
 @pytest.mark.parametrize(("argv", "says"), [
     (["--site", "a"], "no one to meet"),
     (["--site", "a", "--peer", "a=tcp://127.0.0.1:5999"], "that is this site"),
@@ -93,7 +126,7 @@ def test_two_sites_on_loopback_each_sees_the_other(tmp_path):
 ])
 def test_bad_arguments_say_one_line_and_exit_2(tmp_path, argv, says):
     run = subprocess.run(join_cmd(*argv, "--config-dir", str(tmp_path / "cfg")), cwd=tmp_path,
-                         capture_output=True, text=True)
+                         capture_output=True, text=True, check=False)
     assert run.returncode == 2, run.stderr
     assert says in run.stderr and "Traceback" not in run.stderr
     assert len([line for line in run.stderr.splitlines() if "error" in line]) == 1
@@ -103,7 +136,7 @@ def test_beyond_loopback_without_trusted_peers_refuses_and_makes_no_key(tmp_path
     cfg = tmp_path / "cfg"
     run = subprocess.run(join_cmd("--site", "a", "--listen", "tcp://*:5999", "--peer", "b=tcp://10.231.9.9:5551",
                                   "--config-dir", str(cfg), "--out-video", str(tmp_path / "a.mp4")),
-                         cwd=tmp_path, capture_output=True, text=True)
+                         cwd=tmp_path, capture_output=True, text=True, check=False)
     assert run.returncode == 2 and "trusts no one yet" in run.stderr and "--insecure" in run.stderr
     assert not cfg.exists() and not (tmp_path / "a.mp4").exists()
 

@@ -4,8 +4,6 @@ Real parts: a receiver Session fed encoded HeadPose frames, the sender's RoomRes
 GazeEstimator.set_remote_heads sets), a synthetic source behind HeadsBeforeFrames."""
 
 import numpy as np
-
-from gazelink.meeting import HeadsBeforeFrames, RemoteHeads, snap_targets_of
 from gazelink.models.gltf import load_default_avatar
 from gazelink.protocol.layout import load_layout
 from gazelink.protocol.messages import HeadPose
@@ -14,6 +12,8 @@ from gazelink.sender.encoder import Encoder
 from gazelink.sender.gaze_tail import RoomResolver
 from gazelink.sender.sources import SyntheticSource
 from gazelink.sender.synthetic import ScriptedParticipant
+
+from gazelink.meeting import HeadsBeforeFrames, RemoteHeads, snap_targets_of
 
 S = 1_000_000_000
 
@@ -53,8 +53,9 @@ def test_the_status_line_says_waiting_then_connected_with_the_peer_s_tracking():
     """A real receive loop (headless GL) dialling site b: before b runs, "waiting"; once b's send
     loop publishes, "connected" with b's tracking state; our own tracking from our sent samples."""
     from gazelink.protocol.messages import TrackingState
-    from gazelink.meeting import Site, status_line
     from gazelink.receiver.loop import ReceiverLoop, ReceiverLoopConfig
+
+    from gazelink.meeting import Site, status_line
     from tests.receiver.test_loop import sending
 
     layout = load_layout(None)
@@ -75,9 +76,10 @@ def test_the_status_line_says_waiting_then_connected_with_the_peer_s_tracking():
 
 
 def test_the_s_key_cycles_the_stereo_modes():
-    from gazelink.meeting import Site
     from gazelink.receiver.loop import ReceiverLoop, ReceiverLoopConfig
     from gazelink.receiver.stereo import MODES
+
+    from gazelink.meeting import Site
 
     layout = load_layout(None)
     site = Site(RemoteHeads(None))
