@@ -191,6 +191,11 @@ def _run(argv: Sequence[str] | None) -> int:
                *(ep for _, ep in clocks)]
     # before the source: a refused start (no trusted peers) opens no camera
     sec = site_security(args.config_dir, local.id, sockets, insecure=args.insecure)
+    # an untrusted peer or hub: one line now, before any file or camera is opened (as the sockets will ask)
+    for site_id, endpoint in (*direct, *clocks):
+        sec.peer(endpoint, site_id)
+    for endpoint in (*endpoints, *([sender_config.publish] if hub else [])):
+        sec.peer(endpoint)
     log_effective("join", {"site": local.id, "layout": layout.source, "source": source_name(args),
                            "publish": sender_config.publish, "clock": sender_config.clock_bind or "(the hub's)",
                            "peers": dict(direct) or f"hub {hub}", "curve": sec.curve, "window": use_window,

@@ -141,6 +141,16 @@ def test_beyond_loopback_without_trusted_peers_refuses_and_makes_no_key(tmp_path
     assert not cfg.exists() and not (tmp_path / "a.mp4").exists()
 
 
+def test_an_untrusted_peer_is_named_before_anything_is_written(tmp_path):
+    """a trusts c only, and is asked to dial b: one line naming b, no view file made."""
+    cfg = introduce(tmp_path, {"a": "tcp://10.231.9.1:5551", "c": "tcp://10.231.9.3:5551"}, {"a": ["c"]})
+    run = subprocess.run(join_cmd("--site", "a", "--listen", "tcp://*:5999", "--peer", "b=tcp://10.231.9.2:5551",
+                                  "--config-dir", cfg["a"], "--out-video", str(tmp_path / "a.mp4")),
+                         cwd=tmp_path, capture_output=True, text=True, check=False)
+    assert run.returncode == 2 and "site 'b' at tcp://10.231.9.2:5551 is not trusted" in run.stderr, run.stderr
+    assert not (tmp_path / "a.mp4").exists()
+
+
 # --- between machines (network namespaces; root) --------------------------------------------
 
 
