@@ -12,6 +12,7 @@ from gazelink import __version__
 USAGE = """usage: gazelink COMMAND [options]
 
 commands:
+  join      run this site of a meeting: its camera out, the others in a window (one process)
   demo      a two-site session on loopback; writes videos, a summary and a report page (index.html)
   send      publish a participant's gaze and blinks, estimated from a webcam, a video file or an HID
             eye tracker, or scripted, or replayed from a recording
@@ -21,7 +22,9 @@ commands:
   export    write a recording's gaze, blink and head samples to a CSV file
   import    turn such a CSV file (e.g. from another eye tracker) into a recording
   calibrate fit a per-user gaze correction (targets in a window, or a recorded video)
-  proxy     where N sites meet (ZeroMQ XSUB/XPUB forwarding)
+  hub       where N sites meet: forwards only trusted sites, each under its own id; clock service
+  proxy     the former name of hub
+  keys      this site's key, invitations and trusted peers (like SSH's)
   bridge    re-emit a site's gaze as LSL, Pupil Network API, VMC or VRChat OSC
   bench     benchmarks: `gazelink bench latency` (per-stage latency across processes)
   study     the paper's eye-contact experiment: people in a window, or the model observer
@@ -33,6 +36,7 @@ gazelink COMMAND --help tells more; gazelink --version prints the version."""
 #: command -> the module whose main(argv) runs it; imported lazily, so `gazelink send` neither
 #: pays for nor needs the GL stack. Add a command here and to USAGE.
 COMMANDS: dict[str, str] = {
+    "join": "gazelink.commands.join",
     "demo": "gazelink.commands.demo",
     "send": "gazelink.commands.send",
     "receive": "gazelink.commands.receive",
@@ -42,7 +46,9 @@ COMMANDS: dict[str, str] = {
     "import": "gazelink.commands.import_csv",
     "calibrate": "gazelink.commands.calibrate",
     "bench": "gazelink.commands.bench",
-    "proxy": "gazelink.commands.proxy",
+    "hub": "gazelink.commands.hub",
+    "proxy": "gazelink.commands.hub",
+    "keys": "gazelink.commands.keys",
     "bridge": "gazelink.commands.bridge",
     "study": "gazelink.commands.study",
     "avatar": "gazelink.commands.avatar",

@@ -36,9 +36,10 @@ from gazelink.models.avatar import AvatarModel
 from gazelink.protocol import codec
 from gazelink.protocol.layout import SessionLayout
 from gazelink.protocol.messages import Body, GazeState, HeadPose
-from gazelink.protocol.transport import ClockClient, Subscriber
+from gazelink.protocol.transport import Clock, ClockClient, Peer, Subscriber
 from gazelink.receiver import animation, scene
 from gazelink.receiver.outputs import FrameSink
+from gazelink.receiver.peer_watch import PeerWatch
 from gazelink.receiver.session import Percentiles, Session
 from gazelink.receiver.stereo import DEFAULT_IPD, MODES, eye_to_room, views_for
 from gazelink.receiver.viewpoint import Screen
@@ -63,13 +64,16 @@ class RenderMode(enum.Enum):
 
 @dataclass(frozen=True)
 class ReceiverLoopConfig:
-    """What a receive loop needs besides its layout, avatar and outputs. `clocks`: (site, clock
-    endpoint) pairs to probe; `follow_local`: subscribe to this site's own HeadPose too (the
-    viewer's tracked eyes, from their sender)."""
+    """What a receive loop needs besides its layout, avatar and outputs. `endpoints`: where
+    frames of any site come from (a hub); `peers`: (site, endpoint) of direct senders, each of
+    which may deliver only its own site's frames (with security: proving that site's key);
+    `clocks`: (site, clock endpoint) pairs to probe; `follow_local`: subscribe to this site's own
+    HeadPose too (the viewer's tracked eyes, from their sender: a peer named by this site)."""
 
     site_id: str
-    endpoints: tuple[str, ...]
+    endpoints: tuple[str, ...] = ()
     clocks: tuple[tuple[str, str], ...] = ()
+    peers: tuple[tuple[str, str], ...] = ()
     follow_local: bool = False
     width: int = 640
     height: int = 360
@@ -86,7 +90,7 @@ class ReceiverLoopConfig:
     arrival_poll_ms: int = 5
 
     def __post_init__(self) -> None:
-        if not self.endpoints:
+        if not self.endpoints and not self.peers:
             raise ValueError("nothing to receive from: no endpoints")
         if not (16 <= self.width <= 7680 and 16 <= self.height <= 4320):
             raise ValueError(f"size {self.width}x{self.height} out of range")
@@ -104,6 +108,15 @@ class ReceiverLoopConfig:
     @property
     def period_ns(self) -> int:
         return int(1e9 / self.fps)
+
+
+class ReceiverSockets(Protocol):
+    """Makes a receive loop's sockets with a site's security (gazelink.security.SiteSecurity is
+    one: CURVE with the allow-list beyond loopback)."""
+
+    def subscriber(self, peers: Mapping[str, str], hubs: Sequence[str], clock: Clock) -> Subscriber: ...
+
+    def clock_client(self, site_id: str, endpoint: str, client_id: str, clock: Clock) -> ClockClient: ...
 
 
 class Presenter(Protocol):
@@ -207,22 +220,30 @@ class ReceiverLoop:
         self._clock = clock
         self._viewer_head = viewer_head
         self._on_frame = on_frame
+        #: the stereo mode drawn now: the config's, until `cycle_stereo` (a key in a live window)
+        self.stereo = config.stereo
         self.frames = 0
         self.late_frames = 0
         self.rendered = 0
         self.rendered_on_arrival = 0
         self.render_ms: deque[float] = deque(maxlen=100_000)
         self.seconds = 0.0
+        self._remote = [s for s in layout.site_ids() if s != config.site_id]
+        self._addresses = {s: ep for s, ep in config.peers if s != config.site_id}
+        #: warns when a remote site goes quiet for 3 s (made anew when the run starts)
+        self.watch = PeerWatch(self._remote, self._addresses, clock())
 
     @classmethod
     def open(cls, config: ReceiverLoopConfig, layout: SessionLayout, model: AvatarModel, *,
              sinks: Sequence[FrameSink] = (), window: Presenter | None = None, timeline: TextIO | None = None,
              clock: Callable[[], int] = time.monotonic_ns,
              viewer_head: Callable[[], HeadPose | None] | None = None,
-             on_frame: Callable[[FrameReport], None] | None = None) -> ReceiverLoop:
+             on_frame: Callable[[FrameReport], None] | None = None,
+             sockets: ReceiverSockets | None = None) -> ReceiverLoop:
         """The loop with its real parts: a renderer (in the window's GL context, else a
         headless one), the subscriptions (every remote site; this site's own head pose with
-        `follow_local`) and a clock client per (site, endpoint)."""
+        `follow_local`) and a clock client per (site, endpoint); the sockets made by `sockets`
+        (a site's security), else plaintext (or `config.curve_server_key`: the latency bench)."""
         from gazelink.receiver.render import Renderer, create_current_context
 
         ctx = create_current_context() if window is not None else None
@@ -231,14 +252,19 @@ class ReceiverLoop:
         sub: Subscriber | None = None
         clients: dict[str, ClockClient] = {}
         try:
-            sub = Subscriber(config.endpoints, clock=clock, curve_server_key=config.curve_server_key)
+            if sockets is not None:
+                sub = sockets.subscriber(dict(config.peers), config.endpoints, clock)
+            else:
+                sub = Subscriber([*config.endpoints, *(Peer(ep, None, site) for site, ep in config.peers)],
+                                 clock=clock, curve_server_key=config.curve_server_key)
             for site in layout.site_ids():
                 if site != config.site_id:
                     sub.follow(site)  # every remote site of the layout
             if config.follow_local:
                 sub.follow(config.site_id)
             for site, ep in config.clocks:
-                clients[site] = ClockClient(ep, config.site_id, clock=clock)
+                clients[site] = (sockets.clock_client(site, ep, config.site_id, clock) if sockets is not None
+                                 else ClockClient(ep, config.site_id, clock=clock))
         except BaseException:  # a bad endpoint: give back what was made
             for client in clients.values():
                 client.close()
@@ -289,6 +315,7 @@ class ReceiverLoop:
         period = cfg.period_ns
         end = start + int(cfg.duration_s * 1e9) if cfg.duration_s > 0 else None
         next_probe = start
+        self.watch = PeerWatch(self._remote, self._addresses, start)
         tick = 0
         while not stop() and not (self.window is not None and self.window.closed):
             arrived: tuple[str, int, int] | None = None
@@ -309,6 +336,7 @@ class ReceiverLoop:
                     for sample in client.exchange(timeout_ms=5):
                         self.session.add_clock_sample(site, sample)
                 next_probe = now + cfg.clock_probe_ns
+            self.watch.check(now, self.session.last_heard)
             if not ticks and arrived is None:
                 continue
             self.rendered_on_arrival += arrived is not None
@@ -324,7 +352,7 @@ class ReceiverLoop:
             self.session.viewer_eyes = np.asarray(pose.position, np.float64)
         t0 = clock()
         viewer_display = viewer_eye_display(self.screen, self.session.viewer_eyes, self.seated_eye)
-        views = views_for(cfg.stereo, self.screen, viewer_display, cfg.width, cfg.height, tick, cfg.ipd)
+        views = views_for(self.stereo, self.screen, viewer_display, cfg.width, cfg.height, tick, cfg.ipd)
         viewer_room = eye_to_room(self.screen, viewer_display)
         items = self.session.step(now, viewer_room)
         animated = clock()
@@ -361,11 +389,18 @@ class ReceiverLoop:
             log.debug("t=%.1fs received=%s", (now - start) / 1e9, dict(self.session.received))
         return frames_due
 
+    def cycle_stereo(self) -> str:
+        """The next stereo mode (frame-sequential only where frames follow the tick)."""
+        modes = [m for m in MODES if m != "frame-sequential" or self.config.mode is RenderMode.TICK]
+        self.stereo = modes[(modes.index(self.stereo) + 1) % len(modes)] if self.stereo in modes else modes[0]
+        log.info("stereo: %s", self.stereo)
+        return self.stereo
+
     def summary(self) -> dict[str, object]:
         rms = Percentiles.of(self.render_ms)
         return self.session.summary() | {
             "frames": self.frames, "late_frames": self.late_frames, "rendered": self.rendered,
-            "rendered_on_arrival": self.rendered_on_arrival,
+            "rendered_on_arrival": self.rendered_on_arrival, "quiet_warnings": self.watch.warnings,
             "render_ms": None if rms is None else rms.__dict__, "seconds": self.seconds,
             # every one-way latency sample, for the report page's histogram
             "one_way_latency_samples_ms": [round(v, 3) for v in self.session.latency_ms]}

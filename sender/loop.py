@@ -21,7 +21,7 @@ from typing import Protocol
 
 from gazelink.protocol.layout import SessionLayout
 from gazelink.protocol.messages import PROTOCOL_VERSION, Body, Hello, MessageType, display_name
-from gazelink.protocol.transport import ClockServer, CurveKeys, Publisher
+from gazelink.protocol.transport import Clock, ClockServer, CurveKeys, Publisher
 from gazelink.sender.encoder import Encoder
 from gazelink.sender.sources import Source, Stamped
 
@@ -68,6 +68,15 @@ class SenderLoopConfig:
     @property
     def hello(self) -> Hello:
         return Hello(self.site_id, display_name(self.display_name), PROTOCOL_VERSION, self.seat)
+
+
+class SenderSockets(Protocol):
+    """Makes a send loop's sockets with a site's security (gazelink.security.SiteSecurity is one:
+    CURVE with the allow-list beyond loopback)."""
+
+    def publisher(self, endpoint: str, *, bind: bool) -> Publisher: ...
+
+    def clock_server(self, endpoint: str, clock: Clock) -> ClockServer: ...
 
 
 class FrameOut(Protocol):
@@ -125,12 +134,20 @@ class SenderLoop:
 
     @classmethod
     def open(cls, config: SenderLoopConfig, source: Source, *, clock: Callable[[], int] = time.monotonic_ns,
-             on_sent: SentHook | None = None, on_batch: Callable[[SentBatch], None] | None = None) -> SenderLoop:
+             on_sent: SentHook | None = None, on_batch: Callable[[SentBatch], None] | None = None,
+             sockets: SenderSockets | None = None) -> SenderLoop:
         """The loop with its real sockets: a publisher on `config.publish`, a clock server on
-        `config.clock_bind` (if any)."""
-        publisher = Publisher(config.publish, bind=not config.connect, curve=config.curve)
+        `config.clock_bind` (if any); made by `sockets` (a site's security), else plaintext
+        (or `config.curve`, admitting any client: the latency bench)."""
+        if sockets is not None:
+            publisher = sockets.publisher(config.publish, bind=not config.connect)
+        else:
+            publisher = Publisher(config.publish, bind=not config.connect, curve=config.curve)
         try:
-            server = ClockServer(config.clock_bind, clock=clock) if config.clock_bind else None
+            server = None
+            if config.clock_bind:
+                server = (sockets.clock_server(config.clock_bind, clock) if sockets is not None
+                          else ClockServer(config.clock_bind, clock=clock))
         except BaseException:
             publisher.close()
             raise

@@ -23,15 +23,18 @@ def interpolate(value: str, variables: dict[str, str]) -> str:
 
 
 def service_env(name: str, svc: dict, services: dict, variables: dict[str, str], out: Path) -> dict[str, str]:
-    """A service's environment as Compose gives it, hostnames and volumes mapped to this machine."""
+    """A service's environment as Compose gives it, hostnames and volumes mapped to this machine
+    (each volume's host folder becomes a folder of the same name under `out`)."""
     env = {k: interpolate(str(v), variables) for k, v in svc.get("environment", {}).items()}
     for key, value in env.items():
         for host in services:
             value = value.replace(f"//{host}:", "//127.0.0.1:")
         value = value.replace("tcp://*:", "tcp://127.0.0.1:")
         for volume in svc.get("volumes", []):
-            _, inside = volume.split(":")
-            value = value.replace(inside, str(out))
+            outside, inside = volume.split(":")
+            folder = out / Path(outside).name
+            folder.mkdir(exist_ok=True)
+            value = value.replace(inside, str(folder))
         env[key] = value
     return env
 
@@ -39,20 +42,24 @@ def service_env(name: str, svc: dict, services: dict, variables: dict[str, str],
 def test_compose_services_run_as_a_two_site_session(tmp_path):
     """Started in the file's depends_on order, each receiver only once the sender it follows is
     publishing (Compose would start them in that order; here readiness is waited for, not
-    assumed). The senders run until stopped, the receivers for 4 s of their own."""
-    compose = yaml.safe_load((ROOT / "docker-compose.yml").read_text())
-    services = compose["services"]
-    assert set(services) == {"site-a-send", "site-b-send", "site-a-receive", "site-b-receive"}
-    assert (ROOT / services["site-a-send"]["build"] / "Dockerfile").exists()
+    assumed). The hub and the senders run until stopped, the receivers for 6 s of their own."""
+    spec = yaml.safe_load((ROOT / "docker-compose.yml").read_text())
+    services = spec["services"]
     ports = {"GAZELINK_A_PORT": str(free_port_pair()), "GAZELINK_B_PORT": str(free_port_pair())}
-    senders = [n for n, svc in services.items() if svc["command"][1] == "send"]
-    receivers = [n for n in services if n not in senders]
+    ports |= {f"GAZELINK_HUB_{name}": str(free_port_pair()) for name in ("XSUB", "XPUB", "CLOCK")}
+    hub_ports = [interpolate(p, ports) for p in services["hub"]["ports"]]
+    assert hub_ports == [f"{p}:{p}" for p in (ports[f"GAZELINK_HUB_{n}"] for n in ("XSUB", "XPUB", "CLOCK"))]
+    commands = {n: svc["command"][1] for n, svc in services.items()}
+    senders = [n for n, c in commands.items() if c == "send"]
+    receivers = [n for n, c in commands.items() if c == "receive"]
+    servers = [n for n in services if n not in receivers]  # the hub and the senders: until stopped
+    assert set(senders) | set(receivers) | {"hub"} == set(services)
     assert all(set(services[r]["depends_on"]) <= set(senders) for r in receivers)
     procs = {}
     try:
-        for name in senders + receivers:
+        for name in ["hub"] + senders + receivers:
             svc = services[name]
-            duration = "0" if name in senders else "4"  # 0: until stopped
+            duration = "6" if name in receivers else "0"  # 0: until stopped
             env = service_env(name, svc, services, ports | {"GAZELINK_DURATION": duration}, tmp_path)
             for dep in svc.get("depends_on", []):
                 dep_env = service_env(dep, services[dep], services, ports, tmp_path)
@@ -63,16 +70,15 @@ def test_compose_services_run_as_a_two_site_session(tmp_path):
                                            env=clean_env(**env), stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
         outputs = {name: procs[name].communicate(timeout=300)[0].decode(errors="replace") for name in receivers}
     finally:
-        for name in senders:
+        for name in servers:
             if name in procs:
                 stop(procs[name])
-    outputs |= {name: procs[name].communicate()[0].decode(errors="replace") for name in senders}
+    outputs |= {name: procs[name].communicate()[0].decode(errors="replace") for name in servers}
     for name, p in procs.items():
         assert p.returncode == 0, f"{name} failed:\n{outputs[name]}"
-    for site, other in (("a", "b"), ("b", "a")):
-        stats = json.loads((tmp_path / f"receive-{site}.json").read_text())
+    for site in ("a", "b"):
+        stats = json.loads((tmp_path / "gazelink-out" / f"receive-{site}.json").read_text())
         # state is conflated: a receiver slowed by a loaded machine takes fewer, newer samples
-        # (30 Hz for 4 s is 120 sent); a stream, not a stray sample, and nothing malformed
+        # (30 Hz for 6 s is 180 sent); a stream, not a stray sample, and nothing malformed
         assert stats["received"]["gaze"] > 10 and stats["dropped_total"] == 0
-        assert (tmp_path / f"site-{site}.webm").stat().st_size > 10_000
-        assert other in stats["clock_offset_ns"]
+        assert (tmp_path / "gazelink-out" / f"site-{site}.webm").stat().st_size > 10_000

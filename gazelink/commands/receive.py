@@ -14,7 +14,9 @@ from gazelink.models.gltf import AvatarError, load_avatar, load_default_avatar
 from gazelink.protocol.layout import LayoutError, load_layout
 from gazelink.commands.common import (Fatal, StopFlag, add_verbosity, configure_logging,
                                       env_default, log_effective, run_command)
+from gazelink.commands.keys import add_security_options
 from gazelink.protocol.transport import clock_endpoint_for
+from gazelink.security import site_security
 from gazelink.receiver.loop import ReceiverLoop, ReceiverLoopConfig, RenderMode, timeline_entry, viewer_eye_display
 from gazelink.receiver.outputs import DEFAULT_VIDEO_SUFFIX, FrameSink, PngSink, VideoSink, unused_path, video_codec
 from gazelink.commands.options import (
@@ -95,6 +97,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--stats", default=env_default("STATS", None), help="write a JSON summary here at exit")
     p.add_argument("--timeline", default=None, help="write per-frame avatar state (JSON lines) here")
     p.add_argument("--force", action="store_true", help="overwrite existing output files")
+    add_security_options(p)
     add_verbosity(p)
     return p
 
@@ -132,8 +135,10 @@ def _run(argv: Sequence[str] | None) -> int:
     check_output_folder(args.frames, args.force, "--frames", "frame-*.png")
     if args.video:
         video_codec(args.video)  # an unknown suffix is refused before anything starts
+    direct = peers | ({local.id: args.track_head} if args.track_head else {})
     config = ReceiverLoopConfig(
-        local.id, tuple(endpoints), tuple(clocks.items()), follow_local=args.track_head is not None,
+        local.id, tuple(args.connect), tuple(clocks.items()), tuple(direct.items()),
+        follow_local=args.track_head is not None,
         width=args.width, height=args.height, fps=args.fps, samples=args.samples, stereo=args.stereo, ipd=args.ipd,
         mode=RenderMode.TICK_AND_ARRIVAL if args.on_arrival else RenderMode.TICK, duration_s=max(args.duration, 0.0))
     log_effective("receive", {"site": local.id, "layout": layout.source, "peers": endpoints, "clock": clocks,
@@ -141,6 +146,7 @@ def _run(argv: Sequence[str] | None) -> int:
                               "track_head": args.track_head, "video": args.video, "frames": args.frames,
                               "window": use_window, "duration": args.duration or "until stopped",
                               "stats": args.stats, "timeline": args.timeline})
+    sec = site_security(args.config_dir, local.id, endpoints + list(clocks.values()), insecure=args.insecure)
 
     model = load_avatar(args.avatar) if args.avatar else load_default_avatar()
     window = Window(args.width, args.height, f"gazelink — {local.display_name}") if use_window else None
@@ -154,7 +160,8 @@ def _run(argv: Sequence[str] | None) -> int:
         if args.timeline:
             os.makedirs(Path(args.timeline).parent or ".", exist_ok=True)
             timeline = open(args.timeline, "w", encoding="utf-8")  # noqa: SIM115
-        loop = ReceiverLoop.open(config, layout, model, sinks=sinks, window=window, timeline=timeline)
+        loop = ReceiverLoop.open(config, layout, model, sinks=sinks, window=window, timeline=timeline,
+                                 sockets=sec)
     except BaseException:
         for sink in sinks:
             sink.close()
