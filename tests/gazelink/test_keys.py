@@ -100,3 +100,15 @@ def test_security_is_plaintext_on_loopback_and_curve_beyond(tmp_path):
         sec.peer("tcp://10.231.0.3:5551", "c")
     with pytest.raises(KeysError, match="no trusted key for"):
         sec.peer("tcp://10.231.0.3:5551")
+
+
+def test_insecure_warns_once_naming_the_endpoints(tmp_path, monkeypatch, caplog):
+    import gazelink.security
+
+    monkeypatch.setattr(gazelink.security, "_warned_insecure", False)
+    with caplog.at_level("WARNING", "gazelink.security"):
+        site_security(tmp_path, "a", ["tcp://*:5551", "tcp://127.0.0.1:5552"], insecure=True)
+        site_security(tmp_path, "a", ["tcp://*:5551"], insecure=True)
+    warnings = [r.getMessage() for r in caplog.records]
+    assert len(warnings) == 1 and warnings[0].startswith("--insecure: tcp://*:5551 carry plaintext")
+    assert not (tmp_path / "site.key").exists()  # plaintext makes no key
