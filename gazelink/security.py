@@ -128,7 +128,7 @@ def site_security(config_dir: str | os.PathLike[str] | None, site_id: str, endpo
     if insecure:
         if remote and not _warned_insecure:
             _warned_insecure = True
-            log.warning("--insecure: %s carry plaintext; anyone on that network can read, inject and "
+            log.warning("--insecure: plaintext on %s; anyone on that network can read, inject and "
                         "impersonate sites", ", ".join(remote))
         return SiteSecurity(PLAINTEXT)
     if not remote and not force_curve:

@@ -110,5 +110,5 @@ def test_insecure_warns_once_naming_the_endpoints(tmp_path, monkeypatch, caplog)
         site_security(tmp_path, "a", ["tcp://*:5551", "tcp://127.0.0.1:5552"], insecure=True)
         site_security(tmp_path, "a", ["tcp://*:5551"], insecure=True)
     warnings = [r.getMessage() for r in caplog.records]
-    assert len(warnings) == 1 and warnings[0].startswith("--insecure: tcp://*:5551 carry plaintext")
+    assert len(warnings) == 1 and warnings[0].startswith("--insecure: plaintext on tcp://*:5551;")
     assert not (tmp_path / "site.key").exists()  # plaintext makes no key
