@@ -237,3 +237,22 @@ def test_record_and_replay_across_machines_over_curve(lan, tmp_path):
     stop(replay)
     stats = json.loads((tmp_path / "receive-b.json").read_text())
     assert stats["received"]["gaze"] > 30 and stats["dropped_total"] == 0, stats
+
+
+def test_a_site_killed_is_named_after_3_s_of_silence_and_is_back_when_restarted(lan, tmp_path):
+    a, b = lan.machine("a"), lan.machine("b")
+    cfg = introduce(tmp_path, {"a": a.endpoint(5551), "b": b.endpoint(5551)}, {"a": ["b"], "b": ["a"]})
+    send = ["send", "--site", "a", "--bind", a.endpoint(5551), "--config-dir", cfg["a"]]
+    sender = a.gazelink(*send)
+    receiver = b.gazelink("receive", "--site", "b", "--peer", f"a={a.endpoint(5551)}", "--config-dir", cfg["b"],
+                          *RENDER, "--video", str(tmp_path / "b.mp4"), "--stats", str(tmp_path / "receive-b.json"))
+    receiver.wait_for("site a joined")
+    sender.proc.kill()  # no goodbye: as a crash or a pulled cable looks
+    sender.proc.wait()
+    receiver.wait_for(rf"nothing from site a at {a.endpoint(5551)} for 3 s")
+    restarted = a.gazelink(*send)
+    receiver.wait_for(rf"site a at {a.endpoint(5551)} is back")
+    stop(receiver)
+    stop(restarted)
+    stats = json.loads((tmp_path / "receive-b.json").read_text())
+    assert stats["received"]["gaze"] > 0 and stats["dropped_total"] == 0
