@@ -1,0 +1,66 @@
+"""gazelink's whole sender pipeline (GazeEstimator.process: landmarks, head pose, lids, blinks,
+gaze rays, fixation, room resolution and snapping) on frames decoded up front, one process pinned
+to one CPU, set up as `gazelink send` sets it up for the CPUs it has.
+
+    python gazelink_worker.py FRAMES.npy OUT.json --cpu N [--passes 2] [--backend auto]
+
+Writes per-frame wall times (ns, the last pass) and both iris centres from the iris model in
+image pixels (subject's right, left; NaN where none ran).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
+
+import numpy as np  # noqa: E402
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("frames")
+    ap.add_argument("out")
+    ap.add_argument("--cpu", type=int, required=True)
+    ap.add_argument("--passes", type=int, default=2)
+    ap.add_argument("--backend", default="auto")
+    args = ap.parse_args()
+    os.sched_setaffinity(0, {args.cpu})
+
+    import make_test_clips as sets
+    from gazelink.protocol.layout import load_layout
+    from gazelink.sender.estimator import GazeEstimator
+    from gazelink.sender.inference import parallel_threads
+    from gazelink.sender.landmarks import load_landmarker
+
+    frames = list(np.load(args.frames))
+    landmarker = load_landmarker(args.backend, iris_threads=parallel_threads())
+    period = round(1e9 / sets.FPS)
+    t = 0
+    for _ in range(args.passes):
+        estimator = GazeEstimator(landmarker, sets.CAMERA, load_layout(), sets.SITE)
+        times, irises = [], []
+        for frame in frames:
+            t0 = time.perf_counter_ns()
+            result = estimator.process(frame, t)
+            times.append(time.perf_counter_ns() - t0)
+            t += period
+            face = result.landmarks.face
+            eyes = (face.right_eye, face.left_eye) if face is not None else (None, None)
+            irises.append([[float(e.iris[0, 0]), float(e.iris[0, 1])] if e is not None else [float("nan")] * 2
+                           for e in eyes])
+    with open(args.out, "w") as f:
+        json.dump({"tool": f"gazelink GazeEstimator.process ({landmarker.describe()})", "times_ns": times,
+                   "irises": irises}, f)
+
+
+if __name__ == "__main__":
+    main()
