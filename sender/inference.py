@@ -169,10 +169,20 @@ class OpenVinoModel:
         self._outputs = list(compiled.outputs)
         self.input_shape = tuple(int(d) for d in compiled.inputs[0].get_shape())
         self.lanes = lanes
+        self._ov = ov
 
     def __call__(self, x: np.ndarray) -> tuple[np.ndarray, ...]:
-        result = self._request.infer({0: x}, share_inputs=True)  # outputs are copies
-        return tuple(result[o] for o in self._outputs)
+        # the request's own tensors, not infer()'s dict in and out: its input dispatch and
+        # output dict cost ~0.1 ms of Python per call, 5 % of an iris run (bench in the commit)
+        request = self._request
+        data = np.ascontiguousarray(x, np.float32)  # held here: the tensor only borrows it
+        request.set_input_tensor(self._ov.Tensor(data, shared_memory=True))
+        request.infer()
+        return self._copied(request)
+
+    def _copied(self, request) -> tuple[np.ndarray, ...]:
+        # the request's output tensors are reused by its next run: copy them out
+        return tuple(request.get_output_tensor(i).data.copy() for i in range(len(self._outputs)))
 
     def run_many(self, xs: Sequence[np.ndarray]) -> list[tuple[np.ndarray, ...]]:
         if self.lanes == 1:
@@ -180,12 +190,14 @@ class OpenVinoModel:
         out: list[tuple[np.ndarray, ...]] = []
         for i in range(0, len(xs), self.lanes):
             busy = self._requests[:len(xs[i:i + self.lanes])]
-            for request, x in zip(busy, xs[i:i + self.lanes], strict=True):
-                request.start_async({0: x}, share_inputs=True)
+            # held until the waits: each request reads its input's memory while it runs
+            data = [np.ascontiguousarray(x, np.float32) for x in xs[i:i + self.lanes]]
+            for request, d in zip(busy, data, strict=True):
+                request.set_input_tensor(self._ov.Tensor(d, shared_memory=True))
+                request.start_async()
             for request in busy:
                 request.wait()
-                # the request's output tensors are reused by its next run: copy them out
-                out.append(tuple(request.get_tensor(o).data.copy() for o in self._outputs))
+                out.append(self._copied(request))
         return out
 
     def close(self) -> None:
