@@ -61,9 +61,9 @@ def fit_circle(points: np.ndarray) -> tuple[np.ndarray, float]:
     mean = p.sum(axis=0) / len(p)
     u, v = (p - mean).T
     suu, svv, suv = float(u @ u), float(v @ v), float(u @ v)
-    uu, vv = u * u, v * v
-    bu = 0.5 * float(u @ (uu + vv))
-    bv = 0.5 * float(v @ (uu + vv))
+    squares = u * u + v * v
+    bu = 0.5 * float(u @ squares)
+    bv = 0.5 * float(v @ squares)
     det = suu * svv - suv * suv
     if abs(det) < 1e-12:
         raise np.linalg.LinAlgError("points on a line")
@@ -94,9 +94,9 @@ def _edges(grey: np.ndarray, centre: np.ndarray, radius: float, inside: np.ndarr
     # smooth along the ray over about a pixel, then the outward derivative
     k = max(int(round(1.0 / STEP_PX)), 1)
     smooth = cv2.blur(profile, (k, 1), borderType=cv2.BORDER_REPLICATE)
-    d = np.zeros_like(smooth)
-    d[:, 1:-1] = smooth[:, 2:] - smooth[:, :-2]
-    d[:, :k] = 0.0
+    d = np.empty_like(smooth)
+    np.subtract(smooth[:, 2:], smooth[:, :-2], out=d[:, 1:-1])
+    d[:, :k] = 0.0  # k >= 1: the first and last columns, which have no central difference
     d[:, -k:] = 0.0
     best = np.argmax(d, axis=1)
     np.minimum(np.maximum(best, 1, out=best), len(r) - 2, out=best)  # np.clip, without its overhead
@@ -140,7 +140,7 @@ def refine_iris(frame: np.ndarray, guess_px: np.ndarray, radius_px: float,
         contour = np.asarray(opening_px, np.float64)[:, :2] - origin
         mask = np.zeros(grey.shape, np.uint8)
         cv2.fillPoly(mask, [np.rint(contour * 16).astype(np.int32).reshape(-1, 1, 2)], 1, cv2.LINE_8, shift=4)
-        inside = mask.astype(bool)
+        inside = mask.view(bool)  # 0/1 bytes: a bool view, no copy
     centre, radius = guess - origin, float(radius_px)
     pts = np.empty((0, 2))
     try:
@@ -150,11 +150,16 @@ def refine_iris(frame: np.ndarray, guess_px: np.ndarray, radius_px: float,
                 return None
             c, rad = fit_circle(pts)
             resid = np.abs(np.hypot(pts[:, 0] - c[0], pts[:, 1] - c[1]) - rad)
-            keep = resid <= max(2.5 * float(np.sort(resid)[len(resid) // 2]), 0.3)
-            if keep.sum() < MIN_POINTS:
+            mid = len(resid) // 2
+            keep = resid <= max(2.5 * float(np.partition(resid, mid)[mid]), 0.3)
+            kept = int(np.count_nonzero(keep))
+            if kept < MIN_POINTS:
                 return None
-            pts = pts[keep]
-            moved = fit_circle(pts)
+            if kept < len(pts):
+                pts = pts[keep]
+                moved = fit_circle(pts)
+            else:  # no outlier: the refit would be the same fit on the same points
+                moved = (c, rad)
             step = float(np.hypot(*(moved[0] - centre)))
             centre, radius = moved
             if step < 0.2:  # the rays were cast from (nearly) here already
