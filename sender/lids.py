@@ -205,7 +205,11 @@ class OpenWidth:
         """The median of the recent open widths; NaN while there are none."""
         if not self._widths:
             return float("nan")
-        return float(np.median(np.fromiter((w for _, w in self._widths), np.float64, len(self._widths))))
+        # the median of these few (≤ 15 at 30 Hz) by a plain sort: what np.median gives, bit for
+        # bit ((a + b) / 2 for an even count), without its ~15 µs of array set-up per call
+        widths = sorted(w for _, w in self._widths)
+        mid = len(widths) // 2
+        return widths[mid] if len(widths) % 2 else (widths[mid - 1] + widths[mid]) / 2
 
     def divisor(self, t_ns: int, width: float) -> float:
         """The width a ratio measured at `t_ns` divides by: `width`, or the floor under it."""

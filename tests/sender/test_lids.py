@@ -3,7 +3,7 @@ import math
 import numpy as np
 import pytest
 
-from gazelink.sender.lids import (FACE_MESH_EYES, IRIS_CONTOUR, EyeContour, LidEstimator, LidNormaliser, LidParams,
+from gazelink.sender.lids import (OpenWidth, FACE_MESH_EYES, IRIS_CONTOUR, EyeContour, LidEstimator, LidNormaliser, LidParams,
                          aspect_ratio, contour_from_landmarks)
 
 S = 1_000_000_000
@@ -193,3 +193,14 @@ def test_bad_width_params_are_refused():
         LidParams(width_floor=1.5)
     with pytest.raises(ValueError):
         LidParams(width_window_ns=0)
+
+
+@pytest.mark.parametrize("count", [1, 2, 7, 14, 15])
+def test_open_width_reference_is_the_median_of_the_recent_open_widths(count):
+    widths = OpenWidth()
+    rng = np.random.default_rng(count)
+    values = rng.normal(12.0, 2.0, count)
+    for i, w in enumerate(values):
+        widths.record(i * 33_000_000, float(w), openness=1.0)
+    widths.record(count * 33_000_000, 50.0, openness=0.2)  # a half-shut eye's width is not kept
+    assert widths.reference == float(np.median(values))  # bit for bit, even counts included
