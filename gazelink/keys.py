@@ -25,6 +25,7 @@ import re
 from dataclasses import dataclass
 from pathlib import Path
 
+from gazelink.errors import UserError
 from gazelink.protocol.messages import SITE_ID_PATTERN
 from gazelink.protocol.transport import CurveKeys, curve_keypair, is_z85_key, key_fingerprint
 
@@ -34,7 +35,7 @@ INVITE_PREFIX = "gazelink1:"
 _ADDRESS_RE = re.compile(r"^tcp://[A-Za-z0-9.\-\[\]:*]+:\d{1,5}$")
 
 
-class KeysError(ValueError):
+class KeysError(UserError, ValueError):
     """A key file, peer entry or invitation that is malformed (a user error: one line, exit 2)."""
 
 

@@ -421,7 +421,8 @@ class Subscriber:
         self._keys = _client_keys(security) or (curve_keypair() if any(p.server_key for p in peers) else None)
         self._clock = clock
         self._poller = zmq.Poller()
-        self._sockets: list[tuple[zmq.Socket, Peer]] = []
+        # (socket, its peer, how many frames a poll takes from it: 1 for conflated state)
+        self._sockets: list[tuple[zmq.Socket, Peer, int]] = []
         self._forgeries = _Forgeries()
         self.handshakes = _Handshakes()
         self.sites: set[str] = set()
@@ -445,7 +446,7 @@ class Subscriber:
             sock.setsockopt(zmq.RCVHWM, EVENT_HWM)
         _attach(sock, peer.endpoint, bind=False)
         self._poller.register(sock, zmq.POLLIN)
-        self._sockets.append((sock, peer))
+        self._sockets.append((sock, peer, 1 if conflate else POLL_BUDGET))
         return sock
 
     def follow(self, site_id: str) -> None:
@@ -472,10 +473,10 @@ class Subscriber:
         next call), waiting at most `timeout_ms` for the first frame."""
         out: list[Received] = []
         ready = dict(self._poller.poll(timeout_ms))
-        for sock, peer in self._sockets:
+        for sock, peer, budget in self._sockets:
             if sock not in ready:
                 continue
-            for _ in range(POLL_BUDGET):
+            for _ in range(budget):
                 try:
                     data = sock.recv(zmq.NOBLOCK)
                 except zmq.Again:
@@ -487,7 +488,7 @@ class Subscriber:
 
     def close(self) -> None:
         self.handshakes.close()
-        for sock, _ in self._sockets:
+        for sock, _, _ in self._sockets:
             sock.close()
 
 

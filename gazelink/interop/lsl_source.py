@@ -28,6 +28,7 @@ import pylsl
 from pylsl.util import LostError
 from pylsl.util import TimeoutError as LslTimeout
 
+from gazelink.errors import UserError
 from gazelink.interop.lsl import lsl_minus_monotonic_s
 from gazelink.interop.mapping import DEFAULT_IPD_M
 from gazelink.sender.capture import HidSample
@@ -39,7 +40,7 @@ ORIGINS = ("top-left", "bottom-left", "center")
 Ref = str | int
 
 
-class LslSourceError(OSError):
+class LslSourceError(UserError, OSError):
     """No such stream, or a stream the channel map does not fit."""
 
 
@@ -63,17 +64,17 @@ class ChannelMap:
         per_eye = [self.left_x, self.left_y, self.right_x, self.right_y]
         if any(v is not None for v in per_eye):
             if None in per_eye:
-                raise ValueError("channel map: per-eye gaze needs all of left_x, left_y, right_x, right_y")
+                raise LslSourceError("channel map: per-eye gaze needs all of left_x, left_y, right_x, right_y")
         elif self.x is None or self.y is None:
-            raise ValueError("channel map: name x and y (combined gaze) or left_x … right_y (per eye)")
+            raise LslSourceError("channel map: name x and y (combined gaze) or left_x … right_y (per eye)")
         if self.units not in UNITS:
-            raise ValueError(f"channel map: units {self.units!r}: expected one of {', '.join(UNITS)}")
+            raise LslSourceError(f"channel map: units {self.units!r}: expected one of {', '.join(UNITS)}")
         if self.origin not in ORIGINS:
-            raise ValueError(f"channel map: origin {self.origin!r}: expected one of {', '.join(ORIGINS)}")
+            raise LslSourceError(f"channel map: origin {self.origin!r}: expected one of {', '.join(ORIGINS)}")
         if self.valid_when not in ("nonzero", "zero"):
-            raise ValueError(f"channel map: valid_when {self.valid_when!r}: expected nonzero or zero")
+            raise LslSourceError(f"channel map: valid_when {self.valid_when!r}: expected nonzero or zero")
         if self.units == "pixels" and (self.screen_px is None or min(self.screen_px) <= 0):
-            raise ValueError("channel map: units = \"pixels\" needs screen_px = [WIDTH, HEIGHT]")
+            raise LslSourceError("channel map: units = \"pixels\" needs screen_px = [WIDTH, HEIGHT]")
 
     @property
     def per_eye(self) -> bool:
@@ -84,12 +85,12 @@ class ChannelMap:
         try:
             doc = tomllib.loads(Path(path).read_text(encoding="utf-8"))
         except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
-            raise ValueError(f"{path}: cannot read the channel map: {exc}") from None
+            raise LslSourceError(f"{path}: cannot read the channel map: {exc}") from None
         table = doc.get("lsl", doc)
         known = {f.name for f in fields(cls)}
         unknown = sorted(set(table) - known)
         if unknown:
-            raise ValueError(f"{path}: unknown key(s) {', '.join(unknown)}; known: {', '.join(sorted(known))}")
+            raise LslSourceError(f"{path}: unknown key(s) {', '.join(unknown)}; known: {', '.join(sorted(known))}")
         values = dict(table)
         if "screen_px" in values:
             values["screen_px"] = tuple(values["screen_px"])
@@ -99,7 +100,7 @@ class ChannelMap:
         try:
             return cls(**values)
         except (TypeError, ValueError) as exc:
-            raise ValueError(f"{path}: {exc}") from None
+            raise LslSourceError(f"{path}: {exc}") from None
 
 
 def channel_labels(info: pylsl.StreamInfo) -> list[str]:

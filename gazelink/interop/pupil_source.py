@@ -30,6 +30,7 @@ from typing import Any
 import msgpack
 import numpy as np
 
+from gazelink.errors import UserError
 from gazelink.interop.mapping import DEFAULT_IPD_M
 from gazelink.protocol.clock import ClockOffsetEstimator, ClockSample
 from gazelink.protocol.messages import MAX_BLINK_NS, Eyes
@@ -39,7 +40,7 @@ from gazelink.sender.capture import HidSample
 log = logging.getLogger(__name__)
 
 
-class PupilSourceError(OSError):
+class PupilSourceError(UserError, OSError):
     """Pupil Remote does not answer, or answers nonsense."""
 
 

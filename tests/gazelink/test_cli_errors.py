@@ -79,7 +79,7 @@ def test_unknown_site_and_bad_endpoint():
     assert "no site 'zz'" in gazelink(*SEND, "--site", "zz").stderr
     run = gazelink("send", "--bind", "tcp://nowhere:notaport", "--clock-bind", "tcp://127.0.0.1:*")
     assert run.returncode == 2 and "--bind" in run.stderr and "port notaport" in run.stderr  # at parse time
-    run = gazelink("send", "--bind", "tcp://nowhere.invalid:5551", "--clock-bind", "tcp://127.0.0.1:*")
+    run = gazelink("send", "--bind", "tcp://nowhere.invalid:5551", "--clock-bind", "tcp://127.0.0.1:*", "--insecure")
     assert run.returncode == 2 and "cannot bind" in run.stderr
 
 

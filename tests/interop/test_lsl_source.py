@@ -118,8 +118,8 @@ def test_the_channel_map_file_is_checked(tmp_path):
     m = ChannelMap.load(p)
     assert m.per_eye and m.screen_px == (1920, 1080) and m.x is None
     p.write_text('[lsl]\nunits = "furlongs"\n')
-    with pytest.raises(ValueError, match="units 'furlongs'"):
+    with pytest.raises(LslSourceError, match="units 'furlongs'"):
         ChannelMap.load(p)
     p.write_text('[lsl]\nunits = "pixels"\n')
-    with pytest.raises(ValueError, match="screen_px"):
+    with pytest.raises(LslSourceError, match="screen_px"):
         ChannelMap.load(p)

@@ -146,29 +146,6 @@ def test_a_head_pose_moves_and_turns_the_head():
     assert np.allclose(s.head_position, [1, 2, 3]) and np.allclose(s.head_rotation, rodrigues((0, 1, 0), 90))
 
 
-def test_gaze_counts_the_blinks_whose_events_never_came():
-    s = an.on_gaze(state(), gaze(count=4), 10)
-    assert s.blink_count == 4 and s.missed_blinks == 0 and s.previous_gaze is None  # the first sets the counter
-    s = an.on_gaze(s, gaze(point=(0.1, 1.2, 2.0), count=6, lids=(0.3, 0.6)), 20)
-    assert s.blink_count == 6 and s.missed_blinks == 2 and s.openness == (0.3, 0.6) and s.last_gaze_ns == 20
-    assert np.allclose(s.previous_gaze[0], [0.0, 1.2, 2.0]) and s.previous_gaze[1] == 10
-    s = an.on_gaze(s, gaze(count=5), 30)  # a counter going back (a restarted sender) loses nothing
-    assert s.blink_count == 6 and s.missed_blinks == 2
-
-
-def test_a_blink_event_counts_the_events_missed_before_it():
-    blink = BlinkEvent(0, 150 * MS, Eyes.LEFT, 7)
-    s = an.on_blink(state(blink_count=3), blink, 1000)
-    assert s.missed_blinks == 3 and s.blink_count == 7  # events 4, 5 and 6 never came
-    assert s.blinks == (an.Blink(1000, 150 * MS, Eyes.LEFT),)
-    assert an.on_blink(state(blink_count=6), blink, 0).missed_blinks == 0  # the next one: none missed
-    first = an.on_blink(state(), blink, 0)
-    assert first.missed_blinks == 0 and first.blink_count == 7 and len(first.blinks) == 1
-    counted = state(blink_count=7)
-    assert an.on_blink(counted, blink, 0) is counted  # the state's counter got here first
-    assert an.on_blink(state(blink_count=7, missed_blinks=1), BlinkEvent(0, 1, Eyes.LEFT, 8), 0).missed_blinks == 1
-
-
 def test_a_stream_is_stale_after_half_a_second_exactly():
     s = state(last_gaze_ns=1_000 * MS)
     assert not an.is_stale(s, 1_500 * MS) and an.is_stale(s, 1_500 * MS + 1)

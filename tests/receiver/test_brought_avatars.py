@@ -13,7 +13,7 @@ from gazelink.models.gltf import load_avatar
 from gazelink.models.vrm import LID_SLOTS
 from gazelink.receiver import animation, scene
 from gazelink.receiver.portrait import Portrait, contact_sheet
-from tests.conftest import REGEN
+
 
 DERIVED = Path(__file__).parents[1] / "assets" / "avatars" / "derived"
 ARTIFACTS = Path(__file__).parents[1] / "artifacts"
@@ -114,7 +114,7 @@ def eye_patches(img, portrait, model):
     return out
 
 
-def test_each_eye_blinks_alone_and_the_sheet_is_kept(avatar):
+def test_each_eye_blinks_alone_and_the_sheet_is_kept(avatar, regen_goldens):
     name, model = avatar
     portrait = Portrait(model)
     try:
@@ -131,7 +131,7 @@ def test_each_eye_blinks_alone_and_the_sheet_is_kept(avatar):
             assert changed > 5.0, (name, side, changed)  # the lid covers the eye: levels change a lot
             assert other < 0.5, (name, side, other)  # the other eye stays as it was
         path = ARTIFACTS / f"avatar_{Path(name).stem}.png"
-        if REGEN or not path.exists():
+        if regen_goldens or not path.exists():  # a picture for people to look at, not a golden
             cv2.imwrite(str(path), contact_sheet(portrait, f"{name}\n{model.source}")[:, :, ::-1])
     finally:
         portrait.release()

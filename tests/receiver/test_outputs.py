@@ -7,7 +7,7 @@ import cv2
 import numpy as np
 import pytest
 
-from gazelink.receiver.outputs import PngSink, VideoSink, unused_path, video_codec
+from gazelink.receiver.outputs import OutputError, PngSink, VideoSink, unused_path, video_codec
 
 
 def frame(i: int, w: int = 160, h: int = 96) -> np.ndarray:
@@ -68,7 +68,7 @@ def test_mkv_is_lossless_ffv1(tmp_path):
 
 
 def test_unknown_suffix_names_the_ones_there_are(tmp_path):
-    with pytest.raises(ValueError, match=r"\.avi.*\.webm.*\.mkv.*\.mp4"):
+    with pytest.raises(OutputError, match=r"\.avi.*\.webm.*\.mkv.*\.mp4"):
         VideoSink(tmp_path / "v.avi", 160, 96, 30.0)
     assert not (tmp_path / "v.avi").exists()
     assert video_codec("X.WEBM")[0] == "VP9"
