@@ -19,7 +19,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import cv2
 import numpy as np
@@ -60,7 +60,8 @@ class _Packer:
         self.views.append(pygltflib.BufferView(buffer=0, byteOffset=len(self.blob), byteLength=data.nbytes,
                                                target=target))
         self.blob += data.tobytes()
-        acc = pygltflib.Accessor(bufferView=len(self.views) - 1, componentType=_UINT if data.dtype == np.uint32 else _FLOAT,
+        acc = pygltflib.Accessor(bufferView=len(self.views) - 1,
+                                 componentType=_UINT if data.dtype == np.uint32 else _FLOAT,
                                  count=len(data), type=kind)
         if minmax:
             acc.min = [float(v) for v in data.min(axis=0)]
@@ -192,7 +193,10 @@ class _Builder:
             if a.get("POSITION") is None:
                 raise DocumentError(f"{what} has no POSITION")
             pos = d.accessor(a["POSITION"], what)
-            idx = d.accessor(prim["indices"], what).reshape(-1) if prim.get("indices") is not None else np.arange(len(pos))
+            if prim.get("indices") is not None:
+                idx = d.accessor(prim["indices"], what).reshape(-1)
+            else:
+                idx = np.arange(len(pos))
             if idx.size % 3 or idx.size == 0 or idx.max() >= len(pos) or idx.min() < 0:
                 raise DocumentError(f"{what} has triangle indices past its {len(pos)} vertices")
             nrm = d.accessor(a["NORMAL"], what) if a.get("NORMAL") is not None else smooth_normals(pos, idx)
@@ -258,15 +262,22 @@ class _Materials:
             if img is None:
                 raise DocumentError(f"image {source} is not a PNG or JPEG gazelink can decode")
             if img.dtype != np.uint8:
-                img = (img / np.iinfo(img.dtype).max * 255).astype(np.uint8)
-            code = {2: cv2.COLOR_GRAY2RGBA, 3: cv2.COLOR_BGR2RGBA, 4: cv2.COLOR_BGRA2RGBA}[img.ndim if img.ndim == 2 else img.shape[2]]
+                if img.dtype.kind not in "ui":
+                    raise DocumentError(f"image {source} has {img.dtype} pixels, not integer ones")
+                top = np.iinfo(cast("np.dtype[np.integer[Any]]", img.dtype)).max  # an integer type, checked above
+                img = (img / top * 255).astype(np.uint8)
+            channels = img.ndim if img.ndim == 2 else img.shape[2]
+            code = {2: cv2.COLOR_GRAY2RGBA, 3: cv2.COLOR_BGR2RGBA, 4: cv2.COLOR_BGRA2RGBA}[channels]
             self._images[source] = cv2.cvtColor(img, code)
         return self._images[source]
 
     def surface(self, prim: dict[str, Any], a: dict[str, Any], count: int, what: str
                 ) -> tuple[np.ndarray, np.ndarray | None, Surface]:
         """(vertex colours, uvs or None, the surface for the primitive's triangles)."""
-        color = self.d.accessor(a["COLOR_0"], what)[:, :3].copy() if a.get("COLOR_0") is not None else np.ones((count, 3))
+        if a.get("COLOR_0") is not None:
+            color = self.d.accessor(a["COLOR_0"], what)[:, :3].copy()
+        else:
+            color = np.ones((count, 3))
         if prim.get("material") is None:
             return color * 0.8, None, Surface(0, 0)
         mat = self.d.item("materials", prim["material"], what)
@@ -297,7 +308,7 @@ class _Materials:
         if mode not in ("OPAQUE", "MASK", "BLEND"):
             raise DocumentError(f"material {prim['material']} has alphaMode {mode!r}")
         return color, uvs, Surface(0, 0, image, float(factor[3]) if len(factor) > 3 else 1.0, mode,
-                                   float(mat.get("alphaCutoff", 0.5)), shading, shade, shift, toony,  # type: ignore[arg-type]
+                                   float(mat.get("alphaCutoff", 0.5)), shading, shade, shift, toony,
                                    bool(mat.get("doubleSided", False)))
 
 
@@ -322,7 +333,8 @@ def _procedural_eye_nodes(d: GltfDocument, eye_sets: list[set[int]]) -> bool:
         mesh = d.nodes[i].get("mesh")
         if mesh is not None:
             for prim in d.meshes[mesh].get("primitives", []):
-                if prim.get("material") is not None and prim["material"] < len(names) and names[prim["material"]] == EYE_MATERIAL:
+                material = prim.get("material")
+                if material is not None and material < len(names) and names[material] == EYE_MATERIAL:
                     return True
     return False
 
@@ -393,7 +405,7 @@ def _load_avatar(p: Path) -> AvatarModel:
         world = d.world_matrices()
     except DocumentError as exc:
         raise AvatarError(f"{p}: {exc}") from None
-    eye_nodes = [int(n) for n in face.eye_nodes]  # type: ignore[arg-type]
+    eye_nodes = [n for n in face.eye_nodes if n is not None]  # both, checked above
     if any(n not in world for n in eye_nodes):
         raise AvatarError(f"{p}: the eye nodes are not in the scene")
     centres_world = np.array([world[n][:3, 3] for n in eye_nodes])
@@ -450,7 +462,7 @@ def _with_procedural_eyes(p: Path, b: _Builder, eye_nodes: list[int], centres: n
     d = b.d
     eye_parts = set().union(*b.eye_sets)
     eyeballs = []
-    for side, n in enumerate(eye_nodes):
+    for side in range(len(eye_nodes)):
         nodes = [i for i in sorted(b.eye_sets[side]) if d.nodes[i].get("mesh") is not None]
         local = np.eye(4)
         local[:3, 3] = -centres[side]

@@ -19,8 +19,10 @@ import numpy as np
 
 GLB_MAGIC = b"glTF"
 _JSON_CHUNK, _BIN_CHUNK = 0x4E4F534A, 0x004E4942
-_WIDTH = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT2": 4, "MAT3": 9, "MAT4": 16}
-_DTYPE = {5120: np.int8, 5121: np.uint8, 5122: np.int16, 5123: np.uint16, 5125: np.uint32, 5126: np.float32}
+#: keyed by what the JSON may hold, None included (a missing field)
+_WIDTH: dict[str | None, int] = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT2": 4, "MAT3": 9, "MAT4": 16}
+_DTYPE: dict[int | None, type[np.integer[Any]] | type[np.float32]] = {
+    5120: np.int8, 5121: np.uint8, 5122: np.int16, 5123: np.uint16, 5125: np.uint32, 5126: np.float32}
 #: Extensions a file may *require* that we honour (or that change nothing we draw).
 SUPPORTED_REQUIRED = frozenset({"KHR_materials_unlit", "VRM", "VRMC_vrm", "VRMC_materials_mtoon",
                                 "VRMC_springBone", "VRMC_node_constraint"})
@@ -121,7 +123,7 @@ class GltfDocument:
             raise DocumentError(f"{what} names {kind[:-1]} {index!r}, but the file has {len(items)} {kind}")
         return items[index]
 
-    def _view_bytes(self, view_index: int, what: str) -> tuple[bytes, int, int | None]:
+    def _view_bytes(self, view_index: int, what: str) -> tuple[bytes, int | None, int]:
         view = self.item("bufferViews", view_index, what)
         self.item("buffers", view.get("buffer"), f"bufferView {view_index}")
         buf = self.buffers[view["buffer"]]
@@ -170,8 +172,9 @@ class GltfDocument:
             idx = self._read(ind.get("bufferView"), ind.get("byteOffset", 0), n, idx_type, 1, what).reshape(-1)
             if idx.max() >= count:
                 raise DocumentError(f"{what}: a sparse index is past its {count} elements")
-            out[idx.astype(np.int64)] = self._read(val.get("bufferView"), val.get("byteOffset", 0), n, dtype, width, what)
-        if dtype == np.float32:
+            out[idx.astype(np.int64)] = self._read(val.get("bufferView"), val.get("byteOffset", 0), n, dtype, width,
+                                                   what)
+        if issubclass(dtype, np.floating):
             return out.astype(np.float64)
         if acc.get("normalized"):
             return np.maximum(out / np.iinfo(dtype).max, -1.0)

@@ -137,8 +137,9 @@ def _nodes_of_mesh(doc: dict[str, Any], mesh: int) -> list[int]:
 
 def _vrm1(doc: dict[str, Any], ext: dict[str, Any]) -> FaceSpec:
     bones = ext.get("humanoid", {}).get("humanBones", {})
-    eyes = tuple(_check_node(doc, bones[b]["node"], f"VRMC_vrm humanoid {b}") if b in bones else None
-                 for b in ("leftEye", "rightEye"))
+    left, right = (_check_node(doc, bones[b]["node"], f"VRMC_vrm humanoid {b}") if b in bones else None
+                   for b in ("leftEye", "rightEye"))
+    eyes = (left, right)
     preset = ext.get("expressions", {}).get("preset", {})
     binds: list[Bind] = []
     slots = {"blink": BOTH, "blinkLeft": 0, "blinkRight": 1}
@@ -161,7 +162,8 @@ def _vrm1(doc: dict[str, Any], ext: dict[str, Any]) -> FaceSpec:
 
     def rmap(key: str) -> RangeMap:
         m = look.get(key, {})
-        return RangeMap(float(m.get("inputMaxValue", 90.0)), float(m.get("outputScale", 10.0 if kind == "bone" else 1.0)))
+        scale = float(m.get("outputScale", 10.0 if kind == "bone" else 1.0))
+        return RangeMap(float(m.get("inputMaxValue", 90.0)), scale)
     look_at = LookAt(kind, rmap("rangeMapHorizontalInner"), rmap("rangeMapHorizontalOuter"),
                      rmap("rangeMapVerticalDown"), rmap("rangeMapVerticalUp"), per_eye=False)
     overrides = {n: e.get(k) for n, e in preset.items() for k in ("overrideBlink", "overrideLookAt")
@@ -169,13 +171,14 @@ def _vrm1(doc: dict[str, Any], ext: dict[str, Any]) -> FaceSpec:
     if overrides:
         notes.append("override rules of " + ", ".join(sorted(overrides)) +
                      " apply only while those expressions play; gazelink drives blinks and gaze alone")
-    return FaceSpec("VRM 1.0", 1.0, eyes, tuple(binds), look_at, tuple(notes))  # type: ignore[arg-type]
+    return FaceSpec("VRM 1.0", 1.0, eyes, tuple(binds), look_at, tuple(notes))
 
 
 def _vrm0(doc: dict[str, Any], ext: dict[str, Any]) -> FaceSpec:
     bones = {b.get("bone"): b.get("node") for b in ext.get("humanoid", {}).get("humanBones", [])}
-    eyes = tuple(_check_node(doc, bones[b], f"VRM humanoid {b}") if b in bones else None
-                 for b in ("leftEye", "rightEye"))
+    left, right = (_check_node(doc, bones[b], f"VRM humanoid {b}") if b in bones else None
+                   for b in ("leftEye", "rightEye"))
+    eyes = (left, right)
     slots = {"blink": BOTH, "blink_l": 0, "blink_r": 1, "lookup": gaze_slot(0, "up"),
              "lookdown": gaze_slot(0, "down"), "lookleft": gaze_slot(0, "left"), "lookright": gaze_slot(0, "right")}
     binds: list[Bind] = []
@@ -208,7 +211,7 @@ def _vrm0(doc: dict[str, Any], ext: dict[str, Any]) -> FaceSpec:
     notes = ("lookAt curves are read as straight lines",) if any(
         fp.get(k, {}).get("curve") not in (None, [0, 0, 0, 1, 1, 1, 1, 0]) for k in
         ("lookAtHorizontalInner", "lookAtHorizontalOuter", "lookAtVerticalDown", "lookAtVerticalUp")) else ()
-    return FaceSpec("VRM 0.x", -1.0, eyes, tuple(binds), look_at, notes)  # type: ignore[arg-type]
+    return FaceSpec("VRM 0.x", -1.0, eyes, tuple(binds), look_at, notes)
 
 
 def _by_names(doc: dict[str, Any]) -> FaceSpec:

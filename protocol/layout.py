@@ -104,37 +104,38 @@ class SessionLayout:
 # ---------------------------------------------------------------- the file's schema
 
 class _Doc(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
-    pass
+    """The base of the file's tables. msgspec passes `frozen` on to subclasses, but mypy reads
+    it per class, so each subclass says it again."""
 
 
-class _RoomDoc(_Doc):
+class _RoomDoc(_Doc, frozen=True):
     width: float
     depth: float
     height: float
     table_height: float
 
 
-class _SeatDoc(_Doc):
+class _SeatDoc(_Doc, frozen=True):
     name: str
     eyes: tuple[float, float, float]
     yaw_deg: float
 
 
-class _DisplayDoc(_Doc):
+class _DisplayDoc(_Doc, frozen=True):
     width: float
     height: float
     distance: float
     drop: float
 
 
-class _SiteDoc(_Doc):
+class _SiteDoc(_Doc, frozen=True):
     id: str
     seat: str
     display: _DisplayDoc
     display_name: str | None = None
 
 
-class _LayoutDoc(_Doc):
+class _LayoutDoc(_Doc, frozen=True):
     room: _RoomDoc
     seat: list[_SeatDoc] = []
     site: list[_SiteDoc] = []

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import enum
 import math
+from collections.abc import Iterable
 from typing import Annotated, ClassVar
 
 import msgspec
@@ -43,6 +44,12 @@ SeatName = Annotated[str, msgspec.Meta(pattern=SEAT_PATTERN)]
 MAX_BLINK_NS = 5_000_000_000
 BlinkNs = Annotated[int, msgspec.Meta(ge=0, le=MAX_BLINK_NS)]
 QUAT_NORM_TOLERANCE = 1e-3
+
+
+def point3(values: Iterable[float]) -> tuple[float, float, float]:
+    """A 3-vector (a list, an array) as the plain float triple a position field holds."""
+    x, y, z = (float(v) for v in values)
+    return x, y, z
 
 
 def display_name(text: str) -> str:

@@ -168,9 +168,10 @@ def frame_site(data: bytes | memoryview) -> str | None:
 def _user_id(frame: zmq.Frame) -> str | None:
     """The ZAP user id (the sender's site) a received frame carries; None without one."""
     try:
-        return frame.get("User-Id")
+        user_id = frame.get("User-Id")
     except zmq.ZMQError:
         return None
+    return user_id if isinstance(user_id, str) else None  # a str for this property; typed as any
 
 
 class OncePer:
@@ -357,14 +358,15 @@ class _Handshakes:
 
     def __init__(self) -> None:
         self.log = OncePer(log)
-        self._monitors: dict[zmq.Socket, Peer] = {}
+        self._monitors: dict[zmq.Socket, tuple[Peer, bytes]] = {}  # monitor -> (peer, its server key)
         self.ok: set[str] = set()
 
     def watch(self, sock: zmq.Socket, peer: Peer, poller: zmq.Poller) -> None:
-        if peer.server_key is None:
+        key = peer.server_key
+        if key is None:
             return
         monitor = sock.get_monitor_socket(_HANDSHAKE_EVENTS)
-        self._monitors[monitor] = peer
+        self._monitors[monitor] = (peer, key)
         poller.register(monitor, zmq.POLLIN)
 
     @property
@@ -372,7 +374,7 @@ class _Handshakes:
         return bool(self._monitors)
 
     def handle(self, ready: dict[zmq.Socket, int]) -> None:
-        for monitor, peer in self._monitors.items():
+        for monitor, (peer, key) in self._monitors.items():
             while monitor in ready:
                 try:
                     event = recv_monitor_message(monitor, zmq.NOBLOCK)["event"]
@@ -380,7 +382,7 @@ class _Handshakes:
                     break
                 if event == zmq.EVENT_HANDSHAKE_SUCCEEDED:
                     if peer.endpoint not in self.ok:
-                        log.info("connected to %s (CURVE, key %s)", peer.endpoint, key_fingerprint(peer.server_key))
+                        log.info("connected to %s (CURVE, key %s)", peer.endpoint, key_fingerprint(key))
                     self.ok.add(peer.endpoint)
                 elif event == zmq.EVENT_HANDSHAKE_FAILED_AUTH:
                     self.log.warn((peer.endpoint, "auth"), "%s refused this site's key: it does not trust it yet "
@@ -389,7 +391,7 @@ class _Handshakes:
                     self.log.warn((peer.endpoint, "proto"), "%s did not prove the key trusted for %s (%s): "
                                   "a wrong invitation, or someone else at that address", peer.endpoint,
                                   f"site {peer.site_id}" if peer.site_id else "it",
-                                  key_fingerprint(peer.server_key))  # type: ignore[arg-type]
+                                  key_fingerprint(key))
 
     def close(self) -> None:
         for monitor in self._monitors:

@@ -57,7 +57,8 @@ def test_unreadable_and_invalid_files(tmp_path):
 @pytest.mark.parametrize("top", ['seat = ["x", "y"]', 'site = "a"', "seat = 3", 'site = [{id = "a"}, "b"]'])
 def test_seat_and_site_that_are_not_arrays_of_tables_are_named(top):
     text = top + "\n[room]\nwidth = 4.0\ndepth = 4.0\nheight = 2.5\ntable_height = 0.75\n"
-    with pytest.raises(LayoutError, match=r"x\.toml: (seat|site)(\[\d\])?(\.seat)?: (expected (a table|an array)|missing)"):
+    with pytest.raises(LayoutError,
+                       match=r"x\.toml: (seat|site)(\[\d\])?(\.seat)?: (expected (a table|an array)|missing)"):
         parse_layout(text, "x.toml")
 
 

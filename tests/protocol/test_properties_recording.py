@@ -71,7 +71,8 @@ def test_any_bytes_are_one_named_error(data):
 
 
 json_text = st.recursive(st.none() | st.booleans() | st.integers() | st.floats() | st.text(max_size=8),
-                         lambda inner: st.lists(inner, max_size=4) | st.dictionaries(st.text(max_size=4), inner, max_size=4),
+                         lambda inner: (st.lists(inner, max_size=4)
+                                        | st.dictionaries(st.text(max_size=4), inner, max_size=4)),
                          max_leaves=20).map(lambda v: __import__("json").dumps(v).encode())
 
 

@@ -1,4 +1,5 @@
 import time
+from itertools import pairwise
 
 import zmq
 
@@ -67,7 +68,8 @@ def test_state_is_conflated_and_blinks_are_not():
     gazes = [f.packet.seq for f in frames if f.packet.type.name == "GAZE"]
     blinks = [f.packet.body.blink_count for f in frames if f.packet.type.name == "BLINK"]
     # conflated: a poll never hands over more than the newest gaze, and the newest comes last
-    assert polls[0] <= 1 and all(b - a <= 1 for a, b in zip(polls, polls[1:])) and gazes[-1] == 49 and gazes == sorted(gazes)
+    assert polls[0] <= 1 and all(b - a <= 1 for a, b in pairwise(polls))
+    assert gazes[-1] == 49 and gazes == sorted(gazes)
     assert len(gazes) < 10
     assert blinks == [1, 2, 3, 4, 5]  # every event, in order
 
@@ -177,7 +179,7 @@ def test_oversized_frames_on_one_blink_topic_do_not_silence_the_other_sites():
     rounds = 50
     try:
         joined: set[str] = set()
-        for i in range(300):  # both subscriptions reach the publisher
+        for _ in range(300):  # both subscriptions reach the publisher
             pub.send(codec.encode_frame("b", Hello("b", "B", 1, "south"), 0, 0))
             pub.send(codec.encode_frame("b", BlinkEvent(0, 200, Eyes.BOTH, 1), 0, 0))
             joined |= {codec.decode_frame(r.data).packet.type.name for r in sub.poll(10)}
