@@ -72,9 +72,9 @@ def on_gaze_count(ledger: BlinkLedger, count: int, now_ns: int) -> BlinkLedger:
     if step == 0:
         return replace(led, candidate=None) if led.candidate is not None else led
     if step <= MAX_STEP:
-        seen = {c for c, _ in led.seen}
+        seen_counts = {c for c, _ in led.seen}
         new = tuple(((led.count + k) % COUNTER_MODULUS, now_ns) for k in range(1, step + 1))
-        awaiting = led.awaiting + tuple(a for a in new if a[0] not in seen)
+        awaiting = led.awaiting + tuple(a for a in new if a[0] not in seen_counts)
         dropped = max(0, len(awaiting) - MAX_REMEMBERED)
         return replace(led, count=count, candidate=None, awaiting=awaiting[dropped:], missed=led.missed + dropped)
     if led.candidate is not None and forward_steps(led.candidate, count) <= MAX_STEP:

@@ -376,9 +376,10 @@ class ReceiverLoop:
             # a frame per tick keeps the video's duration true even when rendering falls behind
             frames_due = max(1, (clock() - start) // period + 1 - tick)
             self.late_frames += frames_due - 1
-        for _ in range(frames_due):
-            for sink in self.sinks:
-                sink.write(image)  # type: ignore[arg-type]
+        if image is not None:  # read back whenever there are sinks
+            for _ in range(frames_due):
+                for sink in self.sinks:
+                    sink.write(image)
         if self._on_frame is not None:
             self._on_frame(FrameReport(arrived, animated, drawn, clock()))
         if self.timeline is not None:

@@ -18,6 +18,8 @@ from typing import Protocol
 import cv2
 import numpy as np
 
+from gazelink.errors import UserError
+
 #: suffix -> (codec, what it is); "VP9" goes through PyAV, the others are OpenCV fourccs
 VIDEO_CODECS: dict[str, tuple[str, str]] = {
     ".webm": ("VP9", "WebM/VP9, plays in browsers"),
@@ -29,8 +31,6 @@ VIDEO_CODECS: dict[str, tuple[str, str]] = {
 VP9_OPTIONS = {"deadline": "realtime", "cpu-used": "8", "crf": "30", "b": "0"}
 #: the suffix of a video nobody asked a particular format for
 DEFAULT_VIDEO_SUFFIX = ".webm"
-
-from gazelink.errors import UserError
 
 
 class OutputError(UserError, OSError):
@@ -126,7 +126,7 @@ class _Vp9Writer:
 
 class _OpenCvWriter:
     def __init__(self, path: Path, fourcc: str, what: str, width: int, height: int, fps: float) -> None:
-        self._writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*fourcc), fps, (width, height))
+        self._writer = cv2.VideoWriter(str(path), cv2.VideoWriter.fourcc(*fourcc), fps, (width, height))
         if not self._writer.isOpened():
             raise OutputError(f"cannot open {path} for writing {what} video")
 

@@ -11,7 +11,7 @@ from __future__ import annotations
 import functools
 import math
 from collections.abc import Callable, Iterable, Sequence
-from typing import Any, TypeVar
+from typing import Any, TypeVar, cast
 
 import cv2
 import moderngl
@@ -212,7 +212,8 @@ class RenderUnavailable(UserError, RuntimeError):
 def create_headless_context() -> moderngl.Context:
     """An EGL context with no display (Mesa llvmpipe on a machine without a GPU)."""
     try:
-        return moderngl.create_standalone_context(backend="egl", require=330)
+        # moderngl's stub types **settings as Dict[str, Any] where it means Any
+        return moderngl.create_standalone_context(backend="egl", require=330)  # type: ignore[arg-type]
     except Exception as exc:  # moderngl/glcontext raise plain Exceptions
         raise RenderUnavailable(
             f"headless OpenGL (EGL) is not available ({exc}); on Debian/Ubuntu: "
@@ -222,6 +223,15 @@ def create_headless_context() -> moderngl.Context:
 def create_current_context() -> moderngl.Context:
     """Wrap the GL context a window made current (see receiver.window)."""
     return moderngl.create_context(require=330)
+
+
+def _uniform(prog: moderngl.Program, name: str) -> moderngl.Uniform:
+    """The member `name` of `prog`, which our shaders declare as a uniform (moderngl types
+    Program[name] as any kind of member)."""
+    member = prog[name]
+    if not isinstance(member, moderngl.Uniform):
+        raise TypeError(f"{name} is a {type(member).__name__} of the program, not a uniform")
+    return member
 
 
 def _pack(mesh: Mesh) -> np.ndarray:
@@ -274,7 +284,7 @@ def _own_context(method: F) -> F:
             self.ctx.__enter__()
         return method(self, *args, **kwargs)
 
-    return run  # type: ignore[return-value]
+    return cast(F, run)  # functools.wraps gives a _Wrapped, which the TypeVar cannot say is F
 
 
 class Renderer:
@@ -297,9 +307,9 @@ class Renderer:
         width, height = self.width, self.height
         self._lit = self.ctx.program(vertex_shader=LIT_VERTEX_SHADER, fragment_shader=LIT_FRAGMENT_SHADER)
         self._eye = self.ctx.program(vertex_shader=EYE_VERTEX_SHADER, fragment_shader=EYE_FRAGMENT_SHADER)
-        self._eye["u_iris_angle"].value = math.radians(eye.iris_angle_deg)
-        self._eye["u_pupil_angle"].value = math.radians(eye.pupil_angle_deg)
-        self._eye["u_iris_color"].value = iris_color
+        _uniform(self._eye, "u_iris_angle").value = math.radians(eye.iris_angle_deg)
+        _uniform(self._eye, "u_pupil_angle").value = math.radians(eye.pupil_angle_deg)
+        _uniform(self._eye, "u_iris_color").value = iris_color
         self._vaos: dict[tuple[str, int], moderngl.VertexArray] = {}
         self._rig: moderngl.Program | None = None
         self._gaze_textures: dict[str, tuple[moderngl.Texture, int]] = {}
@@ -381,8 +391,8 @@ class Renderer:
         light = tuple(np.asarray(eye_room, np.float64) + np.array([0.35, 0.9, 0.0]))
         for prog in (self._lit, self._eye, self._rig):
             if prog is not None:
-                prog["u_eye"].value = eye
-                prog["u_light"].value = light
+                _uniform(prog, "u_eye").value = eye
+                _uniform(prog, "u_light").value = light
         vp = proj @ view
         self._prepared = False
         for item in items:
@@ -394,10 +404,10 @@ class Renderer:
                 self.ctx.enable(moderngl.CULL_FACE)
             prog = {MATERIAL_EYE: self._eye, MATERIAL_RIG: self._rig}.get(item.material, self._lit)
             assert prog is not None
-            prog["u_mvp"].write((vp @ item.model).T.astype("f4").tobytes())
-            prog["u_model"].write(item.model.T.astype("f4").tobytes())
+            _uniform(prog, "u_mvp").write((vp @ item.model).T.astype("f4").tobytes())
+            _uniform(prog, "u_model").write(item.model.T.astype("f4").tobytes())
             if item.material != MATERIAL_EYE:
-                prog["u_morph"].value = (float(item.morph[0]), float(item.morph[1]))
+                _uniform(prog, "u_morph").value = (float(item.morph[0]), float(item.morph[1]))
             if item.material == MATERIAL_RIG:
                 self._rig_uniforms(prog, item)
                 self._draw_surfaces(prog, item.mesh)
@@ -407,15 +417,15 @@ class Renderer:
 
     def _rig_uniforms(self, prog: moderngl.Program, item: DrawItem) -> None:
         joints = item.joints or (np.eye(4), np.eye(4))
-        prog["u_joints"].write(np.stack([j.T for j in joints]).astype("f4").tobytes())
+        _uniform(prog, "u_joints").write(np.stack([j.T for j in joints]).astype("f4").tobytes())
         texture, rows = self._gaze_textures[item.mesh]
         gaze = np.zeros(GAZE_SLOTS, "f4")
         gaze[:len(item.morph) - 2] = item.morph[2:2 + GAZE_SLOTS]
         if "u_gaze" in prog:
-            prog["u_gaze"].write(gaze.tobytes())
-            prog["u_gaze_rows"].value = rows
+            _uniform(prog, "u_gaze").write(gaze.tobytes())
+            _uniform(prog, "u_gaze_rows").value = rows
             texture.use(0)
-            prog["u_gaze_deltas"].value = 0
+            _uniform(prog, "u_gaze_deltas").value = 0
 
     def _draw_surfaces(self, prog: moderngl.Program, mesh: str) -> None:
         vao = self._vaos[(mesh, MATERIAL_RIG)]
@@ -430,14 +440,14 @@ class Renderer:
                 self.ctx.blend_func = moderngl.SRC_ALPHA, moderngl.ONE_MINUS_SRC_ALPHA
                 self.ctx.fbo.depth_mask = False  # blended surfaces do not hide what lies behind them
             texture.use(1)
-            prog["u_base"].value = 1
-            prog["u_alpha"].value = surface.alpha
-            prog["u_alpha_mode"].value = _ALPHA_MODES[surface.alpha_mode]
-            prog["u_cutoff"].value = surface.alpha_cutoff
-            prog["u_shading"].value = _SHADINGS[surface.shading]
-            prog["u_shade_color"].value = tuple(surface.shade_color)
-            prog["u_shade_shift"].value = surface.shade_shift
-            prog["u_toony"].value = surface.toony
+            _uniform(prog, "u_base").value = 1
+            _uniform(prog, "u_alpha").value = surface.alpha
+            _uniform(prog, "u_alpha_mode").value = _ALPHA_MODES[surface.alpha_mode]
+            _uniform(prog, "u_cutoff").value = surface.alpha_cutoff
+            _uniform(prog, "u_shading").value = _SHADINGS[surface.shading]
+            _uniform(prog, "u_shade_color").value = tuple(surface.shade_color)
+            _uniform(prog, "u_shade_shift").value = surface.shade_shift
+            _uniform(prog, "u_toony").value = surface.toony
             vao.render(moderngl.TRIANGLES, vertices=surface.count * 3, first=surface.first * 3)
             if blend:
                 self.ctx.disable(moderngl.BLEND)
@@ -467,6 +477,8 @@ class Renderer:
                 self.render(static, v.proj, v.view, v.eye_room, v.viewport, v.color_mask, fbo=self._background)
             self._background_key = key
             self._prepared = False
+        # drawn on the first call: no key equals the initial None
+        assert self._background is not None
         if not self._prepared:
             self.ctx.copy_framebuffer(target, self._background)
         # grouped by program: fewer shader switches for the software rasteriser

@@ -50,11 +50,13 @@ def views_for(mode: str, screen: Screen, eye_display: np.ndarray, width: int, he
     left, right = stereo_eyes(eye_display, ipd)
     if mode == "sbs":
         half = width // 2
-        return [view(left, (0, 0, half, height), rgb, "left"), view(right, (half, 0, width - half, height), rgb, "right")]
+        return [view(left, (0, 0, half, height), rgb, "left"),
+                view(right, (half, 0, width - half, height), rgb, "right")]
     if mode == "tb":
         half = height // 2
         # viewport y counts from the bottom: the left eye goes on top
-        return [view(left, (0, height - half, width, half), rgb, "left"), view(right, (0, 0, width, height - half), rgb, "right")]
+        return [view(left, (0, height - half, width, half), rgb, "left"),
+                view(right, (0, 0, width, height - half), rgb, "right")]
     if mode == "anaglyph":
         return [view(left, full, (True, False, False), "left"), view(right, full, (False, True, True), "right")]
     eye, name = (left, "left") if frame_index % 2 == 0 else (right, "right")
