@@ -31,6 +31,7 @@ from pylsl.util import TimeoutError as LslTimeout
 from gazelink.errors import UserError
 from gazelink.interop.lsl import lsl_minus_monotonic_s
 from gazelink.interop.mapping import DEFAULT_IPD_M
+from gazelink.protocol.messages import point3
 from gazelink.sender.capture import HidSample
 from gazelink.sender.hid_blinks import DropoutBlinkDetector
 
@@ -149,7 +150,7 @@ class LslGazeCapture:
                  full.nominal_srate(), ", ".join(labels) or "none")
         half = np.array([ipd_m / 2, 0.0, 0.0])
         eye = np.asarray(eye_display, np.float64)
-        self._eyes = (tuple(float(v) for v in eye - half), tuple(float(v) for v in eye + half))
+        self._eyes = (point3(eye - half), point3(eye + half))
         self._blinks = DropoutBlinkDetector()
         self._lsl_minus_mono = lsl_minus_monotonic_s()
         self._correction = 0.0
@@ -204,7 +205,10 @@ class LslGazeCapture:
             left = self._point(sample, "left_x", "left_y") if both and self._valid(sample, "left_valid") else None
             right = self._point(sample, "right_x", "right_y") if both and self._valid(sample, "right_valid") else None
             points = [p for p in (left, right) if p is not None]
-            gaze = tuple(float(v) for v in np.mean(points, axis=0)) if points else None
+            gaze = None
+            if points:
+                gx, gy = np.mean(points, axis=0)
+                gaze = (float(gx), float(gy))
             present = (left is not None, right is not None)
         else:
             gaze = self._point(sample, "x", "y") if both else None
@@ -213,7 +217,7 @@ class LslGazeCapture:
         self.invalid += not any(present)
         events = self._blinks.update(t, *present)
         self.blinks += len(events)
-        return HidSample(t, gaze if any(present) else None,  # type: ignore[arg-type]
+        return HidSample(t, gaze if any(present) else None,
                          self._eyes[0] if present[0] else None, self._eyes[1] if present[1] else None, None,
                          tuple((e.eyes, e.start_ns, e.duration_ns) for e in events))
 

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from gazelink.protocol.messages import BlinkEvent, Eyes, GazeState, HeadPose
+from gazelink.protocol.messages import BlinkEvent, Eyes, GazeState, HeadPose, point3
 
 #: Typical adult interpupillary distance (m); gazelink does not send the sender's own.
 DEFAULT_IPD_M = 0.063
@@ -145,4 +145,4 @@ class LidClosure:
 def seated_head(eyes: tuple[float, float, float], yaw_deg: float) -> HeadPose:
     """The head pose of a participant sitting still at a seat (when no HeadPose has come)."""
     half = math.radians(yaw_deg) / 2
-    return HeadPose(tuple(float(v) for v in eyes), (math.cos(half), 0.0, math.sin(half), 0.0))
+    return HeadPose(point3(eyes), (math.cos(half), 0.0, math.sin(half), 0.0))

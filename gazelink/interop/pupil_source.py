@@ -33,7 +33,7 @@ import numpy as np
 from gazelink.errors import UserError
 from gazelink.interop.mapping import DEFAULT_IPD_M
 from gazelink.protocol.clock import ClockOffsetEstimator, ClockSample
-from gazelink.protocol.messages import MAX_BLINK_NS, Eyes
+from gazelink.protocol.messages import MAX_BLINK_NS, Eyes, point3
 from gazelink.protocol.transport import MultipartSubscriber, RequestClient
 from gazelink.sender.capture import HidSample
 
@@ -87,7 +87,7 @@ class PupilCapture:
         self._w, self._h = display_size_m
         half = np.array([ipd_m / 2, 0.0, 0.0])  # display x is the viewer's right
         eye = np.asarray(eye_display, np.float64)
-        self._eyes = (tuple(float(v) for v in eye - half), tuple(float(v) for v in eye + half))
+        self._eyes = (point3(eye - half), point3(eye + half))
         self._clock = clock
         self.offset = ClockOffsetEstimator()
         self.remote = RequestClient(remote)

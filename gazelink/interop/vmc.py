@@ -102,7 +102,7 @@ class VmcOutput:
             return
         bundle = OscBundleBuilder(IMMEDIATELY)
         for address, args in self.messages(now_ns, live):
-            bundle.add_content(_message(address, args).build())  # type: ignore[arg-type]
+            bundle.add_content(_message(address, args).build())
         try:
             self._client.send(bundle.build())
             self.sent += 1

@@ -83,7 +83,7 @@ def test_vmc_bundle_has_blendshapes_apply_eye_bones_status_and_time(sender, peer
     assert peer.of("/VMC/Ext/Blend/Apply")
     bones = {args[0]: args[1:] for args in peer.of("/VMC/Ext/Bone/Pos")}
     assert set(bones) == {"LeftEye", "RightEye"}
-    for name, (px, py, pz, qx, qy, qz, qw) in bones.items():
+    for name, (px, _, _, qx, qy, qz, qw) in bones.items():
         assert (px < 0) == (name == "LeftEye")  # Unity: +x is right
         assert math.hypot(qx, qy, qz, qw) == pytest.approx(1.0, abs=1e-5)
         forward = quat_to_matrix((qw, qx, qy, qz)) @ np.array([0.0, 0.0, 1.0])  # Unity +z forward
