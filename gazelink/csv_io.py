@@ -23,6 +23,7 @@ from gazelink.protocol.messages import (
     MessageType,
     TrackingState,
     display_name,
+    point3,
 )
 from gazelink.protocol.recording import Record
 
@@ -180,8 +181,8 @@ class _Row:
 
 def _body(row: _Row, kind: str) -> Body:
     if kind == "gaze":
-        fixation = tuple(row.number(c) for c in GAZE_COLUMNS[:3])
-        return GazeState(fixation, row.number("openness_left"), row.number("openness_right"),  # type: ignore[arg-type]
+        fixation = point3(row.number(c) for c in GAZE_COLUMNS[:3])
+        return GazeState(fixation, row.number("openness_left"), row.number("openness_right"),
                          row.number("confidence"), TrackingState(row.name("tracking", TRACKING_NAMES)),
                          row.ident("target"), row.count("blink_count"))
     if kind == "blink":
@@ -196,9 +197,9 @@ def _body(row: _Row, kind: str) -> Body:
                            f"{IMPORT_EPOCH_NS // S} s before time 0")
         return BlinkEvent(IMPORT_EPOCH_NS + start, duration, Eyes(row.name("blink_eyes", EYES_NAMES)),
                           row.count("blink_count"))
-    position = tuple(row.number(c) for c in HEAD_COLUMNS[:3])
-    orientation = tuple(row.number(c) for c in HEAD_COLUMNS[3:])
-    return HeadPose(position, orientation)  # type: ignore[arg-type]
+    position = point3(row.number(c) for c in HEAD_COLUMNS[:3])
+    qw, qx, qy, qz = (row.number(c) for c in HEAD_COLUMNS[3:])
+    return HeadPose(position, (qw, qx, qy, qz))
 
 
 _AT = re.compile(r" - at `\$\[(\d+)\](?:\[(\d+)\])?`")

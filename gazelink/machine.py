@@ -14,7 +14,8 @@ from pathlib import Path
 
 def cpu_fields(cpuinfo: str) -> tuple[str, list[str]]:
     """The CPU's model name and its vector extensions (AVX*, AMX*, FMA) from /proc/cpuinfo's text."""
-    name, flags = "", []
+    name = ""
+    flags: list[str] = []
     for line in cpuinfo.splitlines():
         key, _, value = line.partition(":")
         if key.strip() == "model name" and not name:

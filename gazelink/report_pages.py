@@ -80,6 +80,7 @@ def latency_histogram(samples: dict[str, list[float]], path: Path) -> Path:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.container import BarContainer
 
     fig, ax = plt.subplots(figsize=(8, 3.6))
     every = np.concatenate([np.asarray(v, float) for v in samples.values() if len(v)])
@@ -90,9 +91,10 @@ def latency_histogram(samples: dict[str, list[float]], path: Path) -> Path:
         if not len(v):
             continue
         p50, p99 = np.percentile(v, [50, 99])
-        line = ax.hist(np.clip(v, 0, bins[-1]), bins=bins, alpha=0.55,
-                       label=f"at {site.upper()}: p50 {p50:.2f} ms, p99 {p99:.2f} ms (n={len(v)})")
-        color = line[2][0].get_facecolor()
+        _, _, bars = ax.hist(np.clip(v, 0, bins[-1]), bins=bins.tolist(), alpha=0.55,
+                             label=f"at {site.upper()}: p50 {p50:.2f} ms, p99 {p99:.2f} ms (n={len(v)})")
+        assert isinstance(bars, BarContainer)  # one data set, histtype "bar"
+        color = bars.patches[0].get_facecolor()
         ax.axvline(p50, color=color, linestyle="--")
         ax.axvline(p99, color=color, linestyle=":")
     ax.set_xlabel("one-way latency, sender capture → receiver (ms); -- p50, ··· p99")

@@ -24,6 +24,7 @@ from collections import defaultdict
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import TypedDict
 
 import numpy as np
 
@@ -75,8 +76,8 @@ class ConditionResult:
     def width_deg(self) -> float:
         if self.contact is None:
             return 0.0
-        return visual_angle_deg(self.contact.high_cm, self.distance_m) - visual_angle_deg(self.contact.low_cm,
-                                                                                         self.distance_m)
+        return float(visual_angle_deg(self.contact.high_cm, self.distance_m)
+                     - visual_angle_deg(self.contact.low_cm, self.distance_m))
 
 
 def visual_angle_deg(offset_cm: float | np.ndarray, distance_m: float) -> float | np.ndarray:
@@ -173,10 +174,11 @@ def write_tables(results: Sequence[ConditionResult], out: Path) -> tuple[Path, P
                 w.writerow([r.condition, f"{off:g}", f"{visual_angle_deg(off, r.distance_m):.3f}", f"{m:.4f}",
                             f"{s:.4f}"])
     summary = out / "summary.json"
+    conditions: list[dict[str, object]] = []
     doc = {"contact_level": CONTACT_LEVEL, "real_person_width_cm": REAL_PERSON_WIDTH_CM,
-           "gaze_cone_deg": GAZE_CONE_DEG, "conditions": []}
+           "gaze_cone_deg": GAZE_CONE_DEG, "conditions": conditions}
     for r in results:
-        doc["conditions"].append({
+        conditions.append({
             "condition": r.condition, "distance_m": r.distance_m, "head_yaw_deg": r.head_yaw_deg,
             "participants": r.participants, "trials": r.trials,
             "contact": None if r.contact is None else asdict(r.contact),
@@ -195,7 +197,17 @@ def condition_color(name: str, i: int) -> str:
     return COLORS.get(name, ["#9467bd", "#8c564b", "#e377c2", "#7f7f7f"][i % 4])
 
 
-def _style(i: int) -> dict[str, object]:
+class _Style(TypedDict):
+    """The matplotlib line keywords that tell one condition from another."""
+
+    marker: str
+    ls: str
+    ms: int
+    lw: float
+    alpha: float
+
+
+def _style(i: int) -> _Style:
     marker, ls = STYLES[i % len(STYLES)]
     return {"marker": marker, "ls": ls, "ms": 5 - i % 2, "lw": 1.6, "alpha": 0.9}
 

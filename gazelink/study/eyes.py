@@ -324,7 +324,8 @@ def calibrate(samples: Sequence[CalibrationSample]) -> FaceModel:
             keep &= err < max(3.0 * float(np.median(err[keep])), math.sin(math.radians(1.0)))
         p = EyeParams(float(cx[0]), float(cx[1]), tuple(float(x) for x in cx[2:]), float(cy[0]), float(cy[1]),
                       tuple(float(x) for x in cy[2:]), float(np.median(pa[keep])), float(np.median(oa[keep])))
-        errs, thetas = [], []
+        errs: list[float] = []
+        thetas: list[float] = []
         for row, (u, v) in zip(a, b, strict=True):
             theta = thetas_rad[len(thetas)]
             sx, _ = p.invert(float(u), float(v), theta)
@@ -383,6 +384,6 @@ class SenderEyes:
                         eyes["right"].iris_center if ok["right"] else None,
                         aperture_left_px=eyes["left"].lid_contour[:, :2],
                         aperture_right_px=eyes["right"].lid_contour[:, :2])
-        hits = [face_plane_hit(r.origin, r.direction) for r in (rays.left, rays.right) if r is not None]
-        hits = [h for h in hits if h is not None]
+        maybe = [face_plane_hit(r.origin, r.direction) for r in (rays.left, rays.right) if r is not None]
+        hits = [h for h in maybe if h is not None]
         return np.mean(hits, axis=0) if hits else None

@@ -36,6 +36,7 @@ import time
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
@@ -48,6 +49,10 @@ from gazelink.study.ratings import Rating, RatingsWriter
 from gazelink.study.scene import (StudyDisplay, Stimulus, blink_schedule, camera_matrix, display_to_camera,
                                   face_plane_hits, head_rotation, study_meshes, target_point, true_gaze,
                                   viewer_eye)
+
+if TYPE_CHECKING:  # the modules are heavy, imported where an estimator needs them
+    from gazelink.sender.landmarks import Landmarker
+    from gazelink.study.eyes import FaceModel, Look, SenderEyes
 
 log = logging.getLogger("gazelink.study")
 
@@ -91,7 +96,7 @@ class Judgement:
 
 
 def shifted(frame: np.ndarray, dx: float, dy: float) -> np.ndarray:
-    m = np.float32([[1, 0, dx], [0, 1, dy]])
+    m = np.array([[1, 0, dx], [0, 1, dy]], np.float32)
     return cv2.warpAffine(frame, m, (frame.shape[1], frame.shape[0]), flags=cv2.INTER_LINEAR,
                           borderMode=cv2.BORDER_REPLICATE)
 
@@ -109,10 +114,10 @@ class ModelObserver:
                                  eye=self.model.eye)
         self.rng = np.random.default_rng([seed, 11])
         self.seed = seed
-        self.face_model = None
-        self.landmarker = None
+        self.face_model: FaceModel | None = None
+        self.landmarker: Landmarker | None = None
         self.frames = 0
-        self._sender: dict[str, object] = {}
+        self._sender: dict[str, SenderEyes] = {}
         if config.estimator in ("eyes", "sender"):
             from gazelink.sender.landmarks import load_landmarker
 
@@ -130,30 +135,35 @@ class ModelObserver:
         self.frames += 1
         return cv2.cvtColor(self.renderer.read(), cv2.COLOR_RGB2BGR)
 
-    def _look(self, frame: np.ndarray):
+    def _landmarks(self) -> Landmarker:
+        if self.landmarker is None:
+            raise RuntimeError(f"the {self.config.estimator!r} estimator reads no landmarks")
+        return self.landmarker
+
+    def _look(self, frame: np.ndarray) -> Look | None:
         from gazelink.study.eyes import observe
 
         j = self.config.jitter_px
         dx, dy = self.rng.uniform(-j, j, 2) if j > 0 else (0.0, 0.0)
-        look = observe(shifted(frame, dx, dy) if j > 0 else frame, self.landmarker)
+        look = observe(shifted(frame, dx, dy) if j > 0 else frame, self._landmarks())
         if look is None:
             return None
         # undo the shift, so that the geometry is that of the frame as rendered
         back = np.array([dx, dy])
-        eyes = tuple(None if e is None else replace(e, pupil=e.pupil - back, opening=e.opening - back)
-                     for e in look.eyes)
-        return replace(look, centre_px=look.centre_px - back, eyes=eyes)
+        first, second = (None if e is None else replace(e, pupil=e.pupil - back, opening=e.opening - back)
+                         for e in look.eyes)
+        return replace(look, centre_px=look.centre_px - back, eyes=(first, second))
 
     def _jittered(self, frame: np.ndarray) -> np.ndarray:
         j = self.config.jitter_px
         dx, dy = self.rng.uniform(-j, j, 2)
         return shifted(frame, float(dx), float(dy))  # sub-pixel: the face moves, the geometry hardly
 
-    def _sender_eyes(self, cond: Condition, k: np.ndarray):
+    def _sender_eyes(self, cond: Condition, k: np.ndarray) -> SenderEyes:
         from gazelink.study.eyes import SenderEyes
 
         if cond.name not in self._sender:
-            self._sender[cond.name] = SenderEyes(self.landmarker, k, self.display.width_px, self.display.height_px)
+            self._sender[cond.name] = SenderEyes(self._landmarks(), k, self.display.width_px, self.display.height_px)
         return self._sender[cond.name]
 
     # -- calibration
@@ -200,7 +210,8 @@ class ModelObserver:
         stim = Stimulus(self.model, cond, local)
         goal = target_point(cond, trial.offset_cm)
         stim.step(0.0, goal)  # the cue: the saccade starts
-        points, t, used, truth = [], cfg.first_look_s, cfg.first_look_s, None
+        points: list[np.ndarray] = []
+        t, used, truth = cfg.first_look_s, cfg.first_look_s, None
         while len(points) < cfg.looks and t <= cfg.give_up_s:
             state = stim.step(t, goal)
             centres, dirs = true_gaze(state, self.model)
@@ -220,6 +231,8 @@ class ModelObserver:
             else:
                 look = self._look(self.render(stim.items(t, None, self.display), eye))
                 if look is not None:
+                    if self.face_model is None:
+                        raise RuntimeError("the 'eyes' estimator judges only after calibrate()")
                     point, _ = gaze_hit(look, self.face_model, k)
                     if point is not None:
                         points.append(point)

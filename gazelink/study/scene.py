@@ -30,7 +30,7 @@ import numpy as np
 from gazelink.study.design import Condition
 from gazelink.models.avatar import AvatarModel
 from gazelink.models.geometry import Mesh, uv_sphere
-from gazelink.protocol.messages import BlinkEvent, Eyes, GazeState, TrackingState
+from gazelink.protocol.messages import BlinkEvent, Eyes, GazeState, TrackingState, point3
 from gazelink.receiver import animation, scene
 from gazelink.receiver.animation import AvatarState, MotionParams
 from gazelink.receiver.scene import DrawItem
@@ -163,8 +163,7 @@ class Stimulus:
             self.state = animation.on_blink(self.state, BlinkEvent(start, self._blink_duration_ns, Eyes.BOTH,
                                                                    self._count), start, now)
             self._next_blink += 1
-        g = tuple(float(v) for v in goal)
-        msg = GazeState(g, 1.0, 1.0, 1.0, TrackingState.FIXATION, "", self._count)
+        msg = GazeState(point3(goal), 1.0, 1.0, 1.0, TrackingState.FIXATION, "", self._count)
         self.state = animation.on_gaze(self.state, msg, now)
         self.state = animation.advance(self.state, now, np.asarray(goal, np.float64))
         return self.state

@@ -54,9 +54,9 @@ def test_videos_play_and_show_contact_looking_away_and_blinks(demo):
         timeline = [json.loads(line) for line in (out / f"timeline-{site}.jsonl").read_text().splitlines()]
         kinds = [classify(e) for e in timeline]
         assert {"contact", "away", "blink"} <= set(kinds)
-        contact = next(e for e, k in zip(timeline, kinds) if k == "contact")
-        away = next(e for e, k in zip(timeline[timeline.index(contact):], kinds[timeline.index(contact):])
-                    if k == "away")
+        contact = next(e for e, k in zip(timeline, kinds, strict=True) if k == "contact")
+        start = timeline.index(contact)
+        away = next(e for e, k in zip(timeline[start:], kinds[start:], strict=True) if k == "away")
         images = []
         for entry in (contact, away):
             cap.set(cv2.CAP_PROP_POS_FRAMES, round(entry["t"] * 30))
@@ -98,7 +98,8 @@ def test_three_sites_meet_at_a_proxy_and_see_whom_the_others_look_at(tmp_path):
     seen_pairs = set()
     for site in ("a", "b", "c"):
         info = summary["sites"][site]
-        assert info["decode_errors"] == 0 and info["received_from_others"]["gaze"] > 60  # from two sites: streams (conflated), not a rate
+        # from two sites: streams (conflated), not a rate
+        assert info["decode_errors"] == 0 and info["received_from_others"]["gaze"] > 60
         for line in (tmp_path / f"timeline-{site}.jsonl").read_text().splitlines():
             for other, av in json.loads(line)["avatars"].items():
                 if av["looking_at"]:

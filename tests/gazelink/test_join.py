@@ -73,7 +73,7 @@ def test_two_sites_on_loopback_each_sees_the_other(tmp_path):
                      "--peer", f"{other}=tcp://127.0.0.1:{ports[other]}", *RENDER, "--duration", "8",
                      *outputs(tmp_path, site)),
             cwd=tmp_path, text=True, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
-    for site, proc in procs.items():
+    for proc in procs.values():
         text = proc.communicate()[0]
         assert proc.returncode == 0, text
         assert "Traceback" not in text

@@ -79,7 +79,7 @@ def test_two_machines_meet_encrypted_each_sees_the_other_blink_and_look(lan, tmp
             "--track-head", machines[site].endpoint(5551),  # its own sender, over CURVE too
             "--config-dir", cfg[site], *RENDER, "--duration", "9", "--video", str(tmp_path / f"{site}.mp4"),
             "--timeline", str(tmp_path / f"timeline-{site}.jsonl"), "--stats", str(tmp_path / f"receive-{site}.json"))
-    for site, out in receivers.items():
+    for out in receivers.values():
         text = out.finish()
         assert out.proc.wait() == 0, text
     for out in senders.values():
