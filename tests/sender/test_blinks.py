@@ -79,7 +79,7 @@ def script(rng: np.random.Generator, seconds: float) -> list[Truth]:
 def run(detector: BlinkDetector, t, left, right):
     events: list[LidEvent] = []
     steps = []
-    for ti, ol, o_r in zip(t, left, right):
+    for ti, ol, o_r in zip(t, left, right, strict=True):
         step = detector.update(int(ti), float(ol), float(o_r))
         events.extend(step.events)
         steps.append(step)
@@ -152,7 +152,7 @@ def test_measured_durations_and_the_end_events():
     events, _ = run(detector, t, left, right)
     ends = [e for e in events if e.phase is Phase.END]
     assert [e.kind for e in ends] == [Kind.BLINK] * 5 and not any(e.publish for e in ends)
-    for ev, tr in zip(ends, truths):
+    for ev, tr in zip(ends, truths, strict=True):
         # the span below the open threshold (0.6) of this closure shape is ~0.6 of its duration
         assert ev.duration_ns / S == pytest.approx(0.6 * tr.duration_s, abs=0.02)
         assert ev.start_ns / S == pytest.approx(tr.start_s + 0.2 * tr.duration_s / 3 * 1.4, abs=0.03)
@@ -180,7 +180,7 @@ def test_winks_are_the_closing_eye_and_lids_do_not_drag_the_gaze(seed):
     events, steps = [], []
     err_trusted, err_naive, movements = [], [], []
     true_dir = np.array([0.0, 0.0, -1.0])
-    for ti, ol, o_r, cl, cr in zip(t, left, right, clean_l, clean_r):
+    for ti, ol, o_r, cl, cr in zip(t, left, right, clean_l, clean_r, strict=True):
         step = detector.update(int(ti), float(ol), float(o_r))
         events.extend(step.events)
         steps.append(step)

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import shutil
+from itertools import pairwise
 import subprocess
 import sys
 
@@ -51,7 +52,7 @@ def test_no_face_means_lost_and_a_state_every_frame(landmarker, layout):
         assert r.gaze.tracking == TrackingState.LOST and r.gaze.confidence == 0.0
         assert r.head is None and r.blinks == () and r.messages == [r.gaze]
         assert list(r.timings) == list(STAGES)
-        assert all(r.timings[a] <= r.timings[b] for a, b in zip(STAGES, STAGES[1:]))
+        assert all(r.timings[a] <= r.timings[b] for a, b in pairwise(STAGES))
 
 
 def test_a_rendered_face_is_tracked_and_its_gaze_follows_the_eyes(sim, landmarker, layout):

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from gazelink.protocol.messages import TrackingState
-from gazelink.sender.fixation import (FixationParams, FixationTracker, Movement, OneEuroFilter, OneEuroParams, angle_deg,
-                             direction_to, tracking_state)
+from gazelink.sender.fixation import (FixationParams, FixationTracker, Movement, OneEuroFilter, OneEuroParams,
+                                      angle_deg, direction_to, tracking_state)
 
 S = 1_000_000_000
 FPS = 30
@@ -90,7 +90,7 @@ def saccade_trace(fps: int, rng: np.random.Generator, noise_deg: float):
     t, yaw, sac = [], [], []
     time = 0.0
     windows = []
-    for a, b in zip(stops, stops[1:] + [None]):
+    for a, b in zip(stops, stops[1:] + [None], strict=True):
         t_end = time + fix_s
         while time < t_end:
             t.append(time), yaw.append(a), sac.append(False)
@@ -113,7 +113,7 @@ def test_ivt_finds_each_saccade_and_holds_the_fixations(fps):
     rng = np.random.default_rng(9)
     t, yaw, pitch, _, windows = saccade_trace(fps, rng, noise_deg=0.4)
     tracker = FixationTracker()
-    labels = [tracker.update(int(ti), yaw_pitch_dir(y, p)).movement for ti, y, p in zip(t, yaw, pitch)]
+    labels = [tracker.update(int(ti), yaw_pitch_dir(y, p)).movement for ti, y, p in zip(t, yaw, pitch, strict=True)]
     labels = np.array([m.value for m in labels])
     frame = 1.0 / fps
     in_window = np.zeros(len(t), bool)
@@ -126,7 +126,7 @@ def test_ivt_finds_each_saccade_and_holds_the_fixations(fps):
     assert not np.any(labels[~in_window] == "saccade")
     # after the minimum fixation duration (+ the filter's settling), the rest is labelled fixation
     settled = ~in_window.copy()
-    for start, end in windows:
+    for _, end in windows:
         settled &= ~((t > end * S) & (t < (end + 0.06 + 3 * frame) * S))
     settled[: int(0.06 * fps) + 2] = False
     assert np.mean(labels[settled] == "fixation") >= 0.98

@@ -91,7 +91,8 @@ def test_eye_rays_recover_known_gaze_directions(anchor, yaw):
 
 def test_a_missing_iris_gives_no_ray_for_that_eye():
     pose = facing_pose()
-    rays = eye_rays(pose, CAMERA, None, np.array([320.0, 240.0]), EyeModel(anchor_weight=0.0, anchor_weight_vertical=0.0))
+    rays = eye_rays(pose, CAMERA, None, np.array([320.0, 240.0]),
+                    EyeModel(anchor_weight=0.0, anchor_weight_vertical=0.0))
     assert rays.left is None and rays.right is not None
 
 

@@ -6,6 +6,7 @@ from __future__ import annotations
 import logging
 import math
 import struct
+from itertools import pairwise
 import types
 
 import hid
@@ -430,7 +431,8 @@ def test_feature_reports():
 def test_control_report_encodes_mode_request():
     d = parse_descriptor(tracker_descriptor())
     layout = d.layout(ReportKind.FEATURE, 0x14)
-    payload = encode_payload(layout, {u(Usage.DEVICE_MODE_REQUEST): int(ModeRequest.GAZE_POINT | ModeRequest.EYE_POSITION)})
+    mode = int(ModeRequest.GAZE_POINT | ModeRequest.EYE_POSITION)
+    payload = encode_payload(layout, {u(Usage.DEVICE_MODE_REQUEST): mode})
     assert payload == b"\x03"
     assert decode_payload(layout, payload).find(u(Usage.DEVICE_MODE_REQUEST)).value == 3
     with pytest.raises(ValueError, match="outside 0..7"):
@@ -524,8 +526,8 @@ def test_sensor_clock_keeps_device_spacing_under_transport_jitter():
     base = 5_000_000_000
     mapped = [clock.to_host(1_000_000 + 8_333 * i, base + 8_333_000 * i + j) for i, j in enumerate(jitter_ns)]
     # after the least-delayed report (i=4) the spacing is exactly the sensor's 8.333 ms
-    assert [b - a for a, b in zip(mapped[4:], mapped[5:])] == [8_333_000]
-    assert all(m <= base + 8_333_000 * i + j for i, (m, j) in enumerate(zip(mapped, jitter_ns)))
+    assert [b - a for a, b in pairwise(mapped[4:])] == [8_333_000]
+    assert all(m <= base + 8_333_000 * i + j for i, (m, j) in enumerate(zip(mapped, jitter_ns, strict=True)))
     assert clock.to_host(None, 42) == 42
     clock.to_host(10, base + 10**11)  # the device clock went backwards: start over
     assert clock.resets == 1

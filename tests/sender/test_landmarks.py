@@ -8,6 +8,7 @@ contours on the lids. `pytest --regen-goldens` redraws the overlay.
 from __future__ import annotations
 
 import math
+from itertools import pairwise
 from pathlib import Path
 
 import cv2
@@ -673,7 +674,7 @@ def test_on_a_moving_face_the_eyes_take_turns_and_a_carried_eye_stays_near_a_run
                 assert np.linalg.norm(e.iris_center - r.iris_center) < 1.0
                 assert np.abs(e.lid_contour[:, :2] - r.lid_contour[:, :2]).max() < 1.5
     assert all(not (a and b) for a, b in carried)  # never both eyes at once
-    for before, after in zip(carried, carried[1:]):
+    for before, after in pairwise(carried):
         assert not (before[0] and after[0]) and not (before[1] and after[1])  # never one eye twice running
     assert sum(a or b for a, b in carried) >= 5  # most frames carry one (none moves its lids or iris)
     assert iris.runs - runs == 2 * len(carried) - sum(a or b for a, b in carried)

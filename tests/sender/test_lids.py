@@ -3,8 +3,8 @@ import math
 import numpy as np
 import pytest
 
-from gazelink.sender.lids import (OpenWidth, FACE_MESH_EYES, IRIS_CONTOUR, EyeContour, LidEstimator, LidNormaliser, LidParams,
-                         aspect_ratio, contour_from_landmarks)
+from gazelink.sender.lids import (OpenWidth, FACE_MESH_EYES, IRIS_CONTOUR, EyeContour, LidEstimator, LidNormaliser,
+                                  LidParams, aspect_ratio, contour_from_landmarks)
 
 S = 1_000_000_000
 FRAME = S // 30
@@ -98,7 +98,7 @@ def test_per_user_normalisation_makes_this_users_open_eye_one(open_ratio):
     rng = np.random.default_rng(1)
     norm = LidNormaliser()
     t, ratio = stream_with_blinks(open_ratio, 30.0, rng)
-    out = np.array([norm.update(int(ti), float(r)) for ti, r in zip(t, ratio)])
+    out = np.array([norm.update(int(ti), float(r)) for ti, r in zip(t, ratio, strict=True)])
     # the 90th percentile of a 3 %-noisy open eye sits ~4 % above its mean
     assert norm.open_ratio == pytest.approx(open_ratio, rel=0.07)
     later = t > 5 * S

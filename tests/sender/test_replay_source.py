@@ -34,7 +34,8 @@ def test_replay_keeps_original_timing_and_retimes_blinks(tmp_path):
         bodies += got
     gazes = [b for b in bodies if isinstance(b, GazeState)]
     assert gazes == [gaze(i) for i in range(10)]
-    assert [t - times[0] for t, b in zip(times, bodies) if isinstance(b, GazeState)] == [i * 20 * MS for i in range(10)]
+    gaze_times = [t - times[0] for t, b in zip(times, bodies, strict=True) if isinstance(b, GazeState)]
+    assert gaze_times == [i * 20 * MS for i in range(10)]
     blink = next(b for b in bodies if isinstance(b, BlinkEvent))
     assert blink.start_ns == 150 * MS
 

@@ -1,4 +1,5 @@
 import math
+from itertools import pairwise
 
 import numpy as np
 import pytest
@@ -63,13 +64,13 @@ def test_a_gaze_wobbling_at_the_edge_does_not_flicker():
             wobble[:10] = start
             gaze = np.asarray(EYES_B) + np.column_stack([wobble, np.zeros(n)])
             targets = run(TargetSnapper(), gaze, targets={"b": EYES_B})
-            changes = sum(a != b for a, b in zip(targets, targets[1:]))
+            changes = sum(a != b for a, b in pairwise(targets))
             assert changes <= 1, (r, step)
     # without hysteresis the same wobble flickers all the time
     plain = TargetSnapper(SnapParams(release_factor=1.0, release_frames=1))
     wobble = RADIUS * (1.0 + 0.08 * np.sin(np.arange(n) * 2.1))
     targets = run(plain, np.asarray(EYES_B) + np.column_stack([wobble, np.zeros(n)]), targets={"b": EYES_B})
-    assert sum(a != b for a, b in zip(targets, targets[1:])) > 100
+    assert sum(a != b for a, b in pairwise(targets)) > 100
 
 
 def test_release_after_n_frames_beyond_the_larger_radius():

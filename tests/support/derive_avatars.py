@@ -119,7 +119,8 @@ class Writer:
         self._finish()
         text = json.dumps(self.doc, separators=(",", ":")).encode()
         text += b" " * (-len(text) % 4)
-        body = struct.pack("<II", len(text), 0x4E4F534A) + text + struct.pack("<II", len(self.blob), 0x004E4942) + self.blob
+        body = (struct.pack("<II", len(text), 0x4E4F534A) + text
+                + struct.pack("<II", len(self.blob), 0x004E4942) + self.blob)
         path.write_bytes(b"glTF" + struct.pack("<II", 2, 12 + len(body)) + body)
 
     def gltf(self, path: Path) -> None:
@@ -294,7 +295,8 @@ def _look_targets(ball: Mesh, facing: float) -> list[tuple[str, np.ndarray]]:
     flip = np.diag([facing, 1.0, facing])
     head = ball.positions @ flip.T  # file axes -> head frame (its own inverse)
     out = []
-    for name, yaw, pitch in (("up", 0, LOOK_DEG), ("down", 0, -LOOK_DEG), ("left", LOOK_DEG, 0), ("right", -LOOK_DEG, 0)):
+    turns = (("up", 0, LOOK_DEG), ("down", 0, -LOOK_DEG), ("left", LOOK_DEG, 0), ("right", -LOOK_DEG, 0))
+    for name, yaw, pitch in turns:
         out.append((name, (_turned(head, yaw, -pitch) - head) @ flip.T))
     return out
 
@@ -339,7 +341,7 @@ def arkit_glb() -> None:
     ext = w.doc.pop("extensions")["VRM"]
     w.doc["extensionsUsed"] = [e for e in w.doc.get("extensionsUsed", []) if e != "VRM"]
     eyes = (_vrm0_bone(ext, "leftEye"), _vrm0_bone(ext, "rightEye"))
-    for i, n in enumerate(w.doc["nodes"]):
+    for n in w.doc["nodes"]:
         if n.get("name") == "Suzanne":
             n.update(scale=[0.06, 0.06, 0.06], translation=[0.0, 0.23, 0.0], name="Hat")
     # glTF faces +z: turn the skeleton's root round (its eye bones sit on its -z-facing face)
