@@ -12,9 +12,10 @@ this user's own shut level (`shut_margin` above the median bottom of their recen
 onsets need a firmly shut eye, so a *shallow* closure — a dip that never gets below
 `close_threshold` — fires at onset only once this user's blinks are known to bottom out there
 (before that, a fast squint or a look down to the same level would look just the same), and is
-otherwise published at its end if it reopened within `dip_max_duration_ns`. A closure *episode* runs from the first eye closing to the last one
-reopening. Its measured span is from the moment the openness fell through `open_threshold` on the
-way down to the moment it came back up through it (both interpolated between samples).
+otherwise published at its end if it reopened within `dip_max_duration_ns`. A closure *episode* runs
+from the first eye closing to the last one reopening. Its measured span is from the moment the
+openness fell through `open_threshold` on the way down to the moment it came back up through it
+(both interpolated between samples).
 
 Events (`LidEvent`), at most one onset and one end per episode:
 
@@ -23,10 +24,10 @@ Events (`LidEvent`), at most one onset and one end per episode:
     each eye the previous sample already sat `together_step` below that eye's open level (the
     highest openness in the `together_window_ns` before it) and this one sits `together_drop`
     below it; one eye is firmly shut and the other below `together_partner`. This
-    fires on the sample where the first eye crosses the threshold (or one later). It is there because, seen by the iris model,
-    a shut lid of our avatar still measures 0.26–0.46 of open (sender/lids.py): the second eye
-    may cross 0.4 a frame late or never, and waiting for it cost 1–3 frames
-    (bench/bench_blinks.py). A one-frame landmark glitch is rejected because the sample before
+    fires on the sample where the first eye crosses the threshold (or one later). It is there
+    because, seen by the iris model, a shut lid of our avatar still measures 0.26–0.46 of open
+    (sender/lids.py): the second eye may cross 0.4 a frame late or never, and waiting for it cost
+    1–3 frames (bench/bench_blinks.py). A one-frame landmark glitch is rejected because the sample before
     it was open, a one-eye glitch or a wink because the other eye did not fall, and a squint or
     a downward look because neither eye goes below `close_threshold`;
   - otherwise (a step from open to shut, a slow closing): both eyes are closed and one of them
@@ -321,7 +322,7 @@ class BlinkDetector:
     def update(self, t_ns: int, openness_left: float, openness_right: float) -> BlinkStep:
         p = self.params
         values = (float(openness_left), float(openness_right))
-        for eye, o in zip(self._eyes, values):
+        for eye, o in zip(self._eyes, values, strict=True):
             if math.isfinite(o):
                 eye.update(t_ns, o, p, self.shut_level(self._eyes.index(eye)))
             else:
@@ -455,7 +456,7 @@ def trusted_eyes(openness_left: float, openness_right: float, threshold: float =
 def combine_eyes(left: np.ndarray | None, right: np.ndarray | None,
                  trusted: tuple[bool, bool]) -> np.ndarray | None:
     """Mean of the trusted eyes' gaze (directions or points); None when no eye is trusted."""
-    use = [np.asarray(v, np.float64) for v, ok in zip((left, right), trusted) if ok and v is not None]
+    use = [np.asarray(v, np.float64) for v, ok in zip((left, right), trusted, strict=True) if ok and v is not None]
     use = [v for v in use if np.all(np.isfinite(v))]
     if not use:
         return None

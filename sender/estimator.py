@@ -36,9 +36,10 @@ from gazelink.sender.fixation import FixationParams
 from gazelink.sender.gaze_tail import GazeTail
 from gazelink.sender.gaze import EyeModel, Ray, combined_ray, eye_rays, plausible_eye, ray_through, screen_hit
 from gazelink.sender.head_pose import HeadEstimate, HeadPoseEstimator, PoseParams, head_yaw_deg
-from gazelink.sender.landmarks import (LEFT_EYE_CORNERS, RIGHT_EYE_CORNERS, Detection, Face, Landmarker, LandmarkEstimate,
-                              Stage)
-from gazelink.sender.lids import FACE_MESH_EYES, IRIS_CONTOUR, EyeContour, LidEstimator, LidParams, contour_from_landmarks
+from gazelink.sender.landmarks import (LEFT_EYE_CORNERS, RIGHT_EYE_CORNERS, Detection, Face, Landmarker,
+                                       LandmarkEstimate, Stage)
+from gazelink.sender.lids import (FACE_MESH_EYES, IRIS_CONTOUR, EyeContour, LidEstimator, LidParams,
+                                  contour_from_landmarks)
 from gazelink.sender.limbus import refine_iris
 from gazelink.sender.pupil import refine_pupil
 from gazelink.sender.room_hit import Hit

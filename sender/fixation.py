@@ -10,9 +10,9 @@ v / (2π·(min_cutoff + beta·v)) < 1 / (2π·beta) units.
 `FixationTracker` runs it on gaze directions expressed in degrees (a unit vector times 180/π: for
 small steps its chord speed is the angular speed in °/s), then labels each sample by the filtered
 angular speed (I-VT), measured over at least `velocity_window_ns` (so a faster camera does not
-turn the same per-sample jitter into more speed): at or above `saccade_deg_s` a saccade; below it a fixation once the slow run
-has lasted `min_fixation_ns`, until then "pending". Everything runs on the current sample: no
-look-ahead, so the only delay is the filter's.
+turn the same per-sample jitter into more speed): at or above `saccade_deg_s` a saccade; below it a
+fixation once the slow run has lasted `min_fixation_ns`, until then "pending". Everything runs on
+the current sample: no look-ahead, so the only delay is the filter's.
 
 The defaults are tuned for 30 frames/s webcam gaze (about 0.5° of jitter per sample): on a ramp
 the filter lags at most one frame at 5 °/s and faster (slower, the error the lag causes stays under

@@ -51,8 +51,8 @@ class DropoutBlinkDetector:
     @property
     def closing_since(self) -> int | None:
         """When both eyes went missing, while they still are (lids may be drawn closed now)."""
-        l, r = self._missing[Eyes.LEFT], self._missing[Eyes.RIGHT]
-        return max(l, r) if l is not None and r is not None else None
+        left, right = self._missing[Eyes.LEFT], self._missing[Eyes.RIGHT]
+        return max(left, right) if left is not None and right is not None else None
 
     def lost(self, now_ns: int) -> bool:
         """Both eyes gone for longer than a blink: eyes closed or nobody there."""

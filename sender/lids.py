@@ -235,7 +235,7 @@ class LidEstimator:
 
     def update(self, t_ns: int, left: EyeContour | None, right: EyeContour | None) -> LidSample:
         out = []
-        for contour, norm, widths in zip((left, right), (self.left, self.right), self._widths):
+        for contour, norm, widths in zip((left, right), (self.left, self.right), self._widths, strict=True):
             gap, width = gap_and_width(contour) if contour is not None else (float("nan"), float("nan"))
             ratio = gap / widths.divisor(t_ns, width) if np.isfinite(width) else float("nan")
             openness = norm.update(t_ns, ratio)

@@ -7,8 +7,8 @@ and a pixel of the iris is 3–6° of gaze. The limbus is the strongest edge in 
 bright step going outwards, whatever the iris colour or the lighting — so it can be located to a
 fraction of a pixel directly in the frame:
 
-1. rays from the current centre to both sides (within `SIDE_DEG` of horizontal); along each, the grey level sampled (bilinear)
-   from 0.5 to 1.5 × the expected radius every `STEP_PX`;
+1. rays from the current centre to both sides (within `SIDE_DEG` of horizontal); along each, the grey
+   level sampled (bilinear) from 0.5 to 1.5 × the expected radius every `STEP_PX`;
 2. on each ray, the strongest outward dark-to-bright step, located to sub-pixel by a parabola
    through the derivative's peak; rays whose edge lies outside the eye opening (the lids cover the
    iris top and often its bottom: there the step is lid, not limbus), or is weak against the
@@ -144,7 +144,7 @@ def refine_iris(frame: np.ndarray, guess_px: np.ndarray, radius_px: float,
     centre, radius = guess - origin, float(radius_px)
     pts = np.empty((0, 2))
     try:
-        for i in range(ITERATIONS):
+        for _ in range(ITERATIONS):
             pts = _edges(grey, centre, radius, inside)
             if len(pts) < MIN_POINTS:
                 return None

@@ -71,7 +71,8 @@ def _box(centre: tuple[float, float, float], size: tuple[float, float, float], n
 
 def room_solids(room: Room) -> tuple[Box, ...]:
     """The solid furniture inside the room: the very boxes models/room.py draws."""
-    return tuple(_box(centre, size, name) for name, centre, size in furniture(room.width, room.depth, room.table_height))
+    pieces = furniture(room.width, room.depth, room.table_height)
+    return tuple(_box(centre, size, name) for name, centre, size in pieces)
 
 
 def participant_bodies(site_id: str, position: np.ndarray, rotation: np.ndarray) -> tuple[Ellipsoid, Ellipsoid]:
@@ -104,7 +105,8 @@ def _slab(ray: Ray, box: Box) -> tuple[float, float]:
     """Entry and exit parameters of the ray through an axis-aligned box (entry > exit: a miss).
     Plain floats: a handful of boxes per frame, where numpy's per-call cost would dominate."""
     near, far = -math.inf, math.inf
-    for o, d, lo, hi in zip(ray.origin.tolist(), ray.direction.tolist(), box.lo.tolist(), box.hi.tolist()):
+    for o, d, lo, hi in zip(ray.origin.tolist(), ray.direction.tolist(), box.lo.tolist(), box.hi.tolist(),
+                              strict=True):
         if abs(d) < 1e-15:
             if o < lo or o > hi:
                 return math.inf, -math.inf  # parallel to this slab and outside it
