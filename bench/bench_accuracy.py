@@ -87,8 +87,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--pupil", action="store_true",
                     help="the estimator with EstimatorConfig.pupil_refinement (sender.pupil)")
     ap.add_argument("--calibration", choices=("rest", "poses"), default="rest",
-                    help="rest (default, as gazelink calibrate does by default): the nine targets at the rest pose; poses: then five each in "
-                         "the poses of `gazelink calibrate --poses left,right,near,far`")
+                    help="rest (default, as gazelink calibrate does by default): the nine targets at the rest pose; "
+                         "poses: then five each in the poses of `gazelink calibrate --poses left,right,near,far`")
     ap.add_argument("--no-limbus", action="store_true",
                     help="the iris model's iris centres as they are (EstimatorConfig.limbus_refinement off)")
     ap.add_argument("--no-mesh-reuse", action="store_true",
@@ -96,7 +96,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--no-iris-reuse", action="store_true",
                     help="run the iris model on every frame (LandmarkConfig.iris_reuse off)")
     ap.add_argument("--iris-alternate", action="store_true",
-                    help="on a moving head, carry one eye's iris run over a frame in turn (LandmarkConfig.iris_alternate)")
+                    help="on a moving head, carry one eye's iris run over a frame in turn "
+                         "(LandmarkConfig.iris_alternate)")
     ap.add_argument("--roi-hysteresis", type=float, default=LandmarkConfig().roi_hysteresis,
                     help="LandmarkConfig.roi_hysteresis (0: the face crop follows every frame)")
     ap.add_argument("--out", type=Path, default=Path("bench/results/accuracy.json"))
@@ -144,7 +145,7 @@ def main(argv: list[str] | None = None) -> int:
         else:
             keys = ("all", f"yaw {clip.meta['yaw']:+.1f}", f"distance {clip.meta['distance']:.2f}",
                     f"lighting {clip.meta['lighting']}")
-        for i, (shot, r) in enumerate(zip(clip.shots, results)):
+        for i, (shot, r) in enumerate(zip(clip.shots, results, strict=True)):
             eye = np.asarray(shot.eye_display)
             true = shot.screen_target
             before = angle_error_deg(eye, r.screen_raw, true)
@@ -185,7 +186,7 @@ def main(argv: list[str] | None = None) -> int:
         results = run_clip(estimator(profile), sim, clip)
         n_each = int(clip.meta["frames_each"])
         a_h = a_n = w_h = w_n = 0
-        for i, (shot, r) in enumerate(zip(clip.shots, results)):
+        for i, (shot, r) in enumerate(zip(clip.shots, results, strict=True)):
             if i % n_each < 2:
                 continue
             hit = r.gaze.target == sets.REMOTE
@@ -207,7 +208,8 @@ def main(argv: list[str] | None = None) -> int:
         "backend": landmarker.mesh._model.backend if hasattr(landmarker.mesh, "_model") else args.backend,
         "precision": landmarker.mesh._model.precision if hasattr(landmarker.mesh, "_model") else args.precision,
         "quick": args.quick, "calibration_poses": list(poses), "pupil_refinement": args.pupil,
-        "roi_hysteresis": args.roi_hysteresis, "mesh_reuse": not args.no_mesh_reuse, "iris_reuse": not args.no_iris_reuse,
+        "roi_hysteresis": args.roi_hysteresis, "mesh_reuse": not args.no_mesh_reuse,
+        "iris_reuse": not args.no_iris_reuse,
         "limbus_refinement": not args.no_limbus, "seconds": time.time() - t_start,
         "camera": {"size": [sets.CAMERA.width, sets.CAMERA.height], "hfov_deg": sets.CAMERA.hfov_deg,
                    "pitch_deg": sets.CAMERA.pitch_deg},

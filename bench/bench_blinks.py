@@ -241,7 +241,8 @@ def save(path: Path, traces: list[Trace]) -> None:
     meta = [{"name": t.name, "kind": t.kind, "events": t.events, "truth": t.truth} for t in traces]
     arrays = {}
     for k, t in enumerate(traces):
-        arrays[f"o{k}"], arrays[f"c{k}"], arrays[f"f{k}"], arrays[f"w{k}"] = t.openness, t.contours, t.face, t.lid_weight
+        arrays[f"o{k}"], arrays[f"c{k}"] = t.openness, t.contours
+        arrays[f"f{k}"], arrays[f"w{k}"] = t.face, t.lid_weight
     path.parent.mkdir(parents=True, exist_ok=True)
     np.savez_compressed(path, meta=np.array(json.dumps(meta)), **arrays)
 
@@ -287,9 +288,10 @@ def score(traces: list[Trace]) -> dict[str, object]:
         winks[t.name] = {"winks": len(found), "correct": correct, "stray_events": stray, "each": found}
     closed = {t.name: {"events": sum(len(e) for e in t.events), "at": [i for i, e in enumerate(t.events) if e]}
               for t in traces if t.kind == "closed"}
-    return {"blinks": blinks, "blinks_extra": extra, "long_closure": closed, "no_blink_clips": {"false_positives": fp_total,
-                                                 "frames": sum(v["frames"] for v in no_blink.values()),  # type: ignore[misc]
-                                                 "per_clip": no_blink},
+    return {"blinks": blinks, "blinks_extra": extra, "long_closure": closed,
+            "no_blink_clips": {"false_positives": fp_total,
+                               "frames": sum(v["frames"] for v in no_blink.values()),  # type: ignore[misc]
+                               "per_clip": no_blink},
             "winks": winks}
 
 

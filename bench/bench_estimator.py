@@ -24,6 +24,7 @@ which runs the detector on the whole frame and on one of the nine half-size tile
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import math
 import os
@@ -69,7 +70,8 @@ def moving_clip(layout, n: int) -> list[clips.Shot]:
     shots = []
     for i, (point, lid) in enumerate(gaze_script(n, 1)):
         t = i / sets.FPS
-        eye = (0.03 * math.sin(2 * math.pi * t / 5), 0.03 + 0.01 * math.sin(2 * math.pi * t / 3), 0.65 + 0.05 * math.sin(t))
+        eye = (0.03 * math.sin(2 * math.pi * t / 5), 0.03 + 0.01 * math.sin(2 * math.pi * t / 3),
+               0.65 + 0.05 * math.sin(t))
         shots.append(clips.look_at_screen(site, eye, point, yaw_deg=15 * math.sin(2 * math.pi * t / 6),
                                           pitch_deg=4 * math.sin(2 * math.pi * t / 4), openness=(lid, lid),
                                           lighting=Lighting(noise=1.0, seed=i)))
@@ -150,7 +152,7 @@ def run(estimator: GazeEstimator, frames: list[np.ndarray], repeats: int, t0: in
 
 def stage_stats(timings: list[dict[str, int]]) -> dict[str, dict[str, float]]:
     out = {}
-    for a, b in zip(STAGES, STAGES[1:]):
+    for a, b in itertools.pairwise(STAGES):
         out[b] = pct([t[b] - t[a] for t in timings])
     out["after_landmarks"] = pct([t["end"] - t["landmarks"] for t in timings])
     return out

@@ -162,7 +162,8 @@ def main(argv: list[str] | None = None) -> int:
     rows = measure(args.quick, args.backend, not args.no_limbus)
     summary = summarise(rows)
     doc = {"machine": machine.describe(),
-           "quick": args.quick, "limbus_refinement": not args.no_limbus, "seconds": time.time() - t0, "summary": summary}
+           "quick": args.quick, "limbus_refinement": not args.no_limbus, "seconds": time.time() - t0,
+           "summary": summary}
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(doc, indent=2))
     plot(summary, args.out.with_suffix(".png"))
@@ -170,7 +171,8 @@ def main(argv: list[str] | None = None) -> int:
           f"{'iris px':>8s} {'centre px':>10s}")
     for key, s in summary.items():
         print(f"{key:26s} {s['eyes']:5d} {s['estimate_median_deg']:8.2f}° {s['iris_only_median_deg']:9.2f}° "
-              f"{s['centre_only_median_deg']:11.2f}° {s['iris_error_px_median']:8.2f} {s['centre_error_px_median']:10.2f}")
+              f"{s['centre_only_median_deg']:11.2f}° {s['iris_error_px_median']:8.2f} "
+              f"{s['centre_error_px_median']:10.2f}")
     print(f"wrote {args.out} and {args.out.with_suffix('.png')} ({doc['seconds']:.0f} s)")
     return 0
 

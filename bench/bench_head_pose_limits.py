@@ -57,7 +57,8 @@ JITTERS = 8  # crops per frame for the augmentation test, the tracked one includ
 
 
 def _jittered(roi: Roi, rng: np.random.Generator, move: float, scale: float, turn_deg: float) -> Roi:
-    return Roi((roi.center[0] + rng.uniform(-move, move) * roi.size, roi.center[1] + rng.uniform(-move, move) * roi.size),
+    return Roi((roi.center[0] + rng.uniform(-move, move) * roi.size,
+                roi.center[1] + rng.uniform(-move, move) * roi.size),
                roi.size * rng.uniform(1 - scale, 1 + scale), roi.angle + math.radians(rng.uniform(-turn_deg, turn_deg)))
 
 
@@ -127,7 +128,8 @@ def _augmented_centres(frame, face, landmarker, poser, eye_model, rng) -> tuple[
     out = []
     for mesh, lid in ((meshes[0], lids[0]), (np.mean(meshes, axis=0), np.mean(lids, axis=0))):
         pose = poser.camera_pose(mesh)
-        out.append(np.full((2, 3), np.nan) if pose is None else eyeball_centres(pose, sets.CAMERA, eye_model, lid[0], lid[1]))
+        out.append(np.full((2, 3), np.nan) if pose is None
+                   else eyeball_centres(pose, sets.CAMERA, eye_model, lid[0], lid[1]))
     return out[0], out[1]
 
 
@@ -201,10 +203,10 @@ def analyse(d: dict[str, np.ndarray]) -> dict[str, object]:
     for name in ("rest", "accuracy"):
         frames = np.flatnonzero(d["kind"] == name)
         rows: dict[str, dict[str, float]] = {}
-        rows["true pose, model centres"] = errors(d, frames, _place(d["R_true"][frames], d["t_true"][frames], model_centres),
-                                                  d["R_true"][frames])
-        rows["our 10-point pose, model centres"] = errors(d, frames, _place(d["R_est"][frames], d["t_est"][frames], model_centres),
-                                                          d["R_est"][frames])
+        rows["true pose, model centres"] = errors(
+            d, frames, _place(d["R_true"][frames], d["t_true"][frames], model_centres), d["R_true"][frames])
+        rows["our 10-point pose, model centres"] = errors(
+            d, frames, _place(d["R_est"][frames], d["t_est"][frames], model_centres), d["R_est"][frames])
         anchored = np.stack([eyeball_centres(CameraPose(d["R_est"][f], d["t_est"][f], 0.0), sets.CAMERA, eye_model,
                                              d["lids"][f][0], d["lids"][f][1]) for f in frames])
         rows["our estimator (pose + aperture anchor)"] = errors(d, frames, anchored, None)
@@ -239,7 +241,8 @@ def plot(result: dict[str, object], path: Path) -> None:
         rows = result[name]
         keys = list(rows)
         y = np.arange(len(keys))
-        ax.barh(y, [rows[k]["gaze_per_eye_median_deg"] for k in keys], color="tab:blue", label="gaze per eye, median (°)")
+        ax.barh(y, [rows[k]["gaze_per_eye_median_deg"] for k in keys], color="tab:blue",
+                label="gaze per eye, median (°)")
         ax.scatter([rows[k]["centre_px_median"] * 10 for k in keys], y, color="tab:red", zorder=3,
                    label="centre error across the image, median (px × 10)")
         ax.set_yticks(y, [k.replace(" of a true-pose model", "\nof a true-pose model") for k in keys], fontsize=7)
@@ -273,7 +276,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{name} set:")
         for key, s in result[name].items():
             rot = f"rotation {s['rotation_median_deg']:5.2f}°" if "rotation_median_deg" in s else " " * 15
-            print(f"  {key:58s} {rot}  centre {s['centre_px_median']:.2f} px  gaze/eye {s['gaze_per_eye_median_deg']:5.2f}° "
+            print(f"  {key:58s} {rot}  centre {s['centre_px_median']:.2f} px  "
+                  f"gaze/eye {s['gaze_per_eye_median_deg']:5.2f}° "
                   f"(p90 {s['gaze_per_eye_p90_deg']:5.2f}°)")
     print(f"wrote {args.out} and {args.out.with_suffix('.png')} ({doc['seconds']:.0f} s)")
     return 0

@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 import subprocess
 import sys
@@ -177,7 +176,8 @@ def main(argv: list[str] | None = None) -> int:
             entry[tool] = {"what": runs[clip][tool][0]["tool"], "rounds": rounds,
                            "fps_median": float(np.median([x["fps"] for x in rounds]))}
         entry["fps_ratio_gazelink_over_mediapipe"] = [
-            round(g["fps"] / m["fps"], 3) for g, m in zip(entry["gazelink"]["rounds"], entry["mediapipe"]["rounds"])]
+            round(g["fps"] / m["fps"], 3)
+            for g, m in zip(entry["gazelink"]["rounds"], entry["mediapipe"]["rounds"], strict=True)]
         entry["iris"] = iris_summary(np.asarray(runs[clip]["gazelink"][0]["irises"], np.float64),
                                      np.asarray(runs[clip]["mediapipe"][0]["irises"], np.float64), tf)
         result["clips"][clip] = entry

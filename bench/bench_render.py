@@ -107,7 +107,8 @@ def main() -> None:
                  "fps_p50": round(1000 / p50, 1), "p50_ms_rounds": [round(v, 2) for v in runs]}
         results["by_avatar"].setdefault(label, {})[mode] = entry
         print(f"{label:26s} {mode:17s} p50 {entry['p50_ms']:6.2f} ms  p99 {entry['p99_ms']:6.2f} ms"
-              f"  ({entry['fps_p50']:.0f} fps; rounds {entry['p50_ms_rounds']})  [{results['renderer']}, {args.size}, 4 avatars]")
+              f"  ({entry['fps_p50']:.0f} fps; rounds {entry['p50_ms_rounds']})"
+              f"  [{results['renderer']}, {args.size}, 4 avatars]")
     results["modes"] = results["by_avatar"].get("default", next(iter(results["by_avatar"].values())))
     for _, renderer in avatars.values():
         renderer.release()

@@ -120,7 +120,7 @@ def frame_campaign(n: int, rng: random.Random) -> dict[str, object]:
                                                 "frames_since_last_check": [f.hex() for f in recent]})  # type: ignore[dict-item]
                     session = Session(layout, "a", model)  # a fresh one, so one fault is counted once
                 recent = []
-        except Exception as exc:  # noqa: BLE001
+        except Exception:  # noqa: BLE001
             outcomes["session_crash"] += 1
             if len(crashes) < MAX_CRASHES_KEPT:
                 crashes.append({"where": "session", "input": data.hex(), "error": traceback.format_exc(limit=3)})
@@ -229,7 +229,8 @@ def main() -> int:
     args = p.parse_args()
     logging.getLogger("gazelink").setLevel(logging.ERROR)  # the drops are counted here, not logged
     rng = random.Random(args.seed)
-    result = {"seed": args.seed, "machine": f"{platform.processor() or platform.machine()}, {platform.python_version()}",
+    result = {"seed": args.seed,
+              "machine": f"{platform.processor() or platform.machine()}, {platform.python_version()}",
               "started_unix": time.time()}
     result["wire"] = frame_campaign(args.frames, rng)
     result["recordings"] = recording_campaign(args.recordings, rng)

@@ -81,7 +81,7 @@ def accuracy_clips(layout: SessionLayout, quick: bool = False, frames_each: int 
     yaws = (-35.0, 0.0, 35.0) if quick else YAWS
     dists = (0.5, 1.0, 1.5) if quick else DISTANCES
     lights = ("default", "bright-cool-right") if quick else tuple(LIGHTINGS)
-    for li, light in enumerate(lights):
+    for light in lights:
         for yaw in yaws:
             for dist in dists:
                 points = np.column_stack([rng.uniform(-0.27, 0.27, 8), rng.uniform(-0.15, 0.15, 8)])
@@ -150,7 +150,7 @@ def snapping_clips(layout: SessionLayout, quick: bool = False, frames_each: int 
         eye = (rng.uniform(-0.03, 0.03), 0.03 + rng.uniform(-0.02, 0.02), dist)
         drawn = remote_on_screen(layout, eye)
         shots: list[clips.Shot] = []
-        for k in range(3 if quick else 4):
+        for _ in range(3 if quick else 4):
             for _ in range(frames_each):  # at the remote participant's eyes
                 shots.append(clips.Shot(eye, yaw_deg=yaw, fixation=remote_eyes,  # type: ignore[arg-type]
                                         screen_target=(float(drawn[0]), float(drawn[1])), target=REMOTE,
@@ -170,8 +170,8 @@ def snapping_clips(layout: SessionLayout, quick: bool = False, frames_each: int 
 
 
 def all_clips(layout: SessionLayout, quick: bool = False) -> list[Clip]:
-    return ([calibration_clip(layout), calibration_clip(layout, tuple(CALIBRATION_POSES))] + rest_clips(layout) + accuracy_clips(layout, quick)
-            + blink_clips(layout, quick) + snapping_clips(layout, quick))
+    return ([calibration_clip(layout), calibration_clip(layout, tuple(CALIBRATION_POSES))] + rest_clips(layout)
+            + accuracy_clips(layout, quick) + blink_clips(layout, quick) + snapping_clips(layout, quick))
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -38,7 +38,8 @@ def mutants(cache: Path) -> list[tuple[int, int, str, str]]:
 def diff_of(mutmut: str, mutant_id: int) -> str:
     """The mutant's diff as mutmut shows it (run where the cache is)."""
     out = subprocess.run([mutmut, "show", str(mutant_id)], capture_output=True, text=True, check=False).stdout
-    return "\n".join(line for line in out.splitlines() if line.startswith(("-", "+")) and not line.startswith(("---", "+++")))
+    return "\n".join(line for line in out.splitlines()
+                     if line.startswith(("-", "+")) and not line.startswith(("---", "+++")))
 
 
 def record(args: argparse.Namespace) -> None:
