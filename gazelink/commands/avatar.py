@@ -51,7 +51,8 @@ def describe(model: AvatarModel) -> list[str]:
         counts = [(head.eye_weights[:, s] > 0).sum() for s in (0, 1)]
         how = f"by their bones ({counts[0]} vertices follow the left eye joint, {counts[1]} the right)"
     else:
-        slots = int(np.count_nonzero(np.abs(head.deltas[LID_SLOTS:]).reshape(len(head.deltas) - LID_SLOTS, -1).max(axis=1)))
+        gaze_deltas = np.abs(head.deltas[LID_SLOTS:]).reshape(len(head.deltas) - LID_SLOTS, -1)
+        slots = int(np.count_nonzero(gaze_deltas.max(axis=1)))
         how = f"by expression morphs ({slots} gaze targets, {'per eye' if look.per_eye else 'both eyes together'})"
     lines.append(f"eyes: left at ({c[0][0]:+.3f}, {c[0][1]:+.3f}, {c[0][2]:+.3f}) m, right at "
                  f"({c[1][0]:+.3f}, {c[1][1]:+.3f}, {c[1][2]:+.3f}) m, {_mm(2 * model.eye.half_ipd)} apart; "
@@ -63,8 +64,9 @@ def describe(model: AvatarModel) -> list[str]:
     if look is None:
         lines.append("lookAt: gazelink's own (eyeballs turn to the true angle, human limits)")
     elif look.kind == "bone":
-        limits = ", ".join(f"{n} {m.output:g}°" for n, m in (("inner", look.horizontal_inner), ("outer", look.horizontal_outer),
-                                                           ("down", look.vertical_down), ("up", look.vertical_up)))
+        ranges = (("inner", look.horizontal_inner), ("outer", look.horizontal_outer),
+                  ("down", look.vertical_down), ("up", look.vertical_up))
+        limits = ", ".join(f"{n} {m.output:g}°" for n, m in ranges)
         lines.append(f"lookAt: bone, limits {limits} (the file's range maps: {describe_range(look)}); gazelink "
                      "turns the eyes to the true angle, so the line of sight stays exact, and stops there")
     else:

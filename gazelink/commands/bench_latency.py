@@ -380,9 +380,8 @@ def plot(result: dict, e2e: np.ndarray, path: Path) -> None:
     ax2.set_title("per stage")
     ax2.legend(fontsize=8)
     m = result["machine"]
-    fig.suptitle(f"gazelink latency — {result['settings']}\n{m['cpu']}, {m['cpus']} CPUs, "
-                 f"{' '.join(v for v in m['vector'] if v in ('avx2', 'avx512f', 'avx512_bf16', 'amx_bf16')) or 'no AVX2'}",
-                 fontsize=9)
+    vector = " ".join(v for v in m["vector"] if v in ("avx2", "avx512f", "avx512_bf16", "amx_bf16")) or "no AVX2"
+    fig.suptitle(f"gazelink latency — {result['settings']}\n{m['cpu']}, {m['cpus']} CPUs, {vector}", fontsize=9)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -495,7 +494,8 @@ def _measure(args: argparse.Namespace, out: Path, work: Path) -> int:
     procs = []
     receiver_connect = recv_side if impaired else pub
     ready: dict[Path, subprocess.Popen[bytes]] = {}
-    procs.append(subprocess.Popen(py + ["--role", "receiver", "--connect", receiver_connect, "--clock-connect", clock_ep,
+    procs.append(subprocess.Popen(py + ["--role", "receiver", "--connect", receiver_connect,
+                                        "--clock-connect", clock_ep,
                                         "--stamps", str(work / "receiver.json"), "--width", str(args.width),
                                         "--height", str(args.height), "--ready", str(work / "receiver.ready")]
                                   + common))
@@ -546,7 +546,8 @@ def _measure(args: argparse.Namespace, out: Path, work: Path) -> int:
     from gazelink.protocol.messages import GazeState, TrackingState
 
     sample = codec.encode_frame("b", GazeState((0.1, 1.2, -0.35), 1.0, 1.0, 0.9, TrackingState.FIXATION, "a", 7), 1, 1)
-    settings = (f"{args.transport}, {args.rate:g} Hz, {args.width}×{args.height}, curve {'on' if args.curve else 'off'}, "
+    settings = (f"{args.transport}, {args.rate:g} Hz, {args.width}×{args.height}, "
+                f"curve {'on' if args.curve else 'off'}, "
                 f"estimator {args.backend}/{args.precision}, iris threads {sender.get('iris_threads', '?')}, "
                 f"warm-up {sender.get('warm_up_ms', 0):g} ms"
                 + (f", {impairment}: delay {args.delay_ms} ms jitter {args.jitter_ms} ms loss {args.loss}"
@@ -584,7 +585,8 @@ def _measure(args: argparse.Namespace, out: Path, work: Path) -> int:
     if "soak" in result:
         sk = result["soak"]
         print(f"  soak: p99 first minute {sk['p99_first_minute_ms']:.2f} ms, last minute "
-              f"{sk['p99_last_minute_ms']:.2f} ms; RSS sender {sk['rss_mb']['sender']} receiver {sk['rss_mb']['receiver']}")
+              f"{sk['p99_last_minute_ms']:.2f} ms; "
+              f"RSS sender {sk['rss_mb']['sender']} receiver {sk['rss_mb']['receiver']}")
     print(f"  wrote {out / 'latency.json'} and {out / 'latency.png'}")
     print(f"  report: {report_pages.bench_latency_page(out)}")
     return 0

@@ -31,7 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
-from gazelink.protocol.layout import LayoutError, SessionLayout, Site, load_layout
+from gazelink.protocol.layout import SessionLayout, Site, load_layout
 from gazelink.commands.common import Fatal, add_verbosity, configure_logging, env_default, log_effective, run_command
 from gazelink.sender.calibration import (
     CalibrationError,

@@ -48,7 +48,8 @@ def free_port_pair() -> int:
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="gazelink demo", description=__doc__)
     p.add_argument("--out", default="gazelink-out/demo", help="output folder (default: gazelink-out/demo)")
-    p.add_argument("--duration", type=number(above=0.0, hi=3600.0), default=10.0, help="seconds of session (default 10)")
+    p.add_argument("--duration", type=number(above=0.0, hi=3600.0), default=10.0,
+                   help="seconds of session (default 10)")
     p.add_argument("--width", type=whole(16, 7680), default=640)
     p.add_argument("--height", type=whole(16, 4320), default=360)
     p.add_argument("--fps", type=number(1.0, 240.0), default=30.0)
@@ -180,7 +181,8 @@ def _launch_session(config: DemoConfig, start: Callable[[str, list[str]], None])
     for s in sites:
         others = [o for o in sites if o != s]
         if proxy:
-            inputs = ["--connect", proxy[1]] + [x for o in others for x in ("--clock", f"{o}=tcp://127.0.0.1:{ports[o] + 1}")]
+            clocks = [x for o in others for x in ("--clock", f"{o}=tcp://127.0.0.1:{ports[o] + 1}")]
+            inputs = ["--connect", proxy[1]] + clocks
             head = []  # the viewer's own head pose reaches the receiver through the proxy too
         else:
             inputs = [x for o in others for x in ("--peer", f"{o}=tcp://127.0.0.1:{ports[o]}")]

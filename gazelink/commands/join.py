@@ -169,7 +169,8 @@ def _run(argv: Sequence[str] | None) -> int:
         raise Fatal("--window on: glfw is not installed (pip install 'gazelink[window]'); "
                     "or write the view with --out-video FILE.mp4")
     if args.window == "on" and not display_present():
-        raise Fatal("--window on: no display (DISPLAY/WAYLAND_DISPLAY unset); or write the view with --out-video FILE.mp4")
+        raise Fatal("--window on: no display (DISPLAY/WAYLAND_DISPLAY unset); "
+                    "or write the view with --out-video FILE.mp4")
     use_window = args.window == "on" or (args.window == "auto" and not files_asked
                                           and display_present() and glfw_installed())
     if not use_window and not files_asked:

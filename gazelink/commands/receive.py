@@ -88,7 +88,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "leaves the path from a camera to this screen")
     p.add_argument("--duration", type=seconds, default=env("DURATION", seconds, 0.0),
                    help="seconds to run (0: until interrupted)")
-    p.add_argument("--window", choices=("auto", "on", "off"), default=env("WINDOW", choice(("auto", "on", "off")), "auto"),
+    p.add_argument("--window", choices=("auto", "on", "off"),
+                   default=env("WINDOW", choice(("auto", "on", "off")), "auto"),
                    help="show a live window: auto = when a display is there and no file output is asked for")
     p.add_argument("--video", default=env_default("VIDEO", None),
                    help="write a video here: .webm (VP9, plays in browsers), .mkv (lossless FFV1) "

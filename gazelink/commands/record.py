@@ -11,8 +11,8 @@ import logging
 import time
 from collections.abc import Sequence
 
-from gazelink.protocol.layout import LayoutError, load_layout
-from gazelink.protocol.recording import FORMAT_VERSION, RecordingError, RecordingWriter
+from gazelink.protocol.layout import load_layout
+from gazelink.protocol.recording import FORMAT_VERSION, RecordingWriter
 from gazelink.commands.common import (Fatal, StopFlag, add_verbosity, configure_logging,
                                       env_default, log_effective, run_command)
 from gazelink.commands.options import endpoint, env, seconds
@@ -44,7 +44,8 @@ def _run(argv: Sequence[str] | None) -> int:
     if not 0 <= args.duration < 1e7:
         raise Fatal("--duration must be a number of seconds >= 0")
     layout = load_layout(args.layout)
-    log_effective("record", {"output": args.output, "connect": args.connect, "duration": args.duration or "until stopped"})
+    log_effective("record", {"output": args.output, "connect": args.connect,
+                             "duration": args.duration or "until stopped"})
     clock = time.monotonic_ns
     meta = {"tool": "gazelink record", "created_unix": time.time(), "layout_source": layout.source,
             "layout_toml": layout.text, "endpoints": args.connect, "clock": "CLOCK_MONOTONIC ns"}
