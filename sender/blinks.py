@@ -253,8 +253,10 @@ class _Eye:
             self.history.popleft()
         if o < p.open_threshold:
             if self.down_ns is None:
-                above_before = prev is not None and prev[1] >= p.open_threshold
-                self.down_ns = _crossing(prev[0], prev[1], t, o, p.open_threshold) if above_before else t
+                if prev is not None and prev[1] >= p.open_threshold:  # it came down through the threshold
+                    self.down_ns = _crossing(prev[0], prev[1], t, o, p.open_threshold)
+                else:
+                    self.down_ns = t
         dipped = self.dipped(p)
         self.shut = o < p.close_threshold or dipped
         self.firm = o < p.close_threshold or (dipped and shut_level is not None and o <= shut_level + p.shut_margin)

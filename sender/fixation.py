@@ -77,7 +77,7 @@ class OneEuroFilter:
 
     def update(self, t_ns: int, x: np.ndarray) -> np.ndarray:
         x = np.asarray(x, np.float64)
-        if self._x is None or self._t is None:
+        if self._x is None or self._t is None or self._dx is None:  # all three are set together
             self._t, self._x, self._dx = t_ns, x.copy(), np.zeros_like(x)
             return x.copy()
         dt = (t_ns - self._t) / S

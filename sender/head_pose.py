@@ -91,7 +91,8 @@ class HeadEstimate:
     room: Pose
 
     def message(self) -> HeadPose:
-        return HeadPose(tuple(float(v) for v in self.room.position), matrix_to_quaternion(self.room.rotation))
+        x, y, z = (float(v) for v in self.room.position)
+        return HeadPose((x, y, z), matrix_to_quaternion(self.room.rotation))
 
 
 def matrix_to_quaternion(r: np.ndarray) -> tuple[float, float, float, float]:

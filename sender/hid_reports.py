@@ -329,7 +329,7 @@ def read_status(descriptor: ReportDescriptor, data: bytes | Sequence[int]) -> St
     r = _feature(descriptor, data, STATUS_MARKS, "Status")
     raw_status = _scalar(r, Usage.CONFIGURATION_STATUS)
     status: ConfigurationStatus | int | None = raw_status
-    if raw_status in ConfigurationStatus._value2member_map_:
+    if raw_status is not None and raw_status in ConfigurationStatus._value2member_map_:
         status = ConfigurationStatus(raw_status)
     freq = r.find(extended_usage(Usage.SAMPLING_FREQUENCY))
     hz: float | None = None

@@ -215,7 +215,9 @@ class HidTracker:
         """Find and open a tracker. `api` is the hidapi module (`hid` by default, or `hidraw`);
         `descriptor` replaces the device's report descriptor when the backend cannot read it."""
         if api is None:
-            import hid as api  # noqa: PLC0415 - a native library; load it only when a tracker is wanted
+            import hid  # noqa: PLC0415 - a native library; load it only when a tracker is wanted
+
+            api = hid
         info = find_tracker(api.enumerate(), selector)
         path = info["path"] if isinstance(info["path"], bytes) else str(info["path"]).encode()
         name = _describe(info) if info.get("vendor_id") is not None else _path_text(path)

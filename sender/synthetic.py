@@ -39,6 +39,12 @@ class Segment:
     point: tuple[float, float, float]
 
 
+
+def _point(v: np.ndarray) -> tuple[float, float, float]:
+    x, y, z = (float(c) for c in v)
+    return x, y, z
+
+
 class ScriptedParticipant:
     def __init__(self, layout: SessionLayout, site_id: str, seed: int = 0,
                  params: ScriptParams | None = None) -> None:
@@ -61,14 +67,14 @@ class ScriptedParticipant:
             eyes = np.asarray(other.seat.eyes)
             if looking_at:
                 length = rng.uniform(*p.look_at_s)
-                seg = Segment(start, start + int(length * S), other.id, tuple(float(v) for v in eyes))
+                seg = Segment(start, start + int(length * S), other.id, _point(eyes))
             else:
                 length = rng.uniform(*p.look_away_s)
                 right = np.cross(other.seat.facing, [0.0, 1.0, 0.0])
                 side = rng.choice([-1.0, 1.0]) * rng.uniform(0.25, 0.45)
                 drop = rng.uniform(-0.35, 0.10)
                 point = eyes + right * side + np.array([0.0, drop, 0.0])
-                seg = Segment(start, start + int(length * S), "", tuple(float(v) for v in point))
+                seg = Segment(start, start + int(length * S), "", _point(point))
             self._segments.append(seg)
         while not self._blinks or self._blinks[-1][0] <= t_ns + 2 * S:
             last = self._blinks[-1][0] if self._blinks else 0
@@ -118,7 +124,7 @@ class ScriptedParticipant:
             + np.array([0.0, 0.4 * p.head_sway_m * math.sin(2 * math.pi * 0.21 * t), 0.0])
         yaw = math.radians(self.site.seat.yaw_deg + p.head_yaw_deg * math.sin(2 * math.pi * 0.09 * t))
         quat = (math.cos(yaw / 2), 0.0, math.sin(yaw / 2), 0.0)
-        return HeadPose(tuple(float(v) for v in pos), quat)
+        return HeadPose(_point(pos), quat)
 
     def blink_events(self, t0_ns: int, t1_ns: int, origin_ns: int) -> list[BlinkEvent]:
         """Blink events starting in [t0, t1), with start times on the clock whose 0 is origin_ns."""

@@ -42,7 +42,7 @@ class VideoLog:
         for p in (self.path, times):
             if p.exists() and not force:
                 raise OutputExists(p)
-        self._writer = cv2.VideoWriter(str(self.path), cv2.VideoWriter_fourcc(*"FFV1"), fps, (width, height))
+        self._writer = cv2.VideoWriter(str(self.path), cv2.VideoWriter.fourcc(*"FFV1"), fps, (width, height))
         if not self._writer.isOpened():
             raise VideoLogError(f"{self.path}: cannot write an FFV1 video here")
         self._times: TextIO = open(times, "w", encoding="ascii", buffering=1)  # noqa: SIM115

@@ -69,10 +69,11 @@ class _Bad(Exception):
 # ---------------------------------------------------------------- the schemas
 
 class _Doc(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
-    pass
+    """The schemas' base; msgspec passes its options on, and each subclass repeats frozen=True
+    because mypy's dataclass view of a Struct does not inherit it."""
 
 
-class _TargetDoc(_Doc):
+class _TargetDoc(_Doc, frozen=True):
     x: float
     y: float
     start_s: float
@@ -80,7 +81,7 @@ class _TargetDoc(_Doc):
     pose: str = ""
 
 
-class _TargetListDoc(_Doc):
+class _TargetListDoc(_Doc, frozen=True):
     format: str
     version: int
     display_width: float
@@ -89,7 +90,7 @@ class _TargetListDoc(_Doc):
     target: list[_TargetDoc] = []
 
 
-class _CorrectionDoc(_Doc):
+class _CorrectionDoc(_Doc, frozen=True):
     model: str
     scale: tuple[float, float]
     coefficients: list[tuple[float, float]]
@@ -99,14 +100,14 @@ class _CorrectionDoc(_Doc):
     n_points: int = 0
 
 
-class _PoseDoc(_Doc):
+class _PoseDoc(_Doc, frozen=True):
     label: str
     distance: float
     yaw_deg: float
     correction: _CorrectionDoc
 
 
-class _ProfileV1Doc(_Doc):
+class _ProfileV1Doc(_Doc, frozen=True):
     format: str
     version: int
     user: str
@@ -116,7 +117,7 @@ class _ProfileV1Doc(_Doc):
     viewer_distance: float = 0.65
 
 
-class _ProfileDoc(_ProfileV1Doc):
+class _ProfileDoc(_ProfileV1Doc, frozen=True):
     yaw_deg: float = 0.0
     pose: list[_PoseDoc] = []
 

@@ -53,7 +53,7 @@ def standard_grid(display_width: float, display_height: float, margin: float = 0
         raise ValueError("need a positive display size, 0 <= margin < 0.5 and dwell_s > settle_s >= 0")
     xs = np.array([-1.0, 0.0, 1.0]) * display_width * (0.5 - margin)
     ys = np.array([1.0, 0.0, -1.0]) * display_height * (0.5 - margin)
-    targets = []
+    targets: list[CalibrationTarget] = []
     for y in ys:
         for x in xs:
             k = len(targets)

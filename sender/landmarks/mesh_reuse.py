@@ -72,7 +72,7 @@ def check_motion(frame: np.ndarray, ref: MeshReference) -> MotionCheck:
                            math.inf)
     d = np.array([dx, dy])
     # warped(x) = cur(x + d): the frame brought back onto the reference
-    warped = cv2.warpAffine(cur, np.float64([[1, 0, d[0]], [0, 1, d[1]]]), (n, n),
+    warped = cv2.warpAffine(cur, np.array([[1, 0, d[0]], [0, 1, d[1]]], np.float64), (n, n),
                             flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP, borderMode=cv2.BORDER_REPLICATE)
     d = d - _step(ref, warped)
     ax, ay = ref.roi.axes()

@@ -62,8 +62,8 @@ class FaceDetector:
             # letterboxed unit square → frame pixels (pixel centres at integers)
             pts = v.reshape(-1, 2) * DETECTOR_SIZE - (ox, oy)
             pts = pts * (w / rw, h / rh) - 0.5
-            faces.append(Detection(score, tuple(float(c) for c in pts[:2].ravel()),
-                                   frozen(pts[2:])))
+            x0, y0, x1, y1 = (float(c) for c in pts[:2].ravel())
+            faces.append(Detection(score, (x0, y0, x1, y1), frozen(pts[2:])))
         return faces
 
 
@@ -152,24 +152,32 @@ class IrisModel:
                 carry = runs.pop(1)  # the left, then (carried, it runs next frame) the right
             elif able:
                 carry = runs.pop(able[0])
-        self._run(runs, out)
-        if carry is not None:
+        ran = self._run(runs, out)
+        if carry is not None and alternate is not None:
             i, _, request, _ = carry
+            previous = request.previous
+            assert previous is not None  # `able` carries only an eye that has a last run
+            max_lid, max_iris = alternate
             # the eye that ran, against its own last run carried onto the same crop
-            if any(moving(out[k], carried(r.previous, r.roi), *alternate)  # type: ignore[arg-type]
-                   for k, _, r, _ in runs if r.previous is not None):
+            if any(moving(eye, carried(r.previous, r.roi), max_lid, max_iris)
+                   for eye, (_, _, r, _) in zip(ran, runs, strict=True) if r.previous is not None):
                 self._run([carry], out)
             else:
-                out[i] = carried(request.previous, request.roi)  # type: ignore[arg-type]
+                out[i] = carried(previous, request.roi)
         return out  # type: ignore[return-value]  # every slot is filled by now
 
     def _run(self, runs: list[tuple[int, np.ndarray, EyeRequest, np.ndarray | None]],
-             out: list[Eye | None]) -> None:
-        """The model on the runs' crops (at once, on its lanes), each result into its slot of `out`."""
+             out: list[Eye | None]) -> list[Eye]:
+        """The model on the runs' crops (at once, on its lanes), each result into its slot of `out`;
+        returns them in the order of `runs`."""
         results = self._model.run_many([blob for _, blob, _, _ in runs]) if runs else []
+        ran = []
         for (i, _, request, grey), (contour, iris) in zip(runs, results, strict=True):
-            out[i] = Eye(self._to_image(contour, N_CONTOUR, request.roi, request.mirror),
-                         self._to_image(iris, N_IRIS, request.roi, request.mirror), request.roi, 0, grey)
+            eye = Eye(self._to_image(contour, N_CONTOUR, request.roi, request.mirror),
+                      self._to_image(iris, N_IRIS, request.roi, request.mirror), request.roi, 0, grey)
+            out[i] = eye
+            ran.append(eye)
+        return ran
 
     @staticmethod
     def _to_image(raw: np.ndarray, n: int, roi: Roi, mirror: bool) -> np.ndarray:
