@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import logging
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Protocol
 
@@ -203,7 +203,7 @@ class SenderLoop:
             self.stats.clock_probes_answered = self.server.answered
         return self.stats
 
-    def _publish(self, items: list[Body | Stamped], now: int) -> None:
+    def _publish(self, items: Sequence[Body | Stamped], now: int) -> None:
         if not items:
             return  # a source's step that hands over nothing (an estimator source's warm-up)
         taken = self._clock()

@@ -3,7 +3,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Protocol
@@ -26,7 +26,7 @@ class Source(Protocol):
     def next_time(self) -> int | None:
         """Monotonic ns at which the next message is due; None when the source is finished."""
 
-    def take(self, now_ns: int) -> list[Body | Stamped]:
+    def take(self, now_ns: int) -> Sequence[Body | Stamped]:
         """The messages due by `now_ns` (a `Stamped` one carries its own capture time)."""
 
     def idle(self) -> None:

@@ -15,6 +15,7 @@ from __future__ import annotations
 import enum
 import math
 from dataclasses import dataclass
+from typing import overload
 
 import numpy as np
 
@@ -139,6 +140,14 @@ def fit_correction(estimated: np.ndarray, true: np.ndarray, scale: tuple[float, 
     loo_rms, model, ridge, coef, fit_rms = best
     return Correction(model, tuple((float(a), float(b)) for a, b in coef), (float(scale[0]), float(scale[1])),
                       ridge=float(ridge), fit_rms_m=fit_rms, loo_rms_m=loo_rms, n_points=len(est))
+
+
+@overload
+def metres_to_degrees(error_m: float, viewer_distance_m: float) -> float: ...
+
+
+@overload
+def metres_to_degrees(error_m: np.ndarray, viewer_distance_m: float) -> np.ndarray: ...
 
 
 def metres_to_degrees(error_m: float | np.ndarray, viewer_distance_m: float) -> float | np.ndarray:
