@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import logging
 import threading
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -26,6 +26,7 @@ from gazelink.protocol.messages import Body, GazeState, HeadPose, TrackingState
 from gazelink.receiver.loop import ReceiverLoop, ViewerHeadFeed
 from gazelink.receiver.session import Session
 from gazelink.sender.loop import SenderLoop
+from gazelink.sender.sources import Source, Stamped
 
 log = logging.getLogger("gazelink.join")
 
@@ -71,19 +72,19 @@ class HeadsBeforeFrames:
     """A send loop's source with the remote heads applied before each take (the send thread):
     the snapping sees the heads as they were at the last drawn frame."""
 
-    def __init__(self, source: object, heads: RemoteHeads) -> None:
+    def __init__(self, source: Source, heads: RemoteHeads) -> None:
         self._source = source
         self._heads = heads
 
     def next_time(self) -> int | None:
-        return self._source.next_time()  # type: ignore[attr-defined,no-any-return]
+        return self._source.next_time()
 
-    def take(self, now_ns: int) -> list:  # type: ignore[type-arg]
+    def take(self, now_ns: int) -> Sequence[Body | Stamped]:
         self._heads.apply()
-        return self._source.take(now_ns)  # type: ignore[attr-defined,no-any-return]
+        return self._source.take(now_ns)
 
     def idle(self) -> None:
-        self._source.idle()  # type: ignore[attr-defined]
+        self._source.idle()
 
     def close(self) -> None:
         close = getattr(self._source, "close", None)
@@ -102,7 +103,9 @@ def peer_states(receiver: ReceiverLoop) -> dict[str, str]:
     """Each remote site: "waiting" (nothing yet), "connected", "quiet" (3 s of silence) or
     "untrusted" (its end refused this site's key), with its tracking state when connected."""
     session, sub = receiver.session, receiver.subscriber
-    refused = {endpoint for (endpoint, why) in sub.handshakes.log.counts if why == "auth"}
+    # the handshake log's keys are (endpoint, reason) pairs
+    refused = {key[0] for key in sub.handshakes.log.counts
+               if isinstance(key, tuple) and len(key) == 2 and key[1] == "auth"}
     out = {}
     for site in session.remote_sites():
         endpoint = dict(receiver.config.peers).get(site)

@@ -73,7 +73,7 @@ def make_clip(path: Path, frames: int = 90) -> Path:
     layout = load_layout()
     site = layout.site("b")
     sim = WebcamSimulator(layout, "b", load_default_avatar(), CameraConfig())
-    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"FFV1"), 30, (640, 480))
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter.fourcc(*"FFV1"), 30, (640, 480))
     if not writer.isOpened():
         raise Fatal(f"cannot write {path} (FFV1)")
     eyes = np.asarray(site.seat.eyes)

@@ -28,6 +28,7 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import replace
 from pathlib import Path
+from typing import TypedDict
 
 import numpy as np
 
@@ -139,8 +140,40 @@ def _pose_of(targets: TargetList, samples: Collector, origin_ns: int) -> tuple[f
     return float(d), float(y)
 
 
+class PoseReport(TypedDict):
+    """One head pose's own correction, in `FitReport.poses`."""
+
+    pose: str
+    distance_m: float
+    yaw_deg: float
+    targets_used: int
+    model: str
+    loo_rms_deg: float
+    error_before_deg: list[float]
+    error_after_deg: list[float]
+
+
+class FitReport(TypedDict):
+    """What `fit_profile` measured; written as JSON by --report."""
+
+    targets: int
+    targets_used: int
+    frames: int
+    frames_without_gaze: int
+    viewer_distance_m: float
+    yaw_deg: float
+    model: str
+    error_before_deg: list[float]
+    error_after_deg: list[float]
+    fit_rms_deg: float
+    loo_rms_deg: float
+    estimated: list[list[float]]
+    true: list[list[float]]
+    poses: list[PoseReport]
+
+
 def fit_profile(targets: TargetList, samples: Collector, origin_ns: int, user: str, site: Site,
-                models: tuple[Model, ...] = tuple(Model)) -> tuple[Profile, dict[str, object]]:
+                models: tuple[Model, ...] = tuple(Model)) -> tuple[Profile, FitReport]:
     """The profile from the collected samples, and a report of the fit: the rest pose's targets
     (pose "") give the main correction; each other pose label its own, at the pose measured
     while its targets were shown."""
@@ -162,7 +195,7 @@ def fit_profile(targets: TargetList, samples: Collector, origin_ns: int, user: s
     before = np.linalg.norm(est - true, axis=1)
     after = np.linalg.norm(correction.apply(est) - true, axis=1)
     extra = []
-    pose_reports = []
+    pose_reports: list[PoseReport] = []
     for label in targets.poses():
         if not label:
             continue
@@ -186,7 +219,7 @@ def fit_profile(targets: TargetList, samples: Collector, origin_ns: int, user: s
         })
     profile = Profile(user, correction, targets.display_width, targets.display_height, distance,
                       pose[1] if pose is not None else 0.0, tuple(extra))
-    report = {
+    report: FitReport = {
         "targets": len(rest.targets), "targets_used": len(est), "frames": samples.frames,
         "frames_without_gaze": samples.lost, "viewer_distance_m": distance, "yaw_deg": profile.yaw_deg,
         "model": correction.model.value,
@@ -325,8 +358,8 @@ def _run(argv: Sequence[str] | None) -> int:
     save_profile(out, profile)
     if args.report:
         Path(args.report).write_text(json.dumps(report, indent=2))
-    before = np.median(report["error_before_deg"])  # type: ignore[arg-type]
-    after = np.median(report["error_after_deg"])  # type: ignore[arg-type]
+    before = np.median(report["error_before_deg"])
+    after = np.median(report["error_after_deg"])
     print(f"wrote {out}: {profile.correction.model.value} correction from {report['targets_used']} targets; "
           f"median error {before:.1f}° → {after:.1f}° (leave-one-out {report['loo_rms_deg']:.1f}° RMS) "
           f"at {profile.viewer_distance:.2f} m")

@@ -47,7 +47,8 @@ def env_default(name: str, fallback: Any, convert: Callable[[str], Any] | None =
     try:
         return convert(text)
     except ValueError:
-        kind = {int: "a whole number", float: "a number"}.get(convert, convert.__name__)
+        kinds: dict[Callable[[str], Any], str] = {int: "a whole number", float: "a number"}
+        kind = kinds.get(convert, convert.__name__)
         raise Fatal(f"{key}={text!r}: expected {kind}") from None
 
 

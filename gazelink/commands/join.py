@@ -143,15 +143,18 @@ def _run(argv: Sequence[str] | None) -> int:
     peers = parse_site_map(args.peer, "--peer")
     hub = take_invitations(args.invite, args.config_dir, peers) if args.invite else None
     hub = args.hub or hub
-    for site in peers:
-        if site == local.id:
-            raise Fatal(f"--peer {site}=...: that is this site; name the other sites")
-        layout.site(site)  # an unknown site: one line naming the layout's sites
+    for peer in peers:
+        if peer == local.id:
+            raise Fatal(f"--peer {peer}=...: that is this site; name the other sites")
+        layout.site(peer)  # an unknown site: one line naming the layout's sites
     if hub is None and not peers:
         raise Fatal("no one to meet: give --peer SITE=tcp://HOST:PORT, --hub tcp://HOST or --invite LINE")
     if hub is not None and peers:
         raise Fatal("--hub and --peer do not mix: meet directly or through the hub")
 
+    endpoints: tuple[str, ...]  # the hub's XPUB the receiver subscribes to; none when direct
+    direct: tuple[tuple[str, str], ...]  # (site, endpoint) of each peer dialled directly
+    clocks: tuple[tuple[str, str], ...]  # (site, clock endpoint)
     if hub is not None:
         xsub, xpub, hub_clock = hub_endpoints(hub)
         sender_config = SenderLoopConfig.for_site(layout, local.id, publish=xsub, connect=True,
@@ -212,7 +215,7 @@ def _run(argv: Sequence[str] | None) -> int:
     window = None
     sender: SenderLoop | None = None
     try:
-        sender = SenderLoop.open(sender_config, HeadsBeforeFrames(source, heads), clock=clock,  # type: ignore[arg-type]
+        sender = SenderLoop.open(sender_config, HeadsBeforeFrames(source, heads), clock=clock,
                                  on_sent=site.on_sent, sockets=sec)
         if use_window:
             window = Window(args.width, args.height, f"gazelink — {local.display_name}", on_key=site.on_key)

@@ -22,7 +22,7 @@ from gazelink.protocol import codec
 from gazelink.protocol.recording import Record, RecordingError, RecordingReader
 from gazelink.commands.common import Fatal, StopFlag, add_verbosity, configure_logging, log_effective, run_command
 from gazelink.commands.options import endpoint, env, number, seconds, speed
-from gazelink.protocol.transport import TransportError, clock_endpoint_for
+from gazelink.protocol.transport import ClockServer, TransportError, clock_endpoint_for
 from gazelink.commands.keys import add_security_options
 from gazelink.security import site_security
 from gazelink.sender import replay_timing
@@ -197,6 +197,18 @@ def raise_priority() -> None:
         raise Fatal(f"--realtime: cannot take real-time priority here ({exc}); run without it") from None
 
 
+
+def _sleep(ns: int) -> None:
+    time.sleep(ns / S)
+
+
+def _serving(server: ClockServer) -> Callable[[int], None]:
+    """An idle wait of `ns` that answers the clock's probes meanwhile."""
+    def idle(ns: int) -> None:
+        server.serve(timeout_ms=ns // 1_000_000)
+    return idle
+
+
 def _run(argv: Sequence[str] | None) -> int:
     args = build_parser().parse_args(argv)
     configure_logging(args.verbose, args.quiet)
@@ -228,18 +240,18 @@ def _run(argv: Sequence[str] | None) -> int:
                  args.file)
     if args.realtime:
         raise_priority()  # before the socket exists, so ZeroMQ's I/O thread inherits it
-    sec = site_security(args.config_dir, site or "", [pub_endpoint, clock_bind], insecure=args.insecure)
+    endpoints = [pub_endpoint] + ([clock_bind] if clock_bind else [])
+    sec = site_security(args.config_dir, site or "", endpoints, insecure=args.insecure)
     publisher = sec.publisher(pub_endpoint, bind=args.connect is None)
-    server = None
+    server: ClockServer | None = None
     start = clock() + round(args.wait * S)
     rec_clock = RecordingClock(clock, args.speed, start, first if start_at is None else start_at)
     try:
+        idle: Callable[[int], None] = _sleep
         if clock_bind:
             server = sec.clock_server(clock_bind, rec_clock)
+            idle = _serving(server)  # answer clock probes while waiting for the next frame
         stop = StopFlag().install()
-        idle: Callable[[int], None] = (
-            (lambda ns: server.serve(timeout_ms=ns // 1_000_000)) if server  # type: ignore[union-attr]
-            else (lambda ns: time.sleep(ns / S)))
         wait_until = Waiter(clock, idle, stopped=lambda: stop.stopped)
         seen: set[str] = set()
         items = schedule(lambda: frames_from(reader, start_at, site, seen), start, speed=args.speed,

@@ -223,15 +223,10 @@ def build_live_source(args: argparse.Namespace, layout: SessionLayout, site_id: 
         capture = HidGazeCapture.open(args.hid, default_screen=ScreenSize(d.width, d.height), clock=clock)
         return HidSource(capture, HidEstimator(layout, site_id, profile, config), clock)
     camera = load_camera_config(args.layout, site_id)
-    changes: dict[str, object] = {}
-    if args.camera_size:
-        changes["width"], changes["height"] = _size(args.camera_size, "--camera-size")
-    if args.camera_fps:
-        changes["fps"] = args.camera_fps
-    if args.camera_fov:
-        changes["hfov_deg"] = args.camera_fov
-    if changes:
-        camera = replace(camera, **changes)
+    # the options given override the camera file
+    width, height = _size(args.camera_size, "--camera-size") if args.camera_size else (camera.width, camera.height)
+    camera = replace(camera, width=width, height=height, fps=args.camera_fps or camera.fps,
+                     hfov_deg=args.camera_fov or camera.hfov_deg)
     from gazelink.sender.inference import native_bf16
     from gazelink.sender.landmarks import load_landmarker
 

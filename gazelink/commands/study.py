@@ -69,8 +69,8 @@ def _analyse(argv: Sequence[str]) -> int:
     print(f"study: writing means.csv, summary.json, the plots and index.html into {out}/", flush=True)
     write_tables(results, out)
     paths = plot(results, out, args.title)
-    for r in results:
-        print(describe(r))
+    for result in results:
+        print(describe(result))
     print(f"plots: {', '.join(str(x) for x in paths)}")
     print(f"report: {report_pages.study_page(out)}")
     return 0
