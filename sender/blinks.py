@@ -399,12 +399,12 @@ class BlinkDetector:
     def _closing_together(self) -> bool:
         """Both eyes are coming down at once, seen on two samples (module docstring)."""
         p = self.params
-        falls = [eye.fall(p) for eye in self._eyes]
-        if any(f is None for f in falls):
+        falls = [f for f in (eye.fall(p) for eye in self._eyes) if f is not None]
+        if len(falls) < len(self._eyes):
             return False
         if not any(eye.firm for eye in self._eyes):
             return False
-        for level, prev, now in falls:  # type: ignore[misc]
+        for level, prev, now in falls:
             if level - prev < p.together_step or level - now < p.together_drop:
                 return False
             if now >= p.together_partner:

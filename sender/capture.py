@@ -31,7 +31,7 @@ from collections import deque
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import NamedTuple, Protocol
+from typing import TYPE_CHECKING, NamedTuple, Protocol
 
 import cv2
 import numpy as np
@@ -39,6 +39,10 @@ import numpy as np
 from gazelink.errors import UserError
 from gazelink.protocol.messages import Eyes
 from gazelink.sender.video_log import load_frame_times
+
+if TYPE_CHECKING:  # the HID tracker's module loads only for HID users
+    from gazelink.sender.hid_reports import ScreenSize
+    from gazelink.sender.hid_tracker import HidTracker
 
 log = logging.getLogger("gazelink.send.capture")
 
@@ -266,7 +270,7 @@ class HidGazeCapture:
     `read()` waits (polling every `poll_s`) up to `timeout_s` for the next sample; None after
     that means the tracker sent nothing (the send loop keeps publishing LOST)."""
 
-    def __init__(self, tracker: object, *, poll_s: float = 0.002, timeout_s: float = 0.1,
+    def __init__(self, tracker: HidTracker, *, poll_s: float = 0.002, timeout_s: float = 0.1,
                  clock: Callable[[], int] = time.monotonic_ns,
                  sleep: Callable[[float], None] = time.sleep) -> None:
         from gazelink.sender.hid_blinks import DropoutBlinkDetector  # noqa: PLC0415 - only HID users need it
@@ -279,18 +283,17 @@ class HidGazeCapture:
         self.samples = 0
 
     @classmethod
-    def open(cls, selector: str | None = None, *, default_screen: object = None,
+    def open(cls, selector: str | None = None, *, default_screen: ScreenSize | None = None,
              clock: Callable[[], int] = time.monotonic_ns, api: object = None) -> HidGazeCapture:
         """Find and open the tracker (sender.hid_tracker.HidTracker.open); `default_screen` is
         the screen size to assume when the device reports none (a ScreenSize)."""
         from gazelink.sender.hid_tracker import HidTracker  # noqa: PLC0415
 
-        tracker = HidTracker.open(selector, default_screen=default_screen, api=api,  # type: ignore[arg-type]
-                                  clock=clock)
+        tracker = HidTracker.open(selector, default_screen=default_screen, api=api, clock=clock)
         return cls(tracker, clock=clock)
 
     def _fill(self) -> None:
-        for reading in self.tracker.poll():  # type: ignore[attr-defined]
+        for reading in self.tracker.poll():
             s = reading.sample
             events = self._blinks.update(reading.capture_ns, s.left_eye is not None, s.right_eye is not None)
             self._queue.append(HidSample(reading.capture_ns, s.gaze, s.left_eye, s.right_eye, s.head,
@@ -309,4 +312,4 @@ class HidGazeCapture:
         return self._queue.popleft()
 
     def close(self) -> None:
-        self.tracker.close()  # type: ignore[attr-defined]
+        self.tracker.close()

@@ -36,9 +36,9 @@ from gazelink.sender.fixation import FixationParams
 from gazelink.sender.gaze_tail import GazeTail
 from gazelink.sender.gaze import EyeModel, Ray, combined_ray, eye_rays, plausible_eye, ray_through, screen_hit
 from gazelink.sender.head_pose import HeadEstimate, HeadPoseEstimator, PoseParams, head_yaw_deg
-from gazelink.sender.landmarks import (LEFT_EYE_CORNERS, RIGHT_EYE_CORNERS, Detection, Face, Landmarker,
+from gazelink.sender.landmarks import (LEFT_EYE_CORNERS, RIGHT_EYE_CORNERS, Detection, Eye, Face, Landmarker,
                                        LandmarkEstimate, Stage)
-from gazelink.sender.lids import (FACE_MESH_EYES, IRIS_CONTOUR, EyeContour, LidEstimator, LidParams,
+from gazelink.sender.lids import (FACE_MESH_EYES, IRIS_CONTOUR, EyeContour, EyeSide, LidEstimator, LidParams,
                                   contour_from_landmarks)
 from gazelink.sender.limbus import refine_iris
 from gazelink.sender.pupil import refine_pupil
@@ -242,8 +242,8 @@ class GazeEstimator:
             if event.publish:
                 events.append(blink_message(event, self.tail.next_blink()))
         stamps["blinks"] = self._timer()
-        self._openness = tuple(o if math.isfinite(o) else prev  # type: ignore[assignment]
-                               for o, prev in zip(openness, self._openness, strict=True))
+        left, right = (o if math.isfinite(o) else prev for o, prev in zip(openness, self._openness, strict=True))
+        self._openness = (left, right)
         direction, direction_raw, raw, eye_display = None, None, None, None
         screen_calibrated = None
         if head is not None:
@@ -339,12 +339,13 @@ class GazeEstimator:
     @staticmethod
     def _contours(face: Face) -> tuple[EyeContour, EyeContour]:
         """Per eye (left, right): the iris model's finer lid contour, or the face mesh's."""
+        sides: tuple[tuple[Eye | None, EyeSide], ...] = ((face.left_eye, "left"), (face.right_eye, "right"))
         out = []
-        for eye, side in ((face.left_eye, "left"), (face.right_eye, "right")):
+        for eye, side in sides:
             if eye is not None:
                 out.append(contour_from_landmarks(eye.contour, IRIS_CONTOUR))
             else:
-                out.append(contour_from_landmarks(face.landmarks, FACE_MESH_EYES[side]))  # type: ignore[index]
+                out.append(contour_from_landmarks(face.landmarks, FACE_MESH_EYES[side]))
         return out[0], out[1]
 
     def _lost(self, t_ns: int, estimate: LandmarkEstimate, stamps: dict[str, int]) -> FrameResult:

@@ -137,8 +137,8 @@ class GazeTail:
 
     def _state(self, lids: tuple[float, float], confidence: float, tracking: TrackingState,
                target: str) -> GazeState:
-        point = np.clip(self.fixation_point, -FIXATION_LIMIT_M, FIXATION_LIMIT_M)
-        return GazeState(tuple(float(v) for v in point), unit(lids[0]), unit(lids[1]),  # type: ignore[arg-type]
+        x, y, z = (float(v) for v in np.clip(self.fixation_point, -FIXATION_LIMIT_M, FIXATION_LIMIT_M))
+        return GazeState((x, y, z), unit(lids[0]), unit(lids[1]),
                          unit(confidence), tracking, target, self.blink_count)
 
 

@@ -126,8 +126,9 @@ class OrtModel:
         for i in range(0, len(xs), self.lanes):
             chunk = xs[i:i + self.lanes]
             # lanes 1.. on the pool, lane 0 on this thread meanwhile
-            futures = [self._pool.submit(self._sessions[k].run, None, {self._input: x})  # type: ignore[union-attr]
-                       for k, x in enumerate(chunk) if k > 0]
+            pool = self._pool  # None with one lane, when a chunk is one crop
+            futures = [pool.submit(self._sessions[k].run, None, {self._input: x})
+                       for k, x in enumerate(chunk) if k > 0] if pool is not None else []
             out.append(self(chunk[0]))
             out.extend(tuple(f.result()) for f in futures)
         return out

@@ -63,6 +63,7 @@ class SenderLoopConfig:
     def for_site(layout: SessionLayout, site_id: str, **settings: object) -> SenderLoopConfig:
         """The config of `site_id`'s sender in `layout` (name and seat from there)."""
         site = layout.site(site_id)
+        # the keywords are this class's own fields; mypy cannot match **object to each field's type
         return SenderLoopConfig(site.id, site.display_name[:64], site.seat.name, **settings)  # type: ignore[arg-type]
 
     @property

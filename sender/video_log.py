@@ -13,12 +13,15 @@ original timing.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import TextIO
+from typing import TYPE_CHECKING, TextIO
 
 import cv2
 import numpy as np
 
 from gazelink.errors import OutputExists, UserError
+
+if TYPE_CHECKING:  # sender.capture imports this module
+    from gazelink.sender.capture import Captured, FrameSource
 
 HEADER = "gazelink-frames 1"
 SUFFIX = ".frames"
@@ -91,12 +94,12 @@ def load_frame_times(video: str | Path) -> list[int] | None:
 class LoggedCapture:
     """A frame source that also logs every frame it hands over (what the estimator saw)."""
 
-    def __init__(self, source, log: VideoLog) -> None:  # source: sender.capture.FrameSource
+    def __init__(self, source: FrameSource, log: VideoLog) -> None:
         self._source = source
         self.log = log
         self.width, self.height, self.fps = source.width, source.height, source.fps
 
-    def read(self):
+    def read(self) -> Captured | None:
         got = self._source.read()
         if got is not None:
             self.log.write(got[0], got[1])
