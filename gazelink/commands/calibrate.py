@@ -28,7 +28,7 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import replace
 from pathlib import Path
-from typing import TypedDict
+from typing import TYPE_CHECKING, TypedDict
 
 import numpy as np
 
@@ -52,6 +52,9 @@ from gazelink.sender.calibration import (
 )
 from gazelink.sender.camera_config import CameraConfig, load_camera_config
 from gazelink.sender.head_pose import head_yaw_deg
+
+if TYPE_CHECKING:  # the models load only for a calibration run
+    from gazelink.sender.estimator import GazeEstimator
 
 log = logging.getLogger("gazelink.calibrate")
 
@@ -232,7 +235,7 @@ def fit_profile(targets: TargetList, samples: Collector, origin_ns: int, user: s
     return profile, report
 
 
-def _estimator(args: argparse.Namespace, layout: SessionLayout, site: Site, camera: CameraConfig) -> object:
+def _estimator(args: argparse.Namespace, layout: SessionLayout, site: Site, camera: CameraConfig) -> GazeEstimator:
     from gazelink.sender.estimator import GazeEstimator
     from gazelink.sender.landmarks import load_landmarker
 
@@ -249,7 +252,7 @@ def from_video(args: argparse.Namespace, layout: SessionLayout, site: Site, came
         estimator = _estimator(args, layout, site, camera.for_frame(video.width, video.height))
         samples = Collector()
         while (got := video.read()) is not None:
-            samples.add(got.t_ns, estimator.process(got.frame, got.t_ns))  # type: ignore[attr-defined]
+            samples.add(got.t_ns, estimator.process(got.frame, got.t_ns))
     finally:
         video.close()
     return samples, 0
@@ -306,7 +309,7 @@ def live(args: argparse.Namespace, layout: SessionLayout, site: Site, camera: Ca
                 window.present()
                 got = cap.read()
                 if got is not None:
-                    samples.add(got.t_ns, estimator.process(got.frame, got.t_ns))  # type: ignore[attr-defined]
+                    samples.add(got.t_ns, estimator.process(got.frame, got.t_ns))
         finally:
             window.close()
     finally:
@@ -363,7 +366,7 @@ def _run(argv: Sequence[str] | None) -> int:
     print(f"wrote {out}: {profile.correction.model.value} correction from {report['targets_used']} targets; "
           f"median error {before:.1f}° → {after:.1f}° (leave-one-out {report['loo_rms_deg']:.1f}° RMS) "
           f"at {profile.viewer_distance:.2f} m")
-    for pose in report["poses"]:  # type: ignore[attr-defined]
+    for pose in report["poses"]:
         print(f"  pose {pose['pose']}: {pose['model']} correction from {pose['targets_used']} targets at "
               f"{pose['distance_m']:.2f} m, head turned {pose['yaw_deg']:+.0f}°; median error "
               f"{np.median(pose['error_before_deg']):.1f}° → {np.median(pose['error_after_deg']):.1f}°")

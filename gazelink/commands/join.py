@@ -110,7 +110,7 @@ def hub_endpoints(hub: str) -> tuple[str, str, str]:
         base = int(port)
     else:
         raise Fatal(f"--hub: expected tcp://HOST or tcp://HOST:PORT, got {hub!r}")
-    return tuple(f"tcp://{host}:{base + d}" for d in (0, 10, 20))  # type: ignore[return-value]
+    return f"tcp://{host}:{base}", f"tcp://{host}:{base + 10}", f"tcp://{host}:{base + 20}"
 
 
 def take_invitations(lines: Sequence[str], config_dir: str | None, peers: dict[str, str]) -> str | None:

@@ -206,7 +206,7 @@ def build_live_source(args: argparse.Namespace, layout: SessionLayout, site_id: 
 
     from gazelink.sender.calibration import load_profile
     from gazelink.sender.camera_config import load_camera_config
-    from gazelink.sender.capture import CameraCapture, HidGazeCapture, VideoCapture, parse_camera
+    from gazelink.sender.capture import CameraCapture, FrameSource, HidGazeCapture, VideoCapture, parse_camera
     from gazelink.sender.estimator import EstimatorConfig, GazeEstimator, HidEstimator
 
     profile = load_profile(args.profile) if args.profile else None
@@ -232,7 +232,7 @@ def build_live_source(args: argparse.Namespace, layout: SessionLayout, site_id: 
 
     warm_up_ns = round(warm_up_ms(args.warm_up_ms) * 1e6)  # a bad value before any device opens
 
-    frames: CameraCapture | VideoCapture
+    frames: FrameSource
     if args.video:
         frames = VideoCapture(args.video, realtime=not args.fast, clock=clock)
     else:
@@ -251,7 +251,7 @@ def build_live_source(args: argparse.Namespace, layout: SessionLayout, site_id: 
     if args.record_video:
         from gazelink.sender.video_log import LoggedCapture, VideoLog
 
-        frames = LoggedCapture(frames, VideoLog(args.record_video, frames.width, frames.height,  # type: ignore[assignment]
+        frames = LoggedCapture(frames, VideoLog(args.record_video, frames.width, frames.height,
                                                 camera.fps, force=args.force))
         log.info("logging the camera's frames to %s (FFV1) with their capture times", args.record_video)
     log.info("camera: %d×%d, f = %.1f px, %s", camera.width, camera.height, camera.focal_px()[0],
