@@ -13,15 +13,12 @@ original timing.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import TYPE_CHECKING, TextIO
+from typing import Generic, Protocol, TextIO, TypeVar
 
 import cv2
 import numpy as np
 
 from gazelink.errors import OutputExists, UserError
-
-if TYPE_CHECKING:  # sender.capture imports this module
-    from gazelink.sender.capture import Captured, FrameSource
 
 HEADER = "gazelink-frames 1"
 SUFFIX = ".frames"
@@ -91,15 +88,32 @@ def load_frame_times(video: str | Path) -> list[int] | None:
     return times
 
 
-class LoggedCapture:
-    """A frame source that also logs every frame it hands over (what the estimator saw)."""
+_Got = TypeVar("_Got", bound="tuple[np.ndarray, int]", covariant=True)
 
-    def __init__(self, source: FrameSource, log: VideoLog) -> None:
+
+class _Frames(Protocol[_Got]):
+    """sender.capture.FrameSource, whose `read` gives a (frame, capture ns) Captured; not imported
+    from there, since sender.capture imports this module."""
+
+    width: int
+    height: int
+    fps: float
+
+    def read(self) -> _Got | None: ...
+
+    def close(self) -> None: ...
+
+
+class LoggedCapture(Generic[_Got]):
+    """A frame source that also logs every frame it hands over (what the estimator saw). Generic in
+    what `read` gives, so a logged FrameSource is a FrameSource still."""
+
+    def __init__(self, source: _Frames[_Got], log: VideoLog) -> None:
         self._source = source
         self.log = log
         self.width, self.height, self.fps = source.width, source.height, source.fps
 
-    def read(self) -> Captured | None:
+    def read(self) -> _Got | None:
         got = self._source.read()
         if got is not None:
             self.log.write(got[0], got[1])
