@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import logging
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Protocol
 
@@ -63,6 +63,7 @@ class SenderLoopConfig:
     def for_site(layout: SessionLayout, site_id: str, **settings: object) -> SenderLoopConfig:
         """The config of `site_id`'s sender in `layout` (name and seat from there)."""
         site = layout.site(site_id)
+        # the keywords are this class's own fields; mypy cannot match **object to each field's type
         return SenderLoopConfig(site.id, site.display_name[:64], site.seat.name, **settings)  # type: ignore[arg-type]
 
     @property
@@ -203,7 +204,7 @@ class SenderLoop:
             self.stats.clock_probes_answered = self.server.answered
         return self.stats
 
-    def _publish(self, items: list[Body | Stamped], now: int) -> None:
+    def _publish(self, items: Sequence[Body | Stamped], now: int) -> None:
         if not items:
             return  # a source's step that hands over nothing (an estimator source's warm-up)
         taken = self._clock()

@@ -13,7 +13,7 @@ original timing.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import TextIO
+from typing import Generic, Protocol, TextIO, TypeVar
 
 import cv2
 import numpy as np
@@ -42,7 +42,7 @@ class VideoLog:
         for p in (self.path, times):
             if p.exists() and not force:
                 raise OutputExists(p)
-        self._writer = cv2.VideoWriter(str(self.path), cv2.VideoWriter_fourcc(*"FFV1"), fps, (width, height))
+        self._writer = cv2.VideoWriter(str(self.path), cv2.VideoWriter.fourcc(*"FFV1"), fps, (width, height))
         if not self._writer.isOpened():
             raise VideoLogError(f"{self.path}: cannot write an FFV1 video here")
         self._times: TextIO = open(times, "w", encoding="ascii", buffering=1)  # noqa: SIM115
@@ -88,15 +88,32 @@ def load_frame_times(video: str | Path) -> list[int] | None:
     return times
 
 
-class LoggedCapture:
-    """A frame source that also logs every frame it hands over (what the estimator saw)."""
+_Got = TypeVar("_Got", bound="tuple[np.ndarray, int]", covariant=True)
 
-    def __init__(self, source, log: VideoLog) -> None:  # source: sender.capture.FrameSource
+
+class _Frames(Protocol[_Got]):
+    """sender.capture.FrameSource, whose `read` gives a (frame, capture ns) Captured; not imported
+    from there, since sender.capture imports this module."""
+
+    width: int
+    height: int
+    fps: float
+
+    def read(self) -> _Got | None: ...
+
+    def close(self) -> None: ...
+
+
+class LoggedCapture(Generic[_Got]):
+    """A frame source that also logs every frame it hands over (what the estimator saw). Generic in
+    what `read` gives, so a logged FrameSource is a FrameSource still."""
+
+    def __init__(self, source: _Frames[_Got], log: VideoLog) -> None:
         self._source = source
         self.log = log
         self.width, self.height, self.fps = source.width, source.height, source.fps
 
-    def read(self):
+    def read(self) -> _Got | None:
         got = self._source.read()
         if got is not None:
             self.log.write(got[0], got[1])
