@@ -83,6 +83,14 @@ ensure_venv() {
   fi
 }
 
+lint() {
+  # the house's lint and type check (pyproject's [tool.ruff] and [tool.mypy]) before the tests
+  echo "run.sh: ruff check"
+  .venv/bin/ruff check --quiet . || die "ruff found the problems above"
+  echo "run.sh: mypy (tools/typecheck.py)"
+  .venv/bin/python tools/typecheck.py || die "mypy found the problems above"
+}
+
 cmd=${1:-}
 [ -n "$cmd" ] && shift || true
 case "$cmd" in
@@ -90,7 +98,7 @@ case "$cmd" in
   # two workers (pytest-xdist): most tests wait on subprocesses, sockets and real-time clips, so two
   # run in less wall time even on a 2-core machine (README, "Tests and benchmarks"); `-n 0` after
   # it runs in one process
-  test) ensure_mesa; ensure_test_display; ensure_venv; exec .venv/bin/python -m pytest -n 2 "$@" ;;
+  test) ensure_mesa; ensure_test_display; ensure_venv; lint; exec .venv/bin/python -m pytest -n 2 "$@" ;;
   setup) ensure_mesa; ensure_venv; echo "run.sh: ready (.venv/bin/gazelink)" ;;
   *) echo "usage: ./run.sh demo [gazelink demo options] | ./run.sh test [pytest options] | ./run.sh setup" >&2; exit 2 ;;
 esac
