@@ -13,7 +13,7 @@ from __future__ import annotations
 
 from fractions import Fraction
 from pathlib import Path
-from typing import Protocol
+from typing import Protocol, TextIO
 
 import cv2
 import numpy as np
@@ -149,3 +149,30 @@ class PngSink:
 
     def close(self) -> None:
         pass
+
+
+class ViewerOutputs:
+    """What a viewer writes besides its window: a video, PNG frames and a timeline (JSON lines),
+    opened together; if one cannot be opened, those already open are closed again."""
+
+    def __init__(self, video: str | None, frames: str | None, timeline: str | None,
+                 width: int, height: int, fps: float) -> None:
+        self.sinks: list[FrameSink] = []
+        self.timeline: TextIO | None = None
+        try:
+            if video:
+                self.sinks.append(VideoSink(video, width, height, fps))
+            if frames:
+                self.sinks.append(PngSink(frames))
+            if timeline:
+                _folder(Path(timeline).parent)
+                self.timeline = open(timeline, "w", encoding="utf-8")  # noqa: SIM115 - the loop closes it
+        except BaseException:
+            self.close()
+            raise
+
+    def close(self) -> None:
+        for sink in self.sinks:
+            sink.close()
+        if self.timeline is not None:
+            self.timeline.close()

@@ -21,7 +21,6 @@ import os
 import time
 from collections.abc import Sequence
 from pathlib import Path
-from typing import TextIO
 
 from gazelink.commands.common import (
     Fatal,
@@ -40,7 +39,7 @@ from gazelink.models.gltf import AvatarError, load_avatar, load_default_avatar
 from gazelink.protocol.layout import LayoutError, load_layout
 from gazelink.protocol.transport import clock_endpoint_for
 from gazelink.receiver.loop import ReceiverLoop, ReceiverLoopConfig, RenderMode
-from gazelink.receiver.outputs import FrameSink, PngSink, VideoSink
+from gazelink.receiver.outputs import ViewerOutputs
 from gazelink.receiver.stereo import DEFAULT_IPD, MODES
 from gazelink.receiver.window import (
     Window,
@@ -210,8 +209,7 @@ def _run(argv: Sequence[str] | None) -> int:
     source, live, replay = open_source(args, layout, local.id, clock)
     heads = RemoteHeads(snap_targets_of(source))
     site = Site(heads, clock=clock)
-    sinks: list[FrameSink] = []
-    timeline: TextIO | None = None
+    outputs: ViewerOutputs | None = None
     window = None
     sender: SenderLoop | None = None
     try:
@@ -220,20 +218,13 @@ def _run(argv: Sequence[str] | None) -> int:
         if use_window:
             window = Window(args.width, args.height, f"gazelink — {local.display_name}", on_key=site.on_key)
             site.set_title = window.set_title
-        if args.out_video:
-            sinks.append(VideoSink(args.out_video, args.width, args.height, args.fps))
-        if args.frames:
-            sinks.append(PngSink(args.frames))
-        if args.timeline:
-            os.makedirs(Path(args.timeline).parent or ".", exist_ok=True)
-            timeline = open(args.timeline, "w", encoding="utf-8")  # noqa: SIM115
-        receiver = ReceiverLoop.open(receiver_config, layout, model, sinks=sinks, window=window, timeline=timeline,
-                                     clock=clock, viewer_head=site.viewer_head, sockets=sec)
+        outputs = ViewerOutputs(args.out_video, args.frames, args.timeline, args.width, args.height, args.fps)
+        receiver = ReceiverLoop.open(receiver_config, layout, model, sinks=outputs.sinks, window=window,
+                                     timeline=outputs.timeline, clock=clock, viewer_head=site.viewer_head,
+                                     sockets=sec)
     except BaseException:
-        for sink in sinks:
-            sink.close()
-        if timeline is not None:
-            timeline.close()
+        if outputs is not None:
+            outputs.close()
         if window is not None:
             window.close()
         if sender is not None:

@@ -5,10 +5,8 @@ from __future__ import annotations
 import argparse
 import json
 import logging
-import os
 from collections.abc import Sequence
 from pathlib import Path
-from typing import TextIO
 
 from gazelink.models.gltf import AvatarError, load_avatar, load_default_avatar
 from gazelink.protocol.layout import LayoutError, load_layout
@@ -18,7 +16,7 @@ from gazelink.commands.keys import add_security_options
 from gazelink.protocol.transport import clock_endpoint_for
 from gazelink.security import site_security
 from gazelink.receiver.loop import ReceiverLoop, ReceiverLoopConfig, RenderMode, timeline_entry, viewer_eye_display
-from gazelink.receiver.outputs import DEFAULT_VIDEO_SUFFIX, FrameSink, PngSink, VideoSink, unused_path, video_codec
+from gazelink.receiver.outputs import DEFAULT_VIDEO_SUFFIX, ViewerOutputs, unused_path, video_codec
 from gazelink.commands.options import (
     check_output_folder,
     check_outputs,
@@ -151,23 +149,14 @@ def _run(argv: Sequence[str] | None) -> int:
 
     model = load_avatar(args.avatar) if args.avatar else load_default_avatar()
     window = Window(args.width, args.height, f"gazelink — {local.display_name}") if use_window else None
-    sinks: list[FrameSink] = []
-    timeline: TextIO | None = None
+    outputs: ViewerOutputs | None = None
     try:
-        if args.video:
-            sinks.append(VideoSink(args.video, args.width, args.height, args.fps))
-        if args.frames:
-            sinks.append(PngSink(args.frames))
-        if args.timeline:
-            os.makedirs(Path(args.timeline).parent or ".", exist_ok=True)
-            timeline = open(args.timeline, "w", encoding="utf-8")  # noqa: SIM115
-        loop = ReceiverLoop.open(config, layout, model, sinks=sinks, window=window, timeline=timeline,
-                                 sockets=sec)
+        outputs = ViewerOutputs(args.video, args.frames, args.timeline, args.width, args.height, args.fps)
+        loop = ReceiverLoop.open(config, layout, model, sinks=outputs.sinks, window=window,
+                                 timeline=outputs.timeline, sockets=sec)
     except BaseException:
-        for sink in sinks:
-            sink.close()
-        if timeline is not None:
-            timeline.close()
+        if outputs is not None:
+            outputs.close()
         if window is not None:
             window.close()
         raise
