@@ -49,3 +49,22 @@ def test_the_docker_image_gets_every_licence_file_the_build_needs():
         if line.startswith("COPY "):
             copied |= set(line.split()[1:-1])
     assert set(pyproject()["license-files"]) <= copied
+
+
+def test_the_wheel_installs_one_top_level_name_and_every_package():
+    """pyproject lists the packages by hand (package-dir maps sender/, receiver/, protocol/ and
+    models/ into gazelink.*): each listed package is under `gazelink`, and every folder of the
+    product that holds an __init__.py is listed, so none is left out of a wheel."""
+    tool = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]
+    listed, dirs = set(tool["packages"]), tool["package-dir"]
+    assert {name.split(".")[0] for name in listed} == {"gazelink"}
+    found = set()
+    for package, folder in dirs.items():
+        for init in (ROOT / folder).rglob("__init__.py"):
+            rel = init.parent.relative_to(ROOT / folder)
+            name = ".".join([package, *rel.parts])
+            # a mapped folder inside gazelink/ is owned by its own mapping, not by gazelink's tree
+            if not any(name.startswith(other + ".") or name == other for other in dirs if other != package
+                       and other.startswith(package + ".")):
+                found.add(name)
+    assert found == listed
