@@ -224,6 +224,7 @@ class ReceiverLoop:
         self.stereo = config.stereo
         self.frames = 0
         self.late_frames = 0
+        self._last_tick: int | None = None  # set by run() when it has a duration
         self.rendered = 0
         self.rendered_on_arrival = 0
         self.render_ms: deque[float] = deque(maxlen=100_000)
@@ -314,6 +315,9 @@ class ReceiverLoop:
         start = clock()
         period = cfg.period_ns
         end = start + int(cfg.duration_s * 1e9) if cfg.duration_s > 0 else None
+        # the ticks a duration holds: frames caught up after falling behind never run past them,
+        # so a video lasts its duration
+        self._last_tick = -(-(end - start) // period) if end is not None and ticks else None
         next_probe = start
         self.watch = PeerWatch(self._remote, self._addresses, start)
         tick = 0
@@ -375,7 +379,10 @@ class ReceiverLoop:
         else:
             # a frame per tick keeps the video's duration true even when rendering falls behind
             frames_due = max(1, (clock() - start) // period + 1 - tick)
-            self.late_frames += frames_due - 1
+        if ticks and self._last_tick is not None:
+            frames_due = min(frames_due, max(0, self._last_tick - tick))
+        if ticks and arrived is None:
+            self.late_frames += max(0, frames_due - 1)
         if image is not None:  # read back whenever there are sinks
             for _ in range(frames_due):
                 for sink in self.sinks:

@@ -136,7 +136,7 @@ def test_a_loop_that_falls_behind_still_writes_a_frame_for_every_tick(layout, mo
             summary = loop.run()
     assert summary["late_frames"] > 0 and summary["rendered"] < summary["frames"]
     assert len(sink.shapes) == summary["frames"]
-    assert abs(summary["frames"] - 60) <= 2  # the video lasts its 2 s at 30 fps
+    assert summary["frames"] == 60  # the video lasts its 2 s at 30 fps, catch-up frames included
 
 
 def _stop_after(n: int) -> Callable[[], bool]:
