@@ -136,7 +136,9 @@ def test_a_loop_that_falls_behind_still_writes_a_frame_for_every_tick(layout, mo
             summary = loop.run()
     assert summary["late_frames"] > 0 and summary["rendered"] < summary["frames"]
     assert len(sink.shapes) == summary["frames"]
-    assert summary["frames"] == 60  # the video lasts its 2 s at 30 fps, catch-up frames included
+    # the video lasts its 2 s at 30 fps, catch-up frames included: one frame per tick that starts
+    # before the end (the tick is a whole number of ns, so the 61st starts 20 ns before it)
+    assert summary["frames"] == -(-2_000_000_000 // loop.config.period_ns) == 61
 
 
 def _stop_after(n: int) -> Callable[[], bool]:
