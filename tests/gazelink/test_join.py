@@ -18,7 +18,6 @@ import pytest
 from gazelink.keys import KeyStore
 from tests.gazelink.test_meeting import introduce, looks, stop
 from tests.sender.closed_loop import layout, layout_file, sim  # noqa: F401  (fixtures)
-from tests.support.netns import Lan
 
 ROOT = Path(__file__).resolve().parents[2]
 THREE_SITES = str(ROOT / "protocol" / "three_sites.toml")
@@ -152,16 +151,6 @@ def test_an_untrusted_peer_is_named_before_anything_is_written(tmp_path):
 
 
 # --- between machines (network namespaces; root) --------------------------------------------
-
-
-@pytest.fixture
-def lan(request):
-    why = Lan.unavailable()
-    if why:
-        pytest.skip(why)
-    net = Lan(request.node.name[5:11])
-    yield net
-    net.close()
 
 
 def test_two_machines_join_encrypted_each_sees_the_other(lan, tmp_path):

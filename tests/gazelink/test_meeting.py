@@ -14,21 +14,10 @@ import pytest
 
 from gazelink.keys import KeyStore, TrustedPeer
 from gazelink.protocol.recording import RecordingReader
-from tests.support.netns import Lan
 
 ROOT = Path(__file__).resolve().parents[2]
 THREE_SITES = str(ROOT / "protocol" / "three_sites.toml")
 RENDER = ["--width", "320", "--height", "180", "--fps", "20", "--samples", "0"]
-
-
-@pytest.fixture
-def lan(request):
-    why = Lan.unavailable()
-    if why:
-        pytest.skip(why)
-    net = Lan(request.node.name[5:11])
-    yield net
-    net.close()
 
 
 def introduce(tmp_path: Path, sites: dict[str, str], trusts: dict[str, list[str]]) -> dict[str, str]:
