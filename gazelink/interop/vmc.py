@@ -20,22 +20,19 @@ the status and time go out (tracking 0): a Marionette keeps its own idle motion.
 
 from __future__ import annotations
 
-import logging
 import time
 from collections.abc import Callable
 
 from pythonosc.osc_bundle_builder import IMMEDIATELY, OscBundleBuilder
 from pythonosc.osc_message_builder import OscMessageBuilder
-from pythonosc.udp_client import SimpleUDPClient
 
-from gazelink.interop.mapping import DEFAULT_IPD_M, LidClosure, eye_angles, unity_quaternion
-from gazelink.interop.output import Pacer
-from gazelink.protocol.messages import BlinkEvent, GazeState, HeadPose, TrackingState
+from gazelink.interop.mapping import DEFAULT_IPD_M, eye_angles, unity_quaternion
+from gazelink.interop.osc import PacedOscOutput
+from gazelink.protocol.messages import TrackingState
 
 DEFAULT_PORT = 39539
 DEFAULT_RATE_HZ = 60.0
 LOOK_FULL_DEG = 45.0
-log = logging.getLogger(__name__)
 
 Args = list[str | float | int]
 
@@ -51,32 +48,15 @@ def _unit(v: float) -> float:
     return min(1.0, max(0.0, v))
 
 
-class VmcOutput:
+class VmcOutput(PacedOscOutput):
     name = "vmc"
 
     def __init__(self, host: str = "127.0.0.1", port: int = DEFAULT_PORT, rate_hz: float = DEFAULT_RATE_HZ,
                  ipd_m: float = DEFAULT_IPD_M, look_full_deg: float = LOOK_FULL_DEG,
                  clock: Callable[[], int] = time.monotonic_ns) -> None:
-        if not 1 <= rate_hz <= 240:
-            raise ValueError(f"VMC rate {rate_hz} Hz: expected 1..240")
-        self._client = SimpleUDPClient(host, port)
-        self._pacer = Pacer(rate_hz)
-        self._ipd = ipd_m
+        super().__init__(host, port, rate_hz, ipd_m, "VMC")
         self._full = look_full_deg
-        self._lids = LidClosure()
-        self._gaze: GazeState | None = None
-        self._head: HeadPose | None = None
         self._start_ns = clock()
-        self.sent = 0
-        self.errors = 0
-
-    def gaze(self, gaze: GazeState, head: HeadPose, capture_local_ns: int) -> None:
-        self._gaze, self._head = gaze, head
-        self._pacer.fresh()
-
-    def blink(self, event: BlinkEvent, start_local_ns: int) -> None:
-        self._lids.blink(event, start_local_ns)
-        self._pacer.fresh()
 
     def messages(self, now_ns: int, live: bool) -> list[tuple[str, Args]]:
         out: list[tuple[str, Args]] = []
@@ -100,17 +80,12 @@ class VmcOutput:
     def tick(self, now_ns: int, live: bool) -> None:
         if not self._pacer.due(now_ns):
             return
-        bundle = OscBundleBuilder(IMMEDIATELY)
-        for address, args in self.messages(now_ns, live):
-            bundle.add_content(_message(address, args).build())
-        try:
-            self._client.send(bundle.build())
-            self.sent += 1
-        except OSError as exc:  # e.g. no route to the Marionette's host for now: keep going
-            self.errors += 1
-            if self.errors == 1 or self.errors % 1000 == 0:
-                log.warning("vmc: cannot send (%s; %d so far)", exc, self.errors)
-        self._pacer.sent(now_ns)
 
-    def close(self) -> None:
-        self._client.close()
+        def send() -> int:
+            bundle = OscBundleBuilder(IMMEDIATELY)
+            for address, args in self.messages(now_ns, live):
+                bundle.add_content(_message(address, args).build())
+            self._client.send(bundle.build())
+            return 1
+
+        self._send(now_ns, send)

@@ -15,44 +15,21 @@ after its 10 s timeout VRChat falls back to its own auto look and blink.
 
 from __future__ import annotations
 
-import logging
-
-from pythonosc.udp_client import SimpleUDPClient
-
-from gazelink.interop.mapping import DEFAULT_IPD_M, LidClosure, eye_angles
-from gazelink.interop.output import Pacer
-from gazelink.protocol.messages import BlinkEvent, GazeState, HeadPose
+from gazelink.interop.mapping import DEFAULT_IPD_M, eye_angles
+from gazelink.interop.osc import PacedOscOutput
 
 DEFAULT_PORT = 9000
 DEFAULT_RATE_HZ = 30.0
 LOOK = "/tracking/eye/LeftRightPitchYaw"
 CLOSED = "/tracking/eye/EyesClosedAmount"
-log = logging.getLogger(__name__)
 
 
-class VrchatOutput:
+class VrchatOutput(PacedOscOutput):
     name = "vrchat"
 
     def __init__(self, host: str = "127.0.0.1", port: int = DEFAULT_PORT, rate_hz: float = DEFAULT_RATE_HZ,
                  ipd_m: float = DEFAULT_IPD_M) -> None:
-        if not 1 <= rate_hz <= 240:
-            raise ValueError(f"VRChat rate {rate_hz} Hz: expected 1..240")
-        self._client = SimpleUDPClient(host, port)
-        self._pacer = Pacer(rate_hz)
-        self._ipd = ipd_m
-        self._lids = LidClosure()
-        self._gaze: GazeState | None = None
-        self._head: HeadPose | None = None
-        self.sent = 0
-        self.errors = 0
-
-    def gaze(self, gaze: GazeState, head: HeadPose, capture_local_ns: int) -> None:
-        self._gaze, self._head = gaze, head
-        self._pacer.fresh()
-
-    def blink(self, event: BlinkEvent, start_local_ns: int) -> None:
-        self._lids.blink(event, start_local_ns)
-        self._pacer.fresh()
+        super().__init__(host, port, rate_hz, ipd_m, "VRChat")
 
     def messages(self, now_ns: int) -> list[tuple[str, list[float]]]:
         """What one send carries (empty before the first gaze state)."""
@@ -65,15 +42,11 @@ class VrchatOutput:
     def tick(self, now_ns: int, live: bool) -> None:
         if not live or not self._pacer.due(now_ns):
             return
-        try:
-            for address, values in self.messages(now_ns):
-                self._client.send_message(address, values)
-                self.sent += 1
-        except OSError as exc:  # e.g. no route to VRChat's host for now: keep going, say so rarely
-            self.errors += 1
-            if self.errors == 1 or self.errors % 1000 == 0:
-                log.warning("vrchat: cannot send (%s; %d so far)", exc, self.errors)
-        self._pacer.sent(now_ns)
 
-    def close(self) -> None:
-        self._client.close()
+        def send() -> int:
+            messages = self.messages(now_ns)
+            for address, values in messages:
+                self._client.send_message(address, values)
+            return len(messages)
+
+        self._send(now_ns, send)
