@@ -783,40 +783,51 @@ Proxy = Hub
 MAX_FOREIGN_MESSAGE = 1024 * 1024
 
 
-class MultipartPublisher:
-    """A bound PUB socket sending [topic, payload, ...] messages."""
+class _ForeignSocket:
+    """One plain socket of `kind` (lingering briefly on close), which `close` closes."""
 
-    def __init__(self, endpoint: str, *, context: zmq.Context | None = None) -> None:
+    def __init__(self, kind: int, context: zmq.Context | None) -> None:
         self._ctx = context or zmq.Context.instance()
-        self._sock = self._ctx.socket(zmq.PUB)
+        self._sock = self._ctx.socket(kind)
         _linger(self._sock)
-        self._sock.setsockopt(zmq.SNDHWM, PUB_HWM)
+
+    def _bind(self, endpoint: str) -> None:
         _attach(self._sock, endpoint, bind=True)
         self.endpoint = self._sock.getsockopt_string(zmq.LAST_ENDPOINT)
-
-    def send(self, parts: list[bytes]) -> None:
-        self._sock.send_multipart(parts)
 
     def close(self) -> None:
         self._sock.close()
 
 
-class MultipartSubscriber:
+class MultipartPublisher(_ForeignSocket):
+    """A bound PUB socket sending [topic, payload, ...] messages."""
+
+    def __init__(self, endpoint: str, *, context: zmq.Context | None = None) -> None:
+        super().__init__(zmq.PUB, context)
+        self._sock.setsockopt(zmq.SNDHWM, PUB_HWM)
+        self._bind(endpoint)
+
+    def send(self, parts: list[bytes]) -> None:
+        self._sock.send_multipart(parts)
+
+
+class MultipartSubscriber(_ForeignSocket):
     """A SUB socket (connected, or bound for a server's inbound side) for the given topic
     prefixes; `poll` returns every message that has arrived with its arrival time."""
 
     def __init__(self, endpoint: str, topics: Iterable[bytes], *, bind: bool = False,
                  clock: Clock = time.monotonic_ns, context: zmq.Context | None = None) -> None:
-        self._ctx = context or zmq.Context.instance()
+        super().__init__(zmq.SUB, context)
         self._clock = clock
-        self._sock = self._ctx.socket(zmq.SUB)
-        _linger(self._sock)
         self._sock.setsockopt(zmq.RCVHWM, EVENT_HWM)
         self._sock.setsockopt(zmq.MAXMSGSIZE, MAX_FOREIGN_MESSAGE)
         for t in topics:
             self._sock.setsockopt(zmq.SUBSCRIBE, t)
-        _attach(self._sock, endpoint, bind=bind)
-        self.endpoint = self._sock.getsockopt_string(zmq.LAST_ENDPOINT) if bind else endpoint
+        if bind:
+            self._bind(endpoint)
+        else:
+            _attach(self._sock, endpoint, bind=False)
+            self.endpoint = endpoint
 
     def poll(self, timeout_ms: int = 0) -> list[tuple[list[bytes], int]]:
         out: list[tuple[list[bytes], int]] = []
@@ -828,20 +839,14 @@ class MultipartSubscriber:
             except zmq.Again:
                 return out
 
-    def close(self) -> None:
-        self._sock.close()
 
-
-class ReplyServer:
+class ReplyServer(_ForeignSocket):
     """A bound REP socket; `serve(handler)` answers each pending request with handler(parts)."""
 
     def __init__(self, endpoint: str, *, context: zmq.Context | None = None) -> None:
-        self._ctx = context or zmq.Context.instance()
-        self._sock = self._ctx.socket(zmq.REP)
-        _linger(self._sock)
+        super().__init__(zmq.REP, context)
         self._sock.setsockopt(zmq.MAXMSGSIZE, MAX_FOREIGN_MESSAGE)
-        _attach(self._sock, endpoint, bind=True)
-        self.endpoint = self._sock.getsockopt_string(zmq.LAST_ENDPOINT)
+        self._bind(endpoint)
 
     def serve(self, handler: Callable[[list[bytes]], list[bytes]], timeout_ms: int = 0) -> int:
         answered = 0
@@ -854,9 +859,6 @@ class ReplyServer:
                 return answered
             self._sock.send_multipart(handler(parts))  # REP must answer before the next receive
             answered += 1
-
-    def close(self) -> None:
-        self._sock.close()
 
 
 class RequestClient:
