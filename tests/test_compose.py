@@ -9,7 +9,7 @@ from pathlib import Path
 
 import yaml
 
-from tests.support.live import clean_env, stop, wait_for_state
+from tests.support.live import clean_env, stop, stream_floor, wait_for_state
 from tests.support.ports import free_port_pair
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -78,7 +78,7 @@ def test_compose_services_run_as_a_two_site_session(tmp_path):
         assert p.returncode == 0, f"{name} failed:\n{outputs[name]}"
     for site in ("a", "b"):
         stats = json.loads((tmp_path / "gazelink-out" / f"receive-{site}.json").read_text())
-        # state is conflated: a receiver slowed by a loaded machine takes fewer, newer samples
-        # (30 Hz for 6 s is 180 sent); a stream, not a stray sample, and nothing malformed
-        assert stats["received"]["gaze"] > 10 and stats["dropped_total"] == 0
+        # 30 Hz for 6 s is 180 sent: most when the receiver kept pace, fewer and newer when a
+        # loaded machine slowed it (stream_floor); and nothing malformed
+        assert stats["received"]["gaze"] >= stream_floor(stats, 120) and stats["dropped_total"] == 0, stats
         assert (tmp_path / "gazelink-out" / f"site-{site}.webm").stat().st_size > 10_000

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from gazelink.commands.demo import classify
+from tests.support.live import kept_pace, stream_floor
 
 
 @pytest.fixture(scope="module")
@@ -35,14 +36,15 @@ def test_summary_has_no_decode_errors_and_latency_figures(demo):
     for site in ("a", "b"):
         info = summary["sites"][site]
         assert info["decode_errors"] == 0
-        # state is conflated: a receiver slowed by a loaded machine takes fewer, newer samples (the
-        # 6 s at 30 Hz send 180; 90 arrived beside a CPU hog), so this asks for a stream, not a rate
-        assert info["received_from_others"]["gaze"] > 30
-        assert info["blink_events_received"] >= 1 and info["missed_blinks"] == 0
+        # the 6 s at 30 Hz send 180: a receiver that kept pace took most; one a loaded machine
+        # slowed, fewer and newer (stream_floor)
+        got = info["received_from_others"]["gaze"]
+        assert got >= stream_floor(info, 120), info
+        assert info["blink_events_received"] >= 1 and info["missed_blinks"] == 0  # events are never conflated
         lat = info["one_way_latency_ms"]
         # on one machine, clock-corrected: every sample arrives after it was captured, within
         # a second even on a loaded machine (a wrong offset would put it seconds off)
-        assert lat["n"] > 30 and 0 < lat["p50"] <= lat["p99"] < 1000.0
+        assert 0 < lat["n"] <= got and 0 < lat["p50"] <= lat["p99"] < 1000.0
 
 
 def test_videos_play_and_show_contact_looking_away_and_blinks(demo):
@@ -53,7 +55,12 @@ def test_videos_play_and_show_contact_looking_away_and_blinks(demo):
         assert abs(frames - 6 * 30) <= 3
         timeline = [json.loads(line) for line in (out / f"timeline-{site}.jsonl").read_text().splitlines()]
         kinds = [classify(e) for e in timeline]
-        assert {"contact", "away", "blink"} <= set(kinds)
+        assert {"contact", "away"} <= set(kinds)
+        # a blink closes the lids for a few frames: a receiver that kept pace drew them; one a
+        # loaded machine slowed may have drawn none of them (its blinks are still counted above)
+        info = json.loads((out / "summary.json").read_text())["sites"][site]
+        if kept_pace(info):
+            assert "blink" in kinds
         contact = next(e for e, k in zip(timeline, kinds, strict=True) if k == "contact")
         start = timeline.index(contact)
         away = next(e for e, k in zip(timeline[start:], kinds[start:], strict=True) if k == "away")
@@ -98,8 +105,8 @@ def test_three_sites_meet_at_a_proxy_and_see_whom_the_others_look_at(tmp_path):
     seen_pairs = set()
     for site in ("a", "b", "c"):
         info = summary["sites"][site]
-        # from two sites: streams (conflated), not a rate
-        assert info["decode_errors"] == 0 and info["received_from_others"]["gaze"] > 60
+        # from two sites, 360 sent in 6 s (conflated: stream_floor)
+        assert info["decode_errors"] == 0 and info["received_from_others"]["gaze"] >= stream_floor(info, 240), info
         for line in (tmp_path / f"timeline-{site}.jsonl").read_text().splitlines():
             for other, av in json.loads(line)["avatars"].items():
                 if av["looking_at"]:

@@ -17,6 +17,8 @@ import pytest
 
 from gazelink.keys import KeyStore
 from tests.gazelink.test_meeting import introduce, looks, stop
+from tests.support.live import stream_floor
+from tests.support.netns import Output
 from tests.sender.closed_loop import layout, layout_file, sim  # noqa: F401  (fixtures)
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -97,22 +99,25 @@ def test_a_camera_site_estimates_snaps_to_the_live_remote_head_and_is_seen_blink
     clip = clips.write_clip(tmp_path / "camera.mkv", sim, shots, 30.0)
     ports = {"a": free_port(), "b": free_port()}
     source = {"a": ["--video", str(clip)], "b": ["--synthetic"]}
-    procs = {site: subprocess.Popen(
+    # no duration: a runs until its clip has ended (every frame estimated however long that
+    # takes), b until a is done; then both are stopped as a user stops them
+    procs = {site: Output(subprocess.Popen(
         join_cmd("--site", site, "--layout", str(layout_file), "--listen", f"tcp://127.0.0.1:{ports[site]}",
-                 "--peer", f"{other}=tcp://127.0.0.1:{ports[other]}", *RENDER[:-1], *source[site], "--duration", "9",
+                 "--peer", f"{other}=tcp://127.0.0.1:{ports[other]}", *RENDER[:-1], *source[site],
                  *outputs(tmp_path, site)),
-        cwd=tmp_path, text=True, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+        cwd=tmp_path, text=True, stdout=subprocess.PIPE, stderr=subprocess.STDOUT))
         for site, other in (("a", "b"), ("b", "a"))}
-    for proc in procs.values():
-        text = proc.communicate()[0]
-        assert proc.returncode == 0 and "Traceback" not in text, text
+    procs["a"].wait_for("the source ended")
+    for site in ("a", "b"):
+        text = stop(procs[site])
+        assert "Traceback" not in text, text
     a = json.loads((tmp_path / "join-a.json").read_text())
     b = json.loads((tmp_path / "join-b.json").read_text())
     assert a["sender"]["frames"] == 150 and a["sender"]["sent"]["head"] > 60  # every frame estimated
     assert a["remote_heads_applied"] > 10  # b's live head, handed to a's snapping, frame after frame
     assert len(blinks) >= 2 and a["sender"]["blink_events"] >= 2
     assert b["receiver"]["blink_events"] >= a["sender"]["blink_events"] - 1  # a's blinks reach b
-    assert b["receiver"]["received"]["gaze"] > 60
+    assert b["receiver"]["received"]["gaze"] >= stream_floor(b["receiver"], 60)
 
 
 @pytest.mark.parametrize(("argv", "says"), [

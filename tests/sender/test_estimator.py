@@ -179,9 +179,10 @@ def test_send_video_publishes_lost_then_tracking_with_capture_times(clip_with_a_
     got, err, rc = capture(endpoint, proc, tap=tap)
     assert rc == 0, err
     stats = json.loads(stats_file.read_text())
-    # the iris model is woken before frames 2..40 and before the end is found (all of those,
-    # unless the loop ran late for some)
-    assert stats["frames"] == 40 and 1 <= stats["warm_ups"] <= 40
+    # the iris model is woken before frames 2..40 and before the end is found, for each frame
+    # the loop has time to wait for: on a loaded machine it may have none (the schedule itself
+    # is tested with an injected clock in test_sources.py)
+    assert stats["frames"] == 40 and 0 <= stats["warm_ups"] <= 40
     frames = [codec.decode_frame(r.data) for r in got]
     gaze = [(f.packet.capture_ns, f.packet.body) for f in frames if isinstance(f.packet.body, GazeState)]
     heads = [f.packet.body for f in frames if isinstance(f.packet.body, HeadPose)]

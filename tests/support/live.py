@@ -71,3 +71,19 @@ def stop(proc: subprocess.Popen) -> int:
         proc.kill()
         proc.wait()
         raise AssertionError(f"{proc.args[3:5]} did not stop on SIGTERM") from None
+
+
+def kept_pace(stats: dict) -> bool:
+    """Whether a receiver drew (nearly) every tick: at most a tenth of its frames stood in for
+    ticks it was too late for (its `frames` and `late_frames`)."""
+    return stats["late_frames"] <= 0.1 * max(1, stats["frames"])
+
+
+def stream_floor(stats: dict, paced: int) -> int:
+    """How many conflated state samples a receiver must have taken: `paced` when it kept pace;
+    else some (5, or half the frames it drew if it drew fewer than ten; at least one). State is
+    conflated, so a receiver that a loaded machine slows takes fewer, newer samples, about one
+    per frame it draws: how many depends on the machine's speed, not on what was sent
+    (`kept_pace` tells which case a run was)."""
+    drawn = stats["frames"] - stats["late_frames"]
+    return paced if kept_pace(stats) else max(1, min(5, drawn // 2))
