@@ -49,7 +49,7 @@ def check_saw(tmp_path: Path, site: str, others: set[str], *, looks_at_you: bool
     """`site` rendered each of `others` (looking at its viewer and away), every blink counted."""
     stats = json.loads((tmp_path / f"join-{site}.json").read_text())
     got = stats["receiver"]
-    assert got["received"]["gaze"] > 60 and got["dropped_total"] == 0, got
+    assert got["received"]["gaze"] >= stream_floor(got, 60) and got["dropped_total"] == 0, got
     assert got["blink_events"] >= len(others) and got["missed_blinks"] == 0, got
     for other in others if looks_at_you else ():
         assert {"you", ""} <= looks(tmp_path / f"timeline-{site}.jsonl", other), other

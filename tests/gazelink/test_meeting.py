@@ -14,6 +14,7 @@ import pytest
 
 from gazelink.keys import KeyStore, TrustedPeer
 from gazelink.protocol.recording import RecordingReader
+from tests.support.live import stream_floor
 
 ROOT = Path(__file__).resolve().parents[2]
 THREE_SITES = str(ROOT / "protocol" / "three_sites.toml")
@@ -75,7 +76,7 @@ def test_two_machines_meet_encrypted_each_sees_the_other_blink_and_look(lan, tmp
         assert "refused" not in stop(out)  # the peer and our own receiver (--track-head) were let in
     for site, other in (("a", "b"), ("b", "a")):
         stats = json.loads((tmp_path / f"receive-{site}.json").read_text())
-        assert stats["received"]["gaze"] > 60 and stats["dropped_total"] == 0, stats
+        assert stats["received"]["gaze"] >= stream_floor(stats, 60) and stats["dropped_total"] == 0, stats
         assert stats["blink_events"] >= 2 and stats["missed_blinks"] == 0, stats  # every blink counted
         assert other in stats["clock_offset_ns"]  # the clock channel works, encrypted too
         assert {"you", ""} <= looks(tmp_path / f"timeline-{site}.jsonl", other)  # at the viewer and away
@@ -159,7 +160,7 @@ def test_three_sites_through_a_hub_no_injection_no_takeover(lan, tmp_path):
     assert len(recorded) > 100  # `gazelink record` through the hub, over CURVE
     for name in sites:
         stats = json.loads((tmp_path / f"receive-{name}.json").read_text())
-        assert stats["received"]["gaze"] > 60 and stats["dropped_total"] == 0, stats
+        assert stats["received"]["gaze"] >= stream_floor(stats, 60) and stats["dropped_total"] == 0, stats
         assert "hub" in stats["clock_offset_ns"]  # the hub's clock service, over CURVE
         others = set(sites) - {name}
         seen = {site for line in (tmp_path / f"timeline-{name}.jsonl").read_text().splitlines()
@@ -193,7 +194,7 @@ def test_through_a_bad_network_latency_is_the_networks_and_bounded(lan, tmp_path
                if "stalls" in line)  # losses did happen
     stats = json.loads((tmp_path / "receive-b.json").read_text())
     latency = stats["one_way_latency_ms"]
-    assert stats["received"]["gaze"] > 60 and stats["dropped_total"] == 0, stats
+    assert stats["received"]["gaze"] >= stream_floor(stats, 60) and stats["dropped_total"] == 0, stats
     # Blink events arrive (TCP loses nothing). Not asserted: `missed_blinks`, which counts a blink
     # as missed when a gaze sample's blink counter overtakes its event; here the event's own
     # connection may be the one stalled, so the event is late, not lost (a receiver-side finding).
@@ -225,7 +226,7 @@ def test_record_and_replay_across_machines_over_curve(lan, tmp_path):
     assert receiver.proc.wait() == 0, text
     stop(replay)
     stats = json.loads((tmp_path / "receive-b.json").read_text())
-    assert stats["received"]["gaze"] > 30 and stats["dropped_total"] == 0, stats
+    assert stats["received"]["gaze"] >= stream_floor(stats, 30) and stats["dropped_total"] == 0, stats
 
 
 def test_a_site_killed_is_named_after_3_s_of_silence_and_is_back_when_restarted(lan, tmp_path):
