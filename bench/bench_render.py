@@ -1,13 +1,18 @@
 """Render speed: 1280×720, four avatars in the room, headless EGL (llvmpipe here), with read-back.
 
     .venv/bin/python bench/bench_render.py [--frames N] [--size 1280x720] [--rounds R]
-        [--avatar default] [--avatar FILE.vrm ...] [--out bench/results/render.json]
+        [--avatar default] [--avatar FILE.vrm ...] [--before REV] [--out bench/results/render.json]
 
 Prints frame time p50/p99 and fps for mono and each stereo mode, per avatar, and writes JSON.
 With several avatars (default: the bundled one, and the skinned, textured VRM 0.x test avatar
 tests/assets/avatars/derived/vrm0_materials_face.vrm), the runs interleave — round by round, mode
 by mode, avatar by avatar — so a loaded machine disturbs them alike; each figure is the median
 over rounds, with the rounds' spread.
+
+`--before REV` also runs receiver/render.py as it was at git revision REV (loaded from git into
+this process, beside today's; the rest of the code is today's), interleaved with today's run by
+run, the order swapped each round, and checks that both draw the same pixels; the JSON then
+holds both ("before", "after") and their ratio.
 """
 
 from __future__ import annotations
@@ -15,12 +20,16 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import platform
+import os
+import subprocess
+import sys
 import time
+import types
 from pathlib import Path
 
 import numpy as np
 
+from gazelink import machine
 from gazelink.models.gltf import load_avatar, load_default_avatar
 from gazelink.protocol.layout import load_layout
 from gazelink.protocol.messages import GazeState, TrackingState
@@ -49,9 +58,20 @@ BROUGHT = Path(__file__).resolve().parents[1] / "tests" / "assets" / "avatars" /
 MODES = ("mono", "sbs", "anaglyph", "frame-sequential")
 
 
-def run(renderer, model, layout, screen, eye, viewer_room, mode, frames, width, height) -> list[float]:
+def renderer_at(rev: str):
+    """The Renderer class of receiver/render.py at git revision `rev`, as its own module."""
+    root = Path(__file__).resolve().parents[1]
+    source = subprocess.run(["git", "show", f"{rev}:receiver/render.py"], cwd=root, check=True,
+                            capture_output=True, text=True).stdout
+    module = types.ModuleType(f"render_at_{rev}")
+    sys.modules[module.__name__] = module  # dataclasses look their module up by name
+    exec(compile(source, f"{rev}:receiver/render.py", "exec"), module.__dict__)
+    return module.Renderer
+
+
+def run(renderer, model, layout, screen, eye, viewer_room, mode, frames, width, height, last=None) -> list[float]:
     """Frame times (ms) of one mode: a live session, every avatar's stream delivering a gaze
-    sample each frame, with read-back."""
+    sample each frame, with read-back. `last`, a list, gets the last frame read."""
     gaze = GazeState(tuple(float(v) for v in viewer_room), 1.0, 1.0, 1.0, TrackingState.FIXATION, "", 0)
     states = four_avatars(layout, model, viewer_room)
     times = []
@@ -63,10 +83,18 @@ def run(renderer, model, layout, screen, eye, viewer_room, mode, frames, width, 
         for s in states:
             items += scene.avatar_items(s, model, now)
         renderer.render_views(items, views_for(mode, screen, eye, width, height, f))
-        renderer.read()
+        image = renderer.read()
         if f >= 10:
             times.append((time.perf_counter() - t0) * 1000)
+    if last is not None:
+        last.append(image)
     return times
+
+
+def summary(p50s: list[float], p99s: list[float]) -> dict:
+    p50 = float(np.median(p50s))
+    return {"p50_ms": round(p50, 2), "p99_ms": round(float(np.median(p99s)), 2), "fps_p50": round(1000 / p50, 1),
+            "p50_ms_rounds": [round(v, 2) for v in p50s]}
 
 
 def main() -> None:
@@ -75,6 +103,7 @@ def main() -> None:
     ap.add_argument("--size", default="1280x720")
     ap.add_argument("--rounds", type=int, default=1)
     ap.add_argument("--avatar", action="append", help="'default' or an avatar file (repeatable)")
+    ap.add_argument("--before", metavar="REV", help="also run receiver/render.py of this git revision, interleaved")
     ap.add_argument("--out", default="bench/results/render.json")
     args = ap.parse_args()
     width, height = map(int, args.size.split("x"))
@@ -84,34 +113,56 @@ def main() -> None:
     screen = Screen(site.display.width, site.display.height, centre, rot)
     eye = site.default_viewer_eye()
     viewer_room = centre + rot @ eye
+    versions = {"after": Renderer} if args.before is None else {"before": renderer_at(args.before), "after": Renderer}
     avatars = {}
     for name in args.avatar or ["default", str(BROUGHT)]:
         model = load_default_avatar() if name == "default" else load_avatar(name)
         label = "default" if name == "default" else Path(name).name
-        avatars[label] = (model, Renderer(width, height, scene.scene_meshes(layout, model), samples=0, eye=model.eye))
-    first = next(iter(avatars.values()))[1]
-    results = {"renderer": first.ctx.info["GL_RENDERER"], "size": args.size, "avatars": 4,
-               "machine": f"{platform.machine()} {platform.processor() or ''}".strip(), "rounds": args.rounds,
-               "by_avatar": {}}
-    p50s: dict[tuple[str, str], list[float]] = {}
-    p99s: dict[tuple[str, str], list[float]] = {}
-    for _ in range(args.rounds):
+        meshes = scene.scene_meshes(layout, model)
+        renderers = {v: cls(width, height, meshes, samples=0, eye=model.eye) for v, cls in versions.items()}
+        avatars[label] = (model, renderers)
+    first = next(iter(avatars.values()))[1]["after"]
+    results: dict = {"renderer": first.ctx.info["GL_RENDERER"], "size": args.size, "avatars": 4,
+                     "machine": machine.describe(), "load_average": list(os.getloadavg()), "rounds": args.rounds,
+                     "by_avatar": {}}
+    if args.before:
+        results["before_rev"] = args.before
+    p50s: dict[tuple[str, str, str], list[float]] = {}
+    p99s: dict[tuple[str, str, str], list[float]] = {}
+    same: dict[tuple[str, str], bool] = {}
+    for r in range(args.rounds):
         for mode in MODES:
-            for label, (model, renderer) in avatars.items():
-                a = np.asarray(run(renderer, model, layout, screen, eye, viewer_room, mode, args.frames, width, height))
-                p50s.setdefault((label, mode), []).append(float(np.percentile(a, 50)))
-                p99s.setdefault((label, mode), []).append(float(np.percentile(a, 99)))
-    for (label, mode), runs in p50s.items():
-        p50 = float(np.median(runs))
-        entry = {"p50_ms": round(p50, 2), "p99_ms": round(float(np.median(p99s[(label, mode)])), 2),
-                 "fps_p50": round(1000 / p50, 1), "p50_ms_rounds": [round(v, 2) for v in runs]}
-        results["by_avatar"].setdefault(label, {})[mode] = entry
-        print(f"{label:26s} {mode:17s} p50 {entry['p50_ms']:6.2f} ms  p99 {entry['p99_ms']:6.2f} ms"
+            for label, (model, renderers) in avatars.items():
+                order = list(renderers) if r % 2 == 0 else list(renderers)[::-1]
+                last: dict[str, list] = {}
+                for version in order:
+                    last[version] = []
+                    a = np.asarray(run(renderers[version], model, layout, screen, eye, viewer_room, mode, args.frames,
+                                       width, height, last[version]))
+                    p50s.setdefault((version, label, mode), []).append(float(np.percentile(a, 50)))
+                    p99s.setdefault((version, label, mode), []).append(float(np.percentile(a, 99)))
+                if "before" in last:
+                    ok = bool(np.array_equal(last["before"][0], last["after"][0]))
+                    same[(label, mode)] = same.get((label, mode), True) and ok
+    for (version, label, mode), runs in p50s.items():
+        entry = summary(runs, p99s[(version, label, mode)])
+        by_avatar = results["by_avatar"] if version == "after" else results.setdefault("before", {})
+        by_avatar.setdefault(label, {})[mode] = entry
+        print(f"{version:6s} {label:26s} {mode:17s} p50 {entry['p50_ms']:6.2f} ms  p99 {entry['p99_ms']:6.2f} ms"
               f"  ({entry['fps_p50']:.0f} fps; rounds {entry['p50_ms_rounds']})"
               f"  [{results['renderer']}, {args.size}, 4 avatars]")
+    if args.before:
+        before, after = results["before"], results["by_avatar"]
+        results["speedup_p50"] = {label: {mode: round(before[label][mode]["p50_ms"] / e["p50_ms"], 2)
+                                          for mode, e in modes.items()} for label, modes in after.items()}
+        results["same_pixels"] = {f"{label} {mode}": ok for (label, mode), ok in same.items()}
+        print("after / before fps:", results["speedup_p50"])
+        print("same pixels:", all(same.values()), "" if all(same.values()) else results["same_pixels"])
     results["modes"] = results["by_avatar"].get("default", next(iter(results["by_avatar"].values())))
-    for _, renderer in avatars.values():
-        renderer.release()
+    results["load_average_after"] = list(os.getloadavg())
+    for _, renderers in avatars.values():
+        for renderer in renderers.values():
+            renderer.release()
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(results, indent=2))
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import functools
 import math
+from dataclasses import dataclass
 from collections.abc import Callable, Iterable, Sequence
 from typing import Any, TypeVar, cast
 
@@ -267,6 +268,22 @@ def _gaze_texture_rows(mesh: Mesh) -> tuple[np.ndarray, int]:
     return out.reshape(GAZE_SLOTS * rows, MORPH_TEXTURE_WIDTH, 3), rows if len(extra) and np.any(extra) else 0
 
 
+def _depth_layers(views: Sequence[View]) -> list[int]:
+    """Each view's depth layer: one for views side by side (their viewports apart), one per
+    view where they share pixels (anaglyph: each eye's depth test against its own room)."""
+    if len({v.viewport for v in views}) < len(views):
+        return list(range(len(views)))
+    return [0] * len(views)
+
+
+@dataclass
+class _Background:
+    """The room drawn from one viewpoint: one colour buffer, a framebuffer per depth layer."""
+
+    layers: list[moderngl.Framebuffer]
+    key: object = None
+
+
 F = TypeVar("F", bound=Callable[..., Any])
 
 
@@ -334,9 +351,12 @@ class Renderer:
         self._target = self._new_framebuffer(0)
         self._readback = bytearray(width * height * 4)
         self._msaa = self._new_framebuffer(samples) if samples > 0 else None
-        self._background: moderngl.Framebuffer | None = None
-        self._background_key: object = None
-        self._prepared = False  # the target holds the background, ready for the avatars
+        # the frame's drawing targets by depth layer: all share the frame's colour, each has its
+        # own depth (views that share pixels, anaglyph's two eyes, draw each on its own layer)
+        self._layers: list[moderngl.Framebuffer] = [self._msaa or self._target]
+        self._backgrounds: list[_Background] = []  # the room per viewpoint, most recently used last
+        self._recent: list[object] = []  # the last frames' background keys, oldest first
+        self._prepared: object = None  # the key of the background the frame holds, ready for the avatars
 
     def _add_rig(self, name: str, mesh: Mesh) -> None:
         if self._rig is None:
@@ -367,10 +387,19 @@ class Renderer:
         texture.filter = (moderngl.NEAREST, moderngl.NEAREST)
         self._gaze_textures[name] = (texture, rows)
 
-    def _new_framebuffer(self, samples: int) -> moderngl.Framebuffer:
+    def _new_framebuffer(self, samples: int, color: moderngl.Renderbuffer | None = None) -> moderngl.Framebuffer:
+        """A colour and depth framebuffer of the frame's size: a new colour buffer, or `color`
+        shared (another depth layer of the same picture)."""
         size = (self.width, self.height)
-        return self.ctx.framebuffer(color_attachments=[self.ctx.renderbuffer(size, samples=samples)],
+        return self.ctx.framebuffer(color_attachments=[color or self.ctx.renderbuffer(size, samples=samples)],
                                     depth_attachment=self.ctx.depth_renderbuffer(size, samples=samples))
+
+    def _layer(self, k: int) -> moderngl.Framebuffer:
+        """The frame's depth layer k (made on first use)."""
+        while len(self._layers) <= k:
+            color = cast(moderngl.Renderbuffer, self._layers[0].color_attachments[0])
+            self._layers.append(self._new_framebuffer(self._samples, color))
+        return self._layers[k]
 
     @_own_context
     def render(self, items: Iterable[DrawItem], proj: np.ndarray, view: np.ndarray, eye_room: np.ndarray,
@@ -381,9 +410,11 @@ class Renderer:
         for anaglyph); unless `clear` is False the viewport's colour (masked) and depth are
         cleared first."""
         fbo = fbo or self._msaa or self._target
+        # set before use(): moderngl applies a framebuffer's colour mask when it is bound (and
+        # when it clears), not when the mask is set on the bound one
+        fbo.color_mask = (*color_mask, True)
         fbo.use()
         self.ctx.viewport = viewport or (0, 0, self.width, self.height)
-        fbo.color_mask = (*color_mask, True)
         if clear:
             fbo.clear(0.1, 0.1, 0.12, 1.0, depth=1.0, viewport=self.ctx.viewport)
         self.ctx.enable(moderngl.DEPTH_TEST)
@@ -394,7 +425,8 @@ class Renderer:
                 _uniform(prog, "u_eye").value = eye
                 _uniform(prog, "u_light").value = light
         vp = proj @ view
-        self._prepared = False
+        if fbo in self._layers:
+            self._prepared = None  # drawn on: the frame no longer holds a clean background
         for item in items:
             # Avatars are closed, outward-wound meshes: culling their back faces halves the
             # pixels the software rasteriser shades. The room is seen from inside: no culling.
@@ -457,34 +489,60 @@ class Renderer:
     def render_views(self, items: Sequence[DrawItem], views: Sequence[View]) -> None:
         """One output frame: each view (mono, or the eyes of a stereo mode) into its viewport.
 
-        Static items (the room) are drawn once per viewpoint into a background buffer and then
-        copied (colour and depth) into each frame; only the avatars are drawn every frame. With
-        head tracking the viewpoint moves and the background is redrawn. Views that share pixels
-        (anaglyph) need their own depth per eye, so they draw everything every frame."""
-        overlapping = len({v.viewport for v in views}) < len(views)
+        Static items (the room) are drawn once per viewpoint into a background (colour, and
+        depth per layer) and then copied into each frame; only the avatars are drawn every
+        frame. The last two viewpoints' backgrounds are kept, so frame-sequential stereo's
+        alternating eyes both stay cached. Views that share pixels (anaglyph) draw on their own
+        depth layers over one colour buffer, each limited to its colour channels: the room of
+        both eyes is cached too. With head tracking the viewpoint moves and the background is
+        redrawn."""
+        layers = _depth_layers(views)
         static = [i for i in items if i.static]
-        if overlapping or not static:
-            for v in views:
-                self.render(items, v.proj, v.view, v.eye_room, v.viewport, v.color_mask)
+        if not static:
+            for v, k in zip(views, layers, strict=True):
+                self.render(items, v.proj, v.view, v.eye_room, v.viewport, v.color_mask, fbo=self._layer(k))
             return
-        key = (tuple((v.proj.tobytes(), v.view.tobytes(), v.viewport) for v in views),
+        key = (tuple((v.proj.tobytes(), v.view.tobytes(), v.viewport, v.color_mask) for v in views),
                tuple((i.mesh, i.model.tobytes()) for i in static))
-        target = self._msaa or self._target
-        if key != self._background_key:
-            if self._background is None:
-                self._background = self._new_framebuffer(self._samples)
-            for v in views:
-                self.render(static, v.proj, v.view, v.eye_room, v.viewport, v.color_mask, fbo=self._background)
-            self._background_key = key
-            self._prepared = False
-        # drawn on the first call: no key equals the initial None
-        assert self._background is not None
-        if not self._prepared:
-            self.ctx.copy_framebuffer(target, self._background)
+        background = self._background_for(key, static, views, layers)
+        if self._prepared != key:
+            self._copy_background(background)
+        self._recent = [*self._recent[-2:], key]
         # grouped by program: fewer shader switches for the software rasteriser
         dynamic = sorted((i for i in items if not i.static), key=lambda i: i.material)
-        for v in views:
-            self.render(dynamic, v.proj, v.view, v.eye_room, v.viewport, v.color_mask, clear=False)
+        for v, k in zip(views, layers, strict=True):
+            self.render(dynamic, v.proj, v.view, v.eye_room, v.viewport, v.color_mask, clear=False, fbo=self._layer(k))
+
+    def _background_for(self, key: object, static: Sequence[DrawItem], views: Sequence[View],
+                        layers: Sequence[int]) -> _Background:
+        """The cached background of `key`, now the most recently used; on a miss the room is
+        drawn into a new one, or, with two kept, over the least recently used one."""
+        for i, bg in enumerate(self._backgrounds):
+            if bg.key == key:
+                self._backgrounds.append(self._backgrounds.pop(i))
+                return bg
+        count = max(layers) + 1
+        oldest = self._backgrounds.pop(0) if len(self._backgrounds) >= 2 else None
+        bg = oldest if oldest is not None and len(oldest.layers) == count else _Background(self._new_layers(count))
+        for v, k in zip(views, layers, strict=True):
+            self.render(static, v.proj, v.view, v.eye_room, v.viewport, v.color_mask, fbo=bg.layers[k])
+        bg.key = key
+        self._backgrounds.append(bg)
+        return bg
+
+    def _new_layers(self, count: int) -> list[moderngl.Framebuffer]:
+        """`count` framebuffers over one new colour buffer, each with its own depth."""
+        first = self._new_framebuffer(self._samples)
+        color = cast(moderngl.Renderbuffer, first.color_attachments[0])
+        return [first] + [self._new_framebuffer(self._samples, color) for _ in range(1, count)]
+
+    def _copy_background(self, background: _Background) -> None:
+        """Copy a background's colour and every layer's depth into the frame. (moderngl copies a
+        framebuffer's colour with its depth, so a layer past the first brings the shared colour
+        along again: a second copy of the same pixels.)"""
+        for k in reversed(range(len(background.layers))):
+            self.ctx.copy_framebuffer(self._layer(k), background.layers[k])
+        self._prepared = background.key
 
     @_own_context
     def finish(self) -> None:
@@ -496,13 +554,20 @@ class Renderer:
     def prepare(self) -> None:
         """Copy the background into the frame now, between frames, so that the next
         `render_views` with the same viewpoint and room only draws the avatars: the copy
-        (~0.7 ms at 1280×720 on llvmpipe, two full-frame buffers) leaves the path from a
-        message's arrival to its frame. Call it once the current frame has been read or
-        shown; without a background yet (or after the viewpoint changed) the next frame
+        (~0.7 ms at 1280×720 on llvmpipe, two full-frame buffers; anaglyph's two depth layers
+        twice that) leaves the path from a message's arrival to its frame. The next frame's
+        background is the last frame's, or, where the last three frames alternated between two
+        (frame-sequential stereo), the other one. Call it once the current frame has been read
+        or shown; without a background yet (or after the viewpoint changed) the next frame
         draws it as usual."""
-        if self._background is not None and not self._prepared:
-            self.ctx.copy_framebuffer(self._msaa or self._target, self._background)
-            self._prepared = True
+        if not self._recent or self._prepared is not None:
+            return
+        r = self._recent
+        key = r[1] if len(r) == 3 and r[0] == r[2] != r[1] else r[-1]
+        for bg in self._backgrounds:
+            if bg.key == key:
+                self._copy_background(bg)
+                return
 
     @_own_context
     def read(self) -> np.ndarray:

@@ -100,7 +100,16 @@ def test_cached_room_gives_the_same_frame_and_follows_the_viewpoint(make_rendere
         assert np.abs(cached.read().astype(int) - plain.read().astype(int)).max() <= 1
 
 
-def test_a_frame_prepared_ahead_is_the_same_frame(make_renderer):
+def drawn_plainly(renderer, items, views):
+    """The frame drawn with no cache: every view whole (room and avatars) into its viewport and
+    colour channels, as the renderer did before it kept backgrounds."""
+    for v in views:
+        renderer.render(items, v.proj, v.view, v.eye_room, v.viewport, v.color_mask)
+    return renderer.read()
+
+
+@pytest.mark.parametrize("mode", ["mono", "sbs", "anaglyph", "frame-sequential"])
+def test_a_frame_prepared_ahead_is_the_same_frame(make_renderer, mode):
     from gazelink.receiver.stereo import views_for
 
     ahead, plain = make_renderer(W, H), make_renderer(W, H)
@@ -110,22 +119,47 @@ def test_a_frame_prepared_ahead_is_the_same_frame(make_renderer):
     eyes_a = np.asarray(site.seat.eyes)
     ahead.prepare()  # nothing to prepare yet: a no-op
     frames = []
-    for k, eye in enumerate([site.default_viewer_eye()] * 3 + [site.default_viewer_eye() + [0.1, 0.0, 0.0]] * 2):
+    # frame-sequential alternates the eyes, so its two backgrounds are each used every other frame
+    viewpoints = [site.default_viewer_eye()] * 5 + [site.default_viewer_eye() + [0.1, 0.0, 0.0]] * 3
+    for k, eye in enumerate(viewpoints):
         state = scene.seat_state(LAYOUT, "b")
         # the avatar sways and looks somewhere else each frame: stale pixels of the last frame
         # would show where it was (drawing over them would not hide them)
         state = replace(state, head_position=state.head_position + np.array([0.02 * (k % 2), 0.0, 0.0]),
                         fixation=eyes_a + np.array([0.15 * (k - 2), 0.05 * k, 0.0]))
         items = scene.room_items() + scene.avatar_items(state, MODEL, 0)
-        views = views_for("mono", screen, eye, W, H)
+        views = views_for(mode, screen, eye, W, H, k)
         ahead.render_views(items, views)
-        plain.render_views(items, views)
-        got, want = ahead.read(), plain.read()
-        assert np.abs(got.astype(int) - want.astype(int)).max() <= 1
+        got, want = ahead.read(), drawn_plainly(plain, items, views)
+        assert np.array_equal(got, want), (mode, k)
         frames.append(got)
-        ahead.prepare()
-        ahead.prepare()  # twice is once
-    assert np.abs(frames[0].astype(int) - frames[1].astype(int)).max() > 40  # the avatar did move
+        if k != 3:  # one frame that is not prepared ahead: render_views copies the room itself
+            ahead.prepare()
+            ahead.prepare()  # twice is once
+    assert np.abs(frames[0].astype(int) - frames[2].astype(int)).max() > 40  # the avatar did move
+
+
+def test_anaglyph_keeps_each_eye_in_its_channels(make_renderer):
+    """Red is the left eye's frame, green and blue the right eye's, room and avatar alike."""
+    from gazelink.receiver.stereo import views_for
+
+    r = make_renderer(W, H)
+    site = LAYOUT.site("a")
+    centre, rot = site.display_pose()
+    screen = Screen(site.display.width, site.display.height, centre, rot)
+    items = scene.room_items() + scene.avatar_items(scene.seat_state(LAYOUT, "b"), MODEL, 0)
+    left, right = (replace(v, color_mask=(True, True, True), eye="mono")
+                   for v in views_for("anaglyph", screen, site.default_viewer_eye(), W, H))
+    r.render_views(items, [left])
+    left_img = r.read()
+    r.render_views(items, [right])
+    right_img = r.read()
+    for _ in range(2):  # the second frame from the cached room
+        r.render_views(items, views_for("anaglyph", screen, site.default_viewer_eye(), W, H))
+        img = r.read()
+        assert np.array_equal(img[:, :, 0], left_img[:, :, 0])
+        assert np.array_equal(img[:, :, 1:], right_img[:, :, 1:])
+    assert np.abs(left_img.astype(int) - right_img.astype(int)).max() > 40  # the eyes do differ
 
 
 def test_two_renderers_in_one_process_keep_their_own_frames(make_renderer):
