@@ -69,15 +69,19 @@ def renderer_at(rev: str):
     return module.Renderer
 
 
-def run(renderer, model, layout, screen, eye, viewer_room, mode, frames, width, height, last=None) -> list[float]:
+def run(renderer, model, layout, screen, eye, viewer_room, mode, frames, width, height, last=None,
+        cpu_ms=None) -> list[float]:
     """Frame times (ms) of one mode: a live session, every avatar's stream delivering a gaze
-    sample each frame, with read-back. `last`, a list, gets the last frame read."""
+    sample each frame, with read-back. `last`, a list, gets the last frame read; `cpu_ms` the
+    process's CPU time per frame (all threads, llvmpipe's rasterisers too: the work a frame takes,
+    which a loaded machine inflates far less than its wall time)."""
     gaze = GazeState(tuple(float(v) for v in viewer_room), 1.0, 1.0, 1.0, TrackingState.FIXATION, "", 0)
     states = four_avatars(layout, model, viewer_room)
     times = []
+    cpu = 0.0
     for f in range(frames + 10):
         now = f * 16_666_667
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         items = scene.room_items()
         states = [animation.advance(animation.on_gaze(s, gaze, now), now, viewer_room) for s in states]
         for s in states:
@@ -86,15 +90,19 @@ def run(renderer, model, layout, screen, eye, viewer_room, mode, frames, width, 
         image = renderer.read()
         if f >= 10:
             times.append((time.perf_counter() - t0) * 1000)
+            cpu += time.process_time() - c0
     if last is not None:
         last.append(image)
+    if cpu_ms is not None:
+        cpu_ms.append(cpu * 1000 / frames)
     return times
 
 
-def summary(p50s: list[float], p99s: list[float]) -> dict:
+def summary(p50s: list[float], p99s: list[float], cpu: list[float]) -> dict:
     p50 = float(np.median(p50s))
     return {"p50_ms": round(p50, 2), "p99_ms": round(float(np.median(p99s)), 2), "fps_p50": round(1000 / p50, 1),
-            "p50_ms_rounds": [round(v, 2) for v in p50s]}
+            "p50_ms_rounds": [round(v, 2) for v in p50s], "cpu_ms_per_frame": round(float(np.median(cpu)), 2),
+            "cpu_ms_per_frame_rounds": [round(v, 2) for v in cpu]}
 
 
 def main() -> None:
@@ -129,6 +137,7 @@ def main() -> None:
         results["before_rev"] = args.before
     p50s: dict[tuple[str, str, str], list[float]] = {}
     p99s: dict[tuple[str, str, str], list[float]] = {}
+    cpus: dict[tuple[str, str, str], list[float]] = {}
     same: dict[tuple[str, str], bool] = {}
     for r in range(args.rounds):
         for mode in MODES:
@@ -138,25 +147,28 @@ def main() -> None:
                 for version in order:
                     last[version] = []
                     a = np.asarray(run(renderers[version], model, layout, screen, eye, viewer_room, mode, args.frames,
-                                       width, height, last[version]))
+                                       width, height, last[version], cpus.setdefault((version, label, mode), [])))
                     p50s.setdefault((version, label, mode), []).append(float(np.percentile(a, 50)))
                     p99s.setdefault((version, label, mode), []).append(float(np.percentile(a, 99)))
                 if "before" in last:
                     ok = bool(np.array_equal(last["before"][0], last["after"][0]))
                     same[(label, mode)] = same.get((label, mode), True) and ok
     for (version, label, mode), runs in p50s.items():
-        entry = summary(runs, p99s[(version, label, mode)])
+        entry = summary(runs, p99s[(version, label, mode)], cpus[(version, label, mode)])
         by_avatar = results["by_avatar"] if version == "after" else results.setdefault("before", {})
         by_avatar.setdefault(label, {})[mode] = entry
         print(f"{version:6s} {label:26s} {mode:17s} p50 {entry['p50_ms']:6.2f} ms  p99 {entry['p99_ms']:6.2f} ms"
-              f"  ({entry['fps_p50']:.0f} fps; rounds {entry['p50_ms_rounds']})"
+              f"  ({entry['fps_p50']:.0f} fps; rounds {entry['p50_ms_rounds']}; CPU {entry['cpu_ms_per_frame']} ms)"
               f"  [{results['renderer']}, {args.size}, 4 avatars]")
     if args.before:
         before, after = results["before"], results["by_avatar"]
         results["speedup_p50"] = {label: {mode: round(before[label][mode]["p50_ms"] / e["p50_ms"], 2)
                                           for mode, e in modes.items()} for label, modes in after.items()}
         results["same_pixels"] = {f"{label} {mode}": ok for (label, mode), ok in same.items()}
+        results["cpu_ratio"] = {label: {mode: round(before[label][mode]["cpu_ms_per_frame"] / e["cpu_ms_per_frame"], 2)
+                                        for mode, e in modes.items()} for label, modes in after.items()}
         print("after / before fps:", results["speedup_p50"])
+        print("before / after CPU per frame:", results["cpu_ratio"])
         print("same pixels:", all(same.values()), "" if all(same.values()) else results["same_pixels"])
     results["modes"] = results["by_avatar"].get("default", next(iter(results["by_avatar"].values())))
     results["load_average_after"] = list(os.getloadavg())
