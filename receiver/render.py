@@ -283,6 +283,16 @@ class _Background:
     layers: list[moderngl.Framebuffer]
     key: object = None
 
+    def release(self) -> None:
+        """Free its GL buffers (moderngl frees nothing when an object is dropped)."""
+        color = self.layers[0].color_attachments[0]
+        for fbo in self.layers:
+            depth = fbo.depth_attachment
+            fbo.release()
+            if depth is not None:
+                depth.release()
+        color.release()
+
 
 F = TypeVar("F", bound=Callable[..., Any])
 
@@ -523,7 +533,12 @@ class Renderer:
                 return bg
         count = max(layers) + 1
         oldest = self._backgrounds.pop(0) if len(self._backgrounds) >= 2 else None
-        bg = oldest if oldest is not None and len(oldest.layers) == count else _Background(self._new_layers(count))
+        if oldest is not None and len(oldest.layers) == count:
+            bg = oldest
+        else:
+            if oldest is not None:
+                oldest.release()  # another mode's layers (mono after anaglyph)
+            bg = _Background(self._new_layers(count))
         for v, k in zip(views, layers, strict=True):
             self.render(static, v.proj, v.view, v.eye_room, v.viewport, v.color_mask, fbo=bg.layers[k])
         bg.key = key

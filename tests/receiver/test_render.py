@@ -139,6 +139,27 @@ def test_a_frame_prepared_ahead_is_the_same_frame(make_renderer, mode):
     assert np.abs(frames[0].astype(int) - frames[2].astype(int)).max() > 40  # the avatar did move
 
 
+def test_switching_modes_and_viewpoints_keeps_the_frames_right(make_renderer):
+    """One renderer through modes and viewpoints in turn (its two kept rooms reused, replaced,
+    freed) draws what drawing every view whole draws."""
+    from gazelink.receiver.stereo import views_for
+
+    cached, plain = make_renderer(W, H), make_renderer(W, H)
+    site = LAYOUT.site("a")
+    centre, rot = site.display_pose()
+    screen = Screen(site.display.width, site.display.height, centre, rot)
+    items = scene.room_items() + scene.avatar_items(scene.seat_state(LAYOUT, "b"), MODEL, 0)
+    moved = site.default_viewer_eye() + [0.08, 0.02, 0.0]
+    rest = site.default_viewer_eye()
+    steps = [("mono", rest), ("anaglyph", rest), ("anaglyph", moved), ("mono", moved), ("sbs", rest),
+             ("anaglyph", rest), ("frame-sequential", moved), ("frame-sequential", moved), ("mono", rest)]
+    for k, (mode, eye) in enumerate(steps):
+        views = views_for(mode, screen, eye, W, H, k)
+        cached.render_views(items, views)
+        assert np.array_equal(cached.read(), drawn_plainly(plain, items, views)), (k, mode)
+        cached.prepare()
+
+
 def test_anaglyph_keeps_each_eye_in_its_channels(make_renderer):
     """Red is the left eye's frame, green and blue the right eye's, room and avatar alike."""
     from gazelink.receiver.stereo import views_for
