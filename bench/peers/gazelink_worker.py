@@ -42,7 +42,10 @@ def main() -> None:
     from gazelink.sender.landmarks import load_landmarker
 
     frames = list(np.load(args.frames))
+    from gazelink.sender.runtime import settle
+
     landmarker = load_landmarker(args.backend, iris_threads=parallel_threads())
+    settle()  # as `gazelink send` does once its models are loaded
     period = round(1e9 / sets.FPS)
     t = 0
     for _ in range(args.passes):

@@ -173,6 +173,7 @@ def run_sender(args: argparse.Namespace) -> int:
     from gazelink.sender.estimator import GazeEstimator
     from gazelink.sender.landmarks import load_landmarker
     from gazelink.sender.loop import SenderLoop, SenderLoopConfig, SentBatch
+    from gazelink.sender.runtime import settle
     from gazelink.sender.sources import EstimatorSource
 
     cap = cv2.VideoCapture(args.video)
@@ -190,6 +191,7 @@ def run_sender(args: argparse.Namespace) -> int:
     estimator = GazeEstimator(load_landmarker(args.backend, precision=args.precision, iris_threads=threads),
                               CameraConfig(), layout, "b")
     clock = time.monotonic_ns
+    settle()  # as `gazelink send` does once its models are loaded
     source = EstimatorSource(MemoryCamera(frames, args.rate, clock), estimator, clock, warm_up_ns=warm_up_ns)
     config = SenderLoopConfig.for_site(layout, "b", publish=args.endpoint, clock_bind=args.clock_endpoint,
                                        curve=_keys(args) if args.curve else None, duration_s=args.duration)

@@ -229,6 +229,7 @@ def build_live_source(args: argparse.Namespace, layout: SessionLayout, site_id: 
                      hfov_deg=args.camera_fov or camera.hfov_deg)
     from gazelink.sender.inference import native_bf16
     from gazelink.sender.landmarks import load_landmarker
+    from gazelink.sender.runtime import settle
 
     warm_up_ns = round(warm_up_ms(args.warm_up_ms) * 1e6)  # a bad value before any device opens
 
@@ -256,6 +257,7 @@ def build_live_source(args: argparse.Namespace, layout: SessionLayout, site_id: 
         log.info("logging the camera's frames to %s (FFV1) with their capture times", args.record_video)
     log.info("camera: %d×%d, f = %.1f px, %s", camera.width, camera.height, camera.focal_px()[0],
              "calibrated" if camera.calibrated else f"{camera.hfov_deg:g}° field of view")
+    settle()  # start-up is over: keep the heap's pages, freeze start-up's objects out of the collector
     return EstimatorSource(frames, GazeEstimator(landmarker, camera, layout, site_id, profile, config), clock,
                            warm_up_ns=warm_up_ns)
 
