@@ -40,15 +40,18 @@ class Roi:
     def crop(self, frame: np.ndarray, n: int, mirror: bool = False) -> np.ndarray:
         """The region resampled to n×n pixels (edge pixels repeated outside the frame);
         `mirror` flips it left-right."""
-        ax, ay = self.axes()
+        c, s = math.cos(self.angle), math.sin(self.angle)
         step = self.size / n
-        # crop pixel (u, v) has its centre at unit ((u + .5) / n, (v + .5) / n)
-        origin = np.asarray(self.center) + (0.5 / n - 0.5) * self.size * (ax + ay)
-        forward = np.array([[step * ax[0], step * ay[0], origin[0]],
-                            [step * ax[1], step * ay[1], origin[1]]])
+        # crop pixel (u, v) has its centre at unit ((u + .5) / n, (v + .5) / n); the matrix is
+        # formed from Python floats (the same operations as on the axis vectors, so the same
+        # bits) because a handful of tiny numpy arrays cost more than the 64×64 warp itself
+        k = (0.5 / n - 0.5) * self.size
+        forward = np.array([[step * c, step * -s, self.center[0] + k * (c + -s)],
+                            [step * s, step * c, self.center[1] + k * (s + c)]])
         out = cv2.warpAffine(frame, forward, (n, n), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
                              borderMode=cv2.BORDER_REPLICATE)
-        return np.ascontiguousarray(out[:, ::-1]) if mirror else out
+        # cv2.flip writes the mirrored copy in one pass (numpy's reversed-stride copy is ~3× slower)
+        return cv2.flip(out, 1) if mirror else out
 
 
 def landmarks_roi(lm: np.ndarray, scale: float) -> Roi:
