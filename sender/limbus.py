@@ -85,12 +85,13 @@ def _directions() -> np.ndarray:
 
 def _edges(grey: np.ndarray, centre: np.ndarray, radius: float, inside: np.ndarray | None) -> np.ndarray:
     """Per ray, the sub-pixel limbus point (rays that found none dropped)."""
+    # a few whole-array operations rather than one per axis or per neighbour: on these ~45 rays
+    # numpy's per-call overhead is most of the cost (the values are those of the per-axis form)
     dirs = _directions()
     n = len(dirs)
     r = np.arange(0.5 * radius, 1.5 * radius + STEP_PX, STEP_PX, dtype=np.float32)
-    map_x = (np.float32(centre[0]) + dirs[:, :1] * r[None, :]).astype(np.float32, copy=False)
-    map_y = (np.float32(centre[1]) + dirs[:, 1:] * r[None, :]).astype(np.float32, copy=False)
-    profile = cv2.remap(grey, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    maps = dirs.T[:, :, None] * r + np.asarray(centre, np.float32)[:, None, None]  # (2, rays, samples)
+    profile = cv2.remap(grey, maps[0], maps[1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
     # smooth along the ray over about a pixel, then the outward derivative
     k = max(int(round(1.0 / STEP_PX)), 1)
     smooth = cv2.blur(profile, (k, 1), borderType=cv2.BORDER_REPLICATE)
@@ -100,8 +101,7 @@ def _edges(grey: np.ndarray, centre: np.ndarray, radius: float, inside: np.ndarr
     d[:, -k:] = 0.0
     best = np.argmax(d, axis=1)
     np.minimum(np.maximum(best, 1, out=best), len(r) - 2, out=best)  # np.clip, without its overhead
-    flat = best + np.arange(n) * d.shape[1]
-    y0, y1, y2 = d.take(flat - 1), d.take(flat), d.take(flat + 1)
+    y0, y1, y2 = d.take(best + _neighbours(n, d.shape[1]))  # each ray's peak and its two neighbours
     denom = y0 - 2 * y1 + y2
     denom[denom > -1e-9] = -1.0  # at a true peak the curvature is negative; elsewhere no step
     radii = r.take(best) + np.minimum(np.maximum(0.5 * (y0 - y2) / denom, -1.0), 1.0) * STEP_PX
@@ -109,13 +109,21 @@ def _edges(grey: np.ndarray, centre: np.ndarray, radius: float, inside: np.ndarr
     ok = y1 > 0
     if inside is not None:  # the eye opening as a mask of the patch
         h, w = inside.shape
-        ix = (pts[:, 0] + 0.5).astype(np.int32)
-        iy = (pts[:, 1] + 0.5).astype(np.int32)
-        ok &= (ix >= 0) & (ix < w) & (iy >= 0) & (iy < h)
-        ok[ok] = inside[iy[ok], ix[ok]]
+        idx = (pts + 0.5).astype(np.int32)
+        ok &= ((idx >= 0) & (idx < (w, h))).all(axis=1)
+        ok[ok] = inside[idx[ok, 1], idx[ok, 0]]
     if ok.any():
         ok &= y1 >= MIN_RELATIVE_EDGE * y1[ok].max()
     return pts[ok]
+
+
+@lru_cache(maxsize=64)
+def _neighbours(rays: int, samples: int) -> np.ndarray:
+    """(3, rays) flat offsets into a (rays, samples) array: each row's start less one, the start,
+    and the start plus one (with each row's peak column added: its left neighbour, itself, its
+    right neighbour)."""
+    start = np.arange(rays) * samples
+    return np.stack([start - 1, start, start + 1])
 
 
 def refine_iris(frame: np.ndarray, guess_px: np.ndarray, radius_px: float,
