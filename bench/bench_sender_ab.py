@@ -7,11 +7,12 @@ the same CPU, interleaved round by round (A B C A B C ...), so the machine's loa
 
 Each process is bench/peers/ab_worker.py (this tree's) with that version's `gazelink` on its import
 path: the sender set up as the one-core peers bench sets it up (bench/bench_peers.py), two passes
-over frames decoded up front, the second timed. Reported per version: fps (1 / mean wall time), wall
-p50/p99, process-CPU p50/mean per frame (preemption by other jobs left out: the figure to compare
-on a loaded VM), each round's figures and their spread, the paired ratio of each version's mean CPU
-per frame to the first's in each round, and how far each version's outputs are from the first's
-(screen point, head pose, fixation, lids, iris model centres: the largest difference). JSON.
+over frames decoded up front, the second timed. Reported per version: fps (1 / mean wall time),
+wall p50/p99, each stage's CPU p50 (the landmark stage split into the networks and the rest),
+process-CPU p50/mean per frame (preemption by other jobs left out: the figure to compare on a
+loaded VM), each round's figures, the paired ratio of each version's mean CPU per frame to the
+first's in each round, and how far each version's outputs are from the first's (screen point, head
+pose, fixation, lids, iris model centres: the largest difference). JSON.
 """
 
 from __future__ import annotations
@@ -82,6 +83,20 @@ def run(root: Path, frames: Path, out: Path, cpu: int) -> dict:
     return json.loads(out.read_text())
 
 
+def stage_medians(r: dict) -> dict[str, float]:
+    """Per stage, the median process-CPU ms per frame; and the landmark stage split into the networks
+    and the rest (crops, blobs, the motion check, landmark transforms)."""
+    ns = np.asarray(r["stage_ns"], np.float64) / 1e6
+    out = {name: round(float(np.median(ns[:, k])), 3) for k, name in enumerate(r["stages"])}
+    models = np.asarray(r["models_ns"], np.float64) / 1e6
+    out["landmarks: in the networks"] = round(float(np.median(models)), 3)
+    out["landmarks: the rest"] = round(float(np.median(ns[:, 0] - models)), 3)
+    out["landmarks: in the networks, mean"] = round(float(models.mean()), 3)
+    out["landmarks: the rest, mean"] = round(float((ns[:, 0] - models).mean()), 3)
+    out["after the landmarks"] = round(float(np.median(ns[:, 1:].sum(axis=1))), 3)
+    return out
+
+
 def figures(r: dict) -> dict[str, float]:
     wall = np.asarray(r["wall_ns"], np.float64) / 1e6
     cpu = np.asarray(r["cpu_ns"], np.float64) / 1e6
@@ -120,6 +135,7 @@ def main(argv: list[str] | None = None) -> int:
             for name, root in versions.items():
                 res = run(root, work / "frames.npy", work / "out.json", cpu)
                 res["figures"] = figures(res)
+                res["stage_ms"] = stage_medians(res) if "stage_ns" in res else {}
                 runs[name].append(res)
                 f = res["figures"]
                 print(f"round {r + 1}/{args.rounds} {name}: {f['fps']} fps, p50 {f['p50_ms']} p99 {f['p99_ms']} ms, "
@@ -139,6 +155,8 @@ def main(argv: list[str] | None = None) -> int:
         result["versions"][name] = {
             "rounds": fig,
             "median": {k: float(np.median([f[k] for f in fig])) for k in fig[0]},
+            "stage_p50_ms_median_of_rounds": {k: float(np.median([x["stage_ms"][k] for x in rs]))
+                                              for k in rs[0]["stage_ms"]},
             "cpu_mean_ratio_to_first_per_round": ratios,
             "outputs_identical_to_first": bool(same_nan and np.array_equal(out[~np.isnan(out)],
                                                                            base_out[~np.isnan(base_out)])),

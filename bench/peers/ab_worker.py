@@ -6,7 +6,8 @@ up (the one-core peers bench), plus that version's start-up settling where it ha
 
     python ab_worker.py FRAMES.npy OUT.json --cpu N [--passes 2]
 
-Writes, for the last pass, per frame: wall and process-CPU ns, and what the frame concluded (the
+Writes, for the last pass, per frame: wall and process-CPU ns, each stage's process-CPU ns
+(`FrameResult.timings`) and the process-CPU ns inside the three networks, and what the frame concluded (the
 screen point before calibration, the head pose, the published fixation, the lids, the iris model's
 centres), so two versions can be checked for the same output.
 """
@@ -15,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import itertools
 import json
 import math
 import os
@@ -46,6 +48,30 @@ def outputs(result) -> list[float]:
     return [x if math.isfinite(x) else float("nan") for x in (float(v) for v in out)]
 
 
+class Timed:
+    """An inference model's stand-in that adds the process CPU time inside it to `spent` (ns)."""
+
+    def __init__(self, model, spent: list[int]) -> None:
+        self._model, self._spent = model, spent
+
+    def __getattr__(self, name: str):
+        return getattr(self._model, name)
+
+    def __call__(self, x):
+        t0 = time.process_time_ns()
+        try:
+            return self._model(x)
+        finally:
+            self._spent[0] += time.process_time_ns() - t0
+
+    def run_many(self, xs):
+        t0 = time.process_time_ns()
+        try:
+            return self._model.run_many(xs)
+        finally:
+            self._spent[0] += time.process_time_ns() - t0
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("frames")
@@ -58,12 +84,17 @@ def main() -> None:
     import make_test_clips as sets
     import gazelink
     from gazelink.protocol.layout import load_layout
-    from gazelink.sender.estimator import GazeEstimator
+    from gazelink.sender.estimator import STAGES, GazeEstimator
     from gazelink.sender.inference import parallel_threads
     from gazelink.sender.landmarks import load_landmarker
 
     frames = list(np.load(args.frames))
     landmarker = load_landmarker("auto", iris_threads=parallel_threads())
+    # the time inside the three networks, per frame (the wrappers' own private model handles:
+    # a bench-only look inside, so the stages' Python/OpenCV share can be told from the models')
+    in_models = [0]
+    for part in (landmarker.detector, landmarker.mesh, landmarker.iris):
+        part._model = Timed(part._model, in_models)
     try:
         settle = importlib.import_module("gazelink.sender.runtime").settle
     except ImportError:  # a version from before it
@@ -71,23 +102,29 @@ def main() -> None:
     period = round(1e9 / sets.FPS)
     t = 0
     for k in range(args.passes):
-        estimator = GazeEstimator(landmarker, sets.CAMERA, load_layout(), sets.SITE)
+        # stages stamped in process CPU time: another job's preemption left out of them
+        estimator = GazeEstimator(landmarker, sets.CAMERA, load_layout(), sets.SITE, timer=time.process_time_ns)
         if settle is not None and k == 0:
             settle()
-        wall, cpu, rows, detect, reused = [], [], [], 0, 0
+        wall, cpu, rows, detect, reused, stages, models = [], [], [], 0, 0, [], []
         for frame in frames:
+            in_models[0] = 0
             w0, c0 = time.perf_counter_ns(), time.process_time_ns()
             result = estimator.process(frame, t)
             cpu.append(time.process_time_ns() - c0)
             wall.append(time.perf_counter_ns() - w0)
             t += period
             rows.append(outputs(result))
+            models.append(in_models[0])
+            stamps = [result.timings[name] for name in STAGES]
+            stages.append([b - a for a, b in itertools.pairwise(stamps)])
             detect += result.landmarks.stage.value == "detect"
             reused += bool(result.landmarks.face is not None and result.landmarks.face.mesh_reused)
     with open(args.out, "w") as f:
         json.dump({"gazelink": str(Path(gazelink.__file__).resolve().parent), "wall_ns": wall, "cpu_ns": cpu,
                    "outputs": rows, "detector_frames": detect, "settle": settle is not None,
-                   "mesh_reused_frames": reused}, f)
+                   "mesh_reused_frames": reused,
+                   "stages": list(STAGES[1:]), "stage_ns": stages, "models_ns": models}, f)
 
 
 if __name__ == "__main__":
