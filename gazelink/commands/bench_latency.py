@@ -18,8 +18,11 @@ when its periodic refresh is due (`GazeEstimator.idle`) and wakes the iris model
 before each frame (`GazeEstimator.warm_up`).
 
 The receiver renders as soon as a sample arrives (arrival mode), so nothing waits for a frame
-tick. The clock offset between the processes is estimated NTP-style like any receiver does and
-applied (it is ~0 on one machine). Results: JSON and a PNG (latency histogram, per-stage bars).
+tick. Both processes run on this machine and read one monotonic clock, so their stamps are
+compared as they are; the offset the receiver estimates NTP-style, as any receiver does, is
+reported beside them as a check of the clock sync (it should be ~0 here) but not applied: under
+load its error of a millisecond or two would show as a negative transport time. Results: JSON
+and a PNG (latency histogram, per-stage bars).
 
 Both processes run the product's own loops (`sender.loop.SenderLoop` over the estimator source,
 `receiver.loop.ReceiverLoop` in arrival mode), with hooks that stamp each sample; the clip's
@@ -321,10 +324,11 @@ def _percentiles(values: np.ndarray) -> dict[str, float]:
             (("p50", 50), ("p95", 95), ("p99", 99))} | {"max": round(float(values.max()), 3), "n": int(len(values))}
 
 
-def analyse(sender: dict, receiver: dict) -> dict:
-    """Join the two processes' stamps by sequence number; durations in ms."""
+def analyse(sender: dict, receiver: dict, offset_ns: float = 0.0) -> dict:
+    """Join the two processes' stamps by sequence number; durations in ms. `offset_ns`: the
+    sender's clock minus the receiver's (0 for two processes on one machine)."""
     sent = {row[0]: row[1:] for row in sender["rows"]}
-    offset = receiver.get("offset_ns", 0.0)  # sender clock minus receiver clock
+    offset = offset_ns
     stages: dict[str, list[float]] = {k: [] for k in (*STAGES, "end_to_end", "end_to_end_read_back")}
     for seq, t_recv, t_anim, t_drawn, t_read in receiver["rows"]:
         if seq not in sent:
@@ -568,7 +572,7 @@ def _measure(args: argparse.Namespace, out: Path, work: Path) -> int:
         "dropped": receiver.get("dropped"),
     }
     sent = {row[0]: row[1] for row in sender["rows"]}
-    joined = [(sent[r[0]], (r[3] - (sent[r[0]] - receiver.get("offset_ns", 0.0))) / 1e6)
+    joined = [(sent[r[0]], (r[3] - sent[r[0]]) / 1e6)  # one machine, one clock (see analyse)
               for r in receiver["rows"] if r[0] in sent]
     e2e = np.asarray([v for _, v in joined])
     if args.duration >= 120 and joined:

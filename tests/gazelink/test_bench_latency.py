@@ -15,9 +15,9 @@ def test_stages_are_joined_by_sequence_and_corrected_for_the_clock_offset():
     offset = 5_000 * MS  # the sender's clock is 5 s ahead of the receiver's
     sender = {"rows": [(i, offset + i * 33 * MS, offset + i * 33 * MS + 4 * MS, offset + i * 33 * MS + 4 * MS + 50_000,
                         offset + i * 33 * MS + 4 * MS + 100_000) for i in range(10)]}
-    receiver = {"offset_ns": offset, "rows": [(i, i * 33 * MS + 4 * MS + 400_000, i * 33 * MS + 5 * MS,
+    receiver = {"rows": [(i, i * 33 * MS + 4 * MS + 400_000, i * 33 * MS + 5 * MS,
                                                i * 33 * MS + 11 * MS, i * 33 * MS + 12 * MS) for i in range(0, 10, 2)]}
-    result = analyse(sender, receiver)
+    result = analyse(sender, receiver, offset)
     assert result["samples_sent"] == 10 and result["samples_rendered"] == 5
     assert result["estimate"]["p50"] == pytest.approx(4.0)
     assert result["encode"]["p50"] == pytest.approx(0.05)
