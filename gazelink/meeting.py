@@ -23,6 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from gazelink.protocol.messages import Body, GazeState, HeadPose, TrackingState
+from gazelink.protocol.transport import LinkState
 from gazelink.receiver.loop import ReceiverLoop, ViewerHeadFeed
 from gazelink.receiver.session import Session
 from gazelink.sender.loop import SenderLoop
@@ -123,10 +124,31 @@ def peer_states(receiver: ReceiverLoop) -> dict[str, str]:
     return out
 
 
+def peer_links(receiver: ReceiverLoop) -> dict[str, LinkState | None]:
+    """Each remote site's connection: its endpoint's retry/backoff state (a site met through a
+    hub: the hub's link); None where nothing is dialled for it."""
+    links = receiver.subscriber.links
+    direct = dict(receiver.config.peers)
+    hub = next(iter(receiver.config.endpoints), None)
+    return {site: links.get(direct.get(site) or hub or "") for site in receiver.session.remote_sites()}
+
+
+def link_note(link: LinkState | None) -> str:
+    """What a peer's link adds to its state: nothing while connected (or on its first try),
+    else its retries and the current backoff."""
+    if link is None or link.state in ("connected", "connecting"):
+        return ""
+    if link.state == "retrying":
+        return f" (retry {link.retries}, every {link.retry_ms} ms)"
+    return f" ({link.state})"
+
+
 def status_line(receiver: ReceiverLoop, own_tracking: TrackingState | None) -> str:
-    """The window's title while a site runs: each peer's state, the latest one-way latency and
-    our own tracking."""
-    peers = "; ".join(f"{site}: {state}" for site, state in peer_states(receiver).items())
+    """The window's title while a site runs: each peer's state (with its link's retries and
+    backoff while not connected), the latest one-way latency and our own tracking."""
+    links = peer_links(receiver)
+    peers = "; ".join(f"{site}: {state}{link_note(links.get(site))}"
+                      for site, state in peer_states(receiver).items())
     lat = receiver.session.latency_ms
     latency = f" | latency {lat[-1]:.1f} ms" if lat else ""
     own = "no estimate yet" if own_tracking is None else own_tracking.name.lower()

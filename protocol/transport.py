@@ -32,7 +32,7 @@ import time
 import weakref
 from collections import Counter
 from collections.abc import Callable, Iterable, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import zmq
 from zmq.utils import z85
@@ -56,6 +56,12 @@ POLL_BUDGET = 256
 #: yet bounded.
 PUB_HWM = 256
 EVENT_HWM = 1024
+#: Reconnection: the first retry after this long, each next one twice as long up to the cap
+#: (ZeroMQ adds up to one first interval of random jitter). The cap bounds how long a peer
+#: that comes back (restarted, cable back in) waits for the next try: under half a second,
+#: while a peer that stays away is tried ~2.5 times a second, not 10.
+RECONNECT_IVL_MS = 100
+RECONNECT_IVL_MAX_MS = 400
 #: Guard against a peer sending huge frames; protocol-level size checks happen in the codec.
 MAX_ZMQ_MESSAGE = 64 * 1024
 #: The hub reads frames up to this size so that it can count oversized ones before dropping
@@ -295,6 +301,12 @@ def _linger(sock: zmq.Socket) -> None:
     sock.setsockopt(zmq.LINGER, 0)
 
 
+def _backoff(sock: zmq.Socket) -> None:
+    """A dialling socket's reconnect backoff (must precede connect)."""
+    sock.setsockopt(zmq.RECONNECT_IVL, RECONNECT_IVL_MS)
+    sock.setsockopt(zmq.RECONNECT_IVL_MAX, RECONNECT_IVL_MAX_MS)
+
+
 def _client_keys(security: Security | None) -> CurveKeys | None:
     return security.keys if security is not None else None
 
@@ -350,44 +362,87 @@ class _Forgeries:
 
 _HANDSHAKE_EVENTS = (zmq.EVENT_HANDSHAKE_SUCCEEDED | zmq.EVENT_HANDSHAKE_FAILED_AUTH
                      | zmq.EVENT_HANDSHAKE_FAILED_PROTOCOL | zmq.EVENT_HANDSHAKE_FAILED_NO_DETAIL)
+_LINK_EVENTS = zmq.EVENT_CONNECTED | zmq.EVENT_CONNECT_RETRIED | zmq.EVENT_DISCONNECTED
+
+
+@dataclass(frozen=True)
+class LinkState:
+    """One dialled endpoint's connection as ZeroMQ's monitor tells it: `state` is "connecting"
+    (the first try), "connected" (for CURVE: the handshake proved the peer's key), "retrying"
+    (refused, unreachable or dropped: the next try in `retry_ms`, the current backoff),
+    "refused" (the peer does not trust this site's key) or "unproven" (the peer did not prove
+    the key trusted for it). `retries`: tries since it was last connected; `connects`: times
+    connected; `since_ns`: when the state last changed (the subscriber's clock)."""
+
+    endpoint: str
+    state: str = "connecting"
+    retries: int = 0
+    retry_ms: int | None = None
+    connects: int = 0
+    since_ns: int = 0
 
 
 class _Handshakes:
-    """Says why a CURVE connection to a peer fails, once per peer and reason (ZeroMQ itself only
-    retries, silently): the peer refused our key, or the peer did not prove the key we trust."""
+    """Follows each watched peer's connection (`links`) and says why a CURVE connection fails,
+    once per peer and reason (ZeroMQ itself only retries, silently): the peer refused our key,
+    or the peer did not prove the key we trust."""
 
-    def __init__(self) -> None:
+    def __init__(self, clock: Clock = time.monotonic_ns) -> None:
         self.log = OncePer(log)
-        self._monitors: dict[zmq.Socket, tuple[Peer, bytes]] = {}  # monitor -> (peer, its server key)
+        self._clock = clock
+        self._monitors: dict[zmq.Socket, tuple[Peer, bytes | None]] = {}  # monitor -> (peer, its server key)
         self.ok: set[str] = set()
+        self.links: dict[str, LinkState] = {}
 
-    def watch(self, sock: zmq.Socket, peer: Peer, poller: zmq.Poller) -> None:
+    def watch(self, sock: zmq.Socket, peer: Peer, poller: zmq.Poller, *, links: bool = False) -> None:
+        """Watch `sock`'s handshakes (CURVE peers) and, with `links`, its connection too."""
         key = peer.server_key
-        if key is None:
+        if key is None and not links:
             return
-        monitor = sock.get_monitor_socket(_HANDSHAKE_EVENTS)
+        monitor = sock.get_monitor_socket((_HANDSHAKE_EVENTS if key is not None else 0)
+                                          | (_LINK_EVENTS if links else 0))
         self._monitors[monitor] = (peer, key)
+        if links:
+            self.links[peer.endpoint] = LinkState(peer.endpoint, since_ns=self._clock())
         poller.register(monitor, zmq.POLLIN)
 
     @property
     def watching(self) -> bool:
         return bool(self._monitors)
 
+    def _link(self, peer: Peer, **change: object) -> None:
+        link = self.links.get(peer.endpoint)
+        if link is not None:
+            self.links[peer.endpoint] = replace(link, since_ns=self._clock(), **change)  # type: ignore[arg-type]
+
     def handle(self, ready: dict[zmq.Socket, int]) -> None:
         for monitor, (peer, key) in self._monitors.items():
             while monitor in ready:
                 try:
-                    event = recv_monitor_message(monitor, zmq.NOBLOCK)["event"]
+                    message = recv_monitor_message(monitor, zmq.NOBLOCK)
                 except zmq.Again:
                     break
-                if event == zmq.EVENT_HANDSHAKE_SUCCEEDED:
+                event = message["event"]
+                link = self.links.get(peer.endpoint)
+                if event == zmq.EVENT_CONNECT_RETRIED and link is not None:
+                    self._link(peer, state="retrying", retries=link.retries + 1, retry_ms=int(message["value"]))
+                elif event == zmq.EVENT_DISCONNECTED and link is not None:
+                    self._link(peer, state="retrying", retry_ms=RECONNECT_IVL_MS)
+                elif event == zmq.EVENT_CONNECTED:
+                    if key is None and link is not None:  # plaintext: connected is all there is
+                        self._link(peer, state="connected", retries=0, retry_ms=None, connects=link.connects + 1)
+                elif event == zmq.EVENT_HANDSHAKE_SUCCEEDED:
                     if peer.endpoint not in self.ok:
-                        log.info("connected to %s (CURVE, key %s)", peer.endpoint, key_fingerprint(key))
+                        log.info("connected to %s (CURVE, key %s)", peer.endpoint, key_fingerprint(key or b""))
                     self.ok.add(peer.endpoint)
+                    if link is not None:
+                        self._link(peer, state="connected", retries=0, retry_ms=None, connects=link.connects + 1)
                 elif event == zmq.EVENT_HANDSHAKE_FAILED_AUTH:
+                    self._link(peer, state="refused")
                     self.log.warn((peer.endpoint, "auth"), "%s refused this site's key: it does not trust it yet "
                                   "(give it this site's invitation: gazelink keys invite)", peer.endpoint)
-                else:
+                elif key is not None:
+                    self._link(peer, state="unproven")
                     self.log.warn((peer.endpoint, "proto"), "%s did not prove the key trusted for %s (%s): "
                                   "a wrong invitation, or someone else at that address", peer.endpoint,
                                   f"site {peer.site_id}" if peer.site_id else "it",
@@ -426,11 +481,12 @@ class Subscriber:
         # (socket, its peer, how many frames a poll takes from it: 1 for conflated state)
         self._sockets: list[tuple[zmq.Socket, Peer, int]] = []
         self._forgeries = _Forgeries()
-        self.handshakes = _Handshakes()
+        self.handshakes = _Handshakes(clock)
         self.sites: set[str] = set()
         for peer in peers:
             events = self._new_socket(peer, conflate=False)
-            self.handshakes.watch(events, peer, self._poller)
+            # the events socket stands for the peer's connection: its sockets all dial alike
+            self.handshakes.watch(events, peer, self._poller, links=True)
             if follow_all_events:
                 # Hello from anyone: that is how new sites are discovered. Blinks come on a
                 # socket per followed site (`follow`), so one site's oversized frames cut off
@@ -442,6 +498,7 @@ class Subscriber:
         _linger(sock)
         sock.setsockopt(zmq.MAXMSGSIZE, MAX_ZMQ_MESSAGE)
         _curve_client(sock, peer.server_key, self._keys)
+        _backoff(sock)
         if conflate:
             sock.setsockopt(zmq.CONFLATE, 1)  # must precede connect
         else:
@@ -469,6 +526,11 @@ class Subscriber:
     def forged(self) -> int:
         """Frames dropped because a peer published them under another site's id."""
         return self._forgeries.dropped
+
+    @property
+    def links(self) -> dict[str, LinkState]:
+        """Each endpoint's connection now (updated by `poll`)."""
+        return dict(self.handshakes.links)
 
     def poll(self, timeout_ms: int = 0) -> list[Received]:
         """What has arrived (at most `POLL_BUDGET` frames per socket; the rest waits for the
@@ -618,9 +680,10 @@ class ClockClient:
         self._sock.setsockopt(zmq.SNDHWM, 4)
         self._sock.setsockopt(zmq.MAXMSGSIZE, MAX_ZMQ_MESSAGE)
         _curve_client(self._sock, server_key, _client_keys(security))
+        _backoff(self._sock)
         _attach(self._sock, endpoint, bind=False)
         self._poller = zmq.Poller()
-        self.handshakes = _Handshakes()
+        self.handshakes = _Handshakes(clock)
         self.handshakes.watch(self._sock, Peer(endpoint, server_key), self._poller)
         self._next_id = 0
         self._outstanding: dict[int, int] = {}  # request id -> t1

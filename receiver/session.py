@@ -20,6 +20,10 @@ from gazelink.receiver.animation import AvatarState
 
 log = logging.getLogger("gazelink.receive")
 MAX_LATENCY_SAMPLES = 200_000
+#: A site silent this long and then heard again has resumed (restarted, reconnected): its
+#: arrival is kept in `resumed` (a live site sends a Hello a second and gaze far more often).
+RESUME_GAP_NS = 1_500_000_000
+MAX_RESUMES = 1000
 
 
 @dataclass(frozen=True)
@@ -48,6 +52,10 @@ class Session:
         self.drops = DropCounter(log, "message")
         self.latency_ms: deque[float] = deque(maxlen=MAX_LATENCY_SAMPLES)
         self.blink_events = 0
+        #: blink events per remote site
+        self.blinks_by_site: Counter[str] = Counter()
+        #: (site, last heard before the silence, first heard after it), monotonic ns
+        self.resumed: deque[tuple[str, int, int]] = deque(maxlen=MAX_RESUMES)
         self._last_seq: dict[tuple[str, int], int] = {}
         self.seq_gaps = 0
         self.names: dict[str, str] = {}
@@ -86,6 +94,9 @@ class Session:
             self.drops.drop(exc.code, exc.detail)
             return None
         site, packet = frame.site_id, frame.packet
+        before = self.last_heard.get(site)
+        if before is not None and recv_ns - before > RESUME_GAP_NS:
+            self.resumed.append((site, before, recv_ns))
         self.last_heard[site] = recv_ns
         if site == self.local.id:
             if isinstance(packet.body, HeadPose):
@@ -108,6 +119,7 @@ class Session:
             state = animation.on_gaze(state, body, recv_ns)
         elif isinstance(body, BlinkEvent):
             self.blink_events += 1
+            self.blinks_by_site[site] += 1
             state = animation.on_blink(state, body, int(clock.to_local_ns(body.start_ns)), recv_ns)
         elif isinstance(body, HeadPose):
             state = animation.on_head(state, body)
@@ -135,6 +147,8 @@ class Session:
             "dropped": dict(self.drops.counts),
             "dropped_total": self.drops.total,
             "blink_events": self.blink_events,
+            "blink_events_by_site": dict(self.blinks_by_site),
+            "resumed": [{"site": site, "silent_since_ns": a, "back_ns": b} for site, a, b in self.resumed],
             "missed_blinks": sum(a.missed_blinks for a in self.avatars.values()),
             "blinks_awaiting_event": sum(len(a.ledger.awaiting) for a in self.avatars.values()),
             "blink_count_discontinuities": sum(a.ledger.discontinuities for a in self.avatars.values()),

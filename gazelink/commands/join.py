@@ -48,6 +48,7 @@ from gazelink.receiver.window import (
     glfw_installed,
 )
 from gazelink.security import HUB_SITE, site_security
+from gazelink.site_stamps import SiteStamps
 from gazelink.sender.loop import SenderLoop, SenderLoopConfig
 
 log = logging.getLogger("gazelink.join")
@@ -79,6 +80,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--height", type=int, default=int(env_default("HEIGHT", 360)))
     p.add_argument("--fps", type=float, default=float(env_default("FPS", 30.0)))
     p.add_argument("--samples", type=int, default=4, help="MSAA samples (0 = off)")
+    p.add_argument("--on-arrival", action="store_true",
+                   help="also draw a frame as soon as a remote gaze sample arrives, not only on the --fps "
+                        "tick (the tick's wait leaves the camera-to-screen path); a video still gets one "
+                        "frame per tick")
     p.add_argument("--window", choices=("auto", "on", "off"), default=env_default("WINDOW", "auto"),
                    help="a live window: auto = when a display and glfw are there and no file output is asked")
     p.add_argument("--out-video", default=None, metavar="FILE.mp4",
@@ -86,7 +91,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--frames", default=None, help="write every frame as PNG into this folder")
     p.add_argument("--timeline", default=None, help="write per-frame avatar state (JSON lines) here")
     p.add_argument("--stats", default=env_default("STATS", None),
-                   help="write the session's counters and latencies (JSON) here at exit")
+                   help="write the session's counters, latencies and per-stage stamps (JSON) here at exit")
     p.add_argument("--duration", type=float, default=float(env_default("DURATION", 0.0)),
                    help="seconds to run (0: until interrupted or the window closes)")
     p.add_argument("--record-video", metavar="FILE.mkv", default=None,
@@ -166,6 +171,8 @@ def _run(argv: Sequence[str] | None) -> int:
         endpoints, direct = (), tuple(peers.items())
         clocks = tuple((site, clock_endpoint_for(ep)) for site, ep in peers.items())
 
+    if args.on_arrival and args.stereo == "frame-sequential":
+        raise Fatal("--on-arrival and --stereo frame-sequential do not mix: the eyes alternate per tick")
     files_asked = args.out_video is not None or args.frames is not None
     if args.window == "on" and not glfw_installed():
         raise Fatal("--window on: glfw is not installed (pip install 'gazelink[window]'); "
@@ -185,7 +192,8 @@ def _run(argv: Sequence[str] | None) -> int:
     try:
         receiver_config = ReceiverLoopConfig(
             local.id, endpoints, clocks, direct, width=args.width, height=args.height, fps=args.fps,
-            samples=args.samples, stereo=args.stereo, ipd=args.ipd, mode=RenderMode.TICK,
+            samples=args.samples, stereo=args.stereo, ipd=args.ipd,
+            mode=RenderMode.TICK_AND_ARRIVAL if args.on_arrival else RenderMode.TICK,
             duration_s=max(args.duration, 0.0))
     except ValueError as exc:
         raise Fatal(str(exc)) from None
@@ -205,6 +213,8 @@ def _run(argv: Sequence[str] | None) -> int:
                            "video": args.out_video, "duration": args.duration or "until stopped"})
 
     clock = time.monotonic_ns
+    # per-stage stamps only when asked for: the receive loop then waits for the GPU each frame
+    stamps = SiteStamps() if args.stats else None
     model = load_avatar(args.avatar) if args.avatar else load_default_avatar()
     source, live, replay = open_source(args, layout, local.id, clock)
     heads = RemoteHeads(snap_targets_of(source))
@@ -214,14 +224,16 @@ def _run(argv: Sequence[str] | None) -> int:
     sender: SenderLoop | None = None
     try:
         sender = SenderLoop.open(sender_config, HeadsBeforeFrames(source, heads), clock=clock,
-                                 on_sent=site.on_sent, sockets=sec)
+                                 on_sent=site.on_sent, sockets=sec,
+                                 on_batch=stamps.on_batch if stamps is not None else None)
+        listening_ns = clock()  # the publisher and clock are bound: peers can reach this site now
         if use_window:
             window = Window(args.width, args.height, f"gazelink — {local.display_name}", on_key=site.on_key)
             site.set_title = window.set_title
         outputs = ViewerOutputs(args.out_video, args.frames, args.timeline, args.width, args.height, args.fps)
         receiver = ReceiverLoop.open(receiver_config, layout, model, sinks=outputs.sinks, window=window,
                                      timeline=outputs.timeline, clock=clock, viewer_head=site.viewer_head,
-                                     sockets=sec)
+                                     sockets=sec, on_frame=stamps.on_frame if stamps is not None else None)
     except BaseException:
         if outputs is not None:
             outputs.close()
@@ -239,7 +251,11 @@ def _run(argv: Sequence[str] | None) -> int:
                                 "receiver": outcome.receiver | {"video": args.out_video},
                                 "remote_heads_applied": heads.applied, "curve": sec.curve,
                                 # both loops' CPU, start-up included: what one site costs
-                                "cpu_s": round(sum(os.times()[:2]), 3)}
+                                "cpu_s": round(sum(os.times()[:2]), 3),
+                                # CLOCK_MONOTONIC (shared by every process on this machine)
+                                "listening_ns": listening_ns}
+    if stamps is not None:
+        stats["stamps"] = stamps.as_dict()
     if live is not None:
         stats["sender"] = outcome.sender | {"frames": live.frames, "lost_frames": live.lost}
     received = outcome.receiver.get("received")

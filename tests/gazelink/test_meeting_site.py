@@ -92,3 +92,45 @@ def test_the_s_key_cycles_the_stereo_modes():
             seen.append(loop.stereo)
             loop.run(stop=lambda: loop.rendered >= len(seen))  # each mode draws
     assert sorted(seen) == sorted(MODES) and seen[-1] == "mono"
+
+
+def test_the_status_line_shows_a_peer_s_retries_and_capped_backoff_then_connected():
+    """A receive loop dialling b before b runs: the status line counts the retries and shows the
+    backoff, which grows and stops at the cap (so a peer that comes back waits at most that for
+    the next try); once b publishes there, "connected", the retries reset."""
+    import socket
+
+    from gazelink.protocol.transport import RECONNECT_IVL_MAX_MS, RECONNECT_IVL_MS
+    from gazelink.receiver.loop import ReceiverLoop, ReceiverLoopConfig
+
+    from gazelink.meeting import peer_links, status_line
+    from tests.receiver.test_loop import sending
+
+    layout = load_layout(None)
+    # b's port, held but not listening: dials are refused, and no one else can take it meanwhile
+    holder = socket.socket()
+    holder.bind(("127.0.0.1", 0))
+    endpoint = f"tcp://127.0.0.1:{holder.getsockname()[1]}"
+    config = ReceiverLoopConfig("a", peers=(("b", endpoint),), width=160, height=90, samples=0)
+    backoffs: list[int] = []
+
+    def retried(loop: ReceiverLoop, times: int) -> bool:
+        link = peer_links(loop)["b"]
+        if link is not None and link.retry_ms is not None and (not backoffs or backoffs[-1] != link.retry_ms):
+            backoffs.append(link.retry_ms)
+        return link is not None and link.retries >= times
+
+    with ReceiverLoop.open(config, layout, load_default_avatar()) as loop:
+        loop.run(stop=lambda: retried(loop, 5))
+        link = peer_links(loop)["b"]
+        assert link is not None and link.state == "retrying" and link.connects == 0
+        assert status_line(loop, None) == (f"gazelink a | b: waiting (retry {link.retries}, "
+                                           f"every {link.retry_ms} ms) | you: no estimate yet")
+        assert backoffs == sorted(backoffs) and backoffs[0] < backoffs[-1] == RECONNECT_IVL_MAX_MS, backoffs
+        assert all(RECONNECT_IVL_MS <= b <= RECONNECT_IVL_MAX_MS for b in backoffs)
+        holder.close()
+        with sending(layout, "b", publish=endpoint):
+            loop.run(stop=lambda: loop.session.received["gaze"] >= 3)
+        link = peer_links(loop)["b"]
+        assert link is not None and link.state == "connected" and link.retries == 0 and link.connects == 1
+        assert status_line(loop, None).startswith("gazelink a | b: connected, ")

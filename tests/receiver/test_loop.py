@@ -33,9 +33,10 @@ def model():
 
 
 @contextmanager
-def sending(layout, site: str, *, rate: float = 60.0, on_sent=None) -> Iterator[SenderLoop]:
+def sending(layout, site: str, *, rate: float = 60.0, on_sent=None,
+            publish: str = "tcp://127.0.0.1:*") -> Iterator[SenderLoop]:
     """`site`'s scripted participant published by the product's send loop, in a thread."""
-    config = SenderLoopConfig.for_site(layout, site, publish="tcp://127.0.0.1:*", clock_bind="tcp://127.0.0.1:*")
+    config = SenderLoopConfig.for_site(layout, site, publish=publish, clock_bind="tcp://127.0.0.1:*")
     loop = SenderLoop.open(config, SyntheticSource(ScriptedParticipant(layout, site, 5), time.monotonic_ns(), rate),
                            on_sent=on_sent)
     done = threading.Event()
