@@ -54,8 +54,9 @@ class Session:
         self.blink_events = 0
         #: blink events per remote site
         self.blinks_by_site: Counter[str] = Counter()
-        #: (site, last heard before the silence, first heard after it), monotonic ns
-        self.resumed: deque[tuple[str, int, int]] = deque(maxlen=MAX_RESUMES)
+        #: (site, last heard before the silence, first heard after it (monotonic ns), its blink
+        #: events counted before it resumed)
+        self.resumed: deque[tuple[str, int, int, int]] = deque(maxlen=MAX_RESUMES)
         self._last_seq: dict[tuple[str, int], int] = {}
         self.seq_gaps = 0
         self.names: dict[str, str] = {}
@@ -96,7 +97,7 @@ class Session:
         site, packet = frame.site_id, frame.packet
         before = self.last_heard.get(site)
         if before is not None and recv_ns - before > RESUME_GAP_NS:
-            self.resumed.append((site, before, recv_ns))
+            self.resumed.append((site, before, recv_ns, self.blinks_by_site[site]))
         self.last_heard[site] = recv_ns
         if site == self.local.id:
             if isinstance(packet.body, HeadPose):
@@ -148,7 +149,8 @@ class Session:
             "dropped_total": self.drops.total,
             "blink_events": self.blink_events,
             "blink_events_by_site": dict(self.blinks_by_site),
-            "resumed": [{"site": site, "silent_since_ns": a, "back_ns": b} for site, a, b in self.resumed],
+            "resumed": [{"site": site, "silent_since_ns": a, "back_ns": b, "blink_events_before": n}
+                        for site, a, b, n in self.resumed],
             "missed_blinks": sum(a.missed_blinks for a in self.avatars.values()),
             "blinks_awaiting_event": sum(len(a.ledger.awaiting) for a in self.avatars.values()),
             "blink_count_discontinuities": sum(a.ledger.discontinuities for a in self.avatars.values()),

@@ -15,6 +15,7 @@ Beyond loopback every socket is CURVE with this site's key and its trusted peers
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import logging
 import os
@@ -253,7 +254,10 @@ def _run(argv: Sequence[str] | None) -> int:
                                 # both loops' CPU, start-up included: what one site costs
                                 "cpu_s": round(sum(os.times()[:2]), 3),
                                 # CLOCK_MONOTONIC (shared by every process on this machine)
-                                "listening_ns": listening_ns}
+                                "listening_ns": listening_ns,
+                                # each dialled endpoint's connection at the end (retries, backoff, connects)
+                                "links": {ep: dataclasses.asdict(link)
+                                          for ep, link in receiver.subscriber.links.items()}}
     if stamps is not None:
         stats["stamps"] = stamps.as_dict()
     if live is not None:

@@ -190,6 +190,10 @@ def test_an_invitation_is_all_a_site_pastes(lan, tmp_path):
 
 
 def test_a_site_killed_and_restarted_comes_back_with_its_blinks_counted(lan, tmp_path):
+    """b is killed (no goodbye) and restarted: a names it quiet, then back; a's link to b came up
+    again through its retries, and a counted exactly the blinks the restarted b sent after it
+    was back (and missed none). How soon it is back is the bench's figure (bench/bench_join.py
+    --restarts), not a limit here."""
     a, b = lan.machine("a"), lan.machine("b")
     cfg = introduce(tmp_path, {"a": a.endpoint(5551), "b": b.endpoint(5551)}, {"a": ["b"], "b": ["a"]})
     b_argv = ["join", "--site", "b", "--listen", b.endpoint(5551), "--peer", f"a={a.endpoint(5551)}",
@@ -207,12 +211,17 @@ def test_a_site_killed_and_restarted_comes_back_with_its_blinks_counted(lan, tmp
     text = second.finish()
     assert second.proc.wait() == 0, text
     stop(run_a)
-    got = json.loads((tmp_path / "join-a.json").read_text())["receiver"]
+    stats_a = json.loads((tmp_path / "join-a.json").read_text())
+    got = stats_a["receiver"]
     sent_again = json.loads((tmp_path / "join-b2.json").read_text())["sender"]
     assert sent_again["blink_events"] >= 2
-    # every blink of the restarted b arrived (and some of the first b's), none missed
-    assert got["blink_events"] >= sent_again["blink_events"] and got["missed_blinks"] == 0, got
-    assert got["quiet_warnings"] >= 1 and got["dropped_total"] == 0
+    (back,) = [r for r in got["resumed"] if r["site"] == "b"]  # one silence, one return
+    # every blink of the restarted b counted once, none missed, none made up
+    assert got["blink_events_by_site"]["b"] - back["blink_events_before"] == sent_again["blink_events"], got
+    assert got["missed_blinks"] == 0 and got["dropped_total"] == 0, got
+    assert got["quiet_warnings"] >= 1
+    link = stats_a["links"][b.endpoint(5551)]
+    assert link["connects"] == 2  # the first b, then the restarted one (gone again by a's end)
 
 
 def test_three_sites_join_through_a_hub(lan, tmp_path):
