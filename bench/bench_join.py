@@ -1,13 +1,32 @@
-"""Two `gazelink join` sites across network namespaces: one-way latency, render time and CPU.
+"""Two `gazelink join` sites across network namespaces: camera frame at a → frame rendered at b,
+per stage, CURVE on and off; each join process's CPU; and how soon a restarted site is back.
 
-    sudo .venv/bin/python bench/bench_join.py [--reps 2] [--seconds 8] [--out FILE.json]
+    sudo .venv/bin/python bench/bench_join.py [--reps 3] [--seconds 10] [--restarts 6] [--out DIR]
 
-Sites a and b (scripted participants, 60 Hz; the view 320x180 at 20 fps, headless MP4) each in
-a namespace of their own on a private Ethernet (tests/support/netns.py), each listening and
-dialling the other. CURVE on and off (`--insecure`) are interleaved `--reps` times, so load from
-other users hits both alike. Latency is each receiver's own figure (a gaze sample's capture at
-the other site to its arrival here); render time is the receive loop's draw; CPU is each join
-process's user+system time (from wait4) over its wall time, start-up (GL, models) included.
+Sites a and b, each in a network namespace of its own on a private Ethernet
+(tests/support/netns.py), each listening and dialling the other, run `gazelink join` itself:
+a estimates from a 640×480 clip of its participant (our avatar through the simulated webcam,
+played in real time: each frame stamped when it is due, as a camera stamps it), b is a scripted
+participant; both draw headless at join's defaults (640×360, 30 fps, 4× MSAA) into an MP4,
+and also as soon as a remote gaze sample arrives (`--on-arrival`), so no tick wait is counted.
+Each join writes its per-stage stamps with `--stats` (gazelink/site_stamps.py); the namespaces
+share CLOCK_MONOTONIC, so a's and b's stamps compare directly. Joined by sequence number:
+
+    capture → estimate → encode → send (publish, ZeroMQ, CURVE, veth) → arrival → animate
+    → render (GL finish) → done (read back, written to the MP4)
+
+`end_to_end` is capture → rendered: what software adds between a camera and a display (a's
+estimator, both processes, the kernel's veth hop). The first second of each run is left out
+(both processes warming up). CURVE on and off (`--insecure`) are interleaved `--reps` times, so
+other users' load hits both alike. CPU is each join process's user+system time (wait4) over
+its wall time, start-up (GL, models) included.
+
+Restarts (CURVE on): a runs throughout; b is killed (SIGKILL) once, then started `--restarts`
+times, each run lasting `--restart-seconds` and starting 2 s after the previous one ended (so a
+sees a silence). Per restart, from a's and b's stats: b started (process spawned) → back at a
+(the first frame from it arrived), b listening → a's link to it connected (the reconnect
+backoff and the CURVE handshake), and b listening → back. Results: DIR/latency.json,
+DIR/restarts.json and DIR/join.png.
 """
 
 from __future__ import annotations
@@ -15,17 +34,29 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
+import signal
 import sys
 import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
+
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from gazelink.keys import KeyStore, TrustedPeer
-from tests.support.netns import Lan
+from gazelink import machine  # noqa: E402
+from gazelink.commands.bench_latency import make_clip  # noqa: E402
+from gazelink.keys import KeyStore, TrustedPeer  # noqa: E402
+from gazelink.protocol.transport import RECONNECT_IVL_MAX_MS, RECONNECT_IVL_MS  # noqa: E402
+from tests.support.netns import Lan, Machine, Output  # noqa: E402
+
+#: Consecutive stages of the causal chain; `send` is encoded → arrived: the publish calls, ZeroMQ's
+#: I/O threads, CURVE, the veth hop. (`published`, stamped when the send calls have returned, can
+#: come after the arrival, so it is no boundary: `publish_call` reports it on its own.)
+STAGES = ("estimate", "encode", "send", "animate", "render", "done")
+FPS = 30.0
+WARM_UP_NS = 1_000_000_000
 
 
 def introduce(tmp: Path, sites: dict[str, str]) -> dict[str, str]:
@@ -37,60 +68,250 @@ def introduce(tmp: Path, sites: dict[str, str]) -> dict[str, str]:
     return {s: str(store.directory) for s, store in stores.items()}
 
 
-def one_run(machines: dict, cfg: dict[str, str], tmp: Path, *, curve: bool, seconds: float, tag: str) -> dict:
-    outs, t0 = {}, time.monotonic()
-    for site, other in (("a", "b"), ("b", "a")):
-        m, o = machines[site], machines[other]
-        outs[site] = m.gazelink("join", "--site", site, "--listen", m.endpoint(5551), "--peer",
-                                f"{other}={o.endpoint(5551)}", "--config-dir", cfg[site],
-                                *([] if curve else ["--insecure"]), "--synthetic", "--width", "320", "--height",
-                                "180", "--fps", "20", "--samples", "0", "--duration", str(seconds),
-                                "--out-video", str(tmp / f"{tag}-{site}.mp4"),
-                                "--stats", str(tmp / f"{tag}-{site}.json"))
-    result: dict[str, object] = {"curve": curve}
-    for site, out in outs.items():
-        _, status, usage = os.wait4(out.proc.pid, 0)
-        out.proc.returncode = os.waitstatus_to_exitcode(status)
-        wall = time.monotonic() - t0
-        out.finish()
-        if out.proc.returncode != 0:
-            raise SystemExit(f"join {site} failed:\n{out.text}")
-        stats = json.loads((tmp / f"{tag}-{site}.json").read_text())
-        rec = stats["receiver"]
-        result[site] = {"one_way_latency_ms": rec["one_way_latency_ms"], "render_ms": rec["render_ms"],
-                        "received_gaze": rec["received"].get("gaze", 0), "blink_events": rec["blink_events"],
-                        "missed_blinks": rec["missed_blinks"],
-                        "cpu_fraction": round((usage.ru_utime + usage.ru_stime) / wall, 3)}
-    return result
+def finish(out: Output, started: float) -> tuple[int, float]:
+    """Wait for the process; its exit code and CPU fraction (user+system over wall)."""
+    _, status, usage = os.wait4(out.proc.pid, 0)
+    wall = time.monotonic() - started
+    out.proc.returncode = os.waitstatus_to_exitcode(status)
+    out.finish()
+    return out.proc.returncode, (usage.ru_utime + usage.ru_stime) / wall
+
+
+def join(m: Machine, site: str, other: Machine, other_site: str, cfg: str, *extra: str) -> list[str]:
+    return ["join", "--site", site, "--listen", m.endpoint(5551), "--peer", f"{other_site}={other.endpoint(5551)}",
+            "--config-dir", cfg, *extra]
+
+
+def stage_rows(sender: dict, receiver: dict, site: str) -> dict[str, list[float]]:
+    """Durations (ms) per stage of `site`'s gaze samples drawn at the other site."""
+    sent = {row[0]: row[1:] for row in sender["stamps"]["sent"]["rows"]}
+    out: dict[str, list[float]] = {k: [] for k in (*STAGES, "end_to_end", "publish_call")}
+    first = None
+    for who, seq, arrived, animated, rendered, done in receiver["stamps"]["drawn"]["rows"]:
+        if who != site or seq not in sent:
+            continue
+        capture, estimated, encoded, published = sent[seq]
+        first = capture if first is None else first
+        if capture - first < WARM_UP_NS:
+            continue
+        points = (capture, estimated, encoded, arrived, animated, rendered, done)
+        for name, a, b in zip(STAGES, points, points[1:], strict=False):
+            out[name].append((b - a) / 1e6)
+        out["end_to_end"].append((rendered - capture) / 1e6)
+        out["publish_call"].append((published - encoded) / 1e6)
+    return out
+
+
+def percentiles(values: list[float]) -> dict[str, float]:
+    if not values:
+        return {"n": 0}
+    a = np.asarray(values)
+    return {"p50": round(float(np.percentile(a, 50)), 3), "p99": round(float(np.percentile(a, 99)), 3),
+            "max": round(float(a.max()), 3), "n": len(a)}
+
+
+def latency_run(machines: dict[str, Machine], cfg: dict[str, str], tmp: Path, clip: Path, *, curve: bool,
+                seconds: float, tag: str) -> tuple[dict, dict[str, list[float]]]:
+    a, b = machines["a"], machines["b"]
+    security = [] if curve else ["--insecure"]
+    common = ["--on-arrival", *security, "--force"]
+    t_b = time.monotonic()
+    # b runs until a is done (stopped then), however long a takes to start
+    run_b = b.gazelink(*join(b, "b", a, "a", cfg["b"], "--synthetic", *common,
+                             "--out-video", str(tmp / f"{tag}-b.mp4"), "--stats", str(tmp / f"{tag}-b.json")))
+    run_b.wait_for("join: site=")
+    t_a = time.monotonic()
+    run_a = a.gazelink(*join(a, "a", b, "b", cfg["a"], "--video", str(clip), *common, "--duration", str(seconds),
+                             "--out-video", str(tmp / f"{tag}-a.mp4"), "--stats", str(tmp / f"{tag}-a.json")))
+    rc_a, cpu_a = finish(run_a, t_a)
+    run_b.proc.send_signal(signal.SIGTERM)
+    rc_b, cpu_b = finish(run_b, t_b)
+    if rc_a or rc_b:
+        raise SystemExit(f"run {tag} failed:\n{run_a.text}\n{run_b.text}")
+    stats = {s: json.loads((tmp / f"{tag}-{s}.json").read_text()) for s in "ab"}
+    a_to_b = stage_rows(stats["a"], stats["b"], "a")
+    b_to_a = stage_rows(stats["b"], stats["a"], "b")
+    result = {
+        "curve": curve, "curve_reported": [stats[s]["curve"] for s in "ab"],
+        "a_to_b": {k: percentiles(v) for k, v in a_to_b.items()},
+        "b_to_a": {k: percentiles(v) for k, v in b_to_a.items()},
+        "frames_estimated_at_a": stats["a"]["sender"].get("frames"),
+        "gaze_sent": {s: stats[s]["sender"]["sent"].get("gaze", 0) for s in "ab"},
+        "gaze_received": {s: stats[s]["receiver"]["received"].get("gaze", 0) for s in "ab"},
+        "dropped": {s: stats[s]["receiver"]["dropped_total"] for s in "ab"},
+        "clock_offset_ns": {s: stats[s]["receiver"]["clock_offset_ns"] for s in "ab"},
+        "cpu_fraction": {"a": round(cpu_a, 3), "b": round(cpu_b, 3)},
+    }
+    return result, a_to_b
+
+
+def restarts(machines: dict[str, Machine], cfg: dict[str, str], tmp: Path, *, count: int,
+             seconds: float) -> dict:
+    a, b = machines["a"], machines["b"]
+    render = ["--synthetic", "--force"]
+    run_a = a.gazelink(*join(a, "a", b, "b", cfg["a"], *render, "--out-video", str(tmp / "r-a.mp4"),
+                             "--stats", str(tmp / "r-a.json")))
+    first = b.gazelink(*join(b, "b", a, "a", cfg["b"], *render, "--out-video", str(tmp / "r-b0.mp4")))
+    run_a.wait_for("site b joined")
+    first.proc.send_signal(signal.SIGKILL)  # a crash: no goodbye
+    first.finish()
+    first.proc.wait()
+    spawned = []
+    for i in range(1, count + 1):
+        time.sleep(2.0)  # a silence a notices (the session counts a return after 1.5 s)
+        spawned.append(time.monotonic_ns())
+        run_b = b.gazelink(*join(b, "b", a, "a", cfg["b"], *render, "--duration", str(seconds),
+                                 "--out-video", str(tmp / f"r-b{i}.mp4"), "--stats", str(tmp / f"r-b{i}.json")))
+        rc, _ = finish(run_b, time.monotonic())
+        if rc:
+            raise SystemExit(f"restart {i} failed:\n{run_b.text}")
+    run_a.proc.send_signal(signal.SIGTERM)
+    rc, _ = finish(run_a, time.monotonic())
+    if rc:
+        raise SystemExit(f"site a failed:\n{run_a.text}")
+    stats_a = json.loads((tmp / "r-a.json").read_text())
+    got = stats_a["receiver"]
+    link = stats_a["links"][b.endpoint(5551)]
+    backs = [r for r in got["resumed"] if r["site"] == "b"]
+    connects = link["connected_at_ns"][1:]  # the first is the killed b's
+    rows = []
+    for i, (spawn, back, connected) in enumerate(zip(spawned, backs, connects, strict=True), start=1):
+        b_stats = json.loads((tmp / f"r-b{i}.json").read_text())
+        listening = b_stats["listening_ns"]
+        after = got["blink_events_by_site"]["b"] if i == count else backs[i]["blink_events_before"]
+        rows.append({"spawn_to_back_ms": round((back["back_ns"] - spawn) / 1e6, 1),
+                     "listening_to_link_up_ms": round((connected - listening) / 1e6, 1),
+                     "listening_to_back_ms": round((back["back_ns"] - listening) / 1e6, 1),
+                     "blinks_sent": b_stats["sender"]["blink_events"],
+                     "blinks_counted_at_a": after - back["blink_events_before"]})
+    summary = {k: percentiles([r[k] for r in rows]) for k in ("spawn_to_back_ms", "listening_to_link_up_ms",
+                                                               "listening_to_back_ms")}
+    return {"restarts": rows, "summary": summary, "missed_blinks_at_a": got["missed_blinks"],
+            "blinks_counted_right": all(r["blinks_sent"] == r["blinks_counted_at_a"] for r in rows),
+            "backoff_ms": {"first": RECONNECT_IVL_MS, "cap": RECONNECT_IVL_MAX_MS}}
+
+
+def plot(latency: dict, samples: dict[bool, list[float]], restart: dict | None, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 4 if restart else 3, figsize=(19 if restart else 15, 4.8))
+    colors = ["#1f77b4", "#ff7f0e", "#2ca02c", "#9467bd", "#8c564b", "#7f7f7f"]
+    ax = axes[0]
+    labels = []
+    for x, curve in enumerate((False, True)):
+        runs = [r for r in latency["runs"] if r["curve"] == curve]
+        for q_i, q in enumerate(("p50", "p99")):
+            bottom = 0.0
+            for stage, color in zip(STAGES, colors, strict=True):
+                v = float(np.median([r["a_to_b"][stage].get(q, 0.0) for r in runs]))
+                ax.bar(x * 2 + q_i, v, bottom=bottom, color=color, label=stage if x == 0 and q_i == 0 else None)
+                bottom += v
+            labels.append(f"{q}\nCURVE {'on' if curve else 'off'}")
+    ax.set_xticks(range(4), labels, fontsize=8)
+    ax.set_ylabel("ms (median over reps; p99 bars stack per-stage p99s)")
+    ax.set_title("a → b per stage")
+    ax.legend(fontsize=7)
+    ax = axes[1]
+    for curve, color in ((False, "#7f7f7f"), (True, "#3b6ea5")):
+        ax.hist(samples[curve], bins=60, alpha=0.6, color=color, label=f"CURVE {'on' if curve else 'off'}")
+    ax.axvline(15, color="#c0392b", label="goal p99 15 ms")
+    ax.set_xlabel("camera frame at a → frame rendered at b (ms)")
+    ax.set_ylabel("samples (all reps)")
+    ax.legend(fontsize=8)
+    ax = axes[2]
+    for curve, marker in ((False, "o"), (True, "s")):
+        runs = [r for r in latency["runs"] if r["curve"] == curve]
+        for q, color in (("p50", "#2ca02c"), ("p99", "#d62728")):
+            ys = [r["a_to_b"]["end_to_end"].get(q, np.nan) for r in runs]
+            ax.plot([int(curve) + 0.1 * i for i in range(len(ys))], ys, marker, color=color,
+                    label=f"{q}" if curve else None)
+    ax.axhline(15, color="#c0392b", lw=0.8)
+    ax.set_xticks([0, 1], ["CURVE off", "CURVE on"])
+    ax.set_ylabel("end to end, ms (each rep)")
+    ax.set_title("spread over reps")
+    ax.legend(fontsize=8)
+    if restart:
+        ax = axes[3]
+        keys = ("spawn_to_back_ms", "listening_to_back_ms", "listening_to_link_up_ms")
+        for i, k in enumerate(keys):
+            ys = [r[k] for r in restart["restarts"]]
+            ax.plot([i] * len(ys), ys, "o", alpha=0.7)
+        ax.axhline(1000, color="#c0392b", lw=0.8, label="1 s")
+        ax.set_xticks(range(3), ["spawned\n→ back", "listening\n→ back", "listening\n→ link up"], fontsize=8)
+        ax.set_ylabel("ms")
+        ax.set_title(f"b restarted {len(restart['restarts'])}× (backoff {RECONNECT_IVL_MS}→{RECONNECT_IVL_MAX_MS} ms)")
+        ax.legend(fontsize=8)
+    m = latency["machine"]
+    fig.suptitle(f"gazelink join across network namespaces — {m['cpu']}, {m['cpus']} CPUs, "
+                 f"load average {latency['load_average'][0]:.1f} at the end (loaded)", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
 
 
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--reps", type=int, default=2)
-    p.add_argument("--seconds", type=float, default=8.0)
-    p.add_argument("--out", default=None)
+    p.add_argument("--reps", type=int, default=3)
+    p.add_argument("--seconds", type=float, default=10.0)
+    p.add_argument("--restarts", type=int, default=6, help="restarts of b to time (0: none)")
+    p.add_argument("--restart-seconds", type=float, default=4.0)
+    p.add_argument("--out", default=str(ROOT / "bench" / "results" / "join"))
     args = p.parse_args()
     why = Lan.unavailable()
     if why:
         raise SystemExit(f"cannot run: {why}")
-    runs = []
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    runs: list[dict] = []
+    samples: dict[bool, list[float]] = {False: [], True: []}
+    restart = None
+    load_start = os.getloadavg()
     with tempfile.TemporaryDirectory(prefix="gazelink-bench-join-") as tmp_name:
         tmp = Path(tmp_name)
+        print("bench: rendering site a's 640×480 camera clip ...", flush=True)
+        clip = make_clip(tmp / "camera-a.mkv", int((args.seconds + 2) * FPS), "a")
         lan = Lan("bjoin")
         try:
             machines = {"a": lan.machine("a"), "b": lan.machine("b")}
             cfg = introduce(tmp, {s: m.endpoint(5551) for s, m in machines.items()})
             for rep in range(args.reps):
                 for curve in (False, True):
-                    runs.append(one_run(machines, cfg, tmp, curve=curve, seconds=args.seconds,
-                                        tag=f"{rep}-{int(curve)}"))
-                    print(json.dumps(runs[-1]), flush=True)
+                    run, a_to_b = latency_run(machines, cfg, tmp, clip, curve=curve, seconds=args.seconds,
+                                              tag=f"{rep}-{int(curve)}")
+                    runs.append(run)
+                    samples[curve] += a_to_b["end_to_end"]
+                    e2e = run["a_to_b"]["end_to_end"]
+                    print(f"curve {'on ' if curve else 'off'}: a→b end to end p50 {e2e.get('p50')} p99 "
+                          f"{e2e.get('p99')} ms (n={e2e['n']}), cpu {run['cpu_fraction']}", flush=True)
+            if args.restarts:
+                restart = restarts(machines, cfg, tmp, count=args.restarts, seconds=args.restart_seconds)
+                print(f"restarts: {json.dumps(restart['summary'])}", flush=True)
         finally:
             lan.close()
-    report = {"machine": platform.processor() or platform.machine(), "cpus": os.cpu_count(),
-              "load_average": os.getloadavg(), "seconds": args.seconds, "runs": runs}
-    if args.out:
-        Path(args.out).write_text(json.dumps(report, indent=2))
+    pooled = {curve: {"end_to_end": percentiles(samples[curve])} for curve in (False, True)}
+    latency = {
+        "bench": "bench/bench_join.py", "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
+        "machine": machine.describe(), "load_average_at_start": load_start, "load_average": os.getloadavg(),
+        "settings": f"{args.reps} reps × {args.seconds:g} s, CURVE off/on interleaved; a: join --video "
+                    f"(640×480, {FPS:g} fps, real time), b: join --synthetic (60 Hz); both 640×360 at 30 fps, "
+                    "4× MSAA, --on-arrival, headless MP4; first second of each run left out",
+        "stages": "capture → estimate → encode → send (publish calls, ZeroMQ, CURVE, veth) → arrival → animate "
+                  "→ render (GL finish) → done (read back + MP4); end_to_end = capture → render; publish_call "
+                  "= encoded → the send calls returned (not a boundary: it can end after the arrival)",
+        "pooled": {("curve_on" if c else "curve_off"): v for c, v in pooled.items()},
+        "per_rep_end_to_end": {("curve_on" if c else "curve_off"): [r["a_to_b"]["end_to_end"] for r in runs
+                                                                   if r["curve"] == c] for c in (False, True)},
+        "runs": runs}
+    (out / "latency.json").write_text(json.dumps(latency, indent=2) + "\n")
+    if restart is not None:
+        restart |= {"machine": latency["machine"], "load_average": latency["load_average"],
+                    "settings": f"{args.restarts} restarts of b, each {args.restart_seconds:g} s, 2 s apart; CURVE on"}
+        (out / "restarts.json").write_text(json.dumps(restart, indent=2) + "\n")
+    plot(latency, samples, restart, out / "join.png")
+    print(f"wrote {out}/latency.json{', restarts.json' if restart else ''} and join.png")
     return 0
 
 

@@ -30,7 +30,7 @@ import logging
 import threading
 import time
 import weakref
-from collections import Counter
+from collections import Counter, deque
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field, replace
 
@@ -62,6 +62,7 @@ EVENT_HWM = 1024
 #: while a peer that stays away is tried ~2.5 times a second, not 10.
 RECONNECT_IVL_MS = 100
 RECONNECT_IVL_MAX_MS = 400
+MAX_CONNECTS_KEPT = 1000
 #: Guard against a peer sending huge frames; protocol-level size checks happen in the codec.
 MAX_ZMQ_MESSAGE = 64 * 1024
 #: The hub reads frames up to this size so that it can count oversized ones before dropping
@@ -393,6 +394,8 @@ class _Handshakes:
         self._monitors: dict[zmq.Socket, tuple[Peer, bytes | None]] = {}  # monitor -> (peer, its server key)
         self.ok: set[str] = set()
         self.links: dict[str, LinkState] = {}
+        #: endpoint -> when it connected (for CURVE: the handshake succeeded), newest last
+        self.connected_at: dict[str, deque[int]] = {}
 
     def watch(self, sock: zmq.Socket, peer: Peer, poller: zmq.Poller, *, links: bool = False) -> None:
         """Watch `sock`'s handshakes (CURVE peers) and, with `links`, its connection too."""
@@ -413,7 +416,10 @@ class _Handshakes:
     def _link(self, peer: Peer, **change: object) -> None:
         link = self.links.get(peer.endpoint)
         if link is not None:
-            self.links[peer.endpoint] = replace(link, since_ns=self._clock(), **change)  # type: ignore[arg-type]
+            now = self._clock()
+            self.links[peer.endpoint] = replace(link, since_ns=now, **change)  # type: ignore[arg-type]
+            if change.get("state") == "connected":
+                self.connected_at.setdefault(peer.endpoint, deque(maxlen=MAX_CONNECTS_KEPT)).append(now)
 
     def handle(self, ready: dict[zmq.Socket, int]) -> None:
         for monitor, (peer, key) in self._monitors.items():
@@ -531,6 +537,10 @@ class Subscriber:
     def links(self) -> dict[str, LinkState]:
         """Each endpoint's connection now (updated by `poll`)."""
         return dict(self.handshakes.links)
+
+    def connected_at(self, endpoint: str) -> list[int]:
+        """When `endpoint` connected (this subscriber's clock), oldest first."""
+        return list(self.handshakes.connected_at.get(endpoint, ()))
 
     def poll(self, timeout_ms: int = 0) -> list[Received]:
         """What has arrived (at most `POLL_BUDGET` frames per socket; the rest waits for the

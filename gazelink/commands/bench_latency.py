@@ -59,10 +59,10 @@ S = 1_000_000_000
 
 # ------------------------------------------------------------------ the test clip
 
-def make_clip(path: Path, frames: int = 90) -> Path:
-    """A 640×480 lossless clip of site b's participant as its webcam sees them (the avatar,
-    rendered through the simulated camera), looking around the room and blinking, so that the
-    estimator does all of its work on every frame."""
+def make_clip(path: Path, frames: int = 90, site_id: str = "b") -> Path:
+    """A 640×480 lossless clip of a site's participant (b's by default) as its webcam sees them
+    (the avatar, rendered through the simulated camera), looking around the room and blinking,
+    so that the estimator does all of its work on every frame."""
     import cv2
 
     from gazelink.camera_sim import WebcamSimulator
@@ -71,8 +71,8 @@ def make_clip(path: Path, frames: int = 90) -> Path:
     from gazelink.sender.camera_config import CameraConfig
 
     layout = load_layout()
-    site = layout.site("b")
-    sim = WebcamSimulator(layout, "b", load_default_avatar(), CameraConfig())
+    site = layout.site(site_id)
+    sim = WebcamSimulator(layout, site_id, load_default_avatar(), CameraConfig())
     writer = cv2.VideoWriter(str(path), cv2.VideoWriter.fourcc(*"FFV1"), 30, (640, 480))
     if not writer.isOpened():
         raise Fatal(f"cannot write {path} (FFV1)")

@@ -257,6 +257,7 @@ def _run(argv: Sequence[str] | None) -> int:
                                 "listening_ns": listening_ns,
                                 # each dialled endpoint's connection at the end (retries, backoff, connects)
                                 "links": {ep: dataclasses.asdict(link)
+                                          | {"connected_at_ns": receiver.subscriber.connected_at(ep)}
                                           for ep, link in receiver.subscriber.links.items()}}
     if stamps is not None:
         stats["stamps"] = stamps.as_dict()

@@ -115,6 +115,35 @@ def test_a_camera_site_estimates_snaps_to_the_live_remote_head_and_is_seen_blink
     assert b["receiver"]["received"]["gaze"] > 60
 
 
+def test_stats_stamp_every_stage_in_order_from_one_site_s_capture_to_the_other_s_render(tmp_path):
+    """--stats with --on-arrival: a's sent samples (capture, estimated, encoded, published) join b's
+    drawn frames (arrived, animated, rendered, done) by sequence number, the stages in causal order
+    on the one CLOCK_MONOTONIC, the first after a was listening."""
+    ports = {"a": free_port(), "b": free_port()}
+    procs = {site: subprocess.Popen(
+        join_cmd("--site", site, "--listen", f"tcp://127.0.0.1:{ports[site]}", "--on-arrival",
+                 "--peer", f"{other}=tcp://127.0.0.1:{ports[other]}", *RENDER, "--duration", "5",
+                 *outputs(tmp_path, site)),
+        cwd=tmp_path, text=True, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+        for site, other in (("a", "b"), ("b", "a"))}
+    for proc in procs.values():
+        text = proc.communicate()[0]
+        assert proc.returncode == 0, text
+    a, b = (json.loads((tmp_path / f"join-{s}.json").read_text()) for s in "ab")
+    assert a["stamps"]["sent"]["columns"] == ["seq", "capture_ns", "estimated_ns", "encoded_ns", "published_ns"]
+    assert b["stamps"]["drawn"]["columns"] == ["site", "seq", "arrived_ns", "animated_ns", "rendered_ns", "done_ns"]
+    sent = {row[0]: row[1:] for row in a["stamps"]["sent"]["rows"]}
+    assert len(sent) == a["sender"]["sent"]["gaze"]  # every gaze sample a sent
+    joined = [sent[seq] + stages for site, seq, *stages in b["stamps"]["drawn"]["rows"] if site == "a"]
+    assert len(joined) > 30 and len(joined) == len(b["stamps"]["drawn"]["rows"])
+    for capture, estimated, encoded, published, arrived, animated, rendered, done in joined:
+        assert capture <= estimated <= encoded <= published  # a's send thread, in turn
+        # b's stamps follow a's encoding; not a's `published`, stamped once the send calls have
+        # returned, which may be after b already has the sample
+        assert encoded <= arrived <= animated <= rendered <= done
+    assert a["listening_ns"] < min(row[3] for row in joined)  # published only once listening
+
+
 @pytest.mark.parametrize(("argv", "says"), [
     (["--site", "a"], "no one to meet"),
     (["--site", "a", "--peer", "a=tcp://127.0.0.1:5999"], "that is this site"),
