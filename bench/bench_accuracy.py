@@ -76,6 +76,96 @@ def run_clip(estimator: GazeEstimator, sim, clip: sets.Clip) -> list:
     return results
 
 
+def calibrate(layout, sim, estimator, poses: tuple[str, ...], models_arg: str):
+    """The user's profile, fitted by gazelink calibrate's own code on the calibration clip (at the
+    rest pose, then in `poses`)."""
+    cal = sets.calibration_clip(layout, poses)
+    samples = Collector()
+    for i, r in enumerate(run_clip(estimator(), sim, cal)):
+        samples.add(int(i * 1e9 / sets.FPS), r)
+    models = tuple(Model(m) for m in models_arg.split(","))
+    profile, cal_report = fit_profile(sets.calibration_targets(poses), samples, 0, "avatar", layout.site(sets.SITE),
+                                      models)
+    print(f"calibration: {profile.correction.model.value}, LOO {cal_report['loo_rms_deg']:.2f}° RMS, "
+          f"{cal_report['targets_used']} targets; poses: "
+          + (", ".join(f"{p['pose']} ({p['distance_m']:.2f} m, {p['yaw_deg']:+.0f}°, LOO {p['loo_rms_deg']:.1f}°)"
+                       for p in cal_report["poses"]) or "none"))
+    return profile, cal_report
+
+
+def turns(args, layout, sim, estimator, profile, cal_report, landmarker, t_start: float) -> int:
+    """Snapping at the head turns the layout implies (make_test_clips.turn_snapping_clips): per
+    remote and share of the turn, how often the published target is that remote while looking at
+    its eyes (and how often another remote), and how often any remote while looking 10–15 cm away;
+    the first two frames after each change of gaze left out (the eyes are in flight)."""
+    rows = []
+    for clip in sets.turn_snapping_clips(layout, cycles=3 if args.quick else 4):
+        results = run_clip(estimator(profile), sim, clip)
+        n_each = int(clip.meta["frames_each"])
+        remote = clip.meta["remote"]
+        at = [r.gaze.target for i, (shot, r) in enumerate(zip(clip.shots, results, strict=True))
+              if i % n_each >= 2 and shot.label == "at"]
+        away = [r.gaze.target for i, (shot, r) in enumerate(zip(clip.shots, results, strict=True))
+                if i % n_each >= 2 and shot.label == "away"]
+        remotes = set(layout.site_ids()) - {sets.SITE}
+        errors = [angle_error_deg(np.asarray(shot.eye_display), r.screen_point, shot.screen_target)
+                  for i, (shot, r) in enumerate(zip(clip.shots, results, strict=True))
+                  if i % n_each >= 2 and shot.label == "at" and shot.screen_target is not None]
+        rows.append(clip.meta | {
+            "gaze_error_at_eyes_deg": stats(errors),
+            "frames_at": len(at), "snapped_at_remote": sum(t == remote for t in at) / max(len(at), 1),
+            "snapped_at_other_remote": sum(t in remotes - {remote} for t in at) / max(len(at), 1),
+            "frames_away": len(away), "false_snaps_away": sum(t in remotes for t in away) / max(len(away), 1),
+            "no_estimate": sum(r.screen_raw is None for r in results)})
+        r = rows[-1]
+        print(f"  {remote} head {r['yaw']:+6.1f}° yaw ({r['turn_share']:.0%} of the turn): at the eyes "
+              f"{r['snapped_at_remote']:.0%} ({r['snapped_at_other_remote']:.0%} the other remote), "
+              f"10-15 cm away {r['false_snaps_away']:.0%} false; gaze error at the eyes median "
+              f"{r['gaze_error_at_eyes_deg'].get('median', math.nan):.1f}°", flush=True)
+    sim.release()
+    doc = {"machine": machine.describe(), "layout": layout.source, "site": sets.SITE,
+           "backend": landmarker.mesh._model.backend if hasattr(landmarker.mesh, "_model") else args.backend,
+           "quick": args.quick, "seconds": time.time() - t_start,
+           "camera": {"size": [sets.CAMERA.width, sets.CAMERA.height], "hfov_deg": sets.CAMERA.hfov_deg,
+                      "pitch_deg": sets.CAMERA.pitch_deg},
+           "calibration": {k: v for k, v in cal_report.items() if k not in ("estimated", "true")},
+           "error_radius_deg": estimator(profile).error_deg(),
+           "how": "the seated viewer (layout default) turns the head by a share (1, 0.5, 0) of the turn that faces "
+                  "each remote's eyes as drawn on the screen; looks at those eyes and 10-15 cm away, alternating; "
+                  "the first two frames after each change left out; calibrated at the rest pose",
+           "turns": rows}
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(doc, indent=2))
+    plot_turns(doc, args.out.with_suffix(".png"))
+    print(f"wrote {args.out} and {args.out.with_suffix('.png')} ({doc['seconds']:.0f} s)")
+    return 0
+
+
+def plot_turns(doc: dict, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = doc["turns"]
+    fig, ax = plt.subplots(figsize=(9, 4.2))
+    x = np.arange(len(rows))
+    ax.bar(x - 0.2, [r["snapped_at_remote"] * 100 for r in rows], 0.4, label="snapped, looking at the eyes",
+           color="#2ca02c")
+    ax.bar(x + 0.2, [r["false_snaps_away"] * 100 for r in rows], 0.4, label="false snaps, looking 10-15 cm away",
+           color="#d62728")
+    ax.set_xticks(x, [f"{r['remote']}: head {r['yaw']:+.0f}°\n({r['turn_share']:.0%} of turn)" for r in rows],
+                  fontsize=8)
+    ax.set_ylabel("% of frames")
+    ax.set_ylim(0, 105)
+    ax.legend(fontsize=8)
+    m = doc["machine"]
+    ax.set_title(f"snapping at the head turns of {Path(doc['layout']).name} (site a)\n{m['cpu']}", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--quick", action="store_true", help="a smaller set (for a quick look)")
@@ -100,10 +190,17 @@ def main(argv: list[str] | None = None) -> int:
                          "(LandmarkConfig.iris_alternate)")
     ap.add_argument("--roi-hysteresis", type=float, default=LandmarkConfig().roi_hysteresis,
                     help="LandmarkConfig.roi_hysteresis (0: the face crop follows every frame)")
-    ap.add_argument("--out", type=Path, default=Path("bench/results/accuracy.json"))
+    ap.add_argument("--turns", action="store_true",
+                    help="only the snapping at the head turns the layout implies (default layout three-sites)")
+    ap.add_argument("--layout", default=None,
+                    help="a layout name or file (default: the default; three-sites with --turns)")
+    ap.add_argument("--out", type=Path, default=None,
+                    help="default bench/results/accuracy.json (--turns: bench/results/snapping_three_sites.json)")
     args = ap.parse_args(argv)
+    if args.out is None:
+        args.out = Path("bench/results/snapping_three_sites.json" if args.turns else "bench/results/accuracy.json")
     t_start = time.time()
-    layout, sim = sets.layout_and_sim()
+    layout, sim = sets.layout_and_sim(layout_name=args.layout or ("three-sites" if args.turns else None))
     site = layout.site(sets.SITE)
     landmarker = load_landmarker(args.backend, LandmarkConfig(roi_hysteresis=args.roi_hysteresis,
                                                               mesh_reuse=not args.no_mesh_reuse,
@@ -115,18 +212,10 @@ def main(argv: list[str] | None = None) -> int:
     def estimator(profile=None) -> GazeEstimator:
         return GazeEstimator(landmarker, sets.CAMERA, layout, sets.SITE, profile, config)
 
-    # --- calibration, at the rest pose, through gazelink calibrate's own code
     poses = tuple(sets.CALIBRATION_POSES) if args.calibration == "poses" else ()
-    cal = sets.calibration_clip(layout, poses)
-    samples = Collector()
-    for i, r in enumerate(run_clip(estimator(), sim, cal)):
-        samples.add(int(i * 1e9 / sets.FPS), r)
-    models = tuple(Model(m) for m in args.models.split(","))
-    profile, cal_report = fit_profile(sets.calibration_targets(poses), samples, 0, "avatar", site, models)
-    print(f"calibration: {profile.correction.model.value}, LOO {cal_report['loo_rms_deg']:.2f}° RMS, "
-          f"{cal_report['targets_used']} targets; poses: "
-          + (", ".join(f"{p['pose']} ({p['distance_m']:.2f} m, {p['yaw_deg']:+.0f}°, LOO {p['loo_rms_deg']:.1f}°)"
-                       for p in cal_report["poses"]) or "none"))
+    profile, cal_report = calibrate(layout, sim, estimator, poses, args.models)
+    if args.turns:
+        return turns(args, layout, sim, estimator, profile, cal_report, landmarker, t_start)
 
     # --- gaze and head pose
     groups: dict[str, dict[str, list[float]]] = {}

@@ -57,10 +57,10 @@ class Clip:
     meta: dict[str, object]
 
 
-def layout_and_sim(samples: int = 4) -> tuple[SessionLayout, WebcamSimulator]:
+def layout_and_sim(samples: int = 4, layout_name: str | None = None) -> tuple[SessionLayout, WebcamSimulator]:
     from gazelink.models.gltf import load_default_avatar
 
-    layout = load_layout()
+    layout = load_layout(layout_name)
     return layout, WebcamSimulator(layout, SITE, load_default_avatar(), CAMERA, samples=samples)
 
 
@@ -130,11 +130,12 @@ def blink_clips(layout: SessionLayout, quick: bool = False) -> list[Clip]:
     return out
 
 
-def remote_on_screen(layout: SessionLayout, eye_display: tuple[float, float, float]) -> np.ndarray:
+def remote_on_screen(layout: SessionLayout, eye_display: tuple[float, float, float],
+                     remote: str = REMOTE) -> np.ndarray:
     """Where the remote participant's eye midpoint is drawn on site a's screen for this viewer."""
     from gazelink.sender.room_hit import on_screen_point, to_display
 
-    p = to_display(layout.site(SITE), np.asarray(layout.site(REMOTE).seat.eyes))
+    p = to_display(layout.site(SITE), np.asarray(layout.site(remote).seat.eyes))
     s = on_screen_point(np.asarray(eye_display), p)
     assert s is not None
     return np.asarray(s)
@@ -166,6 +167,58 @@ def snapping_clips(layout: SessionLayout, quick: bool = False, frames_each: int 
                                                   lighting=Lighting(noise=1.0, seed=len(shots))))
         out.append(Clip(f"snap_yaw{yaw:+.0f}_d{dist:.2f}", "snapping", shots,
                         {"yaw": yaw, "distance": dist, "drawn": drawn.tolist(), "frames_each": frames_each}))
+    return out
+
+
+def head_turn_deg(eye_display: tuple[float, float, float], point: np.ndarray) -> tuple[float, float]:
+    """(yaw, pitch) that turn a head at `eye_display` to face the on-screen `point` (yaw positive
+    towards the person's left, i.e. the display's -x; pitch positive chin up)."""
+    dx, dy, dz = point[0] - eye_display[0], point[1] - eye_display[1], eye_display[2]
+    return math.degrees(math.atan2(-dx, dz)), math.degrees(math.atan2(dy, math.hypot(dx, dz)))
+
+
+def away_point(drawn: np.ndarray, rng: np.random.Generator, half: tuple[float, float]) -> np.ndarray:
+    """A point 10–15 cm from `drawn`, on a screen of half-size `half` (1 cm in from its edge)."""
+    lim = np.asarray(half) - 0.01
+    for _ in range(100):
+        ang, r = rng.uniform(0, 2 * math.pi), rng.uniform(0.10, 0.15)
+        away = drawn + r * np.array([math.cos(ang), math.sin(ang)])
+        if np.all(np.abs(away) <= lim):
+            return away
+    raise ValueError(f"no point 10-15 cm from {drawn} on the screen")
+
+
+def turn_snapping_clips(layout: SessionLayout, frames_each: int = 15, cycles: int = 4,
+                        shares: tuple[float, ...] = (1.0, 0.5, 0.0)) -> list[Clip]:
+    """Snapping at the head turns the layout implies: for each remote site, the seated viewer
+    turns their head by each share of the turn that faces that remote's eyes as drawn on this
+    screen (1: the head faces them; 0.5: half, the eyes do the rest; 0: the eyes alone), then
+    looks at those eyes and at points 10–15 cm from them, alternating."""
+    site = layout.site(SITE)
+    eye = (0.0, site.display.drop, site.display.distance)  # the seated viewer (the layout's default)
+    half = (site.display.width / 2, site.display.height / 2)
+    rng = np.random.default_rng(13)
+    out = []
+    for remote in [s for s in layout.site_ids() if s != SITE]:
+        drawn = remote_on_screen(layout, eye, remote)
+        remote_eyes = tuple(float(v) for v in layout.site(remote).seat.eyes)
+        full_yaw, full_pitch = head_turn_deg(eye, drawn)
+        for share in shares:
+            yaw, pitch = full_yaw * share, full_pitch * share
+            shots: list[clips.Shot] = []
+            for _ in range(cycles):
+                for _ in range(frames_each):
+                    shots.append(clips.Shot(eye, yaw_deg=yaw, pitch_deg=pitch, fixation=remote_eyes,  # type: ignore[arg-type]
+                                            screen_target=(float(drawn[0]), float(drawn[1])), target=remote,
+                                            lighting=Lighting(noise=1.0, seed=len(shots)), label="at"))
+                away = away_point(drawn, rng, half)
+                for _ in range(frames_each):
+                    shots.append(clips.look_at_screen(site, eye, away, yaw_deg=yaw, pitch_deg=pitch, label="away",
+                                                      lighting=Lighting(noise=1.0, seed=len(shots))))
+            out.append(Clip(f"turn_{remote}_{share:.1f}", "snapping", shots,
+                            {"remote": remote, "turn_share": share, "yaw": round(yaw, 2), "pitch": round(pitch, 2),
+                             "full_turn_deg": [round(full_yaw, 2), round(full_pitch, 2)],
+                             "drawn": drawn.tolist(), "frames_each": frames_each}))
     return out
 
 
