@@ -204,7 +204,7 @@ def turn_snapping_clips(layout: SessionLayout, frames_each: int = 15, cycles: in
         remote_eyes = tuple(float(v) for v in layout.site(remote).seat.eyes)
         full_yaw, full_pitch = head_turn_deg(eye, drawn)
         for share in shares:
-            yaw, pitch = full_yaw * share, full_pitch * share
+            yaw, pitch = full_yaw * share + 0.0, full_pitch * share + 0.0  # + 0.0: no -0
             shots: list[clips.Shot] = []
             for _ in range(cycles):
                 for _ in range(frames_each):

@@ -151,6 +151,8 @@ def test_stats_stamp_every_stage_in_order_from_one_site_s_capture_to_the_other_s
     (["--site", "a", "--peer", "b=tcp://127.0.0.1:5999", "--hub", "tcp://127.0.0.1"], "do not mix"),
     (["--site", "a", "--hub", "udp://x"], "--hub: expected tcp://HOST"),
     (["--site", "a", "--invite", "gazelink1:a,b"], "invitation"),
+    (["--site", "a", "--peer", "b=tcp://127.0.0.1:5999", "--on-arrival", "--stereo", "frame-sequential"],
+     "--on-arrival and --stereo frame-sequential do not mix"),
 ])
 def test_bad_arguments_say_one_line_and_exit_2(tmp_path, argv, says):
     run = subprocess.run(join_cmd(*argv, "--config-dir", str(tmp_path / "cfg")), cwd=tmp_path,

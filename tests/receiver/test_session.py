@@ -179,3 +179,23 @@ def test_the_blink_queue_stays_bounded_when_idle_blinks_join_received_ones():
     for t in range(0, 4 * S, 100 * MS):
         s.step(t, np.asarray(LAYOUT.site("a").seat.eyes))
         assert len(s.avatars["b"].blinks) <= 8
+
+
+def test_a_site_heard_again_after_a_silence_is_a_resumption_with_its_blinks_so_far():
+    """Blinks are counted per site; a silence longer than RESUME_GAP_NS, then a frame, is one
+    resumption (when it went quiet, when it was back, its blinks before), and steady frames
+    (or a shorter gap) are none."""
+    from gazelink.receiver.session import RESUME_GAP_NS
+
+    s = Session(LAYOUT, "a", MODEL)
+    ms = 1_000_000
+    s.handle(frame(Hello("b", "B", 1, "north"), seq=0), 0)
+    s.handle(frame(BlinkEvent(0, 150 * ms, Eyes.BOTH, 1), seq=0), 10 * ms)
+    s.handle(frame(Hello("b", "B", 1, "north"), seq=1), 10 * ms + RESUME_GAP_NS)  # just not a silence
+    quiet = 10 * ms + RESUME_GAP_NS
+    s.handle(frame(Hello("b", "B", 1, "north"), seq=0), quiet + RESUME_GAP_NS + 1)  # b is back
+    s.handle(frame(BlinkEvent(0, 150 * ms, Eyes.BOTH, 1), seq=0), quiet + RESUME_GAP_NS + 2)
+    summary = s.summary()
+    assert summary["blink_events_by_site"] == {"b": 2}
+    assert summary["resumed"] == [{"site": "b", "silent_since_ns": quiet, "back_ns": quiet + RESUME_GAP_NS + 1,
+                                   "blink_events_before": 1}]
