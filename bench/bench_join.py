@@ -6,9 +6,10 @@ per stage, CURVE on and off; each join process's CPU; and how soon a restarted s
 Sites a and b, each in a network namespace of its own on a private Ethernet
 (tests/support/netns.py), each listening and dialling the other, run `gazelink join` itself:
 a estimates from a 640×480 clip of its participant (our avatar through the simulated webcam,
-played in real time: each frame stamped when it is due, as a camera stamps it), b is a scripted
-participant; both draw headless at join's defaults (640×360, 30 fps, 4× MSAA) into an MP4,
-and also as soon as a remote gaze sample arrives (`--on-arrival`), so no tick wait is counted.
+played in real time, frame-exact: each frame stamped when it is due, as a camera stamps it, so
+an estimator that cannot keep up shows as a growing `estimate`), b is a scripted participant;
+both draw headless at join's defaults (640×360, 30 fps, 4× MSAA) into an MP4, b also as soon as
+a's gaze sample arrives (`--on-arrival`), so no tick wait is counted.
 Each join writes its per-stage stamps with `--stats` (gazelink/site_stamps.py); the namespaces
 share CLOCK_MONOTONIC, so a's and b's stamps compare directly. Joined by sequence number:
 
@@ -55,7 +56,6 @@ from tests.support.netns import Lan, Machine, Output  # noqa: E402
 #: I/O threads, CURVE, the veth hop. (`published`, stamped when the send calls have returned, can
 #: come after the arrival, so it is no boundary: `publish_call` reports it on its own.)
 STAGES = ("estimate", "encode", "send", "animate", "render", "done")
-FPS = 30.0
 WARM_UP_NS = 1_000_000_000
 
 
@@ -114,10 +114,12 @@ def latency_run(machines: dict[str, Machine], cfg: dict[str, str], tmp: Path, cl
                 seconds: float, tag: str) -> tuple[dict, dict[str, list[float]]]:
     a, b = machines["a"], machines["b"]
     security = [] if curve else ["--insecure"]
-    common = ["--on-arrival", *security, "--force"]
+    common = [*security, "--force"]
     t_b = time.monotonic()
-    # b runs until a is done (stopped then), however long a takes to start
-    run_b = b.gazelink(*join(b, "b", a, "a", cfg["b"], "--synthetic", *common,
+    # b runs until a is done (stopped then), however long a takes to start; b, where a's frames
+    # are measured, draws on their arrival too; a draws on its ticks only (its CPU goes to the
+    # estimator)
+    run_b = b.gazelink(*join(b, "b", a, "a", cfg["b"], "--synthetic", "--on-arrival", *common,
                              "--out-video", str(tmp / f"{tag}-b.mp4"), "--stats", str(tmp / f"{tag}-b.json")))
     run_b.wait_for("join: site=")
     t_a = time.monotonic()
@@ -256,9 +258,12 @@ def main() -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--reps", type=int, default=3)
     p.add_argument("--seconds", type=float, default=10.0)
+    p.add_argument("--clip-fps", type=float, default=30.0, help="a's camera rate (the clip's frame rate)")
     p.add_argument("--restarts", type=int, default=6, help="restarts of b to time (0: none)")
     p.add_argument("--restart-seconds", type=float, default=4.0)
     p.add_argument("--out", default=str(ROOT / "bench" / "results" / "join"))
+    p.add_argument("--keep", default=None, metavar="DIR",
+                   help="work in DIR and keep it (the clip, each join's stats and video), for a look")
     args = p.parse_args()
     why = Lan.unavailable()
     if why:
@@ -270,9 +275,10 @@ def main() -> int:
     restart = None
     load_start = os.getloadavg()
     with tempfile.TemporaryDirectory(prefix="gazelink-bench-join-") as tmp_name:
-        tmp = Path(tmp_name)
+        tmp = Path(args.keep or tmp_name)
+        tmp.mkdir(parents=True, exist_ok=True)
         print("bench: rendering site a's 640×480 camera clip ...", flush=True)
-        clip = make_clip(tmp / "camera-a.mkv", int((args.seconds + 2) * FPS), "a")
+        clip = make_clip(tmp / "camera-a.mkv", int((args.seconds + 2) * args.clip_fps), "a", fps=args.clip_fps)
         lan = Lan("bjoin")
         try:
             machines = {"a": lan.machine("a"), "b": lan.machine("b")}
@@ -296,8 +302,8 @@ def main() -> int:
         "bench": "bench/bench_join.py", "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
         "machine": machine.describe(), "load_average_at_start": load_start, "load_average": os.getloadavg(),
         "settings": f"{args.reps} reps × {args.seconds:g} s, CURVE off/on interleaved; a: join --video "
-                    f"(640×480, {FPS:g} fps, real time), b: join --synthetic (60 Hz); both 640×360 at 30 fps, "
-                    "4× MSAA, --on-arrival, headless MP4; first second of each run left out",
+                    f"(640×480, {args.clip_fps:g} fps, real time), b: join --synthetic (60 Hz) --on-arrival; both "
+                    "640×360 at 30 fps, 4× MSAA, headless MP4; first second of each run left out",
         "stages": "capture → estimate → encode → send (publish calls, ZeroMQ, CURVE, veth) → arrival → animate "
                   "→ render (GL finish) → done (read back + MP4); end_to_end = capture → render; publish_call "
                   "= encoded → the send calls returned (not a boundary: it can end after the arrival)",

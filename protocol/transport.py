@@ -490,16 +490,16 @@ class Subscriber:
         self.handshakes = _Handshakes(clock)
         self.sites: set[str] = set()
         for peer in peers:
-            events = self._new_socket(peer, conflate=False)
-            # the events socket stands for the peer's connection: its sockets all dial alike
-            self.handshakes.watch(events, peer, self._poller, links=True)
+            # the events socket stands for the peer's connection (its sockets all dial alike),
+            # watched from before it dials, so that no early connection goes unseen
+            events = self._new_socket(peer, conflate=False, watch=True)
             if follow_all_events:
                 # Hello from anyone: that is how new sites are discovered. Blinks come on a
                 # socket per followed site (`follow`), so one site's oversized frames cut off
                 # only its own socket.
                 events.setsockopt(zmq.SUBSCRIBE, codec.TOPIC_KIND_PREFIX[MessageType.HELLO])
 
-    def _new_socket(self, peer: Peer, *, conflate: bool) -> zmq.Socket:
+    def _new_socket(self, peer: Peer, *, conflate: bool, watch: bool = False) -> zmq.Socket:
         sock = self._ctx.socket(zmq.SUB)
         _linger(sock)
         sock.setsockopt(zmq.MAXMSGSIZE, MAX_ZMQ_MESSAGE)
@@ -509,6 +509,8 @@ class Subscriber:
             sock.setsockopt(zmq.CONFLATE, 1)  # must precede connect
         else:
             sock.setsockopt(zmq.RCVHWM, EVENT_HWM)
+        if watch:
+            self.handshakes.watch(sock, peer, self._poller, links=True)
         _attach(sock, peer.endpoint, bind=False)
         self._poller.register(sock, zmq.POLLIN)
         self._sockets.append((sock, peer, 1 if conflate else POLL_BUDGET))

@@ -59,7 +59,7 @@ S = 1_000_000_000
 
 # ------------------------------------------------------------------ the test clip
 
-def make_clip(path: Path, frames: int = 90, site_id: str = "b") -> Path:
+def make_clip(path: Path, frames: int = 90, site_id: str = "b", fps: float = 30.0) -> Path:
     """A 640×480 lossless clip of a site's participant (b's by default) as its webcam sees them
     (the avatar, rendered through the simulated camera), looking around the room and blinking,
     so that the estimator does all of its work on every frame."""
@@ -73,7 +73,7 @@ def make_clip(path: Path, frames: int = 90, site_id: str = "b") -> Path:
     layout = load_layout()
     site = layout.site(site_id)
     sim = WebcamSimulator(layout, site_id, load_default_avatar(), CameraConfig())
-    writer = cv2.VideoWriter(str(path), cv2.VideoWriter.fourcc(*"FFV1"), 30, (640, 480))
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter.fourcc(*"FFV1"), fps, (640, 480))
     if not writer.isOpened():
         raise Fatal(f"cannot write {path} (FFV1)")
     eyes = np.asarray(site.seat.eyes)

@@ -227,3 +227,19 @@ def test_a_flood_on_one_socket_is_read_a_bounded_batch_at_a_time(monkeypatch):
         sub.close()
         pub.close()
     assert max(batches) <= budget and sum(batches) >= sent
+
+
+def test_a_link_to_a_peer_already_listening_is_seen_connected():
+    """The link is watched from before it dials: a connection made at once (the peer was there)
+    is not missed, so the status says connected once frames come."""
+    pub = Publisher("tcp://127.0.0.1:*")
+    sub = Subscriber([pub.endpoint])
+    try:
+        _wait_joined(pub, sub, "a")
+        sub.poll(0)  # the monitor's events queued before the frame came are in by now
+        link = sub.links[pub.endpoint]
+        assert link.state == "connected" and link.connects == 1 and link.retries == 0, link
+        assert len(sub.connected_at(pub.endpoint)) == 1
+    finally:
+        sub.close()
+        pub.close()
