@@ -111,10 +111,10 @@ def percentiles(values: list[float]) -> dict[str, float]:
 
 
 def latency_run(machines: dict[str, Machine], cfg: dict[str, str], tmp: Path, clip: Path, *, curve: bool,
-                seconds: float, tag: str) -> tuple[dict, dict[str, list[float]]]:
+                seconds: float, tag: str, view: list[str]) -> tuple[dict, dict[str, list[float]]]:
     a, b = machines["a"], machines["b"]
     security = [] if curve else ["--insecure"]
-    common = [*security, "--force"]
+    common = [*security, *view, "--force"]
     t_b = time.monotonic()
     # b runs until a is done (stopped then), however long a takes to start; b, where a's frames
     # are measured, draws on their arrival too; a draws on its ticks only (its CPU goes to the
@@ -143,6 +143,8 @@ def latency_run(machines: dict[str, Machine], cfg: dict[str, str], tmp: Path, cl
         "dropped": {s: stats[s]["receiver"]["dropped_total"] for s in "ab"},
         "clock_offset_ns": {s: stats[s]["receiver"]["clock_offset_ns"] for s in "ab"},
         "cpu_fraction": {"a": round(cpu_a, 3), "b": round(cpu_b, 3)},
+        "frames_rendered": {s: stats[s]["receiver"]["rendered"] for s in "ab"},
+        "rendered_on_arrival_at_b": stats["b"]["receiver"]["rendered_on_arrival"],
     }
     return result, a_to_b
 
@@ -259,12 +261,16 @@ def main() -> int:
     p.add_argument("--reps", type=int, default=3)
     p.add_argument("--seconds", type=float, default=10.0)
     p.add_argument("--clip-fps", type=float, default=30.0, help="a's camera rate (the clip's frame rate)")
+    p.add_argument("--view", default="640x360x4", metavar="WxHxMSAA",
+                   help="both joins' view: width, height, MSAA samples (default join's own, 640x360x4)")
     p.add_argument("--restarts", type=int, default=6, help="restarts of b to time (0: none)")
     p.add_argument("--restart-seconds", type=float, default=4.0)
     p.add_argument("--out", default=str(ROOT / "bench" / "results" / "join"))
     p.add_argument("--keep", default=None, metavar="DIR",
                    help="work in DIR and keep it (the clip, each join's stats and video), for a look")
     args = p.parse_args()
+    width, height, samples = args.view.split("x")
+    view = ["--width", width, "--height", height, "--samples", samples]
     why = Lan.unavailable()
     if why:
         raise SystemExit(f"cannot run: {why}")
@@ -286,7 +292,7 @@ def main() -> int:
             for rep in range(args.reps):
                 for curve in (False, True):
                     run, a_to_b = latency_run(machines, cfg, tmp, clip, curve=curve, seconds=args.seconds,
-                                              tag=f"{rep}-{int(curve)}")
+                                              tag=f"{rep}-{int(curve)}", view=view)
                     runs.append(run)
                     samples[curve] += a_to_b["end_to_end"]
                     e2e = run["a_to_b"]["end_to_end"]
@@ -303,7 +309,7 @@ def main() -> int:
         "machine": machine.describe(), "load_average_at_start": load_start, "load_average": os.getloadavg(),
         "settings": f"{args.reps} reps × {args.seconds:g} s, CURVE off/on interleaved; a: join --video "
                     f"(640×480, {args.clip_fps:g} fps, real time), b: join --synthetic (60 Hz) --on-arrival; both "
-                    "640×360 at 30 fps, 4× MSAA, headless MP4; first second of each run left out",
+                    f"{width}×{height} at 30 fps, {samples}× MSAA, headless MP4; first second of each run left out",
         "stages": "capture → estimate → encode → send (publish calls, ZeroMQ, CURVE, veth) → arrival → animate "
                   "→ render (GL finish) → done (read back + MP4); end_to_end = capture → render; publish_call "
                   "= encoded → the send calls returned (not a boundary: it can end after the arrival)",

@@ -6,7 +6,8 @@ Two tables, filled by the loops' own hooks and written into the stats file at ex
 - `sent` (the send loop's `on_batch`, send thread): per gaze sample its sequence number, the
   capture time of the frame it came from, when the estimate was done (the source handed it
   over), when it was encoded and when it was published;
-- `drawn` (the receive loop's `on_frame`, GL thread): per frame drawn for a remote gaze sample,
+- `drawn` (the receive loop's `on_frame`, GL thread): per frame that shows a new remote gaze
+  sample (drawn on its arrival, or on the next tick: then the wait for the tick is in `animated`),
   that sample's site and sequence number, when it arrived, when the avatars were animated, when
   the frame was rendered (GL finish) and when it was done (read back, written, shown).
 
@@ -46,9 +47,9 @@ class SiteStamps:
             self.sent.extend(rows)
 
     def on_frame(self, report: FrameReport) -> None:
-        if report.arrived is None:
-            return  # a tick's frame: no sample was waiting for it
-        site, seq, arrived = report.arrived
+        if report.shown is None:
+            return  # no new remote sample in this frame
+        site, seq, arrived = report.shown
         with self._lock:
             self.drawn.append((site, seq, arrived, report.animated_ns, report.drawn_ns, report.done_ns))
 

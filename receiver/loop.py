@@ -152,12 +152,15 @@ class ViewerHeadFeed:
 class FrameReport:
     """One drawn frame, stamped (monotonic ns): `arrived` the remote gaze it was drawn for
     (site, seq, receive time) or None for a tick; `animated` after the avatars moved, `drawn`
-    after the GPU finished, `done` after the read-back, sinks and window."""
+    after the GPU finished, `done` after the read-back, sinks and window; `shown` the newest
+    remote gaze sample taken in since the previous frame, whatever the frame was drawn for
+    (a tick's frame too: then its wait for the tick is part of the sample's path)."""
 
     arrived: tuple[str, int, int] | None
     animated_ns: int
     drawn_ns: int
     done_ns: int
+    shown: tuple[str, int, int] | None = None
 
 
 def _angle_deg(a: np.ndarray, b: np.ndarray) -> float:
@@ -220,6 +223,8 @@ class ReceiverLoop:
         self._clock = clock
         self._viewer_head = viewer_head
         self._on_frame = on_frame
+        #: the newest remote gaze sample taken in since the last frame (for `FrameReport.shown`)
+        self._shown: tuple[str, int, int] | None = None
         #: the stereo mode drawn now: the config's, until `cycle_stereo` (a key in a live window)
         self.stereo = config.stereo
         self.frames = 0
@@ -303,8 +308,10 @@ class ReceiverLoop:
         arrivals count (else `arrived` unchanged)."""
         for r in self.subscriber.poll(timeout_ms=timeout_ms):
             frame = self.session.handle(r.data, r.recv_ns)
-            if track_arrival and frame is not None and self._remote_gaze(frame):
-                arrived = (frame.site_id, frame.packet.seq, r.recv_ns)
+            if frame is not None and self._remote_gaze(frame):
+                self._shown = (frame.site_id, frame.packet.seq, r.recv_ns)
+                if track_arrival:
+                    arrived = self._shown
         return arrived
 
     def run(self, stop: Callable[[], bool] = never) -> dict[str, object]:
@@ -388,7 +395,8 @@ class ReceiverLoop:
                 for sink in self.sinks:
                     sink.write(image)
         if self._on_frame is not None:
-            self._on_frame(FrameReport(arrived, animated, drawn, clock()))
+            self._on_frame(FrameReport(arrived, animated, drawn, clock(), self._shown))
+        self._shown = None
         if self.timeline is not None:
             entry = timeline_entry(self.session, (now - start) / 1e9, now, viewer_room)
             self.timeline.write(json.dumps(entry) + "\n")
