@@ -26,7 +26,8 @@ Restarts (CURVE on): a runs throughout; b is killed (SIGKILL) once, then started
 times, each run lasting `--restart-seconds` and starting 2 s after the previous one ended (so a
 sees a silence). Per restart, from a's and b's stats: b started (process spawned) → back at a
 (the first frame from it arrived), b listening → a's link to it connected (the reconnect
-backoff and the CURVE handshake), and b listening → back. Results: DIR/latency.json,
+backoff and the CURVE handshake, whose ZAP check runs in a Python thread of b, so it waits for
+b's start-up to let go of the interpreter), and b listening → back. Results: DIR/latency.json,
 DIR/restarts.json and DIR/join.png.
 """
 
@@ -152,7 +153,8 @@ def latency_run(machines: dict[str, Machine], cfg: dict[str, str], tmp: Path, cl
 def restarts(machines: dict[str, Machine], cfg: dict[str, str], tmp: Path, *, count: int,
              seconds: float) -> dict:
     a, b = machines["a"], machines["b"]
-    render = ["--synthetic", "--force"]
+    # a small view (as the tests draw): the figure is the reconnection, not the rendering
+    render = ["--synthetic", "--force", "--width", "160", "--height", "90", "--fps", "20", "--samples", "0"]
     run_a = a.gazelink(*join(a, "a", b, "b", cfg["a"], *render, "--out-video", str(tmp / "r-a.mp4"),
                              "--stats", str(tmp / "r-a.json")))
     first = b.gazelink(*join(b, "b", a, "a", cfg["b"], *render, "--out-video", str(tmp / "r-b0.mp4")))
@@ -177,15 +179,18 @@ def restarts(machines: dict[str, Machine], cfg: dict[str, str], tmp: Path, *, co
     got = stats_a["receiver"]
     link = stats_a["links"][b.endpoint(5551)]
     backs = [r for r in got["resumed"] if r["site"] == "b"]
-    connects = link["connected_at_ns"][1:]  # the first is the killed b's
+    connects = link["connected_at_ns"]
+    listening = [json.loads((tmp / f"r-b{i}.json").read_text())["listening_ns"] for i in range(1, count + 1)]
+    # each restart's own events: the first link up and the first return after it was listening
+    # (a loaded b that stalls 1.5 s mid-run makes another "return" later: not the restart's)
+    chosen = [(next(c for c in connects if c >= t), next(r for r in backs if r["back_ns"] >= t)) for t in listening]
     rows = []
-    for i, (spawn, back, connected) in enumerate(zip(spawned, backs, connects, strict=True), start=1):
+    for i, (spawn, t_listen, (connected, back)) in enumerate(zip(spawned, listening, chosen, strict=True), start=1):
         b_stats = json.loads((tmp / f"r-b{i}.json").read_text())
-        listening = b_stats["listening_ns"]
-        after = got["blink_events_by_site"]["b"] if i == count else backs[i]["blink_events_before"]
+        after = got["blink_events_by_site"]["b"] if i == count else chosen[i][1]["blink_events_before"]
         rows.append({"spawn_to_back_ms": round((back["back_ns"] - spawn) / 1e6, 1),
-                     "listening_to_link_up_ms": round((connected - listening) / 1e6, 1),
-                     "listening_to_back_ms": round((back["back_ns"] - listening) / 1e6, 1),
+                     "listening_to_link_up_ms": round((connected - t_listen) / 1e6, 1),
+                     "listening_to_back_ms": round((back["back_ns"] - t_listen) / 1e6, 1),
                      "blinks_sent": b_stats["sender"]["blink_events"],
                      "blinks_counted_at_a": after - back["blink_events_before"]})
     summary = {k: percentiles([r[k] for r in rows]) for k in ("spawn_to_back_ms", "listening_to_link_up_ms",
@@ -238,22 +243,41 @@ def plot(latency: dict, samples: dict[bool, list[float]], restart: dict | None, 
     ax.set_title("spread over reps")
     ax.legend(fontsize=8)
     if restart:
-        ax = axes[3]
-        keys = ("spawn_to_back_ms", "listening_to_back_ms", "listening_to_link_up_ms")
-        for i, k in enumerate(keys):
-            ys = [r[k] for r in restart["restarts"]]
-            ax.plot([i] * len(ys), ys, "o", alpha=0.7)
-        ax.axhline(1000, color="#c0392b", lw=0.8, label="1 s")
-        ax.set_xticks(range(3), ["spawned\n→ back", "listening\n→ back", "listening\n→ link up"], fontsize=8)
-        ax.set_ylabel("ms")
-        ax.set_title(f"b restarted {len(restart['restarts'])}× (backoff {RECONNECT_IVL_MS}→{RECONNECT_IVL_MAX_MS} ms)")
-        ax.legend(fontsize=8)
+        restart_panel(axes[3], restart)
     m = latency["machine"]
     fig.suptitle(f"gazelink join across network namespaces — {m['cpu']}, {m['cpus']} CPUs, "
                  f"load average {latency['load_average'][0]:.1f} at the end (loaded)", fontsize=9)
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)
+
+
+def plot_restarts(restart: dict, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(5.5, 4.5))
+    restart_panel(ax, restart)
+    m = restart["machine"]
+    fig.suptitle(f"{m['cpu']}, {m['cpus']} CPUs, load average {restart['load_average'][0]:.1f} (loaded)", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def restart_panel(ax, restart: dict) -> None:
+    """The restarts' three times, one dot per restart, against 1 s."""
+    keys = ("spawn_to_back_ms", "listening_to_back_ms", "listening_to_link_up_ms")
+    for i, k in enumerate(keys):
+        ys = [r[k] for r in restart["restarts"]]
+        ax.plot([i] * len(ys), ys, "o", alpha=0.7)
+    ax.axhline(1000, color="#c0392b", lw=0.8, label="1 s")
+    ax.set_xticks(range(3), ["spawned\n→ back", "listening\n→ back", "listening\n→ link up"], fontsize=8)
+    ax.set_ylabel("ms")
+    ax.set_title(f"b restarted {len(restart['restarts'])}× (backoff {RECONNECT_IVL_MS}→{RECONNECT_IVL_MAX_MS} ms)")
+    ax.legend(fontsize=8)
 
 
 def main() -> int:
@@ -283,8 +307,9 @@ def main() -> int:
     with tempfile.TemporaryDirectory(prefix="gazelink-bench-join-") as tmp_name:
         tmp = Path(args.keep or tmp_name)
         tmp.mkdir(parents=True, exist_ok=True)
-        print("bench: rendering site a's 640×480 camera clip ...", flush=True)
-        clip = make_clip(tmp / "camera-a.mkv", int((args.seconds + 2) * args.clip_fps), "a", fps=args.clip_fps)
+        if args.reps:
+            print("bench: rendering site a's 640×480 camera clip ...", flush=True)
+            clip = make_clip(tmp / "camera-a.mkv", int((args.seconds + 2) * args.clip_fps), "a", fps=args.clip_fps)
         lan = Lan("bjoin")
         try:
             machines = {"a": lan.machine("a"), "b": lan.machine("b")}
@@ -317,13 +342,18 @@ def main() -> int:
         "per_rep_end_to_end": {("curve_on" if c else "curve_off"): [r["a_to_b"]["end_to_end"] for r in runs
                                                                    if r["curve"] == c] for c in (False, True)},
         "runs": runs}
-    (out / "latency.json").write_text(json.dumps(latency, indent=2) + "\n")
+    if runs:
+        (out / "latency.json").write_text(json.dumps(latency, indent=2) + "\n")
     if restart is not None:
         restart |= {"machine": latency["machine"], "load_average": latency["load_average"],
                     "settings": f"{args.restarts} restarts of b, each {args.restart_seconds:g} s, 2 s apart; CURVE on"}
         (out / "restarts.json").write_text(json.dumps(restart, indent=2) + "\n")
-    plot(latency, samples, restart, out / "join.png")
-    print(f"wrote {out}/latency.json{', restarts.json' if restart else ''} and join.png")
+    if runs:
+        plot(latency, samples, restart, out / "join.png")
+    elif restart is not None:
+        plot_restarts(restart, out / "restarts.png")
+    print(f"wrote into {out}: " + ", ".join(n for n, made in (("latency.json and join.png", runs),
+                                                             ("restarts.json", restart is not None)) if made))
     return 0
 
 
