@@ -120,6 +120,35 @@ def test_a_camera_site_estimates_snaps_to_the_live_remote_head_and_is_seen_blink
     assert b["receiver"]["received"]["gaze"] >= stream_floor(b["receiver"], 60)
 
 
+def test_stats_stamp_every_stage_in_order_from_one_site_s_capture_to_the_other_s_render(tmp_path):
+    """--stats with --on-arrival: a's sent samples (capture, estimated, encoded, published) join b's
+    drawn frames (arrived, animated, rendered, done) by sequence number, the stages in causal order
+    on the one CLOCK_MONOTONIC, the first after a was listening."""
+    ports = {"a": free_port(), "b": free_port()}
+    procs = {site: subprocess.Popen(
+        join_cmd("--site", site, "--listen", f"tcp://127.0.0.1:{ports[site]}", "--on-arrival",
+                 "--peer", f"{other}=tcp://127.0.0.1:{ports[other]}", *RENDER, "--duration", "5",
+                 *outputs(tmp_path, site)),
+        cwd=tmp_path, text=True, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+        for site, other in (("a", "b"), ("b", "a"))}
+    for proc in procs.values():
+        text = proc.communicate()[0]
+        assert proc.returncode == 0, text
+    a, b = (json.loads((tmp_path / f"join-{s}.json").read_text()) for s in "ab")
+    assert a["stamps"]["sent"]["columns"] == ["seq", "capture_ns", "estimated_ns", "encoded_ns", "published_ns"]
+    assert b["stamps"]["drawn"]["columns"] == ["site", "seq", "arrived_ns", "animated_ns", "rendered_ns", "done_ns"]
+    sent = {row[0]: row[1:] for row in a["stamps"]["sent"]["rows"]}
+    assert len(sent) == a["sender"]["sent"]["gaze"]  # every gaze sample a sent
+    joined = [sent[seq] + stages for site, seq, *stages in b["stamps"]["drawn"]["rows"] if site == "a"]
+    assert len(joined) > 30 and len(joined) == len(b["stamps"]["drawn"]["rows"])
+    for capture, estimated, encoded, published, arrived, animated, rendered, done in joined:
+        assert capture <= estimated <= encoded <= published  # a's send thread, in turn
+        # b's stamps follow a's encoding; not a's `published`, stamped once the send calls have
+        # returned, which may be after b already has the sample
+        assert encoded <= arrived <= animated <= rendered <= done
+    assert a["listening_ns"] < min(row[3] for row in joined)  # published only once listening
+
+
 @pytest.mark.parametrize(("argv", "says"), [
     (["--site", "a"], "no one to meet"),
     (["--site", "a", "--peer", "a=tcp://127.0.0.1:5999"], "that is this site"),
@@ -127,6 +156,8 @@ def test_a_camera_site_estimates_snaps_to_the_live_remote_head_and_is_seen_blink
     (["--site", "a", "--peer", "b=tcp://127.0.0.1:5999", "--hub", "tcp://127.0.0.1"], "do not mix"),
     (["--site", "a", "--hub", "udp://x"], "--hub: expected tcp://HOST"),
     (["--site", "a", "--invite", "gazelink1:a,b"], "invitation"),
+    (["--site", "a", "--peer", "b=tcp://127.0.0.1:5999", "--on-arrival", "--stereo", "frame-sequential"],
+     "--on-arrival and --stereo frame-sequential do not mix"),
 ])
 def test_bad_arguments_say_one_line_and_exit_2(tmp_path, argv, says):
     run = subprocess.run(join_cmd(*argv, "--config-dir", str(tmp_path / "cfg")), cwd=tmp_path,
@@ -195,6 +226,10 @@ def test_an_invitation_is_all_a_site_pastes(lan, tmp_path):
 
 
 def test_a_site_killed_and_restarted_comes_back_with_its_blinks_counted(lan, tmp_path):
+    """b is killed (no goodbye) and restarted: a names it quiet, then back; a's link to b came up
+    again through its retries, and a counted exactly the blinks the restarted b sent after it
+    was back (and missed none). How soon it is back is the bench's figure (bench/bench_join.py
+    --restarts), not a limit here."""
     a, b = lan.machine("a"), lan.machine("b")
     cfg = introduce(tmp_path, {"a": a.endpoint(5551), "b": b.endpoint(5551)}, {"a": ["b"], "b": ["a"]})
     b_argv = ["join", "--site", "b", "--listen", b.endpoint(5551), "--peer", f"a={a.endpoint(5551)}",
@@ -212,12 +247,17 @@ def test_a_site_killed_and_restarted_comes_back_with_its_blinks_counted(lan, tmp
     text = second.finish()
     assert second.proc.wait() == 0, text
     stop(run_a)
-    got = json.loads((tmp_path / "join-a.json").read_text())["receiver"]
+    stats_a = json.loads((tmp_path / "join-a.json").read_text())
+    got = stats_a["receiver"]
     sent_again = json.loads((tmp_path / "join-b2.json").read_text())["sender"]
     assert sent_again["blink_events"] >= 2
-    # every blink of the restarted b arrived (and some of the first b's), none missed
-    assert got["blink_events"] >= sent_again["blink_events"] and got["missed_blinks"] == 0, got
-    assert got["quiet_warnings"] >= 1 and got["dropped_total"] == 0
+    (back,) = [r for r in got["resumed"] if r["site"] == "b"]  # one silence, one return
+    # every blink of the restarted b counted once, none missed, none made up
+    assert got["blink_events_by_site"]["b"] - back["blink_events_before"] == sent_again["blink_events"], got
+    assert got["missed_blinks"] == 0 and got["dropped_total"] == 0, got
+    assert got["quiet_warnings"] >= 1
+    link = stats_a["links"][b.endpoint(5551)]
+    assert link["connects"] == 2  # the first b, then the restarted one (gone again by a's end)
 
 
 def test_three_sites_join_through_a_hub(lan, tmp_path):
