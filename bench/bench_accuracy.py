@@ -80,7 +80,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--quick", action="store_true", help="a smaller set (for a quick look)")
     ap.add_argument("--backend", default="auto")
-    ap.add_argument("--precision", default="f32", choices=("auto", "f32", "bf16"),
+    ap.add_argument("--precision", default="int8", choices=("auto", "f32", "bf16", "int8"),
                     help="OpenVINO inference precision (sender.inference)")
     ap.add_argument("--models", default="offset,affine,poly2",
                     help="the correction models the calibration may choose from")

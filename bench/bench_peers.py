@@ -74,9 +74,9 @@ def avatar_clip(n: int) -> np.ndarray:
     return frames
 
 
-def run_worker(python: Path, script: str, frames: Path, out: Path, cpu: int) -> dict:
+def run_worker(python: Path, script: str, frames: Path, out: Path, cpu: int, extra: list[str]) -> dict:
     env = {k: v for k, v in os.environ.items() if not k.startswith("GAZELINK_")}
-    subprocess.run([str(python), str(HERE / "peers" / script), str(frames), str(out), "--cpu", str(cpu)],
+    subprocess.run([str(python), str(HERE / "peers" / script), str(frames), str(out), "--cpu", str(cpu), *extra],
                    check=True, env=env, cwd=ROOT)
     return json.loads(out.read_text())
 
@@ -117,11 +117,12 @@ def plot(result: dict, path: Path) -> None:
     import matplotlib.pyplot as plt
 
     clips_ = list(result["clips"])
+    tools = result["tools"]
     fig, axes = plt.subplots(1, 2, figsize=(10, 4), dpi=110)
-    width = 0.38
-    for k, tool in enumerate(("mediapipe", "gazelink")):
+    width = 0.8 / len(tools)
+    for k, tool in enumerate(tools):
         fps = [[r["fps"] for r in result["clips"][c][tool]["rounds"]] for c in clips_]
-        x = np.arange(len(clips_)) + (k - 0.5) * width
+        x = np.arange(len(clips_)) + (k - (len(tools) - 1) / 2) * width
         axes[0].bar(x, [np.median(f) for f in fps], width, label=tool,
                     yerr=[[np.median(f) - min(f) for f in fps], [max(f) - np.median(f) for f in fps]], capsize=4)
         p50 = [np.median([r["p50_ms"] for r in result["clips"][c][tool]["rounds"]]) for c in clips_]
@@ -145,8 +146,17 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--frames", type=int, default=600, help="astronaut clip length")
     ap.add_argument("--avatar-frames", type=int, default=300, help="avatar clip length (0: skip)")
     ap.add_argument("--cpu", type=int, default=None, help="the CPU both tools are pinned to (default: the last)")
+    ap.add_argument("--precisions", default="int8",
+                    help="gazelink's --precision for each gazelink run, comma-separated (e.g. int8,f32: both, "
+                         "interleaved); the first is reported as \"gazelink\"")
     ap.add_argument("--out", type=Path, default=ROOT / "bench/results/peers.json")
     args = ap.parse_args(argv)
+    precisions = [p for p in args.precisions.split(",") if p]
+    if not precisions or any(p not in ("int8", "f32", "bf16") for p in precisions):
+        ap.error("--precisions: a comma-separated list of int8, f32, bf16")
+    # the first precision is "gazelink", the others "gazelink <precision>"
+    gazelinks = {("gazelink" if i == 0 else f"gazelink {p}"): p for i, p in enumerate(precisions)}
+    tools = ["mediapipe", *gazelinks]
     if args.rounds < 1 or args.frames < 10 or args.avatar_frames < 0:
         ap.error("--rounds ≥ 1, --frames ≥ 10, --avatar-frames ≥ 0")
     cpu = args.cpu if args.cpu is not None else max(os.sched_getaffinity(0))
@@ -161,30 +171,42 @@ def main(argv: list[str] | None = None) -> int:
             np.save(work / "avatar.npy", avatar_clip(args.avatar_frames))
             clip_files["avatar"] = (work / "avatar.npy", None)
         del astronaut
-        runs: dict[str, dict[str, list[dict]]] = {c: {"mediapipe": [], "gazelink": []} for c in clip_files}
+        runs: dict[str, dict[str, list[dict]]] = {c: {t: [] for t in tools} for c in clip_files}
+        workers = [("mediapipe", python, "mediapipe_worker.py", [])] + [
+            (name, Path(sys.executable), "gazelink_worker.py", ["--precision", p]) for name, p in gazelinks.items()]
         for r in range(args.rounds):
             for clip, (frames, _) in clip_files.items():
-                for tool, py, script in (("mediapipe", python, "mediapipe_worker.py"),
-                                         ("gazelink", Path(sys.executable), "gazelink_worker.py")):
+                for tool, py, script, extra in workers:
                     print(f"round {r + 1}/{args.rounds}: {tool} on {clip} ...", flush=True)
-                    runs[clip][tool].append(run_worker(py, script, frames, work / f"{tool}-{clip}-{r}.json", cpu))
-    result: dict = {"machine": machine.describe(), "pinned_cpu": cpu, "rounds": args.rounds, "clips": {}}
+                    out = work / f"{tool.replace(' ', '-')}-{clip}-{r}.json"
+                    runs[clip][tool].append(run_worker(py, script, frames, out, cpu, extra))
+    result: dict = {"machine": machine.describe(), "pinned_cpu": cpu, "rounds": args.rounds,
+                    "load_average_1_5_15_at_end": [round(x, 2) for x in os.getloadavg()],
+                    "tools": tools, "gazelink_precisions": gazelinks, "clips": {}}
     for clip, (_, tf) in clip_files.items():
         entry: dict = {}
-        for tool in ("mediapipe", "gazelink"):
+        for tool in tools:
             rounds = [timing(x["times_ns"]) for x in runs[clip][tool]]
             entry[tool] = {"what": runs[clip][tool][0]["tool"], "rounds": rounds,
                            "fps_median": float(np.median([x["fps"] for x in rounds]))}
-        entry["fps_ratio_gazelink_over_mediapipe"] = [
-            round(g["fps"] / m["fps"], 3)
-            for g, m in zip(entry["gazelink"]["rounds"], entry["mediapipe"]["rounds"], strict=True)]
-        entry["iris"] = iris_summary(np.asarray(runs[clip]["gazelink"][0]["irises"], np.float64),
-                                     np.asarray(runs[clip]["mediapipe"][0]["irises"], np.float64), tf)
+        for tool in gazelinks:
+            suffix = tool.removeprefix("gazelink")  # "" for the first, " f32" ...
+            entry["fps_ratio_gazelink" + suffix.replace(" ", "_") + "_over_mediapipe"] = [
+                round(g["fps"] / m["fps"], 3)
+                for g, m in zip(entry[tool]["rounds"], entry["mediapipe"]["rounds"], strict=True)]
+            entry["iris" + suffix.replace(" ", "_")] = iris_summary(
+                np.asarray(runs[clip][tool][0]["irises"], np.float64),
+                np.asarray(runs[clip]["mediapipe"][0]["irises"], np.float64), tf)
         result["clips"][clip] = entry
-        mp, gz = entry["mediapipe"], entry["gazelink"]
-        print(f"{clip}: mediapipe {[x['fps'] for x in mp['rounds']]} fps p99 {[x['p99_ms'] for x in mp['rounds']]}"
-              f" | gazelink {[x['fps'] for x in gz['rounds']]} fps p99 {[x['p99_ms'] for x in gz['rounds']]}"
-              f" | ratio {entry['fps_ratio_gazelink_over_mediapipe']} | iris {entry['iris']}", flush=True)
+        mp = entry["mediapipe"]
+        print(f"{clip}: mediapipe {[x['fps'] for x in mp['rounds']]} fps p99 {[x['p99_ms'] for x in mp['rounds']]}",
+              flush=True)
+        for tool in gazelinks:
+            suffix = tool.removeprefix("gazelink").replace(" ", "_")
+            gz = entry[tool]
+            print(f"  {tool}: {[x['fps'] for x in gz['rounds']]} fps p99 {[x['p99_ms'] for x in gz['rounds']]}"
+                  f" | ratio {entry['fps_ratio_gazelink' + suffix + '_over_mediapipe']}"
+                  f" | iris {entry['iris' + suffix]}", flush=True)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(result, indent=1) + "\n")
     plot(result, args.out.with_suffix(".png"))

@@ -2,7 +2,8 @@
 
 `model_path(name)` is the only way the code reaches a model file: it returns the path once the
 file's digest matches the table, and raises `ModelError` (one clear line) when the file is
-missing, unknown or was changed. The files are rebuilt by `models/convert_mediapipe.py`.
+missing, unknown or was changed. The f32 files are rebuilt by `tools/convert_mediapipe.py`, their
+int8 versions (`*.int8.onnx`) by `tools/quantize_models.py`.
 """
 
 from __future__ import annotations
@@ -20,11 +21,22 @@ MODELS: dict[str, str] = {
         "4f730a56bc7d631350e7cc21ff99dd50c63c89343aeb3a3a69d2afd9a2f095e2",
     "face_landmark.onnx": "e7ca7375030895dddf28a7102cb9303ece7db813892d804759d105a9c6b0a93b",
     "iris_landmark.onnx": "700998a8b322a2bf212d5434694715740e1a197b45f38f13d09f99b6be6b6322",
+    # int8 (tools/quantize_models.py): the iris model only — the face mesh's and the detector's
+    # int8 files were no faster on an AVX2 CPU (bench/results/networks.json)
+    "iris_landmark.int8.onnx": "a89fbabd78c726a5b4f43a6bd0ebda93747e80b85076bfee8c8a9d32de8e1317",
 }
 
 FACE_DETECTOR = "face_detection_short_range.onnx"
 FACE_LANDMARKS = "face_landmark.onnx"
 IRIS_LANDMARKS = "iris_landmark.onnx"
+
+
+def quantized(name: str) -> str | None:
+    """The int8 file made from the shipped model `name` by tools/quantize_models.py
+    (`face_landmark.onnx` → `face_landmark.int8.onnx`), or None where it has none (the detector:
+    bench/bench_networks.py)."""
+    candidate = name.removesuffix(".onnx") + ".int8.onnx"
+    return candidate if candidate in MODELS else None
 
 
 class ModelError(UserError, ValueError):

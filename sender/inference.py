@@ -21,6 +21,11 @@ or "auto" (bf16 where the CPU computes it natively — AVX-512 BF16 or AMX — e
 without native bf16 runs "bf16" in f32, and the model's `precision` says so. On this
 project's machines bf16 makes the tracking pipeline ~1.6x faster but moves the iris centres by
 0.07 px median, 0.18 px p99 at a 17 px eye width (≈0.6° / 1.5° of gaze), so it is opt-in.
+"int8" runs a post-training-quantized file (QuantizeLinear/DequantizeLinear pairs, made by
+tools/quantize_models.py) with its quantized layers in int8 and the rest in f32; the model's
+`precision` is "int8" only when the file holds quantized layers. onnxruntime takes neither bf16
+nor int8 here (its int8 kernels ran these nets slower than its f32 ones: bench/bench_networks.py),
+so the landmark stage gives it the f32 files (sender.landmarks.load_landmarker).
 """
 
 from __future__ import annotations
@@ -36,12 +41,12 @@ import numpy as np
 
 BACKENDS = ("onnxruntime", "openvino")
 ORT_LEVELS = ("disable", "basic", "extended", "all")
-PRECISIONS = ("auto", "f32", "bf16")
+PRECISIONS = ("auto", "f32", "bf16", "int8")
 
 
 class InferenceModel(Protocol):
     backend: str
-    precision: str  # "f32" or "bf16": what it actually computes in
+    precision: str  # "f32", "bf16" or "int8": what it actually computes in
     input_shape: tuple[int, ...]
 
     lanes: int  # how many inputs `run_many` runs at once
@@ -138,6 +143,12 @@ class OrtModel:
             self._pool.shutdown()
 
 
+def _runs_int8(compiled) -> bool:
+    """Whether any layer of an OpenVINO compiled model computes in 8-bit integers."""
+    return any(op.get_rt_info()["runtimePrecision"].astype(str) in ("i8", "u8")
+               for op in compiled.get_runtime_model().get_ops())
+
+
 class OpenVinoModel:
     """OpenVINO CPU plugin. One lane: latency mode, one stream on `threads` inference threads.
     More lanes: one stream and one infer request per lane, `threads` threads each."""
@@ -158,13 +169,15 @@ class OpenVinoModel:
             "INFERENCE_NUM_THREADS": threads * lanes,
             "NUM_STREAMS": lanes,
             # always explicit: left alone, OpenVINO picks bf16 by itself on BF16 CPUs
-            "INFERENCE_PRECISION_HINT": precision,
+            "INFERENCE_PRECISION_HINT": "f32" if precision == "int8" else precision,
         }
         if lanes == 1:
             settings["PERFORMANCE_HINT"] = "LATENCY"  # the hint would override NUM_STREAMS > 1
         compiled = core.compile_model(str(path), "CPU", settings)
         # a CPU without native bf16 (no AVX-512 BF16 or AMX) compiles f32 whatever was asked
-        self.precision = compiled.get_property("INFERENCE_PRECISION_HINT").get_type_name()
+        hinted = compiled.get_property("INFERENCE_PRECISION_HINT").get_type_name()
+        # an int8 file's quantized layers run in 8 bits whatever the hint, the others in f32
+        self.precision = "int8" if precision == "int8" and _runs_int8(compiled) else hinted
         self._requests = [compiled.create_infer_request() for _ in range(lanes)]
         self._request = self._requests[0]
         self._outputs = list(compiled.outputs)
@@ -215,8 +228,8 @@ def load_model(path: Path, backend: str = "auto", *, threads: int = 1, lanes: in
         raise ValueError(f"precision must be one of {', '.join(PRECISIONS)}")
     if chosen == "openvino":
         return OpenVinoModel(path, threads, precision, lanes)
-    if precision == "bf16":
-        raise ValueError("onnxruntime runs these models in f32 only (bf16 needs openvino)")
+    if precision in ("bf16", "int8"):
+        raise ValueError(f"onnxruntime runs these models in f32 only ({precision} needs openvino)")
     return OrtModel(path, threads, optimization, lanes)
 
 

@@ -2,7 +2,7 @@
 gaze rays, fixation, room resolution and snapping) on frames decoded up front, one process pinned
 to one CPU, set up as `gazelink send` sets it up for the CPUs it has.
 
-    python gazelink_worker.py FRAMES.npy OUT.json --cpu N [--passes 2] [--backend auto]
+    python gazelink_worker.py FRAMES.npy OUT.json --cpu N [--passes 2] [--backend auto] [--precision int8]
 
 Writes per-frame wall times (ns, the last pass) and both iris centres from the iris model in
 image pixels (subject's right, left; NaN where none ran).
@@ -32,6 +32,7 @@ def main() -> None:
     ap.add_argument("--cpu", type=int, required=True)
     ap.add_argument("--passes", type=int, default=2)
     ap.add_argument("--backend", default="auto")
+    ap.add_argument("--precision", default="int8", help="as gazelink send --precision")
     args = ap.parse_args()
     os.sched_setaffinity(0, {args.cpu})
 
@@ -42,7 +43,7 @@ def main() -> None:
     from gazelink.sender.landmarks import load_landmarker
 
     frames = list(np.load(args.frames))
-    landmarker = load_landmarker(args.backend, iris_threads=parallel_threads())
+    landmarker = load_landmarker(args.backend, iris_threads=parallel_threads(), precision=args.precision)
     period = round(1e9 / sets.FPS)
     t = 0
     for _ in range(args.passes):

@@ -403,8 +403,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--video", default=None, help="640×480 input video (default: a rendered avatar clip)")
     p.add_argument("--transport", choices=("tcp", "ipc"), default="tcp")
     p.add_argument("--backend", default="auto", help="the sender's inference engine: auto, onnxruntime, openvino")
-    p.add_argument("--precision", choices=("f32", "bf16"), default="f32",
-                   help="OpenVINO inference precision (bf16: faster, slightly noisier irises)")
+    p.add_argument("--precision", choices=("int8", "f32", "bf16"), default="int8",
+                   help="OpenVINO inference precision (int8: the default, as gazelink send; bf16: faster on "
+                        "AVX-512 BF16 CPUs, slightly noisier irises)")
     p.add_argument("--iris-threads", default=None, metavar="N",
                    help="the sender's iris-model threads (default: as gazelink send: 2 where two CPUs are free)")
     p.add_argument("--warm-up-ms", default=None, metavar="MS",

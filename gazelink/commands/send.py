@@ -58,8 +58,9 @@ def add_source_options(p: argparse.ArgumentParser) -> None:
                    help="a calibration profile from `gazelink calibrate` (env GAZELINK_PROFILE)")
     p.add_argument("--backend", default=env_default("BACKEND", "auto"),
                    help="inference engine for the face models: auto, onnxruntime or openvino")
-    p.add_argument("--precision", default=env_default("PRECISION", "f32"), choices=("f32", "bf16"),
-                   help="OpenVINO inference precision (bf16: faster on CPUs with AVX-512 BF16)")
+    p.add_argument("--precision", default=env_default("PRECISION", "int8"), choices=("int8", "f32", "bf16"),
+                   help="OpenVINO inference precision: int8 (the default: the face mesh's and iris model's int8 "
+                        "files), f32, or bf16 (faster on CPUs with AVX-512 BF16); env GAZELINK_PRECISION")
     p.add_argument("--iris-threads", default=env_default("IRIS_THREADS", None), metavar="N",
                    help="threads for the iris model: with 2 (the default where two CPUs are free) "
                         "the two eyes run at once, one thread each, which shortens that stage, the largest")

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from gazelink.models import registry
-from gazelink.sender.inference import InferenceModel, load_model
+from gazelink.sender.inference import InferenceModel, load_model, resolve_backend
 from gazelink.sender.landmarks.config import (LEFT_EYE_CORNERS, LEFT_EYE_LIDS, RIGHT_EYE_CORNERS, RIGHT_EYE_LIDS,
                                               LandmarkConfig, Stage)
 from gazelink.sender.landmarks.mesh_reuse import REUSE_SETTLED, check_motion, mesh_reference
@@ -65,9 +65,10 @@ class Landmarker:
                                 Stage.DETECT, best)
 
     def describe(self) -> str:
-        """The inference set-up in a line, for the sender's log: backend, precision, iris lanes."""
-        mesh, lanes = self.mesh.inference, self.iris.lanes
-        return f"{mesh.backend} {mesh.precision}, iris model on {lanes} lane{'s' * (lanes > 1)}"
+        """The inference set-up in a line, for the sender's log: backend, precisions, iris lanes."""
+        mesh, iris, lanes = self.mesh.inference, self.iris.inference, self.iris.lanes
+        return (f"{mesh.backend} {mesh.precision}, iris model {iris.precision} on {lanes} "
+                f"lane{'s' * (lanes > 1)}")
 
     def warm_up(self) -> None:
         """Wake the model that runs on every tracked frame (the iris model, both eyes) just
@@ -161,17 +162,22 @@ class Landmarker:
 
 def load_landmarker(backend: str = "auto", config: LandmarkConfig = LandmarkConfig(), *,
                     model_dir: Path | None = None, threads: int = 1, iris_threads: int | None = None,
-                    optimization: str = "all", precision: str = "f32") -> Landmarker:
+                    optimization: str = "all", precision: str = "int8") -> Landmarker:
     """The landmark stage with the shipped models (sha256-verified; `model_dir` overrides
     where they are read from). `backend` "auto" takes OpenVINO when it is installed, else
     onnxruntime; `threads`, `optimization` and `precision` go to sender.inference.load_model;
     `iris_threads` is the iris model's lanes (2: both eyes at once, on `threads` threads each).
+    `precision` "int8" (the default) runs the int8 files where one ships (models/registry.py:
+    `quantized`) on OpenVINO, and the f32 ones elsewhere and on onnxruntime (whose int8 was slower).
     Raises models.registry.ModelError for a missing or corrupt file, ValueError for an unknown
     or uninstalled backend."""
+    chosen = resolve_backend(backend)
 
     def load(name: str, lanes: int = 1) -> InferenceModel:
-        return load_model(registry.model_path(name, model_dir), backend, threads=threads, lanes=lanes,
-                          optimization=optimization, precision=precision)
+        int8 = registry.quantized(name) if precision == "int8" and chosen == "openvino" else None
+        asked = precision if precision != "int8" else ("int8" if int8 else "f32")
+        return load_model(registry.model_path(int8 or name, model_dir), chosen, threads=threads, lanes=lanes,
+                          optimization=optimization, precision=asked)
 
     # the iris model's threads are lanes: its two eyes run at once, `threads` threads each
     return Landmarker(FaceDetector(load(registry.FACE_DETECTOR), config),

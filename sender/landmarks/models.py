@@ -105,6 +105,11 @@ class IrisModel:
         self._model = model
 
     @property
+    def inference(self) -> InferenceModel:
+        """The model it runs (its backend and precision)."""
+        return self._model
+
+    @property
     def lanes(self) -> int:
         """How many eyes the model runs at once."""
         return self._model.lanes

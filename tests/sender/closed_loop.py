@@ -87,3 +87,7 @@ class CountingIris(IrisModel):
     @property
     def input_shape(self) -> tuple[int, ...]:
         return self._inner.input_shape
+
+    @property
+    def precision(self) -> str:
+        return self._inner.precision

@@ -70,7 +70,7 @@ def near(p, q, tol: float) -> bool:
 
 
 @pytest.mark.parametrize("backend,precision", [("onnxruntime", "f32"), ("openvino", "f32"),
-                                               ("openvino", "bf16")])
+                                               ("openvino", "bf16"), ("openvino", "int8")])
 def test_astronaut_face_eyes_and_irises_where_they_are(backend, precision, astronaut):
     if backend not in inference.available_backends():
         system.require(backend)
@@ -278,7 +278,37 @@ def test_backend_choice_is_checked():
         inference.load_model(iris, "onnxruntime", optimization="max")
     with pytest.raises(ValueError, match="bf16 needs openvino"):
         inference.load_model(iris, "onnxruntime", precision="bf16")
+    with pytest.raises(ValueError, match="int8 needs openvino"):
+        inference.load_model(iris, "onnxruntime", precision="int8")
     assert inference.load_model(iris, "onnxruntime").precision == "f32"
+
+
+def test_int8_runs_the_quantized_iris_file_on_openvino_and_the_f32_files_elsewhere():
+    if "openvino" not in inference.available_backends():
+        system.require("openvino")
+    ov = load_landmarker("openvino")  # int8, the default
+    assert ov.iris.inference.precision == "int8"
+    # the mesh and the detector ship no int8 file (theirs were no faster): f32
+    assert ov.mesh.inference.precision == "f32" and ov.detector._model.precision == "f32"
+    assert ov.describe() == "openvino f32, iris model int8 on 1 lane"
+    assert load_landmarker("openvino", precision="f32").iris.inference.precision == "f32"
+    # onnxruntime ran the int8 file slower than the f32 one: it gets the f32 files
+    assert load_landmarker("onnxruntime", precision="int8").iris.inference.precision == "f32"
+    assert registry.quantized(registry.IRIS_LANDMARKS) == "iris_landmark.int8.onnx"
+    assert registry.quantized(registry.FACE_LANDMARKS) is None
+
+
+def test_the_int8_iris_model_finds_the_irises_where_the_f32_one_does(astronaut):
+    if "openvino" not in inference.available_backends():
+        system.require("openvino")
+    f32, int8 = (run(load_landmarker("openvino", precision=p), [astronaut, astronaut])[-1].face
+                 for p in ("f32", "int8"))
+    for a, b in ((f32.right_eye, int8.right_eye), (f32.left_eye, int8.left_eye)):
+        # the same mesh (f32 both) gives the same eye crops: only the iris model differs
+        np.testing.assert_array_equal(a.roi.center, b.roi.center)
+        assert near(a.iris_center, b.iris_center, 0.3)
+        assert float(np.abs(a.contour[:16, :2] - b.contour[:16, :2]).max()) < 1.0
+        assert not np.array_equal(a.iris, b.iris)  # a different network did run
 
 
 def test_a_model_says_the_precision_it_computes_in():
@@ -290,6 +320,10 @@ def test_a_model_says_the_precision_it_computes_in():
     # without AVX-512 BF16 or AMX, OpenVINO compiles an asked-for bf16 as f32
     assert inference.load_model(iris, "openvino", precision="bf16").precision == ("bf16" if native else "f32")
     assert inference.load_model(iris, "openvino", precision="auto").precision == ("bf16" if native else "f32")
+    # "int8" says int8 only for a file with quantized layers
+    assert inference.load_model(iris, "openvino", precision="int8").precision == "f32"
+    int8 = registry.model_path(registry.quantized(registry.IRIS_LANDMARKS) or "")
+    assert inference.load_model(int8, "openvino", precision="int8").precision == "int8"
 
 
 @pytest.mark.parametrize("backend", inference.BACKENDS)
@@ -721,4 +755,4 @@ def test_two_lanes_never_carry_an_eye():
 
 def test_the_landmarker_describes_its_inference_set_up_in_a_line(models_ort):
     lmk, _ = iris_counting(models_ort)
-    assert lmk.describe() == "onnxruntime f32, iris model on 1 lane"
+    assert lmk.describe() == "onnxruntime f32, iris model f32 on 1 lane"
