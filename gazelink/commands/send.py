@@ -22,6 +22,9 @@ from gazelink.sender.sources import EstimatorSource, HidSource, ReplaySource, So
 from gazelink.commands.options import check_outputs, endpoint, env, number, seconds, speed, whole
 from gazelink.sender.synthetic import ScriptedParticipant
 
+#: `--precision`'s choices: int8 (the default), f32, bf16 (sender.inference)
+PRECISIONS = ("int8", "f32", "bf16")
+
 log = logging.getLogger("gazelink.send")
 #: The iris model's warm-up lead (docs/sender.md, "Camera frame to rendered frame"): long enough
 #: for the throw-away run (~3 ms on these 2-core VMs) to be done when the frame arrives.
@@ -58,7 +61,7 @@ def add_source_options(p: argparse.ArgumentParser) -> None:
                    help="a calibration profile from `gazelink calibrate` (env GAZELINK_PROFILE)")
     p.add_argument("--backend", default=env_default("BACKEND", "auto"),
                    help="inference engine for the face models: auto, onnxruntime or openvino")
-    p.add_argument("--precision", default=env_default("PRECISION", "int8"), choices=("int8", "f32", "bf16"),
+    p.add_argument("--precision", default=env_default("PRECISION", "int8"), choices=PRECISIONS,
                    help="OpenVINO inference precision: int8 (the default: the face mesh's and iris model's int8 "
                         "files), f32, or bf16 (faster on CPUs with AVX-512 BF16); env GAZELINK_PRECISION")
     p.add_argument("--iris-threads", default=env_default("IRIS_THREADS", None), metavar="N",
@@ -187,7 +190,7 @@ def _size(text: str, what: str) -> tuple[int, int]:
 
 
 def _check_numbers(args: argparse.Namespace) -> None:
-    """The numeric options the sources and the estimator's config would refuse, refused here in
+    """The options the sources and the estimator's config would refuse, refused here in
     the options' own words (a NaN fails every range)."""
     if not 0 < args.speed <= 1000:
         raise Fatal(f"--speed {args.speed:g}: expected more than 0, at most 1000")
@@ -197,6 +200,8 @@ def _check_numbers(args: argparse.Namespace) -> None:
         raise Fatal(f"--camera-fov {args.camera_fov:g}: expected 10 to 170 degrees")
     if args.camera_fps is not None and not 1 <= args.camera_fps <= 1000:
         raise Fatal(f"--camera-fps {args.camera_fps:g}: expected 1 to 1000 frames per second")
+    if args.precision not in PRECISIONS:  # argparse checks --precision, not the environment's default
+        raise Fatal(f"GAZELINK_PRECISION={args.precision!r}: expected one of {', '.join(PRECISIONS)}")
 
 
 def build_live_source(args: argparse.Namespace, layout: SessionLayout, site_id: str,

@@ -294,6 +294,15 @@ def test_an_environment_value_that_does_not_convert_names_the_variable(variable,
     assert error_lines(run) == [f"gazelink: error: environment variable {variable}={value!r}: {value!r} is not {kind}"]
 
 
+def test_an_unknown_precision_in_the_environment_is_one_line():
+    import os
+
+    run = subprocess.run([sys.executable, "-m", "gazelink", *SEND], capture_output=True, text=True, timeout=60,
+                         env=os.environ | {"GAZELINK_PRECISION": "int4"})
+    assert run.returncode == 2 and "Traceback" not in run.stderr
+    assert error_lines(run) == ["gazelink: error: GAZELINK_PRECISION='int4': expected one of int8, f32, bf16"]
+
+
 def test_a_recording_with_nothing_to_replay_as_asked_is_one_line(tmp_path):
     path = tmp_path / "two.gzr"
     w = RecordingWriter(path, {})
