@@ -2,7 +2,7 @@
 (refine_landmarks), on the same clips, each pinned to the same CPU, interleaved in one run.
 
     .venv/bin/python bench/bench_peers.py [--rounds 3] [--frames 600] [--avatar-frames 300] [--cpu N]
-        [--out bench/results/peers.json]
+        [--precisions int8,f32] [--out bench/results/peers.json]
 
 MediaPipe is a benchmark-only peer, never a product dependency: on first use this installs
 `mediapipe==0.10.14` into its own virtual environment, bench/.venv-peers (git-ignored), and runs it
@@ -15,9 +15,11 @@ bench/bench_landmarks.py makes it — a real face) and our avatar rendered with 
 swaying while it looks about and blinks (bench/bench_estimator.py's moving clip).
 
 Reported per tool and clip: fps (1 / mean frame time), p50/p99, the spread over rounds, the ratio of
-gazelink's fps to MediaPipe's; iris agreement (median distance between the two tools' iris centres);
-and on the photo, stability: each tool's iris centres mapped back into the photo (the clip's known
-affine) and their RMS scatter there, which motion-induced jitter raises. JSON and a PNG.
+gazelink's fps to MediaPipe's, and the same from process CPU time a frame (cpu_fps: on a VM shared
+with other jobs the steadier figure), gazelink once per `--precisions` entry; iris agreement
+(median distance between the two tools' iris centres); and on the photo, stability: each tool's
+iris centres mapped back into the photo (the clip's known affine) and their RMS scatter there,
+which motion-induced jitter raises. JSON and a PNG.
 """
 
 from __future__ import annotations
@@ -81,10 +83,14 @@ def run_worker(python: Path, script: str, frames: Path, out: Path, cpu: int, ext
     return json.loads(out.read_text())
 
 
-def timing(ns: list[int]) -> dict[str, float]:
+def timing(ns: list[int], cpu_ns: list[int]) -> dict[str, float]:
+    """Wall-clock fps, p50, p99 and mean; and the mean process CPU time a frame and the fps it
+    gives (what a loaded VM disturbs least: time spent waiting for the core is not in it)."""
     v = np.asarray(ns, np.float64) / 1e6
+    c = np.asarray(cpu_ns, np.float64) / 1e6
     return {"fps": round(1000.0 / float(v.mean()), 1), "p50_ms": round(float(np.median(v)), 2),
-            "p99_ms": round(float(np.percentile(v, 99)), 2), "mean_ms": round(float(v.mean()), 3)}
+            "p99_ms": round(float(np.percentile(v, 99)), 2), "mean_ms": round(float(v.mean()), 3),
+            "cpu_mean_ms": round(float(c.mean()), 3), "cpu_fps": round(1000.0 / float(c.mean()), 1)}
 
 
 def to_photo(points: np.ndarray, transforms: np.ndarray) -> np.ndarray:
@@ -186,26 +192,29 @@ def main(argv: list[str] | None = None) -> int:
     for clip, (_, tf) in clip_files.items():
         entry: dict = {}
         for tool in tools:
-            rounds = [timing(x["times_ns"]) for x in runs[clip][tool]]
+            rounds = [timing(x["times_ns"], x["cpu_ns"]) for x in runs[clip][tool]]
             entry[tool] = {"what": runs[clip][tool][0]["tool"], "rounds": rounds,
                            "fps_median": float(np.median([x["fps"] for x in rounds]))}
         for tool in gazelinks:
             suffix = tool.removeprefix("gazelink")  # "" for the first, " f32" ...
-            entry["fps_ratio_gazelink" + suffix.replace(" ", "_") + "_over_mediapipe"] = [
-                round(g["fps"] / m["fps"], 3)
-                for g, m in zip(entry[tool]["rounds"], entry["mediapipe"]["rounds"], strict=True)]
+            for kind in ("fps", "cpu_fps"):
+                entry[kind + "_ratio_gazelink" + suffix.replace(" ", "_") + "_over_mediapipe"] = [
+                    round(g[kind] / m[kind], 3)
+                    for g, m in zip(entry[tool]["rounds"], entry["mediapipe"]["rounds"], strict=True)]
             entry["iris" + suffix.replace(" ", "_")] = iris_summary(
                 np.asarray(runs[clip][tool][0]["irises"], np.float64),
                 np.asarray(runs[clip]["mediapipe"][0]["irises"], np.float64), tf)
         result["clips"][clip] = entry
         mp = entry["mediapipe"]
-        print(f"{clip}: mediapipe {[x['fps'] for x in mp['rounds']]} fps p99 {[x['p99_ms'] for x in mp['rounds']]}",
-              flush=True)
+        print(f"{clip}: mediapipe {[x['fps'] for x in mp['rounds']]} fps p99 {[x['p99_ms'] for x in mp['rounds']]}"
+              f" cpu fps {[x['cpu_fps'] for x in mp['rounds']]}", flush=True)
         for tool in gazelinks:
             suffix = tool.removeprefix("gazelink").replace(" ", "_")
             gz = entry[tool]
             print(f"  {tool}: {[x['fps'] for x in gz['rounds']]} fps p99 {[x['p99_ms'] for x in gz['rounds']]}"
+                  f" cpu fps {[x['cpu_fps'] for x in gz['rounds']]}"
                   f" | ratio {entry['fps_ratio_gazelink' + suffix + '_over_mediapipe']}"
+                  f" (cpu {entry['cpu_fps_ratio_gazelink' + suffix + '_over_mediapipe']})"
                   f" | iris {entry['iris' + suffix]}", flush=True)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(result, indent=1) + "\n")

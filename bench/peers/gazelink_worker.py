@@ -4,7 +4,7 @@ to one CPU, set up as `gazelink send` sets it up for the CPUs it has.
 
     python gazelink_worker.py FRAMES.npy OUT.json --cpu N [--passes 2] [--backend auto] [--precision int8]
 
-Writes per-frame wall times (ns, the last pass) and both iris centres from the iris model in
+Writes per-frame wall and process CPU times (ns, the last pass) and both iris centres from the iris model in
 image pixels (subject's right, left; NaN where none ran).
 """
 
@@ -48,11 +48,12 @@ def main() -> None:
     t = 0
     for _ in range(args.passes):
         estimator = GazeEstimator(landmarker, sets.CAMERA, load_layout(), sets.SITE)
-        times, irises = [], []
+        times, cpu, irises = [], [], []
         for frame in frames:
-            t0 = time.perf_counter_ns()
+            c0, t0 = time.process_time_ns(), time.perf_counter_ns()
             result = estimator.process(frame, t)
             times.append(time.perf_counter_ns() - t0)
+            cpu.append(time.process_time_ns() - c0)  # every thread's CPU time: steadier on a shared VM
             t += period
             face = result.landmarks.face
             eyes = (face.right_eye, face.left_eye) if face is not None else (None, None)
@@ -60,7 +61,7 @@ def main() -> None:
                            for e in eyes])
     with open(args.out, "w") as f:
         json.dump({"tool": f"gazelink GazeEstimator.process ({landmarker.describe()})", "times_ns": times,
-                   "irises": irises}, f)
+                   "cpu_ns": cpu, "irises": irises}, f)
 
 
 if __name__ == "__main__":

@@ -4,7 +4,7 @@ gazelink's own environment, so it imports nothing of gazelink.
 
     python mediapipe_worker.py FRAMES.npy OUT.json --cpu N [--passes 2]
 
-Writes per-frame wall times (ns, the last pass; BGR→RGB conversion included, since a camera read
+Writes per-frame wall and process CPU times (ns, the last pass; BGR→RGB conversion included, since a camera read
 through OpenCV gives BGR) and both iris centres in image pixels (subject's right = landmark 468,
 left = 473; NaN where no face was found).
 """
@@ -35,11 +35,12 @@ def main() -> None:
     mesh = mp.solutions.face_mesh.FaceMesh(static_image_mode=False, max_num_faces=1, refine_landmarks=True,
                                            min_detection_confidence=0.5, min_tracking_confidence=0.5)
     for _ in range(args.passes):
-        times, irises = [], []
+        times, cpu, irises = [], [], []
         for frame in frames:
-            t0 = time.perf_counter_ns()
+            c0, t0 = time.process_time_ns(), time.perf_counter_ns()
             result = mesh.process(cv2.cvtColor(frame, cv2.COLOR_BGR2RGB))
             times.append(time.perf_counter_ns() - t0)
+            cpu.append(time.process_time_ns() - c0)  # every thread's CPU time: steadier on a shared VM
             if result.multi_face_landmarks:
                 lm = result.multi_face_landmarks[0].landmark
                 irises.append([[lm[468].x * w, lm[468].y * h], [lm[473].x * w, lm[473].y * h]])
@@ -47,7 +48,7 @@ def main() -> None:
                 irises.append([[float("nan")] * 2] * 2)
     mesh.close()
     with open(args.out, "w") as f:
-        json.dump({"tool": f"mediapipe {mp.__version__} face_mesh refine_landmarks", "times_ns": times,
+        json.dump({"tool": f"mediapipe {mp.__version__} face_mesh refine_landmarks", "times_ns": times, "cpu_ns": cpu,
                    "irises": irises}, f)
 
 
