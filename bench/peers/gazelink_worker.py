@@ -2,9 +2,9 @@
 gaze rays, fixation, room resolution and snapping) on frames decoded up front, one process pinned
 to one CPU, set up as `gazelink send` sets it up for the CPUs it has.
 
-    python gazelink_worker.py FRAMES.npy OUT.json --cpu N [--passes 2] [--backend auto]
+    python gazelink_worker.py FRAMES.npy OUT.json --cpu N [--passes 2] [--backend auto] [--precision int8]
 
-Writes per-frame wall times (ns, the last pass) and both iris centres from the iris model in
+Writes per-frame wall and process CPU times (ns, the last pass) and both iris centres from the iris model in
 image pixels (subject's right, left; NaN where none ran).
 """
 
@@ -32,6 +32,7 @@ def main() -> None:
     ap.add_argument("--cpu", type=int, required=True)
     ap.add_argument("--passes", type=int, default=2)
     ap.add_argument("--backend", default="auto")
+    ap.add_argument("--precision", default="int8", help="as gazelink send --precision")
     args = ap.parse_args()
     os.sched_setaffinity(0, {args.cpu})
 
@@ -44,17 +45,18 @@ def main() -> None:
     frames = list(np.load(args.frames))
     from gazelink.sender.runtime import settle
 
-    landmarker = load_landmarker(args.backend, iris_threads=parallel_threads())
+    landmarker = load_landmarker(args.backend, iris_threads=parallel_threads(), precision=args.precision)
     settle()  # as `gazelink send` does once its models are loaded
     period = round(1e9 / sets.FPS)
     t = 0
     for _ in range(args.passes):
         estimator = GazeEstimator(landmarker, sets.CAMERA, load_layout(), sets.SITE)
-        times, irises = [], []
+        times, cpu, irises = [], [], []
         for frame in frames:
-            t0 = time.perf_counter_ns()
+            c0, t0 = time.process_time_ns(), time.perf_counter_ns()
             result = estimator.process(frame, t)
             times.append(time.perf_counter_ns() - t0)
+            cpu.append(time.process_time_ns() - c0)  # every thread's CPU time: steadier on a shared VM
             t += period
             face = result.landmarks.face
             eyes = (face.right_eye, face.left_eye) if face is not None else (None, None)
@@ -62,7 +64,7 @@ def main() -> None:
                            for e in eyes])
     with open(args.out, "w") as f:
         json.dump({"tool": f"gazelink GazeEstimator.process ({landmarker.describe()})", "times_ns": times,
-                   "irises": irises}, f)
+                   "cpu_ns": cpu, "irises": irises}, f)
 
 
 if __name__ == "__main__":
