@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import atexit
 import base64
+import enum
 import hashlib
 import logging
 import threading
@@ -32,7 +33,7 @@ import time
 import weakref
 from collections import Counter
 from collections.abc import Callable, Iterable, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import zmq
 from zmq.utils import z85
@@ -61,6 +62,11 @@ MAX_ZMQ_MESSAGE = 64 * 1024
 #: The hub reads frames up to this size so that it can count oversized ones before dropping
 #: them; beyond it libzmq drops the connection itself (memory guard).
 HUB_MAX_ZMQ_MESSAGE = 1024 * 1024
+#: Reconnecting to a peer that is gone: the first retry after this, each next one twice as late,
+#: up to `RECONNECT_MAX_MS` (ZeroMQ's own backoff). The cap keeps "a restarted site is back
+#: within 1 s" true however long it was away.
+RECONNECT_MS = 100
+RECONNECT_MAX_MS = 1000
 ZAP_DOMAIN = b"gazelink"
 ZAP_ENDPOINT = "inproc://zeromq.zap.01"
 
@@ -295,6 +301,11 @@ def _linger(sock: zmq.Socket) -> None:
     sock.setsockopt(zmq.LINGER, 0)
 
 
+def _backoff(sock: zmq.Socket) -> None:
+    sock.setsockopt(zmq.RECONNECT_IVL, RECONNECT_MS)
+    sock.setsockopt(zmq.RECONNECT_IVL_MAX, RECONNECT_MAX_MS)
+
+
 def _client_keys(security: Security | None) -> CurveKeys | None:
     return security.keys if security is not None else None
 
@@ -350,23 +361,47 @@ class _Forgeries:
 
 _HANDSHAKE_EVENTS = (zmq.EVENT_HANDSHAKE_SUCCEEDED | zmq.EVENT_HANDSHAKE_FAILED_AUTH
                      | zmq.EVENT_HANDSHAKE_FAILED_PROTOCOL | zmq.EVENT_HANDSHAKE_FAILED_NO_DETAIL)
+#: What says where a connection stands: dialling, up, down, and when the next try comes.
+_LINK_EVENTS = zmq.EVENT_CONNECT_DELAYED | zmq.EVENT_CONNECTED | zmq.EVENT_DISCONNECTED | zmq.EVENT_CONNECT_RETRIED
+
+
+class LinkState(enum.Enum):
+    CONNECTING = "connecting"  # dialled, no answer yet
+    CONNECTED = "connected"  # the connection is up (with CURVE: the handshake succeeded)
+    RETRYING = "retrying"  # the peer is gone or refused: ZeroMQ tries again at `Link.retry_at_ns`
+
+
+@dataclass(frozen=True, slots=True)
+class Link:
+    """Where the connection to one peer stands, from its socket's monitor. `retry_at_ns` (the
+    subscriber's clock) and `retry_ms` (the backoff, doubling to RECONNECT_MAX_MS) while
+    RETRYING; `refused`: the peer refused this site's key (until a handshake succeeds)."""
+
+    endpoint: str
+    site_id: str
+    state: LinkState = LinkState.CONNECTING
+    retry_at_ns: int | None = None
+    retry_ms: int | None = None
+    retries: int = 0
+    refused: bool = False
 
 
 class _Handshakes:
     """Says why a CURVE connection to a peer fails, once per peer and reason (ZeroMQ itself only
-    retries, silently): the peer refused our key, or the peer did not prove the key we trust."""
+    retries, silently): the peer refused our key, or the peer did not prove the key we trust.
+    It also keeps each watched peer's `Link` (plaintext peers too) for a status display."""
 
-    def __init__(self) -> None:
+    def __init__(self, clock: Clock = time.monotonic_ns) -> None:
         self.log = OncePer(log)
-        self._monitors: dict[zmq.Socket, tuple[Peer, bytes]] = {}  # monitor -> (peer, its server key)
+        self._monitors: dict[zmq.Socket, tuple[Peer, bytes | None]] = {}  # monitor -> (peer, its server key)
         self.ok: set[str] = set()
+        self.links: dict[str, Link] = {}
+        self._clock = clock
 
     def watch(self, sock: zmq.Socket, peer: Peer, poller: zmq.Poller) -> None:
-        key = peer.server_key
-        if key is None:
-            return
-        monitor = sock.get_monitor_socket(_HANDSHAKE_EVENTS)
-        self._monitors[monitor] = (peer, key)
+        monitor = sock.get_monitor_socket(_HANDSHAKE_EVENTS | _LINK_EVENTS)
+        self._monitors[monitor] = (peer, peer.server_key)
+        self.links[peer.endpoint] = Link(peer.endpoint, peer.site_id)
         poller.register(monitor, zmq.POLLIN)
 
     @property
@@ -377,21 +412,42 @@ class _Handshakes:
         for monitor, (peer, key) in self._monitors.items():
             while monitor in ready:
                 try:
-                    event = recv_monitor_message(monitor, zmq.NOBLOCK)["event"]
+                    message = recv_monitor_message(monitor, zmq.NOBLOCK)
                 except zmq.Again:
                     break
-                if event == zmq.EVENT_HANDSHAKE_SUCCEEDED:
-                    if peer.endpoint not in self.ok:
-                        log.info("connected to %s (CURVE, key %s)", peer.endpoint, key_fingerprint(key))
-                    self.ok.add(peer.endpoint)
-                elif event == zmq.EVENT_HANDSHAKE_FAILED_AUTH:
-                    self.log.warn((peer.endpoint, "auth"), "%s refused this site's key: it does not trust it yet "
-                                  "(give it this site's invitation: gazelink keys invite)", peer.endpoint)
-                else:
-                    self.log.warn((peer.endpoint, "proto"), "%s did not prove the key trusted for %s (%s): "
-                                  "a wrong invitation, or someone else at that address", peer.endpoint,
-                                  f"site {peer.site_id}" if peer.site_id else "it",
-                                  key_fingerprint(key))
+                self._on_link(peer, key, int(message["event"]), int(message["value"]))
+                if key is not None:
+                    self._on_handshake(peer, key, int(message["event"]))
+
+    def _on_link(self, peer: Peer, key: bytes | None, event: int, value: int) -> None:
+        link = self.links[peer.endpoint]
+        if event == zmq.EVENT_CONNECT_RETRIED:  # value: the wait before this try, in ms
+            link = replace(link, state=LinkState.RETRYING, retry_at_ns=self._clock() + value * 1_000_000,
+                           retry_ms=value, retries=link.retries + 1)
+        elif event == zmq.EVENT_DISCONNECTED:
+            link = replace(link, state=LinkState.RETRYING)  # the retry's time comes with CONNECT_RETRIED
+        elif event == zmq.EVENT_CONNECT_DELAYED and link.state is not LinkState.RETRYING:
+            link = replace(link, state=LinkState.CONNECTING)
+        elif (event == zmq.EVENT_CONNECTED and key is None) or event == zmq.EVENT_HANDSHAKE_SUCCEEDED:
+            # with CURVE the link is up only once the peer proved its key
+            link = replace(link, state=LinkState.CONNECTED, retry_at_ns=None, retry_ms=None, refused=False)
+        elif event == zmq.EVENT_HANDSHAKE_FAILED_AUTH:
+            link = replace(link, refused=True)
+        self.links[peer.endpoint] = link
+
+    def _on_handshake(self, peer: Peer, key: bytes, event: int) -> None:
+        if event == zmq.EVENT_HANDSHAKE_SUCCEEDED:
+            if peer.endpoint not in self.ok:
+                log.info("connected to %s (CURVE, key %s)", peer.endpoint, key_fingerprint(key))
+            self.ok.add(peer.endpoint)
+        elif event == zmq.EVENT_HANDSHAKE_FAILED_AUTH:
+            self.log.warn((peer.endpoint, "auth"), "%s refused this site's key: it does not trust it yet "
+                          "(give it this site's invitation: gazelink keys invite)", peer.endpoint)
+        elif event & _HANDSHAKE_EVENTS:
+            self.log.warn((peer.endpoint, "proto"), "%s did not prove the key trusted for %s (%s): "
+                          "a wrong invitation, or someone else at that address", peer.endpoint,
+                          f"site {peer.site_id}" if peer.site_id else "it",
+                          key_fingerprint(key))
 
     def close(self) -> None:
         for monitor in self._monitors:
@@ -426,7 +482,7 @@ class Subscriber:
         # (socket, its peer, how many frames a poll takes from it: 1 for conflated state)
         self._sockets: list[tuple[zmq.Socket, Peer, int]] = []
         self._forgeries = _Forgeries()
-        self.handshakes = _Handshakes()
+        self.handshakes = _Handshakes(clock)
         self.sites: set[str] = set()
         for peer in peers:
             events = self._new_socket(peer, conflate=False)
@@ -442,6 +498,7 @@ class Subscriber:
         _linger(sock)
         sock.setsockopt(zmq.MAXMSGSIZE, MAX_ZMQ_MESSAGE)
         _curve_client(sock, peer.server_key, self._keys)
+        _backoff(sock)
         if conflate:
             sock.setsockopt(zmq.CONFLATE, 1)  # must precede connect
         else:
@@ -469,6 +526,10 @@ class Subscriber:
     def forged(self) -> int:
         """Frames dropped because a peer published them under another site's id."""
         return self._forgeries.dropped
+
+    def links(self) -> dict[str, Link]:
+        """endpoint -> where its connection stands (as of the last `poll`)."""
+        return dict(self.handshakes.links)
 
     def poll(self, timeout_ms: int = 0) -> list[Received]:
         """What has arrived (at most `POLL_BUDGET` frames per socket; the rest waits for the
@@ -618,9 +679,10 @@ class ClockClient:
         self._sock.setsockopt(zmq.SNDHWM, 4)
         self._sock.setsockopt(zmq.MAXMSGSIZE, MAX_ZMQ_MESSAGE)
         _curve_client(self._sock, server_key, _client_keys(security))
+        _backoff(self._sock)
         _attach(self._sock, endpoint, bind=False)
         self._poller = zmq.Poller()
-        self.handshakes = _Handshakes()
+        self.handshakes = _Handshakes(clock)
         self.handshakes.watch(self._sock, Peer(endpoint, server_key), self._poller)
         self._next_id = 0
         self._outstanding: dict[int, int] = {}  # request id -> t1

@@ -227,3 +227,41 @@ def test_a_flood_on_one_socket_is_read_a_bounded_batch_at_a_time(monkeypatch):
         sub.close()
         pub.close()
     assert max(batches) <= budget and sum(batches) >= sent
+
+
+def test_a_peer_that_is_not_there_is_retried_with_a_growing_backoff_and_its_link_says_so():
+    """The subscriber's link to a peer: retrying (each wait twice the last, up to the cap) while
+    nothing listens, connected once a publisher binds there, retrying from the first wait again
+    once it is gone. The retry times are on the subscriber's (injected) clock."""
+    import socket
+
+    from gazelink.protocol.transport import RECONNECT_MAX_MS, RECONNECT_MS, LinkState
+
+    holder = socket.socket()  # bound, not listening: a dial is refused at once, and no one takes the port
+    holder.bind(("127.0.0.1", 0))
+    ep = f"tcp://127.0.0.1:{holder.getsockname()[1]}"
+    now = [0]
+    sub = Subscriber([ep], clock=lambda: now[0])
+    waits: list[int] = []
+    try:
+        while len(waits) < 5:
+            sub.poll(20)
+            link = sub.links()[ep]
+            if link.state is LinkState.RETRYING and link.retries > len(waits):
+                assert link.retry_ms is not None and link.retry_at_ns == now[0] + link.retry_ms * 1_000_000
+                waits.append(link.retry_ms)
+            now[0] += 1
+        assert waits[0] == RECONNECT_MS and waits[-1] == RECONNECT_MAX_MS, waits
+        assert all(b == min(2 * a, RECONNECT_MAX_MS) for a, b in pairwise(waits)), waits
+        holder.close()
+        pub = Publisher(ep)
+        while sub.links()[ep].state is not LinkState.CONNECTED:
+            sub.poll(20)
+        assert sub.links()[ep].retry_at_ns is None
+        pub.close()
+        while sub.links()[ep].state is not LinkState.RETRYING or sub.links()[ep].retry_ms is None:
+            sub.poll(20)
+        assert sub.links()[ep].retry_ms == RECONNECT_MS  # a fresh loss starts from the first wait
+    finally:
+        sub.close()
+        holder.close()
