@@ -100,27 +100,10 @@ STATUS_PERIOD_NS = 1_000_000_000
 
 
 def peer_states(receiver: ReceiverLoop) -> dict[str, str]:
-    """Each remote site: "waiting" (nothing yet), "connected", "quiet" (3 s of silence) or
-    "untrusted" (its end refused this site's key), with its tracking state when connected."""
-    session, sub = receiver.session, receiver.subscriber
-    # the handshake log's keys are (endpoint, reason) pairs
-    refused = {key[0] for key in sub.handshakes.log.counts
-               if isinstance(key, tuple) and len(key) == 2 and key[1] == "auth"}
-    out = {}
-    for site in session.remote_sites():
-        endpoint = dict(receiver.config.peers).get(site)
-        if site in receiver.watch.quiet:
-            state = "quiet"
-        elif site in session.last_heard:
-            avatar = session.avatars.get(site)
-            gaze = avatar.gaze if avatar is not None else None
-            state = "connected" + (f", {TrackingState(gaze.tracking).name.lower()}" if gaze is not None else "")
-        elif endpoint in refused or (endpoint is None and refused):
-            state = "untrusted"
-        else:
-            state = "waiting"
-        out[site] = state
-    return out
+    """Each remote site: "waiting" (nothing yet), "connected", "quiet" (3 s of silence),
+    "untrusted" (its end refused this site's key) or "reconnecting" (with its retry backoff),
+    with its tracking state when connected (receiver.status words them)."""
+    return {p.site: p.summary() for p in receiver.status().peers}
 
 
 def status_line(receiver: ReceiverLoop, own_tracking: TrackingState | None) -> str:
@@ -161,6 +144,8 @@ class Site:
         self.viewer_feed.offer(body, capture_ns)
         if isinstance(body, GazeState):
             self.own_tracking = TrackingState(body.tracking)
+            if self.receiver is not None:
+                self.receiver.own_tracking = self.own_tracking  # for its overlay
 
     def viewer_head(self) -> HeadPose | None:
         """Asked by the receive loop once a frame: the viewer's newest head pose; meanwhile the
@@ -173,9 +158,10 @@ class Site:
         return self.viewer_feed.latest()
 
     def on_key(self, key: str) -> None:
-        """A live window's keys beyond quit (Esc, q) and full screen (f): s cycles stereo."""
-        if key == "s" and self.receiver is not None:
-            self.receiver.cycle_stereo()
+        """A live window's keys beyond quit and full screen (receiver.keys): the receive loop's
+        (s stereo, o overlay)."""
+        if self.receiver is not None:
+            self.receiver.on_key(key)
 
     def run(self, sender: SenderLoop, receiver: ReceiverLoop, stop: Callable[[], bool]) -> SiteOutcome:
         """Both loops until `stop()`, the duration or the window says so; a send loop that fails

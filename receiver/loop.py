@@ -35,12 +35,15 @@ import numpy as np
 from gazelink.models.avatar import AvatarModel
 from gazelink.protocol import codec
 from gazelink.protocol.layout import SessionLayout
-from gazelink.protocol.messages import Body, GazeState, HeadPose
+from gazelink.protocol.messages import Body, GazeState, HeadPose, TrackingState
 from gazelink.protocol.transport import Clock, ClockClient, Peer, Subscriber
 from gazelink.receiver import animation, scene
+from gazelink.receiver.keys import Action, action_for
 from gazelink.receiver.outputs import FrameSink
+from gazelink.receiver.overlay import Overlay
 from gazelink.receiver.peer_watch import PeerWatch
 from gazelink.receiver.session import Percentiles, Session
+from gazelink.receiver.status import SiteStatus, site_status
 from gazelink.receiver.stereo import DEFAULT_IPD, MODES, eye_to_room, views_for
 from gazelink.receiver.viewpoint import Screen
 
@@ -50,6 +53,8 @@ if TYPE_CHECKING:  # GL is loaded where a loop is opened, once the arguments are
 log = logging.getLogger("gazelink.receive")
 
 LOOKING_AT_DEG = 3.0
+#: How often the overlay's text is worded anew (a texture upload only when it changed).
+STATUS_PERIOD_NS = 500_000_000
 
 
 def never() -> bool:
@@ -88,6 +93,8 @@ class ReceiverLoopConfig:
     clock_probe_ns: int = 250_000_000
     #: How long one arrival-mode wait lasts before the clocks are looked after again.
     arrival_poll_ms: int = 5
+    #: Draw the status overlay (receiver.overlay) from the start; a key toggles it in a window.
+    overlay: bool = False
 
     def __post_init__(self) -> None:
         if not self.endpoints and not self.peers:
@@ -233,6 +240,10 @@ class ReceiverLoop:
         self._addresses = {s: ep for s, ep in config.peers if s != config.site_id}
         #: warns when a remote site goes quiet for 3 s (made anew when the run starts)
         self.watch = PeerWatch(self._remote, self._addresses, clock())
+        self.overlay = Overlay(config.overlay)
+        self._next_status: int | None = None  # when the overlay's text is due again
+        #: this site's own tracking state, where its sender runs in this process (gazelink.meeting sets it)
+        self.own_tracking: TrackingState | None = None
 
     @classmethod
     def open(cls, config: ReceiverLoopConfig, layout: SessionLayout, model: AvatarModel, *,
@@ -361,6 +372,8 @@ class ReceiverLoop:
         items = self.session.step(now, viewer_room)
         animated = clock()
         renderer.render_views(items, views)
+        if self.overlay.visible:
+            self._draw_overlay(now)
         drawn = animated
         if self._on_frame is not None:
             renderer.finish()  # the measuring point: the frame is in the framebuffer
@@ -397,10 +410,35 @@ class ReceiverLoop:
             log.debug("t=%.1fs received=%s", (now - start) / 1e9, dict(self.session.received))
         return frames_due
 
+    def status(self, now_ns: int | None = None) -> SiteStatus:
+        """Where each peer stands now (receiver.status): what the overlay shows."""
+        return site_status(self.session, self.subscriber.links(), self.config.endpoints, self.watch.quiet,
+                           self._clock() if now_ns is None else now_ns, self.own_tracking, self.stereo)
+
+    def _draw_overlay(self, now: int) -> None:
+        if self._next_status is None or now >= self._next_status or self.overlay.panel is None:
+            self.overlay.update(self.status(now), self.config.width, self.config.height)
+            self._next_status = now + STATUS_PERIOD_NS
+        panel = self.overlay.panel
+        assert panel is not None
+        self.renderer.draw_overlay(panel.rgba, panel.x, panel.y, self.overlay.version)
+
+    def on_key(self, key: str) -> Action | None:
+        """A live window's key, as receiver.keys maps it: s cycles the stereo modes, o shows or
+        hides the overlay (the window itself quits and goes full screen); the action, if any."""
+        action = action_for(key)
+        if action is Action.STEREO:
+            self.cycle_stereo()
+        elif action is Action.OVERLAY:
+            self.overlay.toggle()
+            self._next_status = None  # worded anew when next shown
+        return action
+
     def cycle_stereo(self) -> str:
         """The next stereo mode (frame-sequential only where frames follow the tick)."""
         modes = [m for m in MODES if m != "frame-sequential" or self.config.mode is RenderMode.TICK]
         self.stereo = modes[(modes.index(self.stereo) + 1) % len(modes)] if self.stereo in modes else modes[0]
+        self._next_status = None  # the overlay names the mode
         log.info("stereo: %s", self.stereo)
         return self.stereo
 

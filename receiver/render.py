@@ -202,6 +202,27 @@ void main() {
 }
 """
 
+#: The status overlay (receiver.overlay): a textured rectangle in pixels of the frame, blended
+#: over it with its straight alpha.
+OVERLAY_VERTEX_SHADER = """
+#version 330
+uniform vec4 u_rect;  // x0, y0, x1, y1 in normalised device coordinates
+in vec2 in_corner;    // (0,0) top-left .. (1,1) bottom-right of the panel
+out vec2 v_uv;
+void main() {
+    v_uv = in_corner;
+    gl_Position = vec4(mix(u_rect.xy, u_rect.zw, in_corner), 0.0, 1.0);
+}
+"""
+
+OVERLAY_FRAGMENT_SHADER = """
+#version 330
+uniform sampler2D u_panel;
+in vec2 v_uv;
+out vec4 f_color;
+void main() { f_color = texture(u_panel, v_uv); }
+"""
+
 EGL_PACKAGES = "libegl1 libgl1 libgl1-mesa-dri"
 
 
@@ -337,6 +358,7 @@ class Renderer:
         self._background: moderngl.Framebuffer | None = None
         self._background_key: object = None
         self._prepared = False  # the target holds the background, ready for the avatars
+        self._overlay: _OverlayPass | None = None  # made on the first overlay drawn
 
     def _add_rig(self, name: str, mesh: Mesh) -> None:
         if self._rig is None:
@@ -487,6 +509,20 @@ class Renderer:
             self.render(dynamic, v.proj, v.view, v.eye_room, v.viewport, v.color_mask, clear=False)
 
     @_own_context
+    def draw_overlay(self, rgba: np.ndarray, x: int, y: int, version: int) -> None:
+        """Blend a straight-alpha RGBA image (top row first) over the frame just drawn, its
+        top-left corner `x`, `y` pixels from the frame's; the texture is uploaded again only
+        when `version` changes."""
+        if self._overlay is None:
+            self._overlay = _OverlayPass(self.ctx)
+        self._overlay.draw(self._msaa or self._target, rgba, x, y, version, self.width, self.height)
+
+    @property
+    def overlay_uploads(self) -> int:
+        """How many times an overlay texture was uploaded (once per new text)."""
+        return 0 if self._overlay is None else self._overlay.uploads
+
+    @_own_context
     def finish(self) -> None:
         """Wait until every drawing call so far has reached the frame (the rasteriser's threads
         are done): the moment a frame is rendered, before any read-back."""
@@ -525,3 +561,42 @@ class Renderer:
     @_own_context
     def release(self) -> None:
         self.ctx.release()
+
+
+class _OverlayPass:
+    """The overlay's program, quad and texture (kept between frames)."""
+
+    def __init__(self, ctx: moderngl.Context) -> None:
+        self.ctx = ctx
+        self.prog = ctx.program(vertex_shader=OVERLAY_VERTEX_SHADER, fragment_shader=OVERLAY_FRAGMENT_SHADER)
+        corners = np.array([0, 0, 1, 0, 0, 1, 1, 1], "f4")
+        self.vao = ctx.vertex_array(self.prog, [(ctx.buffer(corners.tobytes()), "2f", "in_corner")])
+        self.texture: moderngl.Texture | None = None
+        self.version: int | None = None
+        self.uploads = 0
+
+    def draw(self, fbo: moderngl.Framebuffer, rgba: np.ndarray, x: int, y: int, version: int,
+             width: int, height: int) -> None:
+        h, w = rgba.shape[:2]
+        if version != self.version or self.texture is None:
+            if self.texture is None or self.texture.size != (w, h):
+                if self.texture is not None:
+                    self.texture.release()
+                self.texture = self.ctx.texture((w, h), 4)
+                self.texture.filter = (moderngl.NEAREST, moderngl.NEAREST)  # pixel for pixel
+            # uv (0,0) is the panel's top-left: its first row is the texture's first row
+            self.texture.write(np.ascontiguousarray(rgba).tobytes())
+            self.version = version
+            self.uploads += 1
+        fbo.use()
+        self.ctx.viewport = (0, 0, width, height)
+        self.ctx.disable(moderngl.DEPTH_TEST | moderngl.CULL_FACE)
+        self.ctx.enable(moderngl.BLEND)
+        self.ctx.blend_func = moderngl.SRC_ALPHA, moderngl.ONE_MINUS_SRC_ALPHA
+        x0, x1 = 2 * x / width - 1, 2 * (x + w) / width - 1
+        y0, y1 = 1 - 2 * y / height, 1 - 2 * (y + h) / height  # rows count down from the top
+        _uniform(self.prog, "u_rect").value = (x0, y0, x1, y1)
+        self.texture.use(0)
+        _uniform(self.prog, "u_panel").value = 0
+        self.vao.render(moderngl.TRIANGLE_STRIP)
+        self.ctx.disable(moderngl.BLEND)

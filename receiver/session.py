@@ -47,6 +47,8 @@ class Session:
         self.received: Counter[str] = Counter()
         self.drops = DropCounter(log, "message")
         self.latency_ms: deque[float] = deque(maxlen=MAX_LATENCY_SAMPLES)
+        #: site -> its newest gaze sample's one-way latency (the window's status)
+        self.last_latency_ms: dict[str, float] = {}
         self.blink_events = 0
         self._last_seq: dict[tuple[str, int], int] = {}
         self.seq_gaps = 0
@@ -105,6 +107,7 @@ class Session:
         clock = self._clock(site)
         if isinstance(body, GazeState):
             self.latency_ms.append((recv_ns - clock.to_local_ns(packet.capture_ns)) / 1e6)
+            self.last_latency_ms[site] = self.latency_ms[-1]
             state = animation.on_gaze(state, body, recv_ns)
         elif isinstance(body, BlinkEvent):
             self.blink_events += 1

@@ -8,6 +8,7 @@ import os
 from collections.abc import Callable
 
 from gazelink.errors import UserError
+from gazelink.receiver.keys import KEYS, Action, action_for
 
 
 class WindowUnavailable(UserError, RuntimeError):
@@ -26,16 +27,26 @@ def glfw_installed() -> bool:
     return True
 
 
-class Window:
-    """A fixed-size window whose GL context is current after construction. Esc or q closes it.
+def why_no_window() -> str | None:
+    """What keeps a live window from opening here, as one line's reason; None: nothing."""
+    if not glfw_installed():
+        return "glfw is not installed (pip install 'gazelink[window]')"
+    if not display_present():
+        return "no display (DISPLAY/WAYLAND_DISPLAY unset)"
+    return None
 
-    `on_key` receives the other key presses as text: "0"–"9" (top row and keypad), " " (space)
-    and "s" (a live session cycles the stereo modes with it); f toggles full screen.
+
+class Window:
+    """A fixed-size window whose GL context is current after construction. Its keys are named
+    and acted on as receiver.keys says: Esc or q closes it, F11 or f toggles full screen.
+
+    `on_key` receives the other key presses by name: "0"–"9" (top row and keypad), " " (space)
+    and the session's letters (c calibrate, s stereo, o overlay).
     `fullscreen` puts it on the primary monitor at that monitor's mode (for life-size sessions,
     give width/height equal to the monitor's resolution)."""
 
     def __init__(self, width: int, height: int, title: str, *, fullscreen: bool = False,
-                 on_key: Callable[[str], None] | None = None) -> None:
+                 on_key: Callable[[str], object] | None = None) -> None:
         try:
             import glfw
         except (ImportError, OSError) as exc:
@@ -60,21 +71,27 @@ class Window:
         self._keys = {getattr(glfw, f"KEY_{d}"): str(d) for d in range(10)}
         self._keys |= {getattr(glfw, f"KEY_KP_{d}"): str(d) for d in range(10)}
         self._keys[glfw.KEY_SPACE] = " "
-        self._keys[glfw.KEY_S] = "s"
+        self._keys[glfw.KEY_ESCAPE] = "escape"
+        self._keys[glfw.KEY_F11] = "f11"
+        self._keys |= {getattr(glfw, f"KEY_{k.upper()}"): k for k in KEYS if len(k) == 1}
         self._windowed = (width, height)
-        self._user_key = on_key
+        #: where the keys that are not the window's own go (settable once the session exists)
+        self.on_key = on_key
         glfw.set_key_callback(self._win, self._on_key)
 
     def _on_key(self, win: object, key: int, scancode: int, action: int, mods: int) -> None:
-        g = self._glfw
-        if action != g.PRESS:
-            return
-        if key in (g.KEY_ESCAPE, g.KEY_Q):
-            g.set_window_should_close(self._win, True)
-        elif key == g.KEY_F:
+        if action == self._glfw.PRESS and key in self._keys:
+            self.press(self._keys[key])
+
+    def press(self, name: str) -> None:
+        """One key, by name: the window's own actions here, the rest to `on_key`."""
+        action = action_for(name)
+        if action is Action.QUIT:
+            self._glfw.set_window_should_close(self._win, True)
+        elif action is Action.FULLSCREEN:
             self.toggle_fullscreen()
-        elif self._user_key is not None and key in self._keys:
-            self._user_key(self._keys[key])
+        elif self.on_key is not None:
+            self.on_key(name)
 
     def toggle_fullscreen(self) -> None:
         """Onto the primary monitor at its mode, or back into a window of the first size (the

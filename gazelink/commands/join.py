@@ -39,6 +39,7 @@ from gazelink.models.gltf import AvatarError, load_avatar, load_default_avatar
 from gazelink.protocol.layout import LayoutError, load_layout
 from gazelink.protocol.transport import clock_endpoint_for
 from gazelink.receiver.loop import ReceiverLoop, ReceiverLoopConfig, RenderMode
+from gazelink.receiver.keys import help_text
 from gazelink.receiver.outputs import ViewerOutputs
 from gazelink.receiver.stereo import DEFAULT_IPD, MODES
 from gazelink.receiver.window import (
@@ -46,6 +47,7 @@ from gazelink.receiver.window import (
     WindowUnavailable,
     display_present,
     glfw_installed,
+    why_no_window,
 )
 from gazelink.security import HUB_SITE, site_security
 from gazelink.sender.loop import SenderLoop, SenderLoopConfig
@@ -57,6 +59,7 @@ HUB_XSUB, HUB_XPUB, HUB_CLOCK = 5550, 5560, 5570
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="gazelink join", description=__doc__,
+                                epilog="keys in the window:\n" + help_text(),
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     site = env_default("SITE", None)
     p.add_argument("--site", default=site, required=site is None, help="this site's id (env GAZELINK_SITE)")
@@ -81,6 +84,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--samples", type=int, default=4, help="MSAA samples (0 = off)")
     p.add_argument("--window", choices=("auto", "on", "off"), default=env_default("WINDOW", "auto"),
                    help="a live window: auto = when a display and glfw are there and no file output is asked")
+    p.add_argument("--overlay", action="store_true",
+                   help="draw the status overlay (peers, latency, tracking, keys) into --out-video/--frames "
+                        "too; a window shows it from the start either way (o toggles it)")
     p.add_argument("--out-video", default=None, metavar="FILE.mp4",
                    help="write the view as an MP4 (headless; --video is the source, as in `send`)")
     p.add_argument("--frames", default=None, help="write every frame as PNG into this folder")
@@ -177,8 +183,7 @@ def _run(argv: Sequence[str] | None) -> int:
                                           and display_present() and glfw_installed())
     if not use_window and not files_asked:
         args.out_video = f"gazelink-out/join-{local.id}.mp4"
-        why = ("window off" if args.window == "off" else
-               "glfw is not installed (pip install 'gazelink[window]')" if not glfw_installed() else "no display")
+        why = "window off" if args.window == "off" else why_no_window()
         log.warning("no window (%s): writing the view to %s instead", why, args.out_video)
     for path in (args.out_video, args.stats, args.timeline):
         _check_new(path, args.force)
@@ -186,7 +191,7 @@ def _run(argv: Sequence[str] | None) -> int:
         receiver_config = ReceiverLoopConfig(
             local.id, endpoints, clocks, direct, width=args.width, height=args.height, fps=args.fps,
             samples=args.samples, stereo=args.stereo, ipd=args.ipd, mode=RenderMode.TICK,
-            duration_s=max(args.duration, 0.0))
+            duration_s=max(args.duration, 0.0), overlay=use_window or args.overlay)
     except ValueError as exc:
         raise Fatal(str(exc)) from None
 

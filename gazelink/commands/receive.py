@@ -28,7 +28,8 @@ from gazelink.commands.options import (
     site_endpoint,
     whole,
 )
-from gazelink.receiver.window import Window, WindowUnavailable, display_present, glfw_installed
+from gazelink.receiver.keys import Action, help_text
+from gazelink.receiver.window import Window, WindowUnavailable, display_present, glfw_installed, why_no_window
 from gazelink.receiver.stereo import DEFAULT_IPD, MODES
 
 log = logging.getLogger("gazelink.receive")
@@ -51,10 +52,13 @@ HEIGHT = whole(16, 4320)
 FPS = number(1.0, 240.0)
 IPD_M = number(0.04, 0.08)
 SAMPLES = whole(choices=(0, 2, 4, 8))
+#: The keys of a live window, as --help lists them (calibration belongs to `join`, which estimates).
+KEYS_EPILOG = "keys in the window:\n" + help_text([a for a in Action if a is not Action.CALIBRATE])
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="gazelink receive", description=__doc__)
+    p = argparse.ArgumentParser(prog="gazelink receive", description=__doc__, epilog=KEYS_EPILOG,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--site", default=env_default("SITE", "b"), help="this (viewing) site's id")
     p.add_argument("--layout", default=env_default("LAYOUT", None), help="session layout TOML (default: bundled)")
     p.add_argument("--peer", action="append", type=site_endpoint,
@@ -89,6 +93,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--window", choices=("auto", "on", "off"),
                    default=env("WINDOW", choice(("auto", "on", "off")), "auto"),
                    help="show a live window: auto = when a display is there and no file output is asked for")
+    p.add_argument("--overlay", action="store_true",
+                   help="draw the status overlay (peers, latency, tracking, keys) into --video/--frames too; "
+                        "a window shows it from the start either way (o toggles it)")
     p.add_argument("--video", default=env_default("VIDEO", None),
                    help="write a video here: .webm (VP9, plays in browsers), .mkv (lossless FFV1) "
                         "or .mp4 (MPEG-4 Part 2)")
@@ -129,7 +136,10 @@ def _run(argv: Sequence[str] | None) -> int:
                     "not for --video or --frames (a video's frames keep its --fps)")
     if not use_window and not files_asked:
         args.video = str(unused_path(f"gazelink-out/receive-{local.id}{DEFAULT_VIDEO_SUFFIX}"))
-        log.info("no display and no --video/--frames: writing what this viewer sees to %s", args.video)
+        why = "window off" if args.window == "off" else why_no_window()
+        # glfw missing is a part left out of the install, not a headless machine: a warning
+        say = log.warning if args.window != "off" and not glfw_installed() else log.info
+        say("no window (%s) and no --video/--frames: writing what this viewer sees to %s", why, args.video)
     check_outputs({"--video": args.video, "--stats": args.stats, "--timeline": args.timeline}, args.force)
     check_output_folder(args.frames, args.force, "--frames", "frame-*.png")
     if args.video:
@@ -139,7 +149,8 @@ def _run(argv: Sequence[str] | None) -> int:
         local.id, tuple(args.connect), tuple(clocks.items()), tuple(direct.items()),
         follow_local=args.track_head is not None,
         width=args.width, height=args.height, fps=args.fps, samples=args.samples, stereo=args.stereo, ipd=args.ipd,
-        mode=RenderMode.TICK_AND_ARRIVAL if args.on_arrival else RenderMode.TICK, duration_s=max(args.duration, 0.0))
+        mode=RenderMode.TICK_AND_ARRIVAL if args.on_arrival else RenderMode.TICK, duration_s=max(args.duration, 0.0),
+        overlay=use_window or args.overlay)
     log_effective("receive", {"site": local.id, "layout": layout.source, "peers": endpoints, "clock": clocks,
                               "size": f"{args.width}x{args.height}", "fps": args.fps, "stereo": args.stereo,
                               "track_head": args.track_head, "video": args.video, "frames": args.frames,
@@ -154,6 +165,8 @@ def _run(argv: Sequence[str] | None) -> int:
         outputs = ViewerOutputs(args.video, args.frames, args.timeline, args.width, args.height, args.fps)
         loop = ReceiverLoop.open(config, layout, model, sinks=outputs.sinks, window=window,
                                  timeline=outputs.timeline, sockets=sec)
+        if window is not None:
+            window.on_key = loop.on_key
     except BaseException:
         if outputs is not None:
             outputs.close()
