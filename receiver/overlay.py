@@ -95,7 +95,8 @@ class Overlay:
         self.visible = visible
         self.panel: Panel | None = None
         self.version = 0
-        self._lines: list[tuple[str, tuple[int, int, int]]] | None = None
+        #: the lines the panel shows
+        self.lines: list[tuple[str, tuple[int, int, int]]] | None = None
 
     def toggle(self) -> bool:
         self.visible = not self.visible
@@ -103,8 +104,8 @@ class Overlay:
 
     def update(self, status: SiteStatus, frame_width: int, frame_height: int) -> Panel:
         lines = overlay_lines(status)
-        if lines != self._lines or self.panel is None:
+        if lines != self.lines or self.panel is None:
             self.panel = rasterise(lines, frame_width, frame_height)
-            self._lines = lines
+            self.lines = lines
             self.version += 1
         return self.panel

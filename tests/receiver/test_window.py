@@ -3,6 +3,7 @@ Ports come from the OS; each wait is on what the processes did (a frame publishe
 the screen), never a fixed sleep."""
 
 import json
+from collections.abc import Callable
 import subprocess
 import sys
 
@@ -104,3 +105,74 @@ def test_full_screen_window_takes_the_monitor(xvfb):
                          capture_output=True, text=True, timeout=120)
     assert run.returncode == 0, run.stderr
     assert run.stdout.split()[0] == "True" and "800" in run.stdout
+
+
+def screen_rgb(shot: bytes) -> np.ndarray:
+    """An `xwd` screenshot as (H, W, 3) RGB."""
+    fields = np.frombuffer(shot[:100], ">u4")
+    header_size, width, height = int(fields[0]), int(fields[4]), int(fields[5])
+    bpp, stride, ncolors = int(fields[11]), int(fields[12]), int(fields[19])
+    start = header_size + 12 * ncolors
+    rows = np.frombuffer(shot[start:start + stride * height], np.uint8).reshape(height, stride)
+    pixels = rows[:, : width * (bpp // 8)].reshape(height, width, bpp // 8)
+    return pixels[..., 2::-1].astype(int)  # BGRX -> RGB
+
+
+def test_the_window_shows_the_status_overlay_and_its_keys_toggle_it_cycle_stereo_and_quit(xvfb, tmp_path):
+    """A real receive window dialling a site that is not there: the overlay's panel is in the
+    corner where the overlay module lays it out (and not a pixel elsewhere changes when o hides
+    or shows it); s changes the picture; q ends the command cleanly. Keys come from xdotool."""
+    from gazelink.receiver.overlay import overlay_lines, rasterise
+    from gazelink.receiver.status import PeerStatus, SiteStatus
+
+    system.require("xwd")
+    system.require("xdotool")
+    env = clean_env(DISPLAY=xvfb)
+    w, h = 320, 180
+    receiver = gazelink("receive", "--site", "a", "--peer", f"b={endpoint(free_port())}", "--samples", "0",
+                        "--width", str(w), "--height", str(h), env=env, cwd=tmp_path,
+                        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    # the panel's place: its size comes from the line count and the longest line (the keys')
+    b_away = PeerStatus("b", "Site B", "reconnecting", retry_in_s=0.9)
+    panel = rasterise(overlay_lines(SiteStatus("a", "Site A", (b_away,))), w, h)
+    box = np.zeros((h, w), bool)
+    box[panel.y:panel.y + panel.rgba.shape[0], panel.x:panel.x + panel.rgba.shape[1]] = True
+
+    def xdo(*args: str) -> str:
+        return subprocess.run(["xdotool", *args], env=env, capture_output=True, text=True, timeout=60).stdout
+
+    try:
+        win = wait_until("the receive window", lambda: xdo("search", "--name", "gazelink").split()[:1] or None,
+                         [receiver])[0]
+
+        def shot() -> np.ndarray | None:
+            got = subprocess.run(["xwd", "-id", win, "-silent"], env=env, capture_output=True, timeout=60).stdout
+            return screen_rgb(got) if got else None  # nothing until the window is mapped
+
+        def drawn_with_panel() -> np.ndarray | None:
+            s = shot()  # the room drawn, the panel darker than it over most of the box
+            ok = s is not None and s.shape == (h, w, 3) and s[~box].mean() > 50 and s[box].mean() < s[~box].mean() - 20
+            return s if ok else None
+
+        def press(key: str, changed: Callable[[np.ndarray], bool]) -> np.ndarray:
+            xdo("windowfocus", "--sync", win)
+            xdo("key", key)
+            def after() -> np.ndarray | None:
+                s = shot()
+                return s if s is not None and changed(s) else None
+
+            return wait_until(f"the window after {key}", after, [receiver], every_s=0.1)
+
+        on = wait_until("the overlay in the window", drawn_with_panel, [receiver], every_s=0.1)
+        off = press("o", lambda s: bool((s[box] != on[box]).any()))
+        assert np.array_equal(off[~box], on[~box])  # nothing outside the panel's place changed
+        changed = (off != on).any(axis=2)[box]
+        assert changed.mean() > 0.5 and off[box].mean() > on[box].mean() + 20  # its shade and text gone
+        again = press("o", lambda s: s[box].mean() < s[~box].mean() - 20)
+        assert np.array_equal(again[~box], off[~box])
+        press("s", lambda s: not np.array_equal(s[~box], again[~box]))  # mono -> the next mode
+        xdo("windowfocus", "--sync", win)
+        xdo("key", "q")
+        assert receiver.wait(timeout=120) == 0, receiver.stderr.read().decode()
+    finally:
+        stop(receiver)
