@@ -244,6 +244,11 @@ class ReceiverLoop:
         self._next_status: int | None = None  # when the overlay's text is due again
         #: this site's own tracking state, where its sender runs in this process (gazelink.meeting sets it)
         self.own_tracking: TrackingState | None = None
+        #: a line for the overlay from whoever runs the session (a live calibration's progress)
+        self.note: str | None = None
+        #: drawn over each frame after the scene, before the overlay: (renderer, now) (a live
+        #: calibration's target)
+        self.on_drawn: Callable[[Renderer, int], None] | None = None
 
     @classmethod
     def open(cls, config: ReceiverLoopConfig, layout: SessionLayout, model: AvatarModel, *,
@@ -372,6 +377,8 @@ class ReceiverLoop:
         items = self.session.step(now, viewer_room)
         animated = clock()
         renderer.render_views(items, views)
+        if self.on_drawn is not None:
+            self.on_drawn(renderer, now)
         if self.overlay.visible:
             self._draw_overlay(now)
         drawn = animated
@@ -413,7 +420,8 @@ class ReceiverLoop:
     def status(self, now_ns: int | None = None) -> SiteStatus:
         """Where each peer stands now (receiver.status): what the overlay shows."""
         return site_status(self.session, self.subscriber.links(), self.config.endpoints, self.watch.quiet,
-                           self._clock() if now_ns is None else now_ns, self.own_tracking, self.stereo)
+                           self._clock() if now_ns is None else now_ns, self.own_tracking, self.stereo,
+                           self.note)
 
     def _draw_overlay(self, now: int) -> None:
         if self._next_status is None or now >= self._next_status or self.overlay.panel is None:

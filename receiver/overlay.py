@@ -24,6 +24,7 @@ STATE_RGB = {"connected": (120, 230, 120), "waiting": (235, 200, 90), "reconnect
              "quiet": (190, 190, 190), "untrusted": (240, 90, 80)}
 TEXT_RGB = (235, 235, 235)
 HINT_RGB = (170, 175, 185)
+NOTE_RGB = (250, 220, 120)
 FONT = cv2.FONT_HERSHEY_SIMPLEX
 
 
@@ -39,10 +40,12 @@ def peer_line(p: PeerStatus) -> str:
 
 def overlay_lines(status: SiteStatus) -> list[tuple[str, tuple[int, int, int]]]:
     """The panel's lines, top down, each with its colour: this site, each peer, our own tracking,
-    then the keys."""
+    the session's note if any, then the keys."""
     lines = [(f"gazelink {status.site} {status.name} | {status.stereo}", TEXT_RGB)]
     lines += [(peer_line(p), STATE_RGB.get(p.state, TEXT_RGB)) for p in status.peers]
     lines.append((f"you: {status.own_tracking or 'no estimate yet'}", TEXT_RGB))
+    if status.note:
+        lines.append((status.note, NOTE_RGB))
     lines.append((keys.hint(), HINT_RGB))
     return lines
 

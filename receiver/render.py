@@ -358,7 +358,7 @@ class Renderer:
         self._background: moderngl.Framebuffer | None = None
         self._background_key: object = None
         self._prepared = False  # the target holds the background, ready for the avatars
-        self._overlay: _OverlayPass | None = None  # made on the first overlay drawn
+        self._overlays: dict[str, _OverlayPass] = {}  # by layer, made on its first draw
 
     def _add_rig(self, name: str, mesh: Mesh) -> None:
         if self._rig is None:
@@ -509,18 +509,17 @@ class Renderer:
             self.render(dynamic, v.proj, v.view, v.eye_room, v.viewport, v.color_mask, clear=False)
 
     @_own_context
-    def draw_overlay(self, rgba: np.ndarray, x: int, y: int, version: int) -> None:
+    def draw_overlay(self, rgba: np.ndarray, x: int, y: int, version: int, layer: str = "status") -> None:
         """Blend a straight-alpha RGBA image (top row first) over the frame just drawn, its
-        top-left corner `x`, `y` pixels from the frame's; the texture is uploaded again only
-        when `version` changes."""
-        if self._overlay is None:
-            self._overlay = _OverlayPass(self.ctx)
-        self._overlay.draw(self._msaa or self._target, rgba, x, y, version, self.width, self.height)
+        top-left corner `x`, `y` pixels from the frame's; each `layer` keeps its own texture,
+        uploaded again only when its `version` changes."""
+        if layer not in self._overlays:
+            self._overlays[layer] = _OverlayPass(self.ctx)
+        self._overlays[layer].draw(self._msaa or self._target, rgba, x, y, version, self.width, self.height)
 
-    @property
-    def overlay_uploads(self) -> int:
-        """How many times an overlay texture was uploaded (once per new text)."""
-        return 0 if self._overlay is None else self._overlay.uploads
+    def overlay_uploads(self, layer: str = "status") -> int:
+        """How many times the layer's texture was uploaded (once per new text)."""
+        return self._overlays[layer].uploads if layer in self._overlays else 0
 
     @_own_context
     def finish(self) -> None:

@@ -52,6 +52,8 @@ class SiteStatus:
     #: this site's own tracking state (its sender's newest gaze sample); None: none yet or no sender here
     own_tracking: str | None = None
     stereo: str = "mono"
+    #: one more line from whoever runs the session (a live calibration's progress)
+    note: str | None = None
 
 
 def seconds(s: float) -> str:
@@ -94,8 +96,9 @@ def peer_status(session: Session, site: str, link: Link | None, quiet: Collectio
 
 
 def site_status(session: Session, links: Mapping[str, Link], hubs: Sequence[str], quiet: Collection[str],
-                now_ns: int, own_tracking: TrackingState | None = None, stereo: str = "mono") -> SiteStatus:
+                now_ns: int, own_tracking: TrackingState | None = None, stereo: str = "mono",
+                note: str | None = None) -> SiteStatus:
     """The whole site: each remote site of the layout, in the layout's order."""
     peers = tuple(peer_status(session, s, link_of(s, links, hubs), quiet, now_ns) for s in session.remote_sites())
     own = None if own_tracking is None else TrackingState(own_tracking).name.lower()
-    return SiteStatus(session.local.id, session.local.display_name, peers, own, stereo)
+    return SiteStatus(session.local.id, session.local.display_name, peers, own, stereo, note)

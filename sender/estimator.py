@@ -200,6 +200,11 @@ class GazeEstimator:
         latest HeadPose messages; by default their seats."""
         self.room.set_remote_heads(heads)
 
+    def set_profile(self, profile: Profile | None) -> None:
+        """Calibrate from now on with `profile` (a live calibration's fit); the snapping's allowed
+        error follows its measured error."""
+        self.profile = self.tail.profile = profile
+
     def set_camera(self, camera: CameraConfig) -> None:
         """The camera delivers frames of another size than configured: rescale its intrinsics."""
         self.camera = camera

@@ -34,13 +34,14 @@ from gazelink.commands.keys import add_security_options
 from gazelink.commands.receive import parse_site_map
 from gazelink.commands.send import add_source_options, open_source, source_name
 from gazelink.keys import Invitation, KeysError, KeyStore, TrustedPeer
+from gazelink.live_calibration import CalibratingSource, LiveCalibration
 from gazelink.meeting import HeadsBeforeFrames, RemoteHeads, Site, snap_targets_of
 from gazelink.models.gltf import AvatarError, load_avatar, load_default_avatar
 from gazelink.protocol.layout import LayoutError, load_layout
 from gazelink.protocol.transport import clock_endpoint_for
 from gazelink.receiver.loop import ReceiverLoop, ReceiverLoopConfig, RenderMode
-from gazelink.receiver.keys import help_text
-from gazelink.receiver.outputs import ViewerOutputs
+from gazelink.receiver.keys import Action, action_for, help_text
+from gazelink.receiver.outputs import ViewerOutputs, unused_path
 from gazelink.receiver.stereo import DEFAULT_IPD, MODES
 from gazelink.receiver.window import (
     Window,
@@ -214,19 +215,30 @@ def _run(argv: Sequence[str] | None) -> int:
     source, live, replay = open_source(args, layout, local.id, clock)
     heads = RemoteHeads(snap_targets_of(source))
     site = Site(heads, clock=clock)
+    # c in the window: a calibration with the estimator this source runs frame by frame (camera, video)
+    estimator = getattr(source, "estimator", None) if hasattr(source, "last") else None
+    calibration = LiveCalibration(layout, local.id, estimator, clock,
+                                  unused_path(f"gazelink-out/calibration-{local.id}.toml"))
+
+    def on_key(key: str) -> None:
+        if action_for(key) is Action.CALIBRATE:
+            calibration.start()
+        else:
+            site.on_key(key)
     outputs: ViewerOutputs | None = None
     window = None
     sender: SenderLoop | None = None
     try:
-        sender = SenderLoop.open(sender_config, HeadsBeforeFrames(source, heads), clock=clock,
-                                 on_sent=site.on_sent, sockets=sec)
+        sender = SenderLoop.open(sender_config, HeadsBeforeFrames(CalibratingSource(source, calibration), heads),
+                                 clock=clock, on_sent=site.on_sent, sockets=sec)
         if use_window:
-            window = Window(args.width, args.height, f"gazelink — {local.display_name}", on_key=site.on_key)
+            window = Window(args.width, args.height, f"gazelink — {local.display_name}", on_key=on_key)
             site.set_title = window.set_title
         outputs = ViewerOutputs(args.out_video, args.frames, args.timeline, args.width, args.height, args.fps)
         receiver = ReceiverLoop.open(receiver_config, layout, model, sinks=outputs.sinks, window=window,
                                      timeline=outputs.timeline, clock=clock, viewer_head=site.viewer_head,
                                      sockets=sec)
+        calibration.attach(receiver)
     except BaseException:
         if outputs is not None:
             outputs.close()

@@ -57,8 +57,8 @@ def test_the_texture_is_uploaded_only_when_the_text_changes(make_renderer):
     for _ in range(3):
         panel = overlay.update(STATUS, W, H)
         frame(renderer, panel, overlay.version)
-    assert renderer.overlay_uploads == 1
+    assert renderer.overlay_uploads() == 1
     moved_on = SiteStatus("a", "Alice", (PeerStatus("b", "Bob", "quiet"), STATUS.peers[1]), "tracking")
     first = frame(renderer, overlay.update(STATUS, W, H), overlay.version)
     second = frame(renderer, overlay.update(moved_on, W, H), overlay.version)
-    assert renderer.overlay_uploads == 2 and not np.array_equal(first, second)
+    assert renderer.overlay_uploads() == 2 and not np.array_equal(first, second)
