@@ -23,6 +23,7 @@ import numpy as np
 from gazelink.commands.calibrate import Collector, fit_profile
 from gazelink.protocol.layout import SessionLayout
 from gazelink.protocol.messages import Body
+from gazelink.receiver.keys import hint
 from gazelink.sender.calibration import CalibrationError, CalibrationTarget, Profile, save_profile, standard_grid
 from gazelink.sender.sources import Source, Stamped
 
@@ -172,7 +173,9 @@ class LiveCalibration:
             self.estimator.set_profile(profile)
 
     def attach(self, loop: ReceiverLoop) -> None:
-        """Draw over `loop`'s frames and tell its overlay how it goes."""
+        """Draw over `loop`'s frames and tell its overlay how it goes (and that c calibrates)."""
+        loop.overlay.hint = hint()
+
         def on_drawn(renderer: Renderer, now_ns: int) -> None:
             self.draw(renderer, now_ns)
             loop.note = self.note

@@ -38,7 +38,7 @@ from gazelink.protocol.layout import SessionLayout
 from gazelink.protocol.messages import Body, GazeState, HeadPose, TrackingState
 from gazelink.protocol.transport import Clock, ClockClient, Peer, Subscriber
 from gazelink.receiver import animation, scene
-from gazelink.receiver.keys import Action, action_for
+from gazelink.receiver.keys import Action, action_for, hint
 from gazelink.receiver.outputs import FrameSink
 from gazelink.receiver.overlay import Overlay
 from gazelink.receiver.peer_watch import PeerWatch
@@ -53,6 +53,8 @@ if TYPE_CHECKING:  # GL is loaded where a loop is opened, once the arguments are
 log = logging.getLogger("gazelink.receive")
 
 LOOKING_AT_DEG = 3.0
+#: The keys a receive loop acts on itself (calibrating needs an estimator: gazelink.live_calibration).
+LOOP_KEYS = (Action.QUIT, Action.FULLSCREEN, Action.STEREO, Action.OVERLAY)
 #: How often the overlay's text is worded anew (a texture upload only when it changed).
 STATUS_PERIOD_NS = 500_000_000
 
@@ -240,7 +242,7 @@ class ReceiverLoop:
         self._addresses = {s: ep for s, ep in config.peers if s != config.site_id}
         #: warns when a remote site goes quiet for 3 s (made anew when the run starts)
         self.watch = PeerWatch(self._remote, self._addresses, clock())
-        self.overlay = Overlay(config.overlay)
+        self.overlay = Overlay(config.overlay, hint(LOOP_KEYS))
         self._next_status: int | None = None  # when the overlay's text is due again
         #: this site's own tracking state, where its sender runs in this process (gazelink.meeting sets it)
         self.own_tracking: TrackingState | None = None

@@ -38,15 +38,15 @@ def peer_line(p: PeerStatus) -> str:
     return " | ".join(parts)
 
 
-def overlay_lines(status: SiteStatus) -> list[tuple[str, tuple[int, int, int]]]:
+def overlay_lines(status: SiteStatus, hint: str | None = None) -> list[tuple[str, tuple[int, int, int]]]:
     """The panel's lines, top down, each with its colour: this site, each peer, our own tracking,
-    the session's note if any, then the keys."""
+    the session's note if any, then the keys (`hint`; default: all of receiver.keys)."""
     lines = [(f"gazelink {status.site} {status.name} | {status.stereo}", TEXT_RGB)]
     lines += [(peer_line(p), STATE_RGB.get(p.state, TEXT_RGB)) for p in status.peers]
     lines.append((f"you: {status.own_tracking or 'no estimate yet'}", TEXT_RGB))
     if status.note:
         lines.append((status.note, NOTE_RGB))
-    lines.append((keys.hint(), HINT_RGB))
+    lines.append((keys.hint() if hint is None else hint, HINT_RGB))
     return lines
 
 
@@ -94,8 +94,10 @@ class Overlay:
     """The overlay's state in a loop: shown or not, and the panel for the newest text. `version`
     counts the panels made: the same text makes no new panel (and no new texture upload)."""
 
-    def __init__(self, visible: bool = False) -> None:
+    def __init__(self, visible: bool = False, hint: str | None = None) -> None:
         self.visible = visible
+        #: the keys line (None: every key of receiver.keys)
+        self.hint = hint
         self.panel: Panel | None = None
         self.version = 0
         #: the lines the panel shows
@@ -106,7 +108,7 @@ class Overlay:
         return self.visible
 
     def update(self, status: SiteStatus, frame_width: int, frame_height: int) -> Panel:
-        lines = overlay_lines(status)
+        lines = overlay_lines(status, self.hint)
         if lines != self.lines or self.panel is None:
             self.panel = rasterise(lines, frame_width, frame_height)
             self.lines = lines

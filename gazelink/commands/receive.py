@@ -15,7 +15,14 @@ from gazelink.commands.common import (Fatal, StopFlag, add_verbosity, configure_
 from gazelink.commands.keys import add_security_options
 from gazelink.protocol.transport import clock_endpoint_for
 from gazelink.security import site_security
-from gazelink.receiver.loop import ReceiverLoop, ReceiverLoopConfig, RenderMode, timeline_entry, viewer_eye_display
+from gazelink.receiver.loop import (
+    LOOP_KEYS,
+    ReceiverLoop,
+    ReceiverLoopConfig,
+    RenderMode,
+    timeline_entry,
+    viewer_eye_display,
+)
 from gazelink.receiver.outputs import DEFAULT_VIDEO_SUFFIX, ViewerOutputs, unused_path, video_codec
 from gazelink.commands.options import (
     check_output_folder,
@@ -28,7 +35,7 @@ from gazelink.commands.options import (
     site_endpoint,
     whole,
 )
-from gazelink.receiver.keys import Action, help_text
+from gazelink.receiver.keys import help_text
 from gazelink.receiver.window import Window, WindowUnavailable, display_present, glfw_installed, why_no_window
 from gazelink.receiver.stereo import DEFAULT_IPD, MODES
 
@@ -53,7 +60,7 @@ FPS = number(1.0, 240.0)
 IPD_M = number(0.04, 0.08)
 SAMPLES = whole(choices=(0, 2, 4, 8))
 #: The keys of a live window, as --help lists them (calibration belongs to `join`, which estimates).
-KEYS_EPILOG = "keys in the window:\n" + help_text([a for a in Action if a is not Action.CALIBRATE])
+KEYS_EPILOG = "keys in the window:\n" + help_text(LOOP_KEYS)
 
 
 def build_parser() -> argparse.ArgumentParser:

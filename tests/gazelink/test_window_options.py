@@ -71,6 +71,8 @@ def test_window_on_without_glfw_is_one_line_and_exit_2(tmp_path, command):
 def test_headless_frames_have_the_overlay_only_with_the_overlay_option(tmp_path):
     """Two runs of the empty room (the peer is not there): with --overlay the first frame has the
     panel in its top-left corner; the rest of the frame is the same, pixel for pixel."""
+    from gazelink.receiver.keys import hint
+    from gazelink.receiver.loop import LOOP_KEYS
     from gazelink.receiver.overlay import overlay_lines, rasterise
     from gazelink.receiver.status import PeerStatus, SiteStatus
 
@@ -81,7 +83,8 @@ def test_headless_frames_have_the_overlay_only_with_the_overlay_option(tmp_path)
         assert got.returncode == 0, got.stderr
         frames[name] = cv2.imread(str(tmp_path / name / "frame-000000.png")).astype(int)
     plain, shown = frames["plain"], frames["overlay"]
-    panel = rasterise(overlay_lines(SiteStatus("a", "Site A", (PeerStatus("b", "Site B", "waiting"),))), 160, 90)
+    waiting = SiteStatus("a", "Site A", (PeerStatus("b", "Site B", "waiting"),))
+    panel = rasterise(overlay_lines(waiting, hint(LOOP_KEYS)), 160, 90)
     box = np.zeros(plain.shape[:2], bool)
     box[panel.y:panel.y + panel.rgba.shape[0], panel.x:panel.x + panel.rgba.shape[1]] = True
     assert np.array_equal(plain[~box], shown[~box])

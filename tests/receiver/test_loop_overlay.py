@@ -47,6 +47,8 @@ def test_the_overlay_follows_a_peer_from_connected_to_reconnecting_and_is_drawn_
         connected = next(t for t, _ in loop.overlay.lines if t.startswith("b "))
         assert re.fullmatch(r"b Site B: connected \| \d+ ms \| (lost|tracking|fixation|saccade)", connected), connected
         assert [t for t, _ in loop.overlay.lines][0] == "gazelink a Site A | mono"
+        # the keys this loop acts on; calibrating is a site's with an estimator (join)
+        assert loop.overlay.lines[-1][0] == "q quit, f full screen, s stereo mode, o status overlay"
         # b's sender is gone: its link retries, and the overlay says when
         loop.run(stop=lambda: shown(loop, "b Site B: reconnecting, retrying in "))
         status = loop.status()

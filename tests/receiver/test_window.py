@@ -122,6 +122,8 @@ def test_the_window_shows_the_status_overlay_and_its_keys_toggle_it_cycle_stereo
     """A real receive window dialling a site that is not there: the overlay's panel is in the
     corner where the overlay module lays it out (and not a pixel elsewhere changes when o hides
     or shows it); s changes the picture; q ends the command cleanly. Keys come from xdotool."""
+    from gazelink.receiver.keys import hint
+    from gazelink.receiver.loop import LOOP_KEYS
     from gazelink.receiver.overlay import overlay_lines, rasterise
     from gazelink.receiver.status import PeerStatus, SiteStatus
 
@@ -134,7 +136,7 @@ def test_the_window_shows_the_status_overlay_and_its_keys_toggle_it_cycle_stereo
                         stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     # the panel's place: its size comes from the line count and the longest line (the keys')
     b_away = PeerStatus("b", "Site B", "reconnecting", retry_in_s=0.9)
-    panel = rasterise(overlay_lines(SiteStatus("a", "Site A", (b_away,))), w, h)
+    panel = rasterise(overlay_lines(SiteStatus("a", "Site A", (b_away,)), hint(LOOP_KEYS)), w, h)
     box = np.zeros((h, w), bool)
     box[panel.y:panel.y + panel.rgba.shape[0], panel.x:panel.x + panel.rgba.shape[1]] = True
 
