@@ -178,3 +178,50 @@ def test_the_window_shows_the_status_overlay_and_its_keys_toggle_it_cycle_stereo
         assert receiver.wait(timeout=120) == 0, receiver.stderr.read().decode()
     finally:
         stop(receiver)
+
+
+def test_a_join_window_shows_the_panel_with_its_keys_and_c_and_q_reach_the_site(xvfb, tmp_path):
+    """`gazelink join` in a window (a synthetic participant; the other site is not there): the
+    panel with join's keys (c included) is in the corner; c reaches the site's calibration (which
+    says a synthetic source has nothing to calibrate); q ends the command cleanly."""
+    from gazelink.receiver.overlay import overlay_lines, rasterise
+    from gazelink.receiver.status import PeerStatus, SiteStatus
+
+    system.require("xwd")
+    system.require("xdotool")
+    env = clean_env(DISPLAY=xvfb)
+    w, h = 320, 180
+    site = gazelink("join", "--site", "a", "--listen", endpoint(free_port_pair()), "--peer",
+                    f"b={endpoint(free_port())}", "--synthetic", "--samples", "0", "--width", str(w), "--height",
+                    str(h), env=env, cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    status = SiteStatus("a", "Site A", (PeerStatus("b", "Site B", "reconnecting", retry_in_s=0.9),), "tracking")
+    panel = rasterise(overlay_lines(status), w, h)  # join's keys line: all of them
+    box = np.zeros((h, w), bool)
+    box[panel.y:panel.y + panel.rgba.shape[0], panel.x:panel.x + panel.rgba.shape[1]] = True
+
+    def xdo(*args: str) -> str:
+        return subprocess.run(["xdotool", *args], env=env, capture_output=True, text=True, timeout=60).stdout
+
+    try:
+        win = wait_until("the join window", lambda: xdo("search", "--name", "gazelink").split()[:1] or None,
+                         [site])[0]
+
+        def with_panel() -> np.ndarray | None:
+            got = subprocess.run(["xwd", "-id", win, "-silent"], env=env, capture_output=True, timeout=60).stdout
+            s = screen_rgb(got) if got else None
+            ok = s is not None and s.shape == (h, w, 3) and s[~box].mean() > 50 and s[box].mean() < s[~box].mean() - 20
+            return s if ok else None
+
+        shot = wait_until("the panel in the join window", with_panel, [site], every_s=0.1)
+        # the panel's right edge: dark inside the box, the room just beyond it on the panel's rows
+        rows = slice(panel.y, panel.y + panel.rgba.shape[0])
+        right = panel.x + panel.rgba.shape[1]
+        assert shot[rows, right - 4:right].mean() < shot[rows, right + 1:right + 5].mean() - 20
+        xdo("windowfocus", "--sync", win)
+        xdo("key", "c")
+        xdo("key", "q")
+        assert site.wait(timeout=120) == 0
+        said = site.stderr.read().decode()
+        assert "calibrate: this source has no gaze estimator" in said, said
+    finally:
+        stop(site)
