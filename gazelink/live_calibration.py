@@ -20,11 +20,18 @@ from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 
-from gazelink.commands.calibrate import Collector, fit_profile
 from gazelink.protocol.layout import SessionLayout
 from gazelink.protocol.messages import Body
 from gazelink.receiver.keys import hint
-from gazelink.sender.calibration import CalibrationError, CalibrationTarget, Profile, save_profile, standard_grid
+from gazelink.sender.calibration import (
+    CalibrationError,
+    CalibrationTarget,
+    Collector,
+    Profile,
+    fit_profile,
+    save_profile,
+    standard_grid,
+)
 from gazelink.sender.sources import Source, Stamped
 
 if TYPE_CHECKING:
