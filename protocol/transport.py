@@ -375,7 +375,8 @@ class LinkState(enum.Enum):
 class Link:
     """Where the connection to one peer stands, from its socket's monitor. `retry_at_ns` (the
     subscriber's clock) and `retry_ms` (the backoff, doubling to RECONNECT_MAX_MS) while
-    RETRYING; `refused`: the peer refused this site's key (until a handshake succeeds)."""
+    RETRYING; `retries`: tries since the link was last up; `refused`: the peer refused this
+    site's key (until a handshake succeeds)."""
 
     endpoint: str
     site_id: str
@@ -430,7 +431,7 @@ class _Handshakes:
             link = replace(link, state=LinkState.CONNECTING)
         elif (event == zmq.EVENT_CONNECTED and key is None) or event == zmq.EVENT_HANDSHAKE_SUCCEEDED:
             # with CURVE the link is up only once the peer proved its key
-            link = replace(link, state=LinkState.CONNECTED, retry_at_ns=None, retry_ms=None, refused=False)
+            link = replace(link, state=LinkState.CONNECTED, retry_at_ns=None, retry_ms=None, retries=0, refused=False)
         elif event == zmq.EVENT_HANDSHAKE_FAILED_AUTH:
             link = replace(link, refused=True)
         self.links[peer.endpoint] = link
@@ -485,15 +486,14 @@ class Subscriber:
         self.handshakes = _Handshakes(clock)
         self.sites: set[str] = set()
         for peer in peers:
-            events = self._new_socket(peer, conflate=False)
-            self.handshakes.watch(events, peer, self._poller)
+            events = self._new_socket(peer, conflate=False, watch=True)
             if follow_all_events:
                 # Hello from anyone: that is how new sites are discovered. Blinks come on a
                 # socket per followed site (`follow`), so one site's oversized frames cut off
                 # only its own socket.
                 events.setsockopt(zmq.SUBSCRIBE, codec.TOPIC_KIND_PREFIX[MessageType.HELLO])
 
-    def _new_socket(self, peer: Peer, *, conflate: bool) -> zmq.Socket:
+    def _new_socket(self, peer: Peer, *, conflate: bool, watch: bool = False) -> zmq.Socket:
         sock = self._ctx.socket(zmq.SUB)
         _linger(sock)
         sock.setsockopt(zmq.MAXMSGSIZE, MAX_ZMQ_MESSAGE)
@@ -503,6 +503,8 @@ class Subscriber:
             sock.setsockopt(zmq.CONFLATE, 1)  # must precede connect
         else:
             sock.setsockopt(zmq.RCVHWM, EVENT_HWM)
+        if watch:  # before connecting: a refused dial's first retry comes at once
+            self.handshakes.watch(sock, peer, self._poller)
         _attach(sock, peer.endpoint, bind=False)
         self._poller.register(sock, zmq.POLLIN)
         self._sockets.append((sock, peer, 1 if conflate else POLL_BUDGET))
@@ -680,10 +682,10 @@ class ClockClient:
         self._sock.setsockopt(zmq.MAXMSGSIZE, MAX_ZMQ_MESSAGE)
         _curve_client(self._sock, server_key, _client_keys(security))
         _backoff(self._sock)
-        _attach(self._sock, endpoint, bind=False)
         self._poller = zmq.Poller()
         self.handshakes = _Handshakes(clock)
-        self.handshakes.watch(self._sock, Peer(endpoint, server_key), self._poller)
+        self.handshakes.watch(self._sock, Peer(endpoint, server_key), self._poller)  # before connecting
+        _attach(self._sock, endpoint, bind=False)
         self._next_id = 0
         self._outstanding: dict[int, int] = {}  # request id -> t1
         self.rejected = 0

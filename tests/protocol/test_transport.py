@@ -230,38 +230,48 @@ def test_a_flood_on_one_socket_is_read_a_bounded_batch_at_a_time(monkeypatch):
 
 
 def test_a_peer_that_is_not_there_is_retried_with_a_growing_backoff_and_its_link_says_so():
-    """The subscriber's link to a peer: retrying (each wait twice the last, up to the cap) while
-    nothing listens, connected once a publisher binds there, retrying from the first wait again
-    once it is gone. The retry times are on the subscriber's (injected) clock."""
+    """The subscriber's link to a peer: retrying while nothing listens, each wait twice the last
+    up to the cap; connected once a publisher binds there; retrying from the first wait again once
+    it is gone. The retry times are on the subscriber's (injected) clock. (One poll may bring
+    several retries on a loaded machine: the wait is checked against the count of tries.)"""
     import socket
 
     from gazelink.protocol.transport import RECONNECT_MAX_MS, RECONNECT_MS, LinkState
+
+    def backoff(tries: int) -> int:
+        return min(RECONNECT_MS * 2 ** (tries - 1), RECONNECT_MAX_MS)
+
+    def retrying_until(sub, ep, now, done):
+        seen = []
+        while True:
+            sub.poll(20)
+            link = sub.links()[ep]
+            if link.state is LinkState.RETRYING and link.retry_ms is not None and link.retries not in seen:
+                assert link.retry_ms == backoff(link.retries), link
+                # stamped by this poll (the clock moves only between polls): its time plus the wait
+                assert link.retry_at_ns == now[0] + link.retry_ms * 1_000_000, link
+                seen.append(link.retries)
+                if done(link):
+                    return seen
+            now[0] += 1_000_000
 
     holder = socket.socket()  # bound, not listening: a dial is refused at once, and no one takes the port
     holder.bind(("127.0.0.1", 0))
     ep = f"tcp://127.0.0.1:{holder.getsockname()[1]}"
     now = [0]
     sub = Subscriber([ep], clock=lambda: now[0])
-    waits: list[int] = []
     try:
-        while len(waits) < 5:
-            sub.poll(20)
-            link = sub.links()[ep]
-            if link.state is LinkState.RETRYING and link.retries > len(waits):
-                assert link.retry_ms is not None and link.retry_at_ns == now[0] + link.retry_ms * 1_000_000
-                waits.append(link.retry_ms)
-            now[0] += 1
-        assert waits[0] == RECONNECT_MS and waits[-1] == RECONNECT_MAX_MS, waits
-        assert all(b == min(2 * a, RECONNECT_MAX_MS) for a, b in pairwise(waits)), waits
+        assert sub.links()[ep].state is LinkState.CONNECTING
+        seen = retrying_until(sub, ep, now, lambda link: link.retry_ms == RECONNECT_MAX_MS)
+        assert seen == sorted(seen) and seen[-1] >= 5  # 100, 200, 400, 800 ms, then the cap
         holder.close()
         pub = Publisher(ep)
         while sub.links()[ep].state is not LinkState.CONNECTED:
             sub.poll(20)
-        assert sub.links()[ep].retry_at_ns is None
+        assert sub.links()[ep].retry_at_ns is None and sub.links()[ep].retries == 0
         pub.close()
-        while sub.links()[ep].state is not LinkState.RETRYING or sub.links()[ep].retry_ms is None:
-            sub.poll(20)
-        assert sub.links()[ep].retry_ms == RECONNECT_MS  # a fresh loss starts from the first wait
+        # a fresh loss starts from the first wait: the first try after it waits RECONNECT_MS
+        retrying_until(sub, ep, now, lambda link: True)
     finally:
         sub.close()
         holder.close()
