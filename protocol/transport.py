@@ -63,10 +63,11 @@ MAX_ZMQ_MESSAGE = 64 * 1024
 #: them; beyond it libzmq drops the connection itself (memory guard).
 HUB_MAX_ZMQ_MESSAGE = 1024 * 1024
 #: Reconnecting to a peer that is gone: the first retry after this, each next one twice as late,
-#: up to `RECONNECT_MAX_MS` (ZeroMQ's own backoff). The cap keeps "a restarted site is back
-#: within 1 s" true however long it was away.
+#: up to `RECONNECT_MAX_MS` (ZeroMQ's own backoff). The cap is low because a late start costs
+#: the wait: a receiver that dials before its sender binds (a demo, a restarted site) is up at
+#: most 0.5 s after the sender, however long it was away.
 RECONNECT_MS = 100
-RECONNECT_MAX_MS = 1000
+RECONNECT_MAX_MS = 500
 ZAP_DOMAIN = b"gazelink"
 ZAP_ENDPOINT = "inproc://zeromq.zap.01"
 

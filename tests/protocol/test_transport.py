@@ -263,7 +263,8 @@ def test_a_peer_that_is_not_there_is_retried_with_a_growing_backoff_and_its_link
     try:
         assert sub.links()[ep].state is LinkState.CONNECTING
         seen = retrying_until(sub, ep, now, lambda link: link.retry_ms == RECONNECT_MAX_MS)
-        assert seen == sorted(seen) and seen[-1] >= 5  # 100, 200, 400, 800 ms, then the cap
+        capped_at = next(k for k in range(1, 64) if backoff(k) == RECONNECT_MAX_MS)  # 100, 200, 400, 500 ms
+        assert RECONNECT_MAX_MS > RECONNECT_MS and seen == sorted(seen) and seen[-1] >= capped_at > 2
         holder.close()
         pub = Publisher(ep)
         while sub.links()[ep].state is not LinkState.CONNECTED:
