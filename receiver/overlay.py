@@ -75,18 +75,21 @@ def rasterise(lines: list[tuple[str, tuple[int, int, int]]], frame_width: int, f
     line_h = max(h + base for (_, h), base in sizes) + max(2, round(3 * k))
     width = min(max(w for (w, _), _ in sizes) + 2 * pad, frame_width - margin)
     height = min(line_h * len(lines) + 2 * pad, frame_height - margin)
-    panel = np.empty((max(1, height), max(1, width), 4), np.float32)
-    panel[:] = PANEL_RGBA
+    shape = (max(1, height), max(1, width))
+    # all lines' anti-aliased coverage in one image, and each line's colour across its band of
+    # rows; then one pass lays the text over the panel (text over panel: alpha only rises)
+    coverage = np.zeros(shape, np.uint8)
+    colour = np.empty((*shape, 3), np.uint16)
+    colour[:] = TEXT_RGB
     for i, (text, rgb) in enumerate(lines):
-        # each line's coverage (anti-aliased) laid over the panel in its colour: text over panel,
-        # so its alpha only ever rises above the panel's
-        coverage = np.zeros(panel.shape[:2], np.uint8)
         baseline = pad + (i + 1) * line_h - sizes[i][1] - max(1, round(1.5 * k))
         cv2.putText(coverage, text, (pad, baseline), FONT, scale, 255, thickness, cv2.LINE_AA)
-        c = coverage[..., None].astype(np.float32) / 255
-        panel[..., :3] = panel[..., :3] * (1 - c) + np.asarray(rgb, np.float32) * c
-        panel[..., 3:] = panel[..., 3:] * (1 - c) + 255 * c
-    rgba = np.round(panel).astype(np.uint8)
+        colour[pad + i * line_h:pad + (i + 1) * line_h] = rgb
+    c = coverage.astype(np.uint16)[..., None]  # integer blending: the panel is re-made twice a second
+    base = np.asarray(PANEL_RGBA, np.uint16)
+    rgba = np.empty((*shape, 4), np.uint8)
+    rgba[..., :3] = (base[:3] * (255 - c) + colour * c + 127) // 255
+    rgba[..., 3] = (base[3] * (255 - c[..., 0]) + 255 * c[..., 0] + 127) // 255
     return Panel(rgba, margin, margin)
 
 
