@@ -166,7 +166,8 @@ def test_the_window_shows_the_status_overlay_and_its_keys_toggle_it_cycle_stereo
             return wait_until(f"the window after {key}", after, [receiver], every_s=0.1)
 
         on = wait_until("the overlay in the window", drawn_with_panel, [receiver], every_s=0.1)
-        off = press("o", lambda s: bool((s[box] != on[box]).any()))
+        # the panel gone (not merely its countdown worded anew): the box as bright as the room
+        off = press("o", lambda s: s[box].mean() > on[box].mean() + 20)
         assert np.array_equal(off[~box], on[~box])  # nothing outside the panel's place changed
         changed = (off != on).any(axis=2)[box]
         assert changed.mean() > 0.5 and off[box].mean() > on[box].mean() + 20  # its shade and text gone
