@@ -50,7 +50,7 @@ sys.path.insert(0, str(ROOT))
 from gazelink import machine  # noqa: E402
 from gazelink.commands.bench_latency import make_clip  # noqa: E402
 from gazelink.keys import KeyStore, TrustedPeer  # noqa: E402
-from gazelink.protocol.transport import RECONNECT_IVL_MAX_MS, RECONNECT_IVL_MS  # noqa: E402
+from gazelink.protocol.transport import RECONNECT_MAX_MS, RECONNECT_MS  # noqa: E402
 from tests.support.netns import Lan, Machine, Output  # noqa: E402
 
 #: Consecutive stages of the causal chain; `send` is encoded → arrived: the publish calls, ZeroMQ's
@@ -197,7 +197,7 @@ def restarts(machines: dict[str, Machine], cfg: dict[str, str], tmp: Path, *, co
                                                                "listening_to_back_ms")}
     return {"restarts": rows, "summary": summary, "missed_blinks_at_a": got["missed_blinks"],
             "blinks_counted_right": all(r["blinks_sent"] == r["blinks_counted_at_a"] for r in rows),
-            "backoff_ms": {"first": RECONNECT_IVL_MS, "cap": RECONNECT_IVL_MAX_MS}}
+            "backoff_ms": {"first": RECONNECT_MS, "cap": RECONNECT_MAX_MS}}
 
 
 def plot(latency: dict, samples: dict[bool, list[float]], restart: dict | None, path: Path) -> None:
@@ -276,7 +276,7 @@ def restart_panel(ax, restart: dict) -> None:
     ax.axhline(1000, color="#c0392b", lw=0.8, label="1 s")
     ax.set_xticks(range(3), ["spawned\n→ back", "listening\n→ back", "listening\n→ link up"], fontsize=8)
     ax.set_ylabel("ms")
-    ax.set_title(f"b restarted {len(restart['restarts'])}× (backoff {RECONNECT_IVL_MS}→{RECONNECT_IVL_MAX_MS} ms)")
+    ax.set_title(f"b restarted {len(restart['restarts'])}× (backoff {RECONNECT_MS}→{RECONNECT_MAX_MS} ms)")
     ax.legend(fontsize=8)
 
 

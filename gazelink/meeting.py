@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from gazelink.protocol.messages import Body, GazeState, HeadPose, TrackingState
-from gazelink.protocol.transport import LinkState
+from gazelink.protocol.transport import Link
 from gazelink.receiver.loop import ReceiverLoop, ViewerHeadFeed
 from gazelink.receiver.session import Session
 from gazelink.sender.loop import SenderLoop
@@ -101,54 +101,25 @@ STATUS_PERIOD_NS = 1_000_000_000
 
 
 def peer_states(receiver: ReceiverLoop) -> dict[str, str]:
-    """Each remote site: "waiting" (nothing yet), "connected", "quiet" (3 s of silence) or
-    "untrusted" (its end refused this site's key), with its tracking state when connected."""
-    session, sub = receiver.session, receiver.subscriber
-    # the handshake log's keys are (endpoint, reason) pairs
-    refused = {key[0] for key in sub.handshakes.log.counts
-               if isinstance(key, tuple) and len(key) == 2 and key[1] == "auth"}
-    out = {}
-    for site in session.remote_sites():
-        endpoint = dict(receiver.config.peers).get(site)
-        if site in receiver.watch.quiet:
-            state = "quiet"
-        elif site in session.last_heard:
-            avatar = session.avatars.get(site)
-            gaze = avatar.gaze if avatar is not None else None
-            state = "connected" + (f", {TrackingState(gaze.tracking).name.lower()}" if gaze is not None else "")
-        elif endpoint in refused or (endpoint is None and refused):
-            state = "untrusted"
-        else:
-            state = "waiting"
-        out[site] = state
-    return out
+    """Each remote site: "waiting" (nothing yet), "connected", "quiet" (3 s of silence),
+    "untrusted" (its end refused this site's key) or "reconnecting" (with its retry backoff),
+    with its tracking state when connected (receiver.status words them)."""
+    return {p.site: p.summary() for p in receiver.status().peers}
 
 
-def peer_links(receiver: ReceiverLoop) -> dict[str, LinkState | None]:
+def peer_links(receiver: ReceiverLoop) -> dict[str, Link | None]:
     """Each remote site's connection: its endpoint's retry/backoff state (a site met through a
     hub: the hub's link); None where nothing is dialled for it."""
-    links = receiver.subscriber.links
+    links = receiver.subscriber.links()
     direct = dict(receiver.config.peers)
     hub = next(iter(receiver.config.endpoints), None)
     return {site: links.get(direct.get(site) or hub or "") for site in receiver.session.remote_sites()}
 
 
-def link_note(link: LinkState | None) -> str:
-    """What a peer's link adds to its state: nothing while connected (or on its first try),
-    else its retries and the current backoff."""
-    if link is None or link.state in ("connected", "connecting"):
-        return ""
-    if link.state == "retrying":
-        return f" (retry {link.retries}, every {link.retry_ms} ms)"
-    return f" ({link.state})"
-
-
 def status_line(receiver: ReceiverLoop, own_tracking: TrackingState | None) -> str:
-    """The window's title while a site runs: each peer's state (with its link's retries and
-    backoff while not connected), the latest one-way latency and our own tracking."""
-    links = peer_links(receiver)
-    peers = "; ".join(f"{site}: {state}{link_note(links.get(site))}"
-                      for site, state in peer_states(receiver).items())
+    """The window's title while a site runs: each peer's state (with its next retry while it
+    is not connected), the latest one-way latency and our own tracking."""
+    peers = "; ".join(f"{site}: {state}" for site, state in peer_states(receiver).items())
     lat = receiver.session.latency_ms
     latency = f" | latency {lat[-1]:.1f} ms" if lat else ""
     own = "no estimate yet" if own_tracking is None else own_tracking.name.lower()
@@ -183,6 +154,8 @@ class Site:
         self.viewer_feed.offer(body, capture_ns)
         if isinstance(body, GazeState):
             self.own_tracking = TrackingState(body.tracking)
+            if self.receiver is not None:
+                self.receiver.own_tracking = self.own_tracking  # for its overlay
 
     def viewer_head(self) -> HeadPose | None:
         """Asked by the receive loop once a frame: the viewer's newest head pose; meanwhile the
@@ -195,9 +168,10 @@ class Site:
         return self.viewer_feed.latest()
 
     def on_key(self, key: str) -> None:
-        """A live window's keys beyond quit (Esc, q) and full screen (f): s cycles stereo."""
-        if key == "s" and self.receiver is not None:
-            self.receiver.cycle_stereo()
+        """A live window's keys beyond quit and full screen (receiver.keys): the receive loop's
+        (s stereo, o overlay)."""
+        if self.receiver is not None:
+            self.receiver.on_key(key)
 
     def run(self, sender: SenderLoop, receiver: ReceiverLoop, stop: Callable[[], bool]) -> SiteOutcome:
         """Both loops until `stop()`, the duration or the window says so; a send loop that fails

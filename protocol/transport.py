@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import atexit
 import base64
+import enum
 import hashlib
 import logging
 import threading
@@ -56,12 +57,14 @@ POLL_BUDGET = 256
 #: yet bounded.
 PUB_HWM = 256
 EVENT_HWM = 1024
-#: Reconnection: the first retry after this long, each next one twice as long up to the cap
-#: (ZeroMQ adds up to one first interval of random jitter). The cap bounds how long a peer
-#: that comes back (restarted, cable back in) waits for the next try: under half a second,
+#: Reconnecting to a peer that is gone: the first retry after RECONNECT_MS, each next one twice
+#: as late, up to RECONNECT_MAX_MS (ZeroMQ's own backoff; it adds up to one first interval of
+#: random jitter). The cap bounds how long a peer that comes back (restarted, cable back in) or a
+#: receiver that dials before its sender binds waits for the next try: under half a second,
 #: while a peer that stays away is tried ~2.5 times a second, not 10.
-RECONNECT_IVL_MS = 100
-RECONNECT_IVL_MAX_MS = 400
+RECONNECT_MS = 100
+RECONNECT_MAX_MS = 400
+#: How many connection times a link keeps (for the restart figures of bench/bench_join.py).
 MAX_CONNECTS_KEPT = 1000
 #: Guard against a peer sending huge frames; protocol-level size checks happen in the codec.
 MAX_ZMQ_MESSAGE = 64 * 1024
@@ -303,9 +306,8 @@ def _linger(sock: zmq.Socket) -> None:
 
 
 def _backoff(sock: zmq.Socket) -> None:
-    """A dialling socket's reconnect backoff (must precede connect)."""
-    sock.setsockopt(zmq.RECONNECT_IVL, RECONNECT_IVL_MS)
-    sock.setsockopt(zmq.RECONNECT_IVL_MAX, RECONNECT_IVL_MAX_MS)
+    sock.setsockopt(zmq.RECONNECT_IVL, RECONNECT_MS)
+    sock.setsockopt(zmq.RECONNECT_IVL_MAX, RECONNECT_MAX_MS)
 
 
 def _client_keys(security: Security | None) -> CurveKeys | None:
@@ -363,63 +365,58 @@ class _Forgeries:
 
 _HANDSHAKE_EVENTS = (zmq.EVENT_HANDSHAKE_SUCCEEDED | zmq.EVENT_HANDSHAKE_FAILED_AUTH
                      | zmq.EVENT_HANDSHAKE_FAILED_PROTOCOL | zmq.EVENT_HANDSHAKE_FAILED_NO_DETAIL)
-_LINK_EVENTS = zmq.EVENT_CONNECTED | zmq.EVENT_CONNECT_RETRIED | zmq.EVENT_DISCONNECTED
+#: What says where a connection stands: dialling, up, down, and when the next try comes.
+_LINK_EVENTS = zmq.EVENT_CONNECT_DELAYED | zmq.EVENT_CONNECTED | zmq.EVENT_DISCONNECTED | zmq.EVENT_CONNECT_RETRIED
 
 
-@dataclass(frozen=True)
-class LinkState:
-    """One dialled endpoint's connection as ZeroMQ's monitor tells it: `state` is "connecting"
-    (the first try), "connected" (for CURVE: the handshake proved the peer's key), "retrying"
-    (refused, unreachable or dropped: the next try in `retry_ms`, the current backoff),
-    "refused" (the peer does not trust this site's key) or "unproven" (the peer did not prove
-    the key trusted for it). `retries`: tries since it was last connected; `connects`: times
-    connected; `since_ns`: when the state last changed (the subscriber's clock)."""
+class LinkState(enum.Enum):
+    CONNECTING = "connecting"  # dialled, no answer yet
+    CONNECTED = "connected"  # the connection is up (with CURVE: the handshake succeeded)
+    RETRYING = "retrying"  # the peer is gone or refused: ZeroMQ tries again at `Link.retry_at_ns`
+
+
+@dataclass(frozen=True, slots=True)
+class Link:
+    """Where the connection to one peer stands, from its socket's monitor. `retry_at_ns` (the
+    subscriber's clock) and `retry_ms` (the backoff, doubling to RECONNECT_MAX_MS) while
+    RETRYING; `retries`: tries since the link was last up; `refused`: the peer refused this
+    site's key (until a handshake succeeds); `connects`: how many times it came up; `since_ns`:
+    when its state last changed."""
 
     endpoint: str
-    state: str = "connecting"
-    retries: int = 0
+    site_id: str
+    state: LinkState = LinkState.CONNECTING
+    retry_at_ns: int | None = None
     retry_ms: int | None = None
+    retries: int = 0
+    refused: bool = False
     connects: int = 0
     since_ns: int = 0
 
 
 class _Handshakes:
-    """Follows each watched peer's connection (`links`) and says why a CURVE connection fails,
-    once per peer and reason (ZeroMQ itself only retries, silently): the peer refused our key,
-    or the peer did not prove the key we trust."""
+    """Says why a CURVE connection to a peer fails, once per peer and reason (ZeroMQ itself only
+    retries, silently): the peer refused our key, or the peer did not prove the key we trust.
+    It also keeps each watched peer's `Link` (plaintext peers too) for a status display."""
 
     def __init__(self, clock: Clock = time.monotonic_ns) -> None:
         self.log = OncePer(log)
-        self._clock = clock
         self._monitors: dict[zmq.Socket, tuple[Peer, bytes | None]] = {}  # monitor -> (peer, its server key)
         self.ok: set[str] = set()
-        self.links: dict[str, LinkState] = {}
-        #: endpoint -> when it connected (for CURVE: the handshake succeeded), newest last
+        self.links: dict[str, Link] = {}
+        #: endpoint -> when it came up (for CURVE: the handshake succeeded), newest last
         self.connected_at: dict[str, deque[int]] = {}
+        self._clock = clock
 
-    def watch(self, sock: zmq.Socket, peer: Peer, poller: zmq.Poller, *, links: bool = False) -> None:
-        """Watch `sock`'s handshakes (CURVE peers) and, with `links`, its connection too."""
-        key = peer.server_key
-        if key is None and not links:
-            return
-        monitor = sock.get_monitor_socket((_HANDSHAKE_EVENTS if key is not None else 0)
-                                          | (_LINK_EVENTS if links else 0))
-        self._monitors[monitor] = (peer, key)
-        if links:
-            self.links[peer.endpoint] = LinkState(peer.endpoint, since_ns=self._clock())
+    def watch(self, sock: zmq.Socket, peer: Peer, poller: zmq.Poller) -> None:
+        monitor = sock.get_monitor_socket(_HANDSHAKE_EVENTS | _LINK_EVENTS)
+        self._monitors[monitor] = (peer, peer.server_key)
+        self.links[peer.endpoint] = Link(peer.endpoint, peer.site_id, since_ns=self._clock())
         poller.register(monitor, zmq.POLLIN)
 
     @property
     def watching(self) -> bool:
         return bool(self._monitors)
-
-    def _link(self, peer: Peer, **change: object) -> None:
-        link = self.links.get(peer.endpoint)
-        if link is not None:
-            now = self._clock()
-            self.links[peer.endpoint] = replace(link, since_ns=now, **change)  # type: ignore[arg-type]
-            if change.get("state") == "connected":
-                self.connected_at.setdefault(peer.endpoint, deque(maxlen=MAX_CONNECTS_KEPT)).append(now)
 
     def handle(self, ready: dict[zmq.Socket, int]) -> None:
         for monitor, (peer, key) in self._monitors.items():
@@ -428,31 +425,45 @@ class _Handshakes:
                     message = recv_monitor_message(monitor, zmq.NOBLOCK)
                 except zmq.Again:
                     break
-                event = message["event"]
-                link = self.links.get(peer.endpoint)
-                if event == zmq.EVENT_CONNECT_RETRIED and link is not None:
-                    self._link(peer, state="retrying", retries=link.retries + 1, retry_ms=int(message["value"]))
-                elif event == zmq.EVENT_DISCONNECTED and link is not None:
-                    self._link(peer, state="retrying", retry_ms=RECONNECT_IVL_MS)
-                elif event == zmq.EVENT_CONNECTED:
-                    if key is None and link is not None:  # plaintext: connected is all there is
-                        self._link(peer, state="connected", retries=0, retry_ms=None, connects=link.connects + 1)
-                elif event == zmq.EVENT_HANDSHAKE_SUCCEEDED:
-                    if peer.endpoint not in self.ok:
-                        log.info("connected to %s (CURVE, key %s)", peer.endpoint, key_fingerprint(key or b""))
-                    self.ok.add(peer.endpoint)
-                    if link is not None:
-                        self._link(peer, state="connected", retries=0, retry_ms=None, connects=link.connects + 1)
-                elif event == zmq.EVENT_HANDSHAKE_FAILED_AUTH:
-                    self._link(peer, state="refused")
-                    self.log.warn((peer.endpoint, "auth"), "%s refused this site's key: it does not trust it yet "
-                                  "(give it this site's invitation: gazelink keys invite)", peer.endpoint)
-                elif key is not None:
-                    self._link(peer, state="unproven")
-                    self.log.warn((peer.endpoint, "proto"), "%s did not prove the key trusted for %s (%s): "
-                                  "a wrong invitation, or someone else at that address", peer.endpoint,
-                                  f"site {peer.site_id}" if peer.site_id else "it",
-                                  key_fingerprint(key))
+                self._on_link(peer, key, int(message["event"]), int(message["value"]))
+                if key is not None:
+                    self._on_handshake(peer, key, int(message["event"]))
+
+    def _on_link(self, peer: Peer, key: bytes | None, event: int, value: int) -> None:
+        before = link = self.links[peer.endpoint]
+        now = self._clock()
+        if event == zmq.EVENT_CONNECT_RETRIED:  # value: the wait before this try, in ms
+            link = replace(link, state=LinkState.RETRYING, retry_at_ns=now + value * 1_000_000,
+                           retry_ms=value, retries=link.retries + 1)
+        elif event == zmq.EVENT_DISCONNECTED:
+            link = replace(link, state=LinkState.RETRYING)  # the retry's time comes with CONNECT_RETRIED
+        elif event == zmq.EVENT_CONNECT_DELAYED and link.state is not LinkState.RETRYING:
+            link = replace(link, state=LinkState.CONNECTING)
+        elif (event == zmq.EVENT_CONNECTED and key is None) or event == zmq.EVENT_HANDSHAKE_SUCCEEDED:
+            # with CURVE the link is up only once the peer proved its key
+            link = replace(link, state=LinkState.CONNECTED, retry_at_ns=None, retry_ms=None, retries=0, refused=False)
+            if before.state is not LinkState.CONNECTED:  # (a plaintext link says so twice: connected, handshake)
+                link = replace(link, connects=link.connects + 1)
+                self.connected_at.setdefault(peer.endpoint, deque(maxlen=MAX_CONNECTS_KEPT)).append(now)
+        elif event == zmq.EVENT_HANDSHAKE_FAILED_AUTH:
+            link = replace(link, refused=True)
+        if link.state is not before.state:
+            link = replace(link, since_ns=now)
+        self.links[peer.endpoint] = link
+
+    def _on_handshake(self, peer: Peer, key: bytes, event: int) -> None:
+        if event == zmq.EVENT_HANDSHAKE_SUCCEEDED:
+            if peer.endpoint not in self.ok:
+                log.info("connected to %s (CURVE, key %s)", peer.endpoint, key_fingerprint(key))
+            self.ok.add(peer.endpoint)
+        elif event == zmq.EVENT_HANDSHAKE_FAILED_AUTH:
+            self.log.warn((peer.endpoint, "auth"), "%s refused this site's key: it does not trust it yet "
+                          "(give it this site's invitation: gazelink keys invite)", peer.endpoint)
+        elif event & _HANDSHAKE_EVENTS:
+            self.log.warn((peer.endpoint, "proto"), "%s did not prove the key trusted for %s (%s): "
+                          "a wrong invitation, or someone else at that address", peer.endpoint,
+                          f"site {peer.site_id}" if peer.site_id else "it",
+                          key_fingerprint(key))
 
     def close(self) -> None:
         for monitor in self._monitors:
@@ -490,8 +501,6 @@ class Subscriber:
         self.handshakes = _Handshakes(clock)
         self.sites: set[str] = set()
         for peer in peers:
-            # the events socket stands for the peer's connection (its sockets all dial alike),
-            # watched from before it dials, so that no early connection goes unseen
             events = self._new_socket(peer, conflate=False, watch=True)
             if follow_all_events:
                 # Hello from anyone: that is how new sites are discovered. Blinks come on a
@@ -509,8 +518,8 @@ class Subscriber:
             sock.setsockopt(zmq.CONFLATE, 1)  # must precede connect
         else:
             sock.setsockopt(zmq.RCVHWM, EVENT_HWM)
-        if watch:
-            self.handshakes.watch(sock, peer, self._poller, links=True)
+        if watch:  # before connecting: a refused dial's first retry comes at once
+            self.handshakes.watch(sock, peer, self._poller)
         _attach(sock, peer.endpoint, bind=False)
         self._poller.register(sock, zmq.POLLIN)
         self._sockets.append((sock, peer, 1 if conflate else POLL_BUDGET))
@@ -535,13 +544,12 @@ class Subscriber:
         """Frames dropped because a peer published them under another site's id."""
         return self._forgeries.dropped
 
-    @property
-    def links(self) -> dict[str, LinkState]:
-        """Each endpoint's connection now (updated by `poll`)."""
+    def links(self) -> dict[str, Link]:
+        """endpoint -> where its connection stands (as of the last `poll`)."""
         return dict(self.handshakes.links)
 
     def connected_at(self, endpoint: str) -> list[int]:
-        """When `endpoint` connected (this subscriber's clock), oldest first."""
+        """When `endpoint` came up (this subscriber's clock), oldest first."""
         return list(self.handshakes.connected_at.get(endpoint, ()))
 
     def poll(self, timeout_ms: int = 0) -> list[Received]:
@@ -693,10 +701,10 @@ class ClockClient:
         self._sock.setsockopt(zmq.MAXMSGSIZE, MAX_ZMQ_MESSAGE)
         _curve_client(self._sock, server_key, _client_keys(security))
         _backoff(self._sock)
-        _attach(self._sock, endpoint, bind=False)
         self._poller = zmq.Poller()
         self.handshakes = _Handshakes(clock)
-        self.handshakes.watch(self._sock, Peer(endpoint, server_key), self._poller)
+        self.handshakes.watch(self._sock, Peer(endpoint, server_key), self._poller)  # before connecting
+        _attach(self._sock, endpoint, bind=False)
         self._next_id = 0
         self._outstanding: dict[int, int] = {}  # request id -> t1
         self.rejected = 0

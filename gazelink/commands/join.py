@@ -35,18 +35,21 @@ from gazelink.commands.keys import add_security_options
 from gazelink.commands.receive import parse_site_map
 from gazelink.commands.send import add_source_options, open_source, source_name
 from gazelink.keys import Invitation, KeysError, KeyStore, TrustedPeer
+from gazelink.live_calibration import CalibratingSource, LiveCalibration
 from gazelink.meeting import HeadsBeforeFrames, RemoteHeads, Site, snap_targets_of
 from gazelink.models.gltf import AvatarError, load_avatar, load_default_avatar
 from gazelink.protocol.layout import LayoutError, load_layout
 from gazelink.protocol.transport import clock_endpoint_for
 from gazelink.receiver.loop import ReceiverLoop, ReceiverLoopConfig, RenderMode
-from gazelink.receiver.outputs import ViewerOutputs
+from gazelink.receiver.keys import Action, action_for, help_text
+from gazelink.receiver.outputs import ViewerOutputs, unused_path
 from gazelink.receiver.stereo import DEFAULT_IPD, MODES
 from gazelink.receiver.window import (
     Window,
     WindowUnavailable,
     display_present,
     glfw_installed,
+    why_no_window,
 )
 from gazelink.security import HUB_SITE, site_security
 from gazelink.site_stamps import SiteStamps
@@ -59,6 +62,7 @@ HUB_XSUB, HUB_XPUB, HUB_CLOCK = 5550, 5560, 5570
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="gazelink join", description=__doc__,
+                                epilog="keys in the window:\n" + help_text(),
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     site = env_default("SITE", None)
     p.add_argument("--site", default=site, required=site is None, help="this site's id (env GAZELINK_SITE)")
@@ -87,6 +91,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "frame per tick")
     p.add_argument("--window", choices=("auto", "on", "off"), default=env_default("WINDOW", "auto"),
                    help="a live window: auto = when a display and glfw are there and no file output is asked")
+    p.add_argument("--overlay", action="store_true",
+                   help="draw the status overlay (peers, latency, tracking, keys) into --out-video/--frames "
+                        "too; a window shows it from the start either way (o toggles it)")
     p.add_argument("--out-video", default=None, metavar="FILE.mp4",
                    help="write the view as an MP4 (headless; --video is the source, as in `send`)")
     p.add_argument("--frames", default=None, help="write every frame as PNG into this folder")
@@ -185,8 +192,7 @@ def _run(argv: Sequence[str] | None) -> int:
                                           and display_present() and glfw_installed())
     if not use_window and not files_asked:
         args.out_video = f"gazelink-out/join-{local.id}.mp4"
-        why = ("window off" if args.window == "off" else
-               "glfw is not installed (pip install 'gazelink[window]')" if not glfw_installed() else "no display")
+        why = "window off" if args.window == "off" else why_no_window()
         log.warning("no window (%s): writing the view to %s instead", why, args.out_video)
     for path in (args.out_video, args.stats, args.timeline):
         _check_new(path, args.force)
@@ -195,7 +201,7 @@ def _run(argv: Sequence[str] | None) -> int:
             local.id, endpoints, clocks, direct, width=args.width, height=args.height, fps=args.fps,
             samples=args.samples, stereo=args.stereo, ipd=args.ipd,
             mode=RenderMode.TICK_AND_ARRIVAL if args.on_arrival else RenderMode.TICK,
-            duration_s=max(args.duration, 0.0))
+            duration_s=max(args.duration, 0.0), overlay=use_window or args.overlay)
     except ValueError as exc:
         raise Fatal(str(exc)) from None
 
@@ -220,21 +226,32 @@ def _run(argv: Sequence[str] | None) -> int:
     source, live, replay = open_source(args, layout, local.id, clock)
     heads = RemoteHeads(snap_targets_of(source))
     site = Site(heads, clock=clock)
+    # c in the window: a calibration with the estimator this source runs frame by frame (camera, video)
+    estimator = getattr(source, "estimator", None) if hasattr(source, "last") else None
+    calibration = LiveCalibration(layout, local.id, estimator, clock,
+                                  unused_path(f"gazelink-out/calibration-{local.id}.toml"))
+
+    def on_key(key: str) -> None:
+        if action_for(key) is Action.CALIBRATE:
+            calibration.start()
+        else:
+            site.on_key(key)
     outputs: ViewerOutputs | None = None
     window = None
     sender: SenderLoop | None = None
     try:
-        sender = SenderLoop.open(sender_config, HeadsBeforeFrames(source, heads), clock=clock,
-                                 on_sent=site.on_sent, sockets=sec,
+        sender = SenderLoop.open(sender_config, HeadsBeforeFrames(CalibratingSource(source, calibration), heads),
+                                 clock=clock, on_sent=site.on_sent, sockets=sec,
                                  on_batch=stamps.on_batch if stamps is not None else None)
         listening_ns = clock()  # the publisher and clock are bound: peers can reach this site now
         if use_window:
-            window = Window(args.width, args.height, f"gazelink — {local.display_name}", on_key=site.on_key)
+            window = Window(args.width, args.height, f"gazelink — {local.display_name}", on_key=on_key)
             site.set_title = window.set_title
         outputs = ViewerOutputs(args.out_video, args.frames, args.timeline, args.width, args.height, args.fps)
         receiver = ReceiverLoop.open(receiver_config, layout, model, sinks=outputs.sinks, window=window,
                                      timeline=outputs.timeline, clock=clock, viewer_head=site.viewer_head,
                                      sockets=sec, on_frame=stamps.on_frame if stamps is not None else None)
+        calibration.attach(receiver)
     except BaseException:
         if outputs is not None:
             outputs.close()
@@ -257,8 +274,9 @@ def _run(argv: Sequence[str] | None) -> int:
                                 "listening_ns": listening_ns,
                                 # each dialled endpoint's connection at the end (retries, backoff, connects)
                                 "links": {ep: dataclasses.asdict(link)
-                                          | {"connected_at_ns": receiver.subscriber.connected_at(ep)}
-                                          for ep, link in receiver.subscriber.links.items()}}
+                                          | {"state": link.state.value,
+                                             "connected_at_ns": receiver.subscriber.connected_at(ep)}
+                                          for ep, link in receiver.subscriber.links().items()}}
     if stamps is not None:
         stats["stamps"] = stamps.as_dict()
     if live is not None:

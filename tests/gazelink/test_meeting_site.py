@@ -3,6 +3,7 @@
 Real parts: a receiver Session fed encoded HeadPose frames, the sender's RoomResolver (what
 GazeEstimator.set_remote_heads sets), a synthetic source behind HeadsBeforeFrames."""
 
+import re
 import numpy as np
 from gazelink.models.gltf import load_default_avatar
 from gazelink.protocol.layout import load_layout
@@ -100,7 +101,7 @@ def test_the_status_line_shows_a_peer_s_retries_and_capped_backoff_then_connecte
     the next try); once b publishes there, "connected", the retries reset."""
     import socket
 
-    from gazelink.protocol.transport import RECONNECT_IVL_MAX_MS, RECONNECT_IVL_MS
+    from gazelink.protocol.transport import RECONNECT_MAX_MS, RECONNECT_MS, LinkState
     from gazelink.receiver.loop import ReceiverLoop, ReceiverLoopConfig
 
     from gazelink.meeting import peer_links, status_line
@@ -123,14 +124,14 @@ def test_the_status_line_shows_a_peer_s_retries_and_capped_backoff_then_connecte
     with ReceiverLoop.open(config, layout, load_default_avatar()) as loop:
         loop.run(stop=lambda: retried(loop, 5))
         link = peer_links(loop)["b"]
-        assert link is not None and link.state == "retrying" and link.connects == 0
-        assert status_line(loop, None) == (f"gazelink a | b: waiting (retry {link.retries}, "
-                                           f"every {link.retry_ms} ms) | you: no estimate yet")
-        assert backoffs == sorted(backoffs) and backoffs[0] < backoffs[-1] == RECONNECT_IVL_MAX_MS, backoffs
-        assert all(RECONNECT_IVL_MS <= b <= RECONNECT_IVL_MAX_MS for b in backoffs)
+        assert link is not None and link.state is LinkState.RETRYING and link.connects == 0
+        assert re.fullmatch(r"gazelink a \| b: reconnecting, retrying in \d\.\d s \| you: no estimate yet",
+                            status_line(loop, None)), status_line(loop, None)
+        assert backoffs == sorted(backoffs) and backoffs[0] < backoffs[-1] == RECONNECT_MAX_MS, backoffs
+        assert all(RECONNECT_MS <= b <= RECONNECT_MAX_MS for b in backoffs)
         holder.close()
         with sending(layout, "b", publish=endpoint):
             loop.run(stop=lambda: loop.session.received["gaze"] >= 3)
         link = peer_links(loop)["b"]
-        assert link is not None and link.state == "connected" and link.retries == 0 and link.connects == 1
+        assert link is not None and link.state is LinkState.CONNECTED and link.retries == 0 and link.connects == 1
         assert status_line(loop, None).startswith("gazelink a | b: connected, ")

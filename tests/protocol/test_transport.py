@@ -232,14 +232,65 @@ def test_a_flood_on_one_socket_is_read_a_bounded_batch_at_a_time(monkeypatch):
 def test_a_link_to_a_peer_already_listening_is_seen_connected():
     """The link is watched from before it dials: a connection made at once (the peer was there)
     is not missed, so the status says connected once frames come."""
+    from gazelink.protocol.transport import LinkState
+
     pub = Publisher("tcp://127.0.0.1:*")
     sub = Subscriber([pub.endpoint])
     try:
         _wait_joined(pub, sub, "a")
         sub.poll(0)  # the monitor's events queued before the frame came are in by now
-        link = sub.links[pub.endpoint]
-        assert link.state == "connected" and link.connects == 1 and link.retries == 0, link
+        link = sub.links()[pub.endpoint]
+        assert link.state is LinkState.CONNECTED and link.connects == 1 and link.retries == 0, link
         assert len(sub.connected_at(pub.endpoint)) == 1
     finally:
         sub.close()
         pub.close()
+
+
+def test_a_peer_that_is_not_there_is_retried_with_a_growing_backoff_and_its_link_says_so():
+    """The subscriber's link to a peer: retrying while nothing listens, each wait twice the last
+    up to the cap; connected once a publisher binds there; retrying from the first wait again once
+    it is gone. The retry times are on the subscriber's (injected) clock. (One poll may bring
+    several retries on a loaded machine: the wait is checked against the count of tries.)"""
+    import socket
+
+    from gazelink.protocol.transport import RECONNECT_MAX_MS, RECONNECT_MS, LinkState
+
+    def backoff(tries: int) -> int:
+        return min(RECONNECT_MS * 2 ** (tries - 1), RECONNECT_MAX_MS)
+
+    def retrying_until(sub, ep, now, done):
+        seen = []
+        while True:
+            sub.poll(20)
+            link = sub.links()[ep]
+            if link.state is LinkState.RETRYING and link.retry_ms is not None and link.retries not in seen:
+                assert link.retry_ms == backoff(link.retries), link
+                # stamped by this poll (the clock moves only between polls): its time plus the wait
+                assert link.retry_at_ns == now[0] + link.retry_ms * 1_000_000, link
+                seen.append(link.retries)
+                if done(link):
+                    return seen
+            now[0] += 1_000_000
+
+    holder = socket.socket()  # bound, not listening: a dial is refused at once, and no one takes the port
+    holder.bind(("127.0.0.1", 0))
+    ep = f"tcp://127.0.0.1:{holder.getsockname()[1]}"
+    now = [0]
+    sub = Subscriber([ep], clock=lambda: now[0])
+    try:
+        assert sub.links()[ep].state is LinkState.CONNECTING
+        seen = retrying_until(sub, ep, now, lambda link: link.retry_ms == RECONNECT_MAX_MS)
+        capped_at = next(k for k in range(1, 64) if backoff(k) == RECONNECT_MAX_MS)  # 100, 200, 400 ms
+        assert RECONNECT_MAX_MS > RECONNECT_MS and seen == sorted(seen) and seen[-1] >= capped_at > 2
+        holder.close()
+        pub = Publisher(ep)
+        while sub.links()[ep].state is not LinkState.CONNECTED:
+            sub.poll(20)
+        assert sub.links()[ep].retry_at_ns is None and sub.links()[ep].retries == 0
+        pub.close()
+        # a fresh loss starts from the first wait: the first try after it waits RECONNECT_MS
+        retrying_until(sub, ep, now, lambda link: True)
+    finally:
+        sub.close()
+        holder.close()
