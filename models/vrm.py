@@ -7,7 +7,8 @@ Read from the document's JSON only (no geometry), in this order:
   its four range maps. Faces +z.
 - **VRM 0.x** (`extensions.VRM`): humanoid bones, `blendShapeMaster` groups (presets `blink`,
   `blink_l`, `blink_r`, `lookup`, …) whose binds name a *mesh* (every node drawing it) and weigh
-  0..100, `firstPerson` lookAt of type `Bone` or `BlendShape` with its degree maps. Faces −z.
+  0..100, `firstPerson` lookAt of type `Bone` or `BlendShape` with its degree maps (their Hermite `curve`
+  evaluated as UniVRM does). Faces −z.
 - **ARKit-style** morph targets (`eyeBlinkLeft/Right`, `eyeLook{In,Out,Up,Down}{Left,Right}`) in
   `mesh.extras.targetNames`, eyes as nodes by common names (and our own `Blink_L`/`Blink_R`).
 
@@ -18,8 +19,12 @@ left, right — left is the avatar's own left, +x of the head frame).
 
 from __future__ import annotations
 
+import functools
+import math
 from dataclasses import dataclass, field
 from typing import Any
+
+import numpy as np
 
 LID_SLOTS = 2
 GAZE_DIRECTIONS = ("up", "down", "left", "right")
@@ -64,17 +69,57 @@ class Bind:
     slot: int
 
 
+def hermite_curve(keys: tuple[float, ...], x: float) -> float:
+    """A VRM 0.x degree map's `curve` at `x`: keyframes (time, value, inTangent, outTangent)…,
+    read as Unity's AnimationCurve reads them (UniVRM builds one from the array): a cubic
+    Hermite segment between neighbouring keys, the slope leaving a key its outTangent and the
+    slope arriving at the next its inTangent (both per unit of time); before the first key its
+    value, after the last the last value. An infinite tangent holds the segment at its first
+    value (Unity's stepped key). No keys: 0."""
+    frames = sorted((keys[i:i + 4] for i in range(0, len(keys) - len(keys) % 4, 4)), key=lambda k: k[0])
+    if not frames:
+        return 0.0
+    if x <= frames[0][0]:
+        return frames[0][1]
+    for (t0, v0, _, out0), (t1, v1, in1, _) in zip(frames[:-1], frames[1:], strict=True):
+        if x > t1:
+            continue
+        dt = t1 - t0
+        if x == t1 or dt <= 0.0:
+            return v1
+        if not (math.isfinite(out0) and math.isfinite(in1)):
+            return v0
+        t = (x - t0) / dt
+        t2, t3 = t * t, t * t * t
+        return ((2 * t3 - 3 * t2 + 1) * v0 + (t3 - 2 * t2 + t) * out0 * dt
+                + (-2 * t3 + 3 * t2) * v1 + (t3 - t2) * in1 * dt)
+    return frames[-1][1]
+
+
 @dataclass(frozen=True)
 class RangeMap:
-    """An angle up to `input_deg` maps linearly to `output` (degrees of bone turn, or an
-    expression weight 0..1); beyond it, `output`."""
+    """An angle up to `input_deg` maps to `output` (degrees of bone turn, or an expression
+    weight 0..1): along a line, or along a VRM 0.x `curve` from (0, 0) to (1, 1) scaled by
+    `input_deg` and `output` (UniVRM's CurveMapper); beyond `input_deg`, as at `input_deg`."""
 
     input_deg: float = 90.0
     output: float = 90.0
+    curve: tuple[float, ...] | None = None  # keyframes (time, value, inTangent, outTangent)…; None: a line
 
     def map(self, angle_deg: float) -> float:
-        a = min(abs(angle_deg), self.input_deg) if self.input_deg > 0 else 0.0
-        return a / self.input_deg * self.output if self.input_deg > 0 else 0.0
+        if self.input_deg <= 0:
+            return 0.0  # no input range: UniVRM maps everything to 0 (vrm-c/UniVRM#2452)
+        x = min(abs(angle_deg), self.input_deg) / self.input_deg
+        return (x if self.curve is None else hermite_curve(self.curve, x)) * self.output
+
+    @functools.cached_property
+    def limit(self) -> float:
+        """The furthest the map reaches over its input range (a bone eye's turn limit): the
+        output for a line; for a curve, its highest point (a curve may rise past its end)."""
+        if self.curve is None or self.input_deg <= 0:
+            return self.output if self.input_deg > 0 else 0.0
+        xs = np.linspace(0.0, 1.0, 513)
+        return max(0.0, max(hermite_curve(self.curve, float(x)) for x in xs) * self.output)
 
 
 @dataclass(frozen=True)
@@ -174,6 +219,24 @@ def _vrm1(doc: dict[str, Any], ext: dict[str, Any]) -> FaceSpec:
     return FaceSpec("VRM 1.0", 1.0, eyes, tuple(binds), look_at, tuple(notes))
 
 
+#: The curve UniVRM writes for a straight line (keys (0, 0) and (1, 1), slope 1).
+LINEAR_CURVE = (0.0, 0.0, 0.0, 1.0, 1.0, 1.0, 1.0, 0.0)
+
+
+def _curve(value: Any, key: str) -> tuple[float, ...] | None:
+    """A degree map's `curve` as numbers (None when the file gives none: a line)."""
+    if value is None:
+        return None
+    what = f"VRM firstPerson {key} curve"
+    if not isinstance(value, list) or len(value) % 4 or \
+            not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value):
+        raise FaceError(f"{what} is not a list of keyframes (time, value, inTangent, outTangent)")
+    keys = tuple(float(v) for v in value)
+    if not all(math.isfinite(v) for k in range(0, len(keys), 4) for v in keys[k:k + 2]):
+        raise FaceError(f"{what} has a keyframe whose time or value is not finite")
+    return keys
+
+
 def _vrm0(doc: dict[str, Any], ext: dict[str, Any]) -> FaceSpec:
     bones = {b.get("bone"): b.get("node") for b in ext.get("humanoid", {}).get("humanBones", [])}
     left, right = (_check_node(doc, bones[b], f"VRM humanoid {b}") if b in bones else None
@@ -199,7 +262,7 @@ def _vrm0(doc: dict[str, Any], ext: dict[str, Any]) -> FaceSpec:
 
     def dmap(key: str, default_out: float) -> RangeMap:
         m = fp.get(key, {})
-        return RangeMap(float(m.get("xRange", 90.0)), float(m.get("yRange", default_out)))
+        return RangeMap(float(m.get("xRange", 90.0)), float(m.get("yRange", default_out)), _curve(m.get("curve"), key))
 
     kind = {"Bone": "bone", "BlendShape": "expression"}.get(fp.get("lookAtTypeName", "Bone"))
     if kind is None:
@@ -208,9 +271,12 @@ def _vrm0(doc: dict[str, Any], ext: dict[str, Any]) -> FaceSpec:
     default_out = 10.0 if kind == "bone" else 1.0
     look_at = LookAt(kind, dmap("lookAtHorizontalInner", default_out), dmap("lookAtHorizontalOuter", default_out),
                      dmap("lookAtVerticalDown", default_out), dmap("lookAtVerticalUp", default_out), per_eye=False)
-    notes = ("lookAt curves are read as straight lines",) if any(
-        fp.get(k, {}).get("curve") not in (None, [0, 0, 0, 1, 1, 1, 1, 0]) for k in
-        ("lookAtHorizontalInner", "lookAtHorizontalOuter", "lookAtVerticalDown", "lookAtVerticalUp")) else ()
+    notes: tuple[str, ...] = ()
+    if kind == "bone" and any(m.curve is not None and m.curve != LINEAR_CURVE for m in
+                              (look_at.horizontal_inner, look_at.horizontal_outer, look_at.vertical_down,
+                               look_at.vertical_up)):
+        notes = ("lookAt curves set how far the eye bones turn at most; gazelink turns them to the true angle "
+                 "within that",)
     return FaceSpec("VRM 0.x", -1.0, eyes, tuple(binds), look_at, notes)
 
 
@@ -248,5 +314,6 @@ def describe_range(look: LookAt) -> str:
     parts = []
     for name, m in (("inner", look.horizontal_inner), ("outer", look.horizontal_outer),
                     ("down", look.vertical_down), ("up", look.vertical_up)):
-        parts.append(f"{name} {m.input_deg:g}°→{m.output:g}{unit}")
+        shape = "" if m.curve is None or m.curve == LINEAR_CURVE else f" on a curve, at most {m.limit:g}{unit}"
+        parts.append(f"{name} {m.input_deg:g}°→{m.output:g}{unit}{shape}")
     return ", ".join(parts)

@@ -91,12 +91,13 @@ def _yaw_pitch(d: np.ndarray) -> tuple[float, float]:
 
 def _turn(eye: int, yaw: float, pitch: float, look: LookAt) -> tuple[float, float]:
     """A bone eye's turn: the true angle, so the line of sight stays exact, but no further than
-    the file's range maps let that eye turn (their outputs, in degrees). Yaw > 0 is toward the
-    avatar's left: outward for the left eye."""
-    outer, inner = look.horizontal_outer.output, look.horizontal_inner.output
+    the file's range maps let that eye turn (the furthest each map reaches, in degrees: its
+    output, or a VRM 0.x curve's highest point). Yaw > 0 is toward the avatar's left: outward
+    for the left eye."""
+    outer, inner = look.horizontal_outer.limit, look.horizontal_inner.limit
     left_limit, right_limit = (outer, inner) if eye == 0 else (inner, outer)
     return (max(-right_limit, min(left_limit, yaw)),
-            max(-look.vertical_down.output, min(look.vertical_up.output, pitch)))
+            max(-look.vertical_down.limit, min(look.vertical_up.limit, pitch)))
 
 
 def _direction(yaw_deg: float, pitch_deg: float) -> np.ndarray:

@@ -66,7 +66,7 @@ def describe(model: AvatarModel) -> list[str]:
     elif look.kind == "bone":
         ranges = (("inner", look.horizontal_inner), ("outer", look.horizontal_outer),
                   ("down", look.vertical_down), ("up", look.vertical_up))
-        limits = ", ".join(f"{n} {m.output:g}°" for n, m in ranges)
+        limits = ", ".join(f"{n} {m.limit:g}°" for n, m in ranges)
         lines.append(f"lookAt: bone, limits {limits} (the file's range maps: {describe_range(look)}); gazelink "
                      "turns the eyes to the true angle, so the line of sight stays exact, and stops there")
     else:
