@@ -17,6 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from gazelink.models.geometry import Mesh, ellipsoid, grid_indices, merge, smooth_normals, uv_sphere
+from gazelink.models.skeleton import Skeleton
 from gazelink.models.vrm import LookAt
 
 SKIN = (0.80, 0.58, 0.46)
@@ -58,6 +59,10 @@ class AvatarModel:
     source: str = "gazelink"  # "VRM 0.x", "VRM 1.0", "glTF"
     facing: float = 1.0  # +1: the file's face looks along +z; -1: along -z (turned to +z here)
     notes: tuple[str, ...] = ()
+    #: A brought avatar's skeleton (the head mesh's skin palette follows its nodes), and the
+    #: nodes of its left and right eye in it.
+    skeleton: Skeleton | None = None
+    eye_joints: tuple[int, int] | None = None
 
 
 def _shell(radius: float, phi_max: float, theta_rows: np.ndarray, cols: int) -> np.ndarray:

@@ -6,6 +6,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from gazelink.models.skeleton import Skin
+
 Color = tuple[float, float, float]
 
 
@@ -54,13 +56,16 @@ class Mesh:
     eye_weights: np.ndarray | None = None
     uvs: np.ndarray | None = None  # (n, 2) base-colour texture coordinates
     surfaces: tuple[Surface, ...] = ()  # materials by triangle run (none: one plain surface)
+    #: Linear blend skinning of every vertex (a brought avatar; None: rigid). The arrays above
+    #: stay the rest pose in the mesh's frame; see models.skeleton.
+    skin: Skin | None = None
 
     @staticmethod
     def build(positions: np.ndarray, normals: np.ndarray, colors: np.ndarray | Color,
               indices: np.ndarray, deltas: np.ndarray | None = None,
               normal_deltas: np.ndarray | None = None, slot: int = 0,
               eye_weights: np.ndarray | None = None, uvs: np.ndarray | None = None,
-              surfaces: tuple[Surface, ...] = ()) -> Mesh:
+              surfaces: tuple[Surface, ...] = (), skin: Skin | None = None) -> Mesh:
         """`deltas` is (k, n, 3), or (n, 3) for a single target placed in `slot`."""
         p = np.asarray(positions, np.float32).reshape(-1, 3)
         c = np.broadcast_to(np.asarray(colors, np.float32), p.shape).copy()
@@ -79,10 +84,11 @@ class Mesh:
         uv = None if uvs is None else np.asarray(uvs, np.float32).reshape(-1, 2).copy()
         return Mesh(p, np.asarray(normals, np.float32).reshape(-1, 3), c,
                     np.asarray(indices, np.uint32).reshape(-1, 3), slots(deltas), slots(normal_deltas), ew, uv,
-                    tuple(surfaces))
+                    tuple(surfaces), skin)
 
     def transformed(self, matrix: np.ndarray) -> Mesh:
-        """The mesh with a 4x4 affine transform applied (normals by the inverse transpose)."""
+        """The mesh with a 4x4 affine transform applied (normals by the inverse transpose); rigid
+        (a skin's matrices belong to the frame it was made in, so it is dropped)."""
         m = np.asarray(matrix, np.float64)
         lin = m[:3, :3]
         nmat = np.linalg.inv(lin).T
@@ -95,7 +101,7 @@ class Mesh:
 
     def with_color(self, color: Color) -> Mesh:
         return Mesh.build(self.positions, self.normals, color, self.indices, self.deltas, self.normal_deltas,
-                          eye_weights=self.eye_weights, uvs=self.uvs, surfaces=self.surfaces)
+                          eye_weights=self.eye_weights, uvs=self.uvs, surfaces=self.surfaces, skin=self.skin)
 
     def has_morph(self, slot: int) -> bool:
         return bool(np.any(self.deltas[slot]))
@@ -133,8 +139,32 @@ def merge(meshes: list[Mesh]) -> Mesh:
         np.concatenate(idx),
         np.concatenate([_padded(m.deltas, k) for m in meshes], axis=1),
         np.concatenate([_padded(m.normal_deltas, k) for m in meshes], axis=1),
-        eye_weights=eyes, uvs=uvs, surfaces=tuple(surfaces),
+        eye_weights=eyes, uvs=uvs, surfaces=tuple(surfaces), skin=_merged_skin(meshes),
     )
+
+
+def _merged_skin(meshes: list[Mesh]) -> Skin | None:
+    """The parts' skins as one: on one palette when they share it (the parts of one file),
+    else their palettes one after another."""
+    skins = [m.skin for m in meshes]
+    if all(s is None for s in skins):
+        return None
+    if any(s is None for s in skins):
+        raise ValueError("cannot merge skinned and rigid meshes (give the rigid ones a palette entry)")
+    first = skins[0]
+    assert first is not None
+    palettes: list[np.ndarray] = []
+    joints: list[np.ndarray] = []
+    offset = 0
+    for s in skins:
+        assert s is not None
+        shared = s.palette is first.palette
+        joints.append(s.joints + (0 if shared else offset))
+        if not shared or not palettes:
+            palettes.append(s.palette)
+            offset += len(s.palette)
+    return Skin(np.concatenate(joints), np.concatenate([s.weights for s in skins if s is not None]),
+                palettes[0] if len(palettes) == 1 else np.concatenate(palettes))
 
 
 def smooth_normals(positions: np.ndarray, indices: np.ndarray) -> np.ndarray:

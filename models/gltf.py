@@ -2,9 +2,11 @@
 
 Read by content (models.gltf_document): `.glb`, `.vrm`, `.gltf` with external buffers. What the
 face is — eyes, blinks, lookAt — comes from VRM 0.x / VRM 1.0 / ARKit names (models.vrm). The
-whole scene becomes one head mesh in our head frame: skins are posed at rest on the CPU (only
-the eye joints move later, on the GPU, through `Mesh.eye_weights`), every node's own morph
-bindings are baked into our slots, base colours are sampled per vertex.
+whole scene becomes one head mesh in our head frame, at rest, every vertex skinned (up to four
+joints: a glTF skin's, or the node a plain mesh hangs under) to one palette of the file's
+skeleton (models.skeleton), so that any joint posed later — the eye bones, a head — moves on
+the GPU what it moves in the file; every node's own morph bindings are baked into our slots,
+base colours are sampled per vertex.
 
 Our own convention (the default avatar): it faces +z, eye nodes `LeftEye` / `RightEye` with an
 eyeball mesh of material `gazelink_procedural_eye` under each, centred on the node, its +z the
@@ -29,6 +31,7 @@ from gazelink.errors import UserError
 from gazelink.models.avatar import AvatarModel, EyeSpec
 from gazelink.models.geometry import MORPH_SLOTS, Mesh, Surface, merge, smooth_normals
 from gazelink.models.gltf_document import DocumentError, GltfDocument
+from gazelink.models.skeleton import Skeleton, Skin, blend
 from gazelink.models.vrm import (ALL_SLOTS, BLINK_NAMES, BOTH, LEFT_EYE_NAMES, LID_SLOTS, RIGHT_EYE_NAMES,
                                  FaceError, FaceSpec, read_face)
 
@@ -124,7 +127,8 @@ def avatar_to_glb(model: AvatarModel) -> bytes:
 # ---------------------------------------------------------------- reading
 
 class _Builder:
-    """Turns a document and its face into our meshes, in the head frame."""
+    """Turns a document and its face into our meshes, in the head frame, each vertex skinned to
+    one palette (models.skeleton): a skin's joints, or the node a plain mesh hangs under."""
 
     def __init__(self, d: GltfDocument, face: FaceSpec, to_head: np.ndarray, slots: int) -> None:
         self.d, self.face, self.to_head, self.slots = d, face, to_head, slots
@@ -133,43 +137,82 @@ class _Builder:
         # a per-eye blink wins over the both-eye one for that eye
         self.lid_slots = {s for s in (0, 1) if any(b.slot == s for b in face.binds)}
         self.materials = _Materials(d)
+        self.skeleton = self._skeleton()
 
-    def vertex_matrices(self, node: int, prim: dict, count: int) -> tuple[np.ndarray, np.ndarray]:
-        """(n, 4, 4) rest-pose matrices mesh -> head frame (skinned: blended joint matrices), and
-        (n, 2) how much each vertex follows the left / right eye joint."""
+    def _skeleton(self) -> Skeleton:
+        """Every node of the file in the head frame, and the palette: each joint of each skin
+        a mesh node in the scene uses (with its inverse bind matrix), then each mesh node
+        itself (identity: what a plain mesh, or a vertex no joint weighs, follows)."""
+        d = self.d
+        self._entries: dict[tuple[str, int, int], int] = {}
+        nodes: list[int] = []
+        ibms: list[np.ndarray] = []
+        for i in sorted(self.world):
+            n = d.nodes[i]
+            if n.get("mesh") is None:
+                continue
+            if n.get("skin") is not None and ("skin", n["skin"], 0) not in self._entries:
+                skin = d.item("skins", n["skin"], f"node {i}")
+                what = f"skin {n['skin']}"
+                joints = skin.get("joints", [])
+                if not isinstance(joints, list) or not joints:
+                    raise DocumentError(f"{what} has no joints")
+                for j in joints:
+                    if j not in self.world:
+                        raise DocumentError(f"{what} joint {j} is not in the scene")
+                if skin.get("inverseBindMatrices") is not None:
+                    ibm = d.accessor(skin["inverseBindMatrices"], what).reshape(-1, 4, 4).transpose(0, 2, 1)
+                    if len(ibm) < len(joints):
+                        raise DocumentError(f"{what} has fewer inverse bind matrices than joints")
+                else:
+                    ibm = np.broadcast_to(np.eye(4), (len(joints), 4, 4))
+                for k, j in enumerate(joints):
+                    self._entries[("skin", n["skin"], k)] = len(nodes)
+                    nodes.append(j)
+                    ibms.append(ibm[k])
+            self._entries[("node", i, 0)] = len(nodes)
+            nodes.append(i)
+            ibms.append(np.eye(4))
+        parents = np.full(len(d.nodes), -1)
+        for i, n in enumerate(d.nodes):
+            for c in n.get("children", []):
+                parents[c] = i
+        rest = np.stack([self.to_head @ self.world.get(i, np.eye(4)) for i in range(len(d.nodes))]) \
+            if d.nodes else np.zeros((0, 4, 4))
+        skeleton = Skeleton(parents, rest, np.asarray(nodes, np.int64), np.asarray(ibms, np.float64).reshape(-1, 4, 4),
+                            tuple(str(n.get("name", "")) for n in d.nodes))
+        self.palette = skeleton.rest_palette
+        return skeleton
+
+    def vertex_skin(self, node: int, prim: dict, count: int) -> tuple[np.ndarray, np.ndarray, Skin]:
+        """(n, 4, 4) rest-pose matrices mesh -> head frame (skinned: blended joint matrices),
+        (n, 2) how much each vertex follows the left / right eye joint, and the vertices' skin."""
         n = self.d.nodes[node]
-        eyes = np.zeros((count, 2))
-        if n.get("skin") is None:
-            for side in (0, 1):
-                eyes[:, side] = float(node in self.eye_sets[side])
-            return np.broadcast_to(self.to_head @ self.world[node], (count, 4, 4)), eyes
-        skin = self.d.item("skins", n["skin"], f"node {node}")
-        what = f"skin {n['skin']}"
-        joints = skin.get("joints", [])
-        if not joints:
-            raise DocumentError(f"{what} has no joints")
-        for j in joints:
-            if j not in self.world:
-                raise DocumentError(f"{what} joint {j} is not in the scene")
-        if skin.get("inverseBindMatrices") is not None:
-            ibm = self.d.accessor(skin["inverseBindMatrices"], what).reshape(-1, 4, 4).transpose(0, 2, 1)
-            if len(ibm) < len(joints):
-                raise DocumentError(f"{what} has fewer inverse bind matrices than joints")
-        else:
-            ibm = np.broadcast_to(np.eye(4), (len(joints), 4, 4))
-        mats = np.stack([self.to_head @ self.world[j] @ ibm[k] for k, j in enumerate(joints)])
-        a = prim["attributes"]
-        if a.get("JOINTS_0") is None or a.get("WEIGHTS_0") is None:
-            raise DocumentError(f"node {node} is skinned but a primitive has no JOINTS_0/WEIGHTS_0")
-        jidx = self.d.accessor(a["JOINTS_0"], what).astype(np.int64)
-        w = self.d.accessor(a["WEIGHTS_0"], what).astype(np.float64)
-        if len(jidx) != count or len(w) != count or jidx.max() >= len(joints) or jidx.min() < 0:
-            raise DocumentError(f"node {node}: JOINTS_0 names a joint past the {len(joints)} of {what}")
-        w = w / np.maximum(w.sum(axis=1, keepdims=True), 1e-12)
-        for side in (0, 1):
-            member = np.array([j in self.eye_sets[side] for j in joints])
-            eyes[:, side] = (w * member[jidx]).sum(axis=1)
-        return np.einsum("nk,nkij->nij", w, mats[jidx]), eyes
+        own = self._entries[("node", node, 0)]
+        joints = np.full((count, 4), own, np.int32)
+        weights = np.zeros((count, 4), np.float32)
+        weights[:, 0] = 1.0
+        if n.get("skin") is not None:
+            a = prim["attributes"]
+            what = f"skin {n['skin']}"
+            if a.get("JOINTS_0") is None or a.get("WEIGHTS_0") is None:
+                raise DocumentError(f"node {node} is skinned but a primitive has no JOINTS_0/WEIGHTS_0")
+            jidx = self.d.accessor(a["JOINTS_0"], what).astype(np.int64)
+            w = self.d.accessor(a["WEIGHTS_0"], what).astype(np.float64)
+            count_joints = len(self.d.doc["skins"][n["skin"]]["joints"])
+            if len(jidx) != count or len(w) != count or jidx.shape[1] != 4 or w.shape[1] != 4 \
+                    or jidx.max() >= count_joints or jidx.min() < 0:
+                raise DocumentError(f"node {node}: JOINTS_0 names a joint past the {count_joints} of {what}")
+            w = np.maximum(w, 0.0)
+            total = w.sum(axis=1, keepdims=True)
+            weighed = total[:, 0] > 1e-9  # a vertex no joint weighs stays where its node puts it
+            first = self._entries[("skin", n["skin"], 0)]
+            joints[weighed] = (first + jidx[weighed]).astype(np.int32)
+            weights[weighed] = (w[weighed] / total[weighed]).astype(np.float32)
+        skin = Skin(joints, weights, self.palette)
+        member = np.array([[int(j) in self.eye_sets[side] for side in (0, 1)] for j in self.skeleton.palette_nodes])
+        eyes = np.einsum("nk,nks->ns", weights.astype(np.float64), member[joints].astype(np.float64))
+        return blend(skin, self.palette), eyes, skin
 
     def per_vertex(self, attributes: dict, name: str, count: int, what: str) -> np.ndarray:
         """A morph target's attribute: one row per vertex of its primitive."""
@@ -204,7 +247,7 @@ class _Builder:
                 raise DocumentError(f"{what}: NORMAL (accessor {a['NORMAL']}) has {len(nrm)} entries "
                                     f"for {len(pos)} vertices")
             color, uvs, surface = self.materials.surface(prim, a, len(pos), what)
-            m, eyes = self.vertex_matrices(node, prim, len(pos))
+            m, eyes, skin = self.vertex_skin(node, prim, len(pos))
             lin = m[:, :3, :3]
             rest = np.einsum("nij,nj->ni", lin, pos) + m[:, :3, 3]
             rest_n = np.einsum("nij,nj->ni", lin, nrm)
@@ -235,7 +278,7 @@ class _Builder:
             nclosed /= np.linalg.norm(nclosed, axis=1, keepdims=True) + 1e-12
             tris = idx.reshape(-1, 3)
             out.append(Mesh.build(closed, nclosed, color, tris, deltas, ndeltas, eye_weights=eyes, uvs=uvs,
-                                  surfaces=(Surface(0, len(tris), *_material_fields(surface)),)))
+                                  surfaces=(Surface(0, len(tris), *_material_fields(surface)),), skin=skin))
         return out
 
 
@@ -447,7 +490,8 @@ def _load_avatar(p: Path) -> AvatarModel:
     empty = Mesh.build(np.zeros((0, 3)), np.zeros((0, 3)), (1, 1, 1), np.zeros((0, 3)))
     return AvatarModel(head=head, eyeball_left=empty, eyeball_right=empty, eye_centres=centres,
                        eye=EyeSpec(radius=radius, half_ipd=half_ipd), name=p.stem, look_at=face.look_at,
-                       source=face.source, facing=face.facing, notes=face.notes)
+                       source=face.source, facing=face.facing, notes=face.notes, skeleton=b.skeleton,
+                       eye_joints=(eye_nodes[0], eye_nodes[1]))
 
 
 def _check_size(p: Path, radius: float, half_ipd: float) -> None:

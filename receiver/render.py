@@ -20,6 +20,7 @@ import numpy as np
 from gazelink.errors import UserError
 from gazelink.models.avatar import EyeSpec
 from gazelink.models.geometry import Mesh, Surface
+from gazelink.models.skeleton import Skin, bind_space
 from gazelink.models.vrm import GAZE_SLOTS, LID_SLOTS
 from gazelink.receiver.scene import MATERIAL_EYE, MATERIAL_LIT, MATERIAL_RIG, DrawItem
 from gazelink.receiver.stereo import View
@@ -71,24 +72,38 @@ out vec4 f_color;
 void main() { f_color = vec4(v_rgb, 1.0); }
 """
 
-#: A brought avatar (VRM, glTF): the lids as above, its gaze morphs (read per vertex from a
-#: float texture, one band of rows per slot), and the eye joints skinned on the GPU: each vertex
-#: follows the left / right eye joint by its weight, the rest of the head stays at rest.
-RIG_VERTEX_SHADER = _VERTEX_COMMON + """
-uniform mat4 u_joints[2];
+#: A brought avatar's pose, as two GLSL functions (the rig shader draws with them; the capture
+#: shader hands their result back to check it): the lids and gaze morphs (read per vertex
+#: from a float texture, one band of rows per slot) in bind space, then linear blend skinning
+#: by up to four joints of the palette (a float texture, joint k's matrix in row k, a column a
+#: texel), so any posed joint — an eye bone, a head — moves what it weighs.
+RIG_POSE_GLSL = """
+uniform vec2 u_morph;
 uniform float u_gaze[GAZE_SLOTS];
 uniform sampler2D u_gaze_deltas;
 uniform int u_gaze_rows;  // texture rows per slot (0: no gaze morphs)
-uniform int u_shading;  // 0 lit, 1 toon (MToon, approximated), 2 unlit
-uniform vec3 u_shade_color;
-uniform float u_shade_shift;
-uniform float u_toony;
-in vec2 in_eyew;
-in vec2 in_uv;
-out vec3 v_rgb;
-out vec3 v_spec;
-out vec2 v_uv;
-void main() {
+uniform sampler2D u_palette;
+in vec3 in_pos;
+in vec3 in_normal;
+in vec3 in_delta0;
+in vec3 in_ndelta0;
+in vec3 in_delta1;
+in vec3 in_ndelta1;
+in ivec4 in_joints;
+in vec4 in_weights;
+
+mat4 palette_joint(int k) {
+    return mat4(texelFetch(u_palette, ivec2(0, k), 0), texelFetch(u_palette, ivec2(1, k), 0),
+                texelFetch(u_palette, ivec2(2, k), 0), texelFetch(u_palette, ivec2(3, k), 0));
+}
+
+mat4 skin_matrix() {
+    return in_weights.x * palette_joint(in_joints.x) + in_weights.y * palette_joint(in_joints.y)
+         + in_weights.z * palette_joint(in_joints.z) + in_weights.w * palette_joint(in_joints.w);
+}
+
+// the vertex in the head frame and its normal (not normalised), morphed and skinned
+vec4 posed_vertex(out vec3 normal) {
     vec3 p = in_pos + u_morph.x * in_delta0 + u_morph.y * in_delta1;
     vec3 n = in_normal + u_morph.x * in_ndelta0 + u_morph.y * in_ndelta1;
     for (int k = 0; k < GAZE_SLOTS && u_gaze_rows > 0; k++) {
@@ -97,10 +112,32 @@ void main() {
             p += u_gaze[k] * texelFetch(u_gaze_deltas, at, 0).xyz;
         }
     }
-    float rest = 1.0 - in_eyew.x - in_eyew.y;
-    vec4 skinned = rest * vec4(p, 1.0) + in_eyew.x * (u_joints[0] * vec4(p, 1.0))
-                 + in_eyew.y * (u_joints[1] * vec4(p, 1.0));
-    vec3 sn = rest * n + in_eyew.x * (mat3(u_joints[0]) * n) + in_eyew.y * (mat3(u_joints[1]) * n);
+    mat4 skin = skin_matrix();
+    normal = mat3(skin) * n;
+    return skin * vec4(p, 1.0);
+}
+"""
+
+#: A brought avatar (VRM, glTF): posed as above, shaded lit, toon (MToon) or unlit.
+RIG_VERTEX_SHADER = """
+#version 330
+uniform mat4 u_mvp;
+uniform mat4 u_model;
+uniform vec3 u_eye;
+uniform vec3 u_light;
+uniform int u_shading;  // 0 lit, 1 toon (MToon, approximated), 2 unlit
+uniform vec3 u_shade_color;
+uniform float u_shade_shift;
+uniform float u_toony;
+in vec3 in_color;
+in vec2 in_uv;
+out vec3 v_rgb;
+out vec3 v_spec;
+out vec2 v_uv;
+""" + RIG_POSE_GLSL + """
+void main() {
+    vec3 sn;
+    vec4 skinned = posed_vertex(sn);
     vec3 world = (u_model * skinned).xyz;
     vec3 nw = normalize(mat3(u_model) * sn);
     vec3 view = normalize(u_eye - world);
@@ -122,7 +159,37 @@ void main() {
     }
     gl_Position = u_mvp * skinned;
 }
-""".replace("MORPH_TEXTURE_WIDTH", "1024").replace("GAZE_SLOTS", str(GAZE_SLOTS))
+"""
+
+#: The same pose, read back instead of drawn: vertex i is one point on pixel (i mod W, i div W)
+#: of a float target, its colour the posed position (llvmpipe's transform feedback, through
+#: moderngl's EGL context, hands back nothing here).
+RIG_CAPTURE_SHADER = """
+#version 330
+uniform ivec2 u_target;
+flat out vec3 v_posed;
+""" + RIG_POSE_GLSL + """
+void main() {
+    vec3 n;
+    v_posed = posed_vertex(n).xyz;
+    vec2 pixel = vec2(gl_VertexID % u_target.x, gl_VertexID / u_target.x) + 0.5;
+    gl_Position = vec4(pixel / vec2(u_target) * 2.0 - 1.0, 0.0, 1.0);
+    gl_PointSize = 1.0;
+}
+"""
+RIG_CAPTURE_FRAGMENT_SHADER = """
+#version 330
+flat in vec3 v_posed;
+out vec4 f_posed;
+void main() { f_posed = vec4(v_posed, 1.0); }
+"""
+RIG_VERTEX_SHADER, RIG_CAPTURE_SHADER = (
+    src.replace("MORPH_TEXTURE_WIDTH", "1024").replace("GAZE_SLOTS", str(GAZE_SLOTS))
+    for src in (RIG_VERTEX_SHADER, RIG_CAPTURE_SHADER))
+#: the rig's vertex layout: bind-space geometry, colour, uv, four joints and their weights
+_RIG_FORMAT = ("3f 3f 3f 3f 3f 3f 3f 2f 4i 4f",
+               ("in_pos", "in_normal", "in_color", "in_delta0", "in_ndelta0", "in_delta1", "in_ndelta1", "in_uv",
+                "in_joints", "in_weights"))
 
 RIG_FRAGMENT_SHADER = """
 #version 330
@@ -240,14 +307,35 @@ def _pack(mesh: Mesh) -> np.ndarray:
 
 
 def _is_rig(mesh: Mesh) -> bool:
-    return mesh.eye_weights is not None or len(mesh.deltas) > LID_SLOTS
+    return mesh.skin is not None or mesh.eye_weights is not None or len(mesh.deltas) > LID_SLOTS
 
 
-def _pack_rig(mesh: Mesh) -> np.ndarray:
+def _rig_skin(mesh: Mesh) -> Skin:
+    """The mesh's skin; a rigid one is skinned whole to one identity joint."""
+    if mesh.skin is not None:
+        return mesh.skin
     n = len(mesh.positions)
-    eyes = mesh.eye_weights if mesh.eye_weights is not None else np.zeros((n, 2))
+    return Skin(np.zeros((n, 4), np.int32), np.tile(np.array([1.0, 0, 0, 0], np.float32), (n, 1)),
+                np.eye(4)[None])
+
+
+def _pack_rig(mesh: Mesh) -> tuple[np.ndarray, np.ndarray, Skin]:
+    """(interleaved vertices in bind space, gaze deltas in bind space, the skin)."""
+    skin = _rig_skin(mesh)
+    bind = bind_space(mesh.positions, mesh.normals, mesh.deltas, mesh.normal_deltas, skin)
+    n = len(mesh.positions)
     uvs = mesh.uvs if mesh.uvs is not None else np.zeros((n, 2))
-    return np.hstack([_pack(mesh), eyes, uvs]).astype("f4")
+    floats = np.hstack([bind.positions, bind.normals, mesh.colors, bind.deltas[0], bind.normal_deltas[0],
+                        bind.deltas[1], bind.normal_deltas[1], uvs]).astype("f4")
+    joints = skin.joints.astype("i4")
+    rows = np.empty(n, dtype=[("f", "f4", floats.shape[1]), ("j", "i4", 4), ("w", "f4", 4)])
+    rows["f"], rows["j"], rows["w"] = floats, joints, skin.weights.astype("f4")
+    return rows, bind.deltas, skin
+
+
+def _palette_bytes(palette: np.ndarray) -> bytes:
+    """(E, 4, 4) matrices as the palette texture's rows: joint k's columns at texels (0..3, k)."""
+    return np.ascontiguousarray(np.asarray(palette).transpose(0, 2, 1), "f4").tobytes()
 
 
 def _draw_order(mesh: Mesh) -> list[Surface]:
@@ -256,13 +344,13 @@ def _draw_order(mesh: Mesh) -> list[Surface]:
     return sorted(surfaces, key=lambda s: s.alpha_mode == "BLEND")
 
 
-def _gaze_texture_rows(mesh: Mesh) -> tuple[np.ndarray, int]:
-    """The gaze slots' position deltas as one float RGB image: slot k fills rows
-    [k·rows, (k+1)·rows), vertex i at (i mod W, k·rows + i div W)."""
-    n = len(mesh.positions)
+def _gaze_texture_rows(deltas: np.ndarray) -> tuple[np.ndarray, int]:
+    """The gaze slots' position deltas (all slots: (k, n, 3)) as one float RGB image: slot k
+    fills rows [k·rows, (k+1)·rows), vertex i at (i mod W, k·rows + i div W)."""
+    n = deltas.shape[1]
     rows = -(-n // MORPH_TEXTURE_WIDTH)
     out = np.zeros((GAZE_SLOTS, rows * MORPH_TEXTURE_WIDTH, 3), "f4")
-    extra = mesh.deltas[LID_SLOTS:LID_SLOTS + GAZE_SLOTS]
+    extra = deltas[LID_SLOTS:LID_SLOTS + GAZE_SLOTS]
     out[:len(extra), :n] = extra
     return out.reshape(GAZE_SLOTS * rows, MORPH_TEXTURE_WIDTH, 3), rows if len(extra) and np.any(extra) else 0
 
@@ -315,6 +403,9 @@ class Renderer:
         self._gaze_textures: dict[str, tuple[moderngl.Texture, int]] = {}
         self._base_textures: dict[int, moderngl.Texture] = {}
         self._surfaces: dict[str, list[tuple[Surface, moderngl.Texture]]] = {}
+        self._palettes: dict[str, tuple[moderngl.Texture, bytes]] = {}  # the texture, its rest contents
+        self._rig_vbos: dict[str, tuple[moderngl.Buffer, int]] = {}
+        self._capture: moderngl.Program | None = None
         for name, mesh in meshes.items():
             if len(mesh.indices) == 0:
                 continue  # nothing to draw (GL buffers cannot be empty)
@@ -342,12 +433,13 @@ class Renderer:
         if self._rig is None:
             self._rig = self.ctx.program(vertex_shader=RIG_VERTEX_SHADER, fragment_shader=RIG_FRAGMENT_SHADER)
             self._white = self.ctx.texture((1, 1), 4, bytes([255, 255, 255, 255]))
-        vbo = self.ctx.buffer(_pack_rig(mesh).tobytes())
+        rows, bind_deltas, skin = _pack_rig(mesh)
+        vbo = self.ctx.buffer(rows.tobytes())
         ibo = self.ctx.buffer(mesh.indices.astype("u4").tobytes())
+        layout, names = _RIG_FORMAT
         self._vaos[(name, MATERIAL_RIG)] = self.ctx.vertex_array(
-            self._rig, [(vbo, "3f 3f 3f 3f 3f 3f 3f 2f 2f", "in_pos", "in_normal", "in_color", "in_delta0",
-                         "in_ndelta0", "in_delta1", "in_ndelta1", "in_eyew", "in_uv")],
-            index_buffer=ibo, index_element_size=4)
+            self._rig, [(vbo, layout, *names)], index_buffer=ibo, index_element_size=4)
+        self._rig_vbos[name] = (vbo, len(mesh.positions))
         surfaces = []
         for surface in _draw_order(mesh):
             texture = self._white
@@ -362,10 +454,13 @@ class Renderer:
                 texture = self._base_textures[key]
             surfaces.append((surface, texture))
         self._surfaces[name] = surfaces
-        image, rows = _gaze_texture_rows(mesh)
+        image, gaze_rows = _gaze_texture_rows(bind_deltas)
         texture = self.ctx.texture((image.shape[1], image.shape[0]), 3, image.tobytes(), dtype="f4")
         texture.filter = (moderngl.NEAREST, moderngl.NEAREST)
-        self._gaze_textures[name] = (texture, rows)
+        self._gaze_textures[name] = (texture, gaze_rows)
+        palette = self.ctx.texture((4, len(skin.palette)), 4, _palette_bytes(skin.palette), dtype="f4")
+        palette.filter = (moderngl.NEAREST, moderngl.NEAREST)
+        self._palettes[name] = (palette, _palette_bytes(skin.palette))
 
     def _new_framebuffer(self, samples: int) -> moderngl.Framebuffer:
         size = (self.width, self.height)
@@ -416,8 +511,12 @@ class Renderer:
         fbo.color_mask = (True, True, True, True)
 
     def _rig_uniforms(self, prog: moderngl.Program, item: DrawItem) -> None:
-        joints = item.joints or (np.eye(4), np.eye(4))
-        _uniform(prog, "u_joints").write(np.stack([j.T for j in joints]).astype("f4").tobytes())
+        """The pose's uniforms and textures: lid and gaze weights, the posed palette."""
+        palette, rest = self._palettes[item.mesh]
+        palette.write(rest if item.joints is None else _palette_bytes(item.joints))
+        palette.use(2)
+        _uniform(prog, "u_palette").value = 2
+        _uniform(prog, "u_morph").value = (float(item.morph[0]), float(item.morph[1]))
         texture, rows = self._gaze_textures[item.mesh]
         gaze = np.zeros(GAZE_SLOTS, "f4")
         gaze[:len(item.morph) - 2] = item.morph[2:2 + GAZE_SLOTS]
@@ -426,6 +525,38 @@ class Renderer:
             _uniform(prog, "u_gaze_rows").value = rows
             texture.use(0)
             _uniform(prog, "u_gaze_deltas").value = 0
+
+    @_own_context
+    def posed_vertices(self, item: DrawItem) -> np.ndarray:
+        """A brought avatar's vertices as the GPU poses them for `item` (morphs, then skinning),
+        in its head frame, (n, 3): the rig shader's own functions, captured instead of drawn."""
+        if self._capture is None:
+            self._capture = self.ctx.program(vertex_shader=RIG_CAPTURE_SHADER,
+                                             fragment_shader=RIG_CAPTURE_FRAGMENT_SHADER)
+        vbo, count = self._rig_vbos[item.mesh]
+        layout, names = _RIG_FORMAT
+        keep = [n for n in names if n in self._capture]
+        parts = layout.split()
+        fmt = " ".join(p if n in keep else f"{int(p[0]) * 4}x" for p, n in zip(parts, names, strict=True))
+        vao = self.ctx.vertex_array(self._capture, [(vbo, fmt, *keep)])
+        width = MORPH_TEXTURE_WIDTH
+        height = -(-count // width)
+        target = self.ctx.texture((width, height), 4, dtype="f4")
+        out = self.ctx.framebuffer(color_attachments=[target])
+        try:
+            out.use()
+            self.ctx.viewport = (0, 0, width, height)
+            out.clear(0.0, 0.0, 0.0, 0.0)
+            self.ctx.disable(moderngl.DEPTH_TEST | moderngl.CULL_FACE | moderngl.BLEND)
+            self._rig_uniforms(self._capture, item)
+            _uniform(self._capture, "u_target").value = (width, height)
+            vao.render(moderngl.POINTS, vertices=count)
+            data = np.frombuffer(out.read(components=4, dtype="f4"), "f4").reshape(-1, 4)
+            return data[:count, :3].astype(np.float64)
+        finally:
+            vao.release()
+            out.release()
+            target.release()
 
     def _draw_surfaces(self, prog: moderngl.Program, mesh: str) -> None:
         vao = self._vaos[(mesh, MATERIAL_RIG)]

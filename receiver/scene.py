@@ -16,6 +16,7 @@ import numpy as np
 from gazelink.models.avatar import AvatarModel
 from gazelink.models.geometry import Mesh
 from gazelink.models.room import build_room
+from gazelink.models.skeleton import bind_space, skin_points
 from gazelink.models.vrm import GAZE_SLOTS, LookAt, gaze_slot
 from gazelink.protocol.layout import SessionLayout
 from gazelink.receiver import animation
@@ -34,8 +35,8 @@ class DrawItem:
     morph: tuple[float, ...] = (0.0, 0.0)
     material: int = MATERIAL_LIT
     static: bool = False  # never changes while the viewpoint stays (a renderer may cache it)
-    #: rig only: the left and right eye joint, 4x4 in the mesh's (head) frame
-    joints: tuple[np.ndarray, ...] = ()
+    #: rig only: the skin palette as posed, (E, 4, 4) bind space -> head frame (None: at rest)
+    joints: np.ndarray | None = None
 
 
 def scene_meshes(layout: SessionLayout, model: AvatarModel) -> dict[str, Mesh]:
@@ -149,15 +150,29 @@ def gaze_weights(state: AvatarState, model: AvatarModel) -> list[float]:
     return weights
 
 
+def posed_palette(model: AvatarModel, pose: dict[int, np.ndarray]) -> np.ndarray | None:
+    """A brought avatar's skin palette with its joints posed ({node: 4x4 local change}); None
+    for an avatar without a skeleton."""
+    return None if model.skeleton is None else model.skeleton.posed_palette(pose)
+
+
+def eye_pose(state: AvatarState, model: AvatarModel) -> dict[int, np.ndarray]:
+    """A bone-lookAt avatar's eye bones posed (local changes of their nodes) so that each
+    eye's rest line of sight becomes its line of sight; empty for any other avatar."""
+    if model.skeleton is None or model.eye_joints is None or model.look_at is None or model.look_at.kind != "bone":
+        return {}
+    return {node: model.skeleton.local_delta(node, joint)
+            for node, joint in zip(model.eye_joints, eye_joints(state, model), strict=True)}
+
+
 def avatar_items(state: AvatarState, model: AvatarModel, now_ns: int) -> list[DrawItem]:
     head = rigid(state.head_rotation, state.head_position)
     w_left, w_right = animation.lid_weights(state, now_ns)
     if model.look_at is not None:
         # eyes turn by their joints or by their expressions, never both (an expression avatar's
         # eye meshes may still hang under its eye bones)
-        joints = eye_joints(state, model) if model.look_at.kind == "bone" else (np.eye(4), np.eye(4))
         return [DrawItem("head", head, morph=(w_left, w_right, *gaze_weights(state, model)),
-                         material=MATERIAL_RIG, joints=joints)]
+                         material=MATERIAL_RIG, joints=posed_palette(model, eye_pose(state, model)))]
     left_eye, right_eye = eye_models(state, model)
     return [
         DrawItem("head", head, morph=(w_left, w_right)),
@@ -191,14 +206,12 @@ def seat_state(layout: SessionLayout, site_id: str) -> AvatarState:
 
 def posed_positions(mesh: Mesh, item: DrawItem) -> np.ndarray:
     """The mesh's vertices as a DrawItem poses them, in the mesh's own (head) frame: lids and
-    gaze morphs, then the eye joints — the vertex shader's arithmetic, on the CPU, for checks."""
+    gaze morphs in bind space, then linear blend skinning by the item's palette — the vertex
+    shader's arithmetic, on the CPU, for checks."""
     k = min(len(mesh.deltas), len(item.morph))
-    p = mesh.positions + np.tensordot(np.asarray(item.morph[:k], np.float32), mesh.deltas[:k], axes=1)
-    if mesh.eye_weights is None or not item.joints:
-        return p
-    h = np.hstack([p, np.ones((len(p), 1))])
-    w = mesh.eye_weights
-    out = (1 - w.sum(axis=1))[:, None] * p
-    for side in (0, 1):
-        out += w[:, side:side + 1] * (h @ item.joints[side].T)[:, :3]
-    return out
+    weights = np.asarray(item.morph[:k], np.float64)
+    if mesh.skin is None:
+        return mesh.positions + np.tensordot(weights.astype(np.float32), mesh.deltas[:k], axes=1)
+    bind = bind_space(mesh.positions, mesh.normals, mesh.deltas, mesh.normal_deltas, mesh.skin)
+    p = bind.positions + np.tensordot(weights, bind.deltas[:k], axes=1)
+    return skin_points(p, mesh.skin, mesh.skin.palette if item.joints is None else item.joints)
