@@ -442,17 +442,24 @@ def _load_avatar(p: Path) -> AvatarModel:
     if not p.is_file():
         raise AvatarError(f"{p}: no such avatar file")
     d, face = _read(p)
-    if None in face.eye_nodes:
+    facing = np.diag([face.facing, 1.0, face.facing, 1.0])  # VRM 0.x faces -z: turn it about y
+    looks = face.look_at.kind == "expression" and any(b.slot >= LID_SLOTS for b in face.binds)
+    if None in face.eye_nodes and not looks:
         raise AvatarError(f"{p}: no eyes: missing the {_missing_eyes(face)}")
     try:
         world = d.world_matrices()
     except DocumentError as exc:
         raise AvatarError(f"{p}: {exc}") from None
-    eye_nodes = [n for n in face.eye_nodes if n is not None]  # both, checked above
+    eye_nodes = [n for n in face.eye_nodes if n is not None]
     if any(n not in world for n in eye_nodes):
         raise AvatarError(f"{p}: the eye nodes are not in the scene")
-    centres_world = np.array([world[n][:3, 3] for n in eye_nodes])
-    facing = np.diag([face.facing, 1.0, face.facing, 1.0])  # VRM 0.x faces -z: turn it about y
+    if len(eye_nodes) == 2:
+        centres_world = np.array([world[n][:3, 3] for n in eye_nodes])
+    else:
+        try:
+            centres_world = _eyes_from_looks(p, d, face, facing)
+        except DocumentError as exc:
+            raise AvatarError(f"{p}: {exc}") from None
     to_head = facing.copy()
     to_head[:3, 3] = -(facing[:3, :3] @ centres_world.mean(axis=0))
     centres = centres_world @ facing[:3, :3].T + to_head[:3, 3]
@@ -487,11 +494,33 @@ def _load_avatar(p: Path) -> AvatarModel:
                           "expression moves a vertex")
     half_ipd = float(np.linalg.norm(centres[0] - centres[1]) / 2)
     _check_size(p, radius, half_ipd)
+    notes: tuple[str, ...] = () if len(eye_nodes) == 2 else (
+        "no eye bones: each eye's centre is where the look expressions move the face",)
     empty = Mesh.build(np.zeros((0, 3)), np.zeros((0, 3)), (1, 1, 1), np.zeros((0, 3)))
     return AvatarModel(head=head, eyeball_left=empty, eyeball_right=empty, eye_centres=centres,
                        eye=EyeSpec(radius=radius, half_ipd=half_ipd), name=p.stem, look_at=face.look_at,
-                       source=face.source, facing=face.facing, notes=face.notes, skeleton=b.skeleton,
-                       eye_joints=(eye_nodes[0], eye_nodes[1]))
+                       source=face.source, facing=face.facing, notes=face.notes + notes, skeleton=b.skeleton,
+                       eye_joints=(eye_nodes[0], eye_nodes[1]) if len(eye_nodes) == 2 else None)
+
+
+def _eyes_from_looks(p: Path, d: GltfDocument, face: FaceSpec, facing: np.ndarray) -> np.ndarray:
+    """Where the eyes are in a file without eye bones whose eyes turn by expressions (eyes drawn
+    on the face, VRM 0.x BlendShape lookAt): the middle of the vertices the look expressions
+    move, on each side of the face; in the file's frame."""
+    b = _Builder(d, face, facing, ALL_SLOTS)
+    parts = [m for i in sorted(b.world) if d.nodes[i].get("mesh") is not None for m in b.part(i)]
+    if not parts:
+        raise AvatarError(f"{p}: no triangle meshes in the scene")
+    head = merge(parts)
+    moved = np.abs(head.deltas[LID_SLOTS:]).max(axis=(0, 2)) > 0
+    points = head.positions[moved]
+    middle = float(np.median(points[:, 0])) if len(points) else 0.0
+    sides = [points[points[:, 0] > middle], points[points[:, 0] < middle]]  # +x: the avatar's left
+    if min(len(s) for s in sides) < 3:
+        raise AvatarError(f"{p}: no eyes: no eye bones, and the look expressions do not move two eyes "
+                          f"({_missing_eyes(face)})")
+    centres = np.array([s.mean(axis=0) for s in sides])
+    return centres @ facing[:3, :3].T  # facing is its own inverse: back to the file's frame
 
 
 def _check_size(p: Path, radius: float, half_ipd: float) -> None:

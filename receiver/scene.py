@@ -147,7 +147,9 @@ def gaze_weights(state: AvatarState, model: AvatarModel) -> list[float]:
             weights[base + 0] = look.vertical_up.map(pitch)
         else:
             weights[base + 1] = look.vertical_down.map(-pitch)
-    return weights
+    # an expression's weight is 0..1 (VRM 1.0 says so; some VRM 0.x files carry a bone map's
+    # degrees, e.g. yRange 10, on a BlendShape lookAt)
+    return [min(1.0, max(0.0, w)) for w in weights]
 
 
 def posed_palette(model: AvatarModel, pose: dict[int, np.ndarray]) -> np.ndarray | None:

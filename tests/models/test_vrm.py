@@ -133,3 +133,27 @@ def test_a_bone_eye_stops_where_its_curve_peaks():
     state = replace(animation.initial_state(np.zeros(3), np.eye(3)), fixation=np.array([1.0, 0.0, 0.8]))
     left = scene.eye_lines_head(state, model)[0]
     assert math.degrees(math.atan2(left[0], left[2])) == pytest.approx(12.0 * 28 / 27, abs=0.01)
+
+
+def test_a_real_files_curves_pass_through_their_keys_with_their_slopes():
+    """vrm0_godette.vrm (UniVRM-era export, used unchanged) curves two of its maps: the curve
+    meets each key's value, leaves and reaches each key at its tangent, and the map scales it
+    by xRange and yRange; its linear maps stay lines."""
+    look = read_face(GltfDocument(AVATARS / "vrm0_godette.vrm").doc).look_at
+    outer, up = look.horizontal_outer, look.vertical_up
+    assert (outer.input_deg, outer.output, up.output) == (90.0, 7.1, 2.9)
+    assert look.horizontal_inner.curve is None and look.vertical_down.curve == LINEAR_CURVE
+    for m in (outer, up):
+        keys = np.asarray(m.curve).reshape(-1, 4)
+        assert len(keys) == 3
+        for t, v, tan_in, tan_out in keys:
+            assert hermite_curve(m.curve, t) == pytest.approx(v, abs=1e-9)
+            assert m.map(t * 90.0) == pytest.approx(v * m.output, abs=1e-7)
+            h = 1e-6
+            if t > 0:
+                assert (v - hermite_curve(m.curve, t - h)) / h == pytest.approx(tan_in, abs=1e-4)
+            if t < 1:
+                assert (hermite_curve(m.curve, t + h) - v) / h == pytest.approx(tan_out, abs=1e-4)
+        values = [hermite_curve(m.curve, x) for x in XS]
+        assert all(b >= a for a, b in zip(values, values[1:], strict=False))  # these two rise throughout
+    assert outer.limit == pytest.approx(1.050003 * 7.1, rel=1e-6)

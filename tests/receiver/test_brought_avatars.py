@@ -15,7 +15,8 @@ from gazelink.receiver import animation, scene
 from gazelink.receiver.portrait import Portrait, contact_sheet
 
 
-DERIVED = Path(__file__).parents[1] / "assets" / "avatars" / "derived"
+ASSETS = Path(__file__).parents[1] / "assets" / "avatars"
+DERIVED = ASSETS / "derived"
 ARTIFACTS = Path(__file__).parents[1] / "artifacts"
 FILES = {
     "vrm0_suzanne_face.vrm": ("VRM 0.x", "bone"),
@@ -24,6 +25,8 @@ FILES = {
     "vrm1_example_face.gltf": ("VRM 1.0", "expression"),
     "arkit_face.glb": ("glTF", "expression"),
 }
+#: Real files used as they are (tests/assets/avatars): a whole face no one here made.
+REAL = {"vrm0_godette.vrm": ("VRM 0.x", "expression")}
 #: Fixations in the head frame (m): ahead, near (vergence), off to each side, up and down —
 #: all inside the tightest file's limits (8° inward for the VRM 0.x Suzanne).
 FIXATIONS = [(0.0, 0.0, 1.5), (0.0, 0.0, 0.6), (0.07, 0.04, 1.0), (-0.07, -0.05, 0.9), (0.02, 0.09, 1.2),
@@ -35,18 +38,24 @@ def avatar(request):
     return request.param, load_avatar(DERIVED / request.param)
 
 
+@pytest.fixture(scope="module", params=sorted(FILES) + sorted(REAL))
+def any_avatar(request):
+    """The derived files and the real ones."""
+    return request.param, load_avatar((ASSETS if request.param in REAL else DERIVED) / request.param)
+
+
 def state_looking_at(fixation, openness=(1.0, 1.0)):
     state = animation.initial_state(np.zeros(3), np.eye(3))
     return replace(state, fixation=np.asarray(fixation, float), openness=openness)
 
 
-def test_each_file_loads_as_its_format(avatar):
-    name, model = avatar
-    source, kind = FILES[name]
+def test_each_file_loads_as_its_format(any_avatar):
+    name, model = any_avatar
+    source, kind = {**FILES, **REAL}[name]
     assert (model.source, model.look_at.kind) == (source, kind)
     assert model.eye_centres[0][0] > 0 > model.eye_centres[1][0]  # left eye on the avatar's left (+x)
     assert np.allclose(model.eye_centres.mean(axis=0), 0.0, atol=1e-9)
-    assert 0.05 < 2 * model.eye.half_ipd < 0.075
+    assert 0.05 < 2 * model.eye.half_ipd < (0.075 if name in FILES else 0.15)  # Godette: a big-eyed cartoon
 
 
 def eye_vertices(model, side):
@@ -114,8 +123,8 @@ def eye_patches(img, portrait, model):
     return out
 
 
-def test_each_eye_blinks_alone_and_the_sheet_is_kept(avatar, regen_goldens):
-    name, model = avatar
+def test_each_eye_blinks_alone_and_the_sheet_is_kept(any_avatar, regen_goldens):
+    name, model = any_avatar
     portrait = Portrait(model)
     try:
         def render(openness):
@@ -166,3 +175,40 @@ def test_base_colour_textures_are_drawn_from_the_file():
     expected = alpha * colour + (1 - alpha) * background
     assert np.abs(img[y, x].astype(float) - expected).max() < 12, (img[y, x], expected)
     assert any(s.shading == "toon" for s in head.surfaces) and any(s.alpha_mode == "BLEND" for s in head.surfaces)
+
+
+def test_a_real_face_without_eye_bones_finds_its_eyes_and_turns_them_by_its_expressions():
+    """Godette (VRM 0.x, CC BY, used unchanged): no eye bones, eyes drawn on the face and turned
+    by lookleft/lookright/lookup/lookdown. Each eye's centre is found where the look
+    expressions move the face — the left one on the avatar's left, where blink_l closes — and
+    the drawn irises move the way the fixation asks, on each side."""
+    model = load_avatar(ASSETS / "vrm0_godette.vrm")
+    head = model.head
+    assert model.eye_joints is None and any("no eye bones" in n for n in model.notes)
+    for side in (0, 1):
+        travel = np.linalg.norm(head.deltas[side], axis=1)
+        closes = head.positions[travel > 0.1 * travel.max()]  # the lid (a few vertices elsewhere move ~1 mm)
+        assert np.linalg.norm(closes.mean(axis=0)[:2] - model.eye_centres[side][:2]) < 0.02
+        assert (np.sign(closes[:, 0]) == (1 if side == 0 else -1)).all()  # blink_l: the avatar's left (+x)
+    portrait = Portrait(model, samples=0)
+    try:
+        def iris_x_y(fixation):
+            items = scene.avatar_items(state_looking_at(fixation), model, 0)
+            portrait.renderer.render(items, portrait.proj, portrait.view, np.array([0.0, 0.0, 0.45]))
+            img = portrait.renderer.read().astype(float)
+            out = []
+            for x, y in portrait.eye_pixels():
+                patch = img[y - 45:y + 45, x - 45:x + 45]
+                # Godette's irises are teal and green: more green than red, unlike skin or lashes
+                ys, xs = np.nonzero(patch[:, :, 1] - patch[:, :, 0] > 60)
+                out.append((xs.mean(), ys.mean()))
+            return np.array(out)
+
+        ahead = iris_x_y((0.0, 0.0, 1.5))
+        # the avatar's left is the viewer's right: x grows in the image; up is y falling
+        for fixation, axis, sign in (((0.6, 0.0, 1.4), 0, 1), ((-0.6, 0.0, 1.4), 0, -1),
+                                     ((0.0, 0.5, 1.4), 1, -1), ((0.0, -0.5, 1.4), 1, 1)):
+            moved = iris_x_y(fixation) - ahead
+            assert (sign * moved[:, axis] > 1.0).all(), (fixation, moved)
+    finally:
+        portrait.release()
