@@ -120,53 +120,107 @@ def _translate(t: np.ndarray) -> np.ndarray:
 
 CRANIUM = ((0.0, 0.005, -0.083), (0.074, 0.108, 0.094))
 JAW = ((0.0, -0.060, -0.045), (0.052, 0.042, 0.055))
+#: Where the head's rays start: inside both the cranium and the jaw.
+HEAD_CENTRE = (0.0, -0.02, -0.06)
+#: How softly the jaw runs into the cranium (metres of blend): no crease, no band.
+HEAD_BLEND = 0.006
 
 
-def _union_normals(mesh: Mesh, shapes: list[tuple[tuple[float, float, float], tuple[float, float, float]]],
-                   softness: float = 0.08) -> Mesh:
-    """The mesh with each vertex's normal from a smooth union of ellipsoids (a soft minimum of
-    their distance fields): where the jaw meets the cranium the shading runs on smoothly instead
-    of breaking into a dark, stubble-like band; the geometry is unchanged."""
-    p = mesh.positions.astype(np.float64)
-    fields, grads = [], []
-    for centre, radii in shapes:
-        q = (p - centre) / radii
-        r = np.linalg.norm(q, axis=1, keepdims=True) + 1e-12
-        fields.append(r[:, 0] - 1.0)
-        grads.append(q / np.asarray(radii) / r)
-    f = np.stack(fields)
-    w = np.exp(-(f - f.min(axis=0)) / softness)
-    n = np.einsum("kn,kni->ni", w, np.stack(grads))
-    n /= np.linalg.norm(n, axis=1, keepdims=True)
-    return Mesh.build(mesh.positions, n, mesh.colors, mesh.indices)
+def _ray_exit(origin: np.ndarray, dirs: np.ndarray, shape: tuple[tuple[float, float, float],
+                                                                 tuple[float, float, float]]) -> np.ndarray:
+    """How far each ray from `origin` (inside the ellipsoid) runs before it leaves it."""
+    centre, radii = (np.asarray(v, np.float64) for v in shape)
+    u = dirs / radii
+    o = (origin - centre) / radii
+    a = (u * u).sum(axis=1)
+    b = 2 * (u @ o)
+    c = float(o @ o) - 1.0
+    return (-b + np.sqrt(b * b - 4 * a * c)) / (2 * a)
 
 
-def head_surface() -> Mesh:
-    """Cranium and jaw, shaded as one surface."""
-    parts = [ellipsoid(*CRANIUM, SKIN, 26, 32), ellipsoid(*JAW, SKIN, 12, 20)]
-    return _union_normals(merge(parts), [CRANIUM, JAW])
+def head_surface(rows: int = 40, cols: int = 48) -> Mesh:
+    """Cranium and jaw as one closed surface: along each ray from inside the head, a soft
+    maximum of where the ray leaves the two ellipsoids. One mesh with its own smooth normals, so
+    where the jaw meets the cranium there is no seam, crease or dark band to shade."""
+    sphere = uv_sphere(1.0, rows, cols)
+    origin = np.asarray(HEAD_CENTRE)
+    dirs = sphere.positions.astype(np.float64)
+    t = np.stack([_ray_exit(origin, dirs, CRANIUM), _ray_exit(origin, dirs, JAW)])
+    top = t.max(axis=0)
+    radius = top + HEAD_BLEND * np.log(np.exp((t - top) / HEAD_BLEND).sum(axis=0))
+    pts = origin + dirs * radius[:, None]
+    return Mesh.build(pts, smooth_normals(pts, sphere.indices), SKIN, sphere.indices)
+
+
+#: Shoulders and chest, from the neck down: (height, half width, half depth, centre z) rows.
+#: The line from the neck over the trapezius to the shoulders falls ~6 cm; eyes to shoulder
+#: line ~22 cm, as in adults.
+TORSO_ROWS = ((-0.150, 0.050, 0.045, -0.072), (-0.175, 0.070, 0.060, -0.074), (-0.195, 0.120, 0.075, -0.078),
+              (-0.215, 0.175, 0.090, -0.082), (-0.245, 0.200, 0.100, -0.085), (-0.300, 0.210, 0.108, -0.085),
+              (-0.420, 0.205, 0.110, -0.085), (-0.600, 0.190, 0.105, -0.085))
+
+
+def torso(cols: int = 40) -> Mesh:
+    """Shoulders and chest as a lofted rounded box (superellipse sections, exponent 2.6), its
+    top the base of the neck: shoulders, not an egg under the head."""
+    phi = np.linspace(-math.pi, math.pi, cols + 1)[None, :]
+    c, s_ = np.cos(phi), np.sin(phi)
+    n = 2.6
+    # a superellipse's point at angle phi: |x|^n + |z|^n = 1
+    sx = np.sign(s_) * np.abs(s_) ** (2 / n)
+    sz = np.sign(c) * np.abs(c) ** (2 / n)
+    rows = np.asarray(TORSO_ROWS)
+    fine = np.linspace(0.0, len(rows) - 1, 3 * (len(rows) - 1) + 1)
+    prof = np.stack([np.interp(fine, np.arange(len(rows)), rows[:, k]) for k in range(4)], 1)
+    y, w, d, zc = (prof[:, k:k + 1] for k in range(4))
+    pts = np.stack(np.broadcast_arrays(w * sx, y + 0 * phi, zc + d * sz), -1).reshape(-1, 3)
+    idx = grid_indices(len(prof) - 1, cols)
+    return Mesh.build(pts, smooth_normals(pts, idx), SHIRT, idx)
 
 
 def neck() -> Mesh:
-    """An open tube from inside the head into the torso (its ends never show)."""
+    """An open tube from inside the head into the torso (its ends never show), a little
+    narrower than the jaw and shorter than before: chin to shoulders ~11 cm."""
     rows, cols = 6, 24
-    y = np.linspace(-0.04, -0.26, rows + 1)[:, None]
+    y = np.linspace(-0.05, -0.19, rows + 1)[:, None]
     phi = np.linspace(-math.pi, math.pi, cols + 1)[None, :]
-    r = 1.0 + 0.10 * ((y + 0.04) / -0.22) ** 2  # flares a little toward the shoulders
-    pts = np.stack(np.broadcast_arrays(0.054 * r * np.sin(phi), y + 0 * phi, -0.074 + 0.050 * r * np.cos(phi)), -1)
+    r = 1.0 + 0.12 * ((y + 0.05) / -0.14) ** 2  # flares a little toward the shoulders
+    pts = np.stack(np.broadcast_arrays(0.049 * r * np.sin(phi), y + 0 * phi, -0.070 + 0.046 * r * np.cos(phi)), -1)
     pts = pts.reshape(-1, 3)
     idx = grid_indices(rows, cols)
     return Mesh.build(pts, smooth_normals(pts, idx), SKIN, idx)
 
 
-def torso() -> Mesh:
-    return ellipsoid((0.0, -0.340, -0.090), (0.210, 0.160, 0.110), SHIRT, 10, 16)
+def _hairline_deg(phi: np.ndarray) -> np.ndarray:
+    """The hair's lower edge, as elevation from the cranium's centre by azimuth (0 ahead): high
+    on the forehead, down to the tops of the ears at the sides, to the nape behind."""
+    # 33° ahead (the hairline ~6 cm above the eyes), 10° at the sides, -25° behind
+    return 7.0 + 29.0 * np.cos(phi) - 3.0 * np.cos(2 * phi)
+
+
+def hair(rows: int = 14, cols: int = 56) -> Mesh:
+    """Short hair over the cranium: a shell from the hairline to the crown, thickest on top and
+    thinning to the skin at its edge, with slightly varied strands of colour."""
+    phi = np.linspace(-math.pi, math.pi, cols + 1)[None, :]
+    v = np.linspace(1.0, 0.0, rows + 1)[:, None]  # crown first (rows run down, as uv_sphere's: outward faces)
+    edge = np.radians(_hairline_deg(phi))
+    theta = edge + v * (math.radians(89.0) - edge)
+    dirs = np.stack(np.broadcast_arrays(np.cos(theta) * np.sin(phi), np.sin(theta), np.cos(theta) * np.cos(phi)),
+                    -1).reshape(-1, 3)
+    centre = np.asarray(CRANIUM[0])
+    base = _ray_exit(centre, dirs, CRANIUM)
+    thick = (0.0015 + 0.011 * np.sqrt(np.broadcast_to(v, theta.shape))).reshape(-1)
+    pts = centre + dirs * (base + thick)[:, None]
+    idx = grid_indices(rows, cols)
+    strands = 1.0 + 0.10 * np.sin(np.broadcast_to(phi, theta.shape) * 41.0).reshape(-1)
+    colors = np.asarray(HAIR, np.float32)[None, :] * strands[:, None]
+    return Mesh.build(pts, smooth_normals(pts, idx), colors, idx)
 
 
 def _face(eye: EyeSpec, eye_centres: np.ndarray) -> Mesh:
     parts = [
         head_surface(),
-        ellipsoid((0.0, 0.040, -0.100), (0.080, 0.092, 0.094), HAIR, 14, 20),  # hair, set back
+        hair(),
         ellipsoid((0.0, -0.032, 0.018), (0.011, 0.024, 0.020), SKIN, 10, 12),  # nose
         ellipsoid((0.0, -0.050, 0.022), (0.016, 0.008, 0.012), SKIN_SHADOW, 6, 10),  # nostrils
         ellipsoid((0.0, -0.074, 0.006), (0.022, 0.006, 0.010), LIPS, 6, 14),  # mouth
