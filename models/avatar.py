@@ -152,40 +152,17 @@ def head_surface(rows: int = 40, cols: int = 48) -> Mesh:
     return Mesh.build(pts, smooth_normals(pts, sphere.indices), SKIN, sphere.indices)
 
 
-#: Shoulders and chest, from the neck down: (height, half width, half depth, centre z) rows.
-#: The line from the neck over the trapezius to the shoulders falls ~6 cm; eyes to shoulder
-#: line ~22 cm, as in adults.
-TORSO_ROWS = ((-0.150, 0.050, 0.045, -0.072), (-0.175, 0.070, 0.060, -0.074), (-0.195, 0.120, 0.075, -0.078),
-              (-0.215, 0.175, 0.090, -0.082), (-0.245, 0.200, 0.100, -0.085), (-0.300, 0.210, 0.108, -0.085),
-              (-0.420, 0.205, 0.110, -0.085), (-0.600, 0.190, 0.105, -0.085))
-
-
-def torso(cols: int = 40) -> Mesh:
-    """Shoulders and chest as a lofted rounded box (superellipse sections, exponent 2.6), its
-    top the base of the neck: shoulders, not an egg under the head."""
-    phi = np.linspace(-math.pi, math.pi, cols + 1)[None, :]
-    c, s_ = np.cos(phi), np.sin(phi)
-    n = 2.6
-    # a superellipse's point at angle phi: |x|^n + |z|^n = 1
-    sx = np.sign(s_) * np.abs(s_) ** (2 / n)
-    sz = np.sign(c) * np.abs(c) ** (2 / n)
-    rows = np.asarray(TORSO_ROWS)
-    fine = np.linspace(0.0, len(rows) - 1, 3 * (len(rows) - 1) + 1)
-    prof = np.stack([np.interp(fine, np.arange(len(rows)), rows[:, k]) for k in range(4)], 1)
-    y, w, d, zc = (prof[:, k:k + 1] for k in range(4))
-    pts = np.stack(np.broadcast_arrays(w * sx, y + 0 * phi, zc + d * sz), -1).reshape(-1, 3)
-    idx = grid_indices(len(prof) - 1, cols)
-    return Mesh.build(pts, smooth_normals(pts, idx), SHIRT, idx)
+def torso() -> Mesh:
+    return ellipsoid((0.0, -0.340, -0.090), (0.210, 0.160, 0.110), SHIRT, 10, 16)
 
 
 def neck() -> Mesh:
-    """An open tube from inside the head into the torso (its ends never show), a little
-    narrower than the jaw and shorter than before: chin to shoulders ~11 cm."""
+    """An open tube from inside the head into the torso (its ends never show)."""
     rows, cols = 6, 24
-    y = np.linspace(-0.05, -0.19, rows + 1)[:, None]
+    y = np.linspace(-0.04, -0.26, rows + 1)[:, None]
     phi = np.linspace(-math.pi, math.pi, cols + 1)[None, :]
-    r = 1.0 + 0.12 * ((y + 0.05) / -0.14) ** 2  # flares a little toward the shoulders
-    pts = np.stack(np.broadcast_arrays(0.049 * r * np.sin(phi), y + 0 * phi, -0.070 + 0.046 * r * np.cos(phi)), -1)
+    r = 1.0 + 0.10 * ((y + 0.04) / -0.22) ** 2  # flares a little toward the shoulders
+    pts = np.stack(np.broadcast_arrays(0.054 * r * np.sin(phi), y + 0 * phi, -0.074 + 0.050 * r * np.cos(phi)), -1)
     pts = pts.reshape(-1, 3)
     idx = grid_indices(rows, cols)
     return Mesh.build(pts, smooth_normals(pts, idx), SKIN, idx)
@@ -194,8 +171,8 @@ def neck() -> Mesh:
 def _hairline_deg(phi: np.ndarray) -> np.ndarray:
     """The hair's lower edge, as elevation from the cranium's centre by azimuth (0 ahead): high
     on the forehead, down to the tops of the ears at the sides, to the nape behind."""
-    # 33° ahead (the hairline ~6 cm above the eyes), 10° at the sides, -25° behind
-    return 7.0 + 29.0 * np.cos(phi) - 3.0 * np.cos(2 * phi)
+    # 40° ahead (the hairline ~7 cm above the eyes), 10° at the sides, -25° behind
+    return 8.75 + 32.5 * np.cos(phi) - 1.25 * np.cos(2 * phi)
 
 
 def hair(rows: int = 14, cols: int = 56) -> Mesh:
