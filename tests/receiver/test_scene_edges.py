@@ -1,0 +1,253 @@
+"""The scene at its edges: what each frame draws (items, materials, morphs, joints) for the default
+avatar and for brought ones whose eyes turn by bones or by expressions, each eye's turn limits
+on its own side, which point a gaze resolves to, and the CPU's posing of a mesh (each one a
+mutant the geometry tests did not notice, bench/mutation.sh)."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from gazelink.models.avatar import build_default_avatar
+from gazelink.models.geometry import Mesh
+from gazelink.models.room import build_room
+from gazelink.models.vrm import GAZE_SLOTS, LookAt, RangeMap, gaze_slot
+from gazelink.protocol.layout import load_layout
+from gazelink.protocol.messages import BlinkEvent, Eyes, GazeState, TrackingState
+from gazelink.receiver import animation, scene
+
+MODEL = build_default_avatar()
+HEAD = np.array([0.1, 1.2, -0.35])
+# distinct limits per side and direction, so a swapped side or map shows
+BONE = LookAt("bone", horizontal_inner=RangeMap(90.0, 8.0), horizontal_outer=RangeMap(90.0, 12.0),
+              vertical_down=RangeMap(90.0, 10.0), vertical_up=RangeMap(90.0, 6.0))
+ARKIT = LookAt("expression", horizontal_inner=RangeMap(30.0, 1.0), horizontal_outer=RangeMap(20.0, 1.0),
+               vertical_down=RangeMap(25.0, 1.0), vertical_up=RangeMap(40.0, 1.0), per_eye=True)
+VRM = dataclasses.replace(ARKIT, per_eye=False)
+
+
+def turned(deg: float) -> np.ndarray:
+    c, s = math.cos(math.radians(deg)), math.sin(math.radians(deg))
+    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+
+
+def looking(fixation, yaw_deg: float = 0.0, **changes) -> animation.AvatarState:
+    """An avatar at HEAD (turned by yaw_deg), its eyes on `fixation` (room) now."""
+    s = animation.initial_state(HEAD, turned(yaw_deg))
+    return dataclasses.replace(s, fixation=np.asarray(fixation, np.float64), **changes)
+
+
+def with_look(look: LookAt | None) -> object:
+    return dataclasses.replace(MODEL, look_at=look)
+
+
+def yaw_pitch(d: np.ndarray) -> tuple[float, float]:
+    return math.degrees(math.atan2(d[0], d[2])), math.degrees(math.asin(d[1] / np.linalg.norm(d)))
+
+
+def test_materials_and_a_draw_items_defaults():
+    assert (scene.MATERIAL_LIT, scene.MATERIAL_EYE, scene.MATERIAL_RIG) == (0, 1, 2)  # the shader's numbers
+    item = scene.DrawItem("head", np.eye(4))
+    assert (item.morph, item.material, item.static, item.joints) == ((0.0, 0.0), 0, False, ())
+    (room,) = scene.room_items()
+    assert (room.mesh, room.static, room.material, room.morph) == ("room", True, 0, (0.0, 0.0))
+    assert np.array_equal(room.model, np.eye(4))
+
+
+def test_the_meshes_a_frame_may_draw():
+    layout = load_layout()
+    meshes = scene.scene_meshes(layout, MODEL)
+    assert list(meshes) == ["room", "head", "eyeball_left", "eyeball_right"]
+    r = layout.room
+    assert np.array_equal(meshes["room"].positions, build_room(r.width, r.depth, r.height, r.table_height).positions)
+    assert meshes["head"] is MODEL.head and meshes["eyeball_left"] is MODEL.eyeball_left
+    assert meshes["eyeball_right"] is MODEL.eyeball_right
+    # a brought avatar's eyes are part of its head mesh
+    assert list(scene.scene_meshes_avatar(with_look(BONE))) == ["head"]  # type: ignore[arg-type]
+
+
+def test_rigid_and_look_rotation():
+    m = scene.rigid(turned(30.0), np.array([1.0, 2.0, 3.0]))
+    assert np.allclose(m[:3, :3], turned(30.0)) and np.allclose(m[:3, 3], [1, 2, 3])
+    assert np.allclose(m[3], [0, 0, 0, 1])
+    fwd, up = np.array([1.0, 0.5, 2.0]), np.array([0.1, 1.0, 0.0])
+    r = scene.look_rotation(fwd, up)
+    assert np.allclose(r[:, 2], fwd / np.linalg.norm(fwd))
+    assert np.allclose(r.T @ r, np.eye(3)) and np.linalg.det(r) == pytest.approx(1.0)
+    assert r[:, 1] @ np.cross(up, r[:, 2]) == pytest.approx(0.0, abs=1e-12)  # y in the plane of up and z
+    assert r[:, 1] @ up > 0
+    assert np.allclose(r[:, 0], np.cross(up, fwd) / np.linalg.norm(np.cross(up, fwd)))
+    # looking straight along `up`: x falls back to z_world × forward
+    assert np.allclose(scene.look_rotation(np.array([0.0, 2.0, 0.0]), np.array([0.0, 1.0, 0.0])),
+                       np.column_stack([[-1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, 1.0, 0.0]]))
+    almost = scene.look_rotation(np.array([1e-12, 1.0, 0.0]), np.array([0.0, 1.0, 0.0]))
+    assert np.allclose(almost[:, 0], [-1.0, 0.0, 0.0])
+
+
+@pytest.mark.parametrize("yaw", [0.0, 35.0])
+def test_eye_models_sit_at_the_eye_centres_looking_along_each_eyes_line(yaw):
+    state = looking([0.6, 1.5, 0.8], yaw)
+    centres = scene.eye_centres_room(state, MODEL)
+    assert np.allclose(centres, HEAD + MODEL.eye_centres @ turned(yaw).T)
+    dirs = animation.eye_directions(state, MODEL.eye_centres)
+    for m, c, d in zip(scene.eye_models(state, MODEL), centres, dirs, strict=True):
+        assert np.allclose(m[:3, 3], c) and np.allclose(m[:3, 2], d)
+        assert np.allclose(m[:3, :3].T @ m[:3, :3], np.eye(3))
+        assert m[:3, 1] @ turned(yaw)[:, 1] > 0.9  # the eye's up follows the head's
+
+
+@pytest.mark.parametrize("side,fixation,expected", [
+    # far to the avatar's left (+x): the left eye turns outward (12°), the right inward (8°)
+    ("left", [5.0, 1.2, -0.3], ((12.0, 0.0), (8.0, 0.0))),
+    ("right", [-5.0, 1.2, -0.3], ((-8.0, 0.0), (-12.0, 0.0))),
+    ("up", [0.1, 6.0, -0.3], ((0.0, 6.0), (0.0, 6.0))),
+    ("down", [0.1, -4.0, -0.3], ((0.0, -10.0), (0.0, -10.0))),
+])
+def test_a_bone_eye_stops_at_the_files_limit_for_its_side(side, fixation, expected):
+    state = looking(fixation)
+    lines = scene.eye_lines_head(state, with_look(BONE))  # type: ignore[arg-type]
+    for line, (yaw, pitch) in zip(lines, expected, strict=True):
+        got = yaw_pitch(line)
+        if side in ("up", "down"):
+            assert got[1] == pytest.approx(pitch)
+        else:
+            assert got == pytest.approx((yaw, pitch), abs=1e-9)
+        assert np.linalg.norm(line) == pytest.approx(1.0)
+
+
+def test_within_its_limits_a_bone_eye_keeps_the_true_line_and_turns_about_its_centre():
+    state = looking(HEAD + turned(20.0) @ [0.05, 0.05, 1.5], 20.0)  # 2° left and up of the head's ahead
+    model = with_look(BONE)
+    truth = [turned(20.0).T @ d for d in animation.eye_directions(state, MODEL.eye_centres)]
+    lines = scene.eye_lines_head(state, model)  # type: ignore[arg-type]
+    assert np.allclose(lines, truth)
+    assert np.allclose(scene.eye_lines_head(state, MODEL), truth)  # no bones: the line unchanged
+    assert np.allclose(scene.eye_lines_head(state, with_look(ARKIT)), truth)  # type: ignore[arg-type]
+    for joint, line, c in zip(scene.eye_joints(state, model), lines, MODEL.eye_centres, strict=True):  # type: ignore[arg-type]
+        assert np.allclose(joint[:3, :3] @ [0.0, 0.0, 1.0], line)  # the rest line becomes the line of sight
+        assert np.allclose((joint @ np.append(c, 1.0))[:3], c)  # the centre stays
+        assert joint[:3, :3][:, 1] @ [0.0, 1.0, 0.0] > 0.9 and np.allclose(joint[3], [0, 0, 0, 1])
+
+
+def expected_weights(lines, look: LookAt) -> list[float]:
+    """The slots by hand: per eye (ARKit) or one mean look for both (VRM); yaw > 0 is left."""
+    angles = [yaw_pitch(d) for d in lines]
+    out = [0.0] * GAZE_SLOTS
+    looks = list(enumerate(angles)) if look.per_eye else [(0, tuple(np.mean(angles, axis=0)))]
+    for eye, (yaw, pitch) in looks:
+        outer_way = "left" if eye == 0 else "right"
+        horizontal = "left" if yaw > 0 else "right"
+        hmap = look.horizontal_outer if (horizontal == outer_way or not look.per_eye) else look.horizontal_inner
+        out[gaze_slot(eye, horizontal) - 2] = hmap.map(yaw)
+        vmap = look.vertical_up if pitch > 0 else look.vertical_down
+        out[gaze_slot(eye, "up" if pitch > 0 else "down") - 2] = vmap.map(pitch)
+    return out
+
+
+@pytest.mark.parametrize("look", [ARKIT, VRM], ids=["arkit", "vrm"])
+@pytest.mark.parametrize("fixation", [[0.9, 1.45, 0.6], [-0.7, 0.9, 0.5], [0.6, 0.8, 0.7], [-0.3, 1.6, 0.4]])
+def test_expression_gaze_weights_go_to_each_eyes_direction_slots(look, fixation):
+    state = looking(fixation)
+    model = with_look(look)
+    lines = scene.eye_lines_head(state, model)  # type: ignore[arg-type]
+    weights = scene.gaze_weights(state, model)  # type: ignore[arg-type]
+    assert weights == pytest.approx(expected_weights(lines, look))
+    assert sum(w > 0 for w in weights) == (4 if look.per_eye else 2)
+    if not look.per_eye:
+        assert weights[4:] == [0.0] * 4
+
+
+def test_gaze_weights_of_an_eye_beyond_its_map_are_the_maps_output():
+    state = looking([5.0, 6.0, -0.2])  # far up and to the left
+    w = scene.gaze_weights(state, with_look(ARKIT))  # type: ignore[arg-type]
+    # the eyes stop at 45° left (past both horizontal maps) and 35° up (the up map reaches 1 at 40°)
+    assert w[gaze_slot(0, "left") - 2] == 1.0 and w[gaze_slot(1, "left") - 2] == 1.0
+    assert w[gaze_slot(0, "up") - 2] == pytest.approx(35.0 / 40.0) == w[gaze_slot(1, "up") - 2]
+    assert scene.gaze_weights(state, with_look(BONE)) == [0.0] * GAZE_SLOTS  # type: ignore[arg-type]
+    assert scene.gaze_weights(state, MODEL) == [0.0] * GAZE_SLOTS
+
+
+def blinking(state: animation.AvatarState) -> animation.AvatarState:
+    return animation.on_blink(state, BlinkEvent(0, 200_000_000, Eyes.LEFT, 1), 0, 0)
+
+
+def test_the_default_avatar_draws_a_head_and_two_eyeballs():
+    state = blinking(looking([0.4, 1.0, 0.6], 15.0, openness=(0.8, 0.6)))
+    now = 50_000_000
+    items = scene.avatar_items(state, MODEL, now)
+    assert [(i.mesh, i.material, i.joints) for i in items] == [
+        ("head", scene.MATERIAL_LIT, ()), ("eyeball_left", scene.MATERIAL_EYE, ()),
+        ("eyeball_right", scene.MATERIAL_EYE, ())]
+    assert items[0].morph == pytest.approx(animation.lid_weights(state, now))
+    assert items[0].morph[0] < items[0].morph[1]  # the left lid is blinking
+    assert np.allclose(items[0].model, scene.rigid(turned(15.0), HEAD))
+    for item, m in zip(items[1:], scene.eye_models(state, MODEL), strict=True):
+        assert np.allclose(item.model, m) and item.morph == (0.0, 0.0)
+
+
+def test_a_brought_avatar_is_one_rigged_head_turned_by_joints_or_by_expressions():
+    state = blinking(looking([0.7, 1.4, 0.6], -10.0))
+    now = 50_000_000
+    lids = animation.lid_weights(state, now)
+    (bone,) = scene.avatar_items(state, with_look(BONE), now)  # type: ignore[arg-type]
+    assert (bone.mesh, bone.material) == ("head", scene.MATERIAL_RIG)
+    assert bone.morph == pytest.approx((*lids, *[0.0] * GAZE_SLOTS))
+    assert np.allclose(bone.joints, scene.eye_joints(state, with_look(BONE)))  # type: ignore[arg-type]
+    assert not np.allclose(bone.joints[0], np.eye(4))
+    (expr,) = scene.avatar_items(state, with_look(ARKIT), now)  # type: ignore[arg-type]
+    assert expr.material == scene.MATERIAL_RIG and np.allclose(expr.joints, [np.eye(4), np.eye(4)])
+    assert expr.morph == pytest.approx((*lids, *scene.gaze_weights(state, with_look(ARKIT))))  # type: ignore[arg-type]
+    assert np.allclose(expr.model, scene.rigid(turned(-10.0), HEAD))
+
+
+def gazing(target: str, confidence: float = 0.5) -> animation.AvatarState:
+    gaze = GazeState((0.3, 1.1, 0.9), 1.0, 1.0, confidence, TrackingState.FIXATION, target, 0)
+    return looking([0.0, 1.2, 1.0], gaze=gaze)
+
+
+def test_a_gaze_resolves_to_the_viewer_another_avatar_or_its_point():
+    viewer = np.array([0.0, 1.25, 0.4])
+    other = looking([0.0, 1.2, 1.0])
+    other = dataclasses.replace(other, head_position=np.array([1.0, 1.1, 0.2]))
+    others = {"c": other}
+    assert np.array_equal(scene.resolve_goal(gazing("a"), "a", viewer, others, MODEL), viewer)
+    assert np.allclose(scene.resolve_goal(gazing("c"), "a", viewer, others, MODEL),
+                       scene.eye_centres_room(other, MODEL).mean(axis=0))
+    assert np.allclose(scene.resolve_goal(gazing(""), "a", viewer, others, MODEL), [0.3, 1.1, 0.9])
+    assert np.allclose(scene.resolve_goal(gazing("d"), "a", viewer, others, MODEL), [0.3, 1.1, 0.9])
+    assert np.allclose(scene.resolve_goal(gazing("", 1e-6), "a", viewer, others, MODEL), [0.3, 1.1, 0.9])
+    assert scene.resolve_goal(gazing("a", 0.0), "a", viewer, others, MODEL) is None
+    assert scene.resolve_goal(looking([0, 1, 1]), "a", viewer, others, MODEL) is None
+
+
+def test_a_seat_state_is_the_avatar_at_rest_in_its_seat():
+    layout = load_layout()
+    seat = layout.site("b").seat
+    s = scene.seat_state(layout, "b")
+    assert np.allclose(s.head_position, seat.eyes) and np.allclose(s.head_rotation, seat.head_rotation)
+    assert s.gaze is None and s.fixation.shape == (3,)
+
+
+def test_posing_applies_the_morphs_then_blends_the_eye_joints():
+    p = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
+    deltas = np.zeros((3, 3, 3))
+    deltas[0, 0] = [0.0, 0.0, 1.0]
+    deltas[1, 1] = [0.0, 0.0, 2.0]
+    deltas[2, 2] = [4.0, 0.0, 0.0]
+    weights = np.array([[1.0, 0.0], [0.0, 1.0], [0.25, 0.25]])
+    mesh = Mesh.build(p, np.zeros((3, 3)), (1.0, 1.0, 1.0), [[0, 1, 2]], deltas, eye_weights=weights)
+    plain = Mesh.build(p, np.zeros((3, 3)), (1.0, 1.0, 1.0), [[0, 1, 2]], deltas)
+    morphed = p + [[0.0, 0.0, 0.5], [0.0, 0.0, 1.0], [0.0, 0.0, 0.0]]
+    lids = scene.DrawItem("head", np.eye(4), morph=(0.5, 0.5))  # the third slot unset: no weight
+    assert np.allclose(scene.posed_positions(mesh, lids), morphed)
+    assert np.allclose(scene.posed_positions(plain, lids), morphed)
+    left, right = np.eye(4), np.eye(4)
+    left[:3, 3], right[:3, 3] = [1.0, 0.0, 0.0], [0.0, 2.0, 0.0]
+    rigged = scene.DrawItem("head", np.eye(4), morph=(0.5, 0.5, 0.5), joints=(left, right))
+    morphed[2] += [2.0, 0.0, 0.0]
+    assert np.allclose(scene.posed_positions(mesh, rigged),
+                       morphed + [[1.0, 0.0, 0.0], [0.0, 2.0, 0.0], [0.25, 0.5, 0.0]])
+    assert np.allclose(scene.posed_positions(plain, rigged), morphed)  # no eye parts: joints do nothing
