@@ -42,6 +42,7 @@ def test_every_mode_lays_out_its_views():
     assert [layout("frame-sequential", i) for i in (0, 1, 2, 7, -1)] == [
         [((0, 0, W, H), RGB, "left")], [((0, 0, W, H), RGB, "right")], [((0, 0, W, H), RGB, "left")],
         [((0, 0, W, H), RGB, "right")], [((0, 0, W, H), RGB, "right")]]
+    assert [v.eye for v in views_for("frame-sequential", SCREEN, EYE, W, H)] == ["left"]  # the first frame
 
 
 @pytest.mark.parametrize("mode", MODES)
