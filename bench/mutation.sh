@@ -4,6 +4,13 @@
 #
 #   bench/mutation.sh [--label before|after] [module ...]     (default: every module below, label "after")
 #
+# MUTATION_RESUME=1 keeps each module's mutmut cache (.mutation-cache/, not in git) and starts from
+# it: mutmut then re-tests only the mutants not killed yet (a killed mutant stays killed when tests
+# are added), so a run after new tests costs the survivors, not the whole module; a module's first
+# after run starts from its before run's cache.
+# MUTATION_MAX_SECONDS=S stops a module's run after S seconds and records the mutants it tested
+# (partial); with MUTATION_RESUME a later run goes on from there.
+#
 # --label before runs each module against its original test file only (the last one listed: the
 # edge tests that kill its mutants are files of their own), which is how it stood before them.
 #
@@ -23,13 +30,13 @@ mutmut="$root/.venv/bin/mutmut"
 # with -x most mutants die in a second)
 declare -A MODULES=(
   [codec]="protocol/codec.py|tests/protocol/test_codec_edges.py tests/protocol/test_codec.py"
-  [messages]="protocol/messages.py|tests/protocol/test_codec.py"
+  [messages]="protocol/messages.py|tests/protocol/test_messages_edges.py tests/protocol/test_codec.py"
   [clock]="protocol/clock.py|tests/protocol/test_clock_edges.py tests/protocol/test_clock.py"
-  [recording]="protocol/recording.py|tests/protocol/test_recording.py"
+  [recording]="protocol/recording.py|tests/protocol/test_recording_edges.py tests/protocol/test_recording.py"
   [animation]="receiver/animation.py|tests/receiver/test_animation_edges.py tests/receiver/test_animation.py"
-  [scene]="receiver/scene.py|tests/receiver/test_geometry.py"
-  [viewpoint]="receiver/viewpoint.py|tests/receiver/test_viewpoint.py"
-  [stereo]="receiver/stereo.py|tests/receiver/test_viewpoint.py"
+  [scene]="receiver/scene.py|tests/receiver/test_scene_edges.py tests/receiver/test_geometry.py"
+  [viewpoint]="receiver/viewpoint.py|tests/receiver/test_viewpoint_edges.py tests/receiver/test_viewpoint.py"
+  [stereo]="receiver/stereo.py|tests/receiver/test_stereo_edges.py tests/receiver/test_viewpoint.py"
   [blinks]="sender/blinks.py|tests/sender/test_blinks_edges.py tests/sender/test_blinks.py"
   [lids]="sender/lids.py|tests/sender/test_lids.py"
   [fixation]="sender/fixation.py|tests/sender/test_fixation_edges.py tests/sender/test_fixation.py"
@@ -64,13 +71,24 @@ for m in "${wanted[@]}"; do
   tests=${MODULES[$m]#*|}
   [ "$label" = before ] && tests=${tests##* }
   rm -f .mutmut-cache
+  kept="$root/.mutation-cache/$m.$label"
+  # an after run may start from the before run: its tests are the before tests and more, so what
+  # they killed stays killed
+  seed=$kept
+  [ -f "$seed" ] || [ "$label" != after ] || seed="$root/.mutation-cache/$m.before"
+  [ "${MUTATION_RESUME:-}" = 1 ] && [ -f "$seed" ] && cp "$seed" .mutmut-cache
   echo "== $m: $src against $tests"
   start=$(date +%s)
+  # SIGINT, not TERM: mutmut's finally puts the unmutated source back
+  cap=()
+  [ -n "${MUTATION_MAX_SECONDS:-}" ] && cap=(timeout -s INT "$MUTATION_MAX_SECONDS")
   # -B: no bytecode of a mutant is cached; -x: the first failing test kills the mutant.
   # mutmut times a run out at 10x its baseline run; the time base only sets "suspicious".
-  "$mutmut" run --paths-to-mutate "$src" --tests-dir "$(dirname "${tests%% *}")" \
+  "${cap[@]}" "$mutmut" run --paths-to-mutate "$src" --tests-dir "$(dirname "${tests%% *}")" \
     --runner "$root/bench/mutation_runner.sh $py -B -m pytest -x -q -p no:cacheprovider -p no:xdist -p no:randomly $tests" \
     --test-time-base 30 --simple-output --no-progress >"$scratch/$m.log" 2>&1 || true
+  # whatever stopped it, the next module must not see a mutant left in the copy
+  cp "$root/$src" "$src"
   # A run that timed out (10x the baseline: easy on a loaded machine) is tried once more, after a
   # fresh baseline: only a mutant that hangs its tests again counts as a timeout (mutmut counts
   # those as caught).
@@ -81,7 +99,10 @@ for m in "${wanted[@]}"; do
       --test-time-base 300 --simple-output --no-progress >>"$scratch/$m.log" 2>&1 || true
   done
   tail -n 3 "$scratch/$m.log"
-  "$py" "$root/bench/mutation_report.py" record --label "$label" --module "$m" --source "$src" --tests "$tests" \
+  if [ "${MUTATION_RESUME:-}" = 1 ]; then mkdir -p "$root/.mutation-cache"; cp .mutmut-cache "$kept"; fi
+  partial=()
+  [ -n "${MUTATION_MAX_SECONDS:-}" ] && partial=(--partial)
+  "$py" "$root/bench/mutation_report.py" record "${partial[@]}" --label "$label" --module "$m" --source "$src" --tests "$tests" \
     --seconds $(( $(date +%s) - start )) --cache .mutmut-cache --mutmut "$mutmut" \
     --out "$root/bench/results/mutation.json"
 done
