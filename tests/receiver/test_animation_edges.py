@@ -296,3 +296,58 @@ def test_eye_directions_pass_through_the_fixation_within_the_rotation_limits():
         assert np.allclose(d[0], an._direction(yaw, pitch), atol=1e-3), point
     turned = state(head_rotation=rodrigues((0, 1, 0), 90), fixation=EYE + [2.0, 0.0, 0.0])
     assert np.allclose(an.eye_directions(turned, np.zeros((2, 3)))[0], [1.0, 0.0, 0.0])
+
+
+def blink(count: int, eyes=Eyes.BOTH, duration_ms: int = 200) -> BlinkEvent:
+    return BlinkEvent(0, duration_ms * MS, eyes, count)
+
+
+def test_a_blink_plays_at_its_start_unless_that_is_more_than_a_second_from_its_arrival():
+    assert an.MAX_BLINK_SKEW_NS == 10**9 and an.MAX_QUEUED_BLINKS == 8
+    now = 5 * 10**9
+    for start, played in ((now - 10**9, now - 10**9), (now + 10**9, now + 10**9), (now - 10**9 - 1, now),
+                          (now + 10**9 + 1, now), (now, now)):
+        s = an.on_blink(state(), blink(1, Eyes.LEFT, 150), start, now)
+        assert s.blinks == (an.Blink(played, 150 * MS, Eyes.LEFT),), start
+
+
+def test_blink_events_queue_by_start_the_newest_eight_and_a_duplicate_plays_once():
+    s = state()
+    starts = [900, 100, 500, 300, 700, 200, 800, 400, 600]
+    for i, start in enumerate(starts):
+        s = an.on_blink(s, blink(i + 1), start * MS, 1_000 * MS)
+    assert [b.start_ns for b in s.blinks] == [t * MS for t in (200, 300, 400, 500, 600, 700, 800, 900)]
+    again = an.on_blink(s, blink(9), 950 * MS, 1_001 * MS)
+    assert again.blinks == s.blinks and again.ledger == s.ledger  # remembered, not replayed
+    assert [c for c, _ in again.ledger.seen] == list(range(1, 10))
+
+
+def test_a_gaze_sample_keeps_the_one_before_it_for_the_velocity():
+    first = an.on_gaze(state(), gaze((0.1, 1.2, 2.0), count=4, lids=(0.7, 0.3)), 10 * MS)
+    assert first.previous_gaze is None and first.last_gaze_ns == 10 * MS and first.openness == (0.7, 0.3)
+    assert first.ledger.count == 4
+    second = an.on_gaze(first, gaze((0.2, 1.2, 2.0), count=6), 30 * MS)
+    fixation, at_ns = second.previous_gaze
+    assert np.allclose(fixation, [0.1, 1.2, 2.0]) and at_ns == 10 * MS and second.last_gaze_ns == 30 * MS
+    assert [c for c, _ in second.ledger.awaiting] == [5, 6]  # announced, waiting for their events
+    orphan = an.on_gaze(state(gaze=gaze()), gaze(), 5)  # a gaze but no time of it: no previous sample
+    assert orphan.previous_gaze is None
+
+
+def test_advancing_drops_ended_blinks_keeps_the_newest_eight_and_expires_the_ledger():
+    blinks = tuple(an.Blink(t * MS, 100 * MS, Eyes.BOTH) for t in range(10))
+    s = state(fixation=at(0.0), gaze=gaze(), last_gaze_ns=0, last_advance_ns=0, blinks=blinks)
+    kept = an.advance(s, 100 * MS, at(0.0)).blinks
+    assert [b.start_ns for b in kept] == [t * MS for t in range(2, 10)]  # the first ended at 100 ms
+    assert [b.start_ns for b in an.advance(s, 105 * MS, at(0.0)).blinks] == [t * MS for t in range(6, 10)]
+    waiting = an.on_gaze(an.on_gaze(state(), gaze(count=1), 0), gaze(count=2), 0)
+    s2 = dataclasses.replace(waiting, fixation=at(0.0), last_advance_ns=0)
+    assert an.advance(s2, 10**9, at(0.0)).ledger.missed == 0
+    assert an.advance(s2, 10**9 + 1, at(0.0)).ledger.missed == 1  # its event never came
+
+
+def test_pursuit_moves_by_the_time_since_the_last_frame_and_the_first_frame_lands():
+    start = state(fixation=at(0.0), gaze=gaze(), last_gaze_ns=0, last_advance_ns=50 * MS)
+    assert an.advance(start, 50 * MS + 25 * MS, at(1.9)).fixation == pytest.approx(at(1.0))  # 40°/s · 25 ms
+    first = dataclasses.replace(start, last_advance_ns=None)
+    assert an.advance(first, 0, at(1.9)).fixation == pytest.approx(at(1.9))  # no frame before: on the goal
