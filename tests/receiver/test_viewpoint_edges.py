@@ -4,6 +4,7 @@ field of view (each one a mutant the viewpoint tests did not notice, bench/mutat
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -120,3 +121,9 @@ def test_a_webcam_sees_its_axis_at_the_centre_and_its_field_of_view_at_the_edges
     short = camera_view(position, rot, 60.0, 640, 480, near=0.2, far=5.0)
     assert ndc(*short, position + rot @ np.array([0.0, 0.0, -0.2]))[2] == pytest.approx(-1.0)
     assert ndc(*short, position + rot @ np.array([0.0, 0.0, -5.0]))[2] == pytest.approx(1.0)
+
+
+def test_a_screen_is_frozen():
+    s = screen()
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        s.width = 1.0  # type: ignore[misc]
