@@ -110,8 +110,9 @@ def test_lids_and_confidence_are_0_to_1(index):
 def test_a_quaternion_component_may_be_1_001_at_most_either_way():
     for c in (1.001, -1.001):
         assert decode(MessageType.HEAD, f1_0=c).orientation[0] == c  # type: ignore[union-attr]
-    for c in (1.0011, -1.0011):
-        assert "head" in refused(MessageType.HEAD, f1_0=c)
+    # the bound, not the norm rule, refuses these: the error names the field and the bound
+    assert refused(MessageType.HEAD, f1_0=1.0011) == "head: Expected `float` <= 1.001 - at `$[1][0]`"
+    assert refused(MessageType.HEAD, f1_3=-1.0011) == "head: Expected `float` >= -1.001 - at `$[1][3]`"
     assert decode(MessageType.HEAD, f1_0=-1.0).orientation == (-1.0, 0.0, 0.0, 0.0)  # type: ignore[union-attr]
 
 
