@@ -148,7 +148,8 @@ def expected_weights(lines, look: LookAt) -> list[float]:
 
 
 @pytest.mark.parametrize("look", [ARKIT, VRM], ids=["arkit", "vrm"])
-@pytest.mark.parametrize("fixation", [[0.9, 1.45, 0.6], [-0.7, 0.9, 0.5], [0.6, 0.8, 0.7], [-0.3, 1.6, 0.4]])
+@pytest.mark.parametrize("fixation", [[0.9, 1.45, 0.6], [-0.7, 0.9, 0.5], [0.6, 0.8, 0.7], [-0.3, 1.6, 0.4],
+                                      [0.1402, 1.2087, 0.65], [0.1005, 1.195, 0.65]])  # turns under 1° too
 def test_expression_gaze_weights_go_to_each_eyes_direction_slots(look, fixation):
     state = looking(fixation)
     model = with_look(look)
