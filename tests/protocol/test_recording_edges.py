@@ -5,6 +5,7 @@ recording tests did not notice, bench/mutation.sh)."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import struct
 import zlib
@@ -434,3 +435,24 @@ def test_seek_stops_skipping_at_anything_odd_and_lets_the_checked_scan_name_it(t
     damaged[22 + 2 * len(frames[0]) + 4] ^= 1  # the third frame's checksum, not read while skipping
     path.write_bytes(bytes(damaged))
     assert [f.recv_ns for f in RecordingReader(path).seek(3 * MS)] == [3 * MS, 4 * MS]
+
+
+def test_a_span_that_does_not_start_right_after_the_index_before_it_breaks_the_chain(tmp_path):
+    data, records = indexed(tmp_path)
+    owns = [r.offset for r in records if r.kind == 2]
+    second = records[[r.offset for r in records].index(owns[1])]
+    _, own, prev, start, count, first_ns, max_ns, flags = INDEX_PAYLOAD.unpack(second.payload)
+    moved = index_record(own, prev, start + 18, count - 1, first_ns, max_ns, flags, recv_ns=second.recv_ns)
+    spliced = data[:owns[1]] + moved + data[owns[1] + len(moved):]
+    assert index_of(tmp_path, spliced) == rec.Index((), 22, False)
+
+
+def test_records_spans_and_indexes_are_frozen_and_slotted():
+    values = {rec.Record: (22, 0, 1, b""), rec.IndexSpan: (22, 0, 0, 0), rec.Index: ((), 22, False)}
+    for cls, args in values.items():
+        obj = cls(*args)  # type: ignore[arg-type]
+        field = next(iter(dataclasses.fields(obj))).name
+        # frozen: a field cannot be set (3.11 raises TypeError for a frozen class with slots)
+        with pytest.raises((dataclasses.FrozenInstanceError, TypeError)):
+            setattr(obj, field, args[0])
+        assert not hasattr(obj, "__dict__"), cls  # slotted
