@@ -90,8 +90,8 @@ def test_a_body_is_a_frozen_array_of_exactly_its_fields(mtype):
 
 @pytest.mark.parametrize("bound", [100.0, -100.0])
 def test_a_position_may_be_100_m_from_the_origin_and_no_further(bound):
-    assert decode(MessageType.GAZE, f0_0=bound).fixation[0] == bound  # type: ignore[union-attr]
-    assert decode(MessageType.HEAD, f0_2=bound).position[2] == bound  # type: ignore[union-attr]
+    assert decode(MessageType.GAZE, f0_0=bound).fixation[0] == bound
+    assert decode(MessageType.HEAD, f0_2=bound).position[2] == bound
     beyond = bound * 1.000001
     refused(MessageType.GAZE, f0_1=beyond)
     refused(MessageType.HEAD, f0_0=beyond)
@@ -109,16 +109,16 @@ def test_lids_and_confidence_are_0_to_1(index):
 
 def test_a_quaternion_component_may_be_1_001_at_most_either_way():
     for c in (1.001, -1.001):
-        assert decode(MessageType.HEAD, f1_0=c).orientation[0] == c  # type: ignore[union-attr]
+        assert decode(MessageType.HEAD, f1_0=c).orientation[0] == c
     # the bound, not the norm rule, refuses these: the error names the field and the bound
     assert refused(MessageType.HEAD, f1_0=1.0011) == "head: Expected `float` <= 1.001 - at `$[1][0]`"
     assert refused(MessageType.HEAD, f1_3=-1.0011) == "head: Expected `float` >= -1.001 - at `$[1][3]`"
-    assert decode(MessageType.HEAD, f1_0=-1.0).orientation == (-1.0, 0.0, 0.0, 0.0)  # type: ignore[union-attr]
+    assert decode(MessageType.HEAD, f1_0=-1.0).orientation == (-1.0, 0.0, 0.0, 0.0)
 
 
 def test_the_orientation_must_be_a_unit_quaternion_within_1e_3():
     near = 0.7072  # norm 1.000151
-    assert decode(MessageType.HEAD, f1_0=near, f1_1=near).orientation == (near, near, 0.0, 0.0)  # type: ignore[union-attr]
+    assert decode(MessageType.HEAD, f1_0=near, f1_1=near).orientation == (near, near, 0.0, 0.0)
     assert refused(MessageType.HEAD, f1_0=0.71, f1_1=0.71) == (
         "head: orientation is not a unit quaternion (norm 1.004092)")
     assert refused(MessageType.HEAD, f1_0=0.5) == "head: orientation is not a unit quaternion (norm 0.500000)"
@@ -127,10 +127,10 @@ def test_the_orientation_must_be_a_unit_quaternion_within_1e_3():
 
 def test_counters_and_ids_are_unsigned_32_bit():
     top = 2**32 - 1
-    assert decode(MessageType.GAZE, f6=top).blink_count == top  # type: ignore[union-attr]
-    assert decode(MessageType.BLINK, f3=0).blink_count == 0  # type: ignore[union-attr]
-    assert decode(MessageType.CLOCK_REQUEST, f1=top).request_id == top  # type: ignore[union-attr]
-    assert decode(MessageType.CLOCK_RESPONSE, f0=0).request_id == 0  # type: ignore[union-attr]
+    assert decode(MessageType.GAZE, f6=top).blink_count == top
+    assert decode(MessageType.BLINK, f3=0).blink_count == 0
+    assert decode(MessageType.CLOCK_REQUEST, f1=top).request_id == top
+    assert decode(MessageType.CLOCK_RESPONSE, f0=0).request_id == 0
     refused(MessageType.GAZE, f6=2**32)
     refused(MessageType.BLINK, f3=-1)
     refused(MessageType.CLOCK_REQUEST, f1=2**32)
@@ -138,25 +138,25 @@ def test_counters_and_ids_are_unsigned_32_bit():
 
 def test_times_are_non_negative_signed_64_bit():
     top = 2**63 - 1
-    assert decode(MessageType.BLINK, f0=top).start_ns == top  # type: ignore[union-attr]
-    assert decode(MessageType.BLINK, f0=0).start_ns == 0  # type: ignore[union-attr]
+    assert decode(MessageType.BLINK, f0=top).start_ns == top
+    assert decode(MessageType.BLINK, f0=0).start_ns == 0
     refused(MessageType.BLINK, f0=2**63)
     refused(MessageType.BLINK, f0=-1)
-    assert decode(MessageType.CLOCK_RESPONSE, f1=top, f2=0, f3=0).t1_ns == top  # type: ignore[union-attr]
+    assert decode(MessageType.CLOCK_RESPONSE, f1=top, f2=0, f3=0).t1_ns == top
     refused(MessageType.CLOCK_RESPONSE, f1=2**63)
 
 
 def test_a_blink_lasts_at_most_5_s():
     assert messages.MAX_BLINK_NS == 5_000_000_000
-    assert decode(MessageType.BLINK, f1=5_000_000_000).duration_ns == 5_000_000_000  # type: ignore[union-attr]
-    assert decode(MessageType.BLINK, f1=0).duration_ns == 0  # type: ignore[union-attr]
+    assert decode(MessageType.BLINK, f1=5_000_000_000).duration_ns == 5_000_000_000
+    assert decode(MessageType.BLINK, f1=0).duration_ns == 0
     refused(MessageType.BLINK, f1=5_000_000_001)
     refused(MessageType.BLINK, f1=-1)
 
 
 def test_the_protocol_version_in_a_hello_is_1_to_255():
     for v in (1, 255):
-        assert decode(MessageType.HELLO, f2=v).protocol_version == v  # type: ignore[union-attr]
+        assert decode(MessageType.HELLO, f2=v).protocol_version == v
     for v in (0, 256):
         refused(MessageType.HELLO, f2=v)
 
@@ -166,8 +166,8 @@ def test_site_ids_targets_and_seats():
     for bad in ("a" * 33, "_a", "A", ""):
         refused(MessageType.HELLO, f0=bad)
         refused(MessageType.CLOCK_REQUEST, f0=bad)
-    assert decode(MessageType.GAZE, f5="").target == ""  # type: ignore[union-attr]
-    assert decode(MessageType.GAZE, f5="site-2").target == "site-2"  # type: ignore[union-attr]
+    assert decode(MessageType.GAZE, f5="").target == ""
+    assert decode(MessageType.GAZE, f5="site-2").target == "site-2"
     refused(MessageType.GAZE, f5="Site")
     assert decode(MessageType.HELLO, f3="North_2-b" + "x" * 23).seat == "North_2-b" + "x" * 23  # 32
     for bad in ("", "x" * 33, "a b", "süd"):
@@ -176,8 +176,8 @@ def test_site_ids_targets_and_seats():
 
 def test_a_display_name_is_64_utf8_bytes_at_most():
     assert messages.MAX_NAME_BYTES == 64
-    assert decode(MessageType.HELLO, f1="n" * 64).display_name == "n" * 64  # type: ignore[union-attr]
-    assert decode(MessageType.HELLO, f1="é" * 32).display_name == "é" * 32  # type: ignore[union-attr]
+    assert decode(MessageType.HELLO, f1="n" * 64).display_name == "n" * 64
+    assert decode(MessageType.HELLO, f1="é" * 32).display_name == "é" * 32
     assert refused(MessageType.HELLO, f1="é" * 33) == "hello: display_name is 66 UTF-8 bytes, more than 64"
     refused(MessageType.HELLO, f1="n" * 65)
     assert display_name("a" + "é" * 40) == "a" + "é" * 31  # the cut half character is dropped
@@ -185,7 +185,7 @@ def test_a_display_name_is_64_utf8_bytes_at_most():
 
 
 def test_a_clock_response_may_send_when_it_received_but_not_before():
-    assert decode(MessageType.CLOCK_RESPONSE, f2=150, f3=150).t3_ns == 150  # type: ignore[union-attr]
+    assert decode(MessageType.CLOCK_RESPONSE, f2=150, f3=150).t3_ns == 150
     assert refused(MessageType.CLOCK_RESPONSE, f2=150, f3=149) == (
         "clock_response: t3 (server send) is before t2 (server receive)")
 

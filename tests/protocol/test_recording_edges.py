@@ -450,7 +450,7 @@ def test_a_span_that_does_not_start_right_after_the_index_before_it_breaks_the_c
 def test_records_spans_and_indexes_are_frozen_and_slotted():
     values = {rec.Record: (22, 0, 1, b""), rec.IndexSpan: (22, 0, 0, 0), rec.Index: ((), 22, False)}
     for cls, args in values.items():
-        obj = cls(*args)  # type: ignore[arg-type]
+        obj = cls(*args)
         field = next(iter(dataclasses.fields(obj))).name
         # frozen: a field cannot be set (3.11 raises TypeError for a frozen class with slots)
         with pytest.raises((dataclasses.FrozenInstanceError, TypeError)):

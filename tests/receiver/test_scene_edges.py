@@ -66,7 +66,7 @@ def test_the_meshes_a_frame_may_draw():
     assert meshes["head"] is MODEL.head and meshes["eyeball_left"] is MODEL.eyeball_left
     assert meshes["eyeball_right"] is MODEL.eyeball_right
     # a brought avatar's eyes are part of its head mesh
-    assert list(scene.scene_meshes_avatar(with_look(BONE))) == ["head"]  # type: ignore[arg-type]
+    assert list(scene.scene_meshes_avatar(with_look(BONE))) == ["head"]
 
 
 def test_rigid_and_look_rotation():
@@ -108,7 +108,7 @@ def test_eye_models_sit_at_the_eye_centres_looking_along_each_eyes_line(yaw):
 ])
 def test_a_bone_eye_stops_at_the_files_limit_for_its_side(side, fixation, expected):
     state = looking(fixation)
-    lines = scene.eye_lines_head(state, with_look(BONE))  # type: ignore[arg-type]
+    lines = scene.eye_lines_head(state, with_look(BONE))
     for line, (yaw, pitch) in zip(lines, expected, strict=True):
         got = yaw_pitch(line)
         if side in ("up", "down"):
@@ -122,11 +122,11 @@ def test_within_its_limits_a_bone_eye_keeps_the_true_line_and_turns_about_its_ce
     state = looking(HEAD + turned(20.0) @ [0.05, 0.05, 1.5], 20.0)  # 2° left and up of the head's ahead
     model = with_look(BONE)
     truth = [turned(20.0).T @ d for d in animation.eye_directions(state, MODEL.eye_centres)]
-    lines = scene.eye_lines_head(state, model)  # type: ignore[arg-type]
+    lines = scene.eye_lines_head(state, model)
     assert np.allclose(lines, truth)
     assert np.allclose(scene.eye_lines_head(state, MODEL), truth)  # no bones: the line unchanged
-    assert np.allclose(scene.eye_lines_head(state, with_look(ARKIT)), truth)  # type: ignore[arg-type]
-    for joint, line, c in zip(scene.eye_joints(state, model), lines, MODEL.eye_centres, strict=True):  # type: ignore[arg-type]
+    assert np.allclose(scene.eye_lines_head(state, with_look(ARKIT)), truth)
+    for joint, line, c in zip(scene.eye_joints(state, model), lines, MODEL.eye_centres, strict=True):
         assert np.allclose(joint[:3, :3] @ [0.0, 0.0, 1.0], line)  # the rest line becomes the line of sight
         assert np.allclose((joint @ np.append(c, 1.0))[:3], c)  # the centre stays
         assert joint[:3, :3][:, 1] @ [0.0, 1.0, 0.0] > 0.9 and np.allclose(joint[3], [0, 0, 0, 1])
@@ -153,8 +153,8 @@ def expected_weights(lines, look: LookAt) -> list[float]:
 def test_expression_gaze_weights_go_to_each_eyes_direction_slots(look, fixation):
     state = looking(fixation)
     model = with_look(look)
-    lines = scene.eye_lines_head(state, model)  # type: ignore[arg-type]
-    weights = scene.gaze_weights(state, model)  # type: ignore[arg-type]
+    lines = scene.eye_lines_head(state, model)
+    weights = scene.gaze_weights(state, model)
     assert weights == pytest.approx(expected_weights(lines, look))
     assert sum(w > 0 for w in weights) == (4 if look.per_eye else 2)
     if not look.per_eye:
@@ -163,11 +163,11 @@ def test_expression_gaze_weights_go_to_each_eyes_direction_slots(look, fixation)
 
 def test_gaze_weights_of_an_eye_beyond_its_map_are_the_maps_output():
     state = looking([5.0, 6.0, -0.2])  # far up and to the left
-    w = scene.gaze_weights(state, with_look(ARKIT))  # type: ignore[arg-type]
+    w = scene.gaze_weights(state, with_look(ARKIT))
     # the eyes stop at 45° left (past both horizontal maps) and 35° up (the up map reaches 1 at 40°)
     assert w[gaze_slot(0, "left") - 2] == 1.0 and w[gaze_slot(1, "left") - 2] == 1.0
     assert w[gaze_slot(0, "up") - 2] == pytest.approx(35.0 / 40.0) == w[gaze_slot(1, "up") - 2]
-    assert scene.gaze_weights(state, with_look(BONE)) == [0.0] * GAZE_SLOTS  # type: ignore[arg-type]
+    assert scene.gaze_weights(state, with_look(BONE)) == [0.0] * GAZE_SLOTS
     assert scene.gaze_weights(state, MODEL) == [0.0] * GAZE_SLOTS
 
 
@@ -193,14 +193,14 @@ def test_a_brought_avatar_is_one_rigged_head_turned_by_joints_or_by_expressions(
     state = blinking(looking([0.7, 1.4, 0.6], -10.0))
     now = 50_000_000
     lids = animation.lid_weights(state, now)
-    (bone,) = scene.avatar_items(state, with_look(BONE), now)  # type: ignore[arg-type]
+    (bone,) = scene.avatar_items(state, with_look(BONE), now)
     assert (bone.mesh, bone.material) == ("head", scene.MATERIAL_RIG)
     assert bone.morph == pytest.approx((*lids, *[0.0] * GAZE_SLOTS))
-    assert np.allclose(bone.joints, scene.eye_joints(state, with_look(BONE)))  # type: ignore[arg-type]
+    assert np.allclose(bone.joints, scene.eye_joints(state, with_look(BONE)))
     assert not np.allclose(bone.joints[0], np.eye(4))
-    (expr,) = scene.avatar_items(state, with_look(ARKIT), now)  # type: ignore[arg-type]
+    (expr,) = scene.avatar_items(state, with_look(ARKIT), now)
     assert expr.material == scene.MATERIAL_RIG and np.allclose(expr.joints, [np.eye(4), np.eye(4)])
-    assert expr.morph == pytest.approx((*lids, *scene.gaze_weights(state, with_look(ARKIT))))  # type: ignore[arg-type]
+    assert expr.morph == pytest.approx((*lids, *scene.gaze_weights(state, with_look(ARKIT))))
     assert np.allclose(expr.model, scene.rigid(turned(-10.0), HEAD))
 
 

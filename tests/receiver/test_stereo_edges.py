@@ -78,4 +78,4 @@ def test_disparity_is_zero_on_the_screen_uncrossed_behind_crossed_in_front():
 def test_a_view_is_frozen():
     v = views_for("mono", SCREEN, EYE, W, H)[0]
     with pytest.raises(dataclasses.FrozenInstanceError):
-        v.eye = "left"  # type: ignore[misc]
+        v.eye = "left"

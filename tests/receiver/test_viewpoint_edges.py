@@ -126,4 +126,4 @@ def test_a_webcam_sees_its_axis_at_the_centre_and_its_field_of_view_at_the_edges
 def test_a_screen_is_frozen():
     s = screen()
     with pytest.raises(dataclasses.FrozenInstanceError):
-        s.width = 1.0  # type: ignore[misc]
+        s.width = 1.0
