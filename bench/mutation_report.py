@@ -3,6 +3,11 @@
     mutation_report.py record --label after --module codec --source protocol/codec.py \
         --tests tests/protocol/test_codec.py --seconds 60 --cache .mutmut-cache --mutmut mutmut --out FILE
     mutation_report.py table --out FILE
+    mutation_report.py explain --out FILE      (marks the equivalent survivors again, as below)
+
+A survivor that no test can kill (an equivalent mutant: the program behaves the same) is listed
+with the reason in bench/mutation_equivalent.json, by module and diff; `record` and `explain`
+copy the reason into the survivor's entry ("equivalent").
 
 The score is the share of mutants the module's own tests detect: killed (a test failed) or timed
 out (a test hung). A "suspicious" mutant (the tests passed, only slower) counts as surviving.
@@ -23,6 +28,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from gazelink.machine import describe  # noqa: E402
 
 DETECTED = {"ok_killed", "bad_timeout"}
+EQUIVALENT = Path(__file__).resolve().parent / "mutation_equivalent.json"
 MISSED = {"bad_survived", "ok_suspicious"}
 
 
@@ -40,6 +46,26 @@ def diff_of(mutmut: str, mutant_id: int) -> str:
     out = subprocess.run([mutmut, "show", str(mutant_id)], capture_output=True, text=True, check=False).stdout
     return "\n".join(line for line in out.splitlines()
                      if line.startswith(("-", "+")) and not line.startswith(("---", "+++")))
+
+
+def mark_equivalent(name: str, module: dict) -> None:
+    """Copies the reasons of bench/mutation_equivalent.json into the module's survivors."""
+    listed = json.loads(EQUIVALENT.read_text()).get(name, []) if EQUIVALENT.exists() else []
+    reasons = {e["diff"]: e["why"] for e in listed}
+    for label in ("before", "after"):
+        for survivor in module.get(label, {}).get("survivors", []):
+            survivor.pop("equivalent", None)
+            if survivor["diff"] in reasons:
+                survivor["equivalent"] = reasons[survivor["diff"]]
+
+
+def explain(args: argparse.Namespace) -> None:
+    out = Path(args.out)
+    data = json.loads(out.read_text())
+    for name, module in data["modules"].items():
+        if not args.module or name in args.module:
+            mark_equivalent(name, module)
+    out.write_text(json.dumps(data, indent=1) + "\n")
 
 
 def record(args: argparse.Namespace) -> None:
@@ -78,6 +104,7 @@ def record(args: argparse.Namespace) -> None:
     if args.label == "after" or "tests" not in module:
         module["tests"] = args.tests
     module[args.label] = entry
+    mark_equivalent(args.module, module)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(data, indent=1) + "\n")
     print(f"{args.module}: {detected}/{total} detected ({entry['score']:.1%}), {len(entry['survivors'])} survive")
@@ -96,7 +123,10 @@ def table(args: argparse.Namespace) -> None:
     print("|---|---|---|---|---|")
     for name, m in data["modules"].items():
         after = m.get("after")
-        left = len(after["survivors"]) if after else "—"
+        left: object = "—"
+        if after:
+            equivalent = sum("equivalent" in s for s in after["survivors"])
+            left = len(after["survivors"]) if not equivalent else f"{len(after['survivors'])} ({equivalent} equivalent)"
         same = m.get("same_mutants")
         same_cell = f"first {same['first']}: {same['before_detected']} → {same['after_detected']}" if same else "all"
         print(f"| {name} (`{m['source']}`) | {cell(m.get('before'))} | {cell(after)} | {same_cell} | {left} |")
@@ -112,8 +142,11 @@ def main() -> None:
     rec.add_argument("--partial", action="store_true", help="record a run stopped before every mutant was tested")
     tab = sub.add_parser("table")
     tab.add_argument("--out", required=True)
+    exp = sub.add_parser("explain")
+    exp.add_argument("--out", required=True)
+    exp.add_argument("--module", action="append", help="only these modules (default: all)")
     args = parser.parse_args()
-    record(args) if args.cmd == "record" else table(args)
+    {"record": record, "table": table, "explain": explain}[args.cmd](args)
 
 
 if __name__ == "__main__":
