@@ -81,7 +81,8 @@ for m in "${wanted[@]}"; do
   start=$(date +%s)
   # SIGINT, not TERM: mutmut's finally puts the unmutated source back
   cap=()
-  [ -n "${MUTATION_MAX_SECONDS:-}" ] && cap=(timeout -s INT "$MUTATION_MAX_SECONDS")
+  # (and KILL a minute later: an interrupted mutmut can hang waiting for its worker)
+  [ -n "${MUTATION_MAX_SECONDS:-}" ] && cap=(timeout -s INT -k 60 "$MUTATION_MAX_SECONDS")
   # -B: no bytecode of a mutant is cached; -x: the first failing test kills the mutant.
   # mutmut times a run out at 10x its baseline run; the time base only sets "suspicious".
   "${cap[@]}" "$mutmut" run --paths-to-mutate "$src" --tests-dir "$(dirname "${tests%% *}")" \
