@@ -52,6 +52,8 @@ def test_materials_and_a_draw_items_defaults():
     assert (scene.MATERIAL_LIT, scene.MATERIAL_EYE, scene.MATERIAL_RIG) == (0, 1, 2)  # the shader's numbers
     item = scene.DrawItem("head", np.eye(4))
     assert (item.morph, item.material, item.static, item.joints) == ((0.0, 0.0), 0, False, ())
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        item.static = True  # a renderer may cache what it was given
     (room,) = scene.room_items()
     assert (room.mesh, room.static, room.material, room.morph) == ("room", True, 0, (0.0, 0.0))
     assert np.array_equal(room.model, np.eye(4))
