@@ -87,6 +87,8 @@ def test_rigid_and_look_rotation():
                        np.column_stack([[-1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, 1.0, 0.0]]))
     almost = scene.look_rotation(np.array([1e-12, 1.0, 0.0]), np.array([0.0, 1.0, 0.0]))
     assert np.allclose(almost[:, 0], [-1.0, 0.0, 0.0])
+    along_x = scene.look_rotation(np.array([3.0, 0.0, 0.0]), np.array([1.0, 0.0, 0.0]))
+    assert np.allclose(along_x, np.column_stack([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [1.0, 0.0, 0.0]]))
 
 
 @pytest.mark.parametrize("yaw", [0.0, 35.0])
