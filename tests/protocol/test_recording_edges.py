@@ -46,6 +46,7 @@ def read_error(tmp_path, content: bytes) -> RecordingError:
     with pytest.raises(RecordingError) as err:
         RecordingReader(path)
     assert str(err.value) == f"{path}: {err.value.reason} at byte {err.value.offset}"
+    assert err.value.path == str(path)
     return err.value
 
 
