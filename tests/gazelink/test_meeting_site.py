@@ -131,7 +131,9 @@ def test_the_status_line_shows_a_peer_s_retries_and_capped_backoff_then_connecte
         assert all(RECONNECT_MS <= b <= RECONNECT_MAX_MS for b in backoffs)
         holder.close()
         with sending(layout, "b", publish=endpoint):
-            loop.run(stop=lambda: loop.session.received["gaze"] >= 3)
+            # frames and the monitor's events come on separate sockets: wait for both
+            loop.run(stop=lambda: loop.session.received["gaze"] >= 3 and (link := peer_links(loop)["b"]) is not None
+                     and link.state is LinkState.CONNECTED)
         link = peer_links(loop)["b"]
         assert link is not None and link.state is LinkState.CONNECTED and link.retries == 0 and link.connects == 1
         assert status_line(loop, None).startswith("gazelink a | b: connected, ")

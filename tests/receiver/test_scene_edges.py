@@ -51,7 +51,7 @@ def yaw_pitch(d: np.ndarray) -> tuple[float, float]:
 def test_materials_and_a_draw_items_defaults():
     assert (scene.MATERIAL_LIT, scene.MATERIAL_EYE, scene.MATERIAL_RIG) == (0, 1, 2)  # the shader's numbers
     item = scene.DrawItem("head", np.eye(4))
-    assert (item.morph, item.material, item.static, item.joints) == ((0.0, 0.0), 0, False, ())
+    assert (item.morph, item.material, item.static, item.joints) == ((0.0, 0.0), 0, False, None)
     with pytest.raises(dataclasses.FrozenInstanceError):
         item.static = True  # a renderer may cache what it was given
     (room,) = scene.room_items()
@@ -184,8 +184,8 @@ def test_the_default_avatar_draws_a_head_and_two_eyeballs():
     now = 50_000_000
     items = scene.avatar_items(state, MODEL, now)
     assert [(i.mesh, i.material, i.joints) for i in items] == [
-        ("head", scene.MATERIAL_LIT, ()), ("eyeball_left", scene.MATERIAL_EYE, ()),
-        ("eyeball_right", scene.MATERIAL_EYE, ())]
+        ("head", scene.MATERIAL_LIT, None), ("eyeball_left", scene.MATERIAL_EYE, None),
+        ("eyeball_right", scene.MATERIAL_EYE, None)]
     assert items[0].morph == pytest.approx(animation.lid_weights(state, now))
     assert items[0].morph[0] < items[0].morph[1]  # the left lid is blinking
     assert np.allclose(items[0].model, scene.rigid(turned(15.0), HEAD))
@@ -200,10 +200,11 @@ def test_a_brought_avatar_is_one_rigged_head_turned_by_joints_or_by_expressions(
     (bone,) = scene.avatar_items(state, with_look(BONE), now)
     assert (bone.mesh, bone.material) == ("head", scene.MATERIAL_RIG)
     assert bone.morph == pytest.approx((*lids, *[0.0] * GAZE_SLOTS))
-    assert np.allclose(bone.joints, scene.eye_joints(state, with_look(BONE)))
-    assert not np.allclose(bone.joints[0], np.eye(4))
+    # this model has no skeleton: no palette to pose (a skinned file's bone eyes turn by their
+    # joints: tests/receiver/test_skinning.py), and the gaze slots stay at rest for bone eyes
+    assert bone.joints is None and scene.eye_pose(state, with_look(BONE)) == {}
     (expr,) = scene.avatar_items(state, with_look(ARKIT), now)
-    assert expr.material == scene.MATERIAL_RIG and np.allclose(expr.joints, [np.eye(4), np.eye(4)])
+    assert expr.material == scene.MATERIAL_RIG and expr.joints is None
     assert expr.morph == pytest.approx((*lids, *scene.gaze_weights(state, with_look(ARKIT))))
     assert np.allclose(expr.model, scene.rigid(turned(-10.0), HEAD))
 
@@ -236,23 +237,18 @@ def test_a_seat_state_is_the_avatar_at_rest_in_its_seat():
     assert s.gaze is None and s.fixation.shape == (3,)
 
 
-def test_posing_applies_the_morphs_then_blends_the_eye_joints():
+def test_posing_applies_the_morphs_and_a_slot_beyond_the_mesh_s_does_nothing():
+    """Morphs in the mesh's own frame; skinning by a palette is checked against the GPU in
+    tests/receiver/test_skinning.py."""
     p = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
     deltas = np.zeros((3, 3, 3))
     deltas[0, 0] = [0.0, 0.0, 1.0]
     deltas[1, 1] = [0.0, 0.0, 2.0]
     deltas[2, 2] = [4.0, 0.0, 0.0]
-    weights = np.array([[1.0, 0.0], [0.0, 1.0], [0.25, 0.25]])
-    mesh = Mesh.build(p, np.zeros((3, 3)), (1.0, 1.0, 1.0), [[0, 1, 2]], deltas, eye_weights=weights)
     plain = Mesh.build(p, np.zeros((3, 3)), (1.0, 1.0, 1.0), [[0, 1, 2]], deltas)
     morphed = p + [[0.0, 0.0, 0.5], [0.0, 0.0, 1.0], [0.0, 0.0, 0.0]]
     lids = scene.DrawItem("head", np.eye(4), morph=(0.5, 0.5))  # the third slot unset: no weight
-    assert np.allclose(scene.posed_positions(mesh, lids), morphed)
     assert np.allclose(scene.posed_positions(plain, lids), morphed)
-    left, right = np.eye(4), np.eye(4)
-    left[:3, 3], right[:3, 3] = [1.0, 0.0, 0.0], [0.0, 2.0, 0.0]
-    rigged = scene.DrawItem("head", np.eye(4), morph=(0.5, 0.5, 0.5), joints=(left, right))
+    three = scene.DrawItem("head", np.eye(4), morph=(0.5, 0.5, 0.5, 1.0))  # a fourth slot: the mesh has three
     morphed[2] += [2.0, 0.0, 0.0]
-    assert np.allclose(scene.posed_positions(mesh, rigged),
-                       morphed + [[1.0, 0.0, 0.0], [0.0, 2.0, 0.0], [0.25, 0.5, 0.0]])
-    assert np.allclose(scene.posed_positions(plain, rigged), morphed)  # no eye parts: joints do nothing
+    assert np.allclose(scene.posed_positions(plain, three), morphed)
