@@ -33,7 +33,7 @@ declare -A MODULES=(
   [blinks]="sender/blinks.py|tests/sender/test_blinks_edges.py tests/sender/test_blinks.py"
   [lids]="sender/lids.py|tests/sender/test_lids.py"
   [fixation]="sender/fixation.py|tests/sender/test_fixation_edges.py tests/sender/test_fixation.py"
-  [snapping]="sender/snapping.py|tests/sender/test_snapping.py"
+  [snapping]="sender/snapping.py|tests/sender/test_snapping_edges.py tests/sender/test_snapping.py"
   [gaze]="sender/gaze.py|tests/sender/test_gaze.py"
   [calibration]="sender/calibration/fit.py|tests/sender/test_calibration.py"
 )
