@@ -35,7 +35,7 @@ declare -A MODULES=(
   [fixation]="sender/fixation.py|tests/sender/test_fixation_edges.py tests/sender/test_fixation.py"
   [snapping]="sender/snapping.py|tests/sender/test_snapping_edges.py tests/sender/test_snapping.py"
   [gaze]="sender/gaze.py|tests/sender/test_gaze.py"
-  [calibration]="sender/calibration/fit.py|tests/sender/test_calibration.py"
+  [calibration]="sender/calibration/fit.py|tests/sender/test_calibration_edges.py tests/sender/test_calibration.py"
 )
 ORDER=(codec clock animation fixation blinks messages recording scene viewpoint stereo lids snapping gaze calibration)
 
