@@ -34,7 +34,7 @@ declare -A MODULES=(
   [lids]="sender/lids.py|tests/sender/test_lids.py"
   [fixation]="sender/fixation.py|tests/sender/test_fixation_edges.py tests/sender/test_fixation.py"
   [snapping]="sender/snapping.py|tests/sender/test_snapping_edges.py tests/sender/test_snapping.py"
-  [gaze]="sender/gaze.py|tests/sender/test_gaze.py"
+  [gaze]="sender/gaze.py|tests/sender/test_gaze_edges.py tests/sender/test_gaze.py"
   [calibration]="sender/calibration/fit.py|tests/sender/test_calibration_edges.py tests/sender/test_calibration.py"
 )
 ORDER=(codec clock animation fixation blinks messages recording scene viewpoint stereo lids snapping gaze calibration)
