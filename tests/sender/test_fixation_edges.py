@@ -202,3 +202,46 @@ def test_settings_and_samples_are_frozen():
         assert cls.__dataclass_params__.frozen, cls
     with pytest.raises(dataclasses.FrozenInstanceError):
         fx.OneEuroParams().beta = 1.0  # type: ignore[misc]
+
+
+def test_the_movement_labels():
+    assert [m.value for m in fx.Movement] == ["fixation", "saccade", "pending"]
+
+
+def test_unit_accepts_a_vector_of_exactly_the_smallest_length():
+    assert np.array_equal(fx.unit(np.array([1e-12, 0.0, 0.0])), [1.0, 0.0, 0.0])
+    assert np.array_equal(fx.unit(np.array([0.0, 1.5e-12, 0.0])), [0.0, 1.0, 0.0])
+
+
+def test_a_repeated_timestamp_adds_no_speed_and_no_jitter():
+    # a residual time constant of 1 ns: any time that passed would replace the jitter estimate at once
+    tracker = fx.FixationTracker(fx.FixationParams(residual_window_ns=1))
+    tracker.update(0, yaw(0.0))
+    tracker.update(100 * MS, yaw(2.0))
+    jitter = tracker.jitter_deg
+    assert jitter > 0.1
+    tracker.update(100 * MS, yaw(0.0))
+    assert tracker.jitter_deg == jitter
+    # the first sample repeated: no time has passed to measure a speed over
+    twice = fx.FixationTracker()
+    twice.update(0, yaw(0.0))
+    assert twice.update(0, yaw(3.0)).speed_deg_s == 0.0
+
+
+def test_the_jitter_scale_halves_the_confidence_at_its_own_value():
+    for scale in (0.5, 2.0):
+        tracker = fx.FixationTracker(fx.FixationParams(residual_scale_deg=scale))
+        tracker.update(0, yaw(0.0))
+        s = tracker.update(500 * MS, yaw(1.0))
+        assert s.confidence == pytest.approx(1.0 / (1.0 + (tracker.jitter_deg / scale) ** 2))
+        assert 0.0 < s.confidence < 1.0 and tracker.jitter_deg > 0.05
+
+
+def test_without_a_face_or_before_any_gaze_the_sample_is_still():
+    tracker = fx.FixationTracker()
+    for face in (True, False):
+        s = tracker.update(0, None, face_found=face)
+        assert s.speed_deg_s == 0.0 and s.movement is None and s.confidence == 0.0 and s.direction is None
+    tracker.update(0, yaw(5.0))
+    lost = tracker.update(10 * MS, yaw(5.0), face_found=False)
+    assert lost.speed_deg_s == 0.0 and lost.state is TrackingState.LOST
