@@ -64,13 +64,12 @@ def degrees_to_metres(error_deg: float, viewer_distance_m: float) -> float:
 
 
 class TargetSnapper:
+    #: The snapped participant's site id, "" for none.
+    target: str
+
     def __init__(self, params: SnapParams | None = None) -> None:
         self.params = params or SnapParams()
-        self.target = ""
-        self._outside = 0
-        self._missing = 0
-        self._candidate = ""
-        self._candidate_frames = 0
+        self.reset()  # the one place the state starts from
 
     def reset(self) -> None:
         self.target, self._outside, self._missing = "", 0, 0

@@ -115,6 +115,10 @@ def test_three_dimensional_points_use_x_and_y():
     assert result == sn.SnapResult("b", (0.0, 0.0), pytest.approx(0.05))
 
 
+def test_only_x_and_y_of_a_point_need_to_be_finite():
+    assert targets_of(sn.TargetSnapper(), [(0.0, 0.0, math.nan)], targets={"b": (0.0, 0.0, math.nan)}) == ["b"]
+
+
 def test_a_target_with_a_non_finite_point_is_ignored_and_a_snapped_one_dropped():
     snapper = sn.TargetSnapper()
     assert targets_of(snapper, [B], targets={"b": (math.nan, 0.0)}) == [""]
