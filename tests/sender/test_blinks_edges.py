@@ -118,3 +118,107 @@ def test_combine_eyes_averages_only_finite_trusted_eyes():
     assert np.allclose(bl.combine_eyes(a, b, (True, False)), a)
     assert np.allclose(bl.combine_eyes(a, np.array([np.inf, 0, 0]), (True, True)), a)
     assert bl.combine_eyes(np.array([np.nan, 0, 0]), None, (True, True)) is None
+
+
+def feed(detector: bl.BlinkDetector, rows) -> list[bl.BlinkStep]:
+    """(t ms, left, right) samples in; the detector's steps out."""
+    return [detector.update(int(t * MS), left, right) for t, left, right in rows]
+
+
+def events(steps: list[bl.BlinkStep]) -> list[tuple]:
+    return [(e.phase, e.kind, e.eyes, e.start_ns, e.duration_ns, e.at_ns, e.publish) for s in steps for e in s.events]
+
+
+def test_a_step_closure_by_hand():
+    """Open, shut on three samples, open: the onset on the second firm sample, the span from the
+    crossings of open_threshold on the way down (47.67 ms) and up (105 ms)."""
+    steps = feed(bl.BlinkDetector(), [(0, 1.0, 1.0), (33, 1.0, 1.0), (66, 0.1, 0.1), (100, 0.2, 0.2), (110, 1.0, 1.0)])
+    B, ON, END = bl.Kind.BLINK, bl.Phase.ONSET, bl.Phase.END
+    assert events(steps) == [(ON, B, Eyes.BOTH, 47_666_667, 200 * MS, 100 * MS, True),
+                             (END, B, Eyes.BOTH, 47_666_667, 57_333_333, 110 * MS, False)]
+    assert [s.closed for s in steps] == [(False, False)] * 2 + [(True, True)] * 2 + [(False, False)]
+
+
+@pytest.mark.parametrize("at,trusted", [(144, False), (145, True)])
+def test_an_eye_is_trusted_again_40_ms_after_it_reopened(at, trusted):
+    rows = [(0, 1.0, 1.0), (33, 1.0, 1.0), (66, 0.1, 0.1), (100, 0.2, 0.2), (110, 1.0, 1.0), (at, 1.0, 1.0)]
+    steps = feed(bl.BlinkDetector(), rows)  # reopened at 105 ms (the crossing of 0.6)
+    assert steps[-1].trusted == (trusted, trusted) and steps[-1].closed == (False, False)
+    assert steps[-2].trusted == (False, False)
+
+
+def test_an_eye_whose_lid_fell_more_than_the_margin_in_70_ms_is_not_trusted():
+    p = bl.BlinkParams(drop_margin=0.25)
+    assert feed(bl.BlinkDetector(p), [(0, 1.0, 1.0), (70, 0.75, 0.74)])[-1].trusted == (True, False)
+    # a sample just over 70 ms old no longer counts
+    assert feed(bl.BlinkDetector(p), [(0, 1.0, 1.0), (71, 0.74, 0.74)])[-1].trusted == (True, True)
+
+
+def test_an_eye_much_less_open_than_the_other_is_not_trusted():
+    p = bl.BlinkParams(asymmetry_margin=0.125)
+    assert feed(bl.BlinkDetector(p), [(0, 1.0, 0.875)])[-1].trusted == (True, True)
+    assert feed(bl.BlinkDetector(p), [(0, 1.0, 0.87)])[-1].trusted == (True, False)
+    assert feed(bl.BlinkDetector(p), [(0, 0.87, 1.0)])[-1].trusted == (False, True)
+    assert feed(bl.BlinkDetector(), [(0, 1.0, math.nan)])[-1].trusted == (True, False)  # nothing to compare with
+
+
+def test_trust_starts_at_the_threshold():
+    assert feed(bl.BlinkDetector(), [(0, 0.6, 0.5999)])[-1].trusted == (True, False)
+    assert feed(bl.BlinkDetector(bl.BlinkParams(trust_threshold=0.5, asymmetry_margin=0.5)),
+                [(0, 0.5, 0.4999)])[-1].trusted == (True, False)
+
+
+@pytest.mark.parametrize("last,reported_at", [(1004, 1014), (1005, 1005)])
+def test_eyes_closed_is_reported_once_the_closure_outlasts_a_second(last, reported_at):
+    steps = feed(bl.BlinkDetector(), [(0, 1.0, 1.0), (10, 0.0, 0.0), (20, 0.0, 0.0), (last, 0.0, 0.0),
+                                      (last + 10, 1.0, 1.0)])  # down at 4 ms
+    closed = [e for s in steps for e in s.events if e.kind is bl.Kind.CLOSED]
+    assert [(e.phase, e.start_ns, e.duration_ns, e.at_ns, e.publish) for e in closed] == [
+        (bl.Phase.ONSET, 4 * MS, (reported_at - 4) * MS, reported_at * MS, False),
+        (bl.Phase.END, 4 * MS, (last + 6 - 4) * MS, (last + 10) * MS, False)]
+
+
+@pytest.mark.parametrize("shut_until,kind", [(47, bl.Kind.GLITCH), (48, bl.Kind.BLINK)])
+def test_a_blink_lasts_at_least_50_ms(shut_until, kind):
+    steps = feed(bl.BlinkDetector(), [(0, 1.0, 1.0), (10, 0.0, 0.0), (shut_until, 0.0, 0.0),
+                                      (shut_until + 10, 1.0, 1.0)])  # 4 ms .. shut_until + 6 ms
+    end = steps[-1].events[-1]
+    assert (end.phase, end.kind, end.eyes, end.duration_ns) == (bl.Phase.END, kind, Eyes.BOTH, (shut_until + 2) * MS)
+
+
+@pytest.mark.parametrize("shut_until,kind", [(97, bl.Kind.GLITCH), (98, bl.Kind.WINK)])
+def test_a_wink_lasts_at_least_its_confirmation_time(shut_until, kind):
+    steps = feed(bl.BlinkDetector(), [(0, 1.0, 1.0), (10, 0.0, 1.0), (20, 0.0, 1.0), (shut_until, 0.0, 1.0),
+                                      (shut_until + 10, 1.0, 1.0)])
+    assert events(steps) == [(bl.Phase.END, kind, Eyes.LEFT, 4 * MS, (shut_until + 2) * MS, (shut_until + 10) * MS,
+                              kind is bl.Kind.WINK)]
+    right = feed(bl.BlinkDetector(), [(0, 1.0, 1.0), (10, 1.0, 0.0), (20, 1.0, 0.0), (shut_until, 1.0, 0.0),
+                                      (shut_until + 10, 1.0, 1.0)])
+    assert events(right)[0][1:3] == (kind, Eyes.RIGHT)
+
+
+def test_a_held_wink_fires_its_onset_after_100_ms():
+    steps = feed(bl.BlinkDetector(), [(0, 1.0, 1.0), (10, 0.0, 1.0), (109, 0.0, 1.0), (110, 0.0, 1.0)])
+    assert events(steps) == [(bl.Phase.ONSET, bl.Kind.WINK, Eyes.LEFT, 4 * MS, 200 * MS, 110 * MS, True)]
+
+
+def test_the_expected_duration_is_the_median_of_the_measured_blinks_and_survives_a_reset():
+    detector, t, onsets, ends = bl.BlinkDetector(), 0, [], []
+    assert detector.expected_duration_ns == 200 * MS and detector.shut_level(0) is None
+    for dur, (lo_left, lo_right) in zip((60, 100, 300), ((0.1, 0.3), (0.2, 0.1), (0.05, 0.2)), strict=True):
+        steps = feed(detector, [(t, 1.0, 1.0), (t + 10, lo_left, lo_right), (t + 10 + dur - 8, lo_left, lo_right),
+                                (t + 10 + dur, 1.0, 1.0)])
+        onsets += [e for s in steps for e in s.events if e.phase is bl.Phase.ONSET]
+        ends += [e for s in steps for e in s.events if e.phase is bl.Phase.END]
+        t += 1000
+    assert [e.kind for e in onsets + ends] == [bl.Kind.BLINK] * 6
+    # each onset announces the expected duration, or the time already shut if that is longer
+    assert onsets[0].duration_ns == 200 * MS
+    assert [e.duration_ns for e in onsets[1:]] == [e.at_ns - e.start_ns for e in onsets[1:]]
+    assert onsets[1].duration_ns > ends[0].duration_ns
+    # the median of the measured blinks, not their mean
+    measured = sorted(e.duration_ns for e in ends)
+    assert detector.expected_duration_ns == measured[1] != sum(measured) // 3
+    assert detector.shut_level(0) == 0.1 and detector.shut_level(1) == 0.2
+    detector.reset()
+    assert detector.expected_duration_ns == measured[1] and detector.shut_level(0) == 0.1
