@@ -246,3 +246,11 @@ def test_metres_to_degrees_is_the_angle_subtended_from_the_viewer():
     assert fit.metres_to_degrees(0.0, 0.6) == 0.0
     assert fit.metres_to_degrees(np.array([0.6, -0.6]), 0.6) == pytest.approx([45.0, -45.0])
     assert fit.metres_to_degrees(1.0, 0.0) == pytest.approx(90.0)
+
+
+def test_an_offset_has_nothing_to_penalise_so_the_first_ridge_is_reported():
+    """The constant is not penalised, so every ridge fits an offset alike: the first one tried stands."""
+    rng = np.random.default_rng(11)
+    est = GRID + [0.02, 0.01] + rng.normal(0.0, 0.002, GRID.shape)
+    assert fit.fit_correction(est, GRID, SCALE, models=(fit.Model.OFFSET,)).ridge == 0.0
+    assert fit.fit_correction(est, GRID, SCALE, models=(fit.Model.OFFSET,), ridges=(0.1, 0.0)).ridge == 0.1
