@@ -103,6 +103,11 @@ def test_zero_durations_are_allowed():
     assert (p.min_fixation_ns, p.velocity_window_ns) == (0, 0)
 
 
+def test_the_smallest_thresholds_and_windows_are_allowed():
+    p = fx.FixationParams(saccade_deg_s=0.5, residual_scale_deg=0.5, residual_window_ns=1, hold_ns=1)
+    assert (p.saccade_deg_s, p.residual_scale_deg, p.residual_window_ns, p.hold_ns) == (0.5, 0.5, 1, 1)
+
+
 @pytest.mark.parametrize("speed,movement", [(59.0, fx.Movement.PENDING), (61.0, fx.Movement.SACCADE)])
 def test_the_saccade_threshold_is_60_degrees_a_second(speed, movement):
     """A gaze turning at a constant, known speed, sampled every 10 ms."""
