@@ -102,6 +102,9 @@ def test_a_degenerate_contour_has_no_gap_or_width():
     assert nan_pair(ld.EyeContour(np.zeros((0, 2)), np.zeros((0, 2)), e.outer, e.inner))  # none
     assert nan_pair(ld.EyeContour(e.upper, e.lower, np.zeros(2), np.array([1e-10, 0.0])))  # corners together
     assert not nan_pair(ld.EyeContour(e.upper, e.lower, np.zeros(2), np.array([1e-8, 0.0])))
+    # the smallest width measured: 1e-9 px exactly, and a little more
+    for w in (1e-9, 1.5e-9):
+        assert ld.gap_and_width(ld.EyeContour(e.upper, e.lower, np.zeros(2), np.array([w, 0.0])))[1] == w
     assert nan_pair(ld.EyeContour(e.upper, e.lower, np.array([math.nan, 0.0]), e.inner))
     assert nan_pair(ld.EyeContour(e.upper, e.lower, np.array([-math.inf, 0.0]), e.inner))
     assert nan_pair(ld.EyeContour(np.array([[5.0, math.inf]]), e.lower, e.outer, e.inner))
