@@ -222,3 +222,8 @@ def test_the_expected_duration_is_the_median_of_the_measured_blinks_and_survives
     assert detector.shut_level(0) == 0.1 and detector.shut_level(1) == 0.2
     detector.reset()
     assert detector.expected_duration_ns == measured[1] and detector.shut_level(0) == 0.1
+
+
+def test_the_event_labels():
+    assert [k.value for k in bl.Kind] == ["blink", "wink", "closed", "glitch"]
+    assert [p.value for p in bl.Phase] == ["onset", "end"]
