@@ -227,3 +227,4 @@ def test_the_expected_duration_is_the_median_of_the_measured_blinks_and_survives
 def test_the_event_labels():
     assert [k.value for k in bl.Kind] == ["blink", "wink", "closed", "glitch"]
     assert [p.value for p in bl.Phase] == ["onset", "end"]
+    assert bl.BlinkStep.__dataclass_params__.frozen
