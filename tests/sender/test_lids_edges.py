@@ -216,3 +216,12 @@ def test_the_estimator_divides_by_each_eyes_own_open_width():
     est.update(0, flat_eye(2.5, width=10.0), flat_eye(5.0, width=20.0))  # both open (1.0): widths kept
     s = est.update(1, flat_eye(0.5, width=5.0), flat_eye(0.5, width=5.0))
     assert s.ratio_left == pytest.approx(0.5 / 8.5) and s.ratio_right == pytest.approx(0.5 / 17.0)
+
+
+def test_the_refresh_counts_from_the_warm_up():
+    p = ld.LidParams(min_samples=3, refresh_samples=4, open_percentile=100.0, accept_fraction=0.0)
+    norm, refs = ld.LidNormaliser(p), []
+    for t, r in enumerate((0.3, 0.31, 0.32, 0.4, 0.41, 0.42, 0.43)):
+        norm.update(t, r)
+        refs.append(norm.open_ratio)
+    assert refs == [0.25, 0.25, 0.32, 0.32, 0.32, 0.32, 0.43]  # at the 3rd sample, then 4 later
