@@ -38,11 +38,11 @@ declare -A MODULES=(
   [viewpoint]="receiver/viewpoint.py|tests/receiver/test_viewpoint_edges.py tests/receiver/test_viewpoint.py"
   [stereo]="receiver/stereo.py|tests/receiver/test_stereo_edges.py tests/receiver/test_viewpoint.py"
   [blinks]="sender/blinks.py|tests/sender/test_blinks_edges.py tests/sender/test_blinks.py"
-  [lids]="sender/lids.py|tests/sender/test_lids.py"
+  [lids]="sender/lids.py|tests/sender/test_lids_edges.py tests/sender/test_lids.py"
   [fixation]="sender/fixation.py|tests/sender/test_fixation_edges.py tests/sender/test_fixation.py"
-  [snapping]="sender/snapping.py|tests/sender/test_snapping.py"
-  [gaze]="sender/gaze.py|tests/sender/test_gaze.py"
-  [calibration]="sender/calibration.py|tests/sender/test_calibration.py"
+  [snapping]="sender/snapping.py|tests/sender/test_snapping_edges.py tests/sender/test_snapping.py"
+  [gaze]="sender/gaze.py|tests/sender/test_gaze_edges.py tests/sender/test_gaze.py"
+  [calibration]="sender/calibration/fit.py|tests/sender/test_calibration_edges.py tests/sender/test_calibration.py"
 )
 ORDER=(codec clock animation fixation blinks messages recording scene viewpoint stereo lids snapping gaze calibration)
 
