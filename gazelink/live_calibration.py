@@ -32,7 +32,7 @@ from gazelink.sender.calibration import (
     save_profile,
     standard_grid,
 )
-from gazelink.sender.sources import Source, Stamped
+from gazelink.sender.sources import Source, Stamped, WrappedSource
 
 if TYPE_CHECKING:
     from gazelink.receiver.loop import ReceiverLoop
@@ -190,16 +190,13 @@ class LiveCalibration:
         loop.on_drawn = on_drawn
 
 
-class CalibratingSource:
+class CalibratingSource(WrappedSource):
     """A send loop's source whose estimated frames also go to a live calibration, and which hands
     a new profile to the estimator before each take (the send thread)."""
 
     def __init__(self, source: Source, calibration: LiveCalibration) -> None:
-        self._source = source
+        super().__init__(source)
         self._calibration = calibration
-
-    def next_time(self) -> int | None:
-        return self._source.next_time()
 
     def take(self, now_ns: int) -> Sequence[Body | Stamped]:
         self._calibration.apply()
@@ -210,13 +207,3 @@ class CalibratingSource:
             self._calibration.collect(stamped[0].capture_ns, last)
         return items
 
-    def idle(self) -> None:
-        self._source.idle()
-
-    def close(self) -> None:
-        close = getattr(self._source, "close", None)
-        if close is not None:
-            close()
-
-    def __getattr__(self, name: str) -> object:  # counters of the wrapped source (frames, lost, ...)
-        return getattr(self._source, name)

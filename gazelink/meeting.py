@@ -27,7 +27,7 @@ from gazelink.protocol.transport import Link
 from gazelink.receiver.loop import ReceiverLoop, ViewerHeadFeed
 from gazelink.receiver.session import Session
 from gazelink.sender.loop import SenderLoop
-from gazelink.sender.sources import Source, Stamped
+from gazelink.sender.sources import Source, Stamped, WrappedSource
 
 log = logging.getLogger("gazelink.join")
 
@@ -69,31 +69,17 @@ class RemoteHeads:
             self.applied += 1
 
 
-class HeadsBeforeFrames:
+class HeadsBeforeFrames(WrappedSource):
     """A send loop's source with the remote heads applied before each take (the send thread):
     the snapping sees the heads as they were at the last drawn frame."""
 
     def __init__(self, source: Source, heads: RemoteHeads) -> None:
-        self._source = source
+        super().__init__(source)
         self._heads = heads
-
-    def next_time(self) -> int | None:
-        return self._source.next_time()
 
     def take(self, now_ns: int) -> Sequence[Body | Stamped]:
         self._heads.apply()
         return self._source.take(now_ns)
-
-    def idle(self) -> None:
-        self._source.idle()
-
-    def close(self) -> None:
-        close = getattr(self._source, "close", None)
-        if close is not None:
-            close()
-
-    def __getattr__(self, name: str) -> object:  # counters of the wrapped source (frames, lost, ...)
-        return getattr(self._source, name)
 
 
 #: How often the window's status line is rewritten.

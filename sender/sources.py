@@ -34,6 +34,31 @@ class Source(Protocol):
         before they are due (off the path from a camera frame to its published sample)."""
 
 
+class WrappedSource:
+    """A source that hands on another's messages, doing something of its own around each take
+    (subclasses override `take`); its counters (frames, lost, ...) are the wrapped source's."""
+
+    def __init__(self, source: Source) -> None:
+        self._source = source
+
+    def next_time(self) -> int | None:
+        return self._source.next_time()
+
+    def take(self, now_ns: int) -> Sequence[Body | Stamped]:
+        return self._source.take(now_ns)
+
+    def idle(self) -> None:
+        self._source.idle()
+
+    def close(self) -> None:
+        close = getattr(self._source, "close", None)
+        if close is not None:
+            close()
+
+    def __getattr__(self, name: str) -> object:
+        return getattr(self._source, name)
+
+
 class ReplayError(UserError, ValueError):
     """A recording with nothing to replay as asked: no gaze from that site, or several sites to choose from."""
 
