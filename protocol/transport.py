@@ -27,7 +27,9 @@ import atexit
 import base64
 import enum
 import hashlib
+import itertools
 import logging
+import os
 import threading
 import time
 import weakref
@@ -394,6 +396,25 @@ class Link:
     since_ns: int = 0
 
 
+_monitor_ids = itertools.count()
+
+
+def _unbounded_monitor(sock: zmq.Socket, events: int) -> zmq.Socket:
+    """`sock`'s event monitor, read from a PAIR with no high-water mark. libzmq sends monitor
+    events from the context's I/O thread and blocks it once the monitor's pipe is full: with
+    pyzmq's `get_monitor_socket` (1000 events), a subscriber left unpolled while its peer is
+    gone (a retry every 400 ms is ~5 events a second) silences every socket of the process
+    within minutes. With a receive HWM of 0 the inproc pipe has no limit, so the I/O thread
+    never waits; what an unpolled monitor holds is a few dozen bytes an event."""
+    endpoint = f"inproc://gazelink-monitor-{os.getpid()}-{next(_monitor_ids)}"
+    sock.monitor(endpoint, events)
+    monitor = sock.context.socket(zmq.PAIR)
+    monitor.setsockopt(zmq.RCVHWM, 0)  # before connecting: the pipe takes its limit then
+    monitor.setsockopt(zmq.LINGER, 0)
+    monitor.connect(endpoint)
+    return monitor
+
+
 class _Handshakes:
     """Says why a CURVE connection to a peer fails, once per peer and reason (ZeroMQ itself only
     retries, silently): the peer refused our key, or the peer did not prove the key we trust.
@@ -409,7 +430,7 @@ class _Handshakes:
         self._clock = clock
 
     def watch(self, sock: zmq.Socket, peer: Peer, poller: zmq.Poller) -> None:
-        monitor = sock.get_monitor_socket(_HANDSHAKE_EVENTS | _LINK_EVENTS)
+        monitor = _unbounded_monitor(sock, _HANDSHAKE_EVENTS | _LINK_EVENTS)
         self._monitors[monitor] = (peer, peer.server_key)
         self.links[peer.endpoint] = Link(peer.endpoint, peer.site_id, since_ns=self._clock())
         poller.register(monitor, zmq.POLLIN)

@@ -1,6 +1,7 @@
 """The demo's report page in a real headless browser: the videos load and play, the images
-show, the tables are there, nothing comes from the network; a screenshot stays in
-tests/artifacts/report_page.png.
+show, the tables are there, nothing comes from the network. The screenshot is taken beside the
+page (tests/artifacts/report_page.png is one, kept for the README; a test run never rewrites the
+checkout).
 
 Needs Chromium (`./run.sh test` installs Debian's `chromium` where it can); skipped, with the
 reason, where there is none."""
@@ -8,13 +9,10 @@ reason, where there is none."""
 import json
 import subprocess
 import sys
-from pathlib import Path
 
 import pytest
 
 from tests.support.browser import Chromium, find_chromium
-
-ARTIFACT = Path(__file__).resolve().parents[1] / "artifacts" / "report_page.png"
 
 #: runs in the page: waits for it to load, then for each video to have data, plays it until
 #: a few frames were presented, draws the current frame into a canvas and measures it
@@ -91,7 +89,8 @@ def test_videos_play_in_a_real_browser_and_the_page_shows_everything(demo_page):
         pytest.skip("no Chromium here (Debian: apt-get install chromium; ./run.sh test installs it as root)")
     with Chromium(executable, demo_page.as_uri()) as browser:
         result = browser.evaluate(PROBE)
-        browser.screenshot(ARTIFACT)
+        shot = demo_page.parent / "report_page.png"
+        browser.screenshot(shot)
     summary = json.loads((demo_page.parent / "summary.json").read_text())
 
     assert [v["src"] for v in result["videos"]] == ["site-a.webm", "site-b.webm"]
@@ -118,4 +117,4 @@ def test_videos_play_in_a_real_browser_and_the_page_shows_everything(demo_page):
 
     assert result["url"].startswith("file://")
     assert result["resources"] and all(r.startswith("file://") for r in result["resources"]), result["resources"]
-    assert ARTIFACT.stat().st_size > 50_000
+    assert shot.stat().st_size > 50_000

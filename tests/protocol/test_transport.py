@@ -1,3 +1,4 @@
+import socket
 import time
 from itertools import pairwise
 
@@ -5,6 +6,7 @@ import zmq
 
 from gazelink.protocol import codec
 from gazelink.protocol.messages import BlinkEvent, Eyes, GazeState, Hello, TrackingState
+from gazelink.protocol import transport
 from gazelink.protocol.transport import Publisher, Subscriber, Tap
 
 
@@ -294,3 +296,33 @@ def test_a_peer_that_is_not_there_is_retried_with_a_growing_backoff_and_its_link
     finally:
         sub.close()
         holder.close()
+
+
+def test_a_subscriber_nobody_polls_never_silences_the_other_sockets(monkeypatch):
+    """libzmq sends a socket's monitor events from its context's I/O thread and blocks that
+    thread when the monitor's pipe is full. A subscriber that nobody polls, whose peer keeps
+    dropping it, piles up link events; every other socket on the context must still work."""
+    monkeypatch.setattr(transport, "RECONNECT_MS", 1)
+    monkeypatch.setattr(transport, "RECONNECT_MAX_MS", 1)
+    ctx = zmq.Context()  # its own I/O thread: were it blocked, no other test would be
+    flapper = socket.socket()
+    flapper.bind(("127.0.0.1", 0))
+    flapper.listen(64)
+    flapper.settimeout(30)  # a hang guard only: each accept waits on the subscriber's redial
+    unpolled = Subscriber([f"tcp://127.0.0.1:{flapper.getsockname()[1]}"], context=ctx)
+    pub = sub = None
+    try:
+        # each drop: connected, disconnected, retried, and a failed handshake — some 6000
+        # events against the 1000 a monitor pipe holds by default
+        for _ in range(1500):
+            conn, _ = flapper.accept()
+            conn.close()
+        pub = Publisher("tcp://127.0.0.1:*", context=ctx)
+        sub = Subscriber([pub.endpoint], context=ctx)
+        _wait_joined(pub, sub, "a")
+    finally:
+        for s in (sub, pub, unpolled):
+            if s is not None:
+                s.close()
+        flapper.close()
+        ctx.destroy(linger=0)
