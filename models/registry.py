@@ -21,6 +21,9 @@ MODELS: dict[str, str] = {
         "4f730a56bc7d631350e7cc21ff99dd50c63c89343aeb3a3a69d2afd9a2f095e2",
     "face_landmark.onnx": "e7ca7375030895dddf28a7102cb9303ece7db813892d804759d105a9c6b0a93b",
     "iris_landmark.onnx": "700998a8b322a2bf212d5434694715740e1a197b45f38f13d09f99b6be6b6322",
+    # MediaPipe's one-pass mesh with irises (refine_landmarks), our own translation of its custom ops
+    "face_landmark_with_attention.onnx":
+        "c7cd8631f187e0c907b5f4a6659ee37b3e9e7c268443185bd388ca2f1e78d0c4",
     # int8 (tools/quantize_models.py): the iris model only — the face mesh's and the detector's
     # int8 files were no faster on an AVX2 CPU (bench/results/networks.json)
     "iris_landmark.int8.onnx": "a89fbabd78c726a5b4f43a6bd0ebda93747e80b85076bfee8c8a9d32de8e1317",
@@ -29,6 +32,7 @@ MODELS: dict[str, str] = {
 FACE_DETECTOR = "face_detection_short_range.onnx"
 FACE_LANDMARKS = "face_landmark.onnx"
 IRIS_LANDMARKS = "iris_landmark.onnx"
+ATTENTION_LANDMARKS = "face_landmark_with_attention.onnx"
 
 
 def quantized(name: str) -> str | None:

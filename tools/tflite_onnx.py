@@ -96,8 +96,8 @@ def _landmarks_to_matrix(b: _Builder, lm: str, p: dict, out: str) -> None:
                 "pair", axis=1)  # (1, 2, 2)
     d = b.op("Sub", [b.op("Gather", [pair, b.const(np.array(1, np.int64))], "r", axis=1),
                      b.op("Gather", [pair, b.const(np.array(0, np.int64))], "l", axis=1)], "d")  # (1, 2)
-    unit = b.op("Div", [d, b.op("Sqrt", [b.op("ReduceSum", [b.op("Mul", [d, d], "dd"), b.const(np.array([1], np.int64))],
-                                               "n2", keepdims=1)], "n")], "u")  # (cos θ, sin θ)
+    n2 = b.op("ReduceSum", [b.op("Mul", [d, d], "dd"), b.const(np.array([1], np.int64))], "n2", keepdims=1)
+    unit = b.op("Div", [d, b.op("Sqrt", [n2], "n")], "u")  # (cos θ, sin θ)
     # rotation r = target − θ: (cos r, sin r) = (cos θ, sin θ) @ [[cos t, sin t], [sin t, −cos t]]
     t = float(p["target_rotation_radians"])
     cs = b.op("MatMul", [unit, b.const(np.array([[np.cos(t), np.sin(t)], [np.sin(t), -np.cos(t)]],
