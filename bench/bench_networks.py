@@ -41,7 +41,9 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
 
 import numpy as np  # noqa: E402
 
-NETWORKS = ("face_landmark", "iris_landmark", "face_detection_short_range")
+NETWORKS = ("face_landmark", "iris_landmark", "face_detection_short_range", "face_landmark_with_attention")
+#: the attention mesh takes the face mesh's crops (the same region, size and range)
+CROPS_OF = {"face_landmark_with_attention": "face_landmark"}
 #: the settings sender.inference gives a one-lane OpenVINO model (the product's)
 BASE = {"INFERENCE_NUM_THREADS": 1, "NUM_STREAMS": 1, "INFERENCE_PRECISION_HINT": "f32",
         "PERFORMANCE_HINT": "LATENCY"}
@@ -106,10 +108,20 @@ def variants(network: str, candidates: Path | None) -> list[Variant]:
     return out
 
 
+#: the attention mesh's outputs in graph order (tools/convert_mediapipe.py's names)
+ATTENTION_OUTPUTS = ("landmarks", "lips", "eye_contour_image_left", "eye_contour_image_right", "iris_image_left",
+                     "iris_image_right", "face_flag")
+
+
 def key_points(network: str, outputs: list[np.ndarray]) -> np.ndarray:
     """The outputs the accuracy column compares, as (n, 2) crop pixels."""
     if network == "face_landmark":
         return outputs[0].reshape(-1, 3)[:, :2]
+    if network == "face_landmark_with_attention":  # the mesh's 468 points, then both iris centres
+        by_name = dict(zip(ATTENTION_OUTPUTS, outputs, strict=True))
+        return np.concatenate([by_name["landmarks"].reshape(-1, 3)[:, :2],
+                               by_name["iris_image_left"].reshape(-1, 2)[:1],
+                               by_name["iris_image_right"].reshape(-1, 2)[:1]])
     if network == "iris_landmark":
         return outputs[1].reshape(-1, 3)[:1, :2]
     best = int(np.argmax(outputs[1].reshape(-1)))
@@ -153,6 +165,23 @@ def measure(network: str, crops: np.ndarray, chosen: list[Variant], rounds: int,
     return rows
 
 
+def one_pass_vs_two_models(rows: list[dict]) -> list[dict]:
+    """The attention mesh's one pass beside the face mesh plus the iris model twice (both eyes),
+    OpenVINO f32 and the shipped int8 iris file, from the medians above; empty unless all ran."""
+    cpu = {(r["network"], r["variant"]): r["cpu_ms_median"] for r in rows}
+    out = []
+    attention = cpu.get(("face_landmark_with_attention", "openvino f32"))
+    for label in ("f32", "int8"):
+        mesh, iris = cpu.get(("face_landmark", "openvino f32")), cpu.get(("iris_landmark", f"openvino {label}"))
+        if attention is None or mesh is None or iris is None:
+            continue
+        two = mesh + 2 * iris
+        out.append({"what": f"mesh f32 + 2 × iris {label}", "cpu_ms": round(two, 3)})
+        out.append({"what": f"attention f32 one pass (×{attention / two:.2f} of mesh f32 + 2 × iris {label})",
+                    "cpu_ms": round(attention, 3)})
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--rounds", type=int, default=7)
@@ -188,12 +217,15 @@ def main(argv: list[str] | None = None) -> int:
     for network in networks:
         chosen = [v for v in variants(network, args.candidates)
                   if v.name == "openvino f32" or not args.only or args.only in v.name]
-        rows += measure(network, crops[network], chosen, args.rounds, args.calls)
+        rows += measure(network, crops[CROPS_OF.get(network, network)], chosen, args.rounds, args.calls)
         for row in rows[-len(chosen):]:
             e = row["vs_f32_px"]
             print(f"{network:27} {row['variant']:34} cpu {row['cpu_ms_median']:6.3f} ms "
                   f"(×{row['cpu_ratio_vs_openvino_f32']:.2f})  wall {row['wall_ms_median']:6.3f} ms  "
                   f"vs f32 median {e['median_px']:.3f} px, p99 {e['p99_px']:.3f} px", flush=True)
+    one_pass = one_pass_vs_two_models(rows)
+    for line in one_pass:
+        print(line["what"], f"cpu {line['cpu_ms']:.3f} ms", flush=True)
     result = {"what": "each landmark network alone on the real pipeline's crops (moving astronaut clip), "
                       "one thread pinned to one CPU, variants interleaved; medians over rounds",
               "machine": machine.describe(), "pinned_cpu": cpu, "rounds": args.rounds, "calls": args.calls,
@@ -201,7 +233,7 @@ def main(argv: list[str] | None = None) -> int:
               "load_average_1_5_15": {"before": [round(x, 2) for x in load_before],
                                       "after": [round(x, 2) for x in os.getloadavg()]},
               "versions": {"openvino": openvino.__version__, "onnxruntime": onnxruntime.__version__},
-              "results": rows}
+              "results": rows, "one_pass_vs_mesh_and_two_irises": one_pass}
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(result, indent=1) + "\n")
     print(f"wrote {args.out}")

@@ -239,10 +239,10 @@ def attention_notice(digest: str, check: dict[str, float], versions: str) -> str
         "(71 × x, y), `iris_image_left` / `_right` (5 × x, y, the centre first), `face_flag` (a logit). "
         "The image's left eye is the subject's right.",
         "",
-        "| file | source package | path inside the wheel | sha256 (.onnx) | sha256 (.tflite) | crops | "
+        "| file | source package | path inside the wheel | licence | sha256 (.onnx) | sha256 (.tflite) | crops | "
         "mesh median / max | iris median / max | face flag max |",
-        "|---|---|---|---|---|---|---|---|---|",
-        f"| `{ATTENTION}` | `{src.package}` | `{src.wheel_path}` | `{digest}` | `{src.tflite_sha256}` "
+        "|---|---|---|---|---|---|---|---|---|---|",
+        f"| `{ATTENTION}` | `{src.package}` | `{src.wheel_path}` | {src.licence} | `{digest}` | `{src.tflite_sha256}` "
         f"| {check['crops']} | {check['mesh_median_px']:.1e} / {check['mesh_max_px']:.1e} px "
         f"| {check['iris_median_px']:.1e} / {check['iris_max_px']:.1e} px | {check['face_flag_max_logit']:.1e} |",
         "", ""])

@@ -64,6 +64,10 @@ def add_source_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--precision", default=env_default("PRECISION", "int8"), choices=PRECISIONS,
                    help="OpenVINO inference precision: int8 (the default: the face mesh's and iris model's int8 "
                         "files), f32, or bf16 (faster on CPUs with AVX-512 BF16); env GAZELINK_PRECISION")
+    p.add_argument("--landmarks", default=env_default("LANDMARKS", "mesh"), choices=("mesh", "attention"),
+                   help="landmark network: mesh (the face mesh, then the iris model per eye; the default) or "
+                        "attention (MediaPipe's one-pass attention mesh: mesh and irises in one run, "
+                        "bench/bench_networks.py); env GAZELINK_LANDMARKS")
     p.add_argument("--iris-threads", default=env_default("IRIS_THREADS", None), metavar="N",
                    help="threads for the iris model: with 2 (the default where two CPUs are free) "
                         "the two eyes run at once, one thread each, which shortens that stage, the largest")
@@ -202,6 +206,8 @@ def _check_numbers(args: argparse.Namespace) -> None:
         raise Fatal(f"--camera-fps {args.camera_fps:g}: expected 1 to 1000 frames per second")
     if args.precision not in PRECISIONS:  # argparse checks --precision, not the environment's default
         raise Fatal(f"GAZELINK_PRECISION={args.precision!r}: expected one of {', '.join(PRECISIONS)}")
+    if args.landmarks not in ("mesh", "attention"):  # likewise
+        raise Fatal(f"GAZELINK_LANDMARKS={args.landmarks!r}: expected mesh or attention")
 
 
 def build_live_source(args: argparse.Namespace, layout: SessionLayout, site_id: str,
@@ -234,7 +240,7 @@ def build_live_source(args: argparse.Namespace, layout: SessionLayout, site_id: 
     camera = replace(camera, width=width, height=height, fps=args.camera_fps or camera.fps,
                      hfov_deg=args.camera_fov or camera.hfov_deg)
     from gazelink.sender.inference import native_bf16
-    from gazelink.sender.landmarks import load_landmarker
+    from gazelink.sender.landmarks import LandmarkConfig, load_landmarker
     from gazelink.sender.runtime import settle
 
     warm_up_ns = round(warm_up_ms(args.warm_up_ms) * 1e6)  # a bad value before any device opens
@@ -245,7 +251,8 @@ def build_live_source(args: argparse.Namespace, layout: SessionLayout, site_id: 
     else:
         frames = CameraCapture(parse_camera(args.camera), camera.width, camera.height, camera.fps, clock=clock)
     try:
-        landmarker = load_landmarker(args.backend, model_dir=Path(args.model_dir) if args.model_dir else None,
+        landmarker = load_landmarker(args.backend, LandmarkConfig(landmarks=args.landmarks),
+                                     model_dir=Path(args.model_dir) if args.model_dir else None,
                                      precision=args.precision, iris_threads=iris_threads(args.iris_threads))
     except BaseException:
         frames.close()

@@ -13,6 +13,10 @@ The MediaPipe recipe, with the three shipped ONNX models (models/NOTICE.md):
    corners; the eye on the image's right is mirrored first, as MediaPipe does, because the
    model was trained on one eye side.
 
+   Or, with `LandmarkConfig.landmarks` = "attention", steps 2 and 3 in one network: MediaPipe's
+   attention mesh (its refine_landmarks model) gives the 468 points and both eyes' contours and
+   irises (x, y) from the same 192×192 face crop (`AttentionMesh`).
+
 **Mesh reuse** (`LandmarkConfig.mesh_reuse`): while tracking, a small grey crop of the face
 region with the eyes masked out is compared with the one kept from the last face-mesh run (phase
 correlation, then a sub-pixel refinement). When the face has not moved (a shift below
@@ -62,20 +66,22 @@ stands), `landmarker` (the stage put together, and its loading). The names below
 from gazelink.sender.landmarks.config import (DETECTOR_SIZE, IRIS_SIZE, KP_LEFT_EAR, KP_LEFT_EYE, KP_MOUTH, KP_NOSE,
                                               KP_RIGHT_EAR, KP_RIGHT_EYE, LEFT_EYE_CORNERS, LEFT_EYE_LIDS, MESH_SIZE,
                                               N_CONTOUR, N_IRIS, N_LANDMARKS, RIGHT_EYE_CORNERS, RIGHT_EYE_LIDS,
-                                              ROLL_POINTS, LandmarkConfig, Stage)
+                                              LANDMARK_MODELS, ROLL_POINTS, LandmarkConfig, Stage)
 from gazelink.sender.landmarks.roi import Roi, eye_roi, landmarks_roi, settled_roi
 from gazelink.sender.landmarks.results import Detection, Eye, Face, LandmarkEstimate, MeshReference, MotionCheck
 from gazelink.sender.landmarks.anchors import ssd_anchors, weighted_nms
 from gazelink.sender.landmarks.mesh_reuse import REUSE_SETTLED, check_motion
 from gazelink.sender.landmarks.iris_reuse import IRIS_REUSE_MAX_MOVE
-from gazelink.sender.landmarks.models import EyeRequest, FaceDetector, FaceMesh, IrisModel
+from gazelink.sender.landmarks.models import (ATTENTION_OUTPUTS, AttentionMesh, EyeRequest, FaceDetector, FaceMesh,
+                                              IrisModel)
 from gazelink.sender.landmarks.landmarker import Landmarker, check_frame, load_landmarker
 
 __all__ = [
-    "DETECTOR_SIZE", "Detection", "Eye", "EyeRequest", "Face", "FaceDetector", "FaceMesh", "IRIS_REUSE_MAX_MOVE",
-    "IRIS_SIZE", "IrisModel", "KP_LEFT_EAR", "KP_LEFT_EYE", "KP_MOUTH", "KP_NOSE", "KP_RIGHT_EAR", "KP_RIGHT_EYE",
-    "LEFT_EYE_CORNERS", "LEFT_EYE_LIDS", "LandmarkConfig", "LandmarkEstimate", "Landmarker", "MESH_SIZE",
-    "MeshReference", "MotionCheck", "N_CONTOUR", "N_IRIS", "N_LANDMARKS", "REUSE_SETTLED", "RIGHT_EYE_CORNERS",
-    "RIGHT_EYE_LIDS", "ROLL_POINTS", "Roi", "Stage", "check_frame", "check_motion", "eye_roi", "landmarks_roi",
-    "load_landmarker", "settled_roi", "ssd_anchors", "weighted_nms",
+    "ATTENTION_OUTPUTS", "AttentionMesh", "DETECTOR_SIZE", "Detection", "Eye", "EyeRequest", "Face", "FaceDetector",
+    "FaceMesh", "IRIS_REUSE_MAX_MOVE", "IRIS_SIZE", "IrisModel", "KP_LEFT_EAR", "KP_LEFT_EYE", "KP_MOUTH", "KP_NOSE",
+    "KP_RIGHT_EAR", "KP_RIGHT_EYE", "LANDMARK_MODELS", "LEFT_EYE_CORNERS", "LEFT_EYE_LIDS", "LandmarkConfig",
+    "LandmarkEstimate", "Landmarker", "MESH_SIZE", "MeshReference", "MotionCheck", "N_CONTOUR", "N_IRIS",
+    "N_LANDMARKS", "REUSE_SETTLED", "RIGHT_EYE_CORNERS", "RIGHT_EYE_LIDS", "ROLL_POINTS", "Roi", "Stage",
+    "check_frame", "check_motion", "eye_roi", "landmarks_roi", "load_landmarker", "settled_roi", "ssd_anchors",
+    "weighted_nms",
 ]

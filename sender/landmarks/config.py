@@ -12,6 +12,12 @@ IRIS_SIZE = 64
 N_LANDMARKS = 468
 N_CONTOUR = 71
 N_IRIS = 5
+N_LIPS = 80  # the attention mesh's refined lip points
+
+#: Which network finds the landmarks (`LandmarkConfig.landmarks`): "mesh", the 468-point face mesh
+#: then the iris model on each eye, or "attention", MediaPipe's one-pass attention mesh (468 points
+#: and both eyes' contours and irises from the face crop alone).
+LANDMARK_MODELS = ("mesh", "attention")
 
 # Mesh landmark indices used to place the crops (see the package docstring for the naming).
 RIGHT_EYE_CORNERS = (33, 133)   # outer, inner — on the image's left
@@ -41,6 +47,10 @@ class LandmarkConfig:
     face_roi_scale: float = 1.5        # crop side / face size (detector box or landmark extent)
     eye_roi_scale: float = 2.3         # crop side / eye corner distance
     iris: bool = True                  # run the iris model at all
+    #: "mesh" (the face mesh, then the iris model per eye) or "attention": MediaPipe's one-pass
+    #: attention mesh gives the mesh and both eyes in one network run (bench/bench_networks.py);
+    #: a frame whose mesh is reused (`mesh_reuse`) still runs the iris model on its eyes.
+    landmarks: str = "mesh"
     # Skip the iris model for an eye whose mesh lid gap / eye width is below this (a closed
     # eye has no iris to find). 0 never skips: the iris model's lid contour is then there for
     # blink measurement even while the lids close.
@@ -93,6 +103,8 @@ class LandmarkConfig:
     alternate_max_iris: float = 0.02
 
     def __post_init__(self) -> None:
+        if self.landmarks not in LANDMARK_MODELS:
+            raise ValueError(f"landmarks must be one of {', '.join(LANDMARK_MODELS)}, got {self.landmarks!r}")
         if not 0.0 <= self.roi_hysteresis <= 0.2:
             raise ValueError("roi_hysteresis must be in 0..0.2")
         if self.mesh_refresh_frames < 1:

@@ -1,5 +1,6 @@
-"""The landmark stage put together: detect, track, mesh (or reuse it), irises (or reuse them),
-one frame in and one estimate out (`Landmarker`), and its loading with the shipped models."""
+"""The landmark stage put together: detect, track, mesh (or reuse it), irises (or reuse them) — or
+the attention mesh's one pass for both — one frame in and one estimate out (`Landmarker`), and its
+loading with the shipped models."""
 
 from __future__ import annotations
 
@@ -13,7 +14,7 @@ from gazelink.sender.inference import InferenceModel, load_model, resolve_backen
 from gazelink.sender.landmarks.config import (LEFT_EYE_CORNERS, LEFT_EYE_LIDS, RIGHT_EYE_CORNERS, RIGHT_EYE_LIDS,
                                               LandmarkConfig, Stage)
 from gazelink.sender.landmarks.mesh_reuse import REUSE_SETTLED, check_motion, mesh_reference
-from gazelink.sender.landmarks.models import EyeRequest, FaceDetector, FaceMesh, IrisModel
+from gazelink.sender.landmarks.models import AttentionMesh, EyeRequest, FaceDetector, FaceMesh, IrisModel
 from gazelink.sender.landmarks.results import Eye, Face, LandmarkEstimate, MeshReference, MotionCheck, frozen, openness
 from gazelink.sender.landmarks.roi import Roi, eye_roi, landmarks_roi, settled_roi
 
@@ -32,11 +33,14 @@ class Landmarker:
     inference requests are not shareable: use one Landmarker per thread."""
 
     def __init__(self, detector: FaceDetector, mesh: FaceMesh, iris: IrisModel,
-                 config: LandmarkConfig = LandmarkConfig()) -> None:
+                 config: LandmarkConfig = LandmarkConfig(), attention: AttentionMesh | None = None) -> None:
+        """`attention`: where given, it runs instead of `mesh` and the iris model on every frame
+        whose mesh is not reused (`LandmarkConfig.landmarks` "attention")."""
         self.detector = detector
         self.mesh = mesh
         self.iris = iris
         self.config = config
+        self.attention = attention
 
     def estimate(self, frame: np.ndarray,
                  previous: LandmarkEstimate | None = None) -> LandmarkEstimate:
@@ -67,13 +71,19 @@ class Landmarker:
     def describe(self) -> str:
         """The inference set-up in a line, for the sender's log: backend, precisions, iris lanes."""
         mesh, iris, lanes = self.mesh.inference, self.iris.inference, self.iris.lanes
+        if self.attention is not None:
+            one = self.attention.inference
+            return (f"attention mesh {one.backend} {one.precision} (iris model {iris.precision} on "
+                    f"{lanes} lane{'s' * (lanes > 1)} for reused meshes)")
         return (f"{mesh.backend} {mesh.precision}, iris model {iris.precision} on {lanes} "
                 f"lane{'s' * (lanes > 1)}")
 
     def warm_up(self) -> None:
         """Wake the model that runs on every tracked frame (the iris model, both eyes) just
         before a frame is due; nothing when the iris model is off."""
-        if self.config.iris:
+        if self.attention is not None:
+            self.attention.warm_up()
+        elif self.config.iris:
             self.iris.warm_up()
 
     def refresh_due(self, estimate: LandmarkEstimate) -> bool:
@@ -96,15 +106,21 @@ class Landmarker:
         run = self._mesh_run(frame, face.next_roi)
         if run is None:
             return estimate
-        lm, score, next_roi, ref = run
+        lm, score, next_roi, ref, _ = run
         refreshed = Face(frozen(lm), score, face.next_roi, next_roi, face.right_eye, face.left_eye,
                          False, ref, None)
         return LandmarkEstimate(refreshed, estimate.stage, estimate.detection)
 
-    def _mesh_run(self, frame: np.ndarray, roi: Roi) -> tuple[np.ndarray, float, Roi, MeshReference | None] | None:
-        """The face mesh on `roi`: landmarks, score, the next frame's region and the motion
-        reference (None where the crop has not settled); None for no face there."""
-        lm, score = self.mesh.landmarks(frame, roi)
+    def _mesh_run(self, frame: np.ndarray, roi: Roi) \
+            -> tuple[np.ndarray, float, Roi, MeshReference | None, tuple[Eye, Eye] | None] | None:
+        """The face mesh on `roi`: landmarks, score, the next frame's region, the motion
+        reference (None where the crop has not settled) and, from the attention mesh, the eyes
+        (else None); None for no face there."""
+        eyes = None
+        if self.attention is not None:
+            lm, score, eyes = self.attention.run(frame, roi)
+        else:
+            lm, score = self.mesh.landmarks(frame, roi)
         if score < self.config.min_face_score:
             return None
         cfg = self.config
@@ -115,15 +131,15 @@ class Landmarker:
         # next run would not.
         ref = (mesh_reference(frame, lm, score, roi, next_roi, cfg.reuse_crop)
                if cfg.mesh_reuse and settled_roi(roi, own, REUSE_SETTLED) is roi else None)
-        return lm, score, next_roi, ref
+        return lm, score, next_roi, ref, eyes
 
     def _face(self, frame: np.ndarray, roi: Roi, motion: MotionCheck | None = None,
               before: tuple[Eye | None, Eye | None] = (None, None)) -> Face | None:
         run = self._mesh_run(frame, roi)
         if run is None:
             return None
-        lm, score, next_roi, ref = run
-        eyes = self._eyes(frame, lm, before)
+        lm, score, next_roi, ref, one_pass = run
+        eyes = list(one_pass) if one_pass is not None and self.config.iris else self._eyes(frame, lm, before)
         return Face(frozen(lm), score, roi, next_roi, eyes[0], eyes[1], False, ref, motion)
 
     def _reused(self, frame: np.ndarray, ref: MeshReference, motion: MotionCheck,
@@ -169,6 +185,7 @@ def load_landmarker(backend: str = "auto", config: LandmarkConfig = LandmarkConf
     `iris_threads` is the iris model's lanes (2: both eyes at once, on `threads` threads each).
     `precision` "int8" (the default) runs the int8 files where one ships (models/registry.py:
     `quantized`) on OpenVINO, and the f32 ones elsewhere and on onnxruntime (whose int8 was slower).
+    `config.landmarks` "attention" loads the attention mesh too (f32: it has no int8 file).
     Raises models.registry.ModelError for a missing or corrupt file, ValueError for an unknown
     or uninstalled backend."""
     chosen = resolve_backend(backend)
@@ -180,6 +197,8 @@ def load_landmarker(backend: str = "auto", config: LandmarkConfig = LandmarkConf
                           optimization=optimization, precision=asked)
 
     # the iris model's threads are lanes: its two eyes run at once, `threads` threads each
+    attention = (AttentionMesh(load(registry.ATTENTION_LANDMARKS), config.eye_roi_scale)
+                 if config.landmarks == "attention" else None)
     return Landmarker(FaceDetector(load(registry.FACE_DETECTOR), config),
                       FaceMesh(load(registry.FACE_LANDMARKS)),
-                      IrisModel(load(registry.IRIS_LANDMARKS, iris_threads or 1)), config)
+                      IrisModel(load(registry.IRIS_LANDMARKS, iris_threads or 1)), config, attention)

@@ -1,5 +1,5 @@
-"""The three ONNX models wrapped: the face detector on a whole frame, the face mesh and the iris
-model on their crops (pre-processing in, image pixels out)."""
+"""The ONNX models wrapped: the face detector on a whole frame, the face mesh and the iris model on
+their crops, the one-pass attention mesh on the face crop (pre-processing in, image pixels out)."""
 
 from __future__ import annotations
 
@@ -11,11 +11,12 @@ import numpy as np
 
 from gazelink.sender.inference import InferenceModel
 from gazelink.sender.landmarks.anchors import ssd_anchors, weighted_nms
-from gazelink.sender.landmarks.config import (DETECTOR_SIZE, IRIS_SIZE, MESH_SIZE, N_CONTOUR, N_IRIS, N_LANDMARKS,
-                                              LandmarkConfig)
+from gazelink.sender.landmarks.config import (DETECTOR_SIZE, IRIS_SIZE, LEFT_EYE_CORNERS, MESH_SIZE, N_CONTOUR,
+                                              N_IRIS,
+                                              N_LANDMARKS, RIGHT_EYE_CORNERS, LandmarkConfig)
 from gazelink.sender.landmarks.iris_reuse import carried, moving, same_region
 from gazelink.sender.landmarks.results import Detection, Eye, frozen
-from gazelink.sender.landmarks.roi import Roi
+from gazelink.sender.landmarks.roi import Roi, eye_roi
 
 def _blob(crop_bgr: np.ndarray, lo: float, hi: float) -> np.ndarray:
     """BGR uint8 crop → 1×3×n×n float32 RGB in [lo, hi] (the layout and range the converted
@@ -86,6 +87,54 @@ class FaceMesh:
         out[:, :2] = roi.to_image(lm[:, :2])
         out[:, 2] = lm[:, 2] * roi.size
         return out, float(_sigmoid(float(flag.reshape(-1)[0])))
+
+
+#: The attention mesh's outputs, in the converted file's order (models/NOTICE.md)
+ATTENTION_OUTPUTS = ("landmarks", "lips", "eye_contour_image_left", "eye_contour_image_right", "iris_image_left",
+                     "iris_image_right", "face_flag")
+
+
+class AttentionMesh:
+    """MediaPipe's attention mesh on a rotated square face crop: the 468 landmarks and, from
+    attention crops of its own features, both eyes' 71 contour points and 5 iris points (x, y
+    only: an eye's z is 0 here, where the iris model gives its own; nothing downstream reads it)."""
+
+    def __init__(self, model: InferenceModel, eye_roi_scale: float = LandmarkConfig().eye_roi_scale) -> None:
+        self._model = model
+        self._eye_roi_scale = eye_roi_scale
+
+    @property
+    def inference(self) -> InferenceModel:
+        """The model it runs (its backend and precision)."""
+        return self._model
+
+    def warm_up(self) -> None:
+        """One throw-away inference on a blank crop (see `IrisModel.warm_up`)."""
+        self._model(np.zeros(self._model.input_shape, np.float32))
+
+    def run(self, frame: np.ndarray, roi: Roi) -> tuple[np.ndarray, float, tuple[Eye, Eye]]:
+        """(468, 3) landmarks in image pixels, the face-presence score (0..1) and the (right, left)
+        eyes, the subject's: the right one is on the image's left. Each eye's `roi` is the crop the
+        iris model would take there (for the reuse checks of later frames)."""
+        outputs = self._model(_blob(roi.crop(frame, MESH_SIZE), 0.0, 1.0))
+        raw = dict(zip(ATTENTION_OUTPUTS, outputs, strict=True))
+        lm = raw["landmarks"].reshape(N_LANDMARKS, 3).astype(np.float64) / MESH_SIZE
+        out = np.empty((N_LANDMARKS, 3))
+        out[:, :2] = roi.to_image(lm[:, :2])
+        out[:, 2] = lm[:, 2] * roi.size
+        eyes = []
+        for side, corners in (("image_left", RIGHT_EYE_CORNERS), ("image_right", LEFT_EYE_CORNERS)):
+            eyes.append(Eye(self._points(raw[f"eye_contour_{side}"], roi), self._points(raw[f"iris_{side}"], roi),
+                            eye_roi(out, corners, self._eye_roi_scale)))
+        score = float(_sigmoid(float(raw["face_flag"].reshape(-1)[0])))
+        return out, score, (eyes[0], eyes[1])
+
+    @staticmethod
+    def _points(raw: np.ndarray, roi: Roi) -> np.ndarray:
+        xy = raw.reshape(-1, 2).astype(np.float64) / MESH_SIZE
+        out = np.zeros((len(xy), 3))
+        out[:, :2] = roi.to_image(xy)
+        return frozen(out)
 
 
 @dataclass(frozen=True)
