@@ -38,7 +38,9 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
 import numpy as np  # noqa: E402
 
 #: model stem -> which of the landmark stage's models it is
-TARGETS = ("face_landmark", "iris_landmark", "face_detection_short_range")
+TARGETS = ("face_landmark", "iris_landmark", "face_detection_short_range", "face_landmark_with_attention")
+#: the attention mesh is calibrated on the face mesh's crops (the same region, size and range)
+CROPS_OF = {"face_landmark_with_attention": "face_landmark"}
 DEFAULT_TARGETS = ("face_landmark", "iris_landmark")
 
 
@@ -165,12 +167,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     for stem in wanted:
         src = registry.model_path(f"{stem}.onnx")
         dst = args.out / f"{stem}.int8.onnx"
-        worst = quantize(src, dst, crops[stem], args.subset, args.keep_depthwise_f32)
+        seen = crops[CROPS_OF.get(stem, stem)]
+        worst = quantize(src, dst, seen, args.subset, args.keep_depthwise_f32)
         digest = hashlib.sha256(dst.read_bytes()).hexdigest()
-        print(f"{dst.name}: {len(crops[stem])} crops seen, {min(args.subset, len(crops[stem]))} used; "
+        print(f"{dst.name}: {len(seen)} crops seen, {min(args.subset, len(seen))} used; "
               f"max |int8 - f32| over them {worst:.3g} (crop pixels)")
         lines.append(f'    "{dst.name}": "{digest}",')
-        rows.append((dst.name, src.name, digest, min(args.subset, len(crops[stem])), worst))
+        rows.append((dst.name, src.name, digest, min(args.subset, len(seen)), worst))
     print(f"\nnncf {nncf.__version__}; registry entries (models/registry.py):")
     print("\n".join(lines))
     if args.out.resolve() == (ROOT / "models").resolve():

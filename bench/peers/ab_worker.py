@@ -93,8 +93,9 @@ def main() -> None:
     # the time inside the three networks, per frame (the wrappers' own private model handles:
     # a bench-only look inside, so the stages' Python/OpenCV share can be told from the models')
     in_models = [0]
-    for part in (landmarker.detector, landmarker.mesh, landmarker.iris):
-        part._model = Timed(part._model, in_models)
+    for part in (landmarker.detector, landmarker.mesh, landmarker.iris, getattr(landmarker, "attention", None)):
+        if part is not None:  # the attention mesh: only where the landmarker has one
+            part._model = Timed(part._model, in_models)
     try:
         settle = importlib.import_module("gazelink.sender.runtime").settle
     except ImportError:  # a version from before it
