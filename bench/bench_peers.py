@@ -2,7 +2,7 @@
 (refine_landmarks), on the same clips, each pinned to the same CPU, interleaved in one run.
 
     .venv/bin/python bench/bench_peers.py [--rounds 3] [--frames 600] [--avatar-frames 300] [--cpu N]
-        [--precisions int8,f32] [--out bench/results/peers.json]
+        [--precisions int8,f32] [--landmarks mesh,attention] [--out bench/results/peers.json]
 
 MediaPipe is a benchmark-only peer, never a product dependency: on first use this installs
 `mediapipe==0.10.14` into its own virtual environment, bench/.venv-peers (git-ignored), and runs it
@@ -155,13 +155,21 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--precisions", default="int8",
                     help="gazelink's --precision for each gazelink run, comma-separated (e.g. int8,f32: both, "
                          "interleaved); the first is reported as \"gazelink\"")
+    ap.add_argument("--landmarks", default=None,
+                    help="gazelink's --landmarks for each run, comma-separated (mesh, attention; default: the "
+                         "sender's own), each with every --precisions entry, interleaved")
     ap.add_argument("--out", type=Path, default=ROOT / "bench/results/peers.json")
     args = ap.parse_args(argv)
     precisions = [p for p in args.precisions.split(",") if p]
     if not precisions or any(p not in ("int8", "f32", "bf16") for p in precisions):
         ap.error("--precisions: a comma-separated list of int8, f32, bf16")
-    # the first precision is "gazelink", the others "gazelink <precision>"
-    gazelinks = {("gazelink" if i == 0 else f"gazelink {p}"): p for i, p in enumerate(precisions)}
+    landmarks = [m for m in args.landmarks.split(",") if m] if args.landmarks else [None]
+    if not landmarks or any(m not in (None, "mesh", "attention") for m in landmarks):
+        ap.error("--landmarks: a comma-separated list of mesh, attention")
+    # the first variant is "gazelink", the others "gazelink <precision>" (or "<landmarks> <precision>")
+    variants = [(m, p) for m in landmarks for p in precisions]
+    gazelinks = {("gazelink" if i == 0 else "gazelink " + (p if m is None else f"{m} {p}")): (m, p)
+                 for i, (m, p) in enumerate(variants)}
     tools = ["mediapipe", *gazelinks]
     if args.rounds < 1 or args.frames < 10 or args.avatar_frames < 0:
         ap.error("--rounds ≥ 1, --frames ≥ 10, --avatar-frames ≥ 0")
@@ -179,7 +187,8 @@ def main(argv: list[str] | None = None) -> int:
         del astronaut
         runs: dict[str, dict[str, list[dict]]] = {c: {t: [] for t in tools} for c in clip_files}
         workers = [("mediapipe", python, "mediapipe_worker.py", [])] + [
-            (name, Path(sys.executable), "gazelink_worker.py", ["--precision", p]) for name, p in gazelinks.items()]
+            (name, Path(sys.executable), "gazelink_worker.py",
+             ["--precision", p, *(["--landmarks", m] if m is not None else [])]) for name, (m, p) in gazelinks.items()]
         for r in range(args.rounds):
             for clip, (frames, _) in clip_files.items():
                 for tool, py, script, extra in workers:
@@ -188,7 +197,9 @@ def main(argv: list[str] | None = None) -> int:
                     runs[clip][tool].append(run_worker(py, script, frames, out, cpu, extra))
     result: dict = {"machine": machine.describe(), "pinned_cpu": cpu, "rounds": args.rounds,
                     "load_average_1_5_15_at_end": [round(x, 2) for x in os.getloadavg()],
-                    "tools": tools, "gazelink_precisions": gazelinks, "clips": {}}
+                    "tools": tools, "clips": {},
+                    "gazelink_variants": {k: {"landmarks": m or "default", "precision": p}
+                                          for k, (m, p) in gazelinks.items()}}
     for clip, (_, tf) in clip_files.items():
         entry: dict = {}
         for tool in tools:

@@ -3,9 +3,10 @@ gaze rays, fixation, room resolution and snapping) on frames decoded up front, o
 to one CPU, set up as `gazelink send` sets it up for the CPUs it has.
 
     python gazelink_worker.py FRAMES.npy OUT.json --cpu N [--passes 2] [--backend auto] [--precision int8]
+        [--landmarks mesh|attention]
 
 Writes per-frame wall and process CPU times (ns, the last pass) and both iris centres from the iris model in
-image pixels (subject's right, left; NaN where none ran).
+image pixels (subject's right, left; NaN where none ran; with the attention mesh, its irises).
 """
 
 from __future__ import annotations
@@ -33,6 +34,7 @@ def main() -> None:
     ap.add_argument("--passes", type=int, default=2)
     ap.add_argument("--backend", default="auto")
     ap.add_argument("--precision", default="int8", help="as gazelink send --precision")
+    ap.add_argument("--landmarks", default=None, help="as gazelink send --landmarks (default: the stage's own)")
     args = ap.parse_args()
     os.sched_setaffinity(0, {args.cpu})
 
@@ -40,12 +42,13 @@ def main() -> None:
     from gazelink.protocol.layout import load_layout
     from gazelink.sender.estimator import GazeEstimator
     from gazelink.sender.inference import parallel_threads
-    from gazelink.sender.landmarks import load_landmarker
+    from gazelink.sender.landmarks import LandmarkConfig, load_landmarker
 
     frames = list(np.load(args.frames))
     from gazelink.sender.runtime import settle
 
-    landmarker = load_landmarker(args.backend, iris_threads=parallel_threads(), precision=args.precision)
+    config = LandmarkConfig() if args.landmarks is None else LandmarkConfig(landmarks=args.landmarks)
+    landmarker = load_landmarker(args.backend, config, iris_threads=parallel_threads(), precision=args.precision)
     settle()  # as `gazelink send` does once its models are loaded
     period = round(1e9 / sets.FPS)
     t = 0
