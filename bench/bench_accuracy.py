@@ -48,7 +48,7 @@ from gazelink.camera_sim import head_rotation  # noqa: E402
 from gazelink.sender.calibration import Model  # noqa: E402
 from gazelink.sender.estimator import EstimatorConfig, GazeEstimator  # noqa: E402
 from gazelink.sender.head_pose import rotation_angle_deg  # noqa: E402
-from gazelink.sender.landmarks import LandmarkConfig, load_landmarker  # noqa: E402
+from gazelink.sender.landmarks import LANDMARK_MODELS, LandmarkConfig, load_landmarker  # noqa: E402
 
 
 def angle_error_deg(eye: np.ndarray, est: tuple[float, float] | None, true: tuple[float, float]) -> float:
@@ -188,6 +188,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--iris-alternate", action="store_true",
                     help="on a moving head, carry one eye's iris run over a frame in turn "
                          "(LandmarkConfig.iris_alternate)")
+    ap.add_argument("--landmarks", choices=LANDMARK_MODELS, default=LandmarkConfig().landmarks,
+                    help="LandmarkConfig.landmarks: mesh (the face mesh, then the iris model) or attention "
+                         "(the one-pass attention mesh)")
     ap.add_argument("--roi-hysteresis", type=float, default=LandmarkConfig().roi_hysteresis,
                     help="LandmarkConfig.roi_hysteresis (0: the face crop follows every frame)")
     ap.add_argument("--turns", action="store_true",
@@ -205,7 +208,8 @@ def main(argv: list[str] | None = None) -> int:
     landmarker = load_landmarker(args.backend, LandmarkConfig(roi_hysteresis=args.roi_hysteresis,
                                                               mesh_reuse=not args.no_mesh_reuse,
                                                               iris_reuse=not args.no_iris_reuse,
-                                                              iris_alternate=args.iris_alternate),
+                                                              iris_alternate=args.iris_alternate,
+                                                              landmarks=args.landmarks),
                                  precision=args.precision)
     config = EstimatorConfig(pupil_refinement=args.pupil, limbus_refinement=not args.no_limbus)
 
