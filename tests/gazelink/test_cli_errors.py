@@ -303,6 +303,19 @@ def test_an_unknown_precision_in_the_environment_is_one_line():
     assert error_lines(run) == ["gazelink: error: GAZELINK_PRECISION='int4': expected one of int8, f32, bf16"]
 
 
+def test_an_unknown_landmarks_network_is_one_line_from_the_environment_or_the_command_line():
+    import os
+
+    run = subprocess.run([sys.executable, "-m", "gazelink", *SEND], capture_output=True, text=True,
+                         env=os.environ | {"GAZELINK_LANDMARKS": "yunet"})
+    assert run.returncode == 2 and "Traceback" not in run.stderr
+    assert error_lines(run) == ["gazelink: error: GAZELINK_LANDMARKS='yunet': expected mesh or attention"]
+    run = subprocess.run([sys.executable, "-m", "gazelink", *SEND, "--landmarks", "yunet"], capture_output=True,
+                         text=True)
+    assert run.returncode == 2 and "Traceback" not in run.stderr
+    assert "--landmarks: invalid choice: 'yunet'" in run.stderr
+
+
 def test_a_recording_with_nothing_to_replay_as_asked_is_one_line(tmp_path):
     path = tmp_path / "two.gzr"
     w = RecordingWriter(path, {})

@@ -98,3 +98,23 @@ def test_a_corrupt_attention_file_is_one_line_and_exit_2(copied, capsys):
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "Traceback" not in err
     assert err.startswith("gazelink: error: ") and "face_landmark_with_attention.onnx: sha256 mismatch" in err
+
+
+def test_a_reused_mesh_still_finds_the_irises_with_the_iris_model(astronaut):
+    lmk = load_landmarker("onnxruntime", LandmarkConfig(landmarks="attention", iris_reuse=False))
+    estimates = []
+    estimate = None
+    for _ in range(6):  # the same frame: once the crop has settled, the mesh run is reused
+        estimate = lmk.estimate(astronaut, estimate)
+        estimates.append(estimate)
+    reused = [e for e in estimates if e.face is not None and e.face.mesh_reused]
+    ran = [e for e in estimates if e.face is not None and not e.face.mesh_reused]
+    assert reused and ran
+    # which model found the eyes: the iris model gives each point a depth, the attention mesh none (0)
+    for e in reused:
+        assert np.abs(e.face.right_eye.contour[:, 2]).max() > 0 and np.abs(e.face.left_eye.contour[:, 2]).max() > 0
+    for e in ran:
+        assert not e.face.right_eye.contour[:, 2].any() and not e.face.left_eye.contour[:, 2].any()
+    a, b = reused[-1].face, ran[-1].face
+    for mine, theirs in ((a.right_eye, b.right_eye), (a.left_eye, b.left_eye)):
+        assert np.linalg.norm(mine.iris_center - theirs.iris_center) < 0.5
