@@ -9,7 +9,7 @@ names, compares each converted model with the TFLite original (LiteRT's interpre
 MediaPipe's own interpreter knows, on the real pipeline's face crops through bench/.venv-peers, see
 `check_attention`), and writes the `.onnx` files, NOTICE.md and the licence texts.
 
-    .venv/bin/pip install tflite2onnx tflite onnx ai-edge-litert   # conversion tools only
+    .venv/bin/pip install -e '.[convert]' tflite2onnx ai-edge-litert   # conversion tools only
     .venv/bin/python tools/convert_mediapipe.py [--out models] [--cache DIR] [--only NAME,...]
 
 `--only` converts just those files (e.g. `face_landmark_with_attention.onnx`) and, for the
