@@ -12,7 +12,10 @@ the variants, and each variant reports the median over rounds of its per-call wa
 its process CPU time per call (on a VM shared with other jobs the CPU time is the steadier one:
 waiting for the core is not in it). Accuracy against OpenVINO f32 on the same crops, in the crop's
 pixels: the face mesh's 468 landmarks (x, y) in its 192-px crop, the iris model's iris centre in
-its 64-px crop, the detector's box regressors (128-px letterbox) on its highest-scoring anchor.
+its 64-px crop, the detector's box regressors (128-px letterbox) on its highest-scoring anchor, the
+attention mesh's 468 landmarks and two iris centres (on the face mesh's crops). With the attention
+mesh and the other two landmark networks measured, it also sets the attention mesh's one pass beside
+the face mesh plus two iris runs (f32, and the int8 iris file).
 `--candidates DIR` adds DIR's `*.int8.onnx` files as variants (unverified files being tried out);
 the shipped ones come from models/registry.py.
 
