@@ -125,6 +125,9 @@ class Session:
             self.blink_events += 1
             self.blinks_by_site[site] += 1
             state = animation.on_blink(state, body, int(clock.to_local_ns(body.start_ns)), recv_ns)
+            # each event as it comes, with its counter value: what a test (or a user with -v)
+            # waits on and checks against the sender's count
+            log.debug("blink %d from site %s", body.blink_count, site)
         elif isinstance(body, HeadPose):
             state = animation.on_head(state, body)
         elif isinstance(body, Hello):

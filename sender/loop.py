@@ -189,6 +189,8 @@ class SenderLoop:
             if end is not None and wake >= end:
                 break
             self._serve_until(wake, stop)
+            if stop():
+                break  # a stop seen while waiting sends nothing more: what is counted sent went out before it
             now = clock()
             if now >= next_hello:
                 self.publisher.send(self.encoder.encode(self._hello, now))

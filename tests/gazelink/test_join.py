@@ -11,6 +11,7 @@ import signal
 import socket
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -227,35 +228,49 @@ def test_an_invitation_is_all_a_site_pastes(lan, tmp_path):
 
 def test_a_site_killed_and_restarted_comes_back_with_its_blinks_counted(lan, tmp_path):
     """b is killed (no goodbye) and restarted: a names it quiet, then back; a's link to b came up
-    again through its retries, and a counted exactly the blinks the restarted b sent after it
-    was back (and missed none). How soon it is back is the bench's figure (bench/bench_join.py
-    --restarts), not a limit here."""
+    again through its retries, and a counted each blink of the restarted b once, from the first
+    that reached it to b's last (none lost in between, none twice, none made up). How soon it
+    is back is the bench's figure (bench/bench_join.py --restarts), not a limit here.
+
+    Load-proof: the restarted b runs until a has counted two of its blinks (however long its
+    start and a's re-dial take), and is stopped only then; a's silence after that says all b
+    sent has arrived. b's blinks sent before a's sockets were up again are the ones a may lack
+    (ZeroMQ's PUB sends to the subscribers it has), so they are the only ones a may count missed."""
     a, b = lan.machine("a"), lan.machine("b")
     cfg = introduce(tmp_path, {"a": a.endpoint(5551), "b": b.endpoint(5551)}, {"a": ["b"], "b": ["a"]})
     b_argv = ["join", "--site", "b", "--listen", b.endpoint(5551), "--peer", f"a={a.endpoint(5551)}",
               "--config-dir", cfg["b"], *RENDER]
+    # -v: a logs each blink event it gets, with its count (what the test waits on)
     run_a = a.gazelink("join", "--site", "a", "--listen", a.endpoint(5551), "--peer", f"b={b.endpoint(5551)}",
-                       "--config-dir", cfg["a"], *RENDER, *outputs(tmp_path, "a"))
+                       "--config-dir", cfg["a"], *RENDER, *outputs(tmp_path, "a"), "-v")
     first = b.gazelink(*b_argv, "--out-video", str(tmp_path / "b1.mp4"))
     run_a.wait_for("site b joined")
     first.proc.send_signal(signal.SIGKILL)
     first.finish()
-    run_a.wait_for(r"nothing from site b at tcp://\S+ for 3 s")  # a says so, naming b's address
-    second = b.gazelink(*b_argv, "--duration", "8", "--out-video", str(tmp_path / "b2.mp4"),
-                        "--stats", str(tmp_path / "join-b2.json"))
-    run_a.wait_for(r"site b at tcp://\S+ is back")
-    text = second.finish()
-    assert second.proc.wait() == 0, text
+    quiet = r"nothing from site b at tcp://\S+ for 3 s"
+    (silent,) = run_a.wait_for_lines(quiet, 1)  # a says so, naming b's address
+    restarted_ns = time.monotonic_ns()  # one CLOCK_MONOTONIC across the namespaces
+    second = b.gazelink(*b_argv, "--out-video", str(tmp_path / "b2.mp4"), "--stats", str(tmp_path / "join-b2.json"))
+    run_a.wait_for(r"site b at tcp://\S+ is back", after=silent)
+    blink_from_b = r"blink (\d+) from site b$"
+    run_a.wait_for_lines(blink_from_b, 2, after=silent)  # every blink line after the silence is the new b's
+    assert "Traceback" not in stop(second)
+    run_a.wait_for_lines(quiet, 1, after=silent + 1)  # b's last frames have reached a
     stop(run_a)
     stats_a = json.loads((tmp_path / "join-a.json").read_text())
     got = stats_a["receiver"]
     sent_again = json.loads((tmp_path / "join-b2.json").read_text())["sender"]
-    assert sent_again["blink_events"] >= 2
-    (back,) = [r for r in got["resumed"] if r["site"] == "b"]  # one silence, one return
-    # every blink of the restarted b counted once, none missed, none made up
-    assert got["blink_events_by_site"]["b"] - back["blink_events_before"] == sent_again["blink_events"], got
-    assert got["missed_blinks"] == 0 and got["dropped_total"] == 0, got
-    assert got["quiet_warnings"] >= 1
+    counted = [int(m.group(1)) for m in run_a.matching(blink_from_b, after=silent)]
+    # the restarted b counts from 1: a has each from its first to b's last, once and in order
+    assert counted == list(range(counted[0], sent_again["blink_events"] + 1)), (counted, sent_again)
+    # the return: the first frame from b after the restart (a later stall of a loaded b may add more)
+    back = min((r for r in got["resumed"] if r["site"] == "b" and r["back_ns"] > restarted_ns),
+               key=lambda r: r["back_ns"])
+    assert got["blink_events_by_site"]["b"] - back["blink_events_before"] == len(counted), got
+    # only a blink sent before a's blink socket was up again, but announced by a gaze sample that
+    # came first, can be missed
+    assert got["missed_blinks"] <= counted[0] - 1 and got["dropped_total"] == 0, got
+    assert got["quiet_warnings"] >= 2
     link = stats_a["links"][b.endpoint(5551)]
     assert link["connects"] == 2  # the first b, then the restarted one (gone again by a's end)
 

@@ -99,6 +99,17 @@ def test_a_stop_request_ends_the_loop_between_waits():
     assert len(source.taken) == 7 and not stats.finished
 
 
+def test_a_stop_that_comes_while_waiting_sends_nothing_more():
+    """The stop comes during the wait for the next message (a SIGTERM while idle): that message
+    is not sent, so what the stats count as sent went out before the stop (join's restart test
+    counts a stopped site's blinks against them)."""
+    clock = FakeClock()
+    source = Appointments(clock.now, 1000)
+    with SenderLoop(_config(), source, Publisher("tcp://127.0.0.1:*"), clock=clock, wait=clock.wait) as loop:
+        stats = loop.run(stop=lambda: clock.now >= source.due[3])
+    assert len(source.taken) == 3 and stats.sent["gaze"] == 3
+
+
 def test_a_subscriber_receives_the_scripted_participant_and_the_clock_server_answers():
     layout = load_layout()
     config = SenderLoopConfig.for_site(layout, "a", publish="tcp://127.0.0.1:*", clock_bind="tcp://127.0.0.1:*")

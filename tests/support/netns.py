@@ -49,18 +49,31 @@ class Output:
         with self._changed:
             self._changed.notify_all()
 
-    def wait_for(self, pattern: str) -> str:
-        """The first line matching `pattern`; fails if the process ends without one."""
+    def wait_for(self, pattern: str, *, after: int = 0) -> str:
+        """The first line matching `pattern` from line `after` on; fails if the process ends
+        without one."""
+        return self.lines[self.wait_for_lines(pattern, 1, after=after)[0]]
+
+    def wait_for_lines(self, pattern: str, count: int, *, after: int = 0) -> list[int]:
+        """The indices of the first `count` lines matching `pattern` from line `after` on, once
+        there are that many; fails if the process ends first."""
         rx = re.compile(pattern)
         with self._changed:
             while True:
-                for line in self.lines:
-                    if rx.search(line):
-                        return line
+                found = [i for i in range(after, len(self.lines)) if rx.search(self.lines[i])][:count]
+                if len(found) == count:
+                    return found
                 if not self._thread.is_alive():
-                    raise AssertionError(f"ended without a line matching {pattern!r}:\n" + self.text)
+                    raise AssertionError(f"ended with {len(found)} of {count} lines matching {pattern!r}:\n"
+                                         + self.text)
                 if not self._changed.wait(HANG_GUARD_S):
                     raise AssertionError(f"hung waiting for {pattern!r}:\n" + self.text)
+
+    def matching(self, pattern: str, *, after: int = 0) -> list[re.Match[str]]:
+        """The matches of `pattern` in the lines so far, from line `after` on."""
+        rx = re.compile(pattern)
+        with self._changed:
+            return [m for line in self.lines[after:] if (m := rx.search(line)) is not None]
 
     def finish(self) -> str:
         self._thread.join(HANG_GUARD_S)
