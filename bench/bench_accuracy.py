@@ -47,7 +47,7 @@ from gazelink.commands.calibrate import Collector, fit_profile  # noqa: E402
 from gazelink.camera_sim import head_rotation  # noqa: E402
 from gazelink.sender.calibration import Model  # noqa: E402
 from gazelink.sender.estimator import EstimatorConfig, GazeEstimator  # noqa: E402
-from gazelink.sender.head_pose import rotation_angle_deg  # noqa: E402
+from gazelink.sender.head_pose import head_yaw_deg, rotation_angle_deg  # noqa: E402
 from gazelink.sender.landmarks import LandmarkConfig, load_landmarker  # noqa: E402
 
 
@@ -111,8 +111,22 @@ def turns(args, layout, sim, estimator, profile, cal_report, landmarker, t_start
         errors = [angle_error_deg(np.asarray(shot.eye_display), r.screen_point, shot.screen_target)
                   for i, (shot, r) in enumerate(zip(clip.shots, results, strict=True))
                   if i % n_each >= 2 and shot.label == "at" and shot.screen_target is not None]
+        drawn = np.asarray(clip.meta["drawn"])
+        # what snapping weighs: how far the published gaze lands from the remote's drawn eyes
+        # (median, m), looking at them and away
+        to_eyes = {label: [float(np.linalg.norm(np.asarray(r.screen_point) - drawn))
+                           for i, (shot, r) in enumerate(zip(clip.shots, results, strict=True))
+                           if i % n_each >= 2 and shot.label == label and r.screen_point is not None]
+                   for label in ("at", "away")}
+        distance = layout.site(sets.SITE).display.distance
         rows.append(clip.meta | {
             "gaze_error_at_eyes_deg": stats(errors),
+            "to_eyes_m": {k: float(np.median(v)) if v else math.nan for k, v in to_eyes.items()},
+            # the error snapping allows for in this pose (the profile's, nearest the pose)
+            # (at the head's yaw as the estimator measured it, in its sign: sender.head_pose.head_yaw_deg)
+            "error_radius_deg_in_pose": (profile.error_deg_at(distance, float(np.median(
+                [head_yaw_deg(r.head_estimate.display.rotation) for r in results if r.head_estimate is not None])))
+                if profile is not None else None),
             "frames_at": len(at), "snapped_at_remote": sum(t == remote for t in at) / max(len(at), 1),
             "snapped_at_other_remote": sum(t in remotes - {remote} for t in at) / max(len(at), 1),
             "frames_away": len(away), "false_snaps_away": sum(t in remotes for t in away) / max(len(away), 1),
@@ -121,7 +135,8 @@ def turns(args, layout, sim, estimator, profile, cal_report, landmarker, t_start
         print(f"  {remote} head {r['yaw']:+6.1f}° yaw ({r['turn_share']:.0%} of the turn): at the eyes "
               f"{r['snapped_at_remote']:.0%} ({r['snapped_at_other_remote']:.0%} the other remote), "
               f"10-15 cm away {r['false_snaps_away']:.0%} false; gaze error at the eyes median "
-              f"{r['gaze_error_at_eyes_deg'].get('median', math.nan):.1f}°", flush=True)
+              f"{r['gaze_error_at_eyes_deg'].get('median', math.nan):.1f}°; to the eyes at "
+              f"{r['to_eyes_m']['at'] * 100:.0f} cm, away {r['to_eyes_m']['away'] * 100:.0f} cm", flush=True)
     sim.release()
     doc = {"machine": machine.describe(), "layout": layout.source, "site": sets.SITE,
            "backend": landmarker.mesh._model.backend if hasattr(landmarker.mesh, "_model") else args.backend,
