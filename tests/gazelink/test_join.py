@@ -4,7 +4,8 @@ renders the others looking at its viewer and away and blinking, every blink coun
 killed and restarted comes back with its blinks counted; three sites through a hub.
 
 Every wait is on an event: a process's end, or a line it logs (a site joined, went quiet, is
-back); never on a wall-clock limit."""
+back, another site's blink with `-v`); never on a wall-clock limit, and a meeting runs until
+what it must show has arrived, not for a fixed duration."""
 
 import json
 import signal
@@ -66,19 +67,37 @@ def join_cmd(*args: str) -> list[str]:
     return [sys.executable, "-m", "gazelink", "join", *args]
 
 
+#: What `join -v` logs for each blink event it gets (receiver/session.py).
+BLINK_FROM = r"blink (\d+) from site {}$"
+
+
+def run_until_seen(runs: dict[str, Output], blinks: int = 3) -> dict[str, str]:
+    """Each site (started without --duration and with -v) runs until it has logged `blinks`
+    blink events of every other site, however long its start and the others' take; then all
+    are stopped as a user stops them (SIGTERM, outputs written), each's output returned.
+    Three of a scripted participant's blinks span at least 4.4 s of its script, longer than any
+    of its looks (2-3.5 s at someone, 1-2 s away), so its receiver also saw it look at its
+    viewer and away."""
+    for site, out in runs.items():
+        for other in set(runs) - {site}:
+            out.wait_for_lines(BLINK_FROM.format(other), blinks)
+    for out in runs.values():  # all at once: no site waits long for one that is already gone
+        out.proc.send_signal(signal.SIGTERM)
+    texts = {}
+    for site, out in runs.items():
+        texts[site] = out.finish()
+        assert out.proc.wait() == 0, texts[site]
+        assert "Traceback" not in texts[site], texts[site]
+    return texts
+
+
 def test_two_sites_on_loopback_each_sees_the_other(tmp_path):
     ports = {"a": free_port(), "b": free_port()}
-    procs = {}
-    for site, other in (("a", "b"), ("b", "a")):
-        procs[site] = subprocess.Popen(
-            join_cmd("--site", site, "--listen", f"tcp://127.0.0.1:{ports[site]}",
-                     "--peer", f"{other}=tcp://127.0.0.1:{ports[other]}", *RENDER, "--duration", "8",
-                     *outputs(tmp_path, site)),
-            cwd=tmp_path, text=True, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
-    for proc in procs.values():
-        text = proc.communicate()[0]
-        assert proc.returncode == 0, text
-        assert "Traceback" not in text
+    run_until_seen({site: Output(subprocess.Popen(
+        join_cmd("--site", site, "--listen", f"tcp://127.0.0.1:{ports[site]}",
+                 "--peer", f"{other}=tcp://127.0.0.1:{ports[other]}", *RENDER, *outputs(tmp_path, site), "-v"),
+        cwd=tmp_path, text=True, stdout=subprocess.PIPE, stderr=subprocess.STDOUT))
+        for site, other in (("a", "b"), ("b", "a"))})
     for site, other in (("a", "b"), ("b", "a")):
         stats = check_saw(tmp_path, site, {other})
         assert stats["curve"] is False  # loopback: plaintext, no one else can reach it
@@ -196,12 +215,9 @@ def test_two_machines_join_encrypted_each_sees_the_other(lan, tmp_path):
     cfg = introduce(tmp_path, {"a": a.endpoint(5551), "b": b.endpoint(5551)}, {"a": ["b"], "b": ["a"]})
     runs = {site: machines[site].gazelink("join", "--site", site, "--listen", machines[site].endpoint(5551),
                                           "--peer", f"{other}={machines[other].endpoint(5551)}",
-                                          "--config-dir", cfg[site], *RENDER, "--duration", "9",
-                                          *outputs(tmp_path, site))
+                                          "--config-dir", cfg[site], *RENDER, *outputs(tmp_path, site), "-v")
             for site, other in (("a", "b"), ("b", "a"))}
-    for out in runs.values():
-        text = out.finish()
-        assert out.proc.wait() == 0, text
+    for text in run_until_seen(runs).values():
         assert "refused" not in text and "did not prove" not in text
     for site, other in (("a", "b"), ("b", "a")):
         stats = check_saw(tmp_path, site, {other})
@@ -215,12 +231,10 @@ def test_an_invitation_is_all_a_site_pastes(lan, tmp_path):
     cfg = introduce(tmp_path, {"a": a.endpoint(5551), "b": b.endpoint(5551)}, {"a": ["b"], "b": []})
     invitation = str(KeyStore(cfg["a"]).invitation("a", a.endpoint(5551)))
     run_a = a.gazelink("join", "--site", "a", "--listen", a.endpoint(5551), "--peer", f"b={b.endpoint(5551)}",
-                       "--config-dir", cfg["a"], *RENDER, "--duration", "8", *outputs(tmp_path, "a"))
+                       "--config-dir", cfg["a"], *RENDER, *outputs(tmp_path, "a"), "-v")
     run_b = b.gazelink("join", "--site", "b", "--listen", b.endpoint(5551), "--invite", invitation,
-                       "--config-dir", cfg["b"], *RENDER, "--duration", "8", *outputs(tmp_path, "b"))
-    for out in (run_a, run_b):
-        text = out.finish()
-        assert out.proc.wait() == 0, text
+                       "--config-dir", cfg["b"], *RENDER, *outputs(tmp_path, "b"), "-v")
+    run_until_seen({"a": run_a, "b": run_b})
     assert "a" in KeyStore(cfg["b"]).peers()  # trusted from then on
     check_saw(tmp_path, "a", {"b"})
     check_saw(tmp_path, "b", {"a"})
@@ -252,7 +266,7 @@ def test_a_site_killed_and_restarted_comes_back_with_its_blinks_counted(lan, tmp
     restarted_ns = time.monotonic_ns()  # one CLOCK_MONOTONIC across the namespaces
     second = b.gazelink(*b_argv, "--out-video", str(tmp_path / "b2.mp4"), "--stats", str(tmp_path / "join-b2.json"))
     run_a.wait_for(r"site b at tcp://\S+ is back", after=silent)
-    blink_from_b = r"blink (\d+) from site b$"
+    blink_from_b = BLINK_FROM.format("b")
     run_a.wait_for_lines(blink_from_b, 2, after=silent)  # every blink line after the silence is the new b's
     assert "Traceback" not in stop(second)
     run_a.wait_for_lines(quiet, 1, after=silent + 1)  # b's last frames have reached a
@@ -284,11 +298,9 @@ def test_three_sites_join_through_a_hub(lan, tmp_path):
                            "--clock-bind", hub.endpoint(5570), "--config-dir", cfg["hub"])
     hub_out.wait_for("CURVE on")
     runs = {name: m.gazelink("join", "--site", name, "--layout", THREE_SITES, "--hub", f"tcp://{hub.address}",
-                             "--config-dir", cfg[name], *RENDER, "--duration", "9", *outputs(tmp_path, name))
+                             "--config-dir", cfg[name], *RENDER, *outputs(tmp_path, name), "-v")
             for name, m in sites.items()}
-    for out in runs.values():
-        text = out.finish()
-        assert out.proc.wait() == 0, text
+    run_until_seen(runs)
     assert "refused" not in stop(hub_out)
     for name in sites:
         stats = check_saw(tmp_path, name, set(sites) - {name}, looks_at_you=False)
