@@ -273,8 +273,7 @@ class GazeEstimator:
         stamps["gaze"] = self._timer()
         sample = self.tail.filter(t_ns, direction, face.score)
         stamps["fixation"] = self._timer()
-        out = self.tail.resolve(sample, eye_display, self._openness,
-                                None if head is None else head_yaw_deg(head.display.rotation))
+        out = self.tail.resolve(sample, eye_display, self._openness)
         stamps["resolve"] = self._timer()
         head_msg = head.message() if head is not None else None
         stamps["end"] = self._timer()

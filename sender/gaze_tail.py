@@ -97,17 +97,12 @@ class GazeTail:
         self.fixation_point = np.asarray(seat.eyes, np.float64) + seat.facing * 1.0
         self.blink_count = 0
 
-    def error_deg(self, pose: tuple[float, float] | None = None) -> float:
+    def error_deg(self) -> float:
         """The gaze error snapping allows for: the profile's leave-one-out error (or the
-        configured guess), combined with the filter's current jitter. With the head's `pose`
-        (the eyes' distance from the screen, metres; the head's turn from facing it, degrees),
-        the error the profile measured nearest that pose: a calibration with the head turned
-        (`calibrate --poses left,right`) measures a larger error there than at rest, and a
-        radius from the rest error alone misses the remote eyes the turned head looks at."""
+        configured guess), combined with the filter's current jitter."""
         base = self.gaze_error_deg
         if self.profile is not None and self.profile.correction.loo_rms_m > 0:
-            base = (self.profile.error_deg_at(*pose) if pose is not None
-                    else float(metres_to_degrees(self.profile.correction.loo_rms_m, self.profile.viewer_distance)))
+            base = float(metres_to_degrees(self.profile.correction.loo_rms_m, self.profile.viewer_distance))
         return max(math.hypot(base, self.fixation.jitter_deg), self.min_error_deg)
 
     def next_blink(self) -> int:
@@ -119,16 +114,12 @@ class GazeTail:
         """The fixation filter's step for a tracked participant (`direction` None: no gaze this time)."""
         return self.fixation.update(t_ns, direction, quality=quality, face_found=True)
 
-    def resolve(self, sample: GazeSample, eye_display: np.ndarray | None, lids: tuple[float, float],
-                head_yaw_deg: float | None = None) -> Resolved:
-        """The filtered `sample` (`filter`'s) resolved in the room from `eye_display`; lids in 0..1.
-        `head_yaw_deg`: the head's turn from facing the screen, where known (the snapping then
-        allows for the error measured nearest this pose)."""
+    def resolve(self, sample: GazeSample, eye_display: np.ndarray | None, lids: tuple[float, float]) -> Resolved:
+        """The filtered `sample` (`filter`'s) resolved in the room from `eye_display`; lids in 0..1."""
         screen, ray_room, hit, snap, target = None, None, None, None, ""
         if sample.direction is not None and eye_display is not None:
-            eye = np.asarray(eye_display, np.float64)
-            pose = None if head_yaw_deg is None else (float(eye[2]), float(head_yaw_deg))
-            screen, ray_room, hit, snap = self.room.resolve(eye, sample.direction, self.error_deg(pose))
+            screen, ray_room, hit, snap = self.room.resolve(np.asarray(eye_display), sample.direction,
+                                                            self.error_deg())
             target = snap.target
             if target:
                 self.fixation_point = self.room.heads[target][0].copy()

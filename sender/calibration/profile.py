@@ -9,7 +9,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from gazelink.sender.calibration.fit import Correction, metres_to_degrees
+from gazelink.sender.calibration.fit import Correction
 
 USER_PATTERN = re.compile(r"[^\x00-\x1f\x7f]{1,64}")
 #: A correction is fitted at one head pose (the viewer's distance and facing the screen) and
@@ -71,18 +71,6 @@ class Profile:
         the head turned `yaw_deg` from facing it, were it the only one: 1 at its calibration pose,
         fading away (a Gaussian of POSE_FADE_DISTANCE_M and POSE_FADE_TURN_DEG)."""
         return math.exp(-self._q2(self.viewer_distance, self.yaw_deg, distance_m, yaw_deg))
-
-    def error_deg_at(self, distance_m: float, yaw_deg: float) -> float:
-        """The gaze error (degrees) this profile measured nearest this pose: each calibrated
-        pose's leave-one-out error (at its own distance), interpolated with `apply_at`'s weights.
-        With only the rest pose: its error. A pose fitted without a measured error (0) counts
-        as the rest pose's."""
-        entries = self._entries()
-        rest = float(metres_to_degrees(self.correction.loo_rms_m, self.viewer_distance))
-        errors = [float(metres_to_degrees(c.loo_rms_m, d0)) if c.loo_rms_m > 0 else rest for d0, _, c in entries]
-        weights = [1.0 / (self._q2(d0, y0, distance_m, yaw_deg) + POSE_BLEND_SOFTENING) ** 2
-                   for d0, y0, _ in entries]
-        return sum(w * e for w, e in zip(weights, errors, strict=True)) / sum(weights)
 
     def apply_at(self, points: np.ndarray, distance_m: float, yaw_deg: float) -> np.ndarray:
         """Corrected point(s) in this pose. With one calibrated pose, its correction times
