@@ -46,8 +46,9 @@ from tests.support import clips  # noqa: E402
 from gazelink.commands.calibrate import Collector, fit_profile  # noqa: E402
 from gazelink.camera_sim import head_rotation  # noqa: E402
 from gazelink.sender.calibration import Model  # noqa: E402
+from gazelink.sender.calibration.fit import metres_to_degrees  # noqa: E402
 from gazelink.sender.estimator import EstimatorConfig, GazeEstimator  # noqa: E402
-from gazelink.sender.head_pose import head_yaw_deg, rotation_angle_deg  # noqa: E402
+from gazelink.sender.head_pose import rotation_angle_deg  # noqa: E402
 from gazelink.sender.landmarks import LANDMARK_MODELS, LandmarkConfig, load_landmarker  # noqa: E402
 
 
@@ -118,15 +119,12 @@ def turns(args, layout, sim, estimator, profile, cal_report, landmarker, t_start
                            for i, (shot, r) in enumerate(zip(clip.shots, results, strict=True))
                            if i % n_each >= 2 and shot.label == label and r.screen_point is not None]
                    for label in ("at", "away")}
-        distance = layout.site(sets.SITE).display.distance
         rows.append(clip.meta | {
             "gaze_error_at_eyes_deg": stats(errors),
             "to_eyes_m": {k: float(np.median(v)) if v else math.nan for k, v in to_eyes.items()},
-            # the error snapping allows for in this pose (the profile's, nearest the pose)
-            # (at the head's yaw as the estimator measured it, in its sign: sender.head_pose.head_yaw_deg)
-            "error_radius_deg_in_pose": (profile.error_deg_at(distance, float(np.median(
-                [head_yaw_deg(r.head_estimate.display.rotation) for r in results if r.head_estimate is not None])))
-                if profile is not None else None),
+            # the error snapping allows for (the profile's leave-one-out error, the rest pose's)
+            "error_radius_deg": (float(metres_to_degrees(profile.correction.loo_rms_m, profile.viewer_distance))
+                                 if profile is not None else None),
             "frames_at": len(at), "snapped_at_remote": sum(t == remote for t in at) / max(len(at), 1),
             "snapped_at_other_remote": sum(t in remotes - {remote} for t in at) / max(len(at), 1),
             "frames_away": len(away), "false_snaps_away": sum(t in remotes for t in away) / max(len(away), 1),
