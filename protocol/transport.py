@@ -36,6 +36,7 @@ import weakref
 from collections import Counter, deque
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field, replace
+from typing import Protocol, TypeVar
 
 import zmq
 from zmq.utils import z85
@@ -78,7 +79,8 @@ ZAP_ENDPOINT = "inproc://zeromq.zap.01"
 
 
 class TransportError(UserError, OSError):
-    """An endpoint that cannot be bound or connected (in use, malformed, unreachable)."""
+    """An endpoint that cannot be bound or connected (in use, malformed, unreachable); `errno`
+    is ZeroMQ's (EADDRINUSE: the port is taken)."""
 
 
 def _attach(sock: zmq.Socket, endpoint: str, *, bind: bool) -> None:
@@ -86,7 +88,9 @@ def _attach(sock: zmq.Socket, endpoint: str, *, bind: bool) -> None:
         (sock.bind if bind else sock.connect)(endpoint)
     except zmq.ZMQError as exc:
         sock.close()
-        raise TransportError(f"cannot {'bind' if bind else 'connect'} {endpoint!r}: {exc}") from None
+        error = TransportError(f"cannot {'bind' if bind else 'connect'} {endpoint!r}: {exc}")
+        error.errno = exc.errno  # bind_pair tells a taken port from a bad endpoint by it
+        raise error from None
 
 
 @dataclass(frozen=True, slots=True)
@@ -298,9 +302,51 @@ def _curve_client(sock: zmq.Socket, server_public: bytes | None, keys: CurveKeys
 def clock_endpoint_for(endpoint: str) -> str:
     """By convention a sender's clock server listens on its publish port + 1."""
     head, sep, port = endpoint.rpartition(":")
-    if not sep or not port.isdigit():
+    if not sep or not port.isdigit() or not 0 < int(port) < 65535 or not endpoint.startswith("tcp://"):
         raise ValueError(f"cannot derive a clock endpoint from {endpoint!r}; name it explicitly")
     return f"{head}:{int(port) + 1}"
+
+
+def any_port(endpoint: str) -> bool:
+    """Whether `endpoint` asks for a port the OS chooses (`tcp://HOST:*` or `tcp://HOST:0`)."""
+    return endpoint.startswith("tcp://") and endpoint.rpartition(":")[2] in ("*", "0")
+
+
+class _Bound(Protocol):
+    endpoint: str
+
+    def close(self) -> None: ...
+
+
+First = TypeVar("First", bound=_Bound)
+Second = TypeVar("Second", bound=_Bound)
+#: How often `bind_pair` lets the OS choose again when the port after its choice is taken.
+PAIR_TRIES = 64
+
+
+def bind_pair(first: Callable[[str], First], second: Callable[[str], Second], endpoint: str,
+              *, tries: int = PAIR_TRIES) -> tuple[First, Second]:
+    """`first(endpoint)` bound, and `second` bound on the port after the one it got (a sender's
+    clock on its publish port + 1, the convention its peers dial by).
+
+    With a port the OS chooses (`any_port`), the next one may be taken (the kernel hands out
+    ports next to each other to other sockets too): then both are let go and the OS chooses
+    again, so the pair returned is held, never merely checked free. A fixed port is tried once.
+    """
+    chosen = any_port(endpoint)
+    if not chosen:
+        clock_endpoint_for(endpoint)  # a ValueError before anything is bound
+    for _ in range(tries if chosen else 1):
+        one = first(endpoint)
+        try:
+            return one, second(clock_endpoint_for(one.endpoint))
+        except (TransportError, ValueError) as exc:
+            one.close()
+            # the port after the OS's choice is taken (or past 65535): choose again
+            if not chosen or (isinstance(exc, TransportError) and exc.errno != zmq.EADDRINUSE):
+                raise
+    raise TransportError(f"cannot bind {endpoint!r} with the next port free for its clock: "
+                         f"the next port was taken after each of {tries} ports the system chose")
 
 
 def _linger(sock: zmq.Socket) -> None:

@@ -21,7 +21,7 @@ from typing import Protocol
 
 from gazelink.protocol.layout import SessionLayout
 from gazelink.protocol.messages import PROTOCOL_VERSION, Body, Hello, MessageType, display_name
-from gazelink.protocol.transport import Clock, ClockServer, CurveKeys, Publisher
+from gazelink.protocol.transport import Clock, ClockServer, CurveKeys, Publisher, bind_pair
 from gazelink.sender.encoder import Encoder
 from gazelink.sender.sources import Source, Stamped
 
@@ -38,7 +38,9 @@ def never() -> bool:
 @dataclass(frozen=True)
 class SenderLoopConfig:
     """What a send loop needs besides its source. `connect`: publish to a proxy's XSUB endpoint
-    instead of binding `publish`; `clock_bind` None: no clock server (a bench, a test)."""
+    instead of binding `publish`; `clock_bind` None: no clock server (a bench, a test), unless
+    `clock_next_port`: the clock server on the port after the one `publish` got, which may then
+    be one the OS chooses (`tcp://HOST:0`; transport.bind_pair)."""
 
     site_id: str
     display_name: str
@@ -46,6 +48,7 @@ class SenderLoopConfig:
     publish: str = "tcp://127.0.0.1:5551"
     connect: bool = False
     clock_bind: str | None = None
+    clock_next_port: bool = False
     curve: CurveKeys | None = None
     #: Seconds to run; 0: until stopped or the source ends.
     duration_s: float = 0.0
@@ -58,6 +61,8 @@ class SenderLoopConfig:
             raise ValueError("duration must be at least 0 seconds")
         if self.hello_period_ns <= 0 or self.max_wait_ms <= 0:
             raise ValueError("hello period and wait slice must be positive")
+        if self.clock_next_port and (self.clock_bind is not None or self.connect):
+            raise ValueError("the clock on the next port needs a bound publisher and no clock endpoint of its own")
 
     @staticmethod
     def for_site(layout: SessionLayout, site_id: str, **settings: object) -> SenderLoopConfig:
@@ -81,6 +86,9 @@ class SenderSockets(Protocol):
 
 
 class FrameOut(Protocol):
+    #: where it publishes (a bound socket: the endpoint the OS gave it)
+    endpoint: str
+
     def send(self, frame: bytes) -> None: ...
 
     def close(self) -> None: ...
@@ -140,19 +148,32 @@ class SenderLoop:
         """The loop with its real sockets: a publisher on `config.publish`, a clock server on
         `config.clock_bind` (if any); made by `sockets` (a site's security), else plaintext
         (or `config.curve`, admitting any client: the latency bench)."""
-        if sockets is not None:
-            publisher = sockets.publisher(config.publish, bind=not config.connect)
+        def bind_publisher(endpoint: str) -> Publisher:
+            if sockets is not None:
+                return sockets.publisher(endpoint, bind=not config.connect)
+            return Publisher(endpoint, bind=not config.connect, curve=config.curve)
+
+        def bind_clock(endpoint: str) -> ClockServer:
+            return sockets.clock_server(endpoint, clock) if sockets is not None else ClockServer(endpoint, clock=clock)
+
+        server: ClockServer | None = None
+        if config.clock_next_port:
+            publisher, server = bind_pair(bind_publisher, bind_clock, config.publish)
         else:
-            publisher = Publisher(config.publish, bind=not config.connect, curve=config.curve)
-        try:
-            server = None
-            if config.clock_bind:
-                server = (sockets.clock_server(config.clock_bind, clock) if sockets is not None
-                          else ClockServer(config.clock_bind, clock=clock))
-        except BaseException:
-            publisher.close()
-            raise
+            publisher = bind_publisher(config.publish)
+            try:
+                if config.clock_bind:
+                    server = bind_clock(config.clock_bind)
+            except BaseException:
+                publisher.close()
+                raise
         return cls(config, source, publisher, server, clock=clock, on_sent=on_sent, on_batch=on_batch)
+
+    def listening(self) -> dict[str, str]:
+        """The endpoints this loop's sockets are bound on, as the OS gave them (`publish`, unless
+        it publishes into a hub; `clock`, if it answers probes)."""
+        bound = {} if self.config.connect else {"publish": self.publisher.endpoint}
+        return bound | ({"clock": self.server.endpoint} if self.server is not None else {})
 
     def __enter__(self) -> SenderLoop:
         return self

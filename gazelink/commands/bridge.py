@@ -11,6 +11,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from gazelink.commands.common import Fatal, StopFlag, configure_logging, env_default, log_effective, run_command
+from gazelink.commands.ready import ReadyFile, add_ready_option
 from gazelink.interop.output import Output
 from gazelink.protocol.layout import LayoutError, SessionLayout, load_layout
 from gazelink.protocol.transport import ClockClient, Subscriber, TransportError, clock_endpoint_for
@@ -44,13 +45,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--clock", default=None, help="its clock server (default: --peer's port + 1)")
     p.add_argument("--out", default=env_default("BRIDGE_OUT", "lsl"), help="any of lsl,pupil,vmc,vrchat")
     p.add_argument("--lsl-name", default=None, help="LSL stream name (default gazelink-SITE)")
-    p.add_argument("--pupil-remote", default="tcp://127.0.0.1:50020", help="Pupil Remote endpoint to bind")
+    p.add_argument("--pupil-remote", default="tcp://127.0.0.1:50020",
+                   help="Pupil Remote endpoint to bind (port 0: one the OS chooses; --ready-file says which)")
     p.add_argument("--vmc", default="127.0.0.1:39539", metavar="HOST:PORT", help="VMC Marionette to send to")
     p.add_argument("--vmc-rate", type=float, default=60.0, help="VMC sends per second")
     p.add_argument("--vrchat", default="127.0.0.1:9000", metavar="HOST:PORT", help="VRChat's OSC port")
     p.add_argument("--vrchat-rate", type=float, default=30.0, help="VRChat sends per second")
     p.add_argument("--duration", type=float, default=0.0, help="seconds to run (0: until interrupted)")
     p.add_argument("--stats", default=None, help="write a JSON summary here at exit")
+    add_ready_option(p)
     p.add_argument("-v", "--verbose", action="store_true")
     return p
 
@@ -92,6 +95,16 @@ def build_outputs(names: Sequence[str], args: argparse.Namespace, layout: Sessio
     return outs
 
 
+def listening(outputs: Sequence[Output]) -> dict[str, str]:
+    """The one socket a bridge listens on: Pupil Remote's (Pupil's clients ask it for the rest)."""
+    if not any(out.name == "pupil" for out in outputs):
+        return {}
+    from gazelink.interop.pupil import PupilOutput  # msgpack: only when the Pupil output is there
+
+    pupil = next(out for out in outputs if isinstance(out, PupilOutput))
+    return {"pupil_remote": pupil.remote.endpoint}
+
+
 def _run(argv: Sequence[str] | None) -> int:
     args = build_parser().parse_args(argv)
     configure_logging(args.verbose)
@@ -109,6 +122,7 @@ def _run(argv: Sequence[str] | None) -> int:
     from gazelink.interop.bridge import Bridge
     from gazelink.interop.mapping import seated_head
 
+    ready = ReadyFile(args.ready_file, "bridge")
     outputs = build_outputs(names, args, layout)
     clock = time.monotonic_ns
     sub = Subscriber([endpoint], clock=clock)
@@ -119,9 +133,11 @@ def _run(argv: Sequence[str] | None) -> int:
     stop = StopFlag().install()
     end = clock() + int(args.duration * 1e9) if args.duration > 0 else None
     try:
+        ready.announce(listening(outputs))
         while not stop.stopped and (end is None or clock() < end):
             bridge.step(timeout_ms=2)
     finally:
+        ready.close()
         stats = bridge.stats()
         bridge.close()
     log.info("bridge: %s", stats)

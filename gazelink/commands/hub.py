@@ -19,6 +19,7 @@ from pathlib import Path
 from gazelink.commands.common import StopFlag, add_verbosity, configure_logging, env_default, log_effective, run_command
 from gazelink.commands.options import endpoint, env, seconds
 from gazelink.commands.keys import add_security_options
+from gazelink.commands.ready import ReadyFile, add_ready_option
 from gazelink.protocol.transport import Hub
 from gazelink.security import HUB_SITE, site_security
 
@@ -36,10 +37,12 @@ def _run(argv: Sequence[str] | None) -> int:
     p.add_argument("--duration", type=seconds, default=env("DURATION", seconds, 0.0),
                    help="seconds to run (0: until interrupted)")
     p.add_argument("--stats", default=env_default("STATS", None), help="write a JSON summary here at exit")
+    add_ready_option(p)
     add_security_options(p)
     add_verbosity(p)
     args = p.parse_args(argv)
     configure_logging(args.verbose, args.quiet)
+    ready = ReadyFile(args.ready_file, "hub")
     sec = site_security(args.config_dir, HUB_SITE, [args.xsub, args.xpub, args.clock_bind], insecure=args.insecure)
     hub = Hub(args.xsub, args.xpub, clock=args.clock_bind, security=sec.security)
     log_effective("hub", {"xsub": hub.xsub, "xpub": hub.xpub, "clock": hub.clock.endpoint if hub.clock else "off",
@@ -47,8 +50,10 @@ def _run(argv: Sequence[str] | None) -> int:
     stop = StopFlag().install()
     end = time.monotonic() + args.duration if args.duration > 0 else None
     try:
+        ready.announce({"xsub": hub.xsub, "xpub": hub.xpub} | ({"clock": hub.clock.endpoint} if hub.clock else {}))
         hub.run(lambda: stop.stopped or (end is not None and time.monotonic() >= end))
     finally:
+        ready.close()
         hub.close()
     log.info("forwarded %d frames, dropped %s", hub.forwarded, dict(hub.dropped) or "none")
     if args.stats:

@@ -32,6 +32,7 @@ from gazelink.commands.common import (
     run_command,
 )
 from gazelink.commands.keys import add_security_options
+from gazelink.commands.ready import ReadyFile, add_ready_option
 from gazelink.commands.receive import parse_site_map
 from gazelink.commands.send import add_source_options, open_source, source_name
 from gazelink.keys import Invitation, KeysError, KeyStore, TrustedPeer
@@ -39,7 +40,7 @@ from gazelink.live_calibration import CalibratingSource, LiveCalibration
 from gazelink.meeting import HeadsBeforeFrames, RemoteHeads, Site, snap_targets_of
 from gazelink.models.gltf import AvatarError, load_avatar, load_default_avatar
 from gazelink.protocol.layout import LayoutError, load_layout
-from gazelink.protocol.transport import clock_endpoint_for
+from gazelink.protocol.transport import any_port, clock_endpoint_for
 from gazelink.receiver.loop import ReceiverLoop, ReceiverLoopConfig, RenderMode
 from gazelink.receiver.keys import Action, action_for, help_text
 from gazelink.receiver.outputs import ViewerOutputs, unused_path
@@ -68,7 +69,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--site", default=site, required=site is None, help="this site's id (env GAZELINK_SITE)")
     p.add_argument("--layout", default=env_default("LAYOUT", None), help="session layout TOML (default: bundled)")
     p.add_argument("--listen", default=env_default("LISTEN", "tcp://*:5551"),
-                   help="where this site publishes (its clock on the next port); default tcp://*:5551")
+                   help="where this site publishes (its clock on the next port); default tcp://*:5551; port 0: "
+                        "one the OS chooses, with the next one free (--ready-file says which)")
     p.add_argument("--peer", action="append", default=[x for x in [env_default("PEERS", None)] if x],
                    help="SITE=tcp://HOST:PORT of another site to dial (repeatable; env GAZELINK_PEERS)")
     p.add_argument("--hub", default=env_default("HUB", None),
@@ -105,6 +107,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--record-video", metavar="FILE.mkv", default=None,
                    help="log the camera's frames (lossless FFV1) with their capture times")
     p.add_argument("--force", action="store_true", help="overwrite existing output files")
+    add_ready_option(p)
     add_security_options(p)
     p.add_argument("-v", "--verbose", action="store_true")
     return p
@@ -173,8 +176,14 @@ def _run(argv: Sequence[str] | None) -> int:
                                                   duration_s=max(args.duration, 0.0))
         endpoints, direct, clocks = (xpub,), (), ((HUB_SITE, hub_clock),)
     else:
-        sender_config = SenderLoopConfig.for_site(layout, local.id, publish=args.listen,
-                                                  clock_bind=clock_endpoint_for(args.listen),
+        if not any_port(args.listen):
+            try:
+                clock_endpoint_for(args.listen)
+            except ValueError:
+                raise Fatal(f"--listen: expected tcp://HOST:PORT (its clock on PORT + 1), "
+                            f"got {args.listen!r}") from None
+        # the clock on the port after the one the publisher gets, bound as a pair (transport.bind_pair)
+        sender_config = SenderLoopConfig.for_site(layout, local.id, publish=args.listen, clock_next_port=True,
                                                   duration_s=max(args.duration, 0.0))
         endpoints, direct = (), tuple(peers.items())
         clocks = tuple((site, clock_endpoint_for(ep)) for site, ep in peers.items())
@@ -205,6 +214,7 @@ def _run(argv: Sequence[str] | None) -> int:
     except ValueError as exc:
         raise Fatal(str(exc)) from None
 
+    ready = ReadyFile(args.ready_file, "join")
     sockets = [sender_config.publish, sender_config.clock_bind or "", *endpoints, *(ep for _, ep in direct),
                *(ep for _, ep in clocks)]
     # before the source: a refused start (no trusted peers) opens no camera
@@ -215,7 +225,8 @@ def _run(argv: Sequence[str] | None) -> int:
     for endpoint in (*endpoints, *([sender_config.publish] if hub else [])):
         sec.peer(endpoint)
     log_effective("join", {"site": local.id, "layout": layout.source, "source": source_name(args),
-                           "publish": sender_config.publish, "clock": sender_config.clock_bind or "(the hub's)",
+                           "publish": sender_config.publish,
+                           "clock": "publish port + 1" if sender_config.clock_next_port else "(the hub's)",
                            "peers": dict(direct) or f"hub {hub}", "curve": sec.curve, "window": use_window,
                            "video": args.out_video, "duration": args.duration or "until stopped"})
 
@@ -263,7 +274,8 @@ def _run(argv: Sequence[str] | None) -> int:
             live.close()
         raise
     stop = StopFlag().install()
-    with sender, receiver:
+    with sender, receiver, ready:
+        ready.announce(sender.listening())
         outcome = site.run(sender, receiver, lambda: stop.stopped)
     stats: dict[str, object] = {"site": local.id, "sender": outcome.sender,
                                 "receiver": outcome.receiver | {"video": args.out_video},

@@ -22,8 +22,9 @@ from gazelink.protocol import codec
 from gazelink.protocol.recording import Record, RecordingError, RecordingReader
 from gazelink.commands.common import Fatal, StopFlag, add_verbosity, configure_logging, log_effective, run_command
 from gazelink.commands.options import endpoint, env, number, seconds, speed
-from gazelink.protocol.transport import ClockServer, TransportError, clock_endpoint_for
+from gazelink.protocol.transport import ClockServer, TransportError, any_port, bind_pair, clock_endpoint_for
 from gazelink.commands.keys import add_security_options
+from gazelink.commands.ready import ReadyFile, add_ready_option
 from gazelink.security import site_security
 from gazelink.sender import replay_timing
 from gazelink.sender.replay_timing import Due
@@ -168,11 +169,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("file", help="recording to replay (.gzr)")
     where = p.add_mutually_exclusive_group()
     where.add_argument("--bind", type=endpoint, default=env("BIND", endpoint, "tcp://127.0.0.1:5551"),
-                       help="endpoint to publish on (env GAZELINK_BIND; default tcp://127.0.0.1:5551)")
+                       help="endpoint to publish on (env GAZELINK_BIND; default tcp://127.0.0.1:5551); port 0: "
+                            "one the OS chooses, with the next one free for the clock (--ready-file says which)")
     where.add_argument("--connect", type=endpoint, default=None, help="publish into a proxy's XSUB endpoint instead")
     p.add_argument("--clock-bind", type=endpoint, default=None,
                    help="clock-probe endpoint, answered in recording time (default: publish port + 1)")
     p.add_argument("--no-clock", action="store_true", help="do not answer clock probes")
+    add_ready_option(p)
     p.add_argument("--speed", type=speed, default=1.0, help="speed factor (default 1)")
     p.add_argument("--loop", action="store_true", help="start again after the last frame")
     p.add_argument("--seek", type=seconds, default=0.0, metavar="SECONDS",
@@ -225,14 +228,19 @@ def _run(argv: Sequence[str] | None) -> int:
     start_at = first + round(args.seek * S) if args.seek > 0 else None
     clock: Clock = time.monotonic_ns
     pub_endpoint = args.connect or args.bind
-    clock_bind = None
-    if not args.no_clock:
+    # by default the clock on the port after the one the publisher gets (bound as a pair:
+    # transport.bind_pair); publishing into a hub, no clock unless --clock-bind names one
+    clock_next = not args.no_clock and not args.clock_bind and not args.connect
+    clock_bind = None if args.no_clock else args.clock_bind
+    if clock_next and not any_port(args.bind):
         try:
-            clock_bind = args.clock_bind or (None if args.connect else clock_endpoint_for(args.bind))
+            clock_endpoint_for(args.bind)
         except ValueError as exc:
             raise Fatal(f"{exc} (or pass --no-clock)") from None
+    ready = ReadyFile(args.ready_file, "replay")
     log_effective("replay", {"file": args.file, "version": reader.version, "publish": pub_endpoint,
-                             "clock": clock_bind or "off", "speed": args.speed, "loop": args.loop,
+                             "clock": clock_bind or ("publish port + 1" if clock_next else "off"),
+                             "speed": args.speed, "loop": args.loop,
                              "seek_s": args.seek, "site": site or "all",
                              "duration": args.duration or "to the end", "realtime": args.realtime})
     if not reader.index().closed:
@@ -242,15 +250,22 @@ def _run(argv: Sequence[str] | None) -> int:
         raise_priority()  # before the socket exists, so ZeroMQ's I/O thread inherits it
     endpoints = [pub_endpoint] + ([clock_bind] if clock_bind else [])
     sec = site_security(args.config_dir, site or "", endpoints, insecure=args.insecure)
-    publisher = sec.publisher(pub_endpoint, bind=args.connect is None)
-    server: ClockServer | None = None
     start = clock() + round(args.wait * S)
     rec_clock = RecordingClock(clock, args.speed, start, first if start_at is None else start_at)
+    server: ClockServer | None = None
+    if clock_next:
+        publisher, server = bind_pair(lambda ep: sec.publisher(ep, bind=True),
+                                      lambda ep: sec.clock_server(ep, rec_clock), pub_endpoint)
+    else:
+        publisher = sec.publisher(pub_endpoint, bind=args.connect is None)
     try:
         idle: Callable[[int], None] = _sleep
         if clock_bind:
             server = sec.clock_server(clock_bind, rec_clock)
+        if server is not None:
             idle = _serving(server)  # answer clock probes while waiting for the next frame
+        bound = {} if args.connect else {"publish": publisher.endpoint}
+        ready.announce(bound | ({"clock": server.endpoint} if server else {}))
         stop = StopFlag().install()
         wait_until = Waiter(clock, idle, stopped=lambda: stop.stopped)
         seen: set[str] = set()
@@ -260,6 +275,7 @@ def _run(argv: Sequence[str] | None) -> int:
         stats = run(items, publisher.send, clock, wait_until, end_ns=end,
                     stopped=lambda: stop.stopped, on_due=rec_clock.follow)
     finally:
+        ready.close()
         publisher.close()
         if server:
             server.close()

@@ -15,7 +15,8 @@ from gazelink.protocol.recording import RecordingError
 from gazelink.commands.common import (Fatal, StopFlag, add_verbosity, configure_logging,
                                       env_default, log_effective, run_command)
 from gazelink.commands.keys import add_security_options
-from gazelink.protocol.transport import clock_endpoint_for
+from gazelink.commands.ready import ReadyFile, add_ready_option
+from gazelink.protocol.transport import any_port, clock_endpoint_for
 from gazelink.security import site_security
 from gazelink.sender.loop import SenderLoop, SenderLoopConfig
 from gazelink.sender.sources import EstimatorSource, HidSource, ReplaySource, Source, SyntheticSource
@@ -92,11 +93,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--site", default=env_default("SITE", "a"), help="this site's id (env GAZELINK_SITE)")
     p.add_argument("--layout", default=env_default("LAYOUT", None), help="session layout TOML (default: bundled)")
     p.add_argument("--bind", type=endpoint, default=env("BIND", endpoint, "tcp://127.0.0.1:5551"),
-                   help="endpoint to publish on (env GAZELINK_BIND)")
+                   help="endpoint to publish on (env GAZELINK_BIND); port 0: one the OS chooses, with the "
+                        "next one free for the clock (--ready-file says which)")
     p.add_argument("--connect", type=endpoint, default=env("CONNECT", endpoint, None),
                    help="connect to a proxy's XSUB endpoint instead of binding")
     p.add_argument("--clock-bind", type=endpoint, default=env("CLOCK_BIND", endpoint, None),
                    help="clock-sync endpoint (default: publish port + 1)")
+    add_ready_option(p)
     add_source_options(p)
     p.add_argument("--duration", type=seconds, default=env("DURATION", seconds, 0.0),
                    help="seconds to run (0: until interrupted)")
@@ -120,17 +123,19 @@ def _run(argv: Sequence[str] | None) -> int:
     _check_numbers(args)
     layout = load_layout(args.layout)
     site = layout.site(args.site)
+    ready = ReadyFile(args.ready_file, "send")
     clock = time.monotonic_ns
     config = SenderLoopConfig.for_site(layout, site.id, publish=args.connect or args.bind,
-                                       connect=args.connect is not None,
-                                       clock_bind=args.clock_bind or clock_endpoint_for(args.bind),
+                                       connect=args.connect is not None, **clock_options(args),
                                        duration_s=max(args.duration, 0.0))
     log_effective("send", {"site": site.id, "layout": layout.source, "publish": config.publish,
-                           "clock": config.clock_bind, "source": source_name(args), "profile": args.profile or "none",
-                           "rate": args.rate, "duration": args.duration or "until stopped",
+                           "clock": config.clock_bind or "publish port + 1", "source": source_name(args),
+                           "profile": args.profile or "none", "rate": args.rate,
+                           "duration": args.duration or "until stopped",
                            "stats": args.stats, "record_video": args.record_video})
     # before the source: a refused start (no trusted peers) opens no camera
-    sec = site_security(args.config_dir, site.id, [config.publish, config.clock_bind or ""], insecure=args.insecure)
+    sec = site_security(args.config_dir, site.id, [config.publish, config.clock_bind or args.bind],
+                        insecure=args.insecure)
     source, live, replay = open_source(args, layout, site.id, clock)
     try:
         loop = SenderLoop.open(config, source, clock=clock, sockets=sec)
@@ -139,7 +144,8 @@ def _run(argv: Sequence[str] | None) -> int:
             live.close()
         raise
     stop = StopFlag().install()
-    with loop:
+    with loop, ready:
+        ready.announce(loop.listening())
         result = loop.run(lambda: stop.stopped)
     stats = result.as_dict()
     if live is not None:
@@ -155,6 +161,21 @@ def _run(argv: Sequence[str] | None) -> int:
     if replay is not None and replay.stopped_early and not stop.stopped:
         raise Fatal(f"replayed up to the last good record, then stopped: {replay.stopped_early}")
     return 0
+
+
+def clock_options(args: argparse.Namespace) -> dict[str, object]:
+    """Where the clock server binds: --clock-bind; else the port after the one --bind gets
+    (bound together, so with port 0 the pair the OS gives is held, never merely checked free).
+    Publishing into a hub (--connect), the clock alone takes --bind's port + 1 (any, with 0)."""
+    if args.clock_bind:
+        return {"clock_bind": args.clock_bind}
+    if any_port(args.bind):
+        return {"clock_bind": args.bind} if args.connect else {"clock_next_port": True}
+    try:
+        after = clock_endpoint_for(args.bind)
+    except ValueError as exc:
+        raise Fatal(f"--bind: {exc} with --clock-bind") from None
+    return {"clock_bind": after} if args.connect else {"clock_next_port": True}
 
 
 def source_name(args: argparse.Namespace) -> str:
