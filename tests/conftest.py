@@ -13,6 +13,8 @@ import pytest
 
 from tests.support import system
 from tests.support.goldens import REGEN_HINT
+from tests.support.live import clean_env
+from tests.support.ports import vacant  # noqa: F401  (a fixture for every test)
 
 GOLDEN = Path(__file__).parent / "golden"
 
@@ -98,7 +100,7 @@ def xvfb() -> Iterator[str]:
     read_fd, write_fd = os.pipe()
     with tempfile.TemporaryFile() as log:
         proc = subprocess.Popen(["Xvfb", "-displayfd", str(write_fd), "-screen", "0", "800x600x24", "-nolisten", "tcp"],
-                                stdout=log, stderr=log, pass_fds=(write_fd,))
+                                stdout=log, stderr=log, pass_fds=(write_fd,), env=clean_env())
         os.close(write_fd)
         with os.fdopen(read_fd) as pipe:
             number = pipe.readline().strip()  # EOF (empty) if Xvfb exits first

@@ -38,8 +38,11 @@ class ReadyFile:
     """The `--ready-file` of one run of `command` (None: log the endpoints only)."""
 
     def __init__(self, path: str | None, command: str) -> None:
-        # checked before anything starts; a file left by a killed run is not taken for this one's
-        check_output(path, False, "--ready-file")
+        # checked before anything binds: a place it can be written, and no file a killed run
+        # left there, which a reader would take for this run's
+        check_output(path, True, "--ready-file")
+        if path and Path(path).exists():
+            raise Fatal(f"--ready-file {path} exists (a run that did not end cleanly leaves it); remove it first")
         self.path = Path(path) if path else None
         self.command = command
         self._written = False

@@ -4,14 +4,11 @@ sockets on 127.0.0.1; seek, site, loop; damaged and unknown recordings."""
 from __future__ import annotations
 
 import random
-import socket
 import struct
 import zlib
 import subprocess
-import sys
 import time
 
-from tests.support.ports import free_port_pair as free_port  # a publisher's port and its clock's port + 1
 import pytest
 
 from gazelink.commands.replay import Waiter, frames_from, run, schedule, site_of
@@ -21,6 +18,8 @@ from gazelink.protocol.transport import Publisher
 from gazelink.sender.encoder import Encoder
 from gazelink.sender.synthetic import ScriptedParticipant
 from tests.published import capture
+from tests.support import live
+from tests.support.ports import ANY
 
 MS = 1_000_000
 S = 1_000_000_000
@@ -162,9 +161,14 @@ def test_site_of_and_frame_selection(tmp_path):
 
 # -- over real sockets ---------------------------------------------------------------------
 
-def gazelink(*args, timeout=60):
-    return subprocess.Popen([sys.executable, "-m", "gazelink", *args], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
+def gazelink(*args):
+    return live.gazelink(*args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def replaying(path, tmp_path, *args) -> tuple[subprocess.Popen, dict[str, str]]:
+    """`gazelink replay PATH --bind` port 0 `ARGS`, bound: the process and where it bound."""
+    return live.listening("replay", str(path), "--bind", ANY, *args, ready_file=tmp_path / "replay-ready.json",
+                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
 def error_lines(stderr):
@@ -183,10 +187,9 @@ def recorded_so_far(path) -> list[bytes]:
 
 def test_record_then_replay_is_byte_identical(tmp_path):
     """A live publisher → `gazelink record` → `gazelink replay` → a subscriber: the same bytes."""
-    src_port, out_port = free_port(), free_port()
     path = tmp_path / "live.gzr"
-    recorder = gazelink("record", str(path), "--connect", f"tcp://127.0.0.1:{src_port}", "--duration", "30")
-    pub = Publisher(f"tcp://127.0.0.1:{src_port}")
+    pub = Publisher("tcp://127.0.0.1:*")
+    recorder = gazelink("record", str(path), "--connect", pub.endpoint, "--duration", "30")
     try:
         warm = 0
         deadline = time.monotonic() + 30
@@ -212,9 +215,8 @@ def test_record_then_replay_is_byte_identical(tmp_path):
     assert recorded[-len(sent):] == sent and all(p.startswith(b"hello.a\x00warm-up") for p in recorded[:-len(sent)])
     assert RecordingReader(path).index().closed
 
-    endpoint = f"tcp://127.0.0.1:{out_port}"
-    replay = gazelink("replay", str(path), "--bind", endpoint, "--no-clock", "--wait", "1.0")
-    got, err, rc = capture(endpoint, replay)
+    replay, bound = replaying(path, tmp_path, "--no-clock", "--wait", "1.0")
+    got, err, rc = capture(bound["publish"], replay)
     assert rc == 0, err
     assert [r.data for r in got] == recorded
 
@@ -224,10 +226,9 @@ def test_seek_site_and_loop_over_a_socket(tmp_path):
     path = write(tmp_path / "s.gzr", frames)
     first = frames[0][0]
     want = [f for recv, f in frames if recv >= first + 200 * MS and f.startswith((b"gaze.a", b"head.a", b"blink.a"))]
-    endpoint = f"tcp://127.0.0.1:{free_port()}"
-    replay = gazelink("replay", str(path), "--bind", endpoint, "--no-clock", "--wait", "1.0", "--seek", "0.2",
-                      "--site", "a", "--loop", "--duration", "1.0", "--speed", "2")
-    got, err, rc = capture(endpoint, replay)
+    replay, bound = replaying(path, tmp_path, "--no-clock", "--wait", "1.0", "--seek", "0.2",
+                              "--site", "a", "--loop", "--duration", "1.0", "--speed", "2")
+    got, err, rc = capture(bound["publish"], replay)
     assert rc == 0, err
     data = [r.data for r in got]
     assert len(data) > 2 * len(want)  # 1 s at double speed of a 0.3 s stretch: several laps
@@ -246,8 +247,8 @@ def test_damaged_recording_replays_the_good_part_then_says_where(tmp_path, damag
     else:
         data[bad.offset + 20] ^= 0x10
     path.write_bytes(bytes(data))
-    endpoint = f"tcp://127.0.0.1:{free_port()}"
-    got, err, rc = capture(endpoint, gazelink("replay", str(path), "--bind", endpoint, "--no-clock", "--wait", "1.0"))
+    replay, bound = replaying(path, tmp_path, "--no-clock", "--wait", "1.0")
+    got, err, rc = capture(bound["publish"], replay)
     assert rc == 2
     assert [r.data for r in got] == [r.payload for r in records[:len(records) // 2]]
     (line,) = error_lines(err)
@@ -257,14 +258,13 @@ def test_damaged_recording_replays_the_good_part_then_says_where(tmp_path, damag
 
 
 def run_cli(*args):
-    run = subprocess.run([sys.executable, "-m", "gazelink", "replay", *args], capture_output=True, text=True,
-                         timeout=60)
+    run = live.run("replay", *args)
     return run.returncode, error_lines(run.stderr)
 
 
 def test_refusals(tmp_path):
     path = write(tmp_path / "s.gzr", session_frames(0.3))
-    bind = ["--bind", f"tcp://127.0.0.1:{free_port()}", "--no-clock", "--wait", "0"]
+    bind = ["--bind", ANY, "--no-clock", "--wait", "0"]
     future = tmp_path / "v9.gzr"
     data = path.read_bytes()
     (meta_len,) = struct.unpack_from("<I", data, 12)
@@ -277,8 +277,7 @@ def test_refusals(tmp_path):
     assert rc == 2 and lines == [f"gazelink: error: no frames from site 'zz' in {path} (it holds a, b)"]
     rc, lines = run_cli(str(path), *bind, "--seek", "5")
     assert rc == 2 and len(lines) == 1 and "past the end" in lines[0] and "0.285 s long" in lines[0]
-    run = subprocess.run([sys.executable, "-m", "gazelink", "replay", str(path), *bind, "--speed", "0"],
-                         capture_output=True, text=True, timeout=60)
+    run = live.run("replay", str(path), *bind, "--speed", "0")
     assert run.returncode == 2 and "argument --speed: 0 must be more than 0" in run.stderr  # at parse time
     rc, lines = run_cli(str(tmp_path / "missing.gzr"), *bind)
     assert rc == 2 and len(lines) == 1 and "cannot read" in lines[0]
@@ -295,16 +294,9 @@ def test_replayed_recording_answers_clock_probes_in_recording_time(tmp_path):
 
     frames = session_frames(3.0)
     path = write(tmp_path / "s.gzr", frames)
-    port = free_port()
-    while True:  # the clock server takes port + 1
-        with socket.socket() as s:
-            try:
-                s.bind(("127.0.0.1", port + 1))
-                break
-            except OSError:
-                port = free_port()
-    replay = gazelink("replay", str(path), "--bind", f"tcp://127.0.0.1:{port}", "--wait", "0.5")
-    client = ClockClient(f"tcp://127.0.0.1:{port + 1}", "tester")
+    replay, bound = replaying(path, tmp_path, "--wait", "0.5")
+    assert bound["clock"].rpartition(":")[2] == str(int(bound["publish"].rpartition(":")[2]) + 1)
+    client = ClockClient(bound["clock"], "tester")
     samples = []
     try:
         deadline = time.monotonic() + 30

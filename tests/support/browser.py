@@ -23,6 +23,8 @@ from typing import Any
 
 import websocket
 
+from tests.support.live import clean_env
+
 NAMES = ("chromium", "chromium-browser", "google-chrome", "google-chrome-stable")
 READY_S = 120.0
 
@@ -51,7 +53,7 @@ class Chromium:
              "--allow-file-access-from-files",
              "--autoplay-policy=no-user-gesture-required", "--remote-debugging-port=0",
              f"--user-data-dir={self._profile}", f"--window-size={width},{height}", "about:blank"],
-            stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+            stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, env=clean_env())
         self._lines: queue.Queue[str | None] = queue.Queue()
         threading.Thread(target=self._read_stderr, daemon=True).start()
         self.log: list[str] = []

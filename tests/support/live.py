@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import subprocess
 import sys
@@ -28,7 +29,42 @@ def clean_env(**extra: str) -> dict[str, str]:
 
 def gazelink(*args: str, env: dict[str, str] | None = None, cwd: Path | None = None,
              **popen: object) -> subprocess.Popen:
+    """`gazelink ARGS` started, with a clean environment unless `env` is given (build it with
+    `clean_env`)."""
     return subprocess.Popen([sys.executable, "-m", "gazelink", *args], env=env or clean_env(), cwd=cwd, **popen)
+
+
+def run(*args: str, env: dict[str, str] | None = None, cwd: Path | None = None,
+        **kwargs: object) -> subprocess.CompletedProcess:
+    """`gazelink ARGS` run to its end (text output captured), with a clean environment unless `env` is given."""
+    options: dict[str, object] = {"capture_output": True, "text": True, "timeout": HANG_S} | kwargs
+    return subprocess.run([sys.executable, "-m", "gazelink", *args], env=env or clean_env(), cwd=cwd,
+                          **options)  # type: ignore[call-overload]
+
+
+def ready(path: Path, proc: subprocess.Popen) -> dict[str, str]:
+    """What `proc` wrote to its `--ready-file PATH` once bound (`publish`, `clock`, ...): the
+    endpoints the OS gave it. Fails if it exits first."""
+    def written() -> dict[str, str] | None:
+        try:
+            return json.loads(path.read_text())  # written whole or not at all (renamed into place)
+        except FileNotFoundError:
+            return None
+
+    return wait_until(f"{path.name} from {proc.args[3:5]}", written, [proc])
+
+
+def listening(*args: str, ready_file: Path, env: dict[str, str] | None = None, cwd: Path | None = None,
+              **popen: object) -> tuple[subprocess.Popen, dict[str, str]]:
+    """`gazelink ARGS --ready-file READY_FILE` started and bound: the process and the endpoints
+    it reports (give its own endpoints port 0, `tests.support.ports.ANY`)."""
+    proc = gazelink(*args, "--ready-file", str(ready_file), env=env, cwd=cwd, **popen)
+    try:
+        return proc, ready(ready_file, proc)
+    except BaseException:
+        proc.kill()
+        proc.wait()
+        raise
 
 
 def wait_until(what: str, check: Callable[[], T | None], alive: Sequence[subprocess.Popen] = (),
@@ -41,7 +77,9 @@ def wait_until(what: str, check: Callable[[], T | None], alive: Sequence[subproc
             return got
         for proc in alive:
             if proc.poll() is not None:
-                said = proc.stderr.read().decode(errors="replace")[-2000:] if proc.stderr else ""
+                stream = proc.stderr or proc.stdout  # stderr, or the output it was merged into
+                said = stream.read() if stream else ""
+                said = (said.decode(errors="replace") if isinstance(said, bytes) else said)[-2000:]
                 raise AssertionError(f"{what}: {proc.args[3:5]} exited ({proc.returncode}) before it happened\n{said}")
         time.sleep(every_s)
     raise AssertionError(f"{what}: not after {HANG_S:.0f} s (hung?)")

@@ -20,6 +20,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from tests.support.live import clean_env
+
 SUBNET = "10.231.0"
 ROOT = Path(__file__).resolve().parents[2]
 #: Guards against a hung child, never a speed requirement: the events waited for come in seconds.
@@ -82,9 +84,10 @@ class Machine:
         return f"tcp://{self.address}:{port}"
 
     def start(self, argv: Sequence[str], env: dict[str, str] | None = None) -> Output:
-        """Run `argv` inside this machine (its output merged and captured)."""
+        """Run `argv` inside this machine (its output merged and captured), with no GAZELINK_*
+        setting but those in `env`."""
         proc = subprocess.Popen(["ip", "netns", "exec", self.netns, *argv], cwd=ROOT, text=True,
-                                env=os.environ | (env or {}), stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+                                env=clean_env(**(env or {})), stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
         self.procs.append(proc)
         return Output(proc)
 

@@ -1,18 +1,31 @@
-"""Loopback TCP ports from the operating system for tests that start a `gazelink` subprocess.
+"""Loopback ports for tests, never guessed free: the OS chooses and the holder reports.
 
-`gazelink send` binds its publisher on the port it is given and its clock server on port + 1, so
-a test needs two adjacent free ports. The kernel picks the first (bind to port 0), which spreads
-parallel test workers over its ephemeral range instead of a fixed 5995-5999; the pair is checked
-free by binding both. The ports are released just before the subprocess binds them: a test that
-can read the port back from a socket it holds (`Publisher(...).endpoint`) should do that instead.
+- A `gazelink` command binds port 0 and says where it bound in its `--ready-file`
+  (`tests.support.live.listening`); a socket in the test binds port 0 itself and passes its
+  real endpoint (`Publisher("tcp://127.0.0.1:*").endpoint`).
+- `Vacancies`: a peer that is not there, as a port the test holds bound but never listens on:
+  a dialler is refused (and retries), and no other process can take the port meanwhile.
+- `dialled_before_it_exists()`: the one case that still needs a port free *now* for a process
+  that binds it later: two `gazelink join` sites that dial each other, where the second one's
+  address is on the first one's command line before the second exists.
 """
 
 from __future__ import annotations
 
 import socket
+from collections.abc import Iterator
+
+import pytest
+
+#: A ZeroMQ endpoint on loopback where the OS chooses the port.
+ANY = "tcp://127.0.0.1:0"
 
 
-def _bound(port: int) -> socket.socket | None:
+def endpoint(port: int) -> str:
+    return f"tcp://127.0.0.1:{port}"
+
+
+def _held(port: int) -> socket.socket | None:
     s = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
     try:
         s.bind(("127.0.0.1", port))
@@ -22,26 +35,49 @@ def _bound(port: int) -> socket.socket | None:
     return s
 
 
-def free_port() -> int:
-    """A loopback port no socket holds now."""
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
+class Vacancies:
+    """Endpoints where no one listens, each with the next port (a sender's clock) vacant too,
+    held until `close` (a socket bound without SO_REUSEADDR keeps every other bind off it, and,
+    never listening, refuses every connection)."""
+
+    def __init__(self) -> None:
+        self._held: list[socket.socket] = []
+
+    def endpoint(self) -> str:
+        for _ in range(64):
+            first = _held(0)
+            assert first is not None
+            port = first.getsockname()[1]
+            second = _held(port + 1) if port < 65535 else None
+            if second is not None:
+                self._held += [first, second]
+                return endpoint(port)
+            first.close()
+        raise AssertionError("no two adjacent loopback ports to hold in 64 tries")
+
+    def close(self) -> None:
+        for s in self._held:
+            s.close()
+        self._held.clear()
 
 
-def free_port_pair() -> int:
-    """A port p with p and p + 1 both free now (a publisher and its clock server)."""
-    for _ in range(64):
-        first = _bound(0)
-        assert first is not None
-        port = int(first.getsockname()[1])
-        second = _bound(port + 1) if port < 65535 else None
-        first.close()
-        if second is not None:
-            second.close()
-            return port
-    raise RuntimeError("no two adjacent free loopback ports in 64 tries")
+@pytest.fixture
+def vacant() -> Iterator[Vacancies]:
+    """`vacant.endpoint()`: a peer that is not there, for as long as the test runs."""
+    v = Vacancies()
+    try:
+        yield v
+    finally:
+        v.close()
 
 
-def endpoint(port: int) -> str:
-    return f"tcp://127.0.0.1:{port}"
+def dialled_before_it_exists() -> int:
+    """A port p with p and p + 1 free now, for a `gazelink join` site whose address must be on
+    another site's command line before it starts (two sites dial each other, so one of them is
+    dialled before it exists). The ports are let go here and bound by that site a moment later:
+    another process may take one in between (that site then stops with "cannot bind ... in
+    use", exit 2), so use it for that one site only; everything else binds port 0."""
+    v = Vacancies()
+    port = int(v.endpoint().rpartition(":")[2])
+    v.close()
+    return port

@@ -1,0 +1,95 @@
+"""transport.bind_pair: a publisher and its clock on the next port, bound as a held pair; with a
+port the OS chooses, a taken next port makes it let both go and choose again (real sockets)."""
+
+from __future__ import annotations
+
+import socket
+
+import pytest
+
+from gazelink.protocol.transport import (ClockServer, Publisher, TransportError, any_port, bind_pair,
+                                         clock_endpoint_for)
+
+
+def port_of(endpoint: str) -> int:
+    return int(endpoint.rpartition(":")[2])
+
+
+def bindable(port: int) -> bool:
+    with socket.socket() as s:
+        try:
+            s.bind(("127.0.0.1", port))
+        except OSError:
+            return False
+    return True
+
+
+def test_port_zero_gives_a_held_pair_the_clock_on_the_next_port():
+    pub, clock = bind_pair(Publisher, ClockServer, "tcp://127.0.0.1:0")
+    try:
+        assert port_of(pub.endpoint) != 0 and port_of(clock.endpoint) == port_of(pub.endpoint) + 1
+        assert not bindable(port_of(pub.endpoint)) and not bindable(port_of(clock.endpoint))  # held, both
+    finally:
+        pub.close()
+        clock.close()
+
+
+def test_a_taken_next_port_lets_the_first_go_and_the_os_chooses_again():
+    tried: list[Publisher] = []
+    blockers: list[socket.socket] = []
+
+    def first(endpoint: str) -> Publisher:
+        pub = Publisher(endpoint)
+        tried.append(pub)
+        if len(tried) == 1:  # someone else takes the port after the first choice
+            blocker = socket.socket()
+            blocker.bind(("127.0.0.1", port_of(pub.endpoint) + 1))
+            blockers.append(blocker)
+        return pub
+
+    try:
+        pub, clock = bind_pair(first, ClockServer, "tcp://127.0.0.1:*")
+        try:
+            assert len(tried) == 2 and pub is tried[1]
+            assert port_of(clock.endpoint) == port_of(pub.endpoint) + 1
+            assert bindable(port_of(tried[0].endpoint))  # the first choice was let go
+        finally:
+            pub.close()
+            clock.close()
+    finally:
+        for b in blockers:
+            b.close()
+
+
+def test_a_fixed_port_whose_next_is_taken_is_one_error_naming_it_and_leaves_nothing_bound():
+    held = [socket.socket() for _ in range(2)]
+    try:
+        held[0].bind(("127.0.0.1", 0))
+        port = held[0].getsockname()[1]
+        held[1].bind(("127.0.0.1", port + 1))  # a rare taken next port fails here, loudly
+        held[0].close()  # port is free, port + 1 is taken
+        with pytest.raises(TransportError, match=f"cannot bind 'tcp://127.0.0.1:{port + 1}'"):
+            bind_pair(Publisher, ClockServer, f"tcp://127.0.0.1:{port}")
+        assert bindable(port)  # the publisher was closed again
+    finally:
+        for s in held:
+            s.close()
+
+
+def test_giving_up_after_its_tries_says_so():
+    def next_port_taken(endpoint: str) -> ClockServer:
+        with socket.socket() as someone:  # takes the next port whatever the first choice was
+            someone.bind(("127.0.0.1", port_of(endpoint)))
+            return ClockServer(endpoint)
+
+    with pytest.raises(TransportError, match="after each of 3 ports the system chose"):
+        bind_pair(Publisher, next_port_taken, "tcp://127.0.0.1:0", tries=3)
+
+
+def test_which_endpoints_let_the_os_choose_and_which_have_a_next_port():
+    assert any_port("tcp://127.0.0.1:0") and any_port("tcp://*:*") and not any_port("tcp://127.0.0.1:5551")
+    assert not any_port("ipc:///tmp/x:0")
+    assert clock_endpoint_for("tcp://*:5551") == "tcp://*:5552"
+    for bad in ("tcp://127.0.0.1:0", "tcp://127.0.0.1:*", "tcp://127.0.0.1:65535", "ipc:///tmp/x:5"):
+        with pytest.raises(ValueError):
+            clock_endpoint_for(bad)
