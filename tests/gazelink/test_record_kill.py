@@ -6,15 +6,14 @@ from __future__ import annotations
 import os
 import signal
 import subprocess
-import sys
 import threading
 import time
 
-from tests.support.ports import free_port_pair as free_port  # a publisher's port and its clock's port + 1
 from gazelink.protocol import codec
 from gazelink.protocol.messages import GazeState, TrackingState
 from gazelink.protocol.recording import RecordingError, RecordingReader
 from gazelink.protocol.transport import Publisher
+from tests.support.live import gazelink
 
 MS = 1_000_000
 RATE_HZ = 200
@@ -24,9 +23,9 @@ LOSS_ALLOWED_NS = 100 * MS
 class LivePublisher(threading.Thread):
     """Sends numbered gaze frames at RATE_HZ and logs (seq, monotonic send time) of each."""
 
-    def __init__(self, endpoint: str) -> None:
+    def __init__(self) -> None:
         super().__init__(daemon=True)
-        self.pub = Publisher(endpoint)
+        self.pub = Publisher("tcp://127.0.0.1:*")  # the OS chooses the port; `pub.endpoint` says which
         self.log: list[tuple[int, int]] = []
         self.stop = threading.Event()
 
@@ -57,11 +56,10 @@ def readable(path):
 
 def test_kill_9_loses_at_most_the_last_100_ms(tmp_path):
     path = tmp_path / "killed.gzr"
-    endpoint = f"tcp://127.0.0.1:{free_port()}"
-    publisher = LivePublisher(endpoint)
+    publisher = LivePublisher()
     publisher.start()
-    recorder = subprocess.Popen([sys.executable, "-m", "gazelink", "record", str(path), "--connect", endpoint],
-                                stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    recorder = gazelink("record", str(path), "--connect", publisher.pub.endpoint,
+                        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     try:
         deadline = time.monotonic() + 30
         # record for a while: until the file holds a second's worth of the publisher's frames

@@ -11,7 +11,6 @@ import subprocess
 import sys
 
 import numpy as np
-from tests.support.ports import free_port_pair as free_port  # a publisher's port and its clock's port + 1
 import pytest
 
 from tests.support import clips, system
@@ -23,6 +22,8 @@ from gazelink.sender.gaze_tail import RoomResolver
 from gazelink.sender.gaze import ray_through
 from gazelink.sender.room_hit import on_screen_point, to_display
 from tests.published import capture
+from tests.support import live
+from tests.support.ports import ANY
 from tests.sender.closed_loop import (  # noqa: F401
     CAMERA,
     REMOTE,
@@ -170,13 +171,11 @@ def clip_with_a_gap(sim, layout, tmp_path_factory):
 
 def test_send_video_publishes_lost_then_tracking_with_capture_times(clip_with_a_gap, layout_file, tmp_path):
     stats_file = tmp_path / "stats.json"
-    endpoint = f"tcp://127.0.0.1:{free_port()}"
-    tap = Tap([endpoint])
-    proc = subprocess.Popen([sys.executable, "-m", "gazelink", "send", "--site", SITE, "--layout", str(layout_file),
-                             "--bind", endpoint, "--clock-bind", f"tcp://127.0.0.1:{free_port()}",
-                             "--video", str(clip_with_a_gap), "--stats", str(stats_file)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    got, err, rc = capture(endpoint, proc, tap=tap)
+    proc, bound = live.listening("send", "--site", SITE, "--layout", str(layout_file), "--bind", ANY,
+                                 "--clock-bind", ANY, "--video", str(clip_with_a_gap), "--stats", str(stats_file),
+                                 ready_file=tmp_path / "ready.json", stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                 text=True)
+    got, err, rc = capture(bound["publish"], proc, tap=Tap([bound["publish"]]))
     assert rc == 0, err
     stats = json.loads(stats_file.read_text())
     # the iris model is woken before frames 2..40 and before the end is found, for each frame
@@ -206,9 +205,8 @@ def test_a_corrupt_or_missing_model_file_is_one_line(clip_with_a_gap, tmp_path):
     data[len(data) // 2] ^= 0xFF
     damaged.write_bytes(bytes(data))
     for expect in ("sha256 mismatch", "missing"):
-        run = subprocess.run([sys.executable, "-m", "gazelink", "send", "--video", str(clip_with_a_gap), "--fast",
-                              "--model-dir", str(tmp_path), "--bind", f"tcp://127.0.0.1:{free_port()}"],
-                             capture_output=True, text=True, timeout=60)
+        run = live.run("send", "--video", str(clip_with_a_gap), "--fast", "--model-dir", str(tmp_path),
+                       "--bind", ANY)
         assert run.returncode == 2 and "Traceback" not in run.stderr, run.stderr
         errors = [line for line in run.stderr.splitlines() if line.startswith("gazelink: error:")]
         assert len(errors) == 1 and expect in errors[0] and registry.FACE_LANDMARKS in errors[0], run.stderr
@@ -221,9 +219,7 @@ def test_bf16_on_a_cpu_without_it_says_the_models_run_in_f32(clip_with_a_gap):
 
     if "openvino" not in available_backends():
         system.require("openvino")
-    run = subprocess.run([sys.executable, "-m", "gazelink", "send", "--video", str(clip_with_a_gap), "--fast",
-                          "--precision", "bf16", "--bind", f"tcp://127.0.0.1:{free_port()}"],
-                         capture_output=True, text=True, timeout=60)
+    run = live.run("send", "--video", str(clip_with_a_gap), "--fast", "--precision", "bf16", "--bind", ANY)
     assert run.returncode == 0, run.stderr
     warned = [line for line in run.stderr.splitlines() if "no native bf16" in line]
     assert len(warned) == (0 if native_bf16() else 1), run.stderr
@@ -231,9 +227,7 @@ def test_bf16_on_a_cpu_without_it_says_the_models_run_in_f32(clip_with_a_gap):
 
 def test_a_bad_warm_up_is_one_line_before_any_device_opens(clip_with_a_gap):
     for bad in ("-1", "31", "soon"):
-        run = subprocess.run([sys.executable, "-m", "gazelink", "send", "--video", str(clip_with_a_gap),
-                              "--warm-up-ms", bad, "--bind", f"tcp://127.0.0.1:{free_port()}"],
-                             capture_output=True, text=True, timeout=60)
+        run = live.run("send", "--video", str(clip_with_a_gap), "--warm-up-ms", bad, "--bind", ANY)
         assert run.returncode == 2 and "Traceback" not in run.stderr, run.stderr
         errors = [line for line in run.stderr.splitlines() if line.startswith("gazelink: error:")]
         assert len(errors) == 1 and "--warm-up-ms" in errors[0], run.stderr

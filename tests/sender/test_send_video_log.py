@@ -1,14 +1,12 @@
 """`gazelink send --record-video`: the frames the estimator saw, logged losslessly with their
 capture times, replay through `--video` on exactly that timeline."""
 
-import subprocess
-import sys
-
 import cv2
 import numpy as np
 
 from gazelink.sender.video_log import VideoLog, frames_path, load_frame_times
-from tests.sender.test_estimator import free_port
+from tests.support import live
+from tests.support.ports import ANY
 
 MS = 1_000_000
 
@@ -19,9 +17,7 @@ def frames():
 
 
 def send(*args):
-    run = subprocess.run([sys.executable, "-m", "gazelink", "send", "--site", "a", "--fast", "--bind",
-                          f"tcp://127.0.0.1:{free_port()}", "--clock-bind", f"tcp://127.0.0.1:{free_port()}", *args],
-                         capture_output=True, text=True, timeout=120)
+    run = live.run("send", "--site", "a", "--fast", "--bind", ANY, "--clock-bind", ANY, *args)
     assert run.returncode == 0 and "Traceback" not in run.stderr, run.stderr
     return run
 
@@ -43,7 +39,6 @@ def test_logged_camera_frames_are_exact_and_replay_in_their_own_timing(tmp_path)
         ok, got = cap.read()
         assert ok and np.array_equal(got, original)  # lossless: what the estimator saw
     cap.release()
-    run = subprocess.run([sys.executable, "-m", "gazelink", "send", "--site", "a", "--fast", "--video", str(source),
-                          "--record-video", str(logged), "--bind", f"tcp://127.0.0.1:{free_port()}"],
-                         capture_output=True, text=True, timeout=60)
+    run = live.run("send", "--site", "a", "--fast", "--video", str(source), "--record-video", str(logged),
+                   "--bind", ANY)
     assert run.returncode == 2 and "--force" in run.stderr and frames_path(logged).exists()
