@@ -72,24 +72,20 @@ def test_bad_options_give_one_line_and_exit_2(capsys):
 
 def test_the_bridge_command_feeds_every_output_from_a_live_sender(sender, unique_name, tmp_path):
     import json
-    import os
-    import socket
     import subprocess
-    import sys
 
     import pylsl
 
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        remote_port = s.getsockname()[1]
+    from tests.support.live import listening
+    from tests.support.ports import ANY
+
     vmc, vrchat = OscPeer(), OscPeer()
     stats = tmp_path / "stats.json"
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "gazelink", "bridge", "--site", SITE, "--peer", sender.pub.endpoint,
-         "--clock", sender.clock_server.endpoint, "--out", "lsl,pupil,vmc,vrchat", "--lsl-name", unique_name,
-         "--pupil-remote", f"tcp://127.0.0.1:{remote_port}", "--vmc", f"127.0.0.1:{vmc.port}",
-         "--vrchat", f"127.0.0.1:{vrchat.port}", "--stats", str(stats)],
-        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=os.environ.copy())
+    proc, bound = listening(
+        "bridge", "--site", SITE, "--peer", sender.pub.endpoint, "--clock", sender.clock_server.endpoint,
+        "--out", "lsl,pupil,vmc,vrchat", "--lsl-name", unique_name, "--pupil-remote", ANY,
+        "--vmc", f"127.0.0.1:{vmc.port}", "--vrchat", f"127.0.0.1:{vrchat.port}", "--stats", str(stats),
+        ready_file=tmp_path / "ready.json", stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     try:
         found = pylsl.resolve_byprop("name", unique_name, 1, 60.0)
         assert found, "the bridge's LSL outlet never appeared"

@@ -4,11 +4,9 @@ gazelink GazeStates out on ZeroMQ; when the source vanishes the participant goes
 from __future__ import annotations
 
 import math
-import os
-import socket
 import subprocess
-import sys
 import time
+from pathlib import Path
 
 import pylsl
 from gazelink.protocol import codec
@@ -16,28 +14,14 @@ from gazelink.protocol.messages import GazeState, TrackingState
 from gazelink.protocol.transport import Subscriber
 
 from tests.interop.pupil_peer import PupilPeer, gaze_3d, on_surface
+from tests.support.live import listening
+from tests.support.ports import ANY
 
 
-def _free_port_pair() -> int:
-    """A port p with p + 1 free too (send's clock server takes the next port)."""
-    for _ in range(50):
-        with socket.socket() as a, socket.socket() as b:
-            a.bind(("127.0.0.1", 0))
-            p = a.getsockname()[1]
-            try:
-                b.bind(("127.0.0.1", p + 1))
-            except OSError:
-                continue
-            return p
-    raise AssertionError("no free port pair")
-
-
-def _start_send(args: list[str]) -> tuple[subprocess.Popen, Subscriber]:
-    port = _free_port_pair()
-    endpoint = f"tcp://127.0.0.1:{port}"
-    proc = subprocess.Popen([sys.executable, "-m", "gazelink", "send", "--site", "a", "--bind", endpoint, *args],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=os.environ.copy())
-    sub = Subscriber([endpoint])
+def _start_send(args: list[str], tmp_path: Path) -> tuple[subprocess.Popen, Subscriber]:
+    proc, bound = listening("send", "--site", "a", "--bind", ANY, *args, ready_file=tmp_path / "ready.json",
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    sub = Subscriber([bound["publish"]])
     sub.follow("a")
     return proc, sub
 
@@ -57,10 +41,10 @@ def _stop(proc: subprocess.Popen) -> None:
     assert proc.returncode == 0, err.decode()
 
 
-def test_send_lsl_publishes_tracked_gaze_then_lost_when_the_outlet_goes(unique_name):
+def test_send_lsl_publishes_tracked_gaze_then_lost_when_the_outlet_goes(unique_name, tmp_path):
     info = pylsl.StreamInfo(unique_name, "Gaze", 2, 120.0, pylsl.cf_float32, f"{unique_name}-uid")
     outlet = pylsl.StreamOutlet(info)
-    proc, sub = _start_send(["--lsl", unique_name])
+    proc, sub = _start_send(["--lsl", unique_name], tmp_path)
     try:
         tracked = None
         for i in range(20000):
@@ -81,10 +65,10 @@ def test_send_lsl_publishes_tracked_gaze_then_lost_when_the_outlet_goes(unique_n
         sub.close()
 
 
-def test_send_pupil_publishes_tracked_gaze_then_lost_when_pupil_goes():
+def test_send_pupil_publishes_tracked_gaze_then_lost_when_pupil_goes(tmp_path):
     peer = PupilPeer(lambda t: [("gaze.3d.01.", gaze_3d(t, (0.5, 0.5), 0.95)),
                                 ("surfaces.display", on_surface("display", t, (0.2, 0.8), 0.95))])
-    proc, sub = _start_send(["--pupil", peer.remote])
+    proc, sub = _start_send(["--pupil", peer.remote], tmp_path)
     try:
         for _ in range(20000):
             if any(g.tracking != TrackingState.LOST for g in _gazes(sub)):
