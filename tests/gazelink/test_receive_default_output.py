@@ -2,29 +2,22 @@
 run writes beside the first instead of failing on it."""
 
 import os
-import socket
-import subprocess
-import sys
 
 import cv2
 
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+from tests.support import live
 
 
-def receive(cwd) -> subprocess.CompletedProcess:
-    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
-    port = free_port()  # a sender that is not there: the viewer renders the empty room
-    return subprocess.run([sys.executable, "-m", "gazelink", "receive", "--site", "a", "--peer",
-                           f"b=tcp://127.0.0.1:{port}", "--duration", "0.5", "--samples", "0"],
-                          capture_output=True, text=True, timeout=120, cwd=cwd, env=env)
+def receive(cwd, peer: str):
+    env = {k: v for k, v in live.clean_env().items() if k != "DISPLAY"}
+    # a sender that is not there (a port held, never listening): the viewer renders the empty room
+    return live.run("receive", "--site", "a", "--peer", f"b={peer}", "--duration", "0.5", "--samples", "0",
+                    cwd=cwd, env=env)
 
 
-def test_two_runs_write_two_browser_videos_and_say_where(tmp_path):
-    runs = [receive(tmp_path), receive(tmp_path)]
+def test_two_runs_write_two_browser_videos_and_say_where(tmp_path, vacant):
+    peer = vacant.endpoint()
+    runs = [receive(tmp_path, peer), receive(tmp_path, peer)]
     expected = [os.path.join("gazelink-out", "receive-a.webm"), os.path.join("gazelink-out", "receive-a-2.webm")]
     for run, name in zip(runs, expected, strict=True):
         assert run.returncode == 0, run.stderr

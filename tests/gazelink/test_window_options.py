@@ -13,8 +13,8 @@ import cv2
 import numpy as np
 import pytest
 
-from tests.gazelink.test_join import free_port
 from tests.support.live import clean_env
+from tests.support.ports import ANY, Vacancies
 
 NO_GLFW = "glfw is not installed (pip install 'gazelink[window]')"
 SMALL = ["--width", "160", "--height", "90", "--samples", "0"]
@@ -33,12 +33,12 @@ def run(tmp_path: Path, *args: str, env: dict[str, str]) -> subprocess.Completed
                           text=True, timeout=300)
 
 
-def peer() -> str:
-    return f"b=tcp://127.0.0.1:{free_port()}"  # a site that is not there
+def peer(vacant: Vacancies) -> str:
+    return f"b={vacant.endpoint()}"  # a site that is not there
 
 
-def test_receive_without_glfw_says_so_in_one_warning_and_writes_the_view_where_it_says(tmp_path):
-    got = run(tmp_path, "receive", "--site", "a", "--peer", peer(), "--duration", "0.5", *SMALL,
+def test_receive_without_glfw_says_so_in_one_warning_and_writes_the_view_where_it_says(tmp_path, vacant):
+    got = run(tmp_path, "receive", "--site", "a", "--peer", peer(vacant), "--duration", "0.5", *SMALL,
               env=without_glfw(tmp_path))
     assert got.returncode == 0, got.stderr
     said = [line for line in got.stderr.splitlines() if NO_GLFW in line]
@@ -47,8 +47,8 @@ def test_receive_without_glfw_says_so_in_one_warning_and_writes_the_view_where_i
     assert (tmp_path / "gazelink-out" / "receive-a.webm").stat().st_size > 0
 
 
-def test_join_without_glfw_says_so_in_one_warning_and_writes_the_view_where_it_says(tmp_path):
-    got = run(tmp_path, "join", "--site", "a", "--listen", f"tcp://127.0.0.1:{free_port()}", "--peer", peer(),
+def test_join_without_glfw_says_so_in_one_warning_and_writes_the_view_where_it_says(tmp_path, vacant):
+    got = run(tmp_path, "join", "--site", "a", "--listen", ANY, "--peer", peer(vacant),
               "--synthetic", "--duration", "0.5", *SMALL, env=without_glfw(tmp_path))
     assert got.returncode == 0, got.stderr
     said = [line for line in got.stderr.splitlines() if NO_GLFW in line]
@@ -58,9 +58,9 @@ def test_join_without_glfw_says_so_in_one_warning_and_writes_the_view_where_it_s
 
 
 @pytest.mark.parametrize("command", ["receive", "join"])
-def test_window_on_without_glfw_is_one_line_and_exit_2(tmp_path, command):
-    extra = ["--listen", f"tcp://127.0.0.1:{free_port()}", "--synthetic"] if command == "join" else []
-    got = run(tmp_path, command, "--site", "a", "--peer", peer(), "--window", "on", "--duration", "0.5", *extra,
+def test_window_on_without_glfw_is_one_line_and_exit_2(tmp_path, command, vacant):
+    extra = ["--listen", ANY, "--synthetic"] if command == "join" else []
+    got = run(tmp_path, command, "--site", "a", "--peer", peer(vacant), "--window", "on", "--duration", "0.5", *extra,
               *SMALL, env=without_glfw(tmp_path))
     assert got.returncode == 2 and "Traceback" not in got.stderr, got.stderr
     errors = [line for line in got.stderr.splitlines() if "error" in line]
@@ -68,7 +68,7 @@ def test_window_on_without_glfw_is_one_line_and_exit_2(tmp_path, command):
     assert not (tmp_path / "gazelink-out").exists()
 
 
-def test_headless_frames_have_the_overlay_only_with_the_overlay_option(tmp_path):
+def test_headless_frames_have_the_overlay_only_with_the_overlay_option(tmp_path, vacant):
     """Two runs of the empty room (the peer is not there): with --overlay the first frame has the
     panel in its top-left corner; the rest of the frame is the same, pixel for pixel."""
     from gazelink.receiver.keys import hint
@@ -78,7 +78,7 @@ def test_headless_frames_have_the_overlay_only_with_the_overlay_option(tmp_path)
 
     frames = {}
     for name, option in (("plain", []), ("overlay", ["--overlay"])):
-        got = run(tmp_path, "receive", "--site", "a", "--peer", peer(), "--duration", "0.2", "--frames",
+        got = run(tmp_path, "receive", "--site", "a", "--peer", peer(vacant), "--duration", "0.2", "--frames",
                   str(tmp_path / name), *option, *SMALL, env=clean_env())
         assert got.returncode == 0, got.stderr
         frames[name] = cv2.imread(str(tmp_path / name / "frame-000000.png")).astype(int)
