@@ -11,16 +11,16 @@ import numpy as np
 import pytest
 
 from tests.support import system
-from tests.support.live import clean_env, gazelink, stop, wait_for_state, wait_until
-from tests.support.ports import endpoint, free_port, free_port_pair
+from tests.support.live import clean_env, gazelink, listening, stop, wait_for_state, wait_until
+from tests.support.ports import ANY
 
 pytestmark = system.skip_unless("Xvfb")
 
 
-def test_receive_opens_a_window_when_a_display_is_there(xvfb, tmp_path):
+def test_receive_opens_a_window_when_a_display_is_there(xvfb, tmp_path, vacant):
     stats = tmp_path / "stats.json"
     run = subprocess.run([sys.executable, "-m", "gazelink", "receive", "--site", "a", "--peer",
-                          f"b={endpoint(free_port())}", "--duration", "1.5", "--stats", str(stats), "--samples", "0"],
+                          f"b={vacant.endpoint()}", "--duration", "1.5", "--stats", str(stats), "--samples", "0"],
                          env=clean_env(DISPLAY=xvfb), capture_output=True, text=True, timeout=120, cwd=tmp_path)
     assert run.returncode == 0, run.stderr
     assert "window=True" in run.stderr
@@ -31,9 +31,9 @@ def test_receive_opens_a_window_when_a_display_is_there(xvfb, tmp_path):
 
 def test_on_arrival_a_window_draws_each_gaze_sample_as_it_comes(xvfb, tmp_path):
     env = clean_env(DISPLAY=xvfb)
-    bind = endpoint(free_port_pair())
-    sender = gazelink("send", "--site", "b", "--bind", bind, "--rate", "30", env=env,
-                      stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    sender, bound = listening("send", "--site", "b", "--bind", ANY, "--rate", "30", ready_file=tmp_path / "b.json",
+                              env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    bind = bound["publish"]  # its clock on the next port, where the receiver dials it
     runs = {}
     try:
         wait_for_state(bind, "b", [sender])  # it is sending before either receiver starts
@@ -76,9 +76,9 @@ def test_window_shows_the_rendered_frame(xvfb, tmp_path):
     """Screenshot the X server while a receiver draws, until the avatar's skin is in it."""
     system.require("xwd")
     env = clean_env(DISPLAY=xvfb)
-    bind = endpoint(free_port_pair())
-    sender = gazelink("send", "--site", "b", "--bind", bind, env=env,
-                      stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    sender, bound = listening("send", "--site", "b", "--bind", ANY, ready_file=tmp_path / "b.json", env=env,
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    bind = bound["publish"]
     receiver = gazelink("receive", "--site", "a", "--peer", f"b={bind}", "--samples", "0", "--width", "320",
                         "--height", "180", env=env, cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     try:
@@ -118,7 +118,7 @@ def screen_rgb(shot: bytes) -> np.ndarray:
     return pixels[..., 2::-1].astype(int)  # BGRX -> RGB
 
 
-def test_the_window_shows_the_status_overlay_and_its_keys_toggle_it_cycle_stereo_and_quit(xvfb, tmp_path):
+def test_the_window_shows_the_status_overlay_and_its_keys_toggle_it_cycle_stereo_and_quit(xvfb, tmp_path, vacant):
     """A real receive window dialling a site that is not there: the overlay's panel is in the
     corner where the overlay module lays it out (and not a pixel elsewhere changes when o hides
     or shows it); s changes the picture; q ends the command cleanly. Keys come from xdotool."""
@@ -131,7 +131,7 @@ def test_the_window_shows_the_status_overlay_and_its_keys_toggle_it_cycle_stereo
     system.require("xdotool")
     env = clean_env(DISPLAY=xvfb)
     w, h = 320, 180
-    receiver = gazelink("receive", "--site", "a", "--peer", f"b={endpoint(free_port())}", "--samples", "0",
+    receiver = gazelink("receive", "--site", "a", "--peer", f"b={vacant.endpoint()}", "--samples", "0",
                         "--width", str(w), "--height", str(h), env=env, cwd=tmp_path,
                         stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     # the panel's place: its size comes from the line count and the longest line (the keys')
@@ -181,7 +181,7 @@ def test_the_window_shows_the_status_overlay_and_its_keys_toggle_it_cycle_stereo
         stop(receiver)
 
 
-def test_a_join_window_shows_the_panel_with_its_keys_and_c_and_q_reach_the_site(xvfb, tmp_path):
+def test_a_join_window_shows_the_panel_with_its_keys_and_c_and_q_reach_the_site(xvfb, tmp_path, vacant):
     """`gazelink join` in a window (a synthetic participant; the other site is not there): the
     panel with join's keys (c included) is in the corner; c reaches the site's calibration (which
     says a synthetic source has nothing to calibrate); q ends the command cleanly."""
@@ -192,9 +192,9 @@ def test_a_join_window_shows_the_panel_with_its_keys_and_c_and_q_reach_the_site(
     system.require("xdotool")
     env = clean_env(DISPLAY=xvfb)
     w, h = 320, 180
-    site = gazelink("join", "--site", "a", "--listen", endpoint(free_port_pair()), "--peer",
-                    f"b={endpoint(free_port())}", "--synthetic", "--samples", "0", "--width", str(w), "--height",
-                    str(h), env=env, cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    site = gazelink("join", "--site", "a", "--listen", ANY, "--peer", f"b={vacant.endpoint()}", "--synthetic",
+                    "--samples", "0", "--width", str(w), "--height", str(h), env=env, cwd=tmp_path,
+                    stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     status = SiteStatus("a", "Site A", (PeerStatus("b", "Site B", "reconnecting", retry_in_s=0.9),), "tracking")
     panel = rasterise(overlay_lines(status), w, h)  # join's keys line: all of them
     box = np.zeros((h, w), bool)
