@@ -8,36 +8,42 @@ back); never on a wall-clock limit."""
 
 import json
 import signal
-import socket
 import subprocess
 import sys
+from collections.abc import Callable
 from pathlib import Path
+from typing import TypeVar
 
 import pytest
 
 from gazelink.keys import KeyStore
 from tests.gazelink.test_meeting import introduce, looks, stop
-from tests.support.live import stream_floor
+from tests.support.live import gazelink, listening, stream_floor
+from tests.support.ports import ANY, dialled_before_it_exists, endpoint
 from tests.support.netns import Output
 from tests.sender.closed_loop import layout, layout_file, sim  # noqa: F401  (fixtures)
 
 ROOT = Path(__file__).resolve().parents[2]
 THREE_SITES = str(ROOT / "protocol" / "three_sites.toml")
+T = TypeVar("T")
 RENDER = ["--width", "160", "--height", "90", "--fps", "20", "--samples", "0", "--synthetic"]
 
 
-def free_port() -> int:
-    """An even free port whose successor (the clock) is free too, on loopback."""
-    while True:
-        with socket.socket() as s:
-            s.bind(("127.0.0.1", 0))
-            port = s.getsockname()[1]
-        with socket.socket() as s:
-            try:
-                s.bind(("127.0.0.1", port + 1))
-            except OSError:
-                continue
-        return port
+def dial_each_other(tmp_path: Path, first: str, second: str, argv: Callable[[str], list[str]],
+                    wrap: Callable[[subprocess.Popen], T] = lambda proc: proc) -> dict[str, T]:
+    """Two sites that dial each other, each `gazelink join --site S ... *argv(S)`. `first` listens
+    on a port the OS chooses and dials `second` at a port picked free now: it dials `second`
+    before that exists, the one case `ports.dialled_before_it_exists` is for. `second` starts
+    once `first` is listening (so it misses nothing `first` sends), and dials it where it said.
+    `wrap`: what to make of each process (its output is merged into stdout, as text)."""
+    later = endpoint(dialled_before_it_exists())
+    pipes = {"cwd": tmp_path, "text": True, "stdout": subprocess.PIPE, "stderr": subprocess.STDOUT}
+    one, bound = listening("join", "--site", first, "--listen", ANY, "--peer", f"{second}={later}", *argv(first),
+                           ready_file=tmp_path / f"ready-{first}.json", **pipes)
+    procs = {first: wrap(one)}  # wrapped now: its output is read from the start
+    procs[second] = wrap(gazelink("join", "--site", second, "--listen", later, "--peer",
+                                  f"{first}={bound['publish']}", *argv(second), **pipes))
+    return procs
 
 
 def outputs(tmp_path: Path, site: str) -> list[str]:
@@ -66,17 +72,12 @@ def join_cmd(*args: str) -> list[str]:
 
 
 def test_two_sites_on_loopback_each_sees_the_other(tmp_path):
-    ports = {"a": free_port(), "b": free_port()}
-    procs = {}
-    for site, other in (("a", "b"), ("b", "a")):
-        procs[site] = subprocess.Popen(
-            join_cmd("--site", site, "--listen", f"tcp://127.0.0.1:{ports[site]}",
-                     "--peer", f"{other}=tcp://127.0.0.1:{ports[other]}", *RENDER, "--duration", "8",
-                     *outputs(tmp_path, site)),
-            cwd=tmp_path, text=True, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
-    for proc in procs.values():
-        text = proc.communicate()[0]
-        assert proc.returncode == 0, text
+    # b runs 8 s of its own; a, up before b starts, until b is done (then stopped as a user stops it)
+    procs = dial_each_other(tmp_path, "a", "b", lambda site: [*RENDER, *outputs(tmp_path, site)]
+                            + (["--duration", "8"] if site == "b" else []), Output)
+    for site in ("b", "a"):
+        text = procs[site].finish() if site == "b" else stop(procs[site])
+        assert procs[site].proc.wait() == 0, text
         assert "Traceback" not in text
     for site, other in (("a", "b"), ("b", "a")):
         stats = check_saw(tmp_path, site, {other})
@@ -97,16 +98,12 @@ def test_a_camera_site_estimates_snaps_to_the_live_remote_head_and_is_seen_blink
     shots, blinks = clips.blink_clip(sim.layout.site("a"), REST, 150, 30.0, np.random.default_rng(4),
                                      interval_s=(0.8, 1.2))
     clip = clips.write_clip(tmp_path / "camera.mkv", sim, shots, 30.0)
-    ports = {"a": free_port(), "b": free_port()}
     source = {"a": ["--video", str(clip)], "b": ["--synthetic"]}
     # no duration: a runs until its clip has ended (every frame estimated however long that
-    # takes), b until a is done; then both are stopped as a user stops them
-    procs = {site: Output(subprocess.Popen(
-        join_cmd("--site", site, "--layout", str(layout_file), "--listen", f"tcp://127.0.0.1:{ports[site]}",
-                 "--peer", f"{other}=tcp://127.0.0.1:{ports[other]}", *RENDER[:-1], *source[site],
-                 *outputs(tmp_path, site)),
-        cwd=tmp_path, text=True, stdout=subprocess.PIPE, stderr=subprocess.STDOUT))
-        for site, other in (("a", "b"), ("b", "a"))}
+    # takes), b until a is done; then both are stopped as a user stops them. b is up first, so
+    # it sees every blink of a's clip
+    procs = dial_each_other(tmp_path, "b", "a", lambda site: ["--layout", str(layout_file), *RENDER[:-1],
+                                                              *source[site], *outputs(tmp_path, site)], Output)
     procs["a"].wait_for("the source ended")
     for site in ("a", "b"):
         text = stop(procs[site])
@@ -124,16 +121,12 @@ def test_stats_stamp_every_stage_in_order_from_one_site_s_capture_to_the_other_s
     """--stats with --on-arrival: a's sent samples (capture, estimated, encoded, published) join b's
     drawn frames (arrived, animated, rendered, done) by sequence number, the stages in causal order
     on the one CLOCK_MONOTONIC, the first after a was listening."""
-    ports = {"a": free_port(), "b": free_port()}
-    procs = {site: subprocess.Popen(
-        join_cmd("--site", site, "--listen", f"tcp://127.0.0.1:{ports[site]}", "--on-arrival",
-                 "--peer", f"{other}=tcp://127.0.0.1:{ports[other]}", *RENDER, "--duration", "5",
-                 *outputs(tmp_path, site)),
-        cwd=tmp_path, text=True, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
-        for site, other in (("a", "b"), ("b", "a"))}
-    for proc in procs.values():
-        text = proc.communicate()[0]
-        assert proc.returncode == 0, text
+    # b runs 5 s of its own; a, up before b starts, until b is done
+    procs = dial_each_other(tmp_path, "a", "b", lambda site: ["--on-arrival", *RENDER, *outputs(tmp_path, site)]
+                            + (["--duration", "5"] if site == "b" else []), Output)
+    for site in ("b", "a"):
+        text = procs[site].finish() if site == "b" else stop(procs[site])
+        assert procs[site].proc.wait() == 0, text
     a, b = (json.loads((tmp_path / f"join-{s}.json").read_text()) for s in "ab")
     assert a["stamps"]["sent"]["columns"] == ["seq", "capture_ns", "estimated_ns", "encoded_ns", "published_ns"]
     assert b["stamps"]["drawn"]["columns"] == ["site", "seq", "arrived_ns", "animated_ns", "rendered_ns", "done_ns"]
