@@ -9,8 +9,7 @@ from pathlib import Path
 
 import yaml
 
-from tests.support.live import clean_env, stop, stream_floor, wait_for_state
-from tests.support.ports import free_port_pair
+from tests.support.live import clean_env, ready, stop, stream_floor, wait_for_state
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -45,29 +44,36 @@ def test_compose_services_run_as_a_two_site_session(tmp_path):
     assumed). The hub and the senders run until stopped, the receivers for 6 s of their own."""
     spec = yaml.safe_load((ROOT / "docker-compose.yml").read_text())
     services = spec["services"]
-    ports = {"GAZELINK_A_PORT": str(free_port_pair()), "GAZELINK_B_PORT": str(free_port_pair())}
-    ports |= {f"GAZELINK_HUB_{name}": str(free_port_pair()) for name in ("XSUB", "XPUB", "CLOCK")}
-    hub_ports = [interpolate(p, ports) for p in services["hub"]["ports"]]
-    assert hub_ports == [f"{p}:{p}" for p in (ports[f"GAZELINK_HUB_{n}"] for n in ("XSUB", "XPUB", "CLOCK"))]
+    # every port 0: the OS chooses, each server says where in its ready file, and a receiver is
+    # given the port its sender got (the variable that sender's GAZELINK_BIND is built from)
+    ports = {"GAZELINK_A_PORT": "0", "GAZELINK_B_PORT": "0"}
+    ports |= {f"GAZELINK_HUB_{name}": "0" for name in ("XSUB", "XPUB", "CLOCK")}
+    hub_ports = [interpolate(p, {k: "1234" for k in ports}) for p in services["hub"]["ports"]]
+    assert hub_ports == ["1234:1234"] * 3
     commands = {n: svc["command"][1] for n, svc in services.items()}
     senders = [n for n, c in commands.items() if c == "send"]
     receivers = [n for n, c in commands.items() if c == "receive"]
     servers = [n for n in services if n not in receivers]  # the hub and the senders: until stopped
     assert set(senders) | set(receivers) | {"hub"} == set(services)
     assert all(set(services[r]["depends_on"]) <= set(senders) for r in receivers)
-    procs = {}
+    procs, bound = {}, {}
     try:
         for name in ["hub"] + senders + receivers:
             svc = services[name]
             duration = "6" if name in receivers else "0"  # 0: until stopped
-            env = service_env(name, svc, services, ports | {"GAZELINK_DURATION": duration}, tmp_path)
             for dep in svc.get("depends_on", []):
-                dep_env = service_env(dep, services[dep], services, ports, tmp_path)
-                wait_for_state(dep_env["GAZELINK_BIND"], dep_env["GAZELINK_SITE"], [procs[dep]])
+                wait_for_state(bound[dep]["publish"], services[dep]["environment"]["GAZELINK_SITE"], [procs[dep]])
+                (variable,) = re.findall(r"\$\{(\w+)", services[dep]["environment"]["GAZELINK_BIND"])
+                ports[variable] = bound[dep]["publish"].rpartition(":")[2]
+            env = service_env(name, svc, services, ports | {"GAZELINK_DURATION": duration}, tmp_path)
+            if name in servers:
+                env["GAZELINK_READY_FILE"] = str(tmp_path / f"ready-{name}.json")
             cmd = svc["command"]
             assert cmd[0] == "gazelink"
             procs[name] = subprocess.Popen([sys.executable, "-m", "gazelink", *cmd[1:]], cwd=tmp_path,
                                            env=clean_env(**env), stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+            if name in servers:
+                bound[name] = ready(tmp_path / f"ready-{name}.json", procs[name])
         outputs = {name: procs[name].communicate(timeout=300)[0].decode(errors="replace") for name in receivers}
     finally:
         for name in servers:
