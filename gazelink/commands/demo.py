@@ -12,7 +12,6 @@ from __future__ import annotations
 import argparse
 import json
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -29,20 +28,6 @@ from gazelink.commands.common import Fatal, output_folder, run_command
 from gazelink.protocol.layout import LayoutError, SessionLayout, load_layout
 from gazelink.commands.options import number, whole
 
-
-def free_port_pair() -> int:
-    """A port p such that p and p + 1 (publish, clock) are both free on loopback."""
-    for _ in range(100):
-        with socket.socket() as s:
-            s.bind(("127.0.0.1", 0))
-            port = s.getsockname()[1]
-        try:
-            with socket.socket() as s2:
-                s2.bind(("127.0.0.1", port + 1))
-            return port
-        except OSError:
-            continue
-    raise Fatal("no free loopback ports")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -156,37 +141,44 @@ class DemoConfig:
                                                                     self.out / "session.gzr"]
 
 
-def _launch_session(config: DemoConfig, start: Callable[[str, list[str]], None]) -> None:
+#: Every process of a demo binds where the OS chooses and says where in its ready file.
+ANY_PORT = "tcp://127.0.0.1:0"
+Start = Callable[[str, list[str]], None]
+Bound = Callable[[str], dict[str, str]]
+
+
+def _launch_session(config: DemoConfig, start: Start, bound: Bound) -> None:
     """Start every process of the session: per site a sender and a receiver, a recorder, and —
     for more than two sites — the proxy they meet at. Only the receivers have a duration (the
     videos' length); the others run until `run_session` stops them once every receiver is done,
-    so a receiver that starts late on a busy machine still sees its whole duration of gaze."""
+    so a receiver that starts late on a busy machine still sees its whole duration of gaze.
+    `start(name, argv)` starts one with `--ready-file` (the proxy and the senders, which bind
+    port 0); `bound(name)` waits until it has bound and gives its endpoints."""
     args, sites, out = config, list(config.sites), config.out
     py = [sys.executable, "-m", "gazelink"]
     layout_args = ["--layout", args.layout] if args.layout else []
-    ports = {s: free_port_pair() for s in sites}
     proxy = None
     if len(sites) > 2:
-        proxy = (f"tcp://127.0.0.1:{free_port_pair()}", f"tcp://127.0.0.1:{free_port_pair()}")
-        start("proxy", py + ["proxy", "--xsub", proxy[0], "--xpub", proxy[1]])
+        start("proxy", py + ["proxy", "--xsub", ANY_PORT, "--xpub", ANY_PORT])
+        proxy = bound("proxy")
     for s in sites:
-        publish = ["--connect", proxy[0], "--clock-bind", f"tcp://127.0.0.1:{ports[s] + 1}"] if proxy else \
-            ["--bind", f"tcp://127.0.0.1:{ports[s]}"]
+        publish = ["--connect", proxy["xsub"], "--clock-bind", ANY_PORT] if proxy else ["--bind", ANY_PORT]
         start(f"send-{s}", py + ["send", "--site", s, *publish, "--duration", "0",  # until stopped
                                  "--seed", str(args.seed + ord(s)), "--stats", str(out / f"send-{s}.json")]
               + layout_args)
-    taps = [proxy[1]] if proxy else [f"tcp://127.0.0.1:{ports[s]}" for s in sites]
+    senders = {s: bound(f"send-{s}") for s in sites}  # started together, waited for in turn
+    taps = [proxy["xpub"]] if proxy else [senders[s]["publish"] for s in sites]
     start("record", py + ["record", str(out / "session.gzr"), "--force"]
           + [x for ep in taps for x in ("--connect", ep)] + layout_args)
     for s in sites:
         others = [o for o in sites if o != s]
         if proxy:
-            clocks = [x for o in others for x in ("--clock", f"{o}=tcp://127.0.0.1:{ports[o] + 1}")]
-            inputs = ["--connect", proxy[1]] + clocks
+            clocks = [x for o in others for x in ("--clock", f"{o}={senders[o]['clock']}")]
+            inputs = ["--connect", proxy["xpub"]] + clocks
             head = []  # the viewer's own head pose reaches the receiver through the proxy too
-        else:
-            inputs = [x for o in others for x in ("--peer", f"{o}=tcp://127.0.0.1:{ports[o]}")]
-            head = ["--track-head", f"tcp://127.0.0.1:{ports[s]}"]
+        else:  # each sender's clock on its publish port + 1, where a receiver dials it
+            inputs = [x for o in others for x in ("--peer", f"{o}={senders[o]['publish']}")]
+            head = ["--track-head", senders[s]["publish"]]
         start(f"receive-{s}", py + ["receive", "--site", s, *inputs, *head, "--duration", str(args.duration_s),
                                     "--width", str(args.width), "--height", str(args.height), "--fps", str(args.fps),
                                     "--samples", "0", "--video", str(out / f"site-{s}.webm"),
@@ -239,14 +231,32 @@ def run_session(config: DemoConfig) -> None:
     procs: dict[str, subprocess.Popen[bytes]] = {}
     logs = {}
 
+    def ready_file(name: str) -> Path:
+        return out / f"ready-{name}.json"
+
     def start(name: str, cmd: list[str]) -> None:
         logs[name] = open(out / f"{name}.log", "wb")  # noqa: SIM115
+        if not name.startswith(("record", "receive-")):  # these bind nothing
+            ready_file(name).unlink(missing_ok=True)  # left by a demo that was killed
+            cmd = cmd + ["--ready-file", str(ready_file(name))]
         procs[name] = subprocess.Popen(cmd, stdout=logs[name], stderr=subprocess.STDOUT)
+
+    def bound(name: str) -> dict[str, str]:
+        """The endpoints `name` bound, once it has (it writes its ready file then)."""
+        while True:
+            try:
+                return json.loads(ready_file(name).read_text())  # renamed into place: whole or absent
+            except FileNotFoundError:
+                if procs[name].poll() is not None:
+                    tail = (out / f"{name}.log").read_text(errors="replace").strip().splitlines()[-1:]
+                    raise Fatal(f"{name} exited with {procs[name].returncode} before it was listening: "
+                                f"{tail[0] if tail else ''} (logs in {out})") from None
+            time.sleep(0.02)
 
     t0 = time.monotonic()
     shown = ""
     try:
-        _launch_session(config, start)
+        _launch_session(config, start, bound)
         viewers = [p for name, p in procs.items() if name.startswith("receive-")]
         others = {name: p for name, p in procs.items() if not name.startswith("receive-")}
         while any(p.poll() is None for p in viewers) and all(p.poll() is None for p in others.values()):
