@@ -44,12 +44,6 @@ MS = 1_000_000
 OUTPUTS = ("lsl", "pupil", "vmc", "vrchat")
 
 
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def udp() -> socket.socket:
     s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     s.bind(("127.0.0.1", 0))
@@ -92,14 +86,15 @@ def main() -> int:
     baseline = Subscriber([pub.endpoint])
     baseline.follow("a")
     vmc, vrchat = udp(), udp()
-    remote = f"tcp://127.0.0.1:{free_port()}"
     name = f"gazelink-bench-{os.getpid()}"
     tmp = Path(tempfile.mkdtemp(prefix="bench_interop_"))
+    ready = tmp / "ready.json"  # where the bridge says its Pupil Remote bound (port 0: the OS chose)
     log = open(tmp / "bridge.log", "w")  # noqa: SIM115
     bridge = subprocess.Popen(
         [sys.executable, "-m", "gazelink", "bridge", "--site", "a", "--peer", pub.endpoint,
          "--clock", clock_server.endpoint, "--out", ",".join(OUTPUTS), "--lsl-name", name,
-         "--pupil-remote", remote, "--vmc", f"127.0.0.1:{vmc.getsockname()[1]}",
+         "--pupil-remote", "tcp://127.0.0.1:0", "--ready-file", str(ready),
+         "--vmc", f"127.0.0.1:{vmc.getsockname()[1]}",
          "--vrchat", f"127.0.0.1:{vrchat.getsockname()[1]}", "--stats", str(tmp / "stats.json")],
         stdout=log, stderr=subprocess.STDOUT, env=os.environ | {"PYTHONUNBUFFERED": "1"})
     try:
@@ -107,6 +102,11 @@ def main() -> int:
         if not found:
             raise SystemExit("the bridge's LSL outlet never appeared; see " + str(tmp / "bridge.log"))
         inlet = pylsl.StreamInlet(found[0], max_buflen=5)
+        while not ready.exists():
+            if bridge.poll() is not None:
+                raise SystemExit("the bridge ended before it was listening; see " + str(tmp / "bridge.log"))
+            time.sleep(0.02)
+        remote = json.loads(ready.read_text())["pupil_remote"]
         inlet.open_stream(30.0)
         ctx = zmq.Context.instance()
         req = ctx.socket(zmq.REQ)

@@ -394,6 +394,10 @@ def plot(result: dict, e2e: np.ndarray, path: Path) -> None:
 
 
 def _free_port() -> int:
+    """A loopback port free now, for an endpoint the receiver dials before its peer exists: the
+    receiver starts (and is ready) first, so the sender's first frame is measured, and dials the
+    sender's publisher, its clock and the relay before they bind. Another process may take the
+    port in between; the peer then stops with "cannot bind ... in use", and the bench says so."""
     import socket
 
     with socket.socket() as s:
