@@ -18,8 +18,8 @@ import pytest
 
 from gazelink.keys import KeyStore
 from tests.gazelink.test_meeting import introduce, looks, stop
-from tests.support.live import gazelink, listening, stream_floor
-from tests.support.ports import ANY, dialled_before_it_exists, endpoint
+from tests.support.live import listening, stream_floor
+from tests.support.ports import ANY, dialled_before_it_exists
 from tests.support.netns import Output
 from tests.sender.closed_loop import layout, layout_file, sim  # noqa: F401  (fixtures)
 
@@ -31,19 +31,31 @@ RENDER = ["--width", "160", "--height", "90", "--fps", "20", "--samples", "0", "
 
 def dial_each_other(tmp_path: Path, first: str, second: str, argv: Callable[[str], list[str]],
                     wrap: Callable[[subprocess.Popen], T] = lambda proc: proc) -> dict[str, T]:
-    """Two sites that dial each other, each `gazelink join --site S ... *argv(S)`. `first` listens
-    on a port the OS chooses and dials `second` at a port picked free now: it dials `second`
-    before that exists, the one case `ports.dialled_before_it_exists` is for. `second` starts
-    once `first` is listening (so it misses nothing `first` sends), and dials it where it said.
+    """Two sites that dial each other, each `gazelink join --site S ... *argv(S)`, both listening.
+    `first` listens on a port the OS chooses and dials `second` before that exists, at a port
+    held vacant until then (`ports.dialled_before_it_exists`); `second` starts once `first` is
+    listening (so it misses nothing `first` sends), and dials it where it said. If another
+    process took `second`'s port in that moment (it stops: "in use"), both start again.
     `wrap`: what to make of each process (its output is merged into stdout, as text)."""
-    later = endpoint(dialled_before_it_exists())
     pipes = {"cwd": tmp_path, "text": True, "stdout": subprocess.PIPE, "stderr": subprocess.STDOUT}
-    one, bound = listening("join", "--site", first, "--listen", ANY, "--peer", f"{second}={later}", *argv(first),
-                           ready_file=tmp_path / f"ready-{first}.json", **pipes)
-    procs = {first: wrap(one)}  # wrapped now: its output is read from the start
-    procs[second] = wrap(gazelink("join", "--site", second, "--listen", later, "--peer",
-                                  f"{first}={bound['publish']}", *argv(second), **pipes))
-    return procs
+    for attempt in range(3):
+        again = ["--force"] if attempt else []  # over what the killed try began to write
+        with dialled_before_it_exists() as later:
+            one, bound = listening("join", "--site", first, "--listen", ANY, "--peer", f"{second}={later}",
+                                   *argv(first), *again, ready_file=tmp_path / f"ready-{first}-{attempt}.json",
+                                   **pipes)
+        try:
+            two, _ = listening("join", "--site", second, "--listen", later, "--peer", f"{first}={bound['publish']}",
+                               *argv(second), *again, ready_file=tmp_path / f"ready-{second}-{attempt}.json",
+                               **pipes)
+        except AssertionError as exc:
+            one.kill()
+            one.wait()
+            if "Address already in use" in str(exc):
+                continue  # someone took the port we let go: the race this cannot rule out, retried
+            raise
+        return {first: wrap(one), second: wrap(two)}
+    raise AssertionError(f"{second}'s port was taken three times over before it bound it")
 
 
 def outputs(tmp_path: Path, site: str) -> list[str]:

@@ -5,15 +5,16 @@
   real endpoint (`Publisher("tcp://127.0.0.1:*").endpoint`).
 - `Vacancies`: a peer that is not there, as a port the test holds bound but never listens on:
   a dialler is refused (and retries), and no other process can take the port meanwhile.
-- `dialled_before_it_exists()`: the one case that still needs a port free *now* for a process
-  that binds it later: two `gazelink join` sites that dial each other, where the second one's
-  address is on the first one's command line before the second exists.
+- `dialled_before_it_exists()`: the one case that still needs a port free for a process that
+  binds it later: two `gazelink join` sites that dial each other, where the second one's address
+  is on the first one's command line before the second exists.
 """
 
 from __future__ import annotations
 
 import socket
 from collections.abc import Iterator
+from contextlib import contextmanager
 
 import pytest
 
@@ -71,13 +72,16 @@ def vacant() -> Iterator[Vacancies]:
         v.close()
 
 
-def dialled_before_it_exists() -> int:
-    """A port p with p and p + 1 free now, for a `gazelink join` site whose address must be on
-    another site's command line before it starts (two sites dial each other, so one of them is
-    dialled before it exists). The ports are let go here and bound by that site a moment later:
-    another process may take one in between (that site then stops with "cannot bind ... in
-    use", exit 2), so use it for that one site only; everything else binds port 0."""
+@contextmanager
+def dialled_before_it_exists() -> Iterator[str]:
+    """An endpoint (its next port too) for a `gazelink join` site whose address must be on
+    another site's command line before it starts: two sites dial each other, so one of them is
+    dialled before it exists. Held vacant while the block runs (start the dialling site in it),
+    let go at its end for the dialled site, which binds it a moment later. Another process may
+    take it in between: that site then stops with "cannot bind ... in use" (exit 2), which its
+    caller can tell and start again. Everything else binds port 0."""
     v = Vacancies()
-    port = int(v.endpoint().rpartition(":")[2])
-    v.close()
-    return port
+    try:
+        yield v.endpoint()
+    finally:
+        v.close()
