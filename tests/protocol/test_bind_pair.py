@@ -52,7 +52,7 @@ def test_a_taken_next_port_lets_the_first_go_and_the_os_chooses_again():
         try:
             assert len(tried) == 2 and pub is tried[1]
             assert port_of(clock.endpoint) == port_of(pub.endpoint) + 1
-            assert bindable(port_of(tried[0].endpoint))  # the first choice was let go
+            assert tried[0]._sock.closed and not pub._sock.closed  # the first choice was let go
         finally:
             pub.close()
             clock.close()
@@ -68,9 +68,16 @@ def test_a_fixed_port_whose_next_is_taken_is_one_error_naming_it_and_leaves_noth
         port = held[0].getsockname()[1]
         held[1].bind(("127.0.0.1", port + 1))  # a rare taken next port fails here, loudly
         held[0].close()  # port is free, port + 1 is taken
+        made: list[Publisher] = []
+
+        def first(endpoint: str) -> Publisher:
+            made.append(Publisher(endpoint))
+            return made[-1]
+
         with pytest.raises(TransportError, match=f"cannot bind 'tcp://127.0.0.1:{port + 1}'"):
-            bind_pair(Publisher, ClockServer, f"tcp://127.0.0.1:{port}")
-        assert bindable(port)  # the publisher was closed again
+            bind_pair(first, ClockServer, f"tcp://127.0.0.1:{port}")
+        # tried once, and closed again (ZeroMQ lets the port go in its I/O thread, a moment later)
+        assert len(made) == 1 and made[0]._sock.closed
     finally:
         for s in held:
             s.close()
