@@ -135,3 +135,18 @@ def test_a_subscriber_receives_the_scripted_participant_and_the_clock_server_ans
     assert published_heads and len(heads) >= len(published_heads)
     first = published_heads[0]
     assert any(h.position == first.packet.body.position and t == first.packet.capture_ns for h, t in heads)
+
+
+def test_the_clock_takes_the_port_after_the_one_the_os_chose_and_the_loop_says_where_both_are():
+    import pytest
+
+    layout = load_layout()
+    config = SenderLoopConfig.for_site(layout, "a", publish="tcp://127.0.0.1:0", clock_next_port=True)
+    with SenderLoop.open(config, SyntheticSource(ScriptedParticipant(layout, "a", 3), time.monotonic_ns(), 100.0)) \
+            as loop:
+        bound = loop.listening()
+    port = int(bound["publish"].rpartition(":")[2])
+    assert port > 0 and bound == {"publish": f"tcp://127.0.0.1:{port}", "clock": f"tcp://127.0.0.1:{port + 1}"}
+    for contradiction in ({"clock_bind": "tcp://127.0.0.1:*"}, {"connect": True}):
+        with pytest.raises(ValueError, match="the clock on the next port"):
+            SenderLoopConfig.for_site(layout, "a", clock_next_port=True, **contradiction)
