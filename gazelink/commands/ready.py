@@ -26,8 +26,9 @@ from gazelink.commands.options import check_output
 
 log = logging.getLogger("gazelink")
 
-HELP = ("once every listening socket is bound, write its endpoints here as JSON ({\"publish\": \"tcp://...\", "
-        "...}; with port 0 the OS chooses the port and this says which); removed at exit (env GAZELINK_READY_FILE)")
+HELP = ("once every listening socket is bound, write here one JSON object: command, pid, and each bound "
+        "endpoint by name (e.g. publish, clock); with port 0 it says which port the OS chose; removed at exit "
+        "(env GAZELINK_READY_FILE)")
 
 
 def add_ready_option(parser: argparse.ArgumentParser) -> None:
