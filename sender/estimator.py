@@ -235,6 +235,8 @@ class GazeEstimator:
         face = estimate.face
         if face is None:
             return self._lost(t_ns, estimate, stamps)
+        if estimate.stage is Stage.DETECT:  # a face found anew: its pose may be any
+            self.pose.reset()
         head = self.pose.estimate(face.landmarks)
         stamps["head_pose"] = self._timer()
         left_contour, right_contour = self._contours(face)

@@ -13,11 +13,16 @@ recovers the rendered poses). Points on the jaw (chin) are left out: they move w
 talks. The eye corners sit near the eyeballs' equator plane (z ≈ 0): the canthi are about 10 mm
 behind the cornea, whose apex is 12 mm in front of the eyeball centre.
 
-PnP: SQPnP (Terzakis & Lourakis 2020) — globally optimal for these ten points, needs no initial
-guess, and at ~20 µs it is faster here than OpenCV's iterative solver refining the previous
-frame's pose (~90 µs). A solution is rejected (None) when the face would be behind the camera,
-turned away from it, or its reprojection error exceeds `max_reprojection` × the face's size in
-the image.
+PnP: SQPnP's objective (Terzakis & Lourakis 2020: the object-space error, a quadratic form
+r·Ω·r in the rotation's nine entries once the translation is solved for), minimised by Newton
+steps on the rotation (`PoseSolver`) from the previous frame's rotation; OpenCV's SQPnP, which
+needs no initial guess and is globally optimal, gives the start on a frame with no previous pose,
+and again whenever the Newton steps do not converge or carry the rotation far (the previous pose
+may lie in another basin). Its search from many starts costs ~250–500 µs on VM B, the warm start
+~100–150 µs; and every answer, warm or cold, is the objective's minimum polished to convergence
+(OpenCV stops SQPnP's own iterations at a looser tolerance: a few tenths of a millimetre). A solution is rejected
+(None) when the face would be behind the camera, turned away from it, or its reprojection error
+exceeds `max_reprojection` × the face's size in the image.
 """
 
 from __future__ import annotations
@@ -48,6 +53,79 @@ FACE_MODEL: tuple[tuple[int, float, float, float], ...] = (
 )
 MODEL_INDICES = np.array([row[0] for row in FACE_MODEL])
 MODEL_POINTS_M = np.array([row[1:] for row in FACE_MODEL], np.float64) / 1000.0
+
+
+#: The cross-product matrices [e_k]× of the three axes, (3, 3, 3): d R / d w_k = [e_k]× R for
+#: R(w) = exp([w]×) R.
+_SKEW = np.zeros((3, 3, 3))
+_SKEW[0, 2, 1], _SKEW[0, 1, 2] = 1.0, -1.0
+_SKEW[1, 0, 2], _SKEW[1, 2, 0] = 1.0, -1.0
+_SKEW[2, 1, 0], _SKEW[2, 0, 1] = 1.0, -1.0
+#: The model's fixed parts of Ω and of Σ Q_i A_i (`PoseSolver`), made once: I ⊗ Σ X_i X_iᵀ and
+#: I ⊗ Σ X_iᵀ.
+_EYE_KRON_XX = np.kron(np.eye(3), MODEL_POINTS_M.T @ MODEL_POINTS_M)
+_EYE_KRON_X = np.kron(np.eye(3), MODEL_POINTS_M.sum(axis=0)[None, :])
+#: ½([e_j]×[e_k]× + [e_k]×[e_j]×) as (3, 3, 9): the second derivative of R(w) at w = 0, over R.
+_SECOND = np.einsum("jab,kbc->jkac", _SKEW, _SKEW)
+_SECOND = (0.5 * (_SECOND + _SECOND.transpose(1, 0, 2, 3))).reshape(3, 3, 9)
+#: Newton steps at most; a step below this (radians squared: 1e-6 rad, 0.7 µm at 70 cm) ends
+#: them (the one after it would be ~1e-12 rad).
+STEPS = 8
+TOLERANCE = 1e-12
+#: A warm start that moved the rotation further than this (radians, ~11°) is checked from scratch.
+WARM_MAX_TURN = 0.2
+
+
+class PoseSolver:
+    """Minimises SQPnP's object-space error over rotations by Newton steps from a start.
+
+    For unit rays m_i through the image points, Q_i = I − m_i m_iᵀ projects onto the plane
+    normal to each ray, so R·X_i + t is off its ray by Q_i (R·X_i + t). The best t for a given R
+    is linear in r = vec(R) (row-major): t = P r, and the error is then rᵀ Ω r (Ω 9 × 9). With
+    A_i r = R X_i = (I ⊗ X_iᵀ) r, Σ A_iᵀ Q_i A_i = I ⊗ Σ X_i X_iᵀ − Uᵀ U for the rows
+    U_i = m_i ⊗ X_i, which is how Ω is formed here (a handful of array operations)."""
+
+    def __init__(self, rays: np.ndarray) -> None:
+        m = np.asarray(rays, np.float64)
+        m = m / np.sqrt(np.einsum("ij,ij->i", m, m))[:, None]
+        u = (m[:, :, None] * MODEL_POINTS_M[:, None, :]).reshape(-1, 9)
+        sum_qa = _EYE_KRON_X - m.T @ u                  # Σ Q_i A_i, (3, 9)
+        sum_q = len(m) * np.eye(3) - m.T @ m            # Σ Q_i
+        self.p = -np.linalg.solve(sum_q, sum_qa)
+        self.omega = _EYE_KRON_XX - u.T @ u + sum_qa.T @ self.p
+
+    def translation(self, rotation: np.ndarray) -> np.ndarray:
+        return self.p @ rotation.reshape(9)
+
+    def minimise(self, rotation: np.ndarray) -> tuple[np.ndarray, float] | None:
+        """(the rotation at the minimum reached from `rotation`, how far it turned, radians); None
+        when the steps do not converge or go uphill (a saddle). Both terms of the Hessian: the
+        second, rᵀ Ω ∂²r, is not small on a real face's landmarks (without it the steps shrink
+        by only ~0.4 each)."""
+        rot = rotation
+        turned = np.zeros(3)
+        for _ in range(STEPS):
+            first = (_SKEW @ rot).reshape(3, 9)     # d r / d w
+            o_r = self.omega @ rot.reshape(9)
+            grad = first @ o_r
+            hess = first @ self.omega @ first.T + _SECOND @ (o_r.reshape(3, 3) @ rot.T).reshape(9)
+            try:
+                w = np.linalg.solve(hess, -grad)
+            except np.linalg.LinAlgError:
+                return None
+            if float(grad @ w) > 0.0:  # not a descent direction: the Hessian is not positive there
+                return None
+            rot = cv2.Rodrigues(w)[0] @ rot
+            turned += w
+            if float(w @ w) < TOLERANCE:
+                return rot, math.sqrt(float(turned @ turned))
+        return None
+
+
+def reorthonormalised(r: np.ndarray) -> np.ndarray:
+    """`r` (a rotation up to round-off) made orthonormal again to second order (one
+    Newton-Schulz step: the round-off of the products a warm start chains cannot build up)."""
+    return 1.5 * r - 0.5 * (r @ r.T @ r)
 
 
 @dataclass(frozen=True)
@@ -147,6 +225,10 @@ class HeadPoseEstimator:
         self.site = site
         self.set_camera(camera)
         self.rejected = 0
+        #: Frames solved from the previous rotation, and from scratch (SQPnP).
+        self.warm_solves = 0
+        self.cold_solves = 0
+        self._last_rotation: np.ndarray | None = None
 
     def set_camera(self, camera: CameraConfig) -> None:
         self.camera = camera
@@ -159,34 +241,65 @@ class HeadPoseEstimator:
         self._display_in_room = (centre, rot)
 
     def reset(self) -> None:
-        """Nothing carried between frames (kept for symmetry with the stateful stages)."""
+        """Forget the previous rotation (the face was lost or found anew): the next solve starts
+        from scratch."""
+        self._last_rotation = None
+
+    def _rays(self, pts: np.ndarray) -> np.ndarray:
+        """(n, 3) camera-frame directions through image points (distortion removed)."""
+        if self.camera.distortion:
+            xy = cv2.undistortPoints(pts.reshape(-1, 1, 2), self._k, self._dist).reshape(-1, 2)
+        else:
+            xy = (pts - self._centre) / self._focal
+        return np.column_stack([xy, np.ones(len(xy))])
+
+    def _solve(self, pts: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+        """(rotation, translation) at the object-space error's minimum (the module docstring)."""
+        solver = PoseSolver(self._rays(pts))
+        if self._last_rotation is not None:
+            warm = solver.minimise(self._last_rotation)
+            if warm is not None and warm[1] <= WARM_MAX_TURN:
+                self.warm_solves += 1
+                return warm[0], solver.translation(warm[0])
+        ok, rvec, _ = cv2.solvePnP(MODEL_POINTS_M, pts, self._k, self._dist, flags=cv2.SOLVEPNP_SQPNP)
+        if not ok:
+            return None
+        self.cold_solves += 1
+        rot = cv2.Rodrigues(rvec)[0]
+        polished = solver.minimise(rot)
+        if polished is not None:
+            rot = polished[0]
+        return rot, solver.translation(rot)
 
     def camera_pose(self, landmarks: np.ndarray) -> CameraPose | None:
         """The head in the camera frame from (468, 2+) image landmarks; None if no sound pose."""
         pts = np.ascontiguousarray(np.asarray(landmarks, np.float64)[MODEL_INDICES, :2])
-        if not np.all(np.isfinite(pts)):
+        pose = self._checked(pts) if np.all(np.isfinite(pts)) else None
+        if pose is None:
             self.rejected += 1
+            self._last_rotation = None
             return None
-        ok, rvec, tvec = cv2.solvePnP(MODEL_POINTS_M, pts, self._k, self._dist, flags=cv2.SOLVEPNP_SQPNP)
-        if not ok:
-            self.rejected += 1
+        # the next frame starts here; made orthonormal again so round-off cannot build up
+        self._last_rotation = reorthonormalised(pose.rotation)
+        return pose
+
+    def _checked(self, pts: np.ndarray) -> CameraPose | None:
+        solved = self._solve(pts)
+        if solved is None:
             return None
-        rot, _ = cv2.Rodrigues(rvec)
-        t = tvec.reshape(3)
+        rot, t = solved
         in_cam = MODEL_POINTS_M @ rot.T + t
         depth = in_cam[:, 2]
         if depth.min() <= 0.05 or float(rot[:, 2] @ t) >= 0.0:  # behind the camera, or facing away
-            self.rejected += 1
             return None
         if self.camera.distortion:
-            proj = cv2.projectPoints(MODEL_POINTS_M, rvec, tvec, self._k, self._dist)[0].reshape(-1, 2)
+            proj = cv2.projectPoints(MODEL_POINTS_M, cv2.Rodrigues(rot)[0], t, self._k, self._dist)[0].reshape(-1, 2)
         else:
             proj = in_cam[:, :2] / depth[:, None] * self._focal + self._centre
         d = proj - pts
         rms = math.sqrt(float(np.einsum("ij,ij->", d, d)) / len(d))
         width = math.hypot(*(pts[0] - pts[3]))
         if rms > self.params.max_reprojection * max(width, 1.0):
-            self.rejected += 1
             return None
         return CameraPose(rot, t, rms)
 

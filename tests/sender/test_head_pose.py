@@ -111,3 +111,64 @@ def test_pose_is_recovered_on_rendered_frames(sim, landmarker, layout, yaw):
     msg = head.message()
     assert np.allclose(quat_to_matrix(msg.orientation), head.room.rotation, atol=1e-6)
     assert np.allclose(msg.position, head.room.position)
+
+
+def _noisy_sequence(n: int, seed: int) -> list[np.ndarray]:
+    """Landmarks of a head turning a little each frame, with a pixel of noise (the model points only)."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for k in range(n):
+        rot, _ = cv2.Rodrigues(np.array([0.05 * math.sin(k / 5), 0.3 * math.sin(k / 7), 0.04 * k / n]))
+        pose = CameraPose(np.diag([1.0, -1.0, -1.0]) @ rot, np.array([0.03, -0.02, 0.6 + 0.01 * k]), 0.0)
+        lm = project_model(pose, CAMERA)
+        lm[MODEL_INDICES, :2] += rng.normal(0.0, 1.0, (len(MODEL_INDICES), 2))
+        out.append(lm)
+    return out
+
+
+def test_a_warm_started_pose_is_the_one_solved_from_scratch(layout):
+    """Each frame starts from the last frame's rotation (Newton steps on SQPnP's objective), and
+    gets what a fresh estimator (OpenCV's SQPnP, polished) gets for that frame alone."""
+    site = layout.site("a")
+    warm = HeadPoseEstimator(CAMERA, site)
+    for lm in _noisy_sequence(20, 3):
+        got = warm.camera_pose(lm)
+        fresh = HeadPoseEstimator(CAMERA, site)
+        cold = fresh.camera_pose(lm)
+        assert got is not None and cold is not None and fresh.cold_solves == 1 and fresh.warm_solves == 0
+        assert np.abs(got.rotation - cold.rotation).max() < 1e-6
+        assert np.abs(got.translation - cold.translation).max() < 1e-6
+        assert got.reprojection_px == pytest.approx(cold.reprojection_px, abs=1e-4)
+    assert warm.cold_solves == 1 and warm.warm_solves == 19
+
+
+def test_the_polished_pose_fits_at_least_as_well_as_opencvs_sqpnp(layout):
+    """The object-space error at the answer is never above that at OpenCV's own SQPnP answer
+    (which stops its iterations earlier)."""
+    from gazelink.sender.head_pose import PoseSolver
+
+    est = HeadPoseEstimator(CAMERA, layout.site("a"))
+    for lm in _noisy_sequence(10, 4):
+        pts = np.ascontiguousarray(lm[MODEL_INDICES, :2])
+        got = est.camera_pose(lm)
+        _, rvec, _ = cv2.solvePnP(MODEL_POINTS_M, pts, CAMERA.matrix(), CAMERA.dist_coeffs(),
+                                  flags=cv2.SOLVEPNP_SQPNP)
+        solver = PoseSolver(est._rays(pts))
+        theirs = cv2.Rodrigues(rvec)[0].reshape(9)
+        assert got is not None
+        ours = got.rotation.reshape(9)
+        assert ours @ solver.omega @ ours <= theirs @ solver.omega @ theirs * (1 + 1e-9)
+
+
+def test_a_jump_or_a_reset_solves_from_scratch(layout):
+    site = layout.site("a")
+    est = HeadPoseEstimator(CAMERA, site)
+    first = _noisy_sequence(1, 5)[0]
+    turned = CameraPose(np.diag([1.0, -1.0, -1.0]) @ cv2.Rodrigues(np.array([0.0, 0.6, 0.0]))[0],
+                        np.array([0.0, 0.0, 0.7]), 0.0)
+    assert est.camera_pose(first) is not None
+    got = est.camera_pose(project_model(turned, CAMERA))  # 34° on: not trusted to the warm start
+    assert got is not None and rotation_angle_deg(got.rotation, turned.rotation) < 1e-4
+    assert est.cold_solves == 2 and est.warm_solves == 0
+    est.reset()
+    assert est.camera_pose(first) is not None and est.cold_solves == 3
