@@ -28,8 +28,6 @@ ROOT = HERE.parent
 sys.path.insert(0, str(HERE))
 sys.path.insert(0, str(ROOT))
 
-import numpy as np  # noqa: E402
-
 from gazelink import machine  # noqa: E402
 
 
@@ -96,7 +94,8 @@ def main(argv: list[str] | None = None) -> int:
               "load_average_1_5_15_start": [round(x, 2) for x in load_start],
               "load_average_1_5_15_end": [round(x, 2) for x in os.getloadavg()],
               "profiled_us_per_frame": round(total, 1),
-              "own_time_by_kind_us_per_frame": {k: round(v, 1) for k, v in sorted(by_kind.items(), key=lambda x: -x[1])},
+              "own_time_by_kind_us_per_frame": {k: round(v, 1)
+                                                for k, v in sorted(by_kind.items(), key=lambda x: -x[1])},
               "top_own_time": rows[:args.top],
               "gazelink_functions_by_cumulative": ours[:args.top]}
     args.out.parent.mkdir(parents=True, exist_ok=True)

@@ -36,8 +36,8 @@ from gazelink.sender.fixation import FixationParams
 from gazelink.sender.gaze_tail import GazeTail
 from gazelink.sender.gaze import EyeModel, Ray, combined_ray, eye_rays, plausible_eye, ray_through, screen_hit
 from gazelink.sender.head_pose import HeadEstimate, HeadPoseEstimator, PoseParams, head_yaw_deg
-from gazelink.sender.landmarks import (LEFT_EYE_CORNERS, RIGHT_EYE_CORNERS, Detection, Eye, Face, Landmarker,
-                                       LandmarkEstimate, Stage)
+from gazelink.sender.landmarks import (LEFT_EYE_CORNERS, RIGHT_EYE_CORNERS, Detection, Eye, Face, FaceOnly,
+                                       Landmarker, LandmarkEstimate, Stage, eyes_of)
 from gazelink.sender.lids import (FACE_MESH_EYES, IRIS_CONTOUR, EyeContour, EyeSide, LidEstimator, LidParams,
                                   contour_from_landmarks)
 from gazelink.sender.limbus import refine_iris
@@ -128,6 +128,16 @@ class FrameResult:
         return out
 
 
+@dataclass(frozen=True)
+class FrameStart:
+    """A frame with its face found (`GazeEstimator.start`), waiting for `GazeEstimator.finish`."""
+
+    frame: np.ndarray  # as the estimator sees it (mirrored where the camera is)
+    t_ns: int
+    face: FaceOnly
+    start_ns: int      # the stage timer when the frame was started
+
+
 def calibrated_direction(profile: Profile | None, eye_display: np.ndarray, raw_point: tuple[float, float],
                          head_rotation_display: np.ndarray | None = None) -> np.ndarray:
     """The gaze direction from the eyes (display frame) through the user's calibration-corrected
@@ -186,8 +196,11 @@ class GazeEstimator:
         self._eye_model = (replace(self.config.eye, iris_depth=self.config.pupil_depth)
                            if self.config.pupil_refinement else self.config.eye)
         self._timer = timer
-        self._previous: LandmarkEstimate | None = None
+        # `start`'s state (the face tracked from frame to frame) and `finish`'s (the last eyes),
+        # apart: the two halves may run on two threads (sender.pipeline)
+        self._previous: LandmarkEstimate | None = None  # the last frame's face, without eyes
         self._previous_frame: np.ndarray | None = None  # the frame `_previous` was made from
+        self._eyes_before: tuple[Eye | None, Eye | None] = (None, None)
         self._tile_turn = 0
         self._openness = (1.0, 1.0)
         self.frames = 0
@@ -222,15 +235,31 @@ class GazeEstimator:
 
     def process(self, frame: np.ndarray, t_ns: int) -> FrameResult:
         """One BGR frame captured at `t_ns` (monotonic ns)."""
-        stamps = {"start": self._timer()}
+        return self.finish(self.start(frame, t_ns))
+
+    def start(self, frame: np.ndarray, t_ns: int) -> FrameStart:
+        """`process`'s first half: the face in `frame` (detection or tracking, the face mesh or
+        its reuse), its eyes not yet. Frames are started in order, each finished after its start;
+        the next frame may be started before this one is finished (on another thread: the two
+        halves share no state)."""
+        start_ns = self._timer()
         self.frames += 1
-        if self.camera.width != frame.shape[1] or self.camera.height != frame.shape[0]:
-            self.set_camera(self.camera.for_frame(frame.shape[1], frame.shape[0]))
         if self.camera.mirrored:
             frame = np.ascontiguousarray(frame[:, ::-1])
-        estimate = self._landmarks(frame)
-        self._previous = estimate
+        half = self._landmarks(frame)
+        self._previous = half.estimate
         self._previous_frame = frame
+        return FrameStart(frame, t_ns, half, start_ns)
+
+    def finish(self, begun: FrameStart) -> FrameResult:
+        """`process`'s second half: the eyes (iris model, or its reuse), head pose, lids, blinks,
+        gaze, the fixation filter and the room, for frames in the order they were started."""
+        stamps = {"start": begun.start_ns}
+        frame, t_ns = begun.frame, begun.t_ns
+        if self.camera.width != frame.shape[1] or self.camera.height != frame.shape[0]:
+            self.set_camera(self.camera.for_frame(frame.shape[1], frame.shape[0]))
+        estimate = self.landmarker.with_eyes(frame, begun.face, self._eyes_before)
+        self._eyes_before = eyes_of(estimate)
         stamps["landmarks"] = self._timer()
         face = estimate.face
         if face is None:
@@ -300,10 +329,10 @@ class GazeEstimator:
         weights out of the caches (`Landmarker.warm_up`)."""
         self.landmarker.warm_up()
 
-    def _landmarks(self, frame: np.ndarray) -> LandmarkEstimate:
-        estimate = self.landmarker.estimate(frame, self._previous)
-        if estimate.face is not None or not self.config.tiled_redetect:
-            return estimate
+    def _landmarks(self, frame: np.ndarray) -> FaceOnly:
+        half = self.landmarker.face(frame, self._previous)
+        if half.estimate.face is not None or not self.config.tiled_redetect:
+            return half
         h, w = frame.shape[:2]
         tiles = _tiles(w, h)
         turn = [tiles[(self._tile_turn + k) % len(tiles)] for k in range(self.config.redetect_tiles_per_frame)]
@@ -316,12 +345,12 @@ class GazeEstimator:
             roi = det.roi(self.landmarker.config.face_roi_scale)
             # seed tracking with the tile's detection: the landmarker tracks from `next_roi`
             seed = Face(np.zeros((468, 3), np.float32), det.score, roi, roi, None, None)
-            tracked = self.landmarker.estimate(frame, LandmarkEstimate(seed, Stage.DETECT, det))
-            if tracked.face is not None:
+            tracked = self.landmarker.face(frame, LandmarkEstimate(seed, Stage.DETECT, det))
+            if tracked.estimate.face is not None:
                 self._tile_turn = 0  # next time, the centre first again
-                return LandmarkEstimate(tracked.face, Stage.DETECT, det)
+                return FaceOnly(LandmarkEstimate(tracked.estimate.face, Stage.DETECT, det), tracked.mesh_landmarks)
             break  # the mesh rejected the detector's face: nothing better on the other tiles
-        return estimate
+        return half
 
     def iris_centres(self, frame: np.ndarray, face: Face) -> tuple[np.ndarray | None, np.ndarray | None]:
         """Per eye (left, right): the iris model's iris centre, or the pupil refined from the

@@ -18,6 +18,7 @@ from gazelink.commands.keys import add_security_options
 from gazelink.protocol.transport import clock_endpoint_for
 from gazelink.security import site_security
 from gazelink.sender.loop import SenderLoop, SenderLoopConfig
+from gazelink.sender.pipeline import PipelinedSource
 from gazelink.sender.sources import EstimatorSource, HidSource, ReplaySource, Source, SyntheticSource
 from gazelink.commands.options import check_outputs, endpoint, env, number, seconds, speed, whole
 from gazelink.sender.synthetic import ScriptedParticipant
@@ -71,6 +72,11 @@ def add_source_options(p: argparse.ArgumentParser) -> None:
                    help="this long before each camera (or real-time video) frame is expected, wake the "
                         f"iris model's threads with a throw-away run (default {DEFAULT_WARM_UP_MS:g}; 0: off): "
                         "a frame that finds them asleep takes ~1-3 ms longer, for ~18 %% of a CPU")
+    p.add_argument("--pipeline", default=env_default("PIPELINE", "1"), metavar="1|2",
+                   help="1 (the default): each camera frame through the estimator on the loop's thread; 2: a "
+                        "second thread reads and starts the next frame (detection, face mesh) while this one "
+                        "is finished (irises, gaze): more frames a second where two cores are free, each "
+                        "frame's own latency unchanged (docs/sender.md); no --warm-up-ms then")
     p.add_argument("--model-dir", default=env_default("MODEL_DIR", None),
                    help="read the face model files from this folder (default: the installed ones)")
     p.add_argument("--camera-size", default=None, metavar="WxH",
@@ -144,7 +150,7 @@ def _run(argv: Sequence[str] | None) -> int:
     stats = result.as_dict()
     if live is not None:
         stats |= {"frames": live.frames, "lost_frames": live.lost}
-        if isinstance(live, EstimatorSource):
+        if isinstance(live, EstimatorSource | PipelinedSource):
             stats["warm_ups"] = live.warm_ups
     log.info("sent %s", stats["sent"])
     if args.stats:
@@ -166,7 +172,7 @@ def source_name(args: argparse.Namespace) -> str:
 
 
 def open_source(args: argparse.Namespace, layout: SessionLayout, site_id: str, clock: Callable[[], int]
-                ) -> tuple[Source, EstimatorSource | HidSource | None, ReplaySource | None]:
+                ) -> tuple[Source, EstimatorSource | PipelinedSource | HidSource | None, ReplaySource | None]:
     """The source the options of `add_source_options` ask for; also as the live pipeline
     (camera, video, HID, Pupil, LSL) or the replay it is, for their own counters."""
     start = clock()
@@ -202,10 +208,18 @@ def _check_numbers(args: argparse.Namespace) -> None:
         raise Fatal(f"--camera-fps {args.camera_fps:g}: expected 1 to 1000 frames per second")
     if args.precision not in PRECISIONS:  # argparse checks --precision, not the environment's default
         raise Fatal(f"GAZELINK_PRECISION={args.precision!r}: expected one of {', '.join(PRECISIONS)}")
+    pipeline_stages(args.pipeline)
+
+
+def pipeline_stages(text: str | int) -> int:
+    """--pipeline (or GAZELINK_PIPELINE): 1 or 2."""
+    if str(text).strip() not in ("1", "2"):
+        raise Fatal(f"--pipeline: expected 1 or 2, got {text!r}")
+    return int(text)
 
 
 def build_live_source(args: argparse.Namespace, layout: SessionLayout, site_id: str,
-                      clock: Callable[[], int]) -> EstimatorSource | HidSource:
+                      clock: Callable[[], int]) -> EstimatorSource | PipelinedSource | HidSource:
     """The camera, video or HID pipeline the command line asks for (imported here: the
     synthetic and replay sources need none of it)."""
     from dataclasses import replace
@@ -238,6 +252,9 @@ def build_live_source(args: argparse.Namespace, layout: SessionLayout, site_id: 
     from gazelink.sender.runtime import settle
 
     warm_up_ns = round(warm_up_ms(args.warm_up_ms) * 1e6)  # a bad value before any device opens
+    two = pipeline_stages(args.pipeline) == 2
+    if two:
+        warm_up_ns = 0  # PipelinedSource: the loop's thread is busy with the frame before
 
     frames: FrameSource
     if args.video:
@@ -252,8 +269,9 @@ def build_live_source(args: argparse.Namespace, layout: SessionLayout, site_id: 
         raise
     if args.precision == "bf16" and not native_bf16():
         log.warning("this CPU has no native bf16 (AVX-512 BF16 or AMX): the models run in f32")
-    log.info("landmarks: %s; warm-up %s", landmarker.describe(),
-             f"{warm_up_ns / 1e6:g} ms before each frame" if warm_up_ns and not args.fast else "off")
+    log.info("landmarks: %s; warm-up %s; %s", landmarker.describe(),
+             f"{warm_up_ns / 1e6:g} ms before each frame" if warm_up_ns and not args.fast else "off",
+             "two threads (capture, detection and mesh | irises and gaze)" if two else "one thread")
     camera = camera.for_frame(frames.width, frames.height)
     if args.record_video:
         from gazelink.sender.video_log import LoggedCapture, VideoLog
@@ -264,8 +282,10 @@ def build_live_source(args: argparse.Namespace, layout: SessionLayout, site_id: 
     log.info("camera: %d×%d, f = %.1f px, %s", camera.width, camera.height, camera.focal_px()[0],
              "calibrated" if camera.calibrated else f"{camera.hfov_deg:g}° field of view")
     settle()  # start-up is over: keep the heap's pages, freeze start-up's objects out of the collector
-    return EstimatorSource(frames, GazeEstimator(landmarker, camera, layout, site_id, profile, config), clock,
-                           warm_up_ns=warm_up_ns)
+    estimator = GazeEstimator(landmarker, camera, layout, site_id, profile, config)
+    if two:
+        return PipelinedSource(frames, estimator, clock)
+    return EstimatorSource(frames, estimator, clock, warm_up_ns=warm_up_ns)
 
 
 def warm_up_ms(text: str | float) -> float:

@@ -69,13 +69,14 @@ from gazelink.sender.landmarks.anchors import ssd_anchors, weighted_nms
 from gazelink.sender.landmarks.mesh_reuse import REUSE_SETTLED, check_motion
 from gazelink.sender.landmarks.iris_reuse import IRIS_REUSE_MAX_MOVE
 from gazelink.sender.landmarks.models import EyeRequest, FaceDetector, FaceMesh, IrisModel
-from gazelink.sender.landmarks.landmarker import Landmarker, check_frame, load_landmarker
+from gazelink.sender.landmarks.landmarker import FaceOnly, Landmarker, check_frame, eyes_of, load_landmarker
 
 __all__ = [
     "DETECTOR_SIZE", "Detection", "Eye", "EyeRequest", "Face", "FaceDetector", "FaceMesh", "IRIS_REUSE_MAX_MOVE",
     "IRIS_SIZE", "IrisModel", "KP_LEFT_EAR", "KP_LEFT_EYE", "KP_MOUTH", "KP_NOSE", "KP_RIGHT_EAR", "KP_RIGHT_EYE",
-    "LEFT_EYE_CORNERS", "LEFT_EYE_LIDS", "LandmarkConfig", "LandmarkEstimate", "Landmarker", "MESH_SIZE",
+    "FaceOnly", "LEFT_EYE_CORNERS", "LEFT_EYE_LIDS", "LandmarkConfig", "LandmarkEstimate", "Landmarker", "MESH_SIZE",
     "MeshReference", "MotionCheck", "N_CONTOUR", "N_IRIS", "N_LANDMARKS", "REUSE_SETTLED", "RIGHT_EYE_CORNERS",
-    "RIGHT_EYE_LIDS", "ROLL_POINTS", "Roi", "Stage", "check_frame", "check_motion", "eye_roi", "landmarks_roi",
+    "RIGHT_EYE_LIDS", "ROLL_POINTS", "Roi", "Stage", "check_frame", "check_motion", "eye_roi", "eyes_of",
+    "landmarks_roi",
     "load_landmarker", "settled_roi", "ssd_anchors", "weighted_nms",
 ]

@@ -3,7 +3,7 @@ one frame in and one estimate out (`Landmarker`), and its loading with the shipp
 
 from __future__ import annotations
 
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -26,6 +26,15 @@ def check_frame(frame: np.ndarray) -> None:
         raise ValueError(f"a frame must be an H×W×3 uint8 BGR image, got shape {shape} {dtype}")
 
 
+@dataclass(frozen=True)
+class FaceOnly:
+    """The landmark stage half done (`Landmarker.face`): the face without its eyes, and the
+    mesh's landmarks at the precision the eye crops are placed from (`Face.landmarks` is float32)."""
+
+    estimate: LandmarkEstimate
+    mesh_landmarks: np.ndarray | None
+
+
 class Landmarker:
     """Detector + face mesh + iris, with tracking from the previous estimate. It keeps no
     state between frames (the caller hands back the previous estimate), but its models'
@@ -43,26 +52,45 @@ class Landmarker:
         """Landmarks for one BGR frame. With a `previous` estimate that had a face, the face is
         tracked from its landmarks (no detector); when that fails, or without one, the
         detector runs on this frame. With `mesh_reuse`, a tracked face whose region has not
-        moved since the last mesh run keeps that run's landmarks (shifted) and skips the mesh."""
+        moved since the last mesh run keeps that run's landmarks (shifted) and skips the mesh.
+        The same as `with_eyes(frame, face(frame, previous), eyes_of(previous))`."""
+        return self.with_eyes(frame, self.face(frame, previous), eyes_of(previous))
+
+    def face(self, frame: np.ndarray, previous: LandmarkEstimate | None = None) -> FaceOnly:
+        """`estimate`'s first half: the face (detection or tracking, and the mesh or its reuse),
+        its eyes not looked at yet (None). It needs nothing of the previous estimate's eyes, so
+        it can run on the next frame while the irises of this one are found (sender.pipeline)."""
         check_frame(frame)
         if previous is not None and previous.face is not None:
             ref = previous.face.reference
             motion = None
-            before = (previous.face.right_eye, previous.face.left_eye)
             if self.config.mesh_reuse and ref is not None \
                     and ref.age + 1 < self.config.mesh_refresh_frames:
                 motion = check_motion(frame, ref)
                 if motion.still(self.config):
-                    return LandmarkEstimate(self._reused(frame, ref, motion, before), Stage.TRACK)
-            face = self._face(frame, previous.face.next_roi, motion, before)
-            if face is not None:
-                return LandmarkEstimate(face, Stage.TRACK)
+                    face, lm = self._reused(ref, motion)
+                    return FaceOnly(LandmarkEstimate(face, Stage.TRACK), lm)
+            tracked = self._face(frame, previous.face.next_roi, motion)
+            if tracked is not None:
+                return FaceOnly(LandmarkEstimate(tracked[0], Stage.TRACK), tracked[1])
         detections = self.detector.detect(frame)
         if not detections:
-            return LandmarkEstimate(None, Stage.DETECT)
+            return FaceOnly(LandmarkEstimate(None, Stage.DETECT), None)
         best = detections[0]
-        return LandmarkEstimate(self._face(frame, best.roi(self.config.face_roi_scale)),
-                                Stage.DETECT, best)
+        found = self._face(frame, best.roi(self.config.face_roi_scale))
+        return FaceOnly(LandmarkEstimate(None if found is None else found[0], Stage.DETECT, best),
+                        None if found is None else found[1])
+
+    def with_eyes(self, frame: np.ndarray, half: FaceOnly,
+                  before: tuple[Eye | None, Eye | None] = (None, None)) -> LandmarkEstimate:
+        """`estimate`'s second half: the face with both eyes' iris-model runs (or reuses) on
+        `frame`; `before` (right, left) are the previous frame's eyes, used only where the face
+        was tracked from that frame (not on a detection)."""
+        estimate, face = half.estimate, half.estimate.face
+        if face is None or half.mesh_landmarks is None:
+            return estimate
+        eyes = self._eyes(frame, half.mesh_landmarks, before if estimate.stage is Stage.TRACK else (None, None))
+        return replace(estimate, face=replace(face, right_eye=eyes[0], left_eye=eyes[1]))
 
     def describe(self) -> str:
         """The inference set-up in a line, for the sender's log: backend, precisions, iris lanes."""
@@ -117,24 +145,22 @@ class Landmarker:
                if cfg.mesh_reuse and settled_roi(roi, own, REUSE_SETTLED) is roi else None)
         return lm, score, next_roi, ref
 
-    def _face(self, frame: np.ndarray, roi: Roi, motion: MotionCheck | None = None,
-              before: tuple[Eye | None, Eye | None] = (None, None)) -> Face | None:
+    def _face(self, frame: np.ndarray, roi: Roi,
+              motion: MotionCheck | None = None) -> tuple[Face, np.ndarray] | None:
         run = self._mesh_run(frame, roi)
         if run is None:
             return None
         lm, score, next_roi, ref = run
-        eyes = self._eyes(frame, lm, before)
-        return Face(frozen(lm), score, roi, next_roi, eyes[0], eyes[1], False, ref, motion)
+        return Face(frozen(lm), score, roi, next_roi, None, None, False, ref, motion), lm
 
-    def _reused(self, frame: np.ndarray, ref: MeshReference, motion: MotionCheck,
-                before: tuple[Eye | None, Eye | None] = (None, None)) -> Face:
-        """The reference's landmarks moved by the measured shift, the irises found anew."""
+    @staticmethod
+    def _reused(ref: MeshReference, motion: MotionCheck) -> tuple[Face, np.ndarray]:
+        """The reference's landmarks moved by the measured shift (the irises are found anew)."""
         lm = np.array(ref.landmarks, np.float64)
         lm[:, 0] += motion.shift[0]
         lm[:, 1] += motion.shift[1]
-        eyes = self._eyes(frame, lm, before)
-        return Face(frozen(lm), ref.score, ref.mesh_roi, ref.next_roi, eyes[0], eyes[1], True,
-                    replace(ref, age=ref.age + 1), motion)
+        return Face(frozen(lm), ref.score, ref.mesh_roi, ref.next_roi, None, None, True,
+                    replace(ref, age=ref.age + 1), motion), lm
 
     def _eyes(self, frame: np.ndarray, lm: np.ndarray,
               before: tuple[Eye | None, Eye | None] = (None, None)) -> list[Eye | None]:
@@ -158,6 +184,12 @@ class Landmarker:
                           strict=True):
             eyes[i] = eye
         return eyes
+
+
+def eyes_of(estimate: LandmarkEstimate | None) -> tuple[Eye | None, Eye | None]:
+    """(right, left) eyes of an estimate's face; (None, None) without one."""
+    face = None if estimate is None else estimate.face
+    return (None, None) if face is None else (face.right_eye, face.left_eye)
 
 
 def load_landmarker(backend: str = "auto", config: LandmarkConfig = LandmarkConfig(), *,
