@@ -28,7 +28,7 @@ if TYPE_CHECKING:
     from gazelink.sender.capture import FrameSource
     from gazelink.sender.estimator import FrameResult, FrameStart, GazeEstimator
 
-#: How long the front thread waits on a full hand-over before it looks at the stop flag again (s).
+#: How long the front thread waits for its turn before it looks at the stop flag again (s).
 _POLL_S = 0.05
 
 
@@ -41,10 +41,13 @@ class _End:
 
 class PipelinedSource:
     """`sender.sources.EstimatorSource`'s frames and messages, the estimator split over two
-    threads (the module docstring). At most one frame is started ahead of the one being finished
-    (`depth`): a camera's later frames wait in its driver, as they do for the one-thread loop.
-    The warm-up of the iris model (`--warm-up-ms`) is not done here: the back thread is busy
-    with the frame before whenever the next one arrives."""
+    threads (the module docstring). The front reads a frame only once the back has taken the
+    one before (`depth` frames read ahead of the one being finished at most): a frame read
+    earlier would only wait, and its latency is counted from when it is read; a camera's later
+    frames wait in its driver, as they do for the one-thread loop. So when frames come faster
+    than the back finishes them, a frame waits for the one before it at most once (its latency
+    about twice the slower half's). The warm-up of the iris model (`--warm-up-ms`) is not done
+    here: the back is busy with the frame before whenever the next one arrives."""
 
     def __init__(self, capture: FrameSource, estimator: GazeEstimator, clock: Callable[[], int],
                  depth: int = 1) -> None:
@@ -53,7 +56,8 @@ class PipelinedSource:
         self.capture = capture
         self.estimator = estimator
         self._clock = clock
-        self._handover: queue.Queue[tuple[int, FrameStart] | _End] = queue.Queue(maxsize=depth)
+        self._handover: queue.SimpleQueue[tuple[int, FrameStart] | _End] = queue.SimpleQueue()
+        self._turns = threading.Semaphore(depth)  # frames the front may read before the back takes one
         self._stop = threading.Event()
         self._ended = False
         self.frames = 0
@@ -66,22 +70,16 @@ class PipelinedSource:
     def _run_front(self) -> None:
         try:
             while not self._stop.is_set():
+                if not self._turns.acquire(timeout=_POLL_S) or self._stop.is_set():
+                    continue
                 got = self.capture.read()
                 if got is None:
-                    self._put(_End())
+                    self._handover.put(_End())
                     return
-                self._put((got.t_ns, self.estimator.start(got.frame, got.t_ns)))
+                self._handover.put((got.t_ns, self.estimator.start(got.frame, got.t_ns)))
                 self.estimator.idle()  # the mesh's periodic refresh, while the back finishes the frame
         except BaseException as exc:  # handed to the loop's thread, which raises it
-            self._put(_End(exc))
-
-    def _put(self, item: tuple[int, FrameStart] | _End) -> None:
-        while not self._stop.is_set():
-            try:
-                self._handover.put(item, timeout=_POLL_S)
-                return
-            except queue.Full:
-                continue
+            self._handover.put(_End(exc))
 
     def next_time(self) -> int | None:
         return None if self._ended else self._clock()
@@ -90,6 +88,7 @@ class PipelinedSource:
         if self._ended:
             return []
         item = self._handover.get()
+        self._turns.release()  # the front may read the next frame while this one is finished
         if isinstance(item, _End):
             self._ended = True
             if item.error is not None:
@@ -106,11 +105,8 @@ class PipelinedSource:
         pass  # the front thread does the estimator's between-frames work
 
     def close(self) -> None:
-        """Stop the front thread (a frame it is starting is finished first) and the capture."""
+        """Stop the front thread (a frame it is reading or starting is done first) and the capture."""
         self._stop.set()
-        while self._front.is_alive():
-            try:  # make room, so a front blocked on the hand-over sees the flag
-                self._handover.get(timeout=_POLL_S)
-            except queue.Empty:
-                pass
+        self._turns.release()  # a front waiting for its turn sees the flag at once
+        self._front.join()
         self.capture.close()
