@@ -96,7 +96,8 @@ def summary(r: dict) -> dict[str, float]:
     lat = np.asarray(r["latency_ns"][SKIP:], np.float64) / 1e6
     done = np.asarray(r["done_ns"][SKIP:], np.float64) / 1e9
     return {"fps": round((len(done) - 1) / float(done[-1] - done[0]), 1),
-            "latency_p50_ms": round(float(np.median(lat)), 2), "latency_p99_ms": round(float(np.percentile(lat, 99)), 2),
+            "latency_p50_ms": round(float(np.median(lat)), 2),
+            "latency_p99_ms": round(float(np.percentile(lat, 99)), 2),
             "cpu_per_frame_ms": round(r["cpu_ns"] / len(r["latency_ns"]) / 1e6, 2), "iris_lanes": r["iris_lanes"],
             "load_average_1min": round(os.getloadavg()[0], 2)}
 
@@ -125,7 +126,8 @@ def main(argv: list[str] | None = None) -> int:
         np.save(frames, np.stack(bench_landmarks.make_clip(args.frames)[0]))
         for k in range(args.rounds):
             for cpus, threads, rate in configs:
-                name = f"{cpus}, {threads} thread{'s' * (threads > 1)}, camera {'%g fps' % rate if rate else 'always ready'}"
+                pace = f"{rate:g} fps" if rate else "always ready"
+                name = f"{cpus}, {threads} thread{'s' * (threads > 1)}, camera {pace}"
                 out = Path(tmp) / "out.json"
                 subprocess.run([sys.executable, __file__, "--worker", str(frames), str(out), cpu_sets[cpus],
                                 str(threads), str(rate)], check=True, cwd=ROOT)

@@ -200,6 +200,7 @@ class GazeEstimator:
         # apart: the two halves may run on two threads (sender.pipeline)
         self._previous: LandmarkEstimate | None = None  # the last frame's face, without eyes
         self._previous_frame: np.ndarray | None = None  # the frame `_previous` was made from
+        self._previous_half: FaceOnly | None = None     # the same, as `Landmarker.face` left it
         self._eyes_before: tuple[Eye | None, Eye | None] = (None, None)
         self._tile_turn = 0
         self._openness = (1.0, 1.0)
@@ -246,10 +247,18 @@ class GazeEstimator:
         self.frames += 1
         if self.camera.mirrored:
             frame = np.ascontiguousarray(frame[:, ::-1])
+        self._make_reference()  # where no `idle` came between the frames
         half = self._landmarks(frame)
-        self._previous = half.estimate
-        self._previous_frame = frame
+        self._previous, self._previous_half, self._previous_frame = half.estimate, half, frame
         return FrameStart(frame, t_ns, half, start_ns)
+
+    def _make_reference(self) -> None:
+        """The last mesh run's motion reference, left due by `start` (`Landmarker.face`'s
+        `defer_reference`): made from the frame the mesh ran on, before the next frame needs it."""
+        half = self._previous_half
+        if half is not None and half.reference_due and self._previous_frame is not None:
+            half = self.landmarker.with_reference(self._previous_frame, half)
+            self._previous, self._previous_half = half.estimate, half
 
     def finish(self, begun: FrameStart) -> FrameResult:
         """`process`'s second half: the eyes (iris model, or its reuse), head pose, lids, blinks,
@@ -316,8 +325,11 @@ class GazeEstimator:
 
     def idle(self) -> None:
         """Between frames (after the last one's messages went out): work the next frame would
-        otherwise do on its way to a published sample, done now — the face mesh's periodic
-        refresh, run on the last frame (`Landmarker.refresh`). Nothing when none is due."""
+        otherwise do on its way to a published sample, done now — the motion reference of the
+        last frame's mesh run, made off the path of the frames the mesh runs on (the slowest:
+        the p99's), and the face mesh's periodic refresh, run on the last frame
+        (`Landmarker.refresh`). Nothing when none is due."""
+        self._make_reference()
         if self._previous is not None and self._previous_frame is not None \
                 and self.landmarker.refresh_due(self._previous):
             self._previous = self.landmarker.refresh(self._previous_frame, self._previous)
@@ -330,7 +342,7 @@ class GazeEstimator:
         self.landmarker.warm_up()
 
     def _landmarks(self, frame: np.ndarray) -> FaceOnly:
-        half = self.landmarker.face(frame, self._previous)
+        half = self.landmarker.face(frame, self._previous, defer_reference=True)
         if half.estimate.face is not None or not self.config.tiled_redetect:
             return half
         h, w = frame.shape[:2]
@@ -345,10 +357,11 @@ class GazeEstimator:
             roi = det.roi(self.landmarker.config.face_roi_scale)
             # seed tracking with the tile's detection: the landmarker tracks from `next_roi`
             seed = Face(np.zeros((468, 3), np.float32), det.score, roi, roi, None, None)
-            tracked = self.landmarker.face(frame, LandmarkEstimate(seed, Stage.DETECT, det))
+            tracked = self.landmarker.face(frame, LandmarkEstimate(seed, Stage.DETECT, det), defer_reference=True)
             if tracked.estimate.face is not None:
                 self._tile_turn = 0  # next time, the centre first again
-                return FaceOnly(LandmarkEstimate(tracked.estimate.face, Stage.DETECT, det), tracked.mesh_landmarks)
+                return FaceOnly(LandmarkEstimate(tracked.estimate.face, Stage.DETECT, det), tracked.mesh_landmarks,
+                                tracked.reference_due)
             break  # the mesh rejected the detector's face: nothing better on the other tiles
         return half
 

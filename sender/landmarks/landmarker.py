@@ -33,6 +33,9 @@ class FaceOnly:
 
     estimate: LandmarkEstimate
     mesh_landmarks: np.ndarray | None
+    #: The mesh ran on a settled crop and its motion reference was left for later
+    #: (`Landmarker.face(defer_reference=True)`, then `with_reference` on the same frame).
+    reference_due: bool = False
 
 
 class Landmarker:
@@ -56,10 +59,14 @@ class Landmarker:
         The same as `with_eyes(frame, face(frame, previous), eyes_of(previous))`."""
         return self.with_eyes(frame, self.face(frame, previous), eyes_of(previous))
 
-    def face(self, frame: np.ndarray, previous: LandmarkEstimate | None = None) -> FaceOnly:
+    def face(self, frame: np.ndarray, previous: LandmarkEstimate | None = None, *,
+             defer_reference: bool = False) -> FaceOnly:
         """`estimate`'s first half: the face (detection or tracking, and the mesh or its reuse),
         its eyes not looked at yet (None). It needs nothing of the previous estimate's eyes, so
-        it can run on the next frame while the irises of this one are found (sender.pipeline)."""
+        it can run on the next frame while the irises of this one are found (sender.pipeline).
+        `defer_reference`: a mesh run's motion reference (~0.5 ms, on the frames the mesh runs,
+        the slowest) is not made here but left to `with_reference`, to be done between frames;
+        `previous` must then have its reference made (`with_reference`) if it was left due."""
         check_frame(frame)
         if previous is not None and previous.face is not None:
             ref = previous.face.reference
@@ -70,16 +77,26 @@ class Landmarker:
                 if motion.still(self.config):
                     face, lm = self._reused(ref, motion)
                     return FaceOnly(LandmarkEstimate(face, Stage.TRACK), lm)
-            tracked = self._face(frame, previous.face.next_roi, motion)
+            tracked = self._face(frame, previous.face.next_roi, motion, defer_reference)
             if tracked is not None:
-                return FaceOnly(LandmarkEstimate(tracked[0], Stage.TRACK), tracked[1])
+                return FaceOnly(LandmarkEstimate(tracked[0], Stage.TRACK), tracked[1], tracked[2])
         detections = self.detector.detect(frame)
         if not detections:
             return FaceOnly(LandmarkEstimate(None, Stage.DETECT), None)
         best = detections[0]
-        found = self._face(frame, best.roi(self.config.face_roi_scale))
-        return FaceOnly(LandmarkEstimate(None if found is None else found[0], Stage.DETECT, best),
-                        None if found is None else found[1])
+        found = self._face(frame, best.roi(self.config.face_roi_scale), None, defer_reference)
+        if found is None:
+            return FaceOnly(LandmarkEstimate(None, Stage.DETECT, best), None)
+        return FaceOnly(LandmarkEstimate(found[0], Stage.DETECT, best), found[1], found[2])
+
+    def with_reference(self, frame: np.ndarray, half: FaceOnly) -> FaceOnly:
+        """`half` (made from `frame`) with the motion reference its mesh run left due; as it is
+        where none is due."""
+        face = half.estimate.face
+        if not half.reference_due or face is None or half.mesh_landmarks is None:
+            return half
+        ref = mesh_reference(frame, half.mesh_landmarks, face.score, face.roi, face.next_roi, self.config.reuse_crop)
+        return FaceOnly(replace(half.estimate, face=replace(face, reference=ref)), half.mesh_landmarks)
 
     def with_eyes(self, frame: np.ndarray, half: FaceOnly,
                   before: tuple[Eye | None, Eye | None] = (None, None)) -> LandmarkEstimate:
@@ -124,14 +141,16 @@ class Landmarker:
         run = self._mesh_run(frame, face.next_roi)
         if run is None:
             return estimate
-        lm, score, next_roi, ref = run
+        lm, score, next_roi, ref, _ = run
         refreshed = Face(frozen(lm), score, face.next_roi, next_roi, face.right_eye, face.left_eye,
                          False, ref, None)
         return LandmarkEstimate(refreshed, estimate.stage, estimate.detection)
 
-    def _mesh_run(self, frame: np.ndarray, roi: Roi) -> tuple[np.ndarray, float, Roi, MeshReference | None] | None:
-        """The face mesh on `roi`: landmarks, score, the next frame's region and the motion
-        reference (None where the crop has not settled); None for no face there."""
+    def _mesh_run(self, frame: np.ndarray, roi: Roi, defer_reference: bool = False
+                  ) -> tuple[np.ndarray, float, Roi, MeshReference | None, bool] | None:
+        """The face mesh on `roi`: landmarks, score, the next frame's region, the motion
+        reference (None where the crop has not settled, or where it is deferred) and whether
+        it was deferred; None for no face there."""
         lm, score = self.mesh.landmarks(frame, roi)
         if score < self.config.min_face_score:
             return None
@@ -141,17 +160,19 @@ class Landmarker:
         # Only a run on a settled crop is reused: the mesh's output depends on its crop, and a
         # crop still moving towards the face (after a detection, a move) gives landmarks the
         # next run would not.
-        ref = (mesh_reference(frame, lm, score, roi, next_roi, cfg.reuse_crop)
-               if cfg.mesh_reuse and settled_roi(roi, own, REUSE_SETTLED) is roi else None)
-        return lm, score, next_roi, ref
+        if not (cfg.mesh_reuse and settled_roi(roi, own, REUSE_SETTLED) is roi):
+            return lm, score, next_roi, None, False
+        if defer_reference:
+            return lm, score, next_roi, None, True
+        return lm, score, next_roi, mesh_reference(frame, lm, score, roi, next_roi, cfg.reuse_crop), False
 
-    def _face(self, frame: np.ndarray, roi: Roi,
-              motion: MotionCheck | None = None) -> tuple[Face, np.ndarray] | None:
-        run = self._mesh_run(frame, roi)
+    def _face(self, frame: np.ndarray, roi: Roi, motion: MotionCheck | None = None,
+              defer_reference: bool = False) -> tuple[Face, np.ndarray, bool] | None:
+        run = self._mesh_run(frame, roi, defer_reference)
         if run is None:
             return None
-        lm, score, next_roi, ref = run
-        return Face(frozen(lm), score, roi, next_roi, None, None, False, ref, motion), lm
+        lm, score, next_roi, ref, due = run
+        return Face(frozen(lm), score, roi, next_roi, None, None, False, ref, motion), lm, due
 
     @staticmethod
     def _reused(ref: MeshReference, motion: MotionCheck) -> tuple[Face, np.ndarray]:

@@ -301,3 +301,29 @@ def test_pupil_refinement_takes_the_pupil_from_the_pixels(sim, landmarker, layou
     assert all(r.gaze.tracking != TrackingState.LOST for r in refined)
     with pytest.raises(ValueError):
         EstimatorConfig(pupil_depth=0.05)
+
+
+def test_a_mesh_runs_motion_reference_is_made_between_frames_or_at_the_next(landmarker, layout):
+    """The motion reference a mesh run leaves (~0.5 ms) is made in `idle`, off the frame's path,
+    or, with no idle between, when the next frame starts; without idle the landmarks are the
+    landmark stage's own `estimate`'s (which makes it at once), frame by frame."""
+    from gazelink.sender.landmarks import eyes_of
+    from tests.sender.test_pipeline import moving_photo
+
+    frames = moving_photo(30)
+    with_idle, without = estimator(landmarker, layout), estimator(landmarker, layout)
+    direct, deferred, made_in_idle = None, 0, 0
+    for k, frame in enumerate(frames):
+        with_idle.process(frame, k * 33_333_333)
+        due = with_idle._previous_half is not None and with_idle._previous_half.reference_due
+        with_idle.idle()
+        made_in_idle += due and with_idle._previous.face.reference is not None
+        b = without.process(frame, k * 33_333_333)
+        deferred += without._previous_half is not None and without._previous_half.reference_due
+        direct = landmarker.estimate(frame, direct)
+        assert (direct.face is None) == (b.landmarks.face is None)
+        if direct.face is not None:
+            assert np.array_equal(direct.face.landmarks, b.landmarks.face.landmarks)
+            assert [e.iris.tolist() for e in eyes_of(direct)] == [e.iris.tolist() for e in eyes_of(b.landmarks)]
+            assert b.landmarks.face.mesh_reused == direct.face.mesh_reused
+    assert deferred > 0 and made_in_idle > 0
