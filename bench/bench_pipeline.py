@@ -38,7 +38,7 @@ from gazelink import machine  # noqa: E402
 SKIP = 30
 
 
-def worker(frames_path: Path, out: Path, cpus: set[int], threads: int, rate: float) -> None:
+def worker(frames_path: Path, out: Path, cpus: set[int], threads: int, rate: float, lanes: int) -> None:
     os.sched_setaffinity(0, cpus)
     import make_test_clips as sets
     from gazelink.commands.bench_latency import MemoryCamera
@@ -52,7 +52,7 @@ def worker(frames_path: Path, out: Path, cpus: set[int], threads: int, rate: flo
     from gazelink.sender.sources import EstimatorSource
 
     frames = list(np.load(frames_path))
-    landmarker = load_landmarker("auto", iris_threads=parallel_threads())
+    landmarker = load_landmarker("auto", iris_threads=lanes or parallel_threads())
     settle()
     clock = time.monotonic_ns
     # rate 0: a frame always there (a rate far above the loop's)
@@ -108,16 +108,22 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--frames", type=int, default=600)
     ap.add_argument("--rates", default="30,0", help="camera rates (fps; 0: always a frame), comma-separated")
     ap.add_argument("--out", type=Path, default=ROOT / "bench/results/pipeline-avx2.json")
-    ap.add_argument("--worker", nargs=5, metavar=("FRAMES", "OUT", "CPUS", "THREADS", "RATE"), help=argparse.SUPPRESS)
+    ap.add_argument("--one-lane", action="store_true",
+                    help="also two threads on two CPUs with the iris model on one lane (its default there: two)")
+    ap.add_argument("--worker", nargs=6, metavar=("FRAMES", "OUT", "CPUS", "THREADS", "RATE", "LANES"),
+                    help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.worker:
-        frames, out, cpus, threads, rate = args.worker
-        worker(Path(frames), Path(out), {int(c) for c in cpus.split(",")}, int(threads), float(rate))
+        frames, out, cpus, threads, rate, lanes = args.worker
+        worker(Path(frames), Path(out), {int(c) for c in cpus.split(",")}, int(threads), float(rate), int(lanes))
         return 0
     rates = [float(r) for r in args.rates.split(",")]
     cpus_all = sorted(os.sched_getaffinity(0))
     cpu_sets = {"1 CPU": str(cpus_all[-1]), f"{len(cpus_all)} CPUs": ",".join(map(str, cpus_all[-2:]))}
-    configs = [(c, t, r) for r in rates for c in cpu_sets for t in (1, 2)]
+    # (CPUs, threads, camera rate, iris lanes; 0: the default for those CPUs)
+    configs = [(c, t, r, 0) for r in rates for c in cpu_sets for t in (1, 2)]
+    if args.one_lane:
+        configs += [(list(cpu_sets)[-1], 2, r, 1) for r in rates]
     import bench_landmarks
 
     runs: dict[str, list[dict]] = {}
@@ -125,12 +131,13 @@ def main(argv: list[str] | None = None) -> int:
         frames = Path(tmp) / "frames.npy"
         np.save(frames, np.stack(bench_landmarks.make_clip(args.frames)[0]))
         for k in range(args.rounds):
-            for cpus, threads, rate in configs:
+            for cpus, threads, rate, lanes in configs:
                 pace = f"{rate:g} fps" if rate else "always ready"
-                name = f"{cpus}, {threads} thread{'s' * (threads > 1)}, camera {pace}"
+                name = f"{cpus}, {threads} thread{'s' * (threads > 1)}, camera {pace}" + \
+                    (f", iris on {lanes} lane{'s' * (lanes > 1)}" if lanes else "")
                 out = Path(tmp) / "out.json"
                 subprocess.run([sys.executable, __file__, "--worker", str(frames), str(out), cpu_sets[cpus],
-                                str(threads), str(rate)], check=True, cwd=ROOT)
+                                str(threads), str(rate), str(lanes)], check=True, cwd=ROOT)
                 s = summary(json.loads(out.read_text()))
                 runs.setdefault(name, []).append(s)
                 print(f"round {k + 1}: {name}: {s}", flush=True)
