@@ -4,7 +4,7 @@ loading with the shipped models."""
 
 from __future__ import annotations
 
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -27,6 +27,21 @@ def check_frame(frame: np.ndarray) -> None:
         raise ValueError(f"a frame must be an H×W×3 uint8 BGR image, got shape {shape} {dtype}")
 
 
+@dataclass(frozen=True)
+class FaceOnly:
+    """The landmark stage half done (`Landmarker.face`): the face without its eyes, and the
+    mesh's landmarks at the precision the eye crops are placed from (`Face.landmarks` is float32)."""
+
+    estimate: LandmarkEstimate
+    mesh_landmarks: np.ndarray | None
+    #: The mesh ran on a settled crop and its motion reference was left for later
+    #: (`Landmarker.face(defer_reference=True)`, then `with_reference` on the same frame).
+    reference_due: bool = False
+    #: The attention mesh's own (right, left) eyes from this frame's run; None where the face
+    #: mesh ran, or the mesh was reused (the iris model then finds them in `with_eyes`).
+    one_pass_eyes: tuple[Eye, Eye] | None = None
+
+
 class Landmarker:
     """Detector + face mesh + iris, with tracking from the previous estimate. It keeps no
     state between frames (the caller hands back the previous estimate), but its models'
@@ -47,26 +62,62 @@ class Landmarker:
         """Landmarks for one BGR frame. With a `previous` estimate that had a face, the face is
         tracked from its landmarks (no detector); when that fails, or without one, the
         detector runs on this frame. With `mesh_reuse`, a tracked face whose region has not
-        moved since the last mesh run keeps that run's landmarks (shifted) and skips the mesh."""
+        moved since the last mesh run keeps that run's landmarks (shifted) and skips the mesh.
+        The same as `with_eyes(frame, face(frame, previous), eyes_of(previous))`."""
+        return self.with_eyes(frame, self.face(frame, previous), eyes_of(previous))
+
+    def face(self, frame: np.ndarray, previous: LandmarkEstimate | None = None, *,
+             defer_reference: bool = False) -> FaceOnly:
+        """`estimate`'s first half: the face (detection or tracking, and the mesh or its reuse),
+        its eyes not looked at yet (None). It needs nothing of the previous estimate's eyes, so
+        it can run on the next frame while the irises of this one are found (sender.pipeline).
+        `defer_reference`: a mesh run's motion reference (~0.5 ms, on the frames the mesh runs,
+        the slowest) is not made here but left to `with_reference`, to be done between frames;
+        `previous` must then have its reference made (`with_reference`) if it was left due."""
         check_frame(frame)
         if previous is not None and previous.face is not None:
             ref = previous.face.reference
             motion = None
-            before = (previous.face.right_eye, previous.face.left_eye)
             if self.config.mesh_reuse and ref is not None \
                     and ref.age + 1 < self.config.mesh_refresh_frames:
                 motion = check_motion(frame, ref)
                 if motion.still(self.config):
-                    return LandmarkEstimate(self._reused(frame, ref, motion, before), Stage.TRACK)
-            face = self._face(frame, previous.face.next_roi, motion, before)
-            if face is not None:
-                return LandmarkEstimate(face, Stage.TRACK)
+                    face, lm = self._reused(ref, motion)
+                    return FaceOnly(LandmarkEstimate(face, Stage.TRACK), lm)
+            tracked = self._face(frame, previous.face.next_roi, motion, defer_reference)
+            if tracked is not None:
+                return FaceOnly(LandmarkEstimate(tracked[0], Stage.TRACK), *tracked[1:])
         detections = self.detector.detect(frame)
         if not detections:
-            return LandmarkEstimate(None, Stage.DETECT)
+            return FaceOnly(LandmarkEstimate(None, Stage.DETECT), None)
         best = detections[0]
-        return LandmarkEstimate(self._face(frame, best.roi(self.config.face_roi_scale)),
-                                Stage.DETECT, best)
+        found = self._face(frame, best.roi(self.config.face_roi_scale), None, defer_reference)
+        if found is None:
+            return FaceOnly(LandmarkEstimate(None, Stage.DETECT, best), None)
+        return FaceOnly(LandmarkEstimate(found[0], Stage.DETECT, best), *found[1:])
+
+    def with_reference(self, frame: np.ndarray, half: FaceOnly) -> FaceOnly:
+        """`half` (made from `frame`) with the motion reference its mesh run left due; as it is
+        where none is due."""
+        face = half.estimate.face
+        if not half.reference_due or face is None or half.mesh_landmarks is None:
+            return half
+        ref = mesh_reference(frame, half.mesh_landmarks, face.score, face.roi, face.next_roi, self.config.reuse_crop)
+        return replace(half, estimate=replace(half.estimate, face=replace(face, reference=ref)), reference_due=False)
+
+    def with_eyes(self, frame: np.ndarray, half: FaceOnly,
+                  before: tuple[Eye | None, Eye | None] = (None, None)) -> LandmarkEstimate:
+        """`estimate`'s second half: the face with both eyes' iris-model runs (or reuses) on
+        `frame`; `before` (right, left) are the previous frame's eyes, used only where the face
+        was tracked from that frame (not on a detection)."""
+        estimate, face = half.estimate, half.estimate.face
+        if face is None or half.mesh_landmarks is None:
+            return estimate
+        if half.one_pass_eyes is not None and self.config.iris:
+            eyes: tuple[Eye | None, Eye | None] | list[Eye | None] = half.one_pass_eyes
+        else:
+            eyes = self._eyes(frame, half.mesh_landmarks, before if estimate.stage is Stage.TRACK else (None, None))
+        return replace(estimate, face=replace(face, right_eye=eyes[0], left_eye=eyes[1]))
 
     def describe(self) -> str:
         """The inference set-up in a line, for the sender's log: backend, precisions, iris lanes."""
@@ -106,16 +157,16 @@ class Landmarker:
         run = self._mesh_run(frame, face.next_roi)
         if run is None:
             return estimate
-        lm, score, next_roi, ref, _ = run
+        lm, score, next_roi, ref, _, _ = run
         refreshed = Face(frozen(lm), score, face.next_roi, next_roi, face.right_eye, face.left_eye,
                          False, ref, None)
         return LandmarkEstimate(refreshed, estimate.stage, estimate.detection)
 
-    def _mesh_run(self, frame: np.ndarray, roi: Roi) \
-            -> tuple[np.ndarray, float, Roi, MeshReference | None, tuple[Eye, Eye] | None] | None:
+    def _mesh_run(self, frame: np.ndarray, roi: Roi, defer_reference: bool = False
+                  ) -> tuple[np.ndarray, float, Roi, MeshReference | None, bool, tuple[Eye, Eye] | None] | None:
         """The face mesh on `roi`: landmarks, score, the next frame's region, the motion
-        reference (None where the crop has not settled) and, from the attention mesh, the eyes
-        (else None); None for no face there."""
+        reference (None where the crop has not settled, or where it is deferred), whether it
+        was deferred and, from the attention mesh, the eyes (else None); None for no face there."""
         eyes = None
         if self.attention is not None:
             lm, score, eyes = self.attention.run(frame, roi)
@@ -129,28 +180,28 @@ class Landmarker:
         # Only a run on a settled crop is reused: the mesh's output depends on its crop, and a
         # crop still moving towards the face (after a detection, a move) gives landmarks the
         # next run would not.
-        ref = (mesh_reference(frame, lm, score, roi, next_roi, cfg.reuse_crop)
-               if cfg.mesh_reuse and settled_roi(roi, own, REUSE_SETTLED) is roi else None)
-        return lm, score, next_roi, ref, eyes
+        if not (cfg.mesh_reuse and settled_roi(roi, own, REUSE_SETTLED) is roi):
+            return lm, score, next_roi, None, False, eyes
+        if defer_reference:
+            return lm, score, next_roi, None, True, eyes
+        return lm, score, next_roi, mesh_reference(frame, lm, score, roi, next_roi, cfg.reuse_crop), False, eyes
 
     def _face(self, frame: np.ndarray, roi: Roi, motion: MotionCheck | None = None,
-              before: tuple[Eye | None, Eye | None] = (None, None)) -> Face | None:
-        run = self._mesh_run(frame, roi)
+              defer_reference: bool = False) -> tuple[Face, np.ndarray, bool, tuple[Eye, Eye] | None] | None:
+        run = self._mesh_run(frame, roi, defer_reference)
         if run is None:
             return None
-        lm, score, next_roi, ref, one_pass = run
-        eyes = list(one_pass) if one_pass is not None and self.config.iris else self._eyes(frame, lm, before)
-        return Face(frozen(lm), score, roi, next_roi, eyes[0], eyes[1], False, ref, motion)
+        lm, score, next_roi, ref, due, eyes = run
+        return Face(frozen(lm), score, roi, next_roi, None, None, False, ref, motion), lm, due, eyes
 
-    def _reused(self, frame: np.ndarray, ref: MeshReference, motion: MotionCheck,
-                before: tuple[Eye | None, Eye | None] = (None, None)) -> Face:
-        """The reference's landmarks moved by the measured shift, the irises found anew."""
+    @staticmethod
+    def _reused(ref: MeshReference, motion: MotionCheck) -> tuple[Face, np.ndarray]:
+        """The reference's landmarks moved by the measured shift (the irises are found anew)."""
         lm = np.array(ref.landmarks, np.float64)
         lm[:, 0] += motion.shift[0]
         lm[:, 1] += motion.shift[1]
-        eyes = self._eyes(frame, lm, before)
-        return Face(frozen(lm), ref.score, ref.mesh_roi, ref.next_roi, eyes[0], eyes[1], True,
-                    replace(ref, age=ref.age + 1), motion)
+        return Face(frozen(lm), ref.score, ref.mesh_roi, ref.next_roi, None, None, True,
+                    replace(ref, age=ref.age + 1), motion), lm
 
     def _eyes(self, frame: np.ndarray, lm: np.ndarray,
               before: tuple[Eye | None, Eye | None] = (None, None)) -> list[Eye | None]:
@@ -176,16 +227,22 @@ class Landmarker:
         return eyes
 
 
+def eyes_of(estimate: LandmarkEstimate | None) -> tuple[Eye | None, Eye | None]:
+    """(right, left) eyes of an estimate's face; (None, None) without one."""
+    face = None if estimate is None else estimate.face
+    return (None, None) if face is None else (face.right_eye, face.left_eye)
+
+
 def load_landmarker(backend: str = "auto", config: LandmarkConfig = LandmarkConfig(), *,
                     model_dir: Path | None = None, threads: int = 1, iris_threads: int | None = None,
                     optimization: str = "all", precision: str = "int8") -> Landmarker:
     """The landmark stage with the shipped models (sha256-verified; `model_dir` overrides
     where they are read from). `backend` "auto" takes OpenVINO when it is installed, else
     onnxruntime; `threads`, `optimization` and `precision` go to sender.inference.load_model;
+    `config.landmarks` "attention" loads the attention mesh too (f32: it has no int8 file).
     `iris_threads` is the iris model's lanes (2: both eyes at once, on `threads` threads each).
     `precision` "int8" (the default) runs the int8 files where one ships (models/registry.py:
     `quantized`) on OpenVINO, and the f32 ones elsewhere and on onnxruntime (whose int8 was slower).
-    `config.landmarks` "attention" loads the attention mesh too (f32: it has no int8 file).
     Raises models.registry.ModelError for a missing or corrupt file, ValueError for an unknown
     or uninstalled backend."""
     chosen = resolve_backend(backend)
@@ -196,9 +253,9 @@ def load_landmarker(backend: str = "auto", config: LandmarkConfig = LandmarkConf
         return load_model(registry.model_path(int8 or name, model_dir), chosen, threads=threads, lanes=lanes,
                           optimization=optimization, precision=asked)
 
-    # the iris model's threads are lanes: its two eyes run at once, `threads` threads each
     attention = (AttentionMesh(load(registry.ATTENTION_LANDMARKS), config.eye_roi_scale)
                  if config.landmarks == "attention" else None)
+    # the iris model's threads are lanes: its two eyes run at once, `threads` threads each
     return Landmarker(FaceDetector(load(registry.FACE_DETECTOR), config),
                       FaceMesh(load(registry.FACE_LANDMARKS)),
                       IrisModel(load(registry.IRIS_LANDMARKS, iris_threads or 1)), config, attention)
