@@ -5,7 +5,7 @@ Two tables, filled by the loops' own hooks and written into the stats file at ex
 
 - `sent` (the send loop's `on_batch`, send thread): per gaze sample its sequence number, the
   capture time of the frame it came from, when the estimate was done (the source handed it
-  over), when it was encoded and when it was published;
+  over), when it was encoded and when it was published (handed to its socket: the send call began);
 - `drawn` (the receive loop's `on_frame`, GL thread): per frame that shows a new remote gaze
   sample (drawn on its arrival, or on the next tick: then the wait for the tick is in `animated`),
   that sample's site and sequence number, when it arrived, when the avatars were animated, when
@@ -40,8 +40,8 @@ class SiteStamps:
         self.drawn: deque[tuple[str, int, int, int, int, int]] = deque(maxlen=max_rows)
 
     def on_batch(self, batch: SentBatch) -> None:
-        rows = [(seq, captured, batch.taken_ns, batch.encoded_ns, batch.published_ns)
-                for (body, captured), seq in zip(batch.messages, batch.seqs, strict=True)
+        rows = [(seq, captured, batch.taken_ns, batch.encoded_ns, handed)
+                for (body, captured), seq, handed in zip(batch.messages, batch.seqs, batch.handed_ns, strict=True)
                 if isinstance(body, GazeState)]
         with self._lock:
             self.sent.extend(rows)

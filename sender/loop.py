@@ -97,14 +97,17 @@ class FrameOut(Protocol):
 @dataclass(frozen=True)
 class SentBatch:
     """One wake's messages, stamped at each step (monotonic ns): `taken` when the source had
-    handed them over (for a camera: the estimate done), `encoded`, `published`; `seqs` the
-    sequence number each was sent with."""
+    handed them over (for a camera: the estimate done), `encoded`, `published` (the last one
+    sent); `seqs` the sequence number each was sent with, `handed_ns` when each was handed to
+    the socket (just before its send: a receiver on another core may hold a message before
+    its send call returns, never before it began)."""
 
     messages: tuple[tuple[Body, int], ...]
     seqs: tuple[int, ...]
     taken_ns: int
     encoded_ns: int
     published_ns: int
+    handed_ns: tuple[int, ...]
 
 
 @dataclass
@@ -237,7 +240,9 @@ class SenderLoop:
             seqs.append(self.encoder.sequence(type(body)))
             frames.append(self.encoder.encode(body, captured))
         encoded = self._clock()
+        handed = []
         for data in frames:
+            handed.append(self._clock())
             self.publisher.send(data)
         published = self._clock()
         for body, captured in messages:
@@ -245,7 +250,7 @@ class SenderLoop:
             if self._on_sent is not None:
                 self._on_sent(body, captured)
         if self._on_batch is not None:
-            self._on_batch(SentBatch(messages, tuple(seqs), taken, encoded, published))
+            self._on_batch(SentBatch(messages, tuple(seqs), taken, encoded, published, tuple(handed)))
 
 
 def _sleep_ms(timeout_ms: int) -> None:

@@ -6,7 +6,7 @@ fixation filter, room resolution) on each frame at the given rate, encodes and p
 process (another process) receives, animates, renders 1280×720 headless and reads the frame back.
 Every sample is stamped at each stage on CLOCK_MONOTONIC:
 
-    frame available → estimate done → encoded → published → received → animated → rendered
+    frame available → estimate done → encoded → published (handed to the socket) → received → animated → rendered
     → read back
 
 "end_to_end" runs to the frame rendered: every drawing call has reached the framebuffer (GL
@@ -203,9 +203,9 @@ def run_sender(args: argparse.Namespace) -> int:
 
     def stamp(batch: SentBatch) -> None:
         nonlocal next_rss
-        for (body, captured), seq in zip(batch.messages, batch.seqs, strict=True):
+        for (body, captured), seq, handed in zip(batch.messages, batch.seqs, batch.handed_ns, strict=True):
             if isinstance(body, GazeState):
-                rows.add(seq, captured, batch.taken_ns, batch.encoded_ns, batch.published_ns)
+                rows.add(seq, captured, batch.taken_ns, batch.encoded_ns, handed)
         if batch.published_ns >= next_rss:
             rss.append(((batch.published_ns - start) / S, _rss_mb()))
             next_rss = batch.published_ns + S
