@@ -85,9 +85,10 @@ for m in "${wanted[@]}"; do
   [ -n "${MUTATION_MAX_SECONDS:-}" ] && cap=(timeout -s INT -k 60 "$MUTATION_MAX_SECONDS")
   # -B: no bytecode of a mutant is cached; -x: the first failing test kills the mutant.
   # mutmut times a run out at 10x its baseline run; the time base only sets "suspicious".
+  rc=0
   "${cap[@]}" "$mutmut" run --paths-to-mutate "$src" --tests-dir "$(dirname "${tests%% *}")" \
     --runner "$root/bench/mutation_runner.sh $py -B -m pytest -x -q -p no:cacheprovider -p no:xdist -p no:randomly $tests" \
-    --test-time-base 30 --simple-output --no-progress >"$scratch/$m.log" 2>&1 || true
+    --test-time-base 30 --simple-output --no-progress >"$scratch/$m.log" 2>&1 || rc=$?
   # whatever stopped it, the next module must not see a mutant left in the copy
   cp "$root/$src" "$src"
   # A run that timed out (10x the baseline: easy on a loaded machine) is tried once more, after a
@@ -99,6 +100,19 @@ for m in "${wanted[@]}"; do
       --runner "$root/bench/mutation_runner.sh $py -B -m pytest -x -q -p no:cacheprovider -p no:xdist -p no:randomly $tests" \
       --test-time-base 300 --simple-output --no-progress >>"$scratch/$m.log" 2>&1 || true
   done
+  # mutmut 2 looks a mutant's cached result up by its line's text, so a second line with the same
+  # text (a second `@dataclass(frozen=True)`) takes the first one's result and is never run; run
+  # by id, a mutant is looked up by its own line number. So a run that went through (not stopped
+  # by MUTATION_MAX_SECONDS: timeout's 124, or 137 after the KILL) runs those left one by one.
+  if [ "$rc" != 124 ] && [ "$rc" != 137 ]; then
+    for id in $("$py" -c 'import sqlite3,sys; print(*[r[0] for r in sqlite3.connect(sys.argv[1]).execute(
+        "select id from Mutant where status = ?", ("untested",))])' .mutmut-cache); do
+      "$mutmut" run "$id" --paths-to-mutate "$src" --tests-dir "$(dirname "${tests%% *}")" \
+        --runner "$root/bench/mutation_runner.sh $py -B -m pytest -x -q -p no:cacheprovider -p no:xdist -p no:randomly $tests" \
+        --test-time-base 300 --simple-output --no-progress >>"$scratch/$m.log" 2>&1 || true
+    done
+    cp "$root/$src" "$src"
+  fi
   tail -n 3 "$scratch/$m.log"
   if [ "${MUTATION_RESUME:-}" = 1 ]; then mkdir -p "$root/.mutation-cache"; cp .mutmut-cache "$kept"; fi
   partial=()
