@@ -288,6 +288,13 @@ def test_ray_through_two_points_and_its_refusal():
         assert str(err.value) == "a ray needs two distinct points"
 
 
+@pytest.mark.parametrize("gap", [1e-12, 1.5e-12])
+def test_points_a_picometre_apart_or_more_still_make_a_ray(gap):
+    # the resolution of "distinct": from 1e-12 m on two points are two, below it one
+    r = gz.ray_through(np.zeros(3), np.array([0.0, 0.0, gap]))
+    assert r.direction == pytest.approx([0.0, 0.0, 1.0])
+
+
 def test_angle_between_directions_of_any_length():
     assert gz.angle_between_deg(np.array([2.0, 0.0, 0.0]), np.array([0.0, 0.0, 5.0])) == pytest.approx(90.0)
     assert gz.angle_between_deg(np.array([1.0, 0.0, 0.0]), np.array([-3.0, 0.0, 0.0])) == pytest.approx(180.0)
