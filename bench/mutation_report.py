@@ -70,6 +70,7 @@ def explain(args: argparse.Namespace) -> None:
 
 def record(args: argparse.Namespace) -> None:
     rows = mutants(Path(args.cache))
+    machine = describe()
     counts: dict[str, int] = {}
     for *_, status in rows:
         counts[status] = counts.get(status, 0) + 1
@@ -88,6 +89,9 @@ def record(args: argparse.Namespace) -> None:
         "score": round(detected / total, 4) if total else None,
         "untested": untested,  # > 0 only for a run stopped early: its score covers the tested ones
         "seconds": args.seconds,
+        # the machine is shared: what it ran beside, and on which CPU (VM B and A differ ×1.3-2)
+        "load_average_at_end": [round(x, 1) for x in os.getloadavg()],
+        "cpu": f"{machine['cpu']}, {machine['cpus']} CPUs, {'/'.join(machine['vector'])}",
         "survivors": [
             {"id": i, "line": n, "source": text.strip(), "diff": diff_of(args.mutmut, i)}
             for i, n, text, status in rows if status in MISSED
@@ -96,7 +100,7 @@ def record(args: argparse.Namespace) -> None:
     out = Path(args.out)
     data = json.loads(out.read_text()) if out.exists() else {}
     data["tool"] = "mutmut 2.5.1, one module against its own unit tests (bench/mutation.sh)"
-    data["machine"] = describe()
+    data["machine"] = machine
     data["load_note"] = os.environ.get("MUTATION_LOAD_NOTE", data.get("load_note", ""))
     module = data.setdefault("modules", {}).setdefault(args.module, {})
     entry["tests"] = args.tests
@@ -119,8 +123,16 @@ def table(args: argparse.Namespace) -> None:
         partial = f", {entry['untested']} untested" if entry.get("untested") else ""
         return f"{entry['score']:.0%} ({entry['killed'] + entry['timeout']}/{entry['mutants']}{partial})"
 
-    print("| module | before | after | same mutants, before → after | survivors left |")
-    print("|---|---|---|---|---|")
+    def run(entry: dict | None) -> str:
+        if not entry:
+            return "—"
+        done = f"partial ({entry['untested']} untested)" if entry.get("untested") else "complete"
+        where = f", {entry['cpu']}" if entry.get("cpu") else ""
+        load = f", load {entry['load_average_at_end'][1]:g}" if entry.get("load_average_at_end") else ""
+        return f"{done}, {entry['when'][:10]}{where}{load}"
+
+    print("| module | before | after | after run | same mutants, before → after | survivors left |")
+    print("|---|---|---|---|---|---|")
     for name, m in data["modules"].items():
         after = m.get("after")
         left: object = "—"
@@ -129,7 +141,8 @@ def table(args: argparse.Namespace) -> None:
             left = len(after["survivors"]) if not equivalent else f"{len(after['survivors'])} ({equivalent} equivalent)"
         same = m.get("same_mutants")
         same_cell = f"first {same['first']}: {same['before_detected']} → {same['after_detected']}" if same else "all"
-        print(f"| {name} (`{m['source']}`) | {cell(m.get('before'))} | {cell(after)} | {same_cell} | {left} |")
+        print(f"| {name} (`{m['source']}`) | {cell(m.get('before'))} | {cell(after)} | {run(after)} | {same_cell}"
+              f" | {left} |")
 
 
 def main() -> None:
