@@ -252,3 +252,15 @@ def test_posing_applies_the_morphs_and_a_slot_beyond_the_mesh_s_does_nothing():
     three = scene.DrawItem("head", np.eye(4), morph=(0.5, 0.5, 0.5, 1.0))  # a fourth slot: the mesh has three
     morphed[2] += [2.0, 0.0, 0.0]
     assert np.allclose(scene.posed_positions(plain, three), morphed)
+
+
+@pytest.mark.parametrize("fixation", [[0.9, 1.2, 0.6], [-0.8, 1.25, 0.5], [0.5, 0.9, 0.6]])  # left, right, down-left
+def test_an_eye_joint_turns_the_eye_without_rolling_it(fixation):
+    # the eye's sideways axis stays level in the head frame and its up axis leans only as far as
+    # the line of sight tilts: a turned eye's iris and lids do not rotate about the line
+    state = looking(fixation)
+    for joint, line in zip(scene.eye_joints(state, MODEL), scene.eye_lines_head(state, MODEL), strict=True):
+        x, y = joint[:3, 0], joint[:3, 1]
+        assert abs(yaw_pitch(line)[0]) > 20.0  # well turned sideways, where a roll would show
+        assert x[1] == pytest.approx(0.0, abs=1e-12)
+        assert y @ line == pytest.approx(0.0, abs=1e-12) and y[1] > 0.0
