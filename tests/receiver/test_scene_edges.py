@@ -7,12 +7,14 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from gazelink.models.avatar import build_default_avatar
 from gazelink.models.geometry import Mesh
+from gazelink.models.gltf import load_avatar
 from gazelink.models.room import build_room
 from gazelink.models.vrm import GAZE_SLOTS, LookAt, RangeMap, gaze_slot
 from gazelink.protocol.layout import load_layout
@@ -264,3 +266,40 @@ def test_an_eye_joint_turns_the_eye_without_rolling_it(fixation):
         assert abs(yaw_pitch(line)[0]) > 20.0  # well turned sideways, where a roll would show
         assert x[1] == pytest.approx(0.0, abs=1e-12)
         assert y @ line == pytest.approx(0.0, abs=1e-12) and y[1] > 0.0
+
+
+@pytest.fixture(scope="module")
+def skinned() -> object:
+    """A real file whose eyes turn by bones, with its skeleton (its eyeballs skinned to the eye bones)."""
+    return load_avatar(Path(__file__).parents[1] / "assets" / "avatars" / "derived" / "vrm0_suzanne_face.vrm")
+
+
+def test_a_skinned_bone_avatar_turns_its_eyeballs_by_their_bones_and_nothing_else(skinned):
+    state = looking([0.7, 1.4, 0.6], -10.0)
+    pose = scene.eye_pose(state, skinned)
+    assert sorted(pose) == sorted(skinned.eye_joints)
+    sk = skinned.skeleton
+    posed = sk.posed_palette(pose)
+    joints = dict(zip(skinned.eye_joints, scene.eye_joints(state, skinned), strict=True))
+    for e, node in enumerate(sk.palette_nodes):
+        owner = int(sk.parents[node]) if int(sk.parents[node]) in joints else int(node)
+        # an eyeball turns about its centre onto its line of sight (scene.eye_joints); the face,
+        # the lids and the head stay at rest
+        want = joints[owner] @ sk.rest_palette[e] if owner in joints else sk.rest_palette[e]
+        assert np.allclose(posed[e], want), sk.names[node]
+    assert sum(not np.allclose(posed[e], sk.rest_palette[e]) for e in range(len(posed))) == 2
+
+
+def test_only_a_bone_avatar_with_a_skeleton_and_both_eye_bones_poses_them(skinned):
+    state = looking([0.7, 1.4, 0.6])
+    for other in (dataclasses.replace(skinned, skeleton=None), dataclasses.replace(skinned, eye_joints=None),
+                  dataclasses.replace(skinned, look_at=None), dataclasses.replace(skinned, look_at=ARKIT)):
+        assert scene.eye_pose(state, other) == {}
+
+
+def test_an_expression_map_given_in_degrees_still_weighs_at_most_one():
+    # some VRM 0.x files carry a bone map's degrees (yRange 10) on a BlendShape lookAt
+    degrees = dataclasses.replace(ARKIT, horizontal_outer=RangeMap(20.0, 10.0), vertical_up=RangeMap(25.0, 10.0))
+    weights = scene.gaze_weights(looking([0.9, 1.45, 0.6]), with_look(degrees))  # far up and to the left
+    assert max(weights) == 1.0 and min(weights) == 0.0
+    assert sum(w == 1.0 for w in weights) >= 2  # the clamped slots: left, and up
