@@ -303,3 +303,22 @@ def test_an_expression_map_given_in_degrees_still_weighs_at_most_one():
     weights = scene.gaze_weights(looking([0.9, 1.45, 0.6]), with_look(degrees))  # far up and to the left
     assert max(weights) == 1.0 and min(weights) == 0.0
     assert sum(w == 1.0 for w in weights) >= 2  # the clamped slots: left, and up
+
+
+def test_a_skinned_mesh_poses_at_rest_morphs_in_place_and_turns_by_its_palette(skinned):
+    """The CPU's posing of a skinned head (the shader's arithmetic), on a real file."""
+    mesh = skinned.head
+    assert mesh.skin is not None
+    assert np.allclose(scene.posed_positions(mesh, scene.DrawItem("head", np.eye(4))), mesh.positions, atol=1e-5)
+    lids = scene.DrawItem("head", np.eye(4), morph=(1.0, 0.5))
+    assert np.allclose(scene.posed_positions(mesh, lids), mesh.positions + mesh.deltas[0] + 0.5 * mesh.deltas[1],
+                       atol=1e-5)  # a morph moves the vertices by its deltas in the head frame
+    state = looking([0.7, 1.4, 0.6], -10.0)
+    item = scene.DrawItem("head", np.eye(4), joints=skinned.skeleton.posed_palette(scene.eye_pose(state, skinned)))
+    posed = scene.posed_positions(mesh, item)
+    for side, joint in enumerate(scene.eye_joints(state, skinned)):
+        ball = mesh.eye_weights[:, side] > 0.99
+        assert ball.sum() > 10
+        assert np.allclose(posed[ball], mesh.positions[ball] @ joint[:3, :3].T + joint[:3, 3], atol=1e-5)
+    still = mesh.eye_weights.sum(axis=1) == 0
+    assert still.sum() > 10 and np.allclose(posed[still], mesh.positions[still], atol=1e-5)
