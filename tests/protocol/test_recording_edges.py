@@ -457,3 +457,14 @@ def test_records_spans_and_indexes_are_frozen_and_slotted():
         with pytest.raises((dataclasses.FrozenInstanceError, TypeError)):
             setattr(obj, field, args[0])
         assert not hasattr(obj, "__dict__"), cls  # slotted
+
+
+def test_seek_names_a_record_whose_length_is_damaged_short_not_a_byte_inside_it(tmp_path):
+    frames = [record_bytes(t * MS, 1, b"gaze.a\x00payload") for t in range(5)]
+    damaged = struct.pack("<I", 3) + frames[2][4:]  # the third frame's length field says 3
+    at = len(HEAD) + len(frames[0]) + len(frames[1])
+    path = tmp_path / "d.gzr"
+    path.write_bytes(HEAD + frames[0] + frames[1] + damaged + frames[3] + frames[4])
+    with pytest.raises(RecordingError, match=r"corrupt record \(length 3\)") as err:
+        list(RecordingReader(path).seek(4 * MS))
+    assert err.value.offset == at
