@@ -294,6 +294,8 @@ def test_metadata_at_its_limits_is_read(tmp_path, meta):
 
 @pytest.mark.parametrize("meta,reason", [
     (b'{"a": ' + b"[" * 32 + b"]" * 32 + b"}", "header metadata nested deeper than 32 levels"),
+    # a closed sibling first: the depth goes on from where it closed (one level, the object)
+    (b'{"s": [], "a": ' + b"[" * 32 + b"]" * 32 + b"}", "header metadata nested deeper than 32 levels"),
     (b'{"n": ' + b"9" * 41 + b"}", "header metadata holds an integer of 41 digits (at most 40)"),
     (b'{"n": -' + b"9" * 41 + b"}", "header metadata holds an integer of 42 digits (at most 40)"),
     (b'{"x": Infinity}', "header metadata holds Infinity, which is not JSON"),
