@@ -100,13 +100,16 @@ for m in "${wanted[@]}"; do
       --runner "$root/bench/mutation_runner.sh $py -B -m pytest -x -q -p no:cacheprovider -p no:xdist -p no:randomly $tests" \
       --test-time-base 300 --simple-output --no-progress >>"$scratch/$m.log" 2>&1 || true
   done
-  # mutmut 2 looks a mutant's cached result up by its line's text, so a second line with the same
-  # text (a second `@dataclass(frozen=True)`) takes the first one's result and is never run; run
-  # by id, a mutant is looked up by its own line number. So a run that went through (not stopped
-  # by MUTATION_MAX_SECONDS: timeout's 124, or 137 after the KILL) runs those left one by one.
+  # mutmut 2 looks a mutant's cached result up by its line's text, so a line with the same text as
+  # an earlier one (a second `@dataclass(frozen=True)`) takes that line's result and is not run
+  # (its own entry stays untested, or keeps an old survivor's status); run by id, a mutant is
+  # looked up by its own line number. So a run that went through (not stopped by
+  # MUTATION_MAX_SECONDS: timeout's 124, or 137 after the KILL) runs those one by one.
   if [ "$rc" != 124 ] && [ "$rc" != 137 ]; then
     for id in $("$py" -c 'import sqlite3,sys; print(*[r[0] for r in sqlite3.connect(sys.argv[1]).execute(
-        "select id from Mutant where status = ?", ("untested",))])' .mutmut-cache); do
+        "select m.id from Mutant m join Line l on m.line = l.id where m.status = ? or (m.status != ? and"
+        " l.line in (select line from Line group by line having count(*) > 1))", ("untested", "ok_killed"))])' \
+        .mutmut-cache); do
       "$mutmut" run "$id" --paths-to-mutate "$src" --tests-dir "$(dirname "${tests%% *}")" \
         --runner "$root/bench/mutation_runner.sh $py -B -m pytest -x -q -p no:cacheprovider -p no:xdist -p no:randomly $tests" \
         --test-time-base 300 --simple-output --no-progress >>"$scratch/$m.log" 2>&1 || true
