@@ -228,3 +228,50 @@ def test_the_event_labels():
     assert [k.value for k in bl.Kind] == ["blink", "wink", "closed", "glitch"]
     assert [p.value for p in bl.Phase] == ["onset", "end"]
     assert bl.BlinkStep.__dataclass_params__.frozen
+
+
+def onset_at(steps: list[bl.BlinkStep]) -> list[int]:
+    """When blink onsets fired (ms)."""
+    return [e.at_ns // MS for s in steps for e in s.events if e.phase is bl.Phase.ONSET and e.kind is bl.Kind.BLINK]
+
+
+# Closing together (module docstring): the left eye crosses close_threshold while the right one,
+# still above it, fell fast; both had begun to fall on the sample before.
+FALLING, CROSSING = (0.85, 0.85), (0.3, 0.5)
+
+
+def test_closing_together_fires_on_a_fresh_detectors_third_sample():
+    # the open level needs one sample before the previous one: the open sample, the fall begun, the crossing
+    steps = feed(bl.BlinkDetector(), [(0, 1.0, 1.0), (33, *FALLING), (66, *CROSSING)])
+    assert onset_at(steps) == [66]
+
+
+def test_the_open_level_is_the_highest_sample_in_the_window_whenever_it_came():
+    steps = feed(bl.BlinkDetector(), [(0, 0.7, 0.7), (33, 0.7, 0.7), (66, 1.0, 1.0), (100, *FALLING), (133, *CROSSING)])
+    assert onset_at(steps) == [133]
+
+
+def test_a_sample_150_ms_before_the_previous_one_is_still_in_the_window():
+    steps = feed(bl.BlinkDetector(), [(0, 1.0, 1.0), (75, 0.8, 0.8), (150, 0.9, 0.9), (183, *CROSSING)])
+    assert onset_at(steps) == [183]
+
+
+@pytest.mark.parametrize("rows", [
+    [(0, 1.0, 1.0), (100, 0.8, 0.8), (200, 0.9, 0.9), (233, *CROSSING)],
+    [(0, 1.0, 1.0), (200, 0.9, 0.9), (233, *CROSSING)],  # a gap: nothing else in the window
+])
+def test_a_sample_older_than_the_window_is_not_the_open_level(rows):
+    # more than 150 ms before the previous sample: the eyes were not falling from it just now
+    steps = feed(bl.BlinkDetector(), rows)
+    assert onset_at(steps) == [] and steps[-1].closed == (True, False)
+
+
+def test_a_fall_of_exactly_dip_drop_is_a_dip():
+    steps = feed(bl.BlinkDetector(bl.BlinkParams(dip_drop=0.5)), [(0, 1.0, 1.0), (33, 1.0, 1.0), (66, 0.5, 1.0)])
+    assert steps[-1].closed == (True, False)  # 0.5 is above close_threshold: closed by the dip
+
+
+def test_a_closure_under_way_at_the_first_sample_starts_there():
+    steps = feed(bl.BlinkDetector(), [(0, 0.1, 0.1), (33, 0.1, 0.1), (66, 1.0, 1.0)])
+    (end,) = [e for s in steps for e in s.events if e.phase is bl.Phase.END]
+    assert (end.kind, end.start_ns) == (bl.Kind.BLINK, 0)
