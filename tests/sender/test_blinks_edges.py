@@ -275,3 +275,48 @@ def test_a_closure_under_way_at_the_first_sample_starts_there():
     steps = feed(bl.BlinkDetector(), [(0, 0.1, 0.1), (33, 0.1, 0.1), (66, 1.0, 1.0)])
     (end,) = [e for s in steps for e in s.events if e.phase is bl.Phase.END]
     assert (end.kind, end.start_ns) == (bl.Kind.BLINK, 0)
+
+
+def the_end(steps: list[bl.BlinkStep]) -> bl.LidEvent:
+    (end,) = [e for s in steps for e in s.events if e.phase is bl.Phase.END]
+    return end
+
+
+def test_a_closure_after_a_sample_exactly_at_open_threshold_starts_at_that_sample():
+    # it came down through the threshold from there: the crossing is that sample itself
+    steps = feed(bl.BlinkDetector(), [(0, 1.0, 1.0), (33, 0.6, 0.6), (66, 0.1, 0.1), (100, 0.1, 0.1), (133, 1.0, 1.0)])
+    assert the_end(steps).start_ns == 33 * MS
+
+
+def test_a_closure_from_eyes_already_below_open_at_the_first_sample_starts_at_that_sample():
+    steps = feed(bl.BlinkDetector(), [(0, 0.5, 0.5), (33, 0.5, 0.5), (66, 0.1, 0.1), (100, 0.1, 0.1), (133, 1.0, 1.0)])
+    assert the_end(steps).start_ns == 0
+
+
+def test_an_eye_exactly_at_close_threshold_is_not_closed_and_reopens_exactly_at_open_threshold():
+    slow = bl.BlinkParams(dip_drop=0.99)  # no dip: only the thresholds decide
+    assert feed(bl.BlinkDetector(slow), [(0, 1.0, 1.0), (33, 1.0, 1.0), (66, 0.4, 0.4)])[-1].closed == (False, False)
+    steps = feed(bl.BlinkDetector(), [(0, 1.0, 1.0), (33, 1.0, 1.0), (66, 0.1, 0.1), (100, 0.6, 0.6)])
+    assert steps[-2].closed == (True, True) and steps[-1].closed == (False, False)
+
+
+def test_a_dip_to_exactly_close_threshold_is_shallow_and_fires_no_onset():
+    steps = feed(bl.BlinkDetector(), [(0, 1.0, 1.0), (33, 1.0, 1.0), (66, 0.4, 0.4), (100, 0.4, 0.4), (133, 1.0, 1.0)])
+    assert steps[2].closed == (True, True) and onset_at(steps) == []
+    assert the_end(steps).kind is bl.Kind.BLINK and the_end(steps).publish  # published at its end instead
+
+
+def test_a_dip_exactly_shut_margin_above_this_users_shut_level_is_firm():
+    detector = bl.BlinkDetector(bl.BlinkParams(shut_margin=0.125))
+    first = feed(detector, [(0, 1.0, 1.0), (33, 1.0, 1.0), (66, 0.375, 0.375), (100, 0.375, 0.375), (133, 1.0, 1.0)])
+    assert detector.shut_level(0) == detector.shut_level(1) == 0.375
+    second = feed(detector, [(400, 1.0, 1.0), (433, 1.0, 1.0), (466, 0.5, 0.5), (500, 0.5, 0.5), (533, 1.0, 1.0)])
+    assert onset_at(first) == [100] and onset_at(second) == [500]  # 0.5 = 0.375 + 0.125: firm on two samples
+
+
+def test_one_eye_shut_on_a_single_sample_while_the_other_is_half_way_is_a_glitch():
+    # the left lid: one sample shut, then low but neither shut nor a fast dip; the right stays half-way
+    rows = [(0, 0.75, 0.55), (33, 0.75, 0.55), (66, 0.1, 0.55), (100, 0.45, 0.55), (133, 0.45, 0.55), (166, 0.75, 0.55)]
+    steps = feed(bl.BlinkDetector(), rows)
+    assert [s.closed for s in steps[2:]] == [(True, False)] * 3 + [(False, False)]
+    assert the_end(steps).kind is bl.Kind.GLITCH and the_end(steps).duration_ns > 50 * MS
