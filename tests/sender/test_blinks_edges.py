@@ -320,3 +320,25 @@ def test_one_eye_shut_on_a_single_sample_while_the_other_is_half_way_is_a_glitch
     steps = feed(bl.BlinkDetector(), rows)
     assert [s.closed for s in steps[2:]] == [(True, False)] * 3 + [(False, False)]
     assert the_end(steps).kind is bl.Kind.GLITCH and the_end(steps).duration_ns > 50 * MS
+
+
+def test_an_eye_back_exactly_at_open_threshold_has_come_up():
+    # the fall that began at 26.4 ms ended at 66 ms: the next closure starts from its own fall
+    rows = [(0, 1.0, 1.0), (33, 0.5, 0.5), (66, 0.6, 0.6), (100, 0.1, 0.1), (133, 0.1, 0.1), (166, 1.0, 1.0)]
+    assert the_end(feed(bl.BlinkDetector(), rows)).start_ns == 66 * MS
+
+
+def test_the_shut_level_is_of_the_last_duration_history_blinks_only():
+    detector = bl.BlinkDetector(bl.BlinkParams(duration_history=1))
+    for t, low in ((0, 0.1), (1000, 0.3)):
+        feed(detector, [(t, 1.0, 1.0), (t + 33, 1.0, 1.0), (t + 66, low, low), (t + 100, low, low),
+                        (t + 133, 1.0, 1.0)])
+    assert detector.shut_level(0) == detector.shut_level(1) == 0.3
+
+
+def test_a_reset_forgets_a_closure_under_way():
+    detector = bl.BlinkDetector()
+    assert feed(detector, [(0, 1.0, 1.0), (33, 1.0, 1.0), (66, 0.1, 0.1)])[-1].closed == (True, True)
+    detector.reset()
+    (step,) = feed(detector, [(100, 1.0, 1.0)])
+    assert step.closed == (False, False) and step.events == () and step.trusted == (True, True)
