@@ -342,3 +342,11 @@ def test_a_reset_forgets_a_closure_under_way():
     detector.reset()
     (step,) = feed(detector, [(100, 1.0, 1.0)])
     assert step.closed == (False, False) and step.events == () and step.trusted == (True, True)
+
+
+def test_an_episode_in_which_both_eyes_closed_is_a_blink_though_one_reopened_first():
+    # both shut on one sample (no onset yet), the left open again while the right lingers half-way
+    rows = [(0, 0.75, 0.75), (33, 0.75, 0.75), (66, 0.35, 0.3), (100, 0.75, 0.45), (133, 0.75, 0.75)]
+    steps = feed(bl.BlinkDetector(), rows)
+    assert [s.closed for s in steps[2:]] == [(True, True), (False, True), (False, False)] and onset_at(steps) == []
+    assert (the_end(steps).kind, the_end(steps).eyes) == (bl.Kind.BLINK, Eyes.BOTH)
