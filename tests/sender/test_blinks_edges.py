@@ -350,3 +350,29 @@ def test_an_episode_in_which_both_eyes_closed_is_a_blink_though_one_reopened_fir
     steps = feed(bl.BlinkDetector(), rows)
     assert [s.closed for s in steps[2:]] == [(True, True), (False, True), (False, False)] and onset_at(steps) == []
     assert (the_end(steps).kind, the_end(steps).eyes) == (bl.Kind.BLINK, Eyes.BOTH)
+
+
+def lingering(t0: int, t1: int, left: float, right: float) -> list[tuple]:
+    """Samples every 33 ms from t0 to t1 (ms) at the given openness."""
+    return [(t, left, right) for t in range(t0, t1 + 1, 33)]
+
+
+def test_a_closure_that_fired_its_onset_is_firm_however_long_its_lids_then_linger_half_way():
+    # closing together at 66 ms (the left eye firmly shut on that one sample), then both lids
+    # half-way for longer than dip_max_duration_ns: still a blink, not a squint
+    rows = [(0, 1.0, 1.0), (33, *FALLING), (66, *CROSSING), *lingering(100, 700, 0.5, 0.5), (733, 1.0, 1.0)]
+    steps = feed(bl.BlinkDetector(), rows)
+    assert onset_at(steps) == [66]
+    end = the_end(steps)
+    assert end.kind is bl.Kind.BLINK and bl.BlinkParams().dip_max_duration_ns < end.duration_ns < 1000 * MS
+
+
+def test_one_eye_firmly_shut_on_confirm_samples_makes_a_long_asymmetric_closure_a_blink():
+    # the left lid shut on exactly two samples (no onset: the right stays half-way), then low
+    # but not shut for longer than dip_max_duration_ns
+    rows = [(0, 0.75, 0.55), (33, 0.75, 0.55), (66, 0.1, 0.55), (100, 0.1, 0.55), *lingering(133, 700, 0.45, 0.55),
+            (733, 0.75, 0.55)]
+    steps = feed(bl.BlinkDetector(), rows)
+    assert onset_at(steps) == [] and all(s.closed == (True, False) for s in steps[2:-1])
+    end = the_end(steps)
+    assert end.kind is bl.Kind.BLINK and bl.BlinkParams().dip_max_duration_ns < end.duration_ns < 1000 * MS
