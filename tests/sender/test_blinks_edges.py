@@ -376,3 +376,12 @@ def test_one_eye_firmly_shut_on_confirm_samples_makes_a_long_asymmetric_closure_
     assert onset_at(steps) == [] and all(s.closed == (True, False) for s in steps[2:-1])
     end = the_end(steps)
     assert end.kind is bl.Kind.BLINK and bl.BlinkParams().dip_max_duration_ns < end.duration_ns < 1000 * MS
+
+
+def test_a_closure_handed_from_one_eye_to_the_other_is_of_both_eyes():
+    # the left shut, then the right shut as the left reopened, for over a second: eyes closed, both
+    rows = [(0, 1.0, 1.0), (33, 0.1, 1.0), (66, 1.0, 0.1), *lingering(99, 1200, 1.0, 0.1), (1233, 1.0, 1.0)]
+    steps = feed(bl.BlinkDetector(), rows)
+    assert steps[1].closed == (True, False) and steps[2].closed == (False, True)
+    closed = [e for s in steps for e in s.events if e.kind is bl.Kind.CLOSED]
+    assert [(e.phase, e.eyes) for e in closed] == [(bl.Phase.ONSET, Eyes.BOTH), (bl.Phase.END, Eyes.BOTH)]
