@@ -385,3 +385,45 @@ def test_a_closure_handed_from_one_eye_to_the_other_is_of_both_eyes():
     assert steps[1].closed == (True, False) and steps[2].closed == (False, True)
     closed = [e for s in steps for e in s.events if e.kind is bl.Kind.CLOSED]
     assert [(e.phase, e.eyes) for e in closed] == [(bl.Phase.ONSET, Eyes.BOTH), (bl.Phase.END, Eyes.BOTH)]
+
+
+def test_a_wink_fires_on_its_second_firm_sample_once_held_100_ms():
+    steps = feed(bl.BlinkDetector(), [(0, 1.0, 1.0), (10, 0.0, 1.0), (110, 0.0, 1.0)])
+    assert [(e.phase, e.kind, e.at_ns) for e in steps[-1].events] == [(bl.Phase.ONSET, bl.Kind.WINK, 110 * MS)]
+
+
+def test_a_wink_beside_an_eye_exactly_at_wink_other_open_is_a_wink():
+    rows = [(0, 1.0, 0.6), (10, 0.0, 0.6), (20, 0.0, 0.6), (200, 0.0, 0.6), (210, 1.0, 0.6)]
+    kinds = [(e.phase, e.kind) for s in feed(bl.BlinkDetector(), rows) for e in s.events]
+    assert kinds == [(bl.Phase.ONSET, bl.Kind.WINK), (bl.Phase.END, bl.Kind.WINK)]
+
+
+@pytest.mark.parametrize("params,rows", [
+    # the previous sample exactly together_step below the open level
+    ({"together_step": 0.125}, [(0, 1.0, 1.0), (33, 0.875, 0.875), (66, *CROSSING)]),
+    # the partner eye exactly together_drop below it
+    ({"together_drop": 0.5}, [(0, 1.0, 1.0), (33, *FALLING), (66, 0.3, 0.5)]),
+])
+def test_closing_together_holds_on_its_bounds(params, rows):
+    assert onset_at(feed(bl.BlinkDetector(bl.BlinkParams(**params)), rows)) == [66]
+
+
+@pytest.mark.parametrize("params,rows", [
+    # the partner fell less than together_drop (0.28 from 0.8)
+    ({}, [(0, 0.8, 0.8), (33, 0.7, 0.7), (66, 0.3, 0.52)]),
+    # the partner exactly at together_partner
+    ({"together_partner": 0.5}, [(0, 1.0, 1.0), (33, *FALLING), (66, 0.3, 0.5)]),
+])
+def test_a_partner_eye_short_of_its_bounds_is_not_closing_together(params, rows):
+    assert onset_at(feed(bl.BlinkDetector(bl.BlinkParams(**params)), rows)) == []
+
+
+def test_a_closure_of_exactly_max_duration_is_a_blink_and_one_of_exactly_min_duration_too():
+    # samples exactly at open_threshold: the closure runs from the one before to the one after
+    held = [(0, 1.0, 1.0), (10, 0.6, 0.6), *lingering(30, 1000, 0.1, 0.1), (1010, 0.6, 0.6)]
+    end = the_end(feed(bl.BlinkDetector(), held))
+    assert (end.kind, end.duration_ns) == (bl.Kind.BLINK, 1000 * MS)
+    # one eye shut on two samples while the other stayed half-way: an asymmetric blink of 50 ms
+    short = [(0, 0.75, 0.55), (10, 0.6, 0.55), (30, 0.1, 0.55), (45, 0.1, 0.55), (60, 0.6, 0.55)]
+    end = the_end(feed(bl.BlinkDetector(), short))
+    assert (end.kind, end.duration_ns) == (bl.Kind.BLINK, 50 * MS)
