@@ -427,3 +427,9 @@ def test_a_closure_of_exactly_max_duration_is_a_blink_and_one_of_exactly_min_dur
     short = [(0, 0.75, 0.55), (10, 0.6, 0.55), (30, 0.1, 0.55), (45, 0.1, 0.55), (60, 0.6, 0.55)]
     end = the_end(feed(bl.BlinkDetector(), short))
     assert (end.kind, end.duration_ns) == (bl.Kind.BLINK, 50 * MS)
+
+
+def test_a_clock_stepping_back_gives_a_closure_of_no_time_never_a_negative_one():
+    rows = [(100, 1.0, 1.0), (133, 0.1, 0.1), (166, 0.1, 0.1), (50, 1.0, 1.0)]  # the last sample stamped earlier
+    end = the_end(feed(bl.BlinkDetector(), rows))
+    assert (end.kind, end.duration_ns) == (bl.Kind.GLITCH, 0)
