@@ -108,6 +108,7 @@ def test_only_a_published_event_becomes_a_protocol_message():
 
 def test_stateless_trust_is_finite_and_at_least_the_threshold():
     assert bl.trusted_eyes(0.6, 0.59) == (True, False)
+    assert bl.trusted_eyes(0.59, 0.6) == (False, True)
     assert bl.trusted_eyes(math.nan, math.inf) == (False, False)
     assert bl.trusted_eyes(0.5, 0.7, threshold=0.5) == (True, True)
     assert bl.trusted_eyes(-math.inf, 1.0) == (False, True)
@@ -433,3 +434,17 @@ def test_a_clock_stepping_back_gives_a_closure_of_no_time_never_a_negative_one()
     rows = [(100, 1.0, 1.0), (133, 0.1, 0.1), (166, 0.1, 0.1), (50, 1.0, 1.0)]  # the last sample stamped earlier
     end = the_end(feed(bl.BlinkDetector(), rows))
     assert (end.kind, end.duration_ns) == (bl.Kind.GLITCH, 0)
+
+
+def test_a_shallow_closure_of_exactly_dip_max_duration_is_still_a_blink():
+    # a fast dip to 0.5 (never below close_threshold, so never firm), from and back to exactly open_threshold
+    rows = [(0, 1.0, 1.0), (10, 0.6, 0.6), *lingering(30, 492, 0.5, 0.5), (510, 0.6, 0.6)]
+    steps = feed(bl.BlinkDetector(), rows)
+    end = the_end(steps)
+    assert onset_at(steps) == [] and (end.kind, end.duration_ns) == (bl.Kind.BLINK, 500 * MS)
+
+
+def test_a_wink_is_not_confirmed_while_the_winking_eye_is_unseen():
+    # firmly shut on two samples, then lost: nothing before the gap counts for its onset
+    rows = [(0, 1.0, 1.0), (10, 0.0, 1.0), (20, 0.0, 1.0), (50, math.nan, 1.0), (110, math.nan, 1.0)]
+    assert [e for s in feed(bl.BlinkDetector(), rows) for e in s.events] == []
