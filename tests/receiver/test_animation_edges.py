@@ -57,6 +57,7 @@ def test_a_new_avatar_looks_at_its_idle_point_with_nothing_pending():
 def test_lid_weight_is_m_over_n_times_openness_within_its_bounds():
     assert an.lid_weight(1, 4, 0.8) == pytest.approx(0.2)
     assert an.lid_weight(0, 4, 0.8) == 0.0 and an.lid_weight(4, 4, 0.8) == pytest.approx(0.8)
+    assert an.lid_weight(0.25, 0.5, 0.8) == pytest.approx(0.4)  # any n > 0, one or less too
     for m, n in ((-0.1, 4), (4.1, 4), (0, 0), (0, -1)):
         with pytest.raises(ValueError, match=r"^need 0 <= m <= n and n > 0$"):
             an.lid_weight(m, n, 1.0)
