@@ -352,3 +352,45 @@ def test_pursuit_moves_by_the_time_since_the_last_frame_and_the_first_frame_land
     assert an.advance(start, 50 * MS + 25 * MS, at(1.9)).fixation == pytest.approx(at(1.0))  # 40°/s · 25 ms
     first = dataclasses.replace(start, last_advance_ns=None)
     assert an.advance(first, 0, at(1.9)).fixation == pytest.approx(at(1.9))  # no frame before: on the goal
+
+
+# Directions whose cosine comes out a hair beyond ±1 in floating point (opposite, or the same).
+OPPOSED = np.array([-0.94, 0.51, 0.08])
+ALIGNED = np.array([0.6, 0.8, 0.1])
+
+
+def test_the_angle_between_directions_at_their_edges():
+    x, y = np.array([1.0, 0.0, 0.0]), np.array([0.0, 2.0, 0.0])
+    assert an._angle_deg(x, y) == pytest.approx(90.0)
+    # from 1e-9 m on a point has a direction; below it none, and the angle is 0
+    assert an._angle_deg(x * 1e-9, y) == pytest.approx(90.0) and an._angle_deg(x, y * 1e-9 / 2) == pytest.approx(90.0)
+    assert an._angle_deg(x * 0.9e-9, y) == 0.0 and an._angle_deg(x, np.zeros(3)) == 0.0
+    assert an._angle_deg(np.zeros(3), y) == 0.0
+    assert an._angle_deg(OPPOSED, -2 * OPPOSED) == pytest.approx(180.0)  # a cosine a hair below -1
+
+
+def test_moving_between_points_as_seen_from_an_origin_at_its_edges():
+    o = np.array([1.0, 1.0, 1.0])
+    b = o + np.array([0.0, 1.0, 0.0])
+    # a point at the origin has no direction: linearly
+    assert np.allclose(an._slerp_point(o, o, b, 0.25), o + 0.25 * (b - o))
+    assert np.allclose(an._slerp_point(o, b, o, 0.25), b + 0.25 * (o - b))
+    # 1e-9 m from it, it has: the direction turns half-way while the distance goes half-way
+    near, up, diagonal = np.array([1e-9, 0.0, 0.0]), np.array([0.0, 1.0, 0.0]), np.array([1.0, 1.0, 0.0]) / math.sqrt(2)
+    half = an._slerp_point(np.zeros(3), near, up, 0.5)
+    assert np.allclose(half, (1e-9 + 0.5 * (1 - 1e-9)) * diagonal)
+    half = an._slerp_point(np.zeros(3), up, near, 0.5)
+    assert np.allclose(half, (1 + 0.5 * (1e-9 - 1)) * diagonal)
+    # directions 1.5 µrad apart still turn by slerp (half-way: 0.75 µrad)
+    turned = np.array([math.sin(1.5e-6), math.cos(1.5e-6), 0.0])
+    mid = an._slerp_point(np.zeros(3), np.array([0.0, 1.0, 0.0]), turned, 0.5)
+    assert math.atan2(mid[0], mid[1]) == pytest.approx(0.75e-6, rel=1e-6)
+    # cosines a hair beyond ±1: the same direction, or opposite ones
+    assert np.allclose(an._slerp_point(np.zeros(3), ALIGNED, 2 * ALIGNED, 0.5), 1.5 * ALIGNED)
+    assert np.all(np.isfinite(an._slerp_point(np.zeros(3), OPPOSED, -2 * OPPOSED, 0.5)))
+
+
+def test_a_saccade_profile_is_symmetric():
+    # a bell-shaped velocity: as far along at τ as it has left to go at 1 − τ
+    prof = an.saccade_profile(10.0, 45 * MS, P)
+    assert np.allclose(prof + prof[::-1], 1.0, rtol=0, atol=1e-12)
