@@ -153,11 +153,11 @@ def test_a_stream_is_stale_after_half_a_second_exactly():
     assert an.is_stale(state(), 0)
 
 
-def moving(dt_ms: float = 20, step=(0.01, 0.0, 0.0), **gaze_kw) -> tuple[an.AvatarState, np.ndarray]:
-    """A fixation 2 m ahead moving by `step` every `dt_ms`: the state after its second sample."""
+def moving(dt_ms: float = 20, step=(0.01, 0.0, 0.0), t0_ms: float = 0, **gaze_kw) -> tuple[an.AvatarState, np.ndarray]:
+    """A fixation 2 m ahead moving by `step` every `dt_ms` (from `t0_ms`): the state after its second sample."""
     p0 = np.array([0.0, 1.2, 2.0])
-    s = an.on_gaze(state(), gaze(p0), 0)
-    s = an.on_gaze(s, gaze(p0 + step, **gaze_kw), int(dt_ms * MS))
+    s = an.on_gaze(state(), gaze(p0), int(t0_ms * MS))
+    s = an.on_gaze(s, gaze(p0 + step, **gaze_kw), int((t0_ms + dt_ms) * MS))
     return s, p0 + np.asarray(step)
 
 
@@ -394,3 +394,15 @@ def test_a_saccade_profile_is_symmetric():
     # a bell-shaped velocity: as far along at τ as it has left to go at 1 − τ
     prof = an.saccade_profile(10.0, 45 * MS, P)
     assert np.allclose(prof + prof[::-1], 1.0, rtol=0, atol=1e-12)
+
+
+def test_a_slow_fixation_is_carried_forward_late_in_a_session_too():
+    s, goal = moving(t0_ms=5_000)  # two messages 20 ms apart, 5 s in
+    assert np.allclose(an.extrapolate(s, goal, 5_020 * MS + 30 * MS), goal + [0.5 * 0.030, 0.0, 0.0])
+
+
+def test_a_pursuit_just_under_pursuit_max_dps_is_carried_forward():
+    # 2 m ahead, sideways at 2·tan(0.398°)/10 ms: 39.8°/s, 0.5 % under the 40°/s limit
+    v = 2.0 * math.tan(math.radians(0.398)) / 0.01
+    s, goal = moving(step=(v * 0.020, 0.0, 0.0))
+    assert np.allclose(an.extrapolate(s, goal, 20 * MS + 30 * MS), goal + [v * 0.030, 0.0, 0.0])
