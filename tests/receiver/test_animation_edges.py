@@ -406,3 +406,18 @@ def test_a_pursuit_just_under_pursuit_max_dps_is_carried_forward():
     v = 2.0 * math.tan(math.radians(0.398)) / 0.01
     s, goal = moving(step=(v * 0.020, 0.0, 0.0))
     assert np.allclose(an.extrapolate(s, goal, 20 * MS + 30 * MS), goal + [v * 0.030, 0.0, 0.0])
+
+
+def test_idle_behaviour_over_many_seeds_spreads_as_its_parameters_say():
+    interval = an.MotionParams().spontaneous_blink_interval_s * 1e9
+    firsts, angles = [], []
+    for seed in range(400):
+        s = an._idle(state(seed=seed), 1_000 * MS)
+        firsts.append((s.next_idle_blink_ns - 1_000 * MS) / interval)
+        jumped = an._idle(s, s.next_microsaccade_ns)  # the first micro-saccade, from the idle point
+        angles.append(math.atan2(jumped.idle_offset[1], jumped.idle_offset[0]))
+    # the first spontaneous blink 0.3 to 1.0 intervals away, over all of that range
+    assert 0.3 <= min(firsts) < 0.35 and 0.95 < max(firsts) <= 1.0
+    # micro-saccades go every way, evenly: each quarter of the circle a quarter of the time
+    quarters = np.histogram(np.mod(angles, 2 * math.pi), bins=4, range=(0, 2 * math.pi))[0]
+    assert quarters.min() > 70 and quarters.max() < 130
