@@ -421,3 +421,16 @@ def test_idle_behaviour_over_many_seeds_spreads_as_its_parameters_say():
     # micro-saccades go every way, evenly: each quarter of the circle a quarter of the time
     quarters = np.histogram(np.mod(angles, 2 * math.pi), bins=4, range=(0, 2 * math.pi))[0]
     assert quarters.min() > 70 and quarters.max() < 130
+
+
+def test_the_lids_are_open_before_and_after_a_blink():
+    blink = an.Blink(1_000 * MS, 200 * MS, Eyes.BOTH)
+    for now in (0, 1_000 * MS - 1, 1_200 * MS, 1_300 * MS):
+        assert an.blink_open_fraction(blink, now, 0.4) == 1.0
+    assert an.blink_open_fraction(blink, 1_080 * MS, 0.4) == 0.0  # shut at the end of its closing
+
+
+def test_the_first_frame_lands_on_the_goal_however_slow_the_pursuit():
+    slow = dataclasses.replace(P, pursuit_max_dps=1.0)
+    first = state(fixation=at(0.0), gaze=gaze(), last_gaze_ns=0, params=slow)
+    assert an.advance(first, 0, at(1.9)).fixation == pytest.approx(at(1.9))  # no frame before: on the goal
