@@ -434,3 +434,13 @@ def test_the_first_frame_lands_on_the_goal_however_slow_the_pursuit():
     slow = dataclasses.replace(P, pursuit_max_dps=1.0)
     first = state(fixation=at(0.0), gaze=gaze(), last_gaze_ns=0, params=slow)
     assert an.advance(first, 0, at(1.9)).fixation == pytest.approx(at(1.9))  # no frame before: on the goal
+
+
+def test_each_eye_looks_through_a_fixation_up_and_to_one_side():
+    centres = np.array([[0.03, 0.0, 0.0], [-0.03, 0.0, 0.0]])
+    looking = state(fixation=EYE + 2.0 * an._direction(20.0, 8.0))  # within the limits
+    d = an.eye_directions(looking, centres)
+    assert d.shape == (2, 3)  # one line of sight per eye
+    for i in range(2):
+        to_fix = looking.fixation - (EYE + centres[i])
+        assert np.allclose(d[i], to_fix / np.linalg.norm(to_fix))
