@@ -444,3 +444,11 @@ def test_each_eye_looks_through_a_fixation_up_and_to_one_side():
     for i in range(2):
         to_fix = looking.fixation - (EYE + centres[i])
         assert np.allclose(d[i], to_fix / np.linalg.norm(to_fix))
+
+
+def test_a_saccade_has_landed_at_exactly_its_end():
+    s = an.advance(state(fixation=at(0.0), gaze=gaze(), last_gaze_ns=0, last_advance_ns=0), 10 * MS, at(10.0))
+    sac = s.saccade
+    assert sac is not None
+    landed = an.advance(s, sac.t0_ns + sac.duration_ns, at(10.0))
+    assert landed.saccade is None and landed.fixation == pytest.approx(at(10.0))
