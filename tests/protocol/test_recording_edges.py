@@ -294,6 +294,8 @@ def test_metadata_at_its_limits_is_read(tmp_path, meta):
 
 @pytest.mark.parametrize("meta,reason", [
     (b'{"a": ' + b"[" * 32 + b"]" * 32 + b"}", "header metadata nested deeper than 32 levels"),
+    # a closed sibling first: the depth goes on from where it closed (one level, the object)
+    (b'{"s": [], "a": ' + b"[" * 32 + b"]" * 32 + b"}", "header metadata nested deeper than 32 levels"),
     (b'{"n": ' + b"9" * 41 + b"}", "header metadata holds an integer of 41 digits (at most 40)"),
     (b'{"n": -' + b"9" * 41 + b"}", "header metadata holds an integer of 42 digits (at most 40)"),
     (b'{"x": Infinity}', "header metadata holds Infinity, which is not JSON"),
@@ -457,3 +459,14 @@ def test_records_spans_and_indexes_are_frozen_and_slotted():
         with pytest.raises((dataclasses.FrozenInstanceError, TypeError)):
             setattr(obj, field, args[0])
         assert not hasattr(obj, "__dict__"), cls  # slotted
+
+
+def test_seek_names_a_record_whose_length_is_damaged_short_not_a_byte_inside_it(tmp_path):
+    frames = [record_bytes(t * MS, 1, b"gaze.a\x00payload") for t in range(5)]
+    damaged = struct.pack("<I", 3) + frames[2][4:]  # the third frame's length field says 3
+    at = len(HEAD) + len(frames[0]) + len(frames[1])
+    path = tmp_path / "d.gzr"
+    path.write_bytes(HEAD + frames[0] + frames[1] + damaged + frames[3] + frames[4])
+    with pytest.raises(RecordingError, match=r"corrupt record \(length 3\)") as err:
+        list(RecordingReader(path).seek(4 * MS))
+    assert err.value.offset == at

@@ -57,6 +57,7 @@ def test_a_new_avatar_looks_at_its_idle_point_with_nothing_pending():
 def test_lid_weight_is_m_over_n_times_openness_within_its_bounds():
     assert an.lid_weight(1, 4, 0.8) == pytest.approx(0.2)
     assert an.lid_weight(0, 4, 0.8) == 0.0 and an.lid_weight(4, 4, 0.8) == pytest.approx(0.8)
+    assert an.lid_weight(0.25, 0.5, 0.8) == pytest.approx(0.4)  # any n > 0, one or less too
     for m, n in ((-0.1, 4), (4.1, 4), (0, 0), (0, -1)):
         with pytest.raises(ValueError, match=r"^need 0 <= m <= n and n > 0$"):
             an.lid_weight(m, n, 1.0)
@@ -152,11 +153,11 @@ def test_a_stream_is_stale_after_half_a_second_exactly():
     assert an.is_stale(state(), 0)
 
 
-def moving(dt_ms: float = 20, step=(0.01, 0.0, 0.0), **gaze_kw) -> tuple[an.AvatarState, np.ndarray]:
-    """A fixation 2 m ahead moving by `step` every `dt_ms`: the state after its second sample."""
+def moving(dt_ms: float = 20, step=(0.01, 0.0, 0.0), t0_ms: float = 0, **gaze_kw) -> tuple[an.AvatarState, np.ndarray]:
+    """A fixation 2 m ahead moving by `step` every `dt_ms` (from `t0_ms`): the state after its second sample."""
     p0 = np.array([0.0, 1.2, 2.0])
-    s = an.on_gaze(state(), gaze(p0), 0)
-    s = an.on_gaze(s, gaze(p0 + step, **gaze_kw), int(dt_ms * MS))
+    s = an.on_gaze(state(), gaze(p0), int(t0_ms * MS))
+    s = an.on_gaze(s, gaze(p0 + step, **gaze_kw), int((t0_ms + dt_ms) * MS))
     return s, p0 + np.asarray(step)
 
 
@@ -351,3 +352,103 @@ def test_pursuit_moves_by_the_time_since_the_last_frame_and_the_first_frame_land
     assert an.advance(start, 50 * MS + 25 * MS, at(1.9)).fixation == pytest.approx(at(1.0))  # 40°/s · 25 ms
     first = dataclasses.replace(start, last_advance_ns=None)
     assert an.advance(first, 0, at(1.9)).fixation == pytest.approx(at(1.9))  # no frame before: on the goal
+
+
+# Directions whose cosine comes out a hair beyond ±1 in floating point (opposite, or the same).
+OPPOSED = np.array([-0.94, 0.51, 0.08])
+ALIGNED = np.array([0.6, 0.8, 0.1])
+
+
+def test_the_angle_between_directions_at_their_edges():
+    x, y = np.array([1.0, 0.0, 0.0]), np.array([0.0, 2.0, 0.0])
+    assert an._angle_deg(x, y) == pytest.approx(90.0)
+    # from 1e-9 m on a point has a direction; below it none, and the angle is 0
+    assert an._angle_deg(x * 1e-9, y) == pytest.approx(90.0) and an._angle_deg(x, y * 1e-9 / 2) == pytest.approx(90.0)
+    assert an._angle_deg(x * 0.9e-9, y) == 0.0 and an._angle_deg(x, np.zeros(3)) == 0.0
+    assert an._angle_deg(np.zeros(3), y) == 0.0
+    assert an._angle_deg(OPPOSED, -2 * OPPOSED) == pytest.approx(180.0)  # a cosine a hair below -1
+
+
+def test_moving_between_points_as_seen_from_an_origin_at_its_edges():
+    o = np.array([1.0, 1.0, 1.0])
+    b = o + np.array([0.0, 1.0, 0.0])
+    # a point at the origin has no direction: linearly
+    assert np.allclose(an._slerp_point(o, o, b, 0.25), o + 0.25 * (b - o))
+    assert np.allclose(an._slerp_point(o, b, o, 0.25), b + 0.25 * (o - b))
+    # 1e-9 m from it, it has: the direction turns half-way while the distance goes half-way
+    near, up, diagonal = np.array([1e-9, 0.0, 0.0]), np.array([0.0, 1.0, 0.0]), np.array([1.0, 1.0, 0.0]) / math.sqrt(2)
+    half = an._slerp_point(np.zeros(3), near, up, 0.5)
+    assert np.allclose(half, (1e-9 + 0.5 * (1 - 1e-9)) * diagonal)
+    half = an._slerp_point(np.zeros(3), up, near, 0.5)
+    assert np.allclose(half, (1 + 0.5 * (1e-9 - 1)) * diagonal)
+    # directions 1.5 µrad apart still turn by slerp (half-way: 0.75 µrad)
+    turned = np.array([math.sin(1.5e-6), math.cos(1.5e-6), 0.0])
+    mid = an._slerp_point(np.zeros(3), np.array([0.0, 1.0, 0.0]), turned, 0.5)
+    assert math.atan2(mid[0], mid[1]) == pytest.approx(0.75e-6, rel=1e-6)
+    # cosines a hair beyond ±1: the same direction, or opposite ones
+    assert np.allclose(an._slerp_point(np.zeros(3), ALIGNED, 2 * ALIGNED, 0.5), 1.5 * ALIGNED)
+    assert np.all(np.isfinite(an._slerp_point(np.zeros(3), OPPOSED, -2 * OPPOSED, 0.5)))
+
+
+def test_a_saccade_profile_is_symmetric():
+    # a bell-shaped velocity: as far along at τ as it has left to go at 1 − τ
+    prof = an.saccade_profile(10.0, 45 * MS, P)
+    assert np.allclose(prof + prof[::-1], 1.0, rtol=0, atol=1e-12)
+
+
+def test_a_slow_fixation_is_carried_forward_late_in_a_session_too():
+    s, goal = moving(t0_ms=5_000)  # two messages 20 ms apart, 5 s in
+    assert np.allclose(an.extrapolate(s, goal, 5_020 * MS + 30 * MS), goal + [0.5 * 0.030, 0.0, 0.0])
+
+
+def test_a_pursuit_just_under_pursuit_max_dps_is_carried_forward():
+    # 2 m ahead, sideways at 2·tan(0.398°)/10 ms: 39.8°/s, 0.5 % under the 40°/s limit
+    v = 2.0 * math.tan(math.radians(0.398)) / 0.01
+    s, goal = moving(step=(v * 0.020, 0.0, 0.0))
+    assert np.allclose(an.extrapolate(s, goal, 20 * MS + 30 * MS), goal + [v * 0.030, 0.0, 0.0])
+
+
+def test_idle_behaviour_over_many_seeds_spreads_as_its_parameters_say():
+    interval = an.MotionParams().spontaneous_blink_interval_s * 1e9
+    firsts, angles = [], []
+    for seed in range(400):
+        s = an._idle(state(seed=seed), 1_000 * MS)
+        firsts.append((s.next_idle_blink_ns - 1_000 * MS) / interval)
+        jumped = an._idle(s, s.next_microsaccade_ns)  # the first micro-saccade, from the idle point
+        angles.append(math.atan2(jumped.idle_offset[1], jumped.idle_offset[0]))
+    # the first spontaneous blink 0.3 to 1.0 intervals away, over all of that range
+    assert 0.3 <= min(firsts) < 0.35 and 0.95 < max(firsts) <= 1.0
+    # micro-saccades go every way, evenly: each quarter of the circle a quarter of the time
+    quarters = np.histogram(np.mod(angles, 2 * math.pi), bins=4, range=(0, 2 * math.pi))[0]
+    assert quarters.min() > 70 and quarters.max() < 130
+
+
+def test_the_lids_are_open_before_and_after_a_blink():
+    blink = an.Blink(1_000 * MS, 200 * MS, Eyes.BOTH)
+    for now in (0, 1_000 * MS - 1, 1_200 * MS, 1_300 * MS):
+        assert an.blink_open_fraction(blink, now, 0.4) == 1.0
+    assert an.blink_open_fraction(blink, 1_080 * MS, 0.4) == 0.0  # shut at the end of its closing
+
+
+def test_the_first_frame_lands_on_the_goal_however_slow_the_pursuit():
+    slow = dataclasses.replace(P, pursuit_max_dps=1.0)
+    first = state(fixation=at(0.0), gaze=gaze(), last_gaze_ns=0, params=slow)
+    assert an.advance(first, 0, at(1.9)).fixation == pytest.approx(at(1.9))  # no frame before: on the goal
+
+
+def test_each_eye_looks_through_a_fixation_up_and_to_one_side():
+    centres = np.array([[0.03, 0.0, 0.0], [-0.03, 0.0, 0.0]])
+    looking = state(fixation=EYE + 2.0 * an._direction(20.0, 8.0))  # within the limits
+    d = an.eye_directions(looking, centres)
+    assert d.shape == (2, 3)  # one line of sight per eye
+    for i in range(2):
+        to_fix = looking.fixation - (EYE + centres[i])
+        assert np.allclose(d[i], to_fix / np.linalg.norm(to_fix))
+
+
+def test_a_saccade_has_landed_at_exactly_its_end():
+    s = an.advance(state(fixation=at(0.0), gaze=gaze(), last_gaze_ns=0, last_advance_ns=0), 10 * MS, at(10.0))
+    sac = s.saccade
+    assert sac is not None
+    landed = an.advance(s, sac.t0_ns + sac.duration_ns, at(10.0))
+    assert landed.saccade is None and landed.fixation == pytest.approx(at(10.0))

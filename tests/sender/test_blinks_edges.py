@@ -108,6 +108,7 @@ def test_only_a_published_event_becomes_a_protocol_message():
 
 def test_stateless_trust_is_finite_and_at_least_the_threshold():
     assert bl.trusted_eyes(0.6, 0.59) == (True, False)
+    assert bl.trusted_eyes(0.59, 0.6) == (False, True)
     assert bl.trusted_eyes(math.nan, math.inf) == (False, False)
     assert bl.trusted_eyes(0.5, 0.7, threshold=0.5) == (True, True)
     assert bl.trusted_eyes(-math.inf, 1.0) == (False, True)
@@ -228,3 +229,222 @@ def test_the_event_labels():
     assert [k.value for k in bl.Kind] == ["blink", "wink", "closed", "glitch"]
     assert [p.value for p in bl.Phase] == ["onset", "end"]
     assert bl.BlinkStep.__dataclass_params__.frozen
+
+
+def onset_at(steps: list[bl.BlinkStep]) -> list[int]:
+    """When blink onsets fired (ms)."""
+    return [e.at_ns // MS for s in steps for e in s.events if e.phase is bl.Phase.ONSET and e.kind is bl.Kind.BLINK]
+
+
+# Closing together (module docstring): the left eye crosses close_threshold while the right one,
+# still above it, fell fast; both had begun to fall on the sample before.
+FALLING, CROSSING = (0.85, 0.85), (0.3, 0.5)
+
+
+def test_closing_together_fires_on_a_fresh_detectors_third_sample():
+    # the open level needs one sample before the previous one: the open sample, the fall begun, the crossing
+    steps = feed(bl.BlinkDetector(), [(0, 1.0, 1.0), (33, *FALLING), (66, *CROSSING)])
+    assert onset_at(steps) == [66]
+
+
+def test_the_open_level_is_the_highest_sample_in_the_window_whenever_it_came():
+    steps = feed(bl.BlinkDetector(), [(0, 0.7, 0.7), (33, 0.7, 0.7), (66, 1.0, 1.0), (100, *FALLING), (133, *CROSSING)])
+    assert onset_at(steps) == [133]
+
+
+def test_a_sample_150_ms_before_the_previous_one_is_still_in_the_window():
+    steps = feed(bl.BlinkDetector(), [(0, 1.0, 1.0), (75, 0.8, 0.8), (150, 0.9, 0.9), (183, *CROSSING)])
+    assert onset_at(steps) == [183]
+
+
+@pytest.mark.parametrize("rows", [
+    [(0, 1.0, 1.0), (100, 0.8, 0.8), (200, 0.9, 0.9), (233, *CROSSING)],
+    [(0, 1.0, 1.0), (200, 0.9, 0.9), (233, *CROSSING)],  # a gap: nothing else in the window
+])
+def test_a_sample_older_than_the_window_is_not_the_open_level(rows):
+    # more than 150 ms before the previous sample: the eyes were not falling from it just now
+    steps = feed(bl.BlinkDetector(), rows)
+    assert onset_at(steps) == [] and steps[-1].closed == (True, False)
+
+
+def test_a_fall_of_exactly_dip_drop_is_a_dip():
+    steps = feed(bl.BlinkDetector(bl.BlinkParams(dip_drop=0.5)), [(0, 1.0, 1.0), (33, 1.0, 1.0), (66, 0.5, 1.0)])
+    assert steps[-1].closed == (True, False)  # 0.5 is above close_threshold: closed by the dip
+
+
+def test_a_closure_under_way_at_the_first_sample_starts_there():
+    steps = feed(bl.BlinkDetector(), [(0, 0.1, 0.1), (33, 0.1, 0.1), (66, 1.0, 1.0)])
+    (end,) = [e for s in steps for e in s.events if e.phase is bl.Phase.END]
+    assert (end.kind, end.start_ns) == (bl.Kind.BLINK, 0)
+
+
+def the_end(steps: list[bl.BlinkStep]) -> bl.LidEvent:
+    (end,) = [e for s in steps for e in s.events if e.phase is bl.Phase.END]
+    return end
+
+
+def test_a_closure_after_a_sample_exactly_at_open_threshold_starts_at_that_sample():
+    # it came down through the threshold from there: the crossing is that sample itself
+    steps = feed(bl.BlinkDetector(), [(0, 1.0, 1.0), (33, 0.6, 0.6), (66, 0.1, 0.1), (100, 0.1, 0.1), (133, 1.0, 1.0)])
+    assert the_end(steps).start_ns == 33 * MS
+
+
+def test_a_closure_from_eyes_already_below_open_at_the_first_sample_starts_at_that_sample():
+    steps = feed(bl.BlinkDetector(), [(0, 0.5, 0.5), (33, 0.5, 0.5), (66, 0.1, 0.1), (100, 0.1, 0.1), (133, 1.0, 1.0)])
+    assert the_end(steps).start_ns == 0
+
+
+def test_an_eye_exactly_at_close_threshold_is_not_closed_and_reopens_exactly_at_open_threshold():
+    slow = bl.BlinkParams(dip_drop=0.99)  # no dip: only the thresholds decide
+    assert feed(bl.BlinkDetector(slow), [(0, 1.0, 1.0), (33, 1.0, 1.0), (66, 0.4, 0.4)])[-1].closed == (False, False)
+    steps = feed(bl.BlinkDetector(), [(0, 1.0, 1.0), (33, 1.0, 1.0), (66, 0.1, 0.1), (100, 0.6, 0.6)])
+    assert steps[-2].closed == (True, True) and steps[-1].closed == (False, False)
+
+
+def test_a_dip_to_exactly_close_threshold_is_shallow_and_fires_no_onset():
+    steps = feed(bl.BlinkDetector(), [(0, 1.0, 1.0), (33, 1.0, 1.0), (66, 0.4, 0.4), (100, 0.4, 0.4), (133, 1.0, 1.0)])
+    assert steps[2].closed == (True, True) and onset_at(steps) == []
+    assert the_end(steps).kind is bl.Kind.BLINK and the_end(steps).publish  # published at its end instead
+
+
+def test_a_dip_exactly_shut_margin_above_this_users_shut_level_is_firm():
+    detector = bl.BlinkDetector(bl.BlinkParams(shut_margin=0.125))
+    first = feed(detector, [(0, 1.0, 1.0), (33, 1.0, 1.0), (66, 0.375, 0.375), (100, 0.375, 0.375), (133, 1.0, 1.0)])
+    assert detector.shut_level(0) == detector.shut_level(1) == 0.375
+    second = feed(detector, [(400, 1.0, 1.0), (433, 1.0, 1.0), (466, 0.5, 0.5), (500, 0.5, 0.5), (533, 1.0, 1.0)])
+    assert onset_at(first) == [100] and onset_at(second) == [500]  # 0.5 = 0.375 + 0.125: firm on two samples
+
+
+def test_one_eye_shut_on_a_single_sample_while_the_other_is_half_way_is_a_glitch():
+    # the left lid: one sample shut, then low but neither shut nor a fast dip; the right stays half-way
+    rows = [(0, 0.75, 0.55), (33, 0.75, 0.55), (66, 0.1, 0.55), (100, 0.45, 0.55), (133, 0.45, 0.55), (166, 0.75, 0.55)]
+    steps = feed(bl.BlinkDetector(), rows)
+    assert [s.closed for s in steps[2:]] == [(True, False)] * 3 + [(False, False)]
+    assert the_end(steps).kind is bl.Kind.GLITCH and the_end(steps).duration_ns > 50 * MS
+
+
+def test_an_eye_back_exactly_at_open_threshold_has_come_up():
+    # the fall that began at 26.4 ms ended at 66 ms: the next closure starts from its own fall
+    rows = [(0, 1.0, 1.0), (33, 0.5, 0.5), (66, 0.6, 0.6), (100, 0.1, 0.1), (133, 0.1, 0.1), (166, 1.0, 1.0)]
+    assert the_end(feed(bl.BlinkDetector(), rows)).start_ns == 66 * MS
+
+
+def test_the_shut_level_is_of_the_last_duration_history_blinks_only():
+    detector = bl.BlinkDetector(bl.BlinkParams(duration_history=1))
+    for t, low in ((0, 0.1), (1000, 0.3)):
+        feed(detector, [(t, 1.0, 1.0), (t + 33, 1.0, 1.0), (t + 66, low, low), (t + 100, low, low),
+                        (t + 133, 1.0, 1.0)])
+    assert detector.shut_level(0) == detector.shut_level(1) == 0.3
+
+
+def test_a_reset_forgets_a_closure_under_way():
+    detector = bl.BlinkDetector()
+    assert feed(detector, [(0, 1.0, 1.0), (33, 1.0, 1.0), (66, 0.1, 0.1)])[-1].closed == (True, True)
+    detector.reset()
+    (step,) = feed(detector, [(100, 1.0, 1.0)])
+    assert step.closed == (False, False) and step.events == () and step.trusted == (True, True)
+
+
+def test_an_episode_in_which_both_eyes_closed_is_a_blink_though_one_reopened_first():
+    # both shut on one sample (no onset yet), the left open again while the right lingers half-way
+    rows = [(0, 0.75, 0.75), (33, 0.75, 0.75), (66, 0.35, 0.3), (100, 0.75, 0.45), (133, 0.75, 0.75)]
+    steps = feed(bl.BlinkDetector(), rows)
+    assert [s.closed for s in steps[2:]] == [(True, True), (False, True), (False, False)] and onset_at(steps) == []
+    assert (the_end(steps).kind, the_end(steps).eyes) == (bl.Kind.BLINK, Eyes.BOTH)
+
+
+def lingering(t0: int, t1: int, left: float, right: float) -> list[tuple]:
+    """Samples every 33 ms from t0 to t1 (ms) at the given openness."""
+    return [(t, left, right) for t in range(t0, t1 + 1, 33)]
+
+
+def test_a_closure_that_fired_its_onset_is_firm_however_long_its_lids_then_linger_half_way():
+    # closing together at 66 ms (the left eye firmly shut on that one sample), then both lids
+    # half-way for longer than dip_max_duration_ns: still a blink, not a squint
+    rows = [(0, 1.0, 1.0), (33, *FALLING), (66, *CROSSING), *lingering(100, 700, 0.5, 0.5), (733, 1.0, 1.0)]
+    steps = feed(bl.BlinkDetector(), rows)
+    assert onset_at(steps) == [66]
+    end = the_end(steps)
+    assert end.kind is bl.Kind.BLINK and bl.BlinkParams().dip_max_duration_ns < end.duration_ns < 1000 * MS
+
+
+def test_one_eye_firmly_shut_on_confirm_samples_makes_a_long_asymmetric_closure_a_blink():
+    # the left lid shut on exactly two samples (no onset: the right stays half-way), then low
+    # but not shut for longer than dip_max_duration_ns
+    rows = [(0, 0.75, 0.55), (33, 0.75, 0.55), (66, 0.1, 0.55), (100, 0.1, 0.55), *lingering(133, 700, 0.45, 0.55),
+            (733, 0.75, 0.55)]
+    steps = feed(bl.BlinkDetector(), rows)
+    assert onset_at(steps) == [] and all(s.closed == (True, False) for s in steps[2:-1])
+    end = the_end(steps)
+    assert end.kind is bl.Kind.BLINK and bl.BlinkParams().dip_max_duration_ns < end.duration_ns < 1000 * MS
+
+
+def test_a_closure_handed_from_one_eye_to_the_other_is_of_both_eyes():
+    # the left shut, then the right shut as the left reopened, for over a second: eyes closed, both
+    rows = [(0, 1.0, 1.0), (33, 0.1, 1.0), (66, 1.0, 0.1), *lingering(99, 1200, 1.0, 0.1), (1233, 1.0, 1.0)]
+    steps = feed(bl.BlinkDetector(), rows)
+    assert steps[1].closed == (True, False) and steps[2].closed == (False, True)
+    closed = [e for s in steps for e in s.events if e.kind is bl.Kind.CLOSED]
+    assert [(e.phase, e.eyes) for e in closed] == [(bl.Phase.ONSET, Eyes.BOTH), (bl.Phase.END, Eyes.BOTH)]
+
+
+def test_a_wink_fires_on_its_second_firm_sample_once_held_100_ms():
+    steps = feed(bl.BlinkDetector(), [(0, 1.0, 1.0), (10, 0.0, 1.0), (110, 0.0, 1.0)])
+    assert [(e.phase, e.kind, e.at_ns) for e in steps[-1].events] == [(bl.Phase.ONSET, bl.Kind.WINK, 110 * MS)]
+
+
+def test_a_wink_beside_an_eye_exactly_at_wink_other_open_is_a_wink():
+    rows = [(0, 1.0, 0.6), (10, 0.0, 0.6), (20, 0.0, 0.6), (200, 0.0, 0.6), (210, 1.0, 0.6)]
+    kinds = [(e.phase, e.kind) for s in feed(bl.BlinkDetector(), rows) for e in s.events]
+    assert kinds == [(bl.Phase.ONSET, bl.Kind.WINK), (bl.Phase.END, bl.Kind.WINK)]
+
+
+@pytest.mark.parametrize("params,rows", [
+    # the previous sample exactly together_step below the open level
+    ({"together_step": 0.125}, [(0, 1.0, 1.0), (33, 0.875, 0.875), (66, *CROSSING)]),
+    # the partner eye exactly together_drop below it
+    ({"together_drop": 0.5}, [(0, 1.0, 1.0), (33, *FALLING), (66, 0.3, 0.5)]),
+])
+def test_closing_together_holds_on_its_bounds(params, rows):
+    assert onset_at(feed(bl.BlinkDetector(bl.BlinkParams(**params)), rows)) == [66]
+
+
+@pytest.mark.parametrize("params,rows", [
+    # the partner fell less than together_drop (0.28 from 0.8)
+    ({}, [(0, 0.8, 0.8), (33, 0.7, 0.7), (66, 0.3, 0.52)]),
+    # the partner exactly at together_partner
+    ({"together_partner": 0.5}, [(0, 1.0, 1.0), (33, *FALLING), (66, 0.3, 0.5)]),
+])
+def test_a_partner_eye_short_of_its_bounds_is_not_closing_together(params, rows):
+    assert onset_at(feed(bl.BlinkDetector(bl.BlinkParams(**params)), rows)) == []
+
+
+def test_a_closure_of_exactly_max_duration_is_a_blink_and_one_of_exactly_min_duration_too():
+    # samples exactly at open_threshold: the closure runs from the one before to the one after
+    held = [(0, 1.0, 1.0), (10, 0.6, 0.6), *lingering(30, 1000, 0.1, 0.1), (1010, 0.6, 0.6)]
+    end = the_end(feed(bl.BlinkDetector(), held))
+    assert (end.kind, end.duration_ns) == (bl.Kind.BLINK, 1000 * MS)
+    # one eye shut on two samples while the other stayed half-way: an asymmetric blink of 50 ms
+    short = [(0, 0.75, 0.55), (10, 0.6, 0.55), (30, 0.1, 0.55), (45, 0.1, 0.55), (60, 0.6, 0.55)]
+    end = the_end(feed(bl.BlinkDetector(), short))
+    assert (end.kind, end.duration_ns) == (bl.Kind.BLINK, 50 * MS)
+
+
+def test_a_clock_stepping_back_gives_a_closure_of_no_time_never_a_negative_one():
+    rows = [(100, 1.0, 1.0), (133, 0.1, 0.1), (166, 0.1, 0.1), (50, 1.0, 1.0)]  # the last sample stamped earlier
+    end = the_end(feed(bl.BlinkDetector(), rows))
+    assert (end.kind, end.duration_ns) == (bl.Kind.GLITCH, 0)
+
+
+def test_a_shallow_closure_of_exactly_dip_max_duration_is_still_a_blink():
+    # a fast dip to 0.5 (never below close_threshold, so never firm), from and back to exactly open_threshold
+    rows = [(0, 1.0, 1.0), (10, 0.6, 0.6), *lingering(30, 492, 0.5, 0.5), (510, 0.6, 0.6)]
+    steps = feed(bl.BlinkDetector(), rows)
+    end = the_end(steps)
+    assert onset_at(steps) == [] and (end.kind, end.duration_ns) == (bl.Kind.BLINK, 500 * MS)
+
+
+def test_a_wink_is_not_confirmed_while_the_winking_eye_is_unseen():
+    # firmly shut on two samples, then lost: nothing before the gap counts for its onset
+    rows = [(0, 1.0, 1.0), (10, 0.0, 1.0), (20, 0.0, 1.0), (50, math.nan, 1.0), (110, math.nan, 1.0)]
+    assert [e for s in feed(bl.BlinkDetector(), rows) for e in s.events] == []
