@@ -62,7 +62,11 @@ def test_compose_services_run_as_a_two_site_session(tmp_path):
             svc = services[name]
             duration = "6" if name in receivers else "0"  # 0: until stopped
             for dep in svc.get("depends_on", []):
-                wait_for_state(bound[dep]["publish"], services[dep]["environment"]["GAZELINK_SITE"], [procs[dep]])
+                try:
+                    wait_for_state(bound[dep]["publish"], services[dep]["environment"]["GAZELINK_SITE"], [procs[dep]])
+                except AssertionError as exc:  # with what each service has said so far
+                    said = {n: (tmp_path / f"{n}.log").read_text(errors="replace")[-1500:] for n in procs}
+                    raise AssertionError(f"{exc}\n{json.dumps(bound)}\n{said}") from None
                 (variable,) = re.findall(r"\$\{(\w+)", services[dep]["environment"]["GAZELINK_BIND"])
                 ports[variable] = bound[dep]["publish"].rpartition(":")[2]
             env = service_env(name, svc, services, ports | {"GAZELINK_DURATION": duration}, tmp_path)
@@ -70,16 +74,20 @@ def test_compose_services_run_as_a_two_site_session(tmp_path):
                 env["GAZELINK_READY_FILE"] = str(tmp_path / f"ready-{name}.json")
             cmd = svc["command"]
             assert cmd[0] == "gazelink"
-            procs[name] = subprocess.Popen([sys.executable, "-m", "gazelink", *cmd[1:]], cwd=tmp_path,
-                                           env=clean_env(**env), stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+            # each service's output to a file, not a pipe: a pipe nobody reads until the end could
+            # fill and stop a long-running service in the middle of its write
+            with open(tmp_path / f"{name}.log", "wb") as log:
+                procs[name] = subprocess.Popen([sys.executable, "-m", "gazelink", *cmd[1:]], cwd=tmp_path,
+                                               env=clean_env(**env), stdout=log, stderr=subprocess.STDOUT)
             if name in servers:
                 bound[name] = ready(tmp_path / f"ready-{name}.json", procs[name])
-        outputs = {name: procs[name].communicate(timeout=300)[0].decode(errors="replace") for name in receivers}
+        for name in receivers:
+            procs[name].wait(timeout=300)
     finally:
         for name in servers:
             if name in procs:
                 stop(procs[name])
-    outputs |= {name: procs[name].communicate()[0].decode(errors="replace") for name in servers}
+    outputs = {name: (tmp_path / f"{name}.log").read_text(errors="replace") for name in procs}
     for name, p in procs.items():
         assert p.returncode == 0, f"{name} failed:\n{outputs[name]}"
     for site in ("a", "b"):
