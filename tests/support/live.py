@@ -11,6 +11,8 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import TypeVar
 
+import zmq
+
 from gazelink.protocol import codec
 from gazelink.protocol.transport import Subscriber
 
@@ -86,8 +88,12 @@ def wait_until(what: str, check: Callable[[], T | None], alive: Sequence[subproc
 
 
 def wait_for_state(endpoint: str, site: str, alive: Sequence[subprocess.Popen] = ()) -> codec.Frame:
-    """The first state frame a publisher at `endpoint` sends for `site`: it is up and sending."""
-    sub = Subscriber([endpoint])
+    """The first state frame a publisher at `endpoint` sends for `site`: it is up and sending.
+    On a context of its own: twice in full runs, near their end, a subscriber on the worker's
+    shared `zmq.Context.instance()` got nothing in 120 s from a live publisher on loopback that
+    a fresh process reached at once (cause not found; see the session-8 closing note)."""
+    ctx = zmq.Context()
+    sub = Subscriber([endpoint], context=ctx)
     sub.follow(site)
     try:
         def arrived() -> codec.Frame | None:
@@ -97,6 +103,7 @@ def wait_for_state(endpoint: str, site: str, alive: Sequence[subprocess.Popen] =
         return wait_until(f"state from {site} at {endpoint}", arrived, alive, every_s=0.0)
     finally:
         sub.close()
+        ctx.destroy(linger=0)
 
 
 def stop(proc: subprocess.Popen) -> int:
