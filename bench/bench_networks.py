@@ -26,7 +26,6 @@ has nothing to do.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 import time
@@ -42,6 +41,7 @@ sys.path.insert(0, str(ROOT))
 for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
+from bench_io import write_result  # noqa: E402
 import numpy as np  # noqa: E402
 
 NETWORKS = ("face_landmark", "iris_landmark", "face_detection_short_range", "face_landmark_with_attention")
@@ -237,9 +237,7 @@ def main(argv: list[str] | None = None) -> int:
                                       "after": [round(x, 2) for x in os.getloadavg()]},
               "versions": {"openvino": openvino.__version__, "onnxruntime": onnxruntime.__version__},
               "results": rows, "one_pass_vs_mesh_and_two_irises": one_pass}
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(result, indent=1) + "\n")
-    print(f"wrote {args.out}")
+    write_result(args.out, result)
     return 0
 
 

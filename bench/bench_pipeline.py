@@ -31,6 +31,7 @@ ROOT = HERE.parent
 sys.path.insert(0, str(HERE))
 sys.path.insert(0, str(ROOT))
 
+from bench_io import write_result  # noqa: E402
 import numpy as np  # noqa: E402
 
 from gazelink import machine  # noqa: E402
@@ -144,9 +145,7 @@ def main(argv: list[str] | None = None) -> int:
     result = {"machine": machine.describe(), "frames": args.frames, "rounds": args.rounds, "skipped_frames": SKIP,
               "clip": "moving astronaut 640x480", "runs": runs,
               "median": {n: {key: float(np.median([x[key] for x in rs])) for key in rs[0]} for n, rs in runs.items()}}
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(result, indent=1) + "\n")
-    print(f"wrote {args.out}")
+    write_result(args.out, result)
     return 0
 
 

@@ -30,6 +30,7 @@ ROOT = HERE.parent
 sys.path.insert(0, str(HERE))
 sys.path.insert(0, str(ROOT))
 
+from bench_io import write_result  # noqa: E402
 import numpy as np  # noqa: E402
 
 from gazelink import machine  # noqa: E402
@@ -170,9 +171,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{name}: median {v['median']['fps']} fps, p99 {v['median']['p99_ms']} ms, CPU mean "
               f"{v['median']['cpu_mean_ms']} ms; CPU ratio to first {ratios}; outputs identical "
               f"{v['outputs_identical_to_first']} (max diff {v['outputs_max_abs_diff_to_first']})", flush=True)
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(result, indent=1) + "\n")
-    print(f"wrote {args.out}")
+    write_result(args.out, result)
     return 0
 
 
