@@ -33,7 +33,9 @@ def peer_line(p: PeerStatus) -> str:
     if p.state == "reconnecting" and p.retry_in_s is not None:
         parts[0] += f", retrying in {seconds(p.retry_in_s)}"
     if p.state == "connected":
-        parts.append("-" if p.latency_ms is None else f"{p.latency_ms:.0f} ms")
+        # a one-way latency below 0 is the clock-offset estimate's error (a millisecond or two
+        # on a loaded machine), not time running backwards: shown as 0
+        parts.append("-" if p.latency_ms is None else f"{max(0.0, p.latency_ms):.0f} ms")
         parts.append(p.tracking or "no gaze yet")
     return " | ".join(parts)
 

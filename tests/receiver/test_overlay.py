@@ -18,6 +18,8 @@ def test_each_peer_says_its_state_latency_tracking_and_backoff():
     assert peer_line(PeerStatus("b", "Bob", "connected")) == "b Bob: connected | - | no gaze yet"
     assert peer_line(PeerStatus("b", "Bob", "untrusted")) == "b Bob: untrusted"
     assert peer_line(PeerStatus("b", "Bob", "quiet", latency_ms=9.0)) == "b Bob: quiet"
+    # the clock-offset estimate's error can put a sample's one-way latency just below zero
+    assert peer_line(PeerStatus("b", "Bob", "connected", latency_ms=-1.2)) == "b Bob: connected | 0 ms | no gaze yet"
 
 
 def test_the_lines_name_this_site_each_peer_our_tracking_and_the_keys_in_order():
