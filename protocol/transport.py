@@ -468,7 +468,8 @@ class _Handshakes:
 
     def __init__(self, clock: Clock = time.monotonic_ns) -> None:
         self.log = OncePer(log)
-        self._monitors: dict[zmq.Socket, tuple[Peer, bytes | None]] = {}  # monitor -> (peer, its server key)
+        #: monitor -> (peer, its server key, the socket it watches)
+        self._monitors: dict[zmq.Socket, tuple[Peer, bytes | None, zmq.Socket]] = {}
         self.ok: set[str] = set()
         self.links: dict[str, Link] = {}
         #: endpoint -> when it came up (for CURVE: the handshake succeeded), newest last
@@ -477,7 +478,7 @@ class _Handshakes:
 
     def watch(self, sock: zmq.Socket, peer: Peer, poller: zmq.Poller) -> None:
         monitor = _unbounded_monitor(sock, _HANDSHAKE_EVENTS | _LINK_EVENTS)
-        self._monitors[monitor] = (peer, peer.server_key)
+        self._monitors[monitor] = (peer, peer.server_key, sock)
         self.links[peer.endpoint] = Link(peer.endpoint, peer.site_id, since_ns=self._clock())
         poller.register(monitor, zmq.POLLIN)
 
@@ -486,7 +487,7 @@ class _Handshakes:
         return bool(self._monitors)
 
     def handle(self, ready: dict[zmq.Socket, int]) -> None:
-        for monitor, (peer, key) in self._monitors.items():
+        for monitor, (peer, key, _) in self._monitors.items():
             while monitor in ready:
                 try:
                     message = recv_monitor_message(monitor, zmq.NOBLOCK)
@@ -533,8 +534,15 @@ class _Handshakes:
                           key_fingerprint(key))
 
     def close(self) -> None:
-        for monitor in self._monitors:
+        """Stop each monitor, then close its reader. The order matters: libzmq sends an event with
+        a blocking send, so an event for a socket whose monitor reader is already gone (a retry,
+        a close while connecting) blocks the context's I/O thread for good, and with it every
+        socket of the process. The watched sockets may outlive this call."""
+        for monitor, (_, _, sock) in self._monitors.items():
+            if not sock.closed:
+                sock.disable_monitor()
             monitor.close()
+        self._monitors.clear()
 
 
 class Subscriber:

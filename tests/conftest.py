@@ -10,10 +10,11 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
+import zmq
 
 from tests.support import system
 from tests.support.goldens import REGEN_HINT
-from tests.support.live import clean_env
+from tests.support.live import HANG_S, clean_env, context_delivers
 from tests.support.ports import vacant  # noqa: F401  (a fixture for every test)
 
 GOLDEN = Path(__file__).parent / "golden"
@@ -24,6 +25,9 @@ pytest_plugins = ["pytester"]  # tests/test_suite_rules.py runs small suites of 
 def pytest_addoption(parser: pytest.Parser) -> None:
     parser.addoption("--regen-goldens", action="store_true", default=False,
                      help="rewrite the golden files the selected tests compare with (check git diff after)")
+    parser.addoption("--zmq-probe-s", type=float, default=HANG_S,
+                     help="how long the check after each test waits for a frame through the shared "
+                          "ZeroMQ context before calling it silent (a hang guard: a live one takes ms)")
 
 
 def pytest_configure(config: pytest.Config) -> None:
@@ -66,6 +70,23 @@ class SkipAudit:
     def pytest_sessionfinish(self, session: pytest.Session) -> None:
         if self.bad() and session.exitstatus == pytest.ExitCode.OK:
             session.exitstatus = pytest.ExitCode.TESTS_FAILED
+
+
+_silent_contexts: set[int] = set()  # ids of shared contexts found silent: blamed once
+
+
+@pytest.fixture(autouse=True)
+def shared_zmq_context_still_delivers(request: pytest.FixtureRequest) -> Iterator[None]:
+    """Fails the test that leaves the worker's shared ZeroMQ context silent, rather than the
+    dozens after it that would time out on sockets of their own (CI lost two stops to that)."""
+    yield
+    ctx = zmq.Context._instance
+    if ctx is None or ctx.closed or id(ctx) in _silent_contexts:
+        return
+    if not context_delivers(ctx, request.config.getoption("--zmq-probe-s")):
+        _silent_contexts.add(id(ctx))
+        pytest.fail("this test left the process's zmq.Context.instance() silent (its I/O thread "
+                    "is blocked): every later socket on it would hear nothing", pytrace=False)
 
 
 @pytest.fixture

@@ -5,6 +5,7 @@ missing system part and fails the run where the part is here; goldens are writte
 from __future__ import annotations
 
 import os
+from pathlib import Path
 
 import pytest
 
@@ -89,3 +90,34 @@ def test_the_regeneration_variable_of_old_writes_no_golden(pytester, monkeypatch
     assert not (pytester.path / "golden.png").exists()
     assert pytester.runpytest_inprocess("--regen-goldens").ret == pytest.ExitCode.OK
     assert (pytester.path / "golden.png").exists()
+
+
+def test_the_test_that_silences_the_shared_zmq_context_fails_by_name(pytester, monkeypatch):
+    """A blocked I/O thread in `zmq.Context.instance()` once failed 28 later network tests of
+    one CI worker and pointed at none of them; the suite's guard fails the test that did it."""
+    monkeypatch.setenv("PYTHONPATH", str(Path(__file__).resolve().parents[1]))
+    pytester.makeconftest("from tests.conftest import pytest_addoption, shared_zmq_context_still_delivers  # noqa: F401")
+    pytester.makepyfile(test_blocks="""
+        import socket
+        import zmq
+        from gazelink.protocol.transport import _unbounded_monitor
+
+        def test_closes_a_monitor_reader_first():
+            listener = socket.socket()
+            listener.bind(("127.0.0.1", 0))
+            listener.listen(4)
+            listener.settimeout(30)  # a hang guard only
+            sub = zmq.Context.instance().socket(zmq.SUB)
+            sub.setsockopt(zmq.LINGER, 0)
+            _unbounded_monitor(sub, zmq.EVENT_ALL).close()  # the reader gone, the monitor still on
+            sub.connect(f"tcp://127.0.0.1:{listener.getsockname()[1]}")
+            conn, _ = listener.accept()
+            conn.close()  # its events now block the I/O thread
+
+        def test_needs_no_zmq():
+            pass
+    """)
+    result = pytester.runpytest_subprocess("-p", "no:cacheprovider", "--zmq-probe-s=5")
+    result.stdout.fnmatch_lines(["*ERROR at teardown of test_closes_a_monitor_reader_first*",
+                                 "*left the process's zmq.Context.instance() silent*"])
+    result.assert_outcomes(passed=2, errors=1)  # the test after it is not blamed

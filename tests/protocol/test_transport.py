@@ -326,3 +326,36 @@ def test_a_subscriber_nobody_polls_never_silences_the_other_sockets(monkeypatch)
                 s.close()
         flapper.close()
         ctx.destroy(linger=0)
+
+
+def test_closing_the_link_monitors_before_their_sockets_never_silences_the_context(monkeypatch):
+    """libzmq sends a monitor event with a blocking send: once a monitor's reader is closed, the
+    next event of the socket it watches (a redial, a close while connecting) blocks the
+    context's I/O thread for good. `Subscriber.close` closes the monitors first and the
+    sockets after, so the sockets must be able to go on making events in between."""
+    monkeypatch.setattr(transport, "RECONNECT_MS", 1)
+    monkeypatch.setattr(transport, "RECONNECT_MAX_MS", 1)
+    ctx = zmq.Context()  # its own I/O thread: were it blocked, no other test would be
+    flapper = socket.socket()
+    flapper.bind(("127.0.0.1", 0))
+    flapper.listen(64)
+    flapper.settimeout(30)  # a hang guard only: each accept waits on the subscriber's redial
+    sub = Subscriber([f"tcp://127.0.0.1:{flapper.getsockname()[1]}"], context=ctx)
+    pub = fresh = None
+    healthy = False
+    try:
+        sub.handshakes.close()
+        for _ in range(50):  # each redial comes after the I/O thread sent the last drop's events
+            conn, _ = flapper.accept()
+            conn.close()
+        pub = Publisher("tcp://127.0.0.1:*", context=ctx)
+        fresh = Subscriber([pub.endpoint], context=ctx)
+        _wait_joined(pub, fresh, "a")
+        healthy = True
+    finally:
+        for s in (fresh, pub, sub):
+            if s is not None:
+                s.close()
+        flapper.close()
+        if healthy:  # a blocked I/O thread would hang the context's destroy too
+            ctx.destroy(linger=0)

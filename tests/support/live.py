@@ -89,9 +89,7 @@ def wait_until(what: str, check: Callable[[], T | None], alive: Sequence[subproc
 
 def wait_for_state(endpoint: str, site: str, alive: Sequence[subprocess.Popen] = ()) -> codec.Frame:
     """The first state frame a publisher at `endpoint` sends for `site`: it is up and sending.
-    On a context of its own: twice in full runs, near their end, a subscriber on the worker's
-    shared `zmq.Context.instance()` got nothing in 120 s from a live publisher on loopback that
-    a fresh process reached at once (cause not found; see the session-8 closing note)."""
+    On a context of its own, so that what it waits on is the publisher alone."""
     ctx = zmq.Context()
     sub = Subscriber([endpoint], context=ctx)
     sub.follow(site)
@@ -104,6 +102,25 @@ def wait_for_state(endpoint: str, site: str, alive: Sequence[subprocess.Popen] =
     finally:
         sub.close()
         ctx.destroy(linger=0)
+
+
+def context_delivers(ctx: zmq.Context, guard_s: float = HANG_S) -> bool:
+    """Whether a frame still goes through `ctx` over TCP loopback, i.e. its I/O thread runs. A
+    blocked one (libzmq blocks it on a monitor event it cannot deliver) silences every socket on
+    the context at once, and every later network test in the process fails for no reason of
+    its own."""
+    pull = ctx.socket(zmq.PULL)
+    push = ctx.socket(zmq.PUSH)
+    try:
+        for sock in (pull, push):
+            sock.setsockopt(zmq.LINGER, 0)
+        port = pull.bind_to_random_port("tcp://127.0.0.1")
+        push.connect(f"tcp://127.0.0.1:{port}")
+        push.send(b"alive?")
+        return bool(pull.poll(int(guard_s * 1000)))  # a hang guard: a running thread answers in ms
+    finally:
+        push.close()
+        pull.close()
 
 
 def stop(proc: subprocess.Popen) -> int:
