@@ -96,7 +96,8 @@ def test_the_test_that_silences_the_shared_zmq_context_fails_by_name(pytester, m
     """A blocked I/O thread in `zmq.Context.instance()` once failed 28 later network tests of
     one CI worker and pointed at none of them; the suite's guard fails the test that did it."""
     monkeypatch.setenv("PYTHONPATH", str(Path(__file__).resolve().parents[1]))
-    pytester.makeconftest("from tests.conftest import pytest_addoption, shared_zmq_context_still_delivers  # noqa: F401")
+    pytester.makeconftest("from tests.conftest import (  # noqa: F401\n"
+                          "    pytest_addoption, shared_zmq_context_still_delivers)")
     pytester.makepyfile(test_blocks="""
         import socket
         import zmq
