@@ -3,6 +3,8 @@
 
 from __future__ import annotations
 
+import contextlib
+import fcntl
 import os
 import subprocess
 import tempfile
@@ -110,6 +112,19 @@ def golden_bytes(regen_goldens: bool):
     return check
 
 
+@contextlib.contextmanager
+def _xvfb_turn() -> Iterator[None]:
+    """One Xvfb starting or stopping at a time across the workers. An Xvfb picks the lowest free
+    display, so one starting while another on the same number shuts down took over :0 and its
+    client still failed to open it (beside four busy loops, twice in three runs)."""
+    with open(Path(tempfile.gettempdir()) / "gazelink-tests-xvfb.lock", "a") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(lock, fcntl.LOCK_UN)
+
+
 @pytest.fixture
 def xvfb() -> Iterator[str]:
     """A private X server (Xvfb) for window tests; yields its DISPLAY.
@@ -120,11 +135,12 @@ def xvfb() -> Iterator[str]:
     system.require("Xvfb")
     read_fd, write_fd = os.pipe()
     with tempfile.TemporaryFile() as log:
-        proc = subprocess.Popen(["Xvfb", "-displayfd", str(write_fd), "-screen", "0", "800x600x24", "-nolisten", "tcp"],
-                                stdout=log, stderr=log, pass_fds=(write_fd,), env=clean_env())
-        os.close(write_fd)
-        with os.fdopen(read_fd) as pipe:
-            number = pipe.readline().strip()  # EOF (empty) if Xvfb exits first
+        with _xvfb_turn():
+            proc = subprocess.Popen(["Xvfb", "-displayfd", str(write_fd), "-screen", "0", "800x600x24",
+                                     "-nolisten", "tcp"], stdout=log, stderr=log, pass_fds=(write_fd,), env=clean_env())
+            os.close(write_fd)
+            with os.fdopen(read_fd) as pipe:
+                number = pipe.readline().strip()  # EOF (empty) if Xvfb exits first
         if not number:
             proc.wait()
             log.seek(0)
@@ -132,5 +148,6 @@ def xvfb() -> Iterator[str]:
         try:
             yield f":{number}"
         finally:
-            proc.terminate()
-            proc.wait()
+            with _xvfb_turn():
+                proc.terminate()
+                proc.wait()
