@@ -461,6 +461,18 @@ def _unbounded_monitor(sock: zmq.Socket, events: int) -> zmq.Socket:
     return monitor
 
 
+def _stop_monitors(monitors: dict[zmq.Socket, tuple[Peer, bytes | None, zmq.Socket]]) -> None:
+    """Stop each monitor, then close its reader. The order matters: libzmq sends an event with a
+    blocking send, so an event of a socket whose monitor reader is already gone (a redial, a
+    close while connecting) blocks the context's I/O thread for good, and with it every socket
+    of the process."""
+    for monitor, (_, _, sock) in monitors.items():
+        if not sock.closed:
+            sock.disable_monitor()
+        monitor.close()
+    monitors.clear()
+
+
 class _Handshakes:
     """Says why a CURVE connection to a peer fails, once per peer and reason (ZeroMQ itself only
     retries, silently): the peer refused our key, or the peer did not prove the key we trust.
@@ -475,6 +487,8 @@ class _Handshakes:
         #: endpoint -> when it came up (for CURVE: the handshake succeeded), newest last
         self.connected_at: dict[str, deque[int]] = {}
         self._clock = clock
+        # also when dropped unclosed: garbage collection may close a reader before its socket
+        self._stopper = weakref.finalize(self, _stop_monitors, self._monitors)
 
     def watch(self, sock: zmq.Socket, peer: Peer, poller: zmq.Poller) -> None:
         monitor = _unbounded_monitor(sock, _HANDSHAKE_EVENTS | _LINK_EVENTS)
@@ -534,15 +548,9 @@ class _Handshakes:
                           key_fingerprint(key))
 
     def close(self) -> None:
-        """Stop each monitor, then close its reader. The order matters: libzmq sends an event with
-        a blocking send, so an event for a socket whose monitor reader is already gone (a retry,
-        a close while connecting) blocks the context's I/O thread for good, and with it every
-        socket of the process. The watched sockets may outlive this call."""
-        for monitor, (_, _, sock) in self._monitors.items():
-            if not sock.closed:
-                sock.disable_monitor()
-            monitor.close()
-        self._monitors.clear()
+        """Stop each monitor, then close its reader (see `_stop_monitors`). The watched sockets
+        may outlive this call."""
+        self._stopper()
 
 
 class Subscriber:
