@@ -3,6 +3,7 @@ port the OS chooses, a taken next port makes it let both go and choose again (re
 
 from __future__ import annotations
 
+import errno
 import socket
 
 import pytest
@@ -86,7 +87,12 @@ def test_a_fixed_port_whose_next_is_taken_is_one_error_naming_it_and_leaves_noth
 def test_giving_up_after_its_tries_says_so():
     def next_port_taken(endpoint: str) -> ClockServer:
         with socket.socket() as someone:  # takes the next port whatever the first choice was
-            someone.bind(("127.0.0.1", port_of(endpoint)))
+            try:
+                someone.bind(("127.0.0.1", port_of(endpoint)))
+            except OSError as exc:  # another process has it already: taken all the same
+                if exc.errno != errno.EADDRINUSE:
+                    raise
+                raise TransportError(f"{endpoint} is taken") from exc
             return ClockServer(endpoint)
 
     with pytest.raises(TransportError, match="after each of 3 ports the system chose"):
