@@ -27,6 +27,17 @@ def clock_answers(endpoint: str, alive) -> None:
         client.close()
 
 
+def publishes_with_its_clock_beside(proc: subprocess.Popen, bound: dict, site: str = "a") -> None:
+    """It publishes `site`'s state where it says, and answers the clock on the next port; then
+    it stops cleanly."""
+    try:
+        assert port_of(bound["clock"]) == port_of(bound["publish"]) + 1
+        wait_for_state(bound["publish"], site, [proc])
+        clock_answers(bound["clock"], [proc])
+    finally:
+        assert stop(proc) == 0
+
+
 def test_send_on_port_zero_reports_its_publisher_and_the_clock_on_the_next_port(tmp_path):
     ready = tmp_path / "send.json"
     proc, bound = listening("send", "--site", "a", "--bind", ANY, ready_file=ready, stderr=subprocess.PIPE)
@@ -47,12 +58,7 @@ def test_replay_reports_where_it_replays_and_answers_the_clock_there(tmp_path):
     path = write(tmp_path / "s.gzr", session_frames(3.0))
     proc, bound = listening("replay", str(path), "--bind", ANY, "--wait", "0", "--loop",
                             ready_file=tmp_path / "replay.json")
-    try:
-        assert port_of(bound["clock"]) == port_of(bound["publish"]) + 1
-        wait_for_state(bound["publish"], "a", [proc])
-        clock_answers(bound["clock"], [proc])
-    finally:
-        assert stop(proc) == 0
+    publishes_with_its_clock_beside(proc, bound)
 
 
 def test_a_hub_on_port_zero_reports_its_three_endpoints_and_forwards_between_them(tmp_path):
@@ -81,12 +87,7 @@ def test_join_reports_its_listening_endpoint_with_the_clock_beside_it(tmp_path, 
     proc, bound = listening("join", "--site", "a", "--listen", ANY, "--peer", f"b={vacant.endpoint()}",
                             "--synthetic", "--width", "160", "--height", "90", "--samples", "0",
                             "--out-video", str(tmp_path / "a.mp4"), ready_file=tmp_path / "join.json", cwd=tmp_path)
-    try:
-        assert port_of(bound["clock"]) == port_of(bound["publish"]) + 1
-        wait_for_state(bound["publish"], "a", [proc])
-        clock_answers(bound["clock"], [proc])
-    finally:
-        assert stop(proc) == 0
+    publishes_with_its_clock_beside(proc, bound)
 
 
 def test_a_bridge_reports_its_pupil_remote(tmp_path, vacant):

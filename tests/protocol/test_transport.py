@@ -1,5 +1,8 @@
+from __future__ import annotations
+
 import socket
 import time
+from collections.abc import Callable
 from itertools import pairwise
 
 import zmq
@@ -298,34 +301,45 @@ def test_a_peer_that_is_not_there_is_retried_with_a_growing_backoff_and_its_link
         holder.close()
 
 
-def test_a_subscriber_nobody_polls_never_silences_the_other_sockets(monkeypatch):
-    """libzmq sends a socket's monitor events from its context's I/O thread and blocks that
-    thread when the monitor's pipe is full. A subscriber that nobody polls, whose peer keeps
-    dropping it, piles up link events; every other socket on the context must still work."""
+def _drop_a_subscriber_then_meet_on_its_context(monkeypatch, drops: int,
+                                                first: Callable[[Subscriber], None]) -> None:
+    """A subscriber whose peer drops it `drops` times (each drop: connected, disconnected,
+    retried, a failed handshake: four link events), after `first` was done to it; then a fresh
+    publisher and subscriber on the same context must still meet. The context is the test's
+    own: were its I/O thread blocked, no other test would be."""
     monkeypatch.setattr(transport, "RECONNECT_MS", 1)
     monkeypatch.setattr(transport, "RECONNECT_MAX_MS", 1)
-    ctx = zmq.Context()  # its own I/O thread: were it blocked, no other test would be
+    ctx = zmq.Context()
     flapper = socket.socket()
     flapper.bind(("127.0.0.1", 0))
     flapper.listen(64)
     flapper.settimeout(30)  # a hang guard only: each accept waits on the subscriber's redial
-    unpolled = Subscriber([f"tcp://127.0.0.1:{flapper.getsockname()[1]}"], context=ctx)
+    dropped = Subscriber([f"tcp://127.0.0.1:{flapper.getsockname()[1]}"], context=ctx)
     pub = sub = None
+    healthy = False
     try:
-        # each drop: connected, disconnected, retried, and a failed handshake — some 6000
-        # events against the 1000 a monitor pipe holds by default
-        for _ in range(1500):
+        first(dropped)
+        for _ in range(drops):  # each redial comes after the I/O thread sent the last drop's events
             conn, _ = flapper.accept()
             conn.close()
         pub = Publisher("tcp://127.0.0.1:*", context=ctx)
         sub = Subscriber([pub.endpoint], context=ctx)
         _wait_joined(pub, sub, "a")
+        healthy = True
     finally:
-        for s in (sub, pub, unpolled):
+        for s in (sub, pub, dropped):
             if s is not None:
                 s.close()
         flapper.close()
-        ctx.destroy(linger=0)
+        if healthy:  # a blocked I/O thread would hang the context's destroy too
+            ctx.destroy(linger=0)
+
+
+def test_a_subscriber_nobody_polls_never_silences_the_other_sockets(monkeypatch):
+    """libzmq sends a socket's monitor events from its context's I/O thread and blocks that
+    thread when the monitor's pipe is full: a subscriber nobody polls piles up link events
+    (some 6000 here, against the 1000 a monitor pipe holds by default)."""
+    _drop_a_subscriber_then_meet_on_its_context(monkeypatch, 1500, first=lambda sub: None)
 
 
 def test_closing_the_link_monitors_before_their_sockets_never_silences_the_context(monkeypatch):
@@ -333,29 +347,4 @@ def test_closing_the_link_monitors_before_their_sockets_never_silences_the_conte
     next event of the socket it watches (a redial, a close while connecting) blocks the
     context's I/O thread for good. `Subscriber.close` closes the monitors first and the
     sockets after, so the sockets must be able to go on making events in between."""
-    monkeypatch.setattr(transport, "RECONNECT_MS", 1)
-    monkeypatch.setattr(transport, "RECONNECT_MAX_MS", 1)
-    ctx = zmq.Context()  # its own I/O thread: were it blocked, no other test would be
-    flapper = socket.socket()
-    flapper.bind(("127.0.0.1", 0))
-    flapper.listen(64)
-    flapper.settimeout(30)  # a hang guard only: each accept waits on the subscriber's redial
-    sub = Subscriber([f"tcp://127.0.0.1:{flapper.getsockname()[1]}"], context=ctx)
-    pub = fresh = None
-    healthy = False
-    try:
-        sub.handshakes.close()
-        for _ in range(50):  # each redial comes after the I/O thread sent the last drop's events
-            conn, _ = flapper.accept()
-            conn.close()
-        pub = Publisher("tcp://127.0.0.1:*", context=ctx)
-        fresh = Subscriber([pub.endpoint], context=ctx)
-        _wait_joined(pub, fresh, "a")
-        healthy = True
-    finally:
-        for s in (fresh, pub, sub):
-            if s is not None:
-                s.close()
-        flapper.close()
-        if healthy:  # a blocked I/O thread would hang the context's destroy too
-            ctx.destroy(linger=0)
+    _drop_a_subscriber_then_meet_on_its_context(monkeypatch, 50, first=lambda sub: sub.handshakes.close())
