@@ -44,12 +44,19 @@ CHANNELS = (
 )
 
 
-def lsl_minus_monotonic_s() -> float:
-    """LSL's clock minus time.monotonic, in seconds (both steady; liblsl's is its own epoch)."""
-    before = time.monotonic_ns()
-    lsl = pylsl.local_clock()
-    after = time.monotonic_ns()
-    return lsl - (before + after) / 2e9
+def lsl_minus_monotonic_s(tries: int = 5) -> float:
+    """LSL's clock minus time.monotonic, in seconds (both steady; liblsl's is its own epoch):
+    from the tightest of `tries` readings of one between two of the other, as a reading that
+    the scheduler interrupted is off by however long the interruption lasted."""
+    best: tuple[int, float] | None = None
+    for _ in range(tries):
+        before = time.monotonic_ns()
+        lsl = pylsl.local_clock()
+        after = time.monotonic_ns()
+        if best is None or after - before < best[0]:
+            best = (after - before, lsl - (before + after) / 2e9)
+    assert best is not None
+    return best[1]
 
 
 def monotonic_to_lsl(t_ns: int, offset_s: float) -> float:

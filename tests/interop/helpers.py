@@ -9,6 +9,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from gazelink.protocol import codec
+from gazelink.protocol.clock import ClockOffsetEstimator
 from gazelink.protocol.messages import Body, GazeState, HeadPose, TrackingState
 from gazelink.protocol.transport import ClockClient, ClockServer, Publisher, Subscriber
 from pythonosc.dispatcher import Dispatcher
@@ -76,6 +77,13 @@ def pump(sender: Sender, bridge: Bridge, until: Callable[[], bool], *, send: Cal
         if until():
             return
     raise AssertionError("condition never held")
+
+
+def offset_error_bound_s(estimator: ClockOffsetEstimator) -> float:
+    """How far its offset may be from the truth: a median of clock samples, each off by at most
+    half its round trip (the bound, not a guess of how fast this machine answers), plus float
+    rounding."""
+    return max(s.delay_ns for s in estimator._samples) / 2e9 + 1e-6
 
 
 def synced(sender: Sender, bridge: Bridge) -> None:

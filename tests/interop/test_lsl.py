@@ -8,7 +8,7 @@ import pytest
 from gazelink.protocol.messages import BlinkEvent, Eyes, TrackingState
 
 from gazelink.interop.lsl import CHANNELS, LslOutput, lsl_minus_monotonic_s
-from tests.interop.helpers import HEAD, SENDER_AHEAD_NS, gaze_at, make_bridge, pump, synced
+from tests.interop.helpers import HEAD, SENDER_AHEAD_NS, gaze_at, make_bridge, offset_error_bound_s, pump, synced
 
 
 def _inlet(name: str) -> pylsl.StreamInlet:
@@ -84,5 +84,5 @@ def test_blinks_arrive_as_markers_at_their_onset(sender, unique_name):
     (text,), ts = got[0]
     assert text == "blink eyes=both duration_ms=150.0 count=9"
     expected = (start - SENDER_AHEAD_NS) / 1e9 + lsl_minus_monotonic_s()
-    assert abs(ts - expected) < 2e-3
+    assert abs(ts - expected) <= offset_error_bound_s(bridge.offset)
     bridge.close()

@@ -13,7 +13,7 @@ from gazelink.protocol.messages import BlinkEvent, Eyes
 
 from gazelink.interop.mapping import DisplayPlane
 from gazelink.interop.pupil import PupilOutput
-from tests.interop.helpers import SENDER_AHEAD_NS, gaze_at, make_bridge, pump, synced
+from tests.interop.helpers import SENDER_AHEAD_NS, gaze_at, make_bridge, offset_error_bound_s, pump, synced
 
 # the participant's display: 0.6 m ahead of the eyes, centred on them, 0.52 × 0.32 m
 DISPLAY = DisplayPlane(np.array([0.0, 1.2, 0.6]), np.column_stack([[-1.0, 0, 0], [0, 1.0, 0], [0, 0, -1.0]]),
@@ -122,7 +122,7 @@ def test_a_pupil_client_reads_gaze_3d_with_norm_pos_on_the_display(served):
     # timestamp: Pupil time of one capture, on the clock `t` reads
     pupil_minus_local = out.clock.offset_s
     stamps = [(c - SENDER_AHEAD_NS) / 1e9 + pupil_minus_local for c in captures]
-    assert min(abs(datum["timestamp"] - s) for s in stamps) < 2e-3
+    assert min(abs(datum["timestamp"] - s) for s in stamps) <= offset_error_bound_s(bridge.offset)
     assert datum["timestamp"] >= t_before
 
 

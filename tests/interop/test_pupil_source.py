@@ -12,6 +12,7 @@ from gazelink.sender.sources import HidSource
 
 from gazelink.commands import send
 from gazelink.interop.pupil_source import PupilCapture, PupilConfig
+from tests.interop.helpers import offset_error_bound_s
 from tests.interop.pupil_peer import PUPIL_AHEAD_S, PupilPeer, gaze_3d, on_surface
 
 SIZE = (0.52, 0.32)
@@ -42,7 +43,7 @@ def test_gaze_on_the_display_surface_arrives_in_the_display_frame_on_our_clock()
         assert s.gaze == pytest.approx(((0.8 - 0.5) * 0.52, (0.25 - 0.5) * 0.32))
         assert s.left_eye[0] < s.right_eye[0]  # display x is the viewer's right
         # its time is one that the peer stamped, mapped off Pupil's clock by the `t` round trips
-        assert min(abs(s.t_ns / 1e9 + PUPIL_AHEAD_S - t) for t in sent) < 2e-3
+        assert min(abs(s.t_ns / 1e9 + PUPIL_AHEAD_S - t) for t in sent) <= offset_error_bound_s(capture.offset)
         assert peer.requests.count("t") >= 8 and capture.dropped == {}
     finally:
         capture.close()
@@ -164,7 +165,8 @@ def test_a_restarted_pupil_is_rejoined_on_its_new_port_and_clock():
         second = PupilPeer(script, remote=remote, clock_ahead_s=500.0)
         s = _read_until(capture, lambda s: s.gaze is not None and s.gaze[0] > 0)
         assert capture.reconnects >= 1
-        assert min(abs(s.t_ns / 1e9 + PUPIL_AHEAD_S + 500.0 - t) for t in sent) < 2e-3  # the new clock
+        # on the new clock
+        assert min(abs(s.t_ns / 1e9 + PUPIL_AHEAD_S + 500.0 - t) for t in sent) <= offset_error_bound_s(capture.offset)
     finally:
         capture.close()
         if second is not None:
