@@ -59,8 +59,12 @@ def test_a_pylsl_inlet_reads_gaze_values_and_capture_timestamps(sender, unique_n
     # the timestamp itself says: it must be one capture time, mapped off the sender's clock.
     offset_s = lsl_minus_monotonic_s()
     mapped = [(c - SENDER_AHEAD_NS) / 1e9 + offset_s for c in captures]
-    err_ms = min(abs(ts + inlet.time_correction() - m) for m in mapped) * 1e3
-    assert err_ms < 2.0, f"timestamp {err_ms:.3f} ms off every capture time"
+    # off by at most the bridge's clock estimate's bound, and by LSL's own correction, whose
+    # true value on one host (one clock) is 0
+    correction = inlet.time_correction()
+    err_s = min(abs(ts + correction - m) for m in mapped)
+    assert err_s <= offset_error_bound_s(bridge.offset) + abs(correction), \
+        f"timestamp {err_s * 1e3:.3f} ms off every capture time"
     inlet.close_stream()
     bridge.close()
 
