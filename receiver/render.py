@@ -8,6 +8,8 @@ sclera, and a sharp corneal highlight.
 
 from __future__ import annotations
 
+import ctypes
+import ctypes.util
 import functools
 import math
 from dataclasses import dataclass
@@ -292,6 +294,26 @@ void main() { f_color = texture(u_panel, v_uv); }
 """
 
 EGL_PACKAGES = "libegl1 libgl1 libgl1-mesa-dri"
+
+_GL_DEPTH_BUFFER_BIT = 0x100
+_GL_NEAREST = 0x2600
+_BlitNamed = Callable[[int, int, int, int, int, int, int, int, int, int, int, int], None]
+
+
+@functools.cache
+def _blit_named_framebuffer() -> _BlitNamed | None:
+    """OpenGL 4.5's glBlitNamedFramebuffer from the GL library (None where it has none).
+    moderngl's copy_framebuffer always copies colour with depth; copying one depth buffer
+    alone needs the call itself. It takes the framebuffers by name, so moderngl's bindings
+    stay as they are."""
+    name = ctypes.util.find_library("OpenGL") or ctypes.util.find_library("GL")
+    try:
+        fn = ctypes.CDLL(name or "libGL.so.1").glBlitNamedFramebuffer
+    except (OSError, AttributeError):
+        return None
+    fn.argtypes = [ctypes.c_uint] * 2 + [ctypes.c_int] * 8 + [ctypes.c_uint] * 2
+    fn.restype = None
+    return cast(_BlitNamed, fn)
 
 
 class RenderUnavailable(UserError, RuntimeError):
@@ -705,11 +727,19 @@ class Renderer:
         return [first] + [self._new_framebuffer(self._samples, color) for _ in range(1, count)]
 
     def _copy_background(self, background: _Background) -> None:
-        """Copy a background's colour and every layer's depth into the frame. (moderngl copies a
-        framebuffer's colour with its depth, so a layer past the first brings the shared colour
-        along again: a second copy of the same pixels.)"""
-        for k in reversed(range(len(background.layers))):
-            self.ctx.copy_framebuffer(self._layer(k), background.layers[k])
+        """Copy a background's colour and every layer's depth into the frame. The layers share
+        one colour buffer, so a layer past the first needs its depth alone: moderngl's copy
+        brings the colour along, a second copy of the same pixels (a quarter of anaglyph's
+        copy), which GL 4.5's depth-only blit leaves out."""
+        self.ctx.copy_framebuffer(self._layer(0), background.layers[0])
+        blit = _blit_named_framebuffer() if self.ctx.version_code >= 450 else None
+        w, h = self.width, self.height
+        for k in range(1, len(background.layers)):
+            if blit is None:
+                self.ctx.copy_framebuffer(self._layer(k), background.layers[k])
+            else:
+                blit(background.layers[k].glo, self._layer(k).glo, 0, 0, w, h, 0, 0, w, h,
+                     _GL_DEPTH_BUFFER_BIT, _GL_NEAREST)
         self._prepared = background.key
 
     @_own_context
