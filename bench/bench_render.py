@@ -3,7 +3,9 @@
     .venv/bin/python bench/bench_render.py [--frames N] [--size 1280x720] [--rounds R]
         [--avatar default] [--avatar FILE.vrm ...] [--before REV] [--out bench/results/render.json]
 
-Prints frame time p50/p99 and fps for mono and each stereo mode, per avatar, and writes JSON.
+Prints frame time p50/p99 and fps for mono and each stereo mode, per avatar, and writes JSON,
+with the CPU per frame of the calling thread (llvmpipe runs the vertex stage and binning there)
+and of llvmpipe's rasteriser threads.
 With several avatars (default: the bundled one, and the skinned, textured VRM 0.x test avatar
 tests/assets/avatars/derived/vrm0_materials_face.vrm), the runs interleave — round by round, mode
 by mode, avatar by avatar — so a loaded machine disturbs them alike; each figure is the median
@@ -23,6 +25,7 @@ import math
 import os
 import subprocess
 import sys
+import threading
 import time
 import types
 from pathlib import Path
@@ -69,17 +72,38 @@ def renderer_at(rev: str):
     return module.Renderer
 
 
+def thread_cpu_ns() -> dict[str, int]:
+    """CPU time so far (ns) of this process's threads by role: "main" (the calling thread, which
+    runs llvmpipe's vertex stage and binning), "rasteriser" (llvmpipe's threads), "other"; from
+    /proc (Linux), empty elsewhere."""
+    out = {"main": 0, "rasteriser": 0, "other": 0}
+    me = str(threading.get_native_id())
+    for task in Path("/proc/self/task").glob("*"):
+        try:
+            comm = (task / "comm").read_text().strip()
+            ns = int((task / "schedstat").read_text().split()[0])
+        except (OSError, ValueError, IndexError):
+            continue  # a thread that ended meanwhile
+        role = "main" if task.name == me else "rasteriser" if comm.startswith("llvmpipe") else "other"
+        out[role] += ns
+    return out if any(out.values()) else {}
+
+
 def run(renderer, model, layout, screen, eye, viewer_room, mode, frames, width, height, last=None,
-        cpu_ms=None) -> list[float]:
+        cpu_ms=None, threads_ms=None) -> list[float]:
     """Frame times (ms) of one mode: a live session, every avatar's stream delivering a gaze
     sample each frame, with read-back. `last`, a list, gets the last frame read; `cpu_ms` the
     process's CPU time per frame (all threads, llvmpipe's rasterisers too: the work a frame takes,
-    which a loaded machine inflates far less than its wall time)."""
+    which a loaded machine inflates far less than its wall time); `threads_ms` a dict of lists,
+    the CPU per frame of each thread role (thread_cpu_ns)."""
     gaze = GazeState(tuple(float(v) for v in viewer_room), 1.0, 1.0, 1.0, TrackingState.FIXATION, "", 0)
     states = four_avatars(layout, model, viewer_room)
     times = []
     cpu = 0.0
+    start: dict[str, int] = {}
     for f in range(frames + 10):
+        if f == 10:
+            start = thread_cpu_ns()
         now = f * 16_666_667
         t0, c0 = time.perf_counter(), time.process_time()
         items = scene.room_items()
@@ -95,12 +119,17 @@ def run(renderer, model, layout, screen, eye, viewer_room, mode, frames, width, 
         last.append(image)
     if cpu_ms is not None:
         cpu_ms.append(cpu * 1000 / frames)
+    if threads_ms is not None:
+        end = thread_cpu_ns()
+        for role, ns in end.items():
+            threads_ms.setdefault(role, []).append((ns - start.get(role, 0)) / 1e6 / frames)
     return times
 
 
-def summary(p50s: list[float], p99s: list[float], cpu: list[float]) -> dict:
+def summary(p50s: list[float], p99s: list[float], cpu: list[float], threads: dict[str, list[float]]) -> dict:
     p50 = float(np.median(p50s))
-    return {"p50_ms": round(p50, 2), "p99_ms": round(float(np.median(p99s)), 2), "fps_p50": round(1000 / p50, 1),
+    return {"cpu_ms_per_frame_by_thread": {role: round(float(np.median(v)), 2) for role, v in threads.items()},
+            "p50_ms": round(p50, 2), "p99_ms": round(float(np.median(p99s)), 2), "fps_p50": round(1000 / p50, 1),
             "p50_ms_rounds": [round(v, 2) for v in p50s], "cpu_ms_per_frame": round(float(np.median(cpu)), 2),
             "cpu_ms_per_frame_rounds": [round(v, 2) for v in cpu]}
 
@@ -138,6 +167,7 @@ def main() -> None:
     p50s: dict[tuple[str, str, str], list[float]] = {}
     p99s: dict[tuple[str, str, str], list[float]] = {}
     cpus: dict[tuple[str, str, str], list[float]] = {}
+    threads: dict[tuple[str, str, str], dict[str, list[float]]] = {}
     same: dict[tuple[str, str], bool] = {}
     for r in range(args.rounds):
         for mode in MODES:
@@ -147,18 +177,20 @@ def main() -> None:
                 for version in order:
                     last[version] = []
                     a = np.asarray(run(renderers[version], model, layout, screen, eye, viewer_room, mode, args.frames,
-                                       width, height, last[version], cpus.setdefault((version, label, mode), [])))
+                                       width, height, last[version], cpus.setdefault((version, label, mode), []),
+                                       threads.setdefault((version, label, mode), {})))
                     p50s.setdefault((version, label, mode), []).append(float(np.percentile(a, 50)))
                     p99s.setdefault((version, label, mode), []).append(float(np.percentile(a, 99)))
                 if "before" in last:
                     ok = bool(np.array_equal(last["before"][0], last["after"][0]))
                     same[(label, mode)] = same.get((label, mode), True) and ok
     for (version, label, mode), runs in p50s.items():
-        entry = summary(runs, p99s[(version, label, mode)], cpus[(version, label, mode)])
+        entry = summary(runs, p99s[(version, label, mode)], cpus[(version, label, mode)], threads[(version, label, mode)])
         by_avatar = results["by_avatar"] if version == "after" else results.setdefault("before", {})
         by_avatar.setdefault(label, {})[mode] = entry
         print(f"{version:6s} {label:26s} {mode:17s} p50 {entry['p50_ms']:6.2f} ms  p99 {entry['p99_ms']:6.2f} ms"
-              f"  ({entry['fps_p50']:.0f} fps; rounds {entry['p50_ms_rounds']}; CPU {entry['cpu_ms_per_frame']} ms)"
+              f"  ({entry['fps_p50']:.0f} fps; rounds {entry['p50_ms_rounds']}; CPU {entry['cpu_ms_per_frame']} ms"
+              f" {entry['cpu_ms_per_frame_by_thread']})"
               f"  [{results['renderer']}, {args.size}, 4 avatars]")
     if args.before:
         before, after = results["before"], results["by_avatar"]
