@@ -185,7 +185,8 @@ def main() -> None:
                     ok = bool(np.array_equal(last["before"][0], last["after"][0]))
                     same[(label, mode)] = same.get((label, mode), True) and ok
     for (version, label, mode), runs in p50s.items():
-        entry = summary(runs, p99s[(version, label, mode)], cpus[(version, label, mode)], threads[(version, label, mode)])
+        key = (version, label, mode)
+        entry = summary(runs, p99s[key], cpus[key], threads[key])
         by_avatar = results["by_avatar"] if version == "after" else results.setdefault("before", {})
         by_avatar.setdefault(label, {})[mode] = entry
         print(f"{version:6s} {label:26s} {mode:17s} p50 {entry['p50_ms']:6.2f} ms  p99 {entry['p99_ms']:6.2f} ms"
