@@ -765,8 +765,8 @@ class Renderer:
     def prepare(self) -> None:
         """Copy the background into the frame now, between frames, so that the next
         `render_views` with the same viewpoint and room only draws the avatars: the copy
-        (~0.7 ms at 1280×720 on llvmpipe, two full-frame buffers; anaglyph's two depth layers
-        twice that) leaves the path from a message's arrival to its frame. The next frame's
+        (~0.7 ms at 1280×720 on llvmpipe, two full-frame buffers; anaglyph's second depth
+        layer one more) leaves the path from a message's arrival to its frame. The next frame's
         background is the last frame's, or, where the last three frames alternated between two
         (frame-sequential stereo), the other one. Call it once the current frame has been read
         or shown; without a background yet (or after the viewpoint changed) the next frame
