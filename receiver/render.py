@@ -9,7 +9,6 @@ sclera, and a sharp corneal highlight.
 from __future__ import annotations
 
 import ctypes
-import ctypes.util
 import functools
 import math
 from dataclasses import dataclass
@@ -300,20 +299,23 @@ _GL_NEAREST = 0x2600
 _BlitNamed = Callable[[int, int, int, int, int, int, int, int, int, int, int, int], None]
 
 
-@functools.cache
-def _blit_named_framebuffer() -> _BlitNamed | None:
-    """OpenGL 4.5's glBlitNamedFramebuffer from the GL library (None where it has none).
-    moderngl's copy_framebuffer always copies colour with depth; copying one depth buffer
-    alone needs the call itself. It takes the framebuffers by name, so moderngl's bindings
-    stay as they are."""
-    name = ctypes.util.find_library("OpenGL") or ctypes.util.find_library("GL")
-    try:
-        fn = ctypes.CDLL(name or "libGL.so.1").glBlitNamedFramebuffer
-    except (OSError, AttributeError):
+def _depth_blit_of(ctx: moderngl.Context) -> _BlitNamed | None:
+    """OpenGL 4.5's glBlitNamedFramebuffer as `ctx`'s own loader (EGL's or the window system's)
+    gives it, or None: an older GL, or a moderngl whose context loader is not at hand (then
+    moderngl's copy serves). moderngl's copy_framebuffer always copies colour with depth; a
+    depth buffer alone needs the call itself. It takes framebuffers by name, so moderngl's
+    bindings stay as they are."""
+    if ctx.version_code < 450:
         return None
-    fn.argtypes = [ctypes.c_uint] * 2 + [ctypes.c_int] * 8 + [ctypes.c_uint] * 2
-    fn.restype = None
-    return cast(_BlitNamed, fn)
+    loader = getattr(ctx.mglo, "_context", None)  # glcontext's, where moderngl got its own GL calls
+    try:
+        address = int(loader.load("glBlitNamedFramebuffer")) if loader is not None else 0
+    except Exception:  # glcontext raises plain Exceptions
+        return None
+    if not address:
+        return None
+    prototype = ctypes.CFUNCTYPE(None, *[ctypes.c_uint] * 2, *[ctypes.c_int] * 8, *[ctypes.c_uint] * 2)
+    return cast(_BlitNamed, prototype(address))
 
 
 class RenderUnavailable(UserError, RuntimeError):
@@ -492,6 +494,7 @@ class Renderer:
                 self._eye, [(vbo, "3f 3f 60x", "in_pos", "in_normal")],
                 index_buffer=ibo, index_element_size=4)
         self._samples = samples
+        self._depth_blit = _depth_blit_of(self.ctx)  # for depth layers past the first
         self._target = self._new_framebuffer(0)
         self._readback = bytearray(width * height * 4)
         self._msaa = self._new_framebuffer(samples) if samples > 0 else None
@@ -732,7 +735,7 @@ class Renderer:
         brings the colour along, a second copy of the same pixels (a quarter of anaglyph's
         copy), which GL 4.5's depth-only blit leaves out."""
         self.ctx.copy_framebuffer(self._layer(0), background.layers[0])
-        blit = _blit_named_framebuffer() if self.ctx.version_code >= 450 else None
+        blit = self._depth_blit
         w, h = self.width, self.height
         for k in range(1, len(background.layers)):
             if blit is None:

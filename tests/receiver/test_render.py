@@ -201,14 +201,13 @@ def test_two_renderers_in_one_process_keep_their_own_frames(make_renderer):
 def test_anaglyph_depth_layers_copy_right_with_and_without_the_depth_blit(make_renderer, monkeypatch, depth_blit):
     """Anaglyph's second depth layer is copied alone (GL 4.5's glBlitNamedFramebuffer) where the
     GL has it, with moderngl's colour-and-depth copy where not: both give the frame drawn whole."""
-    from gazelink.receiver import render
     from gazelink.receiver.stereo import views_for
 
     cached, plain = make_renderer(W, H), make_renderer(W, H)
     if depth_blit:
-        assert cached.ctx.version_code >= 450 and render._blit_named_framebuffer() is not None  # llvmpipe has it
+        assert cached._depth_blit is not None  # llvmpipe's GL 4.5 has it
     else:
-        monkeypatch.setattr(render, "_blit_named_framebuffer", lambda: None)
+        monkeypatch.setattr(cached, "_depth_blit", None)
     site = LAYOUT.site("a")
     centre, rot = site.display_pose()
     screen = Screen(site.display.width, site.display.height, centre, rot)
