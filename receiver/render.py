@@ -8,7 +8,6 @@ sclera, and a sharp corneal highlight.
 
 from __future__ import annotations
 
-import ctypes
 import functools
 import math
 from dataclasses import dataclass
@@ -294,29 +293,6 @@ void main() { f_color = texture(u_panel, v_uv); }
 
 EGL_PACKAGES = "libegl1 libgl1 libgl1-mesa-dri"
 
-_GL_DEPTH_BUFFER_BIT = 0x100
-_GL_NEAREST = 0x2600
-_BlitNamed = Callable[[int, int, int, int, int, int, int, int, int, int, int, int], None]
-
-
-def _depth_blit_of(ctx: moderngl.Context) -> _BlitNamed | None:
-    """OpenGL 4.5's glBlitNamedFramebuffer as `ctx`'s own loader (EGL's or the window system's)
-    gives it, or None: an older GL, or a moderngl whose context loader is not at hand (then
-    moderngl's copy serves). moderngl's copy_framebuffer always copies colour with depth; a
-    depth buffer alone needs the call itself. It takes framebuffers by name, so moderngl's
-    bindings stay as they are."""
-    if ctx.version_code < 450:
-        return None
-    loader = getattr(ctx.mglo, "_context", None)  # glcontext's, where moderngl got its own GL calls
-    try:
-        address = int(loader.load("glBlitNamedFramebuffer")) if loader is not None else 0
-    except Exception:  # glcontext raises plain Exceptions
-        return None
-    if not address:
-        return None
-    prototype = ctypes.CFUNCTYPE(None, *[ctypes.c_uint] * 2, *[ctypes.c_int] * 8, *[ctypes.c_uint] * 2)
-    return cast(_BlitNamed, prototype(address))
-
 
 class RenderUnavailable(UserError, RuntimeError):
     pass
@@ -494,7 +470,6 @@ class Renderer:
                 self._eye, [(vbo, "3f 3f 60x", "in_pos", "in_normal")],
                 index_buffer=ibo, index_element_size=4)
         self._samples = samples
-        self._depth_blit = _depth_blit_of(self.ctx)  # for depth layers past the first
         self._target = self._new_framebuffer(0)
         self._readback = bytearray(width * height * 4)
         self._msaa = self._new_framebuffer(samples) if samples > 0 else None
@@ -730,19 +705,11 @@ class Renderer:
         return [first] + [self._new_framebuffer(self._samples, color) for _ in range(1, count)]
 
     def _copy_background(self, background: _Background) -> None:
-        """Copy a background's colour and every layer's depth into the frame. The layers share
-        one colour buffer, so a layer past the first needs its depth alone: moderngl's copy
-        brings the colour along, a second copy of the same pixels (a quarter of anaglyph's
-        copy), which GL 4.5's depth-only blit leaves out."""
-        self.ctx.copy_framebuffer(self._layer(0), background.layers[0])
-        blit = self._depth_blit
-        w, h = self.width, self.height
-        for k in range(1, len(background.layers)):
-            if blit is None:
-                self.ctx.copy_framebuffer(self._layer(k), background.layers[k])
-            else:
-                blit(background.layers[k].glo, self._layer(k).glo, 0, 0, w, h, 0, 0, w, h,
-                     _GL_DEPTH_BUFFER_BIT, _GL_NEAREST)
+        """Copy a background's colour and every layer's depth into the frame. (moderngl copies a
+        framebuffer's colour with its depth, so a layer past the first brings the shared colour
+        along again: a second copy of the same pixels.)"""
+        for k in reversed(range(len(background.layers))):
+            self.ctx.copy_framebuffer(self._layer(k), background.layers[k])
         self._prepared = background.key
 
     @_own_context
@@ -768,8 +735,8 @@ class Renderer:
     def prepare(self) -> None:
         """Copy the background into the frame now, between frames, so that the next
         `render_views` with the same viewpoint and room only draws the avatars: the copy
-        (~0.7 ms at 1280×720 on llvmpipe, two full-frame buffers; anaglyph's second depth
-        layer one more) leaves the path from a message's arrival to its frame. The next frame's
+        (~0.7 ms at 1280×720 on llvmpipe, two full-frame buffers; anaglyph's two depth layers
+        twice that) leaves the path from a message's arrival to its frame. The next frame's
         background is the last frame's, or, where the last three frames alternated between two
         (frame-sequential stereo), the other one. Call it once the current frame has been read
         or shown; without a background yet (or after the viewpoint changed) the next frame

@@ -195,31 +195,3 @@ def test_two_renderers_in_one_process_keep_their_own_frames(make_renderer):
     assert np.array_equal(first.read(), room_only)
     first.render(scene.room_items(), proj, view, eye_room)
     assert np.array_equal(first.read(), room_only) and np.array_equal(second.read(), img)
-
-
-@pytest.mark.parametrize("depth_blit", [True, False])
-def test_anaglyph_depth_layers_copy_right_with_and_without_the_depth_blit(make_renderer, monkeypatch, depth_blit):
-    """Anaglyph's second depth layer is copied alone (GL 4.5's glBlitNamedFramebuffer) where the
-    GL has it, with moderngl's colour-and-depth copy where not: both give the frame drawn whole."""
-    from gazelink.receiver.stereo import views_for
-
-    cached, plain = make_renderer(W, H), make_renderer(W, H)
-    if depth_blit:
-        assert cached._depth_blit is not None  # llvmpipe's GL 4.5 has it
-    else:
-        monkeypatch.setattr(cached, "_depth_blit", None)
-    site = LAYOUT.site("a")
-    centre, rot = site.display_pose()
-    screen = Screen(site.display.width, site.display.height, centre, rot)
-    eyes_a = np.asarray(site.seat.eyes)
-    for k in range(4):
-        state = scene.seat_state(LAYOUT, "b")
-        # the avatar moves each frame, so each frame's copy must restore both eyes' rooms
-        state = replace(state, head_position=state.head_position + np.array([0.03 * (k % 2), 0.0, -0.02 * k]),
-                        fixation=eyes_a + np.array([0.1 * (k - 1), 0.0, 0.0]))
-        items = scene.room_items() + scene.avatar_items(state, MODEL, 0)
-        views = views_for("anaglyph", screen, site.default_viewer_eye(), W, H, k)
-        cached.render_views(items, views)
-        assert np.array_equal(cached.read(), drawn_plainly(plain, items, views)), k
-        if k % 2:
-            cached.prepare()
