@@ -151,11 +151,15 @@ def _runs_int8(compiled) -> bool:
 
 class OpenVinoModel:
     """OpenVINO CPU plugin. One lane: latency mode, one stream on `threads` inference threads.
-    More lanes: one stream and one infer request per lane, `threads` threads each."""
+    More lanes: one stream and one infer request per lane, `threads` threads each. `pairs` (one
+    lane only): a second copy of the network compiled for a batch of two, on which `run_many` runs
+    two inputs as one inference — the iris model's two eyes on one core: ×0.88 the CPU time of two
+    runs, the same outputs bit for bit (docs/sender.md, "Session 9")."""
 
     backend = "openvino"
 
-    def __init__(self, path: Path, threads: int = 1, precision: str = "f32", lanes: int = 1) -> None:
+    def __init__(self, path: Path, threads: int = 1, precision: str = "f32", lanes: int = 1,
+                 pairs: bool = False) -> None:
         import openvino as ov
 
         if lanes < 1:
@@ -181,9 +185,15 @@ class OpenVinoModel:
         self._requests = [compiled.create_infer_request() for _ in range(lanes)]
         self._request = self._requests[0]
         self._outputs = list(compiled.outputs)
+        self._output_shapes = [tuple(int(d) for d in o.get_shape()) for o in self._outputs]
         self.input_shape = tuple(int(d) for d in compiled.inputs[0].get_shape())
         self.lanes = lanes
         self._ov = ov
+        self._pair = None
+        if pairs and lanes == 1:
+            model = core.read_model(str(path))
+            model.reshape({model.inputs[0].get_any_name(): [2, *self.input_shape[1:]]})
+            self._pair = core.compile_model(model, "CPU", settings).create_infer_request()
 
     def __call__(self, x: np.ndarray) -> tuple[np.ndarray, ...]:
         # the request's own tensors, not infer()'s dict in and out: its input dispatch and
@@ -200,6 +210,8 @@ class OpenVinoModel:
 
     def run_many(self, xs: Sequence[np.ndarray]) -> list[tuple[np.ndarray, ...]]:
         if self.lanes == 1:
+            if self._pair is not None and len(xs) == 2:
+                return self._run_pair(xs[0], xs[1])
             return [self(x) for x in xs]
         out: list[tuple[np.ndarray, ...]] = []
         for i in range(0, len(xs), self.lanes):
@@ -214,20 +226,34 @@ class OpenVinoModel:
                 out.append(self._copied(request))
         return out
 
+    def _run_pair(self, a: np.ndarray, b: np.ndarray) -> list[tuple[np.ndarray, ...]]:
+        """Two inputs as one batch-2 inference; each one's outputs as a batch-1 run gives them."""
+        request = self._pair
+        assert request is not None
+        data = np.concatenate([np.asarray(a, np.float32), np.asarray(b, np.float32)])
+        request.set_input_tensor(self._ov.Tensor(data, shared_memory=True))
+        request.infer()
+        # the networks' own reshapes may fold the batch into a later axis ((1, 426) for two
+        # (1, 213)): the two halves of each output, in order, are the two inputs' outputs
+        both = [request.get_output_tensor(i).data.reshape(2, -1) for i in range(len(self._outputs))]
+        return [tuple(o[k].reshape(shape).copy() for o, shape in zip(both, self._output_shapes, strict=True))
+                for k in range(2)]
+
     def close(self) -> None:
         pass  # OpenVINO's stream threads belong to the compiled model and go with it
 
 
 def load_model(path: Path, backend: str = "auto", *, threads: int = 1, lanes: int = 1,
-               optimization: str = "all", precision: str = "f32") -> InferenceModel:
+               optimization: str = "all", precision: str = "f32", pairs: bool = False) -> InferenceModel:
     """Load an .onnx file for inference. `optimization` applies to onnxruntime, `precision`
     to OpenVINO (onnxruntime always runs float32, so "f32" and "auto" are what it takes);
-    `lanes` parallel requests of `threads` threads each (see the module's docstring)."""
+    `lanes` parallel requests of `threads` threads each (see the module's docstring); `pairs`:
+    with one lane on OpenVINO, two inputs to `run_many` run as one batch of two (`OpenVinoModel`)."""
     chosen = resolve_backend(backend)
     if precision not in PRECISIONS:
         raise ValueError(f"precision must be one of {', '.join(PRECISIONS)}")
     if chosen == "openvino":
-        return OpenVinoModel(path, threads, precision, lanes)
+        return OpenVinoModel(path, threads, precision, lanes, pairs)
     if precision in ("bf16", "int8"):
         raise ValueError(f"onnxruntime runs these models in f32 only ({precision} needs openvino)")
     return OrtModel(path, threads, optimization, lanes)

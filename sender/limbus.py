@@ -110,8 +110,15 @@ def _edges(grey: np.ndarray, centre: np.ndarray, radius: float, inside: np.ndarr
     if inside is not None:  # the eye opening as a mask of the patch
         h, w = inside.shape
         idx = (pts + 0.5).astype(np.int32)
-        ok &= ((idx >= 0) & (idx < (w, h))).all(axis=1)
-        ok[ok] = inside[idx[ok, 1], idx[ok, 0]]
+        # every point lies within the longest ray of the centre: where that circle is inside the
+        # patch (nearly always: the patch is twice the radius), no point needs its own check
+        reach = float(r[-1]) + STEP_PX + 0.01
+        cx, cy = float(centre[0]), float(centre[1])
+        if cx - reach >= 0.0 and cy - reach >= 0.0 and cx + reach + 0.5 < w and cy + reach + 0.5 < h:
+            ok &= inside[idx[:, 1], idx[:, 0]]
+        else:
+            ok &= ((idx >= 0) & (idx < (w, h))).all(axis=1)
+            ok[ok] = inside[idx[ok, 1], idx[ok, 0]]
     if ok.any():
         ok &= y1 >= MIN_RELATIVE_EDGE * y1[ok].max()
     return pts[ok]
@@ -159,7 +166,9 @@ def refine_iris(frame: np.ndarray, guess_px: np.ndarray, radius_px: float,
             c, rad = fit_circle(pts)
             resid = np.abs(np.hypot(pts[:, 0] - c[0], pts[:, 1] - c[1]) - rad)
             mid = len(resid) // 2
-            keep = resid <= max(2.5 * float(np.partition(resid, mid)[mid]), 0.3)
+            median = resid.copy()
+            median.partition(mid)  # the method: np.partition's wrapper costs more than the work here
+            keep = resid <= max(2.5 * float(median[mid]), 0.3)
             kept = int(np.count_nonzero(keep))
             if kept < MIN_POINTS:
                 return None
@@ -183,4 +192,5 @@ def refine_iris(frame: np.ndarray, guess_px: np.ndarray, radius_px: float,
         return None
     if math.hypot(*(centre + origin - guess)) > 0.5 * radius_px:
         return None
-    return Limbus(centre + origin, float(radius), int(len(pts)), float(np.sqrt(np.mean(resid ** 2))))
+    # sum / n: np.mean's value, bit for bit, without its Python-level overhead
+    return Limbus(centre + origin, float(radius), int(len(pts)), math.sqrt(float((resid * resid).sum()) / len(resid)))

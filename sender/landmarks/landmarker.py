@@ -247,15 +247,16 @@ def load_landmarker(backend: str = "auto", config: LandmarkConfig = LandmarkConf
     or uninstalled backend."""
     chosen = resolve_backend(backend)
 
-    def load(name: str, lanes: int = 1) -> InferenceModel:
+    def load(name: str, lanes: int = 1, pairs: bool = False) -> InferenceModel:
         int8 = registry.quantized(name) if precision == "int8" and chosen == "openvino" else None
         asked = precision if precision != "int8" else ("int8" if int8 else "f32")
         return load_model(registry.model_path(int8 or name, model_dir), chosen, threads=threads, lanes=lanes,
-                          optimization=optimization, precision=asked)
+                          optimization=optimization, precision=asked, pairs=pairs)
 
     attention = (AttentionMesh(load(registry.ATTENTION_LANDMARKS), config.eye_roi_scale)
                  if config.landmarks == "attention" else None)
     # the iris model's threads are lanes: its two eyes run at once, `threads` threads each
     return Landmarker(FaceDetector(load(registry.FACE_DETECTOR), config),
                       FaceMesh(load(registry.FACE_LANDMARKS)),
-                      IrisModel(load(registry.IRIS_LANDMARKS, iris_threads or 1)), config, attention)
+                      # one lane: both eyes as one batch of two (OpenVinoModel's `pairs`)
+                      IrisModel(load(registry.IRIS_LANDMARKS, iris_threads or 1, pairs=True)), config, attention)

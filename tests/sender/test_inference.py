@@ -56,3 +56,24 @@ def test_a_float64_or_strided_input_is_taken_as_float32():
     wide = np.repeat(x.astype(np.float64), 2, axis=-1)[..., ::2]  # float64, not contiguous
     for got, want in zip(model(wide), model(x), strict=True):
         np.testing.assert_array_equal(got, want)
+
+
+@pytest.mark.parametrize("name", [registry.IRIS_LANDMARKS, registry.quantized(registry.IRIS_LANDMARKS)])
+def test_openvino_pairs_run_two_inputs_as_one_batch_with_each_ones_own_outputs(name):
+    path = registry.model_path(name)
+    one = inference.load_model(path, "openvino")
+    paired = inference.load_model(path, "openvino", pairs=True)
+    a, b, c = _inputs(one, 3)
+    got = paired.run_many([a, b])
+    assert len(got) == 2
+    for outputs, x in zip(got, (a, b), strict=True):
+        for g, w in zip(outputs, one(x), strict=True):
+            assert g.shape == w.shape and g.dtype == w.dtype
+            np.testing.assert_array_equal(g, w)  # batching changes no output: bit for bit
+    kept = [tuple(o.copy() for o in outputs) for outputs in got]
+    paired.run_many([c, a])  # the outputs belong to the caller: a later pair leaves them alone
+    for outputs, want in zip(got, kept, strict=True):
+        for g, w in zip(outputs, want, strict=True):
+            np.testing.assert_array_equal(g, w)
+    for g, w in zip(paired.run_many([c])[0], one(c), strict=True):  # one input: the batch-1 network
+        np.testing.assert_array_equal(g, w)
