@@ -2,7 +2,7 @@
 (refine_landmarks), on the same clips, each pinned to the same CPU, interleaved in one run.
 
     .venv/bin/python bench/bench_peers.py [--rounds 3] [--frames 600] [--avatar-frames 300] [--cpu N]
-        [--precisions int8,f32] [--landmarks mesh,attention] [--out bench/results/peers.json]
+        [--precisions int8,f32] [--landmarks mesh,attention] [--limbus on,off] [--out bench/results/peers.json]
 
 MediaPipe is a benchmark-only peer, never a product dependency: on first use this installs
 `mediapipe==0.10.14` into its own virtual environment, bench/.venv-peers (git-ignored), and runs it
@@ -158,6 +158,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--landmarks", default=None,
                     help="gazelink's --landmarks for each run, comma-separated (mesh, attention; default: the "
                          "sender's own), each with every --precisions entry, interleaved")
+    ap.add_argument("--limbus", default="on",
+                    help="the iris centres' limbus refinement for each run, comma-separated (on, off; off: what "
+                         "the refinement costs beside MediaPipe), each with every other variant, interleaved")
     ap.add_argument("--out", type=Path, default=ROOT / "bench/results/peers.json")
     args = ap.parse_args(argv)
     precisions = [p for p in args.precisions.split(",") if p]
@@ -166,10 +169,15 @@ def main(argv: list[str] | None = None) -> int:
     landmarks = [m for m in args.landmarks.split(",") if m] if args.landmarks else [None]
     if not landmarks or any(m not in (None, "mesh", "attention") for m in landmarks):
         ap.error("--landmarks: a comma-separated list of mesh, attention")
-    # the first variant is "gazelink", the others "gazelink <precision>" (or "<landmarks> <precision>")
-    variants = [(m, p) for m in landmarks for p in precisions]
-    gazelinks = {("gazelink" if i == 0 else "gazelink " + (p if m is None else f"{m} {p}")): (m, p)
-                 for i, (m, p) in enumerate(variants)}
+    limbus = [x for x in args.limbus.split(",") if x]
+    if not limbus or any(x not in ("on", "off") for x in limbus):
+        ap.error("--limbus: a comma-separated list of on, off")
+    # the first variant is "gazelink", the others "gazelink <precision>" (or "<landmarks> <precision>"),
+    # "... no-limbus" where the refinement is off
+    variants = [(m, p, x == "on") for x in limbus for m in landmarks for p in precisions]
+    gazelinks = {("gazelink" if i == 0 else "gazelink " + (p if m is None else f"{m} {p}")
+                  + ("" if on else " no-limbus")): (m, p, on)
+                 for i, (m, p, on) in enumerate(variants)}
     tools = ["mediapipe", *gazelinks]
     if args.rounds < 1 or args.frames < 10 or args.avatar_frames < 0:
         ap.error("--rounds ≥ 1, --frames ≥ 10, --avatar-frames ≥ 0")
@@ -188,7 +196,8 @@ def main(argv: list[str] | None = None) -> int:
         runs: dict[str, dict[str, list[dict]]] = {c: {t: [] for t in tools} for c in clip_files}
         workers = [("mediapipe", python, "mediapipe_worker.py", [])] + [
             (name, Path(sys.executable), "gazelink_worker.py",
-             ["--precision", p, *(["--landmarks", m] if m is not None else [])]) for name, (m, p) in gazelinks.items()]
+             ["--precision", p, *(["--landmarks", m] if m is not None else []), *([] if on else ["--no-limbus"])])
+            for name, (m, p, on) in gazelinks.items()]
         for r in range(args.rounds):
             for clip, (frames, _) in clip_files.items():
                 for tool, py, script, extra in workers:
@@ -198,8 +207,8 @@ def main(argv: list[str] | None = None) -> int:
     result: dict = {"machine": machine.describe(), "pinned_cpu": cpu, "rounds": args.rounds,
                     "load_average_1_5_15_at_end": [round(x, 2) for x in os.getloadavg()],
                     "tools": tools, "clips": {},
-                    "gazelink_variants": {k: {"landmarks": m or "default", "precision": p}
-                                          for k, (m, p) in gazelinks.items()}}
+                    "gazelink_variants": {k: {"landmarks": m or "default", "precision": p, "limbus_refinement": on}
+                                          for k, (m, p, on) in gazelinks.items()}}
     for clip, (_, tf) in clip_files.items():
         entry: dict = {}
         for tool in tools:

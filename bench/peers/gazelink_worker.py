@@ -3,7 +3,7 @@ gaze rays, fixation, room resolution and snapping) on frames decoded up front, o
 to one CPU, set up as `gazelink send` sets it up for the CPUs it has.
 
     python gazelink_worker.py FRAMES.npy OUT.json --cpu N [--passes 2] [--backend auto] [--precision int8]
-        [--landmarks mesh|attention]
+        [--landmarks mesh|attention] [--no-limbus]
 
 Writes per-frame wall and process CPU times (ns, the last pass) and both iris centres from the iris model in
 image pixels (subject's right, left; NaN where none ran; with the attention mesh, its irises).
@@ -35,12 +35,14 @@ def main() -> None:
     ap.add_argument("--backend", default="auto")
     ap.add_argument("--precision", default="int8", help="as gazelink send --precision")
     ap.add_argument("--landmarks", default=None, help="as gazelink send --landmarks (default: the stage's own)")
+    ap.add_argument("--no-limbus", action="store_true",
+                    help="the iris centres as the networks give them (EstimatorConfig.limbus_refinement off)")
     args = ap.parse_args()
     os.sched_setaffinity(0, {args.cpu})
 
     import make_test_clips as sets
     from gazelink.protocol.layout import load_layout
-    from gazelink.sender.estimator import GazeEstimator
+    from gazelink.sender.estimator import EstimatorConfig, GazeEstimator
     from gazelink.sender.inference import parallel_threads
     from gazelink.sender.landmarks import LandmarkConfig, load_landmarker
 
@@ -53,7 +55,8 @@ def main() -> None:
     period = round(1e9 / sets.FPS)
     t = 0
     for _ in range(args.passes):
-        estimator = GazeEstimator(landmarker, sets.CAMERA, load_layout(), sets.SITE)
+        estimator = GazeEstimator(landmarker, sets.CAMERA, load_layout(), sets.SITE,
+                                  config=EstimatorConfig(limbus_refinement=not args.no_limbus))
         times, cpu, irises = [], [], []
         for frame in frames:
             c0, t0 = time.process_time_ns(), time.perf_counter_ns()
@@ -66,7 +69,8 @@ def main() -> None:
             irises.append([[float(e.iris[0, 0]), float(e.iris[0, 1])] if e is not None else [float("nan")] * 2
                            for e in eyes])
     with open(args.out, "w") as f:
-        json.dump({"tool": f"gazelink GazeEstimator.process ({landmarker.describe()})", "times_ns": times,
+        limbus = "" if not args.no_limbus else ", no limbus refinement"
+        json.dump({"tool": f"gazelink GazeEstimator.process ({landmarker.describe()}{limbus})", "times_ns": times,
                    "cpu_ns": cpu, "irises": irises}, f)
 
 
