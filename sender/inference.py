@@ -14,7 +14,8 @@ Lanes: a model loaded with `lanes` > 1 keeps that many inference requests, one t
 one request on two threads (whose per-layer hand-offs cost about as much as the small layers):
 both eyes in 2.5 ms against 3.8 ms with OpenVINO at a camera's 30 Hz pacing on an AVX-512 CPU
 (4.3 against 6.5 on an AVX2 one), 4.1 ms against 12 ms back to back with onnxruntime
-(bench/bench_iris_lanes.py).
+(bench/bench_iris_lanes.py). With one lane on OpenVINO, `pairs` runs two inputs as one batch of
+two instead (bench/bench_iris_pairs.py: the iris model's CPU ×0.77–0.86 on one AVX2 core).
 
 Precision: onnxruntime runs float32. OpenVINO takes `precision`: "f32" (the default), "bf16",
 or "auto" (bf16 where the CPU computes it natively — AVX-512 BF16 or AMX — else f32); a CPU
