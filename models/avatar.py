@@ -78,6 +78,24 @@ def _lid_edge(phi: np.ndarray, centre_deg: float, droop_deg: float) -> np.ndarra
 
 
 LID_ROWS, LID_COLS = 8, 18
+#: How far the lash line's normals lean up from the lid's surface (added to the unit radial).
+LASH_LIFT = 0.8
+#: How far the lower lid's normals lean up (added to the unit radial): it is shaded as the skin of
+#: the cheek it runs into, which faces forward, not as the underside of a sphere. Shaded as the
+#: shell, it was a dark band under the eye that the iris model took for part of the opening, and
+#: a shut eye measured 0.3–0.5 of open (tests/sender/test_estimator.py's blink).
+LOWER_LID_LIFT = 1.6
+
+
+def _lash_normals(radial: np.ndarray, rows: int, cols: int) -> np.ndarray:
+    """The lid's normals (unit radial per vertex), the lash line's leant up and forward: lashes
+    stand out from the lid margin and catch the light from above. Left on the shell, a shut
+    lid's margin faces down and its lash colour shades as dark as the pupil (HSV value < 22),
+    which the sender's pupil finder then takes for a pupil in a closed eye."""
+    n = radial.reshape(rows + 1, cols + 1, 3).copy()
+    n[-1, :, 1] += LASH_LIFT
+    n[-1] /= np.linalg.norm(n[-1], axis=-1, keepdims=True)
+    return n.reshape(-1, 3)
 
 
 def upper_lid(eye: EyeSpec, slot: int = 0, rows: int = LID_ROWS, cols: int = LID_COLS) -> Mesh:
@@ -91,8 +109,8 @@ def upper_lid(eye: EyeSpec, slot: int = 0, rows: int = LID_ROWS, cols: int = LID
     edge_closed = _lid_edge(phi, eye.lid_closed_deg, -6.0)
     closed = _shell(radius, phi_max, top + v * (edge_closed - top), cols).reshape(-1, 3)
     opened = _shell(radius, phi_max, top + v * (edge_open - top), cols).reshape(-1, 3)
-    n_closed = closed / radius
-    n_open = opened / radius
+    n_closed = _lash_normals(closed / radius, rows, cols)
+    n_open = _lash_normals(opened / radius, rows, cols)
     colors = np.tile(np.asarray(SKIN, np.float32), (rows + 1, cols + 1, 1))
     colors[-1] = LASH  # the lash line: a dark lid margin
     colors[-2] = SKIN_SHADOW
@@ -109,7 +127,9 @@ def lower_lid(eye: EyeSpec, rows: int = 4, cols: int = 18) -> Mesh:
     pts = _shell(radius, math.pi / 2, edge + v * (bottom - edge), cols).reshape(-1, 3)
     colors = np.tile(np.asarray(SKIN, np.float32), (rows + 1, cols + 1, 1))
     colors[0] = SKIN_SHADOW
-    return Mesh.build(pts, pts / radius, colors.reshape(-1, 3), grid_indices(rows, cols))
+    normals = pts / radius + np.array([0.0, LOWER_LID_LIFT, 0.0])
+    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+    return Mesh.build(pts, normals, colors.reshape(-1, 3), grid_indices(rows, cols))
 
 
 def _translate(t: np.ndarray) -> np.ndarray:
@@ -152,17 +172,40 @@ def head_surface(rows: int = 40, cols: int = 48) -> Mesh:
     return Mesh.build(pts, smooth_normals(pts, sphere.indices), SKIN, sphere.indices)
 
 
-def torso() -> Mesh:
-    return ellipsoid((0.0, -0.340, -0.090), (0.210, 0.160, 0.110), SHIRT, 10, 16)
+#: Shoulders and chest, from the neck down: (height, half width, half depth, centre z) rows.
+#: The line from the neck over the trapezius to the shoulders falls ~6 cm; eyes to shoulder
+#: line ~22 cm, as in adults.
+TORSO_ROWS = ((-0.150, 0.050, 0.045, -0.072), (-0.175, 0.070, 0.060, -0.074), (-0.195, 0.120, 0.075, -0.078),
+              (-0.215, 0.175, 0.090, -0.082), (-0.245, 0.200, 0.100, -0.085), (-0.300, 0.210, 0.108, -0.085),
+              (-0.420, 0.205, 0.110, -0.085), (-0.600, 0.190, 0.105, -0.085))
+
+
+def torso(cols: int = 40) -> Mesh:
+    """Shoulders and chest as a lofted rounded box (superellipse sections, exponent 2.6), its
+    top the base of the neck: shoulders, not an egg under the head."""
+    phi = np.linspace(-math.pi, math.pi, cols + 1)[None, :]
+    c, s_ = np.cos(phi), np.sin(phi)
+    n = 2.6
+    # a superellipse's point at angle phi: |x|^n + |z|^n = 1
+    sx = np.sign(s_) * np.abs(s_) ** (2 / n)
+    sz = np.sign(c) * np.abs(c) ** (2 / n)
+    rows = np.asarray(TORSO_ROWS)
+    fine = np.linspace(0.0, len(rows) - 1, 3 * (len(rows) - 1) + 1)
+    prof = np.stack([np.interp(fine, np.arange(len(rows)), rows[:, k]) for k in range(4)], 1)
+    y, w, d, zc = (prof[:, k:k + 1] for k in range(4))
+    pts = np.stack(np.broadcast_arrays(w * sx, y + 0 * phi, zc + d * sz), -1).reshape(-1, 3)
+    idx = grid_indices(len(prof) - 1, cols)
+    return Mesh.build(pts, smooth_normals(pts, idx), SHIRT, idx)
 
 
 def neck() -> Mesh:
-    """An open tube from inside the head into the torso (its ends never show)."""
+    """An open tube from inside the head into the torso (its ends never show), a little
+    narrower than the jaw: chin to shoulders ~11 cm."""
     rows, cols = 6, 24
-    y = np.linspace(-0.04, -0.26, rows + 1)[:, None]
+    y = np.linspace(-0.05, -0.19, rows + 1)[:, None]
     phi = np.linspace(-math.pi, math.pi, cols + 1)[None, :]
-    r = 1.0 + 0.10 * ((y + 0.04) / -0.22) ** 2  # flares a little toward the shoulders
-    pts = np.stack(np.broadcast_arrays(0.054 * r * np.sin(phi), y + 0 * phi, -0.074 + 0.050 * r * np.cos(phi)), -1)
+    r = 1.0 + 0.12 * ((y + 0.05) / -0.14) ** 2  # flares a little toward the shoulders
+    pts = np.stack(np.broadcast_arrays(0.049 * r * np.sin(phi), y + 0 * phi, -0.070 + 0.046 * r * np.cos(phi)), -1)
     pts = pts.reshape(-1, 3)
     idx = grid_indices(rows, cols)
     return Mesh.build(pts, smooth_normals(pts, idx), SKIN, idx)

@@ -26,9 +26,9 @@ look two-thirds open.
 
 Known limits: head yaw shortens the eye's width in the image while its height stays, so the raw
 ratio grows with yaw (about 1/cos(yaw)); the per-user reference adapts slowly over its window. On
-our rendered avatar a shut lid still measures 0.26–0.6 of open depending on pose and light (the
-iris model keeps its upper and lower lid points on either side of the lash line, 1–3 px apart; the
-other contour points separate shut from open no better): sender/blinks.py handles that with its
+our rendered avatar a shut lid still measures about 0.2–0.33 of open depending on pose and light
+(the iris model keeps its upper and lower lid points on either side of the lash line, 1–2 px apart;
+0.3–0.56 before the avatar's lower lid was shaded as skin): sender/blinks.py handles that with its
 fast-dip rule and this user's learned shut level rather than a fixed threshold.
 """
 

@@ -112,12 +112,14 @@ def test_a_blink_is_one_event_and_counts(sim, landmarker, layout):
     assert len(events) == 1
     i, blink = events[0]
     assert isinstance(blink, BlinkEvent) and blink.blink_count == 1
-    # while the lids are down, or at the latest as they reopen: seen from this camera our avatar's
-    # shut right eye still measures ~0.4 of its open ratio (above the 0.35 close threshold), so
-    # the detector may only know it for an (asymmetric) blink when the lids come back up
+    # while the lids are down, or at the latest as they reopen (the detector may know a blink
+    # only when the lids come back up)
     assert 21 <= i <= 28
     assert results[-1].gaze.blink_count == 1
-    assert min(r.gaze.openness_left for r in results[20:28]) < 0.35 < 0.8 < results[10].gaze.openness_left
+    # each shut eye measures under the 0.35 close threshold (models/avatar.py: the lower lid is
+    # shaded as skin, so the iris model no longer reads a slit under a shut lid)
+    for side in ("openness_left", "openness_right"):
+        assert min(getattr(r.gaze, side) for r in results[20:28]) < 0.35 < 0.8 < getattr(results[10].gaze, side)
 
 
 def test_snapping_to_the_remote_eyes_and_the_room_behind_the_screen(layout):
