@@ -27,8 +27,8 @@ opening's centroid at a depth from the face's size; the two eyes are taken 63 mm
 average) when the head turns. γ inverted from u, v gives each eye's line of sight; its meeting
 point with the viewer's face plane (the camera's z = 0 plane: the camera *is* the viewer's eye
 midpoint) is averaged over the eyes, each weighted by how well that eye was read at that head
-turn during calibration (a turned head half hides the far eye: the observer then trusts the near
-one, a strategy the paper saw in people too).
+turn during calibration, and hardly near a turn at which it was not seen (a turned head half hides
+the far eye: the observer then trusts the near one, a strategy the paper saw in people too).
 
 The constants (G, H, O, Gy, Oy per eye; the yaw map; the face's size) are fitted once per avatar
 by `calibrate` from frames in which the avatar looks at known points: at 1.0 m (no trial is at
@@ -136,6 +136,12 @@ def face_plane_hit(centre: np.ndarray, gaze: np.ndarray) -> np.ndarray | None:
 
 
 HEAD_KNOTS_DEG = tuple(float(x) for x in range(-40, 41, 10))  # the calibration's head turns
+#: The largest error (degrees of γx) a calibration frame counts with: an outlier's, and an unseen
+#: eye's. An eye the calibration did not see at a head turn gets this error there, so that between
+#: its last seen turn and that one it is trusted less and less; filled in flat from the last seen
+#: turn (np.interp beyond its knots), the far eye of a head turned 35° — hidden by the nose at 40°,
+#: read 7-14 cm off at 70 cm — was trusted as much as at 30° and pulled the judgement 4.8 cm off.
+WORST_ERROR_DEG = 10.0
 
 
 def head_terms(theta: float, knots_deg: Sequence[float] = HEAD_KNOTS_DEG) -> np.ndarray:
@@ -331,17 +337,18 @@ def calibrate(samples: Sequence[CalibrationSample]) -> FaceModel:
             sx, _ = p.invert(float(u), float(v), theta)
             errs.append(math.degrees(math.asin(min(max(sx, -1.0), 1.0)) - math.asin(row[0])))
             thetas.append(math.degrees(theta))
-        errs_a, thetas_a = np.clip(np.abs(errs), 0.0, 10.0), np.array(thetas)
+        errs_a, thetas_a = np.clip(np.abs(errs), 0.0, WORST_ERROR_DEG), np.array(thetas)
         residuals.append(float(np.sqrt(np.mean(errs_a[keep] ** 2))))
         kept.append(int(keep.sum()))
-        # error by head turn: RMS in bins around the knots, outliers included (clipped at 10°)
+        # error by head turn: RMS in bins around the knots, outliers included (clipped at 10°); a
+        # turn at which this eye was (nearly) never seen is one at which it cannot be trusted, not
+        # one to fill in from its neighbours
         centres, sig = [], []
         half = (HEAD_KNOTS_DEG[1] - HEAD_KNOTS_DEG[0]) / 2
         for knot in HEAD_KNOTS_DEG:
             sel = np.abs(thetas_a - knot) <= half
-            if sel.sum() >= 3:
-                centres.append(knot)
-                sig.append(max(float(np.sqrt(np.mean(errs_a[sel] ** 2))), 0.2))
+            centres.append(knot)
+            sig.append(max(float(np.sqrt(np.mean(errs_a[sel] ** 2))), 0.2) if sel.sum() >= 3 else WORST_ERROR_DEG)
         eyes.append(replace(p, sigma_theta_deg=tuple(centres), sigma_deg=tuple(sig)))
     return FaceModel(yaw_offset, yaw_gain, face_size, (eyes[0], eyes[1]), (residuals[0], residuals[1]), len(samples),
                      (kept[0], kept[1]))

@@ -7,6 +7,7 @@ import pytest
 
 from gazelink.commands.study import main
 from gazelink.study.design import Trial, condition_named
+from gazelink.study.eyes import HEAD_KNOTS_DEG, WORST_ERROR_DEG
 from gazelink.study.observer import ModelObserver, ObserverConfig
 from gazelink.study.ratings import read_ratings
 from gazelink.study.scene import StudyDisplay
@@ -25,9 +26,15 @@ def test_calibration_learns_the_avatars_eyes(observer):
     assert fm.frames >= 120  # 9 head turns × 15 fixations, a face found in (nearly) all
     assert all(k >= 80 for k in fm.kept)
     assert all(r < 1.0 for r in fm.residual_deg), fm.residual_deg
-    # the far eye of a turned head is trusted less than the near one
+    # the far eye of a turned head is trusted less than the near one: at 35° the far (left) eye,
+    # which the nose hides at 40°, reads 7-14 cm off at 70 cm, and must weigh next to nothing
     right, left = fm.eyes
     assert right.sigma_at(math.radians(35)) < left.sigma_at(math.radians(35))
+    assert left.sigma_at(math.radians(35)) > 4 * right.sigma_at(math.radians(35)), (left, right)
+    # every turn of the calibration has its figure, for each eye: one the eye was not seen at is
+    # the worst, not filled in from the turn beside it
+    assert all(len(e.sigma_deg) == len(HEAD_KNOTS_DEG) for e in fm.eyes)
+    assert all(s <= WORST_ERROR_DEG for e in fm.eyes for s in e.sigma_deg)
 
 
 @pytest.mark.parametrize("cond,offset", [("70cm", 0.0), ("70cm", 12.0), ("150cm", -4.0), ("70cm-35deg", 2.0)])
