@@ -44,8 +44,9 @@ declare -A MODULES=(
   [gaze]="sender/gaze.py|tests/sender/test_gaze_edges.py tests/sender/test_gaze.py"
   [calibration]="sender/calibration/fit.py|tests/sender/test_calibration_edges.py tests/sender/test_calibration.py"
   [profile]="sender/calibration/profile.py|tests/sender/test_profile_edges.py tests/sender/test_calibration.py"
+  [targets]="sender/calibration/targets.py|tests/sender/test_targets_edges.py tests/sender/test_calibration.py"
 )
-ORDER=(codec clock animation fixation blinks messages recording scene viewpoint stereo lids snapping gaze calibration profile)
+ORDER=(codec clock animation fixation blinks messages recording scene viewpoint stereo lids snapping gaze calibration profile targets)
 
 label=after
 if [ "${1:-}" = "--label" ]; then label=$2; shift 2; fi
