@@ -101,24 +101,24 @@ def test_the_test_that_silences_the_shared_zmq_context_fails_by_name(pytester, m
     pytester.makepyfile(test_blocks="""
         import socket
         import zmq
-        from gazelink.protocol.transport import _unbounded_monitor
 
-        def test_closes_a_monitor_reader_first():
+        def test_monitors_into_nowhere():
             listener = socket.socket()
             listener.bind(("127.0.0.1", 0))
             listener.listen(4)
             listener.settimeout(30)  # a hang guard only
             sub = zmq.Context.instance().socket(zmq.SUB)
             sub.setsockopt(zmq.LINGER, 0)
-            _unbounded_monitor(sub, zmq.EVENT_ALL).close()  # the reader gone, the monitor still on
+            # a monitor no reader ever connects to: its first event (the I/O thread's, just after
+            # it connected) cannot be delivered, and libzmq's blocking send waits for good
+            sub.monitor("inproc://nobody-reads-this", zmq.EVENT_ALL)
             sub.connect(f"tcp://127.0.0.1:{listener.getsockname()[1]}")
-            conn, _ = listener.accept()
-            conn.close()  # its events now block the I/O thread
+            listener.accept()[0].close()
 
         def test_needs_no_zmq():
             pass
     """)
     result = pytester.runpytest_subprocess("-p", "no:cacheprovider", "--zmq-probe-s=5")
-    result.stdout.fnmatch_lines(["*ERROR at teardown of test_closes_a_monitor_reader_first*",
+    result.stdout.fnmatch_lines(["*ERROR at teardown of test_monitors_into_nowhere*",
                                  "*left the process's zmq.Context.instance() silent*"])
     result.assert_outcomes(passed=2, errors=1)  # the test after it is not blamed
