@@ -15,7 +15,17 @@ FIELD = (0.48, 0.56, 0.32)
 BOARD = (0.90, 0.91, 0.90)
 
 
-TABLE_SIZE = (1.4, 0.45)
+#: The shared table's top: width across the seats' line of sight (x), and its longest length
+#: along it (z). The table runs down the room's middle, under every site's screen: through a
+#: desk monitor's window (its bottom edge ~17° below the eyes, 65 cm away) a 0.74 m table top
+#: is in view only from ~1.5 m out, so for each viewer to see the others at a table it reaches
+#: well past the far seat. The part among the seats lies below every window and under the
+#: avatars' chests: it is never seen, and the eyes stay ~46 cm above it.
+TABLE_SIZE = (1.2, 3.8)
+#: In a smaller room the table keeps this far from the walls (or takes 60% of the room).
+TABLE_WALL_GAP = 0.5
+TABLE_TOP = 0.04
+LEG = 0.06
 
 Vec3 = tuple[float, float, float]
 
@@ -24,14 +34,26 @@ def furniture(width: float, depth: float, table_height: float) -> list[tuple[str
     """The solid things inside the room: (name, centre, size) boxes. The sender's ray caster
     uses the same list, so what the gaze hits is what the receiver draws."""
     hd = depth / 2
-    return [
-        ("table", (0.0, table_height - 0.02, 0.0), (TABLE_SIZE[0], 0.04, TABLE_SIZE[1])),
-        ("table", (0.0, (table_height - 0.04) / 2, 0.0), (0.08, table_height - 0.04, 0.08)),
+    return table(width, depth, table_height) + [
         # a picture rail on the far walls gives the eye a depth cue
         ("rail", (0.0, 1.6, -hd + 0.01), (width, 0.06, 0.02)),
         ("rail", (0.0, 1.6, hd - 0.01), (width, 0.06, 0.02)),
         # what hangs on a wall is, to a gaze ray, the wall (a few centimetres nearer)
     ] + [("wall", centre, size) for _, centre, size in wall_hangings(width, depth)]
+
+
+def table(width: float, depth: float, table_height: float) -> list[tuple[str, Vec3, Vec3]]:
+    """The shared table as boxes: its top and four legs, fitted inside the room."""
+    top_w = min(TABLE_SIZE[0], max(0.6 * width, width - 2 * TABLE_WALL_GAP))
+    top_l = min(TABLE_SIZE[1], max(0.6 * depth, depth - 2 * TABLE_WALL_GAP))
+    leg_h = table_height - TABLE_TOP
+    out: list[tuple[str, Vec3, Vec3]] = [
+        ("table", (0.0, table_height - TABLE_TOP / 2, 0.0), (top_w, TABLE_TOP, top_l))]
+    if leg_h <= 0.0:
+        return out  # a table top on the floor has no legs
+    # legs set in a little from the corners, as on a real table: the far ones show below its edge
+    lx, lz = max(0.0, top_w / 2 - 0.08), max(0.0, top_l / 2 - 0.08)
+    return out + [("table", (sx * lx, leg_h / 2, sz * lz), (LEG, leg_h, LEG)) for sx in (-1, 1) for sz in (-1, 1)]
 
 
 def wall_hangings(width: float, depth: float) -> list[tuple[Color, Vec3, Vec3]]:
