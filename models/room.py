@@ -56,17 +56,38 @@ def table(width: float, depth: float, table_height: float) -> list[tuple[str, Ve
     return out + [("table", (sx * lx, leg_h / 2, sz * lz), (LEG, leg_h, LEG)) for sx in (-1, 1) for sz in (-1, 1)]
 
 
+def _landscape(centre: Vec3, along_x: bool, inward: float) -> list[tuple[Color, Vec3, Vec3]]:
+    """A framed landscape on a wall: the frame, then sky over field a little proud of it.
+    `centre` is on the wall's face, the wall runs along x (an end wall) or z (a side wall), and
+    `inward` (+1/-1) points into the room along the wall's normal."""
+    out: list[tuple[Color, Vec3, Vec3]] = []
+    # (colour, rise above the centre, distance out from the wall, thickness, width, height)
+    for colour, rise, out_of_wall, thick, w, h in ((FRAME, 0.0, 0.015, 0.03, 0.60, 0.46),
+                                                    (SKY, 0.07, 0.032, 0.005, 0.52, 0.22),
+                                                    (FIELD, -0.11, 0.032, 0.005, 0.52, 0.16)):
+        y = centre[1] + rise
+        if along_x:
+            out.append((colour, (centre[0], y, centre[2] + inward * out_of_wall), (w, h, thick)))
+        else:
+            out.append((colour, (centre[0] + inward * out_of_wall, y, centre[2]), (thick, h, w)))
+    return out
+
+
 def wall_hangings(width: float, depth: float) -> list[tuple[Color, Vec3, Vec3]]:
-    """(colour, centre, size) boxes on both end walls: two framed landscapes either side of the
-    middle and a whiteboard near the corner — something for the eye behind a remote participant."""
+    """(colour, centre, size) boxes on the walls: on both end walls two framed landscapes either
+    side of the middle and a whiteboard near the corner — something for the eye behind a remote
+    participant; on both side walls, in a room long enough, a landscape toward each end (what the
+    seats of a round table, turned toward a side wall, see)."""
     out: list[tuple[Color, Vec3, Vec3]] = []
     for wall_z in (-depth / 2, depth / 2):
         inward = 1.0 if wall_z < 0 else -1.0
         for x in (-0.95, 0.95):
-            out += [(FRAME, (x, 1.22, wall_z + inward * 0.015), (0.60, 0.46, 0.03)),
-                    (SKY, (x, 1.29, wall_z + inward * 0.032), (0.52, 0.22, 0.005)),
-                    (FIELD, (x, 1.11, wall_z + inward * 0.032), (0.52, 0.16, 0.005))]
+            out += _landscape((x, 1.22, wall_z), True, inward)
         out.append((BOARD, (width / 2 - 0.35, 1.25, wall_z + inward * 0.012), (0.6, 0.5, 0.02)))
+    if depth >= 3.0:
+        for wall_x in (-width / 2, width / 2):
+            for z in (-1.1, 1.1):
+                out += _landscape((wall_x, 1.22, z), False, 1.0 if wall_x < 0 else -1.0)
     return out
 
 
