@@ -14,7 +14,9 @@ over rounds, with the rounds' spread.
 `--before REV` also runs receiver/render.py as it was at git revision REV (loaded from git into
 this process, beside today's; the rest of the code is today's), interleaved with today's run by
 run, the order swapped each round, and checks that both draw the same pixels; the JSON then
-holds both ("before", "after") and their ratio.
+holds both ("before", "after") and their ratio. `--room-before REV` makes the "before" run draw
+the room of models/room.py at REV (with today's renderer unless --before names one too): the
+cost of a change to the room; the pixels then differ, by design, and are not compared.
 """
 
 from __future__ import annotations
@@ -34,6 +36,7 @@ import numpy as np
 
 from gazelink import machine
 from gazelink.models.gltf import load_avatar, load_default_avatar
+from gazelink.models.room import build_room
 from gazelink.protocol.layout import load_layout
 from gazelink.protocol.messages import GazeState, TrackingState
 from gazelink.receiver import animation, scene
@@ -61,15 +64,20 @@ BROUGHT = Path(__file__).resolve().parents[1] / "tests" / "assets" / "avatars" /
 MODES = ("mono", "sbs", "anaglyph", "frame-sequential")
 
 
+def module_at(rev: str, path: str) -> types.ModuleType:
+    """The file `path` of the repository at git revision `rev`, loaded as its own module."""
+    root = Path(__file__).resolve().parents[1]
+    source = subprocess.run(["git", "show", f"{rev}:{path}"], cwd=root, check=True,
+                            capture_output=True, text=True).stdout
+    module = types.ModuleType(f"{Path(path).stem}_at_{rev}")
+    sys.modules[module.__name__] = module  # dataclasses look their module up by name
+    exec(compile(source, f"{rev}:{path}", "exec"), module.__dict__)
+    return module
+
+
 def renderer_at(rev: str):
     """The Renderer class of receiver/render.py at git revision `rev`, as its own module."""
-    root = Path(__file__).resolve().parents[1]
-    source = subprocess.run(["git", "show", f"{rev}:receiver/render.py"], cwd=root, check=True,
-                            capture_output=True, text=True).stdout
-    module = types.ModuleType(f"render_at_{rev}")
-    sys.modules[module.__name__] = module  # dataclasses look their module up by name
-    exec(compile(source, f"{rev}:receiver/render.py", "exec"), module.__dict__)
-    return module.Renderer
+    return module_at(rev, "receiver/render.py").Renderer
 
 
 def thread_cpu_ns() -> dict[str, int]:
@@ -141,6 +149,8 @@ def main() -> None:
     ap.add_argument("--rounds", type=int, default=1)
     ap.add_argument("--avatar", action="append", help="'default' or an avatar file (repeatable)")
     ap.add_argument("--before", metavar="REV", help="also run receiver/render.py of this git revision, interleaved")
+    ap.add_argument("--room-before", metavar="REV",
+                    help="the before run draws the room of models/room.py at this git revision")
     ap.add_argument("--out", default="bench/results/render.json")
     args = ap.parse_args()
     width, height = map(int, args.size.split("x"))
@@ -150,13 +160,19 @@ def main() -> None:
     screen = Screen(site.display.width, site.display.height, centre, rot)
     eye = site.default_viewer_eye()
     viewer_room = centre + rot @ eye
-    versions = {"after": Renderer} if args.before is None else {"before": renderer_at(args.before), "after": Renderer}
+    versions = {"after": Renderer}
+    if args.before is not None or args.room_before is not None:
+        versions = {"before": Renderer if args.before is None else renderer_at(args.before), "after": Renderer}
+    r = layout.room
+    room_before = None if args.room_before is None else \
+        module_at(args.room_before, "models/room.py").build_room(r.width, r.depth, r.height, r.table_height)
     avatars = {}
     for name in args.avatar or ["default", str(BROUGHT)]:
         model = load_default_avatar() if name == "default" else load_avatar(name)
         label = "default" if name == "default" else Path(name).name
         meshes = scene.scene_meshes(layout, model)
-        renderers = {v: cls(width, height, meshes, samples=0, eye=model.eye) for v, cls in versions.items()}
+        drawn = {v: meshes if v == "after" or room_before is None else meshes | {"room": room_before} for v in versions}
+        renderers = {v: cls(width, height, drawn[v], samples=0, eye=model.eye) for v, cls in versions.items()}
         avatars[label] = (model, renderers)
     first = next(iter(avatars.values()))[1]["after"]
     results: dict = {"renderer": first.ctx.info["GL_RENDERER"], "size": args.size, "avatars": 4,
@@ -164,6 +180,10 @@ def main() -> None:
                      "by_avatar": {}}
     if args.before:
         results["before_rev"] = args.before
+    if args.room_before:
+        results["room_before_rev"] = args.room_before
+        results["room_triangles"] = {"before": len(room_before.indices) if room_before is not None else 0,
+                                     "after": len(build_room(r.width, r.depth, r.height, r.table_height).indices)}
     p50s: dict[tuple[str, str, str], list[float]] = {}
     p99s: dict[tuple[str, str, str], list[float]] = {}
     cpus: dict[tuple[str, str, str], list[float]] = {}
@@ -181,7 +201,7 @@ def main() -> None:
                                        threads.setdefault((version, label, mode), {})))
                     p50s.setdefault((version, label, mode), []).append(float(np.percentile(a, 50)))
                     p99s.setdefault((version, label, mode), []).append(float(np.percentile(a, 99)))
-                if "before" in last:
+                if "before" in last and room_before is None:
                     ok = bool(np.array_equal(last["before"][0], last["after"][0]))
                     same[(label, mode)] = same.get((label, mode), True) and ok
     for (version, label, mode), runs in p50s.items():
@@ -193,7 +213,7 @@ def main() -> None:
               f"  ({entry['fps_p50']:.0f} fps; rounds {entry['p50_ms_rounds']}; CPU {entry['cpu_ms_per_frame']} ms"
               f" {entry['cpu_ms_per_frame_by_thread']})"
               f"  [{results['renderer']}, {args.size}, 4 avatars]")
-    if args.before:
+    if "before" in versions:
         before, after = results["before"], results["by_avatar"]
         results["speedup_p50"] = {label: {mode: round(before[label][mode]["p50_ms"] / e["p50_ms"], 2)
                                           for mode, e in modes.items()} for label, modes in after.items()}
@@ -202,7 +222,10 @@ def main() -> None:
                                         for mode, e in modes.items()} for label, modes in after.items()}
         print("after / before fps:", results["speedup_p50"])
         print("before / after CPU per frame:", results["cpu_ratio"])
-        print("same pixels:", all(same.values()), "" if all(same.values()) else results["same_pixels"])
+        if room_before is None:
+            print("same pixels:", all(same.values()), "" if all(same.values()) else results["same_pixels"])
+        else:
+            print("rooms differ (--room-before): pixels not compared; room triangles", results["room_triangles"])
     results["modes"] = results["by_avatar"].get("default", next(iter(results["by_avatar"].values())))
     results["load_average_after"] = list(os.getloadavg())
     for _, renderers in avatars.values():
