@@ -20,6 +20,7 @@ import numpy as np
 
 from gazelink.models.avatar import AvatarModel
 from gazelink.models.geometry import uv_sphere
+from gazelink.models.room import build_room
 from gazelink.protocol.layout import SessionLayout, Site
 from gazelink.receiver import animation, scene
 from gazelink.receiver.render import Renderer
@@ -75,6 +76,10 @@ class WebcamSimulator:
         self.model = model
         self.camera = camera
         meshes = scene.scene_meshes(layout, model)
+        # the camera films the participant's own room: the shared table, which in the shared
+        # room runs on behind each seat for the others to see, is not behind them there
+        r = layout.room
+        meshes["room"] = build_room(r.width, r.depth, r.height, r.table_height, shared_table=False)
         meshes["marker"] = uv_sphere(0.004, 6, 8)
         self._room = room
         self.renderer = Renderer(camera.width, camera.height, meshes, samples=samples,

@@ -91,10 +91,12 @@ def wall_hangings(width: float, depth: float) -> list[tuple[Color, Vec3, Vec3]]:
     return out
 
 
-def build_room(width: float, depth: float, height: float, table_height: float) -> Mesh:
+def build_room(width: float, depth: float, height: float, table_height: float, *, shared_table: bool = True) -> Mesh:
+    """The room's mesh; without the shared table for a webcam's view of a participant's own
+    desk side (the table that runs on past the others is only in the shared room)."""
     t = 0.05
     hw, hd = width / 2, depth / 2
-    colours = {"table": TABLE, "rail": WALL_ACCENT}
+    colours = {"table": TABLE, "rail": WALL_ACCENT} if shared_table else {"rail": WALL_ACCENT}
     parts = [
         box((0.0, -t / 2, 0.0), (width, t, depth), FLOOR),
         box((0.0, height + t / 2, 0.0), (width, t, depth), CEILING),
