@@ -51,6 +51,7 @@ class InferenceModel(Protocol):
     input_shape: tuple[int, ...]
 
     lanes: int  # how many inputs `run_many` runs at once
+    pairs: bool  # whether `run_many` of two inputs is one batch-2 inference (one lane, OpenVINO)
 
     def __call__(self, x: np.ndarray) -> tuple[np.ndarray, ...]:
         """Run on one float32 batch shaped like `input_shape`; outputs in graph order."""
@@ -96,6 +97,7 @@ class OrtModel:
 
     backend = "onnxruntime"
     precision = "f32"
+    pairs = False
 
     def __init__(self, path: Path, threads: int = 1, optimization: str = "all", lanes: int = 1) -> None:
         import onnxruntime as ort
@@ -195,6 +197,7 @@ class OpenVinoModel:
             model = core.read_model(str(path))
             model.reshape({model.inputs[0].get_any_name(): [2, *self.input_shape[1:]]})
             self._pair = core.compile_model(model, "CPU", settings).create_infer_request()
+        self.pairs = self._pair is not None
 
     def __call__(self, x: np.ndarray) -> tuple[np.ndarray, ...]:
         # the request's own tensors, not infer()'s dict in and out: its input dispatch and

@@ -53,6 +53,7 @@ class Recorder:
         self.precision = model.precision
         self.input_shape = model.input_shape
         self.lanes = model.lanes
+        self.pairs = model.pairs
         self.inputs: list[np.ndarray] = []
 
     def __call__(self, x: np.ndarray):

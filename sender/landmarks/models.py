@@ -164,10 +164,17 @@ class IrisModel:
         return self._model.lanes
 
     def warm_up(self) -> None:
-        """One throw-away inference on every lane (blank crops): each lane's inference thread,
-        and the CPU it runs on, is awake and has the weights at hand when a frame follows within
-        a few milliseconds (see `EstimatorSource`'s warm-up)."""
-        self._model.run_many([np.zeros(self._model.input_shape, np.float32)] * self._model.lanes)
+        """One throw-away inference of what a frame's two eyes run (blank crops): on every lane,
+        or the batch-2 network where the two eyes run as one batch (`pairs`: a batch-1 run would
+        leave the weights the frame needs cold) — each lane's inference thread, and the CPU it
+        runs on, is awake and has the weights at hand when a frame follows within a few
+        milliseconds (see `EstimatorSource`'s warm-up)."""
+        self._model.run_many([np.zeros(self._model.input_shape, np.float32)] * self.warm_up_inputs)
+
+    @property
+    def warm_up_inputs(self) -> int:
+        """How many blank crops `warm_up` runs at once: two for the batch-2 network, else one a lane."""
+        return 2 if self._model.pairs else self._model.lanes
 
     def eye(self, frame: np.ndarray, roi: Roi, mirror: bool, previous: Eye | None = None,
             max_diff: float = 0.0, max_age: int = 1) -> Eye:

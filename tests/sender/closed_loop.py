@@ -85,6 +85,10 @@ class CountingIris(IrisModel):
         return self._inner.lanes
 
     @property
+    def pairs(self) -> bool:
+        return self._inner.pairs
+
+    @property
     def input_shape(self) -> tuple[int, ...]:
         return self._inner.input_shape
 

@@ -21,6 +21,7 @@ from gazelink.sender import inference
 from gazelink.sender.landmarks import (
     FaceDetector,
     FaceMesh,
+    EyeRequest,
     IrisModel,
     check_motion,
     settled_roi,
@@ -756,3 +757,27 @@ def test_two_lanes_never_carry_an_eye():
 def test_the_landmarker_describes_its_inference_set_up_in_a_line(models_ort):
     lmk, _ = iris_counting(models_ort)
     assert lmk.describe() == "onnxruntime f32, iris model f32 on 1 lane"
+
+
+@pytest.mark.parametrize("lanes, pairs", [(1, True), (1, False), (2, True)])
+def test_the_iris_warm_up_runs_the_network_a_frames_two_eyes_run(lanes, pairs, monkeypatch):
+    system.require("openvino")
+    model = inference.load_model(registry.model_path(registry.IRIS_LANDMARKS), "openvino", lanes=lanes, pairs=pairs)
+    assert model.pairs == (pairs and lanes == 1)  # two lanes keep their two requests
+    batches: list[int] = []
+    real = model._run_pair  # type: ignore[attr-defined]
+
+    def counted(a, b):
+        batches.append(2)
+        return real(a, b)
+
+    monkeypatch.setattr(model, "_run_pair", counted)
+    iris = IrisModel(model)
+    iris.warm_up()
+    # the batch-2 network where the frame's eyes run as one batch (it, not the batch-1 one), else a run a lane
+    assert batches == ([2] if model.pairs else [])
+    assert iris.warm_up_inputs == (2 if model.pairs else lanes)
+    frame = data.astronaut()[:, :, ::-1].copy()
+    eyes = [EyeRequest(Roi((190.0, 110.0), 40.0), True), EyeRequest(Roi((250.0, 110.0), 40.0), False)]
+    iris.eyes(frame, eyes)
+    assert batches == ([2, 2] if model.pairs else [])  # and a frame's two eyes run that same network

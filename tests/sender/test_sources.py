@@ -54,13 +54,15 @@ def counted(landmarker):  # noqa: F811
     return lm, iris
 
 
-def test_a_warm_up_runs_the_iris_model_once_on_every_lane(counted):
+def test_a_warm_up_runs_the_iris_model_as_a_frames_two_eyes_do(counted):
     lm, iris = counted
     lm.warm_up()
-    assert iris.runs == iris.lanes
+    # once on every lane, or both eyes as one batch of two where one lane runs them so
+    assert iris.warm_up_inputs == (2 if iris.pairs else iris.lanes)
+    assert iris.runs == iris.warm_up_inputs
     off = Landmarker(lm.detector, lm.mesh, lm.iris, LandmarkConfig(iris=False))
     off.warm_up()
-    assert iris.runs == iris.lanes  # the iris model off: nothing to wake
+    assert iris.runs == iris.warm_up_inputs  # the iris model off: nothing to wake
 
 
 def test_the_camera_source_warms_up_just_before_each_expected_frame(counted, layout):  # noqa: F811
@@ -77,7 +79,7 @@ def test_the_camera_source_warms_up_just_before_each_expected_frame(counted, lay
         clock.t = due
         before = iris.runs
         got = src.take(clock.t)
-        assert src.warm_ups == k and iris.runs == before + iris.lanes  # no face: the warm-up's runs only
+        assert src.warm_ups == k and iris.runs == before + iris.warm_up_inputs  # no face: the warm-up's runs only
         assert got[0].capture_ns == first + k * PERIOD  # the frame itself, stamped when it came
     # called once the frame is already due (a slow loop): no warm-up, straight to the frame
     clock.t = src.expected_ns()
