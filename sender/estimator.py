@@ -40,7 +40,7 @@ from gazelink.sender.landmarks import (LEFT_EYE_CORNERS, RIGHT_EYE_CORNERS, Dete
                                        Landmarker, LandmarkEstimate, Stage, eyes_of)
 from gazelink.sender.lids import (FACE_MESH_EYES, IRIS_CONTOUR, EyeContour, EyeSide, LidEstimator, LidParams,
                                   contour_from_landmarks)
-from gazelink.sender.limbus import refine_iris
+from gazelink.sender.limbus import refine_irises
 from gazelink.sender.pupil import refine_pupil
 from gazelink.sender.room_hit import Hit
 from gazelink.sender.snapping import SnapParams, SnapResult
@@ -369,15 +369,19 @@ class GazeEstimator:
         """Per eye (left, right): the iris model's iris centre, or the pupil refined from the
         frame's pixels where that is configured and a pupil is seen."""
         out: list[np.ndarray | None] = []
-        for eye, corners in ((face.left_eye, LEFT_EYE_CORNERS), (face.right_eye, RIGHT_EYE_CORNERS)):
+        sides = ((face.left_eye, LEFT_EYE_CORNERS), (face.right_eye, RIGHT_EYE_CORNERS))
+        seen = [eye for eye, _ in sides if eye is not None]
+        # both eyes in one pass (sender.limbus.refine_irises: the same result as one at a time)
+        limbi = iter(refine_irises(frame, [(eye.iris_center, eye.iris_radius, eye.lid_contour[:, :2]) for eye in seen])
+                     if self.config.limbus_refinement else [None] * len(seen))
+        for eye, corners in sides:
             if eye is None:
                 out.append(None)
                 continue
             centre = eye.iris_center
-            if self.config.limbus_refinement:
-                limbus = refine_iris(frame, centre, eye.iris_radius, eye.lid_contour[:, :2])
-                if limbus is not None:
-                    centre = limbus.centre
+            limbus = next(limbi)
+            if limbus is not None:
+                centre = limbus.centre
             if self.config.pupil_refinement:
                 refined = refine_pupil(frame, face.landmarks[list(corners), :2], centre)
                 if refined is not None:

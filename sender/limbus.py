@@ -25,6 +25,7 @@ expected one, or the centre moved more than half a radius from the guess.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import lru_cache
 
@@ -99,7 +100,7 @@ def _edges(grey: np.ndarray, centre: np.ndarray, radius: float, inside: np.ndarr
     np.subtract(smooth[:, 2:], smooth[:, :-2], out=d[:, 1:-1])
     d[:, :k] = 0.0  # k >= 1: the first and last columns, which have no central difference
     d[:, -k:] = 0.0
-    best = np.argmax(d, axis=1)
+    best = d.argmax(axis=1)  # the method: np.argmax wraps it in Python
     np.minimum(np.maximum(best, 1, out=best), len(r) - 2, out=best)  # np.clip, without its overhead
     y0, y1, y2 = d.take(best + _neighbours(n, d.shape[1]))  # each ray's peak and its two neighbours
     denom = y0 - 2 * y1 + y2
@@ -133,64 +134,195 @@ def _neighbours(rays: int, samples: int) -> np.ndarray:
     return np.stack([start - 1, start, start + 1])
 
 
+def _edges_pair(grey_a: np.ndarray, centre_a: np.ndarray, radius_a: float, inside_a: np.ndarray | None,
+                grey_b: np.ndarray, centre_b: np.ndarray, radius_b: float,
+                inside_b: np.ndarray | None) -> list[np.ndarray]:
+    """`_edges` of two eyes, each value exactly its own: both eyes' rays as the rows of one
+    (2 × rays, samples) array, the shorter eye's rows running on past its own samples. What lies
+    there is never read: the derivative is zeroed from each eye's last `k` columns on, as `_edges`
+    zeroes them, and a column before those sees only the eye's own samples through the blur (it
+    reaches one sample on, the central difference one more)."""
+    dirs = _directions()
+    n = len(dirs)
+    ra = np.arange(0.5 * radius_a, 1.5 * radius_a + STEP_PX, STEP_PX, dtype=np.float32)
+    rb = np.arange(0.5 * radius_b, 1.5 * radius_b + STEP_PX, STEP_PX, dtype=np.float32)
+    la, lb = len(ra), len(rb)
+    width = max(la, lb)
+    r = np.empty((2, width), np.float32)  # each eye's sample radii, the shorter one's last repeated after it
+    r[0, :la], r[0, la:] = ra, ra[-1]
+    r[1, :lb], r[1, lb:] = rb, rb[-1]
+    rows = r.repeat(n, axis=0)  # (2n, width)
+    both = _pair_directions(n)  # (2n, 2): the rays twice
+    centres = np.empty((2 * n, 2))
+    centres[:n], centres[n:] = centre_a, centre_b
+    maps = both.T[:, :, None] * rows + centres.T.astype(np.float32)[:, :, None]  # (2, 2n, width)
+    profile = np.empty((2 * n, width), np.float32)
+    cv2.remap(grey_a, maps[0, :n], maps[1, :n], cv2.INTER_LINEAR, dst=profile[:n], borderMode=cv2.BORDER_REPLICATE)
+    cv2.remap(grey_b, maps[0, n:], maps[1, n:], cv2.INTER_LINEAR, dst=profile[n:], borderMode=cv2.BORDER_REPLICATE)
+    k = max(int(round(1.0 / STEP_PX)), 1)
+    smooth = cv2.blur(profile, (k, 1), borderType=cv2.BORDER_REPLICATE)
+    d = np.empty_like(smooth)
+    np.subtract(smooth[:, 2:], smooth[:, :-2], out=d[:, 1:-1])
+    d[:, :k] = 0.0
+    d[:n, la - k:] = 0.0  # each eye's last k columns, and its padding
+    d[n:, lb - k:] = 0.0
+    best = d.argmax(axis=1)  # the method: np.argmax wraps it in Python
+    # np.maximum alone: the peak is always before the zeroed tail (the zeroed head comes first)
+    np.maximum(best, 1, out=best)
+    y0, y1, y2 = d.take(best + _neighbours(2 * n, width))
+    denom = y0 - 2 * y1 + y2
+    denom[denom > -1e-9] = -1.0
+    radii = rows.take(best + _neighbours(2 * n, width)[1]) + \
+        np.minimum(np.maximum(0.5 * (y0 - y2) / denom, -1.0), 1.0) * STEP_PX
+    pts = centres + both * radii[:, None]
+    ok = y1 > 0
+    out = []
+    for lo, centre, inside, reach in ((0, centre_a, inside_a, float(ra[-1])), (n, centre_b, inside_b, float(rb[-1]))):
+        p, good, y = pts[lo:lo + n], ok[lo:lo + n], y1[lo:lo + n]
+        if inside is not None:
+            h, w = inside.shape
+            idx = (p + 0.5).astype(np.int32)
+            reach += STEP_PX + 0.01
+            cx, cy = float(centre[0]), float(centre[1])
+            if cx - reach >= 0.0 and cy - reach >= 0.0 and cx + reach + 0.5 < w and cy + reach + 0.5 < h:
+                good &= inside[idx[:, 1], idx[:, 0]]
+            else:
+                good &= ((idx >= 0) & (idx < (w, h))).all(axis=1)
+                good[good] = inside[idx[good, 1], idx[good, 0]]
+        if good.any():
+            good &= y >= MIN_RELATIVE_EDGE * y[good].max()
+        out.append(p[good])
+    return out
+
+
+@lru_cache(maxsize=1)
+def _pair_directions(n: int) -> np.ndarray:
+    """(2n, 2): `_directions` for two eyes, one after the other."""
+    return np.concatenate([_directions(), _directions()])
+
+
 def refine_iris(frame: np.ndarray, guess_px: np.ndarray, radius_px: float,
                 opening_px: np.ndarray | None = None) -> Limbus | None:
     """The limbus circle of one eye in a BGR (or grey) frame, starting from the iris model's
     centre `guess_px` and iris radius `radius_px`; `opening_px` (N, 2) is the eye's lid contour
     (edge points outside it are not limbus). None when it is not found well enough."""
-    guess = np.asarray(guess_px, np.float64).reshape(2)
-    if not (radius_px >= 1.5 and math.isfinite(guess[0]) and math.isfinite(guess[1])):
-        return None
-    # work on a patch around the eye: grey, float
-    half = int(math.ceil(2.0 * radius_px)) + 2
-    x0, y0 = int(round(guess[0])) - half, int(round(guess[1])) - half
-    h, w = frame.shape[:2]
-    if x0 < 0 or y0 < 0 or x0 + 2 * half + 1 > w or y0 + 2 * half + 1 > h:
-        return None
-    patch = frame[y0:y0 + 2 * half + 1, x0:x0 + 2 * half + 1]
-    grey = (cv2.cvtColor(patch, cv2.COLOR_BGR2GRAY) if patch.ndim == 3 else patch).astype(np.float32)
-    origin = np.array([x0, y0], np.float64)
-    inside = None
-    if opening_px is not None:
-        contour = np.asarray(opening_px, np.float64)[:, :2] - origin
-        mask = np.zeros(grey.shape, np.uint8)
-        cv2.fillPoly(mask, [np.rint(contour * 16).astype(np.int32).reshape(-1, 1, 2)], 1, cv2.LINE_8, shift=4)
-        inside = mask.view(bool)  # 0/1 bytes: a bool view, no copy
-    centre, radius = guess - origin, float(radius_px)
-    pts = np.empty((0, 2))
-    try:
-        for _ in range(ITERATIONS):
-            pts = _edges(grey, centre, radius, inside)
-            if len(pts) < MIN_POINTS:
-                return None
-            c, rad = fit_circle(pts)
-            resid = np.abs(np.hypot(pts[:, 0] - c[0], pts[:, 1] - c[1]) - rad)
-            mid = len(resid) // 2
-            median = resid.copy()
-            median.partition(mid)  # the method: np.partition's wrapper costs more than the work here
-            keep = resid <= max(2.5 * float(median[mid]), 0.3)
-            kept = int(np.count_nonzero(keep))
-            if kept < MIN_POINTS:
-                return None
-            if kept < len(pts):
-                pts = pts[keep]
-                moved = fit_circle(pts)
-            else:  # no outlier: the refit would be the same fit on the same points
-                moved = (c, rad)
-            step = float(np.hypot(*(moved[0] - centre)))
-            centre, radius = moved
-            if step < 0.2:  # the rays were cast from (nearly) here already
-                break
-    except np.linalg.LinAlgError:
-        return None
-    if len(pts) >= ELLIPSE_POINTS:
-        (ex, ey), (ea, eb), _ = cv2.fitEllipseDirect(pts.astype(np.float32).reshape(-1, 1, 2))
-        if 0.4 * radius_px <= min(ea, eb) / 2 and max(ea, eb) / 2 <= 1.6 * radius_px:
-            centre = np.array([ex, ey], np.float64)
-    resid = np.hypot(pts[:, 0] - centre[0], pts[:, 1] - centre[1]) - radius
-    if not (0.6 * radius_px <= radius <= 1.5 * radius_px):
-        return None
-    if math.hypot(*(centre + origin - guess)) > 0.5 * radius_px:
-        return None
-    # sum / n: np.mean's value, bit for bit, without its Python-level overhead
-    return Limbus(centre + origin, float(radius), int(len(pts)), math.sqrt(float((resid * resid).sum()) / len(resid)))
+    return refine_irises(frame, [(guess_px, radius_px, opening_px)])[0]
+
+
+def refine_irises(frame: np.ndarray,
+                  eyes: Sequence[tuple[np.ndarray, float, np.ndarray | None]]) -> list[Limbus | None]:
+    """`refine_iris` of each (guess, radius, opening) in one frame, each result exactly its own;
+    two eyes' rays are cast in one pass where both are still being refined (`_edges_pair`: on
+    these ~45-ray arrays numpy's per-call overhead is most of the cost, so one pass for both
+    nearly halves it)."""
+    out: list[Limbus | None] = [None] * len(eyes)
+    fits: list[tuple[int, _Fit]] = []
+    for i, (guess_px, radius_px, opening_px) in enumerate(eyes):
+        fit = _Fit.start(frame, guess_px, radius_px, opening_px)
+        if fit is not None:
+            fits.append((i, fit))
+    for _ in range(ITERATIONS):
+        active = [(i, f) for i, f in fits if not f.done]
+        if not active:
+            break
+        if len(active) == 2:
+            a, b = active[0][1], active[1][1]
+            edges = _edges_pair(a.grey, a.centre, a.radius, a.inside, b.grey, b.centre, b.radius, b.inside)
+        else:
+            edges = [_edges(f.grey, f.centre, f.radius, f.inside) for _, f in active]
+        for (_, f), pts in zip(active, edges, strict=True):
+            f.step(pts)
+    for i, f in fits:
+        out[i] = f.result()
+    return out
+
+
+class _Fit:
+    """One eye's refinement under way: its grey patch, the eye opening as a mask of it, and the
+    current circle (patch pixels); `done` once it has settled or was refused."""
+
+    def __init__(self, grey: np.ndarray, origin: np.ndarray, inside: np.ndarray | None,
+                 guess: np.ndarray, radius_px: float) -> None:
+        self.grey, self.origin, self.inside = grey, origin, inside
+        self.guess, self.radius_px = guess, radius_px
+        self.centre, self.radius = guess - origin, float(radius_px)
+        self.pts = np.empty((0, 2))
+        self.done = False
+        self.refused = False
+
+    @classmethod
+    def start(cls, frame: np.ndarray, guess_px: np.ndarray, radius_px: float,
+              opening_px: np.ndarray | None) -> _Fit | None:
+        """The eye's patch set up, or None where there is nothing to refine (a bad guess, or a
+        patch off the frame)."""
+        guess = np.asarray(guess_px, np.float64).reshape(2)
+        if not (radius_px >= 1.5 and math.isfinite(guess[0]) and math.isfinite(guess[1])):
+            return None
+        # work on a patch around the eye: grey, float
+        half = int(math.ceil(2.0 * radius_px)) + 2
+        x0, y0 = int(round(guess[0])) - half, int(round(guess[1])) - half
+        h, w = frame.shape[:2]
+        if x0 < 0 or y0 < 0 or x0 + 2 * half + 1 > w or y0 + 2 * half + 1 > h:
+            return None
+        patch = frame[y0:y0 + 2 * half + 1, x0:x0 + 2 * half + 1]
+        grey = (cv2.cvtColor(patch, cv2.COLOR_BGR2GRAY) if patch.ndim == 3 else patch).astype(np.float32)
+        origin = np.array([x0, y0], np.float64)
+        inside = None
+        if opening_px is not None:
+            contour = np.asarray(opening_px, np.float64)[:, :2] - origin
+            mask = np.zeros(grey.shape, np.uint8)
+            cv2.fillPoly(mask, [np.rint(contour * 16).astype(np.int32).reshape(-1, 1, 2)], 1, cv2.LINE_8, shift=4)
+            inside = mask.view(bool)  # 0/1 bytes: a bool view, no copy
+        return cls(grey, origin, inside, guess, float(radius_px))
+
+    def step(self, pts: np.ndarray) -> None:
+        """One iteration on the edge points cast from the current circle: fit, drop the worst,
+        refit; done when refused or when the centre moved less than 0.2 px."""
+        self.pts = pts
+        try:
+            moved = self._fit(pts)
+        except np.linalg.LinAlgError:
+            moved = None
+        if moved is None:
+            self.refused = self.done = True
+            return
+        step = float(np.hypot(*(moved[0] - self.centre)))
+        self.centre, self.radius = moved
+        self.done = step < 0.2  # the rays were cast from (nearly) here already
+
+    def _fit(self, pts: np.ndarray) -> tuple[np.ndarray, float] | None:
+        """The circle through the edge points, refitted without the worst of them (kept in
+        `pts`); None with too few points."""
+        if len(pts) < MIN_POINTS:
+            return None
+        c, rad = fit_circle(pts)
+        resid = np.abs(np.hypot(pts[:, 0] - c[0], pts[:, 1] - c[1]) - rad)
+        mid = len(resid) // 2
+        median = resid.copy()
+        median.partition(mid)  # the method: np.partition's wrapper costs more than the work here
+        keep = resid <= max(2.5 * float(median[mid]), 0.3)
+        kept = int(np.count_nonzero(keep))
+        if kept < MIN_POINTS:
+            return None
+        if kept == len(pts):  # no outlier: the refit would be the same fit on the same points
+            return c, rad
+        self.pts = pts[keep]
+        return fit_circle(self.pts)
+
+    def result(self) -> Limbus | None:
+        """The limbus found, or None where it was refused or is not a plausible iris."""
+        if self.refused:
+            return None
+        pts, centre, radius, radius_px = self.pts, self.centre, self.radius, self.radius_px
+        if len(pts) >= ELLIPSE_POINTS:
+            (ex, ey), (ea, eb), _ = cv2.fitEllipseDirect(pts.astype(np.float32).reshape(-1, 1, 2))
+            if 0.4 * radius_px <= min(ea, eb) / 2 and max(ea, eb) / 2 <= 1.6 * radius_px:
+                centre = np.array([ex, ey], np.float64)
+        resid = np.hypot(pts[:, 0] - centre[0], pts[:, 1] - centre[1]) - radius
+        if not (0.6 * radius_px <= radius <= 1.5 * radius_px):
+            return None
+        if math.hypot(*(centre + self.origin - self.guess)) > 0.5 * radius_px:
+            return None
+        # sum / n: np.mean's value, bit for bit, without its Python-level overhead
+        return Limbus(centre + self.origin, float(radius), int(len(pts)),
+                      math.sqrt(float((resid * resid).sum()) / len(resid)))

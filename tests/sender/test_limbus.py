@@ -1,9 +1,12 @@
 import math
 
+import cv2
 import numpy as np
 import pytest
+from skimage import data
 
-from gazelink.sender.limbus import fit_circle, refine_iris
+from gazelink.sender.landmarks import load_landmarker
+from gazelink.sender.limbus import Limbus, fit_circle, refine_iris, refine_irises
 
 
 def eye_image(centre: tuple[float, float], radius: float, *, squash: float = 1.0, lid_gap: float | None = None,
@@ -82,3 +85,60 @@ def test_circle_fit_is_exact_on_exact_points():
     pts = np.column_stack([4.0 + 2.5 * np.cos(t), -1.0 + 2.5 * np.sin(t)])
     c, r = fit_circle(pts)
     assert np.allclose(c, (4.0, -1.0)) and r == pytest.approx(2.5)
+
+
+def _real_eyes() -> list[tuple[np.ndarray, list[tuple[np.ndarray, float, np.ndarray]]]]:
+    """The astronaut photo moved, scaled and rolled as a moving head is, tracked by the shipped
+    landmark models: each frame with its two eyes' (iris centre, radius, lid contour) — and each
+    of those again with the guess moved up to 1.5 px and the radius by up to ±20 %, and up to 4 px
+    and ×0.5–2 (worse guesses: other sample counts per eye, and some refused)."""
+    photo = cv2.cvtColor(data.astronaut(), cv2.COLOR_RGB2BGR)
+    lmk = load_landmarker("onnxruntime")
+    rng = np.random.default_rng(9)
+    out, prev = [], None
+    for k in range(24):
+        t = k / 24 * 2 * math.pi
+        m = cv2.getRotationMatrix2D((256.0, 256.0), 6 * math.sin(t), 0.9 * (1 + 0.2 * math.sin(0.7 * t)))
+        m[:, 2] += (64 + 25 * math.sin(t), -16 + 10 * math.cos(t))
+        frame = cv2.warpAffine(photo, m, (640, 480))
+        prev = lmk.estimate(frame, prev)
+        face = prev.face
+        assert face is not None and face.left_eye is not None and face.right_eye is not None
+        eyes = [(e.iris_center, e.iris_radius, e.lid_contour[:, :2]) for e in (face.left_eye, face.right_eye)]
+        out.append((frame, eyes))
+        out.append((frame, [(c + rng.uniform(-1.5, 1.5, 2), r * rng.uniform(0.8, 1.2), o) for c, r, o in eyes]))
+        out.append((frame, [(c + rng.uniform(-4, 4, 2), r * rng.uniform(0.5, 2.0), o) for c, r, o in eyes]))
+    return out
+
+
+def _same(a: Limbus | None, b: Limbus | None) -> bool:
+    if a is None or b is None:
+        return a is b
+    return bool(np.array_equal(a.centre, b.centre)) and (a.radius, a.points, a.rms_px) == (b.radius, b.points, b.rms_px)
+
+
+def test_both_eyes_in_one_pass_give_each_ones_own_result_bit_for_bit():
+    cases = _real_eyes()
+    found = refused = 0
+    for frame, eyes in cases:
+        one_by_one = [refine_iris(frame, *eye) for eye in eyes]
+        both = refine_irises(frame, eyes)
+        assert len(both) == 2
+        assert all(_same(a, b) for a, b in zip(both, one_by_one, strict=True))
+        assert _same(refine_irises(frame, eyes[::-1])[0], one_by_one[1])  # either order
+        found += sum(r is not None for r in both)
+        refused += sum(r is None for r in both)
+    # the cases hold found limbi and refused ones, and eyes of different sample counts
+    assert found >= len(cases) and refused >= 5
+    assert len({round(4 * r) for _, eyes in cases for _, r, _ in eyes}) > 4
+
+
+def test_one_pass_takes_one_eye_none_or_an_eye_off_the_frame():
+    img = eye_image((60.3, 40.7), 7.0, noise=2.0)
+    guess = np.array((61.0, 40.0))
+    alone = refine_iris(img, guess, 6.0)
+    assert alone is not None
+    assert _same(refine_irises(img, [(guess, 6.0, None)])[0], alone)
+    off = refine_irises(img, [(np.array((2.0, 2.0)), 6.0, None), (guess, 6.0, None)])
+    assert off[0] is None and _same(off[1], alone)
+    assert refine_irises(img, []) == []
