@@ -5,11 +5,14 @@ round by round, each run a process of its own pinned to one CPU, one thread. Als
 batch-2 copy of the iris network adds to the start-up (its compile), interleaved with a plain load.
 
     .venv/bin/python bench/bench_warm_up.py [--rounds 3] [--frames 600] [--rate 30] [--loads 5]
-        [--out bench/results/warm_up-avx2.json]
+        [--trials N] [--out bench/results/warm_up-avx2.json]
 
 The camera is gazelink bench latency's (`MemoryCamera`: the moving astronaut clip decoded up front,
 a frame due every 1 / rate s, stamped when handed over); the latency is that stamp to the frame's
 messages (the estimate), as bench/bench_pipeline.py measures it; the first 30 frames are left out.
+On a loaded machine the loop falls behind its camera and the warm-up seldom fires (`warm_ups`);
+`--trials` times what the warm-up is for on its own: the frame's pair inference after a camera's
+idle gap, with and without each warm-up (`pair_after_idle`).
 """
 
 from __future__ import annotations
@@ -122,12 +125,44 @@ def compile_times(loads: int, cpu: int) -> dict[str, list[float]]:
     return out
 
 
+def pair_after_idle(trials: int, cpu: int) -> dict[str, dict[str, float]]:
+    """The frame's pair inference alone after a camera's idle gap: 26 ms asleep, the warm-up (none,
+    a batch-1 run, the batch-2 run), 4 ms asleep (the warm-up's lead), then both eyes as one
+    batch-2 run, timed (wall and thread CPU, µs); the modes interleaved trial by trial, in a
+    process of its own pinned to `cpu`. The shipped iris model (int8, one lane, pairs)."""
+    code = (
+        "import json,os,sys,time; import numpy as np; os.sched_setaffinity(0,{int(sys.argv[2])}); "
+        "from gazelink.models import registry; from gazelink.sender.inference import load_model; "
+        "m=load_model(registry.model_path(registry.quantized(registry.IRIS_LANDMARKS)),'openvino',"
+        "precision='int8',pairs=True); z=np.zeros(m.input_shape,np.float32); "
+        "xs=[np.random.default_rng(1).random(m.input_shape,dtype=np.float32) for _ in range(2)]; "
+        "warm={'off':lambda:None,'batch-1':lambda:m(z),'batch-2':lambda:m.run_many([z,z])}; "
+        "out={k:([],[]) for k in warm}; ks=list(warm)\n"
+        "for t in range(int(sys.argv[1])):\n"
+        " for k in ks[t%3:]+ks[:t%3]:\n"
+        "  time.sleep(0.026); warm[k](); time.sleep(0.004)\n"
+        "  w,c=time.perf_counter_ns(),time.thread_time_ns(); m.run_many(xs)\n"
+        "  out[k][0].append((time.perf_counter_ns()-w)/1e3); out[k][1].append((time.thread_time_ns()-c)/1e3)\n"
+        "print(json.dumps(out))")
+    raw = json.loads(subprocess.run([sys.executable, "-c", code, str(trials), str(cpu)], check=True, cwd=ROOT,
+                                    capture_output=True, text=True).stdout)
+    out = {}
+    for mode, (wall, cpu_us) in raw.items():
+        w, c = np.asarray(wall[5:]), np.asarray(cpu_us[5:])  # the first few: start-up
+        out[mode] = {"wall_p50_us": round(float(np.median(w)), 1), "wall_p90_us": round(float(np.percentile(w, 90)), 1),
+                     "wall_p99_us": round(float(np.percentile(w, 99)), 1),
+                     "cpu_p50_us": round(float(np.median(c)), 1), "cpu_p99_us": round(float(np.percentile(c, 99)), 1)}
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--frames", type=int, default=600)
     ap.add_argument("--rate", type=float, default=30.0)
     ap.add_argument("--loads", type=int, default=5, help="start-up loads of each kind (0: none)")
+    ap.add_argument("--trials", type=int, default=0,
+                    help="also the pair inference alone after an idle gap, this many trials a mode (0: not)")
     ap.add_argument("--out", type=Path, default=ROOT / "bench/results/warm_up-avx2.json")
     ap.add_argument("--worker", nargs=5, metavar=("FRAMES", "OUT", "CPU", "RATE", "MODE"), help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
@@ -135,8 +170,8 @@ def main(argv: list[str] | None = None) -> int:
         frames, out, cpu, rate, mode = args.worker
         worker(Path(frames), Path(out), int(cpu), float(rate), mode)
         return 0
-    if args.frames <= SKIP + 10 or args.rounds < 1 or args.rate <= 0:
-        ap.error(f"--frames > {SKIP + 10}, --rounds ≥ 1, --rate > 0")
+    if args.frames <= SKIP + 10 or args.rounds < 0 or args.rate <= 0 or args.trials < 0:
+        ap.error(f"--frames > {SKIP + 10}, --rounds ≥ 0 (0: no frame loop), --trials ≥ 0, --rate > 0")
     cpu = max(os.sched_getaffinity(0))
     import bench_landmarks
 
@@ -144,6 +179,9 @@ def main(argv: list[str] | None = None) -> int:
     startup = compile_times(args.loads, cpu) if args.loads > 0 else {}
     if startup:
         print("start-up:", startup, flush=True)
+    pair = pair_after_idle(args.trials, cpu) if args.trials > 0 else {}
+    if pair:
+        print("pair after an idle gap:", pair, flush=True)
     runs: dict[str, list[dict]] = {}
     with tempfile.TemporaryDirectory(prefix="gazelink-warm-up-") as tmp:
         frames = Path(tmp) / "frames.npy"
@@ -161,7 +199,7 @@ def main(argv: list[str] | None = None) -> int:
               "camera_fps": args.rate, "cpu": cpu, "clip": "moving astronaut 640x480", "iris": "int8, one lane, pairs",
               "load_average_start": [round(x, 2) for x in load_start],
               "load_average_end": [round(x, 2) for x in os.getloadavg()],
-              "startup_iris_load": startup, "runs": runs,
+              "startup_iris_load": startup, "pair_after_idle": pair, "runs": runs,
               "median": {n: {key: float(np.median([x[key] for x in rs])) for key in rs[0]} for n, rs in runs.items()}}
     write_result(args.out, result)
     return 0
