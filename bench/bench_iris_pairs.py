@@ -20,14 +20,10 @@ import sys
 import time
 from pathlib import Path
 
-for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ.setdefault(_var, "1")
-HERE = Path(__file__).resolve().parent
-ROOT = HERE.parent
-sys.path.insert(0, str(HERE))
-sys.path.insert(0, str(ROOT))
+import bench_io  # noqa: E402  (first: it sets the numeric libraries' threads before they load)
 
-from bench_io import write_result  # noqa: E402
+HERE, ROOT = bench_io.prepare()
+
 from gazelink import machine  # noqa: E402
 
 
@@ -115,7 +111,7 @@ def main(argv: list[str] | None = None) -> int:
               "iris_outputs_identical": irises["batch-2"] == irises["two runs"]}
     print(f"ratios batch-2 / two runs: {result['ratio_batch2_over_two_runs']}; "
           f"iris outputs identical: {result['iris_outputs_identical']}")
-    write_result(args.out, result)
+    bench_io.write_result(args.out, result)
     return 0
 
 

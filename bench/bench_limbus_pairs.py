@@ -19,14 +19,10 @@ import tempfile
 import time
 from pathlib import Path
 
-for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ.setdefault(_var, "1")
-HERE = Path(__file__).resolve().parent
-ROOT = HERE.parent
-sys.path.insert(0, str(HERE))
-sys.path.insert(0, str(ROOT))
+import bench_io  # noqa: E402  (first: it sets the numeric libraries' threads before they load)
 
-from bench_io import write_result  # noqa: E402
+HERE, ROOT = bench_io.prepare()
+
 import numpy as np  # noqa: E402
 
 from gazelink import machine  # noqa: E402
@@ -119,7 +115,7 @@ def main(argv: list[str] | None = None) -> int:
                   "one_pass_over_revision_ratio": [round(r, 3) for r in ratios],
                   "median_ratio": round(float(np.median(ratios)), 3)}
     print(result["median_us"], "ratio", result["median_ratio"], "identical", identical)
-    write_result(args.out, result)
+    bench_io.write_result(args.out, result)
     return 0
 
 

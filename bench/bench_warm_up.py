@@ -26,14 +26,10 @@ import tempfile
 import time
 from pathlib import Path
 
-for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ.setdefault(_var, "1")
-HERE = Path(__file__).resolve().parent
-ROOT = HERE.parent
-sys.path.insert(0, str(HERE))
-sys.path.insert(0, str(ROOT))
+import bench_io  # noqa: E402  (first: it sets the numeric libraries' threads before they load)
 
-from bench_io import write_result  # noqa: E402
+HERE, ROOT = bench_io.prepare()
+
 import numpy as np  # noqa: E402
 
 from gazelink import machine  # noqa: E402
@@ -201,7 +197,7 @@ def main(argv: list[str] | None = None) -> int:
               "load_average_end": [round(x, 2) for x in os.getloadavg()],
               "startup_iris_load": startup, "pair_after_idle": pair, "runs": runs,
               "median": {n: {key: float(np.median([x[key] for x in rs])) for key in rs[0]} for n, rs in runs.items()}}
-    write_result(args.out, result)
+    bench_io.write_result(args.out, result)
     return 0
 
 

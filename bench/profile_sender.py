@@ -21,12 +21,9 @@ import pstats
 import sys
 from pathlib import Path
 
-for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ.setdefault(_var, "1")
-HERE = Path(__file__).resolve().parent
-ROOT = HERE.parent
-sys.path.insert(0, str(HERE))
-sys.path.insert(0, str(ROOT))
+import bench_io  # noqa: E402  (first: it sets the numeric libraries' threads before they load)
+
+HERE, ROOT = bench_io.prepare()
 
 from gazelink import machine  # noqa: E402
 
