@@ -26,3 +26,21 @@ def prepare() -> tuple[Path, Path]:
         if str(folder) not in sys.path:
             sys.path.insert(0, str(folder))
     return here, here.parent
+
+
+class OnePass:
+    """A camera that gives each frame of a `MemoryCamera`'s clip once, then None (the end of
+    the clip), as a live source ends; `realtime` as the source should treat it."""
+
+    def __init__(self, camera: Any, frames: int, realtime: bool = True) -> None:
+        self._camera, self._frames = camera, frames
+        self.width, self.height, self.fps, self.realtime = camera.width, camera.height, camera.fps, realtime
+
+    def due_ns(self) -> int:
+        return int(self._camera.due_ns())
+
+    def read(self) -> Any:
+        return self._camera.read() if self._camera.index < self._frames else None
+
+    def close(self) -> None:
+        pass

@@ -55,23 +55,10 @@ def worker(frames_path: Path, out: Path, cpus: set[int], threads: int, rate: flo
     # rate 0: a frame always there (a rate far above the loop's)
     camera = MemoryCamera(frames, rate if rate > 0 else 1e6, clock)
 
-    class Finite:
-        """The camera for one pass over the clip."""
-
-        width, height, fps, realtime = camera.width, camera.height, camera.fps, rate > 0
-
-        def due_ns(self) -> int:
-            return camera.due_ns()
-
-        def read(self):  # noqa: ANN202
-            return camera.read() if camera.index < len(frames) else None
-
-        def close(self) -> None:
-            pass
-
     estimator = GazeEstimator(landmarker, sets.CAMERA, load_layout(), sets.SITE)
-    source = (PipelinedSource(Finite(), estimator, clock) if threads == 2 else
-              EstimatorSource(Finite(), estimator, clock, warm_up_ns=round(DEFAULT_WARM_UP_MS * 1e6) if rate else 0))
+    clip = bench_io.OnePass(camera, len(frames), realtime=rate > 0)
+    source = (PipelinedSource(clip, estimator, clock) if threads == 2 else
+              EstimatorSource(clip, estimator, clock, warm_up_ns=round(DEFAULT_WARM_UP_MS * 1e6) if rate else 0))
     latency, done, cpu0, t0 = [], [], time.process_time_ns(), clock()
     try:
         while (due := source.next_time()) is not None:

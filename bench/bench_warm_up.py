@@ -60,23 +60,9 @@ def worker(frames_path: Path, out: Path, cpu: int, rate: float, mode: str) -> No
     clock = time.monotonic_ns
     camera = MemoryCamera(frames, rate, clock)
 
-    class Finite:
-        """The camera for one pass over the clip."""
-
-        width, height, fps, realtime = camera.width, camera.height, camera.fps, True
-
-        def due_ns(self) -> int:
-            return camera.due_ns()
-
-        def read(self):  # noqa: ANN202
-            return camera.read() if camera.index < len(frames) else None
-
-        def close(self) -> None:
-            pass
-
     estimator = GazeEstimator(landmarker, sets.CAMERA, load_layout(), sets.SITE)
     lead = round(DEFAULT_WARM_UP_MS * 1e6) if mode != "off" else 0
-    source = EstimatorSource(Finite(), estimator, clock, warm_up_ns=lead)
+    source = EstimatorSource(bench_io.OnePass(camera, len(frames)), estimator, clock, warm_up_ns=lead)
     latency, cpu0 = [], time.process_time_ns()
     try:
         while (due := source.next_time()) is not None:
