@@ -35,6 +35,20 @@ def test_port_zero_gives_a_held_pair_the_clock_on_the_next_port():
         clock.close()
 
 
+def taken(port: int) -> list[socket.socket]:
+    """`port` on loopback made taken: a socket of ours bound there, or none where another
+    process has it already (taken all the same: the test must not depend on who holds it)."""
+    sock = socket.socket()
+    try:
+        sock.bind(("127.0.0.1", port))
+    except OSError as exc:
+        sock.close()
+        if exc.errno != errno.EADDRINUSE:
+            raise
+        return []
+    return [sock]
+
+
 def test_a_taken_next_port_lets_the_first_go_and_the_os_chooses_again():
     tried: list[Publisher] = []
     blockers: list[socket.socket] = []
@@ -43,9 +57,7 @@ def test_a_taken_next_port_lets_the_first_go_and_the_os_chooses_again():
         pub = Publisher(endpoint)
         tried.append(pub)
         if len(tried) == 1:  # someone else takes the port after the first choice
-            blocker = socket.socket()
-            blocker.bind(("127.0.0.1", port_of(pub.endpoint) + 1))
-            blockers.append(blocker)
+            blockers.extend(taken(port_of(pub.endpoint) + 1))
         return pub
 
     try:
@@ -63,12 +75,14 @@ def test_a_taken_next_port_lets_the_first_go_and_the_os_chooses_again():
 
 
 def test_a_fixed_port_whose_next_is_taken_is_one_error_naming_it_and_leaves_nothing_bound():
-    held = [socket.socket() for _ in range(2)]
+    held: list[socket.socket] = []
     try:
-        held[0].bind(("127.0.0.1", 0))
-        port = held[0].getsockname()[1]
-        held[1].bind(("127.0.0.1", port + 1))  # a rare taken next port fails here, loudly
-        held[0].close()  # port is free, port + 1 is taken
+        while not held:  # a port the OS chooses whose next one we can hold too
+            first_choice = socket.socket()
+            first_choice.bind(("127.0.0.1", 0))
+            port = first_choice.getsockname()[1]
+            held = taken(port + 1) if port < 65535 else []
+            first_choice.close()  # port is free, port + 1 is taken (by us)
         made: list[Publisher] = []
 
         def first(endpoint: str) -> Publisher:
@@ -86,14 +100,12 @@ def test_a_fixed_port_whose_next_is_taken_is_one_error_naming_it_and_leaves_noth
 
 def test_giving_up_after_its_tries_says_so():
     def next_port_taken(endpoint: str) -> ClockServer:
-        with socket.socket() as someone:  # takes the next port whatever the first choice was
-            try:
-                someone.bind(("127.0.0.1", port_of(endpoint)))
-            except OSError as exc:  # another process has it already: taken all the same
-                if exc.errno != errno.EADDRINUSE:
-                    raise
-                raise TransportError(f"{endpoint} is taken") from exc
+        held = taken(port_of(endpoint))  # whatever the first choice was
+        try:
             return ClockServer(endpoint)
+        finally:
+            for sock in held:
+                sock.close()
 
     with pytest.raises(TransportError, match="after each of 3 ports the system chose"):
         bind_pair(Publisher, next_port_taken, "tcp://127.0.0.1:0", tries=3)
