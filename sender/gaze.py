@@ -18,9 +18,18 @@ centre is anchored on its own eye instead: the centroid of the eye's 16 lid-cont
 centroid of 16 points is steadier than the two corners) is back-projected to the depth the head
 pose gives it, and the centre lies `aperture_offset` from it in the head frame (rotated by the
 head pose): the lid aperture sits in front of the eyeball's equator, about 4 mm ahead of the
-centre and 1.5 mm below it. On our rendered avatar this halves the per-eye error of the
+centre and 1 mm below it. On our rendered avatar this halves the per-eye error of the
 head-pose centre (bench/bench_accuracy.py). `anchor_weight` blends the anchored centre (1) with
-the head-pose centre (0).
+the head-pose centre (0). The centroid is not a fixed point of the head, though, and two of its
+moves are undone (measured on the rendered avatar, bench/bench_turn_bias.py, and set against the
+quick accuracy set and the three-site head turns, bench/bench_accuracy.py): it follows the iris
+across the face by ~40 % of the iris's move (`aperture_follow`: unfollowed, the centre slides
+after the iris and the eye's turn is measured short — the gaze pulled back towards where the
+head points), and seen from the side or from above it moves as a point ~2 mm (across) and ~7 mm
+(up-down) further forward than the aperture (`aperture_parallax`: the lid contour is a curve
+whose parts lie at different depths, the upper lid bulging over the cornea; unmodelled, the gaze
+landed 10–15 cm high at 0.5–0.6 m with the camera above the screen, and towards the screen's
+centre with the head turned).
 
 Only directions travel between frames: rays are mapped camera → display with the camera's
 configured pose. Two eyes are combined by averaging the *trusted* eyes' directions
@@ -51,7 +60,7 @@ class EyeModel:
     iris_depth: float = 0.0105
     #: The eyeball centre relative to the centroid of that eye's lid contour, head frame,
     #: metres; for the left eye (the right eye's is mirrored in x).
-    aperture_offset: tuple[float, float, float] = (0.0, 0.0015, -0.004)
+    aperture_offset: tuple[float, float, float] = (0.0, 0.0008, -0.004)
     #: 1: the centre anchored on the eye's lid aperture; 0: from the head pose alone — across
     #: the face (head-frame x).
     anchor_weight: float = 0.5
@@ -59,6 +68,14 @@ class EyeModel:
     #: the head pose's pitch, so it is trusted more here (bench/bench_accuracy.py: median error
     #: at the calibration pose 7.3° → 6.5° with 0.75 against 0.5).
     anchor_weight_vertical: float = 0.75
+    #: How far the lid contour's centroid follows the iris (head frame x, y): shifted from its
+    #: resting place by this share of the iris's move. 0: a fixed point of the head.
+    aperture_follow: tuple[float, float] = (0.4, 0.0)
+    #: Seen from the side or from above, the lid contour's centroid moves as a point this much
+    #: further in front of the eye than `aperture_offset` puts it (metres; head x, y): a curve
+    #: whose parts lie at different depths (the upper lid bulges forward over the cornea) is no
+    #: one point, and its centroid parts from the aperture's by the camera's angle over the eye.
+    aperture_parallax: tuple[float, float] = (0.002, 0.007)
 
     def __post_init__(self) -> None:
         if not 0.003 <= self.iris_depth <= 0.02:
@@ -67,6 +84,10 @@ class EyeModel:
             raise ValueError("anchor weights must be within 0 .. 1")
         if max(abs(v) for v in self.aperture_offset) > 0.02:
             raise ValueError("aperture_offset: at most 20 mm in each axis")
+        if max(abs(v) for v in self.aperture_parallax) > 0.02:
+            raise ValueError("aperture_parallax: at most 20 mm in each axis")
+        if not all(0.0 <= k <= 0.8 for k in self.aperture_follow):
+            raise ValueError("aperture_follow must be within 0 .. 0.8")
 
     def centres_array(self) -> np.ndarray:
         return np.asarray(self.centres, np.float64)
@@ -130,6 +151,9 @@ def eyeball_centres(pose: CameraPose, camera: CameraConfig, model: EyeModel,
     return _centres(pose, camera, model, (aperture_left_px, aperture_right_px), None)[0]
 
 
+#: Rounds of `_unfollowed`'s fixed point (each leaves ~k of the last one's error: ~2 % at k = 0.25).
+UNFOLLOW_STEPS = 3
+
 _MIRROR = np.array([[1.0, 1.0, 1.0], [-1.0, 1.0, 1.0]])  # left eye's offset as is, right mirrored in x
 
 
@@ -154,6 +178,16 @@ def _centres(pose: CameraPose, camera: CameraConfig, model: EyeModel,
         mids = pose.to_camera(model.centres_array()[anchored] - offsets)
         d = rays[:len(anchored)]
         moved = d * (mids[:, 2] / d[:, 2])[:, None] + offsets @ pose.rotation.T
+        if any(model.aperture_parallax):
+            # the camera's slopes over each eye in the head frame (across and up-down over forward)
+            to_camera = -moved @ pose.rotation
+            slopes = to_camera[:, :2] / to_camera[:, 2:3]
+            moved = moved + (slopes * np.asarray(model.aperture_parallax)) @ pose.rotation[:, :2].T
+        if any(model.aperture_follow):
+            iris_rays: list[np.ndarray | None] = [None, None]
+            for k, i in enumerate(iris_at):
+                iris_rays[i] = rays[len(anchored) + k]
+            moved = _unfollowed(moved, anchored, iris_rays, pose, model)
         # blend per head-frame axis: the shift from the head-pose centre, weighted in the head frame
         shift_head = (moved - centres[anchored]) @ pose.rotation
         centres[anchored] = centres[anchored] + (shift_head * weights) @ pose.rotation.T
@@ -161,6 +195,28 @@ def _centres(pose: CameraPose, camera: CameraConfig, model: EyeModel,
     for k, i in enumerate(iris_at):
         out[i] = rays[len(anchored) + k]
     return centres, out
+
+
+def _unfollowed(moved: np.ndarray, anchored: list[int], iris_rays: list[np.ndarray | None],
+                pose: CameraPose, model: EyeModel) -> np.ndarray:
+    """Anchored centres (camera frame) undone of the lid contour's following of the iris. The
+    centroid seen is c = a + k (I − C) in head x, y (a: its resting place, C the centre, I the
+    iris), so the centre anchored on c as if it were a, C', lies k (I − C) after the true one;
+    C = C' − k / (1 − k) (I − C') per head axis, I the iris on its camera ray seen from C (found
+    by `UNFOLLOW_STEPS` rounds from C')."""
+    k = np.array([*model.aperture_follow, 0.0])
+    gain = k / (1.0 - k)
+    out = moved.copy()
+    for row, i in enumerate(anchored):
+        ray = iris_rays[i]
+        if ray is None:
+            continue
+        centre = moved[row]
+        for _ in range(UNFOLLOW_STEPS):  # the iris seen from the centre found so far
+            iris = sphere_point(ray, centre, model.iris_depth)[0]
+            centre = moved[row] - pose.rotation @ (gain * (pose.rotation.T @ (iris - moved[row])))
+        out[row] = centre
+    return out
 
 
 def eye_rays(pose: CameraPose, camera: CameraConfig, iris_left_px: np.ndarray | None,

@@ -36,7 +36,8 @@ def project(p: np.ndarray) -> np.ndarray:
 def test_the_eye_models_defaults():
     assert dataclasses.asdict(gz.EyeModel()) == {
         "centres": ((0.0315, 0.0, 0.0), (-0.0315, 0.0, 0.0)), "iris_depth": 0.0105,
-        "aperture_offset": (0.0, 0.0015, -0.004), "anchor_weight": 0.5, "anchor_weight_vertical": 0.75,
+        "aperture_offset": (0.0, 0.0008, -0.004), "anchor_weight": 0.5, "anchor_weight_vertical": 0.75,
+        "aperture_follow": (0.4, 0.0), "aperture_parallax": (0.002, 0.007),
     }
     a = gz.EyeModel().centres_array()
     assert a.dtype == np.float64 and a.tolist() == [[0.0315, 0.0, 0.0], [-0.0315, 0.0, 0.0]]
@@ -140,7 +141,8 @@ def aperture_case(pose: CameraPose, model: gz.EyeModel, eye: int, shift_head: np
 @pytest.mark.parametrize("eye", [0, 1])
 def test_an_anchored_centre_lies_the_aperture_offset_from_the_lid_centroid(eye):
     pose = turned(15.0, pitch_deg=-8.0)
-    model = gz.EyeModel(anchor_weight=1.0, anchor_weight_vertical=1.0, aperture_offset=(0.002, 0.0015, -0.004))
+    model = gz.EyeModel(anchor_weight=1.0, anchor_weight_vertical=1.0, aperture_offset=(0.002, 0.0015, -0.004),
+                        aperture_follow=(0.0, 0.0), aperture_parallax=(0.0, 0.0))
     ring, moved = aperture_case(pose, model, eye, np.array([0.002, -0.003, 0.0]))
     args = (ring, None) if eye == 0 else (None, ring)
     centres = gz.eyeball_centres(pose, CAM, model, *args)
@@ -192,7 +194,8 @@ def test_eye_rays_run_from_each_centre_through_its_iris_and_count_the_misses():
 
 def test_eye_rays_anchor_on_the_apertures_given():
     pose = turned(10.0)
-    model = gz.EyeModel(anchor_weight=1.0, anchor_weight_vertical=1.0)
+    model = gz.EyeModel(anchor_weight=1.0, anchor_weight_vertical=1.0, aperture_follow=(0.0, 0.0),
+                        aperture_parallax=(0.0, 0.0))
     ring, moved = aperture_case(pose, model, 1, np.array([0.002, 0.001, 0.0]))
     iris = project(moved + np.array([0.0, 0.0, -model.iris_depth]))
     rays = gz.eye_rays(pose, CAM, None, iris, model, aperture_right_px=ring)
@@ -301,3 +304,83 @@ def test_angle_between_directions_of_any_length():
     assert gz.angle_between_deg(np.array([1.0, 1.0, 0.0]), np.array([4.0, 0.0, 0.0])) == pytest.approx(45.0)
     small = np.array([math.cos(1e-5), math.sin(1e-5), 0.0])
     assert gz.angle_between_deg(np.array([3.0, 0.0, 0.0]), small) == pytest.approx(math.degrees(1e-5), rel=1e-6)
+
+
+
+def following_lids(pose: CameraPose, model: gz.EyeModel, eye: int, look: np.ndarray, share: tuple[float, float]):
+    """An eye (at the head pose's centre) looking along `look` (camera frame), whose lid centroid
+    has followed its iris by `share` (head x, y) from its resting place: (iris pixel, ring)."""
+    mirror = np.array([1.0, 1.0, 1.0]) if eye == 0 else np.array([-1.0, 1.0, 1.0])
+    centre = pose.to_camera(model.centres_array()[eye])
+    iris = centre + model.iris_depth * look / np.linalg.norm(look)
+    rest = centre - pose.rotation @ (np.asarray(model.aperture_offset) * mirror)
+    moved = rest + pose.rotation @ (np.array([share[0], share[1], 0.0]) * (pose.rotation.T @ (iris - centre)))
+    ring = project(moved) + np.array([[6.0, 1.0], [-6.0, -1.0], [2.0, 3.0], [-2.0, -3.0]])
+    return project(iris), ring
+
+
+@pytest.mark.parametrize("head_yaw", [0.0, 25.0])
+@pytest.mark.parametrize("eye", [0, 1])
+def test_a_lid_contour_that_follows_the_iris_is_undone(eye, head_yaw):
+    """The lid centroid that follows the iris drags the anchored centre after it, which shrinks the
+    eye's measured turn; with `aperture_follow` the centre stays put and the gaze is the eye's
+    (exactly facing the camera; turned, to within the anchor's back-projection at the aperture's
+    camera depth, which puts the followed centroid ~0.6 mm off along the ray)."""
+    pose = turned(head_yaw)
+    share = (0.35, 0.2)
+    plain = {"anchor_weight": 1.0, "anchor_weight_vertical": 1.0, "aperture_parallax": (0.0, 0.0)}
+    model = gz.EyeModel(**plain, aperture_follow=share)
+    naive = gz.EyeModel(**plain, aperture_follow=(0.0, 0.0))
+    centre = pose.to_camera(model.centres_array())[eye]
+    forward = pose.rotation[:, 2]  # the eye at rest looks along the head's z
+    look = pose.rotation @ np.array([math.sin(math.radians(25.0)), -0.15, math.cos(math.radians(25.0))])
+    look /= np.linalg.norm(look)
+    iris_px, ring = following_lids(pose, model, eye, look, share)
+    args = {"aperture_left_px": ring} if eye == 0 else {"aperture_right_px": ring}
+    irises = (iris_px, None) if eye == 0 else (None, iris_px)
+    got = gz.eye_rays(pose, CAM, *irises, model, **args)
+    ray = got.left if eye == 0 else got.right
+    before = gz.eye_rays(pose, CAM, *irises, naive, **args)
+    ray0 = before.left if eye == 0 else before.right
+    # unfollowed, the centre slides after the iris (~1.5 mm) and the eye seems to turn less
+    assert np.linalg.norm(ray0.origin - centre) > 1e-3
+    assert gz.angle_between_deg(ray0.direction, forward) < gz.angle_between_deg(look, forward) - 5.0
+    if head_yaw == 0.0:
+        np.testing.assert_allclose(ray.origin, centre, atol=1e-6)
+        assert gz.angle_between_deg(ray.direction, look) < 0.02
+    else:
+        assert np.linalg.norm(ray.origin - centre) < 0.5 * np.linalg.norm(ray0.origin - centre)
+        assert gz.angle_between_deg(ray.direction, look) < 0.3 * gz.angle_between_deg(ray0.direction, look)
+    # an eye whose iris is not given keeps the unfollowed anchor
+    rings = (ring, None) if eye == 0 else (None, ring)
+    alone = gz.eyeball_centres(pose, CAM, model, *rings)[eye]
+    np.testing.assert_allclose(alone, gz.eyeball_centres(pose, CAM, naive, *rings)[eye])
+    # the shares are bounded: 0 (a fixed point) .. 0.8
+    with pytest.raises(ValueError, match="aperture_follow must be within 0 .. 0.8"):
+        gz.EyeModel(aperture_follow=(0.81, 0.0))
+    with pytest.raises(ValueError, match="aperture_follow must be within 0 .. 0.8"):
+        gz.EyeModel(aperture_follow=(0.0, -0.01))
+
+
+@pytest.mark.parametrize("eye", [0, 1])
+def test_the_parallax_moves_the_anchor_by_the_cameras_slopes_over_the_eye(eye):
+    """Seen from the side and from above or below, the anchored centre moves along the head's x
+    and y by each parallax depth times the camera's slope over that eye (across and up-down over
+    forward, in the head frame), the same way for both eyes."""
+    pose = turned(-25.0, pitch_deg=-20.0)  # the camera well off the head's forward both ways
+    base = gz.EyeModel(anchor_weight=1.0, anchor_weight_vertical=1.0, aperture_follow=(0.0, 0.0),
+                       aperture_parallax=(0.0, 0.0))
+    tilted = dataclasses.replace(base, aperture_parallax=(0.003, 0.006))
+    ring, moved = aperture_case(pose, base, eye, np.array([0.001, 0.0, 0.0]))
+    args = (ring, None) if eye == 0 else (None, ring)
+    plain = gz.eyeball_centres(pose, CAM, base, *args)[eye]
+    np.testing.assert_allclose(plain, moved, atol=1e-12)
+    to_camera = pose.rotation.T @ -plain
+    slopes = to_camera[:2] / to_camera[2]
+    assert np.all(np.abs(slopes) > 0.2)
+    got = gz.eyeball_centres(pose, CAM, tilted, *args)[eye]
+    np.testing.assert_allclose(pose.rotation.T @ (got - plain), [0.003 * slopes[0], 0.006 * slopes[1], 0.0],
+                               atol=1e-12)
+    for bad in ((0.0201, 0.0), (0.0, -0.0201)):
+        with pytest.raises(ValueError, match="aperture_parallax: at most 20 mm in each axis"):
+            gz.EyeModel(aperture_parallax=bad)
