@@ -11,6 +11,7 @@ truth, display frame, cm; x towards the viewer's right, y up) of:
 - `true_pose_no_anchor`: that, and the eyeball centres from the pose alone (no lid anchoring);
 - `true_iris`: the true pose, no anchoring, and the iris centres projected from the avatar's
   limbus (what is left is the eyeball model's own);
+- `true_iris_est_pose`: those iris centres with the estimated pose and the lid anchor;
 and the head pose's error (yaw, pitch: degrees; eye midpoint: mm).
 """
 

@@ -18,7 +18,7 @@ centre is anchored on its own eye instead: the centroid of the eye's 16 lid-cont
 centroid of 16 points is steadier than the two corners) is back-projected to the depth the head
 pose gives it, and the centre lies `aperture_offset` from it in the head frame (rotated by the
 head pose): the lid aperture sits in front of the eyeball's equator, about 4 mm ahead of the
-centre and 1 mm below it. On our rendered avatar this halves the per-eye error of the
+centre and 0.8 mm below it. On our rendered avatar this halves the per-eye error of the
 head-pose centre (bench/bench_accuracy.py). `anchor_weight` blends the anchored centre (1) with
 the head-pose centre (0). The centroid is not a fixed point of the head, though, and two of its
 moves are undone (measured on the rendered avatar, bench/bench_turn_bias.py, and set against the
