@@ -24,14 +24,10 @@ import tempfile
 import time
 from pathlib import Path
 
-for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ.setdefault(_var, "1")
-HERE = Path(__file__).resolve().parent
-ROOT = HERE.parent
-sys.path.insert(0, str(HERE))
-sys.path.insert(0, str(ROOT))
+import bench_io  # noqa: E402  (first: it sets the numeric libraries' threads before they load)
 
-from bench_io import write_result  # noqa: E402
+HERE, ROOT = bench_io.prepare()
+
 import numpy as np  # noqa: E402
 
 from gazelink import machine  # noqa: E402
@@ -59,23 +55,10 @@ def worker(frames_path: Path, out: Path, cpus: set[int], threads: int, rate: flo
     # rate 0: a frame always there (a rate far above the loop's)
     camera = MemoryCamera(frames, rate if rate > 0 else 1e6, clock)
 
-    class Finite:
-        """The camera for one pass over the clip."""
-
-        width, height, fps, realtime = camera.width, camera.height, camera.fps, rate > 0
-
-        def due_ns(self) -> int:
-            return camera.due_ns()
-
-        def read(self):  # noqa: ANN202
-            return camera.read() if camera.index < len(frames) else None
-
-        def close(self) -> None:
-            pass
-
     estimator = GazeEstimator(landmarker, sets.CAMERA, load_layout(), sets.SITE)
-    source = (PipelinedSource(Finite(), estimator, clock) if threads == 2 else
-              EstimatorSource(Finite(), estimator, clock, warm_up_ns=round(DEFAULT_WARM_UP_MS * 1e6) if rate else 0))
+    clip = bench_io.OnePass(camera, len(frames), realtime=rate > 0)
+    source = (PipelinedSource(clip, estimator, clock) if threads == 2 else
+              EstimatorSource(clip, estimator, clock, warm_up_ns=round(DEFAULT_WARM_UP_MS * 1e6) if rate else 0))
     latency, done, cpu0, t0 = [], [], time.process_time_ns(), clock()
     try:
         while (due := source.next_time()) is not None:
@@ -145,7 +128,7 @@ def main(argv: list[str] | None = None) -> int:
     result = {"machine": machine.describe(), "frames": args.frames, "rounds": args.rounds, "skipped_frames": SKIP,
               "clip": "moving astronaut 640x480", "runs": runs,
               "median": {n: {key: float(np.median([x[key] for x in rs])) for key in rs[0]} for n, rs in runs.items()}}
-    write_result(args.out, result)
+    bench_io.write_result(args.out, result)
     return 0
 
 

@@ -14,7 +14,8 @@ Lanes: a model loaded with `lanes` > 1 keeps that many inference requests, one t
 one request on two threads (whose per-layer hand-offs cost about as much as the small layers):
 both eyes in 2.5 ms against 3.8 ms with OpenVINO at a camera's 30 Hz pacing on an AVX-512 CPU
 (4.3 against 6.5 on an AVX2 one), 4.1 ms against 12 ms back to back with onnxruntime
-(bench/bench_iris_lanes.py).
+(bench/bench_iris_lanes.py). With one lane on OpenVINO, `pairs` runs two inputs as one batch of
+two instead (bench/bench_iris_pairs.py: the iris model's CPU ×0.77–0.86 on one AVX2 core).
 
 Precision: onnxruntime runs float32. OpenVINO takes `precision`: "f32" (the default), "bf16",
 or "auto" (bf16 where the CPU computes it natively — AVX-512 BF16 or AMX — else f32); a CPU
@@ -50,6 +51,7 @@ class InferenceModel(Protocol):
     input_shape: tuple[int, ...]
 
     lanes: int  # how many inputs `run_many` runs at once
+    pairs: bool  # whether `run_many` of two inputs is one batch-2 inference (one lane, OpenVINO)
 
     def __call__(self, x: np.ndarray) -> tuple[np.ndarray, ...]:
         """Run on one float32 batch shaped like `input_shape`; outputs in graph order."""
@@ -95,6 +97,7 @@ class OrtModel:
 
     backend = "onnxruntime"
     precision = "f32"
+    pairs = False
 
     def __init__(self, path: Path, threads: int = 1, optimization: str = "all", lanes: int = 1) -> None:
         import onnxruntime as ort
@@ -151,11 +154,15 @@ def _runs_int8(compiled) -> bool:
 
 class OpenVinoModel:
     """OpenVINO CPU plugin. One lane: latency mode, one stream on `threads` inference threads.
-    More lanes: one stream and one infer request per lane, `threads` threads each."""
+    More lanes: one stream and one infer request per lane, `threads` threads each. `pairs` (one
+    lane only): a second copy of the network compiled for a batch of two, on which `run_many` runs
+    two inputs as one inference — the iris model's two eyes on one core: ×0.88 the CPU time of two
+    runs, the same outputs bit for bit (docs/sender.md, "Session 9")."""
 
     backend = "openvino"
 
-    def __init__(self, path: Path, threads: int = 1, precision: str = "f32", lanes: int = 1) -> None:
+    def __init__(self, path: Path, threads: int = 1, precision: str = "f32", lanes: int = 1,
+                 pairs: bool = False) -> None:
         import openvino as ov
 
         if lanes < 1:
@@ -181,9 +188,16 @@ class OpenVinoModel:
         self._requests = [compiled.create_infer_request() for _ in range(lanes)]
         self._request = self._requests[0]
         self._outputs = list(compiled.outputs)
+        self._output_shapes = [tuple(int(d) for d in o.get_shape()) for o in self._outputs]
         self.input_shape = tuple(int(d) for d in compiled.inputs[0].get_shape())
         self.lanes = lanes
         self._ov = ov
+        self._pair = None
+        if pairs and lanes == 1:
+            model = core.read_model(str(path))
+            model.reshape({model.inputs[0].get_any_name(): [2, *self.input_shape[1:]]})
+            self._pair = core.compile_model(model, "CPU", settings).create_infer_request()
+        self.pairs = self._pair is not None
 
     def __call__(self, x: np.ndarray) -> tuple[np.ndarray, ...]:
         # the request's own tensors, not infer()'s dict in and out: its input dispatch and
@@ -200,6 +214,8 @@ class OpenVinoModel:
 
     def run_many(self, xs: Sequence[np.ndarray]) -> list[tuple[np.ndarray, ...]]:
         if self.lanes == 1:
+            if self._pair is not None and len(xs) == 2:
+                return self._run_pair(xs[0], xs[1])
             return [self(x) for x in xs]
         out: list[tuple[np.ndarray, ...]] = []
         for i in range(0, len(xs), self.lanes):
@@ -214,20 +230,34 @@ class OpenVinoModel:
                 out.append(self._copied(request))
         return out
 
+    def _run_pair(self, a: np.ndarray, b: np.ndarray) -> list[tuple[np.ndarray, ...]]:
+        """Two inputs as one batch-2 inference; each one's outputs as a batch-1 run gives them."""
+        request = self._pair
+        assert request is not None
+        data = np.concatenate([np.asarray(a, np.float32), np.asarray(b, np.float32)])
+        request.set_input_tensor(self._ov.Tensor(data, shared_memory=True))
+        request.infer()
+        # the networks' own reshapes may fold the batch into a later axis ((1, 426) for two
+        # (1, 213)): the two halves of each output, in order, are the two inputs' outputs
+        both = [request.get_output_tensor(i).data.reshape(2, -1) for i in range(len(self._outputs))]
+        return [tuple(o[k].reshape(shape).copy() for o, shape in zip(both, self._output_shapes, strict=True))
+                for k in range(2)]
+
     def close(self) -> None:
         pass  # OpenVINO's stream threads belong to the compiled model and go with it
 
 
 def load_model(path: Path, backend: str = "auto", *, threads: int = 1, lanes: int = 1,
-               optimization: str = "all", precision: str = "f32") -> InferenceModel:
+               optimization: str = "all", precision: str = "f32", pairs: bool = False) -> InferenceModel:
     """Load an .onnx file for inference. `optimization` applies to onnxruntime, `precision`
     to OpenVINO (onnxruntime always runs float32, so "f32" and "auto" are what it takes);
-    `lanes` parallel requests of `threads` threads each (see the module's docstring)."""
+    `lanes` parallel requests of `threads` threads each (see the module's docstring); `pairs`:
+    with one lane on OpenVINO, two inputs to `run_many` run as one batch of two (`OpenVinoModel`)."""
     chosen = resolve_backend(backend)
     if precision not in PRECISIONS:
         raise ValueError(f"precision must be one of {', '.join(PRECISIONS)}")
     if chosen == "openvino":
-        return OpenVinoModel(path, threads, precision, lanes)
+        return OpenVinoModel(path, threads, precision, lanes, pairs)
     if precision in ("bf16", "int8"):
         raise ValueError(f"onnxruntime runs these models in f32 only ({precision} needs openvino)")
     return OrtModel(path, threads, optimization, lanes)

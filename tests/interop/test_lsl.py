@@ -8,7 +8,7 @@ import pytest
 from gazelink.protocol.messages import BlinkEvent, Eyes, TrackingState
 
 from gazelink.interop.lsl import CHANNELS, LslOutput, lsl_minus_monotonic_s
-from tests.interop.helpers import HEAD, SENDER_AHEAD_NS, gaze_at, make_bridge, pump, synced
+from tests.interop.helpers import HEAD, SENDER_AHEAD_NS, gaze_at, make_bridge, offset_error_bound_s, pump, synced
 
 
 def _inlet(name: str) -> pylsl.StreamInlet:
@@ -59,8 +59,12 @@ def test_a_pylsl_inlet_reads_gaze_values_and_capture_timestamps(sender, unique_n
     # the timestamp itself says: it must be one capture time, mapped off the sender's clock.
     offset_s = lsl_minus_monotonic_s()
     mapped = [(c - SENDER_AHEAD_NS) / 1e9 + offset_s for c in captures]
-    err_ms = min(abs(ts + inlet.time_correction() - m) for m in mapped) * 1e3
-    assert err_ms < 2.0, f"timestamp {err_ms:.3f} ms off every capture time"
+    # off by at most the bridge's clock estimate's bound, and by LSL's own correction, whose
+    # true value on one host (one clock) is 0
+    correction = inlet.time_correction()
+    err_s = min(abs(ts + correction - m) for m in mapped)
+    assert err_s <= offset_error_bound_s(bridge.offset) + abs(correction), \
+        f"timestamp {err_s * 1e3:.3f} ms off every capture time"
     inlet.close_stream()
     bridge.close()
 
@@ -84,5 +88,5 @@ def test_blinks_arrive_as_markers_at_their_onset(sender, unique_name):
     (text,), ts = got[0]
     assert text == "blink eyes=both duration_ms=150.0 count=9"
     expected = (start - SENDER_AHEAD_NS) / 1e9 + lsl_minus_monotonic_s()
-    assert abs(ts - expected) < 2e-3
+    assert abs(ts - expected) <= offset_error_bound_s(bridge.offset)
     bridge.close()
