@@ -18,18 +18,19 @@ centre is anchored on its own eye instead: the centroid of the eye's 16 lid-cont
 centroid of 16 points is steadier than the two corners) is back-projected to the depth the head
 pose gives it, and the centre lies `aperture_offset` from it in the head frame (rotated by the
 head pose): the lid aperture sits in front of the eyeball's equator, about 4 mm ahead of the
-centre and 0.8 mm below it. On our rendered avatar this halves the per-eye error of the
+centre and 1.5 mm below it. On our rendered avatar this halves the per-eye error of the
 head-pose centre (bench/bench_accuracy.py). `anchor_weight` blends the anchored centre (1) with
 the head-pose centre (0). The centroid is not a fixed point of the head, though, and two of its
-moves are undone (measured on the rendered avatar, bench/bench_turn_bias.py, and set against the
-quick accuracy set and the three-site head turns, bench/bench_accuracy.py): it follows the iris
-across the face by ~40 % of the iris's move (`aperture_follow`: unfollowed, the centre slides
-after the iris and the eye's turn is measured short — the gaze pulled back towards where the
-head points), and seen from the side or from above it moves as a point ~2 mm (across) and ~7 mm
-(up-down) further forward than the aperture (`aperture_parallax`: the lid contour is a curve
-whose parts lie at different depths, the upper lid bulging over the cornea; unmodelled, the gaze
-landed 10–15 cm high at 0.5–0.6 m with the camera above the screen, and towards the screen's
-centre with the head turned).
+moves can be undone (measured on the rendered avatar, bench/bench_turn_bias.py): it follows the
+iris across the face by a share of the iris's move (`aperture_follow`: unfollowed, the centre
+slides after the iris and the eye's turn is measured short — the gaze pulled back towards where
+the head points), and seen from the side or from above it moves as a point a few millimetres
+further forward than the aperture (`aperture_parallax`: the lid contour is a curve whose parts
+lie at different depths, the upper lid bulging over the cornea). Both default to 0 (the centroid
+a fixed point of the head: the estimator as it was); `LID_MODEL` holds the constants fitted on
+clips the accuracy benchmark does not judge (bench/fit_lid_model.py). It is not the default:
+it narrows the gaze error with the head turned, but the snapping radius is not yet re-derived
+for it (docs/sender.md, "Snapping with the head turned").
 
 Only directions travel between frames: rays are mapped camera → display with the camera's
 configured pose. Two eyes are combined by averaging the *trusted* eyes' directions
@@ -60,7 +61,7 @@ class EyeModel:
     iris_depth: float = 0.0105
     #: The eyeball centre relative to the centroid of that eye's lid contour, head frame,
     #: metres; for the left eye (the right eye's is mirrored in x).
-    aperture_offset: tuple[float, float, float] = (0.0, 0.0008, -0.004)
+    aperture_offset: tuple[float, float, float] = (0.0, 0.0015, -0.004)
     #: 1: the centre anchored on the eye's lid aperture; 0: from the head pose alone — across
     #: the face (head-frame x).
     anchor_weight: float = 0.5
@@ -70,12 +71,12 @@ class EyeModel:
     anchor_weight_vertical: float = 0.75
     #: How far the lid contour's centroid follows the iris (head frame x, y): shifted from its
     #: resting place by this share of the iris's move. 0: a fixed point of the head.
-    aperture_follow: tuple[float, float] = (0.4, 0.0)
+    aperture_follow: tuple[float, float] = (0.0, 0.0)
     #: Seen from the side or from above, the lid contour's centroid moves as a point this much
     #: further in front of the eye than `aperture_offset` puts it (metres; head x, y): a curve
     #: whose parts lie at different depths (the upper lid bulges forward over the cornea) is no
     #: one point, and its centroid parts from the aperture's by the camera's angle over the eye.
-    aperture_parallax: tuple[float, float] = (0.002, 0.007)
+    aperture_parallax: tuple[float, float] = (0.0, 0.0)
 
     def __post_init__(self) -> None:
         if not 0.003 <= self.iris_depth <= 0.02:
@@ -91,6 +92,13 @@ class EyeModel:
 
     def centres_array(self) -> np.ndarray:
         return np.asarray(self.centres, np.float64)
+
+
+#: The lid-aperture model with its constants fitted on held-out clips (bench/fit_lid_model.py,
+#: bench/results/lid_model_fit-avx2.json: other seeds, yaws ±10/±25°, pitch 0/−8°, 0.6–1.2 m);
+#: opt-in (bench_accuracy.py --eye-model lid), not the default (module docstring).
+LID_MODEL = EyeModel(aperture_offset=(0.0, 0.0008, -0.004), aperture_follow=(0.3, 0.0),
+                     aperture_parallax=(0.003, 0.007))
 
 
 @dataclass(frozen=True)

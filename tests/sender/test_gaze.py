@@ -66,9 +66,7 @@ def test_sphere_point_takes_the_near_side_and_survives_a_miss():
 def test_eye_rays_recover_known_gaze_directions(anchor, yaw):
     """Irises drawn where an eye looking along a known direction puts them; the lid contours
     around where the anchor model says: each eye's ray comes back exactly."""
-    # the lids as a fixed point of the head (their following and parallax: test_gaze_edges)
-    model = EyeModel(anchor_weight=anchor[0], anchor_weight_vertical=anchor[1], aperture_follow=(0.0, 0.0),
-                     aperture_parallax=(0.0, 0.0))
+    model = EyeModel(anchor_weight=anchor[0], anchor_weight_vertical=anchor[1])
     pose = facing_pose(yaw)
     rng = np.random.default_rng(int(yaw) + 100)
     centres = pose.to_camera(model.centres_array())

@@ -36,9 +36,13 @@ def project(p: np.ndarray) -> np.ndarray:
 def test_the_eye_models_defaults():
     assert dataclasses.asdict(gz.EyeModel()) == {
         "centres": ((0.0315, 0.0, 0.0), (-0.0315, 0.0, 0.0)), "iris_depth": 0.0105,
-        "aperture_offset": (0.0, 0.0008, -0.004), "anchor_weight": 0.5, "anchor_weight_vertical": 0.75,
-        "aperture_follow": (0.4, 0.0), "aperture_parallax": (0.002, 0.007),
+        "aperture_offset": (0.0, 0.0015, -0.004), "anchor_weight": 0.5, "anchor_weight_vertical": 0.75,
+        "aperture_follow": (0.0, 0.0), "aperture_parallax": (0.0, 0.0),
     }
+    # the lid-aperture model is opt-in: its held-out constants (bench/fit_lid_model.py) differ only there
+    lid = dataclasses.asdict(gz.LID_MODEL)
+    assert {k: v for k, v in lid.items() if v != dataclasses.asdict(gz.EyeModel())[k]} == {
+        "aperture_offset": (0.0, 0.0008, -0.004), "aperture_follow": (0.3, 0.0), "aperture_parallax": (0.003, 0.007)}
     a = gz.EyeModel().centres_array()
     assert a.dtype == np.float64 and a.tolist() == [[0.0315, 0.0, 0.0], [-0.0315, 0.0, 0.0]]
     assert gz.FAR_EYE_FADE_DEG == (10.0, 30.0) and gz.FAR_EYE_MIN_WEIGHT == 0.02
@@ -141,8 +145,8 @@ def aperture_case(pose: CameraPose, model: gz.EyeModel, eye: int, shift_head: np
 @pytest.mark.parametrize("eye", [0, 1])
 def test_an_anchored_centre_lies_the_aperture_offset_from_the_lid_centroid(eye):
     pose = turned(15.0, pitch_deg=-8.0)
-    model = gz.EyeModel(anchor_weight=1.0, anchor_weight_vertical=1.0, aperture_offset=(0.002, 0.0015, -0.004),
-                        aperture_follow=(0.0, 0.0), aperture_parallax=(0.0, 0.0))
+    # the defaults: the lid centroid a fixed point of the head (no following, no parallax)
+    model = gz.EyeModel(anchor_weight=1.0, anchor_weight_vertical=1.0, aperture_offset=(0.002, 0.0015, -0.004))
     ring, moved = aperture_case(pose, model, eye, np.array([0.002, -0.003, 0.0]))
     args = (ring, None) if eye == 0 else (None, ring)
     centres = gz.eyeball_centres(pose, CAM, model, *args)
@@ -194,8 +198,7 @@ def test_eye_rays_run_from_each_centre_through_its_iris_and_count_the_misses():
 
 def test_eye_rays_anchor_on_the_apertures_given():
     pose = turned(10.0)
-    model = gz.EyeModel(anchor_weight=1.0, anchor_weight_vertical=1.0, aperture_follow=(0.0, 0.0),
-                        aperture_parallax=(0.0, 0.0))
+    model = gz.EyeModel(anchor_weight=1.0, anchor_weight_vertical=1.0)  # the defaults: a fixed point
     ring, moved = aperture_case(pose, model, 1, np.array([0.002, 0.001, 0.0]))
     iris = project(moved + np.array([0.0, 0.0, -model.iris_depth]))
     rays = gz.eye_rays(pose, CAM, None, iris, model, aperture_right_px=ring)
