@@ -31,6 +31,7 @@ import json
 import math
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -48,8 +49,14 @@ from gazelink.camera_sim import head_rotation  # noqa: E402
 from gazelink.sender.calibration import Model  # noqa: E402
 from gazelink.sender.calibration.fit import metres_to_degrees  # noqa: E402
 from gazelink.sender.estimator import EstimatorConfig, GazeEstimator  # noqa: E402
+from gazelink.sender.gaze import LID_MODEL, EyeModel  # noqa: E402
 from gazelink.sender.head_pose import rotation_angle_deg  # noqa: E402
 from gazelink.sender.landmarks import LANDMARK_MODELS, LandmarkConfig, load_landmarker  # noqa: E402
+
+
+#: The eye models --eye-model picks from.
+EYE_MODELS = {"default": EyeModel(), "lid": LID_MODEL,
+              "s9-snap": replace(LID_MODEL, aperture_follow=(0.4, 0.0), aperture_parallax=(0.002, 0.007))}
 
 
 def angle_error_deg(eye: np.ndarray, est: tuple[float, float] | None, true: tuple[float, float]) -> float:
@@ -122,6 +129,10 @@ def turns(args, layout, sim, estimator, profile, cal_report, landmarker, t_start
         rows.append(clip.meta | {
             "gaze_error_at_eyes_deg": stats(errors),
             "to_eyes_m": {k: float(np.median(v)) if v else math.nan for k, v in to_eyes.items()},
+            # whether any radius separates the two: one that takes 95 % of the looks at the eyes
+            # (at p95) takes none of the near-misses only if it is below their p2
+            "to_eyes_at_p95_m": float(np.percentile(to_eyes["at"], 95)) if to_eyes["at"] else math.nan,
+            "to_eyes_away_p2_m": float(np.percentile(to_eyes["away"], 2)) if to_eyes["away"] else math.nan,
             # the error snapping allows for (the profile's leave-one-out error, the rest pose's)
             "error_radius_deg": (float(metres_to_degrees(profile.correction.loo_rms_m, profile.viewer_distance))
                                  if profile is not None else None),
@@ -134,11 +145,12 @@ def turns(args, layout, sim, estimator, profile, cal_report, landmarker, t_start
               f"{r['snapped_at_remote']:.0%} ({r['snapped_at_other_remote']:.0%} the other remote), "
               f"10-15 cm away {r['false_snaps_away']:.0%} false; gaze error at the eyes median "
               f"{r['gaze_error_at_eyes_deg'].get('median', math.nan):.1f}°; to the eyes at "
-              f"{r['to_eyes_m']['at'] * 100:.0f} cm, away {r['to_eyes_m']['away'] * 100:.0f} cm", flush=True)
+              f"{r['to_eyes_m']['at'] * 100:.0f} cm, away {r['to_eyes_m']['away'] * 100:.0f} cm (at p95 "
+              f"{r['to_eyes_at_p95_m'] * 100:.0f} cm, away p2 {r['to_eyes_away_p2_m'] * 100:.0f} cm)", flush=True)
     sim.release()
     doc = {"machine": machine.describe(), "layout": layout.source, "site": sets.SITE,
            "backend": landmarker.mesh._model.backend if hasattr(landmarker.mesh, "_model") else args.backend,
-           "quick": args.quick, "seconds": time.time() - t_start,
+           "quick": args.quick, "eye_model": args.eye_model, "seconds": time.time() - t_start,
            "camera": {"size": [sets.CAMERA.width, sets.CAMERA.height], "hfov_deg": sets.CAMERA.hfov_deg,
                       "pitch_deg": sets.CAMERA.pitch_deg},
            "calibration": {k: v for k, v in cal_report.items() if k not in ("estimated", "true")},
@@ -206,6 +218,10 @@ def main(argv: list[str] | None = None) -> int:
                          "(the one-pass attention mesh)")
     ap.add_argument("--roi-hysteresis", type=float, default=LandmarkConfig().roi_hysteresis,
                     help="LandmarkConfig.roi_hysteresis (0: the face crop follows every frame)")
+    ap.add_argument("--eye-model", choices=tuple(EYE_MODELS), default="default",
+                    help="default: EyeModel() (the lid centroid a fixed point of the head); lid: sender.gaze.LID_MODEL "
+                         "(its following of the iris and its parallax undone, constants fitted on held-out clips); "
+                         "s9-snap: the same model with branch s9-snap's constants (fitted on the judged clips)")
     ap.add_argument("--turns", action="store_true",
                     help="only the snapping at the head turns the layout implies (default layout three-sites)")
     ap.add_argument("--layout", default=None,
@@ -224,7 +240,8 @@ def main(argv: list[str] | None = None) -> int:
                                                               iris_alternate=args.iris_alternate,
                                                               landmarks=args.landmarks),
                                  precision=args.precision)
-    config = EstimatorConfig(pupil_refinement=args.pupil, limbus_refinement=not args.no_limbus)
+    config = EstimatorConfig(eye=EYE_MODELS[args.eye_model], pupil_refinement=args.pupil,
+                             limbus_refinement=not args.no_limbus)
 
     def estimator(profile=None) -> GazeEstimator:
         return GazeEstimator(landmarker, sets.CAMERA, layout, sets.SITE, profile, config)
@@ -313,7 +330,8 @@ def main(argv: list[str] | None = None) -> int:
         "machine": machine.describe(),
         "backend": landmarker.mesh._model.backend if hasattr(landmarker.mesh, "_model") else args.backend,
         "precision": landmarker.mesh._model.precision if hasattr(landmarker.mesh, "_model") else args.precision,
-        "quick": args.quick, "calibration_poses": list(poses), "pupil_refinement": args.pupil,
+        "quick": args.quick, "eye_model": args.eye_model, "calibration_poses": list(poses),
+        "pupil_refinement": args.pupil,
         "roi_hysteresis": args.roi_hysteresis, "mesh_reuse": not args.no_mesh_reuse,
         "iris_reuse": not args.no_iris_reuse,
         "limbus_refinement": not args.no_limbus, "seconds": time.time() - t_start,

@@ -19,7 +19,7 @@ from gazelink.protocol.messages import BlinkEvent, GazeState, HeadPose, Tracking
 from gazelink.protocol.transport import Tap
 from gazelink.sender.estimator import STAGES, EstimatorConfig, GazeEstimator
 from gazelink.sender.gaze_tail import RoomResolver
-from gazelink.sender.gaze import ray_through
+from gazelink.sender.gaze import LID_MODEL, ray_through
 from gazelink.sender.room_hit import on_screen_point, to_display
 from tests.published import capture
 from tests.support import live
@@ -60,8 +60,9 @@ def test_a_rendered_face_is_tracked_and_its_gaze_follows_the_eyes(sim, landmarke
     site = layout.site(SITE)
     points = [(-0.22, 0.0), (0.22, 0.0), (0.0, 0.12), (0.0, -0.12)]
     shots = clips.fixations(site, REST, points, 3, lighting=quiet(), noise_seed=1)
+    frames = render_shots(sim, shots)
     est = estimator(landmarker, layout)
-    results = [est.process(f, i * PERIOD) for i, f in enumerate(render_shots(sim, shots))]
+    results = [est.process(f, i * PERIOD) for i, f in enumerate(frames)]
     assert all(r.gaze.tracking != TrackingState.LOST for r in results)
     assert all(isinstance(r.head, HeadPose) for r in results)
     assert all(r.head_estimate is not None and abs(r.head_estimate.display.position[2] - REST[2]) < 0.06
@@ -69,12 +70,16 @@ def test_a_rendered_face_is_tracked_and_its_gaze_follows_the_eyes(sim, landmarke
     raw = np.array([r.screen_raw for r in results]).reshape(4, 3, 2).mean(axis=1)
     # uncalibrated, so not exact; but the gaze moves the way the eyes do, by much of the way
     assert raw[1, 0] - raw[0, 0] > 0.15 and raw[2, 1] - raw[3, 1] > 0.06
-    # looking down lands below looking straight across (the lid aperture's parallax seen from the
-    # camera above, EyeModel.aperture_parallax: unmodelled, the 12 cm low target landed 6 cm high)
-    assert raw[3, 1] < min(raw[0, 1], raw[1, 1]) - 0.03
-    # the last fixation is held (not every frame of it: its last frame moves the gaze by ~2 cm with
-    # and without the lid model, at the edge of the I-VT's saccade speed)
-    assert any(r.gaze.tracking in (TrackingState.FIXATION, TrackingState.TRACKING) for r in results[-2:])
+    assert results[-1].gaze.tracking in (TrackingState.FIXATION, TrackingState.TRACKING)
+    # the lid-aperture model (opt-in, sender.gaze.LID_MODEL) on the same frames: looking down lands
+    # below looking straight across, and lower than with the default model (the lid's parallax seen
+    # from the camera above undone)
+    lid = estimator(landmarker, layout, eye=LID_MODEL)
+    raw_lid = np.array([lid.process(f, i * PERIOD).screen_raw for i, f in enumerate(frames)]).reshape(4, 3, 2)
+    raw_lid = raw_lid.mean(axis=1)
+    assert raw_lid[1, 0] - raw_lid[0, 0] > 0.15
+    assert raw_lid[3, 1] < min(raw_lid[0, 1], raw_lid[1, 1]) - 0.03
+    assert raw_lid[3, 1] < raw[3, 1] - 0.03
     assert results[-1].gaze.confidence > 0
     # each fixation is a point in the room behind the screen: on something, or the remote eyes
     for r in results:
