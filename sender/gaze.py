@@ -29,8 +29,9 @@ further forward than the aperture (`aperture_parallax`: the lid contour is a cur
 lie at different depths, the upper lid bulging over the cornea). Both default to 0 (the centroid
 a fixed point of the head: the estimator as it was); `LID_MODEL` holds the constants fitted on
 clips the accuracy benchmark does not judge (bench/fit_lid_model.py). It is not the default:
-it narrows the gaze error with the head turned, but the snapping radius is not yet re-derived
-for it (docs/sender.md, "Snapping with the head turned").
+judged on the held-out sets it narrows the error with the head turned fully but loses overall
+(after calibration, quick set median 7.02° → 7.74°, the calibration pose 5.52° → 6.74°) and
+snaps no look at the eyes at the head turns (docs/sender.md, "Snapping with the head turned").
 
 Only directions travel between frames: rays are mapped camera → display with the camera's
 configured pose. Two eyes are combined by averaging the *trusted* eyes' directions
