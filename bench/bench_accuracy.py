@@ -48,8 +48,12 @@ from gazelink.camera_sim import head_rotation  # noqa: E402
 from gazelink.sender.calibration import Model  # noqa: E402
 from gazelink.sender.calibration.fit import metres_to_degrees  # noqa: E402
 from gazelink.sender.estimator import EstimatorConfig, GazeEstimator  # noqa: E402
-from gazelink.sender.head_pose import rotation_angle_deg  # noqa: E402
+from gazelink.sender.head_pose import AVERAGE_ADULT, FACE_MODEL, PoseParams, rotation_angle_deg  # noqa: E402
 from gazelink.sender.landmarks import LANDMARK_MODELS, LandmarkConfig, load_landmarker  # noqa: E402
+
+
+#: `--face-model`'s choices.
+FACE_MODELS = {"fitted": FACE_MODEL, "average": AVERAGE_ADULT}
 
 
 def angle_error_deg(eye: np.ndarray, est: tuple[float, float] | None, true: tuple[float, float]) -> float:
@@ -138,7 +142,7 @@ def turns(args, layout, sim, estimator, profile, cal_report, landmarker, t_start
     sim.release()
     doc = {"machine": machine.describe(), "layout": layout.source, "site": sets.SITE,
            "backend": landmarker.mesh._model.backend if hasattr(landmarker.mesh, "_model") else args.backend,
-           "quick": args.quick, "seconds": time.time() - t_start,
+           "quick": args.quick, "face_model": args.face_model, "seconds": time.time() - t_start,
            "camera": {"size": [sets.CAMERA.width, sets.CAMERA.height], "hfov_deg": sets.CAMERA.hfov_deg,
                       "pitch_deg": sets.CAMERA.pitch_deg},
            "calibration": {k: v for k, v in cal_report.items() if k not in ("estimated", "true")},
@@ -206,6 +210,9 @@ def main(argv: list[str] | None = None) -> int:
                          "(the one-pass attention mesh)")
     ap.add_argument("--roi-hysteresis", type=float, default=LandmarkConfig().roi_hysteresis,
                     help="LandmarkConfig.roi_hysteresis (0: the face crop follows every frame)")
+    ap.add_argument("--face-model", choices=tuple(FACE_MODELS), default="fitted",
+                    help="the head pose's 3D face (sender.head_pose): fitted (FACE_MODEL, the default) or "
+                         "average (AVERAGE_ADULT, the table before session 9)")
     ap.add_argument("--turns", action="store_true",
                     help="only the snapping at the head turns the layout implies (default layout three-sites)")
     ap.add_argument("--layout", default=None,
@@ -224,7 +231,8 @@ def main(argv: list[str] | None = None) -> int:
                                                               iris_alternate=args.iris_alternate,
                                                               landmarks=args.landmarks),
                                  precision=args.precision)
-    config = EstimatorConfig(pupil_refinement=args.pupil, limbus_refinement=not args.no_limbus)
+    config = EstimatorConfig(pupil_refinement=args.pupil, limbus_refinement=not args.no_limbus,
+                             pose=PoseParams(face_model=FACE_MODELS[args.face_model]))
 
     def estimator(profile=None) -> GazeEstimator:
         return GazeEstimator(landmarker, sets.CAMERA, layout, sets.SITE, profile, config)
@@ -313,7 +321,8 @@ def main(argv: list[str] | None = None) -> int:
         "machine": machine.describe(),
         "backend": landmarker.mesh._model.backend if hasattr(landmarker.mesh, "_model") else args.backend,
         "precision": landmarker.mesh._model.precision if hasattr(landmarker.mesh, "_model") else args.precision,
-        "quick": args.quick, "calibration_poses": list(poses), "pupil_refinement": args.pupil,
+        "quick": args.quick, "face_model": args.face_model, "calibration_poses": list(poses),
+        "pupil_refinement": args.pupil,
         "roi_hysteresis": args.roi_hysteresis, "mesh_reuse": not args.no_mesh_reuse,
         "iris_reuse": not args.no_iris_reuse,
         "limbus_refinement": not args.no_limbus, "seconds": time.time() - t_start,

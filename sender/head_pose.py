@@ -4,14 +4,14 @@ camera, display and room frames. Pure: landmarks in, pose out.
 The head frame (protocol and avatar convention): origin at the midpoint of the two eyeball
 centres, x towards the person's left, y up, z forward (out of the face); metres.
 
-The 3D face (`FACE_MODEL`) is our own table of ten landmarks on an average adult face, in that
-frame, in millimetres — rounded adult anthropometric proportions (biocular width ~90 mm,
-intercanthal ~34 mm, mouth ~48 mm, nose tip ~38 mm below the eye line and ~36 mm in front of
-the eyeball centres), checked against where the face mesh puts those points on our default
-avatar rendered at known poses (every point within ~3 mm; tests/sender/test_head_pose.py
-recovers the rendered poses). Points on the jaw (chin) are left out: they move when the person
-talks. The eye corners sit near the eyeballs' equator plane (z ≈ 0): the canthi are about 10 mm
-behind the cornea, whose apex is 12 mm in front of the eyeball centre.
+The 3D face (`FACE_MODEL`) is a table of ten face-mesh landmarks in that frame, in millimetres:
+where the face mesh puts them, triangulated from our default avatar rendered at known poses (the
+multi-pose calibration clip: rest, ±25° yaw, 0.5 m and 1 m; `bench/fit_face_model.py`), made
+left-right symmetric and rounded to 0.5 mm. It replaced (session 9) an average adult's
+anthropometric table (`AVERAGE_ADULT`), whose nose points sat 5–7 mm too shallow for what the mesh
+reports: that made the yaw 2–4° short at head turns; held out (the quick accuracy set's yaws and
+distances) the rotation error went 5.3° → 4.2° (docs/sender.md). Points on the jaw (chin) are left
+out: they move when the person talks. `PoseParams.face_model` takes another table.
 
 PnP: SQPnP's objective (Terzakis & Lourakis 2020: the object-space error, a quadratic form
 r·Ω·r in the rotation's nine entries once the translation is solved for), minimised by Newton
@@ -37,19 +37,30 @@ from gazelink.protocol.layout import Site
 from gazelink.protocol.messages import HeadPose
 from gazelink.sender.camera_config import CameraConfig, camera_pose_in_display
 
+FaceTable = tuple[tuple[int, float, float, float], ...]
+
 #: (face-mesh landmark index, x, y, z in mm in the head frame). Right/left are the person's own:
-#: the right eye is at negative x.
-FACE_MODEL: tuple[tuple[int, float, float, float], ...] = (
-    (33, -45.0, 0.5, -4.0),   # right eye, outer corner (exocanthion)
-    (133, -17.5, -1.5, 2.5),  # right eye, inner corner (endocanthion)
-    (362, 17.5, -1.5, 2.5),   # left eye, inner corner
-    (263, 45.0, 0.5, -4.0),   # left eye, outer corner
-    (168, 0.0, 5.0, 14.0),    # nasion, between the eyes
-    (6, 0.0, -5.0, 18.5),     # upper nose bridge
-    (1, 0.0, -38.0, 36.0),    # nose tip (pronasale)
-    (2, 0.0, -45.0, 24.0),    # below the tip (subnasale)
-    (61, -22.5, -64.0, 6.0),  # right mouth corner (cheilion)
-    (291, 22.5, -64.0, 6.0),  # left mouth corner
+#: the right eye is at negative x. The outer eye corners first and fourth (the face's width in
+#: the image is taken between them).
+FACE_MODEL: FaceTable = (
+    (33, -45.5, 0.0, -3.0),   # right eye, outer corner (exocanthion)
+    (133, -17.0, -2.5, 6.0),  # right eye, inner corner (endocanthion)
+    (362, 17.0, -2.5, 6.0),   # left eye, inner corner
+    (263, 45.5, 0.0, -3.0),   # left eye, outer corner
+    (168, 0.0, 5.5, 19.5),    # nasion, between the eyes
+    (6, 0.0, -5.0, 25.0),     # upper nose bridge
+    (1, 0.0, -38.5, 43.0),    # nose tip (pronasale)
+    (2, 0.0, -45.5, 29.0),    # below the tip (subnasale)
+    (61, -21.5, -66.0, 8.0),  # right mouth corner (cheilion)
+    (291, 21.5, -66.0, 8.0),  # left mouth corner
+)
+#: The table before session 9: rounded adult anthropometric proportions (biocular width ~90 mm,
+#: intercanthal ~34 mm, mouth ~48 mm, nose tip ~38 mm below the eye line and ~36 mm in front of
+#: the eyeball centres). Kept for the benches' before/after (`--face-model average`).
+AVERAGE_ADULT: FaceTable = (
+    (33, -45.0, 0.5, -4.0), (133, -17.5, -1.5, 2.5), (362, 17.5, -1.5, 2.5), (263, 45.0, 0.5, -4.0),
+    (168, 0.0, 5.0, 14.0), (6, 0.0, -5.0, 18.5), (1, 0.0, -38.0, 36.0), (2, 0.0, -45.0, 24.0),
+    (61, -22.5, -64.0, 6.0), (291, 22.5, -64.0, 6.0),
 )
 MODEL_INDICES = np.array([row[0] for row in FACE_MODEL])
 MODEL_POINTS_M = np.array([row[1:] for row in FACE_MODEL], np.float64) / 1000.0
@@ -61,10 +72,6 @@ _SKEW = np.zeros((3, 3, 3))
 _SKEW[0, 2, 1], _SKEW[0, 1, 2] = 1.0, -1.0
 _SKEW[1, 0, 2], _SKEW[1, 2, 0] = 1.0, -1.0
 _SKEW[2, 1, 0], _SKEW[2, 0, 1] = 1.0, -1.0
-#: The model's fixed parts of Ω and of Σ Q_i A_i (`PoseSolver`), made once: I ⊗ Σ X_i X_iᵀ and
-#: I ⊗ Σ X_iᵀ.
-_EYE_KRON_XX = np.kron(np.eye(3), MODEL_POINTS_M.T @ MODEL_POINTS_M)
-_EYE_KRON_X = np.kron(np.eye(3), MODEL_POINTS_M.sum(axis=0)[None, :])
 #: ½([e_j]×[e_k]× + [e_k]×[e_j]×) as (3, 3, 9): the second derivative of R(w) at w = 0, over R.
 _SECOND = np.einsum("jab,kbc->jkac", _SKEW, _SKEW)
 _SECOND = (0.5 * (_SECOND + _SECOND.transpose(1, 0, 2, 3))).reshape(3, 3, 9)
@@ -76,6 +83,17 @@ TOLERANCE = 1e-12
 WARM_MAX_TURN = 0.2
 
 
+class FaceGeometry:
+    """A face table as the solver uses it: landmark indices, points in metres, and the model's
+    fixed parts of Ω and of Σ Q_i A_i (`PoseSolver`), made once: I ⊗ Σ X_i X_iᵀ and I ⊗ Σ X_iᵀ."""
+
+    def __init__(self, table: FaceTable) -> None:
+        self.indices = np.array([row[0] for row in table])
+        self.points_m = np.array([row[1:] for row in table], np.float64) / 1000.0
+        self.eye_kron_xx = np.kron(np.eye(3), self.points_m.T @ self.points_m)
+        self.eye_kron_x = np.kron(np.eye(3), self.points_m.sum(axis=0)[None, :])
+
+
 class PoseSolver:
     """Minimises SQPnP's object-space error over rotations by Newton steps from a start.
 
@@ -85,14 +103,14 @@ class PoseSolver:
     A_i r = R X_i = (I ⊗ X_iᵀ) r, Σ A_iᵀ Q_i A_i = I ⊗ Σ X_i X_iᵀ − Uᵀ U for the rows
     U_i = m_i ⊗ X_i, which is how Ω is formed here (a handful of array operations)."""
 
-    def __init__(self, rays: np.ndarray) -> None:
+    def __init__(self, rays: np.ndarray, face: FaceGeometry) -> None:
         m = np.asarray(rays, np.float64)
         m = m / np.sqrt(np.einsum("ij,ij->i", m, m))[:, None]
-        u = (m[:, :, None] * MODEL_POINTS_M[:, None, :]).reshape(-1, 9)
-        sum_qa = _EYE_KRON_X - m.T @ u                  # Σ Q_i A_i, (3, 9)
+        u = (m[:, :, None] * face.points_m[:, None, :]).reshape(-1, 9)
+        sum_qa = face.eye_kron_x - m.T @ u              # Σ Q_i A_i, (3, 9)
         sum_q = len(m) * np.eye(3) - m.T @ m            # Σ Q_i
         self.p = -np.linalg.solve(sum_q, sum_qa)
-        self.omega = _EYE_KRON_XX - u.T @ u + sum_qa.T @ self.p
+        self.omega = face.eye_kron_xx - u.T @ u + sum_qa.T @ self.p
 
     def translation(self, rotation: np.ndarray) -> np.ndarray:
         return self.p @ rotation.reshape(9)
@@ -133,10 +151,15 @@ class PoseParams:
     #: Reject a pose whose RMS reprojection error exceeds this fraction of the face's width in
     #: the image (outer eye corner to outer eye corner).
     max_reprojection: float = 0.15
+    #: The 3D face the landmarks are fitted to (`FACE_MODEL`'s layout: the outer eye corners
+    #: first and fourth).
+    face_model: FaceTable = FACE_MODEL
 
     def __post_init__(self) -> None:
         if not self.max_reprojection > 0:
             raise ValueError("max_reprojection must be positive")
+        if len(self.face_model) < 4:
+            raise ValueError("face_model needs at least four points")
 
 
 @dataclass(frozen=True)
@@ -222,6 +245,7 @@ class HeadPoseEstimator:
 
     def __init__(self, camera: CameraConfig, site: Site, params: PoseParams | None = None) -> None:
         self.params = params or PoseParams()
+        self.face = FaceGeometry(self.params.face_model)
         self.site = site
         self.set_camera(camera)
         self.rejected = 0
@@ -255,13 +279,13 @@ class HeadPoseEstimator:
 
     def _solve(self, pts: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
         """(rotation, translation) at the object-space error's minimum (the module docstring)."""
-        solver = PoseSolver(self._rays(pts))
+        solver = PoseSolver(self._rays(pts), self.face)
         if self._last_rotation is not None:
             warm = solver.minimise(self._last_rotation)
             if warm is not None and warm[1] <= WARM_MAX_TURN:
                 self.warm_solves += 1
                 return warm[0], solver.translation(warm[0])
-        ok, rvec, _ = cv2.solvePnP(MODEL_POINTS_M, pts, self._k, self._dist, flags=cv2.SOLVEPNP_SQPNP)
+        ok, rvec, _ = cv2.solvePnP(self.face.points_m, pts, self._k, self._dist, flags=cv2.SOLVEPNP_SQPNP)
         if not ok:
             return None
         self.cold_solves += 1
@@ -273,7 +297,7 @@ class HeadPoseEstimator:
 
     def camera_pose(self, landmarks: np.ndarray) -> CameraPose | None:
         """The head in the camera frame from (468, 2+) image landmarks; None if no sound pose."""
-        pts = np.ascontiguousarray(np.asarray(landmarks, np.float64)[MODEL_INDICES, :2])
+        pts = np.ascontiguousarray(np.asarray(landmarks, np.float64)[self.face.indices, :2])
         pose = self._checked(pts) if np.all(np.isfinite(pts)) else None
         if pose is None:
             self.rejected += 1
@@ -288,12 +312,13 @@ class HeadPoseEstimator:
         if solved is None:
             return None
         rot, t = solved
-        in_cam = MODEL_POINTS_M @ rot.T + t
+        in_cam = self.face.points_m @ rot.T + t
         depth = in_cam[:, 2]
         if depth.min() <= 0.05 or float(rot[:, 2] @ t) >= 0.0:  # behind the camera, or facing away
             return None
         if self.camera.distortion:
-            proj = cv2.projectPoints(MODEL_POINTS_M, cv2.Rodrigues(rot)[0], t, self._k, self._dist)[0].reshape(-1, 2)
+            proj = cv2.projectPoints(self.face.points_m, cv2.Rodrigues(rot)[0], t, self._k,
+                                     self._dist)[0].reshape(-1, 2)
         else:
             proj = in_cam[:, :2] / depth[:, None] * self._focal + self._centre
         d = proj - pts

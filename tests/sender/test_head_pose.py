@@ -153,7 +153,7 @@ def test_the_polished_pose_fits_at_least_as_well_as_opencvs_sqpnp(layout):
         got = est.camera_pose(lm)
         _, rvec, _ = cv2.solvePnP(MODEL_POINTS_M, pts, CAMERA.matrix(), CAMERA.dist_coeffs(),
                                   flags=cv2.SOLVEPNP_SQPNP)
-        solver = PoseSolver(est._rays(pts))
+        solver = PoseSolver(est._rays(pts), est.face)
         theirs = cv2.Rodrigues(rvec)[0].reshape(9)
         assert got is not None
         ours = got.rotation.reshape(9)
