@@ -48,12 +48,12 @@ from gazelink.camera_sim import head_rotation  # noqa: E402
 from gazelink.sender.calibration import Model  # noqa: E402
 from gazelink.sender.calibration.fit import metres_to_degrees  # noqa: E402
 from gazelink.sender.estimator import EstimatorConfig, GazeEstimator  # noqa: E402
-from gazelink.sender.head_pose import AVERAGE_ADULT, FACE_MODEL, PoseParams, rotation_angle_deg  # noqa: E402
+from gazelink.sender.head_pose import FACE_MODEL, MESH_FACE, PoseParams, rotation_angle_deg  # noqa: E402
 from gazelink.sender.landmarks import LANDMARK_MODELS, LandmarkConfig, load_landmarker  # noqa: E402
 
 
 #: `--face-model`'s choices.
-FACE_MODELS = {"fitted": FACE_MODEL, "average": AVERAGE_ADULT}
+FACE_MODELS = {"average": FACE_MODEL, "mesh": MESH_FACE}
 
 
 def angle_error_deg(eye: np.ndarray, est: tuple[float, float] | None, true: tuple[float, float]) -> float:
@@ -210,9 +210,9 @@ def main(argv: list[str] | None = None) -> int:
                          "(the one-pass attention mesh)")
     ap.add_argument("--roi-hysteresis", type=float, default=LandmarkConfig().roi_hysteresis,
                     help="LandmarkConfig.roi_hysteresis (0: the face crop follows every frame)")
-    ap.add_argument("--face-model", choices=tuple(FACE_MODELS), default="fitted",
-                    help="the head pose's 3D face (sender.head_pose): fitted (FACE_MODEL, the default) or "
-                         "average (AVERAGE_ADULT, the table before session 9)")
+    ap.add_argument("--face-model", choices=tuple(FACE_MODELS), default="average",
+                    help="the head pose's 3D face (sender.head_pose): average (FACE_MODEL, the default) or "
+                         "mesh (MESH_FACE, fitted to the face mesh on our avatar)")
     ap.add_argument("--turns", action="store_true",
                     help="only the snapping at the head turns the layout implies (default layout three-sites)")
     ap.add_argument("--layout", default=None,

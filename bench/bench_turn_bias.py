@@ -2,7 +2,8 @@
 (make_test_clips.turn_snapping_clips) through the estimator with no calibration, and the same
 frames' gaze recomputed with parts of the truth put in, one at a time.
 
-    .venv/bin/python bench/bench_turn_bias.py [--cycles 2] [--out bench/results/turn_bias.json]
+    .venv/bin/python bench/bench_turn_bias.py [--cycles 2] [--face-model average|mesh]
+        [--out bench/results/turn_bias.json]
 
 Per clip (remote, share of the turn), the median on-screen error of the raw gaze (estimate −
 truth, display frame, cm; x towards the viewer's right, y up) of:
@@ -33,7 +34,7 @@ from gazelink import machine  # noqa: E402
 from gazelink.camera_sim import head_rotation  # noqa: E402
 from gazelink.sender.estimator import EstimatorConfig, GazeEstimator  # noqa: E402
 from gazelink.sender.gaze import EyeModel, combined_ray, eye_rays, screen_hit  # noqa: E402
-from gazelink.sender.head_pose import CameraPose, head_yaw_deg  # noqa: E402
+from gazelink.sender.head_pose import FACE_MODEL, MESH_FACE, CameraPose, PoseParams, head_yaw_deg  # noqa: E402
 from gazelink.sender.landmarks import LandmarkConfig, load_landmarker  # noqa: E402
 from tests.support import clips  # noqa: E402
 
@@ -59,6 +60,8 @@ def screen_point(pose: CameraPose, irises, model: EyeModel, apertures: dict, c_p
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--cycles", type=int, default=2)
+    ap.add_argument("--face-model", choices=("average", "mesh"), default="average",
+                    help="the head pose's 3D face: FACE_MODEL (average, the default) or MESH_FACE (mesh)")
     ap.add_argument("--out", type=Path, default=Path("bench/results/turn_bias.json"))
     args = ap.parse_args(argv)
     layout, sim = sets.layout_and_sim(layout_name="three-sites")
@@ -67,7 +70,9 @@ def main(argv: list[str] | None = None) -> int:
     d_centre, d_rot = site.display_pose()
     rows = []
     for clip in sets.turn_snapping_clips(layout, cycles=args.cycles):
-        est = GazeEstimator(landmarker, sets.CAMERA, layout, sets.SITE, None, EstimatorConfig())
+        face = MESH_FACE if args.face_model == "mesh" else FACE_MODEL
+        est = GazeEstimator(landmarker, sets.CAMERA, layout, sets.SITE, None,
+                            EstimatorConfig(pose=PoseParams(face_model=face)))
         c_pos, c_rot = est.pose.cam_in_display
         k = sets.CAMERA.matrix()
         n_each = int(clip.meta["frames_each"])
@@ -128,7 +133,7 @@ def main(argv: list[str] | None = None) -> int:
         for key, v in row["median_error_cm"].items():
             print(f"    {key:28s} x {v[0]:+6.1f} cm  y {v[1]:+6.1f} cm", flush=True)
     sim.release()
-    doc = {"machine": machine.describe(), "how": __doc__, "clips": rows}
+    doc = {"machine": machine.describe(), "how": __doc__, "face_model": args.face_model, "clips": rows}
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(doc, indent=2))
     print(f"wrote {args.out}")

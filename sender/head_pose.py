@@ -4,14 +4,21 @@ camera, display and room frames. Pure: landmarks in, pose out.
 The head frame (protocol and avatar convention): origin at the midpoint of the two eyeball
 centres, x towards the person's left, y up, z forward (out of the face); metres.
 
-The 3D face (`FACE_MODEL`) is a table of ten face-mesh landmarks in that frame, in millimetres:
-where the face mesh puts them, triangulated from our default avatar rendered at known poses (the
-multi-pose calibration clip: rest, ±25° yaw, 0.5 m and 1 m; `bench/fit_face_model.py`), made
-left-right symmetric and rounded to 0.5 mm. It replaced (session 9) an average adult's
-anthropometric table (`AVERAGE_ADULT`), whose nose points sat 5–7 mm too shallow for what the mesh
-reports: that made the yaw 2–4° short at head turns; held out (the quick accuracy set's yaws and
-distances) the rotation error went 5.3° → 4.2° (docs/sender.md). Points on the jaw (chin) are left
-out: they move when the person talks. `PoseParams.face_model` takes another table.
+The 3D face (`FACE_MODEL`) is our own table of ten landmarks on an average adult face, in that
+frame, in millimetres — rounded adult anthropometric proportions (biocular width ~90 mm,
+intercanthal ~34 mm, mouth ~48 mm, nose tip ~38 mm below the eye line and ~36 mm in front of
+the eyeball centres), checked against where the face mesh puts those points on our default
+avatar rendered at known poses (tests/sender/test_head_pose.py recovers the rendered poses).
+Points on the jaw (chin) are left out: they move when the person talks. The eye corners sit near
+the eyeballs' equator plane (z ≈ 0): the canthi are about 10 mm behind the cornea, whose apex is
+12 mm in front of the eyeball centre.
+
+`MESH_FACE` (session 9, opt-in through `PoseParams.face_model`) is where the face mesh really
+puts those points: triangulated on our avatar at known poses (bench/fit_face_model.py). Its nose
+is 5–7 mm deeper, so a turned head is no longer over-turned (FACE_MODEL's shallow nose turns a
+25° turn into 27–31°) and the rotation error on the quick accuracy set goes 5.6° → 4.2°; it is not
+the default because the gaze's eye model was tuned on FACE_MODEL's poses and loses 0.2° with it
+(docs/sender.md, "Head pose: the face model").
 
 PnP: SQPnP's objective (Terzakis & Lourakis 2020: the object-space error, a quadratic form
 r·Ω·r in the rotation's nine entries once the translation is solved for), minimised by Newton
@@ -37,30 +44,39 @@ from gazelink.protocol.layout import Site
 from gazelink.protocol.messages import HeadPose
 from gazelink.sender.camera_config import CameraConfig, camera_pose_in_display
 
-FaceTable = tuple[tuple[int, float, float, float], ...]
 
 #: (face-mesh landmark index, x, y, z in mm in the head frame). Right/left are the person's own:
 #: the right eye is at negative x. The outer eye corners first and fourth (the face's width in
-#: the image is taken between them).
+#: the image is taken between them); another table (PoseParams.face_model) keeps that order.
+FaceTable = tuple[tuple[int, float, float, float], ...]
 FACE_MODEL: FaceTable = (
-    (33, -45.5, 0.0, -3.0),   # right eye, outer corner (exocanthion)
-    (133, -17.0, -2.5, 6.0),  # right eye, inner corner (endocanthion)
-    (362, 17.0, -2.5, 6.0),   # left eye, inner corner
-    (263, 45.5, 0.0, -3.0),   # left eye, outer corner
-    (168, 0.0, 5.5, 19.5),    # nasion, between the eyes
-    (6, 0.0, -5.0, 25.0),     # upper nose bridge
-    (1, 0.0, -38.5, 43.0),    # nose tip (pronasale)
-    (2, 0.0, -45.5, 29.0),    # below the tip (subnasale)
-    (61, -21.5, -66.0, 8.0),  # right mouth corner (cheilion)
-    (291, 21.5, -66.0, 8.0),  # left mouth corner
+    (33, -45.0, 0.5, -4.0),   # right eye, outer corner (exocanthion)
+    (133, -17.5, -1.5, 2.5),  # right eye, inner corner (endocanthion)
+    (362, 17.5, -1.5, 2.5),   # left eye, inner corner
+    (263, 45.0, 0.5, -4.0),   # left eye, outer corner
+    (168, 0.0, 5.0, 14.0),    # nasion, between the eyes
+    (6, 0.0, -5.0, 18.5),     # upper nose bridge
+    (1, 0.0, -38.0, 36.0),    # nose tip (pronasale)
+    (2, 0.0, -45.0, 24.0),    # below the tip (subnasale)
+    (61, -22.5, -64.0, 6.0),  # right mouth corner (cheilion)
+    (291, 22.5, -64.0, 6.0),  # left mouth corner
 )
-#: The table before session 9: rounded adult anthropometric proportions (biocular width ~90 mm,
-#: intercanthal ~34 mm, mouth ~48 mm, nose tip ~38 mm below the eye line and ~36 mm in front of
-#: the eyeball centres). Kept for the benches' before/after (`--face-model average`).
-AVERAGE_ADULT: FaceTable = (
-    (33, -45.0, 0.5, -4.0), (133, -17.5, -1.5, 2.5), (362, 17.5, -1.5, 2.5), (263, 45.0, 0.5, -4.0),
-    (168, 0.0, 5.0, 14.0), (6, 0.0, -5.0, 18.5), (1, 0.0, -38.0, 36.0), (2, 0.0, -45.0, 24.0),
-    (61, -22.5, -64.0, 6.0), (291, 22.5, -64.0, 6.0),
+#: The same ten landmarks where the face mesh puts them on our default avatar (the multi-pose
+#: calibration clip's frames at their true poses, bench/fit_face_model.py), made left-right
+#: symmetric, and moved as a whole so that the four eye corners' centroid is FACE_MODEL's: the
+#: eyeball centres (the gaze's eye model, in this frame) stay where they sit against the eye
+#: corners (moving the table as a whole changes the pose's position, never its rotation).
+MESH_FACE: FaceTable = (
+    (33, -45.5, 0.75, -5.25),
+    (133, -17.0, -1.75, 3.75),
+    (362, 17.0, -1.75, 3.75),
+    (263, 45.5, 0.75, -5.25),
+    (168, 0.0, 6.25, 17.25),
+    (6, 0.0, -4.25, 22.75),
+    (1, 0.0, -37.75, 40.75),
+    (2, 0.0, -44.75, 26.75),
+    (61, -21.5, -65.25, 5.75),
+    (291, 21.5, -65.25, 5.75),
 )
 MODEL_INDICES = np.array([row[0] for row in FACE_MODEL])
 MODEL_POINTS_M = np.array([row[1:] for row in FACE_MODEL], np.float64) / 1000.0

@@ -14,10 +14,14 @@ from gazelink.camera_sim import head_rotation
 from gazelink.receiver.animation import quat_to_matrix
 from gazelink.sender.camera_config import CameraConfig, camera_pose_in_display, camera_pose_in_room
 from gazelink.sender.head_pose import (
+    FACE_MODEL,
+    MESH_FACE,
     MODEL_INDICES,
     MODEL_POINTS_M,
     CameraPose,
     HeadPoseEstimator,
+    PoseParams,
+    head_yaw_deg,
     matrix_to_quaternion,
     rotation_angle_deg,
     yaw_pitch_roll_deg,
@@ -25,13 +29,14 @@ from gazelink.sender.head_pose import (
 from tests.sender.closed_loop import CAMERA, REST, landmarker, layout, sim  # noqa: F401
 
 
-def project_model(pose: CameraPose, camera: CameraConfig) -> np.ndarray:
+def project_model(pose: CameraPose, camera: CameraConfig, table=FACE_MODEL) -> np.ndarray:
     """(468, 3) landmarks where only the model's points are set (the rest NaN, unused)."""
     rvec, _ = cv2.Rodrigues(pose.rotation)
-    px, _ = cv2.projectPoints(MODEL_POINTS_M, rvec, pose.translation, camera.matrix(), camera.dist_coeffs())
+    points = np.array([row[1:] for row in table]) / 1000.0
+    px, _ = cv2.projectPoints(points, rvec, pose.translation, camera.matrix(), camera.dist_coeffs())
     lm = np.full((468, 3), np.nan)
     lm[:, :2] = 0.0
-    lm[MODEL_INDICES, :2] = px.reshape(-1, 2)
+    lm[[row[0] for row in table], :2] = px.reshape(-1, 2)
     return lm
 
 
@@ -77,6 +82,58 @@ def test_pose_is_exact_on_projected_model_points(layout):
         assert rotation_angle_deg(got.rotation, truth.rotation) < 0.05
         assert np.linalg.norm(got.translation - truth.translation) < 1e-4
         assert got.reprojection_px < 0.01
+
+
+def test_the_face_model_is_a_parameter(layout):
+    """PoseParams.face_model is the table solved against: landmarks projected from MESH_FACE are
+    exact with it and not with the default (whose nose is shallower)."""
+    truth = CameraPose(np.diag([1.0, -1.0, -1.0]) @ cv2.Rodrigues(np.array([0.05, 0.4, 0.0]))[0],
+                       np.array([0.02, -0.03, 0.7]), 0.0)
+    lm = project_model(truth, CAMERA, MESH_FACE)
+    mesh = HeadPoseEstimator(CAMERA, layout.site("a"), PoseParams(face_model=MESH_FACE)).camera_pose(lm)
+    default = HeadPoseEstimator(CAMERA, layout.site("a")).camera_pose(lm)
+    assert mesh is not None and default is not None
+    assert rotation_angle_deg(mesh.rotation, truth.rotation) < 0.05 and mesh.reprojection_px < 0.01
+    assert rotation_angle_deg(default.rotation, truth.rotation) > 1.0 and default.reprojection_px > 0.5
+    with pytest.raises(ValueError):
+        PoseParams(face_model=FACE_MODEL[:3])
+
+
+def test_the_mesh_face_is_left_right_symmetric_with_the_eye_corners_where_the_default_has_them():
+    """MESH_FACE is mirrored about x = 0 (bench/fit_face_model.py), in FACE_MODEL's order, and its
+    eye corners' centroid is FACE_MODEL's (the gaze's eyeball centres keep their place)."""
+    rows = {row[0]: np.array(row[1:]) for row in MESH_FACE}
+    for right, left in ((33, 263), (133, 362), (61, 291)):
+        assert np.allclose(rows[right] * (-1, 1, 1), rows[left])
+    assert all(rows[i][0] == 0.0 for i in (168, 6, 1, 2))
+    assert [row[0] for row in MESH_FACE] == [row[0] for row in FACE_MODEL]
+    corners = [0, 1, 2, 3]
+    assert np.allclose(np.array([r[1:] for r in MESH_FACE])[corners].mean(axis=0),
+                       np.array([r[1:] for r in FACE_MODEL])[corners].mean(axis=0))
+
+
+@pytest.mark.parametrize("distance", [0.65, 1.0])
+def test_the_mesh_face_does_not_over_turn_a_turned_head(sim, landmarker, layout, distance):
+    """Our avatar rendered turned 25° each way: MESH_FACE gives the display-frame yaw within 3°
+    (median of three gaze points) and under 0.7× FACE_MODEL's error, whose shallow nose over-turns
+    it (2–6° here; bench_head_pose.py --turns)."""
+    site = layout.site("a")
+    _, d_rot = site.display_pose()
+    tables = {"mesh": PoseParams(face_model=MESH_FACE), "average": PoseParams()}
+    for yaw in (-25.0, 25.0):
+        errors: dict[str, list[float]] = {name: [] for name in tables}
+        shots = [clips.look_at_screen(site, (0.0, 0.03, distance), p, yaw_deg=yaw)
+                 for p in ((-0.15, 0.05), (0.0, 0.0), (0.15, -0.05))]
+        for frame, shot in clips.render(sim, shots):
+            face = landmarker.estimate(frame).face
+            assert face is not None
+            true_yaw = head_yaw_deg(d_rot.T @ head_rotation(site, shot.yaw_deg))
+            for name, params in tables.items():
+                head = HeadPoseEstimator(CAMERA, site, params).estimate(face.landmarks)
+                assert head is not None
+                errors[name].append(head_yaw_deg(head.display.rotation) - true_yaw)
+        mesh, average = (abs(float(np.median(errors[name]))) for name in tables)
+        assert mesh < 3.0 and mesh < 0.7 * average, (yaw, errors)
 
 
 def test_bad_landmarks_give_no_pose(layout):
