@@ -50,13 +50,15 @@ from gazelink.sender.calibration import Model  # noqa: E402
 from gazelink.sender.calibration.fit import metres_to_degrees  # noqa: E402
 from gazelink.sender.estimator import EstimatorConfig, GazeEstimator  # noqa: E402
 from gazelink.sender.gaze import LID_MODEL, EyeModel  # noqa: E402
-from gazelink.sender.head_pose import rotation_angle_deg  # noqa: E402
+from gazelink.sender.head_pose import FACE_MODEL, MESH_FACE, PoseParams, rotation_angle_deg  # noqa: E402
 from gazelink.sender.landmarks import LANDMARK_MODELS, LandmarkConfig, load_landmarker  # noqa: E402
 
 
 #: The eye models --eye-model picks from.
 EYE_MODELS = {"default": EyeModel(), "lid": LID_MODEL,
               "s9-snap": replace(LID_MODEL, aperture_follow=(0.4, 0.0), aperture_parallax=(0.002, 0.007))}
+#: `--face-model`'s choices.
+FACE_MODELS = {"average": FACE_MODEL, "mesh": MESH_FACE}
 
 
 def angle_error_deg(eye: np.ndarray, est: tuple[float, float] | None, true: tuple[float, float]) -> float:
@@ -150,7 +152,8 @@ def turns(args, layout, sim, estimator, profile, cal_report, landmarker, t_start
     sim.release()
     doc = {"machine": machine.describe(), "layout": layout.source, "site": sets.SITE,
            "backend": landmarker.mesh._model.backend if hasattr(landmarker.mesh, "_model") else args.backend,
-           "quick": args.quick, "eye_model": args.eye_model, "seconds": time.time() - t_start,
+           "quick": args.quick, "eye_model": args.eye_model, "face_model": args.face_model,
+           "seconds": time.time() - t_start,
            "camera": {"size": [sets.CAMERA.width, sets.CAMERA.height], "hfov_deg": sets.CAMERA.hfov_deg,
                       "pitch_deg": sets.CAMERA.pitch_deg},
            "calibration": {k: v for k, v in cal_report.items() if k not in ("estimated", "true")},
@@ -222,6 +225,9 @@ def main(argv: list[str] | None = None) -> int:
                     help="default: EyeModel() (the lid centroid a fixed point of the head); lid: sender.gaze.LID_MODEL "
                          "(its following of the iris and its parallax undone, constants fitted on held-out clips); "
                          "s9-snap: the same model with branch s9-snap's constants (fitted on the judged clips)")
+    ap.add_argument("--face-model", choices=tuple(FACE_MODELS), default="average",
+                    help="the head pose's 3D face (sender.head_pose): average (FACE_MODEL, the default) or "
+                         "mesh (MESH_FACE, fitted to the face mesh on our avatar)")
     ap.add_argument("--turns", action="store_true",
                     help="only the snapping at the head turns the layout implies (default layout three-sites)")
     ap.add_argument("--layout", default=None,
@@ -241,7 +247,8 @@ def main(argv: list[str] | None = None) -> int:
                                                               landmarks=args.landmarks),
                                  precision=args.precision)
     config = EstimatorConfig(eye=EYE_MODELS[args.eye_model], pupil_refinement=args.pupil,
-                             limbus_refinement=not args.no_limbus)
+                             limbus_refinement=not args.no_limbus,
+                             pose=PoseParams(face_model=FACE_MODELS[args.face_model]))
 
     def estimator(profile=None) -> GazeEstimator:
         return GazeEstimator(landmarker, sets.CAMERA, layout, sets.SITE, profile, config)
@@ -330,7 +337,8 @@ def main(argv: list[str] | None = None) -> int:
         "machine": machine.describe(),
         "backend": landmarker.mesh._model.backend if hasattr(landmarker.mesh, "_model") else args.backend,
         "precision": landmarker.mesh._model.precision if hasattr(landmarker.mesh, "_model") else args.precision,
-        "quick": args.quick, "eye_model": args.eye_model, "calibration_poses": list(poses),
+        "quick": args.quick, "eye_model": args.eye_model, "face_model": args.face_model,
+        "calibration_poses": list(poses),
         "pupil_refinement": args.pupil,
         "roi_hysteresis": args.roi_hysteresis, "mesh_reuse": not args.no_mesh_reuse,
         "iris_reuse": not args.no_iris_reuse,
