@@ -465,6 +465,7 @@ class ReceiverLoop:
         return self.session.summary() | {
             "frames": self.frames, "late_frames": self.late_frames, "rendered": self.rendered,
             "rendered_on_arrival": self.rendered_on_arrival, "quiet_warnings": self.watch.warnings,
+            "quiet_at_end": sorted(self.watch.quiet),
             "render_ms": None if rms is None else rms.__dict__, "seconds": self.seconds,
             # every one-way latency sample, for the report page's histogram
             "one_way_latency_samples_ms": [round(v, 3) for v in self.session.latency_ms]}

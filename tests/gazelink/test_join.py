@@ -116,7 +116,9 @@ def test_two_sites_on_loopback_each_sees_the_other(tmp_path):
         stats = check_saw(tmp_path, site, {other})
         assert stats["curve"] is False  # loopback: plaintext, no one else can reach it
         assert other in stats["receiver"]["clock_offset_ns"]  # the clock alongside the publisher
-        assert stats["receiver"]["quiet_warnings"] == 0
+        # each heard to the end (a site that started or stalled over 3 s on a loaded machine was
+        # warned of, and said to be back: the warning is right, not a failure)
+        assert stats["receiver"]["quiet_at_end"] == []
 
 
 def test_a_camera_site_estimates_snaps_to_the_live_remote_head_and_is_seen_blinking(tmp_path, sim, layout_file):
@@ -290,7 +292,7 @@ def test_a_site_killed_and_restarted_comes_back_with_its_blinks_counted(lan, tmp
     # only a blink sent before a's blink socket was up again, but announced by a gaze sample that
     # came first, can be missed
     assert got["missed_blinks"] <= counted[0] - 1 and got["dropped_total"] == 0, got
-    assert got["quiet_warnings"] >= 2
+    assert got["quiet_warnings"] >= 2 and got["quiet_at_end"] == ["b"]  # b gone again at a's end
     link = stats_a["links"][b.endpoint(5551)]
     assert link["connects"] == 2  # the first b, then the restarted one (gone again by a's end)
 
