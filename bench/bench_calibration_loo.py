@@ -12,7 +12,6 @@ target (display x, y in metres) the raw error and the LOO residual (cm, display 
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
@@ -22,6 +21,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import bench_accuracy  # noqa: E402
+import bench_io  # noqa: E402
 import make_test_clips as sets  # noqa: E402
 
 from gazelink import machine  # noqa: E402
@@ -60,9 +60,7 @@ def main(argv: list[str] | None = None) -> int:
         doc[name] = {"model": c.model.value, "ridge": c.ridge,
                      "loo_rms_deg": float(metres_to_degrees(c.loo_rms_m, profile.viewer_distance)), "targets": rows}
     sim.release()
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(doc, indent=2))
-    print(f"wrote {args.out}")
+    bench_io.write_result(args.out, doc)
     return 0
 
 

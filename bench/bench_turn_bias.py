@@ -19,7 +19,6 @@ and the head pose's error (yaw, pitch: degrees; eye midpoint: mm).
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
@@ -28,6 +27,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+import bench_io  # noqa: E402
 import make_test_clips as sets  # noqa: E402
 
 from gazelink import machine  # noqa: E402
@@ -134,9 +134,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"    {key:28s} x {v[0]:+6.1f} cm  y {v[1]:+6.1f} cm", flush=True)
     sim.release()
     doc = {"machine": machine.describe(), "how": __doc__, "face_model": args.face_model, "clips": rows}
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(doc, indent=2))
-    print(f"wrote {args.out}")
+    bench_io.write_result(args.out, doc)
     return 0
 
 

@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import argparse
 import itertools
-import json
 import math
 import sys
 from dataclasses import replace
@@ -30,6 +29,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+import bench_io  # noqa: E402
 import make_test_clips as sets  # noqa: E402
 
 from gazelink import machine  # noqa: E402
@@ -142,9 +142,7 @@ def main(argv: list[str] | None = None) -> int:
               f"{r['moved_median_deg']:.2f}° (p90 {r['moved_p90_deg']:.2f}°)")
     doc = {"machine": machine.describe(), "how": __doc__, "frames": len(frames), "today": today, "s9_snap": s9,
            "best_rest_no_worse": best, "best_any": best_any, "grid": rows}
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(doc, indent=2))
-    print(f"wrote {args.out}")
+    bench_io.write_result(args.out, doc)
     return 0
 
 
