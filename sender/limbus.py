@@ -107,13 +107,19 @@ def _edges(grey: np.ndarray, centre: np.ndarray, radius: float, inside: np.ndarr
     denom[denom > -1e-9] = -1.0  # at a true peak the curvature is negative; elsewhere no step
     radii = r.take(best) + np.minimum(np.maximum(0.5 * (y0 - y2) / denom, -1.0), 1.0) * STEP_PX
     pts = centre + dirs * radii[:, None]
-    ok = y1 > 0
-    if inside is not None:  # the eye opening as a mask of the patch
+    return _kept(pts, y1 > 0, y1, centre, inside, float(r[-1]))
+
+
+def _kept(pts: np.ndarray, ok: np.ndarray, y1: np.ndarray, centre: np.ndarray,
+          inside: np.ndarray | None, longest_ray: float) -> np.ndarray:
+    """The edge points `ok` that lie in the eye opening `inside` (a mask of the patch) and are
+    strong enough against the eye's strongest."""
+    if inside is not None:
         h, w = inside.shape
         idx = (pts + 0.5).astype(np.int32)
         # every point lies within the longest ray of the centre: where that circle is inside the
         # patch (nearly always: the patch is twice the radius), no point needs its own check
-        reach = float(r[-1]) + STEP_PX + 0.01
+        reach = longest_ray + STEP_PX + 0.01
         cx, cy = float(centre[0]), float(centre[1])
         if cx - reach >= 0.0 and cy - reach >= 0.0 and cx + reach + 0.5 < w and cy + reach + 0.5 < h:
             ok &= inside[idx[:, 1], idx[:, 0]]
@@ -178,20 +184,7 @@ def _edges_pair(grey_a: np.ndarray, centre_a: np.ndarray, radius_a: float, insid
     ok = y1 > 0
     out = []
     for lo, centre, inside, reach in ((0, centre_a, inside_a, float(ra[-1])), (n, centre_b, inside_b, float(rb[-1]))):
-        p, good, y = pts[lo:lo + n], ok[lo:lo + n], y1[lo:lo + n]
-        if inside is not None:
-            h, w = inside.shape
-            idx = (p + 0.5).astype(np.int32)
-            reach += STEP_PX + 0.01
-            cx, cy = float(centre[0]), float(centre[1])
-            if cx - reach >= 0.0 and cy - reach >= 0.0 and cx + reach + 0.5 < w and cy + reach + 0.5 < h:
-                good &= inside[idx[:, 1], idx[:, 0]]
-            else:
-                good &= ((idx >= 0) & (idx < (w, h))).all(axis=1)
-                good[good] = inside[idx[good, 1], idx[good, 0]]
-        if good.any():
-            good &= y >= MIN_RELATIVE_EDGE * y[good].max()
-        out.append(p[good])
+        out.append(_kept(pts[lo:lo + n], ok[lo:lo + n], y1[lo:lo + n], centre, inside, reach))
     return out
 
 
