@@ -134,11 +134,15 @@ def test_out_of_range_indices(tmp_path):
     assert "names accessor 10000" in line
 
 
-def test_unsupported_required_extension(tmp_path):
-    def draco(doc):
-        doc["extensionsRequired"] = ["KHR_draco_mesh_compression"]
-    line = one_line_error(check(edited(tmp_path, "vrm1_robot_face.vrm", draco), cwd=tmp_path))
-    assert "requires extension KHR_draco_mesh_compression, which gazelink does not support" in line
+# Draco, and the two that three.js's facecap.glb (the ARKit face) requires: refused, not decoded
+# (tests/assets/avatars/README.md says why)
+@pytest.mark.parametrize("extension", ["KHR_draco_mesh_compression", "EXT_meshopt_compression",
+                                       "KHR_texture_basisu"])
+def test_unsupported_required_extension(tmp_path, extension):
+    def compressed(doc):
+        doc["extensionsRequired"] = [extension]
+    line = one_line_error(check(edited(tmp_path, "vrm1_robot_face.vrm", compressed), cwd=tmp_path))
+    assert f"requires extension {extension}, which gazelink does not support" in line
 
 
 def test_not_gltf_at_all(tmp_path):
