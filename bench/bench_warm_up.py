@@ -54,7 +54,7 @@ def worker(frames_path: Path, out: Path, cpu: int, rate: float, mode: str) -> No
     model = landmarker.iris.inference
     assert model.pairs, "one lane on OpenVINO: the two eyes as one batch"
     if mode == "batch-1":  # the warm-up as it was: one blank crop through the batch-1 network
-        blank = np.zeros(model.input_shape, np.float32)
+        blank = np.zeros(model.input_shape, model.input_dtype)
         landmarker.iris.warm_up = lambda: model(blank)  # type: ignore[method-assign]
     settle()
     clock = time.monotonic_ns

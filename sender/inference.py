@@ -53,8 +53,13 @@ class InferenceModel(Protocol):
     lanes: int  # how many inputs `run_many` runs at once
     pairs: bool  # whether `run_many` of two inputs is one batch-2 inference (one lane, OpenVINO)
 
+    @property
+    def input_dtype(self) -> type[np.generic]:
+        """float32 (NCHW RGB blobs), or uint8 where the model was loaded with `u8_range` (NHWC BGR
+        crops: OpenVINO converts, reorders and scales them inside the compiled graph)."""
+
     def __call__(self, x: np.ndarray) -> tuple[np.ndarray, ...]:
-        """Run on one float32 batch shaped like `input_shape`; outputs in graph order."""
+        """Run on one batch shaped like `input_shape` (of `input_dtype`); outputs in graph order."""
 
     def run_many(self, xs: Sequence[np.ndarray]) -> list[tuple[np.ndarray, ...]]:
         """Each input's outputs, in order; up to `lanes` of them computed at once."""
@@ -98,6 +103,7 @@ class OrtModel:
     backend = "onnxruntime"
     precision = "f32"
     pairs = False
+    input_dtype = np.float32
 
     def __init__(self, path: Path, threads: int = 1, optimization: str = "all", lanes: int = 1) -> None:
         import onnxruntime as ort
@@ -152,6 +158,31 @@ def _runs_int8(compiled) -> bool:
                for op in compiled.get_runtime_model().get_ops())
 
 
+def _read(core, path: Path, batch: int, u8_range: tuple[float, float] | None):
+    """The .onnx file as an OpenVINO model for a batch of `batch`; with `u8_range` (lo, hi), one that
+    takes uint8 NHWC BGR crops and turns them into the network's float32 NCHW RGB in [lo, hi] itself
+    (a PrePostProcessor: OpenVINO folds the conversion into its first layers, which costs less than
+    cv2.dnn.blobFromImage's pass and its float copy: docs/sender.md, "Session 10")."""
+    import openvino as ov
+    from openvino.preprocess import ColorFormat, PrePostProcessor
+
+    model = core.read_model(str(path))
+    if batch != 1:
+        model.reshape({model.inputs[0].get_any_name(): [batch, *list(model.inputs[0].get_shape())[1:]]})
+    if u8_range is None:
+        return model
+    lo, hi = u8_range
+    ppp = PrePostProcessor(model)
+    ppp.input().tensor().set_element_type(ov.Type.u8).set_layout(ov.Layout("NHWC")).set_color_format(ColorFormat.BGR)
+    ppp.input().model().set_layout(ov.Layout("NCHW"))
+    steps = ppp.input().preprocess().convert_element_type(ov.Type.f32).convert_color(ColorFormat.RGB)
+    scale = (hi - lo) / 255.0
+    if lo != 0.0:
+        steps.mean(-lo / scale)  # (x - mean) / (1 / scale) = x * scale + lo
+    steps.scale(1.0 / scale)
+    return ppp.build()
+
+
 class OpenVinoModel:
     """OpenVINO CPU plugin. One lane: latency mode, one stream on `threads` inference threads.
     More lanes: one stream and one infer request per lane, `threads` threads each. `pairs` (one
@@ -162,7 +193,7 @@ class OpenVinoModel:
     backend = "openvino"
 
     def __init__(self, path: Path, threads: int = 1, precision: str = "f32", lanes: int = 1,
-                 pairs: bool = False) -> None:
+                 pairs: bool = False, u8_range: tuple[float, float] | None = None) -> None:
         import openvino as ov
 
         if lanes < 1:
@@ -180,7 +211,7 @@ class OpenVinoModel:
         }
         if lanes == 1:
             settings["PERFORMANCE_HINT"] = "LATENCY"  # the hint would override NUM_STREAMS > 1
-        compiled = core.compile_model(str(path), "CPU", settings)
+        compiled = core.compile_model(_read(core, path, 1, u8_range), "CPU", settings)
         # a CPU without native bf16 (no AVX-512 BF16 or AMX) compiles f32 whatever was asked
         hinted = compiled.get_property("INFERENCE_PRECISION_HINT").get_type_name()
         # an int8 file's quantized layers run in 8 bits whatever the hint, the others in f32
@@ -190,20 +221,19 @@ class OpenVinoModel:
         self._outputs = list(compiled.outputs)
         self._output_shapes = [tuple(int(d) for d in o.get_shape()) for o in self._outputs]
         self.input_shape = tuple(int(d) for d in compiled.inputs[0].get_shape())
+        self.input_dtype = np.uint8 if u8_range is not None else np.float32
         self.lanes = lanes
         self._ov = ov
         self._pair = None
         if pairs and lanes == 1:
-            model = core.read_model(str(path))
-            model.reshape({model.inputs[0].get_any_name(): [2, *self.input_shape[1:]]})
-            self._pair = core.compile_model(model, "CPU", settings).create_infer_request()
+            self._pair = core.compile_model(_read(core, path, 2, u8_range), "CPU", settings).create_infer_request()
         self.pairs = self._pair is not None
 
     def __call__(self, x: np.ndarray) -> tuple[np.ndarray, ...]:
         # the request's own tensors, not infer()'s dict in and out: its input dispatch and
         # output dict cost ~0.1 ms of Python per call, 5 % of an iris run (bench in the commit)
         request = self._request
-        data = np.ascontiguousarray(x, np.float32)  # held here: the tensor only borrows it
+        data = np.ascontiguousarray(x, self.input_dtype)  # held here: the tensor only borrows it
         request.set_input_tensor(self._ov.Tensor(data, shared_memory=True))
         request.infer()
         return self._copied(request)
@@ -221,7 +251,7 @@ class OpenVinoModel:
         for i in range(0, len(xs), self.lanes):
             busy = self._requests[:len(xs[i:i + self.lanes])]
             # held until the waits: each request reads its input's memory while it runs
-            data = [np.ascontiguousarray(x, np.float32) for x in xs[i:i + self.lanes]]
+            data = [np.ascontiguousarray(x, self.input_dtype) for x in xs[i:i + self.lanes]]
             for request, d in zip(busy, data, strict=True):
                 request.set_input_tensor(self._ov.Tensor(d, shared_memory=True))
                 request.start_async()
@@ -234,7 +264,7 @@ class OpenVinoModel:
         """Two inputs as one batch-2 inference; each one's outputs as a batch-1 run gives them."""
         request = self._pair
         assert request is not None
-        data = np.concatenate([np.asarray(a, np.float32), np.asarray(b, np.float32)])
+        data = np.concatenate([np.asarray(a, self.input_dtype), np.asarray(b, self.input_dtype)])
         request.set_input_tensor(self._ov.Tensor(data, shared_memory=True))
         request.infer()
         # the networks' own reshapes may fold the batch into a later axis ((1, 426) for two
@@ -248,16 +278,21 @@ class OpenVinoModel:
 
 
 def load_model(path: Path, backend: str = "auto", *, threads: int = 1, lanes: int = 1,
-               optimization: str = "all", precision: str = "f32", pairs: bool = False) -> InferenceModel:
+               optimization: str = "all", precision: str = "f32", pairs: bool = False,
+               u8_range: tuple[float, float] | None = None) -> InferenceModel:
     """Load an .onnx file for inference. `optimization` applies to onnxruntime, `precision`
     to OpenVINO (onnxruntime always runs float32, so "f32" and "auto" are what it takes);
     `lanes` parallel requests of `threads` threads each (see the module's docstring); `pairs`:
-    with one lane on OpenVINO, two inputs to `run_many` run as one batch of two (`OpenVinoModel`)."""
+    with one lane on OpenVINO, two inputs to `run_many` run as one batch of two (`OpenVinoModel`);
+    `u8_range` (OpenVINO only): the model takes uint8 NHWC BGR crops and scales them to the
+    network's float32 RGB in [lo, hi] inside its graph (`input_dtype` says which it takes)."""
     chosen = resolve_backend(backend)
     if precision not in PRECISIONS:
         raise ValueError(f"precision must be one of {', '.join(PRECISIONS)}")
     if chosen == "openvino":
-        return OpenVinoModel(path, threads, precision, lanes, pairs)
+        return OpenVinoModel(path, threads, precision, lanes, pairs, u8_range)
+    if u8_range is not None:
+        raise ValueError("u8_range needs openvino (onnxruntime takes the float32 blob)")
     if precision in ("bf16", "int8"):
         raise ValueError(f"onnxruntime runs these models in f32 only ({precision} needs openvino)")
     return OrtModel(path, threads, optimization, lanes)

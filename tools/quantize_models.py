@@ -52,6 +52,7 @@ class Recorder:
         self.backend = model.backend
         self.precision = model.precision
         self.input_shape = model.input_shape
+        self.input_dtype = model.input_dtype
         self.lanes = model.lanes
         self.pairs = model.pairs
         self.inputs: list[np.ndarray] = []

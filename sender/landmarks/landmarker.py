@@ -14,7 +14,8 @@ from gazelink.sender.inference import InferenceModel, load_model, resolve_backen
 from gazelink.sender.landmarks.config import (LEFT_EYE_CORNERS, LEFT_EYE_LIDS, RIGHT_EYE_CORNERS, RIGHT_EYE_LIDS,
                                               LandmarkConfig, Stage)
 from gazelink.sender.landmarks.mesh_reuse import REUSE_SETTLED, check_motion, mesh_reference
-from gazelink.sender.landmarks.models import AttentionMesh, EyeRequest, FaceDetector, FaceMesh, IrisModel
+from gazelink.sender.landmarks.models import (CROP_RANGE, DETECTOR_RANGE, AttentionMesh, EyeRequest, FaceDetector,
+                                              FaceMesh, IrisModel)
 from gazelink.sender.landmarks.results import Eye, Face, LandmarkEstimate, MeshReference, MotionCheck, frozen, openness
 from gazelink.sender.landmarks.roi import Roi, eye_roi, landmarks_roi, settled_roi
 
@@ -247,16 +248,19 @@ def load_landmarker(backend: str = "auto", config: LandmarkConfig = LandmarkConf
     or uninstalled backend."""
     chosen = resolve_backend(backend)
 
-    def load(name: str, lanes: int = 1, pairs: bool = False) -> InferenceModel:
+    def load(name: str, value_range: tuple[float, float], lanes: int = 1, pairs: bool = False) -> InferenceModel:
         int8 = registry.quantized(name) if precision == "int8" and chosen == "openvino" else None
         asked = precision if precision != "int8" else ("int8" if int8 else "f32")
+        # on OpenVINO the crops go in as uint8 and the graph scales them (sender.inference._read)
         return load_model(registry.model_path(int8 or name, model_dir), chosen, threads=threads, lanes=lanes,
-                          optimization=optimization, precision=asked, pairs=pairs)
+                          optimization=optimization, precision=asked, pairs=pairs,
+                          u8_range=value_range if chosen == "openvino" else None)
 
-    attention = (AttentionMesh(load(registry.ATTENTION_LANDMARKS), config.eye_roi_scale)
+    attention = (AttentionMesh(load(registry.ATTENTION_LANDMARKS, CROP_RANGE), config.eye_roi_scale)
                  if config.landmarks == "attention" else None)
     # the iris model's threads are lanes: its two eyes run at once, `threads` threads each
-    return Landmarker(FaceDetector(load(registry.FACE_DETECTOR), config),
-                      FaceMesh(load(registry.FACE_LANDMARKS)),
+    return Landmarker(FaceDetector(load(registry.FACE_DETECTOR, DETECTOR_RANGE), config),
+                      FaceMesh(load(registry.FACE_LANDMARKS, CROP_RANGE)),
                       # one lane: both eyes as one batch of two (OpenVinoModel's `pairs`)
-                      IrisModel(load(registry.IRIS_LANDMARKS, iris_threads or 1, pairs=True)), config, attention)
+                      IrisModel(load(registry.IRIS_LANDMARKS, CROP_RANGE, iris_threads or 1, pairs=True)), config,
+                      attention)

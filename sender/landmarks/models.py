@@ -18,12 +18,26 @@ from gazelink.sender.landmarks.iris_reuse import carried, moving, same_region
 from gazelink.sender.landmarks.results import Detection, Eye, frozen
 from gazelink.sender.landmarks.roi import Roi, eye_roi
 
+#: The pixel range each network takes its RGB input in: the detector's [-1, 1], the crops' [0, 1]
+#: (what `load_landmarker` compiles into the OpenVINO graphs, `load_model(..., u8_range=...)`).
+DETECTOR_RANGE = (-1.0, 1.0)
+CROP_RANGE = (0.0, 1.0)
+
+
 def _blob(crop_bgr: np.ndarray, lo: float, hi: float) -> np.ndarray:
     """BGR uint8 crop → 1×3×n×n float32 RGB in [lo, hi] (the layout and range the converted
     models take)."""
     scale = (hi - lo) / 255.0
     return cv2.dnn.blobFromImage(crop_bgr, scalefactor=scale, mean=(-lo / scale,) * 3,
                                  swapRB=True)
+
+
+def _input(model: InferenceModel, crop_bgr: np.ndarray, value_range: tuple[float, float]) -> np.ndarray:
+    """What `model` takes for one BGR uint8 crop: the crop itself as a batch of one where the model
+    scales uint8 in its own graph, else the float32 blob in `value_range`."""
+    if model.input_dtype == np.uint8:
+        return crop_bgr[None]
+    return _blob(crop_bgr, *value_range)
 
 
 def _sigmoid(x: np.ndarray | float) -> np.ndarray:
@@ -46,7 +60,7 @@ class FaceDetector:
         ox, oy = (DETECTOR_SIZE - rw) // 2, (DETECTOR_SIZE - rh) // 2
         canvas = np.zeros((DETECTOR_SIZE, DETECTOR_SIZE, 3), np.uint8)  # letterbox: black bars
         canvas[oy:oy + rh, ox:ox + rw] = cv2.resize(frame, (rw, rh), interpolation=cv2.INTER_AREA)
-        raw_boxes, raw_scores = self._model(_blob(canvas, -1.0, 1.0))
+        raw_boxes, raw_scores = self._model(_input(self._model, canvas, DETECTOR_RANGE))
         scores = _sigmoid(raw_scores.reshape(-1))
         keep = np.flatnonzero(scores >= self._config.min_detection_score)
         if keep.size == 0:
@@ -81,7 +95,7 @@ class FaceMesh:
 
     def landmarks(self, frame: np.ndarray, roi: Roi) -> tuple[np.ndarray, float]:
         """(468, 3) landmarks in image pixels and the face-presence score (0..1)."""
-        raw, flag = self._model(_blob(roi.crop(frame, MESH_SIZE), 0.0, 1.0))
+        raw, flag = self._model(_input(self._model, roi.crop(frame, MESH_SIZE), CROP_RANGE))
         lm = raw.reshape(N_LANDMARKS, 3).astype(np.float64) / MESH_SIZE
         out = np.empty((N_LANDMARKS, 3))
         out[:, :2] = roi.to_image(lm[:, :2])
@@ -110,13 +124,13 @@ class AttentionMesh:
 
     def warm_up(self) -> None:
         """One throw-away inference on a blank crop (see `IrisModel.warm_up`)."""
-        self._model(np.zeros(self._model.input_shape, np.float32))
+        self._model(np.zeros(self._model.input_shape, self._model.input_dtype))
 
     def run(self, frame: np.ndarray, roi: Roi) -> tuple[np.ndarray, float, tuple[Eye, Eye]]:
         """(468, 3) landmarks in image pixels, the face-presence score (0..1) and the (right, left)
         eyes, the subject's: the right one is on the image's left. Each eye's `roi` is the crop the
         iris model would take there (for the reuse checks of later frames)."""
-        outputs = self._model(_blob(roi.crop(frame, MESH_SIZE), 0.0, 1.0))
+        outputs = self._model(_input(self._model, roi.crop(frame, MESH_SIZE), CROP_RANGE))
         raw = dict(zip(ATTENTION_OUTPUTS, outputs, strict=True))
         lm = raw["landmarks"].reshape(N_LANDMARKS, 3).astype(np.float64) / MESH_SIZE
         out = np.empty((N_LANDMARKS, 3))
@@ -169,7 +183,7 @@ class IrisModel:
         leave the weights the frame needs cold) — each lane's inference thread, and the CPU it
         runs on, is awake and has the weights at hand when a frame follows within a few
         milliseconds (see `EstimatorSource`'s warm-up)."""
-        self._model.run_many([np.zeros(self._model.input_shape, np.float32)] * self.warm_up_inputs)
+        self._model.run_many([np.zeros(self._model.input_shape, self._model.input_dtype)] * self.warm_up_inputs)
 
     @property
     def warm_up_inputs(self) -> int:
@@ -202,7 +216,7 @@ class IrisModel:
                         and float(np.max(np.abs(grey - previous.crop_grey))) <= max_diff:
                     out.append(replace(previous, age=previous.age + 1))
                     continue
-            runs.append((len(out), _blob(crop, 0.0, 1.0), request, grey))
+            runs.append((len(out), _input(self._model, crop, CROP_RANGE), request, grey))
             out.append(None)
         carry = None
         if alternate is not None and len(runs) == 2:

@@ -93,5 +93,9 @@ class CountingIris(IrisModel):
         return self._inner.input_shape
 
     @property
+    def input_dtype(self):
+        return self._inner.input_dtype
+
+    @property
     def precision(self) -> str:
         return self._inner.precision

@@ -77,3 +77,55 @@ def test_openvino_pairs_run_two_inputs_as_one_batch_with_each_ones_own_outputs(n
             np.testing.assert_array_equal(g, w)
     for g, w in zip(paired.run_many([c])[0], one(c), strict=True):  # one input: the batch-1 network
         np.testing.assert_array_equal(g, w)
+
+
+def _astronaut_crop(n: int) -> np.ndarray:
+    """A real BGR uint8 crop of the astronaut photo's face, n×n."""
+    import cv2
+    from skimage import data
+
+    from gazelink.sender.landmarks import Roi
+
+    frame = np.ascontiguousarray(cv2.cvtColor(data.astronaut(), cv2.COLOR_RGB2BGR))
+    return Roi((224.0, 128.0), 140.0, 0.05).crop(frame, n)
+
+
+@pytest.mark.parametrize("name,value_range", [(registry.FACE_LANDMARKS, (0.0, 1.0)),
+                                              (registry.ATTENTION_LANDMARKS, (0.0, 1.0)),
+                                              (registry.quantized(registry.IRIS_LANDMARKS), (0.0, 1.0)),
+                                              (registry.FACE_DETECTOR, (-1.0, 1.0))])
+def test_a_u8_model_scales_the_crop_in_its_graph_as_the_float_blob_does(name, value_range):
+    from gazelink.sender.landmarks.models import _blob
+
+    path = registry.model_path(name)
+    plain = inference.load_model(path, "openvino", precision="int8" if "int8" in name else "f32")
+    u8 = inference.load_model(path, "openvino", precision="int8" if "int8" in name else "f32", u8_range=value_range)
+    assert plain.input_dtype == np.float32 and u8.input_dtype == np.uint8
+    n = plain.input_shape[2]
+    assert u8.input_shape == (1, n, n, 3)  # NHWC: the crop as OpenCV gives it
+    crop = _astronaut_crop(n)
+    got, want = u8(crop[None]), plain(_blob(crop, *value_range))
+    for g, w in zip(got, want, strict=True):
+        assert g.shape == w.shape and g.dtype == w.dtype
+        # the same inputs in another order of float operations: outputs within a few 1e-4 of
+        # their own scale (landmarks in crop pixels, scores as logits)
+        np.testing.assert_allclose(g, w, rtol=0, atol=2e-3 * max(1.0, float(np.abs(w).max())))
+    # a channel swap, or a wrong range, would move the outputs far more than that
+    swapped = u8(np.ascontiguousarray(crop[None, ..., ::-1]))
+    assert max(float(np.abs(s - w).max()) for s, w in zip(swapped, want, strict=True)) > 0.05
+
+
+def test_a_u8_pair_gives_each_crop_its_batch_of_one_outputs():
+    path = registry.model_path(registry.quantized(registry.IRIS_LANDMARKS))
+    one = inference.load_model(path, "openvino", precision="int8", u8_range=(0.0, 1.0))
+    paired = inference.load_model(path, "openvino", precision="int8", u8_range=(0.0, 1.0), pairs=True)
+    a = _astronaut_crop(64)[None]
+    b = np.ascontiguousarray(a[:, :, ::-1])  # the mirrored crop, as the left eye's
+    for outputs, x in zip(paired.run_many([a, b]), (a, b), strict=True):
+        for g, w in zip(outputs, one(x), strict=True):
+            np.testing.assert_array_equal(g, w)
+
+
+def test_onnxruntime_refuses_a_u8_range():
+    with pytest.raises(ValueError, match="u8_range needs openvino"):
+        inference.load_model(registry.model_path(registry.IRIS_LANDMARKS), "onnxruntime", u8_range=(0.0, 1.0))
