@@ -251,10 +251,13 @@ def load_landmarker(backend: str = "auto", config: LandmarkConfig = LandmarkConf
     def load(name: str, value_range: tuple[float, float], lanes: int = 1, pairs: bool = False) -> InferenceModel:
         int8 = registry.quantized(name) if precision == "int8" and chosen == "openvino" else None
         asked = precision if precision != "int8" else ("int8" if int8 else "f32")
-        # on OpenVINO the crops go in as uint8 and the graph scales them (sender.inference._read)
+        # an int8 file takes the uint8 crop and scales it in its graph (sender.inference._read): its
+        # quantized first layer gives the blob's outputs bit for bit, ~5 % less CPU. The f32 files
+        # keep the blob: in their graphs the outputs move by ~5e-5 crop px, and the quick set with
+        # them by +0.05° after calibration (docs/sender.md, "Session 10")
         return load_model(registry.model_path(int8 or name, model_dir), chosen, threads=threads, lanes=lanes,
                           optimization=optimization, precision=asked, pairs=pairs,
-                          u8_range=value_range if chosen == "openvino" else None)
+                          u8_range=value_range if int8 else None)
 
     attention = (AttentionMesh(load(registry.ATTENTION_LANDMARKS, CROP_RANGE), config.eye_roi_scale)
                  if config.landmarks == "attention" else None)

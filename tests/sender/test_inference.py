@@ -107,8 +107,10 @@ def test_a_u8_model_scales_the_crop_in_its_graph_as_the_float_blob_does(name, va
     got, want = u8(crop[None]), plain(_blob(crop, *value_range))
     for g, w in zip(got, want, strict=True):
         assert g.shape == w.shape and g.dtype == w.dtype
-        # the same inputs in another order of float operations: outputs within a few 1e-4 of
-        # their own scale (landmarks in crop pixels, scores as logits)
+        if "int8" in name:  # its quantized first layer takes the same values either way
+            np.testing.assert_array_equal(g, w)
+        # the f32 graphs: the same inputs in another order of float operations, outputs within a
+        # few 1e-4 of their own scale (landmarks in crop pixels, scores as logits)
         np.testing.assert_allclose(g, w, rtol=0, atol=2e-3 * max(1.0, float(np.abs(w).max())))
     # a channel swap, or a wrong range, would move the outputs far more than that
     swapped = u8(np.ascontiguousarray(crop[None, ..., ::-1]))
@@ -129,3 +131,12 @@ def test_a_u8_pair_gives_each_crop_its_batch_of_one_outputs():
 def test_onnxruntime_refuses_a_u8_range():
     with pytest.raises(ValueError, match="u8_range needs openvino"):
         inference.load_model(registry.model_path(registry.IRIS_LANDMARKS), "onnxruntime", u8_range=(0.0, 1.0))
+
+
+def test_the_landmark_stage_gives_uint8_crops_to_the_int8_iris_model_only():
+    from gazelink.sender.landmarks import load_landmarker
+
+    lmk = load_landmarker("openvino")  # int8: the iris model's quantized file
+    assert lmk.iris.inference.input_dtype == np.uint8 and lmk.iris.inference.input_shape == (1, 64, 64, 3)
+    assert lmk.mesh.inference.input_dtype == np.float32 and lmk.detector._model.input_dtype == np.float32
+    assert load_landmarker("openvino", precision="f32").iris.inference.input_dtype == np.float32

@@ -256,6 +256,35 @@ def test_roi_crop_and_to_image_agree_on_coordinates():
     assert np.array_equal(mirrored, roi.crop(img, 128)[:, ::-1])
 
 
+@pytest.mark.parametrize("mirror", [False, True])
+def test_the_iris_models_points_map_into_the_image_through_their_crop(mirror):
+    """Contour and iris points in crop pixels land where the crop's region puts them: a point at the
+    crop's centre at the region's centre, one a crop pixel right of it one region step along its x
+    axis (against it when mirrored), and z scaled like x."""
+    from gazelink.sender.landmarks import IrisModel
+
+    roi = Roi((150.0, 110.0), 32.0, math.radians(20))
+    rng = np.random.default_rng(3)
+    contour = rng.uniform(0, 64, (1, 213)).astype(np.float32)
+    iris = rng.uniform(0, 64, (1, 15)).astype(np.float32)
+    contour[0, :3] = (32.0, 32.0, 6.4)  # the crop's centre, z a tenth of its side
+    iris[0, :3] = (33.0, 32.0, 0.0)     # one crop pixel to the right of it
+    points, centre = IrisModel._to_image(contour, iris, roi, mirror)
+    assert points.shape == (71, 3) and centre.shape == (5, 3)
+    assert not points.flags.writeable and not centre.flags.writeable
+    step = roi.size / 64
+    ax, _ = roi.axes()
+    assert np.allclose(points[0], (150.0, 110.0, 3.2), atol=1e-4)
+    assert np.allclose(centre[0, :2], np.array([150.0, 110.0]) + (-1 if mirror else 1) * step * ax, atol=1e-4)
+    # every other point by the same map, the contour and the iris alike
+    for raw, got in ((contour.reshape(71, 3), points), (iris.reshape(5, 3), centre)):
+        unit = raw[:, :2].astype(np.float64) / 64
+        if mirror:
+            unit[:, 0] = 1.0 - unit[:, 0]
+        np.testing.assert_allclose(got[:, :2], roi.to_image(unit), atol=1e-4)
+        np.testing.assert_allclose(got[:, 2], raw[:, 2] / 64 * roi.size, atol=1e-4)
+
+
 def test_detector_anchors_and_weighted_suppression():
     a = ssd_anchors()
     assert a.shape == (896, 2)
