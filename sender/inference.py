@@ -27,6 +27,11 @@ tools/quantize_models.py) with its quantized layers in int8 and the rest in f32;
 `precision` is "int8" only when the file holds quantized layers. onnxruntime takes neither bf16
 nor int8 here (its int8 kernels ran these nets slower than its f32 ones: bench/bench_networks.py),
 so the landmark stage gives it the f32 files (sender.landmarks.load_landmarker).
+
+Input: a float32 NCHW RGB blob, or (`u8_range`, OpenVINO only) the uint8 NHWC BGR crop as OpenCV
+cuts it, converted, reordered and scaled to the network's range inside the compiled graph
+(`input_dtype` says which a model takes). The landmark stage uses it for the int8 iris model, whose
+outputs it leaves bit for bit (bench/bench_u8_input.py; docs/sender.md, "Session 10").
 """
 
 from __future__ import annotations
@@ -161,8 +166,8 @@ def _runs_int8(compiled) -> bool:
 def _read(core, path: Path, batch: int, u8_range: tuple[float, float] | None):
     """The .onnx file as an OpenVINO model for a batch of `batch`; with `u8_range` (lo, hi), one that
     takes uint8 NHWC BGR crops and turns them into the network's float32 NCHW RGB in [lo, hi] itself
-    (a PrePostProcessor: OpenVINO folds the conversion into its first layers, which costs less than
-    cv2.dnn.blobFromImage's pass and its float copy: docs/sender.md, "Session 10")."""
+    (a PrePostProcessor: OpenVINO does the conversion in its first layer, instead of
+    cv2.dnn.blobFromImage's pass and float copy: docs/sender.md, "Session 10")."""
     import openvino as ov
     from openvino.preprocess import ColorFormat, PrePostProcessor
 

@@ -252,7 +252,7 @@ def load_landmarker(backend: str = "auto", config: LandmarkConfig = LandmarkConf
         int8 = registry.quantized(name) if precision == "int8" and chosen == "openvino" else None
         asked = precision if precision != "int8" else ("int8" if int8 else "f32")
         # an int8 file takes the uint8 crop and scales it in its graph (sender.inference._read): its
-        # quantized first layer gives the blob's outputs bit for bit, ~5 % less CPU. The f32 files
+        # quantized first layer gives the blob's outputs bit for bit, ×0.98 the pair's CPU. The f32 files
         # keep the blob: in their graphs the outputs move by ~5e-5 crop px, and the quick set with
         # them by +0.05° after calibration (docs/sender.md, "Session 10")
         return load_model(registry.model_path(int8 or name, model_dir), chosen, threads=threads, lanes=lanes,
