@@ -140,3 +140,15 @@ def test_the_landmark_stage_gives_uint8_crops_to_the_int8_iris_model_only():
     assert lmk.iris.inference.input_dtype == np.uint8 and lmk.iris.inference.input_shape == (1, 64, 64, 3)
     assert lmk.mesh.inference.input_dtype == np.float32 and lmk.detector._model.input_dtype == np.float32
     assert load_landmarker("openvino", precision="f32").iris.inference.input_dtype == np.float32
+
+
+def test_u8_lanes_give_each_crop_its_own_outputs():
+    path = registry.model_path(registry.quantized(registry.IRIS_LANDMARKS))
+    one = inference.load_model(path, "openvino", precision="int8", u8_range=(0.0, 1.0))
+    two = inference.load_model(path, "openvino", precision="int8", u8_range=(0.0, 1.0), lanes=2)
+    a = _astronaut_crop(64)[None]
+    b = np.ascontiguousarray(a[:, :, ::-1])
+    for got, x in zip(two.run_many([a, b, a]), (a, b, a), strict=True):
+        for g, w in zip(got, one(x), strict=True):
+            np.testing.assert_allclose(g, w, rtol=0, atol=1e-4)
+    two.close()
