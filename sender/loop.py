@@ -4,7 +4,14 @@ One object runs what `gazelink send`, `gazelink bench latency` and a coming `gaz
 it asks the source when its next message is due (`Source.next_time`; a camera source's estimator
 runs inside `take`), sleeps until then answering clock probes, publishes what is due stamped with
 its capture time, lets the source work ahead (`Source.idle`: the face mesh's refresh) and sends a
-Hello every `hello_period_ns`. A source's warm-up lead (the iris model woken just before a frame)
+Hello every `hello_period_ns`.
+
+The work ahead runs part-way (`idle_split`, by default half-way) through the wait for the next
+message, not the moment one is published: that moment is when whatever draws the sample on this
+machine starts its frame (the site's own view, tracking the viewer's head; a receiver beside it,
+as in `gazelink bench latency`), and on two cores the refresh took the core its renderer wanted
+(docs/sender.md, "Session 10"). Where the next message is due at once (a camera whose `read`
+blocks), it runs at once, as before. A source's warm-up lead (the iris model woken just before a frame)
 is its own `next_time`: the loop only keeps the appointment.
 
 Time is injected: `clock` gives monotonic ns and `wait(timeout_ms)` blocks at most that long
@@ -55,12 +62,17 @@ class SenderLoopConfig:
     hello_period_ns: int = 1_000_000_000
     #: The longest single wait, so a stop request is seen this soon.
     max_wait_ms: int = 20
+    #: How far through the wait from a publish to the next due message the source's work ahead
+    #: runs (0: at once; the module docstring says why half-way).
+    idle_split: float = 0.5
 
     def __post_init__(self) -> None:
         if self.duration_s < 0:
             raise ValueError("duration must be at least 0 seconds")
         if self.hello_period_ns <= 0 or self.max_wait_ms <= 0:
             raise ValueError("hello period and wait slice must be positive")
+        if not 0.0 <= self.idle_split < 1.0:
+            raise ValueError("idle_split must be at least 0 and below 1")
         if self.clock_next_port and (self.clock_bind is not None or self.connect):
             raise ValueError("the clock on the next port needs a bound publisher and no clock endpoint of its own")
 
@@ -203,12 +215,22 @@ class SenderLoop:
         start = clock()
         end = start + int(self.config.duration_s * 1e9) if self.config.duration_s > 0 else None
         next_hello = start
+        idle_from: int | None = None  # when the last publish was, while its work ahead waits
         while not stop():
             due = self.source.next_time()
+            if due is None and idle_from is not None:
+                due = idle_from  # the source has ended: its last work ahead at once, as after any take
             if due is None:
                 log.info("source finished")
                 self.stats.finished = True
                 break
+            if idle_from is not None:  # (a hello due meanwhile waits for it: they come once a second)
+                self._serve_until(idle_after(idle_from, due, self.config.idle_split), stop)
+                if stop():
+                    break
+                self.source.idle()
+                idle_from = None
+                continue  # the source's next time, asked again after its work ahead
             wake = min(due, next_hello)
             if end is not None and wake >= end:
                 break
@@ -221,7 +243,7 @@ class SenderLoop:
                 next_hello = now + self.config.hello_period_ns
             if now >= due:
                 self._publish(self.source.take(now), now)
-                self.source.idle()
+                idle_from = clock()
             if self.server is not None:
                 self.server.serve(timeout_ms=0)
         self.stats.sent = self.encoder.sent
@@ -251,6 +273,12 @@ class SenderLoop:
                 self._on_sent(body, captured)
         if self._on_batch is not None:
             self._on_batch(SentBatch(messages, tuple(seqs), taken, encoded, published, tuple(handed)))
+
+
+def idle_after(published_ns: int, due_ns: int, split: float) -> int:
+    """When the work ahead runs: `split` of the way from the publish to the next due time (at
+    once where that is already due)."""
+    return published_ns + max(0, round((due_ns - published_ns) * split))
 
 
 def _sleep_ms(timeout_ms: int) -> None:

@@ -35,6 +35,7 @@ a relay process between sender and receiver that delays, jitters and drops frame
 from __future__ import annotations
 
 import argparse
+import gc
 import heapq
 import json
 import os
@@ -111,6 +112,34 @@ class Stamps:
         return self._rows[: self.count].tolist()
 
 
+class Spans:
+    """Preallocated (start, end) pairs of monotonic ns: when a process did something beside the
+    sample's path (the sender's between-frame work, a garbage collection), for `overlaps`."""
+
+    def __init__(self, capacity: int) -> None:
+        self._rows = Stamps(capacity, 2)
+        self._open: int | None = None
+
+    def begin(self, t_ns: int) -> None:
+        self._open = t_ns
+
+    def end(self, t_ns: int) -> None:
+        if self._open is not None:
+            self._rows.add(self._open, t_ns)
+            self._open = None
+
+    def tolist(self) -> list[list[int]]:
+        return self._rows.tolist()
+
+
+def watch_gc(spans: Spans, clock: Callable[[], int] = time.monotonic_ns) -> Callable[[str, dict], None]:
+    """Record every garbage collection's span (the callback, for `gc.callbacks`)."""
+    def on_gc(phase: str, info: dict) -> None:
+        (spans.begin if phase == "start" else spans.end)(clock())
+
+    return on_gc
+
+
 def _cpu_s() -> float:
     ru = resource.getrusage(resource.RUSAGE_SELF)
     return ru.ru_utime + ru.ru_stime
@@ -177,7 +206,26 @@ def run_sender(args: argparse.Namespace) -> int:
     from gazelink.sender.landmarks import load_landmarker
     from gazelink.sender.loop import SenderLoop, SenderLoopConfig, SentBatch
     from gazelink.sender.runtime import settle
-    from gazelink.sender.sources import EstimatorSource
+    from gazelink.sender.sources import EstimatorSource, WrappedSource
+
+    class BusySpans(WrappedSource):
+        """The estimator source, its between-frame work (mesh refresh, warm-up) recorded."""
+
+        def take(self, now_ns: int) -> Sequence:
+            nonlocal frame_cpu_ns
+            t0, cpu0 = clock(), time.process_time_ns()
+            out = self._source.take(now_ns)
+            if not out:  # a warm-up: a take that hands over nothing
+                busy.add(t0, clock())
+            # the process's CPU (every thread's: the iris lanes too) over the frame's estimate, beside
+            # its wall time: what the estimate itself costs, and what is waiting for a core
+            frame_cpu_ns = time.process_time_ns() - cpu0
+            return out
+
+        def idle(self) -> None:
+            t0 = clock()
+            self._source.idle()
+            busy.add(t0, clock())
 
     cap = cv2.VideoCapture(args.video)
     frames = []
@@ -195,10 +243,16 @@ def run_sender(args: argparse.Namespace) -> int:
                               CameraConfig(), layout, "b")
     clock = time.monotonic_ns
     settle()  # as `gazelink send` does once its models are loaded
-    source = EstimatorSource(MemoryCamera(frames, args.rate, clock), estimator, clock, warm_up_ns=warm_up_ns)
+    capacity = int(args.duration * args.rate) + 16
+    busy, gc_spans, frame_cpu = Stamps(2 * capacity, 2), Spans(capacity), Stamps(capacity, 2)
+    frame_cpu_ns = 0
+    gc.callbacks.append(watch_gc(gc_spans, clock))
+    source = BusySpans(EstimatorSource(MemoryCamera(frames, args.rate, clock), estimator, clock,
+                                       warm_up_ns=warm_up_ns))
     config = SenderLoopConfig.for_site(layout, "b", publish=args.endpoint, clock_bind=args.clock_endpoint,
-                                       curve=_keys(args) if args.curve else None, duration_s=args.duration)
-    rows, rss = Stamps(int(args.duration * args.rate) + 16, 5), []
+                                       curve=_keys(args) if args.curve else None, duration_s=args.duration,
+                                       **({} if args.idle_split is None else {"idle_split": args.idle_split}))
+    rows, rss = Stamps(capacity, 5), []
     next_rss = clock()
 
     def stamp(batch: SentBatch) -> None:
@@ -206,6 +260,7 @@ def run_sender(args: argparse.Namespace) -> int:
         for (body, captured), seq, handed in zip(batch.messages, batch.seqs, batch.handed_ns, strict=True):
             if isinstance(body, GazeState):
                 rows.add(seq, captured, batch.taken_ns, batch.encoded_ns, handed)
+                frame_cpu.add(seq, frame_cpu_ns)
         if batch.published_ns >= next_rss:
             rss.append(((batch.published_ns - start) / S, _rss_mb()))
             next_rss = batch.published_ns + S
@@ -217,7 +272,9 @@ def run_sender(args: argparse.Namespace) -> int:
     wall = (clock() - start) / S
     Path(args.stamps).write_text(json.dumps({"rows": rows.tolist(), "cpu_fraction": (_cpu_s() - cpu0) / wall,
                                              "iris_threads": threads, "warm_up_ms": warm_up_ns / 1e6,
-                                             "rss_mb": rss, "frames": len(frames)}))
+                                             "rss_mb": rss, "frames": len(frames), "busy": busy.tolist(),
+                                             "gc": gc_spans.tolist(), "idle_split": config.idle_split,
+                                             "frame_cpu": frame_cpu.tolist()}))
     return 0
 
 
@@ -233,7 +290,9 @@ def run_receiver(args: argparse.Namespace) -> int:
                                 height=args.height, samples=0, mode=RenderMode.ARRIVAL,
                                 curve_server_key=_keys(args).public if args.curve else None)
     clock = time.monotonic_ns
-    rows, rss = Stamps(int((args.duration + 3) * 240) + 16, 5), []
+    capacity = int((args.duration + 3) * 240) + 16
+    rows, rss, gc_spans = Stamps(capacity, 5), [], Spans(capacity)
+    gc.callbacks.append(watch_gc(gc_spans, clock))
     start = clock()
     next_rss = start
 
@@ -256,7 +315,7 @@ def run_receiver(args: argparse.Namespace) -> int:
     wall = (clock() - start) / S
     clocks = loop.session.clocks
     Path(args.stamps).write_text(json.dumps({
-        "rows": rows.tolist(), "cpu_fraction": (_cpu_s() - cpu0) / wall, "rss_mb": rss,
+        "rows": rows.tolist(), "cpu_fraction": (_cpu_s() - cpu0) / wall, "rss_mb": rss, "gc": gc_spans.tolist(),
         "offset_ns": clocks["b"].offset_ns if "b" in clocks else 0.0,
         "uncertainty_ns": clocks["b"].uncertainty_ns if "b" in clocks else None,
         "dropped": summary["dropped"], "renderer": renderer}))
@@ -343,6 +402,44 @@ def analyse(sender: dict, receiver: dict, offset_ns: float = 0.0) -> dict:
         "samples_sent": len(sent), "samples_rendered": len(stages["end_to_end"])}
 
 
+def _overlap_ms(spans: np.ndarray, a: int, b: int) -> float:
+    """How long the (start, end) rows of `spans` (chronological, disjoint) cover [a, b], in ms."""
+    if len(spans) == 0:
+        return 0.0
+    i = int(np.searchsorted(spans[:, 1], a, side="right"))
+    total = 0
+    while i < len(spans) and spans[i, 0] < b:
+        total += min(b, spans[i, 1]) - max(a, spans[i, 0])
+        i += 1
+    return total / 1e6
+
+
+def overlaps(sender: dict, receiver: dict) -> dict:
+    """Where the tail comes from, per sample (one machine, one clock): each render split by
+    whether the sender's between-frame work (mesh refresh, warm-up: `busy`) ran during it, and
+    each end to end by whether a garbage collection (either process's) fell inside it."""
+    sent = {row[0]: row[1:] for row in sender["rows"]}
+    busy = np.asarray(sender.get("busy", []), np.int64).reshape(-1, 2)
+    gcs = [np.asarray(x.get("gc", []), np.int64).reshape(-1, 2) for x in (sender, receiver)]
+    render: dict[str, list[float]] = {"sender_busy": [], "sender_quiet": []}
+    e2e: dict[str, list[float]] = {"gc_in_path": [], "no_gc": []}
+    for seq, t_recv, t_anim, t_drawn, _ in receiver["rows"]:
+        if seq not in sent:
+            continue
+        t_frame = sent[seq][0]
+        render["sender_busy" if _overlap_ms(busy, t_recv, t_drawn) > 0.1 else "sender_quiet"].append(
+            (t_drawn - t_anim) / 1e6)
+        in_path = sum(_overlap_ms(g, t_frame, t_drawn) for g in gcs)
+        e2e["gc_in_path" if in_path > 0 else "no_gc"].append((t_drawn - t_frame) / 1e6)
+    return {"render_ms": {k: _percentiles(np.asarray(v)) for k, v in render.items()},
+            "end_to_end_ms": {k: _percentiles(np.asarray(v)) for k, v in e2e.items()},
+            "gc_ms": {name: _percentiles(np.diff(g, axis=1)[:, 0] / 1e6) for name, g in zip(("sender", "receiver"), gcs,
+                                                                                             strict=True)},
+            "sender_busy_ms": _percentiles(np.diff(busy, axis=1)[:, 0] / 1e6),
+            # the estimate's CPU (every thread) beside its wall time (`stages`' estimate)
+            "estimate_cpu_ms": _percentiles(np.asarray([c for _, c in sender.get("frame_cpu", [])]) / 1e6)}
+
+
 def soak_summary(joined: list[tuple[int, float]], rss_sender: list, rss_receiver: list) -> dict:
     """End-to-end p99 per minute and resident memory at start and end, for the soak verdict."""
     t0 = joined[0][0]
@@ -420,6 +517,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="the sender's iris-model threads (default: as gazelink send: 2 where two CPUs are free)")
     p.add_argument("--warm-up-ms", default=None, metavar="MS",
                    help="the sender's iris-model warm-up lead before each frame (default: as gazelink send; 0: off)")
+    p.add_argument("--idle-split", type=number(0.0, 0.99), default=None, metavar="F",
+                   help="how far through the wait for its next frame the sender does its work ahead (the face "
+                        "mesh's refresh; default: as gazelink send, half-way; 0: at once, the way before session 10)")
     p.add_argument("--rate", type=number(1.0, 1000.0), default=30.0, help="input frames per second")
     p.add_argument("--duration", type=number(above=0.0, hi=MAX_SECONDS), default=20.0, help="seconds")
     p.add_argument("--curve", action="store_true", help="encrypt with ZeroMQ CURVE")
@@ -525,7 +625,8 @@ def _measure(args: argparse.Namespace, out: Path, work: Path) -> int:
         raise
     procs.append(subprocess.Popen(py + ["--role", "sender", "--video", str(video), "--endpoint", pub,
                                         "--clock-endpoint", clock_ep, "--rate", str(args.rate),
-                                        "--stamps", str(work / "sender.json")] + common))
+                                        "--stamps", str(work / "sender.json")] + common
+                                  + ([] if args.idle_split is None else ["--idle-split", str(args.idle_split)])))
     sender_proc = procs[-1]
     t0 = time.monotonic()
     while sender_proc.poll() is None and all(p.poll() is None for p in procs[:-1]):
@@ -560,7 +661,7 @@ def _measure(args: argparse.Namespace, out: Path, work: Path) -> int:
     settings = (f"{args.transport}, {args.rate:g} Hz, {args.width}×{args.height}, "
                 f"curve {'on' if args.curve else 'off'}, "
                 f"estimator {args.backend}/{args.precision}, iris threads {sender.get('iris_threads', '?')}, "
-                f"warm-up {sender.get('warm_up_ms', 0):g} ms"
+                f"warm-up {sender.get('warm_up_ms', 0):g} ms, idle split {sender.get('idle_split', '?')}"
                 + (f", {impairment}: delay {args.delay_ms} ms jitter {args.jitter_ms} ms loss {args.loss}"
                    if impaired else ""))
     result = {
@@ -575,6 +676,7 @@ def _measure(args: argparse.Namespace, out: Path, work: Path) -> int:
         "wire_bytes_per_gaze_sample": len(sample),
         "bytes_per_second_per_participant": round(len(sample) * args.rate),
         "dropped": receiver.get("dropped"),
+        "overlaps": overlaps(sender, receiver),
     }
     sent = {row[0]: row[1] for row in sender["rows"]}
     joined = [(sent[r[0]], (r[3] - sent[r[0]]) / 1e6)  # one machine, one clock (see analyse)
@@ -593,6 +695,13 @@ def _measure(args: argparse.Namespace, out: Path, work: Path) -> int:
     print(f"  rendered {result['samples_rendered']} of {result['samples_sent']} samples; "
           f"CPU sender {result['cpu_fraction']['sender']:.0%} receiver {result['cpu_fraction']['receiver']:.0%}; "
           f"{result['wire_bytes_per_gaze_sample']} B per gaze sample")
+    ov = result["overlaps"]
+    cpu = ov["estimate_cpu_ms"]
+    print(f"  estimate CPU (all threads) p50 {cpu.get('p50', float('nan')):.2f} p99 {cpu.get('p99', float('nan')):.2f}"
+          f" ms; split by what ran beside:")
+    for name, split in (("render", ov["render_ms"]), ("end_to_end", ov["end_to_end_ms"])):
+        print(f"  {name:10s} " + "; ".join(f"{k} n {v.get('n', 0)} p50 {v.get('p50', float('nan')):.2f} "
+                                           f"p99 {v.get('p99', float('nan')):.2f}" for k, v in split.items()))
     if "soak" in result:
         sk = result["soak"]
         print(f"  soak: p99 first minute {sk['p99_first_minute_ms']:.2f} ms, last minute "

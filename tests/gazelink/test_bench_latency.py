@@ -4,7 +4,7 @@ import sys
 
 import pytest
 
-from gazelink.commands.bench_latency import STAGES, analyse, soak_summary
+from gazelink.commands.bench_latency import STAGES, analyse, overlaps, soak_summary
 from tests.support import system
 from tests.support.live import clean_env
 
@@ -26,6 +26,26 @@ def test_stages_are_joined_by_sequence_and_corrected_for_the_clock_offset():
     assert result["read_back"]["p50"] == pytest.approx(1.0)
     assert result["end_to_end"]["p50"] == pytest.approx(11.0)  # to the frame rendered
     assert result["end_to_end_read_back"]["p50"] == pytest.approx(12.0)
+
+
+def test_overlaps_split_renders_by_the_senders_work_beside_them_and_samples_by_a_collection_in_their_path():
+    # ten samples 33 ms apart: each frame at t, received at t + 5, animated t + 6, drawn t + 6 + r
+    frames = [i * 33 * MS for i in range(10)]
+    sender = {"rows": [(i, t, t + 4 * MS, t + 4 * MS, t + 4 * MS) for i, t in enumerate(frames)],
+              # the sender busy during the renders of samples 2 and 5 (and between frames elsewhere)
+              "busy": [(frames[2] + 7 * MS, frames[2] + 9 * MS), (frames[3] + 20 * MS, frames[3] + 25 * MS),
+                       (frames[5] + 5 * MS, frames[5] + 30 * MS)],
+              "gc": [(frames[7] + 1 * MS, frames[7] + 2 * MS)]}
+    render = {i: (9 if i in (2, 5) else 3) * MS for i in range(10)}
+    receiver = {"rows": [(i, t + 5 * MS, t + 6 * MS, t + 6 * MS + render[i], t + 7 * MS + render[i])
+                         for i, t in enumerate(frames)],
+                "gc": [(frames[8] + 20 * MS, frames[8] + 21 * MS)]}  # after sample 8 was drawn: not in its path
+    result = overlaps(sender, receiver)
+    assert result["render_ms"]["sender_busy"]["n"] == 2 and result["render_ms"]["sender_busy"]["p50"] == 9.0
+    assert result["render_ms"]["sender_quiet"]["n"] == 8 and result["render_ms"]["sender_quiet"]["max"] == 3.0
+    assert result["end_to_end_ms"]["gc_in_path"]["n"] == 1  # sample 7's
+    assert result["end_to_end_ms"]["gc_in_path"]["p50"] == 9.0
+    assert result["gc_ms"]["receiver"]["max"] == 1.0 and result["sender_busy_ms"]["max"] == 25.0
 
 
 def test_soak_summary_compares_first_and_last_minute():

@@ -5,11 +5,13 @@ from __future__ import annotations
 import threading
 import time
 
+import pytest
+
 from gazelink.protocol import codec
 from gazelink.protocol.layout import load_layout
 from gazelink.protocol.messages import GazeState, Hello, HeadPose, MessageType, TrackingState
 from gazelink.protocol.transport import ClockClient, Publisher, Tap
-from gazelink.sender.loop import SenderLoop, SenderLoopConfig, SentBatch
+from gazelink.sender.loop import SenderLoop, SenderLoopConfig, SentBatch, idle_after
 from gazelink.sender.sources import Stamped, SyntheticSource
 from gazelink.sender.synthetic import ScriptedParticipant
 
@@ -78,6 +80,41 @@ def test_the_loop_keeps_each_appointment_idles_after_it_and_sends_hellos_on_thei
     assert [b.seqs for b in batches] == [(i,) for i in range(50)]
     span_s = (source.due[-1] - source.due[0]) / S
     assert stats.sent["gaze"] == 50 and stats.sent["hello"] == int(span_s) + 1
+
+
+def test_the_work_ahead_runs_part_way_to_the_next_message_or_at_once_when_that_is_due():
+    assert idle_after(100 * MS, 130 * MS, 0.5) == 115 * MS
+    assert idle_after(100 * MS, 130 * MS, 0.0) == 100 * MS  # at once, as before the tenth session
+    assert idle_after(100 * MS, 100 * MS, 0.5) == 100 * MS  # a camera whose read blocks: due now
+    assert idle_after(100 * MS, 90 * MS, 0.5) == 100 * MS  # already late: at once, never before the publish
+
+
+def test_the_loop_idles_half_way_to_the_next_appointment_so_a_renderer_beside_it_has_the_cores():
+    clock = FakeClock()
+
+    class Timed(Appointments):
+        def __init__(self) -> None:
+            super().__init__(clock.now, 20)
+            self.idled_at: list[int] = []
+
+        def idle(self) -> None:
+            super().idle()
+            self.idled_at.append(clock.now)
+
+    source = Timed()
+    with SenderLoop(_config(), source, Publisher("tcp://127.0.0.1:*"), clock=clock, wait=clock.wait) as loop:
+        loop.run()
+    assert source.idles == 20
+    # each frame's work ahead 15 ms after it was taken (30 ms apart), give or take a poll's step
+    gaps = [i - t for i, t in zip(source.idled_at, source.taken, strict=True)]
+    assert all(14 * MS <= g <= 16 * MS for g in gaps[:-1]), gaps
+    assert all(0 <= t - d <= MS for t, d in zip(source.taken, source.due, strict=True))  # appointments kept
+
+
+def test_an_idle_split_out_of_range_is_refused():
+    for split in (-0.1, 1.0):
+        with pytest.raises(ValueError, match="idle_split"):
+            _config(idle_split=split)
 
 
 def test_a_duration_ends_the_loop_at_its_time_even_with_messages_still_due():
