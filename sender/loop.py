@@ -10,7 +10,7 @@ The work ahead runs part-way (`idle_split`, by default half-way) through the wai
 message, not the moment one is published: that moment is when whatever draws the sample on this
 machine starts its frame (the site's own view, tracking the viewer's head; a receiver beside it,
 as in `gazelink bench latency`), and on two cores the refresh took the core its renderer wanted
-(docs/sender.md, "Session 10"). Where the next message is due at once (a camera whose `read`
+(docs/loops.md, "Latency"). Where the next message is due at once (a camera whose `read`
 blocks), it runs at once, as before. A source's warm-up lead (the iris model woken just before a frame)
 is its own `next_time`: the loop only keeps the appointment.
 
