@@ -70,7 +70,8 @@ def one_run(out: Path, duration: float, args: list[str]) -> dict:
             "load_before": round(load_before, 2), "load_after": round(os.getloadavg()[0], 2),
             "wall_s": round(time.monotonic() - t0, 1), "settings": result["settings"],
             "rendered": result["samples_rendered"], "sent": result["samples_sent"],
-            "cpu_fraction": result["cpu_fraction"],
+            "cpu_fraction": result["cpu_fraction"], "over_15ms": result.get("end_to_end_over_15ms"),
+            "tail_excess_ms": result.get("overlaps", {}).get("tail_excess_ms"),
             **{stage: {q: stages[stage].get(q) for q in ("p50", "p99")} for stage in STAGES},
             "render_split": result.get("overlaps", {}).get("render_ms")}
 
@@ -83,6 +84,9 @@ def spread(runs: list[dict]) -> dict:
             values = np.asarray([r[stage][q] for r in runs], float)
             out[f"{stage}_{q}"] = {"median": round(float(np.median(values)), 2),
                                    "min": round(float(values.min()), 2), "max": round(float(values.max()), 2)}
+    over = np.asarray([r["over_15ms"] for r in runs], float)
+    out["over_15ms"] = {"median": round(float(np.median(over)), 4), "min": round(float(over.min()), 4),
+                        "max": round(float(over.max()), 4)}
     return out | {"runs_meeting_goal": sum(r["end_to_end"]["p99"] <= GOAL_P99_MS for r in runs), "runs": len(runs)}
 
 
@@ -136,7 +140,8 @@ def main() -> None:
             runs[name].append(run)
             print(f"{name} run {k + 1}: end to end p50 {run['end_to_end']['p50']:.2f} p99 "
                   f"{run['end_to_end']['p99']:.2f} ms (estimate p99 {run['estimate']['p99']:.2f}, render p99 "
-                  f"{run['render']['p99']:.2f}); load {run['load_before']:.1f} → {run['load_after']:.1f}", flush=True)
+                  f"{run['render']['p99']:.2f}), over 15 ms {run['over_15ms']:.1%}; "
+                  f"load {run['load_before']:.1f} → {run['load_after']:.1f}", flush=True)
     series = {"machine": machine.describe(), "runs_per_variant": a.runs, "duration_s": a.duration,
               "variants": {name: shlex.join(chosen[name] + common) for name in chosen},
               "spread": {name: spread(r) for name, r in runs.items()}, "runs": runs}
@@ -145,8 +150,9 @@ def main() -> None:
     for name, sp in series["spread"].items():
         e50, e99 = sp["end_to_end_p50"], sp["end_to_end_p99"]
         print(f"{name}: end to end p50 {e50['median']:.2f} ({e50['min']:.2f}–{e50['max']:.2f}), "
-              f"p99 {e99['median']:.2f} ({e99['min']:.2f}–{e99['max']:.2f}) ms; p99 ≤ {GOAL_P99_MS:g} ms in {sp['runs_meeting_goal']} of "
-              f"{sp['runs']} runs")
+              f"p99 {e99['median']:.2f} ({e99['min']:.2f}–{e99['max']:.2f}) ms; "
+              f"p99 ≤ {GOAL_P99_MS:g} ms in {sp['runs_meeting_goal']} of {sp['runs']} runs; "
+              f"over 15 ms {sp['over_15ms']['median']:.1%} of samples (median run)")
     print(f"wrote {out / 'series.png'}")
 
 

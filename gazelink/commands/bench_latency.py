@@ -417,22 +417,34 @@ def _overlap_ms(spans: np.ndarray, a: int, b: int) -> float:
 def overlaps(sender: dict, receiver: dict) -> dict:
     """Where the tail comes from, per sample (one machine, one clock): each render split by
     whether the sender's between-frame work (mesh refresh, warm-up: `busy`) ran during it, and
-    each end to end by whether a garbage collection (either process's) fell inside it."""
+    each end to end by whether a garbage collection (either process's) fell inside it; and
+    `tail_excess_ms`: over the slowest 5 % of samples end to end, how far each stage ran past its
+    own median, on average (which stages the tail is made of)."""
     sent = {row[0]: row[1:] for row in sender["rows"]}
     busy = np.asarray(sender.get("busy", []), np.int64).reshape(-1, 2)
     gcs = [np.asarray(x.get("gc", []), np.int64).reshape(-1, 2) for x in (sender, receiver)]
     render: dict[str, list[float]] = {"sender_busy": [], "sender_quiet": []}
     e2e: dict[str, list[float]] = {"gc_in_path": [], "no_gc": []}
+    paths: list[list[int]] = []  # per sample: frame, estimated, published, received, animated, drawn
     for seq, t_recv, t_anim, t_drawn, _ in receiver["rows"]:
         if seq not in sent:
             continue
         t_frame = sent[seq][0]
+        paths.append([t_frame, sent[seq][1], sent[seq][3], t_recv, t_anim, t_drawn])
         render["sender_busy" if _overlap_ms(busy, t_recv, t_drawn) > 0.1 else "sender_quiet"].append(
             (t_drawn - t_anim) / 1e6)
         in_path = sum(_overlap_ms(g, t_frame, t_drawn) for g in gcs)
         e2e["gc_in_path" if in_path > 0 else "no_gc"].append((t_drawn - t_frame) / 1e6)
+    tail: dict[str, float] = {}
+    if paths:
+        steps = np.diff(np.asarray(paths, np.int64), axis=1) / 1e6  # estimate, encode+publish, transport, ...
+        slow = steps.sum(axis=1) >= np.percentile(steps.sum(axis=1), 95)
+        excess = (steps[slow] - np.median(steps, axis=0)).mean(axis=0)
+        tail = {name: round(float(v), 3) for name, v in
+                zip(("estimate", "encode_publish", "transport", "animate", "render"), excess, strict=True)}
     return {"render_ms": {k: _percentiles(np.asarray(v)) for k, v in render.items()},
             "end_to_end_ms": {k: _percentiles(np.asarray(v)) for k, v in e2e.items()},
+            "tail_excess_ms": tail,
             "gc_ms": {name: _percentiles(np.diff(g, axis=1)[:, 0] / 1e6) for name, g in zip(("sender", "receiver"), gcs,
                                                                                              strict=True)},
             "sender_busy_ms": _percentiles(np.diff(busy, axis=1)[:, 0] / 1e6),
@@ -682,6 +694,9 @@ def _measure(args: argparse.Namespace, out: Path, work: Path) -> int:
     joined = [(sent[r[0]], (r[3] - sent[r[0]]) / 1e6)  # one machine, one clock (see analyse)
               for r in receiver["rows"] if r[0] in sent]
     e2e = np.asarray([v for _, v in joined])
+    # the share over the goal: on a shared machine a steadier figure than the p99, which a few
+    # bursts of other jobs set
+    result["end_to_end_over_15ms"] = round(float((e2e > 15.0).mean()), 4) if len(e2e) else None
     if args.duration >= 120 and joined:
         result["soak"] = soak_summary(joined, sender["rss_mb"], receiver["rss_mb"])
     (out / "latency.json").write_text(json.dumps(result, indent=2))
@@ -692,10 +707,14 @@ def _measure(args: argparse.Namespace, out: Path, work: Path) -> int:
         st = result["stages"].get(stage) or {}
         print(f"  {stage:20s} p50 {st.get('p50', float('nan')):7.3f}  p95 {st.get('p95', float('nan')):7.3f}  "
               f"p99 {st.get('p99', float('nan')):7.3f}  max {st.get('max', float('nan')):7.3f} ms")
+    if result["end_to_end_over_15ms"] is not None:
+        print(f"  end to end over 15 ms: {result['end_to_end_over_15ms']:.1%} of the samples")
     print(f"  rendered {result['samples_rendered']} of {result['samples_sent']} samples; "
           f"CPU sender {result['cpu_fraction']['sender']:.0%} receiver {result['cpu_fraction']['receiver']:.0%}; "
           f"{result['wire_bytes_per_gaze_sample']} B per gaze sample")
     ov = result["overlaps"]
+    print("  the slowest 5 %, each stage past its median: "
+          + ", ".join(f"{k} {v:+.2f}" for k, v in ov["tail_excess_ms"].items()) + " ms")
     cpu = ov["estimate_cpu_ms"]
     print(f"  estimate CPU (all threads) p50 {cpu.get('p50', float('nan')):.2f} p99 {cpu.get('p99', float('nan')):.2f}"
           f" ms; split by what ran beside:")

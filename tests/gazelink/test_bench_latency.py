@@ -46,6 +46,9 @@ def test_overlaps_split_renders_by_the_senders_work_beside_them_and_samples_by_a
     assert result["end_to_end_ms"]["gc_in_path"]["n"] == 1  # sample 7's
     assert result["end_to_end_ms"]["gc_in_path"]["p50"] == 9.0
     assert result["gc_ms"]["receiver"]["max"] == 1.0 and result["sender_busy_ms"]["max"] == 25.0
+    # the slowest 5 % (samples 2 and 5, 6 ms longer renders): the render's excess, no other stage's
+    assert result["tail_excess_ms"]["render"] == 6.0
+    assert result["tail_excess_ms"]["estimate"] == result["tail_excess_ms"]["transport"] == 0.0
 
 
 def test_soak_summary_compares_first_and_last_minute():
