@@ -111,8 +111,9 @@ def plot(series: dict, path: Path) -> None:
     ax.set_ylabel("camera frame → rendered frame (ms)")
     ax.set_yscale("log")
     m = series["machine"]
+    vector = "AVX-512" if "avx512f" in m["vector"] else "AVX2" if "avx2" in m["vector"] else "no AVX2"
     ax.set_title(f"gazelink bench latency × {series['runs_per_variant']} (labels: load average before each run)\n"
-                 f"{m['cpu']}, {m['cpus']} CPUs", fontsize=9)
+                 f"{m['cpu']}, {m['cpus']} CPUs, {vector}", fontsize=9)
     ax.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=110)

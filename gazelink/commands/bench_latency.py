@@ -28,6 +28,13 @@ Both processes run the product's own loops (`sender.loop.SenderLoop` over the es
 `receiver.loop.ReceiverLoop` in arrival mode), with hooks that stamp each sample; the clip's
 frames come from memory on the rate's schedule (`MemoryCamera`, the camera's edge).
 
+Where the tail comes from (`overlaps` in the JSON): the sender records its between-frame work
+(the face mesh's refresh, the iris warm-up) and both processes their garbage collections, each as
+a span on the one clock, and the estimate's process CPU time beside its wall time; each render is
+then split by whether the sender's work ran beside it, each sample by whether a collection fell in
+its path, and over the slowest 5 % each stage's excess over its median says what the tail is made
+of (on a shared machine: mostly waiting for a core, the estimate's wall far past its CPU).
+
 Network impairment (delay, jitter, loss) happens in user space, never on the host's interfaces:
 a relay process between sender and receiver that delays, jitters and drops frames.
 """
@@ -211,15 +218,16 @@ def run_sender(args: argparse.Namespace) -> int:
     class BusySpans(WrappedSource):
         """The estimator source, its between-frame work (mesh refresh, warm-up) recorded."""
 
+        frame_cpu_ns = 0  # the last frame's
+
         def take(self, now_ns: int) -> Sequence:
-            nonlocal frame_cpu_ns
             t0, cpu0 = clock(), time.process_time_ns()
             out = self._source.take(now_ns)
             if not out:  # a warm-up: a take that hands over nothing
                 busy.add(t0, clock())
             # the process's CPU (every thread's: the iris lanes too) over the frame's estimate, beside
             # its wall time: what the estimate itself costs, and what is waiting for a core
-            frame_cpu_ns = time.process_time_ns() - cpu0
+            self.frame_cpu_ns = time.process_time_ns() - cpu0
             return out
 
         def idle(self) -> None:
@@ -245,7 +253,6 @@ def run_sender(args: argparse.Namespace) -> int:
     settle()  # as `gazelink send` does once its models are loaded
     capacity = int(args.duration * args.rate) + 16
     busy, gc_spans, frame_cpu = Stamps(2 * capacity, 2), Spans(capacity), Stamps(capacity, 2)
-    frame_cpu_ns = 0
     gc.callbacks.append(watch_gc(gc_spans, clock))
     source = BusySpans(EstimatorSource(MemoryCamera(frames, args.rate, clock), estimator, clock,
                                        warm_up_ns=warm_up_ns))
@@ -260,7 +267,7 @@ def run_sender(args: argparse.Namespace) -> int:
         for (body, captured), seq, handed in zip(batch.messages, batch.seqs, batch.handed_ns, strict=True):
             if isinstance(body, GazeState):
                 rows.add(seq, captured, batch.taken_ns, batch.encoded_ns, handed)
-                frame_cpu.add(seq, frame_cpu_ns)
+                frame_cpu.add(seq, source.frame_cpu_ns)
         if batch.published_ns >= next_rss:
             rss.append(((batch.published_ns - start) / S, _rss_mb()))
             next_rss = batch.published_ns + S
