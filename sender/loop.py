@@ -10,9 +10,11 @@ The work ahead runs part-way (`idle_split`, by default half-way) through the wai
 message, not the moment one is published: that moment is when whatever draws the sample on this
 machine starts its frame (the site's own view, tracking the viewer's head; a receiver beside it,
 as in `gazelink bench latency`), and on two cores the refresh took the core its renderer wanted
-(docs/loops.md, "Latency"). Where the next message is due at once (a camera whose `read`
-blocks), it runs at once, as before. A source's warm-up lead (the iris model woken just before a frame)
-is its own `next_time`: the loop only keeps the appointment.
+(docs/loops.md, "Latency"). It keeps `idle_reserve_ns` (its own time) before the next message
+is due, so where the gap is short (a 60 Hz camera), or the next message is due at once (a camera
+whose `read` blocks, without a warm-up), it runs at once, as before. A source's warm-up lead
+(the iris model woken just before a frame) is its own `next_time`: the loop only keeps the
+appointment.
 
 Time is injected: `clock` gives monotonic ns and `wait(timeout_ms)` blocks at most that long
 (by default the clock server's `serve`, so probes never starve); tests drive both.
@@ -63,16 +65,18 @@ class SenderLoopConfig:
     #: The longest single wait, so a stop request is seen this soon.
     max_wait_ms: int = 20
     #: How far through the wait from a publish to the next due message the source's work ahead
-    #: runs (0: at once; the module docstring says why half-way).
+    #: runs (0: at once; the module docstring says why half-way) ...
     idle_split: float = 0.5
+    #: ... leaving it this long before that message (about twice a face-mesh refresh on VM B).
+    idle_reserve_ns: int = 8_000_000
 
     def __post_init__(self) -> None:
         if self.duration_s < 0:
             raise ValueError("duration must be at least 0 seconds")
         if self.hello_period_ns <= 0 or self.max_wait_ms <= 0:
             raise ValueError("hello period and wait slice must be positive")
-        if not 0.0 <= self.idle_split < 1.0:
-            raise ValueError("idle_split must be at least 0 and below 1")
+        if not 0.0 <= self.idle_split < 1.0 or self.idle_reserve_ns < 0:
+            raise ValueError("idle_split must be at least 0 and below 1, idle_reserve_ns at least 0")
         if self.clock_next_port and (self.clock_bind is not None or self.connect):
             raise ValueError("the clock on the next port needs a bound publisher and no clock endpoint of its own")
 
@@ -225,7 +229,7 @@ class SenderLoop:
                 self.stats.finished = True
                 break
             if idle_from is not None:  # (a hello due meanwhile waits for it: they come once a second)
-                self._serve_until(idle_after(idle_from, due, self.config.idle_split), stop)
+                self._serve_until(idle_after(idle_from, due, self.config.idle_split, self.config.idle_reserve_ns), stop)
                 if stop():
                     break
                 self.source.idle()
@@ -275,10 +279,11 @@ class SenderLoop:
             self._on_batch(SentBatch(messages, tuple(seqs), taken, encoded, published, tuple(handed)))
 
 
-def idle_after(published_ns: int, due_ns: int, split: float) -> int:
-    """When the work ahead runs: `split` of the way from the publish to the next due time (at
-    once where that is already due)."""
-    return published_ns + max(0, round((due_ns - published_ns) * split))
+def idle_after(published_ns: int, due_ns: int, split: float, reserve_ns: int = 0) -> int:
+    """When the work ahead runs: `split` of the way from the publish to the next due time, but
+    no later than `reserve_ns` before it (at once where that leaves no time, or it is already due)."""
+    gap = due_ns - published_ns
+    return published_ns + max(0, min(round(gap * split), gap - reserve_ns))
 
 
 def _sleep_ms(timeout_ms: int) -> None:

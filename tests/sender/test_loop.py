@@ -87,6 +87,11 @@ def test_the_work_ahead_runs_part_way_to_the_next_message_or_at_once_when_that_i
     assert idle_after(100 * MS, 130 * MS, 0.0) == 100 * MS  # at once, as before the tenth session
     assert idle_after(100 * MS, 100 * MS, 0.5) == 100 * MS  # a camera whose read blocks: due now
     assert idle_after(100 * MS, 90 * MS, 0.5) == 100 * MS  # already late: at once, never before the publish
+    # its own time kept before the next message: a 30 Hz camera's ~22 ms gap still half-way, a 60 Hz
+    # one's ~6 ms at once (half-way would run it into the warm-up and the frame)
+    assert idle_after(100 * MS, 122 * MS, 0.5, 8 * MS) == 111 * MS
+    assert idle_after(100 * MS, 112 * MS, 0.5, 8 * MS) == 104 * MS
+    assert idle_after(100 * MS, 106 * MS, 0.5, 8 * MS) == 100 * MS
 
 
 def test_the_loop_idles_half_way_to_the_next_appointment_so_a_renderer_beside_it_has_the_cores():
@@ -115,6 +120,8 @@ def test_an_idle_split_out_of_range_is_refused():
     for split in (-0.1, 1.0):
         with pytest.raises(ValueError, match="idle_split"):
             _config(idle_split=split)
+    with pytest.raises(ValueError, match="idle_reserve_ns"):
+        _config(idle_reserve_ns=-1)
 
 
 def test_a_duration_ends_the_loop_at_its_time_even_with_messages_still_due():
