@@ -479,6 +479,8 @@ class Renderer:
         self._backgrounds: list[_Background] = []  # the room per viewpoint, most recently used last
         self._recent: list[object] = []  # the last frames' background keys, oldest first
         self._prepared: object = None  # the key of the background the frame holds, ready for the avatars
+        #: backgrounds copied into the frame so far (each a full-frame copy of colour and depth)
+        self.room_copies = 0
         self._overlays: dict[str, _OverlayPass] = {}  # by layer, made on its first draw
 
     def _add_rig(self, name: str, mesh: Mesh) -> None:
@@ -657,8 +659,9 @@ class Renderer:
         frame. The last two viewpoints' backgrounds are kept, so frame-sequential stereo's
         alternating eyes both stay cached. Views that share pixels (anaglyph) draw on their own
         depth layers over one colour buffer, each limited to its colour channels: the room of
-        both eyes is cached too. With head tracking the viewpoint moves and the background is
-        redrawn."""
+        both eyes is cached too. A viewpoint none of the last three frames had (head tracking
+        moves it every frame) is drawn whole, straight into the frame: a background is made only
+        once a viewpoint repeats."""
         layers = _depth_layers(views)
         static = [i for i in items if i.static]
         if not static:
@@ -667,6 +670,15 @@ class Renderer:
             return
         key = (tuple((v.proj.tobytes(), v.view.tobytes(), v.viewport, v.color_mask) for v in views),
                tuple((i.mesh, i.model.tobytes()) for i in static))
+        if key not in self._recent and all(bg.key != key for bg in self._backgrounds):
+            # a viewpoint none of the last frames had (a tracked head moves every frame): a
+            # background would be drawn, copied in and copied again by `prepare` for a viewpoint
+            # that does not come back; drawing the room straight into the frame saves those two
+            # full-frame copies (4x MSAA colour and depth). A viewpoint that repeats gets one.
+            self._recent = [*self._recent[-2:], key]
+            for v, k in zip(views, layers, strict=True):
+                self.render(items, v.proj, v.view, v.eye_room, v.viewport, v.color_mask, fbo=self._layer(k))
+            return
         background = self._background_for(key, static, views, layers)
         if self._prepared != key:
             self._copy_background(background)
@@ -711,6 +723,7 @@ class Renderer:
         for k in reversed(range(len(background.layers))):
             self.ctx.copy_framebuffer(self._layer(k), background.layers[k])
         self._prepared = background.key
+        self.room_copies += 1
 
     @_own_context
     def draw_overlay(self, rgba: np.ndarray, x: int, y: int, version: int, layer: str = "status") -> None:

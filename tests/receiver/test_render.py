@@ -195,3 +195,30 @@ def test_two_renderers_in_one_process_keep_their_own_frames(make_renderer):
     assert np.array_equal(first.read(), room_only)
     first.render(scene.room_items(), proj, view, eye_room)
     assert np.array_equal(first.read(), room_only) and np.array_equal(second.read(), img)
+
+
+@pytest.mark.parametrize("mode", ["mono", "anaglyph"])
+def test_a_moving_viewpoint_draws_straight_into_the_frame(make_renderer, mode):
+    """A tracked head moves the viewpoint every frame: each frame is what drawing every view
+    whole draws, with no room copied in (a background for a viewpoint that does not come back is
+    two full-frame copies wasted); once the viewpoint holds still, the kept room is used again."""
+    from gazelink.receiver.stereo import views_for
+
+    r, plain = make_renderer(W, H, 4), make_renderer(W, H, 4)
+    site = LAYOUT.site("a")
+    centre, rot = site.display_pose()
+    screen = Screen(site.display.width, site.display.height, centre, rot)
+    items = scene.room_items() + scene.avatar_items(scene.seat_state(LAYOUT, "b"), MODEL, 0)
+    rest = site.default_viewer_eye()
+    for k in range(6):
+        views = views_for(mode, screen, rest + [0.004 * k, 0.001 * k, 0.0], W, H, k)
+        r.render_views(items, views)
+        assert np.array_equal(r.read(), drawn_plainly(plain, items, views)), k
+        r.prepare()
+    assert r.room_copies == 0
+    views = views_for(mode, screen, rest, W, H)
+    for k in range(4):
+        r.render_views(items, views)
+        assert np.array_equal(r.read(), drawn_plainly(plain, items, views)), k
+        r.prepare()
+    assert r.room_copies >= 2  # held still: the room is copied in ahead of each frame
