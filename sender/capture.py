@@ -206,6 +206,7 @@ class VideoCapture:
         self._start = start_ns  # None: the timeline starts when the first frame is read
         self.index = 0  # frames handed over
         self._ended = False
+        self._exhausted = False  # a read ahead (`prefetch`) found the end
         # a video logged beside a recording keeps its frames' original capture times
         self.frame_times = load_frame_times(p)
 
@@ -229,7 +230,7 @@ class VideoCapture:
         if self._pending:
             frame = self._pending.popleft()
         else:
-            ok, frame = self._cap.read()
+            ok, frame = (False, None) if self._exhausted else self._cap.read()
             if not ok or frame is None:
                 self._ended = True
                 if self.frame_count and self.index < self.frame_count - 1:
@@ -243,6 +244,18 @@ class VideoCapture:
                 self._sleep(wait / 1e9)
         self.index += 1
         return Captured(_bgr(frame), due)
+
+    def prefetch(self) -> None:
+        """Decode the next frame now, between frames, so that `read` at its due time only hands
+        it over: a camera's frame is decoded by the time it is stamped, and a file standing in
+        for one should not add its decode (~4 ms for 640×480 FFV1 on one core) to the latency."""
+        if self._ended or self._exhausted or self._pending:
+            return
+        ok, frame = self._cap.read()
+        if ok and frame is not None:
+            self._pending.append(frame)
+        else:
+            self._exhausted = True
 
     def close(self) -> None:
         self._cap.release()

@@ -246,6 +246,9 @@ class EstimatorSource:
 
     def idle(self) -> None:
         self.estimator.idle()  # the face mesh's periodic refresh, between frames
+        prefetch = getattr(self.capture, "prefetch", None)
+        if prefetch is not None:
+            prefetch()  # a video's next frame decoded now, not once it is due (VideoCapture.prefetch)
 
     def close(self) -> None:
         self.capture.close()

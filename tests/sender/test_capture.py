@@ -235,3 +235,26 @@ def test_iris_threads_takes_a_positive_count_or_the_default():
     for bad in ("0", "-1", "two"):
         with pytest.raises(Fatal, match="--iris-threads"):
             iris_threads(bad)
+
+
+def test_a_video_read_ahead_hands_over_the_same_frames_at_the_same_times(tmp_path, frames):
+    """`prefetch` between frames decodes the next one early (its decode then leaves the path from
+    the frame's due time to its estimate): every frame still comes once, in order, stamped when
+    due, and a read ahead that meets the end ends the video without a warning."""
+    path = write_video(tmp_path / "clip.mkv", frames[:6])
+    clock = FakeClock()
+    plain = VideoCapture(path, realtime=True, clock=clock, sleep=clock.sleep)
+    want = [c.frame for c in iter(plain.read, None)]
+    clock = FakeClock()
+    ahead = VideoCapture(path, realtime=True, clock=clock, sleep=clock.sleep)
+    start = clock.t
+    got = []
+    ahead.prefetch()  # the first frame is decoded already: nothing to do
+    while (c := ahead.read()) is not None:
+        got.append((c.frame, c.t_ns))
+        ahead.prefetch()
+        ahead.prefetch()  # twice is once
+    assert len(got) == len(want) == 6
+    assert all(np.array_equal(g, w) for (g, _), w in zip(got, want, strict=True))
+    assert [t - start for _, t in got] == [round(i * 1e9 / FPS) for i in range(6)]
+    assert ahead.read() is None
