@@ -360,16 +360,19 @@ class ReceiverLoop:
                 arrived = self._take(cfg.arrival_poll_ms, None, True)
             arrived = self._take(0, arrived, arrived is not None)  # the newest of what came with it
             now = clock()
+            if ticks or arrived is not None:
+                self.rendered_on_arrival += arrived is not None
+                tick += self._draw(now, start, tick, arrived, ticks)
+            # the clocks once the frame is out, never between a sample's arrival and its frame: an
+            # exchange waits for its answer (up to 5 ms), and took 2-7 % of the samples' paths
+            # (docs/loops.md, "Latency")
+            now = clock()
             if now >= next_probe:
                 for site, client in self.clocks.items():
                     for sample in client.exchange(timeout_ms=5):
                         self.session.add_clock_sample(site, sample)
                 next_probe = now + cfg.clock_probe_ns
             self.watch.check(now, self.session.last_heard)
-            if not ticks and arrived is None:
-                continue
-            self.rendered_on_arrival += arrived is not None
-            tick += self._draw(now, start, tick, arrived, ticks)
         self.frames = tick
         self.seconds = (clock() - start) / 1e9
         return self.summary()

@@ -97,6 +97,42 @@ def test_in_arrival_mode_each_frame_is_drawn_for_a_gaze_sample_and_stamped(layou
         assert r.arrived[2] <= r.animated_ns <= r.drawn_ns <= r.done_ns
 
 
+class TimedClockClient:
+    """A real ClockClient whose exchanges are timed (monotonic ns, the loop's clock)."""
+
+    def __init__(self, client) -> None:
+        self.client = client
+        self.spans: list[tuple[int, int]] = []
+
+    def exchange(self, timeout_ms: int = 5):
+        t0 = time.monotonic_ns()
+        try:
+            return self.client.exchange(timeout_ms)
+        finally:
+            self.spans.append((t0, time.monotonic_ns()))
+
+    def close(self) -> None:
+        self.client.close()
+
+
+def test_a_clock_probe_never_waits_between_a_sample_s_arrival_and_its_frame(layout, model):
+    """A probe waits up to 5 ms for its answer: the loop probes after a frame is done, so no
+    probe falls between a gaze sample's arrival and the frame drawn for it; the clock is still
+    probed (its offset becomes known)."""
+    reports: list[FrameReport] = []
+    with sending(layout, "b", rate=60.0) as sender:
+        loop = ReceiverLoop.open(_config(sender, mode=RenderMode.ARRIVAL, clock_probe_ns=20 * MS), layout, model,
+                                 on_frame=reports.append)
+        timed = TimedClockClient(loop.clocks["b"])
+        loop.clocks["b"] = timed
+        with loop:
+            loop.run(stop=lambda: len(reports) >= 30 and "b" in loop.session.clocks and loop.session.clocks["b"].ready)
+    assert len(timed.spans) >= 3
+    for r in reports:
+        assert r.arrived is not None
+        assert not any(t0 < r.done_ns and t1 > r.arrived[2] for t0, t1 in timed.spans), r
+
+
 def test_in_one_process_the_viewer_s_head_comes_from_the_local_send_loop_not_a_socket(layout, model):
     """The seam `gazelink join` uses: site a's own send loop hands its head poses to a's receive
     loop through a ViewerHeadFeed; the receive loop subscribes to site b only."""
