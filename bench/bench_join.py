@@ -49,6 +49,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shlex
 import signal
 import sys
 import tempfile
@@ -211,7 +212,8 @@ def percentiles(values: list[float]) -> dict[str, float]:
 
 def latency_run(machines: dict[str, Machine], cfg: dict[str, str], tmp: Path, clip: Path, *, curve: bool,
                 seconds: float, tag: str, view: list[str],
-                cpus: dict[str, int | None], priority: str) -> tuple[dict, dict[str, list[float]]]:
+                cpus: dict[str, int | None], priority: str,
+                a_extra: list[str]) -> tuple[dict, dict[str, list[float]]]:
     a, b = machines["a"], machines["b"]
     security = [] if curve else ["--insecure"]
     common = [*security, *view, "--force"]
@@ -226,7 +228,8 @@ def latency_run(machines: dict[str, Machine], cfg: dict[str, str], tmp: Path, cl
     run_b.wait_for("listening: ")
     t_a = time.monotonic()
     run_a = start_join(a, cpus["a"], priority,
-                       join(a, "a", b, "b", cfg["a"], "--video", str(clip), *common, "--duration", str(seconds),
+                       join(a, "a", b, "b", cfg["a"], "--video", str(clip), *common, *a_extra, "--duration",
+                            str(seconds),
                             "--out-video", str(tmp / f"{tag}-a.mp4"), "--stats", str(tmp / f"{tag}-a.json")))
     run_a.wait_for("listening: ")  # a's models are loaded and its loops about to run
     time.sleep(WARM_UP_NS / 1e9)  # the span the stages leave out too
@@ -425,6 +428,9 @@ def main() -> int:
     p.add_argument("--view", action="append", metavar="WxHxMSAA",
                    help="both joins' view: width, height, MSAA samples (default join's own, 640x360x4); "
                         "repeat it to interleave several")
+    p.add_argument("--a-args", action="append", metavar="NAME=ARGS",
+                   help="a variant of site a's join: NAME and the extra options it gets (e.g. "
+                        "'nowarm=--warm-up-ms 0'); repeat it to interleave several (default: join as it is)")
     p.add_argument("--pin", action=argparse.BooleanOptionalAction, default=None,
                    help="each join on a CPU of its own (default: where this bench may use two or more)")
     p.add_argument("--priority", choices=sorted(PRIORITIES), default="normal",
@@ -437,10 +443,14 @@ def main() -> int:
     p.add_argument("--keep", default=None, metavar="DIR",
                    help="work in DIR and keep it (the clip, each join's stats and video), for a look")
     args = p.parse_args()
-    views = []
+    variants = [("", [])]
+    if args.a_args:
+        variants = [(name, shlex.split(extra)) for name, _, extra in (v.partition("=") for v in args.a_args)]
+    views = []  # (label, both joins' view options, a's extra options)
     for text in args.view or ["640x360x4"]:
         width, height, msaa = text.split("x")
-        views.append((text, ["--width", width, "--height", height, "--samples", msaa]))
+        for name, extra in variants:
+            views.append((f"{text} {name}".strip(), ["--width", width, "--height", height, "--samples", msaa], extra))
     mine = sorted(os.sched_getaffinity(0))
     pin = len(mine) >= 2 if args.pin is None else args.pin
     if pin and len(mine) < 2:
@@ -452,7 +462,7 @@ def main() -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     runs: list[dict] = []
-    samples: dict[tuple[str, bool], list[float]] = {(v, c): [] for v, _ in views for c in (False, True)}
+    samples: dict[tuple[str, bool], list[float]] = {(v, c): [] for v, _, _ in views for c in (False, True)}
     restart = None
     load_start = os.getloadavg()
     with tempfile.TemporaryDirectory(prefix="gazelink-bench-join-") as tmp_name:
@@ -466,11 +476,12 @@ def main() -> int:
             machines = {"a": lan.machine("a"), "b": lan.machine("b")}
             cfg = introduce(tmp, {s: m.endpoint(5551) for s, m in machines.items()})
             for rep in range(args.reps):
-                for name, view in views:
+                for name, view, extra in views:
                     for curve in (False, True):
                         run, a_to_b = latency_run(machines, cfg, tmp, clip, curve=curve, seconds=args.seconds,
-                                                  tag=f"{rep}-{name}-{int(curve)}", view=view, cpus=cpus,
-                                                  priority=args.priority)
+                                                  tag=f"{rep}-{name.replace(' ', '-')}-{int(curve)}", view=view,
+                                                  cpus=cpus, priority=args.priority, a_extra=extra)
+                        run["view"] = name
                         runs.append(run)
                         samples[(name, curve)] += a_to_b["end_to_end"]
                         e2e = run["a_to_b"]["end_to_end"]
@@ -493,7 +504,8 @@ def main() -> int:
         "machine": machine.describe(), "load_average_at_start": load_start, "load_average": os.getloadavg(),
         "machine_busy_cores": float(np.median([r["machine_busy_cores"] for r in runs])) if runs else None,
         "pinning": pinning,
-        "settings": f"{args.reps} reps × {args.seconds:g} s, views {', '.join(v for v, _ in views)} (WxHxMSAA) and "
+        "variants_of_a": {name: extra for name, extra in variants if name},
+        "settings": f"{args.reps} reps × {args.seconds:g} s, views {', '.join(v for v, _, _ in views)} (WxHxMSAA) and "
                     f"CURVE off/on interleaved; a: join --video (640×480, {args.clip_fps:g} fps, real time), b: join "
                     f"--synthetic (60 Hz) --on-arrival; both at 30 fps, headless MP4; {pinning}; first second of "
                     "each run left out",
@@ -503,7 +515,7 @@ def main() -> int:
         "pooled": pooled,
         "per_rep_end_to_end": {f"{v} curve_{'on' if c else 'off'}": [r["a_to_b"]["end_to_end"] for r in runs
                                                                      if r["curve"] == c and r["view"] == v]
-                               for v, _ in views for c in (False, True)},
+                               for v, _, _ in views for c in (False, True)},
         "runs": runs}
     if runs:
         (out / "latency.json").write_text(json.dumps(latency, indent=2) + "\n")

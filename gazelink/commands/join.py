@@ -79,6 +79,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--invite", action="append", default=[], metavar="INVITATION",
                    help="trust the site (or hub) this invitation names and dial it (repeatable)")
     add_source_options(p)
+    if len(os.sched_getaffinity(0)) == 1 and "GAZELINK_WARM_UP_MS" not in os.environ:
+        # one CPU: the iris model runs on one lane, with no idle inference thread to wake, and
+        # the pre-frame warm-up's throw-away run (~0.1 of the core at 30 fps) is taken from the
+        # view's rendering beside it, for no latency seen (bench/bench_join.py, README)
+        p.set_defaults(warm_up_ms="0")
     p.add_argument("--stereo", choices=MODES, default=env_default("STEREO", "mono"))
     p.add_argument("--ipd", type=float, default=float(env_default("IPD", DEFAULT_IPD)),
                    help="viewer's interpupillary distance in metres (stereo)")

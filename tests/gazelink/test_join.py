@@ -317,3 +317,28 @@ def test_three_sites_join_through_a_hub(lan, tmp_path):
 
 if sys.platform != "linux":  # pragma: no cover
     pytestmark = pytest.mark.skip("network namespaces are Linux's")
+
+
+WARM_UP_DEFAULT = """
+import os, sys
+os.sched_setaffinity(0, set(sorted(os.sched_getaffinity(0))[:int(sys.argv[1])]))
+from gazelink.commands.join import build_parser
+print(build_parser().parse_args(["--site", "a", "--peer", "b=tcp://10.0.0.2:5551", *sys.argv[2:]]).warm_up_ms)
+"""
+
+
+@pytest.mark.parametrize(("cpus", "extra", "env", "want"), [
+    (1, [], {}, "0"),  # one CPU: no warm-up unless asked for
+    (1, ["--warm-up-ms", "3"], {}, "3"),
+    (1, [], {"GAZELINK_WARM_UP_MS": "2"}, "2"),
+    (2, [], {}, "4.0"),  # send's default where two CPUs are free
+])
+def test_join_on_one_cpu_runs_no_pre_frame_warm_up_unless_asked(cpus, extra, env, want):
+    import os
+
+    if len(os.sched_getaffinity(0)) < cpus:
+        pytest.skip(f"needs {cpus} CPUs to choose from")
+    child_env = {k: v for k, v in os.environ.items() if not k.startswith("GAZELINK_")} | env
+    done = subprocess.run([sys.executable, "-c", WARM_UP_DEFAULT, str(cpus), *extra], capture_output=True,
+                          text=True, env=child_env, check=True)
+    assert done.stdout.strip() == want
