@@ -1,10 +1,11 @@
 """The receive loop: subscriptions → session → animation → scene → renderer → sinks.
 
 One object runs what `gazelink receive`, `gazelink bench latency` and a coming `gazelink join`
-run. Each pass waits for the next frame tick taking in what arrives, probes the senders' clocks
-every `clock_probe_ns`, advances the avatars, renders the view from the viewer's eyes, shows it
-(window) and/or hands it to the sinks (video, PNGs; a frame per tick, so a video keeps its
-duration when rendering falls behind), writes the timeline, and prepares the next frame's room.
+run. Each pass waits for the next frame tick taking in what arrives, advances the avatars,
+renders the view from the viewer's eyes, shows it (window) and/or hands it to the sinks (video,
+PNGs; a frame per tick, so a video keeps its duration when rendering falls behind), writes the
+timeline, prepares the next frame's room, and probes the senders' clocks every
+`clock_probe_ns` (after the frame, so a probe's wait for its answer never delays one).
 
 How frames are paced (`RenderMode`): on the --fps tick; on the tick and also as soon as a remote
 gaze sample arrives (`--on-arrival`, for a live window); or only when one arrives (the latency
@@ -360,19 +361,17 @@ class ReceiverLoop:
                 arrived = self._take(cfg.arrival_poll_ms, None, True)
             arrived = self._take(0, arrived, arrived is not None)  # the newest of what came with it
             now = clock()
+            self.watch.check(now, self.session.last_heard)
             if ticks or arrived is not None:
                 self.rendered_on_arrival += arrived is not None
                 tick += self._draw(now, start, tick, arrived, ticks)
-            # the clocks once the frame is out, never between a sample's arrival and its frame: an
-            # exchange waits for its answer (up to 5 ms), and took 2-7 % of the samples' paths
-            # (docs/loops.md, "Latency")
-            now = clock()
-            if now >= next_probe:
+            # the clocks after the frame: a probe waits up to 5 ms for its answer (stamped when it
+            # comes), which between a sample's arrival and its frame would be that frame's delay
+            if (now := clock()) >= next_probe:
                 for site, client in self.clocks.items():
                     for sample in client.exchange(timeout_ms=5):
                         self.session.add_clock_sample(site, sample)
                 next_probe = now + cfg.clock_probe_ns
-            self.watch.check(now, self.session.last_heard)
         self.frames = tick
         self.seconds = (clock() - start) / 1e9
         return self.summary()

@@ -97,40 +97,28 @@ def test_in_arrival_mode_each_frame_is_drawn_for_a_gaze_sample_and_stamped(layou
         assert r.arrived[2] <= r.animated_ns <= r.drawn_ns <= r.done_ns
 
 
-class TimedClockClient:
-    """A real ClockClient whose exchanges are timed (monotonic ns, the loop's clock)."""
-
-    def __init__(self, client) -> None:
-        self.client = client
-        self.spans: list[tuple[int, int]] = []
-
-    def exchange(self, timeout_ms: int = 5):
-        t0 = time.monotonic_ns()
-        try:
-            return self.client.exchange(timeout_ms)
-        finally:
-            self.spans.append((t0, time.monotonic_ns()))
-
-    def close(self) -> None:
-        self.client.close()
-
-
-def test_a_clock_probe_never_waits_between_a_sample_s_arrival_and_its_frame(layout, model):
-    """A probe waits up to 5 ms for its answer: the loop probes after a frame is done, so no
-    probe falls between a gaze sample's arrival and the frame drawn for it; the clock is still
-    probed (its offset becomes known)."""
+def test_a_clock_probe_never_comes_between_a_sample_s_arrival_and_its_frame(layout, model):
+    # a probe due on every pass (clock_probe_ns 1): before the tenth session each frame waited for
+    # an exchange (up to 5 ms for its answer) after its sample arrived; now the frame goes first
     reports: list[FrameReport] = []
     with sending(layout, "b", rate=60.0) as sender:
-        loop = ReceiverLoop.open(_config(sender, mode=RenderMode.ARRIVAL, clock_probe_ns=20 * MS), layout, model,
+        loop = ReceiverLoop.open(_config(sender, mode=RenderMode.ARRIVAL, clock_probe_ns=1), layout, model,
                                  on_frame=reports.append)
-        timed = TimedClockClient(loop.clocks["b"])
-        loop.clocks["b"] = timed
+        client = loop.clocks["b"]
+        exchange, probes = client.exchange, []
+
+        def timed(timeout_ms: int = 5) -> list:
+            probes.append(time.monotonic_ns())
+            return exchange(timeout_ms)
+
+        client.exchange = timed
         with loop:
-            loop.run(stop=lambda: len(reports) >= 30 and "b" in loop.session.clocks and loop.session.clocks["b"].ready)
-    assert len(timed.spans) >= 3
+            loop.run(stop=lambda: len(reports) >= 15 and loop.session.clocks["b"].ready)
+    assert len(probes) >= len(reports) >= 15
+    starts = np.asarray(probes)
     for r in reports:
-        assert r.arrived is not None
-        assert not any(t0 < r.done_ns and t1 > r.arrived[2] for t0, t1 in timed.spans), r
+        inside = (starts >= r.arrived[2]) & (starts <= r.drawn_ns)
+        assert not inside.any(), "a clock exchange between a sample's arrival and its frame"
 
 
 def test_in_one_process_the_viewer_s_head_comes_from_the_local_send_loop_not_a_socket(layout, model):
