@@ -230,13 +230,17 @@ class VideoCapture:
         if self._pending:
             frame = self._pending.popleft()
         else:
-            ok, frame = (False, None) if self._exhausted else self._cap.read()
-            if not ok or frame is None:
+            got: np.ndarray | None = None
+            if not self._exhausted:  # (a read ahead that met the end: the end, as a read here would say)
+                ok, got = self._cap.read()
+                got = got if ok else None
+            if got is None:
                 self._ended = True
                 if self.frame_count and self.index < self.frame_count - 1:
                     log.warning("%s: ended after %d of %d frames (damaged?)", self.path, self.index,
                                 self.frame_count)
                 return None
+            frame = got
         due = self.due_ns()
         if self.realtime:
             wait = due - self._clock()
