@@ -2,7 +2,7 @@
 per stage, CURVE on and off; each join process's CPU; and how soon a restarted site is back.
 
     sudo .venv/bin/python bench/bench_join.py [--reps 3] [--seconds 10] [--view 640x360x4 ...]
-        [--pin | --no-pin] [--restarts 6] [--out DIR]
+        [--a-args NAME=ARGS ...] [--pin | --no-pin] [--priority normal|high] [--restarts 6] [--out DIR]
 
 Sites a and b, each in a network namespace of its own on a private Ethernet
 (tests/support/netns.py), each listening and dialling the other, run `gazelink join` itself:
@@ -22,12 +22,16 @@ two CPUs or more) gives each namespace's join a core of its own (`taskset`: a on
 this bench may use, b on the second), and the thread counts follow from that one core: the
 iris model's lanes and OpenVINO's threads from the affinity (sender.inference.parallel_threads),
 llvmpipe from the CPUs Mesa may use (it then rasterises on the calling thread), FFmpeg's
-decoder likewise. Each "machine" then has one core: harsher than a real one. Every join's
-threads are sampled from /proc/PID/task/*/stat once its send loop runs, so `steady_cpu` is each
+decoder likewise. Each "machine" then has one core: harsher than a real one. On a box other
+users load, `--priority high` runs each join in a scheduling group of its own at nice -20 (see
+PRIORITIES), a stand-in for a core nobody else uses. Every join's threads are sampled from
+/proc/PID/task/*/stat from 1 s after a's loops start (its `listening:` line) until a ends, so
+`steady_cpu` is each
 join's cores per thread group (main: the receive loop, GL, MP4; other Python threads: the send
 loop and the estimator's workers; llvmpipe-*; ZMQbg/*; av:*) over the measured span, start-up
 left out; the machine's whole CPU use over each run (/proc/stat) says how loaded it was.
-Several `--view`s run interleaved with CURVE on and off.
+Several `--view`s, and `--a-args` variants of a's join (other options for a alone, e.g.
+`nowarm=--warm-up-ms 0`), run interleaved with CURVE on and off.
 
 `end_to_end` is capture → rendered: what software adds between a camera and a display (a's
 estimator, both processes, the kernel's veth hop). The first second of each run is left out
