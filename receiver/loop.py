@@ -9,7 +9,9 @@ timeline, prepares the next frame's room, and probes the senders' clocks every
 
 How frames are paced (`RenderMode`): on the --fps tick; on the tick and also as soon as a remote
 gaze sample arrives (`--on-arrival`, for a live window); or only when one arrives (the latency
-bench: nothing waits for a tick).
+bench: nothing waits for a tick). With `viewer_moved` (a join whose own estimator runs beside
+the loop) a tick's frame comes as soon as the viewer's head pose moves within that tick's
+period: right after the estimator finished a frame, so drawing never delays the next one.
 
 The viewer's own head: from their sender's HeadPose over a socket (`follow_local`), or — when
 sender and receiver share a process — from `viewer_head`, a callable the loop asks once a frame
@@ -147,15 +149,22 @@ class ViewerHeadFeed:
     def __init__(self) -> None:
         self._lock = threading.Lock()
         self._latest: HeadPose | None = None
+        self._version = 0
 
     def offer(self, body: Body, capture_ns: int) -> None:
         if isinstance(body, HeadPose):
             with self._lock:
                 self._latest = body
+                self._version += 1
 
     def latest(self) -> HeadPose | None:
         with self._lock:
             return self._latest
+
+    def version(self) -> int:
+        """How many head poses were offered so far: a receive loop's `viewer_moved`."""
+        with self._lock:
+            return self._version
 
 
 @dataclass(frozen=True)
@@ -171,6 +180,8 @@ class FrameReport:
     drawn_ns: int
     done_ns: int
     shown: tuple[str, int, int] | None = None
+    #: a tick's frame drawn early, as soon as the viewer's own head pose moved (`viewer_moved`)
+    for_viewer: bool = False
 
 
 def _angle_deg(a: np.ndarray, b: np.ndarray) -> float:
@@ -217,7 +228,8 @@ class ReceiverLoop:
                  sinks: Sequence[FrameSink] = (), window: Presenter | None = None, timeline: TextIO | None = None,
                  clock: Callable[[], int] = time.monotonic_ns,
                  viewer_head: Callable[[], HeadPose | None] | None = None,
-                 on_frame: Callable[[FrameReport], None] | None = None) -> None:
+                 on_frame: Callable[[FrameReport], None] | None = None,
+                 viewer_moved: Callable[[], int] | None = None) -> None:
         self.config = config
         self.session = Session(layout, config.site_id, model)
         local = layout.site(config.site_id)
@@ -232,6 +244,18 @@ class ReceiverLoop:
         self.timeline = timeline
         self._clock = clock
         self._viewer_head = viewer_head
+        #: the local head poses offered so far (ViewerHeadFeed.version): a tick's frame is drawn as
+        #: soon as it moves within the tick's period, right after this process's own estimator
+        #: has finished a frame, instead of at a tick that may fall while it runs (one core: the
+        #: estimate would wait for the frame)
+        self._viewer_moved = viewer_moved
+        self._viewer_seen = -1
+        #: where the tick grid sits (ns, within half a period): following the viewer, each tick is
+        #: due half a period after the pose its frame was drawn for, so the next pose falls in the
+        #: middle of the next tick's period (not just before it opens, when the tick would be drawn
+        #: at its due time, while the estimator runs)
+        self._phase = 0
+        self.frames_for_viewer = 0
         self._on_frame = on_frame
         #: the newest remote gaze sample taken in since the last frame (for `FrameReport.shown`)
         self._shown: tuple[str, int, int] | None = None
@@ -264,7 +288,8 @@ class ReceiverLoop:
              clock: Callable[[], int] = time.monotonic_ns,
              viewer_head: Callable[[], HeadPose | None] | None = None,
              on_frame: Callable[[FrameReport], None] | None = None,
-             sockets: ReceiverSockets | None = None) -> ReceiverLoop:
+             sockets: ReceiverSockets | None = None,
+             viewer_moved: Callable[[], int] | None = None) -> ReceiverLoop:
         """The loop with its real parts: a renderer (in the window's GL context, else a
         headless one), the subscriptions (every remote site; this site's own head pose with
         `follow_local`) and a clock client per (site, endpoint); the sockets made by `sockets`
@@ -298,7 +323,7 @@ class ReceiverLoop:
             renderer.release()
             raise
         return cls(config, layout, model, renderer, sub, clients, sinks=sinks, window=window, timeline=timeline,
-                   clock=clock, viewer_head=viewer_head, on_frame=on_frame)
+                   clock=clock, viewer_head=viewer_head, on_frame=on_frame, viewer_moved=viewer_moved)
 
     def __enter__(self) -> ReceiverLoop:
         return self
@@ -350,11 +375,11 @@ class ReceiverLoop:
         while not stop() and not (self.window is not None and self.window.closed):
             arrived: tuple[str, int, int] | None = None
             if ticks:
-                due = start + tick * period
+                due = start + self._phase + tick * period
                 if end is not None and due >= end:
                     break
-                while (remaining := due - clock()) > 0 and arrived is None:
-                    arrived = self._take(max(0, min(50, remaining // 1_000_000)), None, on_arrival)
+                while (remaining := due - clock()) > 0 and arrived is None and not self._viewer_new(remaining):
+                    arrived = self._take(max(0, min(self._wait_slice_ms, remaining // 1_000_000)), None, on_arrival)
             else:  # one wait for the next sample, then the clocks are looked after
                 if end is not None and clock() >= end:
                     break
@@ -376,9 +401,27 @@ class ReceiverLoop:
         self.seconds = (clock() - start) / 1e9
         return self.summary()
 
+    @property
+    def _wait_slice_ms(self) -> int:
+        """The longest single wait for a tick: short where the viewer's head is followed."""
+        return 50 if self._viewer_moved is None else 2
+
+    def _viewer_new(self, remaining_ns: int) -> bool:
+        """Whether the viewer's own head pose moved since the last frame, within this tick's
+        period (`remaining_ns` before it is due): its frame is then drawn now."""
+        return (self._viewer_moved is not None and remaining_ns <= self.config.period_ns
+                and self._viewer_moved() != self._viewer_seen)
+
     def _draw(self, now: int, start: int, tick: int, arrived: tuple[str, int, int] | None, ticks: bool) -> int:
         """One frame for `now`; how many ticks it stands for."""
         cfg, clock, renderer = self.config, self._clock, self.renderer
+        due = start + self._phase + tick * cfg.period_ns
+        early = ticks and arrived is None and now < due
+        if early:
+            half = cfg.period_ns // 2
+            self._phase = max(-half, min(half, self._phase + now + half - due))
+        if self._viewer_moved is not None:
+            self._viewer_seen = self._viewer_moved()
         if self._viewer_head is not None and (pose := self._viewer_head()) is not None:
             self.session.viewer_eyes = np.asarray(pose.position, np.float64)
         t0 = clock()
@@ -402,14 +445,15 @@ class ReceiverLoop:
             self.window.present()
         self.render_ms.append((clock() - t0) / 1e6)
         self.rendered += 1
+        self.frames_for_viewer += early
         period = cfg.period_ns
         if not ticks:
             frames_due = 1
         elif arrived is not None:  # (no sinks here) this frame stands in for the next tick; the one after is due
-            frames_due = max(0, (clock() - start) // period + 2 - tick)
+            frames_due = max(0, (clock() - start - self._phase) // period + 2 - tick)
         else:
             # a frame per tick keeps the video's duration true even when rendering falls behind
-            frames_due = max(1, (clock() - start) // period + 1 - tick)
+            frames_due = max(1, (clock() - start - self._phase) // period + 1 - tick)
         if ticks and self._last_tick is not None:
             frames_due = min(frames_due, max(0, self._last_tick - tick))
         if ticks and arrived is None:
@@ -419,7 +463,7 @@ class ReceiverLoop:
                 for sink in self.sinks:
                     sink.write(image)
         if self._on_frame is not None:
-            self._on_frame(FrameReport(arrived, animated, drawn, clock(), self._shown))
+            self._on_frame(FrameReport(arrived, animated, drawn, clock(), self._shown, early))
         self._shown = None
         if self.timeline is not None:
             entry = timeline_entry(self.session, (now - start) / 1e9, now, viewer_room)
@@ -466,7 +510,8 @@ class ReceiverLoop:
         rms = Percentiles.of(self.render_ms)
         return self.session.summary() | {
             "frames": self.frames, "late_frames": self.late_frames, "rendered": self.rendered,
-            "rendered_on_arrival": self.rendered_on_arrival, "quiet_warnings": self.watch.warnings,
+            "rendered_on_arrival": self.rendered_on_arrival, "rendered_for_viewer": self.frames_for_viewer,
+            "quiet_warnings": self.watch.warnings,
             "quiet_at_end": sorted(self.watch.quiet),
             "render_ms": None if rms is None else rms.__dict__, "seconds": self.seconds,
             # every one-way latency sample, for the report page's histogram

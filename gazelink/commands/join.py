@@ -266,7 +266,9 @@ def _run(argv: Sequence[str] | None) -> int:
         outputs = ViewerOutputs(args.out_video, args.frames, args.timeline, args.width, args.height, args.fps)
         receiver = ReceiverLoop.open(receiver_config, layout, model, sinks=outputs.sinks, window=window,
                                      timeline=outputs.timeline, clock=clock, viewer_head=site.viewer_head,
-                                     sockets=sec, on_frame=stamps.on_frame if stamps is not None else None)
+                                     sockets=sec, on_frame=stamps.on_frame if stamps is not None else None,
+                                     # a camera or video: its frames drawn right after each estimate
+                                     viewer_moved=site.viewer_feed.version if estimator is not None else None)
         calibration.attach(receiver)
     except BaseException:
         if outputs is not None:

@@ -178,3 +178,26 @@ def test_a_stop_request_ends_the_loop_and_closes_every_part(layout, model):
         with loop:
             summary = loop.run(stop=_stop_after(4))
     assert summary["rendered"] == 4 and sink.closed
+
+
+@pytest.mark.parametrize("follow", [True, False])
+def test_following_the_viewer_s_head_draws_each_tick_s_frame_after_the_local_pose(layout, model, follow):
+    """With `viewer_moved` (join's own estimator beside the loop), a tick's frame is drawn as soon
+    as the viewer's head pose moves within that tick's period, not at the tick (so on one core
+    the estimator's next frame never waits behind the drawing); every tick still gets one video
+    frame. Without it, frames come at the ticks."""
+    feed = ViewerHeadFeed()
+    sink = CountingSink()
+    reports: list[FrameReport] = []
+    with sending(layout, "a", rate=20.0, on_sent=feed.offer), sending(layout, "b") as remote:
+        loop = ReceiverLoop.open(_config(remote, fps=5.0), layout, model, sinks=[sink], viewer_head=feed.latest,
+                                 viewer_moved=feed.version if follow else None, on_frame=reports.append)
+        with loop:
+            summary = loop.run(stop=lambda: loop.rendered >= 10)
+    early = [r for r in reports if r.for_viewer]
+    assert summary["rendered_for_viewer"] == len(early) <= feed.version()
+    if follow:
+        assert len(early) >= 5  # a pose comes every 50 ms, a tick every 200 ms
+    else:
+        assert early == []
+    assert len(sink.shapes) == summary["frames"]  # one video frame a tick either way
