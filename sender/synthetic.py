@@ -56,6 +56,7 @@ class ScriptedParticipant:
         self._rng = np.random.default_rng(seed)
         self._segments: list[Segment] = []
         self._blinks: list[tuple[int, int]] = []  # (start, duration)
+        self._last_target = ""
         self._extend_to(10 * S)
 
     def _extend_to(self, t_ns: int) -> None:
@@ -63,11 +64,17 @@ class ScriptedParticipant:
         while not self._segments or self._segments[-1].end_ns <= t_ns:
             start = self._segments[-1].end_ns if self._segments else 0
             looking_at = not self._segments or self._segments[-1].target == ""
-            other = self.others[int(rng.integers(len(self.others)))]
+            k = int(rng.integers(len(self.others)))
+            if looking_at and len(self.others) > 1 and self.others[k].id == self._last_target:
+                # never the same one twice in a row: in a meeting of three or more, each of the
+                # others is looked at within a look-away and a look of the last time
+                k = (k + 1) % len(self.others)
+            other = self.others[k]
             eyes = np.asarray(other.seat.eyes)
             if looking_at:
                 length = rng.uniform(*p.look_at_s)
                 seg = Segment(start, start + int(length * S), other.id, _point(eyes))
+                self._last_target = other.id
             else:
                 length = rng.uniform(*p.look_away_s)
                 right = np.cross(other.seat.facing, [0.0, 1.0, 0.0])

@@ -96,8 +96,11 @@ def test_demo_refuses_to_overwrite_without_force(demo):
 
 
 def test_three_sites_meet_at_a_proxy_and_see_whom_the_others_look_at(tmp_path):
+    # 9 s: a scripted participant never looks at the same site twice in a row, so each site is
+    # looked at by each other within 7.5 s (away 2 + a look elsewhere 3.5 + away 2) of any moment,
+    # however late its receiver starts on a loaded machine
     run = subprocess.run([sys.executable, "-m", "gazelink", "demo", "--sites", "3", "--out", str(tmp_path),
-                          "--duration", "6"], capture_output=True, text=True, timeout=300)
+                          "--duration", "9"], capture_output=True, text=True, timeout=300)
     assert run.returncode == 0, run.stdout + run.stderr
     assert "through a proxy" in run.stdout
     summary = json.loads((tmp_path / "summary.json").read_text())
@@ -105,8 +108,8 @@ def test_three_sites_meet_at_a_proxy_and_see_whom_the_others_look_at(tmp_path):
     seen_pairs = set()
     for site in ("a", "b", "c"):
         info = summary["sites"][site]
-        # from two sites, 360 sent in 6 s (conflated: stream_floor)
-        assert info["decode_errors"] == 0 and info["received_from_others"]["gaze"] >= stream_floor(info, 240), info
+        # from two sites, 540 sent in 9 s (conflated: stream_floor)
+        assert info["decode_errors"] == 0 and info["received_from_others"]["gaze"] >= stream_floor(info, 360), info
         for line in (tmp_path / f"timeline-{site}.jsonl").read_text().splitlines():
             for other, av in json.loads(line)["avatars"].items():
                 if av["looking_at"]:

@@ -1,3 +1,5 @@
+from itertools import pairwise
+
 import numpy as np
 
 from gazelink.protocol.layout import load_layout
@@ -26,6 +28,19 @@ def test_looks_at_the_others_eyes_and_elsewhere():
     assert 0.45 < len(at_b) / len(samples) < 0.8 and away
     assert all(np.allclose(g.fixation, eyes_b) for g in at_b)
     assert all(np.linalg.norm(np.subtract(g.fixation, eyes_b)) > 0.2 for g in away)
+
+
+def test_with_three_sites_each_other_is_looked_at_in_turn_never_twice_in_a_row():
+    three = load_layout("three-sites")
+    for seed in range(20):
+        p = ScriptedParticipant(three, "a", seed=seed)
+        looks = [p.segment_at(t * S // 20) for t in range(60 * 20)]
+        targets = [seg.target for seg in dict.fromkeys(looks) if seg.target]
+        assert all(x != y for x, y in pairwise(targets)), (seed, targets)
+        for other in ("b", "c"):  # the longest stretch without a look at `other`: 7.5 s
+            at = np.array([seg.target == other for seg in looks])
+            gaps = np.diff(np.flatnonzero(at)) / 20
+            assert at[: 8 * 20].any() and gaps.max() <= 7.5 + 0.1, (seed, other, gaps.max())
 
 
 def test_openness_dips_to_closed_during_a_blink_and_counts():
