@@ -49,13 +49,13 @@ from gazelink.camera_sim import head_rotation  # noqa: E402
 from gazelink.sender.calibration import Model  # noqa: E402
 from gazelink.sender.calibration.fit import metres_to_degrees  # noqa: E402
 from gazelink.sender.estimator import EstimatorConfig, GazeEstimator  # noqa: E402
-from gazelink.sender.gaze import LID_MODEL, EyeModel  # noqa: E402
+from gazelink.sender.gaze import LID_MODEL, MESH_EYE_MODEL, EyeModel  # noqa: E402
 from gazelink.sender.head_pose import FACE_MODEL, MESH_FACE, PoseParams, rotation_angle_deg  # noqa: E402
 from gazelink.sender.landmarks import LANDMARK_MODELS, LandmarkConfig, load_landmarker  # noqa: E402
 
 
 #: The eye models --eye-model picks from.
-EYE_MODELS = {"default": EyeModel(), "lid": LID_MODEL,
+EYE_MODELS = {"default": EyeModel(), "lid": LID_MODEL, "mesh-refit": MESH_EYE_MODEL,
               "s9-snap": replace(LID_MODEL, aperture_follow=(0.4, 0.0), aperture_parallax=(0.002, 0.007))}
 #: `--face-model`'s choices.
 FACE_MODELS = {"average": FACE_MODEL, "mesh": MESH_FACE}
@@ -224,7 +224,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--eye-model", choices=tuple(EYE_MODELS), default="default",
                     help="default: EyeModel() (the lid centroid a fixed point of the head); lid: sender.gaze.LID_MODEL "
                          "(its following of the iris and its parallax undone, constants fitted on held-out clips); "
-                         "s9-snap: the same model with branch s9-snap's constants (fitted on the judged clips)")
+                         "s9-snap: the same model with branch s9-snap's constants (fitted on the judged clips); "
+                         "mesh-refit: sender.gaze.MESH_EYE_MODEL (refitted for MESH_FACE's poses, the calibration "
+                         "in the fit: bench/fit_eye_model.py), meant with --face-model mesh")
     ap.add_argument("--face-model", choices=tuple(FACE_MODELS), default="average",
                     help="the head pose's 3D face (sender.head_pose): average (FACE_MODEL, the default) or "
                          "mesh (MESH_FACE, fitted to the face mesh on our avatar)")

@@ -43,6 +43,11 @@ def test_the_eye_models_defaults():
     lid = dataclasses.asdict(gz.LID_MODEL)
     assert {k: v for k, v in lid.items() if v != dataclasses.asdict(gz.EyeModel())[k]} == {
         "aperture_offset": (0.0, 0.0008, -0.004), "aperture_follow": (0.3, 0.0), "aperture_parallax": (0.003, 0.007)}
+    # the model refitted for MESH_FACE's poses (bench/fit_eye_model.py), opt-in too
+    mesh = dataclasses.asdict(gz.MESH_EYE_MODEL)
+    assert {k: v for k, v in mesh.items() if v != dataclasses.asdict(gz.EyeModel())[k]} == {
+        "iris_depth": 0.010, "aperture_offset": (0.0, 0.0025, -0.004), "anchor_weight": 0.75,
+        "aperture_parallax": (0.001, 0.0)}
     a = gz.EyeModel().centres_array()
     assert a.dtype == np.float64 and a.tolist() == [[0.0315, 0.0, 0.0], [-0.0315, 0.0, 0.0]]
     assert gz.FAR_EYE_FADE_DEG == (10.0, 30.0) and gz.FAR_EYE_MIN_WEIGHT == 0.02
