@@ -27,6 +27,7 @@ Reports (and writes as JSON):
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import sys
@@ -153,6 +154,7 @@ def turns(args, layout, sim, estimator, profile, cal_report, landmarker, t_start
     doc = {"machine": machine.describe(), "layout": layout.source, "site": sets.SITE,
            "backend": landmarker.mesh._model.backend if hasattr(landmarker.mesh, "_model") else args.backend,
            "quick": args.quick, "eye_model": args.eye_model, "face_model": args.face_model,
+           "eye_model_constants": dataclasses.asdict(EYE_MODELS[args.eye_model]),
            "seconds": time.time() - t_start,
            "camera": {"size": [sets.CAMERA.width, sets.CAMERA.height], "hfov_deg": sets.CAMERA.hfov_deg,
                       "pitch_deg": sets.CAMERA.pitch_deg},
@@ -340,6 +342,7 @@ def main(argv: list[str] | None = None) -> int:
         "backend": landmarker.mesh._model.backend if hasattr(landmarker.mesh, "_model") else args.backend,
         "precision": landmarker.mesh._model.precision if hasattr(landmarker.mesh, "_model") else args.precision,
         "quick": args.quick, "eye_model": args.eye_model, "face_model": args.face_model,
+        "eye_model_constants": dataclasses.asdict(EYE_MODELS[args.eye_model]),
         "calibration_poses": list(poses),
         "pupil_refinement": args.pupil,
         "roi_hysteresis": args.roi_hysteresis, "mesh_reuse": not args.no_mesh_reuse,

@@ -6,9 +6,10 @@ loop, on clips no benchmark judges; and where the raw gaze's vertical gain is lo
 
 Fitting clips (other seeds, poses and distances than bench_accuracy's quick set and --turns):
 - "flat" (the default layout): a calibration of its own (the nine targets, gazelink calibrate's
-  target list, at eyes (0.012, 0.04, 0.67), its own sensor-noise seed); fit_lid_model's clips
-  (yaw ±10/±25°, pitch 0/−8°, 0.6/0.85/1.2 m, two lightings) as the "moved" frames, and its rest
-  clip (16 targets at the rest pose) as the calibration pose's;
+  target list, at eyes (0.012, 0.04, 0.67), its own sensor-noise seed); the quick set's kinds of
+  condition elsewhere as the "moved" frames (yaw −38/−25/−12/0/12/25/38°, 0.55/0.8/1.1/1.4 m, the
+  default and bright-cool-right lightings, 8 targets each, other seeds and eye positions), and a
+  rest set of its own (16 targets per lighting at the rest pose) as the calibration pose's;
 - "turns" (the three-sites layout): a calibration of its own (eyes (0.01, 0.035, 0.62)); the
   viewer at 0.68 m or 0.54 m, 2 cm off-centre, turning 80 % or 30 % of the way to each remote's
   drawn eyes (the judged clips: 0.6 m, 100 / 50 / 0 %), looking at those eyes and 10–15 cm away.
@@ -20,9 +21,10 @@ calibrate's code (Collector, fit_profile: the model it chooses, its ridge) and a
 other frame as the estimator applies it (corrected_point: fading with the head's pose). The
 objective is the mean of three: the moved frames' median error after calibration (degrees),
 the rest frames' median (degrees), and at the turns the looks' p95 distance to the eyes (degrees
-from the viewer); a candidate is allowed only if its moved and rest medians are no worse than
-today's pair's (FACE_MODEL + EyeModel()). Coordinate descent from EyeModel() over each
-constant's grid, `--sweeps` times.
+from the viewer); a candidate is allowed only if its moved median and p90 and its rest median
+are no worse than today's pair's (FACE_MODEL + EyeModel()): the descent minimises the objective
+plus three times what each of those loses against today's. Coordinate descent from EyeModel() over
+each constant's grid, `--sweeps` times.
 
 The vertical gain: on the flat calibration and rest frames (yaw 0; each clip about its own
 means), the least-squares slope of the raw on-screen y against the target's y, for today's
@@ -36,6 +38,7 @@ of that eye against the same — how far the anchor follows the iris.
 from __future__ import annotations
 
 import argparse
+import itertools
 import math
 import pickle
 import sys
@@ -51,7 +54,6 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import bench_io  # noqa: E402
-import fit_lid_model  # noqa: E402
 import make_test_clips as sets  # noqa: E402
 
 from gazelink import machine  # noqa: E402
@@ -69,6 +71,10 @@ from tests.support import clips  # noqa: E402
 AVATAR_IRIS_DEPTH = 0.0105
 FLAT_CALIBRATION_EYE = (0.012, 0.04, 0.67)
 TURNS_CALIBRATION_EYE = (0.01, 0.035, 0.62)
+#: The flat fitting clips' conditions (flat_fit_clips).
+FIT_LIGHTINGS = ("default", "bright-cool-right")
+FIT_YAWS = (-38.0, -25.0, -12.0, 0.0, 12.0, 25.0, 38.0)
+FIT_DISTANCES = (0.55, 0.8, 1.1, 1.4)
 #: (eye position, share of the turn) of the turned fitting clips.
 TURN_VIEWERS = (((0.02, 0.035, 0.68), 0.8), ((-0.02, 0.025, 0.54), 0.3))
 #: Each constant's grid for the coordinate descent (EyeModel field, index or None, values).
@@ -111,6 +117,28 @@ def turn_fit_clips(layout) -> list[sets.Clip]:
             out.append(sets.Clip(f"fit_turn_{remote}_{share:.1f}_{eye[2]:.2f}", "turn", shots,
                                  {"remote": remote, "share": share, "yaw": yaw, "pitch": pitch, "distance": eye[2],
                                   "drawn": drawn.tolist(), "frames_each": 12}))
+    return out
+
+
+def flat_fit_clips(layout) -> list[sets.Clip]:
+    """The flat fitting clips: the quick set's kinds of condition at other yaws, distances,
+    positions and seeds (the quick set: yaw −35/0/35°, 0.5/1/1.5 m, seed 7; its rest set seed 17)."""
+    site = layout.site(sets.SITE)
+    rng = np.random.default_rng(2031)
+    out = []
+    for light in FIT_LIGHTINGS:
+        points = np.column_stack([rng.uniform(-0.27, 0.27, 16), rng.uniform(-0.15, 0.15, 16)])
+        out.append(sets.Clip(f"fit_rest_{light}", "rest",
+                             clips.fixations(site, sets.REST, points, 3, lighting=sets.LIGHTINGS[light],
+                                             noise_seed=int(rng.integers(1 << 30))),
+                             {"yaw": 0.0, "distance": sets.REST[2], "frames_each": 3}))
+        for yaw, dist in itertools.product(FIT_YAWS, FIT_DISTANCES):
+            points = np.column_stack([rng.uniform(-0.27, 0.27, 8), rng.uniform(-0.15, 0.15, 8)])
+            eye = (rng.uniform(-0.04, 0.04), 0.03 + rng.uniform(-0.03, 0.03), dist)
+            out.append(sets.Clip(f"fit_{light}_{yaw:+.0f}_{dist:.2f}", "accuracy",
+                                 clips.fixations(site, eye, points, 2, yaw_deg=yaw, lighting=sets.LIGHTINGS[light],
+                                                 noise_seed=int(rng.integers(1 << 30))),
+                                 {"yaw": yaw, "distance": dist, "frames_each": 2}))
     return out
 
 
@@ -218,10 +246,13 @@ def calibrated(world: dict[str, Any], model: EyeModel, face: str) -> tuple[list,
 def score(worlds: dict[str, dict[str, Any]], model: EyeModel, face: str) -> dict[str, Any]:
     flat_points, flat_cal = calibrated(worlds["flat"], model, face)
     rest, moved = [], []
+    by_yaw: dict[str, list[float]] = {}
     for f, (_, cal) in zip(worlds["flat"]["frames"], flat_points, strict=True):
         if f["kind"] in ("rest", "accuracy"):
             e = math.nan if cal is None else angle_deg(f["eye"], cal, f["truth"])
             (rest if f["kind"] == "rest" else moved).append(e)
+            if f["kind"] == "accuracy":
+                by_yaw.setdefault(f"{float(f['meta']['yaw']):+.0f}", []).append(e)
     turn_points, turn_cal = calibrated(worlds["turns"], model, face)
     per_clip: dict[str, dict[str, list[float]]] = {}
     for f, (_, cal) in zip(worlds["turns"]["frames"], turn_points, strict=True):
@@ -245,6 +276,7 @@ def score(worlds: dict[str, dict[str, Any]], model: EyeModel, face: str) -> dict
 
     out = {"rest_after_median_deg": med(rest), "moved_after_median_deg": med(moved),
            "moved_after_p90_deg": float(np.nanpercentile(moved, 90)),
+           "moved_after_median_by_yaw_deg": {k: med(v) for k, v in sorted(by_yaw.items(), key=lambda kv: float(kv[0]))},
            "missing": int(sum(not math.isfinite(e) for e in rest + moved)),
            "turn_at_p95_deg_mean": float(np.mean(p95_deg)),
            "turns_separated": sum(t["at_p95_m"] < t["away_p2_m"] for t in turns.values()),
@@ -340,7 +372,7 @@ def main(argv: list[str] | None = None) -> int:
     else:
         worlds = {
             "flat": collect("flat", None, lambda layout: [calibration_fit_clip(layout, FLAT_CALIBRATION_EYE)]
-                            + fit_lid_model.fit_clips(layout)),
+                            + flat_fit_clips(layout)),
             "turns": collect("turns", "three-sites",
                              lambda layout: [calibration_fit_clip(layout, TURNS_CALIBRATION_EYE)]
                              + turn_fit_clips(layout))}
@@ -354,8 +386,14 @@ def main(argv: list[str] | None = None) -> int:
           f"{today['moved_after_median_deg']:.2f}° turns p95 {today['turn_at_p95_deg_mean']:.2f}°", flush=True)
 
     def allowed(s: dict[str, Any]) -> bool:
-        return (s["rest_after_median_deg"] <= today["rest_after_median_deg"]
-                and s["moved_after_median_deg"] <= today["moved_after_median_deg"])
+        return all(s[k] <= today[k] for k in ("moved_after_median_deg", "moved_after_p90_deg",
+                                               "rest_after_median_deg"))
+
+    def cost(s: dict[str, Any]) -> float:
+        """The objective, and three times what the moved median, its p90 or the rest median loses
+        against today's."""
+        return s["objective"] + 3.0 * sum(max(0.0, s[k] - today[k]) for k in (
+            "moved_after_median_deg", "moved_after_p90_deg", "rest_after_median_deg"))
 
     best, best_s = EyeModel(), mesh_today
     trail = []
@@ -368,15 +406,14 @@ def main(argv: list[str] | None = None) -> int:
                 except ValueError:
                     continue
                 s = score(worlds, cand, "mesh")
-                better = s["objective"] < best_s["objective"] - 1e-6
-                if better and (allowed(s) or not allowed(best_s)):
+                if cost(s) < cost(best_s) - 1e-6:
                     best, best_s, changed = cand, s, True
             trail.append({"sweep": sweep, "constant": f"{name}[{index}]" if index is not None else name,
-                          "model": describe(best), "objective": best_s["objective"],
+                          "model": describe(best), "cost": cost(best_s), "objective": best_s["objective"],
                           "rest_after_median_deg": best_s["rest_after_median_deg"],
                           "moved_after_median_deg": best_s["moved_after_median_deg"],
                           "turn_at_p95_deg_mean": best_s["turn_at_p95_deg_mean"]})
-            print(f"sweep {sweep} {trail[-1]['constant']:24s} objective {best_s['objective']:.3f}: rest "
+            print(f"sweep {sweep} {trail[-1]['constant']:24s} cost {cost(best_s):.3f}: rest "
                   f"{best_s['rest_after_median_deg']:.2f}° moved {best_s['moved_after_median_deg']:.2f}° turns p95 "
                   f"{best_s['turn_at_p95_deg_mean']:.2f}° ({time.time() - t0:.0f} s)", flush=True)
         if not changed:

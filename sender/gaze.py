@@ -103,11 +103,12 @@ LID_MODEL = EyeModel(aperture_offset=(0.0, 0.0008, -0.004), aperture_follow=(0.3
 
 #: The eye model refitted for `head_pose.MESH_FACE`'s poses, the real calibration inside the fit
 #: (bench/fit_eye_model.py, bench/results/eye_model_fit-avx2.json: held-out clips, the error after
-#: calibration and the looks' spread at the head turns as the objective): the centre 2.5 mm above
-#: the lid centroid, anchored three quarters across as well, a 10 mm limbus depth and 1 mm of
-#: parallax across. Opt-in, with MESH_FACE (docs/sender.md, "Snapping with the head turned").
-MESH_EYE_MODEL = EyeModel(iris_depth=0.010, aperture_offset=(0.0, 0.0025, -0.004), anchor_weight=0.75,
-                          anchor_weight_vertical=0.75, aperture_parallax=(0.001, 0.0))
+#: calibration and the looks' spread at the head turns as the objective): anchored less (3/8
+#: across, 5/8 up-down), the centre 2.5 mm above the lid centroid, a 12.5 mm limbus depth (the
+#: grid's end: it shortens every eye turn) and 1 mm of parallax across. Opt-in, with MESH_FACE
+#: (docs/sender.md, "Snapping with the head turned").
+MESH_EYE_MODEL = EyeModel(iris_depth=0.0125, aperture_offset=(0.0, 0.0025, -0.004), anchor_weight=0.375,
+                          anchor_weight_vertical=0.625, aperture_parallax=(0.001, 0.0))
 
 
 @dataclass(frozen=True)

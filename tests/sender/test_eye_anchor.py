@@ -68,6 +68,9 @@ def test_the_refitted_pair_follows_the_eyes_both_ways(sim, layout, landmarker):
     raw, _, _ = looks(sim, layout, landmarker,
                       EstimatorConfig(eye=MESH_EYE_MODEL, pose=PoseParams(face_model=MESH_FACE)))
     today, _, _ = looks(sim, layout, landmarker, EstimatorConfig())
-    assert raw[0, 1] - raw[1, 1] > 0.06 and raw[3, 0] - raw[2, 0] > 0.25
-    # the centre 2.5 mm above the lid centroid (1.5 mm today), and MESH_FACE's pitch: the gaze lower
-    assert raw[:, 1].mean() < today[:, 1].mean() - 0.03
+    span = raw[0, 1] - raw[1, 1]
+    assert 0.06 < span < 0.6 * 0.24
+    # its 12.5 mm limbus depth (10.5 mm today) shortens each eye turn: the 44 cm across spans
+    # less than today's (measured 30.1 against 33.8 cm)
+    across, across_today = raw[3, 0] - raw[2, 0], today[3, 0] - today[2, 0]
+    assert 0.25 < across < across_today - 0.02

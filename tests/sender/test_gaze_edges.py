@@ -46,8 +46,8 @@ def test_the_eye_models_defaults():
     # the model refitted for MESH_FACE's poses (bench/fit_eye_model.py), opt-in too
     mesh = dataclasses.asdict(gz.MESH_EYE_MODEL)
     assert {k: v for k, v in mesh.items() if v != dataclasses.asdict(gz.EyeModel())[k]} == {
-        "iris_depth": 0.010, "aperture_offset": (0.0, 0.0025, -0.004), "anchor_weight": 0.75,
-        "aperture_parallax": (0.001, 0.0)}
+        "iris_depth": 0.0125, "aperture_offset": (0.0, 0.0025, -0.004), "anchor_weight": 0.375,
+        "anchor_weight_vertical": 0.625, "aperture_parallax": (0.001, 0.0)}
     a = gz.EyeModel().centres_array()
     assert a.dtype == np.float64 and a.tolist() == [[0.0315, 0.0, 0.0], [-0.0315, 0.0, 0.0]]
     assert gz.FAR_EYE_FADE_DEG == (10.0, 30.0) and gz.FAR_EYE_MIN_WEIGHT == 0.02
