@@ -32,6 +32,9 @@ clips the accuracy benchmark does not judge (bench/fit_lid_model.py). It is not 
 judged on the held-out sets it narrows the error with the head turned fully but loses overall
 (after calibration, quick set median 7.02° → 7.74°, the calibration pose 5.52° → 6.74°) and
 snaps no look at the eyes at the head turns (docs/sender.md, "Snapping with the head turned").
+`MESH_EYE_MODEL` holds the constants refitted for head_pose.MESH_FACE's poses with the user's
+calibration inside the fit (bench/fit_eye_model.py); the pair is not the default either (quick set
+after calibration 7.02° → 7.32°, the same docs section).
 
 Only directions travel between frames: rays are mapped camera → display with the camera's
 configured pose. Two eyes are combined by averaging the *trusted* eyes' directions
