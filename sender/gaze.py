@@ -32,6 +32,9 @@ clips the accuracy benchmark does not judge (bench/fit_lid_model.py). It is not 
 judged on the held-out sets it narrows the error with the head turned fully but loses overall
 (after calibration, quick set median 7.02° → 7.74°, the calibration pose 5.52° → 6.74°) and
 snaps no look at the eyes at the head turns (docs/sender.md, "Snapping with the head turned").
+`MESH_EYE_MODEL` holds the constants refitted for head_pose.MESH_FACE's poses with the user's
+calibration inside the fit (bench/fit_eye_model.py); the pair is not the default either (quick set
+after calibration 7.02° → 7.32°, the same docs section).
 
 Only directions travel between frames: rays are mapped camera → display with the camera's
 configured pose. Two eyes are combined by averaging the *trusted* eyes' directions
@@ -100,6 +103,15 @@ class EyeModel:
 #: opt-in (bench_accuracy.py --eye-model lid), not the default (module docstring).
 LID_MODEL = EyeModel(aperture_offset=(0.0, 0.0008, -0.004), aperture_follow=(0.3, 0.0),
                      aperture_parallax=(0.003, 0.007))
+
+#: The eye model refitted for `head_pose.MESH_FACE`'s poses, the real calibration inside the fit
+#: (bench/fit_eye_model.py, bench/results/eye_model_fit-avx2.json: held-out clips, the error after
+#: calibration and the looks' spread at the head turns as the objective): anchored less (3/8
+#: across, 5/8 up-down), the centre 2.5 mm above the lid centroid, a 12.5 mm limbus depth (the
+#: grid's end: it shortens every eye turn) and 1 mm of parallax across. Opt-in, with MESH_FACE
+#: (docs/sender.md, "Snapping with the head turned").
+MESH_EYE_MODEL = EyeModel(iris_depth=0.0125, aperture_offset=(0.0, 0.0025, -0.004), anchor_weight=0.375,
+                          anchor_weight_vertical=0.625, aperture_parallax=(0.001, 0.0))
 
 
 @dataclass(frozen=True)
