@@ -140,6 +140,9 @@ def _translate(t: np.ndarray) -> np.ndarray:
 
 CRANIUM = ((0.0, 0.005, -0.083), (0.074, 0.108, 0.094))
 JAW = ((0.0, -0.060, -0.045), (0.052, 0.042, 0.055))
+#: The head's height, the crown of the hair to the chin (metres): what a level of detail is
+#: picked by, as it appears on screen.
+HEAD_HEIGHT = (CRANIUM[0][1] + CRANIUM[1][1] + 0.0125) - (JAW[0][1] - JAW[1][1])
 #: Where the head's rays start: inside both the cranium and the jaw.
 HEAD_CENTRE = (0.0, -0.02, -0.06)
 #: How softly the jaw runs into the cranium (metres of blend): no crease, no band.
@@ -156,6 +159,30 @@ def _ray_exit(origin: np.ndarray, dirs: np.ndarray, shape: tuple[tuple[float, fl
     b = 2 * (u @ o)
     c = float(o @ o) - 1.0
     return (-b + np.sqrt(b * b - 4 * a * c)) / (2 * a)
+
+
+@dataclass(frozen=True)
+class Detail:
+    """How finely the default avatar's large smooth parts are tessellated: the head's surface,
+    the hair, the neck and the torso. The eye region (lids, lower lids, brows, eyeballs) and the
+    small features are the same at every level: that is where gaze is read."""
+
+    head_rows: int = 40
+    head_cols: int = 48
+    hair_rows: int = 14
+    hair_cols: int = 56
+    neck_cols: int = 24
+    torso_cols: int = 40
+    #: rows per band of TORSO_ROWS (the bands are straight between their rows, so more only
+    #: moves where the per-vertex lighting is sampled)
+    torso_steps: int = 3
+
+
+#: The default avatar as committed (models/default_avatar.glb): close-ups, the camera simulator.
+FULL = Detail()
+#: Coarser levels for a head seen smaller (receiver.scene picks one by the head's size on screen).
+MID = Detail(head_rows=28, head_cols=36, hair_rows=10, hair_cols=40, neck_cols=16, torso_cols=32, torso_steps=1)
+LOW = Detail(head_rows=20, head_cols=24, hair_rows=8, hair_cols=28, neck_cols=12, torso_cols=24, torso_steps=1)
 
 
 def head_surface(rows: int = 40, cols: int = 48) -> Mesh:
@@ -180,7 +207,7 @@ TORSO_ROWS = ((-0.150, 0.050, 0.045, -0.072), (-0.175, 0.070, 0.060, -0.074), (-
               (-0.420, 0.205, 0.110, -0.085), (-0.600, 0.190, 0.105, -0.085))
 
 
-def torso(cols: int = 40) -> Mesh:
+def torso(cols: int = 40, steps: int = 3) -> Mesh:
     """Shoulders and chest as a lofted rounded box (superellipse sections, exponent 2.6), its
     top the base of the neck: shoulders, not an egg under the head."""
     phi = np.linspace(-math.pi, math.pi, cols + 1)[None, :]
@@ -190,7 +217,7 @@ def torso(cols: int = 40) -> Mesh:
     sx = np.sign(s_) * np.abs(s_) ** (2 / n)
     sz = np.sign(c) * np.abs(c) ** (2 / n)
     rows = np.asarray(TORSO_ROWS)
-    fine = np.linspace(0.0, len(rows) - 1, 3 * (len(rows) - 1) + 1)
+    fine = np.linspace(0.0, len(rows) - 1, steps * (len(rows) - 1) + 1)
     prof = np.stack([np.interp(fine, np.arange(len(rows)), rows[:, k]) for k in range(4)], 1)
     y, w, d, zc = (prof[:, k:k + 1] for k in range(4))
     pts = np.stack(np.broadcast_arrays(w * sx, y + 0 * phi, zc + d * sz), -1).reshape(-1, 3)
@@ -198,10 +225,10 @@ def torso(cols: int = 40) -> Mesh:
     return Mesh.build(pts, smooth_normals(pts, idx), SHIRT, idx)
 
 
-def neck() -> Mesh:
+def neck(cols: int = 24) -> Mesh:
     """An open tube from inside the head into the torso (its ends never show), a little
     narrower than the jaw: chin to shoulders ~11 cm."""
-    rows, cols = 6, 24
+    rows = 6
     y = np.linspace(-0.05, -0.19, rows + 1)[:, None]
     phi = np.linspace(-math.pi, math.pi, cols + 1)[None, :]
     r = 1.0 + 0.12 * ((y + 0.05) / -0.14) ** 2  # flares a little toward the shoulders
@@ -237,17 +264,17 @@ def hair(rows: int = 14, cols: int = 56) -> Mesh:
     return Mesh.build(pts, smooth_normals(pts, idx), colors, idx)
 
 
-def _face(eye: EyeSpec, eye_centres: np.ndarray) -> Mesh:
+def _face(eye: EyeSpec, eye_centres: np.ndarray, detail: Detail) -> Mesh:
     parts = [
-        head_surface(),
-        hair(),
+        head_surface(detail.head_rows, detail.head_cols),
+        hair(detail.hair_rows, detail.hair_cols),
         ellipsoid((0.0, -0.032, 0.018), (0.011, 0.024, 0.020), SKIN, 10, 12),  # nose
         ellipsoid((0.0, -0.050, 0.022), (0.016, 0.008, 0.012), SKIN_SHADOW, 6, 10),  # nostrils
         ellipsoid((0.0, -0.074, 0.006), (0.022, 0.006, 0.010), LIPS, 6, 14),  # mouth
         ellipsoid((0.076, -0.005, -0.085), (0.010, 0.025, 0.014), SKIN, 6, 8),  # ears
         ellipsoid((-0.076, -0.005, -0.085), (0.010, 0.025, 0.014), SKIN, 6, 8),
-        neck(),
-        torso(),
+        neck(detail.neck_cols),
+        torso(detail.torso_cols, detail.torso_steps),
     ]
     for c in eye_centres:
         parts.append(ellipsoid((c[0], 0.024, 0.010), (0.017, 0.0035, 0.006), HAIR, 4, 10))  # brow
@@ -255,11 +282,22 @@ def _face(eye: EyeSpec, eye_centres: np.ndarray) -> Mesh:
     return merge(parts)
 
 
-def build_default_avatar(eye: EyeSpec | None = None) -> AvatarModel:
-    eye = eye or EyeSpec()
-    centres = np.array([[eye.half_ipd, 0.0, 0.0], [-eye.half_ipd, 0.0, 0.0]])
-    head = merge([_face(eye, centres),
+def default_head(eye: EyeSpec, detail: Detail = FULL) -> Mesh:
+    """The default avatar's head mesh (face, hair, neck, torso, both lids) at a level of detail."""
+    centres = eye_centres(eye)
+    return merge([_face(eye, centres, detail),
                   upper_lid(eye, slot=0).transformed(_translate(centres[0])),
                   upper_lid(eye, slot=1).transformed(_translate(centres[1]))])
+
+
+def eye_centres(eye: EyeSpec) -> np.ndarray:
+    """The two eyeball centres in the head frame, (2, 3): left, right."""
+    return np.array([[eye.half_ipd, 0.0, 0.0], [-eye.half_ipd, 0.0, 0.0]])
+
+
+def build_default_avatar(eye: EyeSpec | None = None, detail: Detail = FULL) -> AvatarModel:
+    eye = eye or EyeSpec()
+    centres = eye_centres(eye)
+    head = default_head(eye, detail)
     eyeball = uv_sphere(eye.radius, 16, 24)
     return AvatarModel(head=head, eyeball_left=eyeball, eyeball_right=eyeball, eye_centres=centres, eye=eye)

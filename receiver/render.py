@@ -23,6 +23,7 @@ from gazelink.models.avatar import EyeSpec
 from gazelink.models.geometry import Mesh, Surface
 from gazelink.models.skeleton import Skin, bind_space
 from gazelink.models.vrm import GAZE_SLOTS, LID_SLOTS
+from gazelink.receiver import scene
 from gazelink.receiver.scene import MATERIAL_EYE, MATERIAL_LIT, MATERIAL_RIG, DrawItem
 from gazelink.receiver.stereo import View
 
@@ -469,6 +470,8 @@ class Renderer:
             self._vaos[(name, MATERIAL_EYE)] = self.ctx.vertex_array(
                 self._eye, [(vbo, "3f 3f 60x", "in_pos", "in_normal")],
                 index_buffer=ibo, index_element_size=4)
+        #: the lit meshes it can draw (a head level the meshes lack is not picked)
+        self._lit_meshes = frozenset(name for name, material in self._vaos if material == MATERIAL_LIT)
         self._samples = samples
         self._target = self._new_framebuffer(0)
         self._readback = bytearray(width * height * 4)
@@ -532,11 +535,14 @@ class Renderer:
     def render(self, items: Iterable[DrawItem], proj: np.ndarray, view: np.ndarray, eye_room: np.ndarray,
                viewport: tuple[int, int, int, int] | None = None,
                color_mask: tuple[bool, bool, bool] = (True, True, True), *, clear: bool = True,
-               fbo: moderngl.Framebuffer | None = None) -> None:
+               fbo: moderngl.Framebuffer | None = None, levels: bool = True) -> None:
         """Draw one view into its viewport of the frame (colour channels limited by `color_mask`,
         for anaglyph); unless `clear` is False the viewport's colour (masked) and depth are
-        cleared first."""
+        cleared first. With `levels` the default avatar's heads are drawn at the level of detail
+        for their size in this view (scene.at_level)."""
         fbo = fbo or self._msaa or self._target
+        if levels:
+            items = self._at_level(items, [(proj, view, (viewport or (0, 0, self.width, self.height))[3])])
         # set before use(): moderngl applies a framebuffer's colour mask when it is bound (and
         # when it clears), not when the mask is set on the bound one
         fbo.color_mask = (*color_mask, True)
@@ -573,6 +579,16 @@ class Renderer:
                 continue
             self._vaos[(item.mesh, item.material)].render(moderngl.TRIANGLES)
         fbo.color_mask = (True, True, True, True)
+
+    def _at_level(self, items: Iterable[DrawItem],
+                  views: Sequence[tuple[np.ndarray, np.ndarray, int]]) -> list[DrawItem]:
+        """The items with the default heads at the level for the tallest they appear in `views`
+        ((proj, view, viewport height) each): one level per head for all the frame's views, so
+        a stereo pair's eyes never see two different meshes."""
+        items = list(items)
+        pixels = [max(scene.head_pixels(i.model, p, v, h) for p, v, h in views) if i.mesh == "head" else 0.0
+                  for i in items]
+        return scene.at_level(items, pixels, self._lit_meshes)
 
     def _rig_uniforms(self, prog: moderngl.Program, item: DrawItem) -> None:
         """The pose's uniforms and textures: lid and gaze weights, the posed palette."""
@@ -660,10 +676,12 @@ class Renderer:
         both eyes is cached too. With head tracking the viewpoint moves and the background is
         redrawn."""
         layers = _depth_layers(views)
+        items = self._at_level(items, [(v.proj, v.view, v.viewport[3]) for v in views])
         static = [i for i in items if i.static]
         if not static:
             for v, k in zip(views, layers, strict=True):
-                self.render(items, v.proj, v.view, v.eye_room, v.viewport, v.color_mask, fbo=self._layer(k))
+                self.render(items, v.proj, v.view, v.eye_room, v.viewport, v.color_mask, fbo=self._layer(k),
+                            levels=False)
             return
         key = (tuple((v.proj.tobytes(), v.view.tobytes(), v.viewport, v.color_mask) for v in views),
                tuple((i.mesh, i.model.tobytes()) for i in static))
@@ -674,7 +692,8 @@ class Renderer:
         # grouped by program: fewer shader switches for the software rasteriser
         dynamic = sorted((i for i in items if not i.static), key=lambda i: i.material)
         for v, k in zip(views, layers, strict=True):
-            self.render(dynamic, v.proj, v.view, v.eye_room, v.viewport, v.color_mask, clear=False, fbo=self._layer(k))
+            self.render(dynamic, v.proj, v.view, v.eye_room, v.viewport, v.color_mask, clear=False, fbo=self._layer(k),
+                        levels=False)
 
     def _background_for(self, key: object, static: Sequence[DrawItem], views: Sequence[View],
                         layers: Sequence[int]) -> _Background:
@@ -693,7 +712,7 @@ class Renderer:
                 oldest.release()  # another mode's layers (mono after anaglyph)
             bg = _Background(self._new_layers(count))
         for v, k in zip(views, layers, strict=True):
-            self.render(static, v.proj, v.view, v.eye_room, v.viewport, v.color_mask, fbo=bg.layers[k])
+            self.render(static, v.proj, v.view, v.eye_room, v.viewport, v.color_mask, fbo=bg.layers[k], levels=False)
         bg.key = key
         self._backgrounds.append(bg)
         return bg

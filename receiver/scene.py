@@ -7,13 +7,14 @@ position; a gaze at another remote participant lands on that avatar's eyes.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections.abc import Collection, Sequence
+from dataclasses import dataclass, replace
 
 import math
 
 import numpy as np
 
-from gazelink.models.avatar import AvatarModel
+from gazelink.models.avatar import HEAD_HEIGHT, LOW, MID, AvatarModel, Detail, default_head
 from gazelink.models.geometry import Mesh
 from gazelink.models.room import build_room
 from gazelink.models.skeleton import bind_space, skin_points
@@ -45,12 +46,65 @@ def scene_meshes(layout: SessionLayout, model: AvatarModel) -> dict[str, Mesh]:
     return {"room": build_room(room.width, room.depth, room.height, room.table_height), **scene_meshes_avatar(model)}
 
 
+@dataclass(frozen=True)
+class Level:
+    """A coarser head of the default avatar: its mesh's name, its tessellation, and the tallest
+    the head may appear on screen (pixels, crown to chin) for it to be drawn."""
+
+    mesh: str
+    detail: Detail
+    max_px: float
+
+
+#: The default avatar's coarser heads, coarsest first; taller than the last one's `max_px`,
+#: the full head ("head") is drawn. The limits: at them each level's picture stays within
+#: ~1 px of the full head's outline and the eye region is the same mesh
+#: (tests/receiver/test_levels.py renders both and compares).
+HEAD_LEVELS = (Level("head@low", LOW, 320.0), Level("head@mid", MID, 480.0))
+
+
+def has_levels(model: AvatarModel) -> bool:
+    """Whether the avatar is the generated default one, whose head is built again coarser
+    (a brought avatar's meshes are drawn as they came)."""
+    return model.source == "gazelink" and model.look_at is None and model.skeleton is None
+
+
 def scene_meshes_avatar(model: AvatarModel) -> dict[str, Mesh]:
-    """The avatar's meshes alone (no room), by the names its DrawItems use."""
+    """The avatar's meshes alone (no room), by the names its DrawItems use; the default
+    avatar's coarser heads too (HEAD_LEVELS)."""
     meshes = {"head": model.head}
     if model.look_at is None:
         meshes |= {"eyeball_left": model.eyeball_left, "eyeball_right": model.eyeball_right}
+    if has_levels(model):
+        meshes |= {level.mesh: default_head(model.eye, level.detail) for level in HEAD_LEVELS}
     return meshes
+
+
+def head_pixels(model: np.ndarray, proj: np.ndarray, view: np.ndarray, viewport_height: int) -> float:
+    """How tall the head whose model matrix is `model` appears (pixels, crown to chin): its
+    height at the depth of the head frame's origin, by the projection's vertical scale."""
+    depth = -float((view @ model[:, 3])[2])
+    if depth <= 1e-6:
+        return math.inf  # at or behind the eye: never coarser
+    return float(proj[1, 1]) * HEAD_HEIGHT / depth * viewport_height / 2
+
+
+def head_level(pixels: float, levels: Sequence[Level] = HEAD_LEVELS) -> str:
+    """The coarsest head mesh good for a head `pixels` tall on screen."""
+    for level in levels:
+        if pixels <= level.max_px:
+            return level.mesh
+    return "head"
+
+
+def at_level(items: Sequence[DrawItem], pixels: Sequence[float], available: Collection[str]) -> list[DrawItem]:
+    """The items with each default head drawn at the level for its size (`pixels`, one per item:
+    the tallest it appears in any of the frame's views); a level the renderer lacks is skipped."""
+    out = []
+    for item, px in zip(items, pixels, strict=True):
+        mesh = head_level(px) if item.mesh == "head" and item.material == MATERIAL_LIT else item.mesh
+        out.append(replace(item, mesh=mesh) if mesh != item.mesh and mesh in available else item)
+    return out
 
 
 def rigid(rotation: np.ndarray, translation: np.ndarray) -> np.ndarray:
