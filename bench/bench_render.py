@@ -13,8 +13,9 @@ over rounds, with the rounds' spread.
 
 `--before REV` also runs receiver/render.py as it was at git revision REV (loaded from git into
 this process, beside today's; the rest of the code is today's), interleaved with today's run by
-run, the order swapped each round, and checks that both draw the same pixels; the JSON then
-holds both ("before", "after") and their ratio. `--room-before REV` makes the "before" run draw
+run, the order swapped each round, and checks that both draw the same pixels (where they do not,
+as where a level of detail draws a coarser head, how much they differ: "pixel_difference"); the
+JSON then holds both ("before", "after") and their ratio. `--room-before REV` makes the "before" run draw
 the room of models/room.py at REV (with today's renderer unless --before names one too): the
 cost of a change to the room; the pixels then differ, by design, and are not compared.
 """
@@ -178,6 +179,18 @@ def main() -> None:
     results: dict = {"renderer": first.ctx.info["GL_RENDERER"], "size": args.size, "avatars": 4,
                      "machine": machine.describe(), "load_average": list(os.getloadavg()), "rounds": args.rounds,
                      "by_avatar": {}}
+    if "default" in avatars:
+        # the default heads' levels of detail: their triangles, and how tall this bench's four
+        # heads appear in mono (the level drawn follows from it)
+        model = avatars["default"][0]
+        meshes = scene.scene_meshes_avatar(model)
+        mono = views_for("mono", screen, eye, width, height)[0]
+        results["head_triangles"] = {name: len(m.indices) for name, m in meshes.items() if name.startswith("head")}
+        pixels = [scene.head_pixels(item.model, mono.proj, mono.view, height)
+                  for s in four_avatars(layout, model, viewer_room) for item in scene.avatar_items(s, model, 0)
+                  if item.mesh == "head"]
+        results["head_pixels_mono"] = [round(p, 1) for p in pixels]
+        results["head_levels_mono"] = [scene.head_level(p) for p in pixels]
     if args.before:
         results["before_rev"] = args.before
     if args.room_before:
@@ -189,6 +202,7 @@ def main() -> None:
     cpus: dict[tuple[str, str, str], list[float]] = {}
     threads: dict[tuple[str, str, str], dict[str, list[float]]] = {}
     same: dict[tuple[str, str], bool] = {}
+    differ: dict[tuple[str, str], dict[str, float]] = {}
     for r in range(args.rounds):
         for mode in MODES:
             for label, (model, renderers) in avatars.items():
@@ -204,6 +218,9 @@ def main() -> None:
                 if "before" in last and room_before is None:
                     ok = bool(np.array_equal(last["before"][0], last["after"][0]))
                     same[(label, mode)] = same.get((label, mode), True) and ok
+                    d = np.abs(last["before"][0].astype(np.int16) - last["after"][0].astype(np.int16)).max(axis=2)
+                    differ[(label, mode)] = {"mean": round(float(d.mean()), 3),
+                                             "over_16_percent": round(float((d > 16).mean() * 100), 3)}
     for (version, label, mode), runs in p50s.items():
         key = (version, label, mode)
         entry = summary(runs, p99s[key], cpus[key], threads[key])
@@ -218,12 +235,13 @@ def main() -> None:
         results["speedup_p50"] = {label: {mode: round(before[label][mode]["p50_ms"] / e["p50_ms"], 2)
                                           for mode, e in modes.items()} for label, modes in after.items()}
         results["same_pixels"] = {f"{label} {mode}": ok for (label, mode), ok in same.items()}
+        results["pixel_difference"] = {f"{label} {mode}": d for (label, mode), d in differ.items()}
         results["cpu_ratio"] = {label: {mode: round(before[label][mode]["cpu_ms_per_frame"] / e["cpu_ms_per_frame"], 2)
                                         for mode, e in modes.items()} for label, modes in after.items()}
         print("after / before fps:", results["speedup_p50"])
         print("before / after CPU per frame:", results["cpu_ratio"])
         if room_before is None:
-            print("same pixels:", all(same.values()), "" if all(same.values()) else results["same_pixels"])
+            print("same pixels:", all(same.values()), "" if all(same.values()) else results["pixel_difference"])
         else:
             print("rooms differ (--room-before): pixels not compared; room triangles", results["room_triangles"])
     results["modes"] = results["by_avatar"].get("default", next(iter(results["by_avatar"].values())))

@@ -131,7 +131,9 @@ class WebcamSimulator:
         for m in markers:
             items.append(scene.DrawItem("marker", scene.rigid(np.eye(3), np.asarray(m, np.float64))))
         light_eye = self.cam_position + np.asarray(lighting.light_offset) - np.array([0.35, 0.9, 0.0])
-        self.renderer.render(items, self.projection(), self.view(), light_eye)
+        # the full head, never a coarser level: this stands in for a person in front of the
+        # webcam, and the sender's measured accuracy is against that picture
+        self.renderer.render(items, self.projection(), self.view(), light_eye, levels=False)
         rgb = self.renderer.read()
         bgr = np.ascontiguousarray(rgb[:, :, ::-1])
         return _expose(bgr, lighting), Truth(np.asarray(head_position, np.float64),

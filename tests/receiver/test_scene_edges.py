@@ -64,7 +64,7 @@ def test_materials_and_a_draw_items_defaults():
 def test_the_meshes_a_frame_may_draw():
     layout = load_layout()
     meshes = scene.scene_meshes(layout, MODEL)
-    assert list(meshes) == ["room", "head", "eyeball_left", "eyeball_right"]
+    assert list(meshes) == ["room", "head", "eyeball_left", "eyeball_right", *(lv.mesh for lv in scene.HEAD_LEVELS)]
     r = layout.room
     assert np.array_equal(meshes["room"].positions, build_room(r.width, r.depth, r.height, r.table_height).positions)
     assert meshes["head"] is MODEL.head and meshes["eyeball_left"] is MODEL.eyeball_left
