@@ -264,8 +264,9 @@ def hair(rows: int = 14, cols: int = 56) -> Mesh:
     return Mesh.build(pts, smooth_normals(pts, idx), colors, idx)
 
 
-def _face(eye: EyeSpec, eye_centres: np.ndarray, detail: Detail) -> Mesh:
-    parts = [
+def _face(detail: Detail) -> list[Mesh]:
+    """Everything of the head but the eye region, at a level of detail."""
+    return [
         head_surface(detail.head_rows, detail.head_cols),
         hair(detail.hair_rows, detail.hair_cols),
         ellipsoid((0.0, -0.032, 0.018), (0.011, 0.024, 0.020), SKIN, 10, 12),  # nose
@@ -276,18 +277,22 @@ def _face(eye: EyeSpec, eye_centres: np.ndarray, detail: Detail) -> Mesh:
         neck(detail.neck_cols),
         torso(detail.torso_cols, detail.torso_steps),
     ]
-    for c in eye_centres:
+
+
+def eye_region(eye: EyeSpec) -> list[Mesh]:
+    """The parts around the eyes that gaze is read by, the same at every level of detail: each
+    eye's brow and lower lid, then the two upper lids (morph slots 0 and 1)."""
+    centres = eye_centres(eye)
+    parts = []
+    for c in centres:
         parts.append(ellipsoid((c[0], 0.024, 0.010), (0.017, 0.0035, 0.006), HAIR, 4, 10))  # brow
         parts.append(lower_lid(eye).transformed(_translate(c)))
-    return merge(parts)
+    return parts + [upper_lid(eye, slot=k).transformed(_translate(c)) for k, c in enumerate(centres)]
 
 
 def default_head(eye: EyeSpec, detail: Detail = FULL) -> Mesh:
-    """The default avatar's head mesh (face, hair, neck, torso, both lids) at a level of detail."""
-    centres = eye_centres(eye)
-    return merge([_face(eye, centres, detail),
-                  upper_lid(eye, slot=0).transformed(_translate(centres[0])),
-                  upper_lid(eye, slot=1).transformed(_translate(centres[1]))])
+    """The default avatar's head mesh (face, hair, neck, torso, brows and lids) at a level of detail."""
+    return merge(_face(detail) + eye_region(eye))
 
 
 def eye_centres(eye: EyeSpec) -> np.ndarray:

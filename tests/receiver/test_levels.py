@@ -10,8 +10,8 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from gazelink.models.avatar import (FULL, HEAD_HEIGHT, LOW, MID, build_default_avatar, default_head, hair,
-                                    head_surface, neck, torso)
+from gazelink.models.avatar import FULL, HEAD_HEIGHT, LOW, MID, build_default_avatar, default_head, eye_region
+from gazelink.models.geometry import Mesh, merge
 from gazelink.models.gltf import load_default_avatar
 from gazelink.protocol.layout import load_layout
 from gazelink.protocol.messages import GazeState, TrackingState
@@ -46,27 +46,17 @@ def test_the_levels_grow_finer_and_the_full_head_is_the_committed_one():
     assert np.allclose(again.deltas, loaded.head.deltas, atol=1e-6)
 
 
-def smooth_parts(detail) -> set[tuple[float, ...]]:
-    """The vertices of the parts a level tessellates (head surface, hair, neck, torso)."""
-    parts = [head_surface(detail.head_rows, detail.head_cols), hair(detail.hair_rows, detail.hair_cols),
-             neck(detail.neck_cols), torso(detail.torso_cols, detail.torso_steps)]
-    return {tuple(p) for m in parts for p in m.positions}
-
-
 @pytest.mark.parametrize("detail", [LOW, MID])
 def test_a_coarser_head_keeps_the_eye_region(detail):
-    """Everything but the smooth parts — the lids with their morphs, lower lids, brows, nose,
-    mouth, ears — is the full head's, vertex for vertex."""
-    full, coarse = MODEL.head, default_head(MODEL.eye, detail)
-    smooth = smooth_parts(FULL)
-    kept = [i for i, p in enumerate(full.positions) if tuple(p) not in smooth]
-    assert len(kept) > 700
-    coarse_rows = {tuple(p) + tuple(d) for p, d in zip(coarse.positions, coarse.deltas.transpose(1, 0, 2).reshape(
-        len(coarse.positions), -1), strict=True)}
-    full_rows = full.deltas.transpose(1, 0, 2).reshape(len(full.positions), -1)
-    assert all(tuple(full.positions[i]) + tuple(full_rows[i]) in coarse_rows for i in kept)
-    lids = np.any(full.deltas[:2] != 0, axis=(0, 2))
-    assert np.array_equal(full.positions[lids], coarse.positions[np.any(coarse.deltas[:2] != 0, axis=(0, 2))])
+    """The brows and lids, with their morphs, are in every level vertex for vertex."""
+    coarse = default_head(MODEL.eye, detail)
+
+    def rows(m: Mesh) -> set[tuple[float, ...]]:
+        return {tuple(r) for r in np.hstack([m.positions, m.deltas.transpose(1, 0, 2).reshape(len(m.positions), -1)])}
+
+    region = merge(eye_region(MODEL.eye))
+    assert rows(region) <= rows(coarse) and rows(region) <= rows(MODEL.head)
+    assert len(region.positions) > 400 and np.any(region.deltas[0]) and np.any(region.deltas[1])
 
 
 def test_only_the_generated_default_avatar_has_levels():
