@@ -57,9 +57,9 @@ class Level:
 
 
 #: The default avatar's coarser heads, coarsest first; taller than the last one's `max_px`,
-#: the full head ("head") is drawn. The limits: at them each level's picture stays within
-#: ~1 px of the full head's outline and the eye region is the same mesh
-#: (tests/receiver/test_levels.py renders both and compares).
+#: the full head ("head") is drawn. The limits: at them each level's outline stays within 0.5 px
+#: of the full head's on average, its colours within a few levels and its pupils where they were
+#: (the eye region is the same mesh; tests/receiver/test_levels.py renders both and compares).
 HEAD_LEVELS = (Level("head@low", LOW, 320.0), Level("head@mid", MID, 480.0))
 
 

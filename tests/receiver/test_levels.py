@@ -154,3 +154,34 @@ def test_at_its_tallest_a_level_looks_like_the_full_head(renderer, level, yaw):
     for centre in scene.eye_centres_room(state, MODEL):
         at = project(proj, np.eye(4), centre, w, h)
         assert np.linalg.norm(pupil(full, at, half) - pupil(coarse, at, half)) < 0.25
+
+
+@pytest.mark.parametrize("mode", ["mono", "anaglyph"])
+def test_a_frame_draws_each_default_head_at_its_level(make_renderer, mode):
+    """render_views (the receiver's frame) draws seat b's avatar, ~110 px tall at 640×360 here,
+    as the low level: the same pixels as asking for that level, not those of the full head."""
+    from gazelink.receiver.stereo import views_for
+
+    r = make_renderer(640, 360)
+    site = LAYOUT.site("a")
+    centre, rot = site.display_pose()
+    views = views_for(mode, Screen(site.display.width, site.display.height, centre, rot), site.default_viewer_eye(),
+                      640, 360)
+    items = scene.room_items() + scene.avatar_items(scene.seat_state(LAYOUT, "b"), MODEL, 0)
+    assert all(scene.head_pixels(items[1].model, v.proj, v.view, v.viewport[3]) <= scene.HEAD_LEVELS[0].max_px
+               for v in views)
+
+    def frame(mesh: str) -> np.ndarray:
+        r.render_views([replace(i, mesh=mesh) if i.mesh == "head" else i for i in items], views)
+        return r.read()
+
+    picked, low = frame("head"), frame(scene.HEAD_LEVELS[0].mesh)
+    assert np.array_equal(picked, low)
+
+    def drawn(mesh: str) -> np.ndarray:  # view by view, levels off: the same way for both meshes
+        for v in views:
+            r.render([replace(i, mesh=mesh) if i.mesh == "head" else i for i in items], v.proj, v.view, v.eye_room,
+                     v.viewport, v.color_mask, clear=v is views[0], levels=False)
+        return r.read()
+
+    assert not np.array_equal(drawn("head"), drawn(scene.HEAD_LEVELS[0].mesh))  # the level is another picture
