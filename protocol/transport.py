@@ -578,6 +578,7 @@ class Subscriber:
         self._keys = _client_keys(security) or (curve_keypair() if any(p.server_key for p in peers) else None)
         self._clock = clock
         self._poller = zmq.Poller()
+        self._frames = zmq.Poller()  # the frame sockets only, not their links' monitors
         # (socket, its peer, how many frames a poll takes from it: 1 for conflated state)
         self._sockets: list[tuple[zmq.Socket, Peer, int]] = []
         self._forgeries = _Forgeries()
@@ -605,8 +606,13 @@ class Subscriber:
             self.handshakes.watch(sock, peer, self._poller)
         _attach(sock, peer.endpoint, bind=False)
         self._poller.register(sock, zmq.POLLIN)
+        self._frames.register(sock, zmq.POLLIN)
         self._sockets.append((sock, peer, 1 if conflate else POLL_BUDGET))
         return sock
+
+    def waiting(self) -> bool:
+        """Whether a frame has arrived that `poll` would take (nothing is taken)."""
+        return bool(self._frames.poll(0))
 
     def follow(self, site_id: str) -> None:
         if site_id in self.sites:
@@ -791,6 +797,7 @@ class ClockClient:
         self._next_id = 0
         self._outstanding: dict[int, int] = {}  # request id -> t1
         self.rejected = 0
+        self.gave_way = 0  # exchanges given up because something more urgent arrived
 
     def probe(self) -> None:
         self._next_id = (self._next_id + 1) % 2**32
@@ -827,16 +834,24 @@ class ClockClient:
                 continue
             samples.append(ClockSample(body.t1_ns, body.t2_ns, body.t3_ns, t4))
 
-    def exchange(self, timeout_ms: int = 5) -> list[ClockSample]:
+    def exchange(self, timeout_ms: int = 5, give_way: Callable[[], bool] | None = None) -> list[ClockSample]:
         """One probe, waiting at most `timeout_ms` for its answer: t4 is stamped on arrival, not
         whenever the caller next looks, which is what keeps the measured delay honest. Answers
-        that come late (to earlier probes) are discarded: their t4 would be stamped late."""
+        that come late (to earlier probes) are discarded: their t4 would be stamped late.
+
+        `give_way`: asked between waits of at most 1 ms; once it says True the exchange is given
+        up (`gave_way` counts it) — a receiver's gaze sample must not sit in its socket while
+        the loop waits on a clock answer that a busy peer sends late."""
         self.collect(0)  # drop late answers first
         self.probe()
         t1 = self._outstanding.get(self._next_id)
         deadline = self._clock() + timeout_ms * 1_000_000
+        slice_ms = 1 if give_way is not None else timeout_ms
         while (left := deadline - self._clock()) > 0:
-            fresh = [s for s in self.collect(timeout_ms=max(1, left // 1_000_000)) if s.t1_ns == t1]
+            if give_way is not None and give_way():
+                self.gave_way += 1
+                return []
+            fresh = [s for s in self.collect(timeout_ms=max(1, min(slice_ms, left // 1_000_000))) if s.t1_ns == t1]
             if fresh:
                 return fresh
         return []

@@ -369,7 +369,7 @@ class ReceiverLoop:
         # the ticks a duration holds: frames caught up after falling behind never run past them,
         # so a video lasts its duration
         self._last_tick = -(-(end - start) // period) if end is not None and ticks else None
-        next_probe = start
+        probe_due: dict[str, int] = {}  # site -> when its clock is probed next (from the start)
         self.watch = PeerWatch(self._remote, self._addresses, start)
         tick = 0
         while not stop() and not (self.window is not None and self.window.closed):
@@ -392,11 +392,18 @@ class ReceiverLoop:
                 tick += self._draw(now, start, tick, arrived, ticks)
             # the clocks after the frame: a probe waits up to 5 ms for its answer (stamped when it
             # comes), which between a sample's arrival and its frame would be that frame's delay
-            if (now := clock()) >= next_probe:
-                for site, client in self.clocks.items():
-                    for sample in client.exchange(timeout_ms=5):
-                        self.session.add_clock_sample(site, sample)
-                next_probe = now + cfg.clock_probe_ns
+            # — and a sample arriving while it waits ends the wait: the probe is tried again on
+            # the next pass, after that sample's frame
+            now = clock()
+            for site, client in self.clocks.items():
+                if now < probe_due.get(site, start):
+                    continue
+                before = client.gave_way
+                for sample in client.exchange(timeout_ms=5, give_way=self.subscriber.waiting):
+                    self.session.add_clock_sample(site, sample)
+                if client.gave_way > before:
+                    break  # that sample's frame first; this site and the rest on the next pass
+                probe_due[site] = now + cfg.clock_probe_ns
         self.frames = tick
         self.seconds = (clock() - start) / 1e9
         return self.summary()

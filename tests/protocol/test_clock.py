@@ -1,3 +1,4 @@
+import threading
 import time
 
 import pytest
@@ -56,3 +57,40 @@ def test_offset_over_real_sockets_matches_injected_offset():
         server.close()
     assert abs(est.offset_ns - injected) <= est.uncertainty_ns + 50_000
     assert server.answered >= 20
+
+
+def test_an_exchange_gives_way_when_something_more_urgent_waits_and_only_then():
+    # a server nobody serves: its answer never comes, so only giving way ends the wait early
+    # (the long timeout is a hang guard: a give_way that is never asked would sit it out)
+    silent = ClockServer("tcp://127.0.0.1:*")
+    client = ClockClient(silent.endpoint, "b")
+    asked: list[int] = []
+
+    def urgent_on_the_third_ask() -> bool:
+        asked.append(1)
+        return len(asked) >= 3
+
+    try:
+        assert client.exchange(timeout_ms=600_000, give_way=urgent_on_the_third_ask) == []
+        assert client.gave_way == 1 and len(asked) == 3
+    finally:
+        client.close()
+        silent.close()
+    # answered exchanges, asked to give way never, do not count as given way
+    server = ClockServer("tcp://127.0.0.1:*")
+    client = ClockClient(server.endpoint, "b")
+    done = threading.Event()
+    serving = threading.Thread(target=lambda: [server.serve(timeout_ms=5) for _ in iter(done.is_set, True)])
+    serving.start()
+    try:
+        samples: list = []
+        for _ in range(1000):  # the first probes may go before the link is up
+            samples = client.exchange(timeout_ms=50, give_way=lambda: False)
+            if samples:
+                break
+        assert len(samples) == 1 and client.gave_way == 0
+    finally:
+        done.set()
+        serving.join()
+        client.close()
+        server.close()

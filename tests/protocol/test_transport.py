@@ -79,6 +79,26 @@ def test_state_is_conflated_and_blinks_are_not():
     assert blinks == [1, 2, 3, 4, 5]  # every event, in order
 
 
+def test_waiting_says_a_frame_has_come_without_taking_it():
+    pub = Publisher("tcp://127.0.0.1:*")
+    sub = Subscriber([pub.endpoint])
+    sub.follow("a")
+    try:
+        assert not sub.waiting()  # nothing was ever sent
+        _wait_state_joined(pub, sub, "a")
+        pub.send(codec.encode_frame("a", gaze(7), 7, 7))
+        for _ in range(100_000):  # a hang guard, not a limit: it comes in well under a millisecond
+            if sub.waiting():
+                break
+            time.sleep(0.001)
+        assert sub.waiting()  # asking again takes nothing
+        got = [codec.decode_frame(r.data).packet for r in sub.poll(0)]
+        assert [p.seq for p in got if p.type.name == "GAZE"] == [7]  # (a late hello may come too)
+    finally:
+        sub.close()
+        pub.close()
+
+
 def test_subscriber_ignores_sites_it_does_not_follow_for_state():
     pub = Publisher("tcp://127.0.0.1:*")
     sub = Subscriber([pub.endpoint])

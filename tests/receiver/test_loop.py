@@ -107,9 +107,9 @@ def test_a_clock_probe_never_comes_between_a_sample_s_arrival_and_its_frame(layo
         client = loop.clocks["b"]
         exchange, probes = client.exchange, []
 
-        def timed(timeout_ms: int = 5) -> list:
+        def timed(timeout_ms: int = 5, give_way=None) -> list:
             probes.append(time.monotonic_ns())
-            return exchange(timeout_ms)
+            return exchange(timeout_ms, give_way)
 
         client.exchange = timed
         with loop:
