@@ -430,7 +430,7 @@ def main() -> int:
     p.add_argument("--seconds", type=float, default=10.0)
     p.add_argument("--clip-fps", type=float, default=30.0, help="a's camera rate (the clip's frame rate)")
     p.add_argument("--view", action="append", metavar="WxHxMSAA",
-                   help="both joins' view: width, height, MSAA samples (default join's own, 640x360x4); "
+                   help="both joins' view: width, height, MSAA samples or auto (default join's own, 640x360xauto); "
                         "repeat it to interleave several")
     p.add_argument("--a-args", action="append", metavar="NAME=ARGS",
                    help="a variant of site a's join: NAME and the extra options it gets (e.g. "
@@ -451,7 +451,7 @@ def main() -> int:
     if args.a_args:
         variants = [(name, shlex.split(extra)) for name, _, extra in (v.partition("=") for v in args.a_args)]
     views = []  # (label, both joins' view options, a's extra options)
-    for text in args.view or ["640x360x4"]:
+    for text in args.view or ["640x360xauto"]:
         width, height, msaa = text.split("x")
         for name, extra in variants:
             views.append((f"{text} {name}".strip(), ["--width", width, "--height", height, "--samples", msaa], extra))

@@ -88,7 +88,8 @@ class ReceiverLoopConfig:
     width: int = 640
     height: int = 360
     fps: float = 30.0
-    samples: int = 4
+    #: MSAA samples; None: auto (`receiver.render.auto_samples`: off on a software rasteriser).
+    samples: int | None = 4
     stereo: str = "mono"
     ipd: float = DEFAULT_IPD
     mode: RenderMode = RenderMode.TICK

@@ -424,14 +424,29 @@ def _own_context(method: F) -> F:
     return cast(F, run)  # functools.wraps gives a _Wrapped, which the TypeVar cannot say is F
 
 
+#: Renderers that rasterise on the CPU: there MSAA multiplies the fragment work the estimator
+#: beside it needs the cores for (4x MSAA at 640x360 on llvmpipe: ~12 ms a frame on one core
+#: against ~3 ms without), so `samples=None` (auto) turns it off for them.
+SOFTWARE_RASTERISERS = ("llvmpipe", "softpipe", "swiftshader", "lavapipe")
+
+
+def auto_samples(gl_renderer: str, most: int) -> int:
+    """The MSAA samples `samples=None` means on this GL: none on a software rasteriser, else 4
+    (or as many as it offers)."""
+    name = gl_renderer.lower()
+    return 0 if any(s in name for s in SOFTWARE_RASTERISERS) else min(4, most)
+
+
 class Renderer:
-    def __init__(self, width: int, height: int, meshes: dict[str, Mesh], *, samples: int = 0,
+    def __init__(self, width: int, height: int, meshes: dict[str, Mesh], *, samples: int | None = 0,
                  eye: EyeSpec | None = None, iris_color: tuple[float, float, float] = (0.33, 0.22, 0.13),
                  ctx: moderngl.Context | None = None) -> None:
         self.width, self.height = width, height
         self._owns_context = ctx is None
         self.ctx = ctx or create_headless_context()
         most = self.ctx.max_samples
+        if samples is None:
+            samples = auto_samples(self.ctx.info["GL_RENDERER"], most)
         if not 0 <= samples <= most:  # the user's --samples, checked against this GL
             if self._owns_context:
                 self.ctx.release()
@@ -473,6 +488,7 @@ class Renderer:
         #: the lit meshes it can draw (a head level the meshes lack is not picked)
         self._lit_meshes = frozenset(name for name, material in self._vaos if material == MATERIAL_LIT)
         self._samples = samples
+        self.samples = samples  # what it draws with (an auto choice resolved)
         self._target = self._new_framebuffer(0)
         self._readback = bytearray(width * height * 4)
         self._msaa = self._new_framebuffer(samples) if samples > 0 else None

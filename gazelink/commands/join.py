@@ -33,7 +33,7 @@ from gazelink.commands.common import (
 )
 from gazelink.commands.keys import add_security_options
 from gazelink.commands.ready import ReadyFile, add_ready_option
-from gazelink.commands.receive import parse_site_map
+from gazelink.commands.receive import SAMPLES, parse_site_map
 from gazelink.commands.send import add_source_options, open_source, source_name
 from gazelink.keys import Invitation, KeysError, KeyStore, TrustedPeer
 from gazelink.live_calibration import CalibratingSource, LiveCalibration
@@ -91,7 +91,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--width", type=int, default=int(env_default("WIDTH", 640)))
     p.add_argument("--height", type=int, default=int(env_default("HEIGHT", 360)))
     p.add_argument("--fps", type=float, default=float(env_default("FPS", 30.0)))
-    p.add_argument("--samples", type=int, default=4, help="MSAA samples (0 = off)")
+    p.add_argument("--samples", type=SAMPLES, default=None,
+                   help="MSAA samples: auto (the default: off on a software rasteriser such as llvmpipe, "
+                        "whose CPU the estimator needs; else 4), 0 (off), 2, 4 or 8")
     p.add_argument("--on-arrival", action="store_true",
                    help="also draw a frame as soon as a remote gaze sample arrives, not only on the --fps "
                         "tick (the tick's wait leaves the camera-to-screen path); a video still gets one "

@@ -58,7 +58,16 @@ WIDTH = whole(16, 7680)
 HEIGHT = whole(16, 4320)
 FPS = number(1.0, 240.0)
 IPD_M = number(0.04, 0.08)
-SAMPLES = whole(choices=(0, 2, 4, 8))
+MSAA_CHOICES = (0, 2, 4, 8)
+
+
+def samples_option(text: str) -> int | None:
+    """--samples: `auto` (None: off on a software rasteriser, else 4) or one of MSAA_CHOICES."""
+    return None if text.strip().lower() == "auto" else whole(choices=MSAA_CHOICES)(text)
+
+
+samples_option.__name__ = "MSAA samples"
+SAMPLES = samples_option
 #: The keys of a live window, as --help lists them (calibration belongs to `join`, which estimates).
 KEYS_EPILOG = "keys in the window:\n" + help_text(LOOP_KEYS)
 
@@ -90,7 +99,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--width", type=WIDTH, default=env("WIDTH", WIDTH, 640))
     p.add_argument("--height", type=HEIGHT, default=env("HEIGHT", HEIGHT, 360))
     p.add_argument("--fps", type=FPS, default=env("FPS", FPS, 30.0))
-    p.add_argument("--samples", type=SAMPLES, default=4, help="MSAA samples: 0 (off), 2, 4 or 8")
+    p.add_argument("--samples", type=SAMPLES, default=None,
+                   help="MSAA samples: auto (the default: off on a software rasteriser such as llvmpipe, "
+                        "whose CPU the estimator needs; else 4), 0 (off), 2, 4 or 8")
     p.add_argument("--on-arrival", action="store_true",
                    help="(window only) also draw a frame as soon as a remote gaze sample arrives, not "
                         "only on the --fps tick: the tick's wait (half a frame period on average) "

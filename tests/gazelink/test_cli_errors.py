@@ -237,7 +237,9 @@ def test_a_layout_typo_is_one_line_naming_file_and_key(tmp_path):
     ([*SEND, "--camera-fov", "nan"], "gazelink send: error: argument --camera-fov: 'nan' is not a finite number"),
     (["receive", "--site", "a", "--peer", "b=tcp://127.0.0.1:5999", "--samples", "999", "--video", "{tmp}/x.mp4"],
      "gazelink receive: error: argument --samples: 999 is not one of 0, 2, 4, 8"),
-], ids=["rate-0", "rate-nan", "seed", "speed", "gaze-error", "fov", "samples"])
+    (["join", "--synthetic", "--samples", "3", "--video", "{tmp}/x.mp4"],
+     "gazelink join: error: argument --samples: 3 is not one of 0, 2, 4, 8"),
+], ids=["rate-0", "rate-nan", "seed", "speed", "gaze-error", "fov", "samples", "join-samples"])
 def test_a_bad_number_is_one_line_not_a_bug(tmp_path, args, message):
     """Values that reached a library's own checks (a ValueError, a GL error) are checked at the door."""
     run = gazelink(*(a.format(tmp=tmp_path) for a in args), "--duration", "0.2")
@@ -339,3 +341,11 @@ def test_calibrate_names_dwell_and_settle_not_the_poses(tmp_path):
     assert run.returncode == 2
     assert error_lines(run) == ["gazelink: error: --dwell 0 / --settle 0.6: expected 0 <= settle < dwell <= 60 seconds"]
     assert not any(tmp_path.iterdir())
+
+
+def test_msaa_samples_default_to_auto_and_take_auto_or_a_count():
+    from gazelink.commands import join, receive
+
+    for command in (join, receive):
+        assert command.build_parser().get_default("samples") is None  # auto: receiver.render.auto_samples
+    assert receive.SAMPLES("auto") is None and receive.SAMPLES(" AUTO ") is None and receive.SAMPLES("8") == 8

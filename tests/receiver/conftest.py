@@ -12,7 +12,7 @@ def make_renderer():
 
     made = []
 
-    def make(width: int, height: int, samples: int = 0) -> Renderer:
+    def make(width: int, height: int, samples: int | None = 0) -> Renderer:
         r = Renderer(width, height, scene.scene_meshes(load_layout(), build_default_avatar()), samples=samples)
         made.append(r)
         return r

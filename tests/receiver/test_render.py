@@ -9,6 +9,7 @@ from gazelink.models.avatar import build_default_avatar
 from gazelink.protocol.layout import load_layout
 from gazelink.protocol.messages import GazeState, TrackingState
 from gazelink.receiver import animation, scene
+from gazelink.receiver.render import auto_samples
 from gazelink.receiver.viewpoint import Screen, off_axis_projection, project
 
 LAYOUT = load_layout()
@@ -222,3 +223,18 @@ def test_a_moving_viewpoint_draws_straight_into_the_frame(make_renderer, mode):
         assert np.array_equal(r.read(), drawn_plainly(plain, items, views)), k
         r.prepare()
     assert r.room_copies >= 2  # held still: the room is copied in ahead of each frame
+
+
+@pytest.mark.parametrize(("gl", "most", "chosen"), [
+    ("llvmpipe (LLVM 15.0.6, 256 bits)", 8, 0), ("softpipe", 4, 0), ("Google SwiftShader", 4, 0),
+    ("NVIDIA GeForce RTX 3060/PCIe/SSE2", 32, 4), ("Mesa Intel(R) UHD Graphics 620 (KBL GT2)", 16, 4),
+    ("Apple M2", 2, 2),
+])
+def test_auto_msaa_is_off_on_a_software_rasteriser_and_four_on_a_gpu(gl, most, chosen):
+    assert auto_samples(gl, most) == chosen
+
+
+def test_a_renderer_asked_for_auto_msaa_draws_with_what_its_gl_calls_for(make_renderer):
+    r = make_renderer(64, 36, samples=None)
+    assert r.samples == auto_samples(r.ctx.info["GL_RENDERER"], r.ctx.max_samples)
+    assert r.read().shape == (36, 64, 3)
