@@ -28,6 +28,14 @@ def prepare() -> tuple[Path, Path]:
     return here, here.parent
 
 
+def pin_one_cpu(cpu: int | None) -> int:
+    """Pin this process to `cpu` (default: the last CPU it may use), so a bench's figures are
+    one core's, whatever else runs on the others; returns the CPU."""
+    chosen = cpu if cpu is not None else max(os.sched_getaffinity(0))
+    os.sched_setaffinity(0, {chosen})
+    return chosen
+
+
 class OnePass:
     """A camera that gives each frame of a `MemoryCamera`'s clip once, then None (the end of
     the clip), as a live source ends; `realtime` as the source should treat it."""

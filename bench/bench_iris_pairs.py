@@ -56,8 +56,7 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     if args.frames < 10 or args.rounds < 1:
         ap.error("--frames ≥ 10, --rounds ≥ 1")
-    cpu = args.cpu if args.cpu is not None else max(os.sched_getaffinity(0))
-    os.sched_setaffinity(0, {cpu})
+    cpu = bench_io.pin_one_cpu(args.cpu)
 
     import bench_landmarks
     import make_test_clips as sets

@@ -41,7 +41,7 @@ sys.path.insert(0, str(ROOT))
 for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
-from bench_io import write_result  # noqa: E402
+from bench_io import pin_one_cpu, write_result  # noqa: E402
 import numpy as np  # noqa: E402
 
 NETWORKS = ("face_landmark", "iris_landmark", "face_detection_short_range", "face_landmark_with_attention")
@@ -201,8 +201,7 @@ def main(argv: list[str] | None = None) -> int:
     networks = [n for n in args.networks.split(",") if n]
     if any(n not in NETWORKS for n in networks):
         ap.error(f"--networks: a comma-separated list of {', '.join(NETWORKS)}")
-    cpu = args.cpu if args.cpu is not None else max(os.sched_getaffinity(0))
-    os.sched_setaffinity(0, {cpu})
+    cpu = pin_one_cpu(args.cpu)
     import cv2
     import openvino
     import onnxruntime

@@ -146,8 +146,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--cpu", type=int, default=None)
     ap.add_argument("--out", type=Path, default=ROOT / "bench/results/u8_input-avx2.json")
     args = ap.parse_args(argv)
-    cpu = args.cpu if args.cpu is not None else max(os.sched_getaffinity(0))
-    os.sched_setaffinity(0, {cpu})
+    cpu = bench_io.pin_one_cpu(args.cpu)
     load_start = os.getloadavg()
 
     import bench_landmarks
