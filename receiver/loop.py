@@ -60,6 +60,9 @@ LOOKING_AT_DEG = 3.0
 LOOP_KEYS = (Action.QUIT, Action.FULLSCREEN, Action.STEREO, Action.OVERLAY)
 #: How often the overlay's text is worded anew (a texture upload only when it changed).
 STATUS_PERIOD_NS = 500_000_000
+#: How many times in a row a site's clock probe gives way to an arriving frame before the next one
+#: waits its answer out regardless.
+CLOCK_GIVE_WAY = 2
 
 
 def never() -> bool:
@@ -371,6 +374,7 @@ class ReceiverLoop:
         # so a video lasts its duration
         self._last_tick = -(-(end - start) // period) if end is not None and ticks else None
         probe_due: dict[str, int] = {}  # site -> when its clock is probed next (from the start)
+        gave_way: dict[str, int] = {}  # site -> its probes given way to arriving frames in a row
         self.watch = PeerWatch(self._remote, self._addresses, start)
         tick = 0
         while not stop() and not (self.window is not None and self.window.closed):
@@ -394,16 +398,22 @@ class ReceiverLoop:
             # the clocks after the frame: a probe waits up to 5 ms for its answer (stamped when it
             # comes), which between a sample's arrival and its frame would be that frame's delay
             # — and a sample arriving while it waits ends the wait: the probe is tried again on
-            # the next pass, after that sample's frame
+            # the next pass, after that sample's frame. Only `CLOCK_GIVE_WAY` times in a row: on a
+            # loaded machine a frame is waiting whenever a draw ends, and giving way every time
+            # would starve the clock for good
             now = clock()
             for site, client in self.clocks.items():
                 if now < probe_due.get(site, start):
                     continue
+                yielded = gave_way.get(site, 0)
                 before = client.gave_way
-                for sample in client.exchange(timeout_ms=5, give_way=self.subscriber.waiting):
+                for sample in client.exchange(timeout_ms=5, give_way=self.subscriber.waiting
+                                              if yielded < CLOCK_GIVE_WAY else None):
                     self.session.add_clock_sample(site, sample)
                 if client.gave_way > before:
+                    gave_way[site] = yielded + 1
                     break  # that sample's frame first; this site and the rest on the next pass
+                gave_way[site] = 0
                 probe_due[site] = now + cfg.clock_probe_ns
         self.frames = tick
         self.seconds = (clock() - start) / 1e9

@@ -14,7 +14,14 @@ import pytest
 
 from gazelink.models.gltf import load_default_avatar
 from gazelink.protocol.layout import load_layout
-from gazelink.receiver.loop import FrameReport, ReceiverLoop, ReceiverLoopConfig, RenderMode, ViewerHeadFeed
+from gazelink.receiver.loop import (
+    CLOCK_GIVE_WAY,
+    FrameReport,
+    ReceiverLoop,
+    ReceiverLoopConfig,
+    RenderMode,
+    ViewerHeadFeed,
+)
 from gazelink.sender.loop import SenderLoop, SenderLoopConfig
 from gazelink.sender.sources import SyntheticSource
 from gazelink.sender.synthetic import ScriptedParticipant
@@ -119,6 +126,21 @@ def test_a_clock_probe_never_comes_between_a_sample_s_arrival_and_its_frame(layo
     for r in reports:
         inside = (starts >= r.arrived[2]) & (starts <= r.drawn_ns)
         assert not inside.any(), "a clock exchange between a sample's arrival and its frame"
+
+
+def test_a_clock_probe_that_keeps_giving_way_still_gets_its_answer(layout, model):
+    # a loaded machine: a frame is waiting whenever a draw ends, so a probe that always gave way
+    # would never be answered (CI saw a meeting end with no clock offset); after CLOCK_GIVE_WAY
+    # tries in a row the next one waits its answer out
+    with sending(layout, "b", rate=60.0) as sender:
+        loop = ReceiverLoop.open(_config(sender, mode=RenderMode.ARRIVAL, clock_probe_ns=1), layout, model)
+        loop.subscriber.waiting = lambda: True  # something is always waiting
+        passes = []
+        with loop:
+            loop.run(stop=lambda: passes.append(1) or len(passes) > 3000
+                     or ("b" in loop.session.clocks and loop.session.clocks["b"].ready))
+    assert loop.clocks["b"].gave_way >= CLOCK_GIVE_WAY
+    assert "b" in loop.session.clocks and loop.session.clocks["b"].ready, f"no clock after {len(passes)} passes"
 
 
 def test_in_one_process_the_viewer_s_head_comes_from_the_local_send_loop_not_a_socket(layout, model):
