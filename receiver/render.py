@@ -453,6 +453,11 @@ class Renderer:
             raise RenderUnavailable(f"{samples} MSAA samples: this OpenGL offers 0 to {most} (--samples)")
         self._build(meshes, samples, eye or EyeSpec(), iris_color)
 
+    @property
+    def samples(self) -> int:
+        """The MSAA samples it draws with (an auto choice resolved)."""
+        return self._samples
+
     @_own_context
     def _build(self, meshes: dict[str, Mesh], samples: int, eye: EyeSpec,
                iris_color: tuple[float, float, float]) -> None:
@@ -488,7 +493,6 @@ class Renderer:
         #: the lit meshes it can draw (a head level the meshes lack is not picked)
         self._lit_meshes = frozenset(name for name, material in self._vaos if material == MATERIAL_LIT)
         self._samples = samples
-        self.samples = samples  # what it draws with (an auto choice resolved)
         self._target = self._new_framebuffer(0)
         self._readback = bytearray(width * height * 4)
         self._msaa = self._new_framebuffer(samples) if samples > 0 else None
@@ -710,8 +714,9 @@ class Renderer:
             # that does not come back; drawing the room straight into the frame saves those two
             # full-frame copies (4x MSAA colour and depth). A viewpoint that repeats gets one.
             self._recent = [*self._recent[-2:], key]
-            for v, k in zip(views, layers, strict=True):
-                self.render(items, v.proj, v.view, v.eye_room, v.viewport, v.color_mask, fbo=self._layer(k))
+            for v, k in zip(views, layers, strict=True):  # levels picked above, for all the views
+                self.render(items, v.proj, v.view, v.eye_room, v.viewport, v.color_mask, fbo=self._layer(k),
+                            levels=False)
             return
         background = self._background_for(key, static, views, layers)
         if self._prepared != key:
